@@ -1,0 +1,96 @@
+"""The Zenoh key expressions that stand in for ROS topics, in one place.
+
+``{ns}`` is the robot's namespace (``puzzlebot`` by default); ``--ns robot1`` moves every key under
+``robot1/``. Service bookkeeping (liveliness, info) lives under ``odos/`` so it never collides with
+a robot's data.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+DEFAULT_NS = "puzzlebot"
+_NS_RE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+
+def validate_ns(ns: str) -> str:
+    """A namespace is one or more key chunks of letters, digits, '_' or '-'."""
+    if not _NS_RE.match(ns):
+        raise ValueError(f"ns: {ns!r} is not a valid namespace (letters, digits, '_', '-', '/')")
+    return ns
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one robot."""
+
+    ns: str = DEFAULT_NS
+
+    def __post_init__(self) -> None:
+        validate_ns(self.ns)
+
+    @property
+    def wheels(self) -> str:
+        """odos_msgs/WheelEncoders from encoder_bridge."""
+        return f"{self.ns}/wheels"
+
+    @property
+    def odom(self) -> str:
+        """nav_msgs/Odometry from localisation."""
+        return f"{self.ns}/odom"
+
+    @property
+    def tf(self) -> str:
+        """tf2_msgs/TFMessage, dynamic transforms."""
+        return f"{self.ns}/tf"
+
+    @property
+    def tf_static(self) -> str:
+        """tf2_msgs/TFMessage, static transforms (also answered as a query, for late joiners)."""
+        return f"{self.ns}/tf_static"
+
+    @property
+    def tf_lookup(self) -> str:
+        """Queryable: ``?target=A&source=B&time=T`` answers a TransformStamped."""
+        return f"{self.ns}/tf/lookup"
+
+    @property
+    def joint_states(self) -> str:
+        return f"{self.ns}/joint_states"
+
+    @property
+    def cmd_vel(self) -> str:
+        """geometry_msgs/Twist body velocity command."""
+        return f"{self.ns}/cmd_vel"
+
+    @property
+    def ground_truth(self) -> str:
+        """geometry_msgs/PoseStamped, the simulator's true pose."""
+        return f"{self.ns}/ground_truth"
+
+    @property
+    def set_pose(self) -> str:
+        """Queryable: SetPose request, like diff_drive_controller's ~/set_odometry."""
+        return f"{self.ns}/localisation/set_pose"
+
+    def all_topics(self) -> dict[str, str]:
+        return {
+            "wheels": self.wheels, "odom": self.odom, "tf": self.tf, "tf_static": self.tf_static,
+            "joint_states": self.joint_states, "cmd_vel": self.cmd_vel,
+            "ground_truth": self.ground_truth,
+        }
+
+
+def liveliness_key(ns: str, service: str, pid: int) -> str:
+    """Liveliness token of one running service."""
+    return f"odos/alive/{ns}/{service}/{pid}"
+
+
+def info_key(ns: str, service: str, pid: int) -> str:
+    """Queryable answering a NodeInfo for one running service."""
+    return f"odos/info/{ns}/{service}/{pid}"
+
+
+LIVELINESS_ALL = "odos/alive/**"
+INFO_ALL = "odos/info/**"

@@ -1,0 +1,89 @@
+"""``odos probe``, ``odos nodes`` and ``odos config show``."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from schemas import INFO_ALL, Codec, NodeInfo
+
+from ..runtime import describe
+from .common import CliError, add_zenoh, client_session, load
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("probe", help="exit 0 if a service's liveliness token is seen (healthcheck)",
+                       epilog="example: odos probe localisation -e tcp/router:7447")
+    p.add_argument("service", help="router, encoder_bridge, localisation, tf_tree or joint_states")
+    p.add_argument("--timeout", type=float, default=2.0, metavar="S")
+    add_zenoh(p)
+    p.set_defaults(func=probe)
+
+    p = sub.add_parser("nodes", help="the live services: ns, name, host, pid, version, counters",
+                       epilog="example: odos nodes -e tcp/127.0.0.1:7447")
+    p.add_argument("--timeout", type=float, default=2.0, metavar="S")
+    add_zenoh(p)
+    p.set_defaults(func=nodes)
+
+    p = sub.add_parser("config", help="configuration tools",
+                       epilog="example: odos config show --params-file deploy/odos.toml")
+    csub = p.add_subparsers(dest="config_command", required=True)
+    show = csub.add_parser("show", help="the effective configuration and where each value came from",
+                           epilog="example: ODOS_NS=robot1 odos config show -p localisation.kr=0.01")
+    add_zenoh(show)
+    show.set_defaults(func=config_show)
+
+
+def probe(args: argparse.Namespace) -> int:
+    loaded = load(args)
+    session = client_session(loaded)
+    try:
+        key = f"odos/alive/{loaded.settings.ns}/{args.service}/*"
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+                print(f"{args.service}: alive")
+                return 0
+            time.sleep(0.1)
+    finally:
+        session.close()
+    print(f"{args.service}: no liveliness token in ns {loaded.settings.ns!r}")
+    return 1
+
+
+def collect_nodes(session, timeout: float) -> list[NodeInfo]:
+    codec = Codec(NodeInfo)
+    out = []
+    for reply in session.get(INFO_ALL, timeout=timeout):
+        if reply.ok is not None:
+            try:
+                out.append(codec.decode(reply.ok.payload.to_bytes()))
+            except ValueError:
+                continue
+    return sorted(out, key=lambda n: (n.ns, n.service, n.pid))
+
+
+def nodes(args: argparse.Namespace) -> int:
+    session = client_session(load(args))
+    try:
+        found = collect_nodes(session, args.timeout)
+    finally:
+        session.close()
+    if not found:
+        raise CliError("no odos service answered; is `odos up` running and -e right?")
+    print(f"{'NS':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
+          f"  COUNTERS")
+    now = time.time()
+    for n in found:
+        counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
+        print(f"{n.ns:<12} {n.service:<15} {n.host[:16]:<16} {n.pid:>7} {n.version:<8} "
+              f"{now - n.started:7.0f}s  {counters}")
+    return 0
+
+
+def config_show(args: argparse.Namespace) -> int:
+    loaded = load(args)
+    width = max(len(k) for k, _, _ in describe(loaded))
+    for key, value, source in describe(loaded):
+        print(f"{key:<{width}} = {value!r:<28} # {source}")
+    return 0

@@ -1,0 +1,1 @@
+"""joint_states: wheel joint positions and velocities from the odometry."""

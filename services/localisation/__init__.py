@@ -1,0 +1,1 @@
+"""localisation: wheel motion -> nav_msgs/Odometry on {ns}/odom."""

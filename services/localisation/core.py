@@ -1,0 +1,101 @@
+"""Localisation without middleware: settings -> WheelOdometry, encoder samples in, Odometry out."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from schemas import (Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+                     TwistWithCovariance, Vector3, WheelEncoders)
+
+from ..odometry import DiffDriveKinematics, OdometryConfig, Update, WheelOdometry
+from ..runtime import Settings
+
+#: Variance written for z, roll and pitch (pose) and vy, vz, wx, wy (twist). The robot is planar
+#: and non-holonomic, so these are known to be zero; a tiny positive value keeps the 6x6 matrix
+#: positive definite for consumers that invert it (robot_localization, for one).
+PLANAR_VARIANCE = 1e-9
+_POSE_INDEX = (0, 1, 5)  # x, y, yaw in the 6x6 order (x, y, z, rot_x, rot_y, rot_z)
+
+
+def kinematics_from(settings: Settings) -> DiffDriveKinematics:
+    k = settings.kinematics
+    return DiffDriveKinematics(k.wheel_radius, k.wheel_separation, k.left_wheel_radius_multiplier,
+                               k.right_wheel_radius_multiplier, k.wheel_separation_multiplier)
+
+
+def odometry_config(settings: Settings) -> OdometryConfig:
+    p = settings.localisation
+    return OdometryConfig(
+        kinematics=kinematics_from(settings), integration_method=p.integration_method,
+        kr=p.kr, kl=p.kl, max_gap=p.max_gap, min_dt=p.min_dt, time_jump_reset=p.time_jump_reset,
+        speed_applies_to=p.speed_applies_to, wheel_angle_wrap=p.wheel_angle_wrap,
+        ticks_per_revolution=settings.kinematics.ticks_per_revolution,
+        encoder_counter_bits=settings.kinematics.encoder_counter_bits,
+        initial_pose=(p.initial_x, p.initial_y, p.initial_yaw),
+        velocity_rolling_window_size=p.velocity_rolling_window_size)
+
+
+def pose_covariance_6x6(cov3: np.ndarray) -> list[float]:
+    """The (x, y, yaw) block into a row-major 6x6, every cross term kept."""
+    out = np.zeros((6, 6))
+    np.fill_diagonal(out, PLANAR_VARIANCE)
+    out[np.ix_(_POSE_INDEX, _POSE_INDEX)] = cov3
+    return out.ravel().tolist()
+
+
+def twist_covariance_6x6(cov2: np.ndarray) -> list[float]:
+    """The (v, w) block into indices (vx, wz) of a row-major 6x6."""
+    out = np.zeros((6, 6))
+    np.fill_diagonal(out, PLANAR_VARIANCE)
+    out[np.ix_((0, 5), (0, 5))] = cov2
+    return out.ravel().tolist()
+
+
+class Localisation:
+    """Chooses the reading to integrate, feeds WheelOdometry, builds the Odometry message."""
+
+    def __init__(self, settings: Settings):
+        self.odometry = WheelOdometry(odometry_config(settings))
+        self.input = settings.localisation.input
+        self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
+        self.base_frame = settings.frame(settings.localisation.base_frame_id)
+
+    def update(self, msg: WheelEncoders) -> Update:
+        t = msg.header.stamp.to_sec()
+        kind = self.input
+        if kind == "auto":
+            kind = ("ticks" if msg.right_ticks is not None and msg.left_ticks is not None else
+                    "angles" if msg.right_angle is not None and msg.left_angle is not None else
+                    "speeds")
+        if kind == "ticks":
+            return self.odometry.update_ticks(t, _need(msg.right_ticks, "right_ticks"),
+                                              _need(msg.left_ticks, "left_ticks"))
+        if kind == "angles":
+            return self.odometry.update_angles(t, _need(msg.right_angle, "right_angle"),
+                                               _need(msg.left_angle, "left_angle"))
+        return self.odometry.update_speeds(t, _need(msg.right_speed, "right_speed"),
+                                           _need(msg.left_speed, "left_speed"))
+
+    def message(self, stamp: Time) -> Odometry:
+        o = self.odometry
+        half = 0.5 * o.theta
+        return Odometry(
+            header=Header(stamp=stamp, frame_id=self.odom_frame),
+            child_frame_id=self.base_frame,
+            pose=PoseWithCovariance(
+                pose=Pose(position=Point(x=o.x, y=o.y),
+                          orientation=Quaternion(z=float(np.sin(half)), w=float(np.cos(half)))),
+                covariance=pose_covariance_6x6(o.cov)),
+            twist=TwistWithCovariance(
+                twist=Twist(linear=Vector3(x=o.v), angular=Vector3(z=o.w)),
+                covariance=twist_covariance_6x6(o.twist_cov)))
+
+
+class MissingReading(ValueError):
+    pass
+
+
+def _need(value, name: str):
+    if value is None:
+        raise MissingReading(f"field {name!r} is missing (localisation.input needs it)")
+    return value

@@ -1,0 +1,71 @@
+"""localisation: ``{ns}/wheels`` -> WheelOdometry -> nav_msgs/Odometry on ``{ns}/odom``.
+
+The Odometry is stamped with the encoder sample's stamp, frame_id odom_frame_id, child_frame_id
+base_frame_id, twist in the child frame. ``{ns}/localisation/set_pose`` moves the estimate.
+"""
+
+from __future__ import annotations
+
+import msgspec
+import zenoh
+
+from schemas import Codec, Odometry, SetPose, Time, WheelEncoders
+from schemas.codec import DecodeError
+
+from ..odometry import Status
+from ..runtime import Node, query_parameters, service_main
+from .core import Localisation, MissingReading
+
+
+def setup(node: Node):
+    loc = Localisation(node.settings)
+    odom = node.publisher(node.keys.odom, Odometry)
+    key = node.keys.wheels
+
+    def on_wheels(msg: WheelEncoders) -> None:
+        try:
+            update = loc.update(msg)
+        except MissingReading as exc:
+            node.reject(key, str(exc))
+            return
+        if update.reset:
+            node.log.warning("%s: %s", key, update.reason)
+        if update.status is Status.REJECTED:
+            node.reject(key, update.reason)
+            return
+        if update.gap:
+            node.counters["gaps"] += 1
+            node.log.warning("%s: %s", key, update.reason)
+        odom.put(loc.message(msg.header.stamp))
+
+    node.subscribe(key, WheelEncoders, on_wheels)
+    set_pose_codec = Codec(SetPose)
+
+    def on_set_pose(query: zenoh.Query) -> None:
+        try:
+            if query.payload is not None and query.payload.to_bytes():
+                req = set_pose_codec.decode(query.payload.to_bytes())
+            else:
+                params = query_parameters(query)
+                req = msgspec.convert({k: float(v) for k, v in params.items()}, SetPose)
+            loc.odometry.set_pose(req.x, req.y, req.yaw)
+        except (DecodeError, ValueError, msgspec.ValidationError) as exc:
+            node.reject(node.keys.set_pose, str(exc))
+            query.reply_err(f"set_pose rejected: {exc}")
+            return
+        node.log.info("pose set to x=%.3f y=%.3f yaw=%.3f", req.x, req.y, req.yaw)
+        last = loc.odometry.stamp
+        stamp = Time.from_sec(last) if last is not None else Time()
+        query.reply(query.key_expr, odom.codec.encode(loc.message(stamp)),
+                    encoding=zenoh.Encoding(odom.codec.encoding))
+
+    node.queryable(node.keys.set_pose, on_set_pose)
+    return None
+
+
+def main(argv=None) -> int:
+    return service_main(
+        "localisation", ["kinematics", "localisation"],
+        "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
+        "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
+        setup, argv)

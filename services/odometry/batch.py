@@ -1,0 +1,161 @@
+"""The vectorised path for long logs: same kinematics, same step formulas, same stamp rules as
+:class:`WheelOdometry`, evaluated with numpy over all samples at once.
+
+The result agrees with feeding the samples one by one to WheelOdometry (within 1e-9 m on the
+pose; tests check it). Rows are the samples WheelOdometry accepts (references, integrated steps
+and skipped gaps); rejected samples are left out and counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .covariance import batch_covariance, step_noise
+from .integration import pose_increment, wrap_angle
+from .odometry import OdometryConfig, Status, classify_interval
+
+INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
+
+
+@dataclass
+class Trajectory:
+    """Pose after each accepted sample: t (s), x, y (m), theta (rad), v (m/s), w (rad/s),
+    cov (n, 3, 3) over (x, y, theta)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    cov: np.ndarray
+    status: np.ndarray  # Status values, as strings
+    counters: Counter = field(default_factory=Counter)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @staticmethod
+    def concatenate(parts: list["Trajectory"], counters: Counter) -> "Trajectory":
+        if not parts:
+            e = np.empty(0)
+            return Trajectory(e, e, e, e, e, e, np.empty((0, 3, 3)), np.empty(0, dtype=object),
+                              counters)
+        cat = np.concatenate
+        return Trajectory(*(cat([getattr(p, n) for p in parts]) for n in
+                            ("t", "x", "y", "theta", "v", "w", "cov", "status")), counters)
+
+
+def _accept(t: np.ndarray, cfg: OdometryConfig, counters: Counter):
+    """Indices of accepted samples, where each segment starts (after a reset) and which
+    intervals are gaps: the rules of classify_interval, applied in order."""
+    dt = np.diff(t)
+    if len(t) < 2 or (np.all(dt > 0) and np.all(dt >= cfg.min_dt)):
+        return np.arange(len(t)), [0], np.concatenate([[False], dt > cfg.max_gap])
+    keep, starts, gaps = [0], [0], [False]
+    last = t[0]
+    for i in range(1, len(t)):  # only for logs with bad stamps; most logs take the line above
+        kind, _ = classify_interval(t[i] - last, cfg)
+        if kind == "reject":
+            counters["rejected"] += 1
+            continue
+        if kind == "reset":
+            counters["resets"] += 1
+            starts.append(len(keep))
+        keep.append(i)
+        gaps.append(kind == "gap" and len(keep) - 1 != starts[-1])
+        last = t[i]
+    return np.asarray(keep), starts, np.asarray(gaps)
+
+
+def integrate_batch(t, right, left, kind: str, cfg: OdometryConfig | None = None) -> Trajectory:
+    """Integrate a whole log. ``kind``: ticks, angles (cumulative, rad), speeds (rad/s) or twist
+    (right = v in m/s, left = w in rad/s)."""
+    cfg = cfg or OdometryConfig()
+    if kind not in INPUT_KINDS:
+        raise ValueError(f"kind: {kind!r} is not one of {', '.join(INPUT_KINDS)}")
+    t = np.asarray(t, dtype=float)
+    raw_r = np.asarray(right)
+    raw_l = np.asarray(left)
+    counters: Counter = Counter()
+    finite = np.isfinite(t) & np.isfinite(raw_r.astype(float)) & np.isfinite(raw_l.astype(float))
+    counters["rejected"] += int(np.count_nonzero(~finite))
+    t, raw_r, raw_l = t[finite], raw_r[finite], raw_l[finite]
+    if kind == "twist":
+        raw_r, raw_l = cfg.kinematics.wheel_increment(raw_r.astype(float), raw_l.astype(float))
+        kind = "speeds"
+    keep, starts, gaps = _accept(t, cfg, counters)
+    t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
+    parts = []
+    bounds = list(starts) + [len(t)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        parts.append(_segment(t[a:b], raw_r[a:b], raw_l[a:b], gaps[a:b], kind, cfg, counters))
+    return Trajectory.concatenate(parts, counters)
+
+
+def _segment(t, raw_r, raw_l, gaps, kind, cfg: OdometryConfig, counters: Counter) -> Trajectory:
+    n = len(t)
+    kin = cfg.kinematics
+    dt = np.concatenate([[np.inf], np.diff(t)])
+    integrated = np.ones(n, dtype=bool)
+    integrated[0] = False
+    if kind == "ticks":
+        d = np.diff(raw_r.astype(np.int64)), np.diff(raw_l.astype(np.int64))
+        bits = cfg.encoder_counter_bits
+        if bits and bits < 63:
+            half, full = 1 << (bits - 1), 1 << bits
+            d = tuple((x + half) % full - half for x in d)
+        scale = 2.0 * math.pi / cfg.ticks_per_revolution
+        dr, dl = (np.concatenate([[0.0], x * scale]) for x in d)
+    elif kind == "angles":
+        dr = np.concatenate([[0.0], np.diff(raw_r.astype(float))])
+        dl = np.concatenate([[0.0], np.diff(raw_l.astype(float))])
+        if cfg.wheel_angle_wrap:
+            dr, dl = wrap_angle(dr), wrap_angle(dl)
+    else:  # speeds
+        sr, sl = raw_r.astype(float), raw_l.astype(float)
+        if cfg.speed_applies_to == "next_interval":
+            sr = np.concatenate([[0.0], sr[:-1]])
+            sl = np.concatenate([[0.0], sl[:-1]])
+        dtz = np.where(integrated, dt, 0.0)
+        dr, dl = sr * dtz, sl * dtz
+        skipped = gaps & integrated
+        integrated &= ~skipped
+        dr = np.where(skipped, 0.0, dr)
+        dl = np.where(skipped, 0.0, dl)
+    dr[0] = dl[0] = 0.0
+    counters["gaps"] += int(np.count_nonzero(gaps[1:]))
+    counters["integrated"] += int(np.count_nonzero(integrated))
+    ds, dth = kin.body_increment(dr, dl)
+    x0, y0, th0 = cfg.initial_pose
+    th0 = float(wrap_angle(th0))
+    theta_after = th0 + np.cumsum(dth)
+    theta_before = np.concatenate([[th0], theta_after[:-1]])
+    method = cfg.integration_method
+    dx, dy = pose_increment(theta_before, ds, dth, method)
+    x = x0 + np.cumsum(dx)
+    y = y0 + np.cumsum(dy)
+    q = step_noise(kin, theta_before, ds, dth, dr, dl, cfg.kr, cfg.kl, method)
+    cov = batch_covariance(x, y, q, np.zeros((3, 3)))
+    # twist: mean over the last `window` integrated steps, held through other rows
+    win = cfg.velocity_rolling_window_size
+    idx = np.flatnonzero(integrated)
+    v = np.zeros(n)
+    w = np.zeros(n)
+    if len(idx):
+        cs = [np.concatenate([[0.0], np.cumsum(arr[idx])]) for arr in (ds, dth, dt)]
+        k = np.arange(1, len(idx) + 1)
+        lo = np.maximum(k - win, 0)
+        sums = [c[k] - c[lo] for c in cs]
+        last = np.maximum.accumulate(np.where(integrated, np.arange(n), -1))
+        pos = np.searchsorted(idx, last)  # which integrated step each row holds
+        valid = last >= 0
+        v[valid] = (sums[0] / sums[2])[pos[valid]]
+        w[valid] = (sums[1] / sums[2])[pos[valid]]
+    status = np.where(integrated, Status.INTEGRATED.value, Status.GAP_SKIPPED.value).astype(object)
+    status[0] = Status.REFERENCE.value
+    return Trajectory(t, x, y, wrap_angle(theta_after), v, w, cov, status)

@@ -1,0 +1,264 @@
+"""WheelOdometry: the dead-reckoning state machine, free of any middleware.
+
+It accepts cumulative ticks, cumulative wheel angles, wheel speeds or body twist, each with the
+sample's own stamp (seconds). It never reads a clock and never assumes a nominal period.
+
+Rules (the ones diff_drive_controller gets wrong are marked *):
+- The first reading of ticks or angles is the reference, not motion from zero.*
+- Tick counters of a fixed width wrap; increments are taken modulo the width.*
+- With positions, the increment between accepted samples is integrated, so a dropped or rejected
+  message loses no distance; a gap longer than ``max_gap`` is reported and still bridged.
+- With speeds (or twist), a gap longer than ``max_gap`` is reported and not bridged by a guess.
+- Non-finite values, dt <= 0 (duplicates, out of order) and dt < ``min_dt`` are rejected and
+  counted; the state is unchanged. A stamp more than ``time_jump_reset`` behind the last one is
+  a restarted source: the state resets to the initial pose.
+- Integration does not depend on any velocity command.*
+- The heading is wrapped to [-pi, pi).*
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .covariance import propagate, step_noise
+from .integration import METHODS, pose_increment, wrap_angle
+from .kinematics import DiffDriveKinematics
+
+
+class Status(enum.Enum):
+    INTEGRATED = "integrated"  # the pose moved on to this sample's stamp
+    REFERENCE = "reference"  # first sample (or first after a reset): nothing to integrate yet
+    GAP_SKIPPED = "gap skipped"  # speeds across a gap longer than max_gap: not bridged
+    REJECTED = "rejected"  # the sample was refused; state unchanged
+
+
+@dataclass(frozen=True)
+class Update:
+    status: Status
+    reason: str = ""
+    reset: bool = False  # the state was reset before this sample (a backwards time jump)
+    gap: bool = False  # the interval was longer than max_gap
+
+    @property
+    def moved(self) -> bool:
+        return self.status is Status.INTEGRATED
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    kinematics: DiffDriveKinematics = field(default_factory=DiffDriveKinematics)
+    integration_method: str = "exact"
+    kr: float = 1e-3  # rad^2 per rad of right wheel rotation
+    kl: float = 1e-3
+    max_gap: float = 0.5  # s
+    min_dt: float = 1e-4  # s
+    time_jump_reset: float = 1.0  # s
+    speed_applies_to: str = "previous_interval"
+    wheel_angle_wrap: bool = False
+    ticks_per_revolution: int = 1632
+    encoder_counter_bits: int = 32
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_rolling_window_size: int = 1
+
+    def __post_init__(self) -> None:
+        if self.integration_method not in METHODS:
+            raise ValueError(f"integration_method: {self.integration_method!r} is not one of "
+                             f"{', '.join(METHODS)}")
+        if self.speed_applies_to not in ("previous_interval", "next_interval"):
+            raise ValueError(f"speed_applies_to: {self.speed_applies_to!r}")
+        for name in ("kr", "kl", "max_gap", "min_dt", "time_jump_reset"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+
+
+def classify_interval(dt: float, cfg: OdometryConfig) -> tuple[str, str]:
+    """What a sample dt (s) after the last accepted one means: ('reset'|'reject'|'gap'|'ok',
+    reason). Shared by the per-sample and the vectorised paths."""
+    if dt < -cfg.time_jump_reset:
+        return "reset", f"time jumped back by {-dt:.3f} s: state reset"
+    if dt == 0:
+        return "reject", "duplicate stamp"
+    if dt < 0:
+        return "reject", f"out-of-order stamp ({dt:.6f} s behind)"
+    if dt < cfg.min_dt:
+        return "reject", f"dt {dt:.3g} s below min_dt {cfg.min_dt:g} s"
+    if dt > cfg.max_gap:
+        return "gap", f"gap of {dt:.3f} s (max_gap {cfg.max_gap:g} s)"
+    return "ok", ""
+
+
+def tick_difference(ticks: int, previous: int, bits: int) -> int:
+    """Signed increment of a counter that wraps at ``bits`` (0: never wraps)."""
+    d = int(ticks) - int(previous)
+    if bits:
+        half = 1 << (bits - 1)
+        d = (d + half) % (1 << bits) - half
+    return d
+
+
+class WheelOdometry:
+    """Pose (x, y, yaw) of base_frame in odom, its 3x3 covariance and the body twist."""
+
+    def __init__(self, cfg: OdometryConfig | None = None):
+        self.cfg = cfg or OdometryConfig()
+        self.kin = self.cfg.kinematics
+        self.counters: Counter[str] = Counter()
+        self.reset()
+
+    # --- state ------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the initial pose, zero covariance and no reference."""
+        self.x, self.y, self.theta = (float(v) for v in self.cfg.initial_pose)
+        self.theta = float(wrap_angle(self.theta))
+        self.cov = np.zeros((3, 3))
+        self.v = 0.0  # m/s, mean over the last interval (or the rolling window)
+        self.w = 0.0  # rad/s
+        self.twist_cov = np.zeros((2, 2))  # of (v, w)
+        self.stamp: float | None = None  # s, last accepted sample
+        self.distance = 0.0  # m travelled (sum of |ds|)
+        self._ref_ticks: tuple[int, int] | None = None
+        self._ref_angles: tuple[float, float] | None = None
+        self._pending_speeds: tuple[float, float] | None = None
+        self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
+
+    def set_pose(self, x: float, y: float, yaw: float) -> None:
+        """Move the estimate (like diff_drive's ~/set_odometry). The encoder reference is kept,
+        so the next update integrates only the motion since the last sample: no spike."""
+        for name, v in (("x", x), ("y", y), ("yaw", yaw)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: must be finite, got {v!r}")
+        self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(yaw))
+        self.cov = np.zeros((3, 3))
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return self.x, self.y, self.theta
+
+    # --- inputs -----------------------------------------------------------------------------
+
+    def update_ticks(self, t: float, ticks_right: int, ticks_left: int) -> Update:
+        """Cumulative tick counters (they may wrap at encoder_counter_bits)."""
+        pre = self._check(t, ticks_right, ticks_left)
+        if pre is not None:
+            return pre
+        if self._ref_ticks is None:
+            return self._reference(t, ticks=(int(ticks_right), int(ticks_left)))
+        kind, reason = classify_interval(t - self.stamp, self.cfg)
+        if kind == "reset":
+            return self._reset_and_reference(t, reason, ticks=(int(ticks_right), int(ticks_left)))
+        if kind == "reject":
+            return self._reject(reason)
+        bits = self.cfg.encoder_counter_bits
+        rad_per_tick = 2.0 * math.pi / self.cfg.ticks_per_revolution
+        dr = tick_difference(ticks_right, self._ref_ticks[0], bits) * rad_per_tick
+        dl = tick_difference(ticks_left, self._ref_ticks[1], bits) * rad_per_tick
+        self._ref_ticks = (int(ticks_right), int(ticks_left))
+        return self._integrate(t, dr, dl, kind, reason)
+
+    def update_angles(self, t: float, angle_right: float, angle_left: float) -> Update:
+        """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
+        pre = self._check(t, angle_right, angle_left)
+        if pre is not None:
+            return pre
+        if self._ref_angles is None:
+            return self._reference(t, angles=(float(angle_right), float(angle_left)))
+        kind, reason = classify_interval(t - self.stamp, self.cfg)
+        if kind == "reset":
+            return self._reset_and_reference(t, reason, angles=(angle_right, angle_left))
+        if kind == "reject":
+            return self._reject(reason)
+        dr = angle_right - self._ref_angles[0]
+        dl = angle_left - self._ref_angles[1]
+        if self.cfg.wheel_angle_wrap:
+            dr, dl = float(wrap_angle(dr)), float(wrap_angle(dl))
+        self._ref_angles = (float(angle_right), float(angle_left))
+        return self._integrate(t, dr, dl, kind, reason)
+
+    def update_speeds(self, t: float, speed_right: float, speed_left: float) -> Update:
+        """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
+        the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
+        pre = self._check(t, speed_right, speed_left)
+        if pre is not None:
+            return pre
+        now = (float(speed_right), float(speed_left))
+        if self.stamp is None:
+            return self._reference(t, speeds=now)
+        dt = t - self.stamp
+        kind, reason = classify_interval(dt, self.cfg)
+        if kind == "reset":
+            return self._reset_and_reference(t, reason, speeds=now)
+        if kind == "reject":
+            return self._reject(reason)
+        applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
+        self._pending_speeds = now
+        if kind == "gap":  # no guess across a gap: restart the integration at t
+            self.counters["gaps"] += 1
+            self.stamp = t
+            return Update(Status.GAP_SKIPPED, reason, gap=True)
+        return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
+
+    def update_twist(self, t: float, v: float, w: float) -> Update:
+        """Body twist (m/s, rad/s), for logs that only have that; through the wheel model so the
+        noise model and the calibration apply the same way."""
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return self._reject(f"non-finite twist ({v!r}, {w!r})")
+        wr, wl = self.kin.wheel_increment(v, w)
+        return self.update_speeds(t, wr, wl)
+
+    # --- internals --------------------------------------------------------------------------
+
+    def _check(self, t, a, b) -> Update | None:
+        for name, value in (("stamp", t), ("right", a), ("left", b)):
+            if value is None or not math.isfinite(value):
+                return self._reject(f"{name} is not finite: {value!r}")
+        return None
+
+    def _reject(self, reason: str) -> Update:
+        self.counters["rejected"] += 1
+        return Update(Status.REJECTED, reason)
+
+    def _reference(self, t, ticks=None, angles=None, speeds=None, reason="", reset=False) -> Update:
+        self.stamp = float(t)
+        self._ref_ticks = ticks if ticks is not None else self._ref_ticks
+        self._ref_angles = angles if angles is not None else self._ref_angles
+        self._pending_speeds = speeds
+        return Update(Status.REFERENCE, reason, reset=reset)
+
+    def _reset_and_reference(self, t, reason, **reading) -> Update:
+        self.counters["resets"] += 1
+        self.reset()
+        return self._reference(t, reason=reason, reset=True, **reading)
+
+    def _integrate(self, t: float, dphi_r: float, dphi_l: float, kind: str, reason: str) -> Update:
+        dt = t - self.stamp
+        ds, dth = self.kin.body_increment(dphi_r, dphi_l)
+        method = self.cfg.integration_method
+        dx, dy = pose_increment(self.theta, ds, dth, method)
+        dx, dy = float(dx), float(dy)
+        q = step_noise(self.kin, self.theta, ds, dth, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl,
+                       method)
+        self.cov = propagate(self.cov, dx, dy, q)
+        self.x += dx
+        self.y += dy
+        self.theta = float(wrap_angle(self.theta + dth))
+        self.distance += abs(ds)
+        self._window.append((ds, dth, dt))
+        sum_ds = sum(s for s, _, _ in self._window)
+        sum_dth = sum(a for _, a, _ in self._window)
+        sum_dt = sum(d for _, _, d in self._window)
+        self.v, self.w = sum_ds / sum_dt, sum_dth / sum_dt
+        j = self.kin.body_wrt_wheels()
+        n = np.diag([self.cfg.kr * abs(dphi_r), self.cfg.kl * abs(dphi_l)])
+        self.twist_cov = j @ n @ j.T / (dt * dt)
+        self.stamp = float(t)
+        if kind == "gap":
+            self.counters["gaps"] += 1
+        self.counters["integrated"] += 1
+        return Update(Status.INTEGRATED, reason, gap=kind == "gap")

@@ -1,0 +1,102 @@
+"""robot_state_publisher and the map -> odom -> base_footprint chain, without middleware.
+
+Builds TFMessages: the statics (fixed joints and map -> odom) merged into one, odom ->
+base_footprint from each Odometry, moving joints from each JointState (stamped with its stamp).
+Everything published also goes into a TfBuffer, which answers lookups.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from schemas import (Header, JointState, Odometry, Quaternion, TFMessage, Time, Transform,
+                     TransformStamped, Vector3)
+
+from ..runtime import Settings
+from ..tf import RigidTransform, RobotModel, TfBuffer, parse_urdf, read_robot_description
+
+log = logging.getLogger("odos.tf_tree")
+
+
+class JointStateError(ValueError):
+    pass
+
+
+def to_msg(parent: str, child: str, stamp: Time, tf: RigidTransform) -> TransformStamped:
+    t, q = tf.translation, tf.rotation
+    return TransformStamped(
+        header=Header(stamp=stamp, frame_id=parent), child_frame_id=child,
+        transform=Transform(translation=Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                            rotation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]),
+                                                w=float(q[3]))))
+
+
+def insert(buffer: TfBuffer, msg: TransformStamped, static: bool, authority: str = "") -> None:
+    t, q = msg.transform.translation, msg.transform.rotation
+    buffer.set_transform(msg.header.frame_id, msg.child_frame_id, msg.header.stamp.to_nanoseconds(),
+                         (t.x, t.y, t.z), (q.x, q.y, q.z, q.w), static=static, authority=authority)
+
+
+class TfTree:
+    def __init__(self, settings: Settings, robot: RobotModel | None = None):
+        self.settings = settings
+        self.robot = robot or parse_urdf(read_robot_description(settings.robot_description))
+        self.frame = settings.frame
+        self.buffer = TfBuffer(settings.tf_tree.cache_time)
+        self._last_stamp: dict[str, int] = {}  # per input: odom, joint_states
+
+    def static_message(self, stamp: Time) -> TFMessage:
+        """Every static transform, merged into one message (as /tf_static latches them)."""
+        out = []
+        p = self.settings.tf_tree
+        if p.publish_map_to_odom:
+            m = p.map_to_odom
+            tf = RigidTransform.from_xyz_rpy(m[:3], m[3:])
+            out.append(to_msg(p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id),
+                              stamp, tf))
+        for j in self.robot.fixed_joints:
+            out.append(to_msg(self.frame(j.parent), self.frame(j.child), stamp, j.transform()))
+        for msg in out:
+            insert(self.buffer, msg, static=True, authority="urdf")
+        return TFMessage(transforms=out)
+
+    def _time_moved_backwards(self, source: str, stamp: Time) -> bool:
+        ns = stamp.to_nanoseconds()
+        last = self._last_stamp.get(source)
+        self._last_stamp[source] = ns
+        if last is not None and ns < last:
+            log.warning("time moved backwards on %s (%.3f s < %.3f s): clearing the buffer",
+                        source, ns / 1e9, last / 1e9)
+            self.buffer.clear()
+            self._last_stamp = {source: ns}
+            return True
+        return False
+
+    def from_odometry(self, msg: Odometry) -> TFMessage:
+        """odom -> base_footprint at the odom's stamp."""
+        self._time_moved_backwards("odom", msg.header.stamp)
+        p = msg.pose.pose
+        ts = TransformStamped(
+            header=Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id),
+            child_frame_id=msg.child_frame_id,
+            transform=Transform(translation=Vector3(x=p.position.x, y=p.position.y,
+                                                    z=p.position.z), rotation=p.orientation))
+        insert(self.buffer, ts, static=False, authority="odom")
+        return TFMessage(transforms=[ts])
+
+    def from_joint_state(self, msg: JointState) -> TFMessage:
+        """Moving joints at the JointState's stamp; joints the URDF does not know are ignored."""
+        if len(msg.name) != len(msg.position):
+            raise JointStateError(
+                f"JointState has {len(msg.name)} names but {len(msg.position)} positions")
+        self._time_moved_backwards("joint_states", msg.header.stamp)
+        out = []
+        for name, position in zip(msg.name, msg.position):
+            j = self.robot.joints.get(name)
+            if j is None or j.type not in ("continuous", "revolute", "prismatic"):
+                continue
+            ts = to_msg(self.frame(j.parent), self.frame(j.child), msg.header.stamp,
+                        j.transform(position))
+            insert(self.buffer, ts, static=False, authority="joint_states")
+            out.append(ts)
+        return TFMessage(transforms=out)

@@ -1,0 +1,81 @@
+"""tf_tree: statics on ``{ns}/tf_static`` (published once and answered to late joiners by a
+queryable on the same key), odom -> base_footprint and the wheel joints on ``{ns}/tf``, and
+``{ns}/tf/lookup?target=A&source=B&time=T`` answered from its TF buffer."""
+
+from __future__ import annotations
+
+import zenoh
+
+from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamped
+
+from ..runtime import Node, query_parameters, service_main
+from ..tf import TransformError
+from .core import JointStateError, TfTree, to_msg
+
+
+def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
+    """target, source and time (ns; the request's time is in seconds, 0 = latest)."""
+    missing = [k for k in ("target", "source") if not parameters.get(k)]
+    if missing:
+        raise ValueError(f"lookup needs {' and '.join(missing)} (?target=A&source=B&time=T)")
+    try:
+        t = float(parameters.get("time", "0") or 0)
+    except ValueError:
+        raise ValueError(f"time: {parameters['time']!r} is not a number of seconds") from None
+    return parameters["target"], parameters["source"], round(t * 1e9)
+
+
+def setup(node: Node):
+    tree = TfTree(node.settings)
+    tf_pub = node.publisher(node.keys.tf, TFMessage)
+    static_pub = node.publisher(node.keys.tf_static, TFMessage)
+    statics = tree.static_message(Time.now())
+    static_payload = static_pub.codec.encode(statics)
+
+    def on_odom(msg: Odometry) -> None:
+        tf_pub.put(tree.from_odometry(msg))
+
+    def on_joints(msg: JointState) -> None:
+        try:
+            out = tree.from_joint_state(msg)
+        except JointStateError as exc:
+            node.reject(node.keys.joint_states, str(exc))
+            return
+        if out.transforms:
+            tf_pub.put(out)
+
+    ts_codec = Codec(TransformStamped)
+
+    def on_lookup(query: zenoh.Query) -> None:
+        try:
+            target, source, t_ns = parse_lookup(query_parameters(query))
+            tf, at = tree.buffer.lookup_transform(target, source, t_ns)
+        except TransformError as exc:
+            query.reply_err(f"{type(exc).__name__}: {exc}")
+            return
+        except ValueError as exc:
+            query.reply_err(f"InvalidArgument: {exc}")
+            return
+        msg = to_msg(target, source, Time.from_nanoseconds(at), tf)
+        query.reply(query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding))
+
+    def on_static_query(query: zenoh.Query) -> None:
+        query.reply(node.keys.tf_static, static_payload,
+                    encoding=zenoh.Encoding(static_pub.codec.encoding))
+
+    node.subscribe(node.keys.odom, Odometry, on_odom)
+    node.subscribe(node.keys.joint_states, JointState, on_joints)
+    node.queryable(node.keys.tf_lookup, on_lookup)
+    node.queryable(node.keys.tf_static, on_static_query)
+    static_pub.put_bytes(static_payload)
+    node.log.info("%d static transforms from %s", len(statics.transforms),
+                  node.settings.robot_description or "the bundled Puzzlebot URDF")
+    return None
+
+
+def main(argv=None) -> int:
+    return service_main(
+        "tf_tree", ["localisation", "tf_tree"],
+        "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
+        "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
+        setup, argv)
