@@ -10,7 +10,7 @@ from .common import CliError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import inspect_cmds, up
+    from . import evaluate_cmd, inspect_cmds, replay_cmd, up
     parser = argparse.ArgumentParser(
         prog="odos", description="Dead-reckoning localisation for differential-drive robots, "
         "as Zenoh microservices.", epilog="example: odos up --duration 10")
@@ -20,12 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)",
                        add_help=False)
     r.set_defaults(func=None)
-    inspect_cmds.add_parsers(sub)
-    for name in ("replay", "evaluate", "tf", "topic", "bag", "plot", "view"):
-        try:
-            module = __import__(f"{__package__}.{name}_cmd", fromlist=["add_parsers"])
-        except ModuleNotFoundError:
-            continue
+    for module in (inspect_cmds, replay_cmd, evaluate_cmd):
         module.add_parsers(sub)
     return parser
 

@@ -169,18 +169,21 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
 # --- command-line flags ------------------------------------------------------------------------
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str]) -> None:
+def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str],
+                         zenoh: bool = True) -> None:
     """The Zenoh flags of the zenoh-python examples, --ns, --params-file and one flag per key of
     the given sections (``--wheel-radius`` and ``--kinematics.wheel_radius``)."""
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable)")
-    g.add_argument("-m", "--mode", choices=["client", "peer", "router"], help="session mode")
-    g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
+    if zenoh:
+        g = parser.add_argument_group("zenoh")
+        g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+        g.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+        g.add_argument("-m", "--mode", choices=["client", "peer", "router"], help="session mode")
+        g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
     g = parser.add_argument_group("parameters")
-    g.add_argument("--ns", help="robot namespace (default puzzlebot)")
+    if zenoh:
+        g.add_argument("--ns", help="robot namespace (default puzzlebot)")
     g.add_argument("--params-file", metavar="FILE", help="TOML file with every parameter")
     g.add_argument("-p", "--param", action="append", metavar="KEY=VALUE", default=[],
                    help="set any key, e.g. -p kinematics.wheel_radius=0.0505")
