@@ -10,7 +10,7 @@ from .common import CliError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import evaluate_cmd, inspect_cmds, replay_cmd, up
+    from . import evaluate_cmd, inspect_cmds, replay_cmd, tf_cmd, up
     parser = argparse.ArgumentParser(
         prog="odos", description="Dead-reckoning localisation for differential-drive robots, "
         "as Zenoh microservices.", epilog="example: odos up --duration 10")
@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)",
                        add_help=False)
     r.set_defaults(func=None)
-    for module in (inspect_cmds, replay_cmd, evaluate_cmd):
+    for module in (inspect_cmds, replay_cmd, evaluate_cmd, tf_cmd):
         module.add_parsers(sub)
     return parser
 

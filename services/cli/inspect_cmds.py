@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import time
 
+import zenoh
+
 from schemas import INFO_ALL, Codec, NodeInfo
 
 from ..runtime import describe
@@ -54,7 +56,9 @@ def probe(args: argparse.Namespace) -> int:
 def collect_nodes(session, timeout: float) -> list[NodeInfo]:
     codec = Codec(NodeInfo)
     out = []
-    for reply in session.get(INFO_ALL, timeout=timeout):
+    # every service answers, not only the best match (Zenoh's default query target)
+    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
         if reply.ok is not None:
             try:
                 out.append(codec.decode(reply.ok.payload.to_bytes()))

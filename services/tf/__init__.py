@@ -4,6 +4,7 @@ from .buffer import (NS, ConnectivityException, ExtrapolationException, InvalidT
                      LookupException, LoopError, TfBuffer, TransformError)
 from .transforms import (RigidTransform, quaternion_from_axis_angle, quaternion_from_rpy,
                          quaternion_from_yaw, rpy_from_quaternion, slerp)
+from .rep105 import check_tree
 from .urdf import JointModel, RobotModel, UrdfError, parse_urdf, read_robot_description
 
 __all__ = [
@@ -11,5 +12,5 @@ __all__ = [
     "LookupException", "LoopError", "TfBuffer", "TransformError", "RigidTransform",
     "quaternion_from_axis_angle", "quaternion_from_rpy", "quaternion_from_yaw",
     "rpy_from_quaternion", "slerp", "JointModel", "RobotModel", "UrdfError", "parse_urdf",
-    "read_robot_description",
+    "read_robot_description", "check_tree",
 ]
