@@ -58,3 +58,19 @@ def test_frame_prefix_follows_the_namespace():
 def test_missing_params_file_is_an_error():
     with pytest.raises(ConfigError, match="params_file: '/nonexistent.toml' does not exist"):
         load_config("/nonexistent.toml", env={})
+
+
+def test_service_flags_cover_top_level_keys(tmp_path):
+    import argparse
+
+    from services.runtime import add_config_arguments, config_from_args
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser, ["kinematics", "tf_tree"])
+    urdf = tmp_path / "r.urdf"
+    args = parser.parse_args(["--robot-description", str(urdf), "--wheel-radius", "0.0503",
+                              "--tf_tree.cache_time", "5", "-e", "tcp/127.0.0.1:9",
+                              "--map-to-odom", "1,0,0,0,0,0"])
+    s = config_from_args(args).settings
+    assert s.robot_description == str(urdf) and s.kinematics.wheel_radius == 0.0503
+    assert s.tf_tree.cache_time == 5.0 and s.zenoh.connect == ["tcp/127.0.0.1:9"]
+    assert s.tf_tree.map_to_odom == [1.0, 0, 0, 0, 0, 0]

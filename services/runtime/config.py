@@ -185,6 +185,12 @@ def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str
     if zenoh:
         g.add_argument("--ns", help="robot namespace (default puzzlebot)")
     g.add_argument("--params-file", metavar="FILE", help="TOML file with every parameter")
+    if zenoh:
+        g.add_argument("--robot-description", dest="param:robot_description", metavar="URDF",
+                       help="URDF file (default: the bundled Puzzlebot)")
+        g.add_argument("--tf-frame-prefix", dest="param:tf_frame_prefix", metavar="PREFIX",
+                       help="prefix of this robot's frame ids ('auto': '<ns>/' outside the "
+                            "default namespace)")
     g.add_argument("-p", "--param", action="append", metavar="KEY=VALUE", default=[],
                    help="set any key, e.g. -p kinematics.wheel_radius=0.0505")
     seen = {"connect", "listen", "mode", "config", "ns"}

@@ -1,0 +1,79 @@
+# odos on one host: `docker compose up`. Every service connects to the router by name with
+# multicast scouting off (deploy/router.json5, deploy/odos.toml), restarts on failure, and is
+# healthy once its liveliness token is seen through the router (`odos probe`).
+# Two robots: docker compose -f docker-compose.yml -f docker-compose.two-robots.yml up
+# Localisation on an external computing unit: see docker-compose.ecu.yml.
+name: odos
+
+x-service: &service
+  image: odos:0.1.0
+  build: .
+  restart: unless-stopped
+  volumes:
+    - ./deploy:/etc/odos:ro
+  depends_on:
+    router:
+      condition: service_healthy
+
+x-env: &env
+  ODOS_PARAMS_FILE: /etc/odos/odos.toml
+  ODOS_CONNECT: tcp/router:7447
+  ODOS_NS: puzzlebot
+
+x-health: &health
+  interval: 5s
+  timeout: 4s
+  retries: 5
+  start_period: 10s
+
+services:
+  router:
+    image: odos:0.1.0
+    build: .
+    restart: unless-stopped
+    command: ["python", "-m", "services.router", "--config", "/etc/odos/router.json5"]
+    volumes:
+      - ./deploy:/etc/odos:ro
+    environment:
+      ODOS_PARAMS_FILE: /etc/odos/odos.toml
+    ports:
+      - "7447:7447"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "odos", "probe", "router", "-e", "tcp/127.0.0.1:7447"]
+
+  encoder_bridge:
+    <<: *service
+    command: ["python", "-m", "services.encoder_bridge"]
+    environment:
+      <<: *env
+    healthcheck:
+      <<: *health
+      test: ["CMD", "odos", "probe", "encoder_bridge"]
+
+  localisation:
+    <<: *service
+    command: ["python", "-m", "services.localisation"]
+    environment:
+      <<: *env
+    healthcheck:
+      <<: *health
+      test: ["CMD", "odos", "probe", "localisation"]
+
+  tf_tree:
+    <<: *service
+    command: ["python", "-m", "services.tf_tree"]
+    environment:
+      <<: *env
+    healthcheck:
+      <<: *health
+      test: ["CMD", "odos", "probe", "tf_tree"]
+
+  joint_states:
+    <<: *service
+    command: ["python", "-m", "services.joint_states"]
+    environment:
+      <<: *env
+    healthcheck:
+      <<: *health
+      test: ["CMD", "odos", "probe", "joint_states"]
