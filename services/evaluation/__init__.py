@@ -124,23 +124,15 @@ def evaluate(est: PoseLog, gt: PoseLog, horizon_s: float = 60.0, delta_m: float 
 
 def plot(est: PoseLog, ref: PoseLog, out: str, title: str = "", cov=None) -> None:
     """Both paths (with covariance ellipses when given, (n, 3, 3)) and the error over time."""
-    import matplotlib
-    matplotlib.use("Agg")
+    from ..plotting import covariance_ellipses, use_agg
+    use_agg()
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Ellipse
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)
     ax1.plot(est.x, est.y, label="estimate", color="tab:blue", lw=1)
     ax1.plot(ref.x[:1], ref.y[:1], "go", label="start")
-    if cov is not None and len(cov):
-        for k in np.linspace(0, len(cov) - 1, 12).astype(int):
-            vals, vecs = np.linalg.eigh(cov[k][:2, :2])
-            vals = np.maximum(vals, 0)
-            ang = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
-            ax1.add_patch(Ellipse((est.x[k], est.y[k]), 2 * 2 * math.sqrt(vals[1]),
-                                  2 * 2 * math.sqrt(vals[0]), angle=ang, fill=False,
-                                  color="tab:orange", lw=0.8))
+    covariance_ellipses(ax1, est.x, est.y, cov)
     ax1.set_aspect("equal", adjustable="datalim")
     ax1.set_xlabel("x [m]")
     ax1.set_ylabel("y [m]")

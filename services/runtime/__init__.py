@@ -1,6 +1,6 @@
 """The runtime every service shares: parameters, config loader, Zenoh session, Node."""
 
-from .config import (LoadedConfig, add_config_arguments, config_from_args, describe,
+from .config import (LoadedConfig, OneLineArgumentParser, add_config_arguments, config_from_args, describe,
                      flags_from_args, load_config)
 from .errors import ConfigError, OdosError
 from .node import Node, TypedPublisher, query_parameters, setup_logging
@@ -8,7 +8,7 @@ from .parameters import SECTIONS, Settings
 from .session import open_session, zenoh_config
 
 __all__ = [
-    "query_parameters", "LoadedConfig", "add_config_arguments", "config_from_args", "describe", "flags_from_args",
+    "query_parameters", "OneLineArgumentParser", "LoadedConfig", "add_config_arguments", "config_from_args", "describe", "flags_from_args",
     "load_config", "ConfigError", "OdosError", "Node", "TypedPublisher", "setup_logging",
     "SECTIONS", "Settings", "open_session", "zenoh_config",
 ]

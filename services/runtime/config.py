@@ -250,3 +250,10 @@ def describe(loaded: LoadedConfig) -> list[tuple[str, Any, str]]:
         value = builtins[section][name] if section else builtins[name]
         rows.append((key, value, loaded.source_of(key)))
     return rows
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """Bad arguments give one line that says what to do, not argparse's usage block."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

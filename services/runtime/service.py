@@ -7,7 +7,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 
-from .config import LoadedConfig, add_config_arguments, config_from_args
+from .config import LoadedConfig, OneLineArgumentParser, add_config_arguments, config_from_args
 from .errors import ConfigError
 from .node import Node
 
@@ -17,7 +17,7 @@ Setup = Callable[[Node], "Callable[[threading.Event], None] | None"]
 
 def service_parser(name: str, sections: Sequence[str], description: str,
                    example: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineArgumentParser(
         prog=f"python -m services.{name}", description=description,
         epilog=f"example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_arguments(parser, sections)

@@ -1,0 +1,196 @@
+"""``odos topic list | echo | hz``: ros2 topic, on Zenoh keys."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import queue
+import statistics
+import threading
+import time
+from collections import defaultdict, deque
+
+import msgspec
+
+from schemas import type_from_encoding
+
+from .common import CliError, add_zenoh, client_session, load
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("topic", help="topic tools: list, echo, hz",
+                       epilog="example: odos topic echo puzzlebot/odom --once")
+    tsub = p.add_subparsers(dest="topic_command", required=True)
+    ls = tsub.add_parser("list", help="keys seen, their types and rates",
+                         epilog="example: odos topic list --listen-time 3")
+    ls.add_argument("--listen-time", type=float, default=2.0, metavar="S")
+    ls.add_argument("--all", action="store_true", help="include odos/ bookkeeping keys")
+    add_zenoh(ls)
+    ls.set_defaults(func=topic_list)
+    e = tsub.add_parser("echo", help="print decoded messages, like ros2 topic echo",
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        epilog="examples:\n  odos topic echo puzzlebot/odom --once\n"
+                               "  odos topic echo puzzlebot/joint_states --count 3 --field position")
+    e.add_argument("key", help="a key expression, e.g. puzzlebot/odom")
+    e.add_argument("--once", action="store_true", help="print one message and exit")
+    e.add_argument("--count", type=int, default=0, help="exit after N messages")
+    e.add_argument("--field", help="print only this field, e.g. pose.pose.position")
+    e.add_argument("--timeout", type=float, default=0.0, metavar="S",
+                   help="fail if nothing arrives within S seconds (0: wait forever)")
+    add_zenoh(e)
+    e.set_defaults(func=topic_echo)
+    h = tsub.add_parser("hz", help="message rate and period statistics, like ros2 topic hz",
+                        epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3")
+    h.add_argument("key")
+    h.add_argument("--window", type=int, default=10000, help="periods kept (default 10000)")
+    h.add_argument("--count", type=int, default=0, help="exit after N reports (0: until Ctrl-C)")
+    add_zenoh(h)
+    h.set_defaults(func=topic_hz)
+
+
+def decode(sample) -> tuple[str, object]:
+    """(type name, plain data) of a sample: by its encoding when it names an odos type."""
+    encoding = str(sample.encoding)
+    raw = sample.payload.to_bytes()
+    msg_type = type_from_encoding(encoding)
+    try:
+        data = msgspec.msgpack.decode(raw)
+    except msgspec.DecodeError:
+        return encoding or "bytes", raw
+    return (msg_type.ros_type if msg_type else encoding or "msgpack"), data
+
+
+def to_text(data, indent: int = 0) -> str:
+    """ros2 topic echo's YAML-like layout."""
+    pad = "  " * indent
+    if isinstance(data, dict):
+        lines = []
+        for k, v in data.items():
+            if isinstance(v, (dict, list)) and v:
+                lines.append(f"{pad}{k}:")
+                lines.append(to_text(v, indent + 1 if isinstance(v, dict) else indent))
+            else:
+                lines.append(f"{pad}{k}: {_scalar(v)}")
+        return "\n".join(lines)
+    if isinstance(data, list):
+        out = []
+        for v in data:
+            if isinstance(v, dict):
+                body = to_text(v, indent + 1).lstrip()
+                out.append(f"{pad}- {body}")
+            else:
+                out.append(f"{pad}- {_scalar(v)}")
+        return "\n".join(out)
+    return pad + _scalar(data)
+
+
+def _scalar(v) -> str:
+    if isinstance(v, str):
+        return f"'{v}'"
+    if isinstance(v, list):
+        return "[]"
+    if isinstance(v, bytes):
+        return repr(v)
+    return str(v)
+
+
+def _field(data, path: str):
+    for part in path.split("."):
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        else:
+            raise CliError(f"--field {path}: no field {part!r} in the message")
+    return data
+
+
+def topic_list(args: argparse.Namespace) -> int:
+    session = client_session(load(args))
+    seen: dict[str, list] = defaultdict(list)
+    types: dict[str, str] = {}
+    lock = threading.Lock()
+
+    def on(sample):
+        with lock:
+            key = str(sample.key_expr)
+            seen[key].append(time.monotonic())
+            types[key] = str(sample.encoding)
+
+    sub = session.declare_subscriber("**", on)
+    try:
+        time.sleep(args.listen_time)
+    finally:
+        sub.undeclare()
+        session.close()
+    keys = sorted(k for k in seen if args.all or not k.startswith(("odos/", "@")))
+    if not keys:
+        raise CliError("no messages seen; is `odos up` running and -e right?")
+    print(f"{'KEY':<32} {'TYPE':<36} {'RATE Hz':>8}")
+    for k in keys:
+        arr = seen[k]
+        rate = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
+        t = type_from_encoding(types[k])
+        print(f"{k:<32} {(t.ros_type if t else types[k]):<36} {rate:8.1f}")
+    return 0
+
+
+def topic_echo(args: argparse.Namespace) -> int:
+    limit = 1 if args.once else args.count
+    session = client_session(load(args))
+    q: queue.Queue = queue.Queue()
+    sub = session.declare_subscriber(args.key, q.put)  # printing happens here, not in Zenoh's thread
+    printed = 0
+    try:
+        while not limit or printed < limit:
+            try:
+                sample = q.get(timeout=args.timeout or None)
+            except queue.Empty:
+                raise CliError(f"no message on {args.key} within {args.timeout} s") from None
+            _, data = decode(sample)
+            if args.field:
+                data = _field(data, args.field)
+            text = to_text(data) if isinstance(data, (dict, list)) else _scalar(data)
+            print(text, "---", sep="\n", flush=True)
+            printed += 1
+    finally:
+        sub.undeclare()
+        session.close()
+    return 0
+
+
+def period_stats(arrivals) -> tuple[float, float, float, float]:
+    """(average rate Hz, min, max, std dev of the period in s) of arrival times in s."""
+    periods = [b - a for a, b in zip(arrivals, list(arrivals)[1:])]
+    if not periods:
+        return math.nan, math.nan, math.nan, math.nan
+    mean = sum(periods) / len(periods)
+    std = statistics.pstdev(periods) if len(periods) > 1 else 0.0
+    return 1.0 / mean if mean > 0 else math.inf, min(periods), max(periods), std
+
+
+def topic_hz(args: argparse.Namespace) -> int:
+    session = client_session(load(args))
+    arrivals: deque = deque(maxlen=args.window + 1)
+    lock = threading.Lock()
+
+    def on(_sample):
+        with lock:
+            arrivals.append(time.monotonic())
+
+    sub = session.declare_subscriber(args.key, on)
+    reports = 0
+    try:
+        while not args.count or reports < args.count:
+            time.sleep(1.0)
+            with lock:
+                snapshot = list(arrivals)
+            if len(snapshot) < 2:
+                print(f"no new messages on {args.key}", flush=True)
+                continue
+            rate, lo, hi, std = period_stats(snapshot)
+            print(f"average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: {std:.5f}s "
+                  f"window: {len(snapshot)}", flush=True)
+            reports += 1
+    finally:
+        sub.undeclare()
+        session.close()
+    return 0
