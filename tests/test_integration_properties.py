@@ -57,7 +57,7 @@ def test_methods_agree_on_chord_length_and_direction(theta, ds, dtheta):
     ex = pose_increment(theta, ds, dtheta, "exact")
     rk = pose_increment(theta, ds, dtheta, "rk2")
     # rk2 points along the chord but with the arc's length; exact has the chord's length
-    chord = abs(ds) * abs(math.sin(dtheta / 2) / (dtheta / 2)) if dtheta else abs(ds)
+    chord = abs(ds) * abs(math.sin(dtheta / 2) / (dtheta / 2)) if abs(dtheta) > 1e-9 else abs(ds)
     assert math.hypot(*ex) == pytest.approx(chord, abs=1e-12)
     assert math.hypot(*rk) == pytest.approx(abs(ds), abs=1e-12)
     assert ex[0] * rk[1] - ex[1] * rk[0] == pytest.approx(0.0, abs=1e-12)
@@ -177,3 +177,32 @@ def test_vectorised_path_agrees_with_per_sample_path(steps, kind, method, applie
         covs = np.array([r[5] for r in rows])
         assert np.allclose(covs, batch.cov, rtol=1e-6, atol=1e-12)
     assert batch.counters["rejected"] == o.counters["rejected"]
+
+
+@settings(max_examples=30, deadline=None)
+@given(steps=finite_series, kind=st.sampled_from(["speeds", "angles", "ticks"]),
+       applies=st.sampled_from(["previous_interval", "next_interval"]),
+       chunk=st.integers(2, 40))
+def test_chunked_batch_equals_one_piece(steps, kind, applies, chunk):
+    """Long logs are integrated in chunks; the boundary must not show."""
+    import services.odometry.batch as batch_mod
+    t = np.cumsum([s[0] for s in steps]) + 10.0
+    a = np.array([s[1] for s in steps])
+    b = np.array([s[2] for s in steps])
+    if kind != "speeds":
+        a, b = np.cumsum(a) * 0.01, np.cumsum(b) * 0.01
+    if kind == "ticks":
+        a, b = np.round(a * 100).astype(np.int64), np.round(b * 100).astype(np.int64)
+    cfg = OdometryConfig(speed_applies_to=applies, max_gap=0.03, initial_pose=(1.0, -2.0, 0.3))
+    whole = integrate_batch(t, a, b, kind, cfg)
+    saved = batch_mod.CHUNK
+    batch_mod.CHUNK = chunk
+    try:
+        parts = integrate_batch(t, a, b, kind, cfg)
+    finally:
+        batch_mod.CHUNK = saved
+    assert len(parts) == len(whole)
+    assert np.abs(parts.x - whole.x).max() < 1e-9 and np.abs(parts.y - whole.y).max() < 1e-9
+    assert np.allclose(parts.cov, whole.cov, rtol=1e-6, atol=1e-12)
+    assert np.array_equal(parts.status, whole.status)
+    assert parts.counters == whole.counters

@@ -17,6 +17,7 @@ from ..localisation.core import odometry_config
 from ..logs import LogFormatError, WheelLog, interpolate_pose, read_pose_log, read_wheel_log, \
     write_csv, write_tum
 from ..odometry import OdometryConfig, Status, Trajectory, WheelOdometry, integrate_batch
+from ..odometry.batch import STATUS_CODE
 from ..runtime import add_config_arguments
 from .common import CliError, load, progress
 
@@ -35,12 +36,12 @@ def replay(log: WheelLog, cfg: OdometryConfig, engine: str = "auto") -> Trajecto
                             total=len(log.t), desc="replay", unit="sample"):
         u = update(t, cast(a), cast(b))
         if u.status is not Status.REJECTED:
-            rows.append((t, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov.copy(), u.status.value))
+            rows.append((t, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status]))
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows))
     return Trajectory(*(np.array(c) for c in cols[:6]), np.array(cols[6]),
-                      np.array(cols[7], dtype=object), odo.counters)
+                      np.array(cols[7], dtype=np.uint8), odo.counters)
 
 
 def add_parsers(sub) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
 from schemas import (Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
                      TwistWithCovariance, Vector3, WheelEncoders)
@@ -35,20 +35,26 @@ def odometry_config(settings: Settings) -> OdometryConfig:
         velocity_rolling_window_size=p.velocity_rolling_window_size)
 
 
-def pose_covariance_6x6(cov3: np.ndarray) -> list[float]:
-    """The (x, y, yaw) block into a row-major 6x6, every cross term kept."""
-    out = np.zeros((6, 6))
-    np.fill_diagonal(out, PLANAR_VARIANCE)
-    out[np.ix_(_POSE_INDEX, _POSE_INDEX)] = cov3
-    return out.ravel().tolist()
+_PLANAR_6X6 = [PLANAR_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
 
 
-def twist_covariance_6x6(cov2: np.ndarray) -> list[float]:
-    """The (v, w) block into indices (vx, wz) of a row-major 6x6."""
-    out = np.zeros((6, 6))
-    np.fill_diagonal(out, PLANAR_VARIANCE)
-    out[np.ix_((0, 5), (0, 5))] = cov2
-    return out.ravel().tolist()
+def pose_covariance_6x6(cov6) -> list[float]:
+    """The (x, y, yaw) block, given as its six distinct entries (xx, xy, xyaw, yy, yyaw,
+    yawyaw), into a row-major 6x6 with every cross term (indices 0, 1, 5, 6, 7, 11, 30, 31, 35)."""
+    xx, xy, xt, yy, yt, tt = cov6
+    out = list(_PLANAR_6X6)
+    out[0], out[1], out[5] = xx, xy, xt
+    out[6], out[7], out[11] = xy, yy, yt
+    out[30], out[31], out[35] = xt, yt, tt
+    return out
+
+
+def twist_covariance_6x6(cov3) -> list[float]:
+    """(vv, vw, ww) into indices (vx, wz) of a row-major 6x6."""
+    vv, vw, ww = cov3
+    out = list(_PLANAR_6X6)
+    out[0], out[5], out[30], out[35] = vv, vw, vw, ww
+    return out
 
 
 class Localisation:
@@ -84,11 +90,11 @@ class Localisation:
             child_frame_id=self.base_frame,
             pose=PoseWithCovariance(
                 pose=Pose(position=Point(x=o.x, y=o.y),
-                          orientation=Quaternion(z=float(np.sin(half)), w=float(np.cos(half)))),
-                covariance=pose_covariance_6x6(o.cov)),
+                          orientation=Quaternion(z=math.sin(half), w=math.cos(half))),
+                covariance=pose_covariance_6x6(o.cov6)),
             twist=TwistWithCovariance(
                 twist=Twist(linear=Vector3(x=o.v), angular=Vector3(z=o.w)),
-                covariance=twist_covariance_6x6(o.twist_cov)))
+                covariance=twist_covariance_6x6(o.twist_cov3)))
 
 
 class MissingReading(ValueError):

@@ -15,10 +15,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance import batch_covariance, step_noise
-from .integration import pose_increment, wrap_angle
+from .integration import step_terms, wrap_angle
 from .odometry import OdometryConfig, Status, classify_interval
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
+CHUNK = 1_000_000  # samples; longer segments are integrated in chunks so arrays stay in cache
+
+
+#: Trajectory.status holds these small codes (a 10-million-row log needs no string objects).
+STATUS_CODE = {Status.REFERENCE: 0, Status.INTEGRATED: 1, Status.GAP_SKIPPED: 2}
 
 
 @dataclass
@@ -33,17 +38,21 @@ class Trajectory:
     v: np.ndarray
     w: np.ndarray
     cov: np.ndarray
-    status: np.ndarray  # Status values, as strings
+    status: np.ndarray  # STATUS_CODE values (uint8)
     counters: Counter = field(default_factory=Counter)
 
     def __len__(self) -> int:
         return len(self.t)
 
+    def drop_first(self) -> "Trajectory":
+        return Trajectory(self.t[1:], self.x[1:], self.y[1:], self.theta[1:], self.v[1:],
+                          self.w[1:], self.cov[1:], self.status[1:], self.counters)
+
     @staticmethod
     def concatenate(parts: list["Trajectory"], counters: Counter) -> "Trajectory":
         if not parts:
             e = np.empty(0)
-            return Trajectory(e, e, e, e, e, e, np.empty((0, 3, 3)), np.empty(0, dtype=object),
+            return Trajectory(e, e, e, e, e, e, np.empty((0, 3, 3)), np.empty(0, dtype=np.uint8),
                               counters)
         cat = np.concatenate
         return Trajectory(*(cat([getattr(p, n) for p in parts]) for n in
@@ -92,12 +101,31 @@ def integrate_batch(t, right, left, kind: str, cfg: OdometryConfig | None = None
     t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
     parts = []
     bounds = list(starts) + [len(t)]
+    x0, y0, th0 = cfg.initial_pose
     for a, b in zip(bounds[:-1], bounds[1:]):
-        parts.append(_segment(t[a:b], raw_r[a:b], raw_l[a:b], gaps[a:b], kind, cfg, counters))
+        start, cov0 = (float(x0), float(y0), float(wrap_angle(float(th0)))), np.zeros((3, 3))
+        step = CHUNK if cfg.velocity_rolling_window_size == 1 else b - a
+        lo = a
+        while True:
+            # each chunk after the first starts at the previous chunk's last sample, which is
+            # its reference: the increments, the held speed and the gap flag carry over exactly
+            hi = min(lo + step, b)
+            part = _segment(t[lo:hi], raw_r[lo:hi], raw_l[lo:hi], gaps[lo:hi], kind, cfg,
+                            counters, start, cov0)
+            if lo > a:
+                part = part.drop_first()
+            parts.append(part)
+            if hi >= b:
+                break
+            start, cov0 = (part.x[-1], part.y[-1], part.theta[-1]), part.cov[-1]
+            lo = hi - 1
     return Trajectory.concatenate(parts, counters)
 
 
-def _segment(t, raw_r, raw_l, gaps, kind, cfg: OdometryConfig, counters: Counter) -> Trajectory:
+def _segment(t, raw_r, raw_l, gaps, kind, cfg: OdometryConfig, counters: Counter,
+             start: tuple[float, float, float], cov0: np.ndarray) -> Trajectory:
+    """Integrate from ``start`` (x, y, theta) with covariance ``cov0`` at the first sample, the
+    reference."""
     n = len(t)
     kin = cfg.kinematics
     dt = np.concatenate([[np.inf], np.diff(t)])
@@ -131,16 +159,15 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: OdometryConfig, counters: Counter
     counters["gaps"] += int(np.count_nonzero(gaps[1:]))
     counters["integrated"] += int(np.count_nonzero(integrated))
     ds, dth = kin.body_increment(dr, dl)
-    x0, y0, th0 = cfg.initial_pose
-    th0 = float(wrap_angle(th0))
+    x0, y0, th0 = start
     theta_after = th0 + np.cumsum(dth)
     theta_before = np.concatenate([[th0], theta_after[:-1]])
     method = cfg.integration_method
-    dx, dy = pose_increment(theta_before, ds, dth, method)
+    dx, dy, *jac = step_terms(theta_before, ds, dth, method)
     x = x0 + np.cumsum(dx)
     y = y0 + np.cumsum(dy)
-    q = step_noise(kin, theta_before, ds, dth, dr, dl, cfg.kr, cfg.kl, method)
-    cov = batch_covariance(x, y, q, np.zeros((3, 3)))
+    q = step_noise(kin, jac, dr, dl, cfg.kr, cfg.kl)
+    cov = batch_covariance(x, y, q, cov0)  # the reference row (no increment) holds cov0
     # twist: mean over the last `window` integrated steps, held through other rows
     win = cfg.velocity_rolling_window_size
     idx = np.flatnonzero(integrated)
@@ -156,6 +183,7 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: OdometryConfig, counters: Counter
         valid = last >= 0
         v[valid] = (sums[0] / sums[2])[pos[valid]]
         w[valid] = (sums[1] / sums[2])[pos[valid]]
-    status = np.where(integrated, Status.INTEGRATED.value, Status.GAP_SKIPPED.value).astype(object)
-    status[0] = Status.REFERENCE.value
+    status = np.where(integrated, STATUS_CODE[Status.INTEGRATED], STATUS_CODE[Status.GAP_SKIPPED])
+    status = status.astype(np.uint8)
+    status[0] = STATUS_CODE[Status.REFERENCE]
     return Trajectory(t, x, y, wrap_angle(theta_after), v, w, cov, status)

@@ -15,35 +15,46 @@ from __future__ import annotations
 
 import numpy as np
 
-from .integration import increment_jacobian
 from .kinematics import DiffDriveKinematics
 
 
-def step_noise(kin: DiffDriveKinematics, theta, ds, dtheta, dphi_r, dphi_l, kr: float, kl: float,
-               method: str):
-    """G N G^T of one step (3x3, or (n, 3, 3) for arrays); returns Q's six distinct entries
-    (q00, q01, q02, q11, q12, q22)."""
-    dx_ds, dx_dth, dy_ds, dy_dth = increment_jacobian(theta, ds, dtheta, method)
-    j = kin.body_wrt_wheels()  # d(ds, dtheta)/d(dphi_r, dphi_l)
+def step_noise(kin: DiffDriveKinematics, jac, dphi_r, dphi_l, kr: float, kl: float):
+    """G N G^T of one step (or of arrays of steps), from the step's Jacobian ``jac`` =
+    (dx_ds, dx_dtheta, dy_ds, dy_dtheta) (see integration.step_terms). Returns Q's six distinct
+    entries (q00, q01, q02, q11, q12, q22)."""
+    dx_ds, dx_dth, dy_ds, dy_dth = jac
+    j00, j01, j10, j11 = kin.jacobian  # d(ds, dtheta)/d(dphi_r, dphi_l)
     # G = [[dx_ds, dx_dth], [dy_ds, dy_dth], [0, 1]] @ j, columns for right and left wheel.
-    g0r = dx_ds * j[0, 0] + dx_dth * j[1, 0]
-    g0l = dx_ds * j[0, 1] + dx_dth * j[1, 1]
-    g1r = dy_ds * j[0, 0] + dy_dth * j[1, 0]
-    g1l = dy_ds * j[0, 1] + dy_dth * j[1, 1]
-    g2r, g2l = j[1, 0], j[1, 1]
-    nr = kr * np.abs(dphi_r)
-    nl = kl * np.abs(dphi_l)
+    g0r = dx_ds * j00 + dx_dth * j10
+    g0l = dx_ds * j01 + dx_dth * j11
+    g1r = dy_ds * j00 + dy_dth * j10
+    g1l = dy_ds * j01 + dy_dth * j11
+    g2r, g2l = j10, j11
+    nr = kr * abs(dphi_r)
+    nl = kl * abs(dphi_l)
     return (g0r * g0r * nr + g0l * g0l * nl, g0r * g1r * nr + g0l * g1l * nl,
             g0r * g2r * nr + g0l * g2l * nl, g1r * g1r * nr + g1l * g1l * nl,
             g1r * g2r * nr + g1l * g2l * nl, g2r * g2r * nr + g2l * g2l * nl)
 
 
-def propagate(cov: np.ndarray, dx: float, dy: float, q) -> np.ndarray:
-    """One step of Sigma_k = F Sigma F^T + Q (3x3)."""
-    f = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+def propagate(cov, dx: float, dy: float, q):
+    """One step of Sigma_k = F Sigma F^T + Q, F = [[1, 0, -dy], [0, 1, dx], [0, 0, 1]], on the six
+    distinct entries (s00, s01, s02, s11, s12, s22). Closed form: the algebra that
+    batch_covariance sums."""
+    s00, s01, s02, s11, s12, s22 = cov
     q00, q01, q02, q11, q12, q22 = q
-    qm = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
-    return f @ cov @ f.T + qm
+    return (s00 - 2 * dy * s02 + dy * dy * s22 + q00,
+            s01 + dx * s02 - dy * s12 - dx * dy * s22 + q01,
+            s02 - dy * s22 + q02,
+            s11 + 2 * dx * s12 + dx * dx * s22 + q11,
+            s12 + dx * s22 + q12,
+            s22 + q22)
+
+
+def to_matrix(cov) -> np.ndarray:
+    """The six distinct entries as a symmetric 3x3 matrix."""
+    s00, s01, s02, s11, s12, s22 = cov
+    return np.array([[s00, s01, s02], [s01, s11, s12], [s02, s12, s22]])
 
 
 def batch_covariance(x: np.ndarray, y: np.ndarray, q, cov0: np.ndarray) -> np.ndarray:

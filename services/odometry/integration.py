@@ -12,6 +12,8 @@ The same functions serve the live service (scalars) and the vectorised replay (a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 METHODS = ("exact", "rk2", "euler")
@@ -19,7 +21,15 @@ _SMALL = 1e-3  # |u| below this uses the series; its truncation error is below 1
 
 
 def _sinc_and_derivative(u):
-    """sin(u)/u and its derivative, smooth at u = 0."""
+    """sin(u)/u and its derivative, smooth at u = 0. A Python float takes the math module
+    (the live path: one step at a time, where numpy's per-call overhead dominates); an array
+    takes numpy. Same formulas, same switch point."""
+    if isinstance(u, float):
+        if abs(u) < _SMALL:
+            u2 = u * u
+            return 1.0 - u2 / 6.0 + u2 * u2 / 120.0, -u / 3.0 + u * u2 / 30.0
+        su, cu = math.sin(u), math.cos(u)
+        return su / u, (u * cu - su) / (u * u)
     u = np.asarray(u, dtype=float)
     small = np.abs(u) < _SMALL
     us = np.where(small, 1.0, u)
@@ -30,6 +40,7 @@ def _sinc_and_derivative(u):
 
 
 def _terms(theta, dtheta, method: str):
+    """(heading of the chord a = theta + c dtheta, c, chord factor S, dS/du)."""
     if method == "euler":
         return theta, 0.0, 1.0, 0.0
     if method == "rk2":
@@ -40,23 +51,33 @@ def _terms(theta, dtheta, method: str):
     raise ValueError(f"integration_method: {method!r} is not one of {', '.join(METHODS)}")
 
 
+def step_terms(theta, ds, dtheta, method: str = "exact"):
+    """One step's increment and its Jacobian, computed once:
+    (dx, dy, dx_ds, dx_dtheta, dy_ds, dy_dtheta), odom frame."""
+    a, c, s, sd = _terms(theta, dtheta, method)
+    if isinstance(a, float):
+        ca, sa = math.cos(a), math.sin(a)
+    else:
+        ca, sa = np.cos(a), np.sin(a)
+    # d/d(dtheta) of ds*cos(a)*S(dtheta/2), with a = theta + c*dtheta
+    dx_dth = ds * (-sa * c * s + ca * 0.5 * sd)
+    dy_dth = ds * (ca * c * s + sa * 0.5 * sd)
+    return ds * ca * s, ds * sa * s, ca * s, dx_dth, sa * s, dy_dth
+
+
 def pose_increment(theta, ds, dtheta, method: str = "exact"):
     """(dx, dy) in the odom frame of one step."""
-    a, _, s, _ = _terms(theta, dtheta, method)
-    return ds * np.cos(a) * s, ds * np.sin(a) * s
+    return step_terms(theta, ds, dtheta, method)[:2]
 
 
 def increment_jacobian(theta, ds, dtheta, method: str = "exact"):
     """Partial derivatives of (dx, dy) with respect to (ds, dtheta):
     returns (dx_ds, dx_dtheta, dy_ds, dy_dtheta)."""
-    a, c, s, sd = _terms(theta, dtheta, method)
-    ca, sa = np.cos(a), np.sin(a)
-    # d/d(dtheta) of ds*cos(a)*S(dtheta/2), with a = theta + c*dtheta
-    dx_dth = ds * (-sa * c * s + ca * 0.5 * sd)
-    dy_dth = ds * (ca * c * s + sa * 0.5 * sd)
-    return ca * s, dx_dth, sa * s, dy_dth
+    return step_terms(theta, ds, dtheta, method)[2:]
 
 
 def wrap_angle(theta):
     """Into [-pi, pi)."""
+    if isinstance(theta, float):
+        return (theta + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi

@@ -25,6 +25,9 @@ class DiffDriveKinematics:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+        rr, rl, b = self.right_radius, self.left_radius, self.separation
+        # d(ds, dtheta)/d(dphi_r, dphi_l) as plain floats, computed once (hot path)
+        object.__setattr__(self, "jacobian", (0.5 * rr, 0.5 * rl, rr / b, -rl / b))
 
     @property
     def right_radius(self) -> float:
@@ -51,5 +54,4 @@ class DiffDriveKinematics:
 
     def body_wrt_wheels(self) -> np.ndarray:
         """d(ds, dtheta) / d(dphi_right, dphi_left), 2x2."""
-        rr, rl, b = self.right_radius, self.left_radius, self.separation
-        return np.array([[0.5 * rr, 0.5 * rl], [rr / b, -rl / b]])
+        return np.array(self.jacobian).reshape(2, 2)

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .covariance import propagate, step_noise
-from .integration import METHODS, pose_increment, wrap_angle
+from .covariance import propagate, step_noise, to_matrix
+from .integration import METHODS, step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 
 
@@ -117,10 +117,10 @@ class WheelOdometry:
         """Back to the initial pose, zero covariance and no reference."""
         self.x, self.y, self.theta = (float(v) for v in self.cfg.initial_pose)
         self.theta = float(wrap_angle(self.theta))
-        self.cov = np.zeros((3, 3))
+        self.cov6 = _ZERO6  # (xx, xy, xtheta, yy, ytheta, thetatheta)
         self.v = 0.0  # m/s, mean over the last interval (or the rolling window)
         self.w = 0.0  # rad/s
-        self.twist_cov = np.zeros((2, 2))  # of (v, w)
+        self.twist_cov3 = (0.0, 0.0, 0.0)  # (vv, vw, ww)
         self.stamp: float | None = None  # s, last accepted sample
         self.distance = 0.0  # m travelled (sum of |ds|)
         self._ref_ticks: tuple[int, int] | None = None
@@ -134,12 +134,23 @@ class WheelOdometry:
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if not math.isfinite(v):
                 raise ValueError(f"{name}: must be finite, got {v!r}")
-        self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(yaw))
-        self.cov = np.zeros((3, 3))
+        self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(float(yaw)))
+        self.cov6 = _ZERO6
 
     @property
     def pose(self) -> tuple[float, float, float]:
         return self.x, self.y, self.theta
+
+    @property
+    def cov(self) -> np.ndarray:
+        """3x3 covariance of (x, y, theta)."""
+        return to_matrix(self.cov6)
+
+    @property
+    def twist_cov(self) -> np.ndarray:
+        """2x2 covariance of (v, w)."""
+        vv, vw, ww = self.twist_cov3
+        return np.array([[vv, vw], [vw, ww]])
 
     # --- inputs -----------------------------------------------------------------------------
 
@@ -238,27 +249,33 @@ class WheelOdometry:
 
     def _integrate(self, t: float, dphi_r: float, dphi_l: float, kind: str, reason: str) -> Update:
         dt = t - self.stamp
+        dphi_r, dphi_l = float(dphi_r), float(dphi_l)
         ds, dth = self.kin.body_increment(dphi_r, dphi_l)
-        method = self.cfg.integration_method
-        dx, dy = pose_increment(self.theta, ds, dth, method)
-        dx, dy = float(dx), float(dy)
-        q = step_noise(self.kin, self.theta, ds, dth, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl,
-                       method)
-        self.cov = propagate(self.cov, dx, dy, q)
+        dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
+        q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
+        self.cov6 = propagate(self.cov6, dx, dy, q)
         self.x += dx
         self.y += dy
-        self.theta = float(wrap_angle(self.theta + dth))
+        self.theta = wrap_angle(self.theta + dth)
         self.distance += abs(ds)
-        self._window.append((ds, dth, dt))
-        sum_ds = sum(s for s, _, _ in self._window)
-        sum_dth = sum(a for _, a, _ in self._window)
-        sum_dt = sum(d for _, _, d in self._window)
-        self.v, self.w = sum_ds / sum_dt, sum_dth / sum_dt
-        j = self.kin.body_wrt_wheels()
-        n = np.diag([self.cfg.kr * abs(dphi_r), self.cfg.kl * abs(dphi_l)])
-        self.twist_cov = j @ n @ j.T / (dt * dt)
+        window = self._window
+        window.append((ds, dth, dt))
+        if len(window) == 1:
+            self.v, self.w = ds / dt, dth / dt
+        else:
+            sum_dt = sum(d for _, _, d in window)
+            self.v = sum(a for a, _, _ in window) / sum_dt
+            self.w = sum(b for _, b, _ in window) / sum_dt
+        # (v, w) = J (dphi_r, dphi_l) / dt with N = diag(kr |dphi_r|, kl |dphi_l|)
+        j00, j01, j10, j11 = self.kin.jacobian
+        nr, nl = self.cfg.kr * abs(dphi_r) / (dt * dt), self.cfg.kl * abs(dphi_l) / (dt * dt)
+        self.twist_cov3 = (j00 * j00 * nr + j01 * j01 * nl, j00 * j10 * nr + j01 * j11 * nl,
+                           j10 * j10 * nr + j11 * j11 * nl)
         self.stamp = float(t)
         if kind == "gap":
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1
         return Update(Status.INTEGRATED, reason, gap=kind == "gap")
+
+
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

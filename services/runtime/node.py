@@ -39,11 +39,17 @@ def setup_logging() -> None:
     )
 
 
+#: odos never drops what it produced: under congestion a put waits instead of dropping (Zenoh's
+#: default for put is DROP). Odometry is cumulative and ROS users expect reliable odom and tf.
+PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
+
+
 class TypedPublisher(Generic[M]):
     def __init__(self, session: zenoh.Session, key: str, msg_type: type[M]):
         self.key = key
         self.codec = Codec(msg_type)
-        self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(self.codec.encoding))
+        self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(self.codec.encoding),
+                                              **PUBLISHER_OPTIONS)
 
     def put(self, msg: M) -> None:
         self._pub.put(self.codec.encode(msg))
@@ -78,18 +84,22 @@ class Node:
 
     def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
         codec = Codec(msg_type)
+        received = f"received {key}"
+        counters = self.counters
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                named = type_from_encoding(str(sample.encoding))
-                if named is not None and named is not msg_type:
-                    raise DecodeError(msg_type.ros_type,
-                                      f"wrong type: the sample is a {named.ros_type}")
+                encoding = str(sample.encoding)
+                if encoding != codec.encoding:  # the usual case costs one string compare
+                    named = type_from_encoding(encoding)
+                    if named is not None and named is not msg_type:
+                        raise DecodeError(msg_type.ros_type,
+                                          f"wrong type: the sample is a {named.ros_type}")
                 msg = codec.decode(sample.payload.to_bytes())
             except DecodeError as exc:
                 self.reject(str(sample.key_expr), str(exc))
                 return
-            self.counters[f"received {key}"] += 1
+            counters[received] += 1
             self._call(handler, msg, key)
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))

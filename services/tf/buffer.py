@@ -55,22 +55,32 @@ class _Edge:
     parent: str
     static: bool
     stamps: list[int] = field(default_factory=list)  # ns, sorted
-    transforms: list[RigidTransform] = field(default_factory=list)
+    # (translation, unit quaternion) as plain tuples: insertion is the hot path (100 Hz per
+    # frame), lookups are rare, so numpy objects are only made when a lookup needs them
+    transforms: list[tuple[tuple, tuple]] = field(default_factory=list)
     authority: str = ""
 
 
-def _check(parent: str, child: str, translation, rotation) -> None:
+def _check(parent: str, child: str, translation, rotation) -> float:
+    """Refuse what tf2 refuses; returns |q|."""
     if not parent or not child:
         raise InvalidTransformError(f"empty frame id (parent {parent!r}, child {child!r})")
     if parent == child:
         raise InvalidTransformError(f"frame_id and child_frame_id are both {child!r}")
-    values = list(translation) + list(rotation)
-    if not all(math.isfinite(v) for v in values):
-        raise InvalidTransformError(f"{parent} -> {child}: NaN or infinite value in {values}")
-    n2 = sum(v * v for v in rotation)
+    tx, ty, tz = translation
+    qx, qy, qz, qw = rotation
+    if not math.isfinite(tx + ty + tz + qx + qy + qz + qw):  # any NaN or inf makes the sum so
+        raise InvalidTransformError(f"{parent} -> {child}: NaN or infinite value in "
+                                    f"{[tx, ty, tz, qx, qy, qz, qw]}")
+    n2 = qx * qx + qy * qy + qz * qz + qw * qw
     if abs(n2 - 1.0) >= 1e-2:
         raise InvalidTransformError(
             f"{parent} -> {child}: quaternion {list(rotation)} is not normalised (|q|^2 = {n2:g})")
+    return math.sqrt(n2)
+
+
+def _rigid(stored: tuple[tuple, tuple]) -> RigidTransform:
+    return RigidTransform(np.array(stored[0]), np.array(stored[1]))
 
 
 class TfBuffer:
@@ -82,9 +92,8 @@ class TfBuffer:
 
     def set_transform(self, parent: str, child: str, stamp_ns: int, translation, rotation,
                       static: bool = False, authority: str = "") -> None:
-        _check(parent, child, translation, rotation)
-        rot = np.asarray(rotation, dtype=float)
-        tf = RigidTransform(np.asarray(translation, dtype=float), rot / np.linalg.norm(rot))
+        norm = _check(parent, child, translation, rotation)
+        tf = (tuple(float(v) for v in translation), tuple(float(v) / norm for v in rotation))
         edge = self._edges.get(child)
         if edge is None or edge.static != static or edge.parent != parent:
             # a new parent (re-parenting) or kind replaces what was there, as tf2 does
@@ -112,6 +121,10 @@ class TfBuffer:
     def frames(self) -> dict[str, str]:
         """child -> parent for every known frame."""
         return {c: e.parent for c, e in self._edges.items()}
+
+    def latest(self, child: str) -> RigidTransform:
+        """The newest transform parent <- child (any kind)."""
+        return _rigid(self._edges[child].transforms[-1])
 
     def edge_info(self, child: str) -> dict:
         e = self._edges[child]
@@ -151,15 +164,13 @@ class TfBuffer:
 
     def _at(self, child: str, t_ns: int) -> RigidTransform:
         e = self._edges[child]
-        if e.static:
-            return e.transforms[0]
-        if t_ns == 0:
-            return e.transforms[-1]
+        if e.static or t_ns == 0:
+            return _rigid(e.transforms[-1])
         stamps = e.stamps
         name = f"{e.parent} -> {child}"
         if len(stamps) == 1:
             if stamps[0] == t_ns:
-                return e.transforms[0]
+                return _rigid(e.transforms[0])
             raise ExtrapolationException(
                 f"Lookup would require extrapolation: only one sample of {name} at "
                 f"{stamps[0] / NS:.9f}, requested {t_ns / NS:.9f}")
@@ -173,9 +184,9 @@ class TfBuffer:
                 f"but the earliest data of {name} is at {stamps[0] / NS:.9f}")
         i = bisect.bisect_left(stamps, t_ns)
         if stamps[i] == t_ns:
-            return e.transforms[i]
+            return _rigid(e.transforms[i])
         s = (t_ns - stamps[i - 1]) / (stamps[i] - stamps[i - 1])
-        return e.transforms[i - 1].interpolate(e.transforms[i], s)
+        return _rigid(e.transforms[i - 1]).interpolate(_rigid(e.transforms[i]), s)
 
     def latest_common_time(self, target: str, source: str) -> int:
         """Newest time at which the whole chain is known (0 if it is all static)."""

@@ -34,7 +34,7 @@ def check_tree(buffer: TfBuffer, map_frame: str = "map", odom_frame: str = "odom
         problems.append(f"{map_frame!r} has a parent ({frames[map_frame]!r}): it should be a root")
     for child in frames:
         info = buffer.edge_info(child)
-        q = buffer._edges[child].transforms[-1].rotation
+        q = buffer.latest(child).rotation
         r = _matrix(q)
         if not np.isclose(np.linalg.det(r), 1.0, atol=1e-6):
             problems.append(f"{info['parent']} -> {child}: rotation is not right-handed "

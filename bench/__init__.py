@@ -1,0 +1,1 @@
+"""odos benchmarks: every figure is a ratio against a baseline measured in the same run."""

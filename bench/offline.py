@@ -1,0 +1,78 @@
+"""Offline replay speed: samples per second of the vectorised path against the per-sample path
+(the live service's WheelOdometry), on MRCLAM and on a generated 10-million-sample log.
+
+    python -m bench.offline [--samples 10000000] [--per-sample-limit 200000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.cli.replay_cmd import replay
+from services.logs import WheelLog, read_wheel_log
+from services.odometry import OdometryConfig
+
+from .common import ROOT, save, table
+
+MRCLAM = ROOT.parent / "shared" / "datasets" / "mrclam7" / "Robot1_Odometry.dat"
+
+
+def generated(n: int, seed: int = 7) -> WheelLog:
+    """Wheel speeds at 100 Hz with jittered stamps, a few duplicates and a gap."""
+    rng = np.random.default_rng(seed)
+    t = 1000.0 + np.cumsum(rng.uniform(0.008, 0.012, n))
+    wr = 5.0 + np.sin(t * 0.1) + rng.normal(0, 0.2, n)
+    wl = 5.0 + np.cos(t * 0.13) + rng.normal(0, 0.2, n)
+    return WheelLog("speeds", t, wr, wl)
+
+
+def rate(log: WheelLog, engine: str, limit: int | None = None) -> tuple[float, int]:
+    if limit and len(log.t) > limit:
+        log = WheelLog(log.kind, log.t[:limit], log.right[:limit], log.left[:limit])
+    cfg = OdometryConfig(speed_applies_to="next_interval", max_gap=2.0)
+    start = time.perf_counter()
+    replay(log, cfg, engine)
+    return len(log.t) / (time.perf_counter() - start), len(log.t)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=10_000_000)
+    ap.add_argument("--per-sample-limit", type=int, default=200_000,
+                    help="the per-sample path runs on this many samples (its rate is per sample)")
+    args = ap.parse_args(argv)
+    rows = []
+    logs = []
+    if MRCLAM.exists():
+        logs.append(("MRCLAM Robot1", read_wheel_log(MRCLAM)))
+    big = generated(args.samples)
+    logs.append((f"generated {args.samples:,}", big))
+    for name, log in logs:
+        batch, n_batch = rate(log, "batch")
+        per, n_per = rate(log, "per-sample", args.per_sample_limit)
+        rows.append({"log": name, "samples": len(log.t), "batch samples/s": batch,
+                     "per-sample samples/s": per, "per-sample measured on": n_per,
+                     "speed-up": batch / per})
+    # reading a text log is part of `odos replay`; measured on a 1-million-line CSV
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "wheels.csv"
+        n = min(1_000_000, args.samples)
+        np.savetxt(path, np.column_stack([big.t[:n], big.right[:n], big.left[:n]]),
+                   fmt="%.6f", delimiter=",", header="t,wr,wl", comments="")
+        start = time.perf_counter()
+        read_wheel_log(path)
+        read_rate = n / (time.perf_counter() - start)
+    print(table(rows, ["log", "samples", "batch samples/s", "per-sample samples/s",
+                       "per-sample measured on", "speed-up"]))
+    print(f"reading CSV: {read_rate:,.0f} lines/s")
+    print(f"written to {save('offline', {'rows': rows, 'csv_read_lines_per_s': read_rate})}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
