@@ -23,7 +23,7 @@ def test_exact_method_follows_a_constant_curvature_arc_to_1e_12(theta, ds, curva
         dx, dy = pose_increment(th, step, step * curvature, "exact")
         x, y, th = x + float(dx), y + float(dy), th + step * curvature
     k, s = curvature, ds
-    if abs(k * s) < 1e-9:
+    if k == 0:
         ax, ay = s * math.cos(theta), s * math.sin(theta)
     else:  # the analytic circle, (sin(theta+ks) - sin(theta))/k written without cancellation
         half = k * s / 2
