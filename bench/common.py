@@ -16,6 +16,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from services.runtime import open_session
+from services.runtime.parameters import ZenohParameters
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 
@@ -71,11 +74,8 @@ class Cluster:
 
 
 def session(endpoint: str) -> zenoh.Session:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    """A client session through the project's one session helper."""
+    return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
 def wait_alive(s: zenoh.Session, ns: str, service: str, count: int = 1, timeout=60.0) -> None:

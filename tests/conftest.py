@@ -4,7 +4,6 @@ test clients); every test that talks to Zenoh runs under pytest-timeout."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -18,6 +17,9 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
+
+from services.runtime import open_session
+from services.runtime.parameters import ZenohParameters
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
@@ -104,11 +106,8 @@ def router(processes) -> str:
 
 
 def client(endpoint: str) -> zenoh.Session:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    """A client session through the project's one session helper (multicast scouting off)."""
+    return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
 class Recorder:

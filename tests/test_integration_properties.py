@@ -23,8 +23,10 @@ def test_exact_method_follows_a_constant_curvature_arc_to_1e_12(theta, ds, curva
         dx, dy = pose_increment(th, step, step * curvature, "exact")
         x, y, th = x + float(dx), y + float(dy), th + step * curvature
     k, s = curvature, ds
-    if k == 0:
-        ax, ay = s * math.cos(theta), s * math.sin(theta)
+    if abs(k * s) < 1e-4:  # Taylor to k^2 (the closed form loses digits, denormals all of them)
+        c, n = math.cos(theta), math.sin(theta)
+        ax = s * c - k * s * s / 2 * n - k * k * s ** 3 / 6 * c
+        ay = s * n + k * s * s / 2 * c - k * k * s ** 3 / 6 * n
     else:  # the analytic circle, (sin(theta+ks) - sin(theta))/k written without cancellation
         half = k * s / 2
         ax = 2 * math.cos(theta + half) * math.sin(half) / k

@@ -55,6 +55,13 @@ def _strip_comments(text: str) -> str:
     return "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
 
 
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text()
+    except OSError as exc:
+        raise LogFormatError(f"{path}: cannot read ({exc.strerror})") from None
+
+
 def is_mrclam(path: Path) -> bool:
     with open(path, errors="replace") as fh:
         head = fh.read(400)
@@ -63,10 +70,7 @@ def is_mrclam(path: Path) -> bool:
 
 def read_wheel_log(path: str | Path) -> WheelLog:
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LogFormatError(f"{path}: cannot read ({exc.strerror})") from None
+    text = _read_text(path)
     if "UTIAS Multi-Robot" in text[:400]:
         if "forward velocity" not in text[:400]:
             raise LogFormatError(f"{path}: an MRCLAM file, but not an Odometry.dat (t, v, w)")
@@ -87,10 +91,7 @@ def read_wheel_log(path: str | Path) -> WheelLog:
 def read_pose_log(path: str | Path) -> PoseLog:
     """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LogFormatError(f"{path}: cannot read ({exc.strerror})") from None
+    text = _read_text(path)
     if "UTIAS Multi-Robot" in text[:400]:
         data = _numbers(_strip_comments(text), 4, path)
         return PoseLog(data[:, 0], data[:, 1], data[:, 2], data[:, 3])

@@ -156,40 +156,40 @@ class WheelOdometry:
 
     def update_ticks(self, t: float, ticks_right: int, ticks_left: int) -> Update:
         """Cumulative tick counters (they may wrap at encoder_counter_bits)."""
-        pre = self._check(t, ticks_right, ticks_left)
-        if pre is not None:
-            return pre
-        if self._ref_ticks is None:
-            return self._reference(t, ticks=(int(ticks_right), int(ticks_left)))
-        kind, reason = classify_interval(t - self.stamp, self.cfg)
-        if kind == "reset":
-            return self._reset_and_reference(t, reason, ticks=(int(ticks_right), int(ticks_left)))
-        if kind == "reject":
-            return self._reject(reason)
         bits = self.cfg.encoder_counter_bits
         rad_per_tick = 2.0 * math.pi / self.cfg.ticks_per_revolution
-        dr = tick_difference(ticks_right, self._ref_ticks[0], bits) * rad_per_tick
-        dl = tick_difference(ticks_left, self._ref_ticks[1], bits) * rad_per_tick
-        self._ref_ticks = (int(ticks_right), int(ticks_left))
-        return self._integrate(t, dr, dl, kind, reason)
+
+        def increments(ref):
+            return (tick_difference(ticks_right, ref[0], bits) * rad_per_tick,
+                    tick_difference(ticks_left, ref[1], bits) * rad_per_tick)
+        return self._update_positions(t, "_ref_ticks", (ticks_right, ticks_left), int, increments)
 
     def update_angles(self, t: float, angle_right: float, angle_left: float) -> Update:
         """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
-        pre = self._check(t, angle_right, angle_left)
+        def increments(ref):
+            dr, dl = angle_right - ref[0], angle_left - ref[1]
+            if self.cfg.wheel_angle_wrap:
+                return wrap_angle(float(dr)), wrap_angle(float(dl))
+            return dr, dl
+        return self._update_positions(t, "_ref_angles", (angle_right, angle_left), float,
+                                      increments)
+
+    def _update_positions(self, t, ref_name: str, reading, cast, increments) -> Update:
+        """The shared rule of position inputs: the first reading is the reference; a rejected
+        sample leaves the reference alone, so the next accepted one carries its motion."""
+        pre = self._check(t, *reading)
         if pre is not None:
             return pre
-        if self._ref_angles is None:
-            return self._reference(t, angles=(float(angle_right), float(angle_left)))
+        reading = (cast(reading[0]), cast(reading[1]))
+        if getattr(self, ref_name) is None:
+            return self._reference(t, **{ref_name: reading})
         kind, reason = classify_interval(t - self.stamp, self.cfg)
         if kind == "reset":
-            return self._reset_and_reference(t, reason, angles=(angle_right, angle_left))
+            return self._reset_and_reference(t, reason, **{ref_name: reading})
         if kind == "reject":
             return self._reject(reason)
-        dr = angle_right - self._ref_angles[0]
-        dl = angle_left - self._ref_angles[1]
-        if self.cfg.wheel_angle_wrap:
-            dr, dl = float(wrap_angle(dr)), float(wrap_angle(dl))
-        self._ref_angles = (float(angle_right), float(angle_left))
+        dr, dl = increments(getattr(self, ref_name))
+        setattr(self, ref_name, reading)
         return self._integrate(t, dr, dl, kind, reason)
 
     def update_speeds(self, t: float, speed_right: float, speed_left: float) -> Update:
@@ -200,11 +200,11 @@ class WheelOdometry:
             return pre
         now = (float(speed_right), float(speed_left))
         if self.stamp is None:
-            return self._reference(t, speeds=now)
+            return self._reference(t, _pending_speeds=now)
         dt = t - self.stamp
         kind, reason = classify_interval(dt, self.cfg)
         if kind == "reset":
-            return self._reset_and_reference(t, reason, speeds=now)
+            return self._reset_and_reference(t, reason, _pending_speeds=now)
         if kind == "reject":
             return self._reject(reason)
         applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
@@ -235,11 +235,12 @@ class WheelOdometry:
         self.counters["rejected"] += 1
         return Update(Status.REJECTED, reason)
 
-    def _reference(self, t, ticks=None, angles=None, speeds=None, reason="", reset=False) -> Update:
+    def _reference(self, t, reason="", reset=False, **reading) -> Update:
+        """Take this sample as the reference: its stamp, and its reading (one of _ref_ticks,
+        _ref_angles, _pending_speeds)."""
         self.stamp = float(t)
-        self._ref_ticks = ticks if ticks is not None else self._ref_ticks
-        self._ref_angles = angles if angles is not None else self._ref_angles
-        self._pending_speeds = speeds
+        for name, value in reading.items():
+            setattr(self, name, value)
         return Update(Status.REFERENCE, reason, reset=reset)
 
     def _reset_and_reference(self, t, reason, **reading) -> Update:

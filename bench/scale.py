@@ -1,0 +1,143 @@
+"""Scale and memory: 1, 10, 50 and 100 robots at 100 Hz through one router on this machine.
+
+Each robot has its own localisation process (--ns robotN); the benchmark publishes every
+robot's wheel samples at 100 Hz and receives every robot's odom. Per N: CPU of each service
+(mean over the localisation processes) and of the router, p99 latency wheels -> odom, loss.
+Memory: resident set of each service at rest (one robot, simulator running) and of
+localisation and the router under the 100-robot load.
+
+    python -m bench.scale [--robots 1,10,50,100] [--seconds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+import msgspec
+import numpy as np
+import psutil
+
+from schemas import Codec, Header, Time, WheelEncoders
+
+from .common import Cluster, percentiles, save, session, table, wait_alive
+
+SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
+
+
+def rss_mb(pid: int) -> float:
+    return psutil.Process(pid).memory_info().rss / 2**20
+
+
+def memory_at_rest(settle_s: float = 3.0) -> dict:
+    with Cluster() as c:
+        procs = {name: c.service(name) for name in SERVICES}
+        s = session(c.endpoint)
+        try:
+            for name in SERVICES:
+                wait_alive(s, "puzzlebot", name)
+            time.sleep(settle_s)
+            out = {name: rss_mb(p.pid) for name, p in procs.items()}
+            out["router"] = rss_mb(c.procs[0][1].pid)
+        finally:
+            s.close()
+    return out
+
+
+def run_robots(n: int, seconds: float, rate_hz: float = 100.0) -> dict:
+    with Cluster() as c:
+        locs = [c.service("localisation", "--ns", f"robot{i}") for i in range(n)]
+        tx, rx = session(c.endpoint), session(c.endpoint)
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                alive = sum(1 for r in rx.liveliness().get("odos/alive/*/localisation/*",
+                                                            timeout=2.0) if r.ok is not None)
+                if alive >= n:
+                    break
+                time.sleep(0.5)
+            else:
+                raise TimeoutError(f"only {alive} of {n} localisation services came up")
+            sent: dict[tuple[str, int], int] = {}
+            lat: list[float] = []
+            lock = threading.Lock()
+
+            def on_odom(sample):
+                now = time.perf_counter_ns()
+                d = msgspec.msgpack.decode(sample.payload.to_bytes())
+                st = d["header"]["stamp"]
+                key = (str(sample.key_expr).split("/")[0],
+                       st["sec"] * 1_000_000_000 + st["nanosec"])
+                with lock:
+                    t0 = sent.pop(key, None)
+                    if t0 is not None:
+                        lat.append((now - t0) / 1e9)
+
+            sub = rx.declare_subscriber("*/odom", on_odom)
+            pubs = [tx.declare_publisher(f"robot{i}/wheels") for i in range(n)]
+            codec = Codec(WheelEncoders)
+            time.sleep(1.0)
+            procs = [psutil.Process(p.pid) for p in locs]
+            router = psutil.Process(c.procs[0][1].pid)
+            cpu0 = [p.cpu_times() for p in procs]
+            r0 = router.cpu_times()
+            ticks = int(seconds * rate_hz)
+            start = time.perf_counter()
+            total = 0
+            for k in range(ticks):
+                target = start + k / rate_hz
+                while time.perf_counter() < target:
+                    time.sleep(0.0002)
+                stamp = Time.from_sec(1000.0 + k / rate_hz)
+                payload = codec.encode(WheelEncoders(header=Header(stamp=stamp),
+                                                     right_ticks=k * 10, left_ticks=k * 9))
+                ns = stamp.to_nanoseconds()
+                for i, pub in enumerate(pubs):
+                    with lock:
+                        sent[(f"robot{i}", ns)] = time.perf_counter_ns()
+                    pub.put(payload)
+                    total += 1
+            elapsed = time.perf_counter() - start
+            time.sleep(2.0)
+            cpu = [(b.user + b.system - a.user - a.system) / elapsed * 100
+                   for a, b in zip(cpu0, (p.cpu_times() for p in procs))]
+            r1 = router.cpu_times()
+            rss = [p.memory_info().rss / 2**20 for p in procs]
+            router_rss = router.memory_info().rss / 2**20
+            sub.undeclare()
+            with lock:
+                received = len(lat)
+                lats = list(lat)
+        finally:
+            tx.close()
+            rx.close()
+    warm = min(len(lats), n * 20)  # the first 0.2 s include route set-up
+    return {"robots": n, "messages": total, "received": received, "loss": total - received,
+            "offered_hz": total / elapsed,
+            "cpu_per_localisation_pct": float(np.mean(cpu)),
+            "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
+            "localisation_rss_mb_max": float(np.max(rss)), "router_rss_mb": router_rss,
+            **percentiles(lats[warm:])}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", default="1,10,50,100")
+    ap.add_argument("--seconds", type=float, default=5.0)
+    args = ap.parse_args(argv)
+    rest = memory_at_rest()
+    print("resident memory at rest (MB):", ", ".join(f"{k} {v:.1f}" for k, v in rest.items()))
+    rows = []
+    for n in (int(x) for x in args.robots.split(",")):
+        rows.append(run_robots(n, args.seconds))
+        print(table(rows[-1:], list(rows[-1].keys())), flush=True)
+    cols = ["robots", "messages", "loss", "offered_hz", "cpu_per_localisation_pct",
+            "router_cpu_pct", "p50_us", "p99_us", "localisation_rss_mb_max", "router_rss_mb"]
+    print(table(rows, cols))
+    print(f"written to {save('scale', {'memory_at_rest_mb': rest, 'rows': rows})}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
