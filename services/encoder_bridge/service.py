@@ -81,6 +81,14 @@ def setup(node: Node):
         node.counters["published"] += 1
 
     def loop(stop: threading.Event) -> None:
+        # the robot stands still until someone listens to its wheels, so the odom frame of a
+        # localisation started a moment later still begins where the simulated robot began
+        waited = time.monotonic()
+        while not wheels.has_subscribers() and not stop.wait(0.05):
+            if time.monotonic() - waited > 5.0:
+                node.log.info("waiting for a subscriber on %s", wheels.key)
+                waited = time.monotonic()
+        sim.t = t_start = time.time()
         period = 1.0 / p.rate_hz
         start = time.monotonic()
         publish(sim.reading())  # at rest at t0: localisation's reference is the true start
@@ -92,8 +100,8 @@ def setup(node: Node):
                 break
             with node.lock:
                 cmd = follower.current()
-            v, w = cmd if cmd is not None else path(sim.t - t0, p.square_side, p.linear_speed,
-                                                    p.angular_speed)
+            v, w = cmd if cmd is not None else path(sim.t - t_start, p.square_side,
+                                                    p.linear_speed, p.angular_speed)
             publish(sim.step(period, v, w))
 
     return loop

@@ -54,6 +54,10 @@ class TypedPublisher(Generic[M]):
     def put(self, msg: M) -> None:
         self._pub.put(self.codec.encode(msg))
 
+    def has_subscribers(self) -> bool:
+        """Whether any subscriber matches this key (Zenoh's matching status)."""
+        return self._pub.matching_status.matching
+
     def put_bytes(self, payload: bytes) -> None:
         self._pub.put(payload)
 
