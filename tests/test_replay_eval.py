@@ -130,9 +130,9 @@ def test_metrics_on_known_errors():
 
 
 def test_rpe_pairs_follow_the_path_length():
-    d = np.array([0.0, 0.4, 0.9, 1.0, 1.5, 2.2, 2.9, 3.05])
-    assert rpe_pairs(d, 1.0) == [(0, 3), (3, 5)]  # 3.05 - 2.2 < 1 m: no third pair
-    assert rpe_pairs(d, 0.5) == [(0, 2), (2, 4), (4, 5), (5, 6)]
+    steps = np.diff([0.0, 0.4, 0.9, 1.0, 1.5, 2.2, 2.9, 3.05])
+    assert rpe_pairs(steps, 1.0) == [(0, 3), (3, 5)]  # 3.05 - 2.2 < 1 m: no third pair
+    assert rpe_pairs(steps, 0.5) == [(0, 2), (2, 4), (4, 5), (5, 6)]
 
 
 needs_mrclam = pytest.mark.skipif(not MRCLAM.exists(),

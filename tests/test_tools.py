@@ -189,3 +189,30 @@ def test_bad_arguments_give_one_line_that_says_what_to_do():
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
     assert "required: key" in proc.stderr and "--help" in proc.stderr
+
+
+def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
+    import os
+    import shutil
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb): the live window is not drawn")
+    endpoint, _, _ = pipeline
+    display = f":{free_port() % 500 + 100}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        proc = subprocess.run([sys.executable, "-m", "services.cli", "plot", "--window",
+                               "--duration", "3", "--out", str(tmp_path / "win"), "-e", endpoint],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60,
+                              env={**os.environ, "DISPLAY": display, "MPLBACKEND": "TkAgg"})
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "win_xy.png").stat().st_size > 10_000
+    no_display = subprocess.run([sys.executable, "-m", "services.cli", "plot", "--window",
+                                 "-e", endpoint], cwd=ROOT, capture_output=True, text=True,
+                                timeout=30, env={k: v for k, v in os.environ.items()
+                                                 if k != "DISPLAY"})
+    assert no_display.returncode == 2 and "needs a display" in no_display.stderr

@@ -5,9 +5,12 @@
   well below the errors measured).
 - APE: translation RMSE with no least-squares alignment; the estimate is only placed at the
   ground truth's pose at the first common stamp ("a common start", evo's --align_origin).
-- RPE per metre: evo's RPE with delta = 1 m: successive pairs (i, j), j the first sample after
-  i where the ground truth has travelled delta metres, error = |trans((G_i^-1 G_j)^-1 (E_i^-1
-  E_j))|, RMSE over the pairs, divided by delta.
+- RPE per metre: evo's RPE with delta = 1 m and pairs from the reference
+  (``evo_rpe --delta 1 --delta_unit m --pairs_from_reference``; "per metre travelled" means the
+  ground truth's metres, where evo's default would count the estimate's): successive pairs
+  (i, j), j the first sample after i where the ground truth has travelled delta metres,
+  error = |trans((G_i^-1 G_j)^-1 (E_i^-1 E_j))|, RMSE over the pairs, divided by delta.
+  tests/test_eval_vs_evo.py checks APE and RPE against evo itself to 1e-9.
 - Final error, and as a percentage of the distance the ground truth travelled.
 - Error after a horizon (60 s): from the common start; and the mean over windows started every
   10 s, each re-anchored at the ground truth, which does not saturate in a bounded arena.
@@ -58,15 +61,17 @@ def align_start(est: PoseLog, gt: PoseLog) -> PoseLog:
                    (est.theta + dth + math.pi) % (2 * math.pi) - math.pi)
 
 
-def rpe_pairs(distance: np.ndarray, delta: float) -> list[tuple[int, int]]:
-    pairs = []
-    i = 0
-    while True:
-        j = int(np.searchsorted(distance, distance[i] + delta, side="left"))
-        if j >= len(distance):
-            return pairs
-        pairs.append((i, j))
-        i = j
+def rpe_pairs(steps: np.ndarray, delta: float) -> list[tuple[int, int]]:
+    """Successive pairs (i, j): j is the first sample where the path since i, summed step by
+    step as evo sums it, reaches delta; then i = j. ``steps`` are the lengths between samples."""
+    ends = [0]
+    path = 0.0
+    for k, step in enumerate(steps.tolist(), start=1):
+        path += step
+        if path >= delta:
+            ends.append(k)
+            path = 0.0
+    return list(zip(ends, ends[1:]))
 
 
 def evaluate(est: PoseLog, gt: PoseLog, horizon_s: float = 60.0, delta_m: float = 1.0,
@@ -82,7 +87,7 @@ def evaluate(est: PoseLog, gt: PoseLog, horizon_s: float = 60.0, delta_m: float 
     err = np.hypot(est.x - ref.x, est.y - ref.y)
     steps = np.hypot(np.diff(ref.x), np.diff(ref.y))
     distance = np.concatenate([[0.0], np.cumsum(steps)])
-    pairs = rpe_pairs(distance, delta_m)
+    pairs = rpe_pairs(steps, delta_m)
     if pairs:
         i, j = np.array(pairs).T
         gx, gy, gth = _se2_compose_inv(ref.x[i], ref.y[i], ref.theta[i], ref.x[j], ref.y[j],
