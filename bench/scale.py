@@ -1,6 +1,7 @@
 """Scale and memory: 1, 10, 50 and 100 robots at 100 Hz through one router on this machine.
 
-Each robot has its own localisation process (--ns robotN); the benchmark publishes every
+Each robot has its own localisation process (--ns robotN), or, with --robots-per-process K,
+K robots share one (localisation.namespaces); the benchmark publishes every
 robot's wheel samples at 100 Hz and receives every robot's odom. Per N: CPU of each service
 (mean over the localisation processes) and of the router, p99 latency wheels -> odom, loss.
 Memory: resident set of each service at rest (one robot, simulator running) and of
@@ -45,9 +46,14 @@ def memory_at_rest(settle_s: float = 3.0) -> dict:
     return out
 
 
-def run_robots(n: int, seconds: float, rate_hz: float = 100.0) -> dict:
+def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int = 1) -> dict:
     with Cluster() as c:
-        locs = [c.service("localisation", "--ns", f"robot{i}") for i in range(n)]
+        if per_process == 1:
+            locs = [c.service("localisation", "--ns", f"robot{i}") for i in range(n)]
+        else:  # a fleet: each localisation process serves per_process robots
+            locs = [c.service("localisation", "-p", "localisation.namespaces=" + ",".join(
+                f"robot{i}" for i in range(a, min(a + per_process, n))))
+                for a in range(0, n, per_process)]
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             deadline = time.monotonic() + 120
@@ -86,14 +92,16 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0) -> dict:
             start = time.perf_counter()
             total = 0
             for k in range(ticks):
-                target = start + k / rate_hz
-                while time.perf_counter() < target:
-                    time.sleep(0.0002)
                 stamp = Time.from_sec(1000.0 + k / rate_hz)
                 payload = codec.encode(WheelEncoders(header=Header(stamp=stamp),
                                                      right_ticks=k * 10, left_ticks=k * 9))
                 ns = stamp.to_nanoseconds()
                 for i, pub in enumerate(pubs):
+                    # robots run on their own clocks: robot i's samples are offset by i/n of a
+                    # period, instead of all n arriving in one burst every period
+                    target = start + (k + i / n) / rate_hz
+                    while time.perf_counter() < target:
+                        time.sleep(0.0001)
                     with lock:
                         sent[(f"robot{i}", ns)] = time.perf_counter_ns()
                     pub.put(payload)
@@ -113,7 +121,8 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0) -> dict:
             tx.close()
             rx.close()
     warm = min(len(lats), n * 20)  # the first 0.2 s include route set-up
-    return {"robots": n, "messages": total, "received": received, "loss": total - received,
+    return {"robots": n, "robots_per_process": per_process, "processes": len(cpu),
+            "cpu_per_robot_pct": float(np.sum(cpu)) / n, "messages": total, "received": received, "loss": total - received,
             "offered_hz": total / elapsed,
             "cpu_per_localisation_pct": float(np.mean(cpu)),
             "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
@@ -125,15 +134,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="1,10,50,100")
     ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--robots-per-process", default="1,25",
+                    help="run every robot count with each of these (1: a process per robot)")
     args = ap.parse_args(argv)
     rest = memory_at_rest()
     print("resident memory at rest (MB):", ", ".join(f"{k} {v:.1f}" for k, v in rest.items()))
     rows = []
-    for n in (int(x) for x in args.robots.split(",")):
-        rows.append(run_robots(n, args.seconds))
-        print(table(rows[-1:], list(rows[-1].keys())), flush=True)
-    cols = ["robots", "messages", "loss", "offered_hz", "cpu_per_localisation_pct",
-            "router_cpu_pct", "p50_us", "p99_us", "localisation_rss_mb_max", "router_rss_mb"]
+    for k in (int(x) for x in args.robots_per_process.split(",")):
+        for n in (int(x) for x in args.robots.split(",")):
+            if k > 1 and n <= 1:
+                continue
+            rows.append(run_robots(n, args.seconds, per_process=k))
+            print(table(rows[-1:], list(rows[-1].keys())), flush=True)
+    cols = ["robots", "robots_per_process", "processes", "loss", "offered_hz",
+            "cpu_per_robot_pct", "router_cpu_pct", "p50_us", "p99_us",
+            "localisation_rss_mb_max", "router_rss_mb"]
     print(table(rows, cols))
     print(f"written to {save('scale', {'memory_at_rest_mb': rest, 'rows': rows})}")
     return 0

@@ -83,3 +83,33 @@ def test_bad_stamps_are_rejected_and_counted_over_zenoh(fed):
     assert len(got) == 3
     assert got[-1][1]["pose"]["pose"]["position"]["x"] == pytest.approx(20 * M_PER_TICK)
     assert node_info(session, "puzzlebot", "localisation")["counters"]["rejected"] == 2
+
+
+def test_one_process_localises_several_robots_separately(router, processes):
+    processes.service("localisation", router, "-p", "localisation.namespaces=robotA,robotB")
+    session = client(router)
+    try:
+        wait_alive(session, "robotA", ["localisation"])
+        wait_alive(session, "robotB", ["localisation"])
+        codec = Codec(WheelEncoders)
+        pubs = {ns: session.declare_publisher(f"{ns}/wheels") for ns in ("robotA", "robotB")}
+        rec = Recorder(session, "*/odom")
+        for k in range(11):  # robotA drives straight, robotB turns on the spot
+            t = Time.from_sec(50.0 + 0.01 * k)
+            pubs["robotA"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
+                                                          right_ticks=10 * k, left_ticks=10 * k)))
+            pubs["robotB"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
+                                                          right_ticks=10 * k, left_ticks=-10 * k)))
+        a = rec.wait("robotA/odom", 11)[-1][1]
+        b = rec.wait("robotB/odom", 11)[-1][1]
+        rec.close()
+    finally:
+        session.close()
+    assert a["header"]["frame_id"] == "robotA/odom"
+    assert a["child_frame_id"] == "robotA/base_footprint"
+    assert a["pose"]["pose"]["position"]["x"] == pytest.approx(100 * M_PER_TICK, abs=1e-12)
+    assert b["header"]["frame_id"] == "robotB/odom"
+    assert b["pose"]["pose"]["position"]["x"] == pytest.approx(0.0, abs=1e-12)
+    assert 2 * math.atan2(b["pose"]["pose"]["orientation"]["z"],
+                          b["pose"]["pose"]["orientation"]["w"]) == pytest.approx(
+        2 * 100 * M_PER_TICK / 0.19, abs=1e-9)

@@ -1,5 +1,8 @@
 """localisation: ``{ns}/wheels`` -> WheelOdometry -> nav_msgs/Odometry on ``{ns}/odom``.
 
+``localisation.namespaces`` lets one process localise several robots (a fleet on one external
+unit): every robot keeps its own keys, frames, state, set_pose and liveliness token.
+
 The Odometry is stamped with the encoder sample's stamp, frame_id odom_frame_id, child_frame_id
 base_frame_id, twist in the child frame. ``{ns}/localisation/set_pose`` moves the estimate.
 """
@@ -9,7 +12,7 @@ from __future__ import annotations
 import msgspec
 import zenoh
 
-from schemas import Codec, Odometry, SetPose, Time, WheelEncoders
+from schemas import Codec, Keys, Odometry, SetPose, Time, WheelEncoders
 from schemas.codec import DecodeError
 
 from ..odometry import Status
@@ -18,9 +21,19 @@ from .core import Localisation, MissingReading
 
 
 def setup(node: Node):
-    loc = Localisation(node.settings)
-    odom = node.publisher(node.keys.odom, Odometry)
-    key = node.keys.wheels
+    """One robot, or every robot of localisation.namespaces, each with its own state."""
+    namespaces = node.settings.localisation.namespaces or [node.settings.ns]
+    node.namespaces = list(namespaces)
+    for ns in namespaces:
+        serve_robot(node, msgspec.structs.replace(node.settings, ns=ns))
+    return None
+
+
+def serve_robot(node: Node, settings) -> None:
+    keys = Keys(settings.ns)
+    loc = Localisation(settings)
+    odom = node.publisher(keys.odom, Odometry)
+    key = keys.wheels
 
     def on_wheels(msg: WheelEncoders) -> None:
         try:
@@ -50,17 +63,16 @@ def setup(node: Node):
                 req = msgspec.convert({k: float(v) for k, v in params.items()}, SetPose)
             loc.odometry.set_pose(req.x, req.y, req.yaw)
         except (DecodeError, ValueError, msgspec.ValidationError) as exc:
-            node.reject(node.keys.set_pose, str(exc))
+            node.reject(keys.set_pose, str(exc))
             query.reply_err(f"set_pose rejected: {exc}")
             return
-        node.log.info("pose set to x=%.3f y=%.3f yaw=%.3f", req.x, req.y, req.yaw)
+        node.log.info("%s: pose set to x=%.3f y=%.3f yaw=%.3f", settings.ns, req.x, req.y, req.yaw)
         last = loc.odometry.stamp
         stamp = Time.from_sec(last) if last is not None else Time()
         query.reply(query.key_expr, odom.codec.encode(loc.message(stamp)),
                     encoding=zenoh.Encoding(odom.codec.encoding))
 
-    node.queryable(node.keys.set_pose, on_set_pose)
-    return None
+    node.queryable(keys.set_pose, on_set_pose)
 
 
 def main(argv=None) -> int:

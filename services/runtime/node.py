@@ -78,6 +78,7 @@ class Node:
         self._rejections_logged: Counter[str] = Counter()
         self.session = session or open_session(settings.zenoh)
         self._entities: list = []
+        self.namespaces = [settings.ns]  # announced with a liveliness token each
 
     # --- entities ---------------------------------------------------------------------------
 
@@ -144,13 +145,15 @@ class Node:
             signal.signal(sig, lambda *_: self.stop_event.set())
         info_codec = Codec(NodeInfo)
         pid = os.getpid()
-        self.queryable(info_key(self.settings.ns, self.service, pid),
-                       lambda q: q.reply(q.key_expr, info_codec.encode(self.info()),
-                                         encoding=zenoh.Encoding(info_codec.encoding)))
-        token = self.session.liveliness().declare_token(
-            liveliness_key(self.settings.ns, self.service, pid))
-        self.log.info("%s up (ns %s, pid %d, connect %s)", self.service, self.settings.ns, pid,
-                      ",".join(self.settings.zenoh.connect))
+        tokens = []
+        for ns in self.namespaces:
+            self.queryable(info_key(ns, self.service, pid),
+                           lambda q: q.reply(q.key_expr, info_codec.encode(self.info()),
+                                             encoding=zenoh.Encoding(info_codec.encoding)))
+            tokens.append(self.session.liveliness().declare_token(
+                liveliness_key(ns, self.service, pid)))
+        self.log.info("%s up (ns %s, pid %d, connect %s)", self.service, ",".join(self.namespaces),
+                      pid, ",".join(self.settings.zenoh.connect))
         try:
             if loop is not None:
                 loop(self.stop_event)
@@ -158,7 +161,8 @@ class Node:
                 while not self.stop_event.wait(0.5):
                     pass
         finally:
-            token.undeclare()
+            for token in tokens:
+                token.undeclare()
             self.close()
         self.log.info("%s stopped: %s", self.service, dict(self.counters))
         return 0

@@ -88,6 +88,9 @@ class LocalisationParameters(_Section):
         "wheel angles are reported wrapped to [-pi, pi]; unwrap them")] = False
     velocity_rolling_window_size: Annotated[int, _d(
         "samples averaged in the published twist only (never the pose)", ge=1)] = 1
+    namespaces: Annotated[list[Annotated[str, Meta(pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")]], _d(
+        "robots this one process localises (each with its own keys, frames and state); "
+        "empty: the one robot of ns")] = field(default_factory=list)
 
 
 class EncoderBridgeParameters(_Section):
