@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import signal
 import socket
 import subprocess
 import sys
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from services.runtime import open_session
+from services.runtime import alive, open_session, terminate
 from services.runtime.parameters import ZenohParameters
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -63,14 +62,7 @@ class Cluster:
         return self.start(name, ["-m", f"services.{name}", "-e", self.endpoint, *extra])
 
     def __exit__(self, *exc):
-        for _, p in reversed(self.procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for _, p in reversed(self.procs):
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        terminate([p for _, p in reversed(self.procs)], timeout=10)
 
 
 def session(endpoint: str) -> zenoh.Session:
@@ -81,8 +73,7 @@ def session(endpoint: str) -> zenoh.Session:
 def wait_alive(s: zenoh.Session, ns: str, service: str, count: int = 1, timeout=60.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        n = sum(1 for r in s.liveliness().get(f"odos/alive/{ns}/{service}/*", timeout=1.0)
-                if r.ok is not None)
+        n = len(alive(s, ns, service))
         if n >= count:
             return
         time.sleep(0.2)

@@ -22,9 +22,20 @@ import psutil
 
 from schemas import Codec, Header, Time, WheelEncoders
 
+from services.runtime import alive
+
 from .common import Cluster, percentiles, save, session, table, wait_alive
 
 SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
+
+
+class _Head(msgspec.Struct):
+    """The header of any stamped message; msgspec skips every other field unparsed."""
+
+    header: Header
+
+
+head_decoder = msgspec.msgpack.Decoder(_Head)
 
 
 def rss_mb(pid: int) -> float:
@@ -58,23 +69,22 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
         try:
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
-                alive = sum(1 for r in rx.liveliness().get("odos/alive/*/localisation/*",
-                                                            timeout=2.0) if r.ok is not None)
-                if alive >= n:
+                up = len(alive(rx, "*", "localisation", timeout=2.0))
+                if up >= n:
                     break
                 time.sleep(0.5)
             else:
-                raise TimeoutError(f"only {alive} of {n} localisation services came up")
+                raise TimeoutError(f"only {up} of {n} localisation services came up")
             sent: dict[tuple[str, int], int] = {}
             lat: list[float] = []
             lock = threading.Lock()
 
             def on_odom(sample):
                 now = time.perf_counter_ns()
-                d = msgspec.msgpack.decode(sample.payload.to_bytes())
-                st = d["header"]["stamp"]
+                # only the header: the client's own decoding must not be what is measured
+                st = head_decoder.decode(sample.payload.to_bytes()).header.stamp
                 key = (str(sample.key_expr).split("/")[0],
-                       st["sec"] * 1_000_000_000 + st["nanosec"])
+                       st.sec * 1_000_000_000 + st.nanosec)
                 with lock:
                     t0 = sent.pop(key, None)
                     if t0 is not None:

@@ -5,7 +5,6 @@ test clients); every test that talks to Zenoh runs under pytest-timeout."""
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -18,7 +17,7 @@ import msgspec
 import pytest
 import zenoh
 
-from services.runtime import open_session
+from services.runtime import alive, open_session, terminate
 from services.runtime.parameters import ZenohParameters
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,15 +73,7 @@ class Processes:
         return ""
 
     def stop_all(self) -> None:
-        for _, p in reversed(self.procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for _, p in reversed(self.procs):
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        terminate([p for _, p in reversed(self.procs)], timeout=10)
 
 
 @pytest.fixture
@@ -144,9 +135,7 @@ def wait_alive(session: zenoh.Session, ns: str, services, timeout: float = 20.0)
     wanted = set(services)
     deadline = time.monotonic() + timeout
     while wanted and time.monotonic() < deadline:
-        for r in session.liveliness().get(f"odos/alive/{ns}/*/*", timeout=1.0):
-            if r.ok is not None:
-                wanted.discard(str(r.ok.key_expr).split("/")[3])
+        wanted -= {service for _, service, _ in alive(session, ns)}
         time.sleep(0.1)
     if wanted:
         raise TimeoutError(f"not alive: {wanted}")

@@ -6,9 +6,7 @@ import struct
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-import msgspec
 import pytest
 
 from conftest import ROOT, Processes, Recorder, client, free_port, start_router

@@ -9,7 +9,7 @@ import zenoh
 
 from schemas import INFO_ALL, Codec, NodeInfo
 
-from ..runtime import describe
+from ..runtime import alive, describe
 from .common import CliError, add_zenoh, client_session, load
 
 
@@ -42,10 +42,9 @@ def probe(args: argparse.Namespace) -> int:
     loaded = load(args)
     session = client_session(loaded)
     try:
-        key = f"odos/alive/{loaded.settings.ns}/{args.service}/*"
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
-            if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+            if alive(session, loaded.settings.ns, args.service, timeout=0.5):
                 print(f"{args.service}: alive")
                 return 0
             time.sleep(0.1)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import ctypes
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -25,6 +24,7 @@ from pathlib import Path
 
 from schemas import Codec, Keys, Odometry
 
+from ..runtime import alive, terminate
 from .common import CliError, add_zenoh, client_session, load
 
 SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
@@ -89,22 +89,9 @@ class Supervisor:
             return ""
 
     def stop(self) -> None:
-        order = [n for n in self.procs if n != "router"] + ["router"]
-        for group in (order[:-1], order[-1:]):
-            for n in group:
-                p = self.procs.get(n)
-                if p is not None and p.poll() is None:
-                    p.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + 5.0
-            for n in group:
-                p = self.procs.get(n)
-                if p is None:
-                    continue
-                try:
-                    p.wait(max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        """The services first, then the router (so they can undeclare through it)."""
+        terminate(p for n, p in self.procs.items() if n != "router")
+        terminate(p for n, p in self.procs.items() if n == "router")
 
 
 def add_parser(sub) -> None:
@@ -176,9 +163,7 @@ def _wait_alive(session, ns: str, sup: Supervisor, timeout: float, stop: threadi
     deadline = time.monotonic() + timeout
     while wanted and time.monotonic() < deadline and not stop.is_set():
         _check_dead(sup)
-        for reply in session.liveliness().get(f"odos/alive/{ns}/*/*", timeout=1.0):
-            if reply.ok is not None:
-                wanted.discard(str(reply.ok.key_expr).split("/")[3])
+        wanted -= {service for _, service, _ in alive(session, ns)}
         if wanted:
             time.sleep(0.1)
     if wanted and not stop.is_set():

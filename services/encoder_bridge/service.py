@@ -10,25 +10,20 @@ Source ``replay``: a CSV log ``t,wr,wl`` (s, rad/s, rad/s) at its recorded pace.
 from __future__ import annotations
 
 import csv
-import math
 import threading
 import time
 
 from schemas import Header, Point, Pose, PoseStamped, Quaternion, Time, Twist, WheelEncoders
 
-from ..odometry import DiffDriveKinematics
-from ..runtime import Node, Settings, service_main
+from ..localisation.core import kinematics_from
+from ..runtime import Node, service_main
+from ..tf import quaternion_from_yaw
 from .sim import PATHS, PuzzlebotSim
 
 
-def kinematics_of(settings: Settings) -> DiffDriveKinematics:
-    k = settings.kinematics
-    return DiffDriveKinematics(k.wheel_radius, k.wheel_separation, k.left_wheel_radius_multiplier,
-                               k.right_wheel_radius_multiplier, k.wheel_separation_multiplier)
-
-
 def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+    x, y, z, w = quaternion_from_yaw(yaw)
+    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
 
 
 class CommandFollower:
@@ -63,7 +58,7 @@ def setup(node: Node):
     follower = CommandFollower(p.cmd_vel_timeout)
     node.subscribe(node.keys.cmd_vel, Twist, follower.on_twist)
     t0 = time.time()
-    sim = PuzzlebotSim(kinematics_of(s), s.kinematics.ticks_per_revolution,
+    sim = PuzzlebotSim(kinematics_from(s), s.kinematics.ticks_per_revolution,
                        s.kinematics.encoder_counter_bits, p.noise_kr, p.noise_kl, p.seed,
                        p.right_radius_error, p.left_radius_error, p.separation_error,
                        (p.initial_ticks_right, p.initial_ticks_left), t0=t0)

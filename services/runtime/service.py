@@ -12,7 +12,7 @@ from .errors import ConfigError
 from .node import Node
 
 #: What a service declares on its node; it may return a loop to run in the main thread.
-Setup = Callable[[Node], "Callable[[threading.Event], None] | None"]
+Setup = Callable[[Node], Callable[[threading.Event], None] | None]
 
 
 def service_parser(name: str, sections: Sequence[str], description: str,
