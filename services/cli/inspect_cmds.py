@@ -69,19 +69,26 @@ def collect_nodes(session, timeout: float) -> list[NodeInfo]:
 
 
 def nodes(args: argparse.Namespace) -> int:
+    """The live services from their liveliness tokens; host, version and counters from their
+    info queryables (a service whose info does not answer in time is still listed)."""
     session = client_session(load(args))
     try:
-        found = collect_nodes(session, args.timeout)
+        tokens = alive(session, timeout=args.timeout)
+        infos = {(n.ns, n.service, n.pid): n for n in collect_nodes(session, args.timeout)}
     finally:
         session.close()
-    if not found:
-        raise CliError("no odos service answered; is `odos up` running and -e right?")
+    if not tokens:
+        raise CliError("no odos service is alive; is `odos up` running and -e right?")
     print(f"{'NS':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
           f"  COUNTERS")
     now = time.time()
-    for n in found:
+    for ns, service, pid in sorted(tokens):
+        n = infos.get((ns, service, pid))
+        if n is None:
+            print(f"{ns:<12} {service:<15} {'?':<16} {pid:>7} {'?':<8} {'?':>8}  (no info reply)")
+            continue
         counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
-        print(f"{n.ns:<12} {n.service:<15} {n.host[:16]:<16} {n.pid:>7} {n.version:<8} "
+        print(f"{ns:<12} {service:<15} {n.host[:16]:<16} {pid:>7} {n.version:<8} "
               f"{now - n.started:7.0f}s  {counters}")
     return 0
 
