@@ -274,10 +274,16 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
         time.sleep(1)
     assert out is not None and out.returncode == 0, (out.stderr, processes.log(router))
     assert "- Translation:" in out.stdout
-    nodes = subprocess.run(["ip", "netns", "exec", unit, sys.executable, "-m", "services.cli",
-                            "nodes", "-e", endpoint], cwd=ROOT, capture_output=True, text=True,
-                           timeout=30)
-    services = {line.split()[1] for line in nodes.stdout.splitlines()[1:]}
-    assert {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"} <= services
+    wanted = {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
+    deadline = time.monotonic() + 20
+    while True:  # every service of both hosts, seen from the external unit
+        nodes = subprocess.run(["ip", "netns", "exec", unit, sys.executable, "-m",
+                                "services.cli", "nodes", "-e", endpoint], cwd=ROOT,
+                               capture_output=True, text=True, timeout=30)
+        services = {line.split()[1] for line in nodes.stdout.splitlines()[1:] if line.split()}
+        if wanted <= services or time.monotonic() > deadline:
+            break
+        time.sleep(1)
+    assert wanted <= services, (nodes.stdout, nodes.stderr, processes.log(router))
     # the wheel samples really crossed the interface: hundreds of kilobytes in a few seconds
     assert _rx_bytes(unit, two_hosts["veth_unit"]) - before > 50_000
