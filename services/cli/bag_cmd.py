@@ -15,9 +15,6 @@ from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 from ..bag import BagError, BagWriter, read_bag
 from .common import CliError, add_zenoh, client_session, load, progress
 
-DEFAULT_TOPICS = ("wheels", "odom", "tf", "tf_static", "joint_states", "ground_truth", "cmd_vel")
-
-
 def add_parsers(sub) -> None:
     r = sub.add_parser("record", help="record keys into a rosbag2 MCAP bag (ROS 2 types, CDR)",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -41,7 +38,7 @@ def add_parsers(sub) -> None:
 
 def record(args: argparse.Namespace) -> int:
     loaded = load(args)
-    keys = args.keys or [f"{Keys(loaded.settings.ns).ns}/{t}" for t in DEFAULT_TOPICS]
+    keys = args.keys or list(Keys(loaded.settings.ns).all_topics().values())
     try:
         writer = BagWriter(args.out)
     except BagError as exc:

@@ -52,6 +52,3 @@ class DiffDriveKinematics:
         half = 0.5 * dtheta * self.separation
         return (ds + half) / self.right_radius, (ds - half) / self.left_radius
 
-    def body_wrt_wheels(self) -> np.ndarray:
-        """d(ds, dtheta) / d(dphi_right, dphi_left), 2x2."""
-        return np.array(self.jacobian).reshape(2, 2)

@@ -146,11 +146,6 @@ class WheelOdometry:
         """3x3 covariance of (x, y, theta)."""
         return to_matrix(self.cov6)
 
-    @property
-    def twist_cov(self) -> np.ndarray:
-        """2x2 covariance of (v, w)."""
-        vv, vw, ww = self.twist_cov3
-        return np.array([[vv, vw], [vw, ww]])
 
     # --- inputs -----------------------------------------------------------------------------
 

@@ -55,9 +55,6 @@ class RobotModel:
     def fixed_joints(self) -> list[JointModel]:
         return [j for j in self.joints.values() if j.type not in MOVING_TYPES]
 
-    @property
-    def moving_joints(self) -> list[JointModel]:
-        return [j for j in self.joints.values() if j.type in MOVING_TYPES]
 
 
 def read_robot_description(path: str = "") -> str:

@@ -14,6 +14,7 @@ from schemas import (Header, JointState, Odometry, Quaternion, TFMessage, Time, 
 
 from ..runtime import Settings
 from ..tf import RigidTransform, RobotModel, TfBuffer, parse_urdf, read_robot_description
+from ..tf.urdf import MOVING_TYPES
 
 log = logging.getLogger("odos.tf_tree")
 
@@ -93,7 +94,7 @@ class TfTree:
         out = []
         for name, position in zip(msg.name, msg.position):
             j = self.robot.joints.get(name)
-            if j is None or j.type not in ("continuous", "revolute", "prismatic"):
+            if j is None or j.type not in MOVING_TYPES:
                 continue
             ts = to_msg(self.frame(j.parent), self.frame(j.child), msg.header.stamp,
                         j.transform(position))
