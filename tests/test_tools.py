@@ -172,7 +172,7 @@ def test_view_serves_foxglove_channels_and_messages(pipeline):
 
 @pytest.mark.parametrize("command", [
     ["up"], ["router"], ["replay"], ["eval"], ["tf", "echo"], ["tf", "tree"], ["tf", "check"],
-    ["topic", "list"], ["topic", "echo"], ["topic", "hz"], ["nodes"], ["probe"],
+    ["topic", "list"], ["topic", "echo"], ["topic", "hz"], ["topic", "pub"], ["nodes"], ["probe"],
     ["config", "show"], ["record"], ["play"], ["plot"], ["view"]])
 def test_every_command_has_help_with_an_example(command):
     proc = subprocess.run([sys.executable, "-m", "services.cli", *command, "--help"], cwd=ROOT,
@@ -214,3 +214,26 @@ def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
                                 timeout=30, env={k: v for k, v in os.environ.items()
                                                  if k != "DISPLAY"})
     assert no_display.returncode == 2 and "needs a display" in no_display.stderr
+
+
+def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
+    endpoint, session, _ = pipeline
+    rec = Recorder(session, "puzzlebot/ground_truth")
+    proc = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
+                '{"linear": {"x": 0.0}, "angular": {"z": 1.0}}', "--rate", "20", "--count", "30")
+    rec.close()
+    assert proc.returncode == 0 and "published 30 geometry_msgs/msg/Twist" in proc.stdout
+    poses = [r["pose"] for _, r, _ in rec.get("puzzlebot/ground_truth")]
+    import math
+    # turning on the spot at 1 rad/s: the position stands still while the heading turns
+    last = poses[-20:]
+    xs = [p["position"]["x"] for p in last]
+    yaws = [2 * math.atan2(p["orientation"]["z"], p["orientation"]["w"]) for p in last]
+    assert max(xs) - min(xs) < 1e-3
+    turned = math.remainder(yaws[-1] - yaws[0], 2 * math.pi)
+    assert 0.1 < turned < 0.3  # 20 samples = 0.2 s at 1 rad/s
+    bad = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
+               '{"linear": {"x": "fast"}}', "--once")
+    assert bad.returncode == 2 and "linear.x" in bad.stderr
+    unknown = odos(endpoint, "topic", "pub", "k", "std_msgs/msg/Nope", "{}", "--once")
+    assert unknown.returncode == 2 and "is not an odos message" in unknown.stderr

@@ -18,7 +18,7 @@ from .common import CliError, add_zenoh, client_session, load
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("topic", help="topic tools: list, echo, hz",
+    p = sub.add_parser("topic", help="topic tools: list, echo, hz, pub",
                        epilog="example: odos topic echo puzzlebot/odom --once")
     tsub = p.add_subparsers(dest="topic_command", required=True)
     ls = tsub.add_parser("list", help="keys seen, their types and rates",
@@ -39,6 +39,20 @@ def add_parsers(sub) -> None:
                    help="fail if nothing arrives within S seconds (0: wait forever)")
     add_zenoh(e)
     e.set_defaults(func=topic_echo)
+    pb = tsub.add_parser("pub", help="publish a message, like ros2 topic pub",
+                         formatter_class=argparse.RawDescriptionHelpFormatter,
+                         epilog="examples:\n  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist "
+                                "'{\"linear\": {\"x\": 0.2}, \"angular\": {\"z\": 0.5}}'\n"
+                                "  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist '{}' --once")
+    pb.add_argument("key")
+    pb.add_argument("type", help="ROS type, e.g. geometry_msgs/msg/Twist")
+    pb.add_argument("values", nargs="?", default="{}",
+                    help="the message as JSON with ROS field names (missing fields: defaults)")
+    pb.add_argument("--rate", type=float, default=10.0, help="messages per second (default 10)")
+    pb.add_argument("--once", action="store_true", help="publish one message and exit")
+    pb.add_argument("--count", type=int, default=0, help="exit after N messages")
+    add_zenoh(pb)
+    pb.set_defaults(func=topic_pub)
     h = tsub.add_parser("hz", help="message rate and period statistics, like ros2 topic hz",
                         epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3")
     h.add_argument("key")
@@ -154,6 +168,53 @@ def topic_echo(args: argparse.Namespace) -> int:
     finally:
         sub.undeclare()
         session.close()
+    return 0
+
+
+def build_message(type_name: str, values: str):
+    """A message of ``type_name`` from JSON text, validated like any received message."""
+    import json
+
+    from schemas import MESSAGE_TYPES, Codec
+    from schemas.codec import DecodeError
+    cls = MESSAGE_TYPES.get(type_name)
+    if cls is None:
+        raise CliError(f"type {type_name!r} is not an odos message; one of: "
+                       f"{', '.join(sorted(MESSAGE_TYPES))}")
+    try:
+        data = json.loads(values)
+    except json.JSONDecodeError as exc:
+        raise CliError(f"values: not JSON ({exc}); e.g. '{{\"linear\": {{\"x\": 0.2}}}}'") from None
+    codec = Codec(cls)
+    try:
+        return codec, codec.decode(msgspec.msgpack.encode(data))
+    except DecodeError as exc:
+        raise CliError(f"values: {exc}") from None
+
+
+def topic_pub(args: argparse.Namespace) -> int:
+    if args.rate <= 0:
+        raise CliError(f"--rate {args.rate}: must be > 0")
+    codec, msg = build_message(args.type, args.values)
+    limit = 1 if args.once else args.count
+    session = client_session(load(args))
+    import zenoh
+    pub = session.declare_publisher(args.key, encoding=zenoh.Encoding(codec.encoding))
+    payload = codec.encode(msg)
+    sent = 0
+    try:
+        time.sleep(0.3)  # let the router learn the subscribers before the first message
+        while not limit or sent < limit:
+            pub.put(payload)
+            sent += 1
+            if not limit or sent < limit:
+                time.sleep(1.0 / args.rate)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        pub.undeclare()
+        session.close()
+    print(f"published {sent} {args.type} on {args.key}")
     return 0
 
 
