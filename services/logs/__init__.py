@@ -62,16 +62,15 @@ def _read_text(path: Path) -> str:
         raise LogFormatError(f"{path}: cannot read ({exc.strerror})") from None
 
 
-def is_mrclam(path: Path) -> bool:
-    with open(path, errors="replace") as fh:
-        head = fh.read(400)
-    return "UTIAS Multi-Robot" in head
+def _is_mrclam(text: str) -> bool:
+    """MRCLAM files open with the dataset's name in their comment header."""
+    return "UTIAS Multi-Robot" in text[:400]
 
 
 def read_wheel_log(path: str | Path) -> WheelLog:
     path = Path(path)
     text = _read_text(path)
-    if "UTIAS Multi-Robot" in text[:400]:
+    if _is_mrclam(text):
         if "forward velocity" not in text[:400]:
             raise LogFormatError(f"{path}: an MRCLAM file, but not an Odometry.dat (t, v, w)")
         data = _numbers(_strip_comments(text), 3, path)
@@ -92,7 +91,7 @@ def read_pose_log(path: str | Path) -> PoseLog:
     """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV."""
     path = Path(path)
     text = _read_text(path)
-    if "UTIAS Multi-Robot" in text[:400]:
+    if _is_mrclam(text):
         data = _numbers(_strip_comments(text), 4, path)
         return PoseLog(data[:, 0], data[:, 1], data[:, 2], data[:, 3])
     if text.startswith("t,x,y,theta"):
@@ -136,4 +135,4 @@ def interpolate_pose(log: PoseLog, t: np.ndarray) -> PoseLog:
 
 
 __all__ = ["CSV_COLUMNS", "CSV_HEADER", "LogFormatError", "PoseLog", "WheelLog", "interpolate_pose",
-           "is_mrclam", "read_pose_log", "read_wheel_log", "write_csv", "write_tum"]
+           "read_pose_log", "read_wheel_log", "write_csv", "write_tum"]

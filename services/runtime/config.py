@@ -75,9 +75,12 @@ def _from_text(key: str, text: str) -> Any:
     return text
 
 
-def _set(tree: dict, key: str, value: Any) -> None:
+def _set(tree: dict, sources: dict, key: str, value: Any, origin: str) -> None:
+    """Set one dotted key (checked: an unknown key is an error naming it) and its source."""
+    _key_type(key)
     section, _, name = key.rpartition(".")
     (tree.setdefault(section, {}) if section else tree)[name] = value
+    sources[key] = origin
 
 
 def _merge(base: dict, layer: Mapping, sources: dict, origin: str, prefix: str = "") -> None:
@@ -93,21 +96,19 @@ def _merge(base: dict, layer: Mapping, sources: dict, origin: str, prefix: str =
             sources[key] = origin
 
 
-def env_layer(env: Mapping[str, str]) -> tuple[dict, dict[str, str]]:
-    """The keys set by ODOS_* environment variables, and the variable each came from."""
+def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
+    """Dotted key -> (value, the variable it came from) for every ODOS_* variable."""
     lookup = {f"ODOS_{k.replace('.', '_').upper()}": k for k in all_keys()}
     lookup.update({name: f"{s}.{k}" for name, (s, k) in ENV_ALIASES.items()})
-    layer: dict = {}
-    origin: dict[str, str] = {}
+    out = {}
     for var, text in env.items():
         if not var.startswith("ODOS_") or var in _KNOWN_EXTRA_ENV:
             continue
         key = lookup.get(var)
         if key is None:
             raise ConfigError(f"{var}: unknown environment variable (no such key)")
-        _set(layer, key, _from_text(key, text))
-        origin[key] = f"env {var}"
-    return layer, origin
+        out[key] = (_from_text(key, text), f"env {var}")
+    return out
 
 
 def load_config(
@@ -129,25 +130,17 @@ def load_config(
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"params_file: {params_file!r} is not valid TOML: {exc}") from None
         _merge(merged, doc, sources, f"file {params_file}")
-    layer, env_origin = env_layer(env)
-    for key, where in env_origin.items():
-        _merge(merged, _nest(key, layer), sources, where)
+    for key, (value, where) in env_values(env).items():
+        _set(merged, sources, key, value, where)
     for key, value in (flags or {}).items():
         _key_type(key)
         value = _from_text(key, value) if isinstance(value, str) else value
-        _merge(merged, _nest(key, {key: value}, flat=True), sources, f"flag {key}")
+        _set(merged, sources, key, value, f"flag {key}")
     try:
         settings = msgspec.convert(merged, Settings, strict=False)
     except msgspec.ValidationError as exc:
         raise ConfigError(_explain(str(exc), merged, sources)) from None
     return LoadedConfig(settings, sources)
-
-
-def _nest(key: str, layer: dict, flat: bool = False) -> dict:
-    """The one key of ``layer`` as a nested mapping ready to merge."""
-    section, _, name = key.rpartition(".")
-    value = layer[key] if flat else (layer[section][name] if section else layer[name])
-    return {section: {name: value}} if section else {name: value}
 
 
 def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .buffer import TfBuffer
+from .transforms import rotation_matrix
 
 
 def check_tree(buffer: TfBuffer, map_frame: str = "map", odom_frame: str = "odom",
@@ -35,7 +36,7 @@ def check_tree(buffer: TfBuffer, map_frame: str = "map", odom_frame: str = "odom
     for child in frames:
         info = buffer.edge_info(child)
         q = buffer.latest(child).rotation
-        r = _matrix(q)
+        r = rotation_matrix(q)
         if not np.isclose(np.linalg.det(r), 1.0, atol=1e-6):
             problems.append(f"{info['parent']} -> {child}: rotation is not right-handed "
                             f"(det {np.linalg.det(r):.3f})")
@@ -46,10 +47,3 @@ def check_tree(buffer: TfBuffer, map_frame: str = "map", odom_frame: str = "odom
                 problems.append(f"{child}: an _optical frame should have z forward (x of "
                                 f"{info['parent']}), it has z along {np.round(z_in_parent, 3)}")
     return problems
-
-
-def _matrix(q) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

@@ -52,6 +52,14 @@ def quaternion_conjugate(q) -> np.ndarray:
     return np.array([-q[0], -q[1], -q[2], q[3]])
 
 
+def rotation_matrix(q) -> np.ndarray:
+    """The 3x3 rotation matrix of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
 def rotate(q, v) -> np.ndarray:
     """Rotate vector v by unit quaternion q."""
     qv = np.array([v[0], v[1], v[2], 0.0])
