@@ -6,6 +6,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 WORKDIR /opt/odos
 COPY pyproject.toml README.md ./
 COPY schemas ./schemas
+COPY odos ./odos
 COPY services ./services
 RUN pip install --no-cache-dir . && useradd --system --uid 10001 --no-create-home odos
 USER odos

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from services.runtime import alive, open_session, terminate
-from services.runtime.parameters import ZenohParameters
+from odos.runtime import alive, open_session, terminate
+from odos.config import ZenohParameters
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import sys
 
-from services.runtime import Node, load_or_exit, service_parser
-from services.runtime.node import PUBLISHER_OPTIONS
+from odos.runtime import Node, load_or_exit, service_parser
+from odos.runtime.node import PUBLISHER_OPTIONS
 
 
 def main(argv=None) -> int:

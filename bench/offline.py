@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from services.cli.replay_cmd import replay
-from services.logs import WheelLog, read_wheel_log
-from services.odometry import OdometryConfig
+from odos.odometry import replay
+from odos.trajectory import WheelLog, read_wheel_log
+from odos.odometry import LocalisationParameters
 
 from .common import ROOT, save, table
 
@@ -34,9 +34,9 @@ def generated(n: int, seed: int = 7) -> WheelLog:
 def rate(log: WheelLog, engine: str, limit: int | None = None) -> tuple[float, int]:
     if limit and len(log.t) > limit:
         log = WheelLog(log.kind, log.t[:limit], log.right[:limit], log.left[:limit])
-    cfg = OdometryConfig(speed_applies_to="next_interval", max_gap=2.0)
+    cfg = LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0)
     start = time.perf_counter()
-    replay(log, cfg, engine)
+    replay(log, cfg, engine=engine)
     return len(log.t) / (time.perf_counter() - start), len(log.t)
 
 

@@ -16,7 +16,7 @@ import time
 
 from schemas import Codec, Header, Odometry, TFMessage, Time, WheelEncoders
 from services.localisation.core import Localisation
-from services.runtime import load_config
+from odos.config import load_config
 from services.tf_tree.core import TfTree
 
 

@@ -22,7 +22,7 @@ import psutil
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-from services.runtime import alive
+from odos.runtime import alive
 
 from .common import Cluster, percentiles, save, session, table, wait_alive
 

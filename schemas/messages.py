@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from typing import Annotated, ClassVar, Optional
+from typing import Any, Annotated, ClassVar, Optional
 
 import msgspec
 
@@ -223,6 +223,8 @@ class NodeInfo(_Msg):
     version: str
     started: float
     counters: dict[str, int] = msgspec.field(default_factory=dict)
+    #: the effective configuration the service runs with (every section, as in the TOML file)
+    parameters: dict[str, Any] = msgspec.field(default_factory=dict)
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

@@ -14,10 +14,10 @@ import argparse
 import json
 from pathlib import Path
 
-from services.cli.replay_cmd import replay
-from services.evaluation import evaluate
-from services.logs import PoseLog, interpolate_pose, read_pose_log, read_wheel_log
-from services.odometry import OdometryConfig
+from odos.odometry import replay
+from odos.trajectory import evaluate
+from odos.trajectory import Trajectory, interpolate_pose, read_pose_log, read_wheel_log
+from odos.odometry import LocalisationParameters
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,11 +29,12 @@ def run(dataset: Path) -> list[dict]:
         gt = read_pose_log(dataset / f"Robot{n}_Groundtruth.dat")
         start = interpolate_pose(gt, log.t[:1])
         for method in ("euler", "rk2", "exact"):
-            cfg = OdometryConfig(integration_method=method, speed_applies_to="next_interval",
-                                 max_gap=2.0, initial_pose=(float(start.x[0]), float(start.y[0]),
-                                                            float(start.theta[0])))
-            traj = replay(log, cfg, "batch")
-            m, _, _ = evaluate(PoseLog(traj.t, traj.x, traj.y, traj.theta), gt)
+            cfg = LocalisationParameters(
+                integration_method=method, speed_applies_to="next_interval", max_gap=2.0,
+                initial_x=float(start.x[0]), initial_y=float(start.y[0]),
+                initial_yaw=float(start.theta[0]))
+            traj = replay(log, cfg, engine="batch")
+            m, _, _ = evaluate(traj, gt)
             rows.append({"robot": n, "method": method, **m.as_dict(),
                          "rejected": traj.counters.get("rejected", 0)})
     return rows

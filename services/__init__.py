@@ -1,3 +1,1 @@
-"""odos services: dead-reckoning localisation for differential-drive robots over Zenoh."""
-
-__version__ = "0.1.0"
+"""odos services: one OS process each (python -m services.<name>); the library is odos/."""

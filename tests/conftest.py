@@ -1,10 +1,12 @@
 """Fixtures that start real parts: a Zenoh router on a free loopback port and the services as
-subprocesses. Multicast scouting is off everywhere (the services' default, and set here for the
-test clients); every test that talks to Zenoh runs under pytest-timeout."""
+subprocesses, through the library's one process-group helper (odos.runtime.ServiceGroup).
+Multicast scouting is off everywhere (the services' default, and set here for the test
+clients); every test that talks to Zenoh runs under pytest-timeout.
+
+tests/unit/ needs no Zenoh; tests/system/ starts a router and processes."""
 
 from __future__ import annotations
 
-import os
 import socket
 import subprocess
 import sys
@@ -17,8 +19,8 @@ import msgspec
 import pytest
 import zenoh
 
-from services.runtime import alive, open_session, terminate
-from services.runtime.parameters import ZenohParameters
+from odos.config import ZenohParameters
+from odos.runtime import ServiceGroup, open_session
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
@@ -32,62 +34,21 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_port(port: int, proc: subprocess.Popen, timeout: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"process exited with {proc.returncode}")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on {port}")
-
-
-class Processes:
-    """Started subprocesses, stopped with SIGTERM (then SIGKILL) at teardown."""
-
-    def __init__(self, tmp: Path):
-        self.tmp = tmp
-        self.procs: list[tuple[str, subprocess.Popen]] = []
-
-    def start(self, args: list[str], name: str = "", env: dict | None = None) -> subprocess.Popen:
-        name = name or args[0]
-        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
-        full_env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-        full_env.update(env or {})
-        proc = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, cwd=ROOT, env=full_env)
-        log.close()
-        self.procs.append((name, proc))
-        return proc
-
-    def service(self, name: str, endpoint: str, *extra: str, env: dict | None = None):
-        return self.start(["-m", f"services.{name}", "-e", endpoint, *extra], name=name, env=env)
-
-    def log(self, proc: subprocess.Popen) -> str:
-        for i, (name, p) in enumerate(self.procs):
-            if p is proc:
-                return (self.tmp / f"{name}-{i}.log").read_text(errors="replace")
-        return ""
-
-    def stop_all(self) -> None:
-        terminate([p for _, p in reversed(self.procs)], timeout=10)
+def service_group(tmp: Path) -> ServiceGroup:
+    """A group whose processes run from the checkout with no ODOS_* variable of the caller's."""
+    return ServiceGroup(tmp, cwd=ROOT, clean_env=True)
 
 
 @pytest.fixture
 def processes(tmp_path):
-    procs = Processes(tmp_path)
-    yield procs
-    procs.stop_all()
+    with service_group(tmp_path) as group:
+        yield group
 
 
-def start_router(procs: Processes) -> str:
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = procs.start(["-m", "services.router", "-l", endpoint], name="router")
-    wait_port(port, proc)
+def start_router(group: ServiceGroup, *args: str) -> str:
+    """A router on a free loopback port; returns its endpoint once it accepts connections."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    group.start_router(endpoint, *args)
     return endpoint
 
 
@@ -101,44 +62,55 @@ def client(endpoint: str) -> zenoh.Session:
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
+def odos_cli(*args: str, timeout: float = 60, input: str | None = None,
+             env: dict | None = None) -> subprocess.CompletedProcess:
+    """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured)."""
+    import os
+    full_env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+    full_env.update(env or {})
+    return subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout, input=input,
+                          env=full_env)
+
+
 class Recorder:
     """Subscribes to a key expression and keeps every sample: (arrival s, key, raw dict)."""
 
     def __init__(self, session: zenoh.Session, key: str):
         self.samples: dict[str, list] = defaultdict(list)
         self.lock = threading.Lock()
+        self.changed = threading.Condition(self.lock)
         self.sub = session.declare_subscriber(key, self._on)
 
     def _on(self, sample) -> None:
         data = msgspec.msgpack.decode(sample.payload.to_bytes())
         with self.lock:
             self.samples[str(sample.key_expr)].append((time.monotonic(), data, str(sample.encoding)))
+            self.changed.notify_all()
 
     def get(self, key: str) -> list:
         with self.lock:
             return list(self.samples.get(key, []))
 
     def wait(self, key: str, n: int, timeout: float = 15.0) -> list:
+        """Until ``n`` samples of ``key`` have arrived (a condition, not a sleep)."""
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            got = self.get(key)
-            if len(got) >= n:
-                return got
-            time.sleep(0.05)
-        raise TimeoutError(f"{key}: {len(self.get(key))} of {n} samples in {timeout} s")
+        with self.lock:
+            while len(self.samples.get(key, [])) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{key}: {len(self.samples.get(key, []))} of {n} samples "
+                                       f"in {timeout} s")
+                self.changed.wait(left)
+            return list(self.samples[key])
 
     def close(self) -> None:
         self.sub.undeclare()
 
 
-def wait_alive(session: zenoh.Session, ns: str, services, timeout: float = 20.0) -> None:
-    wanted = set(services)
-    deadline = time.monotonic() + timeout
-    while wanted and time.monotonic() < deadline:
-        wanted -= {service for _, service, _ in alive(session, ns)}
-        time.sleep(0.1)
-    if wanted:
-        raise TimeoutError(f"not alive: {wanted}")
+def wait_alive(group: ServiceGroup, session: zenoh.Session, ns: str, services,
+               timeout: float = 20.0) -> None:
+    group.wait_alive(session, ns, services, timeout)
 
 
 def node_info(session: zenoh.Session, ns: str, service: str) -> dict:
@@ -151,14 +123,11 @@ def node_info(session: zenoh.Session, ns: str, service: str) -> dict:
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory):
     """Router + the four services (simulated Puzzlebot on its square) for a whole module."""
-    procs = Processes(tmp_path_factory.mktemp("pipeline"))
-    try:
-        endpoint = start_router(procs)
+    with service_group(tmp_path_factory.mktemp("pipeline")) as group:
+        endpoint = start_router(group)
         for name in SERVICES:
-            procs.service(name, endpoint)
+            group.start_service(name, "-e", endpoint)
         session = client(endpoint)
-        wait_alive(session, "puzzlebot", SERVICES)
-        yield endpoint, session, procs
+        group.wait_alive(session, "puzzlebot", SERVICES)
+        yield endpoint, session, group
         session.close()
-    finally:
-        procs.stop_all()

@@ -4,26 +4,21 @@ Source ``sim``: steps the kinematic Puzzlebot at rate_hz on an absolute schedule
 ``{ns}/cmd_vel`` (geometry_msgs/Twist) and, when no command is fresh, the built-in path; publishes
 every sample and the true pose on ``{ns}/ground_truth``. Stamps are the simulator's own time
 (start time + k / rate_hz), so dt is exact whatever the scheduler does.
-Source ``replay``: a CSV log ``t,wr,wl`` (s, rad/s, rad/s) at its recorded pace.
+Source ``replay``: a wheel log (``t,wr,wl``, ``t,ticks_r,ticks_l``, ``t,phi_r,phi_l``) at its
+recorded pace.
 """
 
 from __future__ import annotations
 
-import csv
 import threading
 import time
 
-from schemas import Header, Point, Pose, PoseStamped, Quaternion, Time, Twist, WheelEncoders
+from schemas import Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders
 
-from ..localisation.core import kinematics_from
-from ..runtime import Node, service_main
-from ..tf import quaternion_from_yaw
-from .sim import PATHS, PuzzlebotSim
-
-
-def yaw_quaternion(yaw: float) -> Quaternion:
-    x, y, z, w = quaternion_from_yaw(yaw)
-    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+from odos.runtime import Node, service_main
+from odos.simulation import PATHS, PuzzlebotSim
+from odos.tf import quaternion_msg_from_yaw
+from odos.trajectory import LogFormatError, WheelLog, read_wheel_log
 
 
 class CommandFollower:
@@ -52,16 +47,13 @@ def setup(node: Node):
     wheels = node.publisher(node.keys.wheels, WheelEncoders)
     odom_frame = s.frame(s.localisation.odom_frame_id)
     if p.source == "replay":
-        rows = read_speed_log(p.replay_file)
-        return lambda stop: replay_loop(node, wheels, rows, p.replay_loop, stop)
+        log = read_replay_log(p.replay_file)
+        return lambda stop: replay_loop(node, wheels, log, p.replay_loop, stop)
     truth = node.publisher(node.keys.ground_truth, PoseStamped)
     follower = CommandFollower(p.cmd_vel_timeout)
     node.subscribe(node.keys.cmd_vel, Twist, follower.on_twist)
     t0 = time.time()
-    sim = PuzzlebotSim(kinematics_from(s), s.kinematics.ticks_per_revolution,
-                       s.kinematics.encoder_counter_bits, p.noise_kr, p.noise_kl, p.seed,
-                       p.right_radius_error, p.left_radius_error, p.separation_error,
-                       (p.initial_ticks_right, p.initial_ticks_left), t0=t0)
+    sim = PuzzlebotSim(s.kinematics, p, t0=t0)
     path = PATHS[p.path]
 
     def publish(r) -> None:
@@ -72,7 +64,7 @@ def setup(node: Node):
             left_speed=r.left_speed, right_ticks=r.right_ticks, left_ticks=r.left_ticks))
         truth.put(PoseStamped(header=Header(stamp=stamp, frame_id=odom_frame),
                               pose=Pose(position=Point(x=sim.x, y=sim.y),
-                                        orientation=yaw_quaternion(sim.theta))))
+                                        orientation=quaternion_msg_from_yaw(sim.theta))))
         node.counters["published"] += 1
 
     def loop(stop: threading.Event) -> None:
@@ -102,40 +94,43 @@ def setup(node: Node):
     return loop
 
 
-def read_speed_log(path: str) -> list[tuple[float, float, float]]:
-    """A CSV log with a header t,wr,wl (s, rad/s, rad/s)."""
+#: WheelEncoders fields of each wheel-log kind (a twist log is no encoder reading)
+_LOG_FIELDS = {"speeds": ("right_speed", "left_speed"), "ticks": ("right_ticks", "left_ticks"),
+               "angles": ("right_angle", "left_angle")}
+
+
+def read_replay_log(path: str) -> WheelLog:
+    """A wheel log (``t,wr,wl``, ``t,ticks_r,ticks_l`` or ``t,phi_r,phi_l``), read by the same
+    reader as ``odos replay``; errors name the key."""
     try:
-        with open(path, newline="") as fh:
-            reader = csv.DictReader(fh)
-            if reader.fieldnames is None or not {"t", "wr", "wl"} <= set(reader.fieldnames):
-                raise ValueError(f"encoder_bridge.replay_file: {path!r} needs a header t,wr,wl, "
-                                 f"found {reader.fieldnames}")
-            rows = []
-            for n, row in enumerate(reader, start=2):
-                try:
-                    rows.append((float(row["t"]), float(row["wr"]), float(row["wl"])))
-                except (TypeError, ValueError):
-                    raise ValueError(f"encoder_bridge.replay_file: {path}:{n}: not numbers: "
-                                     f"{row}") from None
-    except FileNotFoundError:
-        raise ValueError(f"encoder_bridge.replay_file: {path!r} does not exist") from None
-    if not rows:
+        log = read_wheel_log(path)
+    except LogFormatError as exc:
+        raise ValueError(f"encoder_bridge.replay_file: {exc}") from None
+    if log.kind not in _LOG_FIELDS:
+        raise ValueError(f"encoder_bridge.replay_file: {path!r} holds body twist (t,v,w), not "
+                         f"wheel readings; replay it offline with `odos replay`")
+    if not len(log.t):
         raise ValueError(f"encoder_bridge.replay_file: {path!r} has no samples")
-    return rows
+    return log
 
 
-def replay_loop(node: Node, wheels, rows, loop_forever: bool, stop: threading.Event) -> None:
+def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
+                stop: threading.Event) -> None:
+    """The log at its recorded pace, restamped from now on (the stamps keep its intervals)."""
     frame = node.settings.frame(node.settings.localisation.base_frame_id)
+    right_field, left_field = _LOG_FIELDS[log.kind]
+    cast = int if log.kind == "ticks" else float
+    rows = list(zip(log.t.tolist(), log.right.tolist(), log.left.tolist()))
     while not stop.is_set():
         wall0, t0 = time.time(), rows[0][0]
         mono0 = time.monotonic()
-        for t, wr, wl in rows:
+        for t, right, left in rows:
             delay = mono0 + (t - t0) - time.monotonic()
             if delay > 0 and stop.wait(delay):
                 return
             wheels.put(WheelEncoders(header=Header(stamp=Time.from_sec(wall0 + t - t0),
                                                    frame_id=frame),
-                                     right_speed=wr, left_speed=wl))
+                                     **{right_field: cast(right), left_field: cast(left)}))
             node.counters["published"] += 1
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))

@@ -8,9 +8,9 @@ import logging
 
 from schemas import Header, JointState, Odometry
 
-from ..localisation.core import kinematics_from
-from ..runtime import Settings
-from ..tf import RobotModel, UrdfError
+from odos.config import Settings
+from odos.odometry import DiffDriveKinematics
+from odos.tf import RobotModel, UrdfError
 
 log = logging.getLogger("odos.joint_states")
 
@@ -24,7 +24,7 @@ class WheelJoints:
                 raise UrdfError(f"joint_states: {name!r} is not a continuous or revolute joint "
                                 f"of the robot description")
         self.names = [p.right_wheel_joint, p.left_wheel_joint]
-        self.kin = kinematics_from(settings)
+        self.kin = DiffDriveKinematics(settings.kinematics)
         self.position = [0.0, 0.0]  # rad, cumulative
         self.last_ns: int | None = None
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from schemas import JointState, Odometry
 
-from ..runtime import Node, service_main
-from ..tf import parse_urdf, read_robot_description
+from odos.runtime import Node, service_main
+from odos.tf import parse_urdf, read_robot_description
 from .core import WheelJoints
 
 

@@ -2,37 +2,18 @@
 
 from __future__ import annotations
 
-import math
-
-from schemas import (Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+from schemas import (Header, Odometry, Point, Pose, PoseWithCovariance, Time, Twist,
                      TwistWithCovariance, Vector3, WheelEncoders)
 
-from ..odometry import DiffDriveKinematics, OdometryConfig, Update, WheelOdometry
-from ..runtime import Settings
+from odos.config import Settings
+from odos.odometry import Update, WheelOdometry
+from odos.tf import quaternion_msg_from_yaw
 
 #: Variance written for z, roll and pitch (pose) and vy, vz, wx, wy (twist). The robot is planar
 #: and non-holonomic, so these are known to be zero; a tiny positive value keeps the 6x6 matrix
 #: positive definite for consumers that invert it (robot_localization, for one).
 PLANAR_VARIANCE = 1e-9
 _POSE_INDEX = (0, 1, 5)  # x, y, yaw in the 6x6 order (x, y, z, rot_x, rot_y, rot_z)
-
-
-def kinematics_from(settings: Settings) -> DiffDriveKinematics:
-    k = settings.kinematics
-    return DiffDriveKinematics(k.wheel_radius, k.wheel_separation, k.left_wheel_radius_multiplier,
-                               k.right_wheel_radius_multiplier, k.wheel_separation_multiplier)
-
-
-def odometry_config(settings: Settings) -> OdometryConfig:
-    p = settings.localisation
-    return OdometryConfig(
-        kinematics=kinematics_from(settings), integration_method=p.integration_method,
-        kr=p.kr, kl=p.kl, max_gap=p.max_gap, min_dt=p.min_dt, time_jump_reset=p.time_jump_reset,
-        speed_applies_to=p.speed_applies_to, wheel_angle_wrap=p.wheel_angle_wrap,
-        ticks_per_revolution=settings.kinematics.ticks_per_revolution,
-        encoder_counter_bits=settings.kinematics.encoder_counter_bits,
-        initial_pose=(p.initial_x, p.initial_y, p.initial_yaw),
-        velocity_rolling_window_size=p.velocity_rolling_window_size)
 
 
 _PLANAR_6X6 = [PLANAR_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
@@ -61,7 +42,7 @@ class Localisation:
     """Chooses the reading to integrate, feeds WheelOdometry, builds the Odometry message."""
 
     def __init__(self, settings: Settings):
-        self.odometry = WheelOdometry(odometry_config(settings))
+        self.odometry = WheelOdometry(settings.localisation, settings.kinematics)
         self.input = settings.localisation.input
         self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
         self.base_frame = settings.frame(settings.localisation.base_frame_id)
@@ -84,13 +65,12 @@ class Localisation:
 
     def message(self, stamp: Time) -> Odometry:
         o = self.odometry
-        half = 0.5 * o.theta
         return Odometry(
             header=Header(stamp=stamp, frame_id=self.odom_frame),
             child_frame_id=self.base_frame,
             pose=PoseWithCovariance(
                 pose=Pose(position=Point(x=o.x, y=o.y),
-                          orientation=Quaternion(z=math.sin(half), w=math.cos(half))),
+                          orientation=quaternion_msg_from_yaw(o.theta)),
                 covariance=pose_covariance_6x6(o.cov6)),
             twist=TwistWithCovariance(
                 twist=Twist(linear=Vector3(x=o.v), angular=Vector3(z=o.w)),

@@ -15,8 +15,8 @@ import zenoh
 from schemas import Codec, Keys, Odometry, SetPose, Time, WheelEncoders
 from schemas.codec import DecodeError
 
-from ..odometry import Status
-from ..runtime import Node, query_parameters, service_main
+from odos.odometry import Status
+from odos.runtime import Node, query_parameters, service_main
 from .core import Localisation, MissingReading
 
 

@@ -1,34 +1,6 @@
-"""``odos router``: a Zenoh router (a Python session in router mode; no zenohd is on PyPI).
+"""``python -m services.router``: the Zenoh router process; its logic is the library's
+(:mod:`odos.runtime.router`, shared with ``odos router``)."""
 
-Listens on router.listen (tcp/127.0.0.1:7447 by default); ``--config`` takes the same JSON5 file
-as zenohd, e.g. deploy/router.json5. It is a Node like the services, so it has a liveliness token
-and answers ``odos probe router``.
-"""
+from odos.runtime.router import main
 
-from __future__ import annotations
-
-from ..runtime import ConfigError, Node, load_or_exit, open_session, service_parser
-
-
-def main(argv=None) -> int:
-    parser = service_parser("router", ["router"], "Run a Zenoh router for odos.",
-                            "odos router -l tcp/127.0.0.1:7447")
-    loaded = load_or_exit(parser, argv)
-    s = loaded.settings
-    # -l on the command line wins; then router.listen if it was set or no JSON5 file is given
-    # (a file's own listen endpoints are kept when neither says otherwise)
-    if s.zenoh.listen:
-        listen = s.zenoh.listen
-    elif s.zenoh.config and loaded.source_of("router.listen") == "default":
-        listen = []
-    else:
-        listen = s.router.listen
-    try:
-        session = open_session(s.zenoh, mode="router", listen=listen, connect=[])
-    except ConfigError as exc:
-        parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    except Exception as exc:
-        parser.exit(1, f"{parser.prog}: error: cannot start the router on {listen}: {exc}\n")
-    node = Node("router", s, session=session)
-    node.log.info("router listening on %s", ", ".join(listen) or f"the endpoints of {s.zenoh.config}")
-    return node.run()
+__all__ = ["main"]

@@ -9,33 +9,18 @@ from __future__ import annotations
 
 import logging
 
-from schemas import (Header, JointState, Odometry, Quaternion, TFMessage, Time, Transform,
-                     TransformStamped, Vector3)
+from schemas import (Header, JointState, Odometry, TFMessage, Time, Transform, TransformStamped,
+                     Vector3)
 
-from ..runtime import Settings
-from ..tf import RigidTransform, RobotModel, TfBuffer, parse_urdf, read_robot_description
-from ..tf.urdf import MOVING_TYPES
+from odos.config import Settings
+from odos.tf import (MOVING_TYPES, RigidTransform, RobotModel, TfBuffer, insert_message,
+                     parse_urdf, read_robot_description, transform_stamped)
 
 log = logging.getLogger("odos.tf_tree")
 
 
 class JointStateError(ValueError):
     pass
-
-
-def to_msg(parent: str, child: str, stamp: Time, tf: RigidTransform) -> TransformStamped:
-    t, q = tf.translation, tf.rotation
-    return TransformStamped(
-        header=Header(stamp=stamp, frame_id=parent), child_frame_id=child,
-        transform=Transform(translation=Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
-                            rotation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]),
-                                                w=float(q[3]))))
-
-
-def insert(buffer: TfBuffer, msg: TransformStamped, static: bool, authority: str = "") -> None:
-    t, q = msg.transform.translation, msg.transform.rotation
-    buffer.set_transform(msg.header.frame_id, msg.child_frame_id, msg.header.stamp.to_nanoseconds(),
-                         (t.x, t.y, t.z), (q.x, q.y, q.z, q.w), static=static, authority=authority)
 
 
 class TfTree:
@@ -53,12 +38,12 @@ class TfTree:
         if p.publish_map_to_odom:
             m = p.map_to_odom
             tf = RigidTransform.from_xyz_rpy(m[:3], m[3:])
-            out.append(to_msg(p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id),
+            out.append(transform_stamped(p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id),
                               stamp, tf))
         for j in self.robot.fixed_joints:
-            out.append(to_msg(self.frame(j.parent), self.frame(j.child), stamp, j.transform()))
+            out.append(transform_stamped(self.frame(j.parent), self.frame(j.child), stamp, j.transform()))
         for msg in out:
-            insert(self.buffer, msg, static=True, authority="urdf")
+            insert_message(self.buffer, msg, static=True, authority="urdf")
         return TFMessage(transforms=out)
 
     def _time_moved_backwards(self, source: str, stamp: Time) -> bool:
@@ -82,7 +67,7 @@ class TfTree:
             child_frame_id=msg.child_frame_id,
             transform=Transform(translation=Vector3(x=p.position.x, y=p.position.y,
                                                     z=p.position.z), rotation=p.orientation))
-        insert(self.buffer, ts, static=False, authority="odom")
+        insert_message(self.buffer, ts, static=False, authority="odom")
         return TFMessage(transforms=[ts])
 
     def from_joint_state(self, msg: JointState) -> TFMessage:
@@ -96,8 +81,8 @@ class TfTree:
             j = self.robot.joints.get(name)
             if j is None or j.type not in MOVING_TYPES:
                 continue
-            ts = to_msg(self.frame(j.parent), self.frame(j.child), msg.header.stamp,
+            ts = transform_stamped(self.frame(j.parent), self.frame(j.child), msg.header.stamp,
                         j.transform(position))
-            insert(self.buffer, ts, static=False, authority="joint_states")
+            insert_message(self.buffer, ts, static=False, authority="joint_states")
             out.append(ts)
         return TFMessage(transforms=out)

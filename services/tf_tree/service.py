@@ -8,9 +8,10 @@ import zenoh
 
 from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamped
 
-from ..runtime import Node, query_parameters, service_main
-from ..tf import TransformError
-from .core import JointStateError, TfTree, to_msg
+from odos.runtime import Node, query_parameters, service_main
+from odos.tf import TransformError, transform_stamped
+
+from .core import JointStateError, TfTree
 
 
 def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
@@ -56,7 +57,7 @@ def setup(node: Node):
         except ValueError as exc:
             query.reply_err(f"InvalidArgument: {exc}")
             return
-        msg = to_msg(target, source, Time.from_nanoseconds(at), tf)
+        msg = transform_stamped(target, source, Time.from_nanoseconds(at), tf)
         query.reply(query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding))
 
     def on_static_query(query: zenoh.Query) -> None:

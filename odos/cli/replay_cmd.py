@@ -1,0 +1,68 @@
+"""``odos replay INPUT --out OUT``: the live integrator, offline.
+
+A speed sample (``t,wr,wl``, ``t,v,w``, MRCLAM) applies to the interval that ends at its stamp
+by default (``--speed-applies-to previous_interval``: what an encoder reports); logs of commands
+such as MRCLAM's are better read with ``next_interval`` (the command holds until the next one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ..config import add_config_arguments
+from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, replay
+from ..trajectory import (LogFormatError, interpolate_pose, read_pose_log, read_wheel_log,
+                          write_csv, write_tum)
+from .common import CliError, load, progress
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser(
+        "replay", help="integrate a wheel or twist log offline (the live service's integrator)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos replay wheels.csv --out est.tum\n"
+               "  odos replay Robot1_Odometry.dat --out est.csv --integration-method rk2 \\\n"
+               "      --initial-from Robot1_Groundtruth.dat --speed-applies-to next_interval")
+    p.add_argument("input", help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
+                                 "or MRCLAM RobotN_Odometry.dat")
+    p.add_argument("--out", required=True, help="output: .tum or .csv")
+    p.add_argument("--engine", choices=ENGINES, default="auto",
+                   help=f"vectorised or per-sample path (auto: batch above {BATCH_ABOVE} samples)")
+    p.add_argument("--initial-from", metavar="GROUND_TRUTH",
+                   help="start at the ground truth's pose at the first stamp (TUM or MRCLAM)")
+    add_config_arguments(p, ["kinematics", "localisation"], zenoh=False)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.suffix not in (".tum", ".csv"):
+        raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
+    try:
+        log = read_wheel_log(args.input)
+    except LogFormatError as exc:
+        raise CliError(str(exc)) from None
+    if args.initial_from:
+        try:
+            gt = read_pose_log(args.initial_from)
+        except LogFormatError as exc:
+            raise CliError(str(exc)) from None
+        start = interpolate_pose(gt, log.t[:1])
+        args.param = (args.param or []) + [f"localisation.initial_x={float(start.x[0])!r}",
+                                           f"localisation.initial_y={float(start.y[0])!r}",
+                                           f"localisation.initial_yaw={float(start.theta[0])!r}"]
+    settings = load(args).settings
+    engine = choose_engine(len(log.t), args.engine)
+    t0 = time.perf_counter()
+    traj = replay(log, settings.localisation, settings.kinematics, engine,
+                  progress=lambda it, n: progress(it, total=n, desc="replay", unit="sample"))
+    elapsed = time.perf_counter() - t0
+    (write_tum if out.suffix == ".tum" else write_csv)(out, traj)
+    c = traj.counters
+    print(f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
+          f"poses in {out}; "
+          f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
+          f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s")
+    return 0

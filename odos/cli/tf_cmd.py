@@ -1,0 +1,240 @@
+"""``odos tf echo | tree | check``: the TF tools of ROS (tf2_echo, view_frames) on odos."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+from collections import defaultdict, deque
+
+import zenoh
+
+from schemas import Codec, Keys, TFMessage
+
+from ..tf import (NANOSECONDS_PER_SECOND, TfBuffer, TransformError, check_tree, insert_message,
+                  rpy_from_quaternion)
+from .common import CliError, add_zenoh, client_session, load
+
+
+class TfListener:
+    """Fills a TfBuffer from ``{ns}/tf`` and ``{ns}/tf_static`` (queried too: statics are sent
+    once, so a listener that starts later asks for them)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, cache_time: float = 10.0):
+        self.buffer = TfBuffer(cache_time)
+        self.lock = threading.Lock()
+        self.codec = Codec(TFMessage)
+        self.arrivals: dict[str, deque] = defaultdict(lambda: deque(maxlen=100))
+        self.parents: dict[str, set[str]] = defaultdict(set)
+        self.rejected = 0
+        self._subs = [session.declare_subscriber(keys.tf, lambda s: self._on(s, False)),
+                      session.declare_subscriber(keys.tf_static, lambda s: self._on(s, True))]
+        for reply in session.get(keys.tf_static, timeout=2.0):
+            if reply.ok is not None:
+                self._on(reply.ok, True)
+
+    def _on(self, sample, static: bool) -> None:
+        try:
+            msg = self.codec.decode(sample.payload.to_bytes())
+        except ValueError:
+            self.rejected += 1
+            return
+        now = time.monotonic()
+        with self.lock:
+            for ts in msg.transforms:
+                try:
+                    insert_message(self.buffer, ts, static=static)
+                except TransformError:
+                    self.rejected += 1
+                    continue
+                self.arrivals[ts.child_frame_id].append(now)
+                self.parents[ts.child_frame_id].add(ts.header.frame_id)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("tf", help="TF tools: echo, tree, check",
+                       epilog="example: odos tf echo map base_footprint")
+    tsub = p.add_subparsers(dest="tf_command", required=True)
+    e = tsub.add_parser("echo", help="print a transform repeatedly, like tf2_echo",
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
+                               "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)")
+    e.add_argument("source")
+    e.add_argument("target")
+    e.add_argument("--rate", type=float, default=1.0, help="prints per second (default 1)")
+    e.add_argument("--count", type=int, default=0, help="stop after N prints (0: until Ctrl-C)")
+    add_zenoh(e)
+    e.set_defaults(func=echo)
+    t = tsub.add_parser("tree", help="frames with parent, rate and age; a picture like view_frames",
+                        epilog="example: odos tf tree --png frames.png --dot frames.dot")
+    t.add_argument("--listen-time", type=float, default=2.0, metavar="S")
+    t.add_argument("--png", help="draw the tree into this PNG file")
+    t.add_argument("--dot", help="write the tree as Graphviz DOT")
+    add_zenoh(t)
+    t.set_defaults(func=tree)
+    c = tsub.add_parser("check", help="check the tree against REP-105 and explain what is wrong",
+                        epilog="example: odos tf check --ns robot1")
+    c.add_argument("--listen-time", type=float, default=2.0, metavar="S")
+    add_zenoh(c, ["tf_tree", "localisation"])
+    c.set_defaults(func=check)
+
+
+def _listener(args):
+    loaded = load(args)
+    session = client_session(loaded)
+    return loaded, session, TfListener(session, Keys(loaded.settings.ns))
+
+
+def format_transform(tf, at_ns: int) -> str:
+    t, q = tf.translation, tf.rotation
+    rpy = rpy_from_quaternion(q)
+    return (f"At time {at_ns / NANOSECONDS_PER_SECOND:.9f}\n"
+            f"- Translation: [{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}]\n"
+            f"- Rotation: in Quaternion (xyzw) [{q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}, {q[3]:.3f}]\n"
+            f"- Rotation: in RPY (radian) [{rpy[0]:.3f}, {rpy[1]:.3f}, {rpy[2]:.3f}]\n"
+            f"- Rotation: in RPY (degree) [{math.degrees(rpy[0]):.3f}, {math.degrees(rpy[1]):.3f},"
+            f" {math.degrees(rpy[2]):.3f}]")
+
+
+def echo(args: argparse.Namespace) -> int:
+    if args.rate <= 0:
+        raise CliError(f"--rate {args.rate}: must be > 0")
+    _, session, listener = _listener(args)
+    printed = 0
+    try:
+        deadline = time.monotonic() + 5.0
+        while args.count == 0 or printed < args.count:
+            with listener.lock:
+                try:
+                    tf, at = listener.buffer.lookup_transform(args.source, args.target, 0)
+                except TransformError as exc:
+                    if time.monotonic() > deadline:
+                        raise CliError(f"{type(exc).__name__}: {exc}") from None
+                    tf = None
+            if tf is None:
+                time.sleep(0.1)
+                continue
+            print(format_transform(tf, at), flush=True)
+            printed += 1
+            if args.count == 0 or printed < args.count:
+                time.sleep(1.0 / args.rate)
+    finally:
+        listener.close()
+        session.close()
+    return 0
+
+
+def _rows(listener: TfListener):
+    now = time.monotonic()
+    rows = []
+    with listener.lock:
+        for child, parent in sorted(listener.buffer.frames().items()):
+            info = listener.buffer.edge_info(child)
+            arr = listener.arrivals[child]
+            rate = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
+            age = now - arr[-1] if arr else math.nan
+            rows.append((child, parent, info["static"], rate, age))
+    return rows
+
+
+def tree(args: argparse.Namespace) -> int:
+    _, session, listener = _listener(args)
+    try:
+        time.sleep(args.listen_time)
+        rows = _rows(listener)
+    finally:
+        listener.close()
+        session.close()
+    if not rows:
+        raise CliError("no transforms received: is tf_tree running, and is --ns right?")
+    print(f"{'FRAME':<28} {'PARENT':<20} {'KIND':<8} {'RATE Hz':>8} {'AGE s':>7}")
+    for child, parent, static, rate, age in rows:
+        kind = "static" if static else "dynamic"
+        print(f"{child:<28} {parent:<20} {kind:<8} {'' if static else f'{rate:8.1f}':>8} "
+              f"{age:7.2f}")
+    if args.dot:
+        with open(args.dot, "w") as fh:
+            fh.write(to_dot(rows))
+    if args.png:
+        draw_tree(rows, args.png)
+    return 0
+
+
+def to_dot(rows) -> str:
+    lines = ["digraph frames {", "  node [shape=box];"]
+    for child, parent, static, rate, _ in rows:
+        label = "static" if static else f"{rate:.1f} Hz"
+        lines.append(f'  "{parent}" -> "{child}" [label="{label}"];')
+    return "\n".join(lines + ["}"]) + "\n"
+
+
+def draw_tree(rows, out: str) -> None:
+    """A layered drawing of the tree, like view_frames' PDF (matplotlib; no Graphviz needed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    children = defaultdict(list)
+    parents = {c: p for c, p, *_ in rows}
+    for c, p, *_ in rows:
+        children[p].append(c)
+    roots = sorted({p for p in parents.values() if p not in parents})
+    pos, labels = {}, {c: ("static" if s else f"{r:.0f} Hz") for c, _, s, r, _ in rows}
+    x_next = [0]
+
+    def place(node, depth):
+        kids = sorted(children.get(node, []))
+        for k in kids:
+            place(k, depth + 1)
+        if kids:
+            pos[node] = (sum(pos[k][0] for k in kids) / len(kids), -depth)
+        else:
+            pos[node] = (x_next[0], -depth)
+            x_next[0] += 1
+    for r in roots:
+        place(r, 0)
+    width = max(x_next[0], 2)
+    depth = -min(y for _, y in pos.values()) + 1
+    fig, ax = plt.subplots(figsize=(max(6, width * 1.9), max(3, depth * 1.1)))
+    for c, p in parents.items():
+        (x0, y0), (x1, y1) = pos[p], pos[c]
+        ax.annotate("", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
+                    arrowprops=dict(arrowstyle="->", color="grey"))
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2, labels[c], fontsize=7, color="tab:blue",
+                ha="center")
+    for node, (x, y) in pos.items():
+        ax.text(x, y, node, ha="center", va="center", fontsize=8,
+                bbox=dict(boxstyle="round", fc="lightyellow", ec="black"))
+    ax.set_xlim(-1, width)
+    ax.set_ylim(-depth, 1)
+    ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def check(args: argparse.Namespace) -> int:
+    loaded, session, listener = _listener(args)
+    s = loaded.settings
+    try:
+        time.sleep(args.listen_time)
+        with listener.lock:
+            problems = check_tree(listener.buffer, s.tf_tree.map_frame_id,
+                                  s.frame(s.localisation.odom_frame_id),
+                                  s.frame(s.localisation.base_frame_id), listener.parents)
+    finally:
+        listener.close()
+        session.close()
+    if problems:
+        print("REP-105 check: problems found")
+        for p in problems:
+            print(f"  - {p}")
+        return 1
+    print(f"REP-105 check: ok ({len(listener.buffer.frames())} frames, one root, "
+          f"{s.tf_tree.map_frame_id} -> {s.frame(s.localisation.odom_frame_id)} -> "
+          f"{s.frame(s.localisation.base_frame_id)})")
+    return 0

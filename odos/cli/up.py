@@ -1,0 +1,172 @@
+"""``odos up``: the router and the four services as separate processes, a live pose, a clean stop.
+
+Each child runs ``python -m services.<name> --params-file <log-dir>/odos.toml``: the effective
+configuration this command loaded (flags, environment, TOML), written once, so no flag is dropped
+on the way. Logs go to --log-dir. It refuses a port another router holds, waits for its own
+router's token (by pid) and every service's, shows x, y, theta and the odom rate, and on Ctrl-C,
+SIGTERM or --duration stops the services (then the router) with SIGTERM, killing any that do not
+exit within 5 s. A service that dies makes it stop the rest and exit 1. Children are told to die
+with their parent (PR_SET_PDEATHSIG), so even a killed `odos up` leaves no process behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+
+import msgspec
+from pathlib import Path
+
+from schemas import Codec, DecodeError, Keys, Odometry
+
+from ..config import Settings, to_toml
+from ..runtime import ProcessGroupError, ServiceGroup, alive, port_in_use
+from ..tf import wrap_angle, yaw_of
+from .common import CliError, add_zenoh, client_session, load
+
+SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("up", help="run the router and the four services, show the live pose",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  odos up\n  odos up --duration 10\n"
+                              "  odos up --params-file deploy/odos.toml --ns robot1")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after S seconds (0: run until Ctrl-C)")
+    p.add_argument("--no-router", action="store_true",
+                   help="use the router at --connect instead of starting one")
+    p.add_argument("--log-dir", default="", help="where the services' logs go (default: a temp dir)")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S")
+    add_zenoh(p)
+    p.set_defaults(func=run)
+
+
+def child_settings(settings: Settings, endpoint: str) -> Settings:
+    """What every child runs with: the effective configuration, connected to the router."""
+    zenoh_p = msgspec.structs.replace(settings.zenoh, connect=[endpoint], listen=[])
+    return msgspec.structs.replace(settings, zenoh=zenoh_p)
+
+
+def run(args: argparse.Namespace) -> int:
+    loaded = load(args)
+    s = loaded.settings
+    if args.duration < 0 or not math.isfinite(args.duration):
+        raise CliError(f"--duration: {args.duration} is not a number of seconds >= 0")
+    endpoint = s.zenoh.connect[0] if args.no_router else (s.zenoh.listen or s.router.listen)[0]
+    if not args.no_router and port_in_use(endpoint):
+        raise CliError(f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "
+                       f"(make run ARGS='-l tcp/127.0.0.1:7448'), or --no-router -e {endpoint} "
+                       f"to join it")
+    log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="odos-logs-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    # every child reads this one file: nothing the user set can be dropped on the way
+    params = log_dir / "odos.toml"
+    params.write_text(to_toml(child_settings(s, endpoint),
+                              title=f"effective configuration of `odos up` (ns {s.ns})"))
+    group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)},
+                         clean_env=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    code = 0
+    session = None
+    try:
+        router_pid = None
+        if not args.no_router:
+            router_pid = group.start_router(endpoint, "--params-file", str(params)).pid
+        for name in SERVICES:
+            group.start_service(name, "--params-file", str(params))
+        session = client_session(child_loaded(s, endpoint))
+        if router_pid is not None:
+            _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)
+        group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
+        print(f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
+              flush=True)
+        code = _show_pose(session, Keys(s.ns), group, stop, args.duration)
+    except (CliError, ProcessGroupError) as exc:
+        print(f"odos up: error: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        if session is not None:
+            session.close()
+        group.stop()
+    dead = [(n, c) for n, c in group.dead() if c not in (0, -signal.SIGTERM)]
+    if dead and code == 0:
+        code = 1
+    print(f"odos up: stopped ({'clean' if code == 0 else 'with errors'})", flush=True)
+    return code
+
+
+def child_loaded(settings: Settings, endpoint: str):
+    from ..config import LoadedConfig
+    return LoadedConfig(child_settings(settings, endpoint))
+
+
+def _wait_own_router(session, ns: str, pid: int, group: ServiceGroup, timeout: float,
+                     stop: threading.Event) -> None:
+    """The router's liveliness token with the pid of the router this command started: a router
+    that another program runs on the same port does not count."""
+    deadline = time.monotonic() + timeout
+    while not stop.is_set():
+        group.check_running()
+        if any(service == "router" and p == pid for _, service, p in alive(session, ns)):
+            return
+        if time.monotonic() > deadline:
+            raise CliError(f"the router started here (pid {pid}) is not the one at the endpoint")
+        time.sleep(0.05)
+
+
+def _show_pose(session, keys: Keys, group: ServiceGroup, stop: threading.Event,
+               duration: float) -> int:
+    codec = Codec(Odometry)
+    arrivals: deque = deque(maxlen=200)
+    latest: list = [None]
+
+    def on_odom(sample) -> None:
+        arrivals.append(time.monotonic())
+        latest[0] = sample.payload.to_bytes()
+
+    sub = session.declare_subscriber(keys.odom, on_odom)
+    tty = sys.stdout.isatty()
+    start = time.monotonic()
+    last_print = 0.0
+    try:
+        while not stop.wait(0.2):
+            group.check_running()
+            now = time.monotonic()
+            if duration and now - start >= duration:
+                break
+            if latest[0] is None or (not tty and now - last_print < 1.0):
+                continue
+            last_print = now
+            try:
+                msg = codec.decode(latest[0])
+            except DecodeError:  # a stranger's garbage on the key must not stop the display
+                latest[0] = None
+                continue
+            p = msg.pose.pose
+            yaw = yaw_of(p.orientation)
+            recent = [t for t in arrivals if now - t < 2.0]
+            rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+            line = (f"x {p.position.x:+8.3f} m  y {p.position.y:+8.3f} m  "
+                    f"theta {math.degrees(wrap_angle(yaw)):+7.1f} deg  "
+                    f"v {msg.twist.twist.linear.x:+6.3f} m/s  w {msg.twist.twist.angular.z:+6.3f}"
+                    f" rad/s  {rate:6.1f} Hz")
+            print(("\r" + line) if tty else line, end="" if tty else "\n", flush=True)
+    except ProcessGroupError as exc:
+        print(f"\nodos up: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        sub.undeclare()
+        if tty:
+            print()
+    return 0
+
+

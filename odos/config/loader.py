@@ -1,0 +1,253 @@
+"""The one configuration loader: defaults < TOML file < environment < flags.
+
+Every key is declared once (:mod:`odos.config.parameters` and the sections it composes). A key can be set as
+- TOML: ``[localisation] wheel_radius = 0.05`` in the file given by ``--params-file`` or
+  ``ODOS_PARAMS_FILE``;
+- environment: ``ODOS_KINEMATICS_WHEEL_RADIUS=0.05`` (``ODOS_<SECTION>_<KEY>``; top-level keys as
+  ``ODOS_NS``; Zenoh shorthands ``ODOS_CONNECT``, ``ODOS_LISTEN``, ``ODOS_MODE``,
+  ``ODOS_ZENOH_CONFIG``). Lists are comma separated;
+- flags: ``--wheel-radius 0.05`` or ``--kinematics.wheel_radius 0.05`` or
+  ``-p kinematics.wheel_radius=0.05``.
+Unknown keys and invalid values raise :class:`ConfigError` naming the key, before any session
+opens.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import tomllib
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+
+from .errors import ConfigError
+from .parameters import ENV_ALIASES, SECTIONS, TOP_LEVEL, Settings
+
+_KNOWN_EXTRA_ENV = {"ODOS_PARAMS_FILE", "ODOS_LOG_LEVEL"}
+
+
+@dataclass
+class LoadedConfig:
+    """Validated settings and, for every key that was set, where its value came from."""
+
+    settings: Settings
+    sources: dict[str, str] = field(default_factory=dict)
+
+    def source_of(self, key: str) -> str:
+        return self.sources.get(key, "default")
+
+
+def _field_types(cls) -> dict[str, Any]:
+    return {f.name: f.type for f in msgspec.structs.fields(cls)}
+
+
+def _is_list(tp: Any) -> bool:
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    return typing.get_origin(tp) is list
+
+
+def _key_type(key: str) -> Any:
+    section, _, name = key.rpartition(".")
+    cls = SECTIONS[section] if section else Settings
+    types = _field_types(cls)
+    if name not in types or (not section and name not in TOP_LEVEL):
+        raise ConfigError(f"{key}: unknown key")
+    return types[name]
+
+
+def all_keys() -> list[str]:
+    keys = list(TOP_LEVEL)
+    for section, cls in SECTIONS.items():
+        keys += [f"{section}.{f.name}" for f in msgspec.structs.fields(cls)]
+    return keys
+
+
+def _from_text(key: str, text: str) -> Any:
+    """A value given as text (environment, flag): lists are comma separated."""
+    if _is_list(_key_type(key)):
+        return [part.strip() for part in text.split(",") if part.strip()]
+    return text
+
+
+def _set(tree: dict, sources: dict, key: str, value: Any, origin: str) -> None:
+    """Set one dotted key (checked: an unknown key is an error naming it) and its source."""
+    _key_type(key)
+    section, _, name = key.rpartition(".")
+    (tree.setdefault(section, {}) if section else tree)[name] = value
+    sources[key] = origin
+
+
+def _merge(base: dict, layer: Mapping, sources: dict, origin: str, prefix: str = "") -> None:
+    for name, value in layer.items():
+        key = f"{prefix}{name}"
+        if isinstance(value, Mapping) and not prefix:
+            if name not in SECTIONS:
+                raise ConfigError(f"{key}: unknown section (known: {', '.join(SECTIONS)})")
+            _merge(base.setdefault(name, {}), value, sources, origin, prefix=f"{name}.")
+        else:
+            _key_type(key)  # unknown keys are an error here, with the key named
+            base[name] = value
+            sources[key] = origin
+
+
+def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
+    """Dotted key -> (value, the variable it came from) for every ODOS_* variable."""
+    lookup = {f"ODOS_{k.replace('.', '_').upper()}": k for k in all_keys()}
+    lookup.update({name: f"{s}.{k}" for name, (s, k) in ENV_ALIASES.items()})
+    out = {}
+    for var, text in env.items():
+        if not var.startswith("ODOS_") or var in _KNOWN_EXTRA_ENV:
+            continue
+        key = lookup.get(var)
+        if key is None:
+            raise ConfigError(f"{var}: unknown environment variable (no such key)")
+        out[key] = (_from_text(key, text), f"env {var}")
+    return out
+
+
+def load_config(
+    params_file: str | None = None,
+    flags: Mapping[str, Any] | None = None,
+    env: Mapping[str, str] | None = None,
+) -> LoadedConfig:
+    """Build the settings. ``flags`` maps dotted keys to values (text or typed)."""
+    env = os.environ if env is None else env
+    params_file = params_file or env.get("ODOS_PARAMS_FILE") or None
+    merged: dict = {}
+    sources: dict[str, str] = {}
+    if params_file:
+        try:
+            with open(params_file, "rb") as fh:
+                doc = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"params_file: {params_file!r} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"params_file: {params_file!r} is not valid TOML: {exc}") from None
+        _merge(merged, doc, sources, f"file {params_file}")
+    for key, (value, where) in env_values(env).items():
+        _set(merged, sources, key, value, where)
+    for key, value in (flags or {}).items():
+        _key_type(key)
+        value = _from_text(key, value) if isinstance(value, str) else value
+        _set(merged, sources, key, value, f"flag {key}")
+    try:
+        settings = msgspec.convert(merged, Settings, strict=False)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(_explain(str(exc), merged, sources)) from None
+    return LoadedConfig(settings, sources)
+
+
+def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
+    reason, _, where = text.partition(" - at `$")
+    reason = re.sub(r", got `\w+`$", "", reason)  # the value itself is shown below
+    where = where.rstrip("`").lstrip(".")
+    if reason.startswith("Object contains unknown field"):
+        return f"{where + '.' if where else ''}{reason.split('`')[1]}: unknown key"
+    key = where.split("[")[0]
+    value: Any = merged
+    for part in key.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    origin = sources.get(key, "default")
+    if not where:  # raised by Settings.__post_init__, which names its key itself
+        return reason
+    return f"{key}: {reason[:1].lower() + reason[1:]}, got {value!r} ({origin})"
+
+
+# --- command-line flags ------------------------------------------------------------------------
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str],
+                         zenoh: bool = True) -> None:
+    """The Zenoh flags of the zenoh-python examples, --ns, --params-file and one flag per key of
+    the given sections (``--wheel-radius`` and ``--kinematics.wheel_radius``)."""
+    if zenoh:
+        g = parser.add_argument_group("zenoh")
+        g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+        g.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+        g.add_argument("-m", "--mode", choices=["client", "peer", "router"], help="session mode")
+        g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
+    g = parser.add_argument_group("parameters")
+    if zenoh:
+        g.add_argument("--ns", help="robot namespace (default puzzlebot)")
+    g.add_argument("--params-file", metavar="FILE", help="TOML file with every parameter")
+    if zenoh:
+        g.add_argument("--robot-description", dest="param:robot_description", metavar="URDF",
+                       help="URDF file (default: the bundled Puzzlebot)")
+        g.add_argument("--tf-frame-prefix", dest="param:tf_frame_prefix", metavar="PREFIX",
+                       help="prefix of this robot's frame ids ('auto': '<ns>/' outside the "
+                            "default namespace)")
+    g.add_argument("-p", "--param", action="append", metavar="KEY=VALUE", default=[],
+                   help="set any key, e.g. -p kinematics.wheel_radius=0.0505")
+    seen = {"connect", "listen", "mode", "config", "ns"}
+    for section in sections:
+        for f in msgspec.structs.fields(SECTIONS[section]):
+            key = f"{section}.{f.name}"
+            names = [f"--{key}"]
+            short = "--" + f.name.replace("_", "-")
+            if f.name not in seen:
+                names.insert(0, short)
+                seen.add(f.name)
+            meta = description_of(f.type)
+            g.add_argument(*names, dest=f"param:{key}", metavar="V", help=meta)
+
+
+def description_of(tp: Any) -> str:
+    """The description declared with a key's type (its --help text)."""
+    if typing.get_origin(tp) is typing.Annotated:
+        for m in typing.get_args(tp)[1:]:
+            if isinstance(m, msgspec.Meta) and m.description:
+                return m.description
+    return ""
+
+
+def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Dotted keys set on the command line."""
+    flags: dict[str, Any] = {}
+    for name in ("connect", "listen"):
+        if getattr(args, name, None):
+            flags[f"zenoh.{name}"] = list(args.__dict__[name])
+    if getattr(args, "mode", None):
+        flags["zenoh.mode"] = args.mode
+    if getattr(args, "config", None):
+        flags["zenoh.config"] = args.config
+    if getattr(args, "ns", None):
+        flags["ns"] = args.ns
+    for item in getattr(args, "param", []) or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"-p {item!r}: expected KEY=VALUE")
+        flags[key.strip()] = value
+    for dest, value in vars(args).items():
+        if dest.startswith("param:") and value is not None:
+            flags[dest[len("param:"):]] = value
+    return flags
+
+
+def config_from_args(args: argparse.Namespace) -> LoadedConfig:
+    return load_config(getattr(args, "params_file", None), flags_from_args(args))
+
+
+def describe(loaded: LoadedConfig) -> list[tuple[str, Any, str]]:
+    """(key, value, source) for every key, for `odos config show`."""
+    rows = []
+    builtins = msgspec.to_builtins(loaded.settings)
+    for key in all_keys():
+        section, _, name = key.rpartition(".")
+        value = builtins[section][name] if section else builtins[name]
+        rows.append((key, value, loaded.source_of(key)))
+    return rows
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """Bad arguments give one line that says what to do, not argparse's usage block."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's hook)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

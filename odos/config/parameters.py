@@ -1,0 +1,121 @@
+"""Settings: every section of the configuration, composed into one TOML document.
+
+The odometry sections are declared beside the integrator that reads them
+(:mod:`odos.odometry.parameters`), the simulator's beside the simulator
+(:mod:`odos.simulation.parameters`); the rest are declared here. Each key is declared once;
+the config loader builds the TOML schema, the environment variables and the command-line flags
+from these declarations.
+
+Names follow diff_drive_controller where it has one (wheel_separation, wheel_radius,
+left_wheel_radius_multiplier, odom_frame_id, base_frame_id, ...).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from msgspec import field
+
+from schemas.keys import DEFAULT_NS
+
+from ..odometry.parameters import NAMESPACE_PATTERN, KinematicsParameters, LocalisationParameters
+from ..odometry.parameters import Section as _Section
+from ..odometry.parameters import described as _d
+from ..simulation.parameters import SimulationParameters
+
+
+class ZenohParameters(_Section):
+    mode: Annotated[Literal["client", "peer", "router"], _d("Zenoh session mode")] = "client"
+    connect: Annotated[list[str], _d("Zenoh endpoints to connect to")] = field(
+        default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: Annotated[list[str], _d("Zenoh endpoints to listen on")] = field(default_factory=list)
+    config: Annotated[str, _d("a Zenoh JSON5 config file, applied before the flags")] = ""
+    multicast_scouting: Annotated[bool, _d(
+        "Zenoh multicast scouting; off because odos talks through an explicit router")] = False
+
+
+class RouterParameters(_Section):
+    listen: Annotated[list[str], _d("endpoints the router listens on")] = field(
+        default_factory=lambda: ["tcp/127.0.0.1:7447"])
+
+
+class EncoderBridgeParameters(SimulationParameters):
+    """The simulator's keys (odos.simulation) and the bridge's own."""
+
+    source: Annotated[Literal["sim", "replay"], _d("where wheel motion comes from")] = "sim"
+    replay_file: Annotated[str, _d(
+        "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l")] = ""
+    replay_loop: Annotated[bool, _d("restart the log at its end")] = False
+    cmd_vel_timeout: Annotated[float, _d(
+        "a command older than this is dropped and the built-in path resumes, s", ge=0.0)] = 0.5
+
+
+class TfTreeParameters(_Section):
+    map_frame_id: Annotated[str, _d("the fixed world frame", min_length=1)] = "map"
+    map_to_odom: Annotated[list[float], _d(
+        "static map -> odom: x, y, z (m), roll, pitch, yaw (rad)", min_length=6, max_length=6)] = field(
+        default_factory=lambda: [0.0] * 6)
+    publish_map_to_odom: Annotated[bool, _d("publish the static map -> odom")] = True
+    cache_time: Annotated[float, _d("TF buffer length, s", gt=0.0)] = 10.0
+
+
+class JointStatesParameters(_Section):
+    right_wheel_joint: Annotated[str, _d("URDF joint of the right wheel", min_length=1)] = \
+        "wheel_right_joint"
+    left_wheel_joint: Annotated[str, _d("URDF joint of the left wheel", min_length=1)] = \
+        "wheel_left_joint"
+
+
+class Settings(_Section):
+    """The whole configuration of one deployment (one TOML file)."""
+
+    ns: Annotated[str, _d("robot namespace: prefix of every key",
+                          pattern=NAMESPACE_PATTERN)] = DEFAULT_NS
+    tf_frame_prefix: Annotated[str, _d(
+        "prefix of every frame id of this robot; 'auto': none in the default namespace, "
+        "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)")] = "auto"
+    robot_description: Annotated[str, _d("URDF file; empty: the bundled Puzzlebot")] = ""
+    zenoh: ZenohParameters = field(default_factory=ZenohParameters)
+    router: RouterParameters = field(default_factory=RouterParameters)
+    kinematics: KinematicsParameters = field(default_factory=KinematicsParameters)
+    localisation: LocalisationParameters = field(default_factory=LocalisationParameters)
+    encoder_bridge: EncoderBridgeParameters = field(default_factory=EncoderBridgeParameters)
+    tf_tree: TfTreeParameters = field(default_factory=TfTreeParameters)
+    joint_states: JointStatesParameters = field(default_factory=JointStatesParameters)
+
+    def __post_init__(self) -> None:
+        if self.encoder_bridge.source == "replay" and not self.encoder_bridge.replay_file:
+            raise ValueError("encoder_bridge.replay_file: required when source is 'replay'")
+
+    @property
+    def frame_prefix(self) -> str:
+        """The resolved tf_frame_prefix ('' or ends in '/')."""
+        if self.tf_frame_prefix == "auto":
+            return "" if self.ns == DEFAULT_NS else f"{self.ns}/"
+        p = self.tf_frame_prefix
+        return p if (not p or p.endswith("/")) else p + "/"
+
+    def frame(self, frame_id: str) -> str:
+        """A frame id of this robot with its prefix (the map frame is shared and never prefixed)."""
+        return frame_id if frame_id == self.tf_tree.map_frame_id else self.frame_prefix + frame_id
+
+
+#: Sections, by the name used in TOML tables, flags ("--section.key") and environment variables.
+SECTIONS: dict[str, type[_Section]] = {
+    "zenoh": ZenohParameters,
+    "router": RouterParameters,
+    "kinematics": KinematicsParameters,
+    "localisation": LocalisationParameters,
+    "encoder_bridge": EncoderBridgeParameters,
+    "tf_tree": TfTreeParameters,
+    "joint_states": JointStatesParameters,
+}
+TOP_LEVEL = ("ns", "tf_frame_prefix", "robot_description")
+
+#: Short environment names for containers (besides ODOS_<SECTION>_<KEY> for every key).
+ENV_ALIASES = {
+    "ODOS_CONNECT": ("zenoh", "connect"),
+    "ODOS_LISTEN": ("zenoh", "listen"),
+    "ODOS_MODE": ("zenoh", "mode"),
+    "ODOS_ZENOH_CONFIG": ("zenoh", "config"),
+}

@@ -1,0 +1,78 @@
+"""One step of planar dead reckoning, for a scalar or for numpy arrays of steps alike.
+
+Given the heading theta before the step, the arc length ds and the heading change dtheta:
+- ``euler``: dx = ds cos(theta), the course's formula (first order);
+- ``rk2``: dx = ds cos(theta + dtheta/2), the midpoint heading (second order);
+- ``exact``: dx = ds cos(theta + dtheta/2) sinc(dtheta/2), the chord of the circular arc, exact
+  for constant wheel speeds over the step. sinc is evaluated by its Taylor series near 0, so
+  the formula is smooth through dtheta = 0 (no branch, no jump, unlike diff_drive_controller's
+  switch to Euler below 1e-6 rad).
+The same functions serve the live service (scalars) and the vectorised replay (arrays).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..tf.transforms import wrap_angle  # noqa: F401 (re-exported: the heading's wrap)
+
+METHODS = ("exact", "rk2", "euler")
+_SMALL = 1e-3  # |u| below this uses the series; its truncation error is below 1e-21
+
+
+def _sinc_and_derivative(u):
+    """sin(u)/u and its derivative, smooth at u = 0. A Python float takes the math module
+    (the live path: one step at a time, where numpy's per-call overhead dominates); an array
+    takes numpy. Same formulas, same switch point."""
+    if isinstance(u, float):
+        if abs(u) < _SMALL:
+            u2 = u * u
+            return 1.0 - u2 / 6.0 + u2 * u2 / 120.0, -u / 3.0 + u * u2 / 30.0
+        su, cu = math.sin(u), math.cos(u)
+        return su / u, (u * cu - su) / (u * u)
+    u = np.asarray(u, dtype=float)
+    small = np.abs(u) < _SMALL
+    us = np.where(small, 1.0, u)
+    u2 = u * u
+    s = np.where(small, 1.0 - u2 / 6.0 + u2 * u2 / 120.0, np.sin(us) / us)
+    ds = np.where(small, -u / 3.0 + u * u2 / 30.0, (us * np.cos(us) - np.sin(us)) / (us * us))
+    return s, ds
+
+
+def _terms(theta, dtheta, method: str):
+    """(heading of the chord a = theta + c dtheta, c, chord factor S, dS/du)."""
+    if method == "euler":
+        return theta, 0.0, 1.0, 0.0
+    if method == "rk2":
+        return theta + 0.5 * dtheta, 0.5, 1.0, 0.0
+    if method == "exact":
+        s, sd = _sinc_and_derivative(0.5 * dtheta)
+        return theta + 0.5 * dtheta, 0.5, s, sd
+    raise ValueError(f"integration_method: {method!r} is not one of {', '.join(METHODS)}")
+
+
+def step_terms(theta, ds, dtheta, method: str = "exact"):
+    """One step's increment and its Jacobian, computed once:
+    (dx, dy, dx_ds, dx_dtheta, dy_ds, dy_dtheta), odom frame."""
+    a, c, s, sd = _terms(theta, dtheta, method)
+    if isinstance(a, float):
+        ca, sa = math.cos(a), math.sin(a)
+    else:
+        ca, sa = np.cos(a), np.sin(a)
+    # d/d(dtheta) of ds*cos(a)*S(dtheta/2), with a = theta + c*dtheta
+    dx_dth = ds * (-sa * c * s + ca * 0.5 * sd)
+    dy_dth = ds * (ca * c * s + sa * 0.5 * sd)
+    return ds * ca * s, ds * sa * s, ca * s, dx_dth, sa * s, dy_dth
+
+
+def pose_increment(theta, ds, dtheta, method: str = "exact"):
+    """(dx, dy) in the odom frame of one step."""
+    return step_terms(theta, ds, dtheta, method)[:2]
+
+
+def increment_jacobian(theta, ds, dtheta, method: str = "exact"):
+    """Partial derivatives of (dx, dy) with respect to (ds, dtheta):
+    returns (dx_ds, dx_dtheta, dy_ds, dy_dtheta)."""
+    return step_terms(theta, ds, dtheta, method)[2:]

@@ -1,0 +1,91 @@
+"""The one declaration of the kinematic and localisation parameters.
+
+Like diff_drive_controller's parameter file, this says what can be set, its type, its default,
+its valid range and what it means; the config loader builds TOML, environment variables and flags
+from it, and the integrator reads these Structs directly (no copy of the defaults anywhere).
+Names follow diff_drive_controller where it has one.
+
+Constructing a Struct in code does not check the ranges (msgspec validates on decode);
+:func:`checked` does, and the config loader always goes through it.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, TypeVar
+
+import msgspec
+from msgspec import Meta, field
+
+NAMESPACE_PATTERN = r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$"
+
+
+def described(text: str, **constraints) -> Meta:
+    """A constraint with its description (shown by --help and `odos config show`)."""
+    return Meta(description=text, **constraints)
+
+
+class Section(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """One TOML table of the configuration."""
+
+
+S = TypeVar("S", bound=Section)
+
+
+def checked(cls: type[S], **values) -> S:
+    """A section built from keyword values, with every declared range checked."""
+    return msgspec.convert(values, cls, strict=False)
+
+
+class KinematicsParameters(Section):
+    """The differential-drive model, shared by localisation, joint_states and the simulator."""
+
+    wheel_radius: Annotated[float, described("nominal wheel radius, m", gt=0.0)] = 0.05
+    wheel_separation: Annotated[float, described(
+        "distance between the wheel contact points, m", gt=0.0)] = 0.19
+    left_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
+    right_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
+    wheel_separation_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
+    ticks_per_revolution: Annotated[int, described(
+        "encoder ticks per wheel revolution", gt=0)] = 1632
+    encoder_counter_bits: Annotated[int, described(
+        "width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)] = 32
+
+
+class LocalisationParameters(Section):
+    odom_frame_id: Annotated[str, described("frame of the published pose", min_length=1)] = "odom"
+    base_frame_id: Annotated[str, described("the robot's frame", min_length=1)] = "base_footprint"
+    initial_x: Annotated[float, described("initial pose x, m")] = 0.0
+    initial_y: Annotated[float, described("initial pose y, m")] = 0.0
+    initial_yaw: Annotated[float, described("initial pose yaw, rad")] = 0.0
+    integration_method: Annotated[Literal["exact", "rk2", "euler"], described(
+        "exact: arc; rk2: midpoint heading; euler: the course's formula")] = "exact"
+    input: Annotated[Literal["auto", "ticks", "angles", "speeds"], described(
+        "which encoder reading to integrate; auto: ticks, else angles, else speeds")] = "auto"
+    kr: Annotated[float, described(
+        "right wheel noise: variance of the angle increment per rad turned, rad^2/rad",
+        ge=0.0)] = 1e-3
+    kl: Annotated[float, described(
+        "left wheel noise: variance of the angle increment per rad turned, rad^2/rad",
+        ge=0.0)] = 1e-3
+    max_gap: Annotated[float, described(
+        "a longer interval between samples is reported (and, with speeds, not bridged), s",
+        gt=0.0)] = 0.5
+    min_dt: Annotated[float, described("a shorter interval is rejected, s", ge=0.0)] = 1e-4
+    time_jump_reset: Annotated[float, described(
+        "a stamp this far behind the last one resets the state (a replay restarted), s",
+        gt=0.0)] = 1.0
+    speed_applies_to: Annotated[Literal["previous_interval", "next_interval"], described(
+        "a speed sample is the mean over the interval before its stamp (encoders) "
+        "or a command held until the next sample (logs of commands)")] = "previous_interval"
+    wheel_angle_wrap: Annotated[bool, described(
+        "wheel angles are reported wrapped to [-pi, pi]; unwrap them")] = False
+    velocity_rolling_window_size: Annotated[int, described(
+        "samples averaged in the published twist only (never the pose)", ge=1)] = 1
+    namespaces: Annotated[list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]], described(
+        "robots this one process localises (each with its own keys, frames and state); "
+        "empty: the one robot of ns")] = field(default_factory=list)
+
+    @property
+    def initial_pose(self) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad)."""
+        return self.initial_x, self.initial_y, self.initial_yaw

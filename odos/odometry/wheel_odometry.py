@@ -1,0 +1,248 @@
+"""WheelOdometry: the dead-reckoning state machine, free of any middleware.
+
+It accepts cumulative ticks, cumulative wheel angles, wheel speeds or body twist, each with the
+sample's own stamp (seconds). It never reads a clock and never assumes a nominal period.
+
+Rules (the ones diff_drive_controller gets wrong are marked *):
+- The first reading of ticks or angles is the reference, not motion from zero.*
+- Tick counters of a fixed width wrap; increments are taken modulo the width.*
+- With positions, the increment between accepted samples is integrated, so a dropped or rejected
+  message loses no distance; a gap longer than ``max_gap`` is reported and still bridged.
+- With speeds (or twist), a gap longer than ``max_gap`` is reported and not bridged by a guess.
+- Non-finite values, dt <= 0 (duplicates, out of order) and dt < ``min_dt`` are rejected and
+  counted; the state is unchanged. A stamp more than ``time_jump_reset`` behind the last one is
+  a restarted source: the state resets to the initial pose.
+- Integration does not depend on any velocity command.*
+- The heading is wrapped to [-pi, pi).*
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .covariance import propagate, step_noise, to_matrix
+from .encoders import tick_difference
+from .integration import step_terms, wrap_angle
+from .kinematics import DiffDriveKinematics
+from .parameters import KinematicsParameters, LocalisationParameters
+
+
+class Status(enum.Enum):
+    INTEGRATED = "integrated"  # the pose moved on to this sample's stamp
+    REFERENCE = "reference"  # first sample (or first after a reset): nothing to integrate yet
+    GAP_SKIPPED = "gap skipped"  # speeds across a gap longer than max_gap: not bridged
+    REJECTED = "rejected"  # the sample was refused; state unchanged
+
+
+@dataclass(frozen=True)
+class Update:
+    status: Status
+    reason: str = ""
+    reset: bool = False  # the state was reset before this sample (a backwards time jump)
+    gap: bool = False  # the interval was longer than max_gap
+
+    @property
+    def moved(self) -> bool:
+        return self.status is Status.INTEGRATED
+
+
+def classify_interval(dt: float, cfg: LocalisationParameters) -> tuple[str, str]:
+    """What a sample dt (s) after the last accepted one means: ('reset'|'reject'|'gap'|'ok',
+    reason). Shared by the per-sample and the vectorised paths."""
+    if dt < -cfg.time_jump_reset:
+        return "reset", f"time jumped back by {-dt:.3f} s: state reset"
+    if dt == 0:
+        return "reject", "duplicate stamp"
+    if dt < 0:
+        return "reject", f"out-of-order stamp ({dt:.6f} s behind)"
+    if dt < cfg.min_dt:
+        return "reject", f"dt {dt:.3g} s below min_dt {cfg.min_dt:g} s"
+    if dt > cfg.max_gap:
+        return "gap", f"gap of {dt:.3f} s (max_gap {cfg.max_gap:g} s)"
+    return "ok", ""
+
+
+#: Trajectory.status holds these small codes (a 10-million-row log needs no string objects).
+STATUS_CODE = {Status.REFERENCE: 0, Status.INTEGRATED: 1, Status.GAP_SKIPPED: 2}
+
+
+class WheelOdometry:
+    """Pose (x, y, yaw) of base_frame in odom, its 3x3 covariance and the body twist."""
+
+    def __init__(self, localisation: LocalisationParameters | None = None,
+                 kinematics: KinematicsParameters | None = None):
+        self.cfg = localisation or LocalisationParameters()
+        self.encoder = kinematics or KinematicsParameters()
+        self.kin = DiffDriveKinematics(self.encoder)
+        self.counters: Counter[str] = Counter()
+        self.reset()
+
+    # --- state ------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the initial pose, zero covariance and no reference."""
+        self.x, self.y, self.theta = (float(v) for v in self.cfg.initial_pose)
+        self.theta = float(wrap_angle(self.theta))
+        self.cov6 = _ZERO6  # (xx, xy, xtheta, yy, ytheta, thetatheta)
+        self.v = 0.0  # m/s, mean over the last interval (or the rolling window)
+        self.w = 0.0  # rad/s
+        self.twist_cov3 = (0.0, 0.0, 0.0)  # (vv, vw, ww)
+        self.stamp: float | None = None  # s, last accepted sample
+        self.distance = 0.0  # m travelled (sum of |ds|)
+        self._ref_ticks: tuple[int, int] | None = None
+        self._ref_angles: tuple[float, float] | None = None
+        self._pending_speeds: tuple[float, float] | None = None
+        self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
+
+    def set_pose(self, x: float, y: float, yaw: float) -> None:
+        """Move the estimate (like diff_drive's ~/set_odometry). The encoder reference is kept,
+        so the next update integrates only the motion since the last sample: no spike."""
+        for name, v in (("x", x), ("y", y), ("yaw", yaw)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: must be finite, got {v!r}")
+        self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(float(yaw)))
+        self.cov6 = _ZERO6
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return self.x, self.y, self.theta
+
+    @property
+    def cov(self) -> np.ndarray:
+        """3x3 covariance of (x, y, theta)."""
+        return to_matrix(self.cov6)
+
+
+    # --- inputs -----------------------------------------------------------------------------
+
+    def update_ticks(self, t: float, ticks_right: int, ticks_left: int) -> Update:
+        """Cumulative tick counters (they may wrap at encoder_counter_bits)."""
+        bits = self.encoder.encoder_counter_bits
+        rad_per_tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
+
+        def increments(ref):
+            return (tick_difference(ticks_right, ref[0], bits) * rad_per_tick,
+                    tick_difference(ticks_left, ref[1], bits) * rad_per_tick)
+        return self._update_positions(t, "_ref_ticks", (ticks_right, ticks_left), int, increments)
+
+    def update_angles(self, t: float, angle_right: float, angle_left: float) -> Update:
+        """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
+        def increments(ref):
+            dr, dl = angle_right - ref[0], angle_left - ref[1]
+            if self.cfg.wheel_angle_wrap:
+                return wrap_angle(float(dr)), wrap_angle(float(dl))
+            return dr, dl
+        return self._update_positions(t, "_ref_angles", (angle_right, angle_left), float,
+                                      increments)
+
+    def _update_positions(self, t, ref_name: str, reading, cast, increments) -> Update:
+        """The shared rule of position inputs: the first reading is the reference; a rejected
+        sample leaves the reference alone, so the next accepted one carries its motion."""
+        pre = self._check(t, *reading)
+        if pre is not None:
+            return pre
+        reading = (cast(reading[0]), cast(reading[1]))
+        if getattr(self, ref_name) is None:
+            return self._reference(t, **{ref_name: reading})
+        kind, reason = classify_interval(t - self.stamp, self.cfg)
+        if kind == "reset":
+            return self._reset_and_reference(t, reason, **{ref_name: reading})
+        if kind == "reject":
+            return self._reject(reason)
+        dr, dl = increments(getattr(self, ref_name))
+        setattr(self, ref_name, reading)
+        return self._integrate(t, dr, dl, kind, reason)
+
+    def update_speeds(self, t: float, speed_right: float, speed_left: float) -> Update:
+        """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
+        the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
+        pre = self._check(t, speed_right, speed_left)
+        if pre is not None:
+            return pre
+        now = (float(speed_right), float(speed_left))
+        if self.stamp is None:
+            return self._reference(t, _pending_speeds=now)
+        dt = t - self.stamp
+        kind, reason = classify_interval(dt, self.cfg)
+        if kind == "reset":
+            return self._reset_and_reference(t, reason, _pending_speeds=now)
+        if kind == "reject":
+            return self._reject(reason)
+        applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
+        self._pending_speeds = now
+        if kind == "gap":  # no guess across a gap: restart the integration at t
+            self.counters["gaps"] += 1
+            self.stamp = t
+            return Update(Status.GAP_SKIPPED, reason, gap=True)
+        return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
+
+    def update_twist(self, t: float, v: float, w: float) -> Update:
+        """Body twist (m/s, rad/s), for logs that only have that; through the wheel model so the
+        noise model and the calibration apply the same way."""
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return self._reject(f"non-finite twist ({v!r}, {w!r})")
+        wr, wl = self.kin.wheel_increment(v, w)
+        return self.update_speeds(t, wr, wl)
+
+    # --- internals --------------------------------------------------------------------------
+
+    def _check(self, t, a, b) -> Update | None:
+        for name, value in (("stamp", t), ("right", a), ("left", b)):
+            if value is None or not math.isfinite(value):
+                return self._reject(f"{name} is not finite: {value!r}")
+        return None
+
+    def _reject(self, reason: str) -> Update:
+        self.counters["rejected"] += 1
+        return Update(Status.REJECTED, reason)
+
+    def _reference(self, t, reason="", reset=False, **reading) -> Update:
+        """Take this sample as the reference: its stamp, and its reading (one of _ref_ticks,
+        _ref_angles, _pending_speeds)."""
+        self.stamp = float(t)
+        for name, value in reading.items():
+            setattr(self, name, value)
+        return Update(Status.REFERENCE, reason, reset=reset)
+
+    def _reset_and_reference(self, t, reason, **reading) -> Update:
+        self.counters["resets"] += 1
+        self.reset()
+        return self._reference(t, reason=reason, reset=True, **reading)
+
+    def _integrate(self, t: float, dphi_r: float, dphi_l: float, kind: str, reason: str) -> Update:
+        dt = t - self.stamp
+        dphi_r, dphi_l = float(dphi_r), float(dphi_l)
+        ds, dth = self.kin.body_increment(dphi_r, dphi_l)
+        dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
+        q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
+        self.cov6 = propagate(self.cov6, dx, dy, q)
+        self.x += dx
+        self.y += dy
+        self.theta = wrap_angle(self.theta + dth)
+        self.distance += abs(ds)
+        window = self._window
+        window.append((ds, dth, dt))
+        if len(window) == 1:
+            self.v, self.w = ds / dt, dth / dt
+        else:
+            sum_dt = sum(d for _, _, d in window)
+            self.v = sum(a for a, _, _ in window) / sum_dt
+            self.w = sum(b for _, b, _ in window) / sum_dt
+        # (v, w) = J (dphi_r, dphi_l) / dt with N = diag(kr |dphi_r|, kl |dphi_l|)
+        j00, j01, j10, j11 = self.kin.jacobian
+        nr, nl = self.cfg.kr * abs(dphi_r) / (dt * dt), self.cfg.kl * abs(dphi_l) / (dt * dt)
+        self.twist_cov3 = (j00 * j00 * nr + j01 * j01 * nl, j00 * j10 * nr + j01 * j11 * nl,
+                           j10 * j10 * nr + j11 * j11 * nl)
+        self.stamp = float(t)
+        if kind == "gap":
+            self.counters["gaps"] += 1
+        self.counters["integrated"] += 1
+        return Update(Status.INTEGRATED, reason, gap=kind == "gap")
+
+
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

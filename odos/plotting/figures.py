@@ -1,0 +1,116 @@
+"""Plots in place of rqt_plot: the XY path with covariance ellipses, x/y/theta and v/w against
+time. matplotlib, headless (Agg) unless a live window is asked for."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..trajectory import Trajectory
+
+
+def use_agg() -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+
+
+def covariance_ellipses(ax, x, y, cov, count: int = 12, sigma: float = 2.0, **style) -> None:
+    """``sigma``-sigma ellipses of the (x, y) block at ``count`` points along the path."""
+    from matplotlib.patches import Ellipse
+    if cov is None or len(cov) == 0:
+        return
+    for k in np.unique(np.linspace(0, len(cov) - 1, count).astype(int)):
+        vals, vecs = np.linalg.eigh(np.asarray(cov[k])[:2, :2])
+        vals = np.maximum(vals, 0.0)
+        angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
+        ax.add_patch(Ellipse((x[k], y[k]), 2 * sigma * math.sqrt(vals[1]),
+                             2 * sigma * math.sqrt(vals[0]), angle=angle, fill=False,
+                             **({"color": "tab:orange", "lw": 0.8} | style)))
+
+
+def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) -> list[Path]:
+    """Write <prefix>_xy.png, <prefix>_pose.png and <prefix>_twist.png; returns the paths."""
+    import matplotlib.pyplot as plt
+    prefix = Path(out_prefix)
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    figs = figures or {}
+    fig = figs.get("xy") or plt.figure(figsize=(7, 6))
+    fig.clf()
+    ax = fig.add_subplot(111)
+    for s in series:
+        (line,) = ax.plot(s.x, s.y, label=s.name, lw=1.2)
+        covariance_ellipses(ax, s.x, s.y, s.cov, color=line.get_color(), alpha=0.6)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="path (2-sigma ellipses)")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    written.append(_save(fig, prefix, "xy", figures))
+    fig = figs.get("pose") or plt.figure(figsize=(9, 7))
+    fig.clf()
+    axes = fig.subplots(3, 1, sharex=True)
+    t0 = min(float(s.t[0]) for s in series if len(s.t))
+    for s in series:
+        for ax, values, label in zip(axes, (s.x, s.y, np.degrees(s.theta)),
+                                     ("x [m]", "y [m]", "theta [deg]")):
+            ax.plot(s.t - t0, values, label=s.name, lw=1)
+            ax.set_ylabel(label)
+            ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    axes[-1].set_xlabel("time [s]")
+    written.append(_save(fig, prefix, "pose", figures))
+    with_twist = [s for s in series if s.v is not None]
+    if with_twist:
+        fig = figs.get("twist") or plt.figure(figsize=(9, 5))
+        fig.clf()
+        axes = fig.subplots(2, 1, sharex=True)
+        for s in with_twist:
+            axes[0].plot(s.t - t0, s.v, label=s.name, lw=1)
+            axes[1].plot(s.t - t0, s.w, label=s.name, lw=1)
+        axes[0].set_ylabel("v [m/s]")
+        axes[1].set_ylabel("w [rad/s]")
+        axes[1].set_xlabel("time [s]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+        axes[0].legend()
+        written.append(_save(fig, prefix, "twist", figures))
+    return written
+
+
+def _save(fig, prefix: Path, what: str, live) -> Path:
+    fig.tight_layout()
+    path = prefix.with_name(f"{prefix.name}_{what}.png")
+    if live is None:
+        fig.savefig(path, dpi=100)
+        import matplotlib.pyplot as plt
+        plt.close(fig)
+    else:
+        fig.canvas.draw_idle()
+    return path
+
+
+def plot_evaluation(est: Trajectory, ref: Trajectory, out: str, title: str = "", cov=None) -> None:
+    """Both paths (with covariance ellipses when given, (n, 3, 3)) and the error over time."""
+    use_agg()
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)
+    ax1.plot(est.x, est.y, label="estimate", color="tab:blue", lw=1)
+    ax1.plot(ref.x[:1], ref.y[:1], "go", label="start")
+    covariance_ellipses(ax1, est.x, est.y, cov)
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set_xlabel("x [m]")
+    ax1.set_ylabel("y [m]")
+    ax1.legend()
+    ax1.set_title(title or "path")
+    ax2.plot(est.t - est.t[0], np.hypot(est.x - ref.x, est.y - ref.y), color="tab:red")
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("position error [m]")
+    ax2.set_title("error over time")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,14 @@
+"""The only place in the library that imports zenoh: the session helper, Node (typed pub/sub,
+liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
+
+from .node import PUBLISHER_OPTIONS, Node, TypedPublisher, query_parameters, setup_logging
+from .processes import (ProcessGroupError, ServiceGroup, alive, endpoint_address, port_in_use,
+                        terminate)
+from .service import load_or_exit, service_main, service_parser
+from .session import open_session, zenoh_config
+
+__all__ = [
+    "PUBLISHER_OPTIONS", "Node", "TypedPublisher", "query_parameters", "setup_logging",
+    "ProcessGroupError", "ServiceGroup", "alive", "endpoint_address", "port_in_use", "terminate",
+    "load_or_exit", "service_main", "service_parser", "open_session", "zenoh_config",
+]

@@ -1,0 +1,193 @@
+"""The thin shell every service shares: typed publish and subscribe, liveliness, counters,
+signal handling and clean shutdown.
+
+A Node owns one Zenoh session. Subscription callbacks decode with msgspec, count and log bad
+input (and never let it reach the core), then call the handler under the node's lock, so the core
+sees one message at a time. Handlers are short (decode, integrate, encode, publish); nothing
+blocks in them.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+import msgspec
+import zenoh
+
+from schemas import Codec, Keys, NodeInfo, info_key, liveliness_key, type_from_encoding
+from schemas.codec import DecodeError
+from schemas.messages import _Msg
+
+from .. import __version__
+from ..config import Settings
+from .session import open_session
+
+M = TypeVar("M", bound=_Msg)
+
+
+def setup_logging() -> None:
+    logging.basicConfig(
+        level=os.environ.get("ODOS_LOG_LEVEL", "INFO").upper(),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+
+
+#: odos never drops what it produced: under congestion a put waits instead of dropping (Zenoh's
+#: default for put is DROP). Odometry is cumulative and ROS users expect reliable odom and tf.
+PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
+
+
+class TypedPublisher(Generic[M]):
+    def __init__(self, session: zenoh.Session, key: str, msg_type: type[M]):
+        self.key = key
+        self.codec = Codec(msg_type)
+        self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(self.codec.encoding),
+                                              **PUBLISHER_OPTIONS)
+
+    def put(self, msg: M) -> None:
+        self._pub.put(self.codec.encode(msg))
+
+    def has_subscribers(self) -> bool:
+        """Whether any subscriber matches this key (Zenoh's matching status)."""
+        return self._pub.matching_status.matching
+
+    def put_bytes(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+
+class Node:
+    """One running service."""
+
+    def __init__(self, service: str, settings: Settings, session: zenoh.Session | None = None):
+        setup_logging()
+        self.service = service
+        self.settings = settings
+        self.keys = Keys(settings.ns)
+        self.log = logging.getLogger(f"odos.{service}")
+        self.counters: Counter[str] = Counter()
+        self.lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.started = time.time()
+        self._rejections_logged: Counter[str] = Counter()
+        self.session = session or open_session(settings.zenoh)
+        self._entities: list = []
+        self.namespaces = [settings.ns]  # announced with a liveliness token each
+
+    # --- entities ---------------------------------------------------------------------------
+
+    def publisher(self, key: str, msg_type: type[M]) -> TypedPublisher[M]:
+        pub = TypedPublisher(self.session, key, msg_type)
+        self._entities.append(pub._pub)
+        return pub
+
+    def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
+        codec = Codec(msg_type)
+        received = f"received {key}"
+        counters = self.counters
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                encoding = str(sample.encoding)
+                if encoding != codec.encoding:  # the usual case costs one string compare
+                    named = type_from_encoding(encoding)
+                    if named is not None and named is not msg_type:
+                        raise DecodeError(msg_type.ros_type,
+                                          f"wrong type: the sample is a {named.ros_type}")
+                msg = codec.decode(sample.payload.to_bytes())
+            except DecodeError as exc:
+                self.reject(str(sample.key_expr), str(exc))
+                return
+            counters[received] += 1
+            self._call(handler, msg, key)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def queryable(self, key: str, handler: Callable[[zenoh.Query], None]) -> None:
+        def on_query(query: zenoh.Query) -> None:
+            self._call(handler, query, key)
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def _call(self, handler, arg, key: str) -> None:
+        try:
+            with self.lock:
+                handler(arg)
+        except Exception:  # a bug in a handler must not kill the service: log it, count it
+            self.counters["handler errors"] += 1
+            self.log.exception("handler for %s failed", key)
+
+    def reject(self, key: str, reason: str) -> None:
+        """Count and log one bad input (the first ten of each kind, then every thousandth)."""
+        self.counters["rejected"] += 1
+        kind = f"{key} {reason.split(':')[0]}"
+        self._rejections_logged[kind] += 1
+        n = self._rejections_logged[kind]
+        if n <= 10 or n % 1000 == 0:
+            self.log.warning("rejected input on %s: %s (%d so far)", key, reason, n)
+
+    def info(self) -> NodeInfo:
+        return NodeInfo(service=self.service, ns=self.settings.ns, host=socket.gethostname(),
+                        pid=os.getpid(), version=__version__, started=self.started,
+                        counters=dict(self.counters),
+                        parameters=msgspec.to_builtins(self.settings))
+
+    # --- lifetime ---------------------------------------------------------------------------
+
+    def run(self, loop: Callable[[threading.Event], None] | None = None) -> int:
+        """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.stop_event.set())
+        info_codec = Codec(NodeInfo)
+        pid = os.getpid()
+        tokens = []
+        for ns in self.namespaces:
+            self.queryable(info_key(ns, self.service, pid),
+                           lambda q: q.reply(q.key_expr, info_codec.encode(self.info()),
+                                             encoding=zenoh.Encoding(info_codec.encoding)))
+            tokens.append(self.session.liveliness().declare_token(
+                liveliness_key(ns, self.service, pid)))
+        self.log.info("%s up (ns %s, pid %d, connect %s)", self.service, ",".join(self.namespaces),
+                      pid, ",".join(self.settings.zenoh.connect))
+        try:
+            if loop is not None:
+                loop(self.stop_event)
+            else:
+                while not self.stop_event.wait(0.5):
+                    pass
+        finally:
+            for token in tokens:
+                token.undeclare()
+            self.close()
+        self.log.info("%s stopped: %s", self.service, dict(self.counters))
+        return 0
+
+    def close(self) -> None:
+        self.stop_event.set()
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+        if not self.session.is_closed():
+            self.session.close()
+
+
+def query_parameters(query: zenoh.Query) -> dict[str, str]:
+    """A query's selector parameters. Zenoh 1.x separates them with ';'; users (and the URL
+    habit) write '&': both are accepted."""
+    text = str(query.parameters)
+    out = {}
+    for part in text.replace("&", ";").split(";"):
+        if part:
+            key, _, value = part.partition("=")
+            out[key.strip()] = value.strip()
+    return out

@@ -1,0 +1,194 @@
+"""The one process-group helper: ``odos up``, the tests and the benchmarks start, watch and stop
+their processes through :class:`ServiceGroup`.
+
+Each process gets its own log file; a router is waited for until its port accepts connections,
+services until their liveliness tokens are seen; stopping is SIGTERM, services before the router
+(so they can undeclare through it), then SIGKILL for whatever has not exited in time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import zenoh
+
+from ..config import OdosError
+
+
+class ProcessGroupError(OdosError):
+    """A process of the group died, or did not come up in time; the message says which."""
+
+
+def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> None:
+    """SIGTERM every process still running, wait up to ``timeout`` seconds in all, then SIGKILL
+    what is left."""
+    procs = list(procs)
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        try:
+            p.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def alive(session: zenoh.Session, ns: str = "*", service: str = "*",
+          timeout: float = 1.0) -> list[tuple[str, str, int]]:
+    """(ns, service, pid) of every liveliness token seen through the router."""
+    found = []
+    for reply in session.liveliness().get(f"odos/alive/{ns}/{service}/*", timeout=timeout):
+        if reply.ok is not None:
+            parts = str(reply.ok.key_expr).split("/")
+            found.append(("/".join(parts[2:-2]), parts[-2], int(parts[-1])))
+    return found
+
+
+def endpoint_address(endpoint: str) -> tuple[str, int] | None:
+    """(host, port) of a tcp/ or tls/ endpoint, None for other protocols."""
+    proto, _, rest = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return None
+    host, _, port = rest.split("#")[0].rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def port_in_use(endpoint: str) -> bool:
+    """Whether something already accepts connections at a tcp/tls endpoint."""
+    addr = endpoint_address(endpoint)
+    if addr is None:
+        return False
+    try:
+        with socket.create_connection(addr, timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class ServiceGroup:
+    """Processes started together and stopped together (a context manager)."""
+
+    def __init__(self, log_dir: str | Path, env: Mapping[str, str] | None = None,
+                 cwd: str | Path | None = None, clean_env: bool = False):
+        """``env`` is added to the environment; ``clean_env`` first drops the ODOS_* variables
+        of this process but the log level (tests, benchmarks and ``odos up``'s children take
+        their settings from what they are given, never from a stray variable)."""
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        base = {k: v for k, v in os.environ.items()
+                if not (clean_env and k.startswith("ODOS_") and k != "ODOS_LOG_LEVEL")}
+        self.env = {**base, **(env or {})}
+        self.cwd = cwd
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.logs: dict[int, Path] = {}
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> "ServiceGroup":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # --- starting ---------------------------------------------------------------------------
+
+    def start(self, name: str, args: list[str], env: Mapping[str, str] | None = None
+              ) -> subprocess.Popen:
+        """``python ARGS`` with its output in ``<log_dir>/<name>-<n>.log``."""
+        with self._lock:
+            log = self.log_dir / f"{name}-{len(self.procs)}.log"
+            with open(log, "wb") as fh:
+                proc = subprocess.Popen(
+                    [sys.executable, *args], stdout=fh, stderr=subprocess.STDOUT,
+                    stdin=subprocess.DEVNULL, cwd=self.cwd, env={**self.env, **(env or {})},
+                    start_new_session=True, preexec_fn=_die_with_parent)
+            self.procs.append((name, proc))
+            self.logs[proc.pid] = log
+        return proc
+
+    def start_service(self, service: str, *args: str, env: Mapping[str, str] | None = None
+                      ) -> subprocess.Popen:
+        return self.start(service, ["-m", f"services.{service}", *args], env=env)
+
+    def start_router(self, endpoint: str, *args: str, timeout: float = 15.0) -> subprocess.Popen:
+        """A router listening on ``endpoint``; returns once the port accepts connections."""
+        proc = self.start_service("router", "-l", endpoint, *args)
+        self.wait_for_port(endpoint, proc, timeout)
+        return proc
+
+    # --- waiting ----------------------------------------------------------------------------
+
+    def wait_for_port(self, endpoint: str, proc: subprocess.Popen, timeout: float = 15.0) -> None:
+        addr = endpoint_address(endpoint)
+        deadline = time.monotonic() + timeout
+        while addr and time.monotonic() < deadline:
+            if proc.poll() is not None:
+                raise ProcessGroupError(
+                    f"the router exited with code {proc.returncode} before listening on "
+                    f"{endpoint}:\n{self.tail(proc)}")
+            if port_in_use(endpoint):
+                return
+            time.sleep(0.05)
+        if addr:
+            raise ProcessGroupError(f"nothing listens on {endpoint} after {timeout:.0f} s")
+
+    def wait_alive(self, session: zenoh.Session, ns: str, services: Iterable[str],
+                   timeout: float = 30.0, count: int = 1,
+                   stop: threading.Event | None = None) -> None:
+        """Until every service has ``count`` liveliness tokens in ``ns``; raises when one of the
+        group's processes dies first or the time runs out."""
+        wanted = set(services)
+        deadline = time.monotonic() + timeout
+        while wanted and not (stop is not None and stop.is_set()):
+            self.check_running()
+            seen: dict[str, int] = {}
+            for _, service, _ in alive(session, ns):
+                seen[service] = seen.get(service, 0) + 1
+            wanted = {s for s in wanted if seen.get(s, 0) < count}
+            if not wanted:
+                return
+            if time.monotonic() > deadline:
+                raise ProcessGroupError(
+                    f"no liveliness from {', '.join(sorted(wanted))} within {timeout:.0f} s; "
+                    f"see the logs in {self.log_dir}")
+            time.sleep(0.1)
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(n, p.returncode) for n, p in self.procs if p.poll() is not None]
+
+    def check_running(self) -> None:
+        for name, proc in self.procs:
+            if proc.poll() is not None:
+                raise ProcessGroupError(f"{name} exited with code {proc.returncode}:\n"
+                                        f"{self.tail(proc)}")
+
+    # --- logs and stopping ------------------------------------------------------------------
+
+    def log(self, proc: subprocess.Popen) -> str:
+        path = self.logs.get(proc.pid)
+        return path.read_text(errors="replace") if path and path.exists() else ""
+
+    def tail(self, proc: subprocess.Popen, lines: int = 8) -> str:
+        return "\n".join(self.log(proc).splitlines()[-lines:])
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """The services first (newest first), then the routers."""
+        terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout=timeout)
+        terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout=timeout)

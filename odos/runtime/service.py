@@ -1,0 +1,53 @@
+"""``python -m services.<name>``: the one entry-point shape of every service."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from collections.abc import Callable, Sequence
+
+from ..config import (ConfigError, LoadedConfig, OneLineArgumentParser, add_config_arguments,
+                      config_from_args)
+from .node import Node
+
+#: What a service declares on its node; it may return a loop to run in the main thread.
+Setup = Callable[[Node], Callable[[threading.Event], None] | None]
+
+
+def service_parser(name: str, sections: Sequence[str], description: str,
+                   example: str) -> argparse.ArgumentParser:
+    parser = OneLineArgumentParser(
+        prog=f"python -m services.{name}", description=description,
+        epilog=f"example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_config_arguments(parser, sections)
+    return parser
+
+
+def load_or_exit(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> LoadedConfig:
+    """Parse flags and load the configuration; invalid configuration exits 2 naming the key,
+    before any Zenoh session is opened."""
+    args = parser.parse_args(argv)
+    try:
+        return config_from_args(args)
+    except ConfigError as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+
+
+def service_main(name: str, sections: Sequence[str], description: str, example: str,
+                 setup: Setup, argv: Sequence[str] | None = None) -> int:
+    parser = service_parser(name, sections, description, example)
+    loaded = load_or_exit(parser, argv)
+    try:
+        node = Node(name, loaded.settings)
+    except ConfigError as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    except Exception as exc:  # the session could not open: say so in one line
+        print(f"{parser.prog}: error: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        return 1
+    try:
+        loop = setup(node)
+    except (ConfigError, ValueError, OSError) as exc:
+        node.close()
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    return node.run(loop)

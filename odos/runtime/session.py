@@ -1,0 +1,42 @@
+"""The one Zenoh session helper: maps odos's Zenoh parameters onto a zenoh.Config.
+
+As in the zenoh-python examples: a JSON5 file (``--config``) first, then ``--mode``,
+``--connect/-e`` and ``--listen/-l`` on top. Multicast scouting is off unless asked for: odos
+talks through an explicit router, and scouting on a shared network finds strangers.
+"""
+
+from __future__ import annotations
+
+import json
+
+import zenoh
+
+from ..config import ConfigError, ZenohParameters
+
+
+def zenoh_config(p: ZenohParameters, mode: str | None = None, listen: list[str] | None = None,
+                 connect: list[str] | None = None) -> zenoh.Config:
+    """A zenoh.Config from the parameters; ``mode``, ``listen``, ``connect`` override them."""
+    try:
+        conf = zenoh.Config.from_file(p.config) if p.config else zenoh.Config()
+    except Exception as exc:  # zenoh raises ZError with the parser's text
+        raise ConfigError(f"zenoh.config: cannot load {p.config!r}: {exc}") from None
+    mode = mode or p.mode
+    listen = p.listen if listen is None else listen
+    connect = p.connect if connect is None else connect
+    try:
+        conf.insert_json5("mode", json.dumps(mode))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(p.multicast_scouting))
+    except Exception as exc:
+        raise ConfigError(f"zenoh: invalid endpoint or mode ({exc})") from None
+    return conf
+
+
+def open_session(p: ZenohParameters, mode: str | None = None, listen: list[str] | None = None,
+                 connect: list[str] | None = None) -> zenoh.Session:
+    """Open a session; the caller closes it (a Node does so on shutdown)."""
+    return zenoh.open(zenoh_config(p, mode=mode, listen=listen, connect=connect))

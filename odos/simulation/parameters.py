@@ -1,0 +1,29 @@
+"""The simulated Puzzlebot's parameters, declared once (the TOML section ``encoder_bridge``
+extends them with the bridge's own keys)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from ..odometry.parameters import Section, described
+
+
+class SimulationParameters(Section):
+    rate_hz: Annotated[float, described(
+        "simulator wheel loop rate, Hz", gt=0.0, le=10000.0)] = 100.0
+    path: Annotated[Literal["square", "circle", "none"], described(
+        "path driven while no cmd_vel arrives")] = "square"
+    square_side: Annotated[float, described("side of the square path, m", gt=0.0)] = 1.0
+    linear_speed: Annotated[float, described("speed on the built-in path, m/s", gt=0.0)] = 0.2
+    angular_speed: Annotated[float, described("turn rate on the built-in path, rad/s",
+                                              gt=0.0)] = 0.5
+    noise_kr: Annotated[float, described("simulated right wheel noise, rad^2/rad", ge=0.0)] = 1e-4
+    noise_kl: Annotated[float, described("simulated left wheel noise, rad^2/rad", ge=0.0)] = 1e-4
+    seed: Annotated[int, described("random seed of the simulated noise")] = 1
+    right_radius_error: Annotated[float, described(
+        "true right radius = nominal * (1 + this): a systematic error", gt=-0.5, lt=0.5)] = 0.0
+    left_radius_error: Annotated[float, described("as right_radius_error", gt=-0.5, lt=0.5)] = 0.0
+    separation_error: Annotated[float, described(
+        "true separation = nominal * (1 + this)", gt=-0.5, lt=0.5)] = 0.0
+    initial_ticks_right: Annotated[int, described("tick counter at start (a restarted robot)")] = 0
+    initial_ticks_left: Annotated[int, described("tick counter at start")] = 0

@@ -1,0 +1,115 @@
+"""The localisation service over Zenoh, fed by the test: exact values, set_pose, bad stamps."""
+
+import math
+
+import msgspec
+import pytest
+
+from conftest import Recorder, client, node_info, wait_alive
+from schemas import Codec, Header, SetPose, Time, WheelEncoders
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
+M_PER_TICK = 2 * math.pi / 1632 * 0.05
+
+
+@pytest.fixture
+def fed(router, processes):
+    processes.start_service("localisation", "-e", router, "--kr", "0.002")
+    session = client(router)
+    wait_alive(processes, session, "puzzlebot", ["localisation"])
+    pub = session.declare_publisher("puzzlebot/wheels")
+    rec = Recorder(session, "puzzlebot/odom")
+    codec = Codec(WheelEncoders)
+    sent = [0]
+
+    def send(t, right, left):
+        pub.put(codec.encode(WheelEncoders(header=Header(stamp=Time.from_sec(t)),
+                                           right_ticks=right, left_ticks=left)))
+        sent[0] += 1
+
+    yield session, send, rec
+    rec.close()
+    session.close()
+
+
+def test_ticks_from_a_restarted_robot_integrate_without_a_jump(fed):
+    session, send, rec = fed
+    send(100.0, 50_000, 50_000)  # non-zero counts at start: the reference
+    for k in range(1, 11):
+        send(100.0 + 0.01 * k, 50_000 + 10 * k, 50_000 + 10 * k)
+    got = rec.wait("puzzlebot/odom", 11)
+    first = got[0][1]["pose"]["pose"]["position"]
+    last = got[-1][1]
+    assert first["x"] == 0.0 and first["y"] == 0.0
+    assert last["pose"]["pose"]["position"]["x"] == pytest.approx(100 * M_PER_TICK, abs=1e-12)
+    assert last["twist"]["twist"]["linear"]["x"] == pytest.approx(10 * M_PER_TICK / 0.01)
+    assert last["header"]["stamp"] == {"sec": 100, "nanosec": 100_000_000}
+    cov = last["pose"]["covariance"]
+    assert cov[0] > 0 and cov[35] > 0 and cov[14] == pytest.approx(1e-9)
+
+
+def test_set_pose_over_zenoh_has_no_spike(fed):
+    session, send, rec = fed
+    send(1.0, 0, 0)
+    send(1.01, 20, 20)
+    rec.wait("puzzlebot/odom", 2)
+    replies = list(session.get("puzzlebot/localisation/set_pose",
+                               payload=Codec(SetPose).encode(SetPose(x=2.0, y=3.0,
+                                                                     yaw=math.pi / 2)),
+                               timeout=5))
+    assert replies and replies[0].ok is not None
+    reply = msgspec.msgpack.decode(replies[0].ok.payload.to_bytes())
+    assert reply["pose"]["pose"]["position"] == {"x": 2.0, "y": 3.0, "z": 0.0}
+    send(1.02, 30, 30)  # 10 ticks after the reset point, heading +y
+    got = rec.wait("puzzlebot/odom", 3)
+    p = got[-1][1]["pose"]["pose"]["position"]
+    assert p["x"] == pytest.approx(2.0, abs=1e-12)
+    assert p["y"] == pytest.approx(3.0 + 10 * M_PER_TICK, abs=1e-12)
+    # the selector form works too, and a bad request is refused with the reason
+    ok = list(session.get("puzzlebot/localisation/set_pose?x=0&y=0&yaw=0", timeout=5))
+    assert ok[0].ok is not None
+    bad = list(session.get("puzzlebot/localisation/set_pose?x=nan", timeout=5))
+    assert bad[0].err is not None and "x" in bad[0].err.payload.to_string()
+
+
+def test_bad_stamps_are_rejected_and_counted_over_zenoh(fed):
+    session, send, rec = fed
+    send(5.0, 0, 0)
+    send(5.01, 10, 10)
+    send(5.01, 99, 99)  # duplicate
+    send(5.005, 99, 99)  # out of order
+    send(5.02, 20, 20)
+    got = rec.wait("puzzlebot/odom", 3)
+    assert len(got) == 3
+    assert got[-1][1]["pose"]["pose"]["position"]["x"] == pytest.approx(20 * M_PER_TICK)
+    assert node_info(session, "puzzlebot", "localisation")["counters"]["rejected"] == 2
+
+
+def test_one_process_localises_several_robots_separately(router, processes):
+    processes.start_service("localisation", "-e", router, "-p", "localisation.namespaces=robotA,robotB")
+    session = client(router)
+    try:
+        wait_alive(processes, session, "robotA", ["localisation"])
+        wait_alive(processes, session, "robotB", ["localisation"])
+        codec = Codec(WheelEncoders)
+        pubs = {ns: session.declare_publisher(f"{ns}/wheels") for ns in ("robotA", "robotB")}
+        rec = Recorder(session, "*/odom")
+        for k in range(11):  # robotA drives straight, robotB turns on the spot
+            t = Time.from_sec(50.0 + 0.01 * k)
+            pubs["robotA"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
+                                                          right_ticks=10 * k, left_ticks=10 * k)))
+            pubs["robotB"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
+                                                          right_ticks=10 * k, left_ticks=-10 * k)))
+        a = rec.wait("robotA/odom", 11)[-1][1]
+        b = rec.wait("robotB/odom", 11)[-1][1]
+        rec.close()
+    finally:
+        session.close()
+    assert a["header"]["frame_id"] == "robotA/odom"
+    assert a["child_frame_id"] == "robotA/base_footprint"
+    assert a["pose"]["pose"]["position"]["x"] == pytest.approx(100 * M_PER_TICK, abs=1e-12)
+    assert b["header"]["frame_id"] == "robotB/odom"
+    assert b["pose"]["pose"]["position"]["x"] == pytest.approx(0.0, abs=1e-12)
+    assert 2 * math.atan2(b["pose"]["pose"]["orientation"]["z"],
+                          b["pose"]["pose"]["orientation"]["w"]) == pytest.approx(
+        2 * 100 * M_PER_TICK / 0.19, abs=1e-9)

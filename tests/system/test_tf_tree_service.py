@@ -1,0 +1,81 @@
+"""tf_tree as robot_state_publisher, its lookup queryable, and the tf / nodes CLI (issue 4)."""
+
+import math
+import subprocess
+import sys
+
+import msgspec
+import pytest
+
+from conftest import ROOT
+from schemas import Header, JointState, Odometry, Time
+from odos.config import load_config
+from odos.tf import NANOSECONDS_PER_SECOND, TfBuffer, check_tree, quaternion_from_rpy
+from services.tf_tree.core import JointStateError, TfTree
+
+I = (0.0, 0.0, 0.0, 1.0)
+
+
+def odos(endpoint, *args):
+    return subprocess.run([sys.executable, "-m", "odos.cli", *args, "-e", endpoint], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(90)
+def test_lookup_queryable_answers_transforms_and_named_errors(pipeline):
+    _, session, _ = pipeline
+
+    def ask(params):
+        replies = list(session.get(f"puzzlebot/tf/lookup?{params}", timeout=5))
+        assert len(replies) == 1
+        return replies[0]
+
+    ok = ask("target=map&source=wheel_left_link")
+    assert ok.ok is not None
+    assert str(ok.ok.encoding) == "application/msgpack;geometry_msgs/msg/TransformStamped"
+    ts = msgspec.msgpack.decode(ok.ok.payload.to_bytes())
+    assert ts["header"]["frame_id"] == "map" and ts["child_frame_id"] == "wheel_left_link"
+    assert ts["transform"]["translation"]["z"] == pytest.approx(0.0475)
+    static = msgspec.msgpack.decode(ask("target=base_link;source=caster_link;time=5").ok
+                                    .payload.to_bytes())
+    assert static["transform"]["translation"]["x"] == pytest.approx(-0.095)
+    err = ask("target=map&source=nowhere").err.payload.to_string()
+    assert err.startswith("LookupException:") and "nowhere" in err
+    err = ask("target=map&source=base_footprint&time=1").err.payload.to_string()
+    assert err.startswith("ExtrapolationException:") and "past" in err
+    err = ask("target=map&source=base_footprint&time=9999999999").err.payload.to_string()
+    assert err.startswith("ExtrapolationException:") and "future" in err
+    err = ask("target=map").err.payload.to_string()
+    assert "needs source" in err
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(120)
+def test_tf_and_nodes_commands(pipeline, tmp_path):
+    endpoint, _, _ = pipeline
+    echo = odos(endpoint, "tf", "echo", "map", "base_link", "--count", "2", "--rate", "5")
+    assert echo.returncode == 0, echo.stderr
+    assert echo.stdout.count("- Translation:") == 2
+    assert "- Rotation: in RPY (degree)" in echo.stdout
+    z = float(echo.stdout.split("- Translation: [")[1].split("]")[0].split(",")[2])
+    assert z == pytest.approx(0.05, abs=1e-3)
+    png, dot = tmp_path / "frames.png", tmp_path / "frames.dot"
+    tr = odos(endpoint, "tf", "tree", "--listen-time", "1", "--png", str(png), "--dot", str(dot))
+    assert tr.returncode == 0, tr.stderr
+    rows = {line.split()[0]: line.split() for line in tr.stdout.splitlines()[1:]}
+    assert rows["base_footprint"][1] == "odom" and rows["base_footprint"][2] == "dynamic"
+    assert 50 < float(rows["base_footprint"][3]) < 150
+    assert rows["camera_link_optical"][1:3] == ["camera_link", "static"]
+    assert png.stat().st_size > 5000 and '"odom" -> "base_footprint"' in dot.read_text()
+    chk = odos(endpoint, "tf", "check", "--listen-time", "1")
+    assert chk.returncode == 0 and "REP-105 check: ok" in chk.stdout
+    bad = odos(endpoint, "tf", "echo", "map", "nowhere", "--count", "1")
+    assert bad.returncode == 2 and "LookupException" in bad.stderr
+    nodes = odos(endpoint, "nodes")
+    assert nodes.returncode == 0
+    services = {line.split()[1] for line in nodes.stdout.splitlines()[1:]}
+    assert services == {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
+    probe = odos(endpoint, "probe", "tf_tree")
+    assert probe.returncode == 0 and "alive" in probe.stdout
+    assert odos(endpoint, "probe", "nonexistent", "--timeout", "0.5").returncode == 1

@@ -1,0 +1,239 @@
+"""The tools a ROS user expects (issue 6): topic, record/play, plot, view, --help."""
+
+import asyncio
+import json
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import ROOT, Recorder, client, free_port, service_group, start_router
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
+
+
+def odos(endpoint, *args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "odos.cli", *args, "-e", endpoint], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_topic_list_echo_and_hz(pipeline):
+    endpoint, _, _ = pipeline
+    ls = odos(endpoint, "topic", "list", "--listen-time", "1.5")
+    assert ls.returncode == 0, ls.stderr
+    rows = {line.split()[0]: line.split()[1:] for line in ls.stdout.splitlines()[1:]}
+    assert rows["puzzlebot/odom"][0] == "nav_msgs/msg/Odometry"
+    assert rows["puzzlebot/wheels"][0] == "odos_msgs/msg/WheelEncoders"
+    assert rows["puzzlebot/joint_states"][0] == "sensor_msgs/msg/JointState"
+    assert 50 < float(rows["puzzlebot/odom"][1]) < 150
+    assert not any(k.startswith("odos/") for k in rows)
+    echo = odos(endpoint, "topic", "echo", "puzzlebot/odom", "--once")
+    assert echo.returncode == 0
+    assert "  frame_id: 'odom'" in echo.stdout and "child_frame_id: 'base_footprint'" in echo.stdout
+    assert echo.stdout.count("---") == 1 and "covariance:\n  - " in echo.stdout
+    field = odos(endpoint, "topic", "echo", "puzzlebot/joint_states", "--count", "3",
+                 "--field", "name")
+    assert field.stdout.count("- 'wheel_right_joint'") == 3
+    silent = odos(endpoint, "topic", "echo", "puzzlebot/nothing", "--timeout", "1")
+    assert silent.returncode == 2 and "no message on puzzlebot/nothing within 1.0 s" in silent.stderr
+    hz = odos(endpoint, "topic", "hz", "puzzlebot/odom", "--count", "2")
+    lines = [line for line in hz.stdout.splitlines() if line.startswith("average rate:")]
+    assert len(lines) == 2 and 50 < float(lines[-1].split()[-1]) < 150
+    assert "std dev:" in hz.stdout and "window:" in hz.stdout
+
+
+def test_period_statistics():
+    from odos.cli.topic_cmd import period_stats
+    rate, lo, hi, std = period_stats([0.0, 0.1, 0.3, 0.4])
+    assert rate == pytest.approx(7.5) and (lo, hi) == pytest.approx((0.1, 0.2))
+    assert std == pytest.approx(0.04714045, rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def bag(pipeline, tmp_path_factory):
+    """A 2 s recording, and what a test subscriber saw meanwhile."""
+    endpoint, session, _ = pipeline
+    out = tmp_path_factory.mktemp("bag") / "run1"
+    rec = Recorder(session, "puzzlebot/**")
+    proc = odos(endpoint, "record", str(out), "--duration", "2")
+    rec.close()
+    assert proc.returncode == 0, proc.stderr
+    return out, proc.stdout, rec
+
+
+def test_record_writes_a_rosbag2_mcap_that_an_independent_decoder_reads(bag):
+    out, stdout, rec = bag
+    assert "recorded" in stdout and "/puzzlebot/odom:" in stdout
+    assert (out / "metadata.yaml").exists()
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    seen = {}
+    for raw in rec.get("puzzlebot/odom"):
+        s = raw[1]["header"]["stamp"]
+        seen[(s["sec"], s["nanosec"])] = raw[1]
+    types, compared = {}, 0
+    fh = open(next(out.glob("*.mcap")), "rb")
+    reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+    for schema, channel, _, msg in reader.iter_decoded_messages():
+        types[channel.topic] = schema.name
+        if channel.topic == "/puzzlebot/odom":
+            ours = seen.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            if ours is not None:
+                assert msg.header.frame_id == "odom" and msg.child_frame_id == "base_footprint"
+                assert msg.pose.pose.position.x == ours["pose"]["pose"]["position"]["x"]
+                assert list(msg.pose.covariance) == ours["pose"]["covariance"]
+                assert msg.twist.twist.linear.x == ours["twist"]["twist"]["linear"]["x"]
+                compared += 1
+    fh.close()
+    assert compared > 100
+    assert types["/puzzlebot/odom"] == "nav_msgs/msg/Odometry"
+    assert types["/puzzlebot/tf"] == "tf2_msgs/msg/TFMessage"
+    assert types["/puzzlebot/tf_static"] == "tf2_msgs/msg/TFMessage"
+    assert types["/puzzlebot/joint_states"] == "sensor_msgs/msg/JointState"
+    assert types["/puzzlebot/wheels"] == "odos_msgs/msg/WheelEncoders"
+
+
+def test_play_publishes_the_recording_back(bag, tmp_path):
+    out, _, _ = bag
+    from odos.bag import read_bag
+    recorded = [d for k, t, _, d in read_bag(out) if k == "puzzlebot/odom"]
+    procs = service_group(tmp_path)
+    try:
+        endpoint = start_router(procs)
+        session = client(endpoint)
+        rec = Recorder(session, "puzzlebot/odom")
+        time.sleep(0.5)
+        proc = odos(endpoint, "play", str(out), "--rate", "4")
+        assert proc.returncode == 0, proc.stderr
+        got = rec.wait("puzzlebot/odom", len(recorded), timeout=10)
+        rec.close()
+        session.close()
+    finally:
+        procs.stop()
+    assert [g[1] for g in got] == recorded
+    assert got[0][2] == "application/msgpack;nav_msgs/msg/Odometry"
+
+
+def test_plot_offline_and_live(bag, pipeline, tmp_path):
+    out, _, _ = bag
+    endpoint, _, _ = pipeline
+    proc = odos(endpoint, "plot", str(out), "--out", str(tmp_path / "offline"))
+    assert proc.returncode == 0, proc.stderr
+    for kind in ("xy", "pose", "twist"):
+        assert (tmp_path / f"offline_{kind}.png").stat().st_size > 10_000
+    proc = odos(endpoint, "plot", "--duration", "1.5", "--out", str(tmp_path / "live"))
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "live_xy.png").stat().st_size > 10_000
+    bad = odos(endpoint, "plot", str(tmp_path / "missing.tum"))
+    assert bad.returncode == 2 and "cannot read" in bad.stderr
+
+
+def test_view_serves_foxglove_channels_and_messages(pipeline):
+    endpoint, _, _ = pipeline
+    websockets = pytest.importorskip("websockets")
+    port = free_port()
+    view = subprocess.Popen([sys.executable, "-m", "odos.cli", "view", "--port", str(port),
+                             "--duration", "30", "-e", endpoint], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "Foxglove WebSocket server" in view.stdout.readline()
+
+        async def session():
+            # the SDK's protocol name, then the original one, as the Foxglove app offers them
+            async with websockets.connect(f"ws://127.0.0.1:{port}", compression=None,
+                                          subprotocols=["foxglove.sdk.v1",
+                                                        "foxglove.websocket.v1"]) as ws:
+                channels = {}
+                while len(channels) < 4:
+                    m = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                    channels.update({c["topic"]: c for c in m.get("channels", [])})
+                odom = channels["/puzzlebot/odom"]
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": 9, "channelId": odom["id"]}]}))
+                while True:
+                    m = await asyncio.wait_for(ws.recv(), 5)
+                    if isinstance(m, bytes):
+                        return channels, m
+        channels, frame = asyncio.run(session())
+    finally:
+        view.terminate()
+        view.wait(10)
+    assert {c: v["schemaName"] for c, v in channels.items()} == {
+        "/tf": "foxglove.FrameTransforms", "/puzzlebot/odom": "nav_msgs/msg/Odometry",
+        "/puzzlebot/pose": "foxglove.PoseInFrame", "/puzzlebot/path": "foxglove.PosesInFrame"}
+    opcode, subscription, _ = struct.unpack_from("<BIQ", frame)
+    assert (opcode, subscription) == (1, 9)
+    from odos.bag import typestore
+    msg = typestore().deserialize_cdr(frame[13:], "nav_msgs/msg/Odometry")
+    assert msg.header.frame_id == "odom" and len(msg.pose.covariance) == 36
+
+
+@pytest.mark.parametrize("command", [
+    ["up"], ["router"], ["replay"], ["eval"], ["tf", "echo"], ["tf", "tree"], ["tf", "check"],
+    ["topic", "list"], ["topic", "echo"], ["topic", "hz"], ["topic", "pub"], ["nodes"], ["probe"],
+    ["config", "show"], ["record"], ["play"], ["plot"], ["view"]])
+def test_every_command_has_help_with_an_example(command):
+    proc = subprocess.run([sys.executable, "-m", "odos.cli", *command, "--help"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0
+    assert "example" in proc.stdout
+
+
+def test_bad_arguments_give_one_line_that_says_what_to_do():
+    proc = subprocess.run([sys.executable, "-m", "odos.cli", "topic", "hz"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0
+    assert "required: key" in proc.stderr and "--help" in proc.stderr
+
+
+def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
+    import os
+    import shutil
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb): the live window is not drawn")
+    endpoint, _, _ = pipeline
+    display = f":{free_port() % 500 + 100}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        proc = subprocess.run([sys.executable, "-m", "odos.cli", "plot", "--window",
+                               "--duration", "3", "--out", str(tmp_path / "win"), "-e", endpoint],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60,
+                              env={**os.environ, "DISPLAY": display, "MPLBACKEND": "TkAgg"})
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "win_xy.png").stat().st_size > 10_000
+    no_display = subprocess.run([sys.executable, "-m", "odos.cli", "plot", "--window",
+                                 "-e", endpoint], cwd=ROOT, capture_output=True, text=True,
+                                timeout=30, env={k: v for k, v in os.environ.items()
+                                                 if k != "DISPLAY"})
+    assert no_display.returncode == 2 and "needs a display" in no_display.stderr
+
+
+def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
+    endpoint, session, _ = pipeline
+    rec = Recorder(session, "puzzlebot/ground_truth")
+    proc = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
+                '{"linear": {"x": 0.0}, "angular": {"z": 1.0}}', "--rate", "20", "--count", "30")
+    rec.close()
+    assert proc.returncode == 0 and "published 30 geometry_msgs/msg/Twist" in proc.stdout
+    poses = [r["pose"] for _, r, _ in rec.get("puzzlebot/ground_truth")]
+    import math
+    # turning on the spot at 1 rad/s: the position stands still while the heading turns
+    last = poses[-20:]
+    xs = [p["position"]["x"] for p in last]
+    yaws = [2 * math.atan2(p["orientation"]["z"], p["orientation"]["w"]) for p in last]
+    assert max(xs) - min(xs) < 1e-3
+    turned = math.remainder(yaws[-1] - yaws[0], 2 * math.pi)
+    assert 0.1 < turned < 0.3  # 20 samples = 0.2 s at 1 rad/s
+    bad = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
+               '{"linear": {"x": "fast"}}', "--once")
+    assert bad.returncode == 2 and "linear.x" in bad.stderr
+    unknown = odos(endpoint, "topic", "pub", "k", "std_msgs/msg/Nope", "{}", "--once")
+    assert unknown.returncode == 2 and "is not an odos message" in unknown.stderr

@@ -1,0 +1,76 @@
+"""odos eval against evo itself (GPL: used here, in the tests, only; never by the package)."""
+
+import numpy as np
+import pytest
+
+from conftest import MRCLAM
+from odos.odometry import replay
+from odos.trajectory import evaluate
+from odos.trajectory import Trajectory, interpolate_pose, read_pose_log, read_wheel_log
+from odos.odometry import LocalisationParameters
+
+evo_metrics = pytest.importorskip("evo.core.metrics", reason="evo is not installed")
+from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
+
+
+def to_evo(log: Trajectory) -> PoseTrajectory3D:
+    xyz = np.column_stack([log.x, log.y, np.zeros_like(log.x)])
+    wxyz = np.column_stack([np.cos(log.theta / 2), np.zeros_like(log.x), np.zeros_like(log.x),
+                            np.sin(log.theta / 2)])
+    return PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=wxyz, timestamps=log.t)
+
+
+def evo_numbers(est: Trajectory, gt: Trajectory) -> tuple[float, float]:
+    """evo's APE (translation, origin aligned) and RPE (translation, delta 1 m, pairs from the
+    reference: `evo_rpe --pairs_from_reference`) RMSE, with
+    the ground truth given at the estimate's stamps (so both associate the same samples)."""
+    ref = to_evo(interpolate_pose(gt, est.t))
+    e = to_evo(est)
+    e.align_origin(ref)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, e))
+    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=1.0,
+                          delta_unit=evo_metrics.Unit.meters, all_pairs=False,
+                          pairs_from_reference=True)
+    rpe.process_data((ref, e))
+    return (ape.get_statistic(evo_metrics.StatisticsType.rmse),
+            rpe.get_statistic(evo_metrics.StatisticsType.rmse))
+
+
+def random_drive(seed: int, n: int = 3000):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.05
+    theta = np.cumsum(rng.normal(0, 0.05, n))
+    x = np.cumsum(0.05 * np.cos(theta))
+    y = np.cumsum(0.05 * np.sin(theta))
+    gt = Trajectory(t, x, y, theta)
+    drift = np.cumsum(rng.normal(0, 0.004, n))  # a heading error that random-walks
+    est = Trajectory(t, 1.0 + np.cumsum(0.052 * np.cos(theta + drift)),
+                  -2.0 + np.cumsum(0.052 * np.sin(theta + drift)), theta + drift + 0.3)
+    return est, gt
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_ape_and_rpe_match_evo_on_synthetic_drives(seed):
+    est, gt = random_drive(seed)
+    m, _, _ = evaluate(est, gt)
+    ape, rpe = evo_numbers(est, gt)
+    assert m.ape_rmse_m == pytest.approx(ape, rel=1e-9)
+    assert m.rpe_per_m == pytest.approx(rpe, rel=1e-9)  # delta = 1 m: error per metre
+
+
+@pytest.mark.skipif(not MRCLAM.exists(), reason=f"MRCLAM dataset not found at {MRCLAM}")
+@pytest.mark.timeout(120)
+def test_ape_and_rpe_match_evo_on_mrclam():
+    log = read_wheel_log(MRCLAM / "Robot3_Odometry.dat")
+    gt = read_pose_log(MRCLAM / "Robot3_Groundtruth.dat")
+    start = interpolate_pose(gt, log.t[:1])
+    cfg = LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0,
+                                 initial_x=float(start.x[0]), initial_y=float(start.y[0]),
+                                 initial_yaw=float(start.theta[0]))
+    traj = replay(log, cfg, engine="batch")
+    est = traj.select((traj.t >= gt.t.min()) & (traj.t <= gt.t.max()))
+    m, _, _ = evaluate(est, gt)
+    ape, rpe = evo_numbers(est, gt)
+    assert m.ape_rmse_m == pytest.approx(ape, rel=1e-9)
+    assert m.rpe_per_m == pytest.approx(rpe, rel=1e-9)
