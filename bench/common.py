@@ -6,8 +6,6 @@ import json
 import os
 import platform
 import socket
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -15,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from odos.runtime import alive, open_session, terminate
+from odos.runtime import ServiceGroup, open_session
 from odos.config import ZenohParameters
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,56 +26,27 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class Cluster:
-    """A router on a free loopback port and service processes, all stopped on exit."""
+class Cluster(ServiceGroup):
+    """A router on a free loopback port and service processes, all stopped on exit: the
+    library's ServiceGroup with the benchmarks' defaults (quiet logs, no inherited ODOS_*)."""
 
     def __init__(self):
+        super().__init__(tempfile.mkdtemp(prefix="odos-bench-"), env={"ODOS_LOG_LEVEL": "WARNING"},
+                         cwd=ROOT, clean_env=True)
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.logs = Path(tempfile.mkdtemp(prefix="odos-bench-"))
-        self.procs: list[tuple[str, subprocess.Popen]] = []
 
     def __enter__(self):
-        self.start("router", ["-m", "services.router", "-l", self.endpoint])
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline:
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
-                    break
-            except OSError:
-                time.sleep(0.05)
+        self.start_router(self.endpoint)
         return self
 
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.logs / f"{name}-{len(self.procs)}.log", "wb")
-        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-        env["ODOS_LOG_LEVEL"] = "WARNING"
-        p = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, cwd=ROOT, env=env)
-        log.close()
-        self.procs.append((name, p))
-        return p
-
-    def service(self, name: str, *extra: str) -> subprocess.Popen:
-        return self.start(name, ["-m", f"services.{name}", "-e", self.endpoint, *extra])
-
-    def __exit__(self, *exc):
-        terminate([p for _, p in reversed(self.procs)], timeout=10)
+    def service(self, name: str, *extra: str):
+        return self.start_service(name, "-e", self.endpoint, *extra)
 
 
 def session(endpoint: str) -> zenoh.Session:
     """A client session through the project's one session helper."""
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
-
-
-def wait_alive(s: zenoh.Session, ns: str, service: str, count: int = 1, timeout=60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        n = len(alive(s, ns, service))
-        if n >= count:
-            return
-        time.sleep(0.2)
-    raise TimeoutError(f"{service} in {ns} not alive")
 
 
 def percentiles(values_s) -> dict:

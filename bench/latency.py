@@ -16,7 +16,7 @@ import msgspec
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-from .common import Cluster, percentiles, save, session, table, wait_alive
+from .common import Cluster, percentiles, save, session, table
 
 
 def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
@@ -28,8 +28,8 @@ def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             for name in ("localisation", "tf_tree"):
-                wait_alive(rx, "puzzlebot", name)
-            wait_alive(rx, "puzzlebot", "null_relay")
+                c.wait_alive(rx, "puzzlebot", [name])
+            c.wait_alive(rx, "puzzlebot", ["null_relay"])
             codec = Codec(WheelEncoders)
             sent: dict[tuple[str, int], int] = {}
             got: dict[str, list[float]] = {"raw": [], "relay": [], "odom": [], "tf": []}

@@ -22,9 +22,8 @@ import psutil
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-from odos.runtime import alive
 
-from .common import Cluster, percentiles, save, session, table, wait_alive
+from .common import Cluster, percentiles, save, session, table
 
 SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
 
@@ -48,7 +47,7 @@ def memory_at_rest(settle_s: float = 3.0) -> dict:
         s = session(c.endpoint)
         try:
             for name in SERVICES:
-                wait_alive(s, "puzzlebot", name)
+                c.wait_alive(s, "puzzlebot", [name])
             time.sleep(settle_s)
             out = {name: rss_mb(p.pid) for name, p in procs.items()}
             out["router"] = rss_mb(c.procs[0][1].pid)
@@ -67,14 +66,7 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
                 for a in range(0, n, per_process)]
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                up = len(alive(rx, "*", "localisation", timeout=2.0))
-                if up >= n:
-                    break
-                time.sleep(0.5)
-            else:
-                raise TimeoutError(f"only {up} of {n} localisation services came up")
+            c.wait_alive(rx, "*", ["localisation"], timeout=120, count=n)
             sent: dict[tuple[str, int], int] = {}
             lat: list[float] = []
             lock = threading.Lock()

@@ -14,7 +14,7 @@ import numpy as np
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-from .common import Cluster, save, session, table, wait_alive
+from .common import Cluster, save, session, table
 
 
 def _run_rate(tx, rx, in_key: str, out_key: str, rate: float, seconds: float, t_base: float):
@@ -72,8 +72,8 @@ def measure(rates, seconds: float) -> dict:
                                "bench/relay_in", "--to", "bench/relay_out"])
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
-            wait_alive(rx, "puzzlebot", "localisation")
-            wait_alive(rx, "puzzlebot", "null_relay")
+            c.wait_alive(rx, "puzzlebot", ["localisation"])
+            c.wait_alive(rx, "puzzlebot", ["null_relay"])
             t_base = 1000.0
             for rate in rates:
                 for name, (ik, ok) in (("null_relay", ("bench/relay_in", "bench/relay_out")),

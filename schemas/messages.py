@@ -101,6 +101,10 @@ class Quaternion(_Msg):
     w: Finite = 1.0
 
 
+#: A row-major 6x6 covariance: exactly 36 finite numbers.
+Covariance6x6 = Annotated[list[Finite], msgspec.Meta(min_length=36, max_length=36)]
+
+
 class Pose(_Msg):
     ros_type = "geometry_msgs/msg/Pose"
     position: Point = msgspec.field(default_factory=Point)
@@ -118,9 +122,7 @@ class PoseWithCovariance(_Msg):
 
     ros_type = "geometry_msgs/msg/PoseWithCovariance"
     pose: Pose = msgspec.field(default_factory=Pose)
-    covariance: Annotated[list[Finite], msgspec.Meta(min_length=36, max_length=36)] = msgspec.field(
-        default_factory=_zeros(36)
-    )
+    covariance: Covariance6x6 = msgspec.field(default_factory=_zeros(36))
 
 
 class Twist(_Msg):
@@ -132,9 +134,7 @@ class Twist(_Msg):
 class TwistWithCovariance(_Msg):
     ros_type = "geometry_msgs/msg/TwistWithCovariance"
     twist: Twist = msgspec.field(default_factory=Twist)
-    covariance: Annotated[list[Finite], msgspec.Meta(min_length=36, max_length=36)] = msgspec.field(
-        default_factory=_zeros(36)
-    )
+    covariance: Covariance6x6 = msgspec.field(default_factory=_zeros(36))
 
 
 class Transform(_Msg):

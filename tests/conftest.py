@@ -108,6 +108,19 @@ class Recorder:
         self.sub.undeclare()
 
 
+def wait_routed(endpoint: str, key: str, timeout: float = 10.0) -> None:
+    """Until the router routes ``key`` to a subscriber: a publisher in a fresh session (so no
+    local subscriber counts) sees a match. Replaces a sleep after declaring a subscriber."""
+    with client(endpoint) as probe:
+        pub = probe.declare_publisher(key)
+        deadline = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no subscriber on {key} reached the router in {timeout} s")
+            time.sleep(0.02)
+        pub.undeclare()
+
+
 def wait_alive(group: ServiceGroup, session: zenoh.Session, ns: str, services,
                timeout: float = 20.0) -> None:
     group.wait_alive(session, ns, services, timeout)

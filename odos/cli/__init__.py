@@ -1,44 +1,6 @@
-"""``odos``: the command line. One subcommand per module."""
+"""``odos``: the command line (thin commands: parse, call the library, print)."""
 
-from __future__ import annotations
-
-import argparse
-import sys
-
-from .. import __version__
-from ..config import OneLineArgumentParser
 from .common import CliError
+from .main import build_parser, main
 
-
-def build_parser() -> argparse.ArgumentParser:
-    from . import (bag_cmd, evaluate_cmd, inspect_cmds, plot_cmd, replay_cmd, tf_cmd, topic_cmd,
-                   up, view_cmd)
-    parser = OneLineArgumentParser(
-        prog="odos", description="Dead-reckoning localisation for differential-drive robots, "
-        "as Zenoh microservices.", epilog="example: odos up --duration 10")
-    parser.add_argument("--version", action="version", version=f"odos {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    up.add_parser(sub)
-    r = sub.add_parser("router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)",
-                       add_help=False)
-    r.set_defaults(func=None)
-    for module in (inspect_cmds, replay_cmd, evaluate_cmd, tf_cmd, topic_cmd, bag_cmd, plot_cmd,
-                   view_cmd):
-        module.add_parsers(sub)
-    return parser
-
-
-def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
-        from ..runtime.router import main as router_main
-        return router_main(argv[1:])
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except CliError as exc:
-        print(f"odos {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+__all__ = ["CliError", "build_parser", "main"]

@@ -14,6 +14,7 @@ from schemas import Codec, Keys, TFMessage
 
 from ..tf import (NANOSECONDS_PER_SECOND, TfBuffer, TransformError, check_tree, insert_message,
                   rpy_from_quaternion)
+from ..plotting import draw_frame_tree
 from .common import CliError, add_zenoh, client_session, load
 
 
@@ -161,7 +162,7 @@ def tree(args: argparse.Namespace) -> int:
         with open(args.dot, "w") as fh:
             fh.write(to_dot(rows))
     if args.png:
-        draw_tree(rows, args.png)
+        draw_frame_tree(rows, args.png)
     return 0
 
 
@@ -171,50 +172,6 @@ def to_dot(rows) -> str:
         label = "static" if static else f"{rate:.1f} Hz"
         lines.append(f'  "{parent}" -> "{child}" [label="{label}"];')
     return "\n".join(lines + ["}"]) + "\n"
-
-
-def draw_tree(rows, out: str) -> None:
-    """A layered drawing of the tree, like view_frames' PDF (matplotlib; no Graphviz needed)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    children = defaultdict(list)
-    parents = {c: p for c, p, *_ in rows}
-    for c, p, *_ in rows:
-        children[p].append(c)
-    roots = sorted({p for p in parents.values() if p not in parents})
-    pos, labels = {}, {c: ("static" if s else f"{r:.0f} Hz") for c, _, s, r, _ in rows}
-    x_next = [0]
-
-    def place(node, depth):
-        kids = sorted(children.get(node, []))
-        for k in kids:
-            place(k, depth + 1)
-        if kids:
-            pos[node] = (sum(pos[k][0] for k in kids) / len(kids), -depth)
-        else:
-            pos[node] = (x_next[0], -depth)
-            x_next[0] += 1
-    for r in roots:
-        place(r, 0)
-    width = max(x_next[0], 2)
-    depth = -min(y for _, y in pos.values()) + 1
-    fig, ax = plt.subplots(figsize=(max(6, width * 1.9), max(3, depth * 1.1)))
-    for c, p in parents.items():
-        (x0, y0), (x1, y1) = pos[p], pos[c]
-        ax.annotate("", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
-                    arrowprops=dict(arrowstyle="->", color="grey"))
-        ax.text((x0 + x1) / 2, (y0 + y1) / 2, labels[c], fontsize=7, color="tab:blue",
-                ha="center")
-    for node, (x, y) in pos.items():
-        ax.text(x, y, node, ha="center", va="center", fontsize=8,
-                bbox=dict(boxstyle="round", fc="lightyellow", ec="black"))
-    ax.set_xlim(-1, width)
-    ax.set_ylim(-depth, 1)
-    ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
 
 
 def check(args: argparse.Namespace) -> int:

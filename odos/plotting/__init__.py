@@ -1,6 +1,8 @@
-"""Plots in place of rqt_plot and evo's plots: paths with covariance ellipses, pose and twist
-over time, an evaluation figure. matplotlib, headless unless a window is asked for."""
+"""Plots in place of rqt_plot, view_frames and evo's plots: paths with covariance ellipses, pose
+and twist over time, an evaluation figure, the TF tree. matplotlib, headless unless a window is
+asked for."""
 
 from .figures import covariance_ellipses, plot_evaluation, plot_series, use_agg
+from .frames import draw_frame_tree
 
-__all__ = ["covariance_ellipses", "plot_evaluation", "plot_series", "use_agg"]
+__all__ = ["covariance_ellipses", "plot_evaluation", "plot_series", "use_agg", "draw_frame_tree"]

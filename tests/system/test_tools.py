@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from conftest import ROOT, Recorder, client, free_port, service_group, start_router
+from conftest import (ROOT, Recorder, client, free_port, service_group, start_router,
+                      wait_routed)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
@@ -104,7 +105,7 @@ def test_play_publishes_the_recording_back(bag, tmp_path):
         endpoint = start_router(procs)
         session = client(endpoint)
         rec = Recorder(session, "puzzlebot/odom")
-        time.sleep(0.5)
+        wait_routed(endpoint, "puzzlebot/odom")
         proc = odos(endpoint, "play", str(out), "--rate", "4")
         assert proc.returncode == 0, proc.stderr
         got = rec.wait("puzzlebot/odom", len(recorded), timeout=10)

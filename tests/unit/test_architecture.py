@@ -1,0 +1,36 @@
+"""The layout's rules (issue 13), checked on every `make test`: the import-linter contracts of
+pyproject.toml, __init__ files that only re-export, and services/ holding only processes."""
+
+import ast
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import ROOT
+
+
+def test_import_contracts_are_kept():
+    lint = shutil.which("lint-imports", path=str(Path(sys.executable).parent))
+    assert lint, "import-linter is a test dependency (pip install -e '.[test]')"
+    proc = subprocess.run([lint], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "4 kept, 0 broken" in proc.stdout
+
+
+def test_init_files_only_re_export():
+    for init in [*ROOT.glob("odos/**/__init__.py"), *ROOT.glob("schemas/__init__.py"),
+                 *ROOT.glob("services/**/__init__.py")]:
+        tree = ast.parse(init.read_text())
+        code = [n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef,
+                                                       ast.AsyncFunctionDef))]
+        assert not code, f"{init.relative_to(ROOT)} defines {[n.name for n in code]}"
+
+
+def test_services_hold_only_processes():
+    allowed = {"__init__.py", "__main__.py", "service.py", "core.py"}
+    for service in (ROOT / "services").iterdir():
+        if service.is_dir() and service.name != "__pycache__":
+            files = {f.name for f in service.glob("*.py")}
+            assert {"__main__.py", "service.py"} <= files, service.name
+            assert files <= allowed, (service.name, files - allowed)
