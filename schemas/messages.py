@@ -74,6 +74,14 @@ class Header(_Msg):
     frame_id: str = ""
 
 
+class Float32(_Msg):
+    """std_msgs/msg/Float32: what the Puzzlebot's firmware publishes per wheel (rad/s), no stamp.
+    A NaN passes (the wire allows it); the wheel pairing rejects it with its own reason."""
+
+    ros_type = "std_msgs/msg/Float32"
+    data: float = 0.0
+
+
 # --- geometry_msgs -----------------------------------------------------------------------------
 
 
@@ -231,7 +239,7 @@ class NodeInfo(_Msg):
 MESSAGE_TYPES: dict[str, type[_Msg]] = {
     cls.ros_type: cls
     for cls in (
-        Time, Header, Point, Vector3, Quaternion, Pose, PoseStamped, PoseWithCovariance, Twist,
+        Time, Header, Float32, Point, Vector3, Quaternion, Pose, PoseStamped, PoseWithCovariance, Twist,
         TwistWithCovariance, Transform, TransformStamped, Odometry, TFMessage, JointState,
         WheelEncoders, SetPose, NodeInfo,
     )

@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
                    help="use the router at --connect instead of starting one")
     p.add_argument("--log-dir", default="", help="where the services' logs go (default: a temp dir)")
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S")
+    p.add_argument("--ros2", choices=["off", "rmw_zenoh", "bridge"], dest="param:ros2.format",
+                   help="ROS 2 on the wire (the key ros2.format): rmw_zenoh for ROS nodes and "
+                        "RViz with rmw_zenoh_cpp, bridge for a zenoh-bridge-ros2dds")
     add_zenoh(p)
     p.set_defaults(func=run)
 

@@ -2,7 +2,7 @@
 flags, with where each value came from), the command-line flags, and TOML out. Pure: no
 middleware."""
 
-from .errors import ConfigError, OdosError
+from ..errors import ConfigError, OdosError
 from .loader import (LoadedConfig, OneLineArgumentParser, add_config_arguments, all_keys,
                      config_from_args, describe, description_of, flags_from_args, load_config)
 from .parameters import (ENV_ALIASES, SECTIONS, TOP_LEVEL, EncoderBridgeParameters,

@@ -25,7 +25,7 @@ from typing import Any
 
 import msgspec
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .parameters import ENV_ALIASES, SECTIONS, TOP_LEVEL, Settings
 
 _KNOWN_EXTRA_ENV = {"ODOS_PARAMS_FILE", "ODOS_LOG_LEVEL"}

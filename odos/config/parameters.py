@@ -21,6 +21,8 @@ from schemas.keys import DEFAULT_NS
 from ..odometry.parameters import NAMESPACE_PATTERN, KinematicsParameters, LocalisationParameters
 from ..odometry.parameters import Section as _Section
 from ..odometry.parameters import described as _d
+from ..ros2.parameters import Ros2Parameters
+from ..ros2.topics import check_bridge_keys
 from ..simulation.parameters import SimulationParameters
 
 
@@ -42,7 +44,9 @@ class RouterParameters(_Section):
 class EncoderBridgeParameters(SimulationParameters):
     """The simulator's keys (odos.simulation) and the bridge's own."""
 
-    source: Annotated[Literal["sim", "replay"], _d("where wheel motion comes from")] = "sim"
+    source: Annotated[Literal["auto", "sim", "replay", "ros2"], _d(
+        "where wheel motion comes from: sim, replay (a log) or ros2 (the robot's wheel speed "
+        "topics); auto: ros2 when ros2.format is on, else sim")] = "auto"
     replay_file: Annotated[str, _d(
         "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l")] = ""
     replay_loop: Annotated[bool, _d("restart the log at its end")] = False
@@ -82,10 +86,21 @@ class Settings(_Section):
     encoder_bridge: EncoderBridgeParameters = field(default_factory=EncoderBridgeParameters)
     tf_tree: TfTreeParameters = field(default_factory=TfTreeParameters)
     joint_states: JointStatesParameters = field(default_factory=JointStatesParameters)
+    ros2: Ros2Parameters = field(default_factory=Ros2Parameters)
 
     def __post_init__(self) -> None:
         if self.encoder_bridge.source == "replay" and not self.encoder_bridge.replay_file:
             raise ValueError("encoder_bridge.replay_file: required when source is 'replay'")
+        if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
+            raise ValueError("encoder_bridge.source: 'ros2' needs ros2.format rmw_zenoh or bridge")
+        check_bridge_keys(self.ros2, self.localisation.namespaces or [self.ns])
+
+    @property
+    def encoder_source(self) -> str:
+        """encoder_bridge.source with 'auto' resolved."""
+        if self.encoder_bridge.source != "auto":
+            return self.encoder_bridge.source
+        return "ros2" if self.ros2.format != "off" else "sim"
 
     @property
     def frame_prefix(self) -> str:
@@ -109,6 +124,7 @@ SECTIONS: dict[str, type[_Section]] = {
     "encoder_bridge": EncoderBridgeParameters,
     "tf_tree": TfTreeParameters,
     "joint_states": JointStatesParameters,
+    "ros2": Ros2Parameters,
 }
 TOP_LEVEL = ("ns", "tf_frame_prefix", "robot_description")
 

@@ -10,6 +10,7 @@ blocks in them.
 from __future__ import annotations
 
 import logging
+import itertools
 import os
 import signal
 import socket
@@ -46,14 +47,20 @@ PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 
 class TypedPublisher(Generic[M]):
-    def __init__(self, session: zenoh.Session, key: str, msg_type: type[M]):
+    """A Struct publisher on a native key; ``mirrors`` get the same Struct (the ROS 2 topic of
+    the same data, when ros2.format is on), so a service publishes once."""
+
+    def __init__(self, session: zenoh.Session, key: str, msg_type: type[M], mirrors=()):
         self.key = key
         self.codec = Codec(msg_type)
+        self.mirrors = list(mirrors)
         self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(self.codec.encoding),
                                               **PUBLISHER_OPTIONS)
 
     def put(self, msg: M) -> None:
         self._pub.put(self.codec.encode(msg))
+        for mirror in self.mirrors:
+            mirror.put(msg)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
@@ -77,16 +84,39 @@ class Node:
         self.stop_event = threading.Event()
         self.started = time.time()
         self._rejections_logged: Counter[str] = Counter()
-        self.session = session or open_session(settings.zenoh)
+        self.session = session or open_session(settings.zenoh,
+                                               timestamping=settings.ros2.format != "off")
         self._entities: list = []
+        self._ros2_links: dict = {}
+        self._ros2_ids = itertools.count(0)
         self.namespaces = [settings.ns]  # announced with a liveliness token each
 
     # --- entities ---------------------------------------------------------------------------
 
-    def publisher(self, key: str, msg_type: type[M]) -> TypedPublisher[M]:
-        pub = TypedPublisher(self.session, key, msg_type)
+    def publisher(self, key: str, msg_type: type[M], ros2_topic: str = "",
+                  settings: Settings | None = None) -> TypedPublisher[M]:
+        """A native publisher; with ``ros2_topic`` (a field of odos.ros2.Ros2Topics: odom, tf,
+        ...) and ros2.format on, it also publishes on that ROS 2 topic of ``settings``' robot."""
+        link = self.ros2(settings or self.settings) if ros2_topic else None
+        mirrors = [link.publisher(getattr(link.topics, ros2_topic))] if link else []
+        pub = TypedPublisher(self.session, key, msg_type, mirrors)
         self._entities.append(pub._pub)
         return pub
+
+    def ros2(self, settings: Settings | None = None):
+        """This service's ROS 2 node for the robot of ``settings`` (None when ros2.format is
+        off); one per robot namespace."""
+        settings = settings or self.settings
+        if settings.ros2.format == "off":
+            return None
+        if settings.ns not in self._ros2_links:
+            from .ros2 import Ros2Link
+            self._ros2_links[settings.ns] = Ros2Link(self, settings)
+        return self._ros2_links[settings.ns]
+
+    def next_ros2_id(self) -> int:
+        """Node and entity ids of this session's ROS 2 graph entities (one counter, as rmw)."""
+        return next(self._ros2_ids)
 
     def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
         codec = Codec(msg_type)
@@ -115,6 +145,10 @@ class Node:
             self._call(handler, query, key)
 
         self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def call_handler(self, handler, arg, key: str) -> None:
+        """Run a handler under the node's lock; a bug in it is logged and counted, never fatal."""
+        self._call(handler, arg, key)
 
     def _call(self, handler, arg, key: str) -> None:
         try:
@@ -171,6 +205,9 @@ class Node:
 
     def close(self) -> None:
         self.stop_event.set()
+        for link in self._ros2_links.values():
+            self._entities.extend(link.entities)
+        self._ros2_links.clear()
         for entity in reversed(self._entities):
             try:
                 entity.undeclare()

@@ -13,8 +13,9 @@ from __future__ import annotations
 import threading
 import time
 
-from schemas import Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders
+from schemas import Float32, Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders
 
+from odos.ros2 import PairingError, WheelPairer
 from odos.runtime import Node, service_main
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
@@ -46,12 +47,19 @@ def setup(node: Node):
     p = s.encoder_bridge
     wheels = node.publisher(node.keys.wheels, WheelEncoders)
     odom_frame = s.frame(s.localisation.odom_frame_id)
-    if p.source == "replay":
+    source = s.encoder_source
+    if source == "replay":
         log = read_replay_log(p.replay_file)
         return lambda stop: replay_loop(node, wheels, log, p.replay_loop, stop)
+    if source == "ros2":
+        bridge_ros2_wheels(node, wheels)
+        return None
     truth = node.publisher(node.keys.ground_truth, PoseStamped)
     follower = CommandFollower(p.cmd_vel_timeout)
     node.subscribe(node.keys.cmd_vel, Twist, follower.on_twist)
+    ros2 = node.ros2()
+    if ros2 is not None:  # a ROS 2 teleop or Nav2 drives the simulated robot too
+        ros2.subscribe(ros2.topics.cmd_vel, Twist, lambda msg, _stamp: follower.on_twist(msg))
     t0 = time.time()
     sim = PuzzlebotSim(s.kinematics, p, t0=t0)
     path = PATHS[p.path]
@@ -138,9 +146,47 @@ def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
             return
 
 
+def bridge_ros2_wheels(node: Node, wheels) -> None:
+    """The real robot: its wheel speed topics (std_msgs/Float32, rad/s, one per wheel) paired by
+    stamp into WheelEncoders on {ns}/wheels; odos's own {ns}/cmd_vel offered to the robot on
+    the ROS cmd_vel topic."""
+    s = node.settings
+    ros2 = node.ros2()
+    pairer = WheelPairer(s.ros2.wheel_pair_window)
+    frame = s.frame(s.localisation.base_frame_id)
+    reported: dict[str, int] = {}
+
+    def on_speed(side: str, topic: str):
+        def handler(msg: Float32, stamp_ns: int) -> None:
+            try:
+                pair = pairer.add(side, stamp_ns, msg.data)
+            except PairingError as exc:
+                node.reject(topic, str(exc))
+                return
+            for reason, n in pairer.counters.items():  # unpaired samples: counted, said once
+                if reason.startswith("unpaired") and n > reported.get(reason, 0):
+                    node.reject(topic, f"{reason} sample: its partner never came "
+                                       f"(window {s.ros2.wheel_pair_window:g} s)")
+                    reported[reason] = n
+            if pair is not None:
+                wheels.put(WheelEncoders(header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns),
+                                                       frame_id=frame),
+                                         right_speed=pair.right_speed, left_speed=pair.left_speed))
+                node.counters["published"] += 1
+        return handler
+
+    topics = ros2.topics
+    ros2.subscribe(topics.right_wheel, Float32, on_speed("right", topics.right_wheel.name))
+    ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
+    cmd_vel = ros2.publisher(topics.cmd_vel)
+    node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)
+    node.log.info("wheel speeds from ROS 2 %s and %s (%s format)", topics.right_wheel.name,
+                  topics.left_wheel.name, s.ros2.format)
+
+
 def main(argv=None) -> int:
     return service_main(
-        "encoder_bridge", ["kinematics", "encoder_bridge"],
+        "encoder_bridge", ["kinematics", "encoder_bridge", "ros2"],
         "Publish wheel encoder samples from a simulated Puzzlebot or a recorded log.",
         "python -m services.encoder_bridge -e tcp/127.0.0.1:7447 --path square",
         setup, argv)

@@ -12,13 +12,13 @@ from .core import WheelJoints
 def setup(node: Node):
     joints = WheelJoints(node.settings, parse_urdf(read_robot_description(
         node.settings.robot_description)))
-    pub = node.publisher(node.keys.joint_states, JointState)
+    pub = node.publisher(node.keys.joint_states, JointState, ros2_topic="joint_states")
     node.subscribe(node.keys.odom, Odometry, lambda msg: pub.put(joints.from_odometry(msg)))
     return None
 
 
 def main(argv=None) -> int:
     return service_main(
-        "joint_states", ["kinematics", "joint_states"],
+        "joint_states", ["kinematics", "joint_states", "ros2"],
         "Publish the wheel joint states derived from the odometry.",
         "python -m services.joint_states -e tcp/127.0.0.1:7447", setup, argv)

@@ -32,7 +32,7 @@ def setup(node: Node):
 def serve_robot(node: Node, settings) -> None:
     keys = Keys(settings.ns)
     loc = Localisation(settings)
-    odom = node.publisher(keys.odom, Odometry)
+    odom = node.publisher(keys.odom, Odometry, ros2_topic="odom", settings=settings)
     key = keys.wheels
 
     def on_wheels(msg: WheelEncoders) -> None:
@@ -77,7 +77,7 @@ def serve_robot(node: Node, settings) -> None:
 
 def main(argv=None) -> int:
     return service_main(
-        "localisation", ["kinematics", "localisation"],
+        "localisation", ["kinematics", "localisation", "ros2"],
         "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
         setup, argv)

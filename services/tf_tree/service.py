@@ -28,8 +28,8 @@ def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
 
 def setup(node: Node):
     tree = TfTree(node.settings)
-    tf_pub = node.publisher(node.keys.tf, TFMessage)
-    static_pub = node.publisher(node.keys.tf_static, TFMessage)
+    tf_pub = node.publisher(node.keys.tf, TFMessage, ros2_topic="tf")
+    static_pub = node.publisher(node.keys.tf_static, TFMessage, ros2_topic="tf_static")
     statics = tree.static_message(Time.now())
     static_payload = static_pub.codec.encode(statics)
 
@@ -68,7 +68,7 @@ def setup(node: Node):
     node.subscribe(node.keys.joint_states, JointState, on_joints)
     node.queryable(node.keys.tf_lookup, on_lookup)
     node.queryable(node.keys.tf_static, on_static_query)
-    static_pub.put_bytes(static_payload)
+    static_pub.put(statics)  # and, with ros2 on, once into the transient-local ROS cache
     node.log.info("%d static transforms from %s", len(statics.transforms),
                   node.settings.robot_description or "the bundled Puzzlebot URDF")
     return None
@@ -76,7 +76,7 @@ def setup(node: Node):
 
 def main(argv=None) -> int:
     return service_main(
-        "tf_tree", ["localisation", "tf_tree"],
+        "tf_tree", ["localisation", "tf_tree", "ros2"],
         "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
         "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
         setup, argv)

@@ -1,4 +1,4 @@
-"""Exception types of the runtime."""
+"""odos's own exception types (no dependencies: every layer may raise them)."""
 
 
 class OdosError(Exception):

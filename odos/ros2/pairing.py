@@ -1,0 +1,85 @@
+"""Right and left wheel speeds arrive on two topics; integrating one side's new value with the
+other's old one puts centimetres of lateral error into a few seconds of driving. WheelPairer
+joins them by stamp: a right and a left within ``window`` of each other are one sample, stamped
+with the later of the two. Arrival order does not matter (a router may deliver a burst of one
+topic before the other); what cannot be paired is counted, never integrated half-updated."""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+#: A pending sample this far behind the newest stamp of either side will never be paired.
+HORIZON_NS = 500_000_000
+MAX_PENDING = 256  # per side; a silent partner cannot make the queue grow without bound
+
+
+@dataclass(frozen=True)
+class WheelPair:
+    stamp_ns: int
+    right_speed: float  # rad/s
+    left_speed: float  # rad/s
+
+
+class PairingError(ValueError):
+    """A wheel speed that cannot be used; the message names the side, the field and the value."""
+
+
+class WheelPairer:
+    def __init__(self, window_s: float):
+        self.window_ns = round(window_s * 1e9)
+        self.pending: dict[str, list[tuple[int, float]]] = {"right": [], "left": []}
+        self.last_pair_ns: int | None = None
+        self.newest_ns: int | None = None
+        self.counters: Counter[str] = Counter()
+
+    def add(self, side: str, stamp_ns: int, speed: float) -> WheelPair | None:
+        """One side's sample; returns the pair it completes, if any. Raises PairingError for a
+        sample that is refused (counted under its reason)."""
+        if side not in self.pending:
+            raise ValueError(f"side: {side!r} is not right or left")
+        if not math.isfinite(speed):
+            self.counters["non-finite speed"] += 1
+            raise PairingError(f"{side} wheel: data is not finite: {speed!r}")
+        if self.last_pair_ns is not None and stamp_ns <= self.last_pair_ns:
+            self.counters["stamp not after the last pair"] += 1
+            raise PairingError(f"{side} wheel: stamp {stamp_ns / 1e9:.6f} s is not after the last "
+                               f"pair's {self.last_pair_ns / 1e9:.6f} s")
+        self.newest_ns = stamp_ns if self.newest_ns is None else max(self.newest_ns, stamp_ns)
+        other_side = "left" if side == "right" else "right"
+        other = self.pending[other_side]
+        match = self._closest(other, stamp_ns)
+        if match is None:
+            mine = self.pending[side]
+            bisect.insort(mine, (stamp_ns, speed))
+            self._expire()
+            return None
+        partner_ns, partner_speed = other[match]
+        self._drop(other_side, match)  # older ones on the other side lost their partner
+        del other[0]
+        self._drop(side, bisect.bisect_left(self.pending[side], (stamp_ns, -math.inf)))
+        self.last_pair_ns = max(stamp_ns, partner_ns)
+        right, left = (speed, partner_speed) if side == "right" else (partner_speed, speed)
+        self.counters["paired"] += 1
+        return WheelPair(self.last_pair_ns, right, left)
+
+    def _closest(self, queue: list[tuple[int, float]], stamp_ns: int) -> int | None:
+        best = None
+        for i, (t, _) in enumerate(queue):
+            d = abs(t - stamp_ns)
+            if d <= self.window_ns and (best is None or d < abs(queue[best][0] - stamp_ns)):
+                best = i
+        return best
+
+    def _drop(self, side: str, count: int) -> None:
+        """The ``count`` oldest pending samples of ``side`` will never be paired."""
+        if count > 0:
+            self.counters[f"unpaired {side}"] += count
+            del self.pending[side][:count]
+
+    def _expire(self) -> None:
+        for side, queue in self.pending.items():
+            old = bisect.bisect_left(queue, (self.newest_ns - HORIZON_NS, -math.inf))
+            self._drop(side, max(old, len(queue) - MAX_PENDING))
