@@ -13,6 +13,12 @@ x-env: &env
   ODOS_PARAMS_FILE: /etc/odos/odos.toml
   ODOS_CONNECT: tcp/${ODOS_ROBOT_ADDRESS:?set ODOS_ROBOT_ADDRESS to the robot's address}:7447
   ODOS_NS: puzzlebot
+  # odom, tf, tf_static and joint_states for RViz and the ros2 CLI on this unit: ROS 2 nodes
+  # with RMW_IMPLEMENTATION=rmw_zenoh_cpp whose rmw_zenohd joins the robot's router, e.g.
+  #   ZENOH_CONFIG_OVERRIDE='connect/endpoints=["tcp/<robot>:7447"]' ros2 run rmw_zenoh_cpp rmw_zenohd
+  # (rmw_zenoh Jazzy >= 0.2.4, Kilted, Rolling >= 0.6.0; same ROS_DOMAIN_ID on both sides)
+  ODOS_ROS2_FORMAT: ${ODOS_ROS2_FORMAT:-rmw_zenoh}
+  ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-0}
 
 x-health: &health
   interval: 5s

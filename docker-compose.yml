@@ -3,6 +3,8 @@
 # healthy once its liveliness token is seen through the router (`odos probe`).
 # Two robots: docker compose -f docker-compose.yml -f docker-compose.two-robots.yml up
 # Localisation on an external computing unit: see docker-compose.ecu.yml.
+# The real Puzzlebot (micro-ROS agent + zenoh-bridge-ros2dds beside odos):
+#   docker compose -f docker-compose.yml -f docker-compose.ros2-robot.yml up
 name: odos
 
 x-service: &service
@@ -19,6 +21,8 @@ x-env: &env
   ODOS_PARAMS_FILE: /etc/odos/odos.toml
   ODOS_CONNECT: tcp/router:7447
   ODOS_NS: puzzlebot
+  # ROS 2 on the wire: off, rmw_zenoh or bridge (see docker-compose.ros2-robot.yml)
+  ODOS_ROS2_FORMAT: ${ODOS_ROS2_FORMAT:-off}
 
 x-health: &health
   interval: 5s

@@ -10,7 +10,20 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+from ..ros2 import QosProfile, qos_of_topic
 from ..ros2.cdr import WHEEL_ENCODERS, from_ros, to_ros, typestore
+
+
+def rosbag2_qos(qos: QosProfile):
+    """The offered QoS profile rosbag2 stores per topic (``ros2 bag play`` re-offers it, so a
+    transient-local /tf_static is latched for RViz)."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+    infinite = QosTime(2147483647, 4294967295)
+    return Qos(QosHistory.KEEP_LAST, qos.depth,
+               QosReliability.RELIABLE if qos.reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if qos.transient_local else QosDurability.VOLATILE,
+               infinite, infinite, QosLiveliness.AUTOMATIC, infinite, False)
 
 class BagError(ValueError):
     """A bag that cannot be read or written; the message names the file."""
@@ -36,7 +49,8 @@ class BagWriter:
         conn = self._connections.get(key)
         if conn is None:
             conn = self._connections[key] = self._writer.add_connection(
-                "/" + key, typename, typestore=store)
+                "/" + key, typename, typestore=store,
+                offered_qos_profiles=[rosbag2_qos(qos_of_topic(key))])
         payload = store.serialize_cdr(to_ros(typename, data), typename)
         self._writer.write(conn, stamp_ns, payload)
         self.counts[key] = self.counts.get(key, 0) + 1

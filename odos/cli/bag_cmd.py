@@ -13,6 +13,7 @@ import msgspec
 from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 
 from ..bag import BagError, BagWriter, read_bag
+from ..ros2 import qos_of_topic
 from .common import CliError, add_zenoh, client_session, load, progress
 
 def add_parsers(sub) -> None:
@@ -114,7 +115,13 @@ def play(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     codecs: dict[str, Codec] = {}
     pubs = {}
+    latched: dict[str, tuple[bytes, str]] = {}  # transient-local keys: the last payload
     sent = 0
+
+    def answer_latched(query) -> None:
+        payload, encoding = latched[str(query.key_expr)]
+        query.reply(query.key_expr, payload, encoding=encoding)
+
     try:
         while not stop.is_set():
             t0 = messages[0][2]
@@ -131,7 +138,12 @@ def play(args: argparse.Namespace) -> int:
                     import zenoh
                     pubs[key] = session.declare_publisher(key, encoding=zenoh.Encoding(
                         codec.encoding))
-                pubs[key].put(codec.encode(msgspec.convert(data, cls)))
+                    if qos_of_topic(key).transient_local:  # tf_static stays latched, as ROS
+                        pubs[key + "?"] = session.declare_queryable(key, answer_latched)
+                payload = codec.encode(msgspec.convert(data, cls))
+                if qos_of_topic(key).transient_local:
+                    latched[key] = (payload, codec.encoding)
+                pubs[key].put(payload)
                 sent += 1
             if not args.loop:
                 break

@@ -9,12 +9,12 @@ from .topics import (Ros2Topics, RosTopic, check_bridge_keys, domain_id, output_
                      ros2_topics)
 from .wire import (RELIABLE_10, SENSOR_DATA, TRANSIENT_LOCAL_1, TYPE_HASHES, Attachment,
                    AttachmentError, QosProfile, bridge_key, dds_type_name, endpoint_token, gid_of,
-                   mangle, node_token, rmw_zenoh_key)
+                   mangle, node_token, qos_of_topic, rmw_zenoh_key)
 
 __all__ = [
     "CdrError", "decode", "encode", "typestore", "PairingError", "WheelPair", "WheelPairer",
     "Ros2Parameters", "Ros2Topics", "RosTopic", "check_bridge_keys", "domain_id",
     "output_namespace", "ros2_topics", "RELIABLE_10", "SENSOR_DATA", "TRANSIENT_LOCAL_1",
     "TYPE_HASHES", "Attachment", "AttachmentError", "QosProfile", "bridge_key", "dds_type_name",
-    "endpoint_token", "gid_of", "mangle", "node_token", "rmw_zenoh_key",
+    "endpoint_token", "gid_of", "mangle", "node_token", "qos_of_topic", "rmw_zenoh_key",
 ]

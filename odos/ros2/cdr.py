@@ -69,33 +69,48 @@ def _wheels_from_ros(data: dict) -> dict:
 
 def to_ros(typename: str, data: dict):
     """A plain dict with ROS field names -> a rosbags message of ``typename``."""
-    store = typestore()
     if typename == WHEEL_ENCODERS:
         data = _wheels_to_ros(data)
-    return _build(store, typename, data)
+    return _builder(typename)(data)
 
 
-def _build(store, typename: str, data: dict):
+_BUILDERS: dict = {}
+
+
+def _builder(typename: str):
+    """A function dict -> rosbags message of ``typename``, made once per type from the
+    typestore's field definitions (the hot path: every odom and tf on the ROS 2 wire)."""
+    built = _BUILDERS.get(typename)
+    if built is not None:
+        return built
     from rosbags.typesys.base import Nodetype
+    store = typestore()
     cls = store.types[typename]
     _, fdefs = store.fielddefs[typename]
-    kwargs = {}
+    fields_ = []
     for name, (kind, spec) in fdefs:
-        value = data.get(name)
         if kind == Nodetype.NAME:
-            kwargs[name] = _build(store, spec, value or {})
+            sub = _builder(spec)
+            fields_.append((name, lambda v, sub=sub: sub(v or {})))
         elif kind == Nodetype.BASE:
-            kwargs[name] = value if value is not None else (0 if spec[0] != "string" else "")
+            default = "" if spec[0] == "string" else 0
+            fields_.append((name, lambda v, d=default: d if v is None else v))
         else:  # ARRAY or SEQUENCE
             (sub_kind, sub_spec), _ = spec
-            items = value or []
             if sub_kind == Nodetype.BASE and sub_spec[0] != "string":
-                kwargs[name] = np.asarray(items, dtype=bool if sub_spec[0] == "bool" else sub_spec[0])
+                dtype = bool if sub_spec[0] == "bool" else sub_spec[0]
+                fields_.append((name, lambda v, t=dtype: np.asarray(v or [], dtype=t)))
             elif sub_kind == Nodetype.BASE:
-                kwargs[name] = list(items)
+                fields_.append((name, lambda v: list(v or [])))
             else:
-                kwargs[name] = [_build(store, sub_spec, v) for v in items]
-    return cls(**kwargs)
+                sub = _builder(sub_spec)
+                fields_.append((name, lambda v, sub=sub: [sub(x) for x in v or []]))
+
+    def build(data: dict):
+        return cls(**{name: convert(data.get(name)) for name, convert in fields_})
+
+    _BUILDERS[typename] = build
+    return build
 
 
 def from_ros(msg) -> dict:

@@ -102,23 +102,17 @@ class QosProfile:
         depth = "" if self.depth == 42 else str(self.depth)
         return f"{reliability}:{durability}:,{depth}:,:,:,,"
 
-    def rosbag2_yaml(self) -> str:
-        """The offered_qos_profiles entry of a rosbag2 bag (what ros2 bag play re-offers)."""
-        return ("- history: 1\n"
-                f"  depth: {self.depth}\n"
-                f"  reliability: {1 if self.reliable else 2}\n"
-                f"  durability: {1 if self.transient_local else 2}\n"
-                "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  liveliness: 1\n"
-                "  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  avoid_ros_namespace_conventions: false\n")
-
 
 #: The profiles odos uses (ROS 2's defaults for each kind of topic).
 RELIABLE_10 = QosProfile()
 TRANSIENT_LOCAL_1 = QosProfile(transient_local=True, depth=1)  # /tf_static, as tf2 latches it
 SENSOR_DATA = QosProfile(reliable=False, depth=5)  # what micro-ROS wheel encoders offer
+
+
+def qos_of_topic(name: str) -> QosProfile:
+    """The QoS a topic of odos is offered with: transient local for tf_static (latched, as tf2
+    expects), reliable depth 10 for the rest."""
+    return TRANSIENT_LOCAL_1 if name.rstrip("/").rsplit("/", 1)[-1] == "tf_static" else RELIABLE_10
 
 
 def node_token(domain_id: int, zid: str, node_id: int, namespace: str, node_name: str) -> str:

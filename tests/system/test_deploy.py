@@ -34,6 +34,7 @@ def compose(*args, env=None):
     (["docker-compose.yml"], {}),
     (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
     (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
+    (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
 ])
 def test_compose_files_are_valid_for_the_real_parser(files, env):
     args = [a for f in files for a in ("-f", f)]
@@ -78,6 +79,30 @@ def test_every_service_has_restart_healthcheck_and_waits_for_a_healthy_router():
     from odos.config import load_config
     s = load_config(str(ROOT / "deploy" / "odos.toml"), env={}).settings
     assert s.zenoh.multicast_scouting is False
+
+
+def test_the_ros2_robot_overlay_runs_odos_in_the_bridge_format_with_a_matching_bridge():
+    import json5
+    cfg = compose_config("docker-compose.yml", "docker-compose.ros2-robot.yml")
+    services = cfg["services"]
+    assert {"micro_ros_agent", "zenoh_bridge_ros2dds"} <= set(services)
+    for name in ("encoder_bridge", "localisation", "tf_tree", "joint_states"):
+        assert services[name]["environment"]["ODOS_ROS2_FORMAT"] == "bridge", name
+    bridge = json5.loads((ROOT / "deploy" / "zenoh-bridge-ros2dds.json5").read_text())
+    ros2dds = bridge["plugins"]["ros2dds"]
+    from odos.config import load_config
+    from odos.ros2 import bridge_key, ros2_topics
+    s = load_config(str(ROOT / "deploy" / "odos.toml"),
+                    env={"ODOS_ROS2_FORMAT": "bridge"}).settings
+    assert ros2dds["namespace"].strip("/") == s.ros2.bridge_namespace
+    topics = ros2_topics(s.ros2, s.ns)
+    assert {topics.right_wheel.name, topics.left_wheel.name} <= set(ros2dds["allow"]["publishers"])
+    assert {t.name for t in (topics.cmd_vel, topics.odom, topics.tf, topics.tf_static,
+                             topics.joint_states)} <= set(ros2dds["allow"]["subscribers"])
+    assert bridge_key(s.ros2.bridge_namespace, topics.odom.name) == "odom"
+    assert bridge["timestamping"]["enabled"]["client"] is True
+    ecu = compose_config("docker-compose.ecu.yml", env={"ODOS_ROBOT_ADDRESS": "127.0.0.1"})
+    assert ecu["services"]["localisation"]["environment"]["ODOS_ROS2_FORMAT"] == "rmw_zenoh"
 
 
 def test_the_deployment_toml_holds_every_parameter():

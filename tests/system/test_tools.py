@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import msgspec
 import pytest
 
 from conftest import (ROOT, Recorder, client, free_port, service_group, start_router,
@@ -94,6 +95,38 @@ def test_record_writes_a_rosbag2_mcap_that_an_independent_decoder_reads(bag):
     assert types["/puzzlebot/tf_static"] == "tf2_msgs/msg/TFMessage"
     assert types["/puzzlebot/joint_states"] == "sensor_msgs/msg/JointState"
     assert types["/puzzlebot/wheels"] == "odos_msgs/msg/WheelEncoders"
+
+
+def test_bags_offer_tf_static_as_transient_local_and_play_latches_it(bag, tmp_path):
+    """rosbag2 metadata read by an independent MCAP reader: ros2 bag play re-offers tf_static
+    transient local (RViz gets it latched); odos play answers late queries for it."""
+    import yaml
+    from mcap.reader import make_reader
+    out, _, _ = bag
+    with open(next(out.glob("*.mcap")), "rb") as fh:
+        channels = {c.topic: c for c in make_reader(fh).get_summary().channels.values()}
+    qos = {topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0]
+           for topic, c in channels.items()}
+    # rosbag2 metadata version 9 (Jazzy) spells the policies out
+    assert qos["/puzzlebot/tf_static"]["durability"] == "transient_local"
+    assert qos["/puzzlebot/tf_static"]["depth"] == 1
+    assert (qos["/puzzlebot/odom"]["durability"], qos["/puzzlebot/odom"]["reliability"]) == \
+        ("volatile", "reliable")
+    procs = service_group(tmp_path)
+    try:
+        endpoint = start_router(procs)
+        play = procs.start("play", ["-m", "odos.cli", "play", str(out), "--loop", "-e", endpoint])
+        with client(endpoint) as session:
+            deadline = time.monotonic() + 20
+            answers = []
+            while not answers and time.monotonic() < deadline and play.poll() is None:
+                answers = [r.ok for r in session.get("puzzlebot/tf_static", timeout=1.0)
+                           if r.ok is not None]
+            assert answers, procs.log(play)
+            statics = msgspec.msgpack.decode(answers[0].payload.to_bytes())
+            assert {t["child_frame_id"] for t in statics["transforms"]} >= {"odom", "base_link"}
+    finally:
+        procs.stop()
 
 
 def test_play_publishes_the_recording_back(bag, tmp_path):

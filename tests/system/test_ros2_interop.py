@@ -1,0 +1,334 @@
+"""ROS 2 on the wire, proven against an independent ROS 2 peer (issue 10): zenoh-ros2-sdk for
+keys, attachments, tokens and a real ROS 2 publisher, rosbags for CDR, and zenoh-ext
+AdvancedSubscribers configured as rmw_zenoh_cpp (and zenoh-bridge-ros2dds) configure their
+transient-local subscriptions. None of it is odos code.
+
+The peer drives the wheel topics for a known motion (straight, then a spin in place) and checks
+odom, tf, joint_states and a late tf_static subscriber against the analytic pose, computed from
+the stamps the peer's own samples carried."""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import threading
+import time
+
+import msgspec
+import pytest
+import zenoh
+import zenoh.ext
+from rosbags.typesys import Stores, get_typestore
+from zenoh_ros2_sdk import keyexpr as sdk_keys
+from zenoh_ros2_sdk.attachment import Attachment as SdkAttachment
+from zenoh_ros2_sdk.utils import ros2_to_dds_type
+
+from conftest import SERVICES, client, node_info, service_group, start_router
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
+
+STORE = get_typestore(Stores.ROS2_HUMBLE)
+R, B = 0.05, 0.19  # the Puzzlebot's nominal wheel radius and separation (odos's defaults), m
+STRAIGHT = (4.0, 4.0)  # rad/s right, left
+SPIN = (4.0, -4.0)
+
+
+def rmw_key(topic: str, ros_type: str, domain: int = 0) -> str:
+    """The peer's own idea of an rmw_zenoh key (the SDK's builder, rosbags' hash)."""
+    return sdk_keys.topic_keyexpr(domain, topic, ros2_to_dds_type(ros_type),
+                                  STORE.hash_rihs01(ros_type))
+
+
+def cdr(ros_type: str, **fields) -> bytes:
+    cls = STORE.types[ros_type]
+    return bytes(STORE.serialize_cdr(cls(**fields), ros_type))
+
+
+class Collector:
+    """Every sample on a key: (payload, attachment bytes or None)."""
+
+    def __init__(self, session, key):
+        self.items: list[tuple[bytes, bytes | None]] = []
+        self.cond = threading.Condition()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        with self.cond:
+            self.items.append((sample.payload.to_bytes(), att))
+            self.cond.notify_all()
+
+    def wait(self, n: int, timeout: float = 15.0) -> list:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while len(self.items) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{len(self.items)} of {n} samples")
+                self.cond.wait(left)
+            return list(self.items)
+
+
+def analytic_pose(pairs: list[tuple[int, float, float]]) -> tuple[float, float, float]:
+    """Exact dead reckoning of (stamp ns, wR, wL) pairs, each speed the mean over the interval
+    that ends at its stamp; the first pair is the reference. Straight and spin-in-place segments
+    only, so the closed form is exact."""
+    x = y = th = 0.0
+    for (t0, _, _), (t1, wr, wl) in zip(pairs, pairs[1:]):
+        dt = (t1 - t0) / 1e9
+        v, w = R * (wr + wl) / 2, R * (wr - wl) / B
+        assert v == 0 or w == 0
+        x += v * dt * math.cos(th)
+        y += v * dt * math.sin(th)
+        th += w * dt
+    return x, y, (th + math.pi) % (2 * math.pi) - math.pi
+
+
+def late_static_subscriber(session, key: str, got: list):
+    """A transient-local subscription as rmw_zenoh_cpp declares it for /tf_static (history with
+    late-publisher detection, depth samples, heartbeat recovery, subscriber detection)."""
+    return zenoh.ext.declare_advanced_subscriber(
+        session, key, lambda s: got.append(s.payload.to_bytes()),
+        history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+        recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+        subscriber_detection=True)
+
+
+def wait_for(predicate, timeout=10.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(what)
+        time.sleep(0.02)
+
+
+def odos_stack(tmp, *params):
+    group = service_group(tmp)
+    endpoint = start_router(group)
+    for name in SERVICES:
+        group.start_service(name, "-e", endpoint, *params)
+    return group, endpoint
+
+
+def frames(tf_payload: bytes) -> dict[str, tuple[str, object]]:
+    msg = STORE.deserialize_cdr(tf_payload, "tf2_msgs/msg/TFMessage")
+    return {t.child_frame_id: (t.header.frame_id, t.transform) for t in msg.transforms}
+
+
+@pytest.fixture
+def sdk_env(monkeypatch):
+    """zenoh-ros2-sdk's session: a client of our router, no listener, no scouting."""
+    import zenoh_ros2_sdk.session as sdk_session
+    monkeypatch.setenv("ZENOH_CONFIG_OVERRIDE", 'mode="client";listen/endpoints=[];'
+                       'scouting/multicast/enabled=false')
+    yield
+    if sdk_session.ZenohSession._instance is not None:
+        sdk_session.ZenohSession._instance.close()
+
+
+def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tmp_path, sdk_env):
+    from zenoh_ros2_sdk import ROS2Publisher, get_topic_names_and_types
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    port = int(endpoint.rsplit(":", 1)[1])
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
+        tf = Collector(peer, rmw_key("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"))
+        joints = Collector(peer, rmw_key("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"))
+        right_seen = Collector(peer, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"))
+        left_seen = Collector(peer, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"))
+        # a real ROS 2 publisher of the robot's topics (the SDK computes its own type hash)
+        pubs = [ROS2Publisher(topic=t, msg_type="std_msgs/msg/Float32",
+                              msg_definition="float32 data", router_ip="127.0.0.1",
+                              router_port=port) for t in ("/VelocityEncR", "/VelocityEncL")]
+        assert pubs[0].type_hash == STORE.hash_rihs01("std_msgs/msg/Float32")
+        wait_for(lambda: all(p.pub.matching_status.matching for p in pubs), what="matching")
+        n = 0
+        for wr, wl, steps in ((*STRAIGHT, 60), (*SPIN, 60)):
+            for _ in range(steps):
+                pubs[0].publish(data=wr)
+                pubs[1].publish(data=wl)
+                n += 1
+                time.sleep(0.01)
+        rights, lefts = right_seen.wait(n), left_seen.wait(n)
+        got = odom.wait(n)
+        tf.wait(n)
+        joints.wait(n)
+        # the peer's view: its own stamps, paired by sequence number
+        pairs = []
+        for (rp, ra), (lp, la) in zip(rights, lefts):
+            r, l_ = SdkAttachment.from_bytes(ra), SdkAttachment.from_bytes(la)
+            assert r.sequence_id == l_.sequence_id
+            wr = STORE.deserialize_cdr(rp, "std_msgs/msg/Float32").data
+            wl = STORE.deserialize_cdr(lp, "std_msgs/msg/Float32").data
+            pairs.append((max(r.timestamp_ns, l_.timestamp_ns), wr, wl))
+        x, y, yaw = analytic_pose(pairs)
+        last = STORE.deserialize_cdr(got[-1][0], "nav_msgs/msg/Odometry")
+        q = last.pose.pose.orientation
+        assert (last.header.frame_id, last.child_frame_id) == ("odom", "base_footprint")
+        assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
+        assert last.pose.pose.position.y == pytest.approx(y, abs=1e-6)
+        assert 2 * math.atan2(q.z, q.w) == pytest.approx(yaw, abs=1e-6)
+        assert x == pytest.approx(R * 4.0 * 0.59, rel=0.2) and abs(yaw) > 1.0  # it really moved
+        assert last.twist.twist.angular.z == pytest.approx(R * 8.0 / B, rel=1e-6)
+        # every sample carries rmw_zenoh's 33-byte attachment: sequence from 1, one GID
+        atts = [SdkAttachment.from_bytes(a) for _, a in got]
+        assert [a.sequence_id for a in atts] == list(range(1, len(atts) + 1))
+        assert {len(a.gid) for a in atts} == {16} and len({a.gid for a in atts}) == 1
+        assert abs(atts[-1].timestamp_ns - time.time_ns()) < 30e9
+        # tf at the odom's pose and stamp; joint_states with the wheel speeds
+        last_tf = frames(tf.items[-1][0]) if "base_footprint" in frames(tf.items[-1][0]) else \
+            next(frames(p) for p, _ in reversed(tf.items) if "base_footprint" in frames(p))
+        parent, transform = last_tf["base_footprint"]
+        assert parent == "odom" and transform.translation.x == pytest.approx(x, abs=1e-6)
+        js = STORE.deserialize_cdr(joints.items[-1][0], "sensor_msgs/msg/JointState")
+        assert list(js.name) == ["wheel_right_joint", "wheel_left_joint"]
+        assert list(js.velocity) == pytest.approx(list(SPIN), abs=1e-9)
+        # a subscriber that joins late still gets the whole static tree (tf2's static listener)
+        statics: list[bytes] = []
+        sub = late_static_subscriber(peer, rmw_key("/puzzlebot/tf_static",
+                                                   "tf2_msgs/msg/TFMessage"), statics)
+        wait_for(lambda: statics, what="late tf_static")
+        sub.undeclare()
+        tree = frames(statics[0])
+        assert tree["odom"][0] == "map" and tree["base_link"][0] == "base_footprint"
+        assert tree["base_link"][1].translation.z == pytest.approx(0.05)
+        assert {"caster_link", "base_laser", "camera_link_optical"} <= set(tree)
+        # the ROS graph, as `ros2 topic list -t` sees it through the SDK's discovery
+        topics = dict(get_topic_names_and_types(domain_id=0, router_ip="127.0.0.1",
+                                                router_port=port, timeout=1.0))
+        for name, ros_type in [("/puzzlebot/odom", "nav_msgs/msg/Odometry"),
+                               ("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"),
+                               ("/puzzlebot/tf_static", "tf2_msgs/msg/TFMessage"),
+                               ("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"),
+                               ("/VelocityEncR", "std_msgs/msg/Float32"),
+                               ("/cmd_vel", "geometry_msgs/msg/Twist")]:
+            assert ros_type in topics.get(name, []), (name, topics)
+        for p in pubs:
+            p.close()
+
+
+def ntp_stamp(session, t_ns: int):
+    return zenoh.Timestamp(zenoh.NTP64(t_ns // 1_000_000_000, t_ns % 1_000_000_000),
+                           session.new_timestamp().get_id())
+
+
+def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=bridge")
+    with group, client(endpoint) as bridge:
+        group.wait_alive(bridge, "puzzlebot", SERVICES)
+        odom = Collector(bridge, "odom")  # /odom through a bridge with no namespace
+        cmd = Collector(bridge, "cmd_vel")
+        pubs = {k: bridge.declare_publisher(k) for k in ("VelocityEncR", "VelocityEncL")}
+        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
+        # a bridge with timestamping on stamps each sample: the robot's time, exact here (and
+        # never ahead of the wall clock: Zenoh's HLC does not take stamps from the future)
+        t0 = time.time_ns()
+        sent = []
+        for k, (wr, wl) in enumerate([STRAIGHT] * 50 + [SPIN] * 50):
+            t = t0 + k * 10_000_000
+            time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
+            pubs["VelocityEncR"].put(cdr("std_msgs/msg/Float32", data=wr),
+                                     timestamp=ntp_stamp(bridge, t))
+            pubs["VelocityEncL"].put(cdr("std_msgs/msg/Float32", data=wl),
+                                     timestamp=ntp_stamp(bridge, t + 1_000))
+            sent.append((t + 1_000, wr, wl))
+        got = odom.wait(len(sent))
+        assert all(att is None for _, att in got)  # the bridge format has no attachment
+        x, y, yaw = analytic_pose(sent)
+        last = STORE.deserialize_cdr(got[-1][0], "nav_msgs/msg/Odometry")
+        q = last.pose.pose.orientation
+        # the stamps crossed as NTP64 (2^-32 s resolution): well under a micrometre here
+        assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
+        assert 2 * math.atan2(q.z, q.w) == pytest.approx(yaw, abs=1e-6)
+        assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == \
+            pytest.approx(sent[-1][0], abs=1000)
+        # a late DDS reader behind the laptop's bridge: transient-local tf_static
+        statics: list[bytes] = []
+        sub = zenoh.ext.declare_advanced_subscriber(
+            bridge, "tf_static", lambda s: statics.append(s.payload.to_bytes()),
+            history=zenoh.ext.HistoryConfig(detect_late_publishers=True), subscriber_detection=True)
+        wait_for(lambda: statics, what="late tf_static through the bridge")
+        sub.undeclare()
+        assert frames(statics[0])["odom"][0] == "map"
+        # odos's own cmd_vel is offered to the robot on /cmd_vel
+        bridge.put("puzzlebot/cmd_vel", msgspec.msgpack.encode(
+            {"linear": {"x": 0.1, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.3}}),
+            encoding="application/msgpack;geometry_msgs/msg/Twist")
+        twist = STORE.deserialize_cdr(cmd.wait(1)[0][0], "geometry_msgs/msg/Twist")
+        assert (twist.linear.x, twist.angular.z) == (0.1, 0.3)
+
+
+def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
+        keys = {s: rmw_key(t, "std_msgs/msg/Float32")
+                for s, t in (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))}
+        pubs = {s: peer.declare_publisher(k) for s, k in keys.items()}
+        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
+        gid = os.urandom(16)
+        seq = iter(range(1, 1000))
+        t0 = time.time_ns()
+
+        def put(side, speed, t_ns, attachment=None, payload=None):
+            att = SdkAttachment(next(seq), t_ns, gid).to_bytes() if attachment is None \
+                else attachment
+            pubs[side].put(payload if payload is not None else
+                           cdr("std_msgs/msg/Float32", data=speed),
+                           attachment=None if att == b"" else att)
+
+        def rejected():
+            return node_info(peer, "puzzlebot", "encoder_bridge")["counters"].get("rejected", 0)
+
+        put("right", 4.0, t0)
+        put("left", 4.0, t0 + 1000)  # a good pair: the reference
+        odom.wait(1)
+        good = SdkAttachment(1, t0, gid).to_bytes()
+        bad = [
+            ("right", dict(attachment=b"")),  # no attachment
+            ("right", dict(attachment=good[:20])),  # malformed attachment
+            ("right", dict(payload=b"\x07\x07\x00\x00" + struct.pack("<f", 4.0))),  # CDR header
+            ("right", dict(payload=b"\x00\x01\x00\x00\x01")),  # truncated CDR
+            ("right", dict(speed=math.nan)),  # NaN speed
+        ]
+        for side, kw in bad:
+            put(side, kw.pop("speed", 4.0), t0 + 10_000_000, **kw)
+        wait_for(lambda: rejected() >= len(bad), what="bad input counted")
+        put("right", 4.0, t0 + 20_000_000)  # its left never comes ...
+        put("right", 4.0, t0 + 30_000_000)  # ... and the next right finds no partner either
+        put("left", 4.0, t0 + 30_001_000)  # a good pair
+        odom.wait(2)
+        put("right", 4.0, t0 + 5_000_000)  # stamps going backwards
+        put("left", 4.0, t0 + 5_001_000)
+        wait_for(lambda: rejected() >= len(bad) + 3, what="backwards stamps counted")
+        counters = node_info(peer, "puzzlebot", "encoder_bridge")["counters"]
+        assert counters["rejected"] == len(bad) + 3  # 5 bad, 1 unpaired, 2 backwards
+        assert counters["published"] == 2  # only the two good pairs reached localisation
+        time.sleep(0.3)  # nothing else may arrive (this is the assertion, not a sync)
+        assert len(odom.items) == 2
+        last = STORE.deserialize_cdr(odom.items[-1][0], "nav_msgs/msg/Odometry")
+        # dt = 30 ms between the two pairs (stamps as float seconds: ~1e-8 m of rounding)
+        assert last.pose.pose.position.x == pytest.approx(R * 4.0 * 0.030, abs=1e-7)
+        log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
+        for reason in ("attachment: missing", "attachment: 20 bytes", "CDR header 07070000",
+                       "not a std_msgs/msg/Float32 in CDR", "right wheel: data is not finite",
+                       "unpaired right sample", "is not after the last pair"):
+            assert reason in log, reason
+        assert "Traceback" not in log
+
+
+def test_a_configuration_whose_bridge_keys_collide_is_refused(tmp_path):
+    from conftest import odos_cli
+    import subprocess
+    import sys
+    from conftest import ROOT
+    proc = subprocess.run([sys.executable, "-m", "services.localisation", "-p",
+                           "ros2.format=bridge", "-p", "ros2.namespace=/puzzlebot"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert "ros2.bridge_namespace" in proc.stderr and "set ros2.bridge_namespace = 'ros2'" in \
+        proc.stderr
+    assert odos_cli("config", "show", "-p", "ros2.format=bridge").returncode == 0
