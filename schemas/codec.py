@@ -16,6 +16,17 @@ from .messages import MESSAGE_TYPES, _Msg
 M = TypeVar("M", bound=_Msg)
 ENCODING_PREFIX = "application/msgpack;"
 _PATH_RE = re.compile(r"at `\$(.*)`$")
+#: The largest payload any odos message needs (a JointState of 64 joints is ~3 kB, the static
+#: TF tree ~2 kB); anything bigger is refused before it is parsed.
+MAX_PAYLOAD_BYTES = 65_536
+#: An offending value is shown at most this long in an error (a 10 MB string stays out of logs).
+MAX_VALUE_CHARS = 80
+
+
+def shorten(value: Any, limit: int = MAX_VALUE_CHARS) -> str:
+    """repr(value), cut to ``limit`` characters with the length said."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} chars)"
 
 
 class DecodeError(ValueError):
@@ -29,7 +40,7 @@ class DecodeError(ValueError):
         self.reason = reason
         self.field = field
         self.value = value
-        where = f" field {field!r} = {value!r}" if field else ""
+        where = f" field {field!r} = {shorten(value)}" if field else ""
         super().__init__(f"{type_name}:{where} {reason}".strip())
 
 
@@ -68,6 +79,9 @@ class Codec(Generic[M]):
         return self._encoder.encode(msg)
 
     def decode(self, payload: bytes) -> M:
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            raise DecodeError(self.msg_type.ros_type, f"payload of {len(payload)} bytes is over "
+                                                      f"the {MAX_PAYLOAD_BYTES}-byte limit")
         try:
             return self._decoder.decode(payload)
         except msgspec.ValidationError as exc:
@@ -78,13 +92,17 @@ class Codec(Generic[M]):
             try:
                 raw = msgspec.msgpack.decode(payload)
                 value = _value_at(raw, m.group(1)) if m else None
-            except msgspec.DecodeError:
+            except (msgspec.DecodeError, RecursionError):
                 value = None
             if isinstance(value, float) and value != value or value in (float("inf"), float("-inf")):
                 reason = "is not a finite number"
             raise DecodeError(self.msg_type.ros_type, reason, field, value) from None
         except msgspec.DecodeError as exc:
-            raise DecodeError(self.msg_type.ros_type, f"undecodable payload ({exc})") from None
+            raise DecodeError(self.msg_type.ros_type,
+                              f"undecodable payload ({shorten(str(exc), 120)})") from None
+        except RecursionError:  # deeply nested MessagePack: refused like any other garbage
+            raise DecodeError(self.msg_type.ros_type, "undecodable payload (nested too deeply)") \
+                from None
 
 
 def encode(msg: _Msg) -> bytes:

@@ -28,6 +28,12 @@ class _Msg(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     ros_type: ClassVar[str] = ""
 
 
+#: Bounds on what a stranger can make a service hold: names and frame ids up to 256 characters,
+#: lists (joints, transforms) up to 256 entries. Real robots are far inside them.
+_NAME = msgspec.Meta(max_length=256)
+_LIST = msgspec.Meta(max_length=256)
+
+
 def _zeros(n: int):
     return lambda: [0.0] * n
 
@@ -71,7 +77,7 @@ class Header(_Msg):
 
     ros_type = "std_msgs/msg/Header"
     stamp: Time = msgspec.field(default_factory=Time)
-    frame_id: str = ""
+    frame_id: Annotated[str, _NAME] = ""
 
 
 class Float32(_Msg):
@@ -156,7 +162,7 @@ class TransformStamped(_Msg):
 
     ros_type = "geometry_msgs/msg/TransformStamped"
     header: Header = msgspec.field(default_factory=Header)
-    child_frame_id: str = ""
+    child_frame_id: Annotated[str, _NAME] = ""
     transform: Transform = msgspec.field(default_factory=Transform)
 
 
@@ -168,14 +174,14 @@ class Odometry(_Msg):
 
     ros_type = "nav_msgs/msg/Odometry"
     header: Header = msgspec.field(default_factory=Header)
-    child_frame_id: str = ""
+    child_frame_id: Annotated[str, _NAME] = ""
     pose: PoseWithCovariance = msgspec.field(default_factory=PoseWithCovariance)
     twist: TwistWithCovariance = msgspec.field(default_factory=TwistWithCovariance)
 
 
 class TFMessage(_Msg):
     ros_type = "tf2_msgs/msg/TFMessage"
-    transforms: list[TransformStamped] = msgspec.field(default_factory=list)
+    transforms: Annotated[list[TransformStamped], _LIST] = msgspec.field(default_factory=list)
 
 
 class JointState(_Msg):
@@ -183,10 +189,10 @@ class JointState(_Msg):
 
     ros_type = "sensor_msgs/msg/JointState"
     header: Header = msgspec.field(default_factory=Header)
-    name: list[str] = msgspec.field(default_factory=list)
-    position: list[Finite] = msgspec.field(default_factory=list)
-    velocity: list[Finite] = msgspec.field(default_factory=list)
-    effort: list[Finite] = msgspec.field(default_factory=list)
+    name: Annotated[list[Annotated[str, _NAME]], _LIST] = msgspec.field(default_factory=list)
+    position: Annotated[list[Finite], _LIST] = msgspec.field(default_factory=list)
+    velocity: Annotated[list[Finite], _LIST] = msgspec.field(default_factory=list)
+    effort: Annotated[list[Finite], _LIST] = msgspec.field(default_factory=list)
 
 
 # --- odos's own --------------------------------------------------------------------------------
@@ -215,9 +221,10 @@ class SetPose(_Msg):
     """Request of ``{ns}/localisation/set_pose``: x, y in m, yaw in rad (odom frame)."""
 
     ros_type = "odos_msgs/srv/SetPose"
-    x: Finite = 0.0
-    y: Finite = 0.0
-    yaw: Finite = 0.0
+    # no defaults: a request must say where the robot is (an empty one must not mean the origin)
+    x: Finite
+    y: Finite
+    yaw: Finite
 
 
 class NodeInfo(_Msg):

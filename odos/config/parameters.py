@@ -52,6 +52,10 @@ class EncoderBridgeParameters(SimulationParameters):
     replay_loop: Annotated[bool, _d("restart the log at its end")] = False
     cmd_vel_timeout: Annotated[float, _d(
         "a command older than this is dropped and the built-in path resumes, s", ge=0.0)] = 0.5
+    max_linear_speed: Annotated[float, _d(
+        "cmd_vel linear.x is clamped to +- this, m/s", gt=0.0, le=100.0)] = 1.0
+    max_angular_speed: Annotated[float, _d(
+        "cmd_vel angular.z is clamped to +- this, rad/s", gt=0.0, le=100.0)] = 5.0
 
 
 class TfTreeParameters(_Section):

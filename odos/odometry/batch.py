@@ -19,7 +19,13 @@ from .encoders import tick_increments
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
-from .wheel_odometry import STATUS_CODE, Status, classify_interval
+from .wheel_odometry import STATUS_CODE, Status, classify_interval, integrate_samples
+
+
+class _NotVectorisable(Exception):
+    """The log holds a glitch whose rule is sequential (an implausible wheel speed, a counter
+    value outside its width, ...): the per-sample engine integrates it, with the same result by
+    construction."""
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
 CHUNK = 1_000_000  # samples; longer segments are integrated in chunks so arrays stay in cache
@@ -53,6 +59,16 @@ def integrate_batch(t, right, left, kind: str, localisation: LocalisationParamet
     (right = v in m/s, left = w in rad/s)."""
     cfg = localisation or LocalisationParameters()
     encoder = kinematics or KinematicsParameters()
+    try:
+        return _integrate_batch(t, right, left, kind, cfg, encoder)
+    except _NotVectorisable:
+        samples = zip(np.asarray(t, dtype=float).tolist(), np.asarray(right).tolist(),
+                      np.asarray(left).tolist())
+        return integrate_samples(samples, kind, cfg, encoder)
+
+
+def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
+                     encoder: KinematicsParameters) -> Trajectory:
     kin = DiffDriveKinematics(encoder)
     if kind not in INPUT_KINDS:
         raise ValueError(f"kind: {kind!r} is not one of {', '.join(INPUT_KINDS)}")
@@ -102,6 +118,9 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: LocalisationParameters,
     integrated[0] = False
     if kind == "ticks":
         bits = encoder.encoder_counter_bits
+        if bits and (np.any(raw_r < -(1 << (bits - 1))) or np.any(raw_l < -(1 << (bits - 1))) or
+                     (bits < 64 and (np.any(raw_r >= 1 << bits) or np.any(raw_l >= 1 << bits)))):
+            raise _NotVectorisable
         d = tick_increments(raw_r, bits), tick_increments(raw_l, bits)
         scale = 2.0 * math.pi / encoder.ticks_per_revolution
         dr, dl = (np.concatenate([[0.0], x * scale]) for x in d)
@@ -122,6 +141,12 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: LocalisationParameters,
         dr = np.where(skipped, 0.0, dr)
         dl = np.where(skipped, 0.0, dl)
     dr[0] = dl[0] = 0.0
+    limit = encoder.max_wheel_speed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fast = (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt) if kind != "speeds" else \
+            (np.abs(raw_r.astype(float)) > limit) | (np.abs(raw_l.astype(float)) > limit)
+    if np.any(fast[integrated | (kind == "speeds")]):
+        raise _NotVectorisable
     counters["gaps"] += int(np.count_nonzero(gaps[1:]))
     counters["integrated"] += int(np.count_nonzero(integrated))
     ds, dth = kin.body_increment(dr, dl)

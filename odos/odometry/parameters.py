@@ -49,6 +49,9 @@ class KinematicsParameters(Section):
         "encoder ticks per wheel revolution", gt=0)] = 1632
     encoder_counter_bits: Annotated[int, described(
         "width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)] = 32
+    max_wheel_speed: Annotated[float, described(
+        "a wheel reported faster than this is a glitch, not motion, rad/s (2.5 m/s at r = "
+        "0.05 m: far beyond any Puzzlebot motor)", gt=0.0)] = 50.0
 
 
 class LocalisationParameters(Section):
@@ -79,6 +82,16 @@ class LocalisationParameters(Section):
         "or a command held until the next sample (logs of commands)")] = "previous_interval"
     wheel_angle_wrap: Annotated[bool, described(
         "wheel angles are reported wrapped to [-pi, pi]; unwrap them")] = False
+    state_file: Annotated[str, described(
+        "where localisation keeps its state (pose, covariance, encoder reference), so a "
+        "restarted process continues from the pose it had; empty: not kept")] = ""
+    clock_tolerance: Annotated[float, described(
+        "live: a wheel stamp whose offset from the receipt time differs from the stream's by "
+        "more than this is refused, not taken as time, s", gt=0.0)] = 1.0
+    resync_samples: Annotated[int, described(
+        "this many consecutive samples that agree with each other but not with the stream "
+        "(a restarted source, a new clock) become the new reference; the pose is kept",
+        ge=2, le=1000)] = 5
     velocity_rolling_window_size: Annotated[int, described(
         "samples averaged in the published twist only (never the pose)", ge=1)] = 1
     namespaces: Annotated[list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]], described(

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-import numpy as np
-
 from ..trajectory import Trajectory, WheelLog
 from .batch import integrate_batch
 from .parameters import KinematicsParameters, LocalisationParameters
-from .wheel_odometry import STATUS_CODE, Status, WheelOdometry
+from .wheel_odometry import integrate_samples
 
 ENGINES = ("auto", "batch", "per-sample")
 BATCH_ABOVE = 10_000  # samples; the auto engine uses the vectorised path for longer logs
@@ -36,20 +34,7 @@ def replay(log: WheelLog, localisation: LocalisationParameters | None = None,
     rejected samples are left out and counted in ``counters``."""
     if choose_engine(len(log.t), engine) == "batch":
         return integrate_batch(log.t, log.right, log.left, log.kind, localisation, kinematics)
-    odo = WheelOdometry(localisation, kinematics)
-    update = {"ticks": odo.update_ticks, "angles": odo.update_angles, "speeds": odo.update_speeds,
-              "twist": odo.update_twist}[log.kind]
-    rows = []
-    cast = int if log.kind == "ticks" else float
     samples: Iterable = zip(log.t.tolist(), log.right.tolist(), log.left.tolist())
     if progress is not None:
         samples = progress(samples, len(log.t))
-    for t, a, b in samples:
-        u = update(t, cast(a), cast(b))
-        if u.status is not Status.REJECTED:
-            rows.append((t, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status]))
-    if not rows:
-        return Trajectory.concatenate([], odo.counters)
-    cols = list(zip(*rows))
-    return Trajectory(*(np.array(c) for c in cols[:6]), np.array(cols[6]),
-                      np.array(cols[7], dtype=np.uint8), odo.counters)
+    return integrate_samples(samples, log.kind, localisation, kinematics)

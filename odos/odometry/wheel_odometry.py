@@ -45,6 +45,7 @@ class Update:
     reason: str = ""
     reset: bool = False  # the state was reset before this sample (a backwards time jump)
     gap: bool = False  # the interval was longer than max_gap
+    resync: bool = False  # a new stream became the reference (the pose was kept)
 
     @property
     def moved(self) -> bool:
@@ -98,6 +99,16 @@ class WheelOdometry:
         self._ref_angles: tuple[float, float] | None = None
         self._pending_speeds: tuple[float, float] | None = None
         self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
+        self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
+        self._candidates: list = []  # refused samples that may be a new stream
+
+    def source_restarted(self) -> None:
+        """The encoder source restarted (a new liveliness token, say): its next sample is the
+        reference. The pose and covariance stay; nothing is integrated across the restart."""
+        self._ref_ticks = self._ref_angles = self._pending_speeds = None
+        self.stamp = self._offset = None
+        self._candidates.clear()
+        self.counters["source restarts"] += 1
 
     def set_pose(self, x: float, y: float, yaw: float) -> None:
         """Move the estimate (like diff_drive's ~/set_odometry). The encoder reference is kept,
@@ -107,6 +118,29 @@ class WheelOdometry:
                 raise ValueError(f"{name}: must be finite, got {v!r}")
         self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(float(yaw)))
         self.cov6 = _ZERO6
+
+    #: What survives a restart of the process (see snapshot / restore).
+    _STATE = ("x", "y", "theta", "cov6", "stamp", "distance", "_ref_ticks", "_ref_angles",
+              "_pending_speeds", "_offset")
+
+    def snapshot(self) -> dict:
+        """The state a restarted process needs to continue without a jump: the pose, its
+        covariance, the last stamp and encoder reference, the stream's clock offset."""
+        return {name: getattr(self, name) for name in self._STATE}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a snapshot. The next position sample bridges the outage exactly (its
+        increment from the saved reference); speeds across it are not bridged (a gap)."""
+        for name in self._STATE:
+            value = state.get(name)
+            if isinstance(value, list):
+                value = tuple(value)
+            setattr(self, name, value)
+        for name, value in (("x", self.x), ("y", self.y), ("theta", self.theta)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"state: {name} = {value!r} is not a finite number")
+        if len(self.cov6) != 6:
+            raise ValueError(f"state: cov6 has {len(self.cov6)} entries, expected 6")
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -120,17 +154,25 @@ class WheelOdometry:
 
     # --- inputs -----------------------------------------------------------------------------
 
-    def update_ticks(self, t: float, ticks_right: int, ticks_left: int) -> Update:
-        """Cumulative tick counters (they may wrap at encoder_counter_bits)."""
+    def update_ticks(self, t: float, ticks_right: int, ticks_left: int,
+                     received: float | None = None) -> Update:
+        """Cumulative tick counters (they may wrap at encoder_counter_bits). ``received``
+        (live only): when the sample arrived, s on the same epoch as the stamps."""
         bits = self.encoder.encoder_counter_bits
         rad_per_tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
+        for name, value in (("right", ticks_right), ("left", ticks_left)):
+            if bits and isinstance(value, int) and not (
+                    -(1 << (bits - 1)) <= value < (1 << bits)):
+                return self._reject(f"{name} ticks {value} outside the {bits}-bit counter")
 
         def increments(ref):
             return (tick_difference(ticks_right, ref[0], bits) * rad_per_tick,
                     tick_difference(ticks_left, ref[1], bits) * rad_per_tick)
-        return self._update_positions(t, "_ref_ticks", (ticks_right, ticks_left), int, increments)
+        return self._update_positions(t, "_ref_ticks", (ticks_right, ticks_left), int, increments,
+                                      received)
 
-    def update_angles(self, t: float, angle_right: float, angle_left: float) -> Update:
+    def update_angles(self, t: float, angle_right: float, angle_left: float,
+                      received: float | None = None) -> Update:
         """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
         def increments(ref):
             dr, dl = angle_right - ref[0], angle_left - ref[1]
@@ -138,15 +180,19 @@ class WheelOdometry:
                 return wrap_angle(float(dr)), wrap_angle(float(dl))
             return dr, dl
         return self._update_positions(t, "_ref_angles", (angle_right, angle_left), float,
-                                      increments)
+                                      increments, received)
 
-    def _update_positions(self, t, ref_name: str, reading, cast, increments) -> Update:
+    def _update_positions(self, t, ref_name: str, reading, cast, increments,
+                          received: float | None) -> Update:
         """The shared rule of position inputs: the first reading is the reference; a rejected
         sample leaves the reference alone, so the next accepted one carries its motion."""
         pre = self._check(t, *reading)
         if pre is not None:
             return pre
         reading = (cast(reading[0]), cast(reading[1]))
+        off_clock = self._check_clock(t, received, {ref_name: reading})
+        if off_clock is not None:
+            return off_clock
         if getattr(self, ref_name) is None:
             return self._reference(t, **{ref_name: reading})
         kind, reason = classify_interval(t - self.stamp, self.cfg)
@@ -155,16 +201,27 @@ class WheelOdometry:
         if kind == "reject":
             return self._reject(reason)
         dr, dl = increments(getattr(self, ref_name))
+        too_fast = self._too_fast(dr / (t - self.stamp), dl / (t - self.stamp))
+        if too_fast:  # a counter reset, a glitch: never motion; a run of them is a new stream
+            return self._candidate(t, too_fast, {ref_name: reading})
         setattr(self, ref_name, reading)
+        self._candidates.clear()
         return self._integrate(t, dr, dl, kind, reason)
 
-    def update_speeds(self, t: float, speed_right: float, speed_left: float) -> Update:
+    def update_speeds(self, t: float, speed_right: float, speed_left: float,
+                      received: float | None = None) -> Update:
         """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
         the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
         pre = self._check(t, speed_right, speed_left)
         if pre is not None:
             return pre
+        too_fast = self._too_fast(speed_right, speed_left)
+        if too_fast:
+            return self._reject(too_fast)
         now = (float(speed_right), float(speed_left))
+        off_clock = self._check_clock(t, received, {"_pending_speeds": now})
+        if off_clock is not None:
+            return off_clock
         if self.stamp is None:
             return self._reference(t, _pending_speeds=now)
         dt = t - self.stamp
@@ -181,13 +238,14 @@ class WheelOdometry:
             return Update(Status.GAP_SKIPPED, reason, gap=True)
         return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
 
-    def update_twist(self, t: float, v: float, w: float) -> Update:
+    def update_twist(self, t: float, v: float, w: float,
+                     received: float | None = None) -> Update:
         """Body twist (m/s, rad/s), for logs that only have that; through the wheel model so the
         noise model and the calibration apply the same way."""
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._reject(f"non-finite twist ({v!r}, {w!r})")
         wr, wl = self.kin.wheel_increment(v, w)
-        return self.update_speeds(t, wr, wl)
+        return self.update_speeds(t, wr, wl, received)
 
     # --- internals --------------------------------------------------------------------------
 
@@ -196,6 +254,51 @@ class WheelOdometry:
             if value is None or not math.isfinite(value):
                 return self._reject(f"{name} is not finite: {value!r}")
         return None
+
+    def _too_fast(self, speed_right: float, speed_left: float) -> str:
+        """The reason a wheel speed (rad/s) cannot be true, or ''."""
+        limit = self.encoder.max_wheel_speed
+        for name, speed in (("right", speed_right), ("left", speed_left)):
+            if abs(speed) > limit:
+                return (f"implausible {name} wheel speed {speed:.4g} rad/s (max_wheel_speed "
+                        f"{limit:g})")
+        return ""
+
+    def _check_clock(self, t: float, received: float | None, reading: dict) -> Update | None:
+        """Live: a stamp is taken as time only if it keeps the stream's offset from the
+        receipt time (within clock_tolerance); one stray stamp (0, -2^31, +100 s) is refused,
+        never a reset. The offset follows slow drift."""
+        if received is None:
+            return None
+        offset = t - received
+        if self._offset is None or abs(offset - self._offset) <= self.cfg.clock_tolerance:
+            self._offset = offset if self._offset is None else (
+                self._offset + 0.01 * (offset - self._offset))
+            return None
+        return self._candidate(t, f"stamp {t:.3f} s is {offset - self._offset:+.3f} s off the "
+                                  f"stream's clock (clock_tolerance "
+                                  f"{self.cfg.clock_tolerance:g} s)", reading, offset)
+
+    def _candidate(self, t: float, reason: str, reading: dict,
+                   offset: float | None = None) -> Update:
+        """Refuse a sample; if resync_samples refused ones in a row agree with each other (a
+        restarted source, a new clock), the last becomes the reference and the pose is kept."""
+        c = self._candidates
+        tol = self.cfg.clock_tolerance
+        if c and 0 < t - c[-1][0] <= self.cfg.max_gap and (
+                offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= tol):
+            c.append((t, offset))
+        else:
+            c[:] = [(t, offset)]
+        if len(c) < self.cfg.resync_samples:
+            return self._reject(reason)
+        c.clear()
+        self.counters["resynchronised"] += 1
+        if offset is not None:
+            self._offset = offset
+        update = self._reference(t, reason=f"resynchronised to a new stream ({reason})",
+                                 **reading)
+        return Update(update.status, update.reason, resync=True)
 
     def _reject(self, reason: str) -> Update:
         self.counters["rejected"] += 1
@@ -246,3 +349,24 @@ class WheelOdometry:
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def integrate_samples(samples, kind: str, localisation: LocalisationParameters | None = None,
+                      kinematics: KinematicsParameters | None = None):
+    """(t, right, left) samples one by one through WheelOdometry: the per-sample engine of
+    offline replay. Returns a Trajectory of the accepted samples."""
+    from ..trajectory import Trajectory
+    odo = WheelOdometry(localisation, kinematics)
+    update = {"ticks": odo.update_ticks, "angles": odo.update_angles, "speeds": odo.update_speeds,
+              "twist": odo.update_twist}[kind]
+    cast = int if kind == "ticks" else float
+    rows = []
+    for t, a, b in samples:
+        u = update(t, cast(a), cast(b))
+        if u.status is not Status.REJECTED:
+            rows.append((t, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status]))
+    if not rows:
+        return Trajectory.concatenate([], odo.counters)
+    cols = list(zip(*rows))
+    return Trajectory(*(np.array(c) for c in cols[:6]), np.array(cols[6]),
+                      np.array(cols[7], dtype=np.uint8), odo.counters)

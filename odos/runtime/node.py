@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import itertools
+import re
 import os
 import signal
 import socket
@@ -24,7 +25,7 @@ import msgspec
 import zenoh
 
 from schemas import Codec, Keys, NodeInfo, info_key, liveliness_key, type_from_encoding
-from schemas.codec import DecodeError
+from schemas.codec import DecodeError, shorten
 from schemas.messages import _Msg
 
 from .. import __version__
@@ -39,6 +40,18 @@ def setup_logging() -> None:
         level=os.environ.get("ODOS_LOG_LEVEL", "INFO").upper(),
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+
+
+#: A repeated warning (same reason) is logged at most once per this many seconds.
+LOG_INTERVAL_S = 10.0
+
+
+def reason_kind(reason: str) -> str:
+    """The reason of an error without its values: 'nav_msgs/msg/Odometry: field ...' stays
+    'nav_msgs/msg/Odometry', 'gap of 0.7 s' becomes 'gap of N s'. Counters and the log limiter
+    group by it, so a flood of different values still makes one reason."""
+    head = reason.split(":")[0] if ":" in reason[:80] else reason
+    return re.sub(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+-]*", "N", head)[:80]
 
 
 #: odos never drops what it produced: under congestion a put waits instead of dropping (Zenoh's
@@ -83,7 +96,7 @@ class Node:
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.started = time.time()
-        self._rejections_logged: Counter[str] = Counter()
+        self._warned: dict[str, list] = {}
         self.session = session or open_session(settings.zenoh,
                                                timestamping=settings.ros2.format != "off")
         self._entities: list = []
@@ -102,6 +115,10 @@ class Node:
         pub = TypedPublisher(self.session, key, msg_type, mirrors)
         self._entities.append(pub._pub)
         return pub
+
+    def keep(self, entity) -> None:
+        """Undeclare ``entity`` (a subscriber, a token, ...) when the node closes."""
+        self._entities.append(entity)
 
     def ros2(self, settings: Settings | None = None):
         """This service's ROS 2 node for the robot of ``settings`` (None when ros2.format is
@@ -159,13 +176,28 @@ class Node:
             self.log.exception("handler for %s failed", key)
 
     def reject(self, key: str, reason: str) -> None:
-        """Count and log one bad input (the first ten of each kind, then every thousandth)."""
+        """Count one bad input under its reason (``rejected <key>: <kind>``) and log it through
+        the rate limit: the first of each reason at once, then at most one line per reason every
+        LOG_INTERVAL_S with the count since. Values are cut to a few dozen characters."""
         self.counters["rejected"] += 1
-        kind = f"{key} {reason.split(':')[0]}"
-        self._rejections_logged[kind] += 1
-        n = self._rejections_logged[kind]
-        if n <= 10 or n % 1000 == 0:
-            self.log.warning("rejected input on %s: %s (%d so far)", key, reason, n)
+        kind = reason_kind(reason)
+        self.counters[f"rejected {key}: {kind}"] += 1
+        self.warn_limited(f"{key} {kind}", f"rejected input on {key}: {shorten(reason, 300)}")
+
+    def warn_limited(self, reason: str, text: str) -> None:
+        """A warning that a flood cannot turn into a flood of log lines."""
+        now = time.monotonic()
+        seen = self._warned.get(reason)
+        if seen is None:
+            self._warned[reason] = [now, 0]
+            self.log.warning("%s", text)
+            return
+        seen[1] += 1
+        if now - seen[0] >= LOG_INTERVAL_S:
+            self.log.warning("%s (%d more like it in %.0f s)", text, seen[1], now - seen[0])
+            self._warned[reason] = [now, 0]
+        if len(self._warned) > 1024:  # reasons are bounded too (a stranger picks the keys)
+            self._warned.clear()
 
     def info(self) -> NodeInfo:
         return NodeInfo(service=self.service, ns=self.settings.ns, host=socket.gethostname(),

@@ -23,15 +23,25 @@ from odos.trajectory import LogFormatError, WheelLog, read_wheel_log
 
 
 class CommandFollower:
-    """The latest cmd_vel and when it came (monotonic s); stale ones expire."""
+    """The latest cmd_vel and when it came (monotonic s); stale ones expire. A command beyond
+    the limits is clamped to them (as a motor controller saturates), and said so."""
 
-    def __init__(self, timeout: float):
+    def __init__(self, timeout: float, max_linear: float, max_angular: float, node: Node):
         self.timeout = timeout
+        self.limits = (max_linear, max_angular)
+        self.node = node
         self.command: tuple[float, float] | None = None
         self.received = 0.0
 
     def on_twist(self, msg: Twist) -> None:
-        self.command = (msg.linear.x, msg.angular.z)
+        v, w = msg.linear.x, msg.angular.z
+        clamped = (max(-self.limits[0], min(self.limits[0], v)),
+                   max(-self.limits[1], min(self.limits[1], w)))
+        if clamped != (v, w):
+            self.node.counters["cmd_vel clamped"] += 1
+            self.node.warn_limited("cmd_vel clamped", f"cmd_vel ({v:.4g} m/s, {w:.4g} rad/s) "
+                                   f"clamped to ({clamped[0]:g}, {clamped[1]:g})")
+        self.command = clamped
         self.received = time.monotonic()
 
     def current(self) -> tuple[float, float] | None:
@@ -55,7 +65,7 @@ def setup(node: Node):
         bridge_ros2_wheels(node, wheels)
         return None
     truth = node.publisher(node.keys.ground_truth, PoseStamped)
-    follower = CommandFollower(p.cmd_vel_timeout)
+    follower = CommandFollower(p.cmd_vel_timeout, p.max_linear_speed, p.max_angular_speed, node)
     node.subscribe(node.keys.cmd_vel, Twist, follower.on_twist)
     ros2 = node.ros2()
     if ros2 is not None:  # a ROS 2 teleop or Nav2 drives the simulated robot too
@@ -163,10 +173,12 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
             except PairingError as exc:
                 node.reject(topic, str(exc))
                 return
-            for reason, n in pairer.counters.items():  # unpaired samples: counted, said once
-                if reason.startswith("unpaired") and n > reported.get(reason, 0):
-                    node.reject(topic, f"{reason} sample: its partner never came "
-                                       f"(window {s.ros2.wheel_pair_window:g} s)")
+            for lost in ("right", "left"):  # unpaired samples: counted under their own topic
+                reason, n = f"unpaired {lost}", pairer.counters[f"unpaired {lost}"]
+                if n > reported.get(reason, 0):
+                    for _ in range(n - reported.get(reason, 0)):
+                        node.reject(names[lost], f"{reason} sample: its partner never came "
+                                                 f"(window {s.ros2.wheel_pair_window:g} s)")
                     reported[reason] = n
             if pair is not None:
                 wheels.put(WheelEncoders(header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns),
@@ -176,6 +188,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
         return handler
 
     topics = ros2.topics
+    names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
     ros2.subscribe(topics.right_wheel, Float32, on_speed("right", topics.right_wheel.name))
     ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
     cmd_vel = ros2.publisher(topics.cmd_vel)

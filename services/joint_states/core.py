@@ -5,6 +5,7 @@ stamps (exact when the twist is the mean over each interval, as localisation pub
 from __future__ import annotations
 
 import logging
+import math
 
 from schemas import Header, JointState, Odometry
 
@@ -27,14 +28,20 @@ class WheelJoints:
         self.kin = DiffDriveKinematics(settings.kinematics)
         self.position = [0.0, 0.0]  # rad, cumulative
         self.last_ns: int | None = None
+        self.max_wheel_speed = settings.kinematics.max_wheel_speed
+        self.warnings: list[str] = []  # for the service to log through its rate limit
 
     def from_odometry(self, msg: Odometry) -> JointState:
         ns = msg.header.stamp.to_nanoseconds()
         t = msg.twist.twist
         speeds = self.kin.wheel_increment(t.linear.x, t.angular.z)  # rad/s
+        for name, speed in zip(("right", "left"), speeds):
+            if not math.isfinite(speed) or abs(speed) > self.max_wheel_speed:
+                raise ValueError(f"implausible twist: {name} wheel {speed:.4g} rad/s "
+                                 f"(max_wheel_speed {self.max_wheel_speed:g})")
         if self.last_ns is not None and ns < self.last_ns:
-            log.warning("time moved backwards (%.3f s < %.3f s): wheel positions reset",
-                        ns / 1e9, self.last_ns / 1e9)
+            self.warnings.append(f"time moved backwards ({ns / 1e9:.3f} s < "
+                                 f"{self.last_ns / 1e9:.3f} s): wheel positions reset")
             self.position = [0.0, 0.0]
         elif self.last_ns is not None:
             dt = (ns - self.last_ns) / 1e9

@@ -13,7 +13,19 @@ def setup(node: Node):
     joints = WheelJoints(node.settings, parse_urdf(read_robot_description(
         node.settings.robot_description)))
     pub = node.publisher(node.keys.joint_states, JointState, ros2_topic="joint_states")
-    node.subscribe(node.keys.odom, Odometry, lambda msg: pub.put(joints.from_odometry(msg)))
+
+    def on_odom(msg: Odometry) -> None:
+        try:
+            out = joints.from_odometry(msg)
+        except ValueError as exc:
+            node.reject(node.keys.odom, str(exc))
+            return
+        for text in joints.warnings:
+            node.warn_limited("time moved backwards", text)
+        joints.warnings.clear()
+        pub.put(out)
+
+    node.subscribe(node.keys.odom, Odometry, on_odom)
     return None
 
 

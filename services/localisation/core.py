@@ -47,7 +47,9 @@ class Localisation:
         self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
         self.base_frame = settings.frame(settings.localisation.base_frame_id)
 
-    def update(self, msg: WheelEncoders) -> Update:
+    def update(self, msg: WheelEncoders, received: float | None = None) -> Update:
+        """One encoder sample; ``received`` (s since the epoch) lets the core check its stamp
+        against the stream's clock."""
         t = msg.header.stamp.to_sec()
         kind = self.input
         if kind == "auto":
@@ -56,12 +58,12 @@ class Localisation:
                     "speeds")
         if kind == "ticks":
             return self.odometry.update_ticks(t, _need(msg.right_ticks, "right_ticks"),
-                                              _need(msg.left_ticks, "left_ticks"))
+                                              _need(msg.left_ticks, "left_ticks"), received)
         if kind == "angles":
             return self.odometry.update_angles(t, _need(msg.right_angle, "right_angle"),
-                                               _need(msg.left_angle, "left_angle"))
+                                               _need(msg.left_angle, "left_angle"), received)
         return self.odometry.update_speeds(t, _need(msg.right_speed, "right_speed"),
-                                           _need(msg.left_speed, "left_speed"))
+                                           _need(msg.left_speed, "left_speed"), received)
 
     def message(self, stamp: Time) -> Odometry:
         o = self.odometry

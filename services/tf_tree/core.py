@@ -23,6 +23,10 @@ class JointStateError(ValueError):
     pass
 
 
+class FrameError(ValueError):
+    """A message whose frames contradict the URDF or the configured frames."""
+
+
 class TfTree:
     def __init__(self, settings: Settings, robot: RobotModel | None = None):
         self.settings = settings
@@ -30,6 +34,7 @@ class TfTree:
         self.frame = settings.frame
         self.buffer = TfBuffer(settings.tf_tree.cache_time)
         self._last_stamp: dict[str, int] = {}  # per input: odom, joint_states
+        self.warnings: list[str] = []  # for the service to log through its rate limit
 
     def static_message(self, stamp: Time) -> TFMessage:
         """Every static transform, merged into one message (as /tf_static latches them)."""
@@ -51,15 +56,22 @@ class TfTree:
         last = self._last_stamp.get(source)
         self._last_stamp[source] = ns
         if last is not None and ns < last:
-            log.warning("time moved backwards on %s (%.3f s < %.3f s): clearing the buffer",
-                        source, ns / 1e9, last / 1e9)
+            self.warnings.append(f"time moved backwards on {source} ({ns / 1e9:.3f} s < "
+                                 f"{last / 1e9:.3f} s): clearing the buffer")
             self.buffer.clear()
             self._last_stamp = {source: ns}
             return True
         return False
 
     def from_odometry(self, msg: Odometry) -> TFMessage:
-        """odom -> base_footprint at the odom's stamp."""
+        """odom -> base_footprint at the odom's stamp. Frames other than the configured odom
+        and base frames are refused: an odom message must not re-parent a URDF frame or make a
+        loop (the network is not trusted)."""
+        odom_frame = self.frame(self.settings.localisation.odom_frame_id)
+        base_frame = self.frame(self.settings.localisation.base_frame_id)
+        if (msg.header.frame_id, msg.child_frame_id) != (odom_frame, base_frame):
+            raise FrameError(f"odometry frames {msg.header.frame_id!r} -> {msg.child_frame_id!r} "
+                             f"are not the configured {odom_frame!r} -> {base_frame!r}")
         self._time_moved_backwards("odom", msg.header.stamp)
         p = msg.pose.pose
         ts = TransformStamped(

@@ -11,7 +11,7 @@ from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamp
 from odos.runtime import Node, query_parameters, service_main
 from odos.tf import TransformError, transform_stamped
 
-from .core import JointStateError, TfTree
+from .core import FrameError, JointStateError, TfTree
 
 
 def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
@@ -34,7 +34,18 @@ def setup(node: Node):
     static_payload = static_pub.codec.encode(statics)
 
     def on_odom(msg: Odometry) -> None:
-        tf_pub.put(tree.from_odometry(msg))
+        try:
+            out = tree.from_odometry(msg)
+        except FrameError as exc:
+            node.reject(node.keys.odom, str(exc))
+            return
+        flush_warnings()
+        tf_pub.put(out)
+
+    def flush_warnings() -> None:
+        for text in tree.warnings:
+            node.warn_limited("time moved backwards", text)
+        tree.warnings.clear()
 
     def on_joints(msg: JointState) -> None:
         try:
@@ -42,6 +53,7 @@ def setup(node: Node):
         except JointStateError as exc:
             node.reject(node.keys.joint_states, str(exc))
             return
+        flush_warnings()
         if out.transforms:
             tf_pub.put(out)
 

@@ -284,6 +284,11 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
                                 f"{ns!r},sys.executable,*sys.argv[1:]])", *args])
     router = in_ns(robot, "-m", "services.router", "--config", str(ROOT / "deploy/router.json5"),
                    "-l", endpoint, name="router")
+    # the router says when it listens (its port is inside the robot's namespace)
+    deadline = time.monotonic() + 20
+    while f"listening on {endpoint}" not in processes.log(router):
+        assert router.poll() is None and time.monotonic() < deadline, processes.log(router)
+        time.sleep(0.05)
     in_ns(robot, "-m", "services.encoder_bridge", "-e", endpoint, name="encoder_bridge")
     before = _rx_bytes(unit, two_hosts["veth_unit"])
     for name in ("localisation", "tf_tree", "joint_states"):

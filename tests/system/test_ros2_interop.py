@@ -312,11 +312,23 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         last = STORE.deserialize_cdr(odom.items[-1][0], "nav_msgs/msg/Odometry")
         # dt = 30 ms between the two pairs (stamps as float seconds: ~1e-8 m of rounding)
         assert last.pose.pose.position.x == pytest.approx(R * 4.0 * 0.030, abs=1e-7)
+        # counted under named reasons; logged once per reason (the limiter)
+        by_reason = {k[len("rejected "):]: v for k, v in counters.items()
+                     if k.startswith("rejected /")}
+        assert by_reason == {
+            "/VelocityEncR: attachment": 2,  # missing, then malformed
+            "/VelocityEncR: CDR header N": 1,
+            "/VelocityEncR: not a std_msgs/msg/Float32 in CDR (N bytes": 1,
+            "/VelocityEncR: non-finite speed": 1,
+            "/VelocityEncR: unpaired right sample": 1,
+            "/VelocityEncR: stamp not after the last pair": 1,
+            "/VelocityEncL: stamp not after the last pair": 1}
         log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
-        for reason in ("attachment: missing", "attachment: 20 bytes", "CDR header 07070000",
-                       "not a std_msgs/msg/Float32 in CDR", "right wheel: data is not finite",
-                       "unpaired right sample", "is not after the last pair"):
+        for reason in ("attachment: missing", "CDR header 07070000",
+                       "not a std_msgs/msg/Float32 in CDR", "non-finite speed: right wheel",
+                       "unpaired right sample", "stamp not after the last pair: right wheel"):
             assert reason in log, reason
+        assert "attachment: 20 bytes" not in log  # the same reason again: counted, not logged
         assert "Traceback" not in log
 
 

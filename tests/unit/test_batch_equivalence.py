@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from odos.odometry import KinematicsParameters, LocalisationParameters, replay
 from odos.trajectory import WheelLog
 
-GLITCHES = ("duplicate", "out_of_order", "nan_stamp", "nan_value", "jump_back", "gap")
+GLITCHES = ("duplicate", "out_of_order", "nan_stamp", "nan_value", "jump_back", "gap", "spike",
+            "counter_reset")
 
 
 @st.composite
@@ -62,6 +63,11 @@ def logs(draw):
             t[i:] -= 5.0
         elif g == "gap":
             t[i:] += 0.8
+        elif g == "spike":  # one reading no wheel can produce
+            right[i] = right[i] + (10**6 if kind == "ticks" else 1e4)
+        elif g == "counter_reset" and kind in ("ticks", "angles"):  # a restarted source
+            right[i:] -= right[i]
+            left[i:] -= left[i]
     local = LocalisationParameters(
         integration_method=draw(st.sampled_from(["exact", "rk2", "euler"])),
         speed_applies_to=draw(st.sampled_from(["previous_interval", "next_interval"])),

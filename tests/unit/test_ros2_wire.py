@@ -120,9 +120,9 @@ def test_pairing_counts_a_partner_that_never_comes_and_refuses_bad_samples():
     pair = p.add("left", 1_010_001_000, 2.0)
     assert (pair.right_speed, pair.left_speed) == (2.0, 2.0)
     assert p.counters["unpaired right"] == 1
-    with pytest.raises(PairingError, match="left wheel: data is not finite: nan"):
+    with pytest.raises(PairingError, match="non-finite speed: left wheel data nan"):
         p.add("left", 1_020_000_000, math.nan)
-    with pytest.raises(PairingError, match="is not after the last pair"):
+    with pytest.raises(PairingError, match="stamp not after the last pair: right wheel"):
         p.add("right", 1_005_000_000, 1.0)  # stamps going backwards
     assert p.counters["non-finite speed"] == 1 and p.counters["stamp not after the last pair"] == 1
 

@@ -25,6 +25,10 @@ def test_odometry_is_a_plain_messagepack_map_with_ros_field_names():
 def test_every_message_round_trips_and_names_its_type(cls):
     if cls is s.NodeInfo:
         msg = cls(service="a", ns="b", host="h", pid=1, version="0", started=0.0)
+    elif cls is s.SetPose:  # no defaults: a request must say where the robot is
+        msg = cls(x=1.0, y=2.0, yaw=0.5)
+        with pytest.raises(s.DecodeError, match="missing required field"):
+            Codec(cls).decode(b"\x80")  # an empty map must not mean the origin
     else:
         msg = cls()
     codec = Codec(cls)

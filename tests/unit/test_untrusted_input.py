@@ -1,0 +1,106 @@
+"""Input that decodes fine but cannot be true (issue 12): the odometry core refuses it without
+losing the pose, and recognises a restarted source by its own signs."""
+
+import math
+
+import msgspec
+import pytest
+
+from odos.odometry import KinematicsParameters, LocalisationParameters, Status, WheelOdometry
+from schemas import Codec, JointState, Odometry
+from schemas.codec import MAX_PAYLOAD_BYTES, DecodeError
+
+TICK = 2 * math.pi / 1632 * 0.05  # m per tick per wheel
+
+
+def driven(o: WheelOdometry, n: int, t0: float = 100.0, received_offset: float | None = 0.0,
+           ticks0: int = 0, step: int = 10):
+    """n samples at 100 Hz, both wheels ``step`` ticks a sample; received = stamp - offset."""
+    for k in range(n):
+        t = t0 + k * 0.01
+        o.update_ticks(t, ticks0 + k * step, ticks0 + k * step,
+                       received=None if received_offset is None else t - received_offset)
+    return t0 + (n - 1) * 0.01, ticks0 + (n - 1) * step
+
+
+@pytest.mark.parametrize("stray", [0.0, -2.0**31, 100.0, -100.0])
+def test_one_stray_stamp_is_refused_not_a_reset(stray):
+    o = WheelOdometry()
+    t, ticks = driven(o, 50)
+    x = o.x
+    u = o.update_ticks(t + stray if stray not in (0.0, -2.0**31) else stray, ticks + 10, ticks + 10,
+                       received=t + 0.01)
+    assert u.status is Status.REJECTED and "off the stream's clock" in u.reason
+    assert o.x == x and o.counters["resets"] == 0
+    o.update_ticks(t + 0.02, ticks + 20, ticks + 20, received=t + 0.02)  # the stream goes on
+    assert o.x == pytest.approx(x + 20 * TICK)  # the refused sample's motion is not lost
+
+
+def test_a_stale_sample_replayed_in_a_flood_never_resets():
+    o = WheelOdometry()
+    t, ticks = driven(o, 50)
+    pose = o.pose
+    for k in range(10_000):  # the same old sample again and again
+        o.update_ticks(100.0, 0, 0, received=t + 0.01 + k * 1e-6)
+    assert o.pose == pose and o.counters["resets"] == 0 and o.counters["resynchronised"] == 0
+
+
+def test_a_source_with_a_new_clock_is_taken_after_resync_samples_without_a_jump():
+    o = WheelOdometry(LocalisationParameters(resync_samples=5))
+    t, ticks = driven(o, 50)
+    x = o.x
+    # the source restarts: its clock starts near 0 and its counters at 0
+    for k in range(5):
+        u = o.update_ticks(5.0 + k * 0.01, k * 10, k * 10, received=t + 1 + k * 0.01)
+    assert u.resync and o.counters["resynchronised"] == 1 and o.x == x
+    o.update_ticks(5.05, 50, 50, received=t + 1.05)
+    assert o.x == pytest.approx(x + 10 * TICK)  # integrating again, from where it was
+
+
+def test_a_counter_reset_is_never_motion():
+    o = WheelOdometry()
+    t, ticks = driven(o, 50, ticks0=500_000)
+    x = o.x
+    u = o.update_ticks(t + 0.01, 0, 0, received=t + 0.01)  # 500k ticks back in 10 ms
+    assert u.status is Status.REJECTED and "implausible right wheel speed" in u.reason
+    for k in range(1, 5):  # five refused samples in a row that agree: the new reference
+        o.update_ticks(t + 0.01 + k * 0.01, k * 10, k * 10, received=t + 0.01 + k * 0.01)
+    assert o.counters["resynchronised"] == 1
+    assert o.x == pytest.approx(x, abs=1e-12)  # nothing of the reset was integrated
+    o.update_ticks(t + 0.06, 50, 50, received=t + 0.06)
+    assert o.x == pytest.approx(x + 10 * TICK)
+
+
+def test_source_restarted_makes_the_next_sample_the_reference_and_keeps_the_pose():
+    o = WheelOdometry()
+    t, ticks = driven(o, 50)
+    pose = o.pose
+    o.source_restarted()
+    assert o.update_ticks(t + 0.01, 0, 0, received=t + 0.01).status is Status.REFERENCE
+    assert o.pose == pose and o.counters["source restarts"] == 1
+
+
+def test_impossible_speeds_and_ticks_outside_the_counter_are_refused():
+    o = WheelOdometry()
+    o.update_speeds(0.0, 1.0, 1.0)
+    u = o.update_speeds(0.001, 1e6, 1e6)  # 1e6 rad/s for 1 ms: once a permanent 50 m jump
+    assert u.status is Status.REJECTED and "max_wheel_speed 50" in u.reason
+    assert o.x == 0.0
+    t = WheelOdometry(kinematics=KinematicsParameters(encoder_counter_bits=32))
+    t.update_ticks(0.0, 0, 0)
+    u = t.update_ticks(0.01, 2**64 - 1, 2**64 - 1)  # once wrapped into a 0.99 m spike
+    assert u.status is Status.REJECTED and "outside the 32-bit counter" in u.reason
+    assert t.x == 0.0
+
+
+def test_oversized_and_deeply_nested_payloads_are_refused_with_a_reason():
+    with pytest.raises(DecodeError, match="over the 65536-byte limit"):
+        Codec(JointState).decode(b"\x90" * (MAX_PAYLOAD_BYTES + 1))
+    nested = b"\x81\xa6header" + b"\x91" * 5000 + b"\xc0"
+    with pytest.raises(DecodeError):
+        Codec(Odometry).decode(nested)
+    with pytest.raises(DecodeError, match=r"\.\.\. \(\d+ chars\)"):  # a long value is cut
+        Codec(Odometry).decode(msgspec.msgpack.encode({"child_frame_id": "z" * 300}))
+    many = {"name": [f"j{i}" for i in range(300)], "position": [0.0] * 300}
+    with pytest.raises(DecodeError, match="name"):
+        Codec(JointState).decode(msgspec.msgpack.encode(many))
