@@ -5,7 +5,9 @@ configuration this command loaded (flags, environment, TOML), written once, so n
 on the way. Logs go to --log-dir. It refuses a port another router holds, waits for its own
 router's token (by pid) and every service's, shows x, y, theta and the odom rate, and on Ctrl-C,
 SIGTERM or --duration stops the services (then the router) with SIGTERM, killing any that do not
-exit within 5 s. A service that dies makes it stop the rest and exit 1. Children are told to die
+exit within 5 s. A service or the router that dies is restarted with backoff (ros2 launch's
+respawn); one that keeps dying, or exits with an invalid configuration, makes it stop the rest
+and exit 1. Children are told to die
 with their parent (PR_SET_PDEATHSIG), so even a killed `odos up` leaves no process behind.
 """
 
@@ -26,7 +28,7 @@ from pathlib import Path
 from schemas import Codec, DecodeError, Keys, Odometry
 
 from ..config import Settings, to_toml
-from ..runtime import ProcessGroupError, ServiceGroup, alive, port_in_use
+from ..runtime import ProcessGroupError, Respawner, ServiceGroup, alive, port_in_use
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
@@ -51,10 +53,15 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def child_settings(settings: Settings, endpoint: str) -> Settings:
-    """What every child runs with: the effective configuration, connected to the router."""
+def child_settings(settings: Settings, endpoint: str, log_dir: Path | None = None) -> Settings:
+    """What every child runs with: the effective configuration, connected to the router; a
+    restarted localisation continues from the state it keeps in the log folder."""
     zenoh_p = msgspec.structs.replace(settings.zenoh, connect=[endpoint], listen=[])
-    return msgspec.structs.replace(settings, zenoh=zenoh_p)
+    out = msgspec.structs.replace(settings, zenoh=zenoh_p)
+    if log_dir is not None and not settings.localisation.state_file:
+        out = msgspec.structs.replace(out, localisation=msgspec.structs.replace(
+            settings.localisation, state_file=str(log_dir / "localisation.state")))
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     # every child reads this one file: nothing the user set can be dropped on the way
     params = log_dir / "odos.toml"
-    params.write_text(to_toml(child_settings(s, endpoint),
+    params.write_text(to_toml(child_settings(s, endpoint, log_dir),
                               title=f"effective configuration of `odos up` (ns {s.ns})"))
     group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)},
                          clean_env=True)
@@ -92,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
         group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
         print(f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
               flush=True)
-        code = _show_pose(session, Keys(s.ns), group, stop, args.duration)
+        respawner = Respawner(group, on_restart=lambda name, code, _: print(
+            f"odos up: {name} exited with code {code}; restarted", file=sys.stderr, flush=True))
+        code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration)
     except (CliError, ProcessGroupError) as exc:
         print(f"odos up: error: {exc}", file=sys.stderr)
         code = 1
@@ -126,7 +135,7 @@ def _wait_own_router(session, ns: str, pid: int, group: ServiceGroup, timeout: f
         time.sleep(0.05)
 
 
-def _show_pose(session, keys: Keys, group: ServiceGroup, stop: threading.Event,
+def _show_pose(session, keys: Keys, respawner: Respawner, stop: threading.Event,
                duration: float) -> int:
     codec = Codec(Odometry)
     arrivals: deque = deque(maxlen=200)
@@ -142,7 +151,7 @@ def _show_pose(session, keys: Keys, group: ServiceGroup, stop: threading.Event,
     last_print = 0.0
     try:
         while not stop.wait(0.2):
-            group.check_running()
+            respawner.check()  # a service (or the router) that died is started again
             now = time.monotonic()
             if duration and now - start >= duration:
                 break

@@ -9,6 +9,7 @@ services until their liveliness tokens are seen; stopping is SIGTERM, services b
 from __future__ import annotations
 
 import ctypes
+import itertools
 import os
 import signal
 import socket
@@ -99,6 +100,8 @@ class ServiceGroup:
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.logs: dict[int, Path] = {}
+        self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None]] = {}
+        self._started = itertools.count()
         self._lock = threading.Lock()
 
     def __enter__(self) -> "ServiceGroup":
@@ -113,7 +116,7 @@ class ServiceGroup:
               ) -> subprocess.Popen:
         """``python ARGS`` with its output in ``<log_dir>/<name>-<n>.log``."""
         with self._lock:
-            log = self.log_dir / f"{name}-{len(self.procs)}.log"
+            log = self.log_dir / f"{name}-{next(self._started)}.log"
             with open(log, "wb") as fh:
                 proc = subprocess.Popen(
                     [sys.executable, *args], stdout=fh, stderr=subprocess.STDOUT,
@@ -121,7 +124,16 @@ class ServiceGroup:
                     start_new_session=True, preexec_fn=_die_with_parent)
             self.procs.append((name, proc))
             self.logs[proc.pid] = log
+            self._specs[proc.pid] = (name, list(args), env)
         return proc
+
+    def respawn(self, proc: subprocess.Popen) -> subprocess.Popen:
+        """Start a dead process again, with the same command and environment, in its place."""
+        name, args, env = self._specs[proc.pid]
+        new = self.start(name, args, env=env)
+        with self._lock:
+            self.procs = [(n, p) for n, p in self.procs if p is not proc]
+        return new
 
     def start_service(self, service: str, *args: str, env: Mapping[str, str] | None = None
                       ) -> subprocess.Popen:
@@ -192,3 +204,43 @@ class ServiceGroup:
         """The services first (newest first), then the routers."""
         terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout=timeout)
         terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout=timeout)
+
+
+class Respawner:
+    """ROS 2 launch's respawn, with backoff: a process that dies is started again after
+    0.1 s, 0.2 s, 0.4 s, ... (at most ``max_delay_s``); one that died ``max_restarts`` times
+    within ``window_s``, or exited with code 2 (invalid configuration: it would only die
+    again), is given up on, and ``check`` raises ProcessGroupError."""
+
+    def __init__(self, group: ServiceGroup, max_restarts: int = 5, window_s: float = 60.0,
+                 max_delay_s: float = 5.0, on_restart=None):
+        self.group = group
+        self.max_restarts, self.window_s, self.max_delay_s = max_restarts, window_s, max_delay_s
+        self.deaths: dict[str, list[float]] = {}
+        self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
+        self.on_restart = on_restart
+        self.restarts = 0
+
+    def check(self) -> None:
+        now = time.monotonic()
+        for name, proc in list(self.group.procs):
+            code = proc.poll()
+            if code is None:
+                continue
+            if proc.pid not in self.due:
+                recent = [t for t in self.deaths.get(name, []) if now - t < self.window_s]
+                recent.append(now)
+                self.deaths[name] = recent
+                if code == 2 or len(recent) > self.max_restarts:
+                    why = ("invalid configuration" if code == 2 else
+                           f"{len(recent)} deaths in {self.window_s:.0f} s")
+                    raise ProcessGroupError(f"{name} exited with code {code} ({why}); giving up:"
+                                            f"\n{self.group.tail(proc)}")
+                delay = min(self.max_delay_s, 0.1 * 2 ** (len(recent) - 1))
+                self.due[proc.pid] = now + delay
+            if now >= self.due[proc.pid]:
+                del self.due[proc.pid]
+                new = self.group.respawn(proc)
+                self.restarts += 1
+                if self.on_restart is not None:
+                    self.on_restart(name, code, new)

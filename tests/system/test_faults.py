@@ -1,0 +1,136 @@
+"""Faults survived under `odos up` (issue 12): kill -9 of any service or of the router, and the
+service is back, publishing, with the pose continuous (a restarted localisation continues from
+its state; a restarted encoder_bridge is a new source, never motion)."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+from conftest import ROOT, Recorder, client, free_port
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
+
+
+def child(log_dir, service: str) -> psutil.Process:
+    for p in psutil.process_iter(["cmdline"]):
+        cmd = " ".join(p.info["cmdline"] or [])
+        if f"services.{service}" in cmd and str(log_dir) in cmd:
+            return p
+    raise LookupError(service)
+
+
+def first_after(rec: Recorder, key: str, t: float, timeout: float = 15.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        later = [s for s in rec.get(key) if s[0] > t]
+        if later:
+            return later[0]
+        time.sleep(0.02)
+    raise TimeoutError(f"nothing on {key} after the kill")
+
+
+def pose(sample) -> tuple[float, float, float]:
+    p = sample[1]["pose"]
+    p = p["pose"] if "pose" in p else p
+    q = p["orientation"]
+    return p["position"]["x"], p["position"]["y"], 2 * math.atan2(q["z"], q["w"])
+
+
+def error_to_truth(rec: Recorder, odom_sample) -> float:
+    """Distance between an odom pose and the simulator's true pose at the same stamp."""
+    stamp = odom_sample[1]["header"]["stamp"]
+    for s in rec.get("puzzlebot/ground_truth"):
+        if s[1]["header"]["stamp"] == stamp:
+            (x, y, _), (gx, gy, _) = pose(odom_sample), pose(s)
+            return math.hypot(x - gx, y - gy)
+    raise LookupError("no ground truth at that stamp")
+
+
+@pytest.fixture
+def up(tmp_path):
+    port = free_port()
+    log_dir = tmp_path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "odos.cli", "up", "-l",
+                             f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")})
+    line = ""
+    deadline = time.monotonic() + 40
+    while not line.startswith("x ") and time.monotonic() < deadline and proc.poll() is None:
+        line = proc.stdout.readline()
+    assert line.startswith("x "), proc.stderr.read() if proc.poll() is not None else line
+    yield proc, f"tcp/127.0.0.1:{port}", log_dir
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+@pytest.mark.parametrize("service", ["localisation", "tf_tree", "joint_states"])
+def test_a_killed_service_is_back_within_two_seconds(up, service):
+    proc, endpoint, log_dir = up
+    key = {"localisation": "puzzlebot/odom", "tf_tree": "puzzlebot/tf",
+           "joint_states": "puzzlebot/joint_states"}[service]
+    with client(endpoint) as session:
+        rec = Recorder(session, "puzzlebot/**")
+        rec.wait("puzzlebot/ground_truth", 100)
+        before = rec.get("puzzlebot/odom")[-1]
+        victim = child(log_dir, service)
+        t_kill = time.monotonic()
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(5)
+        back = first_after(rec, key, t_kill + 0.05)  # published by the new process
+        assert back[0] - t_kill < 2.0, f"{service} back after {back[0] - t_kill:.2f} s"
+        assert child(log_dir, service).pid != victim.pid
+        if service == "localisation":
+            # it continued from its state, bridging the outage from the ticks: the pose is as
+            # close to the truth as before the kill, not back at the origin
+            odom_back = first_after(rec, "puzzlebot/odom", t_kill + 0.05)
+            assert error_to_truth(rec, odom_back) < 0.05
+            assert error_to_truth(rec, before) < 0.05
+        rec.close()
+    assert proc.poll() is None  # odos up keeps running
+
+
+def test_a_killed_encoder_bridge_is_a_new_source_not_motion(up):
+    proc, endpoint, log_dir = up
+    with client(endpoint) as session:
+        rec = Recorder(session, "puzzlebot/odom")
+        rec.wait("puzzlebot/odom", 100)
+        victim = child(log_dir, "encoder_bridge")
+        t_kill = time.monotonic()
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(5)
+        last = rec.get("puzzlebot/odom")[-1]
+        back = first_after(rec, "puzzlebot/odom", t_kill + 0.3)
+        assert back[0] - t_kill < 2.5
+        (x0, y0, _), (x1, y1, _) = pose(last), pose(back)
+        # the robot stood still while its bridge was down: no jump (its counters restarted)
+        assert math.hypot(x1 - x0, y1 - y0) < 0.05
+        rec.close()
+    assert proc.poll() is None
+
+
+def test_a_killed_router_is_restarted_and_odom_flows_again(up):
+    proc, endpoint, log_dir = up
+    router = child(log_dir, "router")
+    with client(endpoint) as session:
+        rec = Recorder(session, "puzzlebot/odom")
+        rec.wait("puzzlebot/odom", 50)
+        t_kill = time.monotonic()
+        router.send_signal(signal.SIGKILL)
+        router.wait(5)
+        back = first_after(rec, "puzzlebot/odom", t_kill + 0.05, timeout=20)
+        assert back[0] - t_kill < 5.0, f"odom back {back[0] - t_kill:.2f} s after the kill"
+        rec.close()
+    assert proc.poll() is None
