@@ -240,6 +240,8 @@ class NodeInfo(_Msg):
     counters: dict[str, int] = msgspec.field(default_factory=dict)
     #: the effective configuration the service runs with (every section, as in the TOML file)
     parameters: dict[str, Any] = msgspec.field(default_factory=dict)
+    #: how long the handler now running has been running, s (0: idle); a frozen service shows
+    busy_s: float = 0.0
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

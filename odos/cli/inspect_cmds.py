@@ -7,7 +7,7 @@ import time
 
 import zenoh
 
-from schemas import INFO_ALL, Codec, NodeInfo
+from schemas import info_key, INFO_ALL, Codec, NodeInfo
 
 from ..config import describe, to_toml
 from ..runtime import alive
@@ -15,10 +15,22 @@ from .common import CliError, add_zenoh, client_session, load
 
 
 def add_parsers(sub) -> None:
+    c = sub.add_parser("certs", help="make a CA, a router certificate and one identity per service"
+                                     " and tool (mutual TLS), with their Zenoh configs and an ACL",
+                       epilog="example: odos certs deploy/secure --host robot.local --host "
+                              "192.168.1.20")
+    c.add_argument("dir", help="folder to write into")
+    c.add_argument("--host", action="append", metavar="NAME_OR_IP",
+                   help="another name or address of the router (repeatable)")
+    c.add_argument("--force", action="store_true", help="replace an existing CA")
+    c.set_defaults(func=certs)
+
     p = sub.add_parser("probe", help="exit 0 if a service's liveliness token is seen (healthcheck)",
                        epilog="example: odos probe localisation -e tcp/router:7447")
     p.add_argument("service", help="router, encoder_bridge, localisation, tf_tree or joint_states")
     p.add_argument("--timeout", type=float, default=2.0, metavar="S")
+    p.add_argument("--max-busy", type=float, default=5.0, metavar="S",
+                   help="unhealthy if a handler has been running this long (a frozen service)")
     add_zenoh(p)
     p.set_defaults(func=probe)
 
@@ -39,19 +51,46 @@ def add_parsers(sub) -> None:
     show.set_defaults(func=config_show)
 
 
+def certs(args: argparse.Namespace) -> int:
+    from ..security import IDENTITIES, make_certs
+    written = make_certs(args.dir, args.host or [], force=args.force)
+    print(f"wrote {len(written)} files in {args.dir}: a CA, the router's certificate (SAN "
+          f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), and for each of "
+          f"{', '.join(IDENTITIES)} a certificate and a Zenoh client config <identity>.json5; "
+          f"the router's config with its ACL is router.json5")
+    print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} "
+          f"--as monitor")
+    return 0
+
+
 def probe(args: argparse.Namespace) -> int:
+    """Healthy = a liveliness token of the service AND an answer from that very process (its
+    info queryable, with its pid), within the timeout, with no handler stuck for more than
+    --max-busy seconds. A foreign token alone does not pass; on a secured router the ACL lets
+    only the service's own identity declare either."""
     loaded = load(args)
-    session = client_session(loaded)
-    try:
+    codec = Codec(NodeInfo)
+    ns = loaded.settings.ns
+    problem = f"no liveliness token in ns {ns!r}"
+    with client_session(loaded) as session:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
-            if alive(session, loaded.settings.ns, args.service, timeout=0.5):
-                print(f"{args.service}: alive")
-                return 0
+            for _, service, pid in alive(session, ns, args.service, timeout=0.5):
+                replies = [r.ok for r in session.get(info_key(ns, service, pid), timeout=1.0)
+                           if r.ok is not None]
+                try:
+                    info = codec.decode(replies[0].payload.to_bytes()) if replies else None
+                except ValueError:
+                    info = None
+                if info is None or (info.service, info.pid) != (service, pid):
+                    problem = f"a token for pid {pid}, but no answer from that process"
+                elif info.busy_s > args.max_busy:
+                    problem = f"pid {pid} is stuck in a handler for {info.busy_s:.1f} s"
+                else:
+                    print(f"{args.service}: alive (pid {pid})")
+                    return 0
             time.sleep(0.1)
-    finally:
-        session.close()
-    print(f"{args.service}: no liveliness token in ns {loaded.settings.ns!r}")
+    print(f"{args.service}: {problem}")
     return 1
 
 

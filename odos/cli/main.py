@@ -16,7 +16,7 @@ from ..trajectory import LogFormatError
 from .common import CliError
 
 #: Domain errors that are the user's input, not odos's bug: one line, exit 2.
-USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, TransformError)
+USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, TransformError)  # noqa: E501
 
 
 def build_parser() -> argparse.ArgumentParser:

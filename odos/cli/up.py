@@ -49,6 +49,7 @@ def add_parser(sub) -> None:
     p.add_argument("--ros2", choices=["off", "rmw_zenoh", "bridge"], dest="param:ros2.format",
                    help="ROS 2 on the wire (the key ros2.format): rmw_zenoh for ROS nodes and "
                         "RViz with rmw_zenoh_cpp, bridge for a zenoh-bridge-ros2dds")
+    # --secure DIR (from the zenoh flags): TLS, identities and the router's ACL from `odos certs`
     add_zenoh(p)
     p.set_defaults(func=run)
 
@@ -70,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
     if args.duration < 0 or not math.isfinite(args.duration):
         raise CliError(f"--duration: {args.duration} is not a number of seconds >= 0")
     endpoint = s.zenoh.connect[0] if args.no_router else (s.zenoh.listen or s.router.listen)[0]
+    if args.secure and not args.no_router and not s.zenoh.listen:
+        endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured
+    secure = ["--secure", args.secure] if args.secure else []
     if not args.no_router and port_in_use(endpoint):
         raise CliError(f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "
                        f"(make run ARGS='-l tcp/127.0.0.1:7448'), or --no-router -e {endpoint} "
@@ -90,9 +94,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         router_pid = None
         if not args.no_router:
-            router_pid = group.start_router(endpoint, "--params-file", str(params)).pid
-        for name in SERVICES:
-            group.start_service(name, "--params-file", str(params))
+            router_pid = group.start_router(endpoint, "--params-file", str(params), *secure).pid
+        for name in SERVICES:  # with --secure, each with its own identity
+            group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(child_loaded(s, endpoint))
         if router_pid is not None:
             _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)

@@ -29,6 +29,7 @@ from ..errors import ConfigError
 from .parameters import ENV_ALIASES, SECTIONS, TOP_LEVEL, Settings
 
 _KNOWN_EXTRA_ENV = {"ODOS_PARAMS_FILE", "ODOS_LOG_LEVEL"}
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 
 @dataclass
@@ -54,6 +55,8 @@ def _is_list(tp: Any) -> bool:
 
 def _key_type(key: str) -> Any:
     section, _, name = key.rpartition(".")
+    if section and section not in SECTIONS:
+        raise ConfigError(f"{key}: unknown section {section!r} (known: {', '.join(SECTIONS)})")
     cls = SECTIONS[section] if section else Settings
     types = _field_types(cls)
     if name not in types or (not section and name not in TOP_LEVEL):
@@ -118,6 +121,9 @@ def load_config(
 ) -> LoadedConfig:
     """Build the settings. ``flags`` maps dotted keys to values (text or typed)."""
     env = os.environ if env is None else env
+    level = env.get("ODOS_LOG_LEVEL", "INFO")
+    if level.upper() not in LOG_LEVELS:
+        raise ConfigError(f"ODOS_LOG_LEVEL: {level!r} is not one of {', '.join(LOG_LEVELS)}")
     params_file = params_file or env.get("ODOS_PARAMS_FILE") or None
     merged: dict = {}
     sources: dict[str, str] = {}
@@ -127,7 +133,13 @@ def load_config(
                 doc = tomllib.load(fh)
         except FileNotFoundError:
             raise ConfigError(f"params_file: {params_file!r} does not exist") from None
-        except tomllib.TOMLDecodeError as exc:
+        except IsADirectoryError:
+            raise ConfigError(f"params_file: {params_file!r} is a directory, not a TOML file") \
+                from None
+        except OSError as exc:
+            raise ConfigError(f"params_file: {params_file!r} cannot be read ({exc.strerror})") \
+                from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"params_file: {params_file!r} is not valid TOML: {exc}") from None
         _merge(merged, doc, sources, f"file {params_file}")
     for key, (value, where) in env_values(env).items():
@@ -163,9 +175,10 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
 
 
 def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str],
-                         zenoh: bool = True) -> None:
+                         zenoh: bool = True, identity: str = "monitor") -> None:
     """The Zenoh flags of the zenoh-python examples, --ns, --params-file and one flag per key of
-    the given sections (``--wheel-radius`` and ``--kinematics.wheel_radius``)."""
+    the given sections (``--wheel-radius`` and ``--kinematics.wheel_radius``). ``identity``:
+    whose credentials ``--secure DIR`` uses (a service: its own; a tool: ``--as``)."""
     if zenoh:
         g = parser.add_argument_group("zenoh")
         g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
@@ -174,6 +187,14 @@ def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str
                        help="endpoint to listen on (repeatable)")
         g.add_argument("-m", "--mode", choices=["client", "peer", "router"], help="session mode")
         g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
+        g.add_argument("--secure", metavar="DIR",
+                       help="connect with the TLS identity made by `odos certs DIR`")
+        if identity in ("monitor", "operator"):
+            g.add_argument("--as", dest="identity", choices=["monitor", "operator"],
+                           default=identity, help="the identity of --secure: monitor "
+                           "(read-only, the default) or operator (also cmd_vel and set_pose)")
+        else:
+            parser.set_defaults(identity=identity)
     g = parser.add_argument_group("parameters")
     if zenoh:
         g.add_argument("--ns", help="robot namespace (default puzzlebot)")
@@ -218,6 +239,14 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
         flags["zenoh.mode"] = args.mode
     if getattr(args, "config", None):
         flags["zenoh.config"] = args.config
+    if getattr(args, "secure", None):
+        if getattr(args, "config", None):
+            raise ConfigError("--secure and -c/--config: give one Zenoh configuration")
+        path = os.path.join(args.secure, f"{args.identity}.json5")
+        if not os.path.isfile(path):
+            raise ConfigError(f"--secure {args.secure}: no {args.identity}.json5 there; make the "
+                              f"identities with `odos certs {args.secure}`")
+        flags["zenoh.config"] = path
     if getattr(args, "ns", None):
         flags["ns"] = args.ns
     for item in getattr(args, "param", []) or []:

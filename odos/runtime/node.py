@@ -97,6 +97,7 @@ class Node:
         self.stop_event = threading.Event()
         self.started = time.time()
         self._warned: dict[str, list] = {}
+        self._busy_since: float | None = None
         self.session = session or open_session(settings.zenoh,
                                                timestamping=settings.ros2.format != "off")
         self._entities: list = []
@@ -170,7 +171,11 @@ class Node:
     def _call(self, handler, arg, key: str) -> None:
         try:
             with self.lock:
-                handler(arg)
+                self._busy_since = time.monotonic()
+                try:
+                    handler(arg)
+                finally:
+                    self._busy_since = None
         except Exception:  # a bug in a handler must not kill the service: log it, count it
             self.counters["handler errors"] += 1
             self.log.exception("handler for %s failed", key)
@@ -200,10 +205,12 @@ class Node:
             self._warned.clear()
 
     def info(self) -> NodeInfo:
+        busy = self._busy_since
         return NodeInfo(service=self.service, ns=self.settings.ns, host=socket.gethostname(),
                         pid=os.getpid(), version=__version__, started=self.started,
                         counters=dict(self.counters),
-                        parameters=msgspec.to_builtins(self.settings))
+                        parameters=msgspec.to_builtins(self.settings),
+                        busy_s=0.0 if busy is None else time.monotonic() - busy)
 
     # --- lifetime ---------------------------------------------------------------------------
 

@@ -20,7 +20,7 @@ def service_parser(name: str, sections: Sequence[str], description: str,
     parser = OneLineArgumentParser(
         prog=f"python -m services.{name}", description=description,
         epilog=f"example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_config_arguments(parser, sections)
+    add_config_arguments(parser, sections, identity=name)
     return parser
 
 

@@ -35,6 +35,7 @@ def compose(*args, env=None):
     (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
     (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
     (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
+    (["docker-compose.yml", "docker-compose.secure.yml"], {}),
 ])
 def test_compose_files_are_valid_for_the_real_parser(files, env):
     args = [a for f in files for a in ("-f", f)]
@@ -103,6 +104,17 @@ def test_the_ros2_robot_overlay_runs_odos_in_the_bridge_format_with_a_matching_b
     assert bridge["timestamping"]["enabled"]["client"] is True
     ecu = compose_config("docker-compose.ecu.yml", env={"ODOS_ROBOT_ADDRESS": "127.0.0.1"})
     assert ecu["services"]["localisation"]["environment"]["ODOS_ROS2_FORMAT"] == "rmw_zenoh"
+
+
+def test_the_secure_overlay_runs_every_service_with_its_own_identity_over_tls():
+    cfg = compose_config("docker-compose.yml", "docker-compose.secure.yml")
+    for name, svc in cfg["services"].items():
+        cmd = svc["command"]
+        assert cmd[cmd.index("--secure") + 1] == "/etc/odos/secure", name
+        assert "--secure" in svc["healthcheck"]["test"], name
+        if name != "router":
+            assert svc["environment"]["ODOS_CONNECT"] == "tls/router:7447", name
+    assert "tls/0.0.0.0:7447" in cfg["services"]["router"]["command"]
 
 
 def test_the_deployment_toml_holds_every_parameter():

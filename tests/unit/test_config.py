@@ -74,3 +74,19 @@ def test_service_flags_cover_top_level_keys(tmp_path):
     assert s.robot_description == str(urdf) and s.kinematics.wheel_radius == 0.0503
     assert s.tf_tree.cache_time == 5.0 and s.zenoh.connect == ["tcp/127.0.0.1:9"]
     assert s.tf_tree.map_to_odom == [1.0, 0, 0, 0, 0, 0]
+
+
+@pytest.mark.parametrize("case", ["binary", "directory", "unknown section", "log level"])
+def test_bad_configuration_is_one_line_naming_the_key_or_file(tmp_path, case):
+    """Cases that once ended in a traceback (issue 12)."""
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\x00\x01\xff")
+    kwargs = {"binary": dict(params_file=str(binary), env={}),
+              "directory": dict(params_file=str(tmp_path), env={}),
+              "unknown section": dict(flags={"unknown.key": "1"}, env={}),
+              "log level": dict(env={"ODOS_LOG_LEVEL": "bogus"})}[case]
+    expected = {"binary": "is not valid TOML", "directory": "is a directory",
+                "unknown section": "unknown.key: unknown section 'unknown'",
+                "log level": "ODOS_LOG_LEVEL: 'bogus' is not one of"}[case]
+    with pytest.raises(ConfigError, match=expected):
+        load_config(**kwargs)

@@ -1,0 +1,170 @@
+"""A secured deployment (issue 12): TLS with mutual authentication and a default-deny ACL.
+Every denial is shown to have no effect, seen from another session (denied puts are dropped
+silently), never by reading the config back."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+
+import msgspec
+import pytest
+import zenoh
+
+from conftest import ROOT, SERVICES, free_port, odos_cli, service_group
+from odos.security import make_certs
+from schemas import Codec, Header, Odometry, Time, Twist, Vector3
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
+
+
+def session_as(certs, identity: str, endpoint: str, **tls) -> zenoh.Session:
+    conf = json.loads((certs / f"{identity}.json5").read_text())
+    conf["connect"] = {"endpoints": [endpoint]}
+    conf["transport"]["link"]["tls"].update(tls)
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+
+
+@pytest.fixture(scope="module")
+def secured(tmp_path_factory):
+    certs = tmp_path_factory.mktemp("certs")
+    make_certs(certs)
+    with service_group(tmp_path_factory.mktemp("logs")) as group:
+        endpoint = f"tls/127.0.0.1:{free_port()}"
+        group.start_router(endpoint, "--secure", str(certs))
+        for name in SERVICES:
+            group.start_service(name, "-e", endpoint, "--secure", str(certs))
+        with session_as(certs, "monitor", endpoint) as monitor:
+            group.wait_alive(monitor, "puzzlebot", SERVICES)
+            yield certs, endpoint, monitor, group
+
+
+class Seen:
+    def __init__(self, session, key):
+        self.items = []
+        self.sub = session.declare_subscriber(key, lambda s: self.items.append(
+            msgspec.msgpack.decode(s.payload.to_bytes())))
+
+    def wait(self, n, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while len(self.items) < n:
+            assert time.monotonic() < deadline, f"{len(self.items)} of {n}"
+            time.sleep(0.02)
+        return self.items
+
+
+def test_every_service_works_and_monitor_reads_everything(secured):
+    certs, endpoint, monitor, _ = secured
+    for key in ("puzzlebot/odom", "puzzlebot/tf", "puzzlebot/joint_states",
+                "puzzlebot/ground_truth", "puzzlebot/wheels"):
+        assert Seen(monitor, key).wait(20), key
+    statics = [r.ok for r in monitor.get("puzzlebot/tf_static", timeout=3) if r.ok is not None]
+    assert statics
+    nodes = odos_cli("nodes", "-e", endpoint, "--secure", str(certs), "--as", "monitor")
+    assert nodes.returncode == 0, nodes.stderr
+    assert all(s in nodes.stdout for s in SERVICES)
+
+
+def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
+    certs, endpoint, monitor, _ = secured
+    with session_as(certs, "operator", endpoint) as witness:
+        odom = Seen(witness, "puzzlebot/odom")
+        odom.wait(20)
+        fake = Codec(Odometry).encode(Odometry(header=Header(stamp=Time(sec=1), frame_id="odom"),
+                                               child_frame_id="base_footprint"))
+        pub = monitor.declare_publisher("puzzlebot/odom")
+        for _ in range(50):
+            pub.put(fake, encoding="application/msgpack;nav_msgs/msg/Odometry")
+            monitor.put("puzzlebot/odom", fake)
+        # set_pose by monitor: no answer, and the pose does not move to (5, 5)
+        replies = list(monitor.get("puzzlebot/localisation/set_pose?x=5;y=5;yaw=0", timeout=2))
+        assert all(r.ok is None for r in replies)
+        token = monitor.liveliness().declare_token("odos/alive/puzzlebot/localisation/4242")
+        n = len(odom.items)
+        odom.wait(n + 50)
+        assert not any(o["header"]["stamp"]["sec"] == 1 for o in odom.items)  # no fake arrived
+        x = [o["pose"]["pose"]["position"]["x"] for o in odom.items[n:]]
+        assert max(x) < 2.0  # the square is 1 m: the robot was never moved to x = 5
+        pids = [str(r.ok.key_expr) for r in
+                witness.liveliness().get("odos/alive/puzzlebot/localisation/*", timeout=2)
+                if r.ok is not None]
+        assert not any(p.endswith("/4242") for p in pids) and len(pids) == 1
+        probe = odos_cli("probe", "localisation", "-e", endpoint, "--secure", str(certs))
+        assert probe.returncode == 0, probe.stdout + probe.stderr
+        token.undeclare()
+        pub.undeclare()
+
+
+def test_a_service_identity_cannot_publish_anothers_output(secured):
+    certs, endpoint, _, _ = secured
+    with session_as(certs, "encoder_bridge", endpoint) as rogue, \
+            session_as(certs, "operator", endpoint) as witness:
+        tf = Seen(witness, "puzzlebot/tf")
+        tf.wait(5)
+        for _ in range(30):
+            rogue.put("puzzlebot/tf", msgspec.msgpack.encode({"transforms": [
+                {"header": {"frame_id": "odom"}, "child_frame_id": "intruder"}]}))
+        n = len(tf.items)
+        tf.wait(n + 30)
+        assert not any(t["child_frame_id"] == "intruder" for m in tf.items for t in m["transforms"])
+
+
+def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
+    certs, endpoint, _, _ = secured
+    with session_as(certs, "operator", endpoint) as op:
+        reply = [r for r in op.get("puzzlebot/localisation/set_pose?x=3;y=-1;yaw=0.5", timeout=3)]
+        assert reply and reply[0].ok is not None
+        odom = Seen(op, "puzzlebot/odom")
+        first = odom.wait(1)[0]["pose"]["pose"]["position"]
+        assert math.hypot(first["x"] - 3, first["y"] + 1) < 0.1
+        cmd = Codec(Twist).encode(Twist(linear=Vector3(x=0.0), angular=Vector3(z=1.0)))
+        pub = op.declare_publisher("puzzlebot/cmd_vel")
+        n = len(odom.items)
+        for _ in range(30):
+            pub.put(cmd, encoding="application/msgpack;geometry_msgs/msg/Twist")
+            time.sleep(0.02)
+        turning = odom.wait(n + 20)[-1]["twist"]["twist"]
+        assert turning["angular"]["z"] == pytest.approx(1.0, abs=0.05)  # it obeyed the operator
+        pub.undeclare()
+
+
+@pytest.mark.parametrize("how", ["plain tcp", "tls without identity", "another CA"])
+def test_strangers_are_refused(secured, tmp_path, how):
+    certs, endpoint, _, _ = secured
+    port = endpoint.rsplit(":", 1)[1]
+    if how == "plain tcp":
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(conf)
+        return
+    if how == "tls without identity":
+        conf = {"mode": "client", "connect": {"endpoints": [endpoint]},
+                "scouting": {"multicast": {"enabled": False}},
+                "transport": {"link": {"tls": {"root_ca_certificate": str(certs / "ca.pem")}}}}
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+        return
+    other = tmp_path / "other"
+    make_certs(other)  # a monitor certificate from another CA
+    with pytest.raises(zenoh.ZError):
+        session_as(other, "monitor", endpoint, root_ca_certificate=str(certs / "ca.pem"))
+
+
+def test_odos_up_secure_runs_everything_over_tls(tmp_path):
+    certs = tmp_path / "certs"
+    made = odos_cli("certs", str(certs))
+    assert made.returncode == 0, made.stderr
+    port = free_port()
+    proc = subprocess.run([sys.executable, "-m", "odos.cli", "up", "--secure", str(certs), "-l",
+                           f"tls/127.0.0.1:{port}", "--duration", "3", "--log-dir",
+                           str(tmp_path / "logs")], cwd=ROOT, capture_output=True, text=True,
+                          timeout=90)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
+    assert lines and float(lines[-1].split()[-2]) > 50  # odom at 100 Hz, read as monitor
