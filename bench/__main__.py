@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import sys
 
-from . import latency, offline, ros2, scale, throughput
+from . import faults, latency, offline, ros2, scale, soak, throughput
 
 
 def main() -> int:
     failed = []
-    for module in (latency, ros2, throughput, offline, scale):
+    for module in (latency, ros2, throughput, offline, scale, faults, soak):
         print(f"\n== {module.__name__} ==", flush=True)
         try:
             module.main([])

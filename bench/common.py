@@ -85,3 +85,11 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:,.1f}" if abs(v) >= 10 else f"{v:.3f}"
     return "" if v is None else str(v)
+
+
+def sample_args(argv, doc: str, default: int):
+    """The --samples flag of the latency benchmarks."""
+    import argparse
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=default)
+    return ap.parse_args(argv)

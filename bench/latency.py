@@ -8,7 +8,6 @@ to the null relay.
 
 from __future__ import annotations
 
-import argparse
 import threading
 import time
 
@@ -16,7 +15,7 @@ import msgspec
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-from .common import Cluster, percentiles, save, session, table
+from .common import Cluster, percentiles, sample_args, save, session, table
 
 
 def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
@@ -86,10 +85,7 @@ def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=2000)
-    args = ap.parse_args(argv)
-    stats = measure(args.samples)
+    stats = measure(sample_args(argv, __doc__, 2000).samples)
     raw, relay = stats["raw"]["p50_us"], stats["relay"]["p50_us"]
     rows = []
     for name, label in (("raw", "raw Zenoh one hop"), ("relay", "null relay (1 Python service)"),

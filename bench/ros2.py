@@ -14,7 +14,6 @@ And the CPU cost of one Odometry's CDR encoding against its MessagePack encoding
 
 from __future__ import annotations
 
-import argparse
 import os
 import threading
 import time
@@ -26,7 +25,7 @@ from odos.ros2 import Attachment, encode, rmw_zenoh_key
 from schemas import (Codec, Float32, Header, Odometry, Point, Pose, PoseWithCovariance, Time,
                      WheelEncoders)
 
-from .common import Cluster, percentiles, save, session, table
+from .common import Cluster, percentiles, sample_args, save, session, table
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 ODOM_KEY = rmw_zenoh_key(0, "/puzzlebot/odom", "nav_msgs/msg/Odometry")
@@ -115,10 +114,7 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=1000)
-    args = ap.parse_args(argv)
-    stats = measure(args.samples)
+    stats = measure(sample_args(argv, __doc__, 1000).samples)
     native = stats["native"]["p50_us"]
     native_out = stats["native_out"]["p50_us"]
     rows = []

@@ -93,7 +93,11 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
             ticks = int(seconds * rate_hz)
             start = time.perf_counter()
             total = 0
+            rss_series: list[tuple[float, float]] = []  # (s since start, largest RSS MB)
             for k in range(ticks):
+                if k % int(10 * rate_hz) == 0:  # every 10 s: for the soak's growth figure
+                    rss_series.append((k / rate_hz, max(p.memory_info().rss for p in procs)
+                                       / 2**20))
                 stamp = Time.from_sec(1000.0 + k / rate_hz)
                 payload = codec.encode(WheelEncoders(header=Header(stamp=stamp),
                                                      right_ticks=k * 10, left_ticks=k * 9))
@@ -129,6 +133,7 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
             "cpu_per_localisation_pct": float(np.mean(cpu)),
             "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
             "localisation_rss_mb_max": float(np.max(rss)), "router_rss_mb": router_rss,
+            "rss_series": rss_series + [(elapsed, float(np.max(rss)))],
             **percentiles(lats[warm:])}
 
 
@@ -147,7 +152,7 @@ def main(argv=None) -> int:
             if k > 1 and n <= 1:
                 continue
             rows.append(run_robots(n, args.seconds, per_process=k))
-            print(table(rows[-1:], list(rows[-1].keys())), flush=True)
+            print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
     cols = ["robots", "robots_per_process", "processes", "loss", "offered_hz",
             "cpu_per_robot_pct", "router_cpu_pct", "p50_us", "p99_us",
             "localisation_rss_mb_max", "router_rss_mb"]

@@ -242,6 +242,8 @@ class NodeInfo(_Msg):
     parameters: dict[str, Any] = msgspec.field(default_factory=dict)
     #: how long the handler now running has been running, s (0: idle); a frozen service shows
     busy_s: float = 0.0
+    #: what it does on which keys: {"publishes" | "subscribes" | "serves": {key: ROS type}}
+    endpoints: dict[str, dict[str, str]] = msgspec.field(default_factory=dict)
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

@@ -15,6 +15,7 @@ from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 from ..bag import BagError, BagWriter, read_bag
 from ..ros2 import qos_of_topic
 from .common import CliError, add_zenoh, client_session, load, progress
+from .topic_cmd import latched_keys
 
 def add_parsers(sub) -> None:
     r = sub.add_parser("record", help="record keys into a rosbag2 MCAP bag (ROS 2 types, CDR)",
@@ -52,11 +53,11 @@ def record(args: argparse.Namespace) -> int:
     # callbacks only enqueue; serialisation and disk writes happen in this thread
     subs = [session.declare_subscriber(k, lambda s: samples.put((time.time_ns(), s)))
             for k in keys]
-    for k in keys:
-        if k.endswith("/tf_static"):  # latched: ask for what was sent before we started
-            for reply in session.get(k, timeout=2.0):
-                if reply.ok is not None:
-                    samples.put((time.time_ns(), reply.ok))
+    latched = {key for k in keys for key in latched_keys(session, k)}
+    for k in sorted(latched):  # transient local: ask for what was sent before we started
+        for reply in session.get(k, timeout=2.0):
+            if reply.ok is not None:
+                samples.put((time.time_ns(), reply.ok))
     skipped = 0
     start = time.monotonic()
     bar = progress(desc="record", unit="msg")

@@ -9,6 +9,7 @@ import zenoh
 
 from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
 from ..runtime import open_session as _open
+from ..runtime import zenoh_reason
 
 
 class CliError(Exception):
@@ -34,7 +35,9 @@ def client_session(loaded: LoadedConfig) -> zenoh.Session:
         raise CliError(str(exc)) from None
     except Exception as exc:
         raise CliError(f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"
-                       f" ({exc}); start one with `odos router` or pass -e ENDPOINT") from None
+                       f" ({zenoh_reason(exc)}); start one with `odos router` or pass -e "
+                       f"ENDPOINT") from None
+
 
 
 def progress(iterable=None, total=None, desc: str = "", unit: str = "it"):

@@ -7,7 +7,7 @@ import time
 
 import zenoh
 
-from schemas import info_key, INFO_ALL, Codec, NodeInfo
+from schemas import INFO_ALL, Codec, Keys, NodeInfo, Odometry, info_key
 
 from ..config import describe, to_toml
 from ..runtime import alive
@@ -15,6 +15,31 @@ from .common import CliError, add_zenoh, client_session, load
 
 
 def add_parsers(sub) -> None:
+    sp = sub.add_parser("set-pose", help="move the estimate (localisation's set_pose, like "
+                                         "diff_drive_controller's ~/set_odometry)",
+                        epilog="example: odos set-pose 1.0 2.0 0.5 --secure deploy/secure --as "
+                               "operator")
+    sp.add_argument("x", type=float, help="m")
+    sp.add_argument("y", type=float, help="m")
+    sp.add_argument("yaw", type=float, help="rad")
+    add_zenoh(sp)
+    sp.set_defaults(func=set_pose)
+
+    pa = sub.add_parser("param", help="a running service's effective parameters (ros2 param)",
+                        epilog="examples:\n  odos param list localisation\n"
+                               "  odos param get localisation kinematics.wheel_radius",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    psub = pa.add_subparsers(dest="param_command", required=True)
+    pl = psub.add_parser("list", help="every key and value of a running service")
+    pl.add_argument("service")
+    add_zenoh(pl)
+    pl.set_defaults(func=param_list)
+    pg = psub.add_parser("get", help="one key of a running service")
+    pg.add_argument("service")
+    pg.add_argument("key", help="a dotted key, e.g. kinematics.wheel_radius")
+    add_zenoh(pg)
+    pg.set_defaults(func=param_get)
+
     c = sub.add_parser("certs", help="make a CA, a router certificate and one identity per service"
                                      " and tool (mutual TLS), with their Zenoh configs and an ACL",
                        epilog="example: odos certs deploy/secure --host robot.local --host "
@@ -49,6 +74,57 @@ def add_parsers(sub) -> None:
                       help="print a complete TOML file (every key, its effective value)")
     add_zenoh(show)
     show.set_defaults(func=config_show)
+
+
+def set_pose(args: argparse.Namespace) -> int:
+    loaded = load(args)
+    key = Keys(loaded.settings.ns).set_pose
+    with client_session(loaded) as session:
+        replies = list(session.get(f"{key}?x={args.x!r};y={args.y!r};yaw={args.yaw!r}",
+                                   timeout=3.0))
+    if not replies:
+        raise CliError(f"no answer from {key}: is localisation running (and, secured, are you "
+                       f"--as operator)?")
+    if replies[0].err is not None:
+        raise CliError(replies[0].err.payload.to_string())
+    odom = Codec(Odometry).decode(replies[0].ok.payload.to_bytes())
+    p = odom.pose.pose.position
+    print(f"pose set: x {p.x:.3f} m  y {p.y:.3f} m  yaw {args.yaw:.3f} rad")
+    return 0
+
+
+def _parameters(args) -> dict:
+    loaded = load(args)
+    with client_session(loaded) as session:
+        for info in collect_nodes(session, 2.0):
+            if info.service == args.service and info.ns == loaded.settings.ns:
+                return info.parameters
+    raise CliError(f"{args.service} in ns {loaded.settings.ns!r} does not answer; "
+                   f"`odos nodes` lists what runs")
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def param_list(args: argparse.Namespace) -> int:
+    for key, value in sorted(_flatten(_parameters(args)).items()):
+        print(f"{key} = {value!r}")
+    return 0
+
+
+def param_get(args: argparse.Namespace) -> int:
+    flat = _flatten(_parameters(args))
+    if args.key not in flat:
+        raise CliError(f"{args.key}: no such key (odos param list {args.service})")
+    print(repr(flat[args.key]))
+    return 0
 
 
 def certs(args: argparse.Namespace) -> int:

@@ -10,9 +10,12 @@ from collections import defaultdict, deque
 
 import zenoh
 
-from schemas import Codec, Keys, TFMessage
+import numpy as np
 
-from ..tf import (NANOSECONDS_PER_SECOND, TfBuffer, TransformError, check_tree, insert_message,
+from schemas import Codec, Keys, TFMessage, TransformStamped
+
+from ..tf import (NANOSECONDS_PER_SECOND, RigidTransform, TfBuffer, TransformError, check_tree,
+                  insert_message,
                   rpy_from_quaternion)
 from ..plotting import draw_frame_tree
 from .common import CliError, add_zenoh, client_session, load
@@ -61,6 +64,15 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("tf", help="TF tools: echo, tree, check",
                        epilog="example: odos tf echo map base_footprint")
     tsub = p.add_subparsers(dest="tf_command", required=True)
+    lk = tsub.add_parser("lookup", help="one transform from tf_tree's buffer (its queryable), "
+                                        "like lookupTransform(target, source, time)",
+                         epilog="example: odos tf lookup odom wheel_left_link --time 0")
+    lk.add_argument("target")
+    lk.add_argument("source")
+    lk.add_argument("--time", type=float, default=0.0, metavar="T",
+                    help="stamp in s since the epoch (0: the latest common time)")
+    add_zenoh(lk)
+    lk.set_defaults(func=lookup)
     e = tsub.add_parser("echo", help="print a transform repeatedly, like tf2_echo",
                         formatter_class=argparse.RawDescriptionHelpFormatter,
                         epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
@@ -172,6 +184,26 @@ def to_dot(rows) -> str:
         label = "static" if static else f"{rate:.1f} Hz"
         lines.append(f'  "{parent}" -> "{child}" [label="{label}"];')
     return "\n".join(lines + ["}"]) + "\n"
+
+
+def lookup(args: argparse.Namespace) -> int:
+    """Ask tf_tree (``{ns}/tf/lookup``); its errors carry tf2's exception names."""
+    loaded = load(args)
+    key = Keys(loaded.settings.ns).tf_lookup
+    selector = f"{key}?target={args.target};source={args.source};time={args.time!r}"
+    with client_session(loaded) as session:
+        replies = list(session.get(selector, timeout=3.0))
+    if not replies:
+        raise CliError(f"no answer from {key}: is tf_tree running in ns {loaded.settings.ns!r}?")
+    reply = replies[0]
+    if reply.err is not None:
+        raise CliError(reply.err.payload.to_string())
+    msg = Codec(TransformStamped).decode(reply.ok.payload.to_bytes())
+    t, q = msg.transform.translation, msg.transform.rotation
+    at_ns = msg.header.stamp.to_nanoseconds()
+    print(format_transform(RigidTransform(np.array([t.x, t.y, t.z]),
+                                          np.array([q.x, q.y, q.z, q.w])), at_ns), end="")
+    return 0
 
 
 def check(args: argparse.Namespace) -> int:

@@ -53,6 +53,11 @@ def add_parsers(sub) -> None:
     pb.add_argument("--count", type=int, default=0, help="exit after N messages")
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
+    i = tsub.add_parser("info", help="a key's type, publishers, subscribers and queryables",
+                        epilog="example: odos topic info puzzlebot/cmd_vel")
+    i.add_argument("key")
+    add_zenoh(i)
+    i.set_defaults(func=topic_info)
     h = tsub.add_parser("hz", help="message rate and period statistics, like ros2 topic hz",
                         epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3")
     h.add_argument("key")
@@ -117,6 +122,41 @@ def _field(data, path: str):
     return data
 
 
+def latched_keys(session, key_expr: str) -> list[str]:
+    """The transient-local keys (tf_static) a key expression covers, for tools that must get
+    their latched value by query, as a ROS subscriber with TRANSIENT_LOCAL does."""
+    import zenoh
+
+    from ..ros2 import qos_of_topic
+    if qos_of_topic(key_expr).transient_local:
+        return [key_expr]
+    ke = zenoh.KeyExpr(key_expr)
+    found = set()
+    for info in collect_endpoints(session):
+        for key in info.get("serves", []):
+            if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key)):
+                found.add(key)
+    return sorted(found)
+
+
+def collect_endpoints(session, timeout: float = 1.0) -> list[dict]:
+    """Every live service's endpoints (what it publishes, subscribes to and serves), from
+    their info queryables."""
+    import zenoh
+
+    from schemas import INFO_ALL
+    out = []
+    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
+        if reply.ok is not None:
+            try:
+                info = msgspec.msgpack.decode(reply.ok.payload.to_bytes())
+            except msgspec.DecodeError:
+                continue
+            out.append({**info.get("endpoints", {}), "service": info.get("service", "?")})
+    return out
+
+
 def topic_list(args: argparse.Namespace) -> int:
     session = client_session(load(args))
     seen: dict[str, list] = defaultdict(list)
@@ -132,18 +172,50 @@ def topic_list(args: argparse.Namespace) -> int:
     sub = session.declare_subscriber("**", on)
     try:
         time.sleep(args.listen_time)
+        endpoints = collect_endpoints(session)
     finally:
         sub.undeclare()
         session.close()
-    keys = sorted(k for k in seen if args.all or not k.startswith(("odos/", "@")))
+    roles: dict[str, set] = defaultdict(set)
+    for info in endpoints:
+        for role in ("publishes", "subscribes", "serves"):
+            for key, type_name in info.get(role, {}).items():
+                roles[key].add(role)
+                types.setdefault(key, type_name)
+    keys = sorted(k for k in set(seen) | set(roles) if args.all or not k.startswith(("odos/", "@")))
     if not keys:
         raise CliError("no messages seen; is `odos up` running and -e right?")
-    print(f"{'KEY':<32} {'TYPE':<36} {'RATE Hz':>8}")
+    print(f"{'KEY':<32} {'TYPE':<36} {'RATE Hz':>8}  ROLES")
     for k in keys:
-        arr = seen[k]
+        arr = seen.get(k, [])
         rate = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
-        t = type_from_encoding(types[k])
-        print(f"{k:<32} {(t.ros_type if t else types[k]):<36} {rate:8.1f}")
+        t = type_from_encoding(types.get(k, ""))
+        name = t.ros_type if t else types.get(k, "")
+        print(f"{k:<32} {name:<36} {rate:8.1f}  {','.join(sorted(roles.get(k, ())))}")
+    return 0
+
+
+def topic_info(args: argparse.Namespace) -> int:
+    """ros2 topic info: the key's type, and which services publish, subscribe or serve it."""
+    import zenoh
+    with client_session(load(args)) as session:
+        endpoints = collect_endpoints(session)
+    ke = zenoh.KeyExpr(args.key)
+    found = {"publishes": [], "subscribes": [], "serves": []}
+    type_name = ""
+    for info in endpoints:
+        for role in found:
+            for key, t in info.get(role, {}).items():
+                if ke.intersects(zenoh.KeyExpr(key)):
+                    found[role].append(info["service"])
+                    type_name = type_name or t
+    if not any(found.values()):
+        raise CliError(f"no live service publishes, subscribes to or serves {args.key}")
+    print(f"Key: {args.key}\nType: {type_name}")
+    for role, label in (("publishes", "Publisher"), ("subscribes", "Subscription"),
+                        ("serves", "Queryable")):
+        print(f"{label} count: {len(found[role])}" +
+              (f" ({', '.join(sorted(found[role]))})" if found[role] else ""))
     return 0
 
 
@@ -152,6 +224,10 @@ def topic_echo(args: argparse.Namespace) -> int:
     session = client_session(load(args))
     q: queue.Queue = queue.Queue()
     sub = session.declare_subscriber(args.key, q.put)  # printing happens here, not in Zenoh's thread
+    for key in latched_keys(session, args.key):  # tf_static is transient local: ask for it
+        for reply in session.get(key, timeout=2.0):
+            if reply.ok is not None:
+                q.put(reply.ok)
     printed = 0
     try:
         while not limit or printed < limit:
@@ -198,6 +274,12 @@ def topic_pub(args: argparse.Namespace) -> int:
     codec, msg = build_message(args.type, args.values)
     limit = 1 if args.once else args.count
     session = client_session(load(args))
+    expected = {t for info in collect_endpoints(session)
+                for key, t in info.get("subscribes", {}).items() if key == args.key}
+    if expected and codec.msg_type.ros_type not in expected:
+        session.close()
+        raise CliError(f"{args.key} carries {', '.join(sorted(expected))}, not "
+                       f"{codec.msg_type.ros_type}; its subscribers would refuse every message")
     import zenoh
     pub = session.declare_publisher(args.key, encoding=zenoh.Encoding(codec.encoding))
     payload = codec.encode(msg)
@@ -233,20 +315,27 @@ def topic_hz(args: argparse.Namespace) -> int:
     arrivals: deque = deque(maxlen=args.window + 1)
     lock = threading.Lock()
 
+    total = [0]
+
     def on(_sample):
         with lock:
             arrivals.append(time.monotonic())
+            total[0] += 1
 
     sub = session.declare_subscriber(args.key, on)
     reports = 0
+    reported_total = 0
     try:
         while not args.count or reports < args.count:
             time.sleep(1.0)
             with lock:
-                snapshot = list(arrivals)
-            if len(snapshot) < 2:
-                print(f"no new messages on {args.key}", flush=True)
+                snapshot, n = list(arrivals), total[0]
+            if len(snapshot) < 2 or n == reported_total:
+                # as ros2 topic hz: a publisher that stopped must not look alive
+                print("no new messages", flush=True)
+                reports += 1
                 continue
+            reported_total = n
             rate, lo, hi, std = period_stats(snapshot)
             print(f"average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: {std:.5f}s "
                   f"window: {len(snapshot)}", flush=True)

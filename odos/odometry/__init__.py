@@ -8,7 +8,8 @@ from .integration import METHODS, increment_jacobian, pose_increment, step_terms
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters, Section, checked
 from .replay import BATCH_ABOVE, ENGINES, choose_engine, replay
-from .wheel_odometry import STATUS_CODE, Status, Update, WheelOdometry, classify_interval
+from .wheel_odometry import (STATUS_CODE, Status, Update, WheelOdometry, classify_interval,
+                             integrate_samples)
 
 __all__ = [
     "INPUT_KINDS", "integrate_batch", "batch_covariance", "propagate", "step_noise", "to_matrix",
@@ -16,4 +17,5 @@ __all__ = [
     "pose_increment", "step_terms", "wrap_angle", "DiffDriveKinematics", "KinematicsParameters",
     "LocalisationParameters", "Section", "checked", "BATCH_ABOVE", "ENGINES", "choose_engine",
     "replay", "STATUS_CODE", "Status", "Update", "WheelOdometry", "classify_interval",
+    "integrate_samples",
 ]

@@ -51,7 +51,7 @@ def reason_kind(reason: str) -> str:
     'nav_msgs/msg/Odometry', 'gap of 0.7 s' becomes 'gap of N s'. Counters and the log limiter
     group by it, so a flood of different values still makes one reason."""
     head = reason.split(":")[0] if ":" in reason[:80] else reason
-    return re.sub(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+-]*", "N", head)[:80]
+    return re.sub(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])", "N", head)[:80]
 
 
 #: odos never drops what it produced: under congestion a put waits instead of dropping (Zenoh's
@@ -98,6 +98,8 @@ class Node:
         self.started = time.time()
         self._warned: dict[str, list] = {}
         self._busy_since: float | None = None
+        self.endpoints: dict[str, dict[str, str]] = {"publishes": {}, "subscribes": {},
+                                                     "serves": {}}
         self.session = session or open_session(settings.zenoh,
                                                timestamping=settings.ros2.format != "off")
         self._entities: list = []
@@ -115,6 +117,7 @@ class Node:
         mirrors = [link.publisher(getattr(link.topics, ros2_topic))] if link else []
         pub = TypedPublisher(self.session, key, msg_type, mirrors)
         self._entities.append(pub._pub)
+        self.endpoints["publishes"][key] = msg_type.ros_type
         return pub
 
     def keep(self, entity) -> None:
@@ -138,6 +141,7 @@ class Node:
 
     def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
         codec = Codec(msg_type)
+        self.endpoints["subscribes"][key] = msg_type.ros_type
         received = f"received {key}"
         counters = self.counters
 
@@ -158,7 +162,31 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def queryable(self, key: str, handler: Callable[[zenoh.Query], None]) -> None:
+    def relay(self, key: str, compute: Callable, publish: Callable,
+              refused: tuple[type[Exception], ...] = (ValueError,),
+              warnings: list[str] | None = None) -> Callable:
+        """The shape of a thin service handler: the core computes the output of one message; an
+        input the core refuses is rejected under ``key``; the core's warnings go through the
+        rate limit; a result (not None) is published."""
+        def handler(msg) -> None:
+            try:
+                out = compute(msg)
+            except refused as exc:
+                self.reject(key, str(exc))
+                return
+            if warnings:
+                for text in warnings:
+                    self.warn_limited(text.split(" (")[0], text)
+                warnings.clear()
+            if out is not None:
+                publish(out)
+        return handler
+
+    def queryable(self, key: str, handler: Callable[[zenoh.Query], None],
+                  answers: str = "") -> None:
+        """``answers``: the ROS type of the replies (for odos topic list / info)."""
+        if not key.startswith("odos/"):
+            self.endpoints["serves"][key] = answers
         def on_query(query: zenoh.Query) -> None:
             self._call(handler, query, key)
 
@@ -210,7 +238,8 @@ class Node:
                         pid=os.getpid(), version=__version__, started=self.started,
                         counters=dict(self.counters),
                         parameters=msgspec.to_builtins(self.settings),
-                        busy_s=0.0 if busy is None else time.monotonic() - busy)
+                        busy_s=0.0 if busy is None else time.monotonic() - busy,
+                        endpoints=self.endpoints)
 
     # --- lifetime ---------------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from ..config import (ConfigError, LoadedConfig, OneLineArgumentParser, add_config_arguments,
                       config_from_args)
 from .node import Node
+from .session import zenoh_reason
 
 #: What a service declares on its node; it may return a loop to run in the main thread.
 Setup = Callable[[Node], Callable[[threading.Event], None] | None]
@@ -43,7 +44,8 @@ def service_main(name: str, sections: Sequence[str], description: str, example: 
     except ConfigError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:  # the session could not open: say so in one line
-        print(f"{parser.prog}: error: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",
+              file=sys.stderr)
         return 1
     try:
         loop = setup(node)

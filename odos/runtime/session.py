@@ -8,6 +8,7 @@ talks through an explicit router, and scouting on a shared network finds strange
 from __future__ import annotations
 
 import json
+import re
 
 import zenoh
 
@@ -46,3 +47,8 @@ def open_session(p: ZenohParameters, mode: str | None = None, listen: list[str] 
     """Open a session; the caller closes it (a Node does so on shutdown)."""
     return zenoh.open(zenoh_config(p, mode=mode, listen=listen, connect=connect,
                                    timestamping=timestamping))
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """A Zenoh error without the Rust source location it carries (' at /root/.cargo/...')."""
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()

@@ -14,17 +14,8 @@ def setup(node: Node):
         node.settings.robot_description)))
     pub = node.publisher(node.keys.joint_states, JointState, ros2_topic="joint_states")
 
-    def on_odom(msg: Odometry) -> None:
-        try:
-            out = joints.from_odometry(msg)
-        except ValueError as exc:
-            node.reject(node.keys.odom, str(exc))
-            return
-        for text in joints.warnings:
-            node.warn_limited("time moved backwards", text)
-        joints.warnings.clear()
-        pub.put(out)
-
+    on_odom = node.relay(node.keys.odom, joints.from_odometry, pub.put, (ValueError,),
+                         joints.warnings)
     node.subscribe(node.keys.odom, Odometry, on_odom)
     return None
 

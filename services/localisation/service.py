@@ -88,7 +88,7 @@ def serve_robot(node: Node, settings) -> None:
         query.reply(query.key_expr, odom.codec.encode(loc.message(stamp)),
                     encoding=zenoh.Encoding(odom.codec.encoding))
 
-    node.queryable(keys.set_pose, on_set_pose)
+    node.queryable(keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry")
 
 
 def watch_source_restarts(node: Node, ns: str, loc: Localisation) -> None:

@@ -33,29 +33,14 @@ def setup(node: Node):
     statics = tree.static_message(Time.now())
     static_payload = static_pub.codec.encode(statics)
 
-    def on_odom(msg: Odometry) -> None:
-        try:
-            out = tree.from_odometry(msg)
-        except FrameError as exc:
-            node.reject(node.keys.odom, str(exc))
-            return
-        flush_warnings()
-        tf_pub.put(out)
+    def joints_to_tf(msg: JointState) -> TFMessage | None:
+        out = tree.from_joint_state(msg)
+        return out if out.transforms else None
 
-    def flush_warnings() -> None:
-        for text in tree.warnings:
-            node.warn_limited("time moved backwards", text)
-        tree.warnings.clear()
-
-    def on_joints(msg: JointState) -> None:
-        try:
-            out = tree.from_joint_state(msg)
-        except JointStateError as exc:
-            node.reject(node.keys.joint_states, str(exc))
-            return
-        flush_warnings()
-        if out.transforms:
-            tf_pub.put(out)
+    on_odom = node.relay(node.keys.odom, tree.from_odometry, tf_pub.put, (FrameError,),
+                         tree.warnings)
+    on_joints = node.relay(node.keys.joint_states, joints_to_tf, tf_pub.put, (JointStateError,),
+                           tree.warnings)
 
     ts_codec = Codec(TransformStamped)
 
@@ -78,8 +63,8 @@ def setup(node: Node):
 
     node.subscribe(node.keys.odom, Odometry, on_odom)
     node.subscribe(node.keys.joint_states, JointState, on_joints)
-    node.queryable(node.keys.tf_lookup, on_lookup)
-    node.queryable(node.keys.tf_static, on_static_query)
+    node.queryable(node.keys.tf_lookup, on_lookup, answers="geometry_msgs/msg/TransformStamped")
+    node.queryable(node.keys.tf_static, on_static_query, answers="tf2_msgs/msg/TFMessage")
     static_pub.put(statics)  # and, with ros2 on, once into the transient-local ROS cache
     node.log.info("%d static transforms from %s", len(statics.transforms),
                   node.settings.robot_description or "the bundled Puzzlebot URDF")
