@@ -10,7 +10,7 @@ ARGS   ?=
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { $(PYTHON) -m pip install --user --quiet virtualenv && $(PYTHON) -m virtualenv $(VENV); }
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,bag,view,secure]'
+	$(PY) -m pip install --quiet -e '.[test,bag,view,secure,plot]'
 	@rm -f $(VENV)/.installed-* && touch $@
 
 install: $(STAMP)

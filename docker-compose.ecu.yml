@@ -11,6 +11,7 @@ x-service: &service
 
 x-env: &env
   ODOS_PARAMS_FILE: /etc/odos/odos.toml
+  ODOS_HEALTH_FILE: /tmp/odos.health
   ODOS_CONNECT: tcp/${ODOS_ROBOT_ADDRESS:?set ODOS_ROBOT_ADDRESS to the robot's address}:7447
   ODOS_NS: puzzlebot
   # odom, tf, tf_static and joint_states for RViz and the ros2 CLI on this unit: ROS 2 nodes
@@ -21,6 +22,9 @@ x-env: &env
   ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-0}
 
 x-health: &health
+  # the service rewrites ODOS_HEALTH_FILE every second while no handler is stuck: a shell reads
+  # its age (no Python, no Zenoh session per check), and a foreign token cannot fake it
+  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health) )) -lt 5"]
   interval: 5s
   timeout: 4s
   retries: 5
@@ -35,7 +39,6 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "localisation"]
   tf_tree:
     <<: *service
     command: ["python", "-m", "services.tf_tree"]
@@ -43,7 +46,6 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "tf_tree"]
   joint_states:
     <<: *service
     command: ["python", "-m", "services.joint_states"]
@@ -51,4 +53,3 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "joint_states"]

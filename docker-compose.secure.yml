@@ -7,30 +7,19 @@ services:
   router:
     command: ["python", "-m", "services.router", "--secure", "/etc/odos/secure",
               "-l", "tls/0.0.0.0:7447"]
-    healthcheck:
-      test: ["CMD", "odos", "probe", "router", "-e", "tls/localhost:7447",
-             "--secure", "/etc/odos/secure"]
   encoder_bridge:
     command: ["python", "-m", "services.encoder_bridge", "--secure", "/etc/odos/secure"]
     environment:
       ODOS_CONNECT: tls/router:7447
-    healthcheck:
-      test: ["CMD", "odos", "probe", "encoder_bridge", "--secure", "/etc/odos/secure"]
   localisation:
     command: ["python", "-m", "services.localisation", "--secure", "/etc/odos/secure"]
     environment:
       ODOS_CONNECT: tls/router:7447
-    healthcheck:
-      test: ["CMD", "odos", "probe", "localisation", "--secure", "/etc/odos/secure"]
   tf_tree:
     command: ["python", "-m", "services.tf_tree", "--secure", "/etc/odos/secure"]
     environment:
       ODOS_CONNECT: tls/router:7447
-    healthcheck:
-      test: ["CMD", "odos", "probe", "tf_tree", "--secure", "/etc/odos/secure"]
   joint_states:
     command: ["python", "-m", "services.joint_states", "--secure", "/etc/odos/secure"]
     environment:
       ODOS_CONNECT: tls/router:7447
-    healthcheck:
-      test: ["CMD", "odos", "probe", "joint_states", "--secure", "/etc/odos/secure"]

@@ -14,10 +14,14 @@ x-service: &service
 
 x-env2: &env2
   ODOS_PARAMS_FILE: /etc/odos/odos.toml
+  ODOS_HEALTH_FILE: /tmp/odos.health
   ODOS_CONNECT: tcp/router:7447
   ODOS_NS: robot2
 
 x-health: &health
+  # the service rewrites ODOS_HEALTH_FILE every second while no handler is stuck: a shell reads
+  # its age (no Python, no Zenoh session per check), and a foreign token cannot fake it
+  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health) )) -lt 5"]
   interval: 5s
   timeout: 4s
   retries: 5
@@ -44,7 +48,6 @@ services:
       <<: *env2
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "encoder_bridge"]
   localisation_robot2:
     <<: *service
     command: ["python", "-m", "services.localisation"]
@@ -52,7 +55,6 @@ services:
       <<: *env2
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "localisation"]
   tf_tree_robot2:
     <<: *service
     command: ["python", "-m", "services.tf_tree", "--map-to-odom", "2,0,0,0,0,0"]
@@ -60,7 +62,6 @@ services:
       <<: *env2
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "tf_tree"]
   joint_states_robot2:
     <<: *service
     command: ["python", "-m", "services.joint_states"]
@@ -68,4 +69,3 @@ services:
       <<: *env2
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "joint_states"]

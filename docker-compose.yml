@@ -19,12 +19,16 @@ x-service: &service
 
 x-env: &env
   ODOS_PARAMS_FILE: /etc/odos/odos.toml
+  ODOS_HEALTH_FILE: /tmp/odos.health
   ODOS_CONNECT: tcp/router:7447
   ODOS_NS: puzzlebot
   # ROS 2 on the wire: off, rmw_zenoh or bridge (see docker-compose.ros2-robot.yml)
   ODOS_ROS2_FORMAT: ${ODOS_ROS2_FORMAT:-off}
 
 x-health: &health
+  # the service rewrites ODOS_HEALTH_FILE every second while no handler is stuck: a shell reads
+  # its age (no Python, no Zenoh session per check), and a foreign token cannot fake it
+  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health) )) -lt 5"]
   interval: 5s
   timeout: 4s
   retries: 5
@@ -40,11 +44,11 @@ services:
       - ./deploy:/etc/odos:ro
     environment:
       ODOS_PARAMS_FILE: /etc/odos/odos.toml
+      ODOS_HEALTH_FILE: /tmp/odos.health
     ports:
       - "7447:7447"
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "router", "-e", "tcp/127.0.0.1:7447"]
 
   encoder_bridge:
     <<: *service
@@ -53,7 +57,6 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "encoder_bridge"]
 
   localisation:
     <<: *service
@@ -62,7 +65,6 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "localisation"]
 
   tf_tree:
     <<: *service
@@ -71,7 +73,6 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "tf_tree"]
 
   joint_states:
     <<: *service
@@ -80,4 +81,3 @@ services:
       <<: *env
     healthcheck:
       <<: *health
-      test: ["CMD", "odos", "probe", "joint_states"]

@@ -18,7 +18,7 @@ from schemas import Keys
 from ..bag import BagError, read_bag
 from ..trajectory import LogFormatError, Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
-from ..plotting import plot_series, use_agg
+from ..plotting import plot_series, pyplot, use_agg
 from .common import CliError, add_zenoh, client_session, load
 
 def add_parsers(sub) -> None:
@@ -41,6 +41,8 @@ def load_inputs(paths: list[str]) -> list[Trajectory]:
     out = []
     for path in paths:
         p = Path(path)
+        if p.suffix == ".mcap" and p.is_file():  # the bag's data file: read its folder
+            p = p.parent
         if p.is_dir():
             by_type: dict[tuple[str, str], list] = {}
             try:
@@ -115,7 +117,7 @@ def _current(rows, lock) -> list[Trajectory]:
 
 
 def _live_window(rows, lock, args) -> None:
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     plt.ion()
     figures = {"xy": plt.figure("odos: path"), "pose": plt.figure("odos: pose"),
                "twist": plt.figure("odos: twist")}

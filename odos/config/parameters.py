@@ -83,6 +83,9 @@ class Settings(_Section):
         "prefix of every frame id of this robot; 'auto': none in the default namespace, "
         "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)")] = "auto"
     robot_description: Annotated[str, _d("URDF file; empty: the bundled Puzzlebot")] = ""
+    health_file: Annotated[str, _d(
+        "a file the service rewrites every second while healthy (no handler stuck for 5 s); "
+        "the compose healthcheck reads its age; empty: none")] = ""
     zenoh: ZenohParameters = field(default_factory=ZenohParameters)
     router: RouterParameters = field(default_factory=RouterParameters)
     kinematics: KinematicsParameters = field(default_factory=KinematicsParameters)
@@ -130,7 +133,7 @@ SECTIONS: dict[str, type[_Section]] = {
     "joint_states": JointStatesParameters,
     "ros2": Ros2Parameters,
 }
-TOP_LEVEL = ("ns", "tf_frame_prefix", "robot_description")
+TOP_LEVEL = ("ns", "tf_frame_prefix", "robot_description", "health_file")
 
 #: Short environment names for containers (besides ODOS_<SECTION>_<KEY> for every key).
 ENV_ALIASES = {

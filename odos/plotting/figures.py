@@ -8,11 +8,29 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import OdosError
 from ..trajectory import Trajectory
 
 
+class PlotError(OdosError):
+    """A plot that cannot be drawn (matplotlib missing: the message names the extra)."""
+
+
+def pyplot():
+    """matplotlib.pyplot, or a one-line error naming the extra that brings it (services and the
+    Docker image do without it)."""
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise PlotError("plots need matplotlib: pip install 'odos[plot]'") from None
+    return plt
+
+
 def use_agg() -> None:
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        raise PlotError("plots need matplotlib: pip install 'odos[plot]'") from None
     matplotlib.use("Agg")
 
 
@@ -30,9 +48,27 @@ def covariance_ellipses(ax, x, y, cov, count: int = 12, sigma: float = 2.0, **st
                              **({"color": "tab:orange", "lw": 0.8} | style)))
 
 
+#: One colour per kind of track, whatever the order or the source (live, bag, file), so odom is
+#: the same blue and ground truth the same black in every plot.
+TRACK_COLOURS = {"odom": "tab:blue", "ground_truth": "black", "ground truth": "black"}
+_OTHER_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+
+
+def colour_of(name: str, index: int) -> str:
+    """The colour of a track by what it is: the last part of its name (``run1:/puzzlebot/odom``
+    is odom)."""
+    kind = name.rsplit("/", 1)[-1].rsplit(":", 1)[-1]
+    return TRACK_COLOURS.get(kind, TRACK_COLOURS.get(name, _OTHER_COLOURS[index % 6]))
+
+
+def unwrapped_degrees(theta: np.ndarray) -> np.ndarray:
+    """Heading in degrees, continuous: a turn through +-180 deg is not a 360 deg jump."""
+    return np.degrees(np.unwrap(np.asarray(theta, dtype=float)))
+
+
 def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) -> list[Path]:
     """Write <prefix>_xy.png, <prefix>_pose.png and <prefix>_twist.png; returns the paths."""
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     prefix = Path(out_prefix)
     prefix.parent.mkdir(parents=True, exist_ok=True)
     written = []
@@ -40,9 +76,10 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
     fig = figs.get("xy") or plt.figure(figsize=(7, 6))
     fig.clf()
     ax = fig.add_subplot(111)
+    colours = {s.name: colour_of(s.name, i) for i, s in enumerate(series)}
     for s in series:
-        (line,) = ax.plot(s.x, s.y, label=s.name, lw=1.2)
-        covariance_ellipses(ax, s.x, s.y, s.cov, color=line.get_color(), alpha=0.6)
+        ax.plot(s.x, s.y, label=s.name, lw=1.2, color=colours[s.name])
+        covariance_ellipses(ax, s.x, s.y, s.cov, color=colours[s.name], alpha=0.6)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="path (2-sigma ellipses)")
     ax.legend()
@@ -53,9 +90,9 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
     axes = fig.subplots(3, 1, sharex=True)
     t0 = min(float(s.t[0]) for s in series if len(s.t))
     for s in series:
-        for ax, values, label in zip(axes, (s.x, s.y, np.degrees(s.theta)),
+        for ax, values, label in zip(axes, (s.x, s.y, unwrapped_degrees(s.theta)),
                                      ("x [m]", "y [m]", "theta [deg]")):
-            ax.plot(s.t - t0, values, label=s.name, lw=1)
+            ax.plot(s.t - t0, values, label=s.name, lw=1, color=colours[s.name])
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
     axes[0].legend()
@@ -67,8 +104,8 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
         fig.clf()
         axes = fig.subplots(2, 1, sharex=True)
         for s in with_twist:
-            axes[0].plot(s.t - t0, s.v, label=s.name, lw=1)
-            axes[1].plot(s.t - t0, s.w, label=s.name, lw=1)
+            axes[0].plot(s.t - t0, s.v, label=s.name, lw=1, color=colours[s.name])
+            axes[1].plot(s.t - t0, s.w, label=s.name, lw=1, color=colours[s.name])
         axes[0].set_ylabel("v [m/s]")
         axes[1].set_ylabel("w [rad/s]")
         axes[1].set_xlabel("time [s]")
@@ -84,7 +121,7 @@ def _save(fig, prefix: Path, what: str, live) -> Path:
     path = prefix.with_name(f"{prefix.name}_{what}.png")
     if live is None:
         fig.savefig(path, dpi=100)
-        import matplotlib.pyplot as plt
+        plt = pyplot()
         plt.close(fig)
     else:
         fig.canvas.draw_idle()
@@ -94,7 +131,7 @@ def _save(fig, prefix: Path, what: str, live) -> Path:
 def plot_evaluation(est: Trajectory, ref: Trajectory, out: str, title: str = "", cov=None) -> None:
     """Both paths (with covariance ellipses when given, (n, 3, 3)) and the error over time."""
     use_agg()
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from collections import defaultdict
 
-from .figures import use_agg
+from .figures import pyplot, use_agg
 
 
 def draw_frame_tree(rows, out: str) -> None:
     """A layered drawing of the tree, like view_frames' PDF (matplotlib; no Graphviz needed).
     ``rows``: (child, parent, static, rate Hz, age s) per frame."""
     use_agg()
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     children = defaultdict(list)
     parents = {c: p for c, p, *_ in rows}
     for c, p, *_ in rows:

@@ -258,6 +258,8 @@ class Node:
                 liveliness_key(ns, self.service, pid)))
         self.log.info("%s up (ns %s, pid %d, connect %s)", self.service, ",".join(self.namespaces),
                       pid, ",".join(self.settings.zenoh.connect))
+        if self.settings.health_file:
+            threading.Thread(target=self._keep_health_file, name="health", daemon=True).start()
         try:
             if loop is not None:
                 loop(self.stop_event)
@@ -270,6 +272,29 @@ class Node:
             self.close()
         self.log.info("%s stopped: %s", self.service, dict(self.counters))
         return 0
+
+    #: A handler running longer than this makes the service unhealthy (the health file ages).
+    STUCK_S = 5.0
+
+    def _keep_health_file(self) -> None:
+        """Touch settings.health_file every second while no handler is stuck: a healthcheck
+        reads its age with a shell (no new Python, no Zenoh session: cheap on a Jetson), and a
+        foreign liveliness token cannot make a dead service look alive."""
+        path = self.settings.health_file
+        while True:
+            busy = self._busy_since
+            if busy is None or time.monotonic() - busy <= self.STUCK_S:
+                try:
+                    with open(path, "w") as fh:
+                        fh.write(f"{self.service} {os.getpid()} {time.time():.3f}\n")
+                except OSError as exc:
+                    self.warn_limited("health_file", f"health_file {path}: {exc.strerror}")
+            if self.stop_event.wait(1.0):
+                break
+        try:
+            os.remove(path)
+        except OSError:
+            pass
 
     def close(self) -> None:
         self.stop_event.set()

@@ -1,8 +1,9 @@
-"""joint_states: ``{ns}/odom`` -> sensor_msgs/JointState of the wheels on ``{ns}/joint_states``."""
+"""joint_states: the wheels' sensor_msgs/JointState on ``{ns}/joint_states``, measured from
+``{ns}/wheels`` when the encoders report positions, else integrated from ``{ns}/odom``."""
 
 from __future__ import annotations
 
-from schemas import JointState, Odometry
+from schemas import JointState, Odometry, WheelEncoders
 
 from odos.runtime import Node, service_main
 from odos.tf import parse_urdf, read_robot_description
@@ -16,6 +17,9 @@ def setup(node: Node):
 
     on_odom = node.relay(node.keys.odom, joints.from_odometry, pub.put, (ValueError,),
                          joints.warnings)
+    on_wheels = node.relay(node.keys.wheels, joints.from_wheels, pub.put, (ValueError,),
+                           joints.warnings)
+    node.subscribe(node.keys.wheels, WheelEncoders, on_wheels)
     node.subscribe(node.keys.odom, Odometry, on_odom)
     return None
 
@@ -23,5 +27,5 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "joint_states", ["kinematics", "joint_states", "ros2"],
-        "Publish the wheel joint states derived from the odometry.",
+        "Publish the wheel joint states: measured encoder positions, or integrated odometry.",
         "python -m services.joint_states -e tcp/127.0.0.1:7447", setup, argv)

@@ -70,8 +70,9 @@ class TfTree:
         odom_frame = self.frame(self.settings.localisation.odom_frame_id)
         base_frame = self.frame(self.settings.localisation.base_frame_id)
         if (msg.header.frame_id, msg.child_frame_id) != (odom_frame, base_frame):
-            raise FrameError(f"odometry frames {msg.header.frame_id!r} -> {msg.child_frame_id!r} "
-                             f"are not the configured {odom_frame!r} -> {base_frame!r}")
+            raise FrameError(f"odometry frames not the configured ones: "
+                             f"{msg.header.frame_id!r} -> {msg.child_frame_id!r}, expected "
+                             f"{odom_frame!r} -> {base_frame!r}")
         self._time_moved_backwards("odom", msg.header.stamp)
         p = msg.pose.pose
         ts = TransformStamped(

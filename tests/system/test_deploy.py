@@ -4,6 +4,7 @@ processes, two robots in one router, and two hosts joined by a veth pair."""
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -69,8 +70,9 @@ def test_every_service_has_restart_healthcheck_and_waits_for_a_healthy_router():
     assert set(services) == {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
     for name, svc in services.items():
         assert svc["restart"] == "unless-stopped"
-        assert svc["healthcheck"]["test"][:3] == ["CMD", "odos", "probe"]
-        assert svc["healthcheck"]["test"][3] == name
+        assert svc["healthcheck"]["test"][0] == "CMD-SHELL"
+        assert "/tmp/odos.health" in svc["healthcheck"]["test"][1]
+        assert svc["environment"]["ODOS_HEALTH_FILE"] == "/tmp/odos.health"
         if name != "router":
             assert svc["depends_on"]["router"]["condition"] == "service_healthy"
             assert svc["environment"]["ODOS_CONNECT"] == "tcp/router:7447"
@@ -111,7 +113,6 @@ def test_the_secure_overlay_runs_every_service_with_its_own_identity_over_tls():
     for name, svc in cfg["services"].items():
         cmd = svc["command"]
         assert cmd[cmd.index("--secure") + 1] == "/etc/odos/secure", name
-        assert "--secure" in svc["healthcheck"]["test"], name
         if name != "router":
             assert svc["environment"]["ODOS_CONNECT"] == "tls/router:7447", name
     assert "tls/0.0.0.0:7447" in cfg["services"]["router"]["command"]
@@ -149,9 +150,11 @@ def run_compose_locally(cfg: dict, procs: ServiceGroup, tmp: Path, port: int) ->
                 for f in copy.iterdir():
                     f.write_text(localise(f.read_text(), port))
                 mounts[src] = copy
-        def subst(text):
+        def subst(text, name=name, svc=svc):
             for vol in svc.get("volumes", []):
                 text = text.replace(vol["target"], str(mounts[Path(vol["source"])]))
+            # every container has its own /tmp; here they share one
+            text = text.replace("/tmp/odos.health", str(tmp / f"{name}.health"))
             return localise(text, port)
         cmd = [subst(c) for c in svc["command"]]
         assert cmd[:2] == ["python", "-m"]
@@ -175,16 +178,36 @@ def test_compose_services_run_as_local_processes_and_data_flows(processes, tmp_p
         rec.wait("puzzlebot/tf", 50)
         rec.wait("puzzlebot/joint_states", 50)
         rec.close()
-        # each healthcheck, run as compose would (odos -> python -m odos.cli)
+        # each healthcheck, run as compose runs a CMD-SHELL test
         for name, (_, svc, subst) in started.items():
-            test = [subst(c) for c in svc["healthcheck"]["test"][1:]]
-            env = {**{k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
-                   **{k: subst(v) for k, v in (svc.get("environment") or {}).items()}}
-            proc = subprocess.run([sys.executable, "-m", "odos.cli", *test[1:]], cwd=ROOT,
-                                  env=env, capture_output=True, text=True, timeout=30)
-            assert proc.returncode == 0, (name, proc.stdout, proc.stderr)
+            assert healthy(svc, subst), name
+        # a frozen service is noticed: its health file stops being rewritten
+        proc, svc, subst = started["localisation"]
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            assert wait_until(lambda: not healthy(svc, subst), 15), "frozen, still healthy"
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        assert wait_until(lambda: healthy(svc, subst), 15), "thawed, not healthy again"
     finally:
         session.close()
+
+
+def healthy(svc: dict, subst) -> bool:
+    # `$$` is compose's escape for a `$` the container's shell sees
+    kind, test = svc["healthcheck"]["test"][0], subst(svc["healthcheck"]["test"][1])
+    test = test.replace("$$", "$")
+    assert kind == "CMD-SHELL"
+    return subprocess.run(["sh", "-c", test], capture_output=True, timeout=10).returncode == 0
+
+
+def wait_until(predicate, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
 
 
 @pytest.mark.zenoh

@@ -97,12 +97,28 @@ def test_joint_states_are_the_wheel_speeds_of_the_odom_twist(recorded):
         if o is None:
             continue
         v, w = o["twist"]["twist"]["linear"]["x"], o["twist"]["twist"]["angular"]["z"]
-        assert js["velocity"][0] == pytest.approx((v + w * 0.19 / 2) / 0.05, abs=1e-9)
-        assert js["velocity"][1] == pytest.approx((v - w * 0.19 / 2) / 0.05, abs=1e-9)
+        # the measured wheel speeds (tick increments over integer-ns intervals) and the inverse
+        # kinematics of odom's twist (the same increments over float-second intervals)
+        assert js["velocity"][0] == pytest.approx((v + w * 0.19 / 2) / 0.05, rel=1e-6, abs=1e-9)
+        assert js["velocity"][1] == pytest.approx((v - w * 0.19 / 2) / 0.05, rel=1e-6, abs=1e-9)
         checked += 1
     assert checked > 200
     positions = np.array([js["position"] for _, js, _ in recorded.get("puzzlebot/joint_states")])
     assert positions[-1, 0] > positions[0, 0]  # wheels turn forward on the square
+
+
+def test_joint_positions_are_the_measured_encoder_angles(recorded):
+    """Like joint_state_broadcaster: the encoders' positions, not an integral of the twist."""
+    wheels = {stamp(r): r for _, r, _ in recorded.get("puzzlebot/wheels")}
+    checked = 0
+    for _, js, _ in recorded.get("puzzlebot/joint_states"):
+        w = wheels.get(stamp(js))
+        if w is None:
+            continue
+        assert js["position"][0] == pytest.approx(w["right_ticks"] * 2 * math.pi / 1632, abs=1e-9)
+        assert js["position"][1] == pytest.approx(w["left_ticks"] * 2 * math.pi / 1632, abs=1e-9)
+        checked += 1
+    assert checked > 200
 
 
 def test_a_late_subscriber_receives_the_statics(pipeline):

@@ -162,6 +162,8 @@ def test_plot_offline_and_live(bag, pipeline, tmp_path):
     assert (tmp_path / "live_xy.png").stat().st_size > 10_000
     bad = odos(endpoint, "plot", str(tmp_path / "missing.tum"))
     assert bad.returncode == 2 and "cannot read" in bad.stderr
+    mcap = odos(endpoint, "plot", str(next(out.glob("*.mcap"))), "--out", str(tmp_path / "m"))
+    assert mcap.returncode == 0 and "Traceback" not in mcap.stderr, mcap.stderr  # the .mcap path
 
 
 def test_view_serves_foxglove_channels_and_messages(pipeline):

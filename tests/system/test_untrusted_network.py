@@ -9,12 +9,16 @@ import time
 
 import msgspec
 import pytest
+import zenoh
 
 from conftest import Recorder, node_info
 from schemas import (Codec, Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time,
                      Twist, TwistWithCovariance, Vector3, WheelEncoders)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
+
+#: the attacker's puts must all arrive, so that every one of them is seen refused
+BLOCK = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 
 def odom_error(rec: Recorder) -> float:
@@ -54,10 +58,10 @@ def test_plausible_lies_are_refused_and_the_pose_stays_true(pipeline):
                           left_ticks=2**64 - 1),
         ]
         for lie in lies:
-            session.put("puzzlebot/wheels", wheels.encode(lie))
+            session.put("puzzlebot/wheels", wheels.encode(lie), **BLOCK)
         stale = wheels.encode(lies[0])
         for _ in range(2000):  # a stale sample replayed in a flood
-            session.put("puzzlebot/wheels", stale)
+            session.put("puzzlebot/wheels", stale, **BLOCK)
         # a bare or wildcard query must not reach set_pose
         list(session.get("**", timeout=2))
         list(session.get("puzzlebot/localisation/set_pose", timeout=2))
@@ -92,20 +96,27 @@ def test_crafted_odometry_cannot_break_the_tf_tree_or_the_joint_states(pipeline)
         for payload in (odom("base_footprint", "odom"),  # a loop
                         odom("odom", "base_link"),  # re-parents a URDF frame
                         odom("odom", "base_footprint", vx=1.7e308)):  # infinite wheel speed
-            session.put("puzzlebot/odom", payload)
+            session.put("puzzlebot/odom", payload, **BLOCK)
         for k in range(300):  # unique frame ids, which would grow the buffer
-            session.put("puzzlebot/odom", odom("odom", f"ghost{k}"))
+            session.put("puzzlebot/odom", odom("odom", f"ghost{k}"), **BLOCK)
         settle(rec)
-        c = counters(session, "tf_tree")
-        assert sum(v for k, v in c.items() if "odometry frames" in k) == 302
+        deadline = time.monotonic() + 10
+        while counters(session, "tf_tree").get(
+                "rejected puzzlebot/odom: odometry frames not the configured ones", 0) < 302:
+            assert time.monotonic() < deadline, counters(session, "tf_tree")
+            time.sleep(0.1)
+        ghost = [r for r in session.get("puzzlebot/tf/lookup?target=odom&source=ghost7",
+                                        timeout=3)]
+        assert ghost and ghost[0].err is not None  # never entered the buffer
+        assert "LookupException" in ghost[0].err.payload.to_string()
         replies = [r.ok for r in session.get(
             "puzzlebot/tf/lookup?target=base_footprint&source=base_link", timeout=3) if r.ok]
         t = msgspec.msgpack.decode(replies[0].payload.to_bytes())["transform"]["translation"]
         assert (t["x"], t["z"]) == (0.0, 0.05)  # the URDF's, not the crafted 4.59
-        joints = counters(session, "joint_states")
-        assert sum(v for k, v in joints.items() if "implausible twist" in k) == 1
+        # the wheels report ticks, so joint_states publish the measured positions and an odom
+        # twist (even 1.7e308 m/s) cannot move them
         positions = rec.get("puzzlebot/joint_states")[-1][1]["position"]
-        assert all(math.isfinite(p) for p in positions)
+        assert all(math.isfinite(p) and abs(p) < 1e4 for p in positions)
     finally:
         rec.close()
 

@@ -86,3 +86,22 @@ def test_rep105_check_explains_what_is_wrong():
     assert check_tree(good) == []
 
 
+
+
+def test_joint_states_refuse_a_twist_no_wheel_can_turn_and_prefer_measured_positions():
+    from odos.tf import parse_urdf, read_robot_description
+    from schemas import Twist, TwistWithCovariance, Vector3, WheelEncoders
+    from services.joint_states.core import WheelJoints
+    settings = load_config(env={}).settings
+    joints = WheelJoints(settings, parse_urdf(read_robot_description("")))
+    fast = Odometry(header=Header(stamp=Time(sec=1)), twist=TwistWithCovariance(
+        twist=Twist(linear=Vector3(x=1.7e308))))
+    with pytest.raises(ValueError, match="implausible twist: right wheel"):
+        joints.from_odometry(fast)
+    first = joints.from_wheels(WheelEncoders(header=Header(stamp=Time(sec=2)), right_ticks=1632,
+                                             left_ticks=-1632))
+    assert first.position == pytest.approx([2 * math.pi, -2 * math.pi])
+    second = joints.from_wheels(WheelEncoders(header=Header(stamp=Time(sec=2, nanosec=10**7)),
+                                              right_ticks=1632 + 16, left_ticks=-1632))
+    assert second.velocity == pytest.approx([16 * 2 * math.pi / 1632 / 0.01, 0.0])
+    assert joints.from_odometry(fast) is None  # measured positions win from now on
