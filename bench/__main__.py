@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import sys
 
-from . import faults, latency, offline, ros2, scale, soak, throughput
+from . import faults, health, latency, offline, ros2, scale, soak, throughput
 
 
 def main() -> int:
     failed = []
-    for module in (latency, ros2, throughput, offline, scale, faults, soak):
+    for module in (latency, ros2, throughput, offline, scale, faults, health, soak):
         print(f"\n== {module.__name__} ==", flush=True)
         try:
             module.main([])

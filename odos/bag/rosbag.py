@@ -59,6 +59,29 @@ class BagWriter:
         self._writer.close()
 
 
+def bag_info(path: str | Path) -> dict:
+    """What ``ros2 bag info`` shows: duration, start and end (ns), message count, and per topic
+    its type, count and offered QoS (durability, reliability, depth)."""
+    from rosbags.rosbag2 import Reader
+    path = Path(path)
+    if path.suffix == ".mcap" and path.is_file():
+        path = path.parent
+    if not (path / "metadata.yaml").exists():
+        raise BagError(f"{path}: not a rosbag2 bag folder (no metadata.yaml)")
+    with Reader(path) as reader:
+        topics = []
+        for conn in reader.connections:
+            qos = [{"durability": q.durability.name.lower(), "reliability":
+                    q.reliability.name.lower(), "depth": q.depth}
+                   for q in getattr(conn.ext, "offered_qos_profiles", [])]
+            topics.append({"topic": conn.topic, "type": conn.msgtype, "count": conn.msgcount,
+                           "serialization": conn.ext.serialization_format, "qos": qos})
+        return {"path": str(path), "duration_ns": reader.duration, "start_ns": reader.start_time,
+                "end_ns": reader.end_time, "messages": reader.message_count,
+                "storage": "mcap" if any(path.glob("*.mcap")) else "sqlite3",
+                "topics": sorted(topics, key=lambda t: t["topic"])}
+
+
 def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
     """(key, ROS type, log time ns, plain dict) for every message, in time order."""
     from rosbags.highlevel import AnyReader
@@ -72,5 +95,4 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
             yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
 
 
-__all__ = ["BagError", "BagWriter", "WHEEL_ENCODERS", "from_ros", "read_bag", "to_ros",
-           "typestore"]
+

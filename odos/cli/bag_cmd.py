@@ -12,12 +12,19 @@ import msgspec
 
 from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 
-from ..bag import BagError, BagWriter, read_bag
+from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
 from .common import CliError, add_zenoh, client_session, load, progress
 from .topic_cmd import latched_keys
 
 def add_parsers(sub) -> None:
+    b = sub.add_parser("bag", help="bag tools: info (like ros2 bag info)",
+                       epilog="example: odos bag info run1")
+    bsub = b.add_subparsers(dest="bag_command", required=True)
+    bi = bsub.add_parser("info", help="duration, topics, counts, types and QoS of a bag")
+    bi.add_argument("bag", help="bag folder (or its .mcap file)")
+    bi.set_defaults(func=info)
+
     r = sub.add_parser("record", help="record keys into a rosbag2 MCAP bag (ROS 2 types, CDR)",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="examples:\n  odos record run1 --duration 30\n"
@@ -36,6 +43,20 @@ def add_parsers(sub) -> None:
     p.add_argument("--loop", action="store_true", help="start again at the end")
     add_zenoh(p)
     p.set_defaults(func=play)
+
+
+def info(args: argparse.Namespace) -> int:
+    i = bag_info(args.bag)
+    print(f"Files:             {i['path']}\nStorage id:        {i['storage']}\n"
+          f"Duration:          {i['duration_ns'] / 1e9:.3f}s\n"
+          f"Start:             {i['start_ns'] / 1e9:.3f}\nEnd:               {i['end_ns'] / 1e9:.3f}"
+          f"\nMessages:          {i['messages']}")
+    for n, t in enumerate(i["topics"]):
+        qos = "; ".join(f"{q['reliability']} {q['durability']} depth {q['depth']}" for q in t["qos"])
+        print(f"{'Topic information: ' if n == 0 else ' ' * 19}Topic: {t['topic']} | Type: "
+              f"{t['type']} | Count: {t['count']} | Serialization Format: {t['serialization']} | "
+              f"QoS: {qos or 'none'}")
+    return 0
 
 
 def record(args: argparse.Namespace) -> int:

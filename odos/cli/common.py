@@ -28,6 +28,10 @@ def load(args: argparse.Namespace) -> LoadedConfig:
 
 
 def client_session(loaded: LoadedConfig) -> zenoh.Session:
+    for key, flag in (("zenoh.listen", "-l/--listen"), ("zenoh.mode", "-m/--mode")):
+        if loaded.source_of(key).startswith("flag"):  # said, and would be ignored: refuse
+            raise CliError(f"{flag}: a command-line tool is a client of the router and "
+                           f"neither listens nor changes mode; give the router with -e ENDPOINT")
     try:
         # a command-line tool is a client of the router and never listens itself
         return _open(loaded.settings.zenoh, mode="client", listen=[])

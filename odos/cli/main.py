@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK
 """``odos``: the command line. One subcommand per module; every error a user can cause is
 mapped to one line here (and nowhere else)."""
 
@@ -43,6 +44,11 @@ def main(argv=None) -> int:
         from ..runtime.router import main as router_main
         return router_main(argv[1:])
     parser = build_parser()
+    try:  # shell completion: eval "$(register-python-argcomplete odos)"
+        import argcomplete
+        argcomplete.autocomplete(parser)
+    except ImportError:
+        pass
     args = parser.parse_args(argv)
     try:
         return args.func(args)

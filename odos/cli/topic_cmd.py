@@ -45,12 +45,15 @@ def add_parsers(sub) -> None:
                                 "'{\"linear\": {\"x\": 0.2}, \"angular\": {\"z\": 0.5}}'\n"
                                 "  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist '{}' --once")
     pb.add_argument("key")
-    pb.add_argument("type", help="ROS type, e.g. geometry_msgs/msg/Twist")
+    pb.add_argument("type", help="ROS type, e.g. geometry_msgs/msg/Twist or geometry_msgs/Twist")
     pb.add_argument("values", nargs="?", default="{}",
-                    help="the message as JSON with ROS field names (missing fields: defaults)")
-    pb.add_argument("--rate", type=float, default=10.0, help="messages per second (default 10)")
-    pb.add_argument("--once", action="store_true", help="publish one message and exit")
-    pb.add_argument("--count", type=int, default=0, help="exit after N messages")
+                    help="the message in YAML (or JSON) with ROS field names, as ros2 topic pub "
+                         "takes it: '{linear: {x: 0.1}}' (missing fields: defaults)")
+    pb.add_argument("-r", "--rate", type=float, default=10.0,
+                    help="messages per second (default 10)")
+    pb.add_argument("-1", "--once", action="store_true", help="publish one message and exit")
+    pb.add_argument("-t", "--times", "--count", dest="count", type=int, default=0,
+                    help="exit after N messages")
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
     i = tsub.add_parser("info", help="a key's type, publishers, subscribers and queryables",
@@ -114,11 +117,17 @@ def _scalar(v) -> str:
 
 
 def _field(data, path: str):
-    for part in path.split("."):
-        if isinstance(data, dict) and part in data:
-            data = data[part]
+    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field)."""
+    import re
+    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
+        if name:
+            if not (isinstance(data, dict) and name in data):
+                raise CliError(f"--field {path}: no field {name!r} in the message")
+            data = data[name]
         else:
-            raise CliError(f"--field {path}: no field {part!r} in the message")
+            if not (isinstance(data, list) and int(index) < len(data)):
+                raise CliError(f"--field {path}: no element [{index}]")
+            data = data[int(index)]
     return data
 
 
@@ -221,6 +230,7 @@ def topic_info(args: argparse.Namespace) -> int:
 
 def topic_echo(args: argparse.Namespace) -> int:
     limit = 1 if args.once else args.count
+    wildcard = "*" in args.key or "$" in args.key
     session = client_session(load(args))
     q: queue.Queue = queue.Queue()
     sub = session.declare_subscriber(args.key, q.put)  # printing happens here, not in Zenoh's thread
@@ -235,10 +245,12 @@ def topic_echo(args: argparse.Namespace) -> int:
                 sample = q.get(timeout=args.timeout or None)
             except queue.Empty:
                 raise CliError(f"no message on {args.key} within {args.timeout} s") from None
-            _, data = decode(sample)
+            type_name, data = decode(sample)
             if args.field:
                 data = _field(data, args.field)
             text = to_text(data) if isinstance(data, (dict, list)) else _scalar(data)
+            if wildcard:  # which key, when an expression matches several
+                text = f"# {sample.key_expr} ({type_name})\n{text}"
             print(text, "---", sep="\n", flush=True)
             printed += 1
     finally:
@@ -248,19 +260,27 @@ def topic_echo(args: argparse.Namespace) -> int:
 
 
 def build_message(type_name: str, values: str):
-    """A message of ``type_name`` from JSON text, validated like any received message."""
-    import json
+    """A message of ``type_name`` (``pkg/msg/Type`` or ROS's short ``pkg/Type``) from YAML or
+    JSON text, validated like any received message."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
 
     from schemas import MESSAGE_TYPES, Codec
     from schemas.codec import DecodeError
+    parts = type_name.split("/")
+    if len(parts) == 2:  # geometry_msgs/Twist, as ros2 topic pub accepts it
+        type_name = f"{parts[0]}/msg/{parts[1]}"
     cls = MESSAGE_TYPES.get(type_name)
     if cls is None:
         raise CliError(f"type {type_name!r} is not an odos message; one of: "
                        f"{', '.join(sorted(MESSAGE_TYPES))}")
     try:
-        data = json.loads(values)
-    except json.JSONDecodeError as exc:
-        raise CliError(f"values: not JSON ({exc}); e.g. '{{\"linear\": {{\"x\": 0.2}}}}'") from None
+        data = YAML(typ="safe").load(values) if values.strip() else {}
+    except YAMLError as exc:
+        raise CliError(f"values: not YAML ({str(exc).splitlines()[0]}); e.g. "
+                       f"'{{linear: {{x: 0.2}}}}'") from None
+    if data is None:
+        data = {}
     codec = Codec(cls)
     try:
         return codec, codec.decode(msgspec.msgpack.encode(data))
@@ -296,7 +316,7 @@ def topic_pub(args: argparse.Namespace) -> int:
     finally:
         pub.undeclare()
         session.close()
-    print(f"published {sent} {args.type} on {args.key}")
+    print(f"published {sent} {codec.msg_type.ros_type} on {args.key}")
     return 0
 
 

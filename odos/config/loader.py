@@ -109,7 +109,16 @@ def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
             continue
         key = lookup.get(var)
         if key is None:
-            raise ConfigError(f"{var}: unknown environment variable (no such key)")
+            # a typo in one of odos's own names stops the program; another program's ODOS_*
+            # variable (ODOS_HOME, say) is none of odos's business
+            rest = var[len("ODOS_"):].lower()
+            near = [k for k in all_keys() if k.rpartition(".")[2] == rest]
+            if near:
+                raise ConfigError(f"{var}: unknown environment variable (no such key); did you "
+                                  f"mean ODOS_{near[0].replace('.', '_').upper()}?")
+            if any(rest.startswith(section + "_") for section in SECTIONS) or rest in TOP_LEVEL:
+                raise ConfigError(f"{var}: unknown environment variable (no such key)")
+            continue
         out[key] = (_from_text(key, text), f"env {var}")
     return out
 
@@ -162,6 +171,10 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     if reason.startswith("Object contains unknown field"):
         return f"{where + '.' if where else ''}{reason.split('`')[1]}: unknown key"
     key = where.split("[")[0]
+    if reason.startswith("Invalid enum value") and where:
+        choices = _choices(key)
+        if choices:
+            reason = f"{reason} (one of: {', '.join(map(str, choices))})"
     value: Any = merged
     for part in key.split("."):
         value = value.get(part) if isinstance(value, dict) else None
@@ -169,6 +182,17 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     if not where:  # raised by Settings.__post_init__, which names its key itself
         return reason
     return f"{key}: {reason[:1].lower() + reason[1:]}, got {value!r} ({origin})"
+
+
+def _choices(key: str) -> tuple:
+    """The values a Literal-typed key allows (empty for other types)."""
+    try:
+        tp = _key_type(key)
+    except ConfigError:
+        return ()
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    return typing.get_args(tp) if typing.get_origin(tp) is typing.Literal else ()
 
 
 # --- command-line flags ------------------------------------------------------------------------

@@ -41,6 +41,14 @@ class Metrics:
     error_after_horizon_m: float  # at start + horizon, or NaN if shorter
     windowed_error_after_horizon_m: float
     horizon_s: float
+    ape_mean_m: float = math.nan
+    ape_median_m: float = math.nan
+    ape_std_m: float = math.nan
+    ape_heading_rmse_deg: float = math.nan  # |wrap(theta_est - theta_gt)|, RMSE
+    rpe_heading_deg_per_m: float = math.nan  # heading part of the RPE, per metre
+    #: how stamps were paired (evo pairs nearest stamps within 10 ms; this interpolates)
+    association: str = ("ground truth interpolated at the estimate's stamps (linear, heading "
+                        "unwrapped)")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -87,6 +95,7 @@ def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: 
         est = align_start(est, gt)
     ref = interpolate_pose(gt, est.t)
     err = np.hypot(est.x - ref.x, est.y - ref.y)
+    heading = wrap_angle(est.theta - ref.theta)
     steps = np.hypot(np.diff(ref.x), np.diff(ref.y))
     distance = np.concatenate([[0.0], np.cumsum(steps)])
     pairs = rpe_pairs(steps, delta_m)
@@ -96,10 +105,12 @@ def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: 
                                        ref.theta[j])
         ex, ey, eth = _se2_compose_inv(est.x[i], est.y[i], est.theta[i], est.x[j], est.y[j],
                                        est.theta[j])
-        rx, ry, _ = _se2_compose_inv(gx, gy, gth, ex, ey, eth)
+        rx, ry, rth = _se2_compose_inv(gx, gy, gth, ex, ey, eth)
         rpe = float(np.sqrt(np.mean(rx * rx + ry * ry))) / delta_m
+        rth = wrap_angle(rth)
+        rpe_heading = math.degrees(float(np.sqrt(np.mean(rth * rth)))) / delta_m
     else:
-        rpe = math.nan
+        rpe = rpe_heading = math.nan
     t0 = est.t[0]
     at = t0 + horizon_s
     after = math.nan
@@ -125,5 +136,8 @@ def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: 
         final_error_percent=100.0 * float(err[-1]) / total if total > 0 else math.nan,
         error_after_horizon_m=after,
         windowed_error_after_horizon_m=float(np.mean(windows)) if windows else math.nan,
-        horizon_s=horizon_s)
+        horizon_s=horizon_s, ape_mean_m=float(np.mean(err)), ape_median_m=float(np.median(err)),
+        ape_std_m=float(np.std(err)),
+        ape_heading_rmse_deg=math.degrees(float(np.sqrt(np.mean(heading * heading)))),
+        rpe_heading_deg_per_m=rpe_heading)
     return m, est, ref

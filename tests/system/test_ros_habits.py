@@ -57,6 +57,34 @@ def test_pub_refuses_a_type_the_key_does_not_carry(pipeline):
         proc.stderr
 
 
+def test_pub_takes_ros_yaml_the_short_type_and_ros_flags(pipeline):
+    endpoint, session, _ = pipeline
+    got = []
+    sub = session.declare_subscriber("test/twist", lambda s: got.append(s.payload.to_bytes()))
+    proc = odos_cli("topic", "pub", "test/twist", "geometry_msgs/Twist",
+                    "{linear: {x: 0.1}, angular: {z: -0.2}}", "-r", "50", "-t", "3",
+                    "-e", endpoint)
+    assert proc.returncode == 0, proc.stderr
+    assert "published 3 geometry_msgs/msg/Twist on test/twist" in proc.stdout
+    once = odos_cli("topic", "pub", "-1", "test/twist", "geometry_msgs/msg/Twist", "{}",
+                    "-e", endpoint)
+    assert "published 1 " in once.stdout
+    sub.undeclare()
+    import msgspec
+    first = msgspec.msgpack.decode(got[0])
+    assert (first["linear"]["x"], first["angular"]["z"]) == (0.1, -0.2)
+
+
+def test_echo_indexes_fields_and_names_keys_under_a_wildcard(pipeline):
+    endpoint, _, _ = pipeline
+    one = odos_cli("topic", "echo", "puzzlebot/joint_states", "--once", "--field", "name[1]",
+                   "-e", endpoint)
+    assert one.stdout.splitlines()[0] == "'wheel_left_joint'", one.stdout + one.stderr
+    many = odos_cli("topic", "echo", "puzzlebot/*", "--count", "20", "-e", endpoint)
+    heads = {line for line in many.stdout.splitlines() if line.startswith("# puzzlebot/")}
+    assert "# puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
+
+
 def test_set_pose_tf_lookup_and_param_commands(pipeline):
     endpoint, _, _ = pipeline
     got = odos_cli("param", "get", "localisation", "kinematics.wheel_radius", "-e", endpoint)
@@ -75,6 +103,9 @@ def test_set_pose_tf_lookup_and_param_commands(pipeline):
 
 def test_errors_are_one_line_without_rust_paths_or_broken_pipes(pipeline):
     endpoint, _, _ = pipeline
+    ignored = odos_cli("nodes", "-e", endpoint, "-l", "tcp/127.0.0.1:9")  # said, would be ignored
+    assert ignored.returncode == 2 and "-l/--listen: a command-line tool is a client" in \
+        ignored.stderr
     unreachable = odos_cli("nodes", "-e", "tcp/127.0.0.1:1")
     assert unreachable.returncode == 2 and ".rs:" not in unreachable.stderr
     assert len(unreachable.stderr.strip().splitlines()) == 1

@@ -10,8 +10,8 @@ import time
 import msgspec
 import pytest
 
-from conftest import (ROOT, Recorder, client, free_port, service_group, start_router,
-                      wait_routed)
+from conftest import (ROOT, Recorder, client, free_port, odos_cli, service_group,
+                      start_router, wait_routed)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
@@ -127,6 +127,17 @@ def test_bags_offer_tf_static_as_transient_local_and_play_latches_it(bag, tmp_pa
             assert {t["child_frame_id"] for t in statics["transforms"]} >= {"odom", "base_link"}
     finally:
         procs.stop()
+
+
+def test_bag_info_shows_topics_counts_types_and_qos(bag):
+    out, _, _ = bag
+    info = odos_cli("bag", "info", str(out))
+    assert info.returncode == 0, info.stderr
+    assert "Storage id:        mcap" in info.stdout
+    line = next(x for x in info.stdout.splitlines() if "Topic: /puzzlebot/tf_static " in x)
+    assert "Type: tf2_msgs/msg/TFMessage" in line and "reliable transient_local depth 1" in line
+    odom = next(x for x in info.stdout.splitlines() if "Topic: /puzzlebot/odom " in x)
+    assert int(odom.split("Count: ")[1].split(" ")[0]) > 100
 
 
 def test_play_publishes_the_recording_back(bag, tmp_path):

@@ -34,3 +34,15 @@ def test_services_hold_only_processes():
             files = {f.name for f in service.glob("*.py")}
             assert {"__main__.py", "service.py"} <= files, service.name
             assert files <= allowed, (service.name, files - allowed)
+
+
+def test_shell_completion_completes_commands(tmp_path):
+    """`eval "$(register-python-argcomplete odos)"` in bash: what the shell would be offered."""
+    odos = shutil.which("odos", path=str(Path(sys.executable).parent))
+    assert odos, "the odos console script is installed with the package"
+    out = tmp_path / "completions"
+    env = {"_ARGCOMPLETE": "1", "_ARGCOMPLETE_STDOUT_FILENAME": str(out),
+           "COMP_LINE": "odos topic ", "COMP_POINT": "11", "PATH": "/usr/bin:/bin"}
+    subprocess.run([odos], env=env, timeout=60, capture_output=True)
+    offered = set(out.read_text().replace("\x0b", " ").split())
+    assert {"list", "echo", "pub", "info", "hz"} <= offered

@@ -90,3 +90,14 @@ def test_bad_configuration_is_one_line_naming_the_key_or_file(tmp_path, case):
                 "log level": "ODOS_LOG_LEVEL: 'bogus' is not one of"}[case]
     with pytest.raises(ConfigError, match=expected):
         load_config(**kwargs)
+
+
+def test_another_programs_odos_variable_is_ignored_but_a_typo_of_ours_stops():
+    assert load_config(env={"ODOS_HOME": "/x", "ODOS_FOO": "1"}).settings.ns == "puzzlebot"
+    with pytest.raises(ConfigError, match="ODOS_KINEMATICS_WHEEL_RADUIS: unknown"):
+        load_config(env={"ODOS_KINEMATICS_WHEEL_RADUIS": "0.05"})
+
+
+def test_an_enum_error_lists_the_choices():
+    with pytest.raises(ConfigError, match=r"\(one of: exact, rk2, euler\)"):
+        load_config(flags={"localisation.integration_method": "rk4"}, env={})

@@ -50,6 +50,65 @@ def random_drive(seed: int, n: int = 3000):
     return est, gt
 
 
+def evo_heading_and_stats(est: Trajectory, gt: Trajectory) -> dict:
+    """evo's heading APE and RPE (rotation angle, degrees) and its APE statistics."""
+    ref = to_evo(interpolate_pose(gt, est.t))
+    e = to_evo(est)
+    e.align_origin(ref)
+    st = evo_metrics.StatisticsType
+    ape_t = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape_t.process_data((ref, e))
+    ape_r = evo_metrics.APE(evo_metrics.PoseRelation.rotation_angle_deg)
+    ape_r.process_data((ref, e))
+    rpe_r = evo_metrics.RPE(evo_metrics.PoseRelation.rotation_angle_deg, delta=1.0,
+                            delta_unit=evo_metrics.Unit.meters, all_pairs=False,
+                            pairs_from_reference=True)
+    rpe_r.process_data((ref, e))
+    return {"ape_heading_rmse_deg": ape_r.get_statistic(st.rmse),
+            "rpe_heading_deg_per_m": rpe_r.get_statistic(st.rmse),
+            "ape_mean_m": ape_t.get_statistic(st.mean),
+            "ape_median_m": ape_t.get_statistic(st.median),
+            "ape_std_m": ape_t.get_statistic(st.std)}
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_heading_errors_and_ape_statistics_match_evo(seed):
+    est, gt = random_drive(seed)
+    m, _, _ = evaluate(est, gt)
+    for name, value in evo_heading_and_stats(est, gt).items():
+        assert getattr(m, name) == pytest.approx(value, rel=1e-6), name
+
+
+def test_the_exported_pairs_give_evo_the_same_ape(tmp_path):
+    """evo pairs nearest stamps; with the ground truth exported at the estimate's stamps it sees
+    odos eval's pairs exactly."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from odos.trajectory import write_tum
+    est, gt = random_drive(4)
+    est = est.select(slice(None, None, 3))  # stamps between the ground truth's
+    write_tum(tmp_path / "est.tum", est)
+    write_tum(tmp_path / "gt.tum", gt)
+    out = subprocess.run([sys.executable, "-m", "odos.cli", "eval", str(tmp_path / "est.tum"),
+                          str(tmp_path / "gt.tum"), "--export-gt", str(tmp_path / "pairs.tum"),
+                          "--json"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    import json
+    ours = json.loads(out.stdout.split("\npaired ground truth")[0])
+    assert "interpolated" in ours["association"]
+    paired = read_pose_log(tmp_path / "pairs.tum")
+    e = read_pose_log(tmp_path / "est.tum")
+    assert np.array_equal(paired.t, e.t)
+    ref, ev = to_evo(paired), to_evo(e)
+    ev.align_origin(ref)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, ev))
+    assert ours["ape_rmse_m"] == pytest.approx(ape.get_statistic(
+        evo_metrics.StatisticsType.rmse), rel=1e-6)
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_ape_and_rpe_match_evo_on_synthetic_drives(seed):
     est, gt = random_drive(seed)
