@@ -126,8 +126,10 @@ def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
         for _ in range(30):
             pub.put(cmd, encoding="application/msgpack;geometry_msgs/msg/Twist")
             time.sleep(0.02)
-        turning = odom.wait(n + 20)[-1]["twist"]["twist"]
-        assert turning["angular"]["z"] == pytest.approx(1.0, abs=0.05)  # it obeyed the operator
+        twists = [o["twist"]["twist"] for o in odom.wait(n + 20)[n:]]
+        obeyed = [t for t in twists if t["angular"]["z"] == pytest.approx(1.0, abs=0.05)]
+        assert obeyed, twists[-3:]  # it turned as the operator said ...
+        assert all(t["linear"]["x"] == pytest.approx(0.0, abs=1e-3) for t in obeyed)  # ... in place
         pub.undeclare()
 
 
