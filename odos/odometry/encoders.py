@@ -27,6 +27,12 @@ def wrap_counter(value, bits: int):
 def tick_difference(ticks, previous, bits: int):
     """Signed increment from ``previous`` to ``ticks`` of a counter that wraps at ``bits``:
     the shortest way round the counter, for ints or arrays alike."""
+    if type(ticks) is int and type(previous) is int:  # the live path: plain ints, no numpy
+        d = ticks - previous
+        if not bits:
+            return d
+        half = 1 << (bits - 1)
+        return (d + half) % (1 << bits) - half
     if isinstance(ticks, (int, np.integer)) and isinstance(previous, (int, np.integer)):
         return wrap_counter(int(ticks) - int(previous), bits)
     t = np.asarray(ticks).astype(np.int64).view(np.uint64)

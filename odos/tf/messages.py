@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import math
+
 from schemas import Header, Quaternion, Time, Transform, TransformStamped, Vector3
 
 from .buffer import TfBuffer
-from .transforms import RigidTransform, quaternion_from_yaw, yaw_from_quaternion
+from .transforms import RigidTransform, yaw_from_quaternion
 
 
 def quaternion_msg_from_yaw(yaw: float) -> Quaternion:
-    """geometry_msgs/Quaternion of a rotation by ``yaw`` rad about z."""
-    x, y, z, w = quaternion_from_yaw(yaw)
-    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+    """geometry_msgs/Quaternion of a rotation by ``yaw`` rad about z (plain floats: this is on
+    every odom's path, where a numpy array per call costs more than the odometry)."""
+    half = 0.5 * float(yaw)
+    return Quaternion(z=math.sin(half), w=math.cos(half))
 
 
 def yaw_of(q: Quaternion | dict) -> float:
