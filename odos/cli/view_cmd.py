@@ -19,9 +19,11 @@ import time
 
 import msgspec
 
-from schemas import Codec, DecodeError, Keys, Odometry, Pose, TFMessage, Time
+from schemas import (Codec, DecodeError, JointState, Keys, Odometry, Pose, PoseStamped, TFMessage,
+                     Time)
 
 from ..bag import to_ros, typestore
+from ..tf import read_robot_description
 from .common import CliError, add_zenoh, client_session, load
 
 PATH_EVERY_NS = 100_000_000  # keep one pose of the path every 0.1 s
@@ -57,21 +59,53 @@ class FoxgloveBridge:
     """odos messages -> Foxglove channels. Typed handlers (decoded and validated Structs), called
     from one thread; the Zenoh callbacks only queue raw payloads."""
 
+    #: poses of the path sent per update: the path goes out incrementally, as line segments
+    #: that the 3D panel keeps, never re-sent whole
+    PATH_CHUNK = 10
+
     def __init__(self, ns: str):
         import foxglove
         from foxglove.channels import (FrameTransformsChannel, PoseInFrameChannel,
-                                       PosesInFrameChannel)
+                                       SceneUpdateChannel)
         self.store = typestore()
-        msgdef, _ = self.store.generate_msgdef("nav_msgs/msg/Odometry", ros_version=2)
         self.tf_channel = FrameTransformsChannel("/tf")
-        self.odom_channel = foxglove.Channel(
-            f"/{ns}/odom", message_encoding="cdr",
-            schema=foxglove.Schema(name="nav_msgs/msg/Odometry", encoding="ros2msg",
-                                   data=msgdef.encode()))
+        self.odom_channel = self._ros_channel(f"/{ns}/odom", "nav_msgs/msg/Odometry")
+        self.joints_channel = self._ros_channel(f"/{ns}/joint_states",
+                                                "sensor_msgs/msg/JointState")
+        self.truth_channel = self._ros_channel(f"/{ns}/ground_truth",
+                                               "geometry_msgs/msg/PoseStamped")
+        self.description_channel = self._ros_channel("/robot_description", "std_msgs/msg/String")
         self.pose_channel = PoseInFrameChannel(f"/{ns}/pose")
-        self.path_channel = PosesInFrameChannel(f"/{ns}/path")
-        self.path: list = []
+        self.path_channel = SceneUpdateChannel(f"/{ns}/path")
+        self.path: list = []  # poses not yet sent
+        self.last_point = None
+        self.segments = 0
         self.last_path_ns = 0
+        self._foxglove = foxglove
+
+    def _ros_channel(self, topic: str, typename: str):
+        msgdef, _ = self.store.generate_msgdef(typename, ros_version=2)
+        return self._foxglove_channel(topic, typename, msgdef)
+
+    @staticmethod
+    def _foxglove_channel(topic, typename, msgdef):
+        import foxglove
+        return foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
+            name=typename, encoding="ros2msg", data=msgdef.encode()))
+
+    def _cdr(self, typename: str, data: dict) -> bytes:
+        return bytes(self.store.serialize_cdr(to_ros(typename, data), typename))
+
+    def on_joint_state(self, msg: JointState) -> None:
+        self.joints_channel.log(self._cdr("sensor_msgs/msg/JointState", msgspec.to_builtins(msg)))
+
+    def on_ground_truth(self, msg: PoseStamped) -> None:
+        self.truth_channel.log(self._cdr("geometry_msgs/msg/PoseStamped",
+                                         msgspec.to_builtins(msg)))
+
+    def robot_description(self, urdf: str) -> None:
+        """The URDF, as robot_state_publisher latches it (the 3D panel draws the robot)."""
+        self.description_channel.log(self._cdr("std_msgs/msg/String", {"data": urdf}))
 
     def on_tf(self, msg: TFMessage) -> None:
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
@@ -86,7 +120,7 @@ class FoxgloveBridge:
         self.tf_channel.log(FrameTransforms(transforms=out))
 
     def on_odometry(self, msg: Odometry) -> None:
-        from foxglove.messages import PoseInFrame, PosesInFrame
+        from foxglove.messages import Point3, PoseInFrame
         typename = "nav_msgs/msg/Odometry"
         self.odom_channel.log(bytes(self.store.serialize_cdr(
             to_ros(typename, msgspec.to_builtins(msg)), typename)))
@@ -95,26 +129,115 @@ class FoxgloveBridge:
         self.pose_channel.log(PoseInFrame(timestamp=_timestamp(stamp), frame_id=frame, pose=pose))
         t_ns = stamp.to_nanoseconds()
         if t_ns - self.last_path_ns >= PATH_EVERY_NS:
-            self.path.append(pose)
+            p = msg.pose.pose.position
+            self.path.append(Point3(x=p.x, y=p.y, z=p.z))
             self.last_path_ns = t_ns
-            self.path_channel.log(PosesInFrame(timestamp=_timestamp(stamp), frame_id=frame,
-                                               poses=self.path[-5000:]))
+            if len(self.path) >= self.PATH_CHUNK:
+                self._send_path(stamp, frame)
+
+    def _send_path(self, stamp, frame: str) -> None:
+        """One more segment of the path: the points since the last one (joined to it)."""
+        from foxglove.messages import (Color, LinePrimitive, LinePrimitiveLineType, SceneEntity,
+                                       SceneUpdate)
+        points = ([self.last_point] if self.last_point is not None else []) + self.path
+        self.last_point = self.path[-1]
+        self.path = []
+        self.segments += 1
+        self.path_channel.log(SceneUpdate(entities=[SceneEntity(
+            timestamp=_timestamp(stamp), frame_id=frame, id=f"path-{self.segments}",
+            lines=[LinePrimitive(type=LinePrimitiveLineType.LineStrip, points=points,
+                                 thickness=0.01, color=Color(r=0.1, g=0.5, b=1.0, a=1.0))])]))
+
+
+class SubprotocolRelay:
+    """Foxglove clients offer one of two names for the same protocol: the SDK's
+    ``foxglove.sdk.v1`` and the original ``foxglove.websocket.v1`` (older Foxglove, Lichtblick).
+    The SDK's server accepts only the first, so it listens on a private loopback port and this
+    relay, on the public one, accepts both and speaks the SDK's name behind. Frames pass
+    through unchanged."""
+
+    PROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+    def __init__(self, host: str, port: int, upstream_port: int):
+        self.host, self.port, self.upstream_port = host, port, upstream_port
+        self.loop = None
+        self.ready = threading.Event()
+        self.error: Exception | None = None
+        self.thread = threading.Thread(target=self._run, name="foxglove-relay", daemon=True)
+
+    def start(self) -> None:
+        self.thread.start()
+        self.ready.wait(10)
+        if self.error is not None:
+            raise CliError(f"cannot serve on {self.host}:{self.port} ({self.error}); try --port")
+
+    def _run(self) -> None:
+        import asyncio
+
+        from websockets.asyncio.server import serve
+        self.loop = asyncio.new_event_loop()
+
+        async def main():
+            try:
+                async with serve(self._client, self.host, self.port, compression=None,
+                                 subprotocols=self.PROTOCOLS, max_size=None) as server:
+                    self.server = server
+                    self.ready.set()
+                    await server.serve_forever()
+            except OSError as exc:
+                self.error = exc
+                self.ready.set()
+        try:
+            self.loop.run_until_complete(main())
+        except Exception:  # stopped
+            pass
+
+    async def _client(self, client) -> None:
+        import asyncio
+
+        from websockets.asyncio.client import connect
+        async with connect(f"ws://127.0.0.1:{self.upstream_port}", compression=None,
+                           subprotocols=["foxglove.sdk.v1"], max_size=None) as upstream:
+            async def pump(src, dst):
+                async for frame in src:
+                    await dst.send(frame)
+            tasks = [asyncio.ensure_future(pump(client, upstream)),
+                     asyncio.ensure_future(pump(upstream, client))]
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for t in tasks:
+                t.cancel()
+
+    def stop(self) -> None:
+        if self.loop is not None and getattr(self, "server", None) is not None:
+            self.loop.call_soon_threadsafe(self.server.close)
+        self.thread.join(5)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         import foxglove
+        import websockets  # noqa: F401 (the subprotocol relay)
     except ImportError:
-        raise CliError("odos view needs foxglove-sdk: pip install 'odos[view]'") from None
+        raise CliError("odos view needs foxglove-sdk and websockets: pip install 'odos[view]'") \
+            from None
     loaded = load(args)
     keys = Keys(loaded.settings.ns)
-    try:
-        server = foxglove.start_server(name="odos", host=args.host, port=args.port)
+    try:  # the SDK's server on a private loopback port; the relay takes the public one
+        server = foxglove.start_server(name="odos", host="127.0.0.1", port=0)
     except Exception as exc:
-        raise CliError(f"cannot serve on {args.host}:{args.port} ({exc}); try --port") from None
+        raise CliError(f"cannot start the Foxglove server ({exc})") from None
+    relay = SubprotocolRelay(args.host, args.port, server.port)
+    try:
+        relay.start()
+    except CliError:
+        server.stop()
+        raise
     bridge = FoxgloveBridge(keys.ns)
     handlers = {"tf": (Codec(TFMessage), bridge.on_tf),
-                "odom": (Codec(Odometry), bridge.on_odometry)}
+                "odom": (Codec(Odometry), bridge.on_odometry),
+                "joints": (Codec(JointState), bridge.on_joint_state),
+                "truth": (Codec(PoseStamped), bridge.on_ground_truth)}
+    urdf = read_robot_description(loaded.settings.robot_description)
     inbox: queue.Queue = queue.Queue(maxsize=10_000)
 
     def enqueue(kind):
@@ -132,20 +255,24 @@ def run(args: argparse.Namespace) -> int:
     with client_session(loaded) as session:
         subs = [session.declare_subscriber(keys.tf, enqueue("tf")),
                 session.declare_subscriber(keys.tf_static, enqueue("tf")),
-                session.declare_subscriber(keys.odom, enqueue("odom"))]
+                session.declare_subscriber(keys.odom, enqueue("odom")),
+                session.declare_subscriber(keys.joint_states, enqueue("joints")),
+                session.declare_subscriber(keys.ground_truth, enqueue("truth"))]
         statics = [r.ok.payload.to_bytes() for r in session.get(keys.tf_static, timeout=2.0)
                    if r.ok is not None]
-        print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{server.port}",
+        print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{args.port}",
               flush=True)
         last_static = 0.0
         start = time.monotonic()
         try:
             while not stop.is_set() and not (args.duration and time.monotonic() - start >=
                                              args.duration):
-                if statics and time.monotonic() - last_static > 1.0:
-                    # statics go out once a second, so a viewer that connects later has them
+                if time.monotonic() - last_static > 1.0:
+                    # statics and the URDF go out once a second, so a viewer that connects
+                    # later has them (latched, as in ROS)
                     for raw in statics:
                         inbox.put(("tf", raw))
+                    bridge.robot_description(urdf)
                     last_static = time.monotonic()
                 try:
                     kind, raw = inbox.get(timeout=0.1)
@@ -161,5 +288,6 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for s in subs:
                 s.undeclare()
+            relay.stop()
             server.stop()
     return 0

@@ -46,6 +46,7 @@ def grants() -> dict[str, Grants]:
     readable_queries = ("odos/**", "*/tf/lookup", "*/tf_static")
     return {
         "encoder_bridge": Grants(publish=("*/wheels", "*/ground_truth"), subscribe=("*/cmd_vel",),
+                                 watch=("odos/alive/*/localisation/*",),  # the sim waits for it
                                  **_service_bookkeeping("encoder_bridge")),
         "localisation": Grants(publish=("*/odom",), subscribe=("*/wheels",),
                                watch=("odos/alive/*/encoder_bridge/*",),

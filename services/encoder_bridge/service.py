@@ -13,7 +13,8 @@ from __future__ import annotations
 import threading
 import time
 
-from schemas import Float32, Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders
+from schemas import (Float32, Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders,
+                     liveliness_key)
 
 from odos.ros2 import PairingError, WheelPairer
 from odos.runtime import Node, service_main
@@ -85,13 +86,21 @@ def setup(node: Node):
                                         orientation=quaternion_msg_from_yaw(sim.theta))))
         node.counters["published"] += 1
 
+    def localisation_listens() -> bool:
+        if not wheels.has_subscribers():
+            return False
+        return any(r.ok is not None for r in node.session.liveliness().get(
+            liveliness_key(s.ns, "localisation", "*"), timeout=0.5))
+
     def loop(stop: threading.Event) -> None:
-        # the robot stands still until someone listens to its wheels, so the odom frame of a
-        # localisation started a moment later still begins where the simulated robot began
+        # the robot stands still until localisation listens to its wheels (its liveliness
+        # token comes after its subscription), so the odom frame of a localisation started a
+        # moment later still begins where the simulated robot began; another subscriber
+        # (joint_states, a recorder) is not enough
         waited = time.monotonic()
-        while not wheels.has_subscribers() and not stop.wait(0.05):
+        while not localisation_listens() and not stop.wait(0.05):
             if time.monotonic() - waited > 5.0:
-                node.log.info("waiting for a subscriber on %s", wheels.key)
+                node.log.info("waiting for localisation to subscribe to %s", wheels.key)
                 waited = time.monotonic()
         sim.t = t_start = time.time()
         period = 1.0 / p.rate_hz

@@ -177,7 +177,11 @@ def test_plot_offline_and_live(bag, pipeline, tmp_path):
     assert mcap.returncode == 0 and "Traceback" not in mcap.stderr, mcap.stderr  # the .mcap path
 
 
-def test_view_serves_foxglove_channels_and_messages(pipeline):
+@pytest.mark.parametrize("protocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
+    """Both names of the protocol (the SDK's, and the original one older Foxglove and
+    Lichtblick clients offer); odom, joint states, ground truth and the URDF in CDR; the path
+    sent incrementally, one new segment at a time."""
     endpoint, _, _ = pipeline
     websockets = pytest.importorskip("websockets")
     port = free_port()
@@ -188,33 +192,44 @@ def test_view_serves_foxglove_channels_and_messages(pipeline):
         assert "Foxglove WebSocket server" in view.stdout.readline()
 
         async def session():
-            # the SDK's protocol name, then the original one, as the Foxglove app offers them
             async with websockets.connect(f"ws://127.0.0.1:{port}", compression=None,
-                                          subprotocols=["foxglove.sdk.v1",
-                                                        "foxglove.websocket.v1"]) as ws:
+                                          subprotocols=[protocol], max_size=None) as ws:
+                assert ws.subprotocol == protocol
                 channels = {}
-                while len(channels) < 4:
+                while len(channels) < 7:
                     m = json.loads(await asyncio.wait_for(ws.recv(), 5))
                     channels.update({c["topic"]: c for c in m.get("channels", [])})
-                odom = channels["/puzzlebot/odom"]
+                ids = {9: "/puzzlebot/odom", 10: "/robot_description", 11: "/puzzlebot/path",
+                       12: "/puzzlebot/joint_states"}
                 await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                    {"id": 9, "channelId": odom["id"]}]}))
-                while True:
+                    {"id": k, "channelId": channels[t]["id"]} for k, t in ids.items()]}))
+                frames: dict[int, list] = {k: [] for k in ids}
+                while min(len(v) for v in frames.values()) < 2:
                     m = await asyncio.wait_for(ws.recv(), 5)
                     if isinstance(m, bytes):
-                        return channels, m
-        channels, frame = asyncio.run(session())
+                        _, sub, _ = struct.unpack_from("<BIQ", m)
+                        frames[sub].append(m[13:])
+                return channels, frames
+        channels, frames = asyncio.run(session())
     finally:
         view.terminate()
         view.wait(10)
     assert {c: v["schemaName"] for c, v in channels.items()} == {
         "/tf": "foxglove.FrameTransforms", "/puzzlebot/odom": "nav_msgs/msg/Odometry",
-        "/puzzlebot/pose": "foxglove.PoseInFrame", "/puzzlebot/path": "foxglove.PosesInFrame"}
-    opcode, subscription, _ = struct.unpack_from("<BIQ", frame)
-    assert (opcode, subscription) == (1, 9)
+        "/puzzlebot/pose": "foxglove.PoseInFrame", "/puzzlebot/path": "foxglove.SceneUpdate",
+        "/puzzlebot/joint_states": "sensor_msgs/msg/JointState",
+        "/puzzlebot/ground_truth": "geometry_msgs/msg/PoseStamped",
+        "/robot_description": "std_msgs/msg/String"}
     from odos.bag import typestore
-    msg = typestore().deserialize_cdr(frame[13:], "nav_msgs/msg/Odometry")
+    store = typestore()
+    msg = store.deserialize_cdr(frames[9][0], "nav_msgs/msg/Odometry")
     assert msg.header.frame_id == "odom" and len(msg.pose.covariance) == 36
+    urdf = store.deserialize_cdr(frames[10][0], "std_msgs/msg/String").data
+    assert "<robot" in urdf and "wheel_left_joint" in urdf
+    js = store.deserialize_cdr(frames[12][0], "sensor_msgs/msg/JointState")
+    assert list(js.name) == ["wheel_right_joint", "wheel_left_joint"]
+    # each path update is a small new segment (10 poses and the joint), not the whole path
+    assert max(len(f) for f in frames[11]) < 2000
 
 
 @pytest.mark.parametrize("command", [
