@@ -11,8 +11,8 @@ import argparse
 import time
 from pathlib import Path
 
-from ..config import add_config_arguments
-from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, replay
+from ..config import add_config_arguments, flags_from_args
+from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, replay
 from ..trajectory import (LogFormatError, interpolate_pose, read_pose_log, read_wheel_log,
                           write_csv, write_tum)
 from .common import CliError, load, progress
@@ -53,6 +53,12 @@ def run(args: argparse.Namespace) -> int:
         args.param = (args.param or []) + [f"localisation.initial_x={float(start.x[0])!r}",
                                            f"localisation.initial_y={float(start.y[0])!r}",
                                            f"localisation.initial_yaw={float(start.theta[0])!r}"]
+    given = flags_from_args(args)
+    implied = {k: v for k, v in format_defaults(log).items() if k not in given}
+    if implied:  # the format says what its samples mean, unless the user said otherwise
+        args.param = (args.param or []) + [f"{k}={v}" for k, v in implied.items()]
+        print(f"{args.input}: a log of commands: "
+              f"{', '.join(f'{k}={v}' for k, v in implied.items())} (override with -p)")
     settings = load(args).settings
     engine = choose_engine(len(log.t), args.engine)
     t0 = time.perf_counter()

@@ -7,7 +7,7 @@ from .encoders import tick_difference, tick_increments, wrap_counter
 from .integration import METHODS, increment_jacobian, pose_increment, step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters, Section, checked
-from .replay import BATCH_ABOVE, ENGINES, choose_engine, replay
+from .replay import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, replay
 from .wheel_odometry import (STATUS_CODE, Status, Update, WheelOdometry, classify_interval,
                              integrate_samples)
 
@@ -16,6 +16,6 @@ __all__ = [
     "tick_difference", "tick_increments", "wrap_counter", "METHODS", "increment_jacobian",
     "pose_increment", "step_terms", "wrap_angle", "DiffDriveKinematics", "KinematicsParameters",
     "LocalisationParameters", "Section", "checked", "BATCH_ABOVE", "ENGINES", "choose_engine",
-    "replay", "STATUS_CODE", "Status", "Update", "WheelOdometry", "classify_interval",
+    "replay", "format_defaults", "STATUS_CODE", "Status", "Update", "WheelOdometry", "classify_interval",
     "integrate_samples",
 ]

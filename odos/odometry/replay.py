@@ -18,6 +18,17 @@ ENGINES = ("auto", "batch", "per-sample")
 BATCH_ABOVE = 10_000  # samples; the auto engine uses the vectorised path for longer logs
 
 
+#: How a log of velocity commands is read unless the user says otherwise: each command holds until
+#: the next sample, and the robots' pauses between commands (up to 2 s in MRCLAM) are bridged.
+COMMAND_LOG_DEFAULTS = {"localisation.speed_applies_to": "next_interval",
+                        "localisation.max_gap": "2.0"}
+
+
+def format_defaults(log: WheelLog) -> dict[str, str]:
+    """The parameters a log's format implies (dotted keys -> values as text)."""
+    return dict(COMMAND_LOG_DEFAULTS) if log.holds_commands else {}
+
+
 def choose_engine(samples: int, engine: str = "auto") -> str:
     """The engine that runs: ``batch`` or ``per-sample``."""
     if engine not in ENGINES:

@@ -35,6 +35,8 @@ class WheelLog:
     t: np.ndarray
     right: np.ndarray  # wr, ticks_r, phi_r or v
     left: np.ndarray  # wl, ticks_l, phi_l or w
+    #: the log holds commands, not measurements (MRCLAM): each holds until the next sample
+    holds_commands: bool = False
 
 
 def _numbers(text: str, columns: int, path: Path) -> np.ndarray:
@@ -68,7 +70,7 @@ def read_wheel_log(path: str | Path) -> WheelLog:
         if "forward velocity" not in text[:400]:
             raise LogFormatError(f"{path}: an MRCLAM file, but not an Odometry.dat (t, v, w)")
         data = _numbers(_strip_comments(text), 3, path)
-        return WheelLog("twist", data[:, 0], data[:, 1], data[:, 2])
+        return WheelLog("twist", data[:, 0], data[:, 1], data[:, 2], holds_commands=True)
     header, _, body = text.partition("\n")
     cols = tuple(c.strip() for c in header.split(","))
     kind = CSV_COLUMNS.get(cols)

@@ -161,6 +161,27 @@ def test_mrclam_robot1_replays_and_evaluates(tmp_path):
 
 
 @needs_mrclam
+@pytest.mark.timeout(120)
+def test_mrclam_logs_are_read_as_commands_by_default(tmp_path):
+    """MRCLAM's odometry is velocity commands: with no flags, each is held until the next sample
+    and its pauses are bridged (issue 11: 5.55 m APE with the encoder reading, 4.09 m so)."""
+    import json
+    est, flagged = tmp_path / "default.tum", tmp_path / "flagged.tum"
+    out = odos("replay", str(MRCLAM / "Robot1_Odometry.dat"), "--out", str(est),
+               "--initial-from", str(MRCLAM / "Robot1_Groundtruth.dat"))
+    assert "a log of commands: localisation.speed_applies_to=next_interval" in out.stdout
+    odos("replay", str(MRCLAM / "Robot1_Odometry.dat"), "--out", str(flagged),
+         "--initial-from", str(MRCLAM / "Robot1_Groundtruth.dat"),
+         "--speed-applies-to", "previous_interval", "--max-gap", "0.5")  # the user's flags win
+    ape = {}
+    for name, path in (("default", est), ("flagged", flagged)):
+        ev = odos("eval", str(path), str(MRCLAM / "Robot1_Groundtruth.dat"), "--json")
+        ape[name] = json.loads(ev.stdout[:ev.stdout.rindex("}") + 1])["ape_rmse_m"]
+    assert ape["default"] == pytest.approx(4.09, abs=0.02)
+    assert ape["flagged"] == pytest.approx(5.55, abs=0.05)  # read as encoder means: worse
+
+
+@needs_mrclam
 def test_mrclam_bad_stamps_are_rejected_not_integrated():
     for n in range(1, 6):
         log = read_wheel_log(MRCLAM / f"Robot{n}_Odometry.dat")
