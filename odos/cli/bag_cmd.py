@@ -21,7 +21,8 @@ def add_parsers(sub) -> None:
     b = sub.add_parser("bag", help="bag tools: info (like ros2 bag info)",
                        epilog="example: odos bag info run1")
     bsub = b.add_subparsers(dest="bag_command", required=True)
-    bi = bsub.add_parser("info", help="duration, topics, counts, types and QoS of a bag")
+    bi = bsub.add_parser("info", help="duration, topics, counts, types and QoS of a bag",
+                         epilog="example: odos bag info run1")
     bi.add_argument("bag", help="bag folder (or its .mcap file)")
     bi.set_defaults(func=info)
 

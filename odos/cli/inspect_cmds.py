@@ -30,11 +30,13 @@ def add_parsers(sub) -> None:
                                "  odos param get localisation kinematics.wheel_radius",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     psub = pa.add_subparsers(dest="param_command", required=True)
-    pl = psub.add_parser("list", help="every key and value of a running service")
+    pl = psub.add_parser("list", help="every key and value of a running service",
+                         epilog="example: odos param list localisation")
     pl.add_argument("service")
     add_zenoh(pl)
     pl.set_defaults(func=param_list)
-    pg = psub.add_parser("get", help="one key of a running service")
+    pg = psub.add_parser("get", help="one key of a running service",
+                         epilog="example: odos param get localisation kinematics.wheel_radius")
     pg.add_argument("service")
     pg.add_argument("key", help="a dotted key, e.g. kinematics.wheel_radius")
     add_zenoh(pg)

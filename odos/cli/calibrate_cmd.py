@@ -1,0 +1,83 @@
+"""``odos calibrate LOG GROUND_TRUTH``: diff_drive_controller's multipliers from a pose
+reference (the two-step least squares of odos.calibration), written as a TOML that
+``--params-file`` reads unchanged."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import CalibrationError, calibrate_wheels
+from ..config import add_config_arguments
+from ..odometry import replay
+from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
+from .common import CliError, load
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser(
+        "calibrate", help="find the wheel radius and separation multipliers from ground truth",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  odos calibrate wheels.csv mocap.tum --fit-until 20% --out calib.toml\n"
+               "then: odos replay wheels.csv --params-file calib.toml --out est.tum")
+    p.add_argument("log", help="wheel log: t,ticks_r,ticks_l | t,phi_r,phi_l | t,wr,wl")
+    p.add_argument("ground_truth", help="TUM, MRCLAM Groundtruth.dat or odos CSV")
+    p.add_argument("--fit-until", default="20%", metavar="S|P%",
+                   help="fit on the first S seconds or P percent of the log (default 20%%); the "
+                        "rest is for the before/after figures")
+    p.add_argument("--window", type=float, default=4.0, metavar="S",
+                   help="length of the fitting windows (default 4 s)")
+    p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
+    add_config_arguments(p, ["kinematics"], zenoh=False)
+    p.set_defaults(func=run)
+
+
+def _fit_until(text: str, duration: float) -> float:
+    try:
+        if text.endswith("%"):
+            value = float(text[:-1]) / 100 * duration
+        else:
+            value = float(text)
+    except ValueError:
+        raise CliError(f"--fit-until {text!r}: seconds (300) or a percentage (20%)") from None
+    if not 0 < value < duration:
+        raise CliError(f"--fit-until {text}: must leave part of the {duration:.0f} s log "
+                       f"for the before/after check")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        log = read_wheel_log(args.log)
+        truth = read_pose_log(args.ground_truth)
+    except LogFormatError as exc:
+        raise CliError(str(exc)) from None
+    nominal = load(args).settings.kinematics
+    fit = _fit_until(args.fit_until, float(log.t[-1] - log.t[0]))
+    try:
+        cal = calibrate_wheels(log, truth, nominal, fit, window_s=args.window)
+    except CalibrationError as exc:
+        raise CliError(str(exc)) from None
+    held = log.t >= log.t[0] + fit
+    part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
+    before, _, _ = evaluate(replay(part, kinematics=nominal), truth)
+    after, _, _ = evaluate(replay(part, kinematics=cal.kinematics(nominal)), truth)
+    rows = (("right_wheel_radius_multiplier", cal.right_wheel_radius_multiplier),
+            ("left_wheel_radius_multiplier", cal.left_wheel_radius_multiplier),
+            ("wheel_separation_multiplier", cal.wheel_separation_multiplier))
+    for name, e in rows:
+        print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
+    print(f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
+          f"{args.window:g} s in the first {cal.fit_until_s:.0f} s")
+    print(f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
+          f"{after.ape_rmse_m:.4f} m, RPE {before.rpe_per_m:.4f} -> {after.rpe_per_m:.4f} m/m")
+    lines = ["# odos calibrate " + " ".join([args.log, args.ground_truth, "--fit-until",
+                                             args.fit_until]),
+             f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m", "",
+             "[kinematics]"]
+    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    print(f"written to {args.out} (use it with --params-file)")
+    return 0

@@ -1,0 +1,95 @@
+"""odos calibrate's wheel least squares (issue 11, first part): the simulator's systematic
+errors are found back from a motion-capture-like reference, and data that cannot separate the
+wheels is refused."""
+
+import math
+
+import numpy as np
+import pytest
+
+from odos.calibration import CalibrationError, calibrate_wheels
+from odos.odometry import KinematicsParameters, replay
+from odos.simulation import PuzzlebotSim, SimulationParameters
+from odos.trajectory import Trajectory, WheelLog, evaluate
+
+TRUE = {"right_radius_error": 0.008, "left_radius_error": -0.005, "separation_error": 0.03}
+
+
+def drive(commands, seconds: float, seed: int = 7, errors=TRUE):
+    """A simulated run at 100 Hz with ticks (1632 CPR) and a motion-capture reference with
+    1 mm and 0.3 deg of noise."""
+    sim = PuzzlebotSim(parameters=SimulationParameters(noise_kr=0.0, noise_kl=0.0, seed=seed,
+                                                       **errors))
+    rows, truth = [sim.reading()], [(sim.t, sim.x, sim.y, sim.theta)]
+    for k in range(int(seconds * 100)):
+        v, w = commands(k / 100)
+        rows.append(sim.step(0.01, v, w))
+        truth.append((sim.t, sim.x, sim.y, sim.theta))
+    rng = np.random.default_rng(seed)
+    t, x, y, th = (np.array(c) for c in zip(*truth))
+    gt = Trajectory(t, x + rng.normal(0, 1e-3, len(t)), y + rng.normal(0, 1e-3, len(t)),
+                    th + rng.normal(0, math.radians(0.3), len(t)))
+    log = WheelLog("ticks", np.array([r.t for r in rows]),
+                   np.array([r.right_ticks for r in rows], dtype=np.int64),
+                   np.array([r.left_ticks for r in rows], dtype=np.int64))
+    return log, gt
+
+
+def mixed(t: float) -> tuple[float, float]:
+    """Straights, spins both ways and arcs both ways: what excites both wheels."""
+    phase = int(t // 4) % 5
+    return [(0.2, 0.0), (0.0, 1.0), (0.15, 0.6), (0.0, -1.0), (0.15, -0.6)][phase]
+
+
+def test_the_simulators_systematic_errors_are_found_back():
+    log, gt = drive(mixed, 300.0)
+    cal = calibrate_wheels(log, gt, KinematicsParameters(), fit_until_s=60.0)
+    assert cal.right_wheel_radius_multiplier.value == pytest.approx(1.008, rel=5e-4)
+    assert cal.left_wheel_radius_multiplier.value == pytest.approx(0.995, rel=5e-4)
+    assert cal.wheel_separation_multiplier.value == pytest.approx(1.03, rel=5e-4)
+    for e in (cal.right_wheel_radius_multiplier, cal.left_wheel_radius_multiplier,
+              cal.wheel_separation_multiplier):
+        assert 0 < e.std < 5e-4  # the standard errors say how sure it is (a lower bound)
+    # on the part not used for fitting, the APE falls by at least 10x
+    held_out = log.t >= log.t[0] + 60.0
+    part = WheelLog("ticks", log.t[held_out], log.right[held_out], log.left[held_out])
+    before, _, _ = evaluate(replay(part), gt)
+    after, _, _ = evaluate(replay(part, kinematics=cal.kinematics(KinematicsParameters())), gt)
+    assert after.ape_rmse_m * 10 <= before.ape_rmse_m, (before.ape_rmse_m, after.ape_rmse_m)
+
+
+def test_a_log_that_only_drives_straight_is_refused_with_what_is_missing():
+    log, gt = drive(lambda t: (0.2, 0.0), 60.0)
+    with pytest.raises(CalibrationError, match="drive turns"):
+        calibrate_wheels(log, gt, KinematicsParameters(), fit_until_s=50.0)
+
+
+def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from odos.config import load_config
+    from odos.trajectory import write_tum
+    log, gt = drive(mixed, 300.0)
+    wheels = tmp_path / "wheels.csv"
+    np.savetxt(wheels, np.column_stack([log.t, log.right, log.left]), fmt=["%.6f", "%d", "%d"],
+               delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    write_tum(tmp_path / "mocap.tum", gt)
+    out = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(wheels),
+                          str(tmp_path / "mocap.tum"), "--fit-until", "20%", "--out",
+                          str(tmp_path / "calib.toml")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "on the other 240 s: APE" in out.stdout
+    k = load_config(str(tmp_path / "calib.toml"), env={}).settings.kinematics
+    assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4)
+    assert k.wheel_separation_multiplier == pytest.approx(1.03, rel=5e-4)
+    straight, gt2 = drive(lambda t: (0.2, 0.0), 60.0)
+    np.savetxt(wheels, np.column_stack([straight.t, straight.right, straight.left]),
+               fmt=["%.6f", "%d", "%d"], delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    write_tum(tmp_path / "mocap.tum", gt2)
+    refused = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(wheels),
+                              str(tmp_path / "mocap.tum"), "--fit-until", "50%"], cwd=ROOT,
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "drive turns" in refused.stderr
