@@ -1,7 +1,8 @@
 """Calibration of the odometry's systematic errors from a pose reference. Pure: numpy only."""
 
+from .timing import estimate_time_offset, yaw_rate_of_log
 from .wheels import (MAX_CONDITION, CalibrationError, Estimate, WheelCalibration,
                      calibrate_wheels, wheel_increments)
 
-__all__ = ["MAX_CONDITION", "CalibrationError", "Estimate", "WheelCalibration",
+__all__ = ["estimate_time_offset", "yaw_rate_of_log", "MAX_CONDITION", "CalibrationError", "Estimate", "WheelCalibration",
            "calibrate_wheels", "wheel_increments"]

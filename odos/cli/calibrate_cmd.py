@@ -7,11 +7,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
-from ..calibration import CalibrationError, calibrate_wheels
-from ..config import add_config_arguments
-from ..odometry import replay
+from ..calibration import CalibrationError, calibrate_wheels, estimate_time_offset
+from ..config import add_config_arguments, flags_from_args
+from ..odometry import format_defaults, replay
 from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
 from .common import CliError, load
 
@@ -30,7 +31,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--window", type=float, default=4.0, metavar="S",
                    help="length of the fitting windows (default 4 s)")
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
-    add_config_arguments(p, ["kinematics"], zenoh=False)
+    add_config_arguments(p, ["kinematics", "localisation"], zenoh=False)
     p.set_defaults(func=run)
 
 
@@ -54,29 +55,48 @@ def run(args: argparse.Namespace) -> int:
         truth = read_pose_log(args.ground_truth)
     except LogFormatError as exc:
         raise CliError(str(exc)) from None
-    nominal = load(args).settings.kinematics
+    settings = load(args).settings
+    nominal, local = settings.kinematics, settings.localisation
+    given = flags_from_args(args)
+    for key, value in format_defaults(log).items():  # a log of commands is read as commands
+        if key not in given:
+            name = key.split(".")[1]
+            local = msgspec.structs.replace(local, **{name: type(getattr(local, name))(value)})
     fit = _fit_until(args.fit_until, float(log.t[-1] - log.t[0]))
     try:
-        cal = calibrate_wheels(log, truth, nominal, fit, window_s=args.window)
+        offset = estimate_time_offset(log, truth, nominal, until_s=fit)
+        shifted = WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
+        cal = (calibrate_wheels(shifted, truth, nominal, fit, window_s=args.window)
+               if log.kind != "twist" else None)
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     held = log.t >= log.t[0] + fit
     part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
-    before, _, _ = evaluate(replay(part, kinematics=nominal), truth)
-    after, _, _ = evaluate(replay(part, kinematics=cal.kinematics(nominal)), truth)
-    rows = (("right_wheel_radius_multiplier", cal.right_wheel_radius_multiplier),
-            ("left_wheel_radius_multiplier", cal.left_wheel_radius_multiplier),
-            ("wheel_separation_multiplier", cal.wheel_separation_multiplier))
+    calibrated = cal.kinematics(nominal) if cal is not None else nominal
+    before, _, _ = evaluate(replay(part, local, nominal), truth)
+    after, _, _ = evaluate(replay(part, msgspec.structs.replace(local, time_offset=offset),
+                                  calibrated), truth)
+    print(f"{'time_offset':<31} {offset:+.4f} s  (add to the log's stamps)")
+    rows = () if cal is None else (
+        ("right_wheel_radius_multiplier", cal.right_wheel_radius_multiplier),
+        ("left_wheel_radius_multiplier", cal.left_wheel_radius_multiplier),
+        ("wheel_separation_multiplier", cal.wheel_separation_multiplier))
     for name, e in rows:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
-    print(f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
-          f"{args.window:g} s in the first {cal.fit_until_s:.0f} s")
+    if cal is None:
+        print("a body-twist log: its scale and bias terms are not estimated yet (only the "
+              "time offset)")
+    else:
+        print(f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
+              f"{args.window:g} s in the first {cal.fit_until_s:.0f} s")
     print(f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
           f"{after.ape_rmse_m:.4f} m, RPE {before.rpe_per_m:.4f} -> {after.rpe_per_m:.4f} m/m")
     lines = ["# odos calibrate " + " ".join([args.log, args.ground_truth, "--fit-until",
                                              args.fit_until]),
              f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m", "",
-             "[kinematics]"]
+             "[localisation]", f"time_offset = {offset!r}"]
+    if rows:
+        lines += ["", "[kinematics]"]
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(f"written to {args.out} (use it with --params-file)")

@@ -70,6 +70,7 @@ def integrate_batch(t, right, left, kind: str, localisation: LocalisationParamet
 def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
                      encoder: KinematicsParameters) -> Trajectory:
     kin = DiffDriveKinematics(encoder)
+    t = np.asarray(t, dtype=float) + cfg.time_offset
     if kind not in INPUT_KINDS:
         raise ValueError(f"kind: {kind!r} is not one of {', '.join(INPUT_KINDS)}")
     t = np.asarray(t, dtype=float)

@@ -82,6 +82,9 @@ class LocalisationParameters(Section):
         "or a command held until the next sample (logs of commands)")] = "previous_interval"
     wheel_angle_wrap: Annotated[bool, described(
         "wheel angles are reported wrapped to [-pi, pi]; unwrap them")] = False
+    time_offset: Annotated[float, described(
+        "added to every wheel stamp before it is integrated, s: the lag of the wheels' clock "
+        "behind the pose reference's, as odos calibrate finds it", ge=-10.0, le=10.0)] = 0.0
     state_file: Annotated[str, described(
         "where localisation keeps its state (pose, covariance, encoder reference), so a "
         "restarted process continues from the pose it had; empty: not kept")] = ""

@@ -186,6 +186,7 @@ class WheelOdometry:
                           received: float | None) -> Update:
         """The shared rule of position inputs: the first reading is the reference; a rejected
         sample leaves the reference alone, so the next accepted one carries its motion."""
+        t = t + self.cfg.time_offset
         pre = self._check(t, *reading)
         if pre is not None:
             return pre
@@ -212,6 +213,7 @@ class WheelOdometry:
                       received: float | None = None) -> Update:
         """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
         the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
+        t = t + self.cfg.time_offset
         pre = self._check(t, speed_right, speed_left)
         if pre is not None:
             return pre
@@ -363,8 +365,9 @@ def integrate_samples(samples, kind: str, localisation: LocalisationParameters |
     rows = []
     for t, a, b in samples:
         u = update(t, cast(a), cast(b))
-        if u.status is not Status.REJECTED:
-            rows.append((t, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status]))
+        if u.status is not Status.REJECTED:  # odo.stamp: t on the reference's clock
+            rows.append((odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov,
+                         STATUS_CODE[u.status]))
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows))

@@ -65,6 +65,12 @@ class Localisation:
         return self.odometry.update_speeds(t, _need(msg.right_speed, "right_speed"),
                                            _need(msg.left_speed, "left_speed"), received)
 
+    def stamp_of(self, msg: WheelEncoders) -> Time:
+        """The odom's stamp: the sample's, on the reference's clock (localisation.time_offset)."""
+        offset_ns = round(self.odometry.cfg.time_offset * 1e9)
+        return Time.from_nanoseconds(msg.header.stamp.to_nanoseconds() + offset_ns) \
+            if offset_ns else msg.header.stamp
+
     def message(self, stamp: Time) -> Odometry:
         o = self.odometry
         return Odometry(

@@ -55,7 +55,7 @@ def serve_robot(node: Node, settings) -> None:
         if update.gap:
             node.counters["gaps"] += 1
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
-        odom.put(loc.message(msg.header.stamp))
+        odom.put(loc.message(loc.stamp_of(msg)))
         state.save_now_and_then()
 
     node.subscribe(key, WheelEncoders, on_wheels)

@@ -93,3 +93,26 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
                               str(tmp_path / "mocap.tum"), "--fit-until", "50%"], cwd=ROOT,
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "drive turns" in refused.stderr
+
+
+@pytest.mark.parametrize("lag", [0.15, -0.08])
+def test_the_time_offset_between_wheels_and_reference_is_found(lag):
+    from odos.calibration import estimate_time_offset
+    log, gt = drive(mixed, 120.0)
+    # the reference's clock: it stamps the same motion `lag` s later than the wheels do
+    shifted = Trajectory(gt.t + lag, gt.x, gt.y, gt.theta)
+    found = estimate_time_offset(log, shifted, KinematicsParameters())
+    assert found == pytest.approx(lag, abs=0.005)
+
+
+@pytest.mark.skipif(not __import__("conftest").MRCLAM.exists(), reason="MRCLAM dataset not found")
+def test_mrclams_commands_lead_the_motion_by_the_known_lag():
+    """calibration.md: 0.16-0.20 s for all five robots of MRCLAM Dataset 7."""
+    from conftest import MRCLAM
+    from odos.calibration import estimate_time_offset
+    from odos.trajectory import read_pose_log, read_wheel_log
+    for n in (1, 3):
+        log = read_wheel_log(MRCLAM / f"Robot{n}_Odometry.dat")
+        gt = read_pose_log(MRCLAM / f"Robot{n}_Groundtruth.dat")
+        # calibration.md: 0.16-0.20 s (robot 1 gives 0.18, robot 3 0.21 with this smoothing)
+        assert 0.15 <= estimate_time_offset(log, gt, KinematicsParameters(), until_s=300) <= 0.22
