@@ -1,6 +1,6 @@
-"""``odos calibrate LOG GROUND_TRUTH``: diff_drive_controller's multipliers from a pose
-reference (the two-step least squares of odos.calibration), written as a TOML that
-``--params-file`` reads unchanged."""
+"""``odos calibrate LOG GROUND_TRUTH``: the time offset, and diff_drive_controller's multipliers
+(wheel logs; the two-step least squares) or the scale and bias of v and w (body-twist logs) from a
+pose reference, written as a TOML that ``--params-file`` reads unchanged."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from ..calibration import CalibrationError, calibrate_wheels, estimate_time_offset
+from ..calibration import (CalibrationError, calibrate_twist, calibrate_wheels,
+                           estimate_time_offset)
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
 from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
@@ -68,14 +69,17 @@ def run(args: argparse.Namespace) -> int:
         shifted = WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
         cal = (calibrate_wheels(shifted, truth, nominal, fit, window_s=args.window)
                if log.kind != "twist" else None)
+        twist = (calibrate_twist(log, truth, msgspec.structs.replace(local, time_offset=offset),
+                                 fit, window_s=args.window) if log.kind == "twist" else {})
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     held = log.t >= log.t[0] + fit
     part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
     calibrated = cal.kinematics(nominal) if cal is not None else nominal
     before, _, _ = evaluate(replay(part, local, nominal), truth)
-    after, _, _ = evaluate(replay(part, msgspec.structs.replace(local, time_offset=offset),
-                                  calibrated), truth)
+    fitted = msgspec.structs.replace(local, time_offset=offset,
+                                     **{k: e.value for k, e in twist.items()})
+    after, _, _ = evaluate(replay(part, fitted, calibrated), truth)
     print(f"{'time_offset':<31} {offset:+.4f} s  (add to the log's stamps)")
     rows = () if cal is None else (
         ("right_wheel_radius_multiplier", cal.right_wheel_radius_multiplier),
@@ -83,10 +87,9 @@ def run(args: argparse.Namespace) -> int:
         ("wheel_separation_multiplier", cal.wheel_separation_multiplier))
     for name, e in rows:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
-    if cal is None:
-        print("a body-twist log: its scale and bias terms are not estimated yet (only the "
-              "time offset)")
-    else:
+    for name, e in twist.items():
+        print(f"{name:<31} {e.value:+.6f}  +- {e.std:.6f}")
+    if cal is not None:
         print(f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
               f"{args.window:g} s in the first {cal.fit_until_s:.0f} s")
     print(f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
                                              args.fit_until]),
              f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m", "",
              "[localisation]", f"time_offset = {offset!r}"]
+    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in twist.items()]
     if rows:
         lines += ["", "[kinematics]"]
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]

@@ -19,7 +19,8 @@ from .encoders import tick_increments
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
-from .wheel_odometry import STATUS_CODE, Status, classify_interval, integrate_samples
+from .wheel_odometry import (STATUS_CODE, Status, classify_interval, corrected_twist,
+                             integrate_samples)
 
 
 class _NotVectorisable(Exception):
@@ -81,7 +82,8 @@ def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
     counters["rejected"] += int(np.count_nonzero(~finite))
     t, raw_r, raw_l = t[finite], raw_r[finite], raw_l[finite]
     if kind == "twist":
-        raw_r, raw_l = kin.wheel_increment(raw_r.astype(float), raw_l.astype(float))
+        v, w = corrected_twist(raw_r.astype(float), raw_l.astype(float), cfg)
+        raw_r, raw_l = kin.wheel_increment(v, w)
         kind = "speeds"
     keep, starts, gaps = _accept(t, cfg, counters)
     t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]

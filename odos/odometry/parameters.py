@@ -85,6 +85,13 @@ class LocalisationParameters(Section):
     time_offset: Annotated[float, described(
         "added to every wheel stamp before it is integrated, s: the lag of the wheels' clock "
         "behind the pose reference's, as odos calibrate finds it", ge=-10.0, le=10.0)] = 0.0
+    linear_scale: Annotated[float, described(
+        "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
+        gt=0.0)] = 1.0
+    linear_bias: Annotated[float, described("m/s; see linear_scale")] = 0.0
+    angular_scale: Annotated[float, described(
+        "body-twist logs: w is taken as angular_scale * w + angular_bias", gt=0.0)] = 1.0
+    angular_bias: Annotated[float, described("rad/s; see angular_scale")] = 0.0
     state_file: Annotated[str, described(
         "where localisation keeps its state (pose, covariance, encoder reference), so a "
         "restarted process continues from the pose it had; empty: not kept")] = ""

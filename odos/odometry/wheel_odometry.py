@@ -52,6 +52,11 @@ class Update:
         return self.status is Status.INTEGRATED
 
 
+def corrected_twist(v, w, cfg: LocalisationParameters):
+    """A body-twist log's (v, w) with its calibrated scale and bias (scalars or arrays)."""
+    return (cfg.linear_scale * v + cfg.linear_bias, cfg.angular_scale * w + cfg.angular_bias)
+
+
 def classify_interval(dt: float, cfg: LocalisationParameters) -> tuple[str, str]:
     """What a sample dt (s) after the last accepted one means: ('reset'|'reject'|'gap'|'ok',
     reason). Shared by the per-sample and the vectorised paths."""
@@ -246,6 +251,7 @@ class WheelOdometry:
         noise model and the calibration apply the same way."""
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._reject(f"non-finite twist ({v!r}, {w!r})")
+        v, w = corrected_twist(v, w, self.cfg)
         wr, wl = self.kin.wheel_increment(v, w)
         return self.update_speeds(t, wr, wl, received)
 

@@ -74,7 +74,9 @@ def logs(draw):
         wheel_angle_wrap=wrap, velocity_rolling_window_size=draw(st.integers(1, 10)),
         initial_x=draw(st.floats(-5, 5)), initial_y=draw(st.floats(-5, 5)),
         initial_yaw=draw(st.floats(-3, 3)), max_gap=0.5, kr=1e-3, kl=2e-3,
-        time_offset=draw(st.sampled_from([0.0, 0.18, -0.5])))
+        time_offset=draw(st.sampled_from([0.0, 0.18, -0.5])),
+        linear_scale=draw(st.sampled_from([1.0, 0.96])), angular_bias=draw(st.sampled_from(
+            [0.0, 0.01])))
     kin = KinematicsParameters(encoder_counter_bits=bits, right_wheel_radius_multiplier=1.01)
     return WheelLog(kind, t, right, left), local, kin
 

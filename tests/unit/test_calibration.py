@@ -116,3 +116,21 @@ def test_mrclams_commands_lead_the_motion_by_the_known_lag():
         gt = read_pose_log(MRCLAM / f"Robot{n}_Groundtruth.dat")
         # calibration.md: 0.16-0.20 s (robot 1 gives 0.18, robot 3 0.21 with this smoothing)
         assert 0.15 <= estimate_time_offset(log, gt, KinematicsParameters(), until_s=300) <= 0.22
+
+
+def test_scale_and_bias_of_a_twist_log_are_found_back():
+    """A log of body twist whose v reads 4 % high and whose w has a 0.01 rad/s bias and a 3 %
+    scale error: the calibration finds the terms that map it back onto the truth."""
+    from odos.calibration import calibrate_twist
+    from odos.odometry import LocalisationParameters
+    errors = {"right_radius_error": 0.0, "left_radius_error": 0.0, "separation_error": 0.0}
+    log, gt = drive(mixed, 300.0, errors=errors)
+    t = log.t
+    v_true, w_true = np.array([mixed(k / 100) for k in range(len(t))]).T
+    twist = WheelLog("twist", t, v_true / 0.96, (w_true - 0.01) / 1.03, holds_commands=True)
+    local = LocalisationParameters(speed_applies_to="next_interval")
+    cal = calibrate_twist(twist, gt, local, fit_until_s=60.0)
+    assert cal["linear_scale"].value == pytest.approx(0.96, rel=2e-3)
+    assert cal["angular_scale"].value == pytest.approx(1.03, rel=2e-3)
+    assert cal["angular_bias"].value == pytest.approx(0.01 * 1.0, abs=1e-3)
+    assert abs(cal["linear_bias"].value) < 2e-3
