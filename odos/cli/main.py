@@ -22,7 +22,7 @@ USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, Transfo
 
 def build_parser() -> argparse.ArgumentParser:
     from . import (bag_cmd, calibrate_cmd, evaluate_cmd, inspect_cmds, plot_cmd, replay_cmd,
-                   tf_cmd, topic_cmd, up, view_cmd)
+                   tf_cmd, topic_cmd, umbmark_cmd, up, view_cmd)
     parser = OneLineArgumentParser(
         prog="odos", description="Dead-reckoning localisation for differential-drive robots, "
         "as Zenoh microservices.", epilog="example: odos up --duration 10")
@@ -32,14 +32,16 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)",
                        add_help=False)
     r.set_defaults(func=None)
-    for module in (inspect_cmds, replay_cmd, evaluate_cmd, calibrate_cmd, tf_cmd, topic_cmd,
-                   bag_cmd, plot_cmd, view_cmd):
+    for module in (inspect_cmds, replay_cmd, evaluate_cmd, calibrate_cmd, umbmark_cmd, tf_cmd,
+                   topic_cmd, bag_cmd, plot_cmd, view_cmd):
         module.add_parsers(sub)
     return parser
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:2] == ["calibrate", "umbmark"]:  # the tape-measure calibration, as documented
+        argv = ["umbmark", *argv[2:]]
     if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
         from ..runtime.router import main as router_main
         return router_main(argv[1:])

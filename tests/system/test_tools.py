@@ -236,7 +236,8 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     ["up"], ["router"], ["replay"], ["eval"], ["tf", "echo"], ["tf", "tree"], ["tf", "check"],
     ["topic", "list"], ["topic", "echo"], ["topic", "hz"], ["topic", "pub"], ["nodes"], ["probe"],
     ["config", "show"], ["record"], ["play"], ["plot"], ["view"], ["calibrate"], ["certs"],
-    ["set-pose"], ["tf", "lookup"], ["topic", "info"], ["bag", "info"], ["param", "get"]])
+    ["set-pose"], ["tf", "lookup"], ["topic", "info"], ["bag", "info"], ["param", "get"],
+    ["umbmark"], ["calibrate", "umbmark"]])
 def test_every_command_has_help_with_an_example(command):
     proc = subprocess.run([sys.executable, "-m", "odos.cli", *command, "--help"], cwd=ROOT,
                           capture_output=True, text=True, timeout=30)

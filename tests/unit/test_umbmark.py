@@ -1,0 +1,74 @@
+"""UMBmark (issue 11): the bidirectional square in the simulator, driven by odometry, with
+E_d = 1.01 and E_b = 1.03, recovered from the end poses."""
+
+import math
+
+import msgspec
+import pytest
+
+from odos.calibration import UmbmarkRun, umbmark
+from odos.odometry import KinematicsParameters
+from odos.simulation import PuzzlebotSim, SimulationParameters
+
+E_D, E_B = 1.01, 1.03
+ERRORS = {"right_radius_error": 2 * E_D / (E_D + 1) - 1, "left_radius_error": 2 / (E_D + 1) - 1,
+          "separation_error": E_B - 1}
+
+
+def square(direction: str, kin: KinematicsParameters, side: float = 2.0, v: float = 0.2,
+           w: float = 0.5) -> UmbmarkRun:
+    """An L x L square by odometry: the simulated board drives the nominal model's wheel angles
+    exactly (one exact step per leg), so the commanded motion is what odometry believes."""
+    sim = PuzzlebotSim(kin, SimulationParameters(noise_kr=0.0, noise_kl=0.0, **ERRORS))
+    for _ in range(4):
+        sim.step(side / v, v, 0.0)
+        sim.step((math.pi / 2) / w, 0.0, -w if direction == "cw" else w)
+    return UmbmarkRun(direction, sim.x, sim.y, math.remainder(sim.theta, 2 * math.pi))
+
+
+def test_end_headings_give_e_d_and_e_b_at_once():
+    kin = KinematicsParameters()
+    r = umbmark([square("cw", kin), square("ccw", kin)], 2.0, kin.wheel_separation)
+    assert (r.e_d, r.e_b) == (pytest.approx(E_D, rel=2e-3), pytest.approx(E_B, rel=2e-3))
+    assert r.right_wheel_radius_multiplier / r.left_wheel_radius_multiplier == \
+        pytest.approx(E_D, rel=2e-3)
+
+
+def test_positions_only_converge_in_one_re_run():
+    """The one-shot formulas are first order; a re-run with the corrected parameters,
+    compounding the factors, removes that (calibration.md)."""
+    kin, e_d, e_b = KinematicsParameters(), 1.0, 1.0
+    for _ in range(2):
+        runs = [UmbmarkRun(r.direction, r.x, r.y) for r in (square("cw", kin),
+                                                            square("ccw", kin))]
+        r = umbmark(runs, 2.0, 0.19 * e_b)
+        e_d, e_b = e_d * r.e_d, e_b * r.e_b
+        kin = msgspec.structs.replace(
+            kin, right_wheel_radius_multiplier=2 / (1 / e_d + 1),
+            left_wheel_radius_multiplier=2 / (e_d + 1), wheel_separation_multiplier=e_b)
+    assert (e_d, e_b) == (pytest.approx(E_D, rel=2e-3), pytest.approx(E_B, rel=2e-3))
+
+
+def test_runs_in_one_direction_only_are_refused():
+    from odos.calibration import CalibrationError
+    with pytest.raises(CalibrationError, match="both directions"):
+        umbmark([UmbmarkRun("cw", 0.1, 0.0)], 2.0, 0.19)
+
+
+def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from odos.config import load_config
+    kin = KinematicsParameters()
+    cw, ccw = square("cw", kin), square("ccw", kin)
+    out = tmp_path / "umb.toml"
+    proc = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", "umbmark", "--side",
+                           "2", f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
+                           f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}", "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "E_d 1.0100" in proc.stdout and "E_b 1.0300" in proc.stdout
+    k = load_config(str(out), env={}).settings.kinematics
+    assert k.wheel_separation_multiplier == pytest.approx(E_B, rel=2e-3)
