@@ -11,8 +11,9 @@ from ..odometry.parameters import Section, described
 class SimulationParameters(Section):
     rate_hz: Annotated[float, described(
         "simulator wheel loop rate, Hz", gt=0.0, le=10000.0)] = 100.0
-    path: Annotated[Literal["square", "circle", "none"], described(
-        "path driven while no cmd_vel arrives")] = "square"
+    path: Annotated[Literal["square", "circle", "umbmark", "none"], described(
+        "path driven while no cmd_vel arrives; umbmark: the bidirectional square of "
+        "odos calibrate umbmark (ccw, a 5 s pause, cw), square_side its side")] = "square"
     square_side: Annotated[float, described("side of the square path, m", gt=0.0)] = 1.0
     linear_speed: Annotated[float, described("speed on the built-in path, m/s", gt=0.0)] = 0.2
     angular_speed: Annotated[float, described("turn rate on the built-in path, rad/s",

@@ -90,4 +90,21 @@ def circle_path(t: float, side: float, v: float, w: float) -> tuple[float, float
     return v, v / (side / 2)
 
 
-PATHS = {"square": square_path, "circle": circle_path, "none": lambda t, s, v, w: (0.0, 0.0)}
+def umbmark_path(t: float, side: float, v: float, w: float) -> tuple[float, float]:
+    """UMBmark's bidirectional square, by odometry: one square counter-clockwise, a pause of 5 s
+    (measure the true pose: the simulator publishes it on ground_truth), one clockwise, then
+    standing still. The board follows the nominal model, so the commanded motion is exactly
+    what odometry believes: sides end where odometry says they do."""
+    straight, turn = side / v, (math.pi / 2) / w
+    loop = 4 * (straight + turn)
+    pause = 5.0
+    if t < loop:
+        return square_path(t, side, v, w)
+    if loop + pause <= t < 2 * loop + pause:
+        v_, w_ = square_path(t - loop - pause, side, v, w)
+        return v_, -w_
+    return 0.0, 0.0
+
+
+PATHS = {"square": square_path, "circle": circle_path, "umbmark": umbmark_path,
+         "none": lambda t, s, v, w: (0.0, 0.0)}

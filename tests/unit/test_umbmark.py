@@ -72,3 +72,28 @@ def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_pa
     assert "E_d 1.0100" in proc.stdout and "E_b 1.0300" in proc.stdout
     k = load_config(str(out), env={}).settings.kinematics
     assert k.wheel_separation_multiplier == pytest.approx(E_B, rel=2e-3)
+
+
+def test_the_simulators_umbmark_path_drives_both_squares_back_to_the_start_by_odometry():
+    """encoder_bridge.path = umbmark at the bridge's 100 Hz: with no systematic error the robot
+    is back at the start after each square; with E_d and E_b the counter-clockwise end error is
+    the one of the exact square above (what odos calibrate umbmark is given)."""
+    from odos.simulation import umbmark_path
+    side, v, w = 2.0, 0.2, 0.5
+    loop = 4 * (side / v + (math.pi / 2) / w)
+    marks = (int(round((loop + 2.5) * 100)), int((2 * loop + 6) * 100) - 1)
+    for errors in ({}, ERRORS):
+        sim = PuzzlebotSim(KinematicsParameters(),
+                           SimulationParameters(noise_kr=0.0, noise_kl=0.0, **errors))
+        ends = []
+        for k in range(marks[1] + 1):
+            if k in marks:
+                ends.append((sim.x, sim.y))
+            sim.step(0.01, *umbmark_path(k / 100, side, v, w))
+        if not errors:
+            # back at the start but for the 10 ms steps: a corner ends within one step
+            assert all(math.hypot(x, y) < 0.015 for x, y in ends)
+        else:
+            exact = square("ccw", KinematicsParameters(), side=side)
+            assert math.hypot(ends[0][0] - exact.x, ends[0][1] - exact.y) < 0.015
+            assert math.hypot(*ends[0]) > 0.1  # and the systematic errors do show
