@@ -32,6 +32,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--window", type=float, default=4.0, metavar="S",
                    help="length of the fitting windows (default 4 s)")
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
+    p.add_argument("--plot", metavar="PNG",
+                   help="draw the part not fitted: truth, before and after, and the errors")
     add_config_arguments(p, ["kinematics", "localisation"], zenoh=False)
     p.set_defaults(func=run)
 
@@ -76,10 +78,10 @@ def run(args: argparse.Namespace) -> int:
     held = log.t >= log.t[0] + fit
     part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
     calibrated = cal.kinematics(nominal) if cal is not None else nominal
-    before, _, _ = evaluate(replay(part, local, nominal), truth)
+    before, est_before, ref = evaluate(replay(part, local, nominal), truth)
     fitted = msgspec.structs.replace(local, time_offset=offset,
                                      **{k: e.value for k, e in twist.items()})
-    after, _, _ = evaluate(replay(part, fitted, calibrated), truth)
+    after, est_after, _ = evaluate(replay(part, fitted, calibrated), truth)
     print(f"{'time_offset':<31} {offset:+.4f} s  (add to the log's stamps)")
     rows = () if cal is None else (
         ("right_wheel_radius_multiplier", cal.right_wheel_radius_multiplier),
@@ -103,5 +105,10 @@ def run(args: argparse.Namespace) -> int:
         lines += ["", "[kinematics]"]
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]
     Path(args.out).write_text("\n".join(lines) + "\n")
+    if args.plot:
+        from ..plotting import plot_calibration
+        plot_calibration(est_before, est_after, truth, args.plot,
+                         title=f"{Path(args.log).name}: the part not fitted")
+        print(f"plot written to {args.plot}")
     print(f"written to {args.out} (use it with --params-file)")
     return 0

@@ -151,3 +151,27 @@ def plot_evaluation(est: Trajectory, ref: Trajectory, out: str, title: str = "",
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plot_calibration(before: Trajectory, after: Trajectory, ref: Trajectory, out: str,
+                     title: str = "") -> None:
+    """The part not fitted: ground truth, the estimate before and after calibration, and both
+    position errors over time."""
+    use_agg()
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)
+    for traj, label, colour in ((before, "before", "tab:red"), (after, "after", "tab:blue")):
+        ax1.plot(traj.x, traj.y, label=f"{label} calibration", color=colour, lw=1)
+        err = np.hypot(traj.x - np.interp(traj.t, ref.t, ref.x),
+                       traj.y - np.interp(traj.t, ref.t, ref.y))
+        ax2.plot(traj.t - traj.t[0], err, label=label, color=colour, lw=1)
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title=title or "held-out part")
+    ax1.legend()
+    ax2.set(xlabel="time [s]", ylabel="position error [m]", title="error on the part not fitted")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

@@ -78,9 +78,10 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
     write_tum(tmp_path / "mocap.tum", gt)
     out = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(wheels),
                           str(tmp_path / "mocap.tum"), "--fit-until", "20%", "--out",
-                          str(tmp_path / "calib.toml")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+                          str(tmp_path / "calib.toml"), "--plot", str(tmp_path / "c.png")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+    assert (tmp_path / "c.png").stat().st_size > 10_000
     assert "on the other 240 s: APE" in out.stdout
     k = load_config(str(tmp_path / "calib.toml"), env={}).settings.kinematics
     assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4)
