@@ -7,6 +7,7 @@ tests/unit/ needs no Zenoh; tests/system/ starts a router and processes."""
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -65,7 +66,6 @@ def client(endpoint: str) -> zenoh.Session:
 def odos_cli(*args: str, timeout: float = 60, input: str | None = None,
              env: dict | None = None) -> subprocess.CompletedProcess:
     """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured)."""
-    import os
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
     full_env.update(env or {})
     return subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,

@@ -29,7 +29,7 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
     inside = (t >= truth.t.min()) & (t <= truth.t.max())
     first = int(np.argmax(inside))
     end = int(np.searchsorted(t, t[first] + fit_until_s))
-    pairs = [(i, j) for i, j in _windows(t[first:], end - first, window_s)]
+    pairs = _windows(t[first:], end - first, window_s)
     if len(pairs) < 4:
         raise CalibrationError("too few windows in the fitted part; fit over a longer part")
     i, j = (np.array(pairs).T + first)
@@ -41,8 +41,8 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
     _check(a, "turn rates: drive turns of different rates (and stand still) in the fitted part")
     (sw, bw), (sw_std, bw_std) = _lstsq(a, yaw[j] - yaw[i])
     dth = np.concatenate([[0.0], (sw * w_int + bw) * dt_used])
-    theta = yaw[first] + np.cumsum(dth) - 0.5 * dth
-    theta = theta - theta[first] + yaw[first]
+    cum = np.cumsum(dth)
+    theta = yaw[first] + (cum - cum[first]) - 0.5 * dth  # mid-step heading, from the reference
     c, s = np.cos(theta[1:]), np.sin(theta[1:])
     cvx = np.concatenate([[0.0], np.cumsum(v_int * dt_used * c)])
     cvy = np.concatenate([[0.0], np.cumsum(v_int * dt_used * s)])

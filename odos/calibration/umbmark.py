@@ -53,7 +53,6 @@ def umbmark(runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float,
         alpha = (th_cw - th_ccw) / 8
         beta = (th_cw + th_ccw) / 8
     else:  # positions only: the original formulas, averaged over x and y
-        x_cw, y_cw, x_ccw, y_ccw = (mean(d, f) for d in ("cw", "ccw") for f in ("x", "y"))
         x_cw, y_cw = mean("cw", "x"), mean("cw", "y")
         x_ccw, y_ccw = mean("ccw", "x"), mean("ccw", "y")
         alpha = 0.5 * ((x_cw + x_ccw) / (-4 * L) + (y_cw - y_ccw) / (-4 * L))

@@ -14,8 +14,7 @@ from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 
 from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
-from .common import CliError, add_zenoh, client_session, load, progress
-from .topic_cmd import latched_keys
+from .common import CliError, add_zenoh, client_session, latched_keys, load, progress
 
 def add_parsers(sub) -> None:
     b = sub.add_parser("bag", help="bag tools: info (like ros2 bag info)",

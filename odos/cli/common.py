@@ -7,9 +7,12 @@ import sys
 
 import zenoh
 
+from schemas import INFO_ALL, Codec, NodeInfo
+
 from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
 from ..runtime import open_session as _open
 from ..runtime import zenoh_reason
+from ..ros2 import qos_of_topic
 
 
 class CliError(Exception):
@@ -49,3 +52,32 @@ def progress(iterable=None, total=None, desc: str = "", unit: str = "it"):
     from tqdm import tqdm
     return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not sys.stderr.isatty(),
                 leave=False)
+
+
+def collect_nodes(session: zenoh.Session, timeout: float) -> list[NodeInfo]:
+    """Every live service's NodeInfo (counters, parameters, endpoints), from its info queryable."""
+    codec = Codec(NodeInfo)
+    out = []
+    # every service answers, not only the best match (Zenoh's default query target)
+    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
+        if reply.ok is not None:
+            try:
+                out.append(codec.decode(reply.ok.payload.to_bytes()))
+            except ValueError:
+                continue
+    return sorted(out, key=lambda n: (n.ns, n.service, n.pid))
+
+
+def latched_keys(session: zenoh.Session, key_expr: str) -> list[str]:
+    """The transient-local keys (tf_static) a key expression covers, for tools that must get
+    their latched value by query, as a ROS subscriber with TRANSIENT_LOCAL does. Only a
+    wildcard needs the services asked which keys they serve."""
+    if qos_of_topic(key_expr).transient_local:
+        return [key_expr]
+    if "*" not in key_expr and "$" not in key_expr:
+        return []
+    ke = zenoh.KeyExpr(key_expr)
+    return sorted({key for info in collect_nodes(session, 1.0)
+                   for key in info.endpoints.get("serves", {})
+                   if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key))})

@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import time
 
-import zenoh
-
-from schemas import INFO_ALL, Codec, Keys, NodeInfo, Odometry, info_key
+from schemas import Codec, Keys, NodeInfo, Odometry, info_key
 
 from ..config import describe, to_toml
 from ..runtime import alive
-from .common import CliError, add_zenoh, client_session, load
+from .common import CliError, add_zenoh, client_session, collect_nodes, load
 
 
 def add_parsers(sub) -> None:
@@ -170,20 +168,6 @@ def probe(args: argparse.Namespace) -> int:
             time.sleep(0.1)
     print(f"{args.service}: {problem}")
     return 1
-
-
-def collect_nodes(session, timeout: float) -> list[NodeInfo]:
-    codec = Codec(NodeInfo)
-    out = []
-    # every service answers, not only the best match (Zenoh's default query target)
-    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
-                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
-        if reply.ok is not None:
-            try:
-                out.append(codec.decode(reply.ok.payload.to_bytes()))
-            except ValueError:
-                continue
-    return sorted(out, key=lambda n: (n.ns, n.service, n.pid))
 
 
 def nodes(args: argparse.Namespace) -> int:

@@ -17,7 +17,7 @@ from ..trajectory import LogFormatError
 from .common import CliError
 
 #: Domain errors that are the user's input, not odos's bug: one line, exit 2.
-USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, TransformError)  # noqa: E501
+USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, TransformError)
 
 
 def build_parser() -> argparse.ArgumentParser:

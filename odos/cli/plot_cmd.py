@@ -4,14 +4,12 @@ offline from replay outputs (.csv, .tum) and recordings (bag folders)."""
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import threading
 import time
 from pathlib import Path
 
 import msgspec
-import numpy as np
 
 from schemas import Keys
 

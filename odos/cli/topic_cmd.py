@@ -14,7 +14,7 @@ import msgspec
 
 from schemas import type_from_encoding
 
-from .common import CliError, add_zenoh, client_session, load
+from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
 
 
 def add_parsers(sub) -> None:
@@ -131,41 +131,6 @@ def _field(data, path: str):
     return data
 
 
-def latched_keys(session, key_expr: str) -> list[str]:
-    """The transient-local keys (tf_static) a key expression covers, for tools that must get
-    their latched value by query, as a ROS subscriber with TRANSIENT_LOCAL does."""
-    import zenoh
-
-    from ..ros2 import qos_of_topic
-    if qos_of_topic(key_expr).transient_local:
-        return [key_expr]
-    ke = zenoh.KeyExpr(key_expr)
-    found = set()
-    for info in collect_endpoints(session):
-        for key in info.get("serves", []):
-            if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key)):
-                found.add(key)
-    return sorted(found)
-
-
-def collect_endpoints(session, timeout: float = 1.0) -> list[dict]:
-    """Every live service's endpoints (what it publishes, subscribes to and serves), from
-    their info queryables."""
-    import zenoh
-
-    from schemas import INFO_ALL
-    out = []
-    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
-                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
-        if reply.ok is not None:
-            try:
-                info = msgspec.msgpack.decode(reply.ok.payload.to_bytes())
-            except msgspec.DecodeError:
-                continue
-            out.append({**info.get("endpoints", {}), "service": info.get("service", "?")})
-    return out
-
-
 def topic_list(args: argparse.Namespace) -> int:
     session = client_session(load(args))
     seen: dict[str, list] = defaultdict(list)
@@ -181,14 +146,14 @@ def topic_list(args: argparse.Namespace) -> int:
     sub = session.declare_subscriber("**", on)
     try:
         time.sleep(args.listen_time)
-        endpoints = collect_endpoints(session)
+        endpoints = collect_nodes(session, 1.0)
     finally:
         sub.undeclare()
         session.close()
     roles: dict[str, set] = defaultdict(set)
     for info in endpoints:
         for role in ("publishes", "subscribes", "serves"):
-            for key, type_name in info.get(role, {}).items():
+            for key, type_name in info.endpoints.get(role, {}).items():
                 roles[key].add(role)
                 types.setdefault(key, type_name)
     keys = sorted(k for k in set(seen) | set(roles) if args.all or not k.startswith(("odos/", "@")))
@@ -208,15 +173,15 @@ def topic_info(args: argparse.Namespace) -> int:
     """ros2 topic info: the key's type, and which services publish, subscribe or serve it."""
     import zenoh
     with client_session(load(args)) as session:
-        endpoints = collect_endpoints(session)
+        endpoints = collect_nodes(session, 1.0)
     ke = zenoh.KeyExpr(args.key)
     found = {"publishes": [], "subscribes": [], "serves": []}
     type_name = ""
     for info in endpoints:
         for role in found:
-            for key, t in info.get(role, {}).items():
+            for key, t in info.endpoints.get(role, {}).items():
                 if ke.intersects(zenoh.KeyExpr(key)):
-                    found[role].append(info["service"])
+                    found[role].append(info.service)
                     type_name = type_name or t
     if not any(found.values()):
         raise CliError(f"no live service publishes, subscribes to or serves {args.key}")
@@ -294,8 +259,8 @@ def topic_pub(args: argparse.Namespace) -> int:
     codec, msg = build_message(args.type, args.values)
     limit = 1 if args.once else args.count
     session = client_session(load(args))
-    expected = {t for info in collect_endpoints(session)
-                for key, t in info.get("subscribes", {}).items() if key == args.key}
+    expected = {t for info in collect_nodes(session, 1.0)
+                for key, t in info.endpoints.get("subscribes", {}).items() if key == args.key}
     if expected and codec.msg_type.ros_type not in expected:
         session.close()
         raise CliError(f"{args.key} carries {', '.join(sorted(expected))}, not "

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from schemas import Codec, DecodeError, Keys, Odometry
 
-from ..config import Settings, to_toml
+from ..config import LoadedConfig, Settings, to_toml
 from ..runtime import ProcessGroupError, Respawner, ServiceGroup, alive, port_in_use
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             router_pid = group.start_router(endpoint, "--params-file", str(params), *secure).pid
         for name in SERVICES:  # with --secure, each with its own identity
             group.start_service(name, "--params-file", str(params), *secure)
-        session = client_session(child_loaded(s, endpoint))
+        session = client_session(LoadedConfig(child_settings(s, endpoint)))
         if router_pid is not None:
             _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)
         group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
@@ -118,11 +118,6 @@ def run(args: argparse.Namespace) -> int:
         code = 1
     print(f"odos up: stopped ({'clean' if code == 0 else 'with errors'})", flush=True)
     return code
-
-
-def child_loaded(settings: Settings, endpoint: str):
-    from ..config import LoadedConfig
-    return LoadedConfig(child_settings(settings, endpoint))
 
 
 def _wait_own_router(session, ns: str, pid: int, group: ServiceGroup, timeout: float,

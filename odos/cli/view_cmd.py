@@ -64,7 +64,6 @@ class FoxgloveBridge:
     PATH_CHUNK = 10
 
     def __init__(self, ns: str):
-        import foxglove
         from foxglove.channels import (FrameTransformsChannel, PoseInFrameChannel,
                                        SceneUpdateChannel)
         self.store = typestore()
@@ -81,15 +80,11 @@ class FoxgloveBridge:
         self.last_point = None
         self.segments = 0
         self.last_path_ns = 0
-        self._foxglove = foxglove
 
     def _ros_channel(self, topic: str, typename: str):
-        msgdef, _ = self.store.generate_msgdef(typename, ros_version=2)
-        return self._foxglove_channel(topic, typename, msgdef)
-
-    @staticmethod
-    def _foxglove_channel(topic, typename, msgdef):
+        """A channel of a ROS 2 type in CDR, with the type's definition as its schema."""
         import foxglove
+        msgdef, _ = self.store.generate_msgdef(typename, ros_version=2)
         return foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
             name=typename, encoding="ros2msg", data=msgdef.encode()))
 

@@ -34,6 +34,12 @@ class WheelPairer:
         self.last_pair_ns: int | None = None
         self.newest_ns: int | None = None
         self.counters: Counter[str] = Counter()
+        self.dropped: list[str] = []  # sides of samples dropped unpaired, until take_dropped()
+
+    def take_dropped(self) -> list[str]:
+        """The sides ('right', 'left') of the samples dropped unpaired since the last call."""
+        out, self.dropped = self.dropped, []
+        return out
 
     def add(self, side: str, stamp_ns: int, speed: float) -> WheelPair | None:
         """One side's sample; returns the pair it completes, if any. Raises PairingError for a
@@ -77,6 +83,7 @@ class WheelPairer:
         """The ``count`` oldest pending samples of ``side`` will never be paired."""
         if count > 0:
             self.counters[f"unpaired {side}"] += count
+            self.dropped.extend([side] * count)
             del self.pending[side][:count]
 
     def _expire(self) -> None:

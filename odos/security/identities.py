@@ -16,7 +16,7 @@ liveliness has its own message kinds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
 TOOLS = ("monitor", "operator")
@@ -33,7 +33,6 @@ class Grants:
     ask: tuple[str, ...] = ()  # queries it sends
     tokens: tuple[str, ...] = ()  # liveliness tokens it declares
     watch: tuple[str, ...] = ()  # liveliness it queries and subscribes to
-    extra: dict = field(default_factory=dict)
 
 
 def _service_bookkeeping(name: str) -> dict:

@@ -173,7 +173,6 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     ros2 = node.ros2()
     pairer = WheelPairer(s.ros2.wheel_pair_window)
     frame = s.frame(s.localisation.base_frame_id)
-    reported: dict[str, int] = {}
 
     def on_speed(side: str, topic: str):
         def handler(msg: Float32, stamp_ns: int) -> None:
@@ -182,13 +181,9 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
             except PairingError as exc:
                 node.reject(topic, str(exc))
                 return
-            for lost in ("right", "left"):  # unpaired samples: counted under their own topic
-                reason, n = f"unpaired {lost}", pairer.counters[f"unpaired {lost}"]
-                if n > reported.get(reason, 0):
-                    for _ in range(n - reported.get(reason, 0)):
-                        node.reject(names[lost], f"{reason} sample: its partner never came "
-                                                 f"(window {s.ros2.wheel_pair_window:g} s)")
-                    reported[reason] = n
+            for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
+                node.reject(names[lost], f"unpaired {lost} sample: its partner never came "
+                                         f"(window {s.ros2.wheel_pair_window:g} s)")
             if pair is not None:
                 wheels.put(WheelEncoders(header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns),
                                                        frame_id=frame),

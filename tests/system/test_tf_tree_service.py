@@ -1,24 +1,17 @@
 """tf_tree as robot_state_publisher, its lookup queryable, and the tf / nodes CLI (issue 4)."""
 
-import math
-import subprocess
-import sys
+import time
 
 import msgspec
 import pytest
 
-from conftest import ROOT
-from schemas import Header, JointState, Odometry, Time
-from odos.config import load_config
-from odos.tf import NANOSECONDS_PER_SECOND, TfBuffer, check_tree, quaternion_from_rpy
-from services.tf_tree.core import JointStateError, TfTree
+from conftest import odos_cli
 
 I = (0.0, 0.0, 0.0, 1.0)
 
 
 def odos(endpoint, *args):
-    return subprocess.run([sys.executable, "-m", "odos.cli", *args, "-e", endpoint], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60)
+    return odos_cli(*args, "-e", endpoint)
 
 
 @pytest.mark.zenoh
@@ -31,8 +24,12 @@ def test_lookup_queryable_answers_transforms_and_named_errors(pipeline):
         assert len(replies) == 1
         return replies[0]
 
-    ok = ask("target=map&source=wheel_left_link")
-    assert ok.ok is not None
+    # the services are alive before tf_tree has its first joint state: wait for the data
+    deadline = time.monotonic() + 15.0
+    while (ok := ask("target=map&source=wheel_left_link")).ok is None and \
+            time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert ok.ok is not None, ok.err.payload.to_string()
     assert str(ok.ok.encoding) == "application/msgpack;geometry_msgs/msg/TransformStamped"
     ts = msgspec.msgpack.decode(ok.ok.payload.to_bytes())
     assert ts["header"]["frame_id"] == "map" and ts["child_frame_id"] == "wheel_left_link"

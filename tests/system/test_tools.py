@@ -17,8 +17,7 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
 
 def odos(endpoint, *args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "odos.cli", *args, "-e", endpoint], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+    return odos_cli(*args, "-e", endpoint, timeout=timeout)
 
 
 def test_topic_list_echo_and_hz(pipeline):
@@ -239,15 +238,13 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     ["set-pose"], ["tf", "lookup"], ["topic", "info"], ["bag", "info"], ["param", "get"],
     ["umbmark"], ["calibrate", "umbmark"]])
 def test_every_command_has_help_with_an_example(command):
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", *command, "--help"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=30)
+    proc = odos_cli(*command, "--help", timeout=30)
     assert proc.returncode == 0
     assert "example" in proc.stdout
 
 
 def test_bad_arguments_give_one_line_that_says_what_to_do():
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", "topic", "hz"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=30)
+    proc = odos_cli("topic", "hz", timeout=30)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
     assert "required: key" in proc.stderr and "--help" in proc.stderr
@@ -264,10 +261,8 @@ def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.0)
-        proc = subprocess.run([sys.executable, "-m", "odos.cli", "plot", "--window",
-                               "--duration", "3", "--out", str(tmp_path / "win"), "-e", endpoint],
-                              cwd=ROOT, capture_output=True, text=True, timeout=60,
-                              env={**os.environ, "DISPLAY": display, "MPLBACKEND": "TkAgg"})
+        proc = odos_cli("plot", "--window", "--duration", "3", "--out", str(tmp_path / "win"),
+                        "-e", endpoint, env={"DISPLAY": display, "MPLBACKEND": "TkAgg"})
     finally:
         xvfb.terminate()
         xvfb.wait(10)

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from odos.odometry import (DiffDriveKinematics, LocalisationParameters, WheelOdometry, integrate_batch,
-                               pose_increment)
+from odos.odometry import LocalisationParameters, WheelOdometry, integrate_batch, pose_increment
 
 angle = st.floats(-math.pi, math.pi)
 small = st.floats(-2.0, 2.0)
@@ -67,7 +66,6 @@ def test_methods_agree_on_chord_length_and_direction(theta, ds, dtheta):
 
 @given(theta=angle, dphi_r=small, dphi_l=small)
 def test_exact_motion_is_reversible(theta, dphi_r, dphi_l):
-    kin = DiffDriveKinematics()
     o = WheelOdometry(LocalisationParameters(initial_x=0.3, initial_y=-0.2, initial_yaw=theta))
     o.update_angles(0.0, 0.0, 0.0)
     o.update_angles(0.1, dphi_r, dphi_l)
@@ -103,7 +101,6 @@ def test_rk2_and_euler_converge_to_exact_with_their_orders():
 def path_covariance(rate_hz: float, seconds: float = 10.0):
     """A curving, accelerating path sampled at rate_hz; returns the final covariance and
     the distance travelled."""
-    kin = DiffDriveKinematics()
     o = WheelOdometry(LocalisationParameters(kr=1e-3, kl=2e-3))
     n = int(round(seconds * rate_hz))
     t = np.arange(n + 1) / rate_hz
@@ -125,7 +122,6 @@ def test_covariance_of_a_path_does_not_depend_on_the_sample_rate():
 
 
 def test_covariance_grows_with_distance_and_stays_a_covariance():
-    kin = DiffDriveKinematics()
     o = WheelOdometry()
     o.update_angles(0.0, 0.0, 0.0)
     traces = []

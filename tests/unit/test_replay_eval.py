@@ -1,13 +1,11 @@
 """Offline replay and evaluation (issue 3, points 7, 8 and 10)."""
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import MRCLAM, ROOT
+from conftest import MRCLAM, odos_cli
 from odos.odometry import replay
 from odos.trajectory import evaluate, rpe_pairs
 from odos.trajectory import LogFormatError, Trajectory, read_pose_log, read_wheel_log
@@ -17,8 +15,7 @@ R, B, TPR = 0.05, 0.19, 1632
 
 
 def odos(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    proc = odos_cli(*args, timeout=120)
     if check:
         assert proc.returncode == 0, proc.stderr
     return proc

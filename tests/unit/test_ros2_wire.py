@@ -120,6 +120,7 @@ def test_pairing_counts_a_partner_that_never_comes_and_refuses_bad_samples():
     pair = p.add("left", 1_010_001_000, 2.0)
     assert (pair.right_speed, pair.left_speed) == (2.0, 2.0)
     assert p.counters["unpaired right"] == 1
+    assert p.take_dropped() == ["right"] and p.take_dropped() == []  # handed over once
     with pytest.raises(PairingError, match="non-finite speed: left wheel data nan"):
         p.add("left", 1_020_000_000, math.nan)
     with pytest.raises(PairingError, match="stamp not after the last pair: right wheel"):

@@ -1,13 +1,9 @@
 """tf_tree as robot_state_publisher, its lookup queryable, and the tf / nodes CLI (issue 4)."""
 
 import math
-import subprocess
-import sys
 
-import msgspec
 import pytest
 
-from conftest import ROOT
 from schemas import Header, JointState, Odometry, Time
 from odos.config import load_config
 from odos.tf import NANOSECONDS_PER_SECOND, TfBuffer, check_tree, quaternion_from_rpy
