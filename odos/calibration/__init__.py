@@ -1,10 +1,13 @@
 """Calibration of the odometry's systematic errors from a pose reference. Pure: numpy only."""
 
-from .twist import calibrate_twist
+from .twist import calibrate_twist, twist_as_wheel_angles
 from .umbmark import UmbmarkResult, UmbmarkRun, umbmark
+from .noise import WheelNoise, estimate_wheel_noise
 from .timing import estimate_time_offset, yaw_rate_of_log
 from .wheels import (MAX_CONDITION, CalibrationError, Estimate, WheelCalibration,
                      calibrate_wheels, wheel_increments)
 
-__all__ = ["UmbmarkResult", "UmbmarkRun", "umbmark", "calibrate_twist", "estimate_time_offset", "yaw_rate_of_log", "MAX_CONDITION", "CalibrationError", "Estimate", "WheelCalibration",
-           "calibrate_wheels", "wheel_increments"]
+__all__ = ["MAX_CONDITION", "CalibrationError", "Estimate", "UmbmarkResult", "UmbmarkRun",
+           "WheelCalibration", "WheelNoise", "calibrate_twist", "calibrate_wheels",
+           "estimate_time_offset", "estimate_wheel_noise", "twist_as_wheel_angles", "umbmark",
+           "wheel_increments", "yaw_rate_of_log"]

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..odometry import LocalisationParameters
+from ..odometry import (DiffDriveKinematics, KinematicsParameters, LocalisationParameters,
+                       corrected_twist)
 from ..trajectory import Trajectory, WheelLog, interpolate_pose
 from .wheels import MAX_CONDITION, CalibrationError, Estimate, _lstsq, _windows
 
@@ -61,3 +62,19 @@ def _check(a: np.ndarray, missing: str) -> None:
     scale = np.linalg.norm(a, axis=0)
     if np.any(scale == 0) or np.linalg.cond(a / scale) > MAX_CONDITION:
         raise CalibrationError(f"the motion does not separate scale from bias: {missing}")
+
+
+def twist_as_wheel_angles(log: WheelLog, local: LocalisationParameters,
+                          kinematics: KinematicsParameters) -> WheelLog:
+    """A body-twist log as the wheel angles (rad, cumulative) the nominal kinematics turn it
+    into, with its scale and bias terms and its time offset applied, each sample held as
+    ``speed_applies_to`` says and gaps not bridged: what the wheel noise is measured on."""
+    t = np.asarray(log.t, dtype=float) + local.time_offset
+    v, w = corrected_twist(np.asarray(log.right, float), np.asarray(log.left, float), local)
+    dt = np.diff(t)
+    held = slice(None, -1) if local.speed_applies_to == "next_interval" else slice(1, None)
+    dt_used = np.where(dt <= local.max_gap, dt, 0.0)
+    dr, dl = DiffDriveKinematics(kinematics).wheel_increment(v[held] * dt_used,
+                                                            w[held] * dt_used)
+    return WheelLog("angles", t, np.concatenate([[0.0], np.cumsum(dr)]),
+                    np.concatenate([[0.0], np.cumsum(dl)]))

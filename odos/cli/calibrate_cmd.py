@@ -11,7 +11,8 @@ import msgspec
 import numpy as np
 
 from ..calibration import (CalibrationError, calibrate_twist, calibrate_wheels,
-                           estimate_time_offset)
+                           estimate_time_offset, estimate_wheel_noise,
+                           twist_as_wheel_angles)
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
 from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
@@ -20,7 +21,7 @@ from .common import CliError, load
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
-        "calibrate", help="find the wheel radius and separation multipliers from ground truth",
+        "calibrate", help="find the wheel multipliers, the wheel noise and the time offset from ground truth",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example:\n  odos calibrate wheels.csv mocap.tum --fit-until 20% --out calib.toml\n"
                "then: odos replay wheels.csv --params-file calib.toml --out est.tum")
@@ -73,6 +74,12 @@ def run(args: argparse.Namespace) -> int:
                if log.kind != "twist" else None)
         twist = (calibrate_twist(log, truth, msgspec.structs.replace(local, time_offset=offset),
                                  fit, window_s=args.window) if log.kind == "twist" else {})
+        if cal is not None:
+            noise = estimate_wheel_noise(shifted, truth, cal.kinematics(nominal), fit)
+        else:  # a body-twist log: its wheels as the nominal kinematics and the fit turn it
+            wheels = twist_as_wheel_angles(log, msgspec.structs.replace(
+                local, time_offset=offset, **{k: e.value for k, e in twist.items()}), nominal)
+            noise = estimate_wheel_noise(wheels, truth, nominal, fit)
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     held = log.t >= log.t[0] + fit
@@ -91,6 +98,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
     for name, e in twist.items():
         print(f"{name:<31} {e.value:+.6f}  +- {e.std:.6f}")
+    # a zero estimate means noise below what the reference resolves: the configured value stays
+    # (a zero covariance would claim certainty no robot has)
+    noise_rows = [("kr", noise.kr), ("kl", noise.kl)]
+    for name, e in noise_rows:
+        if e.value > 0:
+            print(f"{name:<31} {e.value:.3e}  +- {e.std:.1e} rad^2/rad (wheel noise)")
+        else:
+            print(f"{name:<31} below what the reference resolves: {getattr(local, name):g} kept")
     if cal is not None:
         print(f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
               f"{args.window:g} s in the first {cal.fit_until_s:.0f} s")
@@ -101,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
              f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m", "",
              "[localisation]", f"time_offset = {offset!r}"]
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in twist.items()]
+    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}, rad^2/rad"
+              for name, e in noise_rows if e.value > 0]
     if rows:
         lines += ["", "[kinematics]"]
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]

@@ -9,7 +9,7 @@ from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters, Section, checked
 from .replay import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, replay
 from .wheel_odometry import (STATUS_CODE, Status, Update, WheelOdometry, classify_interval,
-                             integrate_samples)
+                             corrected_twist, integrate_samples)
 
 __all__ = [
     "INPUT_KINDS", "integrate_batch", "batch_covariance", "propagate", "step_noise", "to_matrix",
@@ -17,5 +17,5 @@ __all__ = [
     "pose_increment", "step_terms", "wrap_angle", "DiffDriveKinematics", "KinematicsParameters",
     "LocalisationParameters", "Section", "checked", "BATCH_ABOVE", "ENGINES", "choose_engine",
     "replay", "format_defaults", "STATUS_CODE", "Status", "Update", "WheelOdometry", "classify_interval",
-    "integrate_samples",
+    "corrected_twist", "integrate_samples",
 ]

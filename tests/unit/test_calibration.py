@@ -3,6 +3,7 @@ errors are found back from a motion-capture-like reference, and data that cannot
 wheels is refused."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,11 +16,11 @@ from odos.trajectory import Trajectory, WheelLog, evaluate
 TRUE = {"right_radius_error": 0.008, "left_radius_error": -0.005, "separation_error": 0.03}
 
 
-def drive(commands, seconds: float, seed: int = 7, errors=TRUE):
+def drive(commands, seconds: float, seed: int = 7, errors=TRUE, noise=(0.0, 0.0)):
     """A simulated run at 100 Hz with ticks (1632 CPR) and a motion-capture reference with
-    1 mm and 0.3 deg of noise."""
-    sim = PuzzlebotSim(parameters=SimulationParameters(noise_kr=0.0, noise_kl=0.0, seed=seed,
-                                                       **errors))
+    1 mm and 0.3 deg of noise; ``noise``: the wheels' (kr, kl), rad^2/rad."""
+    sim = PuzzlebotSim(parameters=SimulationParameters(noise_kr=noise[0], noise_kl=noise[1],
+                                                       seed=seed, **errors))
     rows, truth = [sim.reading()], [(sim.t, sim.x, sim.y, sim.theta)]
     for k in range(int(seconds * 100)):
         v, w = commands(k / 100)
@@ -86,6 +87,16 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
     k = load_config(str(tmp_path / "calib.toml"), env={}).settings.kinematics
     assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4)
     assert k.wheel_separation_multiplier == pytest.approx(1.03, rel=5e-4)
+    # noise-free wheels: what the residuals show (the 60 s fit's few-ms offset error, the
+    # reference's noise) is far below a real wheel's, and the file holds what was printed
+    local = load_config(str(tmp_path / "calib.toml"), env={}).settings.localisation
+    for name in ("kr", "kl"):
+        printed = re.search(rf"^{name} +(\S+) ", out.stdout, re.M).group(1)
+        if printed == "below":  # nothing resolved: the configured value is kept, never 0
+            assert getattr(local, name) == 1e-3
+        else:
+            assert getattr(local, name) == pytest.approx(float(printed), rel=1e-3)
+            assert 0 < getattr(local, name) < 1e-4
     straight, gt2 = drive(lambda t: (0.2, 0.0), 60.0)
     np.savetxt(wheels, np.column_stack([straight.t, straight.right, straight.left]),
                fmt=["%.6f", "%d", "%d"], delimiter=",", header="t,ticks_r,ticks_l", comments="")
@@ -135,3 +146,62 @@ def test_scale_and_bias_of_a_twist_log_are_found_back():
     assert cal["angular_scale"].value == pytest.approx(1.03, rel=2e-3)
     assert cal["angular_bias"].value == pytest.approx(0.01 * 1.0, abs=1e-3)
     assert abs(cal["linear_bias"].value) < 2e-3
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_true(seed):
+    """Issue 11, point 5: kr and kl from the residuals of a run with known, unequal wheel noise
+    (right twice the left), after the systematic errors are calibrated out; with them as the
+    model the NEES averages 3 within 20 %, where the default (1e-3) would claim 5-10x too much."""
+    from odos.calibration import estimate_wheel_noise
+    from test_covariance_truth import nees_at
+    log, gt = drive(mixed, 600.0, seed=seed, noise=(2e-4, 1e-4))
+    nominal = KinematicsParameters()
+    cal = calibrate_wheels(log, gt, nominal, fit_until_s=600.0)
+    noise = estimate_wheel_noise(log, gt, cal.kinematics(nominal), fit_until_s=600.0)
+    assert noise.kr.value == pytest.approx(2e-4, rel=0.3)
+    assert noise.kl.value == pytest.approx(1e-4, rel=0.3)
+    assert noise.kr.value > 1.4 * noise.kl.value  # the two wheels are told apart
+    assert 0 < noise.kr.std < 0.5 * noise.kr.value
+    assert nees_at(100, seed, model=(noise.kr.value, noise.kl.value),
+                   truth=(2e-4, 1e-4)) == pytest.approx(3.0, rel=0.2)
+    assert nees_at(100, seed, model=(1e-3, 1e-3), truth=(2e-4, 1e-4)) < 1.0
+
+
+def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from odos.config import load_config
+    from odos.trajectory import write_tum
+    log, gt = drive(mixed, 600.0, seed=3, noise=(2e-4, 1e-4))
+    np.savetxt(tmp_path / "w.csv", np.column_stack([log.t, log.right, log.left]),
+               fmt=["%.6f", "%d", "%d"], delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    write_tum(tmp_path / "gt.tum", gt)
+    out = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(tmp_path / "w.csv"),
+                          str(tmp_path / "gt.tum"), "--fit-until", "50%", "--out",
+                          str(tmp_path / "calib.toml")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"^kr +\S+ +\+- \S+ rad\^2/rad \(wheel noise\)$", out.stdout, re.M)
+    local = load_config(str(tmp_path / "calib.toml"), env={}).settings.localisation
+    assert local.kr == pytest.approx(2e-4, rel=0.3)
+    assert local.kl == pytest.approx(1e-4, rel=0.3)
+
+
+def test_a_twist_log_turns_into_the_wheel_angles_its_noise_is_measured_on():
+    """The body-twist path of the noise estimate: (v, w) held as commands, through the nominal
+    kinematics and the fitted scale, give back the wheel rotations that produced them."""
+    from odos.calibration import twist_as_wheel_angles
+    from odos.odometry import DiffDriveKinematics, LocalisationParameters
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.01, 0.03, 400))
+    wr, wl = rng.uniform(-4, 4, 400), rng.uniform(-4, 4, 400)
+    kin = KinematicsParameters()
+    v, w = DiffDriveKinematics(kin).body_increment(wr, wl)  # rad/s in, body twist out
+    log = WheelLog("twist", t, v / 0.9, w, holds_commands=True)  # v reads 1/0.9 too high
+    local = LocalisationParameters(speed_applies_to="next_interval", linear_scale=0.9)
+    angles = twist_as_wheel_angles(log, local, kin)
+    np.testing.assert_allclose(np.diff(angles.right), wr[:-1] * np.diff(t), atol=1e-12)
+    np.testing.assert_allclose(np.diff(angles.left), wl[:-1] * np.diff(t), atol=1e-12)

@@ -16,7 +16,9 @@ RUNS = 300
 SECONDS = 20.0
 
 
-def nees_at(rate_hz: float, seed: int) -> float:
+def nees_at(rate_hz: float, seed: int, model=(K, K), truth=(K, K)) -> float:
+    """The mean NEES of the final pose over RUNS runs whose wheels slip with ``truth`` = (kr, kl)
+    while the covariance assumes ``model``."""
     rng = np.random.default_rng(seed)
     n = int(SECONDS * rate_hz)
     t = np.arange(n + 1) / rate_hz
@@ -25,13 +27,13 @@ def nees_at(rate_hz: float, seed: int) -> float:
     speed_r = np.where(np.arange(n + 1) < half, 5.0, 2.0)
     speed_l = np.where(np.arange(n + 1) < half, 3.0, 4.5)
     dt = 1.0 / rate_hz
-    local = LocalisationParameters(kr=K, kl=K, max_gap=1.0)
+    local = LocalisationParameters(kr=model[0], kl=model[1], max_gap=1.0)
     kin = KinematicsParameters()
     est = integrate_batch(t, speed_r, speed_l, "speeds", local)
     values = []
     for _ in range(RUNS):
-        slip_r = rng.normal(0.0, np.sqrt(K * np.abs(speed_r * dt)))
-        slip_l = rng.normal(0.0, np.sqrt(K * np.abs(speed_l * dt)))
+        slip_r = rng.normal(0.0, np.sqrt(truth[0] * np.abs(speed_r * dt)))
+        slip_l = rng.normal(0.0, np.sqrt(truth[1] * np.abs(speed_l * dt)))
         true = integrate_batch(t, speed_r + slip_r / dt, speed_l + slip_l / dt, "speeds",
                                LocalisationParameters(kr=0.0, kl=0.0, max_gap=1.0), kin)
         e = np.array([est.x[-1] - true.x[-1], est.y[-1] - true.y[-1],
