@@ -60,6 +60,11 @@ class Keys:
         return f"{self.ns}/joint_states"
 
     @property
+    def imu(self) -> str:
+        """sensor_msgs/Imu: the gyro that localisation fuses (localisation.imu_fusion)."""
+        return f"{self.ns}/imu"
+
+    @property
     def cmd_vel(self) -> str:
         """geometry_msgs/Twist body velocity command."""
         return f"{self.ns}/cmd_vel"
@@ -77,7 +82,7 @@ class Keys:
     def all_topics(self) -> dict[str, str]:
         return {
             "wheels": self.wheels, "odom": self.odom, "tf": self.tf, "tf_static": self.tf_static,
-            "joint_states": self.joint_states, "cmd_vel": self.cmd_vel,
+            "joint_states": self.joint_states, "cmd_vel": self.cmd_vel, "imu": self.imu,
             "ground_truth": self.ground_truth,
         }
 

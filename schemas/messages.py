@@ -195,6 +195,27 @@ class JointState(_Msg):
     effort: Annotated[list[Finite], _LIST] = msgspec.field(default_factory=list)
 
 
+Covariance3x3 = Annotated[list[Finite], msgspec.Meta(min_length=9, max_length=9)]
+
+
+class Imu(_Msg):
+    """sensor_msgs/Imu. Localisation uses angular_velocity.z (rad/s, about the frame's z, which
+    REP-103 puts up) as the mean rate over the interval that ends at ``header.stamp``; a
+    covariance whose first entry is -1 means "not provided", as in ROS."""
+
+    ros_type = "sensor_msgs/msg/Imu"
+    header: Header = msgspec.field(default_factory=Header)
+    orientation: Quaternion = msgspec.field(default_factory=Quaternion)
+    orientation_covariance: Covariance3x3 = \
+        msgspec.field(default_factory=lambda: [-1.0] + [0.0] * 8)
+    angular_velocity: Vector3 = msgspec.field(default_factory=Vector3)
+    angular_velocity_covariance: Covariance3x3 = \
+        msgspec.field(default_factory=lambda: [0.0] * 9)
+    linear_acceleration: Vector3 = msgspec.field(default_factory=Vector3)
+    linear_acceleration_covariance: Covariance3x3 = \
+        msgspec.field(default_factory=lambda: [-1.0] + [0.0] * 8)
+
+
 # --- odos's own --------------------------------------------------------------------------------
 
 
@@ -251,7 +272,7 @@ MESSAGE_TYPES: dict[str, type[_Msg]] = {
     cls.ros_type: cls
     for cls in (
         Time, Header, Float32, Point, Vector3, Quaternion, Pose, PoseStamped, PoseWithCovariance, Twist,
-        TwistWithCovariance, Transform, TransformStamped, Odometry, TFMessage, JointState,
+        TwistWithCovariance, Transform, TransformStamped, Odometry, TFMessage, JointState, Imu,
         WheelEncoders, SetPose, NodeInfo,
     )
 }

@@ -11,11 +11,12 @@ import msgspec
 import numpy as np
 
 from ..calibration import (CalibrationError, calibrate_twist, calibrate_wheels,
-                           estimate_time_offset, estimate_wheel_noise,
-                           twist_as_wheel_angles)
+                           calibrate_gyro, estimate_time_offset,
+                           estimate_wheel_noise, twist_as_wheel_angles)
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
-from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
+from ..trajectory import (LogFormatError, WheelLog, evaluate, read_imu_log, read_pose_log,
+                          read_wheel_log)
 from .common import CliError, load
 
 
@@ -32,6 +33,9 @@ def add_parsers(sub) -> None:
                         "rest is for the before/after figures")
     p.add_argument("--window", type=float, default=4.0, metavar="S",
                    help="length of the fitting windows (default 4 s)")
+    p.add_argument("--imu", metavar="CSV",
+                   help="a gyro log (t,gz) whose scale and bias to fit too (a gz column of the "
+                        "wheel log is used without this)")
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
     p.add_argument("--plot", metavar="PNG",
                    help="draw the part not fitted: truth, before and after, and the errors")
@@ -57,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         log = read_wheel_log(args.log)
         truth = read_pose_log(args.ground_truth)
+        imu = read_imu_log(args.imu) if args.imu else log.imu
     except LogFormatError as exc:
         raise CliError(str(exc)) from None
     settings = load(args).settings
@@ -80,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
             wheels = twist_as_wheel_angles(log, msgspec.structs.replace(
                 local, time_offset=offset, **{k: e.value for k, e in twist.items()}), nominal)
             noise = estimate_wheel_noise(wheels, truth, nominal, fit)
+        gyro = (calibrate_gyro(imu, truth, fit, window_s=args.window, time_offset=offset)
+                if imu is not None else {})
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     held = log.t >= log.t[0] + fit
@@ -96,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         ("wheel_separation_multiplier", cal.wheel_separation_multiplier))
     for name, e in rows:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
-    for name, e in twist.items():
+    for name, e in [*twist.items(), *gyro.items()]:
         print(f"{name:<31} {e.value:+.6f}  +- {e.std:.6f}")
     # a zero estimate means noise below what the reference resolves: the configured value stays
     # (a zero covariance would claim certainty no robot has)
@@ -115,7 +122,10 @@ def run(args: argparse.Namespace) -> int:
                                              args.fit_until]),
              f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m", "",
              "[localisation]", f"time_offset = {offset!r}"]
-    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in twist.items()]
+    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}"
+              for name, e in [*twist.items(), *gyro.items()]]
+    if gyro:  # a calibrated scale: the filter may trust the gyro in turns
+        lines.append("gyro_scale_std = 0.0")
     lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}, rad^2/rad"
               for name, e in noise_rows if e.value > 0]
     if rows:

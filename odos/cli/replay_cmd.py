@@ -12,8 +12,9 @@ import time
 from pathlib import Path
 
 from ..config import add_config_arguments, flags_from_args
-from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, replay
-from ..trajectory import (LogFormatError, interpolate_pose, read_pose_log, read_wheel_log,
+from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
+from ..trajectory import (LogFormatError, interpolate_pose, read_imu_log, read_pose_log,
+                          read_wheel_log,
                           write_csv, write_tum)
 from .common import CliError, load, progress
 
@@ -28,6 +29,9 @@ def add_parsers(sub) -> None:
     p.add_argument("input", help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
                                  "or MRCLAM RobotN_Odometry.dat")
     p.add_argument("--out", required=True, help="output: .tum or .csv")
+    p.add_argument("--imu", metavar="CSV",
+                   help="a gyro log (t,gz) to fuse with -p localisation.imu_fusion=gyro (a gz "
+                        "column of the wheel log is used without this)")
     p.add_argument("--engine", choices=ENGINES, default="auto",
                    help=f"vectorised or per-sample path (auto: batch above {BATCH_ABOVE} samples)")
     p.add_argument("--initial-from", metavar="GROUND_TRUTH",
@@ -42,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
     try:
         log = read_wheel_log(args.input)
+        imu = read_imu_log(args.imu) if args.imu else None
     except LogFormatError as exc:
         raise CliError(str(exc)) from None
     if args.initial_from:
@@ -60,15 +65,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.input}: a log of commands: "
               f"{', '.join(f'{k}={v}' for k, v in implied.items())} (override with -p)")
     settings = load(args).settings
-    engine = choose_engine(len(log.t), args.engine)
+    gyro = fuses_gyro(log, settings.localisation, imu)
+    try:
+        engine = choose_engine(len(log.t), args.engine, gyro)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if settings.localisation.imu_fusion == "gyro" and not gyro:
+        print(f"{args.input}: imu_fusion = gyro but no gyro (--imu or a gz column): wheels alone")
     t0 = time.perf_counter()
     traj = replay(log, settings.localisation, settings.kinematics, engine,
-                  progress=lambda it, n: progress(it, total=n, desc="replay", unit="sample"))
+                  progress=lambda it, n: progress(it, total=n, desc="replay", unit="sample"),
+                  imu=imu)
     elapsed = time.perf_counter() - t0
     (write_tum if out.suffix == ".tum" else write_csv)(out, traj)
     c = traj.counters
     print(f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
           f"poses in {out}; "
           f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
+          + (f" gyro fused, {c.get('slip rejected', 0)} slipping samples gated;" if gyro else "")
+          + 
           f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s")
     return 0

@@ -7,7 +7,8 @@ from .encoders import tick_difference, tick_increments, wrap_counter
 from .integration import METHODS, increment_jacobian, pose_increment, step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters, Section, checked
-from .replay import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, replay
+from .gyro import GyroHeadingFilter, GyroPairing, HeadingStep
+from .replay import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
 from .wheel_odometry import (STATUS_CODE, Status, Update, WheelOdometry, classify_interval,
                              corrected_twist, integrate_samples)
 
@@ -17,5 +18,6 @@ __all__ = [
     "pose_increment", "step_terms", "wrap_angle", "DiffDriveKinematics", "KinematicsParameters",
     "LocalisationParameters", "Section", "checked", "BATCH_ABOVE", "ENGINES", "choose_engine",
     "replay", "format_defaults", "STATUS_CODE", "Status", "Update", "WheelOdometry", "classify_interval",
-    "corrected_twist", "integrate_samples",
+    "corrected_twist", "integrate_samples", "GyroHeadingFilter", "GyroPairing", "HeadingStep",
+    "fuses_gyro",
 ]

@@ -104,6 +104,34 @@ class LocalisationParameters(Section):
         ge=2, le=1000)] = 5
     velocity_rolling_window_size: Annotated[int, described(
         "samples averaged in the published twist only (never the pose)", ge=1)] = 1
+    imu_fusion: Annotated[Literal["off", "gyro"], described(
+        "gyro: fuse the yaw rate of {ns}/imu with the wheels (a Kalman filter of heading and "
+        "gyro bias, with a chi-square gate that rejects wheel slip)")] = "off"
+    imu_frame_id: Annotated[str, described(
+        "the frame the IMU messages must name (its z axis is the robot's, up)",
+        min_length=1)] = "imu_link"
+    gyro_noise_density: Annotated[float, described(
+        "gyro white noise, rad/s/sqrt(Hz) (the datasheet's rate noise density)", gt=0.0)] = 2e-4
+    gyro_bias_random_walk: Annotated[float, described(
+        "how fast the gyro bias wanders, rad/s/sqrt(s)", gt=0.0)] = 2e-5
+    gyro_bias_initial_std: Annotated[float, described(
+        "prior uncertainty of the gyro bias, rad/s (0.02 = 1.1 deg/s)", gt=0.0)] = 0.02
+    gyro_scale: Annotated[float, described(
+        "the gyro reads gyro_scale * rate + gyro_bias (odos calibrate finds both; the filter "
+        "tracks the bias from there)", gt=0.5, lt=2.0)] = 1.0
+    gyro_bias: Annotated[float, described("rad/s; see gyro_scale")] = 0.0
+    gyro_scale_std: Annotated[float, described(
+        "how far gyro_scale may be off, relative (0.03: an uncalibrated MEMS gyro); 0 once "
+        "odos calibrate has found it", ge=0.0, le=0.5)] = 0.03
+    slip_gate: Annotated[float, described(
+        "a wheel heading increment whose squared innovation exceeds this many variances is "
+        "slip: the gyro alone moves the heading (chi-square, 1 DOF; 9 = 3 sigma)", gt=0.0)] = 9.0
+    imu_max_delay: Annotated[float, described(
+        "a wheel sample waits at most this long (by stamps) for the gyro to cover it, s",
+        gt=0.0, le=5.0)] = 0.1
+    max_gyro_rate: Annotated[float, described(
+        "a yaw rate beyond this is a glitch, rad/s (a Puzzlebot turns at most ~10 rad/s)",
+        gt=0.0)] = 35.0
     namespaces: Annotated[list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]], described(
         "robots this one process localises (each with its own keys, frames and state); "
         "empty: the one robot of ns")] = field(default_factory=list)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from ..trajectory import Trajectory, WheelLog
+from ..trajectory import ImuLog, Trajectory, WheelLog
 from .batch import integrate_batch
 from .parameters import KinematicsParameters, LocalisationParameters
 from .wheel_odometry import integrate_samples
@@ -29,23 +29,42 @@ def format_defaults(log: WheelLog) -> dict[str, str]:
     return dict(COMMAND_LOG_DEFAULTS) if log.holds_commands else {}
 
 
-def choose_engine(samples: int, engine: str = "auto") -> str:
-    """The engine that runs: ``batch`` or ``per-sample``."""
+def choose_engine(samples: int, engine: str = "auto", gyro: bool = False) -> str:
+    """The engine that runs: ``batch`` or ``per-sample`` (always, when a gyro is fused: the
+    filter is sequential, and the per-sample engine is the live service's)."""
     if engine not in ENGINES:
         raise ValueError(f"engine: {engine!r} is not one of {', '.join(ENGINES)}")
+    if gyro:
+        if engine == "batch":
+            raise ValueError("engine: batch cannot fuse a gyro (localisation.imu_fusion = gyro); "
+                             "use auto or per-sample")
+        return "per-sample"
     if engine == "auto":
         return "batch" if samples > BATCH_ABOVE else "per-sample"
     return engine
 
 
+def fuses_gyro(log: WheelLog, localisation: LocalisationParameters | None,
+               imu: ImuLog | None = None) -> bool:
+    return (localisation is not None and localisation.imu_fusion == "gyro"
+            and (imu or log.imu) is not None)
+
+
 def replay(log: WheelLog, localisation: LocalisationParameters | None = None,
            kinematics: KinematicsParameters | None = None, engine: str = "auto",
-           progress: Callable[[Iterable, int], Iterable] | None = None) -> Trajectory:
+           progress: Callable[[Iterable, int], Iterable] | None = None,
+           imu: ImuLog | None = None) -> Trajectory:
     """The pose after every accepted sample (references, integrated steps, skipped gaps);
-    rejected samples are left out and counted in ``counters``."""
-    if choose_engine(len(log.t), engine) == "batch":
+    rejected samples are left out and counted in ``counters``. With imu_fusion = gyro, the
+    gyro of ``imu`` (else the log's own gz column) is fused as the live service fuses it."""
+    gyro = fuses_gyro(log, localisation, imu)
+    if choose_engine(len(log.t), engine, gyro) == "batch":
         return integrate_batch(log.t, log.right, log.left, log.kind, localisation, kinematics)
     samples: Iterable = zip(log.t.tolist(), log.right.tolist(), log.left.tolist())
     if progress is not None:
         samples = progress(samples, len(log.t))
-    return integrate_samples(samples, log.kind, localisation, kinematics)
+    gyro_samples = None
+    if gyro:
+        imu = imu or log.imu
+        gyro_samples = zip(imu.t.tolist(), imu.gz.tolist())
+    return integrate_samples(samples, log.kind, localisation, kinematics, gyro_samples)

@@ -27,6 +27,7 @@ import numpy as np
 
 from .covariance import propagate, step_noise, to_matrix
 from .encoders import tick_difference
+from .gyro import GyroHeadingFilter
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
@@ -86,6 +87,12 @@ class WheelOdometry:
         self.encoder = kinematics or KinematicsParameters()
         self.kin = DiffDriveKinematics(self.encoder)
         self.counters: Counter[str] = Counter()
+        #: localisation.imu_fusion = gyro: the heading filter (feed it with add_gyro)
+        self.gyro = GyroHeadingFilter(self.cfg) if self.cfg.imu_fusion == "gyro" else None
+        # the wheels' heading resolution: a tick on each wheel at each end, uniform (a variance floor, so
+        # a robot standing still tells the gyro "no turn" with the precision it has)
+        tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
+        self._heading_floor = (self.kin.jacobian[2] ** 2 + self.kin.jacobian[3] ** 2) * tick ** 2 / 6
         self.reset()
 
     # --- state ------------------------------------------------------------------------------
@@ -106,6 +113,9 @@ class WheelOdometry:
         self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
         self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
         self._candidates: list = []  # refused samples that may be a new stream
+        self._wheel_speed_smoothed = (0.0, 0.0)  # rad/s, |speed| of each wheel, low-passed
+        if self.gyro is not None:
+            self.gyro.reset()
 
     def source_restarted(self) -> None:
         """The encoder source restarted (a new liveliness token, say): its next sample is the
@@ -123,6 +133,8 @@ class WheelOdometry:
                 raise ValueError(f"{name}: must be finite, got {v!r}")
         self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(float(yaw)))
         self.cov6 = _ZERO6
+        if self.gyro is not None:
+            self.gyro.set_heading_variance(0.0)
 
     #: What survives a restart of the process (see snapshot / restore).
     _STATE = ("x", "y", "theta", "cov6", "stamp", "distance", "_ref_ticks", "_ref_angles",
@@ -130,8 +142,12 @@ class WheelOdometry:
 
     def snapshot(self) -> dict:
         """The state a restarted process needs to continue without a jump: the pose, its
-        covariance, the last stamp and encoder reference, the stream's clock offset."""
-        return {name: getattr(self, name) for name in self._STATE}
+        covariance, the last stamp and encoder reference, the stream's clock offset (and the
+        gyro's bias, scale and their covariance)."""
+        state = {name: getattr(self, name) for name in self._STATE}
+        if self.gyro is not None:
+            state["gyro"] = self.gyro.snapshot()
+        return state
 
     def restore(self, state: dict) -> None:
         """Continue from a snapshot. The next position sample bridges the outage exactly (its
@@ -146,6 +162,8 @@ class WheelOdometry:
                 raise ValueError(f"state: {name} = {value!r} is not a finite number")
         if len(self.cov6) != 6:
             raise ValueError(f"state: cov6 has {len(self.cov6)} entries, expected 6")
+        if self.gyro is not None and state.get("gyro") is not None:
+            self.gyro.restore(state["gyro"])
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -255,6 +273,16 @@ class WheelOdometry:
         wr, wl = self.kin.wheel_increment(v, w)
         return self.update_speeds(t, wr, wl, received)
 
+    def add_gyro(self, t: float, rate: float) -> str:
+        """One gyro yaw-rate sample (s, rad/s) on the wheels' clock (localisation.time_offset
+        applies to it too: one robot, one clock); returns why it was refused, or ''."""
+        if self.gyro is None:
+            return "localisation.imu_fusion is off"
+        reason = self.gyro.add_gyro(t + self.cfg.time_offset, rate)
+        if reason:
+            self.counters["gyro rejected"] += 1
+        return reason
+
     # --- internals --------------------------------------------------------------------------
 
     def _check(self, t, a, b) -> Update | None:
@@ -329,9 +357,27 @@ class WheelOdometry:
         dt = t - self.stamp
         dphi_r, dphi_l = float(dphi_r), float(dphi_l)
         ds, dth = self.kin.body_increment(dphi_r, dphi_l)
+        heading = None
+        if self.gyro is not None:
+            # the wheels' variance from their smoothed speeds, not this sample's |dphi|: with
+            # ticks, |dphi| carries the quantisation error itself, and weighting each sample by
+            # its own error biases the gyro bias (by 0.0015 rad/s on the simulated square)
+            a = 1.0 - math.exp(-dt / _SPEED_SMOOTHING_S)
+            sr, sl = self._wheel_speed_smoothed
+            sr, sl = sr + a * (abs(dphi_r) / dt - sr), sl + a * (abs(dphi_l) / dt - sl)
+            self._wheel_speed_smoothed = (sr, sl)
+            j10, j11 = self.kin.jacobian[2:]
+            var_wheels = (j10 * j10 * self.cfg.kr * sr * dt + j11 * j11 * self.cfg.kl * sl * dt
+                          + self._heading_floor)
+            heading = self.gyro.step(self.stamp, t, dth, var_wheels)
+            dth = heading.dtheta
         dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
         q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
         self.cov6 = propagate(self.cov6, dx, dy, q)
+        if heading is not None:  # the heading variance is the filter's; correlations are kept
+            self.cov6 = _with_heading_variance(self.cov6, self.gyro.heading_variance)
+            if heading.slip:
+                self.counters["slip rejected"] += 1
         self.x += dx
         self.y += dy
         self.theta = wrap_angle(self.theta + dth)
@@ -357,23 +403,56 @@ class WheelOdometry:
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_SPEED_SMOOTHING_S = 0.2  # s, time constant of the wheel speeds the gyro fusion weights by
+
+
+def _with_heading_variance(cov6, variance: float):
+    """cov6 with its heading variance replaced, the x-heading and y-heading terms scaled so the
+    correlation coefficients (and positive semi-definiteness) stay: D cov D, D = diag(1, 1, f)."""
+    xx, xy, xt, yy, yt, tt = cov6
+    f = math.sqrt(variance / tt) if tt > 0 else 0.0
+    return (xx, xy, xt * f, yy, yt * f, variance)
 
 
 def integrate_samples(samples, kind: str, localisation: LocalisationParameters | None = None,
-                      kinematics: KinematicsParameters | None = None):
+                      kinematics: KinematicsParameters | None = None, gyro_samples=None):
     """(t, right, left) samples one by one through WheelOdometry: the per-sample engine of
-    offline replay. Returns a Trajectory of the accepted samples."""
+    offline replay. With ``gyro_samples`` ((t, gz) pairs, stamp order) and imu_fusion = gyro, the
+    two streams are paired by stamps as the live service pairs them (a wheel sample waits for
+    the gyro, at most imu_max_delay). Returns a Trajectory of the accepted samples."""
     from ..trajectory import Trajectory
+    from .gyro import GyroPairing
     odo = WheelOdometry(localisation, kinematics)
     update = {"ticks": odo.update_ticks, "angles": odo.update_angles, "speeds": odo.update_speeds,
               "twist": odo.update_twist}[kind]
     cast = int if kind == "ticks" else float
     rows = []
-    for t, a, b in samples:
+
+    def integrate(sample) -> None:
+        t, a, b = sample
         u = update(t, cast(a), cast(b))
         if u.status is not Status.REJECTED:  # odo.stamp: t on the reference's clock
             rows.append((odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov,
                          STATUS_CODE[u.status]))
+    if odo.gyro is None or gyro_samples is None:
+        for sample in samples:
+            integrate(sample)
+    else:
+        pairing = GyroPairing(odo.gyro, odo.cfg.imu_max_delay)
+        gyro = iter(gyro_samples)
+        nxt = next(gyro, None)
+        for sample in samples:
+            # what the live service has received by the time this wheel sample is due: the gyro
+            # up to its stamp plus the longest wait (a gyro that arrives later is not waited for)
+            while nxt is not None and nxt[0] <= sample[0] + odo.cfg.imu_max_delay:
+                if not odo.add_gyro(*nxt):
+                    for ready in pairing.offer_gyro():
+                        integrate(ready)
+                nxt = next(gyro, None)
+            for ready in pairing.offer_wheels(sample[0], sample):
+                integrate(ready)
+        for ready in pairing.flush():  # the tail the gyro does not cover: wheels alone
+            integrate(ready)
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows))

@@ -26,5 +26,25 @@ class SimulationParameters(Section):
     left_radius_error: Annotated[float, described("as right_radius_error", gt=-0.5, lt=0.5)] = 0.0
     separation_error: Annotated[float, described(
         "true separation = nominal * (1 + this)", gt=-0.5, lt=0.5)] = 0.0
+    imu_rate_hz: Annotated[float, described(
+        "simulated gyro rate on {ns}/imu, Hz; 0: no IMU", ge=0.0, le=2000.0)] = 100.0
+    gyro_bias: Annotated[float, described(
+        "simulated gyro's constant bias, rad/s (0.0087 = 0.5 deg/s, a cheap MEMS gyro)")] = 0.0087
+    gyro_bias_random_walk: Annotated[float, described(
+        "simulated bias random walk, rad/s/sqrt(s)", ge=0.0)] = 2e-5
+    gyro_noise_density: Annotated[float, described(
+        "simulated gyro white noise, rad/s/sqrt(Hz)", ge=0.0)] = 2e-4
+    gyro_scale_error: Annotated[float, described(
+        "the simulated gyro reads (1 + this) times the true rate", gt=-0.5, lt=0.5)] = 0.0
+    imu_latency: Annotated[float, described(
+        "the simulated IMU's messages arrive this long after their stamp, s", ge=0.0,
+        le=1.0)] = 0.0
+    slip_rate: Annotated[float, described(
+        "simulated wheel slip events per second (a wheel turns, the ground does not follow)",
+        ge=0.0)] = 0.0
+    slip_duration: Annotated[float, described("length of a slip event, s", gt=0.0)] = 0.3
+    slip_fraction: Annotated[float, described(
+        "share of the slipping wheel's rotation that does not move the robot",
+        ge=0.0, le=1.0)] = 0.5
     initial_ticks_right: Annotated[int, described("tick counter at start (a restarted robot)")] = 0
     initial_ticks_left: Annotated[int, described("tick counter at start")] = 0

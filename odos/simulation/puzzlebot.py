@@ -2,12 +2,15 @@
 
 The encoders measure the wheel angles exactly (up to tick quantisation); the ground moves under
 each wheel by r_true * (dphi + slip), slip ~ N(0, k |dphi|) (rad^2 per rad, the noise model of
-localisation). Systematic errors are true radii and separation that differ from the nominal.
+localisation). Systematic errors are true radii and separation that differ from the nominal. Slip events (one
+wheel, a share of its rotation lost for a while) and a gyro (bias with a random walk, white
+noise, scale error; each sample the mean rate over the interval before its stamp) are optional.
 Pure: no clock, no middleware; the bridge service steps it.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -51,6 +54,17 @@ class PuzzlebotSim:
         self.x = self.y = self.theta = 0.0  # true pose in odom, m and rad
         self.phi = [0.0, 0.0]  # true wheel angles since start, rad (right, left)
         self.initial_ticks = (p.initial_ticks_right, p.initial_ticks_left)
+        self.parameters = p
+        # separate generators: switching the gyro or the slips on leaves the wheel noise as is
+        self.slip_rng = np.random.default_rng([p.seed, 2])
+        self.gyro_rng = np.random.default_rng([p.seed, 1])
+        self.slip_until = -math.inf  # s; while t < this, slip_wheel loses slip_fraction
+        self.slip_wheel = 0
+        self.slip_events = 0
+        self.heading = 0.0  # true heading, unwrapped, rad
+        self._heading_at: list[tuple[float, float]] = [(t0, 0.0)]  # (t, heading) of recent steps
+        self.gyro_drift = 0.0  # rad/s, the bias's random-walk part
+        self._next_gyro = t0 + (1.0 / p.imu_rate_hz if p.imu_rate_hz else math.inf)
 
     def step(self, dt: float, v: float, w: float) -> EncoderReading:
         """Drive for dt seconds at the commanded body velocity (m/s, rad/s)."""
@@ -58,6 +72,13 @@ class PuzzlebotSim:
         dphi = (wr * dt, wl * dt)
         slip = [self.rng.normal(0.0, math.sqrt(k * abs(d))) if k > 0 and d else 0.0
                 for k, d in zip(self.noise, dphi)]
+        p = self.parameters
+        if p.slip_rate and self.t >= self.slip_until and self.slip_rng.random() < p.slip_rate * dt:
+            self.slip_until = self.t + p.slip_duration
+            self.slip_wheel = int(self.slip_rng.integers(2))
+            self.slip_events += 1
+        if self.t < self.slip_until:  # the wheel spins, the ground takes only part of it
+            slip[self.slip_wheel] -= p.slip_fraction * dphi[self.slip_wheel]
         ds, dth = self.true.body_increment(dphi[0] + slip[0], dphi[1] + slip[1])
         dx, dy = pose_increment(self.theta, ds, dth, "exact")
         self.x += float(dx)
@@ -65,7 +86,48 @@ class PuzzlebotSim:
         self.theta = float(wrap_angle(self.theta + dth))
         self.phi = [self.phi[0] + dphi[0], self.phi[1] + dphi[1]]
         self.t += dt
+        self.heading += float(dth)
+        self._heading_at.append((self.t, self.heading))
         return self.reading(dphi[0] / dt, dphi[1] / dt)
+
+    def set_time(self, t: float) -> None:
+        """Restart the clock at t (s) where the robot stands: the gyro's samples follow it."""
+        self.t = t
+        self._heading_at = [(t, self.heading)]
+        rate = self.parameters.imu_rate_hz
+        self._next_gyro = t + (1.0 / rate if rate else math.inf)
+
+    def gyro_samples(self) -> list[tuple[float, float]]:
+        """The gyro samples (stamp s, yaw rate rad/s) due up to now: each the mean true rate over
+        the interval before its stamp, times (1 + gyro_scale_error), plus the bias and its random
+        walk, plus white noise."""
+        p = self.parameters
+        if not p.imu_rate_hz:
+            return []
+        period = 1.0 / p.imu_rate_hz
+        out = []
+        while self._next_gyro <= self.t + 1e-12:
+            t = self._next_gyro
+            rate = (self._heading_when(t) - self._heading_when(t - period)) / period
+            self.gyro_drift += p.gyro_bias_random_walk * math.sqrt(period) * self.gyro_rng.normal()
+            noise = p.gyro_noise_density * math.sqrt(p.imu_rate_hz) * self.gyro_rng.normal()
+            out.append((t, (1 + p.gyro_scale_error) * rate + p.gyro_bias + self.gyro_drift
+                        + noise))
+            self._next_gyro = t + period
+        while len(self._heading_at) > 2 and self._heading_at[1][0] < self.t - 2 * period - 0.1:
+            self._heading_at.pop(0)
+        return out
+
+    def _heading_when(self, t: float) -> float:
+        """The true heading at t, linear within a step (the rate is constant over a step)."""
+        h = self._heading_at
+        i = bisect.bisect_left(h, t, key=lambda e: e[0])
+        if i == 0:
+            return h[0][1]
+        if i == len(h):
+            return h[-1][1]
+        (ta, ha), (tb, hb) = h[i - 1], h[i]
+        return ha + (hb - ha) * (t - ta) / (tb - ta)
 
     def reading(self, right_speed: float = 0.0, left_speed: float = 0.0) -> EncoderReading:
         """What the encoders report now."""

@@ -4,7 +4,9 @@ Inputs (time in seconds):
 - CSV with a header: ``t,wr,wl`` (wheel speeds, rad/s), ``t,ticks_r,ticks_l`` (cumulative ticks),
   ``t,phi_r,phi_l`` (cumulative wheel angles, rad) or ``t,v,w`` (body twist, m/s and rad/s);
 - MRCLAM ``RobotN_Odometry.dat`` (t, v, w) and ``RobotN_Groundtruth.dat`` (t, x, y, heading);
-- TUM trajectories ``t x y z qx qy qz qw``.
+- TUM trajectories ``t x y z qx qy qz qw``;
+- gyro logs ``t,gz`` (yaw rate, rad/s, the mean over the interval before each stamp), or a
+  fourth column ``gz`` of a wheel CSV (its own stamps are the wheels').
 """
 
 from __future__ import annotations
@@ -37,6 +39,29 @@ class WheelLog:
     left: np.ndarray  # wl, ticks_l, phi_l or w
     #: the log holds commands, not measurements (MRCLAM): each holds until the next sample
     holds_commands: bool = False
+    #: a gyro recorded with the wheels (a ``gz`` column), if any
+    imu: "ImuLog | None" = None
+
+
+@dataclass
+class ImuLog:
+    """Yaw rates: stamps (s) and gz (rad/s)."""
+
+    t: np.ndarray
+    gz: np.ndarray
+
+
+def read_imu_log(path: str | Path) -> ImuLog:
+    """``t,gz`` CSV, or the ``gz`` column of a wheel CSV."""
+    path = Path(path)
+    text = _read_text(path)
+    header, _, body = text.partition("\n")
+    cols = [c.strip() for c in header.split(",")]
+    if cols[:1] != ["t"] or "gz" not in cols:
+        raise LogFormatError(f"{path}: header {header.strip()!r} has no t and gz columns "
+                             f"(t,gz or a wheel log with a gz column)")
+    data = _numbers(body, len(cols), path)
+    return ImuLog(data[:, 0], data[:, cols.index("gz")])
 
 
 def _numbers(text: str, columns: int, path: Path) -> np.ndarray:
@@ -73,14 +98,18 @@ def read_wheel_log(path: str | Path) -> WheelLog:
         return WheelLog("twist", data[:, 0], data[:, 1], data[:, 2], holds_commands=True)
     header, _, body = text.partition("\n")
     cols = tuple(c.strip() for c in header.split(","))
-    kind = CSV_COLUMNS.get(cols)
+    with_gyro = len(cols) == 4 and cols[3] == "gz"
+    kind = CSV_COLUMNS.get(cols[:3] if with_gyro else cols)
     if kind is None:
         known = " or ".join(",".join(c) for c in CSV_COLUMNS)
-        raise LogFormatError(f"{path}: header {header.strip()!r} is none of {known}")
-    data = _numbers(body, 3, path)
+        raise LogFormatError(f"{path}: header {header.strip()!r} is none of {known} "
+                             f"(each optionally with a fourth column gz)")
+    data = _numbers(body, 4 if with_gyro else 3, path)
+    imu = ImuLog(data[:, 0], data[:, 3]) if with_gyro else None
     if kind == "ticks":
-        return WheelLog(kind, data[:, 0], data[:, 1].astype(np.int64), data[:, 2].astype(np.int64))
-    return WheelLog(kind, data[:, 0], data[:, 1], data[:, 2])
+        return WheelLog(kind, data[:, 0], data[:, 1].astype(np.int64), data[:, 2].astype(np.int64),
+                        imu=imu)
+    return WheelLog(kind, data[:, 0], data[:, 1], data[:, 2], imu=imu)
 
 
 def read_pose_log(path: str | Path) -> Trajectory:

@@ -13,8 +13,8 @@ from __future__ import annotations
 import threading
 import time
 
-from schemas import (Float32, Header, Point, Pose, PoseStamped, Time, Twist, WheelEncoders,
-                     liveliness_key)
+from schemas import (Float32, Header, Imu, Point, Pose, PoseStamped, Time, Twist, Vector3,
+                     WheelEncoders, liveliness_key)
 
 from odos.ros2 import PairingError, WheelPairer
 from odos.runtime import Node, service_main
@@ -86,6 +86,22 @@ def setup(node: Node):
                                         orientation=quaternion_msg_from_yaw(sim.theta))))
         node.counters["published"] += 1
 
+    imu = node.publisher(node.keys.imu, Imu) if p.imu_rate_hz else None
+    imu_frame = s.frame(s.localisation.imu_frame_id)
+    imu_due: list = []  # (stamp s, gz rad/s) waiting out the simulated imu_latency
+    # the simulated gyro's white noise, as a ROS consumer reads it from the message
+    gyro_variance = (p.gyro_noise_density ** 2) * p.imu_rate_hz if p.imu_rate_hz else 0.0
+
+    def publish_imu() -> None:
+        imu_due.extend(sim.gyro_samples())
+        now = time.time()
+        while imu_due and imu_due[0][0] + p.imu_latency <= now:
+            t, gz = imu_due.pop(0)
+            imu.put(Imu(header=Header(stamp=Time.from_sec(t), frame_id=imu_frame),
+                        angular_velocity=Vector3(z=gz),
+                        angular_velocity_covariance=[gyro_variance if i % 4 == 0 else 0.0
+                                                     for i in range(9)]))
+
     def localisation_listens() -> bool:
         if not wheels.has_subscribers():
             return False
@@ -102,7 +118,8 @@ def setup(node: Node):
             if time.monotonic() - waited > 5.0:
                 node.log.info("waiting for localisation to subscribe to %s", wheels.key)
                 waited = time.monotonic()
-        sim.t = t_start = time.time()
+        t_start = time.time()
+        sim.set_time(t_start)
         period = 1.0 / p.rate_hz
         start = time.monotonic()
         publish(sim.reading())  # at rest at t0: localisation's reference is the true start
@@ -117,6 +134,8 @@ def setup(node: Node):
             v, w = cmd if cmd is not None else path(sim.t - t_start, p.square_side,
                                                     p.linear_speed, p.angular_speed)
             publish(sim.step(period, v, w))
+            if imu is not None:
+                publish_imu()
 
     return loop
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from schemas import (Header, Odometry, Point, Pose, PoseWithCovariance, Time, Twist,
+from schemas import (Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Time, Twist,
                      TwistWithCovariance, Vector3, WheelEncoders)
 
 from odos.config import Settings
-from odos.odometry import Update, WheelOdometry
+from odos.odometry import GyroPairing, Update, WheelOdometry
 from odos.tf import quaternion_msg_from_yaw
 
 #: Variance written for z, roll and pitch (pose) and vy, vz, wx, wy (twist). The robot is planar
@@ -46,6 +46,28 @@ class Localisation:
         self.input = settings.localisation.input
         self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
         self.base_frame = settings.frame(settings.localisation.base_frame_id)
+        self.imu_frame = settings.frame(settings.localisation.imu_frame_id)
+        gyro = self.odometry.gyro
+        #: imu_fusion = gyro: wheel samples wait (by stamps) for the gyro to cover them
+        self.pairing = (GyroPairing(gyro, settings.localisation.imu_max_delay)
+                        if gyro is not None else None)
+
+    def offer_wheels(self, msg: WheelEncoders, received: float) -> list:
+        """The wheel samples ready to integrate now: this one, or (fusing a gyro) those the gyro
+        covers or has kept waiting imu_max_delay."""
+        if self.pairing is None:
+            return [(msg, received)]
+        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received))
+
+    def offer_imu(self, msg: Imu) -> tuple[str, list]:
+        """(why refused or '', the wheel samples it releases)."""
+        if self.pairing is None:
+            return "localisation.imu_fusion is off", []
+        if msg.header.frame_id != self.imu_frame:
+            return (f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
+                    f"{self.imu_frame!r} (localisation.imu_frame_id)"), []
+        reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
+        return reason, ([] if reason else self.pairing.offer_gyro())
 
     def update(self, msg: WheelEncoders, received: float | None = None) -> Update:
         """One encoder sample; ``received`` (s since the epoch) lets the core check its stamp

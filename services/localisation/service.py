@@ -15,7 +15,7 @@ import time
 import msgspec
 import zenoh
 
-from schemas import Codec, Keys, Odometry, SetPose, Time, WheelEncoders, liveliness_key
+from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders, liveliness_key
 from schemas.codec import DecodeError
 
 from odos.odometry import Status
@@ -40,9 +40,9 @@ def serve_robot(node: Node, settings) -> None:
     state = StateFile(node, loc, state_path(settings))
     state.load()
 
-    def on_wheels(msg: WheelEncoders) -> None:
+    def integrate(msg: WheelEncoders, received: float) -> None:
         try:
-            update = loc.update(msg, received=time.time())
+            update = loc.update(msg, received=received)
         except MissingReading as exc:
             node.reject(key, str(exc))
             return
@@ -57,8 +57,30 @@ def serve_robot(node: Node, settings) -> None:
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
         odom.put(loc.message(loc.stamp_of(msg)))
         state.save_now_and_then()
+        gyro = loc.odometry.gyro
+        if gyro is not None and gyro.fusing != fusing[0]:  # say when the gyro goes and comes
+            if gyro.fusing:
+                node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
+            elif fusing[0]:  # it was fused: say it has gone
+                node.log.warning("%s: no gyro covers %s: wheels alone", settings.ns, keys.imu)
+            fusing[0] = gyro.fusing
+
+    fusing = [None]
+
+    def on_wheels(msg: WheelEncoders) -> None:
+        for ready in loc.offer_wheels(msg, time.time()):
+            integrate(*ready)
+
+    def on_imu(msg: Imu) -> None:
+        reason, ready = loc.offer_imu(msg)
+        if reason:
+            node.reject(keys.imu, reason)
+        for item in ready:
+            integrate(*item)
 
     node.subscribe(key, WheelEncoders, on_wheels)
+    if loc.pairing is not None:
+        node.subscribe(keys.imu, Imu, on_imu)
     watch_source_restarts(node, settings.ns, loc)
     set_pose_codec = Codec(SetPose)
 

@@ -1,0 +1,221 @@
+"""Gyro yaw-rate fusion: a Kalman filter of heading and gyro bias, free of middleware.
+
+Why: heading is what wheel odometry gets worst (a slip becomes a permanent heading error) and what a
+gyro measures best, apart from its bias. robot_localization has no bias state, so its bias ends up
+in the heading; this filter estimates it.
+
+Model. The gyro reads ``g = gyro_scale (1 + s) w + gyro_bias + b + n``, n white
+(``gyro_noise_density``), b a random walk (``gyro_bias_random_walk``), s a small scale error; a
+sample is the mean rate over the interval that ends at its stamp (what a MEMS gyro's output filter
+gives). Over each wheel interval the gyro's integral predicts the
+heading change; the wheels' heading change over the same interval (from the stamps of both
+streams, never their arrival) is the measurement of theta_k - theta_(k-1), handled by stochastic
+cloning (the previous heading joins the state for the update, then leaves). An innovation beyond
+``slip_gate`` variances (chi-square, 1 DOF) is a wheel slipping: the gyro alone moves the heading
+and the event is counted. Standing still, the wheels say "no turn" with tick precision, so the
+bias converges within seconds. When no gyro sample covers an interval the wheels alone move the
+heading (its variance grows by theirs) and the filter says so; it picks up again without a jump.
+
+Pure Python (4x4 matrices by numpy); :class:`GyroPairing` holds wheel samples until the gyro
+covers their stamp, the same way live and in replay.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .parameters import LocalisationParameters
+
+@dataclass(frozen=True)
+class HeadingStep:
+    dtheta: float  # rad, the heading change to apply over the interval
+    fused: bool  # the gyro covered the interval
+    slip: bool = False  # the wheels disagreed beyond the gate: the gyro alone moved the heading
+    innovation: float = 0.0  # rad, wheels minus gyro prediction
+
+
+class GyroHeadingFilter:
+    """Heading variance, gyro bias and scale; the heading itself stays with the odometry."""
+
+    def __init__(self, cfg: LocalisationParameters | None = None):
+        self.cfg = cfg or LocalisationParameters()
+        self.counters: Counter[str] = Counter()
+        self.samples: deque[tuple[float, float]] = deque()  # (stamp s, rate rad/s)
+        self.reset()
+
+    def reset(self, heading_variance: float = 0.0) -> None:
+        c = self.cfg
+        self.b = 0.0  # rad/s, on top of gyro_bias
+        self.P = np.diag([heading_variance, c.gyro_bias_initial_std ** 2])
+        self.samples.clear()
+        self.fusing: bool | None = None  # None until the first interval
+
+    def set_heading_variance(self, variance: float) -> None:
+        """The heading was set from outside (set_pose): its variance, no correlation left."""
+        self.P[0, :] = 0.0
+        self.P[:, 0] = 0.0
+        self.P[0, 0] = variance
+
+    @property
+    def heading_variance(self) -> float:
+        return float(self.P[0, 0])
+
+    @property
+    def bias(self) -> float:
+        """The gyro's estimated bias, rad/s (gyro_bias plus the online part)."""
+        return self.cfg.gyro_bias + self.b
+
+    # --- gyro samples -----------------------------------------------------------------------
+
+    def add_gyro(self, t: float, rate: float) -> str:
+        """One yaw-rate sample (s, rad/s); returns why it was refused, or ''."""
+        for name, value in (("stamp", t), ("angular_velocity.z", rate)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                return f"{name} is not finite: {value!r}"
+        if abs(rate) > self.cfg.max_gyro_rate:
+            return (f"angular_velocity.z {rate:.4g} rad/s beyond max_gyro_rate "
+                    f"{self.cfg.max_gyro_rate:g}")
+        if self.samples and t <= self.samples[-1][0]:
+            last = self.samples[-1][0]
+            return ("duplicate stamp" if t == last else
+                    f"out-of-order stamp ({t - last:.6f} s behind)")
+        self.samples.append((float(t), float(rate)))
+        return ""
+
+    def covered_until(self) -> float | None:
+        return self.samples[-1][0] if self.samples else None
+
+    def integral(self, t0: float, t1: float) -> float | None:
+        """The gyro's integral over (t0, t1], rad, or None when its samples do not cover it
+        (or leave a hole longer than max_gap in it). Samples older than needed are dropped."""
+        q = self.samples
+        while len(q) >= 2 and q[1][0] <= t0:
+            q.popleft()
+        if not q or q[0][0] > t0 or q[-1][0] < t1:
+            return None
+        total, prev = 0.0, q[0][0]
+        for t, rate in q:
+            if t <= t0:
+                prev = t
+                continue
+            if t - prev > self.cfg.max_gap:
+                return None
+            lo, hi = max(prev, t0), min(t, t1)
+            if hi > lo:
+                total += rate * (hi - lo)
+            if t >= t1:
+                break
+            prev = t
+        return total
+
+    # --- the filter ---------------------------------------------------------------------------
+
+    def step(self, t0: float, t1: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
+        """The heading change over (t0, t1] given the wheels' (rad) and its variance (rad^2)."""
+        g = self.integral(t0, t1)
+        if g is None:
+            return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels)
+        if self.fusing is False:
+            self.counters["gyro back"] += 1
+        self.fusing = True
+        c = self.cfg
+        dt = t1 - t0
+        predicted = (g - (c.gyro_bias + self.b) * dt) / c.gyro_scale
+        P = self.P
+        A = np.empty((3, 3))  # [theta_k, b, theta_(k-1)]: linear, no linearisation error
+        A[:2, :2] = P
+        A[2, :2] = P[0, :]
+        A[:2, 2] = P[:, 0]
+        A[2, 2] = P[0, 0]
+        F = np.eye(3)
+        F[0, 1] = -dt / c.gyro_scale
+        A = F @ A @ F.T
+        # white noise, and the scale's uncertainty (an uncalibrated gyro: its error grows with
+        # the turn, so turns lean on the wheels until odos calibrate has found the scale)
+        A[0, 0] += (c.gyro_noise_density ** 2 * dt / c.gyro_scale ** 2
+                    + (c.gyro_scale_std * predicted) ** 2)
+        A[1, 1] += c.gyro_bias_random_walk ** 2 * dt
+        # measurement: the wheels' heading change = theta_k - theta_(k-1)
+        h_a = A[0, :] - A[2, :]  # H A with H = [1, 0, -1]
+        innovation_var = float(h_a[0] - h_a[2]) + var_wheels
+        innovation = dtheta_wheels - predicted
+        if innovation * innovation > c.slip_gate * innovation_var:
+            self.counters["slip rejected"] += 1
+            self.P = A[:2, :2].copy()
+            return HeadingStep(float(predicted), fused=True, slip=True,
+                               innovation=float(innovation))
+        gain = h_a / innovation_var
+        correction = gain * innovation
+        self.b += float(correction[1])
+        I_KH = np.eye(3) - np.outer(gain, [1.0, 0.0, -1.0])
+        A = I_KH @ A @ I_KH.T + np.outer(gain, gain) * var_wheels  # Joseph form: stays PSD
+        self.P = A[:2, :2].copy()
+        self.counters["fused"] += 1
+        return HeadingStep(float(predicted + correction[0]), fused=True,
+                           innovation=float(innovation))
+
+    def _wheels_alone(self, dt: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
+        if self.fusing is not False:
+            self.counters["gyro lost"] += 1
+        self.fusing = False
+        self.counters["wheels alone"] += 1
+        self.P[0, 0] += var_wheels
+        self.P[1, 1] += self.cfg.gyro_bias_random_walk ** 2 * dt
+        return HeadingStep(dtheta_wheels, fused=False)
+
+    # --- persistence --------------------------------------------------------------------------
+
+    def snapshot(self) -> list[float]:
+        return [self.b, *self.P.ravel().tolist()]
+
+    def restore(self, state) -> None:
+        if len(state) != 5 or not all(math.isfinite(v) for v in state):
+            raise ValueError(f"state: gyro has {len(state)} entries or a non-finite one")
+        self.b = float(state[0])
+        self.P = np.array(state[1:], dtype=float).reshape(2, 2)
+
+
+class GyroPairing:
+    """Holds wheel samples until the gyro covers their stamp: pairing by the streams' own stamps.
+    A wheel sample is released when a gyro sample at or after its stamp has arrived, or when a
+    wheel sample ``imu_max_delay`` newer arrives without one (the gyro is late or gone: the
+    wheels go on alone, never held back longer)."""
+
+    #: more waiting samples than this means stamps that will never be covered: the oldest go on
+    MAX_PENDING = 1000
+
+    def __init__(self, gyro: GyroHeadingFilter, max_delay: float):
+        self.gyro = gyro
+        self.max_delay = max_delay
+        self.pending: deque = deque()  # (stamp, item)
+
+    def offer_wheels(self, t: float, item) -> list:
+        self.pending.append((t, item))
+        return self._ready(newest_wheel=t)
+
+    def flush(self) -> list:
+        """Everything still waiting (the end of a log: the wheels go on alone)."""
+        out = [item for _, item in self.pending]
+        self.pending.clear()
+        return out
+
+    def offer_gyro(self) -> list:
+        """Call after a gyro sample was accepted."""
+        return self._ready(newest_wheel=None)
+
+    def _ready(self, newest_wheel: float | None) -> list:
+        covered = self.gyro.covered_until()
+        out = []
+        while self.pending:
+            t, item = self.pending[0]
+            ok = covered is not None and covered >= t
+            late = newest_wheel is not None and newest_wheel - t >= self.max_delay
+            if not (ok or late or not math.isfinite(t) or len(self.pending) > self.MAX_PENDING):
+                break
+            self.pending.popleft()
+            out.append(item)
+        return out
