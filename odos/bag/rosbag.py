@@ -96,3 +96,26 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
 
 
 
+
+
+def read_imu_bag(path: str | Path, topic: str = ""):
+    """The yaw rates of a bag's sensor_msgs/Imu messages (``topic``, or the only Imu topic), by
+    their header stamps, as an ImuLog."""
+    import numpy as np
+
+    from ..trajectory import ImuLog
+    stamps, rates, topics = [], [], set()
+    for key, typename, _, data in read_bag(path):
+        if typename != "sensor_msgs/msg/Imu" or (topic and key != topic.lstrip("/")):
+            continue
+        topics.add(key)
+        stamp = data["header"]["stamp"]
+        stamps.append(stamp["sec"] + stamp["nanosec"] * 1e-9)
+        rates.append(data["angular_velocity"]["z"])
+    if not stamps:
+        raise BagError(f"{path}: no sensor_msgs/msg/Imu messages" + (f" on {topic}" if topic else ""))
+    if len(topics) > 1:
+        raise BagError(f"{path}: Imu on {', '.join(sorted(topics))}: one gyro, one topic (keep one "
+                       f"with ros2 bag convert)")
+    order = np.argsort(stamps, kind="stable")
+    return ImuLog(np.asarray(stamps)[order], np.asarray(rates)[order])

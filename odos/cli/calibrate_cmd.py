@@ -15,9 +15,9 @@ from ..calibration import (CalibrationError, calibrate_twist, calibrate_wheels,
                            estimate_wheel_noise, twist_as_wheel_angles)
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
-from ..trajectory import (LogFormatError, WheelLog, evaluate, read_imu_log, read_pose_log,
+from ..trajectory import (LogFormatError, WheelLog, evaluate, read_pose_log,
                           read_wheel_log)
-from .common import CliError, load
+from .common import CliError, load, load_imu
 
 
 def add_parsers(sub) -> None:
@@ -34,8 +34,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--window", type=float, default=4.0, metavar="S",
                    help="length of the fitting windows (default 4 s)")
     p.add_argument("--imu", metavar="CSV",
-                   help="a gyro log (t,gz) whose scale and bias to fit too (a gz column of the "
-                        "wheel log is used without this)")
+                   help="a gyro log whose scale and bias to fit too: t,gz CSV or a rosbag2 bag "
+                        "with sensor_msgs/Imu (a gz column of the wheel log is used without this)")
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
     p.add_argument("--plot", metavar="PNG",
                    help="draw the part not fitted: truth, before and after, and the errors")
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         log = read_wheel_log(args.log)
         truth = read_pose_log(args.ground_truth)
-        imu = read_imu_log(args.imu) if args.imu else log.imu
+        imu = load_imu(args.imu) if args.imu else log.imu
     except LogFormatError as exc:
         raise CliError(str(exc)) from None
     settings = load(args).settings

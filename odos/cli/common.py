@@ -81,3 +81,19 @@ def latched_keys(session: zenoh.Session, key_expr: str) -> list[str]:
     return sorted({key for info in collect_nodes(session, 1.0)
                    for key in info.endpoints.get("serves", {})
                    if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key))})
+
+
+def load_imu(path: str):
+    """A gyro log for --imu: a t,gz CSV (or a wheel CSV's gz column), or a rosbag2 bag (folder
+    or .mcap) with sensor_msgs/Imu."""
+    from pathlib import Path
+
+    from ..bag import BagError, read_imu_bag
+    from ..trajectory import LogFormatError, read_imu_log
+    p = Path(path)
+    try:
+        if p.is_dir() or p.suffix == ".mcap":
+            return read_imu_bag(p)
+        return read_imu_log(p)
+    except (BagError, LogFormatError) as exc:
+        raise CliError(f"--imu: {exc}") from None

@@ -13,10 +13,10 @@ from pathlib import Path
 
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
-from ..trajectory import (LogFormatError, interpolate_pose, read_imu_log, read_pose_log,
+from ..trajectory import (LogFormatError, interpolate_pose, read_pose_log,
                           read_wheel_log,
                           write_csv, write_tum)
-from .common import CliError, load, progress
+from .common import CliError, load, load_imu, progress
 
 
 def add_parsers(sub) -> None:
@@ -30,8 +30,9 @@ def add_parsers(sub) -> None:
                                  "or MRCLAM RobotN_Odometry.dat")
     p.add_argument("--out", required=True, help="output: .tum or .csv")
     p.add_argument("--imu", metavar="CSV",
-                   help="a gyro log (t,gz) to fuse with -p localisation.imu_fusion=gyro (a gz "
-                        "column of the wheel log is used without this)")
+                   help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
+                        "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
+                        "without this)")
     p.add_argument("--engine", choices=ENGINES, default="auto",
                    help=f"vectorised or per-sample path (auto: batch above {BATCH_ABOVE} samples)")
     p.add_argument("--initial-from", metavar="GROUND_TRUTH",
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
     try:
         log = read_wheel_log(args.input)
-        imu = read_imu_log(args.imu) if args.imu else None
+        imu = load_imu(args.imu) if args.imu else None
     except LogFormatError as exc:
         raise CliError(str(exc)) from None
     if args.initial_from:

@@ -30,6 +30,12 @@ import numpy as np
 
 from .parameters import LocalisationParameters
 
+#: the scale's random walk, 1/sqrt(s): tiny (a scale drifts with temperature only), not zero, so
+#: the filter never becomes certain of it
+SCALE_RANDOM_WALK = 1e-5
+RATE_SMOOTHING_S = 0.2  # s
+
+
 @dataclass(frozen=True)
 class HeadingStep:
     dtheta: float  # rad, the heading change to apply over the interval
@@ -50,7 +56,12 @@ class GyroHeadingFilter:
     def reset(self, heading_variance: float = 0.0) -> None:
         c = self.cfg
         self.b = 0.0  # rad/s, on top of gyro_bias
-        self.P = np.diag([heading_variance, c.gyro_bias_initial_std ** 2])
+        self.s = 0.0  # relative, on top of gyro_scale
+        self.e = 0.0  # rad, the wheels' heading reading's quantisation error (its estimate)
+        self._rate = 0.0  # rad/s, the turn rate smoothed (the scale's Jacobian)
+        # [theta, b, s, e]
+        self.P = np.diag([heading_variance, c.gyro_bias_initial_std ** 2,
+                          c.gyro_scale_std ** 2 + SCALE_RANDOM_WALK ** 2, 0.0])
         self.samples.clear()
         self.fusing: bool | None = None  # None until the first interval
 
@@ -68,6 +79,11 @@ class GyroHeadingFilter:
     def bias(self) -> float:
         """The gyro's estimated bias, rad/s (gyro_bias plus the online part)."""
         return self.cfg.gyro_bias + self.b
+
+    @property
+    def scale(self) -> float:
+        """The gyro's estimated scale (gyro_scale refined online, in turns)."""
+        return self.cfg.gyro_scale * (1.0 + self.s)
 
     # --- gyro samples -----------------------------------------------------------------------
 
@@ -114,46 +130,69 @@ class GyroHeadingFilter:
 
     # --- the filter ---------------------------------------------------------------------------
 
-    def step(self, t0: float, t1: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
-        """The heading change over (t0, t1] given the wheels' (rad) and its variance (rad^2)."""
+    def step(self, t0: float, t1: float, dtheta_wheels: float, var_wheels: float,
+             quantisation: float = 0.0, wheels_moved: bool = True) -> HeadingStep:
+        """The heading change over (t0, t1] given the wheels' (rad), the variance of their slip
+        noise over it (rad^2), the variance of one reading's quantisation (rad^2: a tick of each
+        wheel) and whether any tick changed (if none did, the quantisation error is the same at
+        both ends and cancels exactly: standing still is an exact "no turn")."""
         g = self.integral(t0, t1)
         if g is None:
-            return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels)
+            return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels + 2 * quantisation)
         if self.fusing is False:
             self.counters["gyro back"] += 1
         self.fusing = True
         c = self.cfg
         dt = t1 - t0
-        predicted = (g - (c.gyro_bias + self.b) * dt) / c.gyro_scale
+        k = c.gyro_scale * (1.0 + self.s)
+        predicted = (g - (c.gyro_bias + self.b) * dt) / k
+        # [theta_k, b, s, e_k, theta_(k-1), e_(k-1)]: the previous heading and quantisation error
+        # join the state for the update (stochastic cloning), then leave
         P = self.P
-        A = np.empty((3, 3))  # [theta_k, b, theta_(k-1)]: linear, no linearisation error
-        A[:2, :2] = P
-        A[2, :2] = P[0, :]
-        A[:2, 2] = P[:, 0]
-        A[2, 2] = P[0, 0]
-        F = np.eye(3)
-        F[0, 1] = -dt / c.gyro_scale
-        A = F @ A @ F.T
-        # white noise, and the scale's uncertainty (an uncalibrated gyro: its error grows with
-        # the turn, so turns lean on the wheels until odos calibrate has found the scale)
-        A[0, 0] += (c.gyro_noise_density ** 2 * dt / c.gyro_scale ** 2
-                    + (c.gyro_scale_std * predicted) ** 2)
+        A = np.zeros((6, 6))
+        A[:4, :4] = P
+        A[4, :4], A[:4, 4], A[4, 4] = P[0], P[:, 0], P[0, 0]
+        A[5, :4], A[:4, 5], A[5, 5] = P[3], P[:, 3], P[3, 3]
+        A[4, 5] = A[5, 4] = P[0, 3]
+        # A = F A F^T with F the identity but for row 0 (theta_k depends on b and s): two
+        # row and column operations instead of two 6x6 products (this runs at the wheel rate)
+        f_b = -dt / k
+        # d(predicted)/ds = -(turn)/(1 + s), the turn from the gyro's rate smoothed over the
+        # samples before this one: this step's own turn carries this step's noise, and a
+        # Jacobian correlated with the innovation drags the scale (and the bias) off
+        f_s = -self._rate * dt / (1.0 + self.s)
+        a = 1.0 - math.exp(-dt / RATE_SMOOTHING_S)
+        self._rate += a * (predicted / dt - self._rate)
+        A[0] += f_b * A[1] + f_s * A[2]
+        A[:, 0] += f_b * A[:, 1] + f_s * A[:, 2]
+        A[0, 0] += c.gyro_noise_density ** 2 * dt / (k * k)
         A[1, 1] += c.gyro_bias_random_walk ** 2 * dt
-        # measurement: the wheels' heading change = theta_k - theta_(k-1)
-        h_a = A[0, :] - A[2, :]  # H A with H = [1, 0, -1]
-        innovation_var = float(h_a[0] - h_a[2]) + var_wheels
-        innovation = dtheta_wheels - predicted
+        A[2, 2] += SCALE_RANDOM_WALK ** 2 * dt
+        e_prev = self.e
+        if wheels_moved:  # a new reading's quantisation error, independent of the last
+            A[3, :] = 0.0
+            A[:, 3] = 0.0
+            A[3, 3] = quantisation
+            e_now = 0.0
+        else:
+            e_now = e_prev
+        # the wheels' change = theta_k - theta_(k-1) + e_k - e_(k-1) + slip noise
+        h_a = A[0] + A[3] - A[4] - A[5]  # H A
+        innovation_var = float(h_a[0] + h_a[3] - h_a[4] - h_a[5]) + var_wheels
+        innovation = dtheta_wheels - (predicted + e_now - e_prev)
         if innovation * innovation > c.slip_gate * innovation_var:
             self.counters["slip rejected"] += 1
-            self.P = A[:2, :2].copy()
+            self.P = A[:4, :4].copy()
+            self.e = e_now
             return HeadingStep(float(predicted), fused=True, slip=True,
                                innovation=float(innovation))
         gain = h_a / innovation_var
         correction = gain * innovation
         self.b += float(correction[1])
-        I_KH = np.eye(3) - np.outer(gain, [1.0, 0.0, -1.0])
-        A = I_KH @ A @ I_KH.T + np.outer(gain, gain) * var_wheels  # Joseph form: stays PSD
-        self.P = A[:2, :2].copy()
+        self.s += float(correction[2])
+        self.e = e_now + float(correction[3])
+        # P - K S K^T, with K S = (H A)^T: symmetric by construction
+        self.P = A[:4, :4] - np.outer(gain[:4], h_a[:4])
         self.counters["fused"] += 1
         return HeadingStep(float(predicted + correction[0]), fused=True,
                            innovation=float(innovation))
@@ -165,18 +204,19 @@ class GyroHeadingFilter:
         self.counters["wheels alone"] += 1
         self.P[0, 0] += var_wheels
         self.P[1, 1] += self.cfg.gyro_bias_random_walk ** 2 * dt
+        self.P[2, 2] += SCALE_RANDOM_WALK ** 2 * dt
         return HeadingStep(dtheta_wheels, fused=False)
 
     # --- persistence --------------------------------------------------------------------------
 
     def snapshot(self) -> list[float]:
-        return [self.b, *self.P.ravel().tolist()]
+        return [self.b, self.s, self.e, *self.P.ravel().tolist()]
 
     def restore(self, state) -> None:
-        if len(state) != 5 or not all(math.isfinite(v) for v in state):
+        if len(state) != 19 or not all(math.isfinite(v) for v in state):
             raise ValueError(f"state: gyro has {len(state)} entries or a non-finite one")
-        self.b = float(state[0])
-        self.P = np.array(state[1:], dtype=float).reshape(2, 2)
+        self.b, self.s, self.e = (float(v) for v in state[:3])
+        self.P = np.array(state[3:], dtype=float).reshape(4, 4)
 
 
 class GyroPairing:

@@ -47,6 +47,7 @@ class Update:
     reset: bool = False  # the state was reset before this sample (a backwards time jump)
     gap: bool = False  # the interval was longer than max_gap
     resync: bool = False  # a new stream became the reference (the pose was kept)
+    slip: bool = False  # the gyro gate refused the wheels' turn over this interval
 
     @property
     def moved(self) -> bool:
@@ -89,10 +90,11 @@ class WheelOdometry:
         self.counters: Counter[str] = Counter()
         #: localisation.imu_fusion = gyro: the heading filter (feed it with add_gyro)
         self.gyro = GyroHeadingFilter(self.cfg) if self.cfg.imu_fusion == "gyro" else None
-        # the wheels' heading resolution: a tick on each wheel at each end, uniform (a variance floor, so
-        # a robot standing still tells the gyro "no turn" with the precision it has)
+        # the variance of one heading reading's quantisation (a tick of each wheel, uniform):
+        # the gyro filter models it as an error of the reading, so it does not accumulate
         tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
-        self._heading_floor = (self.kin.jacobian[2] ** 2 + self.kin.jacobian[3] ** 2) * tick ** 2 / 6
+        self._heading_quantisation = ((self.kin.jacobian[2] ** 2 + self.kin.jacobian[3] ** 2)
+                                      * tick ** 2 / 12)
         self.reset()
 
     # --- state ------------------------------------------------------------------------------
@@ -359,17 +361,17 @@ class WheelOdometry:
         ds, dth = self.kin.body_increment(dphi_r, dphi_l)
         heading = None
         if self.gyro is not None:
-            # the wheels' variance from their smoothed speeds, not this sample's |dphi|: with
-            # ticks, |dphi| carries the quantisation error itself, and weighting each sample by
-            # its own error biases the gyro bias (by 0.0015 rad/s on the simulated square)
+            # the wheels' slip variance from their smoothed speeds, not this sample's |dphi|:
+            # with ticks |dphi| carries the quantisation error itself, and weighting each sample
+            # by its own error biases the gyro bias (by 0.0015 rad/s on the simulated square)
             a = 1.0 - math.exp(-dt / _SPEED_SMOOTHING_S)
             sr, sl = self._wheel_speed_smoothed
             sr, sl = sr + a * (abs(dphi_r) / dt - sr), sl + a * (abs(dphi_l) / dt - sl)
             self._wheel_speed_smoothed = (sr, sl)
             j10, j11 = self.kin.jacobian[2:]
-            var_wheels = (j10 * j10 * self.cfg.kr * sr * dt + j11 * j11 * self.cfg.kl * sl * dt
-                          + self._heading_floor)
-            heading = self.gyro.step(self.stamp, t, dth, var_wheels)
+            var_wheels = j10 * j10 * self.cfg.kr * sr * dt + j11 * j11 * self.cfg.kl * sl * dt
+            heading = self.gyro.step(self.stamp, t, dth, var_wheels, self._heading_quantisation,
+                                     wheels_moved=dphi_r != 0.0 or dphi_l != 0.0)
             dth = heading.dtheta
         dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
         q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
@@ -399,7 +401,8 @@ class WheelOdometry:
         if kind == "gap":
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1
-        return Update(Status.INTEGRATED, reason, gap=kind == "gap")
+        return Update(Status.INTEGRATED, reason, gap=kind == "gap",
+                      slip=heading is not None and heading.slip)
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -175,3 +175,27 @@ def plot_calibration(before: Trajectory, after: Trajectory, ref: Trajectory, out
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plot_heading_fusion(truth: Trajectory, estimates: dict[str, Trajectory], out: str,
+                        title: str = "") -> None:
+    """Paths against the truth, and each estimate's heading error over time (deg)."""
+    use_agg()
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    ax1.plot(truth.x, truth.y, label="ground truth", color="black", lw=1)
+    for (label, traj), colour in zip(estimates.items(), ("tab:red", "tab:blue", "tab:green",
+                                                          "tab:orange")):
+        ax1.plot(traj.x, traj.y, label=label, color=colour, lw=1)
+        err = np.unwrap(traj.theta) - np.interp(traj.t, truth.t, truth.theta)
+        err = (err + np.pi) % (2 * np.pi) - np.pi
+        ax2.plot(traj.t - traj.t[0], np.degrees(err), label=label, color=colour, lw=1)
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title=title or "paths")
+    ax1.legend()
+    ax2.set(xlabel="time [s]", ylabel="heading error [deg]", title="heading error")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

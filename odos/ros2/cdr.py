@@ -95,11 +95,14 @@ def _builder(typename: str):
         elif kind == Nodetype.BASE:
             default = "" if spec[0] == "string" else 0
             fields_.append((name, lambda v, d=default: d if v is None else v))
-        else:  # ARRAY or SEQUENCE
-            (sub_kind, sub_spec), _ = spec
+        else:  # ARRAY (fixed length) or SEQUENCE
+            (sub_kind, sub_spec), length = spec
             if sub_kind == Nodetype.BASE and sub_spec[0] != "string":
                 dtype = bool if sub_spec[0] == "bool" else sub_spec[0]
-                fields_.append((name, lambda v, t=dtype: np.asarray(v or [], dtype=t)))
+                # a fixed-length array left out is zeros of its length (CDR has no "absent")
+                empty = length if kind == Nodetype.ARRAY else 0
+                fields_.append((name, lambda v, t=dtype, n=empty:
+                                np.asarray(v, dtype=t) if v else np.zeros(n, dtype=t)))
             elif sub_kind == Nodetype.BASE:
                 fields_.append((name, lambda v: list(v or [])))
             else:

@@ -29,6 +29,9 @@ class Ros2Parameters(Section):
         pattern=ROS_NAME_PATTERN)] = "/VelocityEncR"
     left_wheel_topic: Annotated[str, described(
         "std_msgs/Float32 left wheel speed, rad/s", pattern=ROS_NAME_PATTERN)] = "/VelocityEncL"
+    imu_topic: Annotated[str, described(
+        "sensor_msgs/Imu of the robot, bridged onto {ns}/imu for localisation.imu_fusion",
+        pattern=ROS_NAME_PATTERN)] = "/imu"
     cmd_vel_topic: Annotated[str, described(
         "geometry_msgs/Twist velocity command", pattern=ROS_NAME_PATTERN)] = "/cmd_vel"
     wheel_pair_window: Annotated[float, described(

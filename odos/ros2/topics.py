@@ -51,10 +51,11 @@ class Ros2Topics:
     cmd_vel: RosTopic
     right_wheel: RosTopic
     left_wheel: RosTopic
+    imu: RosTopic
 
     def all(self) -> list[RosTopic]:
         return [self.odom, self.tf, self.tf_static, self.joint_states, self.cmd_vel,
-                self.right_wheel, self.left_wheel]
+                self.right_wheel, self.left_wheel, self.imu]
 
 
 def ros2_topics(p: Ros2Parameters, ns: str) -> Ros2Topics:
@@ -68,7 +69,8 @@ def ros2_topics(p: Ros2Parameters, ns: str) -> Ros2Topics:
                               RELIABLE_10),
         cmd_vel=RosTopic(p.cmd_vel_topic, "geometry_msgs/msg/Twist", RELIABLE_10),
         right_wheel=RosTopic(p.right_wheel_topic, "std_msgs/msg/Float32", SENSOR_DATA),
-        left_wheel=RosTopic(p.left_wheel_topic, "std_msgs/msg/Float32", SENSOR_DATA))
+        left_wheel=RosTopic(p.left_wheel_topic, "std_msgs/msg/Float32", SENSOR_DATA),
+        imu=RosTopic(p.imu_topic, "sensor_msgs/msg/Imu", SENSOR_DATA))
 
 
 def check_bridge_keys(p: Ros2Parameters, namespaces: list[str]) -> None:

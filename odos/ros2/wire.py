@@ -30,6 +30,8 @@ TYPE_HASHES = {
         "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
     "std_msgs/msg/Float32":
         "RIHS01_7170d3d8f841f7be3172ce5f4f59f3a4d7f63b0447e8b33327601ad64d83d6e2",
+    "sensor_msgs/msg/Imu":
+        "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b",
 }
 
 ATTACHMENT_SIZE = 33

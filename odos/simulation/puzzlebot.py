@@ -170,3 +170,25 @@ def umbmark_path(t: float, side: float, v: float, w: float) -> tuple[float, floa
 
 PATHS = {"square": square_path, "circle": circle_path, "umbmark": umbmark_path,
          "none": lambda t, s, v, w: (0.0, 0.0)}
+
+
+def simulate_log(seconds: float, parameters: SimulationParameters | None = None,
+                 path: str = "square", kinematics: KinematicsParameters | None = None):
+    """An offline run of the built-in path at ``rate_hz``: (wheel log of ticks, gyro log or None,
+    true trajectory with the heading unwrapped, the simulator). What tests and benchmarks replay."""
+    from ..trajectory import ImuLog, Trajectory, WheelLog
+    p = parameters or SimulationParameters()
+    sim = PuzzlebotSim(kinematics, p)
+    dt = 1.0 / p.rate_hz
+    drive = PATHS[path]
+    rows, truth, gyro = [sim.reading()], [(sim.t, 0.0, 0.0, 0.0)], []
+    for _ in range(int(round(seconds * p.rate_hz))):
+        v, w = drive(sim.t, p.square_side, p.linear_speed, p.angular_speed)
+        rows.append(sim.step(dt, v, w))
+        truth.append((sim.t, sim.x, sim.y, sim.heading))
+        gyro += sim.gyro_samples()
+    log = WheelLog("ticks", np.array([r.t for r in rows]),
+                   np.array([r.right_ticks for r in rows], dtype=np.int64),
+                   np.array([r.left_ticks for r in rows], dtype=np.int64))
+    imu = ImuLog(*(np.array(c) for c in zip(*gyro))) if gyro else None
+    return log, imu, Trajectory(*(np.array(c) for c in zip(*truth))), sim

@@ -216,8 +216,12 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
     cmd_vel = ros2.publisher(topics.cmd_vel)
     node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)
-    node.log.info("wheel speeds from ROS 2 %s and %s (%s format)", topics.right_wheel.name,
-                  topics.left_wheel.name, s.ros2.format)
+    # the robot's IMU, as it is (its own stamp and frame: localisation checks both)
+    imu = node.publisher(node.keys.imu, Imu)
+    ros2.subscribe(topics.imu, Imu, lambda msg, _stamp: imu.put(msg))
+    node.log.info("wheel speeds from ROS 2 %s and %s, IMU from %s (%s format)",
+                  topics.right_wheel.name, topics.left_wheel.name, topics.imu.name,
+                  s.ros2.format)
 
 
 def main(argv=None) -> int:

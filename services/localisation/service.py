@@ -52,6 +52,8 @@ def serve_robot(node: Node, settings) -> None:
         if update.status is Status.REJECTED:
             node.reject(key, update.reason)
             return
+        if update.slip:
+            node.counters["slip rejected"] += 1
         if update.gap:
             node.counters["gaps"] += 1
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
@@ -60,8 +62,10 @@ def serve_robot(node: Node, settings) -> None:
         gyro = loc.odometry.gyro
         if gyro is not None and gyro.fusing != fusing[0]:  # say when the gyro goes and comes
             if gyro.fusing:
+                node.counters["gyro fused"] += 1
                 node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
             elif fusing[0]:  # it was fused: say it has gone
+                node.counters["gyro lost: wheels alone"] += 1
                 node.log.warning("%s: no gyro covers %s: wheels alone", settings.ns, keys.imu)
             fusing[0] = gyro.fusing
 

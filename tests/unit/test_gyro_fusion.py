@@ -9,24 +9,14 @@ import pytest
 
 from odos.calibration import calibrate_gyro
 from odos.odometry import GyroHeadingFilter, LocalisationParameters, replay
-from odos.simulation import PATHS, PuzzlebotSim, SimulationParameters
-from odos.trajectory import ImuLog, Trajectory, WheelLog, evaluate
+from odos.simulation import SimulationParameters, simulate_log
+from odos.trajectory import ImuLog, evaluate
 
 
 def simulate(seconds: float, seed: int = 1, path: str = "square", **sim):
     """Ticks at 100 Hz, a 100 Hz gyro (bias 0.5 deg/s plus a random walk, by default) and the
     true pose (heading unwrapped)."""
-    p = SimulationParameters(seed=seed, imu_rate_hz=100.0, **sim)
-    bot = PuzzlebotSim(parameters=p)
-    rows, truth, gyro = [bot.reading()], [(0.0, 0.0, 0.0, 0.0)], []
-    for _ in range(int(seconds * 100)):
-        v, w = PATHS[path](bot.t, 1.0, 0.2, 0.5)
-        rows.append(bot.step(0.01, v, w))
-        truth.append((bot.t, bot.x, bot.y, bot.heading))
-        gyro += bot.gyro_samples()
-    log = WheelLog("ticks", np.array([r.t for r in rows]),
-                   np.array([r.right_ticks for r in rows]), np.array([r.left_ticks for r in rows]))
-    return log, ImuLog(*map(np.array, zip(*gyro))), Trajectory(*map(np.array, zip(*truth))), bot
+    return simulate_log(seconds, SimulationParameters(seed=seed, imu_rate_hz=100.0, **sim), path)
 
 
 def heading_rms(est, truth) -> float:
@@ -54,8 +44,24 @@ def test_fusion_cuts_the_heading_error_of_slip_at_least_threefold(slipping_run):
     assert fused.counters["slip rejected"] >= 15 * bot.slip_events
 
 
-def test_a_three_percent_scale_error_is_calibrated_back_to_the_threefold_gain():
-    log, imu, truth, _ = simulate(600.0, slip_rate=0.05, gyro_scale_error=0.03)
+@pytest.fixture(scope="module")
+def scaled_run():
+    return simulate(600.0, slip_rate=0.05, gyro_scale_error=0.03)
+
+
+def test_an_uncalibrated_three_percent_scale_is_never_worse_than_the_wheels(scaled_run):
+    """The filter's scale state learns the 3 % in the turns (the gate alone would not cope)."""
+    log, imu, truth, _ = scaled_run
+    wheels, fused = replay(log, WHEELS, imu=imu), replay(log, FUSED, imu=imu)
+    assert heading_rms(fused, truth) <= heading_rms(wheels, truth)
+    err = lambda est: np.abs(np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
+                             - np.interp(np.arange(60, 601, 60), truth.t, truth.theta))
+    assert np.all(err(fused) <= err(wheels) + 0.02)  # at every minute, not only on average
+    assert heading_rms(fused, truth) * 3 <= heading_rms(wheels, truth)
+
+
+def test_a_three_percent_scale_error_is_calibrated_back_to_the_threefold_gain(scaled_run):
+    log, imu, truth, _ = scaled_run
     found = calibrate_gyro(imu, truth, fit_until_s=120.0)
     assert found["gyro_scale"].value == pytest.approx(1.03, rel=2e-3)
     assert found["gyro_bias"].value == pytest.approx(0.0087, abs=5e-4)
@@ -110,3 +116,75 @@ def test_wheel_samples_wait_for_the_gyro_by_stamps_not_arrival():
     assert pairing.offer_gyro() == ["a"]
     assert pairing.offer_wheels(1.02, "b") == []
     assert pairing.offer_wheels(1.12, "c") == ["b"]  # the gyro is late: b goes on alone
+
+
+def test_the_heading_variance_is_true_nees_averages_one_over_a_hundred_runs():
+    """Consistency: each run draws its gyro bias from the filter's own prior (a fixed bias
+    would test one draw, not the filter); no slip events (those are gated, not Gaussian). The
+    normalised error squared of the final heading, 1 DOF, averages 1 within 20 %."""
+    rng = np.random.default_rng(0)
+    values = []
+    for run in range(100):
+        bias = rng.normal(0.0, FUSED.gyro_bias_initial_std)
+        log, imu, truth, _ = simulate(30.0, seed=100 + run, gyro_bias=bias)
+        est = replay(log, FUSED, imu=imu)
+        err = math.remainder(est.theta[-1] - truth.theta[-1], 2 * math.pi)
+        values.append(err * err / est.cov[-1, 2, 2])
+    assert np.mean(values) == pytest.approx(1.0, rel=0.2)
+
+
+def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp_path):
+    """odos replay fuses the gyro of a wheel CSV's gz column, of a t,gz CSV or of a rosbag2 bag
+    alike, with the library's (and the service's) one implementation; odos calibrate fits the
+    gyro's scale and bias into the file --params-file reads."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from odos.bag import BagWriter
+    from odos.config import load_config
+    from odos.trajectory import read_pose_log, write_tum
+    log, imu, truth, _ = simulate(120.0, slip_rate=0.05, gyro_scale_error=0.02)
+    wheels = tmp_path / "wheels.csv"
+    np.savetxt(wheels, np.column_stack([log.t, log.right, log.left]), fmt=["%.6f", "%d", "%d"],
+               delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    gz = tmp_path / "gz.csv"
+    np.savetxt(gz, np.column_stack([imu.t, imu.gz]), fmt="%.9f", delimiter=",",
+               header="t,gz", comments="")
+    with_column = tmp_path / "wheels_gz.csv"  # the gyro sampled with the wheels
+    np.savetxt(with_column, np.column_stack([log.t, log.right, log.left,
+                                             np.interp(log.t, imu.t, imu.gz)]),
+               fmt=["%.6f", "%d", "%d", "%.9f"], delimiter=",", header="t,ticks_r,ticks_l,gz",
+               comments="")
+    bag = BagWriter(tmp_path / "imu_bag")
+    for t, g in zip(imu.t, imu.gz):
+        ns = int(round(t * 1e9))
+        bag.write("imu", "sensor_msgs/msg/Imu", ns, {
+            "header": {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9},
+                       "frame_id": "imu_link"},
+            "orientation": {"w": 1.0}, "angular_velocity": {"z": float(g)}})
+    bag.close()
+    write_tum(tmp_path / "truth.tum", truth)
+
+    def odos(*args):
+        out = subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+    fused = ["-p", "localisation.imu_fusion=gyro", "-p", "localisation.kr=1e-4",
+             "-p", "localisation.kl=1e-4"]
+    expected = replay(log, FUSED, imu=imu)
+    for name, extra in (("csv", ["--imu", str(gz)]), ("bag", ["--imu", str(tmp_path / "imu_bag")])):
+        text = odos("replay", str(wheels), *extra, "--out", str(tmp_path / f"{name}.tum"), *fused)
+        assert "gyro fused" in text
+        got = read_pose_log(tmp_path / f"{name}.tum")
+        np.testing.assert_allclose(got.theta, expected.theta, atol=1e-6)  # TUM's 9 digits
+    text = odos("replay", str(with_column), "--out", str(tmp_path / "col.tum"), *fused)
+    col = read_pose_log(tmp_path / "col.tum")
+    assert heading_rms(col, truth) * 3 <= heading_rms(replay(log, WHEELS), truth)
+    odos("calibrate", str(wheels), str(tmp_path / "truth.tum"), "--imu", str(gz),
+         "--fit-until", "60", "--out", str(tmp_path / "calib.toml"))
+    local = load_config(str(tmp_path / "calib.toml"), env={}).settings.localisation
+    assert local.gyro_scale == pytest.approx(1.02, rel=2e-3)
+    assert local.gyro_bias == pytest.approx(0.0087, abs=5e-4)
+    assert local.gyro_scale_std == 0.0

@@ -1,0 +1,151 @@
+"""Issue 15 through real processes: the gyro reaches localisation from ROS 2 (a bridge's
+sensor_msgs/Imu in CDR, from rosbags' own serialiser) and natively; bad IMU input is refused and
+counted under its reason; when the IMU stops, the wheels go on alone, without a jump, and the
+service says so."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import msgspec
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from conftest import SERVICES, Recorder, client, node_info, service_group, start_router
+from odos.tf import yaw_from_quaternion
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
+
+STORE = get_typestore(Stores.ROS2_HUMBLE)
+R, B = 0.05, 0.19
+
+
+def ros_imu(t_ns: int, gz: float, frame: str = "imu_link") -> bytes:
+    T = STORE.types
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+        sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame)
+    import numpy as np
+    msg = T["sensor_msgs/msg/Imu"](
+        header=header, orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.array([-1.0] + [0.0] * 8),
+        angular_velocity=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=gz),
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81),
+        linear_acceleration_covariance=np.zeros(9))
+    return bytes(STORE.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
+
+
+def cdr_float(value: float) -> bytes:
+    return bytes(STORE.serialize_cdr(STORE.types["std_msgs/msg/Float32"](data=value),
+                                     "std_msgs/msg/Float32"))
+
+
+def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
+    """/imu from the robot's side of a zenoh-bridge-ros2dds (CDR, its own stamps) arrives on
+    puzzlebot/imu unchanged and localisation fuses it with the wheels: a gyro that agrees with
+    the wheels leaves the analytic pose, and nothing is refused."""
+    group = service_group(tmp_path)
+    endpoint = start_router(group)
+    for name in SERVICES:
+        group.start_service(name, "-e", endpoint, "-p", "ros2.format=bridge",
+                            "-p", "localisation.imu_fusion=gyro")
+    with group, client(endpoint) as bridge:
+        group.wait_alive(bridge, "puzzlebot", SERVICES)
+        native = Recorder(bridge, "puzzlebot/imu")
+        odom = Recorder(bridge, "puzzlebot/odom")
+        pubs = {k: bridge.declare_publisher(k) for k in ("VelocityEncR", "VelocityEncL", "imu")}
+        deadline = time.monotonic() + 10
+        while not all(p.matching_status.matching for p in pubs.values()):
+            assert time.monotonic() < deadline, "the bridge's topics are not subscribed"
+            time.sleep(0.02)
+        t0 = time.time_ns()
+        sent, rates = [], [(4.0, 4.0)] * 40 + [(2.0, -2.0)] * 60
+        for k, (wr, wl) in enumerate(rates):
+            t = t0 + k * 10_000_000
+            time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
+            # a bridge with timestamping stamps the wheel samples; the IMU carries its own
+            pubs["VelocityEncR"].put(cdr_float(wr))
+            pubs["VelocityEncL"].put(cdr_float(wl))
+            pubs["imu"].put(ros_imu(t, R * (wr - wl) / B))
+            sent.append(t)
+        got = native.wait("puzzlebot/imu", len(sent))
+        first = got[0][1]
+        assert first["header"]["frame_id"] == "imu_link"
+        assert first["header"]["stamp"]["sec"] * 10**9 + first["header"]["stamp"]["nanosec"] == sent[0]
+        assert first["angular_velocity"]["z"] == pytest.approx(0.0)
+        assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B, rel=1e-6)
+        odom.wait("puzzlebot/odom", 60)
+        time.sleep(0.5)
+        info = node_info(bridge, "puzzlebot", "localisation")["counters"]
+        assert info["received puzzlebot/imu"] == len(sent)
+        assert info.get("gyro fused", 0) >= 1
+        assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
+
+
+def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jump(tmp_path):
+    """The simulated robot drives its square with no IMU of its own; an outside client plays
+    the gyro from the true motion, then lies (NaN, a wrong frame, a stamp out of order, a rate no
+    robot turns at), then stops."""
+    group = service_group(tmp_path)
+    endpoint = start_router(group)
+    for name in ("encoder_bridge", "localisation"):
+        group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
+                            "-p", "encoder_bridge.imu_rate_hz=0")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        odom = Recorder(peer, "puzzlebot/odom")
+        last = {}
+
+        def encode(t: float, gz, frame="imu_link") -> bytes:
+            return msgspec.msgpack.encode({"header": {"stamp": {"sec": int(t // 1),
+                                                                "nanosec": int(t % 1 * 1e9)},
+                                                      "frame_id": frame},
+                                           "angular_velocity": {"x": 0.0, "y": 0.0, "z": gz}})
+        imu = peer.declare_publisher("puzzlebot/imu",
+                                     encoding="application/msgpack;sensor_msgs/msg/Imu")
+
+        def on_truth(sample) -> None:  # a gyro that tells the truth, stamped as the wheels
+            msg = msgspec.msgpack.decode(sample.payload.to_bytes())
+            t = msg["header"]["stamp"]["sec"] + msg["header"]["stamp"]["nanosec"] * 1e-9
+            q = msg["pose"]["orientation"]
+            yaw = float(yaw_from_quaternion(q["x"], q["y"], q["z"], q["w"]))
+            if last and not last.get("stop"):
+                rate = math.remainder(yaw - last["yaw"], 2 * math.pi) / (t - last["t"])
+                imu.put(encode(t, rate))
+                last["sent"] = last.get("sent", 0) + 1
+            last.update(t=t, yaw=yaw)
+        truth = peer.declare_subscriber("puzzlebot/ground_truth", on_truth)
+        deadline = time.monotonic() + 20
+        while last.get("sent", 0) < 300:  # 3 s fused
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        t_bad = last["t"] + 0.002
+        for payload in (b"\xc1 not msgpack",
+                        encode(t_bad, float("nan")),
+                        encode(t_bad, 0.1, frame="base_link"),
+                        encode(t_bad - 10.0, 0.1),
+                        encode(t_bad + 0.001, 400.0)):
+            imu.put(payload)
+        time.sleep(0.5)
+        last["stop"] = True
+        stopped = time.monotonic()
+        while time.monotonic() - stopped < 2.0:
+            time.sleep(0.05)
+        truth.undeclare()
+        info = node_info(peer, "puzzlebot", "localisation")["counters"]
+        rejected = {k: v for k, v in info.items() if k.startswith("rejected puzzlebot/imu")}
+        assert sum(rejected.values()) == 5, rejected  # each lie once, under its reason
+        # not MessagePack, and NaN (a Finite field): both refused by the schema's decoder
+        assert rejected["rejected puzzlebot/imu: sensor_msgs/msg/Imu"] == 2, rejected
+        for reason in ("frame_id 'base_link' is not the IMU frame", "out-of-order stamp",
+                       "beyond max_gyro_rate", "angular_velocity.z"):
+            assert any(reason in k for k in rejected), (reason, rejected)
+        assert info["gyro lost: wheels alone"] == 1, info
+        # the odom's heading never jumps: at most a 10 ms step of the 0.5 rad/s turn
+        poses = [yaw_from_quaternion(**{k: d["pose"]["pose"]["orientation"][k]
+                                        for k in ("x", "y", "z", "w")})
+                 for _, d, _ in odom.get("puzzlebot/odom")]
+        steps = [abs(math.remainder(float(b) - float(a), 2 * math.pi))
+                 for a, b in zip(poses, poses[1:])]
+        assert len(steps) > 400 and max(steps) < 0.02, max(steps)
