@@ -149,3 +149,49 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
         steps = [abs(math.remainder(float(b) - float(a), 2 * math.pi))
                  for a, b in zip(poses, poses[1:])]
         assert len(steps) > 400 and max(steps) < 0.02, max(steps)
+
+
+def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path):
+    """One implementation: the wheels and the gyro the live localisation received (the simulated
+    robot, slipping), replayed offline by odos's replay, give the poses it published, to the
+    last bit."""
+    import numpy as np
+
+    from odos.odometry import LocalisationParameters, replay
+    from odos.trajectory import ImuLog, WheelLog
+    from schemas import Time
+    group = service_group(tmp_path)
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        seen = Recorder(peer, "puzzlebot/**")  # before the services: nothing is missed
+        params = ("-p", "localisation.imu_fusion=gyro", "-p", "encoder_bridge.slip_rate=0.5",
+                  "-p", "localisation.kr=1e-4", "-p", "localisation.kl=1e-4")
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, *params)
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        seen.wait("puzzlebot/odom", 400, timeout=30)
+        wheels = seen.get("puzzlebot/wheels")
+        gyro = seen.get("puzzlebot/imu")
+        odom = seen.get("puzzlebot/odom")
+        seen.close()
+
+    def sec(header) -> float:
+        return Time(**header["stamp"]).to_sec()
+    t = np.array([sec(d["header"]) for _, d, _ in wheels])
+    log = WheelLog("ticks", t, np.array([d["right_ticks"] for _, d, _ in wheels]),
+                   np.array([d["left_ticks"] for _, d, _ in wheels]))
+    imu = ImuLog(np.array([sec(d["header"]) for _, d, _ in gyro]),
+                 np.array([d["angular_velocity"]["z"] for _, d, _ in gyro]))
+    offline = replay(log, LocalisationParameters(imu_fusion="gyro", kr=1e-4, kl=1e-4), imu=imu)
+    by_stamp = {round(float(s), 9): (x, y, th) for s, x, y, th in
+                zip(offline.t, offline.x, offline.y, offline.theta)}
+    compared = 0
+    for _, d, _ in odom[:-20]:  # the last few may still wait for their gyro offline too
+        stamp = round(sec(d["header"]), 9)
+        p = d["pose"]["pose"]
+        yaw = float(yaw_from_quaternion(**p["orientation"]))
+        x, y, th = by_stamp[stamp]
+        assert (p["position"]["x"], p["position"]["y"]) == pytest.approx((x, y), abs=1e-12)
+        assert math.remainder(yaw - th, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+        compared += 1
+    assert compared >= 380 and offline.counters["slip rejected"] > 0

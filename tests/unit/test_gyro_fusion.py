@@ -188,3 +188,43 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     assert local.gyro_scale == pytest.approx(1.02, rel=2e-3)
     assert local.gyro_bias == pytest.approx(0.0087, abs=5e-4)
     assert local.gyro_scale_std == 0.0
+
+
+def test_standing_still_the_bias_is_learnt_within_seconds():
+    from odos.odometry import WheelOdometry
+    log, imu, _, _ = simulate(10.0, path="none", gyro_bias=0.0087)
+    odo = WheelOdometry(FUSED)
+    g = 0
+    learnt_at = None
+    for t, r, l in zip(log.t, log.right, log.left):
+        while g < len(imu.t) and imu.t[g] <= t:
+            odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
+            g += 1
+        odo.update_ticks(float(t), int(r), int(l))
+        if learnt_at is None and abs(odo.gyro.bias - 0.0087) < 2e-4:
+            learnt_at = float(t)
+    assert learnt_at is not None and learnt_at < 2.0, learnt_at  # from a prior of 0 +- 0.02
+    assert odo.gyro.bias == pytest.approx(0.0087, abs=2e-4)
+    assert math.sqrt(odo.gyro.P[1, 1]) < 2e-4  # and the filter knows it
+
+
+def test_a_restarted_service_continues_with_the_gyros_bias_and_covariance():
+    import msgspec
+
+    from odos.odometry import WheelOdometry
+    log, imu, _, _ = simulate(5.0)
+    odo = WheelOdometry(FUSED)
+    g = 0
+    for t, r, l in zip(log.t, log.right, log.left):
+        while g < len(imu.t) and imu.t[g] <= t:
+            odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
+            g += 1
+        odo.update_ticks(float(t), int(r), int(l))
+    state = msgspec.json.decode(msgspec.json.encode(odo.snapshot()))  # as the state file holds it
+    again = WheelOdometry(FUSED)
+    again.restore(state)
+    assert (again.gyro.b, again.gyro.s, again.gyro.e) == (odo.gyro.b, odo.gyro.s, odo.gyro.e)
+    np.testing.assert_array_equal(again.gyro.P, odo.gyro.P)
+    assert again.gyro.bias != FUSED.gyro_bias  # something was learnt, and kept
+    with pytest.raises(ValueError, match="gyro"):
+        WheelOdometry(FUSED).restore({**state, "gyro": [0.0, float("nan")]})
