@@ -195,3 +195,113 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
         assert math.remainder(yaw - th, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
         compared += 1
     assert compared >= 380 and offline.counters["slip rejected"] > 0
+
+
+#: the standard definitions, for zenoh-ros2-sdk's own registry (it computes the type hash and
+#: serialises from them: an independent implementation of the rmw_zenoh side)
+MSG_FILES = {
+    "sensor_msgs/msg/Imu": "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\n"
+                           "float64[9] orientation_covariance\n"
+                           "geometry_msgs/Vector3 angular_velocity\n"
+                           "float64[9] angular_velocity_covariance\n"
+                           "geometry_msgs/Vector3 linear_acceleration\n"
+                           "float64[9] linear_acceleration_covariance\n",
+    "std_msgs/msg/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
+    "builtin_interfaces/msg/Time": "int32 sec\nuint32 nanosec\n",
+    "geometry_msgs/msg/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+    "geometry_msgs/msg/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
+    "std_msgs/msg/Float32": "float32 data\n",
+}
+
+
+def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
+    """zenoh-ros2-sdk's ROS2Publisher (its own type hash, CDR and attachment) on /imu and on
+    the wheel topics, as a robot running rmw_zenoh: localisation fuses the gyro."""
+    import numpy as np
+    import zenoh_ros2_sdk.message_registry as registry
+    import zenoh_ros2_sdk.session as sdk_session
+    from zenoh_ros2_sdk import ROS2Publisher
+    for name, text in MSG_FILES.items():
+        path = tmp_path / "msgs" / f"{name}.msg"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    monkeypatch.setattr(registry, "_registry", registry.MessageRegistry(str(tmp_path / "msgs")))
+    monkeypatch.setenv("ZENOH_CONFIG_OVERRIDE", 'mode="client";listen/endpoints=[];'
+                       'scouting/multicast/enabled=false')
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    port = int(endpoint.rsplit(":", 1)[1])
+    for name in ("encoder_bridge", "localisation"):
+        group.start_service(name, "-e", endpoint, "-p", "ros2.format=rmw_zenoh",
+                            "-p", "localisation.imu_fusion=gyro")
+    try:
+        with group, client(endpoint) as peer:
+            group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+            native = Recorder(peer, "puzzlebot/imu")
+            odom = Recorder(peer, "puzzlebot/odom")
+            imu = ROS2Publisher(topic="/imu", msg_type="sensor_msgs/msg/Imu",
+                                router_ip="127.0.0.1", router_port=port)
+            assert imu.type_hash == STORE.hash_rihs01("sensor_msgs/msg/Imu")
+            wheels = [ROS2Publisher(topic=t, msg_type="std_msgs/msg/Float32",
+                                    router_ip="127.0.0.1", router_port=port)
+                      for t in ("/VelocityEncR", "/VelocityEncL")]
+            deadline = time.monotonic() + 10
+            while not all(p.pub.matching_status.matching for p in (imu, *wheels)):
+                assert time.monotonic() < deadline, "the ROS topics are not subscribed"
+                time.sleep(0.02)
+            T = imu.session_mgr.store.types
+            turned = 0.0
+            steps = [(4.0, 4.0)] * 30 + [(2.0, -2.0)] * 60
+            for wr, wl in steps:
+                wheels[0].publish(data=wr)
+                wheels[1].publish(data=wl)
+                now = time.time_ns()
+                rate = R * (wr - wl) / B
+                turned += rate * 0.01
+                imu.publish(
+                    header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+                        sec=now // 10**9, nanosec=now % 10**9), frame_id="imu_link"),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=np.array([-1.0] + [0.0] * 8),
+                    angular_velocity=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=rate),
+                    angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81),
+                    linear_acceleration_covariance=np.zeros(9))
+                time.sleep(0.01)
+            got = native.wait("puzzlebot/imu", len(steps))
+            assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B)
+            assert got[-1][1]["header"]["frame_id"] == "imu_link"
+            odom.wait("puzzlebot/odom", len(steps) - 15)
+            time.sleep(0.3)
+            info = node_info(peer, "puzzlebot", "localisation")["counters"]
+            assert info.get("gyro fused", 0) >= 1, info
+            assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
+            last = odom.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["orientation"]
+            # the gyro agrees with the wheels: the heading is the turn driven, up to the sleeps'
+            # jitter in the wheels' stamps (their own clock: the SDK's attachment) and the last
+            # samples still waiting for a gyro sample after theirs
+            yaw = float(yaw_from_quaternion(**last))
+            assert yaw == pytest.approx(turned, rel=0.15), (yaw, turned)
+    finally:
+        if sdk_session.ZenohSession._instance is not None:
+            sdk_session.ZenohSession._instance.close()
+
+
+@pytest.mark.parametrize("latency, fused", [(0.05, True), (0.3, False)])
+def test_a_late_gyro_is_waited_for_up_to_imu_max_delay(tmp_path, latency, fused):
+    """The simulated IMU's messages arrive `latency` s after their stamps: within
+    localisation.imu_max_delay (0.1 s) the wheels wait and the gyro is fused; beyond it the
+    wheels go on alone rather than hold the odometry back."""
+    group = service_group(tmp_path)
+    endpoint = start_router(group)
+    for name in ("encoder_bridge", "localisation"):
+        group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
+                            "-p", f"encoder_bridge.imu_latency={latency}")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        odom = Recorder(peer, "puzzlebot/odom")
+        odom.wait("puzzlebot/odom", 200, timeout=20)
+        info = node_info(peer, "puzzlebot", "localisation")["counters"]
+        assert info["received puzzlebot/imu"] > 100
+        assert (info.get("gyro fused", 0) >= 1) is fused, info
+        assert "gyro lost: wheels alone" not in info, info  # (never fused: nothing was lost)
