@@ -113,7 +113,8 @@ def read_imu_bag(path: str | Path, topic: str = ""):
         stamps.append(stamp["sec"] + stamp["nanosec"] * 1e-9)
         rates.append(data["angular_velocity"]["z"])
     if not stamps:
-        raise BagError(f"{path}: no sensor_msgs/msg/Imu messages" + (f" on {topic}" if topic else ""))
+        on = f" on {topic}" if topic else ""
+        raise BagError(f"{path}: no sensor_msgs/msg/Imu messages{on}")
     if len(topics) > 1:
         raise BagError(f"{path}: Imu on {', '.join(sorted(topics))}: one gyro, one topic (keep one "
                        f"with ros2 bag convert)")

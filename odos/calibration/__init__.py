@@ -9,6 +9,6 @@ from .wheels import (MAX_CONDITION, CalibrationError, Estimate, WheelCalibration
                      calibrate_wheels, wheel_increments)
 
 __all__ = ["MAX_CONDITION", "CalibrationError", "Estimate", "UmbmarkResult", "UmbmarkRun",
-           "WheelCalibration", "WheelNoise", "calibrate_gyro", "calibrate_twist", "calibrate_wheels",
-           "estimate_time_offset", "estimate_wheel_noise", "twist_as_wheel_angles", "umbmark",
-           "wheel_increments", "yaw_rate_of_log"]
+           "WheelCalibration", "WheelNoise", "calibrate_gyro", "calibrate_twist",
+           "calibrate_wheels", "estimate_time_offset", "estimate_wheel_noise",
+           "twist_as_wheel_angles", "umbmark", "wheel_increments", "yaw_rate_of_log"]

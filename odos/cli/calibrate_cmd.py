@@ -22,7 +22,9 @@ from .common import CliError, load, load_imu
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
-        "calibrate", help="find the wheel multipliers, the wheel noise and the time offset from ground truth",
+        "calibrate",
+        help="find the wheel multipliers, the wheel noise, the time offset and the gyro's scale "
+             "and bias from ground truth",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example:\n  odos calibrate wheels.csv mocap.tum --fit-until 20% --out calib.toml\n"
                "then: odos replay wheels.csv --params-file calib.toml --out est.tum")
@@ -33,7 +35,7 @@ def add_parsers(sub) -> None:
                         "rest is for the before/after figures")
     p.add_argument("--window", type=float, default=4.0, metavar="S",
                    help="length of the fitting windows (default 4 s)")
-    p.add_argument("--imu", metavar="CSV",
+    p.add_argument("--imu", metavar="GYRO",
                    help="a gyro log whose scale and bias to fit too: t,gz CSV or a rosbag2 bag "
                         "with sensor_msgs/Imu (a gz column of the wheel log is used without this)")
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")

@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
     p.add_argument("input", help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
                                  "or MRCLAM RobotN_Odometry.dat")
     p.add_argument("--out", required=True, help="output: .tum or .csv")
-    p.add_argument("--imu", metavar="CSV",
+    p.add_argument("--imu", metavar="GYRO",
                    help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
                         "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
                         "without this)")

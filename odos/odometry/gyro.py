@@ -1,23 +1,34 @@
-"""Gyro yaw-rate fusion: a Kalman filter of heading and gyro bias, free of middleware.
+"""Gyro yaw-rate fusion: a Kalman filter of heading, gyro bias and gyro scale, free of
+middleware.
 
-Why: heading is what wheel odometry gets worst (a slip becomes a permanent heading error) and what a
-gyro measures best, apart from its bias. robot_localization has no bias state, so its bias ends up
-in the heading; this filter estimates it.
+Why: heading is what wheel odometry gets worst (a slip becomes a permanent heading error) and what
+a gyro measures best, apart from its bias. robot_localization has no bias state, so its bias ends
+up in the heading; this filter estimates it, and the scale an uncalibrated gyro gets wrong.
 
-Model. The gyro reads ``g = gyro_scale (1 + s) w + gyro_bias + b + n``, n white
-(``gyro_noise_density``), b a random walk (``gyro_bias_random_walk``), s a small scale error; a
-sample is the mean rate over the interval that ends at its stamp (what a MEMS gyro's output filter
-gives). Over each wheel interval the gyro's integral predicts the
-heading change; the wheels' heading change over the same interval (from the stamps of both
-streams, never their arrival) is the measurement of theta_k - theta_(k-1), handled by stochastic
-cloning (the previous heading joins the state for the update, then leaves). An innovation beyond
+Model. The gyro reads ``g = gyro_scale (1 + s) w + gyro_bias + b + n``: n white
+(``gyro_noise_density``), b a random walk (``gyro_bias_random_walk``), s a small scale error (prior
+``gyro_scale_std``); a sample is the mean rate over the interval that ends at its stamp (what a
+MEMS gyro's output filter gives). The state is [theta, b, s, e], e the quantisation error of the
+wheels' heading reading (a tick of each wheel): modelled as an error of the reading, it does not
+accumulate as white noise on the increments would.
+
+Over each wheel interval the gyro's integral predicts the heading change; the wheels' change over
+the same interval (by the stamps of both streams, never their arrival) measures
+theta_k - theta_(k-1) + e_k - e_(k-1) + slip noise, by stochastic cloning (the previous heading
+and quantisation error join the state for the update, then leave). An innovation beyond
 ``slip_gate`` variances (chi-square, 1 DOF) is a wheel slipping: the gyro alone moves the heading
-and the event is counted. Standing still, the wheels say "no turn" with tick precision, so the
-bias converges within seconds. When no gyro sample covers an interval the wheels alone move the
-heading (its variance grows by theirs) and the filter says so; it picks up again without a jump.
+and the event is counted. Standing still no tick changes, e_k = e_(k-1), and the wheels say "no
+turn" exactly: the bias converges within seconds. When no gyro sample covers an interval the
+wheels alone move the heading (its variance grows by theirs) and the filter says so; it picks up
+again without a jump.
 
-Pure Python (4x4 matrices by numpy); :class:`GyroPairing` holds wheel samples until the gyro
-covers their stamp, the same way live and in replay.
+Two choices keep the filter unbiased (both were measured wrong first): the wheels' noise variance
+comes from their smoothed speeds, not from the sample's own |dphi| (which carries its quantisation
+error); the scale's Jacobian uses the turn rate smoothed over earlier samples, not this step's
+(which carries this step's noise).
+
+numpy for the 6x6 update; :class:`GyroPairing` holds wheel samples until the gyro covers their
+stamp, the same way live and in replay.
 """
 
 from __future__ import annotations

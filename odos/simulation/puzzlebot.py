@@ -2,9 +2,10 @@
 
 The encoders measure the wheel angles exactly (up to tick quantisation); the ground moves under
 each wheel by r_true * (dphi + slip), slip ~ N(0, k |dphi|) (rad^2 per rad, the noise model of
-localisation). Systematic errors are true radii and separation that differ from the nominal. Slip events (one
-wheel, a share of its rotation lost for a while) and a gyro (bias with a random walk, white
-noise, scale error; each sample the mean rate over the interval before its stamp) are optional.
+localisation). Systematic errors are true radii and separation that differ from the nominal.
+Slip events (one wheel, a share of its rotation lost for a while) and a gyro (bias with a random
+walk, white noise, scale error; each sample the mean rate over the interval before its stamp) are
+optional.
 Pure: no clock, no middleware; the bridge service steps it.
 """
 

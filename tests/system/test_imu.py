@@ -72,7 +72,8 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         got = native.wait("puzzlebot/imu", len(sent))
         first = got[0][1]
         assert first["header"]["frame_id"] == "imu_link"
-        assert first["header"]["stamp"]["sec"] * 10**9 + first["header"]["stamp"]["nanosec"] == sent[0]
+        stamp = first["header"]["stamp"]
+        assert stamp["sec"] * 10**9 + stamp["nanosec"] == sent[0]
         assert first["angular_velocity"]["z"] == pytest.approx(0.0)
         assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B, rel=1e-6)
         odom.wait("puzzlebot/odom", 60)
