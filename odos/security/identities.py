@@ -44,10 +44,11 @@ def grants() -> dict[str, Grants]:
     everything = ("**",)
     readable_queries = ("odos/**", "*/tf/lookup", "*/tf_static")
     return {
-        "encoder_bridge": Grants(publish=("*/wheels", "*/ground_truth"), subscribe=("*/cmd_vel",),
+        "encoder_bridge": Grants(publish=("*/wheels", "*/ground_truth", "*/imu"),
+                                 subscribe=("*/cmd_vel",),
                                  watch=("odos/alive/*/localisation/*",),  # the sim waits for it
                                  **_service_bookkeeping("encoder_bridge")),
-        "localisation": Grants(publish=("*/odom",), subscribe=("*/wheels",),
+        "localisation": Grants(publish=("*/odom",), subscribe=("*/wheels", "*/imu"),
                                watch=("odos/alive/*/encoder_bridge/*",),
                                serve=("odos/info/*/localisation/*", "*/localisation/set_pose"),
                                tokens=("odos/alive/*/localisation/*",)),

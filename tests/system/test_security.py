@@ -35,8 +35,9 @@ def secured(tmp_path_factory):
     with service_group(tmp_path_factory.mktemp("logs")) as group:
         endpoint = f"tls/127.0.0.1:{free_port()}"
         group.start_router(endpoint, "--secure", str(certs))
-        for name in SERVICES:
-            group.start_service(name, "-e", endpoint, "--secure", str(certs))
+        for name in SERVICES:  # the gyro fused too: its key is under the ACL like the others
+            group.start_service(name, "-e", endpoint, "--secure", str(certs),
+                                "-p", "localisation.imu_fusion=gyro")
         with session_as(certs, "monitor", endpoint) as monitor:
             group.wait_alive(monitor, "puzzlebot", SERVICES)
             yield certs, endpoint, monitor, group
@@ -59,8 +60,11 @@ class Seen:
 def test_every_service_works_and_monitor_reads_everything(secured):
     certs, endpoint, monitor, _ = secured
     for key in ("puzzlebot/odom", "puzzlebot/tf", "puzzlebot/joint_states",
-                "puzzlebot/ground_truth", "puzzlebot/wheels"):
+                "puzzlebot/ground_truth", "puzzlebot/wheels", "puzzlebot/imu"):
         assert Seen(monitor, key).wait(20), key
+    info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
+            monitor.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
+    assert info[0]["counters"].get("gyro fused", 0) >= 1, info[0]["counters"]
     statics = [r.ok for r in monitor.get("puzzlebot/tf_static", timeout=3) if r.ok is not None]
     assert statics
     nodes = odos_cli("nodes", "-e", endpoint, "--secure", str(certs), "--as", "monitor")
@@ -112,6 +116,31 @@ def test_a_service_identity_cannot_publish_anothers_output(secured):
         assert not any(t["child_frame_id"] == "intruder" for m in tf.items for t in m["transforms"])
 
 
+def test_monitor_cannot_feed_localisation_a_gyro(secured):
+    """A fake gyro from monitor never reaches localisation: had one sample arrived, its frame
+    would be refused and counted under that frame's name; no such count appears, and another
+    session sees none of them."""
+    certs, endpoint, monitor, _ = secured
+    fake = msgspec.msgpack.encode({"header": {"stamp": {"sec": int(time.time()) + 1},
+                                              "frame_id": "intruder_imu"},
+                                   "angular_velocity": {"z": 3.0}})
+    with session_as(certs, "operator", endpoint) as witness:
+        imu = Seen(witness, "puzzlebot/imu")
+        imu.wait(20)
+        pub = monitor.declare_publisher("puzzlebot/imu")
+        for _ in range(50):
+            pub.put(fake, encoding="application/msgpack;sensor_msgs/msg/Imu")
+        n = len(imu.items)
+        imu.wait(n + 50)  # the real gyro went on meanwhile
+        assert not any(m["header"]["frame_id"] == "intruder_imu" for m in imu.items)
+        info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
+                witness.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
+        counters = info[0]["counters"]
+        assert counters.get("gyro fused", 0) >= 1
+        assert not [k for k in counters if "intruder_imu" in k], counters
+        pub.undeclare()
+
+
 def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
     certs, endpoint, _, _ = secured
     with session_as(certs, "operator", endpoint) as op:
@@ -129,7 +158,10 @@ def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
         twists = [o["twist"]["twist"] for o in odom.wait(n + 20)[n:]]
         obeyed = [t for t in twists if t["angular"]["z"] == pytest.approx(1.0, abs=0.05)]
         assert obeyed, twists[-3:]  # it turned as the operator said ...
-        assert all(t["linear"]["x"] == pytest.approx(0.0, abs=1e-3) for t in obeyed)  # ... in place
+        # ... in place: no forward speed beyond one tick's worth in 10 ms (0.0096 m/s), none on
+        # average
+        v = [t["linear"]["x"] for t in obeyed]
+        assert max(map(abs, v)) < 0.02 and abs(sum(v) / len(v)) < 3e-3, v
         pub.undeclare()
 
 
