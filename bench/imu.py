@@ -10,22 +10,16 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
-
 from odos.calibration import calibrate_gyro
 from odos.odometry import LocalisationParameters, replay
 from odos.simulation import SimulationParameters, simulate_log
-from odos.trajectory import evaluate
+from odos.tf import wrap_angle
+from odos.trajectory import evaluate, interpolate_pose
 
 from .common import save, table
 
 WHEELS = LocalisationParameters(kr=1e-4, kl=1e-4)  # the simulator's wheel noise
 FUSED = LocalisationParameters(kr=1e-4, kl=1e-4, imu_fusion="gyro")
-
-
-def heading_errors(est, truth) -> np.ndarray:
-    err = np.unwrap(est.theta) - np.interp(est.t, truth.t, truth.theta)
-    return (err + math.pi) % (2 * math.pi) - math.pi
 
 
 def scenario(name: str, seconds: float, sim: dict, path: str = "square", calibrate=False):
@@ -38,13 +32,14 @@ def scenario(name: str, seconds: float, sim: dict, path: str = "square", calibra
             kr=1e-4, kl=1e-4, imu_fusion="gyro", gyro_scale=found["gyro_scale"].value,
             gyro_bias=found["gyro_bias"].value, gyro_scale_std=0.0)
     wheels, fused = replay(log, WHEELS, imu=imu), replay(log, fused_cfg, imu=imu)
-    rms = [float(np.sqrt(np.mean(heading_errors(e, truth) ** 2))) for e in (wheels, fused)]
-    ape = [evaluate(e, truth)[0].ape_rmse_m for e in (wheels, fused)]
+    m_wheels, m_fused = evaluate(wheels, truth)[0], evaluate(fused, truth)[0]
+    final = wrap_angle(fused.theta[-1] - interpolate_pose(truth, fused.t[-1:]).theta[0])
     row = {"scenario": name, "slip events": bot.slip_events,
-           "heading rms wheels [deg]": math.degrees(rms[0]),
-           "heading rms fused [deg]": math.degrees(rms[1]), "ratio": rms[0] / max(rms[1], 1e-12),
-           "APE wheels [m]": ape[0], "APE fused [m]": ape[1],
-           "final heading fused [deg]": math.degrees(abs(heading_errors(fused, truth)[-1])),
+           "heading rms wheels [deg]": m_wheels.ape_heading_rmse_deg,
+           "heading rms fused [deg]": m_fused.ape_heading_rmse_deg,
+           "ratio": m_wheels.ape_heading_rmse_deg / max(m_fused.ape_heading_rmse_deg, 1e-12),
+           "APE wheels [m]": m_wheels.ape_rmse_m, "APE fused [m]": m_fused.ape_rmse_m,
+           "final heading fused [deg]": math.degrees(abs(float(final))),
            "slip gated": fused.counters.get("slip rejected", 0)}
     return row, (truth, wheels, fused)
 

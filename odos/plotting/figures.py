@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OdosError
-from ..trajectory import Trajectory
+from ..tf import wrap_angle
+from ..trajectory import Trajectory, interpolate_pose
 
 
 class PlotError(OdosError):
@@ -153,49 +154,48 @@ def plot_evaluation(est: Trajectory, ref: Trajectory, out: str, title: str = "",
     plt.close(fig)
 
 
-def plot_calibration(before: Trajectory, after: Trajectory, ref: Trajectory, out: str,
-                     title: str = "") -> None:
-    """The part not fitted: ground truth, the estimate before and after calibration, and both
-    position errors over time."""
+def _paths_and_errors(ref: Trajectory, tracks, error_of, error_label: str, path_title: str,
+                      error_title: str, out: str) -> None:
+    """Left: the reference's path and each track's; right: each track's error over time.
+    ``tracks``: (path label, error label, trajectory); ``error_of(traj, ref)`` the error at each
+    of traj's stamps."""
     use_agg()
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)
-    for traj, label, colour in ((before, "before", "tab:red"), (after, "after", "tab:blue")):
-        ax1.plot(traj.x, traj.y, label=f"{label} calibration", color=colour, lw=1)
-        err = np.hypot(traj.x - np.interp(traj.t, ref.t, ref.x),
-                       traj.y - np.interp(traj.t, ref.t, ref.y))
-        ax2.plot(traj.t - traj.t[0], err, label=label, color=colour, lw=1)
+    for (path_label, error_label_, traj), colour in zip(tracks, ("tab:red", "tab:blue",
+                                                                 "tab:green", "tab:orange")):
+        ax1.plot(traj.x, traj.y, label=path_label, color=colour, lw=1)
+        ax2.plot(traj.t - traj.t[0], error_of(traj, ref), label=error_label_, color=colour, lw=1)
     ax1.set_aspect("equal", adjustable="datalim")
-    ax1.set(xlabel="x [m]", ylabel="y [m]", title=title or "held-out part")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title=path_title)
     ax1.legend()
-    ax2.set(xlabel="time [s]", ylabel="position error [m]", title="error on the part not fitted")
+    ax2.set(xlabel="time [s]", ylabel=error_label, title=error_title)
     ax2.grid(True, alpha=0.3)
     ax2.legend()
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plot_calibration(before: Trajectory, after: Trajectory, ref: Trajectory, out: str,
+                     title: str = "") -> None:
+    """The part not fitted: ground truth, the estimate before and after calibration, and both
+    position errors over time."""
+    def position_error(traj, ref):
+        at = interpolate_pose(ref, traj.t)
+        return np.hypot(traj.x - at.x, traj.y - at.y)
+    _paths_and_errors(ref, [("before calibration", "before", before),
+                            ("after calibration", "after", after)], position_error,
+                      "position error [m]", title or "held-out part",
+                      "error on the part not fitted", out)
 
 
 def plot_heading_fusion(truth: Trajectory, estimates: dict[str, Trajectory], out: str,
                         title: str = "") -> None:
     """Paths against the truth, and each estimate's heading error over time (deg)."""
-    use_agg()
-    plt = pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
-    ax1.plot(truth.x, truth.y, label="ground truth", color="black", lw=1)
-    for (label, traj), colour in zip(estimates.items(), ("tab:red", "tab:blue", "tab:green",
-                                                          "tab:orange")):
-        ax1.plot(traj.x, traj.y, label=label, color=colour, lw=1)
-        err = np.unwrap(traj.theta) - np.interp(traj.t, truth.t, truth.theta)
-        err = (err + np.pi) % (2 * np.pi) - np.pi
-        ax2.plot(traj.t - traj.t[0], np.degrees(err), label=label, color=colour, lw=1)
-    ax1.set_aspect("equal", adjustable="datalim")
-    ax1.set(xlabel="x [m]", ylabel="y [m]", title=title or "paths")
-    ax1.legend()
-    ax2.set(xlabel="time [s]", ylabel="heading error [deg]", title="heading error")
-    ax2.grid(True, alpha=0.3)
-    ax2.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    def heading_error(traj, ref):
+        return np.degrees(wrap_angle(traj.theta - interpolate_pose(ref, traj.t).theta))
+    _paths_and_errors(truth, [(label, label, traj) for label, traj in estimates.items()],
+                      heading_error, "heading error [deg]", title or "paths", "heading error",
+                      out)

@@ -20,9 +20,8 @@ def simulate(seconds: float, seed: int = 1, path: str = "square", **sim):
 
 
 def heading_rms(est, truth) -> float:
-    err = np.unwrap(est.theta) - np.interp(est.t, truth.t, truth.theta)
-    err = (err + math.pi) % (2 * math.pi) - math.pi
-    return float(np.sqrt(np.mean(err ** 2)))
+    """deg: evaluate's heading APE (the truth interpolated at the estimate's stamps)."""
+    return evaluate(est, truth)[0].ape_heading_rmse_deg
 
 
 WHEELS = LocalisationParameters(kr=1e-4, kl=1e-4)  # the simulator's wheel noise
