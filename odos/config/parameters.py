@@ -48,7 +48,10 @@ class EncoderBridgeParameters(SimulationParameters):
         "where wheel motion comes from: sim, replay (a log) or ros2 (the robot's wheel speed "
         "topics); auto: ros2 when ros2.format is on, else sim")] = "auto"
     replay_file: Annotated[str, _d(
-        "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l")] = ""
+        "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l (a fourth "
+        "column gz is published on {ns}/imu)")] = ""
+    replay_imu_file: Annotated[str, _d(
+        "a gyro log (CSV t,gz) replayed on {ns}/imu with the wheel log, on its clock")] = ""
     replay_loop: Annotated[bool, _d("restart the log at its end")] = False
     cmd_vel_timeout: Annotated[float, _d(
         "a command older than this is dropped and the built-in path resumes, s", ge=0.0)] = 0.5

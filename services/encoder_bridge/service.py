@@ -5,7 +5,8 @@ Source ``sim``: steps the kinematic Puzzlebot at rate_hz on an absolute schedule
 every sample and the true pose on ``{ns}/ground_truth``. Stamps are the simulator's own time
 (start time + k / rate_hz), so dt is exact whatever the scheduler does.
 Source ``replay``: a wheel log (``t,wr,wl``, ``t,ticks_r,ticks_l``, ``t,phi_r,phi_l``) at its
-recorded pace.
+recorded pace, its ``gz`` column (or ``replay_imu_file``) on ``{ns}/imu``, from when localisation
+listens. With the simulator, a gyro on ``{ns}/imu`` at ``imu_rate_hz``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from odos.ros2 import PairingError, WheelPairer
 from odos.runtime import Node, service_main
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
-from odos.trajectory import LogFormatError, WheelLog, read_wheel_log
+from odos.trajectory import ImuLog, LogFormatError, WheelLog, read_imu_log, read_wheel_log
 
 
 class CommandFollower:
@@ -61,7 +62,9 @@ def setup(node: Node):
     source = s.encoder_source
     if source == "replay":
         log = read_replay_log(p.replay_file)
-        return lambda stop: replay_loop(node, wheels, log, p.replay_loop, stop)
+        imu_log = read_replay_imu(p.replay_imu_file) if p.replay_imu_file else log.imu
+        imu = node.publisher(node.keys.imu, Imu) if imu_log is not None else None
+        return lambda stop: replay_loop(node, wheels, log, p.replay_loop, stop, imu, imu_log)
     if source == "ros2":
         bridge_ros2_wheels(node, wheels)
         return None
@@ -102,22 +105,8 @@ def setup(node: Node):
                         angular_velocity_covariance=[gyro_variance if i % 4 == 0 else 0.0
                                                      for i in range(9)]))
 
-    def localisation_listens() -> bool:
-        if not wheels.has_subscribers():
-            return False
-        return any(r.ok is not None for r in node.session.liveliness().get(
-            liveliness_key(s.ns, "localisation", "*"), timeout=0.5))
-
     def loop(stop: threading.Event) -> None:
-        # the robot stands still until localisation listens to its wheels (its liveliness
-        # token comes after its subscription), so the odom frame of a localisation started a
-        # moment later still begins where the simulated robot began; another subscriber
-        # (joint_states, a recorder) is not enough
-        waited = time.monotonic()
-        while not localisation_listens() and not stop.wait(0.05):
-            if time.monotonic() - waited > 5.0:
-                node.log.info("waiting for localisation to subscribe to %s", wheels.key)
-                waited = time.monotonic()
+        wait_for_localisation(node, wheels, stop)
         t_start = time.time()
         sim.set_time(t_start)
         period = 1.0 / p.rate_hz
@@ -160,23 +149,59 @@ def read_replay_log(path: str) -> WheelLog:
     return log
 
 
+def wait_for_localisation(node: Node, wheels, stop: threading.Event) -> None:
+    """The robot stands still (a log does not start) until localisation listens to its wheels
+    (its liveliness token comes after its subscription), so the odom frame of a localisation
+    started a moment later still begins where the robot began; another subscriber (joint_states,
+    a recorder) is not enough."""
+    def localisation_listens() -> bool:
+        if not wheels.has_subscribers():
+            return False
+        return any(r.ok is not None for r in node.session.liveliness().get(
+            liveliness_key(node.settings.ns, "localisation", "*"), timeout=0.5))
+    waited = time.monotonic()
+    while not localisation_listens() and not stop.wait(0.05):
+        if time.monotonic() - waited > 5.0:
+            node.log.info("waiting for localisation to subscribe to %s", wheels.key)
+            waited = time.monotonic()
+
+
+def read_replay_imu(path: str) -> ImuLog:
+    try:
+        return read_imu_log(path)
+    except LogFormatError as exc:
+        raise ValueError(f"encoder_bridge.replay_imu_file: {exc}") from None
+
+
 def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
-                stop: threading.Event) -> None:
-    """The log at its recorded pace, restamped from now on (the stamps keep its intervals)."""
-    frame = node.settings.frame(node.settings.localisation.base_frame_id)
+                stop: threading.Event, imu=None, imu_log: ImuLog | None = None) -> None:
+    """The log (and its gyro) at its recorded pace, restamped from now on (the stamps keep
+    their intervals, the two streams their offsets)."""
+    s = node.settings
+    frame = s.frame(s.localisation.base_frame_id)
+    imu_frame = s.frame(s.localisation.imu_frame_id)
     right_field, left_field = _LOG_FIELDS[log.kind]
     cast = int if log.kind == "ticks" else float
-    rows = list(zip(log.t.tolist(), log.right.tolist(), log.left.tolist()))
+    rows = [(t, 0, (r, l)) for t, r, l in zip(log.t.tolist(), log.right.tolist(),
+                                               log.left.tolist())]
+    if imu is not None:
+        rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist())]
+        rows.sort(key=lambda row: row[0])
+    wait_for_localisation(node, wheels, stop)
     while not stop.is_set():
         wall0, t0 = time.time(), rows[0][0]
         mono0 = time.monotonic()
-        for t, right, left in rows:
+        for t, kind, value in rows:
             delay = mono0 + (t - t0) - time.monotonic()
             if delay > 0 and stop.wait(delay):
                 return
-            wheels.put(WheelEncoders(header=Header(stamp=Time.from_sec(wall0 + t - t0),
-                                                   frame_id=frame),
-                                     **{right_field: cast(right), left_field: cast(left)}))
+            stamp = Time.from_sec(wall0 + t - t0)
+            if kind:
+                imu.put(Imu(header=Header(stamp=stamp, frame_id=imu_frame),
+                            angular_velocity=Vector3(z=value)))
+                continue
+            wheels.put(WheelEncoders(header=Header(stamp=stamp, frame_id=frame),
+                                     **{right_field: cast(value[0]), left_field: cast(value[1])}))
             node.counters["published"] += 1
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))

@@ -306,3 +306,41 @@ def test_a_late_gyro_is_waited_for_up_to_imu_max_delay(tmp_path, latency, fused)
         assert info["received puzzlebot/imu"] > 100
         assert (info.get("gyro fused", 0) >= 1) is fused, info
         assert "gyro lost: wheels alone" not in info, info  # (never fused: nothing was lost)
+
+
+def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
+    """source = replay: the wheels and the gz column of one CSV, at their recorded pace; the live
+    localisation's last pose is the offline replay's."""
+    import numpy as np
+
+    from odos.odometry import LocalisationParameters, replay
+    from odos.simulation import SimulationParameters, simulate_log
+    from odos.trajectory import read_wheel_log
+    log, imu, _, _ = simulate_log(3.0, SimulationParameters(slip_rate=1.0))
+    csv = tmp_path / "run.csv"
+    np.savetxt(csv, np.column_stack([log.t, log.right, log.left,
+                                     np.interp(log.t, imu.t, imu.gz)]),
+               fmt=["%.6f", "%d", "%d", "%.9f"], delimiter=",", header="t,ticks_r,ticks_l,gz",
+               comments="")
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        odom = Recorder(peer, "puzzlebot/odom")
+        gyro = Recorder(peer, "puzzlebot/imu")
+        for name in ("localisation", "encoder_bridge"):
+            group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
+                                "-p", "encoder_bridge.source=replay",
+                                "-p", f"encoder_bridge.replay_file={csv}")
+        got = odom.wait("puzzlebot/odom", len(log.t) - 2, timeout=30)
+        assert len(gyro.wait("puzzlebot/imu", len(log.t))) == len(log.t)
+        time.sleep(0.3)
+        info = node_info(peer, "puzzlebot", "localisation")["counters"]
+    offline = replay(read_wheel_log(csv), LocalisationParameters(imu_fusion="gyro"))
+    assert offline.counters.get("wheels alone", 0) <= 1
+    last = got[-1][1]["pose"]["pose"]
+    k = len(got) - 1  # the live odom's k-th pose is the offline one's (same references)
+    assert last["position"]["x"] == pytest.approx(offline.x[k], abs=1e-6)
+    assert last["position"]["y"] == pytest.approx(offline.y[k], abs=1e-6)
+    assert float(yaw_from_quaternion(**last["orientation"])) == pytest.approx(
+        offline.theta[k], abs=1e-6)
+    assert info.get("gyro fused", 0) >= 1 and not any("rejected" in key for key in info), info

@@ -212,7 +212,7 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
         channels, frames = asyncio.run(session())
     finally:
         view.terminate()
-        view.wait(10)
+        view.communicate(timeout=10)  # waits, and closes its pipes
     assert {c: v["schemaName"] for c, v in channels.items()} == {
         "/tf": "foxglove.FrameTransforms", "/puzzlebot/odom": "nav_msgs/msg/Odometry",
         "/puzzlebot/pose": "foxglove.PoseInFrame", "/puzzlebot/path": "foxglove.SceneUpdate",
