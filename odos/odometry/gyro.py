@@ -27,7 +27,7 @@ comes from their smoothed speeds, not from the sample's own |dphi| (which carrie
 error); the scale's Jacobian uses the turn rate smoothed over earlier samples, not this step's
 (which carries this step's noise).
 
-numpy for the 6x6 update; :class:`GyroPairing` holds wheel samples until the gyro covers their
+Plain floats for the 6x6 update (numpy's per-call cost dominates at that size); :class:`GyroPairing` holds wheel samples until the gyro covers their
 stamp, the same way live and in replay.
 """
 
@@ -71,20 +71,27 @@ class GyroHeadingFilter:
         self.e = 0.0  # rad, the wheels' heading reading's quantisation error (its estimate)
         self._rate = 0.0  # rad/s, the turn rate smoothed (the scale's Jacobian)
         # [theta, b, s, e]
-        self.P = np.diag([heading_variance, c.gyro_bias_initial_std ** 2,
-                          c.gyro_scale_std ** 2 + SCALE_RANDOM_WALK ** 2, 0.0])
+        self._P = [[0.0] * 4 for _ in range(4)]  # rows of floats: this runs at the wheel rate
+        for i, v in enumerate((heading_variance, c.gyro_bias_initial_std ** 2,
+                               c.gyro_scale_std ** 2 + SCALE_RANDOM_WALK ** 2, 0.0)):
+            self._P[i][i] = v
         self.samples.clear()
         self.fusing: bool | None = None  # None until the first interval
 
     def set_heading_variance(self, variance: float) -> None:
         """The heading was set from outside (set_pose): its variance, no correlation left."""
-        self.P[0, :] = 0.0
-        self.P[:, 0] = 0.0
-        self.P[0, 0] = variance
+        for i in range(4):
+            self._P[0][i] = self._P[i][0] = 0.0
+        self._P[0][0] = variance
 
     @property
     def heading_variance(self) -> float:
-        return float(self.P[0, 0])
+        return self._P[0][0]
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariance of [theta, b, s, e] (a copy)."""
+        return np.array(self._P)
 
     @property
     def bias(self) -> float:
@@ -158,15 +165,13 @@ class GyroHeadingFilter:
         k = c.gyro_scale * (1.0 + self.s)
         predicted = (g - (c.gyro_bias + self.b) * dt) / k
         # [theta_k, b, s, e_k, theta_(k-1), e_(k-1)]: the previous heading and quantisation error
-        # join the state for the update (stochastic cloning), then leave
-        P = self.P
-        A = np.zeros((6, 6))
-        A[:4, :4] = P
-        A[4, :4], A[:4, 4], A[4, 4] = P[0], P[:, 0], P[0, 0]
-        A[5, :4], A[:4, 5], A[5, 5] = P[3], P[:, 3], P[3, 3]
-        A[4, 5] = A[5, 4] = P[0, 3]
-        # A = F A F^T with F the identity but for row 0 (theta_k depends on b and s): two
-        # row and column operations instead of two 6x6 products (this runs at the wheel rate)
+        # join the state for the update (stochastic cloning), then leave. Plain floats: numpy's
+        # per-call cost on 6x6 matrices is most of the time here.
+        P = self._P
+        A = [row + [row[0], row[3]] for row in P]
+        A.append(P[0] + [P[0][0], P[0][3]])
+        A.append(P[3] + [P[3][0], P[3][3]])
+        # A = F A F^T with F the identity but for row 0 (theta_k depends on b and s)
         f_b = -dt / k
         # d(predicted)/ds = -(turn)/(1 + s), the turn from the gyro's rate smoothed over the
         # samples before this one: this step's own turn carries this step's noise, and a
@@ -174,60 +179,61 @@ class GyroHeadingFilter:
         f_s = -self._rate * dt / (1.0 + self.s)
         a = 1.0 - math.exp(-dt / RATE_SMOOTHING_S)
         self._rate += a * (predicted / dt - self._rate)
-        A[0] += f_b * A[1] + f_s * A[2]
-        A[:, 0] += f_b * A[:, 1] + f_s * A[:, 2]
-        A[0, 0] += c.gyro_noise_density ** 2 * dt / (k * k)
-        A[1, 1] += c.gyro_bias_random_walk ** 2 * dt
-        A[2, 2] += SCALE_RANDOM_WALK ** 2 * dt
+        r0, r1, r2 = A[:3]
+        for j in range(6):
+            r0[j] += f_b * r1[j] + f_s * r2[j]
+        for row in A:
+            row[0] += f_b * row[1] + f_s * row[2]
+        A[0][0] += c.gyro_noise_density ** 2 * dt / (k * k)
+        A[1][1] += c.gyro_bias_random_walk ** 2 * dt
+        A[2][2] += SCALE_RANDOM_WALK ** 2 * dt
         e_prev = self.e
         if wheels_moved:  # a new reading's quantisation error, independent of the last
-            A[3, :] = 0.0
-            A[:, 3] = 0.0
-            A[3, 3] = quantisation
+            for row in A:
+                row[3] = 0.0
+            A[3] = [0.0, 0.0, 0.0, quantisation, 0.0, 0.0]
             e_now = 0.0
         else:
             e_now = e_prev
         # the wheels' change = theta_k - theta_(k-1) + e_k - e_(k-1) + slip noise
-        h_a = A[0] + A[3] - A[4] - A[5]  # H A
-        innovation_var = float(h_a[0] + h_a[3] - h_a[4] - h_a[5]) + var_wheels
+        h_a = [w + x - y - z for w, x, y, z in zip(A[0], A[3], A[4], A[5])]  # H A
+        innovation_var = h_a[0] + h_a[3] - h_a[4] - h_a[5] + var_wheels
         innovation = dtheta_wheels - (predicted + e_now - e_prev)
         if innovation * innovation > c.slip_gate * innovation_var:
             self.counters["slip rejected"] += 1
-            self.P = A[:4, :4].copy()
+            self._P = [row[:4] for row in A[:4]]
             self.e = e_now
-            return HeadingStep(float(predicted), fused=True, slip=True,
-                               innovation=float(innovation))
-        gain = h_a / innovation_var
-        correction = gain * innovation
-        self.b += float(correction[1])
-        self.s += float(correction[2])
-        self.e = e_now + float(correction[3])
+            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation)
+        gain = [h / innovation_var for h in h_a]
+        self.b += gain[1] * innovation
+        self.s += gain[2] * innovation
+        self.e = e_now + gain[3] * innovation
         # P - K S K^T, with K S = (H A)^T: symmetric by construction
-        self.P = A[:4, :4] - np.outer(gain[:4], h_a[:4])
+        self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
         self.counters["fused"] += 1
-        return HeadingStep(float(predicted + correction[0]), fused=True,
-                           innovation=float(innovation))
+        return HeadingStep(predicted + gain[0] * innovation, fused=True, innovation=innovation)
 
     def _wheels_alone(self, dt: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
         if self.fusing is not False:
             self.counters["gyro lost"] += 1
         self.fusing = False
         self.counters["wheels alone"] += 1
-        self.P[0, 0] += var_wheels
-        self.P[1, 1] += self.cfg.gyro_bias_random_walk ** 2 * dt
-        self.P[2, 2] += SCALE_RANDOM_WALK ** 2 * dt
+        self._P[0][0] += var_wheels
+        self._P[1][1] += self.cfg.gyro_bias_random_walk ** 2 * dt
+        self._P[2][2] += SCALE_RANDOM_WALK ** 2 * dt
         return HeadingStep(dtheta_wheels, fused=False)
 
     # --- persistence --------------------------------------------------------------------------
 
     def snapshot(self) -> list[float]:
-        return [self.b, self.s, self.e, *self.P.ravel().tolist()]
+        return [self.b, self.s, self.e, *(v for row in self._P for v in row)]
 
     def restore(self, state) -> None:
         if len(state) != 19 or not all(math.isfinite(v) for v in state):
             raise ValueError(f"state: gyro has {len(state)} entries or a non-finite one")
         self.b, self.s, self.e = (float(v) for v in state[:3])
-        self.P = np.array(state[3:], dtype=float).reshape(4, 4)
+        values = [float(v) for v in state[3:]]
+        self._P = [values[4 * i:4 * i + 4] for i in range(4)]
 
 
 class GyroPairing:

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from odos.calibration import calibrate_gyro
 from odos.odometry import GyroHeadingFilter, LocalisationParameters, replay
@@ -227,3 +229,70 @@ def test_a_restarted_service_continues_with_the_gyros_bias_and_covariance():
     assert again.gyro.bias != FUSED.gyro_bias  # something was learnt, and kept
     with pytest.raises(ValueError, match="gyro"):
         WheelOdometry(FUSED).restore({**state, "gyro": [0.0, float("nan")]})
+
+
+_steps = st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0), st.floats(-0.05, 0.05),
+                            st.floats(0.0, 1e-4), st.booleans()), min_size=1, max_size=60)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_steps)
+def test_property_the_covariance_stays_symmetric_and_positive_semidefinite(steps):
+    """Whatever the gyro and the wheels say (agreeing, disagreeing, slipping, standing)."""
+    f = GyroHeadingFilter(FUSED)
+    t = 0.0
+    f.add_gyro(t, 0.0)
+    for dt, rate, disagree, var, moved in steps:
+        f.add_gyro(t + dt, rate)
+        f.step(t, t + dt, rate * dt + disagree, var, quantisation=1e-7, wheels_moved=moved)
+        t += dt
+        P = f.P
+        np.testing.assert_allclose(P, P.T, atol=1e-18)
+        assert np.linalg.eigvalsh(P).min() > -1e-12 * max(1.0, np.abs(P).max())
+        assert f.heading_variance >= 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0)), min_size=1,
+                max_size=60))
+def test_property_a_gyro_that_agrees_with_the_wheels_changes_nothing(steps):
+    """A bias-free, scale-true gyro that says exactly what the wheels say: every fused heading
+    change is the wheels' own, and the bias and scale stay at zero."""
+    f = GyroHeadingFilter(LocalisationParameters(imu_fusion="gyro", gyro_bias=0.0))
+    t = 0.0
+    f.add_gyro(t, 0.0)
+    for dt, rate in steps:
+        f.add_gyro(t + dt, rate)
+        step = f.step(t, t + dt, rate * dt, 1e-6, quantisation=0.0, wheels_moved=True)
+        assert step.fused and not step.slip
+        assert step.dtheta == pytest.approx(rate * dt, abs=1e-12)
+        t += dt
+    assert abs(f.b) < 1e-9 and abs(f.s) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.floats(0.001, 0.03)), min_size=1, max_size=80))
+def test_property_the_pairing_keeps_stamp_order_and_never_waits_past_max_delay(events):
+    """Wheel samples come out in their stamp order, each either covered by a gyro sample at
+    or after its stamp or released because a wheel sample max_delay newer came."""
+    from odos.odometry import GyroPairing
+    f = GyroHeadingFilter(FUSED)
+    pairing = GyroPairing(f, max_delay=0.1)
+    t_wheel = t_gyro = 0.0
+    released = []
+    newest = -1.0
+    for is_gyro, dt in events:
+        if is_gyro:
+            t_gyro += dt
+            f.add_gyro(t_gyro, 0.0)
+            out = pairing.offer_gyro()
+        else:
+            t_wheel += dt
+            newest = t_wheel
+            out = pairing.offer_wheels(t_wheel, t_wheel)
+        for stamp in out:
+            covered = f.covered_until() is not None and f.covered_until() >= stamp
+            assert covered or newest - stamp >= 0.1
+        released += out
+    assert released == sorted(released)
+    assert all(newest - stamp < 0.1 for stamp, _ in pairing.pending)
