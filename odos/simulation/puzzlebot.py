@@ -174,14 +174,15 @@ PATHS = {"square": square_path, "circle": circle_path, "umbmark": umbmark_path,
 
 
 def simulate_log(seconds: float, parameters: SimulationParameters | None = None,
-                 path: str = "square", kinematics: KinematicsParameters | None = None):
-    """An offline run of the built-in path at ``rate_hz``: (wheel log of ticks, gyro log or None,
-    true trajectory with the heading unwrapped, the simulator). What tests and benchmarks replay."""
+                 path="square", kinematics: KinematicsParameters | None = None):
+    """An offline run at ``rate_hz`` of a built-in path (its name) or of ``path(t, side, v, w)
+    -> (v m/s, w rad/s)``: (wheel log of ticks, gyro log or None, true trajectory with the
+    heading unwrapped, the simulator). What tests and benchmarks replay."""
     from ..trajectory import ImuLog, Trajectory, WheelLog
     p = parameters or SimulationParameters()
     sim = PuzzlebotSim(kinematics, p)
     dt = 1.0 / p.rate_hz
-    drive = PATHS[path]
+    drive = PATHS[path] if isinstance(path, str) else path
     rows, truth, gyro = [sim.reading()], [(sim.t, 0.0, 0.0, 0.0)], []
     for _ in range(int(round(seconds * p.rate_hz))):
         v, w = drive(sim.t, p.square_side, p.linear_speed, p.angular_speed)
