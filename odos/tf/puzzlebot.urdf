@@ -86,6 +86,17 @@
     <origin xyz="0 0 0.065" rpy="0 0 0"/>
   </joint>
 
+  <!-- where localisation.imu_fusion expects the gyro: on the board, z up (localisation uses
+       angular_velocity.z as the yaw rate, so the IMU is mounted flat) -->
+  <link name="imu_link">
+    <visual><geometry><box size="0.02 0.02 0.005"/></geometry></visual>
+  </link>
+  <joint name="imu_joint" type="fixed">
+    <parent link="base_link"/>
+    <child link="imu_link"/>
+    <origin xyz="0 0 0.03" rpy="0 0 0"/>
+  </joint>
+
   <link name="camera_link">
     <visual><geometry><box size="0.015 0.03 0.02"/></geometry></visual>
   </link>

@@ -131,7 +131,8 @@ def test_a_late_subscriber_receives_the_statics(pipeline):
     assert by_child["base_link"]["header"]["frame_id"] == "base_footprint"
     assert by_child["base_link"]["transform"]["translation"]["z"] == 0.05
     assert {"chassis", "caster_link", "base_laser", "camera_link",
-            "camera_link_optical"} <= set(by_child)
+            "camera_link_optical", "imu_link"} <= set(by_child)
+    assert by_child["imu_link"]["header"]["frame_id"] == "base_link"
 
 
 def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):

@@ -25,7 +25,7 @@ def test_statics_are_one_merged_message_with_map_to_odom_from_the_parameters():
     assert (m2o.transform.translation.x, m2o.transform.translation.y) == (1.0, 2.0)
     q = quaternion_from_rpy(0, 0, 1.5)
     assert m2o.transform.rotation.z == pytest.approx(q[2])
-    assert len(msg.transforms) == 7  # map->odom and six fixed joints of the URDF
+    assert len(msg.transforms) == 8  # map->odom and seven fixed joints of the URDF
 
 
 def test_joint_state_with_mismatched_lengths_is_rejected():
