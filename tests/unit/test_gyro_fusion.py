@@ -296,3 +296,14 @@ def test_property_the_pairing_keeps_stamp_order_and_never_waits_past_max_delay(e
         released += out
     assert released == sorted(released)
     assert all(newest - stamp < 0.1 for stamp, _ in pairing.pending)
+
+
+@pytest.mark.parametrize("imu_rate_hz", [200.0, 150.0])
+def test_a_gyro_at_another_rate_than_the_wheels_is_integrated_over_each_wheel_interval(
+        imu_rate_hz):
+    """200 Hz (two samples a wheel interval) and 150 Hz (samples straddling the wheels' stamps:
+    their intervals are split by overlap)."""
+    log, imu, truth, _ = simulate_log(300.0, SimulationParameters(
+        seed=2, imu_rate_hz=imu_rate_hz, slip_rate=0.05))
+    assert heading_rms(replay(log, FUSED, imu=imu), truth) * 3 <= heading_rms(
+        replay(log, WHEELS), truth)
