@@ -456,6 +456,9 @@ def integrate_samples(samples, kind: str, localisation: LocalisationParameters |
                 integrate(ready)
         for ready in pairing.flush():  # the tail the gyro does not cover: wheels alone
             integrate(ready)
+    if odo.gyro is not None:  # how many intervals the gyro covered, and how many it did not
+        for name in ("fused", "wheels alone"):
+            odo.counters[f"gyro {name}"] = odo.gyro.counters[name]
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows))

@@ -3,6 +3,7 @@ slip gated by chi-square), proven on the simulated Puzzlebot's ticks and gyro th
 replay the live service shares."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -177,7 +178,9 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     expected = replay(log, FUSED, imu=imu)
     for name, extra in (("csv", ["--imu", str(gz)]), ("bag", ["--imu", str(tmp_path / "imu_bag")])):
         text = odos("replay", str(wheels), *extra, "--out", str(tmp_path / f"{name}.tum"), *fused)
-        assert "gyro fused" in text
+        # every interval but the first (the gyro's first sample starts its stream: what came
+        # before it is not known)
+        assert re.search(r"gyro over (\d+) intervals", text).group(1) == str(len(log.t) - 2)
         got = read_pose_log(tmp_path / f"{name}.tum")
         np.testing.assert_allclose(got.theta, expected.theta, atol=1e-6)  # TUM's 9 digits
     text = odos("replay", str(with_column), "--out", str(tmp_path / "col.tum"), *fused)
