@@ -66,7 +66,12 @@ def serve_robot(node: Node, settings) -> None:
                 node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
             elif fusing[0]:  # it was fused: say it has gone
                 node.counters["gyro lost: wheels alone"] += 1
-                node.log.warning("%s: no gyro covers %s: wheels alone", settings.ns, keys.imu)
+                newest = gyro.covered_until()
+                node.log.warning(
+                    "%s: no gyro sample on %s covers the wheels' stamp %.3f (newest gyro stamp: "
+                    "%s): wheels alone. A gyro that stopped, or one on another clock",
+                    settings.ns, keys.imu, loc.odometry.stamp,
+                    "none" if newest is None else f"{newest:.3f}")
             fusing[0] = gyro.fusing
 
     fusing = [None]
