@@ -40,7 +40,7 @@ def scenario(name: str, seconds: float, sim: dict, path: str = "square", calibra
            "ratio": m_wheels.ape_heading_rmse_deg / max(m_fused.ape_heading_rmse_deg, 1e-12),
            "APE wheels [m]": m_wheels.ape_rmse_m, "APE fused [m]": m_fused.ape_rmse_m,
            "final heading fused [deg]": math.degrees(abs(float(final))),
-           "slip gated": fused.counters.get("slip rejected", 0)}
+           "slip gated": fused.counters.get("gyro slip rejected", 0)}
     return row, (truth, wheels, fused)
 
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..trajectory import ImuLog, Trajectory, interpolate_pose
-from .wheels import MAX_CONDITION, CalibrationError, Estimate, _lstsq, _windows
+from .twist import fit_turn
+from .wheels import CalibrationError, Estimate, _windows
 
 
 def calibrate_gyro(imu: ImuLog, truth: Trajectory, fit_until_s: float,
@@ -27,12 +28,9 @@ def calibrate_gyro(imu: ImuLog, truth: Trajectory, fit_until_s: float,
     i, j = np.array(pairs).T
     cg = np.concatenate([[0.0], np.cumsum(gz[1:] * np.diff(t))])
     yaw = np.unwrap(interpolate_pose(truth, t).theta)
-    a = np.column_stack([cg[j] - cg[i], -(t[j] - t[i])])
-    scale = np.linalg.norm(a, axis=0)
-    if np.any(scale == 0) or np.linalg.cond(a / scale) > MAX_CONDITION:
-        raise CalibrationError("the motion does not separate the gyro's scale from its bias: "
-                               "drive turns of different rates (and stand still)")
-    (inv_scale, bias_over_scale), (s_inv, s_bs) = _lstsq(a, yaw[j] - yaw[i])
+    # heading = (integral of gz - bias * T) / scale: linear in 1/scale and -bias/scale
+    (inv_scale, minus_bias_over_scale), (s_inv, s_bs) = fit_turn(cg, t, yaw, i, j)
+    bias_over_scale = -minus_bias_over_scale
     gyro_scale = 1.0 / inv_scale
     gyro_bias = bias_over_scale * gyro_scale
     scale_std = s_inv / inv_scale ** 2

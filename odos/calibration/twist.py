@@ -38,9 +38,7 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
     yaw = np.unwrap(gt.theta)
     cw = np.concatenate([[0.0], np.cumsum(w_int * dt_used)])
     ct = np.concatenate([[0.0], np.cumsum(dt_used)])
-    a = np.column_stack([cw[j] - cw[i], ct[j] - ct[i]])
-    _check(a, "turn rates: drive turns of different rates (and stand still) in the fitted part")
-    (sw, bw), (sw_std, bw_std) = _lstsq(a, yaw[j] - yaw[i])
+    (sw, bw), (sw_std, bw_std) = fit_turn(cw, ct, yaw, i, j)
     dth = np.concatenate([[0.0], (sw * w_int + bw) * dt_used])
     cum = np.cumsum(dth)
     theta = yaw[first] + (cum - cum[first]) - 0.5 * dth  # mid-step heading, from the reference
@@ -56,6 +54,17 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
                                                            gt.y[j] - gt.y[i]]))
     return {"linear_scale": Estimate(sv, sv_std), "linear_bias": Estimate(bv, bv_std),
             "angular_scale": Estimate(sw, sw_std), "angular_bias": Estimate(bw, bw_std)}
+
+
+def fit_turn(turned: np.ndarray, elapsed: np.ndarray, yaw: np.ndarray, i: np.ndarray,
+             j: np.ndarray):
+    """(scale, bias) and their standard errors with yaw[j] - yaw[i] = scale * (turned[j] -
+    turned[i]) + bias * (elapsed[j] - elapsed[i]) over the windows (i, j): a reported turn rate's
+    scale and bias (rad/s) from the reference's heading. ``turned`` and ``elapsed`` are
+    cumulative (rad, s)."""
+    a = np.column_stack([turned[j] - turned[i], elapsed[j] - elapsed[i]])
+    _check(a, "turn rates: drive turns of different rates (and stand still) in the fitted part")
+    return _lstsq(a, yaw[j] - yaw[i])
 
 
 def _check(a: np.ndarray, missing: str) -> None:

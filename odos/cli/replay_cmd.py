@@ -83,12 +83,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
           f"poses in {out}; "
           f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
-          + (f" gyro over {c.get('gyro fused', 0) + c.get('slip rejected', 0)} intervals "
-             f"({c.get('slip rejected', 0)} with a wheel slipping: gated), wheels alone over "
+          + (f" gyro over {c.get('gyro fused', 0) + c.get('gyro slip rejected', 0)} intervals "
+             f"({c.get('gyro slip rejected', 0)} with a wheel slipping: gated), wheels alone over "
              f"{c.get('gyro wheels alone', 0)};" if gyro else "")
           + 
           f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s")
-    if gyro and not c.get("gyro fused", 0) + c.get("slip rejected", 0):
+    if gyro and not c.get("gyro fused", 0) + c.get("gyro slip rejected", 0):
         imu_t = (imu or log.imu).t
         print(f"{args.input}: the gyro's stamps ({imu_t[0]:.3f} .. {imu_t[-1]:.3f} s) cover none "
               f"of the wheels' ({log.t[0]:.3f} .. {log.t[-1]:.3f} s): wheels alone")

@@ -53,6 +53,9 @@ class HeadingStep:
     fused: bool  # the gyro covered the interval
     slip: bool = False  # the wheels disagreed beyond the gate: the gyro alone moved the heading
     innovation: float = 0.0  # rad, wheels minus gyro prediction
+    #: "fusing" when the gyro covers an interval again (or for the first time), "lost" when it
+    #: stops covering them after it did, else ""
+    event: str = ""
 
 
 class GyroHeadingFilter:
@@ -157,8 +160,7 @@ class GyroHeadingFilter:
         g = self.integral(t0, t1)
         if g is None:
             return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels + 2 * quantisation)
-        if self.fusing is False:
-            self.counters["gyro back"] += 1
+        event = "" if self.fusing is True else "fusing"
         self.fusing = True
         c = self.cfg
         dt = t1 - t0
@@ -203,7 +205,8 @@ class GyroHeadingFilter:
             self.counters["slip rejected"] += 1
             self._P = [row[:4] for row in A[:4]]
             self.e = e_now
-            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation)
+            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation,
+                               event=event)
         gain = [h / innovation_var for h in h_a]
         self.b += gain[1] * innovation
         self.s += gain[2] * innovation
@@ -211,17 +214,19 @@ class GyroHeadingFilter:
         # P - K S K^T, with K S = (H A)^T: symmetric by construction
         self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
         self.counters["fused"] += 1
-        return HeadingStep(predicted + gain[0] * innovation, fused=True, innovation=innovation)
+        return HeadingStep(predicted + gain[0] * innovation, fused=True, innovation=innovation,
+                           event=event)
 
     def _wheels_alone(self, dt: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
-        if self.fusing is not False:
-            self.counters["gyro lost"] += 1
+        event = "lost" if self.fusing is True else ""
+        if event:
+            self.counters["lost"] += 1
         self.fusing = False
         self.counters["wheels alone"] += 1
         self._P[0][0] += var_wheels
         self._P[1][1] += self.cfg.gyro_bias_random_walk ** 2 * dt
         self._P[2][2] += SCALE_RANDOM_WALK ** 2 * dt
-        return HeadingStep(dtheta_wheels, fused=False)
+        return HeadingStep(dtheta_wheels, fused=False, event=event)
 
     # --- persistence --------------------------------------------------------------------------
 

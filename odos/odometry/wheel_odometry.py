@@ -48,6 +48,7 @@ class Update:
     gap: bool = False  # the interval was longer than max_gap
     resync: bool = False  # a new stream became the reference (the pose was kept)
     slip: bool = False  # the gyro gate refused the wheels' turn over this interval
+    gyro_event: str = ""  # "fusing" or "lost": the gyro began or stopped covering the intervals
 
     @property
     def moved(self) -> bool:
@@ -378,8 +379,6 @@ class WheelOdometry:
         self.cov6 = propagate(self.cov6, dx, dy, q)
         if heading is not None:  # the heading variance is the filter's; correlations are kept
             self.cov6 = _with_heading_variance(self.cov6, self.gyro.heading_variance)
-            if heading.slip:
-                self.counters["slip rejected"] += 1
         self.x += dx
         self.y += dy
         self.theta = wrap_angle(self.theta + dth)
@@ -401,8 +400,10 @@ class WheelOdometry:
         if kind == "gap":
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1
-        return Update(Status.INTEGRATED, reason, gap=kind == "gap",
-                      slip=heading is not None and heading.slip)
+        if heading is None:
+            return Update(Status.INTEGRATED, reason, gap=kind == "gap")
+        return Update(Status.INTEGRATED, reason, gap=kind == "gap", slip=heading.slip,
+                      gyro_event=heading.event)
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -456,9 +457,8 @@ def integrate_samples(samples, kind: str, localisation: LocalisationParameters |
                 integrate(ready)
         for ready in pairing.flush():  # the tail the gyro does not cover: wheels alone
             integrate(ready)
-    if odo.gyro is not None:  # how many intervals the gyro covered, and how many it did not
-        for name in ("fused", "wheels alone"):
-            odo.counters[f"gyro {name}"] = odo.gyro.counters[name]
+    if odo.gyro is not None:  # the filter's own counts: fused, slip rejected, wheels alone, lost
+        odo.counters.update({f"gyro {name}": n for name, n in odo.gyro.counters.items()})
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows))

@@ -61,13 +61,11 @@ class Localisation:
 
     def offer_imu(self, msg: Imu) -> tuple[str, list]:
         """(why refused or '', the wheel samples it releases)."""
-        if self.pairing is None:
-            return "localisation.imu_fusion is off", []
         if msg.header.frame_id != self.imu_frame:
             return (f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
                     f"{self.imu_frame!r} (localisation.imu_frame_id)"), []
         reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
-        return reason, ([] if reason else self.pairing.offer_gyro())
+        return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)
 
     def update(self, msg: WheelEncoders, received: float | None = None) -> Update:
         """One encoder sample; ``received`` (s since the epoch) lets the core check its stamp

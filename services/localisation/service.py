@@ -59,22 +59,17 @@ def serve_robot(node: Node, settings) -> None:
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
         odom.put(loc.message(loc.stamp_of(msg)))
         state.save_now_and_then()
-        gyro = loc.odometry.gyro
-        if gyro is not None and gyro.fusing != fusing[0]:  # say when the gyro goes and comes
-            if gyro.fusing:
-                node.counters["gyro fused"] += 1
-                node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
-            elif fusing[0]:  # it was fused: say it has gone
-                node.counters["gyro lost: wheels alone"] += 1
-                newest = gyro.covered_until()
-                node.log.warning(
-                    "%s: no gyro sample on %s covers the wheels' stamp %.3f (newest gyro stamp: "
-                    "%s): wheels alone. A gyro that stopped, or one on another clock",
-                    settings.ns, keys.imu, loc.odometry.stamp,
-                    "none" if newest is None else f"{newest:.3f}")
-            fusing[0] = gyro.fusing
-
-    fusing = [None]
+        if update.gyro_event == "fusing":  # say when the gyro comes and goes
+            node.counters["gyro fusion began"] += 1
+            node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
+        elif update.gyro_event == "lost":
+            node.counters["gyro lost: wheels alone"] += 1
+            newest = loc.odometry.gyro.covered_until()
+            node.log.warning(
+                "%s: no gyro sample on %s covers the wheels' stamp %.3f (newest gyro stamp: "
+                "%s): wheels alone. A gyro that stopped, or one on another clock",
+                settings.ns, keys.imu, loc.odometry.stamp,
+                "none" if newest is None else f"{newest:.3f}")
 
     def on_wheels(msg: WheelEncoders) -> None:
         for ready in loc.offer_wheels(msg, time.time()):

@@ -80,7 +80,7 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         time.sleep(0.5)
         info = node_info(bridge, "puzzlebot", "localisation")["counters"]
         assert info["received puzzlebot/imu"] == len(sent)
-        assert info.get("gyro fused", 0) >= 1
+        assert info.get("gyro fusion began", 0) >= 1
         assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
 
 
@@ -195,7 +195,7 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
         assert (p["position"]["x"], p["position"]["y"]) == pytest.approx((x, y), abs=1e-12)
         assert math.remainder(yaw - th, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
         compared += 1
-    assert compared >= 380 and offline.counters["slip rejected"] > 0
+    assert compared >= 380 and offline.counters["gyro slip rejected"] > 0
 
 
 #: the standard definitions, for zenoh-ros2-sdk's own registry (it computes the type hash and
@@ -275,7 +275,7 @@ def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
             odom.wait("puzzlebot/odom", len(steps) - 15)
             time.sleep(0.3)
             info = node_info(peer, "puzzlebot", "localisation")["counters"]
-            assert info.get("gyro fused", 0) >= 1, info
+            assert info.get("gyro fusion began", 0) >= 1, info
             assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
             last = odom.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["orientation"]
             # the gyro agrees with the wheels: the heading is the turn driven, up to the sleeps'
@@ -304,7 +304,7 @@ def test_a_late_gyro_is_waited_for_up_to_imu_max_delay(tmp_path, latency, fused)
         odom.wait("puzzlebot/odom", 200, timeout=20)
         info = node_info(peer, "puzzlebot", "localisation")["counters"]
         assert info["received puzzlebot/imu"] > 100
-        assert (info.get("gyro fused", 0) >= 1) is fused, info
+        assert (info.get("gyro fusion began", 0) >= 1) is fused, info
         assert "gyro lost: wheels alone" not in info, info  # (never fused: nothing was lost)
 
 
@@ -336,11 +336,11 @@ def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
         time.sleep(0.3)
         info = node_info(peer, "puzzlebot", "localisation")["counters"]
     offline = replay(read_wheel_log(csv), LocalisationParameters(imu_fusion="gyro"))
-    assert offline.counters.get("wheels alone", 0) <= 1
+    assert offline.counters["gyro wheels alone"] <= 1  # the first interval
     last = got[-1][1]["pose"]["pose"]
     k = len(got) - 1  # the live odom's k-th pose is the offline one's (same references)
     assert last["position"]["x"] == pytest.approx(offline.x[k], abs=1e-6)
     assert last["position"]["y"] == pytest.approx(offline.y[k], abs=1e-6)
     assert float(yaw_from_quaternion(**last["orientation"])) == pytest.approx(
         offline.theta[k], abs=1e-6)
-    assert info.get("gyro fused", 0) >= 1 and not any("rejected" in key for key in info), info
+    assert info.get("gyro fusion began", 0) >= 1 and not any("rejected" in key for key in info), info

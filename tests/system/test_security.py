@@ -64,7 +64,7 @@ def test_every_service_works_and_monitor_reads_everything(secured):
         assert Seen(monitor, key).wait(20), key
     info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
             monitor.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
-    assert info[0]["counters"].get("gyro fused", 0) >= 1, info[0]["counters"]
+    assert info[0]["counters"].get("gyro fusion began", 0) >= 1, info[0]["counters"]
     statics = [r.ok for r in monitor.get("puzzlebot/tf_static", timeout=3) if r.ok is not None]
     assert statics
     nodes = odos_cli("nodes", "-e", endpoint, "--secure", str(certs), "--as", "monitor")
@@ -136,7 +136,7 @@ def test_monitor_cannot_feed_localisation_a_gyro(secured):
         info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
                 witness.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
         counters = info[0]["counters"]
-        assert counters.get("gyro fused", 0) >= 1
+        assert counters.get("gyro fusion began", 0) >= 1
         assert not [k for k in counters if "intruder_imu" in k], counters
         pub.undeclare()
 

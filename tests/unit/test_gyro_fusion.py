@@ -43,7 +43,7 @@ def test_fusion_cuts_the_heading_error_of_slip_at_least_threefold(slipping_run):
     assert heading_rms(fused, truth) * 3 <= heading_rms(wheels, truth)
     assert evaluate(fused, truth)[0].ape_rmse_m < evaluate(wheels, truth)[0].ape_rmse_m
     # most slipping samples were gated out (each event is 30 samples), and counted
-    assert fused.counters["slip rejected"] >= 15 * bot.slip_events
+    assert fused.counters["gyro slip rejected"] >= 15 * bot.slip_events
 
 
 @pytest.fixture(scope="module")
