@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from odos.runtime import ServiceGroup, open_session
 from odos.config import ZenohParameters
+from odos.runtime import ServiceGroup, open_session
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
@@ -31,8 +31,12 @@ class Cluster(ServiceGroup):
     library's ServiceGroup with the benchmarks' defaults (quiet logs, no inherited ODOS_*)."""
 
     def __init__(self):
-        super().__init__(tempfile.mkdtemp(prefix="odos-bench-"), env={"ODOS_LOG_LEVEL": "WARNING"},
-                         cwd=ROOT, clean_env=True)
+        super().__init__(
+            tempfile.mkdtemp(prefix="odos-bench-"),
+            env={"ODOS_LOG_LEVEL": "WARNING"},
+            cwd=ROOT,
+            clean_env=True,
+        )
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
 
@@ -58,10 +62,15 @@ def percentiles(values_s) -> dict:
 
 
 def machine() -> dict:
-    return {"python": platform.python_version(), "machine": platform.machine(),
-            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "system": platform.system(), "zenoh": zenoh.__version__ if hasattr(zenoh, "__version__")
-            else "1.x", "date": time.strftime("%Y-%m-%d")}
+    return {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "system": platform.system(),
+        "zenoh": zenoh.__version__ if hasattr(zenoh, "__version__") else "1.x",
+        "date": time.strftime("%Y-%m-%d"),
+    }
 
 
 def save(name: str, result: dict) -> Path:
@@ -73,11 +82,16 @@ def save(name: str, result: dict) -> Path:
 
 def table(rows: list[dict], columns: list[str]) -> str:
     widths = [max(len(c), *(len(_fmt(r.get(c))) for r in rows)) for c in columns]
-    out = ["| " + " | ".join(c.ljust(w) for c, w in zip(columns, widths)) + " |",
-           "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    out = [
+        "| " + " | ".join(c.ljust(w) for c, w in zip(columns, widths, strict=False)) + " |",
+        "|" + "|".join("-" * (w + 2) for w in widths) + "|",
+    ]
     for r in rows:
-        out.append("| " + " | ".join(_fmt(r.get(c)).ljust(w) for c, w in zip(columns, widths))
-                   + " |")
+        out.append(
+            "| "
+            + " | ".join(_fmt(r.get(c)).ljust(w) for c, w in zip(columns, widths, strict=False))
+            + " |"
+        )
     return "\n".join(out)
 
 
@@ -90,6 +104,7 @@ def _fmt(v) -> str:
 def sample_args(argv, doc: str, default: int):
     """The --samples flag of the latency benchmarks."""
     import argparse
+
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--samples", type=int, default=default)
     return ap.parse_args(argv)

@@ -25,9 +25,13 @@ from odos.simulation import PuzzlebotSim, square_path
 
 from .common import ROOT, free_port, save, session, table
 
-OUTPUT = {"localisation": "puzzlebot/odom", "tf_tree": "puzzlebot/tf",
-          "joint_states": "puzzlebot/joint_states", "encoder_bridge": "puzzlebot/odom",
-          "router": "puzzlebot/odom"}
+OUTPUT = {
+    "localisation": "puzzlebot/odom",
+    "tf_tree": "puzzlebot/tf",
+    "joint_states": "puzzlebot/joint_states",
+    "encoder_bridge": "puzzlebot/odom",
+    "router": "puzzlebot/odom",
+}
 
 
 def _child(log_dir: Path, service: str) -> psutil.Process:
@@ -40,13 +44,28 @@ def _child(log_dir: Path, service: str) -> psutil.Process:
 
 def kill_and_time(service: str) -> dict:
     import msgspec
+
     log_dir = Path(tempfile.mkdtemp(prefix="odos-faults-"))
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
     env["ODOS_LOG_LEVEL"] = "WARNING"
-    up = subprocess.Popen([sys.executable, "-m", "odos.cli", "up", "-l", f"tcp/127.0.0.1:{port}",
-                           "--log-dir", str(log_dir)], cwd=ROOT, stdout=subprocess.PIPE,
-                          stderr=subprocess.DEVNULL, text=True, env=env)
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            f"tcp/127.0.0.1:{port}",
+            "--log-dir",
+            str(log_dir),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
     try:
         while not up.stdout.readline().startswith("x "):
             if up.poll() is not None:
@@ -62,12 +81,16 @@ def kill_and_time(service: str) -> dict:
             if key in ("puzzlebot/odom", "puzzlebot/ground_truth"):
                 d = msgspec.msgpack.decode(sample.payload.to_bytes())
                 st = (d["header"]["stamp"]["sec"], d["header"]["stamp"]["nanosec"])
-                p = d["pose"]["pose"]["position"] if "covariance" in d["pose"] else \
-                    d["pose"]["position"]
+                p = (
+                    d["pose"]["pose"]["position"]
+                    if "covariance" in d["pose"]
+                    else d["pose"]["position"]
+                )
                 if key == "puzzlebot/odom":
                     got["odom"].append((now, st, p["x"], p["y"]))
                 else:
                     got["truth"][st] = (p["x"], p["y"])
+
         sub = s.declare_subscriber("puzzlebot/**", on)
         time.sleep(3.0)
         victim = _child(log_dir, service)
@@ -80,14 +103,21 @@ def kill_and_time(service: str) -> dict:
         time.sleep(1.0)
         before = [o for o in got["odom"] if o[0] < t_kill][-1]
         after = [o for o in got["odom"] if o[0] > t_kill + back]
-        errors = [math.hypot(o[2] - got["truth"][o[1]][0], o[3] - got["truth"][o[1]][1])
-                  for o in after[:5] if o[1] in got["truth"]]
+        errors = [
+            math.hypot(o[2] - got["truth"][o[1]][0], o[3] - got["truth"][o[1]][1])
+            for o in after[:5]
+            if o[1] in got["truth"]
+        ]
         sub.undeclare()
         s.close()
-        return {"killed": service, "output back s": back,
-                "odom jump m": math.hypot(after[0][2] - before[2], after[0][3] - before[3])
-                if after else math.nan,
-                "error to truth after m": max(errors) if errors else math.nan}
+        return {
+            "killed": service,
+            "output back s": back,
+            "odom jump m": math.hypot(after[0][2] - before[2], after[0][3] - before[3])
+            if after
+            else math.nan,
+            "error to truth after m": max(errors) if errors else math.nan,
+        }
     finally:
         up.send_signal(signal.SIGINT)
         up.wait(30)
@@ -104,11 +134,15 @@ def loss_cost(fraction: float = 0.2, seconds: float = 120.0, seed: int = 3) -> d
     keep = np.random.default_rng(seed).random(len(rows)) >= fraction
     keep[0] = keep[-1] = True
     full = integrate_samples(((r.t, r.right_ticks, r.left_ticks) for r in rows), "ticks")
-    lossy = integrate_samples(((r.t, r.right_ticks, r.left_ticks)
-                               for r, k in zip(rows, keep) if k), "ticks")
-    return {"lost fraction": 1 - keep.mean(), "samples": len(rows),
-            "final pose difference um": 1e6 * float(math.hypot(full.x[-1] - lossy.x[-1],
-                                                        full.y[-1] - lossy.y[-1]))}
+    lossy = integrate_samples(
+        ((r.t, r.right_ticks, r.left_ticks) for r, k in zip(rows, keep, strict=False) if k), "ticks"
+    )
+    return {
+        "lost fraction": 1 - keep.mean(),
+        "samples": len(rows),
+        "final pose difference um": 1e6
+        * float(math.hypot(full.x[-1] - lossy.x[-1], full.y[-1] - lossy.y[-1])),
+    }
 
 
 def main(argv=None) -> int:

@@ -39,15 +39,18 @@ def main(argv=None) -> int:
         while not health.exists():
             time.sleep(0.05)
         shell = _cost(["sh", "-c", f"test $(( $(date +%s) - $(stat -c %Y {health}) )) -lt 5"])
-        probe = _cost([sys.executable, "-m", "odos.cli", "probe", "localisation", "-e",
-                       c.endpoint])
-    rows = [{"check": "health file (sh + stat)", **shell},
-            {"check": "odos probe (Python + Zenoh)", **probe}]
+        probe = _cost([sys.executable, "-m", "odos.cli", "probe", "localisation", "-e", c.endpoint])
+    rows = [
+        {"check": "health file (sh + stat)", **shell},
+        {"check": "odos probe (Python + Zenoh)", **probe},
+    ]
     for r in rows:
         r["cpu / shell"] = r["cpu_s"] / shell["cpu_s"] if shell["cpu_s"] else float("nan")
     print(table(rows, ["check", "cpu_s", "passed", "cpu / shell"]))
-    print(f"at one check every 5 s: {shell['cpu_s'] / 5 * 100:.3f} % of a core (health file), "
-          f"{probe['cpu_s'] / 5 * 100:.1f} % (odos probe), per service")
+    print(
+        f"at one check every 5 s: {shell['cpu_s'] / 5 * 100:.3f} % of a core (health file), "
+        f"{probe['cpu_s'] / 5 * 100:.1f} % (odos probe), per service"
+    )
     print(f"written to {save('health', {'rows': rows})}")
     return 0
 

@@ -23,24 +23,34 @@ FUSED = LocalisationParameters(kr=1e-4, kl=1e-4, imu_fusion="gyro")
 
 
 def scenario(name: str, seconds: float, sim: dict, path: str = "square", calibrate=False):
-    log, imu, truth, bot = simulate_log(seconds, SimulationParameters(imu_rate_hz=100.0, **sim),
-                                        path)
+    log, imu, truth, bot = simulate_log(
+        seconds, SimulationParameters(imu_rate_hz=100.0, **sim), path
+    )
     fused_cfg = FUSED
     if calibrate:
         found = calibrate_gyro(imu, truth, fit_until_s=120.0)
         fused_cfg = LocalisationParameters(
-            kr=1e-4, kl=1e-4, imu_fusion="gyro", gyro_scale=found["gyro_scale"].value,
-            gyro_bias=found["gyro_bias"].value, gyro_scale_std=0.0)
+            kr=1e-4,
+            kl=1e-4,
+            imu_fusion="gyro",
+            gyro_scale=found["gyro_scale"].value,
+            gyro_bias=found["gyro_bias"].value,
+            gyro_scale_std=0.0,
+        )
     wheels, fused = replay(log, WHEELS, imu=imu), replay(log, fused_cfg, imu=imu)
     m_wheels, m_fused = evaluate(wheels, truth)[0], evaluate(fused, truth)[0]
     final = wrap_angle(fused.theta[-1] - interpolate_pose(truth, fused.t[-1:]).theta[0])
-    row = {"scenario": name, "slip events": bot.slip_events,
-           "heading rms wheels [deg]": m_wheels.ape_heading_rmse_deg,
-           "heading rms fused [deg]": m_fused.ape_heading_rmse_deg,
-           "ratio": m_wheels.ape_heading_rmse_deg / max(m_fused.ape_heading_rmse_deg, 1e-12),
-           "APE wheels [m]": m_wheels.ape_rmse_m, "APE fused [m]": m_fused.ape_rmse_m,
-           "final heading fused [deg]": math.degrees(abs(float(final))),
-           "slip gated": fused.counters.get("gyro slip rejected", 0)}
+    row = {
+        "scenario": name,
+        "slip events": bot.slip_events,
+        "heading rms wheels [deg]": m_wheels.ape_heading_rmse_deg,
+        "heading rms fused [deg]": m_fused.ape_heading_rmse_deg,
+        "ratio": m_wheels.ape_heading_rmse_deg / max(m_fused.ape_heading_rmse_deg, 1e-12),
+        "APE wheels [m]": m_wheels.ape_rmse_m,
+        "APE fused [m]": m_fused.ape_rmse_m,
+        "final heading fused [deg]": math.degrees(abs(float(final))),
+        "slip gated": fused.counters.get("gyro slip rejected", 0),
+    }
     return row, (truth, wheels, fused)
 
 
@@ -48,6 +58,7 @@ def fusion_cost(seconds: float = 120.0, repeats: int = 3) -> dict:
     """The live integrator's cost per wheel sample with and without the filter: the per-sample
     engine (the service's) on one log, best of ``repeats``, alternated."""
     import time
+
     log, imu, _, _ = simulate_log(seconds, SimulationParameters(imu_rate_hz=100.0))
     best = {"wheels": math.inf, "fused": math.inf}
     for _ in range(repeats):
@@ -55,8 +66,11 @@ def fusion_cost(seconds: float = 120.0, repeats: int = 3) -> dict:
             t0 = time.perf_counter()
             replay(log, cfg, engine="per-sample", imu=imu)
             best[name] = min(best[name], (time.perf_counter() - t0) / len(log.t))
-    return {"wheels_us": best["wheels"] * 1e6, "fused_us": best["fused"] * 1e6,
-            "ratio": best["fused"] / best["wheels"]}
+    return {
+        "wheels_us": best["wheels"] * 1e6,
+        "fused_us": best["fused"] * 1e6,
+        "ratio": best["fused"] / best["wheels"],
+    }
 
 
 def main(argv=None) -> int:
@@ -66,25 +80,32 @@ def main(argv=None) -> int:
     slip = {"slip_rate": 0.05}
     rows, runs = [], {}
     for name, seconds, sim, path, cal in (
-            ("slip", 600.0, slip, "square", False),
-            ("slip + 3 % scale", 600.0, {**slip, "gyro_scale_error": 0.03}, "square", False),
-            ("slip + 3 % scale, calibrated", 600.0, {**slip, "gyro_scale_error": 0.03}, "square",
-             True),
-            ("no slip", 600.0, {}, "square", False),
-            ("standing 60 s", 60.0, {}, "none", False)):
+        ("slip", 600.0, slip, "square", False),
+        ("slip + 3 % scale", 600.0, {**slip, "gyro_scale_error": 0.03}, "square", False),
+        ("slip + 3 % scale, calibrated", 600.0, {**slip, "gyro_scale_error": 0.03}, "square", True),
+        ("no slip", 600.0, {}, "square", False),
+        ("standing 60 s", 60.0, {}, "none", False),
+    ):
         row, runs[name] = scenario(name, seconds, sim, path, cal)
         rows.append(row)
     columns = list(rows[0])
     print(table(rows, columns))
     cost = fusion_cost()
-    print(f"per-sample cost, fused / wheels alone (same log, same process): {cost['ratio']:.2f}x "
-          f"({cost['fused_us']:.1f} us vs {cost['wheels_us']:.1f} us)")
+    print(
+        f"per-sample cost, fused / wheels alone (same log, same process): {cost['ratio']:.2f}x "
+        f"({cost['fused_us']:.1f} us vs {cost['wheels_us']:.1f} us)"
+    )
     print(f"results: {save('imu', {'rows': rows, 'cost': cost})}")
     if args.plot:
         from odos.plotting import plot_heading_fusion
+
         truth, wheels, fused = runs["slip"]
-        plot_heading_fusion(truth, {"wheels alone": wheels, "wheels + gyro": fused}, args.plot,
-                            title="600 s square, 38 slip events, gyro bias 0.5 deg/s")
+        plot_heading_fusion(
+            truth,
+            {"wheels alone": wheels, "wheels + gyro": fused},
+            args.plot,
+            title="600 s square, 38 slip events, gyro bias 0.5 deg/s",
+        )
         print(f"plot: {args.plot}")
     return 0
 

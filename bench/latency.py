@@ -22,8 +22,19 @@ def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
     with Cluster() as c:
         c.service("localisation")
         c.service("tf_tree")
-        c.start("null_relay", ["-m", "bench.null_relay", "-e", c.endpoint, "--from",
-                               "bench/relay_in", "--to", "bench/relay_out"])
+        c.start(
+            "null_relay",
+            [
+                "-m",
+                "bench.null_relay",
+                "-e",
+                c.endpoint,
+                "--from",
+                "bench/relay_in",
+                "--to",
+                "bench/relay_out",
+            ],
+        )
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             for name in ("localisation", "tf_tree"):
@@ -50,24 +61,38 @@ def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
                         t0 = sent.get(key)
                         if t0 is not None:
                             got[path].append((now - t0) / 1e9)
+
                 return on
 
-            subs = [rx.declare_subscriber("bench/raw", receiver("raw", "raw")),
-                    rx.declare_subscriber("bench/relay_out", receiver("relay", "relay")),
-                    rx.declare_subscriber("puzzlebot/odom", receiver("odom", "wheels")),
-                    rx.declare_subscriber("puzzlebot/tf", receiver("tf", "wheels"))]
-            pubs = {k: tx.declare_publisher(k) for k in ("bench/raw", "bench/relay_in",
-                                                         "puzzlebot/wheels")}
+            subs = [
+                rx.declare_subscriber("bench/raw", receiver("raw", "raw")),
+                rx.declare_subscriber("bench/relay_out", receiver("relay", "relay")),
+                rx.declare_subscriber("puzzlebot/odom", receiver("odom", "wheels")),
+                rx.declare_subscriber("puzzlebot/tf", receiver("tf", "wheels")),
+            ]
+            pubs = {
+                k: tx.declare_publisher(k)
+                for k in ("bench/raw", "bench/relay_in", "puzzlebot/wheels")
+            }
             time.sleep(1.0)
             for i in range(samples + 50):
                 t = 1000.0 + i * 0.01
-                msg = WheelEncoders(header=Header(stamp=Time.from_sec(t)), right_ticks=i * 10,
-                                    left_ticks=i * 9, right_angle=i * 0.1, left_angle=i * 0.09,
-                                    right_speed=4.0, left_speed=3.6)
+                msg = WheelEncoders(
+                    header=Header(stamp=Time.from_sec(t)),
+                    right_ticks=i * 10,
+                    left_ticks=i * 9,
+                    right_angle=i * 0.1,
+                    left_angle=i * 0.09,
+                    right_speed=4.0,
+                    left_speed=3.6,
+                )
                 payload = codec.encode(msg)
                 ns = msg.header.stamp.to_nanoseconds()
-                for origin, key in (("raw", "bench/raw"), ("relay", "bench/relay_in"),
-                                    ("wheels", "puzzlebot/wheels")):
+                for origin, key in (
+                    ("raw", "bench/raw"),
+                    ("relay", "bench/relay_in"),
+                    ("wheels", "puzzlebot/wheels"),
+                ):
                     with lock:
                         sent[(origin, ns)] = time.perf_counter_ns()
                     pubs[key].put(payload)
@@ -88,13 +113,24 @@ def main(argv=None) -> int:
     stats = measure(sample_args(argv, __doc__, 2000).samples)
     raw, relay = stats["raw"]["p50_us"], stats["relay"]["p50_us"]
     rows = []
-    for name, label in (("raw", "raw Zenoh one hop"), ("relay", "null relay (1 Python service)"),
-                        ("odom", "wheels -> odom (localisation)"),
-                        ("tf", "wheels -> odom -> tf (2 services)")):
+    for name, label in (
+        ("raw", "raw Zenoh one hop"),
+        ("relay", "null relay (1 Python service)"),
+        ("odom", "wheels -> odom (localisation)"),
+        ("tf", "wheels -> odom -> tf (2 services)"),
+    ):
         s = stats[name]
-        rows.append({"path": label, "n": s["n"], "p50 us": s["p50_us"], "p95 us": s["p95_us"],
-                     "p99 us": s["p99_us"], "p50 / raw": s["p50_us"] / raw,
-                     "p50 / relay": s["p50_us"] / relay})
+        rows.append(
+            {
+                "path": label,
+                "n": s["n"],
+                "p50 us": s["p50_us"],
+                "p95 us": s["p95_us"],
+                "p99 us": s["p99_us"],
+                "p50 / raw": s["p50_us"] / raw,
+                "p50 / relay": s["p50_us"] / relay,
+            }
+        )
     print(f"latency, payload {stats['payload_bytes']} bytes")
     print(table(rows, ["path", "n", "p50 us", "p95 us", "p99 us", "p50 / raw", "p50 / relay"]))
     print(f"written to {save('latency', {'paths': stats, 'rows': rows})}")

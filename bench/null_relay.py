@@ -14,8 +14,12 @@ from odos.runtime.node import PUBLISHER_OPTIONS
 
 
 def main(argv=None) -> int:
-    parser = service_parser("null_relay", [], "Republish bytes unchanged (benchmark baseline).",
-                            "python -m bench.null_relay --from a --to b")
+    parser = service_parser(
+        "null_relay",
+        [],
+        "Republish bytes unchanged (benchmark baseline).",
+        "python -m bench.null_relay --from a --to b",
+    )
     parser.add_argument("--from", dest="src", required=True)
     parser.add_argument("--to", dest="dst", required=True)
     args = parser.parse_known_args(argv)[0]
@@ -23,8 +27,7 @@ def main(argv=None) -> int:
     node = Node("null_relay", loaded.settings)
     pub = node.session.declare_publisher(args.dst, **PUBLISHER_OPTIONS)  # as every odos service
     node._entities.append(pub)
-    node._entities.append(node.session.declare_subscriber(
-        args.src, lambda s: pub.put(s.payload)))
+    node._entities.append(node.session.declare_subscriber(args.src, lambda s: pub.put(s.payload)))
     return node.run()
 
 

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from odos.odometry import replay
+from odos.odometry import LocalisationParameters, replay
 from odos.trajectory import WheelLog, read_wheel_log
-from odos.odometry import LocalisationParameters
 
 from .common import ROOT, save, table
 
@@ -43,8 +42,12 @@ def rate(log: WheelLog, engine: str, limit: int | None = None) -> tuple[float, i
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=10_000_000)
-    ap.add_argument("--per-sample-limit", type=int, default=200_000,
-                    help="the per-sample path runs on this many samples (its rate is per sample)")
+    ap.add_argument(
+        "--per-sample-limit",
+        type=int,
+        default=200_000,
+        help="the per-sample path runs on this many samples (its rate is per sample)",
+    )
     args = ap.parse_args(argv)
     rows = []
     logs = []
@@ -55,20 +58,44 @@ def main(argv=None) -> int:
     for name, log in logs:
         batch, n_batch = rate(log, "batch")
         per, n_per = rate(log, "per-sample", args.per_sample_limit)
-        rows.append({"log": name, "samples": len(log.t), "batch samples/s": batch,
-                     "per-sample samples/s": per, "per-sample measured on": n_per,
-                     "speed-up": batch / per})
+        rows.append(
+            {
+                "log": name,
+                "samples": len(log.t),
+                "batch samples/s": batch,
+                "per-sample samples/s": per,
+                "per-sample measured on": n_per,
+                "speed-up": batch / per,
+            }
+        )
     # reading a text log is part of `odos replay`; measured on a 1-million-line CSV
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "wheels.csv"
         n = min(1_000_000, args.samples)
-        np.savetxt(path, np.column_stack([big.t[:n], big.right[:n], big.left[:n]]),
-                   fmt="%.6f", delimiter=",", header="t,wr,wl", comments="")
+        np.savetxt(
+            path,
+            np.column_stack([big.t[:n], big.right[:n], big.left[:n]]),
+            fmt="%.6f",
+            delimiter=",",
+            header="t,wr,wl",
+            comments="",
+        )
         start = time.perf_counter()
         read_wheel_log(path)
         read_rate = n / (time.perf_counter() - start)
-    print(table(rows, ["log", "samples", "batch samples/s", "per-sample samples/s",
-                       "per-sample measured on", "speed-up"]))
+    print(
+        table(
+            rows,
+            [
+                "log",
+                "samples",
+                "batch samples/s",
+                "per-sample samples/s",
+                "per-sample measured on",
+                "speed-up",
+            ],
+        )
+    )
     print(f"reading CSV: {read_rate:,.0f} lines/s")
     print(f"written to {save('offline', {'rows': rows, 'csv_read_lines_per_s': read_rate})}")
     return 0

@@ -14,9 +14,9 @@ import io
 import pstats
 import time
 
+from odos.config import load_config
 from schemas import Codec, Header, Odometry, TFMessage, Time, WheelEncoders
 from services.localisation.core import Localisation
-from odos.config import load_config
 from services.tf_tree.core import TfTree
 
 
@@ -26,8 +26,16 @@ def main(argv=None) -> int:
     n = ap.parse_args(argv).samples
     settings = load_config(env={}).settings
     wc, oc, tc = Codec(WheelEncoders), Codec(Odometry), Codec(TFMessage)
-    wheels = [wc.encode(WheelEncoders(header=Header(stamp=Time.from_sec(1000 + i * 0.01)),
-                                      right_ticks=i * 10, left_ticks=i * 9)) for i in range(n)]
+    wheels = [
+        wc.encode(
+            WheelEncoders(
+                header=Header(stamp=Time.from_sec(1000 + i * 0.01)),
+                right_ticks=i * 10,
+                left_ticks=i * 9,
+            )
+        )
+        for i in range(n)
+    ]
 
     def localisation():
         loc = Localisation(settings)
@@ -45,8 +53,10 @@ def main(argv=None) -> int:
         for p in odoms:
             tc.encode(tree.from_odometry(oc.decode(p)))
 
-    for name, fn in (("localisation: wheels -> odom", localisation),
-                     ("tf_tree: odom -> tf", tf_tree)):
+    for name, fn in (
+        ("localisation: wheels -> odom", localisation),
+        ("tf_tree: odom -> tf", tf_tree),
+    ):
         start = time.perf_counter()
         fn()
         print(f"{name}: {(time.perf_counter() - start) / n * 1e6:.1f} us per sample")

@@ -22,8 +22,17 @@ import timeit
 from rosbags.typesys import Stores, get_typestore
 
 from odos.ros2 import Attachment, encode, rmw_zenoh_key
-from schemas import (Codec, Float32, Header, Odometry, Point, Pose, PoseWithCovariance, Time,
-                     WheelEncoders)
+from schemas import (
+    Codec,
+    Float32,
+    Header,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Time,
+    WheelEncoders,
+)
 
 from .common import Cluster, percentiles, sample_args, save, session, table
 
@@ -38,6 +47,7 @@ def _stamp_of_cdr(raw: bytes) -> int:
 
 def _stamp_of_msgpack(raw: bytes) -> int:
     import msgspec
+
     s = msgspec.msgpack.decode(raw)["header"]["stamp"]
     return s["sec"] * 1_000_000_000 + s["nanosec"]
 
@@ -64,13 +74,18 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
                         t0 = sent.get(key)
                         if t0 is not None:
                             got[path].append((now - t0) / 1e9)
+
                 return on
 
-            subs = [rx.declare_subscriber("native/odom",
-                                          receiver("native", "native", _stamp_of_msgpack)),
-                    rx.declare_subscriber(ODOM_KEY, receiver("ros2", "ros2", _stamp_of_cdr)),
-                    rx.declare_subscriber("puzzlebot/odom",
-                                          receiver("native_out", "ros2", _stamp_of_msgpack))]
+            subs = [
+                rx.declare_subscriber(
+                    "native/odom", receiver("native", "native", _stamp_of_msgpack)
+                ),
+                rx.declare_subscriber(ODOM_KEY, receiver("ros2", "ros2", _stamp_of_cdr)),
+                rx.declare_subscriber(
+                    "puzzlebot/odom", receiver("native_out", "ros2", _stamp_of_msgpack)
+                ),
+            ]
             codec = Codec(WheelEncoders)
             wheels = tx.declare_publisher("native/wheels")
             right = tx.declare_publisher(rmw_zenoh_key(0, "/VelocityEncR", "std_msgs/msg/Float32"))
@@ -79,8 +94,11 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
             time.sleep(1.0)
             for i in range(samples + 50):
                 t_ns = time.time_ns()
-                msg = WheelEncoders(header=Header(stamp=Time.from_nanoseconds(t_ns)),
-                                    right_speed=4.0, left_speed=3.6)
+                msg = WheelEncoders(
+                    header=Header(stamp=Time.from_nanoseconds(t_ns)),
+                    right_speed=4.0,
+                    left_speed=3.6,
+                )
                 with lock:
                     sent[("native", t_ns)] = time.perf_counter_ns()
                 wheels.put(codec.encode(msg))
@@ -88,10 +106,13 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
                 t_ns = time.time_ns()
                 with lock:  # the pair is stamped by its later sample: the left one
                     sent[("ros2", t_ns + 1000)] = time.perf_counter_ns()
-                right.put(encode(Float32(data=4.0)),
-                          attachment=Attachment(i + 1, t_ns, gid).encode())
-                left.put(encode(Float32(data=3.6)),
-                         attachment=Attachment(i + 1, t_ns + 1000, gid).encode())
+                right.put(
+                    encode(Float32(data=4.0)), attachment=Attachment(i + 1, t_ns, gid).encode()
+                )
+                left.put(
+                    encode(Float32(data=3.6)),
+                    attachment=Attachment(i + 1, t_ns + 1000, gid).encode(),
+                )
                 time.sleep(gap_s)
             time.sleep(1.0)
             for s in subs:
@@ -101,15 +122,20 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
             rx.close()
     warm = 50
     stats = {k: percentiles(v[warm:]) for k, v in got.items()}
-    odom = Odometry(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="odom"),
-                    child_frame_id="base_footprint",
-                    pose=PoseWithCovariance(pose=Pose(position=Point(x=1.0, y=2.0))))
+    odom = Odometry(
+        header=Header(stamp=Time(sec=1, nanosec=2), frame_id="odom"),
+        child_frame_id="base_footprint",
+        pose=PoseWithCovariance(pose=Pose(position=Point(x=1.0, y=2.0))),
+    )
     msgpack = Codec(Odometry)
     n = 2000
     cdr_s = min(timeit.repeat(lambda: encode(odom), number=n, repeat=5)) / n
     msgpack_s = min(timeit.repeat(lambda: msgpack.encode(odom), number=n, repeat=5)) / n
-    stats["encode_us"] = {"cdr": cdr_s * 1e6, "msgpack": msgpack_s * 1e6,
-                          "ratio": cdr_s / msgpack_s}
+    stats["encode_us"] = {
+        "cdr": cdr_s * 1e6,
+        "msgpack": msgpack_s * 1e6,
+        "ratio": cdr_s / msgpack_s,
+    }
     return stats
 
 
@@ -119,18 +145,28 @@ def main(argv=None) -> int:
     native_out = stats["native_out"]["p50_us"]
     rows = []
     for name, label, base in (
-            ("native", "native: wheels -> localisation -> odom", native),
-            ("ros2", "ROS 2: Float32 x2 -> encoder_bridge -> localisation -> CDR odom", native),
-            ("native_out", "the ROS 2 run's MessagePack odom (same samples)", native_out),
-            ("ros2", "the ROS 2 run's CDR odom (same samples)", native_out)):
+        ("native", "native: wheels -> localisation -> odom", native),
+        ("ros2", "ROS 2: Float32 x2 -> encoder_bridge -> localisation -> CDR odom", native),
+        ("native_out", "the ROS 2 run's MessagePack odom (same samples)", native_out),
+        ("ros2", "the ROS 2 run's CDR odom (same samples)", native_out),
+    ):
         s = stats.get(name, {})
-        rows.append({"path": label, "n": s.get("n"), "p50 us": s.get("p50_us"),
-                     "p95 us": s.get("p95_us"), "p99 us": s.get("p99_us"),
-                     "p50 / baseline": (s.get("p50_us") or float("nan")) / base})
+        rows.append(
+            {
+                "path": label,
+                "n": s.get("n"),
+                "p50 us": s.get("p50_us"),
+                "p95 us": s.get("p95_us"),
+                "p99 us": s.get("p99_us"),
+                "p50 / baseline": (s.get("p50_us") or float("nan")) / base,
+            }
+        )
     print(table(rows, ["path", "n", "p50 us", "p95 us", "p99 us", "p50 / baseline"]))
     e = stats["encode_us"]
-    print(f"Odometry encoding: CDR {e['cdr']:.1f} us, MessagePack {e['msgpack']:.2f} us "
-          f"(ratio {e['ratio']:.1f})")
+    print(
+        f"Odometry encoding: CDR {e['cdr']:.1f} us, MessagePack {e['msgpack']:.2f} us "
+        f"(ratio {e['ratio']:.1f})"
+    )
     print(f"written to {save('ros2', {'paths': stats, 'rows': rows})}")
     return 0
 

@@ -22,7 +22,6 @@ import psutil
 
 from schemas import Codec, Header, Time, WheelEncoders
 
-
 from .common import Cluster, percentiles, save, session, table
 
 SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
@@ -61,9 +60,15 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
         if per_process == 1:
             locs = [c.service("localisation", "--ns", f"robot{i}") for i in range(n)]
         else:  # a fleet: each localisation process serves per_process robots
-            locs = [c.service("localisation", "-p", "localisation.namespaces=" + ",".join(
-                f"robot{i}" for i in range(a, min(a + per_process, n))))
-                for a in range(0, n, per_process)]
+            locs = [
+                c.service(
+                    "localisation",
+                    "-p",
+                    "localisation.namespaces="
+                    + ",".join(f"robot{i}" for i in range(a, min(a + per_process, n))),
+                )
+                for a in range(0, n, per_process)
+            ]
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             c.wait_alive(rx, "*", ["localisation"], timeout=120, count=n)
@@ -75,8 +80,7 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
                 now = time.perf_counter_ns()
                 # only the header: the client's own decoding must not be what is measured
                 st = head_decoder.decode(sample.payload.to_bytes()).header.stamp
-                key = (str(sample.key_expr).split("/")[0],
-                       st.sec * 1_000_000_000 + st.nanosec)
+                key = (str(sample.key_expr).split("/")[0], st.sec * 1_000_000_000 + st.nanosec)
                 with lock:
                     t0 = sent.pop(key, None)
                     if t0 is not None:
@@ -96,11 +100,13 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
             rss_series: list[tuple[float, float]] = []  # (s since start, largest RSS MB)
             for k in range(ticks):
                 if k % int(10 * rate_hz) == 0:  # every 10 s: for the soak's growth figure
-                    rss_series.append((k / rate_hz, max(p.memory_info().rss for p in procs)
-                                       / 2**20))
+                    rss_series.append(
+                        (k / rate_hz, max(p.memory_info().rss for p in procs) / 2**20)
+                    )
                 stamp = Time.from_sec(1000.0 + k / rate_hz)
-                payload = codec.encode(WheelEncoders(header=Header(stamp=stamp),
-                                                     right_ticks=k * 10, left_ticks=k * 9))
+                payload = codec.encode(
+                    WheelEncoders(header=Header(stamp=stamp), right_ticks=k * 10, left_ticks=k * 9)
+                )
                 ns = stamp.to_nanoseconds()
                 for i, pub in enumerate(pubs):
                     # robots run on their own clocks: robot i's samples are offset by i/n of a
@@ -114,8 +120,10 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
                     total += 1
             elapsed = time.perf_counter() - start
             time.sleep(2.0)
-            cpu = [(b.user + b.system - a.user - a.system) / elapsed * 100
-                   for a, b in zip(cpu0, (p.cpu_times() for p in procs))]
+            cpu = [
+                (b.user + b.system - a.user - a.system) / elapsed * 100
+                for a, b in zip(cpu0, (p.cpu_times() for p in procs), strict=False)
+            ]
             r1 = router.cpu_times()
             rss = [p.memory_info().rss / 2**20 for p in procs]
             router_rss = router.memory_info().rss / 2**20
@@ -127,22 +135,33 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
             tx.close()
             rx.close()
     warm = min(len(lats), n * 20)  # the first 0.2 s include route set-up
-    return {"robots": n, "robots_per_process": per_process, "processes": len(cpu),
-            "cpu_per_robot_pct": float(np.sum(cpu)) / n, "messages": total, "received": received, "loss": total - received,
-            "offered_hz": total / elapsed,
-            "cpu_per_localisation_pct": float(np.mean(cpu)),
-            "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
-            "localisation_rss_mb_max": float(np.max(rss)), "router_rss_mb": router_rss,
-            "rss_series": rss_series + [(elapsed, float(np.max(rss)))],
-            **percentiles(lats[warm:])}
+    return {
+        "robots": n,
+        "robots_per_process": per_process,
+        "processes": len(cpu),
+        "cpu_per_robot_pct": float(np.sum(cpu)) / n,
+        "messages": total,
+        "received": received,
+        "loss": total - received,
+        "offered_hz": total / elapsed,
+        "cpu_per_localisation_pct": float(np.mean(cpu)),
+        "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
+        "localisation_rss_mb_max": float(np.max(rss)),
+        "router_rss_mb": router_rss,
+        "rss_series": rss_series + [(elapsed, float(np.max(rss)))],
+        **percentiles(lats[warm:]),
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="1,10,50,100")
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--robots-per-process", default="1,25",
-                    help="run every robot count with each of these (1: a process per robot)")
+    ap.add_argument(
+        "--robots-per-process",
+        default="1,25",
+        help="run every robot count with each of these (1: a process per robot)",
+    )
     args = ap.parse_args(argv)
     rest = memory_at_rest()
     print("resident memory at rest (MB):", ", ".join(f"{k} {v:.1f}" for k, v in rest.items()))
@@ -153,9 +172,19 @@ def main(argv=None) -> int:
                 continue
             rows.append(run_robots(n, args.seconds, per_process=k))
             print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
-    cols = ["robots", "robots_per_process", "processes", "loss", "offered_hz",
-            "cpu_per_robot_pct", "router_cpu_pct", "p50_us", "p99_us",
-            "localisation_rss_mb_max", "router_rss_mb"]
+    cols = [
+        "robots",
+        "robots_per_process",
+        "processes",
+        "loss",
+        "offered_hz",
+        "cpu_per_robot_pct",
+        "router_cpu_pct",
+        "p50_us",
+        "p99_us",
+        "localisation_rss_mb_max",
+        "router_rss_mb",
+    ]
     print(table(rows, cols))
     print(f"written to {save('scale', {'memory_at_rest_mb': rest, 'rows': rows})}")
     return 0

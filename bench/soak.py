@@ -24,10 +24,17 @@ def main(argv=None) -> int:
     series = r["rss_series"]
     warm = [rss for t, rss in series if t >= min(WARM_UP_S, args.seconds / 2)]
     growth = (series[-1][1] / warm[0] - 1) * 100 if warm else float("nan")
-    row = {"robots": r["robots"], "seconds": args.seconds, "messages": r["messages"],
-           "loss": r["loss"], "p50_us": r["p50_us"], "p99_us": r["p99_us"],
-           "rss_after_warm_up_mb": warm[0] if warm else float("nan"),
-           "rss_end_mb": series[-1][1], "rss_growth_pct": growth}
+    row = {
+        "robots": r["robots"],
+        "seconds": args.seconds,
+        "messages": r["messages"],
+        "loss": r["loss"],
+        "p50_us": r["p50_us"],
+        "p99_us": r["p99_us"],
+        "rss_after_warm_up_mb": warm[0] if warm else float("nan"),
+        "rss_end_mb": series[-1][1],
+        "rss_growth_pct": growth,
+    }
     print(table([row], list(row)))
     print(f"written to {save('soak', {'row': row, 'rss_series': series})}")
     return 0

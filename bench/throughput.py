@@ -21,8 +21,14 @@ def _run_rate(tx, rx, in_key: str, out_key: str, rate: float, seconds: float, t_
     codec = Codec(WheelEncoders)
     n = int(rate * seconds)
     # stamps 1 ms apart whatever the send rate (the integrator refuses dt < min_dt)
-    payloads = [codec.encode(WheelEncoders(header=Header(stamp=Time.from_sec(t_base + i * 1e-3)),
-                                           right_ticks=i, left_ticks=i)) for i in range(n)]
+    payloads = [
+        codec.encode(
+            WheelEncoders(
+                header=Header(stamp=Time.from_sec(t_base + i * 1e-3)), right_ticks=i, left_ticks=i
+            )
+        )
+        for i in range(n)
+    ]
     arrivals: list[float] = []
     lock = threading.Lock()
 
@@ -59,25 +65,44 @@ def _run_rate(tx, rx, in_key: str, out_key: str, rate: float, seconds: float, t_
     # backlog: how far behind the last delivery is compared with the last send
     lag_end = (got[-1] - sent_at[-1]) if got else float("inf")
     delivered = received / (got[-1] - sent_at[0]) if received > 1 else 0.0
-    return {"rate_hz": rate, "sent": n, "received": received, "loss": n - received,
-            "achieved_send_hz": n / send_s, "delivered_hz": delivered,
-            "lag_at_end_ms": lag_end * 1e3}
+    return {
+        "rate_hz": rate,
+        "sent": n,
+        "received": received,
+        "loss": n - received,
+        "achieved_send_hz": n / send_s,
+        "delivered_hz": delivered,
+        "lag_at_end_ms": lag_end * 1e3,
+    }
 
 
 def measure(rates, seconds: float) -> dict:
     results = {"localisation": [], "null_relay": []}
     with Cluster() as c:
         c.service("localisation")
-        c.start("null_relay", ["-m", "bench.null_relay", "-e", c.endpoint, "--from",
-                               "bench/relay_in", "--to", "bench/relay_out"])
+        c.start(
+            "null_relay",
+            [
+                "-m",
+                "bench.null_relay",
+                "-e",
+                c.endpoint,
+                "--from",
+                "bench/relay_in",
+                "--to",
+                "bench/relay_out",
+            ],
+        )
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             c.wait_alive(rx, "puzzlebot", ["localisation"])
             c.wait_alive(rx, "puzzlebot", ["null_relay"])
             t_base = 1000.0
             for rate in rates:
-                for name, (ik, ok) in (("null_relay", ("bench/relay_in", "bench/relay_out")),
-                                       ("localisation", ("puzzlebot/wheels", "puzzlebot/odom"))):
+                for name, (ik, ok) in (
+                    ("null_relay", ("bench/relay_in", "bench/relay_out")),
+                    ("localisation", ("puzzlebot/wheels", "puzzlebot/odom")),
+                ):
                     results[name].append(_run_rate(tx, rx, ik, ok, rate, seconds, t_base))
                     t_base += rate * seconds * 1e-3 + 10.0
                     time.sleep(0.5)
@@ -90,8 +115,11 @@ def measure(rates, seconds: float) -> dict:
 def sustained(rows) -> float:
     """Highest offered rate with no loss and no growing backlog: everything arrived, at 90 % or
     more of the rate it was sent at (a backlog that grows shows as a lower delivered rate)."""
-    ok = [r["rate_hz"] for r in rows
-          if r["loss"] == 0 and r["delivered_hz"] >= 0.9 * r["achieved_send_hz"]]
+    ok = [
+        r["rate_hz"]
+        for r in rows
+        if r["loss"] == 0 and r["delivered_hz"] >= 0.9 * r["achieved_send_hz"]
+    ]
     return max(ok) if ok else 0.0
 
 
@@ -106,13 +134,31 @@ def main(argv=None) -> int:
     for name in ("null_relay", "localisation"):
         for r in res[name]:
             rows.append({"service": name, **r})
-    print(table(rows, ["service", "rate_hz", "sent", "received", "loss", "achieved_send_hz",
-                       "delivered_hz", "lag_at_end_ms"]))
+    print(
+        table(
+            rows,
+            [
+                "service",
+                "rate_hz",
+                "sent",
+                "received",
+                "loss",
+                "achieved_send_hz",
+                "delivered_hz",
+                "lag_at_end_ms",
+            ],
+        )
+    )
     loc, relay = sustained(res["localisation"]), sustained(res["null_relay"])
-    summary = {"localisation_sustained_hz": loc, "null_relay_sustained_hz": relay,
-               "ratio": loc / relay if relay else float("nan")}
-    print(f"sustained: localisation {loc:.0f} Hz, null relay {relay:.0f} Hz, "
-          f"ratio {summary['ratio']:.2f}")
+    summary = {
+        "localisation_sustained_hz": loc,
+        "null_relay_sustained_hz": relay,
+        "ratio": loc / relay if relay else float("nan"),
+    }
+    print(
+        f"sustained: localisation {loc:.0f} Hz, null relay {relay:.0f} Hz, "
+        f"ratio {summary['ratio']:.2f}"
+    )
     print(f"written to {save('throughput', {'runs': res, 'summary': summary})}")
     return 0
 

@@ -52,7 +52,7 @@ def type_from_encoding(encoding: str) -> type[_Msg] | None:
     """The message class an encoding string names, or None."""
     if not encoding.startswith(ENCODING_PREFIX):
         return None
-    return MESSAGE_TYPES.get(encoding[len(ENCODING_PREFIX):])
+    return MESSAGE_TYPES.get(encoding[len(ENCODING_PREFIX) :])
 
 
 def _value_at(raw: Any, path: str) -> Any:
@@ -80,8 +80,10 @@ class Codec(Generic[M]):
 
     def decode(self, payload: bytes) -> M:
         if len(payload) > MAX_PAYLOAD_BYTES:
-            raise DecodeError(self.msg_type.ros_type, f"payload of {len(payload)} bytes is over "
-                                                      f"the {MAX_PAYLOAD_BYTES}-byte limit")
+            raise DecodeError(
+                self.msg_type.ros_type,
+                f"payload of {len(payload)} bytes is over the {MAX_PAYLOAD_BYTES}-byte limit",
+            )
         try:
             return self._decoder.decode(payload)
         except msgspec.ValidationError as exc:
@@ -94,15 +96,21 @@ class Codec(Generic[M]):
                 value = _value_at(raw, m.group(1)) if m else None
             except (msgspec.DecodeError, RecursionError):
                 value = None
-            if isinstance(value, float) and value != value or value in (float("inf"), float("-inf")):
+            if (
+                isinstance(value, float)
+                and value != value
+                or value in (float("inf"), float("-inf"))
+            ):
                 reason = "is not a finite number"
             raise DecodeError(self.msg_type.ros_type, reason, field, value) from None
         except msgspec.DecodeError as exc:
-            raise DecodeError(self.msg_type.ros_type,
-                              f"undecodable payload ({shorten(str(exc), 120)})") from None
+            raise DecodeError(
+                self.msg_type.ros_type, f"undecodable payload ({shorten(str(exc), 120)})"
+            ) from None
         except RecursionError:  # deeply nested MessagePack: refused like any other garbage
-            raise DecodeError(self.msg_type.ros_type, "undecodable payload (nested too deeply)") \
-                from None
+            raise DecodeError(
+                self.msg_type.ros_type, "undecodable payload (nested too deeply)"
+            ) from None
 
 
 def encode(msg: _Msg) -> bytes:

@@ -81,8 +81,13 @@ class Keys:
 
     def all_topics(self) -> dict[str, str]:
         return {
-            "wheels": self.wheels, "odom": self.odom, "tf": self.tf, "tf_static": self.tf_static,
-            "joint_states": self.joint_states, "cmd_vel": self.cmd_vel, "imu": self.imu,
+            "wheels": self.wheels,
+            "odom": self.odom,
+            "tf": self.tf,
+            "tf_static": self.tf_static,
+            "joint_states": self.joint_states,
+            "cmd_vel": self.cmd_vel,
+            "imu": self.imu,
             "ground_truth": self.ground_truth,
         }
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from typing import Any, Annotated, ClassVar, Optional
+from typing import Annotated, Any, ClassVar
 
 import msgspec
 
@@ -49,7 +49,7 @@ class Time(_Msg):
     nanosec: Nanosec = 0
 
     @classmethod
-    def from_sec(cls, t: float) -> "Time":
+    def from_sec(cls, t: float) -> Time:
         """From seconds as a float (UNIX epoch or any other origin)."""
         if not math.isfinite(t):
             raise ValueError(f"stamp must be finite, got {t!r}")
@@ -58,11 +58,11 @@ class Time(_Msg):
         return cls.from_nanoseconds(sec * 1_000_000_000 + ns)
 
     @classmethod
-    def from_nanoseconds(cls, ns: int) -> "Time":
+    def from_nanoseconds(cls, ns: int) -> Time:
         return cls(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     @classmethod
-    def now(cls) -> "Time":
+    def now(cls) -> Time:
         return cls.from_nanoseconds(_time.time_ns())
 
     def to_sec(self) -> float:
@@ -206,14 +206,15 @@ class Imu(_Msg):
     ros_type = "sensor_msgs/msg/Imu"
     header: Header = msgspec.field(default_factory=Header)
     orientation: Quaternion = msgspec.field(default_factory=Quaternion)
-    orientation_covariance: Covariance3x3 = \
-        msgspec.field(default_factory=lambda: [-1.0] + [0.0] * 8)
+    orientation_covariance: Covariance3x3 = msgspec.field(
+        default_factory=lambda: [-1.0] + [0.0] * 8
+    )
     angular_velocity: Vector3 = msgspec.field(default_factory=Vector3)
-    angular_velocity_covariance: Covariance3x3 = \
-        msgspec.field(default_factory=lambda: [0.0] * 9)
+    angular_velocity_covariance: Covariance3x3 = msgspec.field(default_factory=lambda: [0.0] * 9)
     linear_acceleration: Vector3 = msgspec.field(default_factory=Vector3)
-    linear_acceleration_covariance: Covariance3x3 = \
-        msgspec.field(default_factory=lambda: [-1.0] + [0.0] * 8)
+    linear_acceleration_covariance: Covariance3x3 = msgspec.field(
+        default_factory=lambda: [-1.0] + [0.0] * 8
+    )
 
 
 # --- odos's own --------------------------------------------------------------------------------
@@ -230,12 +231,12 @@ class WheelEncoders(_Msg):
 
     ros_type = "odos_msgs/msg/WheelEncoders"
     header: Header = msgspec.field(default_factory=Header)
-    right_angle: Optional[Finite] = None
-    left_angle: Optional[Finite] = None
-    right_speed: Optional[Finite] = None
-    left_speed: Optional[Finite] = None
-    right_ticks: Optional[int] = None
-    left_ticks: Optional[int] = None
+    right_angle: Finite | None = None
+    left_angle: Finite | None = None
+    right_speed: Finite | None = None
+    left_speed: Finite | None = None
+    right_ticks: int | None = None
+    left_ticks: int | None = None
 
 
 class SetPose(_Msg):
@@ -271,8 +272,25 @@ class NodeInfo(_Msg):
 MESSAGE_TYPES: dict[str, type[_Msg]] = {
     cls.ros_type: cls
     for cls in (
-        Time, Header, Float32, Point, Vector3, Quaternion, Pose, PoseStamped, PoseWithCovariance, Twist,
-        TwistWithCovariance, Transform, TransformStamped, Odometry, TFMessage, JointState, Imu,
-        WheelEncoders, SetPose, NodeInfo,
+        Time,
+        Header,
+        Float32,
+        Point,
+        Vector3,
+        Quaternion,
+        Pose,
+        PoseStamped,
+        PoseWithCovariance,
+        Twist,
+        TwistWithCovariance,
+        Transform,
+        TransformStamped,
+        Odometry,
+        TFMessage,
+        JointState,
+        Imu,
+        WheelEncoders,
+        SetPose,
+        NodeInfo,
     )
 }

@@ -14,10 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
-from odos.odometry import replay
-from odos.trajectory import evaluate
-from odos.trajectory import Trajectory, interpolate_pose, read_pose_log, read_wheel_log
-from odos.odometry import LocalisationParameters
+from odos.odometry import LocalisationParameters, replay
+from odos.trajectory import evaluate, interpolate_pose, read_pose_log, read_wheel_log
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,24 +28,39 @@ def run(dataset: Path) -> list[dict]:
         start = interpolate_pose(gt, log.t[:1])
         for method in ("euler", "rk2", "exact"):
             cfg = LocalisationParameters(
-                integration_method=method, speed_applies_to="next_interval", max_gap=2.0,
-                initial_x=float(start.x[0]), initial_y=float(start.y[0]),
-                initial_yaw=float(start.theta[0]))
+                integration_method=method,
+                speed_applies_to="next_interval",
+                max_gap=2.0,
+                initial_x=float(start.x[0]),
+                initial_y=float(start.y[0]),
+                initial_yaw=float(start.theta[0]),
+            )
             traj = replay(log, cfg, engine="batch")
             m, _, _ = evaluate(traj, gt)
-            rows.append({"robot": n, "method": method, **m.as_dict(),
-                         "rejected": traj.counters.get("rejected", 0)})
+            rows.append(
+                {
+                    "robot": n,
+                    "method": method,
+                    **m.as_dict(),
+                    "rejected": traj.counters.get("rejected", 0),
+                }
+            )
     return rows
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| robot | method | distance m | APE RMSE m | RPE m/m | error after 60 s m "
-           "| 60 s windows m | final error % |", "|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| robot | method | distance m | APE RMSE m | RPE m/m | error after 60 s m "
+        "| 60 s windows m | final error % |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        out.append(f"| {r['robot']} | {r['method']} | {r['distance_m']:.1f} | "
-                   f"{r['ape_rmse_m']:.3f} | {r['rpe_per_m']:.4f} | "
-                   f"{r['error_after_horizon_m']:.3f} | {r['windowed_error_after_horizon_m']:.3f} "
-                   f"| {r['final_error_percent']:.1f} |")
+        out.append(
+            f"| {r['robot']} | {r['method']} | {r['distance_m']:.1f} | "
+            f"{r['ape_rmse_m']:.3f} | {r['rpe_per_m']:.4f} | "
+            f"{r['error_after_horizon_m']:.3f} | {r['windowed_error_after_horizon_m']:.3f} "
+            f"| {r['final_error_percent']:.1f} |"
+        )
     return "\n".join(out)
 
 

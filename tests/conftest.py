@@ -63,14 +63,21 @@ def client(endpoint: str) -> zenoh.Session:
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
-def odos_cli(*args: str, timeout: float = 60, input: str | None = None,
-             env: dict | None = None) -> subprocess.CompletedProcess:
+def odos_cli(
+    *args: str, timeout: float = 60, input: str | None = None, env: dict | None = None
+) -> subprocess.CompletedProcess:
     """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured)."""
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
     full_env.update(env or {})
-    return subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout, input=input,
-                          env=full_env)
+    return subprocess.run(
+        [sys.executable, "-m", "odos.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        input=input,
+        env=full_env,
+    )
 
 
 class Recorder:
@@ -85,7 +92,9 @@ class Recorder:
     def _on(self, sample) -> None:
         data = msgspec.msgpack.decode(sample.payload.to_bytes())
         with self.lock:
-            self.samples[str(sample.key_expr)].append((time.monotonic(), data, str(sample.encoding)))
+            self.samples[str(sample.key_expr)].append(
+                (time.monotonic(), data, str(sample.encoding))
+            )
             self.changed.notify_all()
 
     def get(self, key: str) -> list:
@@ -99,8 +108,9 @@ class Recorder:
             while len(self.samples.get(key, [])) < n:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise TimeoutError(f"{key}: {len(self.samples.get(key, []))} of {n} samples "
-                                       f"in {timeout} s")
+                    raise TimeoutError(
+                        f"{key}: {len(self.samples.get(key, []))} of {n} samples in {timeout} s"
+                    )
                 self.changed.wait(left)
             return list(self.samples[key])
 
@@ -121,8 +131,9 @@ def wait_routed(endpoint: str, key: str, timeout: float = 10.0) -> None:
         pub.undeclare()
 
 
-def wait_alive(group: ServiceGroup, session: zenoh.Session, ns: str, services,
-               timeout: float = 20.0) -> None:
+def wait_alive(
+    group: ServiceGroup, session: zenoh.Session, ns: str, services, timeout: float = 20.0
+) -> None:
     group.wait_alive(session, ns, services, timeout)
 
 

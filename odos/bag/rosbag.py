@@ -11,19 +11,34 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..ros2 import QosProfile, qos_of_topic
-from ..ros2.cdr import WHEEL_ENCODERS, from_ros, to_ros, typestore
+from ..ros2.cdr import from_ros, to_ros, typestore
 
 
 def rosbag2_qos(qos: QosProfile):
     """The offered QoS profile rosbag2 stores per topic (``ros2 bag play`` re-offers it, so a
     transient-local /tf_static is latched for RViz)."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
     infinite = QosTime(2147483647, 4294967295)
-    return Qos(QosHistory.KEEP_LAST, qos.depth,
-               QosReliability.RELIABLE if qos.reliable else QosReliability.BEST_EFFORT,
-               QosDurability.TRANSIENT_LOCAL if qos.transient_local else QosDurability.VOLATILE,
-               infinite, infinite, QosLiveliness.AUTOMATIC, infinite, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        qos.depth,
+        QosReliability.RELIABLE if qos.reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if qos.transient_local else QosDurability.VOLATILE,
+        infinite,
+        infinite,
+        QosLiveliness.AUTOMATIC,
+        infinite,
+        False,
+    )
+
 
 class BagError(ValueError):
     """A bag that cannot be read or written; the message names the file."""
@@ -34,6 +49,7 @@ class BagWriter:
 
     def __init__(self, path: str | Path):
         from rosbags.rosbag2 import StoragePlugin, Writer
+
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path}: already exists (rosbag2 writes a new folder)")
@@ -49,8 +65,11 @@ class BagWriter:
         conn = self._connections.get(key)
         if conn is None:
             conn = self._connections[key] = self._writer.add_connection(
-                "/" + key, typename, typestore=store,
-                offered_qos_profiles=[rosbag2_qos(qos_of_topic(key))])
+                "/" + key,
+                typename,
+                typestore=store,
+                offered_qos_profiles=[rosbag2_qos(qos_of_topic(key))],
+            )
         payload = store.serialize_cdr(to_ros(typename, data), typename)
         self._writer.write(conn, stamp_ns, payload)
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -63,6 +82,7 @@ def bag_info(path: str | Path) -> dict:
     """What ``ros2 bag info`` shows: duration, start and end (ns), message count, and per topic
     its type, count and offered QoS (durability, reliability, depth)."""
     from rosbags.rosbag2 import Reader
+
     path = Path(path)
     if path.suffix == ".mcap" and path.is_file():
         path = path.parent
@@ -71,20 +91,38 @@ def bag_info(path: str | Path) -> dict:
     with Reader(path) as reader:
         topics = []
         for conn in reader.connections:
-            qos = [{"durability": q.durability.name.lower(), "reliability":
-                    q.reliability.name.lower(), "depth": q.depth}
-                   for q in getattr(conn.ext, "offered_qos_profiles", [])]
-            topics.append({"topic": conn.topic, "type": conn.msgtype, "count": conn.msgcount,
-                           "serialization": conn.ext.serialization_format, "qos": qos})
-        return {"path": str(path), "duration_ns": reader.duration, "start_ns": reader.start_time,
-                "end_ns": reader.end_time, "messages": reader.message_count,
-                "storage": "mcap" if any(path.glob("*.mcap")) else "sqlite3",
-                "topics": sorted(topics, key=lambda t: t["topic"])}
+            qos = [
+                {
+                    "durability": q.durability.name.lower(),
+                    "reliability": q.reliability.name.lower(),
+                    "depth": q.depth,
+                }
+                for q in getattr(conn.ext, "offered_qos_profiles", [])
+            ]
+            topics.append(
+                {
+                    "topic": conn.topic,
+                    "type": conn.msgtype,
+                    "count": conn.msgcount,
+                    "serialization": conn.ext.serialization_format,
+                    "qos": qos,
+                }
+            )
+        return {
+            "path": str(path),
+            "duration_ns": reader.duration,
+            "start_ns": reader.start_time,
+            "end_ns": reader.end_time,
+            "messages": reader.message_count,
+            "storage": "mcap" if any(path.glob("*.mcap")) else "sqlite3",
+            "topics": sorted(topics, key=lambda t: t["topic"]),
+        }
 
 
 def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
     """(key, ROS type, log time ns, plain dict) for every message, in time order."""
     from rosbags.highlevel import AnyReader
+
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -95,15 +133,13 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
             yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
 
 
-
-
-
 def read_imu_bag(path: str | Path, topic: str = ""):
     """The yaw rates of a bag's sensor_msgs/Imu messages (``topic``, or the only Imu topic), by
     their header stamps, as an ImuLog."""
     import numpy as np
 
     from ..trajectory import ImuLog
+
     stamps, rates, topics = [], [], set()
     for key, typename, _, data in read_bag(path):
         if typename != "sensor_msgs/msg/Imu" or (topic and key != topic.lstrip("/")):
@@ -116,7 +152,9 @@ def read_imu_bag(path: str | Path, topic: str = ""):
         on = f" on {topic}" if topic else ""
         raise BagError(f"{path}: no sensor_msgs/msg/Imu messages{on}")
     if len(topics) > 1:
-        raise BagError(f"{path}: Imu on {', '.join(sorted(topics))}: one gyro, one topic (keep one "
-                       f"with ros2 bag convert)")
+        raise BagError(
+            f"{path}: Imu on {', '.join(sorted(topics))}: one gyro, one topic (keep one "
+            f"with ros2 bag convert)"
+        )
     order = np.argsort(stamps, kind="stable")
     return ImuLog(np.asarray(stamps)[order], np.asarray(rates)[order])

@@ -1,14 +1,34 @@
 """Calibration of the odometry's systematic errors from a pose reference. Pure: numpy only."""
 
-from .twist import calibrate_twist, twist_as_wheel_angles
-from .umbmark import UmbmarkResult, UmbmarkRun, umbmark
 from .gyro import calibrate_gyro
 from .noise import WheelNoise, estimate_wheel_noise
 from .timing import estimate_time_offset, yaw_rate_of_log
-from .wheels import (MAX_CONDITION, CalibrationError, Estimate, WheelCalibration,
-                     calibrate_wheels, wheel_increments)
+from .twist import calibrate_twist, twist_as_wheel_angles
+from .umbmark import UmbmarkResult, UmbmarkRun, umbmark
+from .wheels import (
+    MAX_CONDITION,
+    CalibrationError,
+    Estimate,
+    WheelCalibration,
+    calibrate_wheels,
+    wheel_increments,
+)
 
-__all__ = ["MAX_CONDITION", "CalibrationError", "Estimate", "UmbmarkResult", "UmbmarkRun",
-           "WheelCalibration", "WheelNoise", "calibrate_gyro", "calibrate_twist",
-           "calibrate_wheels", "estimate_time_offset", "estimate_wheel_noise",
-           "twist_as_wheel_angles", "umbmark", "wheel_increments", "yaw_rate_of_log"]
+__all__ = [
+    "MAX_CONDITION",
+    "CalibrationError",
+    "Estimate",
+    "UmbmarkResult",
+    "UmbmarkRun",
+    "WheelCalibration",
+    "WheelNoise",
+    "calibrate_gyro",
+    "calibrate_twist",
+    "calibrate_wheels",
+    "estimate_time_offset",
+    "estimate_wheel_noise",
+    "twist_as_wheel_angles",
+    "umbmark",
+    "wheel_increments",
+    "yaw_rate_of_log",
+]

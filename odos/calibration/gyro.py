@@ -12,8 +12,13 @@ from .twist import fit_turn
 from .wheels import CalibrationError, Estimate, _windows
 
 
-def calibrate_gyro(imu: ImuLog, truth: Trajectory, fit_until_s: float,
-                   window_s: float = 4.0, time_offset: float = 0.0) -> dict[str, Estimate]:
+def calibrate_gyro(
+    imu: ImuLog,
+    truth: Trajectory,
+    fit_until_s: float,
+    window_s: float = 4.0,
+    time_offset: float = 0.0,
+) -> dict[str, Estimate]:
     """``gyro_scale`` and ``gyro_bias`` (rad/s): the gyro reads gyro_scale * rate + gyro_bias.
     Each sample is the mean rate over the interval that ends at its stamp."""
     t = np.asarray(imu.t, dtype=float) + time_offset
@@ -33,7 +38,9 @@ def calibrate_gyro(imu: ImuLog, truth: Trajectory, fit_until_s: float,
     bias_over_scale = -minus_bias_over_scale
     gyro_scale = 1.0 / inv_scale
     gyro_bias = bias_over_scale * gyro_scale
-    scale_std = s_inv / inv_scale ** 2
+    scale_std = s_inv / inv_scale**2
     bias_std = float(np.hypot(s_bs * gyro_scale, bias_over_scale * scale_std))
-    return {"gyro_scale": Estimate(gyro_scale, scale_std), "gyro_bias": Estimate(gyro_bias,
-                                                                                 bias_std)}
+    return {
+        "gyro_scale": Estimate(gyro_scale, scale_std),
+        "gyro_bias": Estimate(gyro_bias, bias_std),
+    }

@@ -47,9 +47,14 @@ class WheelNoise:
     windows: int
 
 
-def estimate_wheel_noise(log: WheelLog, truth: Trajectory, kinematics: KinematicsParameters,
-                         fit_until_s: float, windows_s=WINDOWS_S,
-                         edge_s: float = 0.1) -> WheelNoise:
+def estimate_wheel_noise(
+    log: WheelLog,
+    truth: Trajectory,
+    kinematics: KinematicsParameters,
+    fit_until_s: float,
+    windows_s=WINDOWS_S,
+    edge_s: float = 0.1,
+) -> WheelNoise:
     """kr and kl of ``log`` against ``truth`` over its first ``fit_until_s`` seconds, with the
     (already calibrated) ``kinematics``: systematic errors not calibrated out would be counted
     as noise."""
@@ -84,17 +89,24 @@ def estimate_wheel_noise(log: WheelLog, truth: Trajectory, kinematics: Kinematic
         i, j = i[keep], j[keep]
         for res, d, rows in ((res_r, dr, rows_r), (res_l, dl, rows_l)):
             mean = _span_mean(res, span)
-            rows.append(np.column_stack([_exposure(np.abs(d), span, i, j),
-                                         (mean[j] - mean[i]) ** 2]))
+            rows.append(
+                np.column_stack([_exposure(np.abs(d), span, i, j), (mean[j] - mean[i]) ** 2])
+            )
     rows_r, rows_l = np.concatenate(rows_r), np.concatenate(rows_l)
     if len(rows_r) < 8:
-        raise CalibrationError(f"only {len(rows_r)} noise windows in the fitted part; fit over "
-                               f"a longer part of the log (--fit-until)")
+        raise CalibrationError(
+            f"only {len(rows_r)} noise windows in the fitted part; fit over "
+            f"a longer part of the log (--fit-until)"
+        )
     (kr, cr_), (kr_std, cr_std) = _variance_line(rows_r[:, 0], rows_r[:, 1])
     (kl, cl_), (kl_std, cl_std) = _variance_line(rows_l[:, 0], rows_l[:, 1])
     c = 0.5 * (cr_ + cl_)
-    return WheelNoise(Estimate(kr, kr_std), Estimate(kl, kl_std),
-                      Estimate(c, 0.5 * float(np.hypot(cr_std, cl_std))), len(rows_r))
+    return WheelNoise(
+        Estimate(kr, kr_std),
+        Estimate(kl, kl_std),
+        Estimate(c, 0.5 * float(np.hypot(cr_std, cl_std))),
+        len(rows_r),
+    )
 
 
 def _variance_line(a: np.ndarray, e2: np.ndarray, iterations: int = 10):
@@ -116,8 +128,9 @@ def _variance_line(a: np.ndarray, e2: np.ndarray, iterations: int = 10):
     return (k, c), tuple(float(s) for s in np.sqrt(np.diag(cov)))
 
 
-def _without_systematic(residual: np.ndarray, turned: np.ndarray, yaw: np.ndarray,
-                        t: np.ndarray, span: int) -> np.ndarray:
+def _without_systematic(
+    residual: np.ndarray, turned: np.ndarray, yaw: np.ndarray, t: np.ndarray, span: int
+) -> np.ndarray:
     """The cumulative residual less what the multipliers left: a radius error grows it in
     proportion to the wheel's rotation, a separation error to the heading change. Found by least
     squares on independent one-second increments and taken out, because on long windows its square

@@ -27,8 +27,13 @@ def yaw_rate_of_log(log: WheelLog, kin: KinematicsParameters) -> tuple[np.ndarra
     return t, np.cumsum(dth)
 
 
-def estimate_time_offset(log: WheelLog, truth: Trajectory, kin: KinematicsParameters,
-                         max_lag_s: float = 1.0, until_s: float | None = None) -> float:
+def estimate_time_offset(
+    log: WheelLog,
+    truth: Trajectory,
+    kin: KinematicsParameters,
+    max_lag_s: float = 1.0,
+    until_s: float | None = None,
+) -> float:
     """The offset (s) to add to the log's stamps, within +-max_lag_s."""
     t, heading = yaw_rate_of_log(log, kin)
     start = max(t[0], truth.t.min()) + max_lag_s
@@ -36,8 +41,9 @@ def estimate_time_offset(log: WheelLog, truth: Trajectory, kin: KinematicsParame
     if until_s is not None:
         stop = min(stop, t[0] + until_s)
     if stop - start < 20 * max_lag_s:
-        raise CalibrationError("too little overlap between the log and the reference to find "
-                               "their time offset")
+        raise CalibrationError(
+            "too little overlap between the log and the reference to find their time offset"
+        )
     grid = np.arange(start, stop, GRID_S)
     odo_rate = np.gradient(np.interp(grid, t, heading), GRID_S)
     order = np.argsort(truth.t)
@@ -51,8 +57,12 @@ def estimate_time_offset(log: WheelLog, truth: Trajectory, kin: KinematicsParame
     b = (gt_rate - gt_rate.mean()) / (gt_rate.std() or 1.0)
     lags = np.arange(-int(max_lag_s / GRID_S), int(max_lag_s / GRID_S) + 1)
     n = len(a)
-    corr = np.array([np.dot(a[max(0, -k):n - max(0, k)], b[max(0, k):n - max(0, -k)])
-                     / (n - abs(k)) for k in lags])
+    corr = np.array(
+        [
+            np.dot(a[max(0, -k) : n - max(0, k)], b[max(0, k) : n - max(0, -k)]) / (n - abs(k))
+            for k in lags
+        ]
+    )
     k = int(np.argmax(corr))
     if 0 < k < len(lags) - 1:  # parabola through the peak and its neighbours
         y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
@@ -62,6 +72,8 @@ def estimate_time_offset(log: WheelLog, truth: Trajectory, kin: KinematicsParame
         frac = 0.0
     lag = (lags[k] + frac) * GRID_S  # the reference shows the motion `lag` s after the log
     if not math.isfinite(lag) or corr[k] < 0.2:
-        raise CalibrationError(f"the odometry's yaw rate does not match the reference's at any "
-                               f"lag within +-{max_lag_s:g} s: drive turns, check the files")
+        raise CalibrationError(
+            f"the odometry's yaw rate does not match the reference's at any "
+            f"lag within +-{max_lag_s:g} s: drive turns, check the files"
+        )
     return float(lag)

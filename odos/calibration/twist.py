@@ -7,14 +7,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..odometry import (DiffDriveKinematics, KinematicsParameters, LocalisationParameters,
-                       corrected_twist)
+from ..odometry import (
+    DiffDriveKinematics,
+    KinematicsParameters,
+    LocalisationParameters,
+    corrected_twist,
+)
 from ..trajectory import Trajectory, WheelLog, interpolate_pose
 from .wheels import MAX_CONDITION, CalibrationError, Estimate, _lstsq, _windows
 
 
-def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParameters,
-                    fit_until_s: float, window_s: float = 4.0) -> dict[str, Estimate]:
+def calibrate_twist(
+    log: WheelLog,
+    truth: Trajectory,
+    local: LocalisationParameters,
+    fit_until_s: float,
+    window_s: float = 4.0,
+) -> dict[str, Estimate]:
     """``linear_scale``, ``linear_bias`` (m/s), ``angular_scale``, ``angular_bias`` (rad/s)."""
     if log.kind != "twist":
         raise CalibrationError(f"a {log.kind} log: calibrate its wheel multipliers instead")
@@ -33,7 +42,7 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
     pairs = _windows(t[first:], end - first, window_s)
     if len(pairs) < 4:
         raise CalibrationError("too few windows in the fitted part; fit over a longer part")
-    i, j = (np.array(pairs).T + first)
+    i, j = np.array(pairs).T + first
     gt = interpolate_pose(truth, t)
     yaw = np.unwrap(gt.theta)
     cw = np.concatenate([[0.0], np.cumsum(w_int * dt_used)])
@@ -47,17 +56,25 @@ def calibrate_twist(log: WheelLog, truth: Trajectory, local: LocalisationParamet
     cvy = np.concatenate([[0.0], np.cumsum(v_int * dt_used * s)])
     cbx = np.concatenate([[0.0], np.cumsum(dt_used * c)])
     cby = np.concatenate([[0.0], np.cumsum(dt_used * s)])
-    b = np.column_stack([np.concatenate([cvx[j] - cvx[i], cvy[j] - cvy[i]]),
-                         np.concatenate([cbx[j] - cbx[i], cby[j] - cby[i]])])
+    b = np.column_stack(
+        [
+            np.concatenate([cvx[j] - cvx[i], cvy[j] - cvy[i]]),
+            np.concatenate([cbx[j] - cbx[i], cby[j] - cby[i]]),
+        ]
+    )
     _check(b, "speeds: drive at different speeds in the fitted part")
-    (sv, bv), (sv_std, bv_std) = _lstsq(b, np.concatenate([gt.x[j] - gt.x[i],
-                                                           gt.y[j] - gt.y[i]]))
-    return {"linear_scale": Estimate(sv, sv_std), "linear_bias": Estimate(bv, bv_std),
-            "angular_scale": Estimate(sw, sw_std), "angular_bias": Estimate(bw, bw_std)}
+    (sv, bv), (sv_std, bv_std) = _lstsq(b, np.concatenate([gt.x[j] - gt.x[i], gt.y[j] - gt.y[i]]))
+    return {
+        "linear_scale": Estimate(sv, sv_std),
+        "linear_bias": Estimate(bv, bv_std),
+        "angular_scale": Estimate(sw, sw_std),
+        "angular_bias": Estimate(bw, bw_std),
+    }
 
 
-def fit_turn(turned: np.ndarray, elapsed: np.ndarray, yaw: np.ndarray, i: np.ndarray,
-             j: np.ndarray):
+def fit_turn(
+    turned: np.ndarray, elapsed: np.ndarray, yaw: np.ndarray, i: np.ndarray, j: np.ndarray
+):
     """(scale, bias) and their standard errors with yaw[j] - yaw[i] = scale * (turned[j] -
     turned[i]) + bias * (elapsed[j] - elapsed[i]) over the windows (i, j): a reported turn rate's
     scale and bias (rad/s) from the reference's heading. ``turned`` and ``elapsed`` are
@@ -73,8 +90,9 @@ def _check(a: np.ndarray, missing: str) -> None:
         raise CalibrationError(f"the motion does not separate scale from bias: {missing}")
 
 
-def twist_as_wheel_angles(log: WheelLog, local: LocalisationParameters,
-                          kinematics: KinematicsParameters) -> WheelLog:
+def twist_as_wheel_angles(
+    log: WheelLog, local: LocalisationParameters, kinematics: KinematicsParameters
+) -> WheelLog:
     """A body-twist log as the wheel angles (rad, cumulative) the nominal kinematics turn it
     into, with its scale and bias terms and its time offset applied, each sample held as
     ``speed_applies_to`` says and gaps not bridged: what the wheel noise is measured on."""
@@ -83,7 +101,7 @@ def twist_as_wheel_angles(log: WheelLog, local: LocalisationParameters,
     dt = np.diff(t)
     held = slice(None, -1) if local.speed_applies_to == "next_interval" else slice(1, None)
     dt_used = np.where(dt <= local.max_gap, dt, 0.0)
-    dr, dl = DiffDriveKinematics(kinematics).wheel_increment(v[held] * dt_used,
-                                                            w[held] * dt_used)
-    return WheelLog("angles", t, np.concatenate([[0.0], np.cumsum(dr)]),
-                    np.concatenate([[0.0], np.cumsum(dl)]))
+    dr, dl = DiffDriveKinematics(kinematics).wheel_increment(v[held] * dt_used, w[held] * dt_used)
+    return WheelLog(
+        "angles", t, np.concatenate([[0.0], np.cumsum(dr)]), np.concatenate([[0.0], np.cumsum(dl)])
+    )

@@ -35,8 +35,9 @@ class UmbmarkResult:
     wheel_separation_multiplier: float
 
 
-def umbmark(runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float,
-            scale: float = 1.0) -> UmbmarkResult:
+def umbmark(
+    runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float, scale: float = 1.0
+) -> UmbmarkResult:
     """E_d, E_b and the multipliers from the runs (several per direction are averaged)."""
     by = {d: [r for r in runs if r.direction == d] for d in ("cw", "ccw")}
     if not by["cw"] or not by["ccw"]:
@@ -47,6 +48,7 @@ def umbmark(runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float,
     def mean(d, field):
         values = [getattr(r, field) for r in by[d]]
         return None if any(v is None for v in values) else sum(values) / len(values)
+
     th_cw, th_ccw = mean("cw", "theta"), mean("ccw", "theta")
     L = side_m
     if th_cw is not None and th_ccw is not None:  # heading errors: exact to first order
@@ -60,5 +62,4 @@ def umbmark(runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float,
     e_b = (math.pi / 2) / (math.pi / 2 - alpha)
     k = beta * e_b * wheel_separation_m / (2 * L)
     e_d = (1 + k) / (1 - k)
-    return UmbmarkResult(e_d, e_b, scale * 2 / (1 / e_d + 1), scale * 2 / (e_d + 1),
-                         e_b * scale)
+    return UmbmarkResult(e_d, e_b, scale * 2 / (1 / e_d + 1), scale * 2 / (e_d + 1), e_b * scale)

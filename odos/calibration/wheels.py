@@ -52,10 +52,13 @@ class WheelCalibration:
 
     def kinematics(self, nominal: KinematicsParameters) -> KinematicsParameters:
         import msgspec
+
         return msgspec.structs.replace(
-            nominal, right_wheel_radius_multiplier=self.right_wheel_radius_multiplier.value,
+            nominal,
+            right_wheel_radius_multiplier=self.right_wheel_radius_multiplier.value,
             left_wheel_radius_multiplier=self.left_wheel_radius_multiplier.value,
-            wheel_separation_multiplier=self.wheel_separation_multiplier.value)
+            wheel_separation_multiplier=self.wheel_separation_multiplier.value,
+        )
 
 
 def wheel_increments(log: WheelLog, kin: KinematicsParameters) -> tuple[np.ndarray, ...]:
@@ -72,8 +75,10 @@ def wheel_increments(log: WheelLog, kin: KinematicsParameters) -> tuple[np.ndarr
         dt = np.diff(t)
         dr, dl = log.right[1:] * dt, log.left[1:] * dt
     else:
-        raise CalibrationError(f"{log.kind} logs have no wheel readings to calibrate radii "
-                               f"with; a body-twist log needs scale and bias terms")
+        raise CalibrationError(
+            f"{log.kind} logs have no wheel readings to calibrate radii "
+            f"with; a body-twist log needs scale and bias terms"
+        )
     return t, np.concatenate([[0.0], dr]), np.concatenate([[0.0], dl])
 
 
@@ -83,11 +88,16 @@ def _windows(t: np.ndarray, end: int, window_s: float, stride: int = 5) -> list[
     starts = np.arange(0, end, stride)
     stops = np.searchsorted(t, t[starts] + window_s)
     keep = stops < end
-    return list(zip(starts[keep].tolist(), stops[keep].tolist()))
+    return list(zip(starts[keep].tolist(), stops[keep].tolist(), strict=False))
 
 
-def calibrate_wheels(log: WheelLog, truth: Trajectory, nominal: KinematicsParameters,
-                     fit_until_s: float, window_s: float = 4.0) -> WheelCalibration:
+def calibrate_wheels(
+    log: WheelLog,
+    truth: Trajectory,
+    nominal: KinematicsParameters,
+    fit_until_s: float,
+    window_s: float = 4.0,
+) -> WheelCalibration:
     """The multipliers of ``nominal`` that make the wheels explain ``truth`` over the first
     ``fit_until_s`` seconds of the log."""
     t, dr, dl = wheel_increments(log, nominal)
@@ -97,8 +107,10 @@ def calibrate_wheels(log: WheelLog, truth: Trajectory, nominal: KinematicsParame
     end = int(np.searchsorted(t, t[0] + fit_until_s))
     pairs = _windows(t, end, window_s)
     if len(pairs) < 4:
-        raise CalibrationError(f"only {len(pairs)} windows of {window_s:g} s in the fitted part; "
-                               f"fit over a longer part of the log (--fit-until)")
+        raise CalibrationError(
+            f"only {len(pairs)} windows of {window_s:g} s in the fitted part; "
+            f"fit over a longer part of the log (--fit-until)"
+        )
     gt = interpolate_pose(truth, t)
     yaw = np.unwrap(gt.theta)
     cr, cl = np.cumsum(dr), np.cumsum(dl)
@@ -112,7 +124,8 @@ def calibrate_wheels(log: WheelLog, truth: Trajectory, nominal: KinematicsParame
     if cond > MAX_CONDITION:
         raise CalibrationError(
             f"the motion does not excite the two wheels differently (condition number "
-            f"{cond:.0f} > {MAX_CONDITION:g}): drive turns (spins or arcs) as well as straights")
+            f"{cond:.0f} > {MAX_CONDITION:g}): drive turns (spins or arcs) as well as straights"
+        )
     (jr, jl), (jr_std, jl_std) = _lstsq(a, y)
     # step 2: the heading rebuilt from step 1, at the middle of each sample
     dth = jr * dr + jl * dl
@@ -127,13 +140,19 @@ def calibrate_wheels(log: WheelLog, truth: Trajectory, nominal: KinematicsParame
 
     def rel(v, parts):  # first-order standard error of a product of independent factors
         return abs(v) * math.sqrt(sum((s / x) ** 2 for x, s in parts))
+
     return WheelCalibration(
-        right_wheel_radius_multiplier=Estimate(rr / r_nom, rel(rr / r_nom, [(jr, jr_std),
-                                                                           (b, b_std)])),
-        left_wheel_radius_multiplier=Estimate(rl / r_nom, rel(rl / r_nom, [(jl, jl_std),
-                                                                          (b, b_std)])),
+        right_wheel_radius_multiplier=Estimate(
+            rr / r_nom, rel(rr / r_nom, [(jr, jr_std), (b, b_std)])
+        ),
+        left_wheel_radius_multiplier=Estimate(
+            rl / r_nom, rel(rl / r_nom, [(jl, jl_std), (b, b_std)])
+        ),
         wheel_separation_multiplier=Estimate(b / b_nom, b_std / b_nom),
-        condition_number=cond, windows=len(pairs), fit_until_s=float(t[end - 1] - t[0]))
+        condition_number=cond,
+        windows=len(pairs),
+        fit_until_s=float(t[end - 1] - t[0]),
+    )
 
 
 def _lstsq(a: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

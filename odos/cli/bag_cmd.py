@@ -16,29 +16,47 @@ from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
 from .common import CliError, add_zenoh, client_session, latched_keys, load, progress
 
+
 def add_parsers(sub) -> None:
-    b = sub.add_parser("bag", help="bag tools: info (like ros2 bag info)",
-                       epilog="example: odos bag info run1")
+    b = sub.add_parser(
+        "bag", help="bag tools: info (like ros2 bag info)", epilog="example: odos bag info run1"
+    )
     bsub = b.add_subparsers(dest="bag_command", required=True)
-    bi = bsub.add_parser("info", help="duration, topics, counts, types and QoS of a bag",
-                         epilog="example: odos bag info run1")
+    bi = bsub.add_parser(
+        "info",
+        help="duration, topics, counts, types and QoS of a bag",
+        epilog="example: odos bag info run1",
+    )
     bi.add_argument("bag", help="bag folder (or its .mcap file)")
     bi.set_defaults(func=info)
 
-    r = sub.add_parser("record", help="record keys into a rosbag2 MCAP bag (ROS 2 types, CDR)",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="examples:\n  odos record run1 --duration 30\n"
-                              "  odos record run2 puzzlebot/odom puzzlebot/tf\n"
-                              "then: ros2 bag info run1, or open run1/run1.mcap in Foxglove")
+    r = sub.add_parser(
+        "record",
+        help="record keys into a rosbag2 MCAP bag (ROS 2 types, CDR)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos record run1 --duration 30\n"
+        "  odos record run2 puzzlebot/odom puzzlebot/tf\n"
+        "then: ros2 bag info run1, or open run1/run1.mcap in Foxglove",
+    )
     r.add_argument("out", help="bag folder to create")
     r.add_argument("keys", nargs="*", help="keys (default: every topic of --ns)")
-    r.add_argument("--duration", type=float, default=0.0, metavar="S",
-                   help="stop after S seconds (0: until Ctrl-C)")
+    r.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="stop after S seconds (0: until Ctrl-C)",
+    )
     add_zenoh(r)
     r.set_defaults(func=record)
-    p = sub.add_parser("play", help="publish a recorded bag back onto Zenoh at its pace",
-                       epilog="example: odos play run1 --rate 2 --loop")
-    p.add_argument("bag", help="bag folder written by odos record (or any rosbag2 with these types)")
+    p = sub.add_parser(
+        "play",
+        help="publish a recorded bag back onto Zenoh at its pace",
+        epilog="example: odos play run1 --rate 2 --loop",
+    )
+    p.add_argument(
+        "bag", help="bag folder written by odos record (or any rosbag2 with these types)"
+    )
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
     add_zenoh(p)
@@ -47,15 +65,21 @@ def add_parsers(sub) -> None:
 
 def info(args: argparse.Namespace) -> int:
     i = bag_info(args.bag)
-    print(f"Files:             {i['path']}\nStorage id:        {i['storage']}\n"
-          f"Duration:          {i['duration_ns'] / 1e9:.3f}s\n"
-          f"Start:             {i['start_ns'] / 1e9:.3f}\nEnd:               {i['end_ns'] / 1e9:.3f}"
-          f"\nMessages:          {i['messages']}")
+    print(
+        f"Files:             {i['path']}\nStorage id:        {i['storage']}\n"
+        f"Duration:          {i['duration_ns'] / 1e9:.3f}s\n"
+        f"Start:             {i['start_ns'] / 1e9:.3f}\nEnd:               {i['end_ns'] / 1e9:.3f}"
+        f"\nMessages:          {i['messages']}"
+    )
     for n, t in enumerate(i["topics"]):
-        qos = "; ".join(f"{q['reliability']} {q['durability']} depth {q['depth']}" for q in t["qos"])
-        print(f"{'Topic information: ' if n == 0 else ' ' * 19}Topic: {t['topic']} | Type: "
-              f"{t['type']} | Count: {t['count']} | Serialization Format: {t['serialization']} | "
-              f"QoS: {qos or 'none'}")
+        qos = "; ".join(
+            f"{q['reliability']} {q['durability']} depth {q['depth']}" for q in t["qos"]
+        )
+        print(
+            f"{'Topic information: ' if n == 0 else ' ' * 19}Topic: {t['topic']} | Type: "
+            f"{t['type']} | Count: {t['count']} | Serialization Format: {t['serialization']} | "
+            f"QoS: {qos or 'none'}"
+        )
     return 0
 
 
@@ -72,8 +96,7 @@ def record(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     # callbacks only enqueue; serialisation and disk writes happen in this thread
-    subs = [session.declare_subscriber(k, lambda s: samples.put((time.time_ns(), s)))
-            for k in keys]
+    subs = [session.declare_subscriber(k, lambda s: samples.put((time.time_ns(), s))) for k in keys]
     latched = {key for k in keys for key in latched_keys(session, k)}
     for k in sorted(latched):  # transient local: ask for what was sent before we started
         for reply in session.get(k, timeout=2.0):
@@ -83,8 +106,9 @@ def record(args: argparse.Namespace) -> int:
     start = time.monotonic()
     bar = progress(desc="record", unit="msg")
     try:
-        while not stop.is_set() and not (args.duration and time.monotonic() - start >=
-                                         args.duration):
+        while not stop.is_set() and not (
+            args.duration and time.monotonic() - start >= args.duration
+        ):
             try:
                 t_ns, sample = samples.get(timeout=0.1)
             except queue.Empty:
@@ -101,8 +125,10 @@ def record(args: argparse.Namespace) -> int:
         writer.close()
         bar.close()
     total = sum(writer.counts.values())
-    print(f"recorded {total} messages into {args.out} in {time.monotonic() - start:.1f} s"
-          + (f" ({skipped} skipped: not odos messages)" if skipped else ""))
+    print(
+        f"recorded {total} messages into {args.out} in {time.monotonic() - start:.1f} s"
+        + (f" ({skipped} skipped: not odos messages)" if skipped else "")
+    )
     for key, n in sorted(writer.counts.items()):
         print(f"  /{key}: {n}")
     return 0
@@ -158,8 +184,10 @@ def play(args: argparse.Namespace) -> int:
                 codec = codecs.setdefault(typename, Codec(cls))
                 if key not in pubs:
                     import zenoh
-                    pubs[key] = session.declare_publisher(key, encoding=zenoh.Encoding(
-                        codec.encoding))
+
+                    pubs[key] = session.declare_publisher(
+                        key, encoding=zenoh.Encoding(codec.encoding)
+                    )
                     if qos_of_topic(key).transient_local:  # tf_static stays latched, as ROS
                         pubs[key + "?"] = session.declare_queryable(key, answer_latched)
                 payload = codec.encode(msgspec.convert(data, cls))

@@ -10,9 +10,9 @@ import zenoh
 from schemas import INFO_ALL, Codec, NodeInfo
 
 from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
+from ..ros2 import qos_of_topic
 from ..runtime import open_session as _open
 from ..runtime import zenoh_reason
-from ..ros2 import qos_of_topic
 
 
 class CliError(Exception):
@@ -33,25 +33,30 @@ def load(args: argparse.Namespace) -> LoadedConfig:
 def client_session(loaded: LoadedConfig) -> zenoh.Session:
     for key, flag in (("zenoh.listen", "-l/--listen"), ("zenoh.mode", "-m/--mode")):
         if loaded.source_of(key).startswith("flag"):  # said, and would be ignored: refuse
-            raise CliError(f"{flag}: a command-line tool is a client of the router and "
-                           f"neither listens nor changes mode; give the router with -e ENDPOINT")
+            raise CliError(
+                f"{flag}: a command-line tool is a client of the router and "
+                f"neither listens nor changes mode; give the router with -e ENDPOINT"
+            )
     try:
         # a command-line tool is a client of the router and never listens itself
         return _open(loaded.settings.zenoh, mode="client", listen=[])
     except ConfigError as exc:
         raise CliError(str(exc)) from None
     except Exception as exc:
-        raise CliError(f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"
-                       f" ({zenoh_reason(exc)}); start one with `odos router` or pass -e "
-                       f"ENDPOINT") from None
-
+        raise CliError(
+            f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"
+            f" ({zenoh_reason(exc)}); start one with `odos router` or pass -e "
+            f"ENDPOINT"
+        ) from None
 
 
 def progress(iterable=None, total=None, desc: str = "", unit: str = "it"):
     """A progress bar on a terminal (tqdm), silent otherwise."""
     from tqdm import tqdm
-    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not sys.stderr.isatty(),
-                leave=False)
+
+    return tqdm(
+        iterable, total=total, desc=desc, unit=unit, disable=not sys.stderr.isatty(), leave=False
+    )
 
 
 def collect_nodes(session: zenoh.Session, timeout: float) -> list[NodeInfo]:
@@ -59,8 +64,12 @@ def collect_nodes(session: zenoh.Session, timeout: float) -> list[NodeInfo]:
     codec = Codec(NodeInfo)
     out = []
     # every service answers, not only the best match (Zenoh's default query target)
-    for reply in session.get(INFO_ALL, target=zenoh.QueryTarget.ALL,
-                             consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
+    for reply in session.get(
+        INFO_ALL,
+        target=zenoh.QueryTarget.ALL,
+        consolidation=zenoh.ConsolidationMode.NONE,
+        timeout=timeout,
+    ):
         if reply.ok is not None:
             try:
                 out.append(codec.decode(reply.ok.payload.to_bytes()))
@@ -78,9 +87,14 @@ def latched_keys(session: zenoh.Session, key_expr: str) -> list[str]:
     if "*" not in key_expr and "$" not in key_expr:
         return []
     ke = zenoh.KeyExpr(key_expr)
-    return sorted({key for info in collect_nodes(session, 1.0)
-                   for key in info.endpoints.get("serves", {})
-                   if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key))})
+    return sorted(
+        {
+            key
+            for info in collect_nodes(session, 1.0)
+            for key in info.endpoints.get("serves", {})
+            if qos_of_topic(key).transient_local and ke.intersects(zenoh.KeyExpr(key))
+        }
+    )
 
 
 def load_imu(path: str):
@@ -90,6 +104,7 @@ def load_imu(path: str):
 
     from ..bag import BagError, read_imu_bag
     from ..trajectory import LogFormatError, read_imu_log
+
     p = Path(path)
     try:
         if p.is_dir() or p.suffix == ".mcap":

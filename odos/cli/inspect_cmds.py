@@ -13,65 +13,102 @@ from .common import CliError, add_zenoh, client_session, collect_nodes, load
 
 
 def add_parsers(sub) -> None:
-    sp = sub.add_parser("set-pose", help="move the estimate (localisation's set_pose, like "
-                                         "diff_drive_controller's ~/set_odometry)",
-                        epilog="example: odos set-pose 1.0 2.0 0.5 --secure deploy/secure --as "
-                               "operator")
+    sp = sub.add_parser(
+        "set-pose",
+        help="move the estimate (localisation's set_pose, like "
+        "diff_drive_controller's ~/set_odometry)",
+        epilog="example: odos set-pose 1.0 2.0 0.5 --secure deploy/secure --as operator",
+    )
     sp.add_argument("x", type=float, help="m")
     sp.add_argument("y", type=float, help="m")
     sp.add_argument("yaw", type=float, help="rad")
     add_zenoh(sp)
     sp.set_defaults(func=set_pose)
 
-    pa = sub.add_parser("param", help="a running service's effective parameters (ros2 param)",
-                        epilog="examples:\n  odos param list localisation\n"
-                               "  odos param get localisation kinematics.wheel_radius",
-                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    pa = sub.add_parser(
+        "param",
+        help="a running service's effective parameters (ros2 param)",
+        epilog="examples:\n  odos param list localisation\n"
+        "  odos param get localisation kinematics.wheel_radius",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     psub = pa.add_subparsers(dest="param_command", required=True)
-    pl = psub.add_parser("list", help="every key and value of a running service",
-                         epilog="example: odos param list localisation")
+    pl = psub.add_parser(
+        "list",
+        help="every key and value of a running service",
+        epilog="example: odos param list localisation",
+    )
     pl.add_argument("service")
     add_zenoh(pl)
     pl.set_defaults(func=param_list)
-    pg = psub.add_parser("get", help="one key of a running service",
-                         epilog="example: odos param get localisation kinematics.wheel_radius")
+    pg = psub.add_parser(
+        "get",
+        help="one key of a running service",
+        epilog="example: odos param get localisation kinematics.wheel_radius",
+    )
     pg.add_argument("service")
     pg.add_argument("key", help="a dotted key, e.g. kinematics.wheel_radius")
     add_zenoh(pg)
     pg.set_defaults(func=param_get)
 
-    c = sub.add_parser("certs", help="make a CA, a router certificate and one identity per service"
-                                     " and tool (mutual TLS), with their Zenoh configs and an ACL",
-                       epilog="example: odos certs deploy/secure --host robot.local --host "
-                              "192.168.1.20")
+    c = sub.add_parser(
+        "certs",
+        help="make a CA, a router certificate and one identity per service"
+        " and tool (mutual TLS), with their Zenoh configs and an ACL",
+        epilog="example: odos certs deploy/secure --host robot.local --host 192.168.1.20",
+    )
     c.add_argument("dir", help="folder to write into")
-    c.add_argument("--host", action="append", metavar="NAME_OR_IP",
-                   help="another name or address of the router (repeatable)")
+    c.add_argument(
+        "--host",
+        action="append",
+        metavar="NAME_OR_IP",
+        help="another name or address of the router (repeatable)",
+    )
     c.add_argument("--force", action="store_true", help="replace an existing CA")
     c.set_defaults(func=certs)
 
-    p = sub.add_parser("probe", help="exit 0 if a service's liveliness token is seen (healthcheck)",
-                       epilog="example: odos probe localisation -e tcp/router:7447")
+    p = sub.add_parser(
+        "probe",
+        help="exit 0 if a service's liveliness token is seen (healthcheck)",
+        epilog="example: odos probe localisation -e tcp/router:7447",
+    )
     p.add_argument("service", help="router, encoder_bridge, localisation, tf_tree or joint_states")
     p.add_argument("--timeout", type=float, default=2.0, metavar="S")
-    p.add_argument("--max-busy", type=float, default=5.0, metavar="S",
-                   help="unhealthy if a handler has been running this long (a frozen service)")
+    p.add_argument(
+        "--max-busy",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="unhealthy if a handler has been running this long (a frozen service)",
+    )
     add_zenoh(p)
     p.set_defaults(func=probe)
 
-    p = sub.add_parser("nodes", help="the live services: ns, name, host, pid, version, counters",
-                       epilog="example: odos nodes -e tcp/127.0.0.1:7447")
+    p = sub.add_parser(
+        "nodes",
+        help="the live services: ns, name, host, pid, version, counters",
+        epilog="example: odos nodes -e tcp/127.0.0.1:7447",
+    )
     p.add_argument("--timeout", type=float, default=2.0, metavar="S")
     add_zenoh(p)
     p.set_defaults(func=nodes)
 
-    p = sub.add_parser("config", help="configuration tools",
-                       epilog="example: odos config show --params-file deploy/odos.toml")
+    p = sub.add_parser(
+        "config",
+        help="configuration tools",
+        epilog="example: odos config show --params-file deploy/odos.toml",
+    )
     csub = p.add_subparsers(dest="config_command", required=True)
-    show = csub.add_parser("show", help="the effective configuration and where each value came from",
-                           epilog="example: ODOS_NS=robot1 odos config show -p localisation.kr=0.01")
-    show.add_argument("--toml", action="store_true",
-                      help="print a complete TOML file (every key, its effective value)")
+    show = csub.add_parser(
+        "show",
+        help="the effective configuration and where each value came from",
+        epilog="example: ODOS_NS=robot1 odos config show -p localisation.kr=0.01",
+    )
+    show.add_argument(
+        "--toml",
+        action="store_true",
+        help="print a complete TOML file (every key, its effective value)",
+    )
     add_zenoh(show)
     show.set_defaults(func=config_show)
 
@@ -80,11 +117,13 @@ def set_pose(args: argparse.Namespace) -> int:
     loaded = load(args)
     key = Keys(loaded.settings.ns).set_pose
     with client_session(loaded) as session:
-        replies = list(session.get(f"{key}?x={args.x!r};y={args.y!r};yaw={args.yaw!r}",
-                                   timeout=3.0))
+        replies = list(
+            session.get(f"{key}?x={args.x!r};y={args.y!r};yaw={args.yaw!r}", timeout=3.0)
+        )
     if not replies:
-        raise CliError(f"no answer from {key}: is localisation running (and, secured, are you "
-                       f"--as operator)?")
+        raise CliError(
+            f"no answer from {key}: is localisation running (and, secured, are you --as operator)?"
+        )
     if replies[0].err is not None:
         raise CliError(replies[0].err.payload.to_string())
     odom = Codec(Odometry).decode(replies[0].ok.payload.to_bytes())
@@ -99,8 +138,9 @@ def _parameters(args) -> dict:
         for info in collect_nodes(session, 2.0):
             if info.service == args.service and info.ns == loaded.settings.ns:
                 return info.parameters
-    raise CliError(f"{args.service} in ns {loaded.settings.ns!r} does not answer; "
-                   f"`odos nodes` lists what runs")
+    raise CliError(
+        f"{args.service} in ns {loaded.settings.ns!r} does not answer; `odos nodes` lists what runs"
+    )
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict:
@@ -129,13 +169,15 @@ def param_get(args: argparse.Namespace) -> int:
 
 def certs(args: argparse.Namespace) -> int:
     from ..security import IDENTITIES, make_certs
+
     written = make_certs(args.dir, args.host or [], force=args.force)
-    print(f"wrote {len(written)} files in {args.dir}: a CA, the router's certificate (SAN "
-          f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), and for each of "
-          f"{', '.join(IDENTITIES)} a certificate and a Zenoh client config <identity>.json5; "
-          f"the router's config with its ACL is router.json5")
-    print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} "
-          f"--as monitor")
+    print(
+        f"wrote {len(written)} files in {args.dir}: a CA, the router's certificate (SAN "
+        f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), and for each of "
+        f"{', '.join(IDENTITIES)} a certificate and a Zenoh client config <identity>.json5; "
+        f"the router's config with its ACL is router.json5"
+    )
+    print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} --as monitor")
     return 0
 
 
@@ -152,8 +194,11 @@ def probe(args: argparse.Namespace) -> int:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
             for _, service, pid in alive(session, ns, args.service, timeout=0.5):
-                replies = [r.ok for r in session.get(info_key(ns, service, pid), timeout=1.0)
-                           if r.ok is not None]
+                replies = [
+                    r.ok
+                    for r in session.get(info_key(ns, service, pid), timeout=1.0)
+                    if r.ok is not None
+                ]
                 try:
                     info = codec.decode(replies[0].payload.to_bytes()) if replies else None
                 except ValueError:
@@ -181,8 +226,10 @@ def nodes(args: argparse.Namespace) -> int:
         session.close()
     if not tokens:
         raise CliError("no odos service is alive; is `odos up` running and -e right?")
-    print(f"{'NANOSECONDS_PER_SECOND':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
-          f"  COUNTERS")
+    print(
+        f"{'NANOSECONDS_PER_SECOND':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
+        f"  COUNTERS"
+    )
     now = time.time()
     for ns, service, pid in sorted(tokens):
         n = infos.get((ns, service, pid))
@@ -190,8 +237,10 @@ def nodes(args: argparse.Namespace) -> int:
             print(f"{ns:<12} {service:<15} {'?':<16} {pid:>7} {'?':<8} {'?':>8}  (no info reply)")
             continue
         counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
-        print(f"{ns:<12} {service:<15} {n.host[:16]:<16} {pid:>7} {n.version:<8} "
-              f"{now - n.started:7.0f}s  {counters}")
+        print(
+            f"{ns:<12} {service:<15} {n.host[:16]:<16} {pid:>7} {n.version:<8} "
+            f"{now - n.started:7.0f}s  {counters}"
+        )
     return 0
 
 

@@ -5,9 +5,8 @@ mapped to one line here (and nowhere else)."""
 from __future__ import annotations
 
 import argparse
-import sys
-
 import os
+import sys
 
 from .. import __version__
 from ..bag import BagError
@@ -21,19 +20,45 @@ USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, Transfo
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import (bag_cmd, calibrate_cmd, evaluate_cmd, inspect_cmds, plot_cmd, replay_cmd,
-                   tf_cmd, topic_cmd, umbmark_cmd, up, view_cmd)
+    from . import (
+        bag_cmd,
+        calibrate_cmd,
+        evaluate_cmd,
+        inspect_cmds,
+        plot_cmd,
+        replay_cmd,
+        tf_cmd,
+        topic_cmd,
+        umbmark_cmd,
+        up,
+        view_cmd,
+    )
+
     parser = OneLineArgumentParser(
-        prog="odos", description="Dead-reckoning localisation for differential-drive robots, "
-        "as Zenoh microservices.", epilog="example: odos up --duration 10")
+        prog="odos",
+        description="Dead-reckoning localisation for differential-drive robots, "
+        "as Zenoh microservices.",
+        epilog="example: odos up --duration 10",
+    )
     parser.add_argument("--version", action="version", version=f"odos {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     up.add_parser(sub)
-    r = sub.add_parser("router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)",
-                       add_help=False)
+    r = sub.add_parser(
+        "router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)", add_help=False
+    )
     r.set_defaults(func=None)
-    for module in (inspect_cmds, replay_cmd, evaluate_cmd, calibrate_cmd, umbmark_cmd, tf_cmd,
-                   topic_cmd, bag_cmd, plot_cmd, view_cmd):
+    for module in (
+        inspect_cmds,
+        replay_cmd,
+        evaluate_cmd,
+        calibrate_cmd,
+        umbmark_cmd,
+        tf_cmd,
+        topic_cmd,
+        bag_cmd,
+        plot_cmd,
+        view_cmd,
+    ):
         module.add_parsers(sub)
     return parser
 
@@ -44,10 +69,12 @@ def main(argv=None) -> int:
         argv = ["umbmark", *argv[2:]]
     if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
         from ..runtime.router import main as router_main
+
         return router_main(argv[1:])
     parser = build_parser()
     try:  # shell completion: eval "$(register-python-argcomplete odos)"
         import argcomplete
+
         argcomplete.autocomplete(parser)
     except ImportError:
         pass

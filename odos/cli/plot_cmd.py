@@ -14,22 +14,30 @@ import msgspec
 from schemas import Keys
 
 from ..bag import BagError, read_bag
+from ..plotting import plot_series, pyplot, use_agg
 from ..trajectory import LogFormatError, Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
-from ..plotting import plot_series, pyplot, use_agg
 from .common import CliError, add_zenoh, client_session, load
+
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
-        "plot", help="plot the path, pose and twist (live, or from files), in place of rqt_plot",
+        "plot",
+        help="plot the path, pose and twist (live, or from files), in place of rqt_plot",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="examples:\n  odos plot --duration 20 --out plots/live   (live, PNG files)\n"
-               "  odos plot --window                         (live window, needs a display)\n"
-               "  odos plot est.csv run1 --out plots/offline (replay output and a bag)")
+        "  odos plot --window                         (live window, needs a display)\n"
+        "  odos plot est.csv run1 --out plots/offline (replay output and a bag)",
+    )
     p.add_argument("inputs", nargs="*", help="replay .csv/.tum files or bag folders; none: live")
     p.add_argument("--out", default="odos_plot", help="PNG prefix (default odos_plot)")
-    p.add_argument("--duration", type=float, default=10.0, metavar="S",
-                   help="live: how long to collect before writing the PNGs")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="live: how long to collect before writing the PNGs",
+    )
     p.add_argument("--window", action="store_true", help="live: draw in a window (needs DISPLAY)")
     add_zenoh(p)
     p.set_defaults(func=run)
@@ -84,10 +92,13 @@ def run(args: argparse.Namespace) -> int:
         def on(sample):
             with lock:
                 rows[name].append(msgspec.msgpack.decode(sample.payload.to_bytes()))
+
         return on
 
-    subs = [session.declare_subscriber(keys.odom, keep("odom")),
-            session.declare_subscriber(keys.ground_truth, keep("truth"))]
+    subs = [
+        session.declare_subscriber(keys.odom, keep("odom")),
+        session.declare_subscriber(keys.ground_truth, keep("truth")),
+    ]
     try:
         if args.window:
             _live_window(rows, lock, args)
@@ -117,8 +128,11 @@ def _current(rows, lock) -> list[Trajectory]:
 def _live_window(rows, lock, args) -> None:
     plt = pyplot()
     plt.ion()
-    figures = {"xy": plt.figure("odos: path"), "pose": plt.figure("odos: pose"),
-               "twist": plt.figure("odos: twist")}
+    figures = {
+        "xy": plt.figure("odos: path"),
+        "pose": plt.figure("odos: pose"),
+        "twist": plt.figure("odos: twist"),
+    }
     start = time.monotonic()
     while plt.get_fignums() and (not args.duration or time.monotonic() - start < args.duration):
         series = _current(rows, lock)

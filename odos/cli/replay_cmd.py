@@ -13,30 +13,50 @@ from pathlib import Path
 
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
-from ..trajectory import (LogFormatError, interpolate_pose, read_pose_log,
-                          read_wheel_log,
-                          write_csv, write_tum)
+from ..trajectory import (
+    LogFormatError,
+    interpolate_pose,
+    read_pose_log,
+    read_wheel_log,
+    write_csv,
+    write_tum,
+)
 from .common import CliError, load, load_imu, progress
 
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
-        "replay", help="integrate a wheel or twist log offline (the live service's integrator)",
+        "replay",
+        help="integrate a wheel or twist log offline (the live service's integrator)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="examples:\n  odos replay wheels.csv --out est.tum\n"
-               "  odos replay Robot1_Odometry.dat --out est.csv --integration-method rk2 \\\n"
-               "      --initial-from Robot1_Groundtruth.dat --speed-applies-to next_interval")
-    p.add_argument("input", help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
-                                 "or MRCLAM RobotN_Odometry.dat")
+        "  odos replay Robot1_Odometry.dat --out est.csv --integration-method rk2 \\\n"
+        "      --initial-from Robot1_Groundtruth.dat --speed-applies-to next_interval",
+    )
+    p.add_argument(
+        "input",
+        help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
+        "or MRCLAM RobotN_Odometry.dat",
+    )
     p.add_argument("--out", required=True, help="output: .tum or .csv")
-    p.add_argument("--imu", metavar="GYRO",
-                   help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
-                        "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
-                        "without this)")
-    p.add_argument("--engine", choices=ENGINES, default="auto",
-                   help=f"vectorised or per-sample path (auto: batch above {BATCH_ABOVE} samples)")
-    p.add_argument("--initial-from", metavar="GROUND_TRUTH",
-                   help="start at the ground truth's pose at the first stamp (TUM or MRCLAM)")
+    p.add_argument(
+        "--imu",
+        metavar="GYRO",
+        help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
+        "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
+        "without this)",
+    )
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="auto",
+        help=f"vectorised or per-sample path (auto: batch above {BATCH_ABOVE} samples)",
+    )
+    p.add_argument(
+        "--initial-from",
+        metavar="GROUND_TRUTH",
+        help="start at the ground truth's pose at the first stamp (TUM or MRCLAM)",
+    )
     add_config_arguments(p, ["kinematics", "localisation"], zenoh=False)
     p.set_defaults(func=run)
 
@@ -56,15 +76,19 @@ def run(args: argparse.Namespace) -> int:
         except LogFormatError as exc:
             raise CliError(str(exc)) from None
         start = interpolate_pose(gt, log.t[:1])
-        args.param = (args.param or []) + [f"localisation.initial_x={float(start.x[0])!r}",
-                                           f"localisation.initial_y={float(start.y[0])!r}",
-                                           f"localisation.initial_yaw={float(start.theta[0])!r}"]
+        args.param = (args.param or []) + [
+            f"localisation.initial_x={float(start.x[0])!r}",
+            f"localisation.initial_y={float(start.y[0])!r}",
+            f"localisation.initial_yaw={float(start.theta[0])!r}",
+        ]
     given = flags_from_args(args)
     implied = {k: v for k, v in format_defaults(log).items() if k not in given}
     if implied:  # the format says what its samples mean, unless the user said otherwise
         args.param = (args.param or []) + [f"{k}={v}" for k, v in implied.items()]
-        print(f"{args.input}: a log of commands: "
-              f"{', '.join(f'{k}={v}' for k, v in implied.items())} (override with -p)")
+        print(
+            f"{args.input}: a log of commands: "
+            f"{', '.join(f'{k}={v}' for k, v in implied.items())} (override with -p)"
+        )
     settings = load(args).settings
     gyro = fuses_gyro(log, settings.localisation, imu)
     try:
@@ -74,22 +98,34 @@ def run(args: argparse.Namespace) -> int:
     if settings.localisation.imu_fusion == "gyro" and not gyro:
         print(f"{args.input}: imu_fusion = gyro but no gyro (--imu or a gz column): wheels alone")
     t0 = time.perf_counter()
-    traj = replay(log, settings.localisation, settings.kinematics, engine,
-                  progress=lambda it, n: progress(it, total=n, desc="replay", unit="sample"),
-                  imu=imu)
+    traj = replay(
+        log,
+        settings.localisation,
+        settings.kinematics,
+        engine,
+        progress=lambda it, n: progress(it, total=n, desc="replay", unit="sample"),
+        imu=imu,
+    )
     elapsed = time.perf_counter() - t0
     (write_tum if out.suffix == ".tum" else write_csv)(out, traj)
     c = traj.counters
-    print(f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
-          f"poses in {out}; "
-          f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
-          + (f" gyro over {c.get('gyro fused', 0) + c.get('gyro slip rejected', 0)} intervals "
-             f"({c.get('gyro slip rejected', 0)} with a wheel slipping: gated), wheels alone over "
-             f"{c.get('gyro wheels alone', 0)};" if gyro else "")
-          + 
-          f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s")
+    print(
+        f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
+        f"poses in {out}; "
+        f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
+        + (
+            f" gyro over {c.get('gyro fused', 0) + c.get('gyro slip rejected', 0)} intervals "
+            f"({c.get('gyro slip rejected', 0)} with a wheel slipping: gated), wheels alone over "
+            f"{c.get('gyro wheels alone', 0)};"
+            if gyro
+            else ""
+        )
+        + f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s"
+    )
     if gyro and not c.get("gyro fused", 0) + c.get("gyro slip rejected", 0):
         imu_t = (imu or log.imu).t
-        print(f"{args.input}: the gyro's stamps ({imu_t[0]:.3f} .. {imu_t[-1]:.3f} s) cover none "
-              f"of the wheels' ({log.t[0]:.3f} .. {log.t[-1]:.3f} s): wheels alone")
+        print(
+            f"{args.input}: the gyro's stamps ({imu_t[0]:.3f} .. {imu_t[-1]:.3f} s) cover none "
+            f"of the wheels' ({log.t[0]:.3f} .. {log.t[-1]:.3f} s): wheels alone"
+        )
     return 0

@@ -8,16 +8,21 @@ import threading
 import time
 from collections import defaultdict, deque
 
-import zenoh
-
 import numpy as np
+import zenoh
 
 from schemas import Codec, Keys, TFMessage, TransformStamped
 
-from ..tf import (NANOSECONDS_PER_SECOND, RigidTransform, TfBuffer, TransformError, check_tree,
-                  insert_message,
-                  rpy_from_quaternion)
 from ..plotting import draw_frame_tree
+from ..tf import (
+    NANOSECONDS_PER_SECOND,
+    RigidTransform,
+    TfBuffer,
+    TransformError,
+    check_tree,
+    insert_message,
+    rpy_from_quaternion,
+)
 from .common import CliError, add_zenoh, client_session, load
 
 
@@ -32,8 +37,10 @@ class TfListener:
         self.arrivals: dict[str, deque] = defaultdict(lambda: deque(maxlen=100))
         self.parents: dict[str, set[str]] = defaultdict(set)
         self.rejected = 0
-        self._subs = [session.declare_subscriber(keys.tf, lambda s: self._on(s, False)),
-                      session.declare_subscriber(keys.tf_static, lambda s: self._on(s, True))]
+        self._subs = [
+            session.declare_subscriber(keys.tf, lambda s: self._on(s, False)),
+            session.declare_subscriber(keys.tf_static, lambda s: self._on(s, True)),
+        ]
         for reply in session.get(keys.tf_static, timeout=2.0):
             if reply.ok is not None:
                 self._on(reply.ok, True)
@@ -61,37 +68,55 @@ class TfListener:
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("tf", help="TF tools: echo, tree, check",
-                       epilog="example: odos tf echo map base_footprint")
+    p = sub.add_parser(
+        "tf", help="TF tools: echo, tree, check", epilog="example: odos tf echo map base_footprint"
+    )
     tsub = p.add_subparsers(dest="tf_command", required=True)
-    lk = tsub.add_parser("lookup", help="one transform from tf_tree's buffer (its queryable), "
-                                        "like lookupTransform(target, source, time)",
-                         epilog="example: odos tf lookup odom wheel_left_link --time 0")
+    lk = tsub.add_parser(
+        "lookup",
+        help="one transform from tf_tree's buffer (its queryable), "
+        "like lookupTransform(target, source, time)",
+        epilog="example: odos tf lookup odom wheel_left_link --time 0",
+    )
     lk.add_argument("target")
     lk.add_argument("source")
-    lk.add_argument("--time", type=float, default=0.0, metavar="T",
-                    help="stamp in s since the epoch (0: the latest common time)")
+    lk.add_argument(
+        "--time",
+        type=float,
+        default=0.0,
+        metavar="T",
+        help="stamp in s since the epoch (0: the latest common time)",
+    )
     add_zenoh(lk)
     lk.set_defaults(func=lookup)
-    e = tsub.add_parser("echo", help="print a transform repeatedly, like tf2_echo",
-                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                        epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
-                               "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)")
+    e = tsub.add_parser(
+        "echo",
+        help="print a transform repeatedly, like tf2_echo",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
+        "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)",
+    )
     e.add_argument("source")
     e.add_argument("target")
     e.add_argument("--rate", type=float, default=1.0, help="prints per second (default 1)")
     e.add_argument("--count", type=int, default=0, help="stop after N prints (0: until Ctrl-C)")
     add_zenoh(e)
     e.set_defaults(func=echo)
-    t = tsub.add_parser("tree", help="frames with parent, rate and age; a picture like view_frames",
-                        epilog="example: odos tf tree --png frames.png --dot frames.dot")
+    t = tsub.add_parser(
+        "tree",
+        help="frames with parent, rate and age; a picture like view_frames",
+        epilog="example: odos tf tree --png frames.png --dot frames.dot",
+    )
     t.add_argument("--listen-time", type=float, default=2.0, metavar="S")
     t.add_argument("--png", help="draw the tree into this PNG file")
     t.add_argument("--dot", help="write the tree as Graphviz DOT")
     add_zenoh(t)
     t.set_defaults(func=tree)
-    c = tsub.add_parser("check", help="check the tree against REP-105 and explain what is wrong",
-                        epilog="example: odos tf check --ns robot1")
+    c = tsub.add_parser(
+        "check",
+        help="check the tree against REP-105 and explain what is wrong",
+        epilog="example: odos tf check --ns robot1",
+    )
     c.add_argument("--listen-time", type=float, default=2.0, metavar="S")
     add_zenoh(c, ["tf_tree", "localisation"])
     c.set_defaults(func=check)
@@ -106,12 +131,14 @@ def _listener(args):
 def format_transform(tf, at_ns: int) -> str:
     t, q = tf.translation, tf.rotation
     rpy = rpy_from_quaternion(q)
-    return (f"At time {at_ns / NANOSECONDS_PER_SECOND:.9f}\n"
-            f"- Translation: [{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}]\n"
-            f"- Rotation: in Quaternion (xyzw) [{q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}, {q[3]:.3f}]\n"
-            f"- Rotation: in RPY (radian) [{rpy[0]:.3f}, {rpy[1]:.3f}, {rpy[2]:.3f}]\n"
-            f"- Rotation: in RPY (degree) [{math.degrees(rpy[0]):.3f}, {math.degrees(rpy[1]):.3f},"
-            f" {math.degrees(rpy[2]):.3f}]")
+    return (
+        f"At time {at_ns / NANOSECONDS_PER_SECOND:.9f}\n"
+        f"- Translation: [{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}]\n"
+        f"- Rotation: in Quaternion (xyzw) [{q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}, {q[3]:.3f}]\n"
+        f"- Rotation: in RPY (radian) [{rpy[0]:.3f}, {rpy[1]:.3f}, {rpy[2]:.3f}]\n"
+        f"- Rotation: in RPY (degree) [{math.degrees(rpy[0]):.3f}, {math.degrees(rpy[1]):.3f},"
+        f" {math.degrees(rpy[2]):.3f}]"
+    )
 
 
 def echo(args: argparse.Namespace) -> int:
@@ -168,8 +195,9 @@ def tree(args: argparse.Namespace) -> int:
     print(f"{'FRAME':<28} {'PARENT':<20} {'KIND':<8} {'RATE Hz':>8} {'AGE s':>7}")
     for child, parent, static, rate, age in rows:
         kind = "static" if static else "dynamic"
-        print(f"{child:<28} {parent:<20} {kind:<8} {'' if static else f'{rate:8.1f}':>8} "
-              f"{age:7.2f}")
+        print(
+            f"{child:<28} {parent:<20} {kind:<8} {'' if static else f'{rate:8.1f}':>8} {age:7.2f}"
+        )
     if args.dot:
         with open(args.dot, "w") as fh:
             fh.write(to_dot(rows))
@@ -201,8 +229,12 @@ def lookup(args: argparse.Namespace) -> int:
     msg = Codec(TransformStamped).decode(reply.ok.payload.to_bytes())
     t, q = msg.transform.translation, msg.transform.rotation
     at_ns = msg.header.stamp.to_nanoseconds()
-    print(format_transform(RigidTransform(np.array([t.x, t.y, t.z]),
-                                          np.array([q.x, q.y, q.z, q.w])), at_ns), end="")
+    print(
+        format_transform(
+            RigidTransform(np.array([t.x, t.y, t.z]), np.array([q.x, q.y, q.z, q.w])), at_ns
+        ),
+        end="",
+    )
     return 0
 
 
@@ -212,9 +244,13 @@ def check(args: argparse.Namespace) -> int:
     try:
         time.sleep(args.listen_time)
         with listener.lock:
-            problems = check_tree(listener.buffer, s.tf_tree.map_frame_id,
-                                  s.frame(s.localisation.odom_frame_id),
-                                  s.frame(s.localisation.base_frame_id), listener.parents)
+            problems = check_tree(
+                listener.buffer,
+                s.tf_tree.map_frame_id,
+                s.frame(s.localisation.odom_frame_id),
+                s.frame(s.localisation.base_frame_id),
+                listener.parents,
+            )
     finally:
         listener.close()
         session.close()
@@ -223,7 +259,9 @@ def check(args: argparse.Namespace) -> int:
         for p in problems:
             print(f"  - {p}")
         return 1
-    print(f"REP-105 check: ok ({len(listener.buffer.frames())} frames, one root, "
-          f"{s.tf_tree.map_frame_id} -> {s.frame(s.localisation.odom_frame_id)} -> "
-          f"{s.frame(s.localisation.base_frame_id)})")
+    print(
+        f"REP-105 check: ok ({len(listener.buffer.frames())} frames, one root, "
+        f"{s.tf_tree.map_frame_id} -> {s.frame(s.localisation.odom_frame_id)} -> "
+        f"{s.frame(s.localisation.base_frame_id)})"
+    )
     return 0

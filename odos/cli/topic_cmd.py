@@ -18,51 +18,80 @@ from .common import CliError, add_zenoh, client_session, collect_nodes, latched_
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("topic", help="topic tools: list, echo, hz, pub",
-                       epilog="example: odos topic echo puzzlebot/odom --once")
+    p = sub.add_parser(
+        "topic",
+        help="topic tools: list, echo, hz, pub",
+        epilog="example: odos topic echo puzzlebot/odom --once",
+    )
     tsub = p.add_subparsers(dest="topic_command", required=True)
-    ls = tsub.add_parser("list", help="keys seen, their types and rates",
-                         epilog="example: odos topic list --listen-time 3")
+    ls = tsub.add_parser(
+        "list",
+        help="keys seen, their types and rates",
+        epilog="example: odos topic list --listen-time 3",
+    )
     ls.add_argument("--listen-time", type=float, default=2.0, metavar="S")
     ls.add_argument("--all", action="store_true", help="include odos/ bookkeeping keys")
     add_zenoh(ls)
     ls.set_defaults(func=topic_list)
-    e = tsub.add_parser("echo", help="print decoded messages, like ros2 topic echo",
-                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                        epilog="examples:\n  odos topic echo puzzlebot/odom --once\n"
-                               "  odos topic echo puzzlebot/joint_states --count 3 --field position")
+    e = tsub.add_parser(
+        "echo",
+        help="print decoded messages, like ros2 topic echo",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos topic echo puzzlebot/odom --once\n"
+        "  odos topic echo puzzlebot/joint_states --count 3 --field position",
+    )
     e.add_argument("key", help="a key expression, e.g. puzzlebot/odom")
     e.add_argument("--once", action="store_true", help="print one message and exit")
     e.add_argument("--count", type=int, default=0, help="exit after N messages")
     e.add_argument("--field", help="print only this field, e.g. pose.pose.position")
-    e.add_argument("--timeout", type=float, default=0.0, metavar="S",
-                   help="fail if nothing arrives within S seconds (0: wait forever)")
+    e.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="fail if nothing arrives within S seconds (0: wait forever)",
+    )
     add_zenoh(e)
     e.set_defaults(func=topic_echo)
-    pb = tsub.add_parser("pub", help="publish a message, like ros2 topic pub",
-                         formatter_class=argparse.RawDescriptionHelpFormatter,
-                         epilog="examples:\n  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist "
-                                "'{\"linear\": {\"x\": 0.2}, \"angular\": {\"z\": 0.5}}'\n"
-                                "  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist '{}' --once")
+    pb = tsub.add_parser(
+        "pub",
+        help="publish a message, like ros2 topic pub",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist "
+        '\'{"linear": {"x": 0.2}, "angular": {"z": 0.5}}\'\n'
+        "  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist '{}' --once",
+    )
     pb.add_argument("key")
     pb.add_argument("type", help="ROS type, e.g. geometry_msgs/msg/Twist or geometry_msgs/Twist")
-    pb.add_argument("values", nargs="?", default="{}",
-                    help="the message in YAML (or JSON) with ROS field names, as ros2 topic pub "
-                         "takes it: '{linear: {x: 0.1}}' (missing fields: defaults)")
-    pb.add_argument("-r", "--rate", type=float, default=10.0,
-                    help="messages per second (default 10)")
+    pb.add_argument(
+        "values",
+        nargs="?",
+        default="{}",
+        help="the message in YAML (or JSON) with ROS field names, as ros2 topic pub "
+        "takes it: '{linear: {x: 0.1}}' (missing fields: defaults)",
+    )
+    pb.add_argument(
+        "-r", "--rate", type=float, default=10.0, help="messages per second (default 10)"
+    )
     pb.add_argument("-1", "--once", action="store_true", help="publish one message and exit")
-    pb.add_argument("-t", "--times", "--count", dest="count", type=int, default=0,
-                    help="exit after N messages")
+    pb.add_argument(
+        "-t", "--times", "--count", dest="count", type=int, default=0, help="exit after N messages"
+    )
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
-    i = tsub.add_parser("info", help="a key's type, publishers, subscribers and queryables",
-                        epilog="example: odos topic info puzzlebot/cmd_vel")
+    i = tsub.add_parser(
+        "info",
+        help="a key's type, publishers, subscribers and queryables",
+        epilog="example: odos topic info puzzlebot/cmd_vel",
+    )
     i.add_argument("key")
     add_zenoh(i)
     i.set_defaults(func=topic_info)
-    h = tsub.add_parser("hz", help="message rate and period statistics, like ros2 topic hz",
-                        epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3")
+    h = tsub.add_parser(
+        "hz",
+        help="message rate and period statistics, like ros2 topic hz",
+        epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3",
+    )
     h.add_argument("key")
     h.add_argument("--window", type=int, default=10000, help="periods kept (default 10000)")
     h.add_argument("--count", type=int, default=0, help="exit after N reports (0: until Ctrl-C)")
@@ -119,6 +148,7 @@ def _scalar(v) -> str:
 def _field(data, path: str):
     """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field)."""
     import re
+
     for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
         if name:
             if not (isinstance(data, dict) and name in data):
@@ -172,6 +202,7 @@ def topic_list(args: argparse.Namespace) -> int:
 def topic_info(args: argparse.Namespace) -> int:
     """ros2 topic info: the key's type, and which services publish, subscribe or serve it."""
     import zenoh
+
     with client_session(load(args)) as session:
         endpoints = collect_nodes(session, 1.0)
     ke = zenoh.KeyExpr(args.key)
@@ -186,10 +217,15 @@ def topic_info(args: argparse.Namespace) -> int:
     if not any(found.values()):
         raise CliError(f"no live service publishes, subscribes to or serves {args.key}")
     print(f"Key: {args.key}\nType: {type_name}")
-    for role, label in (("publishes", "Publisher"), ("subscribes", "Subscription"),
-                        ("serves", "Queryable")):
-        print(f"{label} count: {len(found[role])}" +
-              (f" ({', '.join(sorted(found[role]))})" if found[role] else ""))
+    for role, label in (
+        ("publishes", "Publisher"),
+        ("subscribes", "Subscription"),
+        ("serves", "Queryable"),
+    ):
+        print(
+            f"{label} count: {len(found[role])}"
+            + (f" ({', '.join(sorted(found[role]))})" if found[role] else "")
+        )
     return 0
 
 
@@ -198,7 +234,9 @@ def topic_echo(args: argparse.Namespace) -> int:
     wildcard = "*" in args.key or "$" in args.key
     session = client_session(load(args))
     q: queue.Queue = queue.Queue()
-    sub = session.declare_subscriber(args.key, q.put)  # printing happens here, not in Zenoh's thread
+    sub = session.declare_subscriber(
+        args.key, q.put
+    )  # printing happens here, not in Zenoh's thread
     for key in latched_keys(session, args.key):  # tf_static is transient local: ask for it
         for reply in session.get(key, timeout=2.0):
             if reply.ok is not None:
@@ -232,18 +270,21 @@ def build_message(type_name: str, values: str):
 
     from schemas import MESSAGE_TYPES, Codec
     from schemas.codec import DecodeError
+
     parts = type_name.split("/")
     if len(parts) == 2:  # geometry_msgs/Twist, as ros2 topic pub accepts it
         type_name = f"{parts[0]}/msg/{parts[1]}"
     cls = MESSAGE_TYPES.get(type_name)
     if cls is None:
-        raise CliError(f"type {type_name!r} is not an odos message; one of: "
-                       f"{', '.join(sorted(MESSAGE_TYPES))}")
+        raise CliError(
+            f"type {type_name!r} is not an odos message; one of: {', '.join(sorted(MESSAGE_TYPES))}"
+        )
     try:
         data = YAML(typ="safe").load(values) if values.strip() else {}
     except YAMLError as exc:
-        raise CliError(f"values: not YAML ({str(exc).splitlines()[0]}); e.g. "
-                       f"'{{linear: {{x: 0.2}}}}'") from None
+        raise CliError(
+            f"values: not YAML ({str(exc).splitlines()[0]}); e.g. '{{linear: {{x: 0.2}}}}'"
+        ) from None
     if data is None:
         data = {}
     codec = Codec(cls)
@@ -259,13 +300,20 @@ def topic_pub(args: argparse.Namespace) -> int:
     codec, msg = build_message(args.type, args.values)
     limit = 1 if args.once else args.count
     session = client_session(load(args))
-    expected = {t for info in collect_nodes(session, 1.0)
-                for key, t in info.endpoints.get("subscribes", {}).items() if key == args.key}
+    expected = {
+        t
+        for info in collect_nodes(session, 1.0)
+        for key, t in info.endpoints.get("subscribes", {}).items()
+        if key == args.key
+    }
     if expected and codec.msg_type.ros_type not in expected:
         session.close()
-        raise CliError(f"{args.key} carries {', '.join(sorted(expected))}, not "
-                       f"{codec.msg_type.ros_type}; its subscribers would refuse every message")
+        raise CliError(
+            f"{args.key} carries {', '.join(sorted(expected))}, not "
+            f"{codec.msg_type.ros_type}; its subscribers would refuse every message"
+        )
     import zenoh
+
     pub = session.declare_publisher(args.key, encoding=zenoh.Encoding(codec.encoding))
     payload = codec.encode(msg)
     sent = 0
@@ -287,7 +335,7 @@ def topic_pub(args: argparse.Namespace) -> int:
 
 def period_stats(arrivals) -> tuple[float, float, float, float]:
     """(average rate Hz, min, max, std dev of the period in s) of arrival times in s."""
-    periods = [b - a for a, b in zip(arrivals, list(arrivals)[1:])]
+    periods = [b - a for a, b in zip(arrivals, list(arrivals)[1:], strict=False)]
     if not periods:
         return math.nan, math.nan, math.nan, math.nan
     mean = sum(periods) / len(periods)
@@ -322,8 +370,11 @@ def topic_hz(args: argparse.Namespace) -> int:
                 continue
             reported_total = n
             rate, lo, hi, std = period_stats(snapshot)
-            print(f"average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: {std:.5f}s "
-                  f"window: {len(snapshot)}", flush=True)
+            print(
+                f"average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: {std:.5f}s "
+                f"window: {len(snapshot)}",
+                flush=True,
+            )
             reports += 1
     finally:
         sub.undeclare()

@@ -26,19 +26,32 @@ from .common import CliError, load
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("umbmark", help="wheel and track calibration from UMBmark squares "
-                                       "measured with a tape (also: odos calibrate umbmark)",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog=("example:\n  odos calibrate umbmark --side 2 --cw=0.031,-0.012,"
-                               "1.8 --ccw=-0.027,0.019,-1.1 --out calib.toml\n"
-                               "(write --cw=... with '=': the values may start with '-')\n\n"
-                               + __doc__.split("\n\n", 1)[1]))
+    p = sub.add_parser(
+        "umbmark",
+        help="wheel and track calibration from UMBmark squares "
+        "measured with a tape (also: odos calibrate umbmark)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "example:\n  odos calibrate umbmark --side 2 --cw=0.031,-0.012,"
+            "1.8 --ccw=-0.027,0.019,-1.1 --out calib.toml\n"
+            "(write --cw=... with '=': the values may start with '-')\n\n"
+            + __doc__.split("\n\n", 1)[1]
+        ),
+    )
     p.add_argument("--side", type=float, required=True, metavar="L", help="square side, m")
-    p.add_argument("--cw", action="append", default=[], metavar="X,Y[,DEG]",
-                   help="a clockwise run's end: true minus odometry, m (and deg)")
+    p.add_argument(
+        "--cw",
+        action="append",
+        default=[],
+        metavar="X,Y[,DEG]",
+        help="a clockwise run's end: true minus odometry, m (and deg)",
+    )
     p.add_argument("--ccw", action="append", default=[], metavar="X,Y[,DEG]")
-    p.add_argument("--straight", metavar="TRUE,ODOMETRY",
-                   help="a straight run's true and odometry lengths, m (the mean-radius scale)")
+    p.add_argument(
+        "--straight",
+        metavar="TRUE,ODOMETRY",
+        help="a straight run's true and odometry lengths, m (the mean-radius scale)",
+    )
     p.add_argument("--out", default="calib.toml")
     add_config_arguments(p, ["kinematics"], zenoh=False)
     p.set_defaults(func=run)
@@ -51,8 +64,9 @@ def _run(direction: str, text: str) -> UmbmarkRun:
         raise CliError(f"--{direction} {text!r}: expected X,Y or X,Y,DEGREES") from None
     if len(parts) not in (2, 3):
         raise CliError(f"--{direction} {text!r}: expected X,Y or X,Y,DEGREES")
-    return UmbmarkRun(direction, parts[0], parts[1],
-                      math.radians(parts[2]) if len(parts) == 3 else None)
+    return UmbmarkRun(
+        direction, parts[0], parts[1], math.radians(parts[2]) if len(parts) == 3 else None
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,24 +78,27 @@ def run(args: argparse.Namespace) -> int:
             true, odo = (float(v) for v in args.straight.split(","))
             scale = true / odo
         except (ValueError, ZeroDivisionError):
-            raise CliError(f"--straight {args.straight!r}: expected TRUE,ODOMETRY in m") \
-                from None
+            raise CliError(f"--straight {args.straight!r}: expected TRUE,ODOMETRY in m") from None
     try:
-        r = umbmark(runs, args.side, kin.wheel_separation * kin.wheel_separation_multiplier,
-                    scale)
+        r = umbmark(runs, args.side, kin.wheel_separation * kin.wheel_separation_multiplier, scale)
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     # compound with what the squares were driven with, so a re-run refines the file
     right = kin.right_wheel_radius_multiplier * r.right_wheel_radius_multiplier
     left = kin.left_wheel_radius_multiplier * r.left_wheel_radius_multiplier
     sep = kin.wheel_separation_multiplier * r.wheel_separation_multiplier
-    print(f"E_d {r.e_d:.4f}  E_b {r.e_b:.4f}  scale {scale:.4f} "
-          f"({'end headings' if all(x.theta is not None for x in runs) else 'end positions'})")
-    print(f"right_wheel_radius_multiplier {right:.6f}\nleft_wheel_radius_multiplier  {left:.6f}"
-          f"\nwheel_separation_multiplier   {sep:.6f}")
+    print(
+        f"E_d {r.e_d:.4f}  E_b {r.e_b:.4f}  scale {scale:.4f} "
+        f"({'end headings' if all(x.theta is not None for x in runs) else 'end positions'})"
+    )
+    print(
+        f"right_wheel_radius_multiplier {right:.6f}\nleft_wheel_radius_multiplier  {left:.6f}"
+        f"\nwheel_separation_multiplier   {sep:.6f}"
+    )
     Path(args.out).write_text(
         f"# odos calibrate umbmark --side {args.side:g} ({len(runs)} runs)\n\n[kinematics]\n"
         f"right_wheel_radius_multiplier = {right!r}\nleft_wheel_radius_multiplier = {left!r}\n"
-        f"wheel_separation_multiplier = {sep!r}\n")
+        f"wheel_separation_multiplier = {sep!r}\n"
+    )
     print(f"written to {args.out}; drive the squares again with --params-file {args.out}")
     return 0

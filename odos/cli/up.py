@@ -21,9 +21,9 @@ import tempfile
 import threading
 import time
 from collections import deque
+from pathlib import Path
 
 import msgspec
-from pathlib import Path
 
 from schemas import Codec, DecodeError, Keys, Odometry
 
@@ -36,19 +36,36 @@ SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("up", help="run the router and the four services, show the live pose",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="examples:\n  odos up\n  odos up --duration 10\n"
-                              "  odos up --params-file deploy/odos.toml --ns robot1")
-    p.add_argument("--duration", type=float, default=0.0, metavar="S",
-                   help="stop after S seconds (0: run until Ctrl-C)")
-    p.add_argument("--no-router", action="store_true",
-                   help="use the router at --connect instead of starting one")
-    p.add_argument("--log-dir", default="", help="where the services' logs go (default: a temp dir)")
+    p = sub.add_parser(
+        "up",
+        help="run the router and the four services, show the live pose",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos up\n  odos up --duration 10\n"
+        "  odos up --params-file deploy/odos.toml --ns robot1",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="stop after S seconds (0: run until Ctrl-C)",
+    )
+    p.add_argument(
+        "--no-router",
+        action="store_true",
+        help="use the router at --connect instead of starting one",
+    )
+    p.add_argument(
+        "--log-dir", default="", help="where the services' logs go (default: a temp dir)"
+    )
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S")
-    p.add_argument("--ros2", choices=["off", "rmw_zenoh", "bridge"], dest="param:ros2.format",
-                   help="ROS 2 on the wire (the key ros2.format): rmw_zenoh for ROS nodes and "
-                        "RViz with rmw_zenoh_cpp, bridge for a zenoh-bridge-ros2dds")
+    p.add_argument(
+        "--ros2",
+        choices=["off", "rmw_zenoh", "bridge"],
+        dest="param:ros2.format",
+        help="ROS 2 on the wire (the key ros2.format): rmw_zenoh for ROS nodes and "
+        "RViz with rmw_zenoh_cpp, bridge for a zenoh-bridge-ros2dds",
+    )
     # --secure DIR (from the zenoh flags): TLS, identities and the router's ACL from `odos certs`
     add_zenoh(p)
     p.set_defaults(func=run)
@@ -60,8 +77,12 @@ def child_settings(settings: Settings, endpoint: str, log_dir: Path | None = Non
     zenoh_p = msgspec.structs.replace(settings.zenoh, connect=[endpoint], listen=[])
     out = msgspec.structs.replace(settings, zenoh=zenoh_p)
     if log_dir is not None and not settings.localisation.state_file:
-        out = msgspec.structs.replace(out, localisation=msgspec.structs.replace(
-            settings.localisation, state_file=str(log_dir / "localisation.state")))
+        out = msgspec.structs.replace(
+            out,
+            localisation=msgspec.structs.replace(
+                settings.localisation, state_file=str(log_dir / "localisation.state")
+            ),
+        )
     return out
 
 
@@ -75,17 +96,22 @@ def run(args: argparse.Namespace) -> int:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured
     secure = ["--secure", args.secure] if args.secure else []
     if not args.no_router and port_in_use(endpoint):
-        raise CliError(f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "
-                       f"(make run ARGS='-l tcp/127.0.0.1:7448'), or --no-router -e {endpoint} "
-                       f"to join it")
+        raise CliError(
+            f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "
+            f"(make run ARGS='-l tcp/127.0.0.1:7448'), or --no-router -e {endpoint} "
+            f"to join it"
+        )
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="odos-logs-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     # every child reads this one file: nothing the user set can be dropped on the way
     params = log_dir / "odos.toml"
-    params.write_text(to_toml(child_settings(s, endpoint, log_dir),
-                              title=f"effective configuration of `odos up` (ns {s.ns})"))
-    group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)},
-                         clean_env=True)
+    params.write_text(
+        to_toml(
+            child_settings(s, endpoint, log_dir),
+            title=f"effective configuration of `odos up` (ns {s.ns})",
+        )
+    )
+    group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)}, clean_env=True)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -101,10 +127,16 @@ def run(args: argparse.Namespace) -> int:
         if router_pid is not None:
             _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)
         group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
-        print(f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
-              flush=True)
-        respawner = Respawner(group, on_restart=lambda name, code, _: print(
-            f"odos up: {name} exited with code {code}; restarted", file=sys.stderr, flush=True))
+        print(
+            f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
+            flush=True,
+        )
+        respawner = Respawner(
+            group,
+            on_restart=lambda name, code, _: print(
+                f"odos up: {name} exited with code {code}; restarted", file=sys.stderr, flush=True
+            ),
+        )
         code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration)
     except (CliError, ProcessGroupError) as exc:
         print(f"odos up: error: {exc}", file=sys.stderr)
@@ -120,8 +152,9 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-def _wait_own_router(session, ns: str, pid: int, group: ServiceGroup, timeout: float,
-                     stop: threading.Event) -> None:
+def _wait_own_router(
+    session, ns: str, pid: int, group: ServiceGroup, timeout: float, stop: threading.Event
+) -> None:
     """The router's liveliness token with the pid of the router this command started: a router
     that another program runs on the same port does not count."""
     deadline = time.monotonic() + timeout
@@ -134,8 +167,9 @@ def _wait_own_router(session, ns: str, pid: int, group: ServiceGroup, timeout: f
         time.sleep(0.05)
 
 
-def _show_pose(session, keys: Keys, respawner: Respawner, stop: threading.Event,
-               duration: float) -> int:
+def _show_pose(
+    session, keys: Keys, respawner: Respawner, stop: threading.Event, duration: float
+) -> int:
     codec = Codec(Odometry)
     arrivals: deque = deque(maxlen=200)
     latest: list = [None]
@@ -166,10 +200,12 @@ def _show_pose(session, keys: Keys, respawner: Respawner, stop: threading.Event,
             yaw = yaw_of(p.orientation)
             recent = [t for t in arrivals if now - t < 2.0]
             rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
-            line = (f"x {p.position.x:+8.3f} m  y {p.position.y:+8.3f} m  "
-                    f"theta {math.degrees(wrap_angle(yaw)):+7.1f} deg  "
-                    f"v {msg.twist.twist.linear.x:+6.3f} m/s  w {msg.twist.twist.angular.z:+6.3f}"
-                    f" rad/s  {rate:6.1f} Hz")
+            line = (
+                f"x {p.position.x:+8.3f} m  y {p.position.y:+8.3f} m  "
+                f"theta {math.degrees(wrap_angle(yaw)):+7.1f} deg  "
+                f"v {msg.twist.twist.linear.x:+6.3f} m/s  w {msg.twist.twist.angular.z:+6.3f}"
+                f" rad/s  {rate:6.1f} Hz"
+            )
             print(("\r" + line) if tty else line, end="" if tty else "\n", flush=True)
     except ProcessGroupError as exc:
         print(f"\nodos up: error: {exc}", file=sys.stderr)
@@ -179,5 +215,3 @@ def _show_pose(session, keys: Keys, respawner: Respawner, stop: threading.Event,
         if tty:
             print()
     return 0
-
-

@@ -19,8 +19,17 @@ import time
 
 import msgspec
 
-from schemas import (Codec, DecodeError, JointState, Keys, Odometry, Pose, PoseStamped, TFMessage,
-                     Time)
+from schemas import (
+    Codec,
+    DecodeError,
+    JointState,
+    Keys,
+    Odometry,
+    Pose,
+    PoseStamped,
+    TFMessage,
+    Time,
+)
 
 from ..bag import to_ros, typestore
 from ..tf import read_robot_description
@@ -30,29 +39,40 @@ PATH_EVERY_NS = 100_000_000  # keep one pose of the path every 0.1 s
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("view", help="live view in Foxglove (WebSocket server on localhost)",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="example:\n  odos view --port 8765\n"
-                              "then open Foxglove and connect to ws://127.0.0.1:8765")
+    p = sub.add_parser(
+        "view",
+        help="live view in Foxglove (WebSocket server on localhost)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  odos view --port 8765\n"
+        "then open Foxglove and connect to ws://127.0.0.1:8765",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback)")
     p.add_argument("--port", type=int, default=8765)
-    p.add_argument("--duration", type=float, default=0.0, metavar="S",
-                   help="stop after S seconds (0: until Ctrl-C)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="stop after S seconds (0: until Ctrl-C)",
+    )
     add_zenoh(p)
     p.set_defaults(func=run)
 
 
 def _timestamp(stamp: Time):
     from foxglove.messages import Timestamp
+
     return Timestamp(sec=stamp.sec, nsec=stamp.nanosec)
 
 
 def _pose(pose: Pose):
     from foxglove.messages import Pose as FoxglovePose
     from foxglove.messages import Quaternion, Vector3
+
     p, q = pose.position, pose.orientation
-    return FoxglovePose(position=Vector3(x=p.x, y=p.y, z=p.z),
-                        orientation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w))
+    return FoxglovePose(
+        position=Vector3(x=p.x, y=p.y, z=p.z), orientation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)
+    )
 
 
 class FoxgloveBridge:
@@ -64,15 +84,15 @@ class FoxgloveBridge:
     PATH_CHUNK = 10
 
     def __init__(self, ns: str):
-        from foxglove.channels import (FrameTransformsChannel, PoseInFrameChannel,
-                                       SceneUpdateChannel)
+        from foxglove.channels import FrameTransformsChannel, PoseInFrameChannel, SceneUpdateChannel
+
         self.store = typestore()
         self.tf_channel = FrameTransformsChannel("/tf")
         self.odom_channel = self._ros_channel(f"/{ns}/odom", "nav_msgs/msg/Odometry")
-        self.joints_channel = self._ros_channel(f"/{ns}/joint_states",
-                                                "sensor_msgs/msg/JointState")
-        self.truth_channel = self._ros_channel(f"/{ns}/ground_truth",
-                                               "geometry_msgs/msg/PoseStamped")
+        self.joints_channel = self._ros_channel(f"/{ns}/joint_states", "sensor_msgs/msg/JointState")
+        self.truth_channel = self._ros_channel(
+            f"/{ns}/ground_truth", "geometry_msgs/msg/PoseStamped"
+        )
         self.description_channel = self._ros_channel("/robot_description", "std_msgs/msg/String")
         self.pose_channel = PoseInFrameChannel(f"/{ns}/pose")
         self.path_channel = SceneUpdateChannel(f"/{ns}/path")
@@ -84,9 +104,13 @@ class FoxgloveBridge:
     def _ros_channel(self, topic: str, typename: str):
         """A channel of a ROS 2 type in CDR, with the type's definition as its schema."""
         import foxglove
+
         msgdef, _ = self.store.generate_msgdef(typename, ros_version=2)
-        return foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
-            name=typename, encoding="ros2msg", data=msgdef.encode()))
+        return foxglove.Channel(
+            topic,
+            message_encoding="cdr",
+            schema=foxglove.Schema(name=typename, encoding="ros2msg", data=msgdef.encode()),
+        )
 
     def _cdr(self, typename: str, data: dict) -> bytes:
         return bytes(self.store.serialize_cdr(to_ros(typename, data), typename))
@@ -95,8 +119,7 @@ class FoxgloveBridge:
         self.joints_channel.log(self._cdr("sensor_msgs/msg/JointState", msgspec.to_builtins(msg)))
 
     def on_ground_truth(self, msg: PoseStamped) -> None:
-        self.truth_channel.log(self._cdr("geometry_msgs/msg/PoseStamped",
-                                         msgspec.to_builtins(msg)))
+        self.truth_channel.log(self._cdr("geometry_msgs/msg/PoseStamped", msgspec.to_builtins(msg)))
 
     def robot_description(self, urdf: str) -> None:
         """The URDF, as robot_state_publisher latches it (the 3D panel draws the robot)."""
@@ -104,21 +127,28 @@ class FoxgloveBridge:
 
     def on_tf(self, msg: TFMessage) -> None:
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
+
         out = []
         for t in msg.transforms:
             tr, q = t.transform.translation, t.transform.rotation
-            out.append(FrameTransform(timestamp=_timestamp(t.header.stamp),
-                                      parent_frame_id=t.header.frame_id,
-                                      child_frame_id=t.child_frame_id,
-                                      translation=Vector3(x=tr.x, y=tr.y, z=tr.z),
-                                      rotation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)))
+            out.append(
+                FrameTransform(
+                    timestamp=_timestamp(t.header.stamp),
+                    parent_frame_id=t.header.frame_id,
+                    child_frame_id=t.child_frame_id,
+                    translation=Vector3(x=tr.x, y=tr.y, z=tr.z),
+                    rotation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w),
+                )
+            )
         self.tf_channel.log(FrameTransforms(transforms=out))
 
     def on_odometry(self, msg: Odometry) -> None:
         from foxglove.messages import Point3, PoseInFrame
+
         typename = "nav_msgs/msg/Odometry"
-        self.odom_channel.log(bytes(self.store.serialize_cdr(
-            to_ros(typename, msgspec.to_builtins(msg)), typename)))
+        self.odom_channel.log(
+            bytes(self.store.serialize_cdr(to_ros(typename, msgspec.to_builtins(msg)), typename))
+        )
         stamp, frame = msg.header.stamp, msg.header.frame_id
         pose = _pose(msg.pose.pose)
         self.pose_channel.log(PoseInFrame(timestamp=_timestamp(stamp), frame_id=frame, pose=pose))
@@ -132,16 +162,37 @@ class FoxgloveBridge:
 
     def _send_path(self, stamp, frame: str) -> None:
         """One more segment of the path: the points since the last one (joined to it)."""
-        from foxglove.messages import (Color, LinePrimitive, LinePrimitiveLineType, SceneEntity,
-                                       SceneUpdate)
+        from foxglove.messages import (
+            Color,
+            LinePrimitive,
+            LinePrimitiveLineType,
+            SceneEntity,
+            SceneUpdate,
+        )
+
         points = ([self.last_point] if self.last_point is not None else []) + self.path
         self.last_point = self.path[-1]
         self.path = []
         self.segments += 1
-        self.path_channel.log(SceneUpdate(entities=[SceneEntity(
-            timestamp=_timestamp(stamp), frame_id=frame, id=f"path-{self.segments}",
-            lines=[LinePrimitive(type=LinePrimitiveLineType.LineStrip, points=points,
-                                 thickness=0.01, color=Color(r=0.1, g=0.5, b=1.0, a=1.0))])]))
+        self.path_channel.log(
+            SceneUpdate(
+                entities=[
+                    SceneEntity(
+                        timestamp=_timestamp(stamp),
+                        frame_id=frame,
+                        id=f"path-{self.segments}",
+                        lines=[
+                            LinePrimitive(
+                                type=LinePrimitiveLineType.LineStrip,
+                                points=points,
+                                thickness=0.01,
+                                color=Color(r=0.1, g=0.5, b=1.0, a=1.0),
+                            )
+                        ],
+                    )
+                ]
+            )
+        )
 
 
 class SubprotocolRelay:
@@ -170,18 +221,26 @@ class SubprotocolRelay:
         import asyncio
 
         from websockets.asyncio.server import serve
+
         self.loop = asyncio.new_event_loop()
 
         async def main():
             try:
-                async with serve(self._client, self.host, self.port, compression=None,
-                                 subprotocols=self.PROTOCOLS, max_size=None) as server:
+                async with serve(
+                    self._client,
+                    self.host,
+                    self.port,
+                    compression=None,
+                    subprotocols=self.PROTOCOLS,
+                    max_size=None,
+                ) as server:
                     self.server = server
                     self.ready.set()
                     await server.serve_forever()
             except OSError as exc:
                 self.error = exc
                 self.ready.set()
+
         try:
             self.loop.run_until_complete(main())
         except Exception:  # stopped
@@ -191,13 +250,22 @@ class SubprotocolRelay:
         import asyncio
 
         from websockets.asyncio.client import connect
-        async with connect(f"ws://127.0.0.1:{self.upstream_port}", compression=None,
-                           subprotocols=["foxglove.sdk.v1"], max_size=None) as upstream:
+
+        async with connect(
+            f"ws://127.0.0.1:{self.upstream_port}",
+            compression=None,
+            subprotocols=["foxglove.sdk.v1"],
+            max_size=None,
+        ) as upstream:
+
             async def pump(src, dst):
                 async for frame in src:
                     await dst.send(frame)
-            tasks = [asyncio.ensure_future(pump(client, upstream)),
-                     asyncio.ensure_future(pump(upstream, client))]
+
+            tasks = [
+                asyncio.ensure_future(pump(client, upstream)),
+                asyncio.ensure_future(pump(upstream, client)),
+            ]
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             for t in tasks:
                 t.cancel()
@@ -213,8 +281,9 @@ def run(args: argparse.Namespace) -> int:
         import foxglove
         import websockets  # noqa: F401 (the subprotocol relay)
     except ImportError:
-        raise CliError("odos view needs foxglove-sdk and websockets: pip install 'odos[view]'") \
-            from None
+        raise CliError(
+            "odos view needs foxglove-sdk and websockets: pip install 'odos[view]'"
+        ) from None
     loaded = load(args)
     keys = Keys(loaded.settings.ns)
     try:  # the SDK's server on a private loopback port; the relay takes the public one
@@ -228,10 +297,12 @@ def run(args: argparse.Namespace) -> int:
         server.stop()
         raise
     bridge = FoxgloveBridge(keys.ns)
-    handlers = {"tf": (Codec(TFMessage), bridge.on_tf),
-                "odom": (Codec(Odometry), bridge.on_odometry),
-                "joints": (Codec(JointState), bridge.on_joint_state),
-                "truth": (Codec(PoseStamped), bridge.on_ground_truth)}
+    handlers = {
+        "tf": (Codec(TFMessage), bridge.on_tf),
+        "odom": (Codec(Odometry), bridge.on_odometry),
+        "joints": (Codec(JointState), bridge.on_joint_state),
+        "truth": (Codec(PoseStamped), bridge.on_ground_truth),
+    }
     urdf = read_robot_description(loaded.settings.robot_description)
     inbox: queue.Queue = queue.Queue(maxsize=10_000)
 
@@ -241,6 +312,7 @@ def run(args: argparse.Namespace) -> int:
                 inbox.put_nowait((kind, sample.payload.to_bytes()))
             except queue.Full:  # a slow viewer drops frames instead of blocking Zenoh
                 pass
+
         return on
 
     stop = threading.Event()
@@ -248,20 +320,25 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     skipped = 0
     with client_session(loaded) as session:
-        subs = [session.declare_subscriber(keys.tf, enqueue("tf")),
-                session.declare_subscriber(keys.tf_static, enqueue("tf")),
-                session.declare_subscriber(keys.odom, enqueue("odom")),
-                session.declare_subscriber(keys.joint_states, enqueue("joints")),
-                session.declare_subscriber(keys.ground_truth, enqueue("truth"))]
-        statics = [r.ok.payload.to_bytes() for r in session.get(keys.tf_static, timeout=2.0)
-                   if r.ok is not None]
-        print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{args.port}",
-              flush=True)
+        subs = [
+            session.declare_subscriber(keys.tf, enqueue("tf")),
+            session.declare_subscriber(keys.tf_static, enqueue("tf")),
+            session.declare_subscriber(keys.odom, enqueue("odom")),
+            session.declare_subscriber(keys.joint_states, enqueue("joints")),
+            session.declare_subscriber(keys.ground_truth, enqueue("truth")),
+        ]
+        statics = [
+            r.ok.payload.to_bytes()
+            for r in session.get(keys.tf_static, timeout=2.0)
+            if r.ok is not None
+        ]
+        print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{args.port}", flush=True)
         last_static = 0.0
         start = time.monotonic()
         try:
-            while not stop.is_set() and not (args.duration and time.monotonic() - start >=
-                                             args.duration):
+            while not stop.is_set() and not (
+                args.duration and time.monotonic() - start >= args.duration
+            ):
                 if time.monotonic() - last_static > 1.0:
                     # statics and the URDF go out once a second, so a viewer that connects
                     # later has them (latched, as in ROS)

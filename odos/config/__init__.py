@@ -3,17 +3,50 @@ flags, with where each value came from), the command-line flags, and TOML out. P
 middleware."""
 
 from ..errors import ConfigError, OdosError
-from .loader import (LoadedConfig, OneLineArgumentParser, add_config_arguments, all_keys,
-                     config_from_args, describe, description_of, flags_from_args, load_config)
-from .parameters import (ENV_ALIASES, SECTIONS, TOP_LEVEL, EncoderBridgeParameters,
-                         JointStatesParameters, RouterParameters, Settings, TfTreeParameters,
-                         ZenohParameters)
+from .loader import (
+    LoadedConfig,
+    OneLineArgumentParser,
+    add_config_arguments,
+    all_keys,
+    config_from_args,
+    describe,
+    description_of,
+    flags_from_args,
+    load_config,
+)
+from .parameters import (
+    ENV_ALIASES,
+    SECTIONS,
+    TOP_LEVEL,
+    EncoderBridgeParameters,
+    JointStatesParameters,
+    RouterParameters,
+    Settings,
+    TfTreeParameters,
+    ZenohParameters,
+)
 from .toml_out import to_toml
 
 __all__ = [
-    "ConfigError", "OdosError", "LoadedConfig", "OneLineArgumentParser", "add_config_arguments",
-    "all_keys", "config_from_args", "describe", "description_of", "flags_from_args",
-    "load_config", "ENV_ALIASES", "SECTIONS", "TOP_LEVEL", "EncoderBridgeParameters",
-    "JointStatesParameters", "RouterParameters", "Settings", "TfTreeParameters",
-    "ZenohParameters", "to_toml",
+    "ConfigError",
+    "OdosError",
+    "LoadedConfig",
+    "OneLineArgumentParser",
+    "add_config_arguments",
+    "all_keys",
+    "config_from_args",
+    "describe",
+    "description_of",
+    "flags_from_args",
+    "load_config",
+    "ENV_ALIASES",
+    "SECTIONS",
+    "TOP_LEVEL",
+    "EncoderBridgeParameters",
+    "JointStatesParameters",
+    "RouterParameters",
+    "Settings",
+    "TfTreeParameters",
+    "ZenohParameters",
+    "to_toml",
 ]

@@ -111,11 +111,13 @@ def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
         if key is None:
             # a typo in one of odos's own names stops the program; another program's ODOS_*
             # variable (ODOS_HOME, say) is none of odos's business
-            rest = var[len("ODOS_"):].lower()
+            rest = var[len("ODOS_") :].lower()
             near = [k for k in all_keys() if k.rpartition(".")[2] == rest]
             if near:
-                raise ConfigError(f"{var}: unknown environment variable (no such key); did you "
-                                  f"mean ODOS_{near[0].replace('.', '_').upper()}?")
+                raise ConfigError(
+                    f"{var}: unknown environment variable (no such key); did you "
+                    f"mean ODOS_{near[0].replace('.', '_').upper()}?"
+                )
             if any(rest.startswith(section + "_") for section in SECTIONS) or rest in TOP_LEVEL:
                 raise ConfigError(f"{var}: unknown environment variable (no such key)")
             continue
@@ -143,11 +145,13 @@ def load_config(
         except FileNotFoundError:
             raise ConfigError(f"params_file: {params_file!r} does not exist") from None
         except IsADirectoryError:
-            raise ConfigError(f"params_file: {params_file!r} is a directory, not a TOML file") \
-                from None
+            raise ConfigError(
+                f"params_file: {params_file!r} is a directory, not a TOML file"
+            ) from None
         except OSError as exc:
-            raise ConfigError(f"params_file: {params_file!r} cannot be read ({exc.strerror})") \
-                from None
+            raise ConfigError(
+                f"params_file: {params_file!r} cannot be read ({exc.strerror})"
+            ) from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"params_file: {params_file!r} is not valid TOML: {exc}") from None
         _merge(merged, doc, sources, f"file {params_file}")
@@ -198,25 +202,45 @@ def _choices(key: str) -> tuple:
 # --- command-line flags ------------------------------------------------------------------------
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str],
-                         zenoh: bool = True, identity: str = "monitor") -> None:
+def add_config_arguments(
+    parser: argparse.ArgumentParser,
+    sections: Sequence[str],
+    zenoh: bool = True,
+    identity: str = "monitor",
+) -> None:
     """The Zenoh flags of the zenoh-python examples, --ns, --params-file and one flag per key of
     the given sections (``--wheel-radius`` and ``--kinematics.wheel_radius``). ``identity``:
     whose credentials ``--secure DIR`` uses (a service: its own; a tool: ``--as``)."""
     if zenoh:
         g = parser.add_argument_group("zenoh")
-        g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
-                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-        g.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
-                       help="endpoint to listen on (repeatable)")
+        g.add_argument(
+            "-e",
+            "--connect",
+            action="append",
+            metavar="ENDPOINT",
+            help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        )
+        g.add_argument(
+            "-l",
+            "--listen",
+            action="append",
+            metavar="ENDPOINT",
+            help="endpoint to listen on (repeatable)",
+        )
         g.add_argument("-m", "--mode", choices=["client", "peer", "router"], help="session mode")
         g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
-        g.add_argument("--secure", metavar="DIR",
-                       help="connect with the TLS identity made by `odos certs DIR`")
+        g.add_argument(
+            "--secure", metavar="DIR", help="connect with the TLS identity made by `odos certs DIR`"
+        )
         if identity in ("monitor", "operator"):
-            g.add_argument("--as", dest="identity", choices=["monitor", "operator"],
-                           default=identity, help="the identity of --secure: monitor "
-                           "(read-only, the default) or operator (also cmd_vel and set_pose)")
+            g.add_argument(
+                "--as",
+                dest="identity",
+                choices=["monitor", "operator"],
+                default=identity,
+                help="the identity of --secure: monitor "
+                "(read-only, the default) or operator (also cmd_vel and set_pose)",
+            )
         else:
             parser.set_defaults(identity=identity)
     g = parser.add_argument_group("parameters")
@@ -224,13 +248,26 @@ def add_config_arguments(parser: argparse.ArgumentParser, sections: Sequence[str
         g.add_argument("--ns", help="robot namespace (default puzzlebot)")
     g.add_argument("--params-file", metavar="FILE", help="TOML file with every parameter")
     if zenoh:
-        g.add_argument("--robot-description", dest="param:robot_description", metavar="URDF",
-                       help="URDF file (default: the bundled Puzzlebot)")
-        g.add_argument("--tf-frame-prefix", dest="param:tf_frame_prefix", metavar="PREFIX",
-                       help="prefix of this robot's frame ids ('auto': '<ns>/' outside the "
-                            "default namespace)")
-    g.add_argument("-p", "--param", action="append", metavar="KEY=VALUE", default=[],
-                   help="set any key, e.g. -p kinematics.wheel_radius=0.0505")
+        g.add_argument(
+            "--robot-description",
+            dest="param:robot_description",
+            metavar="URDF",
+            help="URDF file (default: the bundled Puzzlebot)",
+        )
+        g.add_argument(
+            "--tf-frame-prefix",
+            dest="param:tf_frame_prefix",
+            metavar="PREFIX",
+            help="prefix of this robot's frame ids ('auto': '<ns>/' outside the default namespace)",
+        )
+    g.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        default=[],
+        help="set any key, e.g. -p kinematics.wheel_radius=0.0505",
+    )
     seen = {"connect", "listen", "mode", "config", "ns"}
     for section in sections:
         for f in msgspec.structs.fields(SECTIONS[section]):
@@ -268,8 +305,10 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
             raise ConfigError("--secure and -c/--config: give one Zenoh configuration")
         path = os.path.join(args.secure, f"{args.identity}.json5")
         if not os.path.isfile(path):
-            raise ConfigError(f"--secure {args.secure}: no {args.identity}.json5 there; make the "
-                              f"identities with `odos certs {args.secure}`")
+            raise ConfigError(
+                f"--secure {args.secure}: no {args.identity}.json5 there; make the "
+                f"identities with `odos certs {args.secure}`"
+            )
         flags["zenoh.config"] = path
     if getattr(args, "ns", None):
         flags["ns"] = args.ns
@@ -280,7 +319,7 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
         flags[key.strip()] = value
     for dest, value in vars(args).items():
         if dest.startswith("param:") and value is not None:
-            flags[dest[len("param:"):]] = value
+            flags[dest[len("param:") :]] = value
     return flags
 
 

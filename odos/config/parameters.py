@@ -29,66 +29,93 @@ from ..simulation.parameters import SimulationParameters
 class ZenohParameters(_Section):
     mode: Annotated[Literal["client", "peer", "router"], _d("Zenoh session mode")] = "client"
     connect: Annotated[list[str], _d("Zenoh endpoints to connect to")] = field(
-        default_factory=lambda: ["tcp/127.0.0.1:7447"])
+        default_factory=lambda: ["tcp/127.0.0.1:7447"]
+    )
     listen: Annotated[list[str], _d("Zenoh endpoints to listen on")] = field(default_factory=list)
     config: Annotated[str, _d("a Zenoh JSON5 config file, applied before the flags")] = ""
-    multicast_scouting: Annotated[bool, _d(
-        "Zenoh multicast scouting; off because odos talks through an explicit router")] = False
+    multicast_scouting: Annotated[
+        bool, _d("Zenoh multicast scouting; off because odos talks through an explicit router")
+    ] = False
 
 
 class RouterParameters(_Section):
     listen: Annotated[list[str], _d("endpoints the router listens on")] = field(
-        default_factory=lambda: ["tcp/127.0.0.1:7447"])
+        default_factory=lambda: ["tcp/127.0.0.1:7447"]
+    )
 
 
 class EncoderBridgeParameters(SimulationParameters):
     """The simulator's keys (odos.simulation) and the bridge's own."""
 
-    source: Annotated[Literal["auto", "sim", "replay", "ros2"], _d(
-        "where wheel motion comes from: sim, replay (a log) or ros2 (the robot's wheel speed "
-        "topics); auto: ros2 when ros2.format is on, else sim")] = "auto"
-    replay_file: Annotated[str, _d(
-        "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l (a fourth "
-        "column gz is published on {ns}/imu)")] = ""
-    replay_imu_file: Annotated[str, _d(
-        "a gyro log (CSV t,gz) replayed on {ns}/imu with the wheel log, on its clock")] = ""
+    source: Annotated[
+        Literal["auto", "sim", "replay", "ros2"],
+        _d(
+            "where wheel motion comes from: sim, replay (a log) or ros2 (the robot's wheel speed "
+            "topics); auto: ros2 when ros2.format is on, else sim"
+        ),
+    ] = "auto"
+    replay_file: Annotated[
+        str,
+        _d(
+            "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l (a fourth "
+            "column gz is published on {ns}/imu)"
+        ),
+    ] = ""
+    replay_imu_file: Annotated[
+        str, _d("a gyro log (CSV t,gz) replayed on {ns}/imu with the wheel log, on its clock")
+    ] = ""
     replay_loop: Annotated[bool, _d("restart the log at its end")] = False
-    cmd_vel_timeout: Annotated[float, _d(
-        "a command older than this is dropped and the built-in path resumes, s", ge=0.0)] = 0.5
-    max_linear_speed: Annotated[float, _d(
-        "cmd_vel linear.x is clamped to +- this, m/s", gt=0.0, le=100.0)] = 1.0
-    max_angular_speed: Annotated[float, _d(
-        "cmd_vel angular.z is clamped to +- this, rad/s", gt=0.0, le=100.0)] = 5.0
+    cmd_vel_timeout: Annotated[
+        float, _d("a command older than this is dropped and the built-in path resumes, s", ge=0.0)
+    ] = 0.5
+    max_linear_speed: Annotated[
+        float, _d("cmd_vel linear.x is clamped to +- this, m/s", gt=0.0, le=100.0)
+    ] = 1.0
+    max_angular_speed: Annotated[
+        float, _d("cmd_vel angular.z is clamped to +- this, rad/s", gt=0.0, le=100.0)
+    ] = 5.0
 
 
 class TfTreeParameters(_Section):
     map_frame_id: Annotated[str, _d("the fixed world frame", min_length=1)] = "map"
-    map_to_odom: Annotated[list[float], _d(
-        "static map -> odom: x, y, z (m), roll, pitch, yaw (rad)", min_length=6, max_length=6)] = field(
-        default_factory=lambda: [0.0] * 6)
+    map_to_odom: Annotated[
+        list[float],
+        _d("static map -> odom: x, y, z (m), roll, pitch, yaw (rad)", min_length=6, max_length=6),
+    ] = field(default_factory=lambda: [0.0] * 6)
     publish_map_to_odom: Annotated[bool, _d("publish the static map -> odom")] = True
     cache_time: Annotated[float, _d("TF buffer length, s", gt=0.0)] = 10.0
 
 
 class JointStatesParameters(_Section):
-    right_wheel_joint: Annotated[str, _d("URDF joint of the right wheel", min_length=1)] = \
+    right_wheel_joint: Annotated[str, _d("URDF joint of the right wheel", min_length=1)] = (
         "wheel_right_joint"
-    left_wheel_joint: Annotated[str, _d("URDF joint of the left wheel", min_length=1)] = \
+    )
+    left_wheel_joint: Annotated[str, _d("URDF joint of the left wheel", min_length=1)] = (
         "wheel_left_joint"
+    )
 
 
 class Settings(_Section):
     """The whole configuration of one deployment (one TOML file)."""
 
-    ns: Annotated[str, _d("robot namespace: prefix of every key",
-                          pattern=NAMESPACE_PATTERN)] = DEFAULT_NS
-    tf_frame_prefix: Annotated[str, _d(
-        "prefix of every frame id of this robot; 'auto': none in the default namespace, "
-        "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)")] = "auto"
+    ns: Annotated[str, _d("robot namespace: prefix of every key", pattern=NAMESPACE_PATTERN)] = (
+        DEFAULT_NS
+    )
+    tf_frame_prefix: Annotated[
+        str,
+        _d(
+            "prefix of every frame id of this robot; 'auto': none in the default namespace, "
+            "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)"
+        ),
+    ] = "auto"
     robot_description: Annotated[str, _d("URDF file; empty: the bundled Puzzlebot")] = ""
-    health_file: Annotated[str, _d(
-        "a file the service rewrites every second while healthy (no handler stuck for 5 s); "
-        "the compose healthcheck reads its age; empty: none")] = ""
+    health_file: Annotated[
+        str,
+        _d(
+            "a file the service rewrites every second while healthy (no handler stuck for 5 s); "
+            "the compose healthcheck reads its age; empty: none"
+        ),
+    ] = ""
     zenoh: ZenohParameters = field(default_factory=ZenohParameters)
     router: RouterParameters = field(default_factory=RouterParameters)
     kinematics: KinematicsParameters = field(default_factory=KinematicsParameters)

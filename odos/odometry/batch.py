@@ -19,14 +19,20 @@ from .encoders import tick_increments
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
-from .wheel_odometry import (STATUS_CODE, Status, classify_interval, corrected_twist,
-                             integrate_samples)
+from .wheel_odometry import (
+    STATUS_CODE,
+    Status,
+    classify_interval,
+    corrected_twist,
+    integrate_samples,
+)
 
 
 class _NotVectorisable(Exception):
     """The log holds a glitch whose rule is sequential (an implausible wheel speed, a counter
     value outside its width, ...): the per-sample engine integrates it, with the same result by
     construction."""
+
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
 CHUNK = 1_000_000  # samples; longer segments are integrated in chunks so arrays stay in cache
@@ -54,8 +60,14 @@ def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
     return np.asarray(keep), starts, np.asarray(gaps)
 
 
-def integrate_batch(t, right, left, kind: str, localisation: LocalisationParameters | None = None,
-                    kinematics: KinematicsParameters | None = None) -> Trajectory:
+def integrate_batch(
+    t,
+    right,
+    left,
+    kind: str,
+    localisation: LocalisationParameters | None = None,
+    kinematics: KinematicsParameters | None = None,
+) -> Trajectory:
     """Integrate a whole log. ``kind``: ticks, angles (cumulative, rad), speeds (rad/s) or twist
     (right = v in m/s, left = w in rad/s)."""
     cfg = localisation or LocalisationParameters()
@@ -63,13 +75,18 @@ def integrate_batch(t, right, left, kind: str, localisation: LocalisationParamet
     try:
         return _integrate_batch(t, right, left, kind, cfg, encoder)
     except _NotVectorisable:
-        samples = zip(np.asarray(t, dtype=float).tolist(), np.asarray(right).tolist(),
-                      np.asarray(left).tolist())
+        samples = zip(
+            np.asarray(t, dtype=float).tolist(),
+            np.asarray(right).tolist(),
+            np.asarray(left).tolist(),
+            strict=False,
+        )
         return integrate_samples(samples, kind, cfg, encoder)
 
 
-def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
-                     encoder: KinematicsParameters) -> Trajectory:
+def _integrate_batch(
+    t, right, left, kind: str, cfg: LocalisationParameters, encoder: KinematicsParameters
+) -> Trajectory:
     kin = DiffDriveKinematics(encoder)
     t = np.asarray(t, dtype=float) + cfg.time_offset
     if kind not in INPUT_KINDS:
@@ -90,7 +107,7 @@ def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
     parts = []
     bounds = list(starts) + [len(t)]
     x0, y0, th0 = cfg.initial_pose
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
         start, cov0 = (float(x0), float(y0), float(wrap_angle(float(th0)))), np.zeros((3, 3))
         step = CHUNK if cfg.velocity_rolling_window_size == 1 else b - a
         lo = a
@@ -98,8 +115,19 @@ def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
             # each chunk after the first starts at the previous chunk's last sample, which is
             # its reference: the increments, the held speed and the gap flag carry over exactly
             hi = min(lo + step, b)
-            part = _segment(t[lo:hi], raw_r[lo:hi], raw_l[lo:hi], gaps[lo:hi], kind, cfg, encoder,
-                            kin, counters, start, cov0)
+            part = _segment(
+                t[lo:hi],
+                raw_r[lo:hi],
+                raw_l[lo:hi],
+                gaps[lo:hi],
+                kind,
+                cfg,
+                encoder,
+                kin,
+                counters,
+                start,
+                cov0,
+            )
             if lo > a:
                 part = part.drop_first()
             parts.append(part)
@@ -110,9 +138,19 @@ def _integrate_batch(t, right, left, kind: str, cfg: LocalisationParameters,
     return Trajectory.concatenate(parts, counters)
 
 
-def _segment(t, raw_r, raw_l, gaps, kind, cfg: LocalisationParameters,
-             encoder: KinematicsParameters, kin: DiffDriveKinematics, counters: Counter,
-             start: tuple[float, float, float], cov0: np.ndarray) -> Trajectory:
+def _segment(
+    t,
+    raw_r,
+    raw_l,
+    gaps,
+    kind,
+    cfg: LocalisationParameters,
+    encoder: KinematicsParameters,
+    kin: DiffDriveKinematics,
+    counters: Counter,
+    start: tuple[float, float, float],
+    cov0: np.ndarray,
+) -> Trajectory:
     """Integrate from ``start`` (x, y, theta) with covariance ``cov0`` at the first sample, the
     reference."""
     n = len(t)
@@ -121,8 +159,11 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: LocalisationParameters,
     integrated[0] = False
     if kind == "ticks":
         bits = encoder.encoder_counter_bits
-        if bits and (np.any(raw_r < -(1 << (bits - 1))) or np.any(raw_l < -(1 << (bits - 1))) or
-                     (bits < 64 and (np.any(raw_r >= 1 << bits) or np.any(raw_l >= 1 << bits)))):
+        if bits and (
+            np.any(raw_r < -(1 << (bits - 1)))
+            or np.any(raw_l < -(1 << (bits - 1)))
+            or (bits < 64 and (np.any(raw_r >= 1 << bits) or np.any(raw_l >= 1 << bits)))
+        ):
             raise _NotVectorisable
         d = tick_increments(raw_r, bits), tick_increments(raw_l, bits)
         scale = 2.0 * math.pi / encoder.ticks_per_revolution
@@ -146,8 +187,11 @@ def _segment(t, raw_r, raw_l, gaps, kind, cfg: LocalisationParameters,
     dr[0] = dl[0] = 0.0
     limit = encoder.max_wheel_speed
     with np.errstate(divide="ignore", invalid="ignore"):
-        fast = (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt) if kind != "speeds" else \
-            (np.abs(raw_r.astype(float)) > limit) | (np.abs(raw_l.astype(float)) > limit)
+        fast = (
+            (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt)
+            if kind != "speeds"
+            else (np.abs(raw_r.astype(float)) > limit) | (np.abs(raw_l.astype(float)) > limit)
+        )
     if np.any(fast[integrated | (kind == "speeds")]):
         raise _NotVectorisable
     counters["gaps"] += int(np.count_nonzero(gaps[1:]))

@@ -32,9 +32,14 @@ def step_noise(kin: DiffDriveKinematics, jac, dphi_r, dphi_l, kr: float, kl: flo
     g2r, g2l = j10, j11
     nr = kr * abs(dphi_r)
     nl = kl * abs(dphi_l)
-    return (g0r * g0r * nr + g0l * g0l * nl, g0r * g1r * nr + g0l * g1l * nl,
-            g0r * g2r * nr + g0l * g2l * nl, g1r * g1r * nr + g1l * g1l * nl,
-            g1r * g2r * nr + g1l * g2l * nl, g2r * g2r * nr + g2l * g2l * nl)
+    return (
+        g0r * g0r * nr + g0l * g0l * nl,
+        g0r * g1r * nr + g0l * g1l * nl,
+        g0r * g2r * nr + g0l * g2l * nl,
+        g1r * g1r * nr + g1l * g1l * nl,
+        g1r * g2r * nr + g1l * g2l * nl,
+        g2r * g2r * nr + g2l * g2l * nl,
+    )
 
 
 def propagate(cov, dx: float, dy: float, q):
@@ -43,12 +48,14 @@ def propagate(cov, dx: float, dy: float, q):
     batch_covariance sums."""
     s00, s01, s02, s11, s12, s22 = cov
     q00, q01, q02, q11, q12, q22 = q
-    return (s00 - 2 * dy * s02 + dy * dy * s22 + q00,
-            s01 + dx * s02 - dy * s12 - dx * dy * s22 + q01,
-            s02 - dy * s22 + q02,
-            s11 + 2 * dx * s12 + dx * dx * s22 + q11,
-            s12 + dx * s22 + q12,
-            s22 + q22)
+    return (
+        s00 - 2 * dy * s02 + dy * dy * s22 + q00,
+        s01 + dx * s02 - dy * s12 - dx * dy * s22 + q01,
+        s02 - dy * s22 + q02,
+        s11 + 2 * dx * s12 + dx * dx * s22 + q11,
+        s12 + dx * s22 + q12,
+        s22 + q22,
+    )
 
 
 def to_matrix(cov) -> np.ndarray:
@@ -74,8 +81,7 @@ def batch_covariance(x: np.ndarray, y: np.ndarray, q, cov0: np.ndarray) -> np.nd
     Cy2, Cx2, Cxy = c(y * y * q22), c(x * x * q22), c(x * y * q22)
     out = np.empty((len(x), 3, 3))
     s00 = C00 - 2 * y * C02 + 2 * CyQ02 + y * y * C22 - 2 * y * CyQ22 + Cy2
-    s01 = (C01 - y * C12 + CyQ12 + x * C02 - CxQ02
-           - (x * y * C22 - x * CyQ22 - y * CxQ22 + Cxy))
+    s01 = C01 - y * C12 + CyQ12 + x * C02 - CxQ02 - (x * y * C22 - x * CyQ22 - y * CxQ22 + Cxy)
     s02 = C02 - y * C22 + CyQ22
     s11 = C11 + 2 * x * C12 - 2 * CxQ12 + x * x * C22 - 2 * x * CxQ22 + Cx2
     s12 = C12 + x * C22 - CxQ22

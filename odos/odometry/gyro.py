@@ -75,8 +75,14 @@ class GyroHeadingFilter:
         self._rate = 0.0  # rad/s, the turn rate smoothed (the scale's Jacobian)
         # [theta, b, s, e]
         self._P = [[0.0] * 4 for _ in range(4)]  # rows of floats: this runs at the wheel rate
-        for i, v in enumerate((heading_variance, c.gyro_bias_initial_std ** 2,
-                               c.gyro_scale_std ** 2 + SCALE_RANDOM_WALK ** 2, 0.0)):
+        for i, v in enumerate(
+            (
+                heading_variance,
+                c.gyro_bias_initial_std**2,
+                c.gyro_scale_std**2 + SCALE_RANDOM_WALK**2,
+                0.0,
+            )
+        ):
             self._P[i][i] = v
         self.samples.clear()
         self.fusing: bool | None = None  # None until the first interval
@@ -114,12 +120,15 @@ class GyroHeadingFilter:
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 return f"{name} is not finite: {value!r}"
         if abs(rate) > self.cfg.max_gyro_rate:
-            return (f"angular_velocity.z {rate:.4g} rad/s beyond max_gyro_rate "
-                    f"{self.cfg.max_gyro_rate:g}")
+            return (
+                f"angular_velocity.z {rate:.4g} rad/s beyond max_gyro_rate "
+                f"{self.cfg.max_gyro_rate:g}"
+            )
         if self.samples and t <= self.samples[-1][0]:
             last = self.samples[-1][0]
-            return ("duplicate stamp" if t == last else
-                    f"out-of-order stamp ({t - last:.6f} s behind)")
+            return (
+                "duplicate stamp" if t == last else f"out-of-order stamp ({t - last:.6f} s behind)"
+            )
         self.samples.append((float(t), float(rate)))
         return ""
 
@@ -151,8 +160,15 @@ class GyroHeadingFilter:
 
     # --- the filter ---------------------------------------------------------------------------
 
-    def step(self, t0: float, t1: float, dtheta_wheels: float, var_wheels: float,
-             quantisation: float = 0.0, wheels_moved: bool = True) -> HeadingStep:
+    def step(
+        self,
+        t0: float,
+        t1: float,
+        dtheta_wheels: float,
+        var_wheels: float,
+        quantisation: float = 0.0,
+        wheels_moved: bool = True,
+    ) -> HeadingStep:
         """The heading change over (t0, t1] given the wheels' (rad), the variance of their slip
         noise over it (rad^2), the variance of one reading's quantisation (rad^2: a tick of each
         wheel) and whether any tick changed (if none did, the quantisation error is the same at
@@ -186,9 +202,9 @@ class GyroHeadingFilter:
             r0[j] += f_b * r1[j] + f_s * r2[j]
         for row in A:
             row[0] += f_b * row[1] + f_s * row[2]
-        A[0][0] += c.gyro_noise_density ** 2 * dt / (k * k)
-        A[1][1] += c.gyro_bias_random_walk ** 2 * dt
-        A[2][2] += SCALE_RANDOM_WALK ** 2 * dt
+        A[0][0] += c.gyro_noise_density**2 * dt / (k * k)
+        A[1][1] += c.gyro_bias_random_walk**2 * dt
+        A[2][2] += SCALE_RANDOM_WALK**2 * dt
         e_prev = self.e
         if wheels_moved:  # a new reading's quantisation error, independent of the last
             for row in A:
@@ -198,15 +214,14 @@ class GyroHeadingFilter:
         else:
             e_now = e_prev
         # the wheels' change = theta_k - theta_(k-1) + e_k - e_(k-1) + slip noise
-        h_a = [w + x - y - z for w, x, y, z in zip(A[0], A[3], A[4], A[5])]  # H A
+        h_a = [w + x - y - z for w, x, y, z in zip(A[0], A[3], A[4], A[5], strict=False)]  # H A
         innovation_var = h_a[0] + h_a[3] - h_a[4] - h_a[5] + var_wheels
         innovation = dtheta_wheels - (predicted + e_now - e_prev)
         if innovation * innovation > c.slip_gate * innovation_var:
             self.counters["slip rejected"] += 1
             self._P = [row[:4] for row in A[:4]]
             self.e = e_now
-            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation,
-                               event=event)
+            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation, event=event)
         gain = [h / innovation_var for h in h_a]
         self.b += gain[1] * innovation
         self.s += gain[2] * innovation
@@ -214,8 +229,9 @@ class GyroHeadingFilter:
         # P - K S K^T, with K S = (H A)^T: symmetric by construction
         self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
         self.counters["fused"] += 1
-        return HeadingStep(predicted + gain[0] * innovation, fused=True, innovation=innovation,
-                           event=event)
+        return HeadingStep(
+            predicted + gain[0] * innovation, fused=True, innovation=innovation, event=event
+        )
 
     def _wheels_alone(self, dt: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
         event = "lost" if self.fusing is True else ""
@@ -224,8 +240,8 @@ class GyroHeadingFilter:
         self.fusing = False
         self.counters["wheels alone"] += 1
         self._P[0][0] += var_wheels
-        self._P[1][1] += self.cfg.gyro_bias_random_walk ** 2 * dt
-        self._P[2][2] += SCALE_RANDOM_WALK ** 2 * dt
+        self._P[1][1] += self.cfg.gyro_bias_random_walk**2 * dt
+        self._P[2][2] += SCALE_RANDOM_WALK**2 * dt
         return HeadingStep(dtheta_wheels, fused=False, event=event)
 
     # --- persistence --------------------------------------------------------------------------
@@ -238,7 +254,7 @@ class GyroHeadingFilter:
             raise ValueError(f"state: gyro has {len(state)} entries or a non-finite one")
         self.b, self.s, self.e = (float(v) for v in state[:3])
         values = [float(v) for v in state[3:]]
-        self._P = [values[4 * i:4 * i + 4] for i in range(4)]
+        self._P = [values[4 * i : 4 * i + 4] for i in range(4)]
 
 
 class GyroPairing:

@@ -17,8 +17,13 @@ class DiffDriveKinematics:
 
     def __init__(self, parameters: KinematicsParameters | None = None):
         p = parameters or KinematicsParameters()
-        for name in ("wheel_radius", "wheel_separation", "left_wheel_radius_multiplier",
-                     "right_wheel_radius_multiplier", "wheel_separation_multiplier"):
+        for name in (
+            "wheel_radius",
+            "wheel_separation",
+            "left_wheel_radius_multiplier",
+            "right_wheel_radius_multiplier",
+            "wheel_separation_multiplier",
+        ):
             value = getattr(p, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"kinematics.{name}: must be a finite number > 0, got {value!r}")
@@ -40,4 +45,3 @@ class DiffDriveKinematics:
         """Inverse of :meth:`body_increment`; also maps (v, w) to wheel speeds (rad/s)."""
         half = 0.5 * dtheta * self.separation
         return (ds + half) / self.right_radius, (ds - half) / self.left_radius
-

@@ -40,18 +40,26 @@ class KinematicsParameters(Section):
     """The differential-drive model, shared by localisation, joint_states and the simulator."""
 
     wheel_radius: Annotated[float, described("nominal wheel radius, m", gt=0.0)] = 0.05
-    wheel_separation: Annotated[float, described(
-        "distance between the wheel contact points, m", gt=0.0)] = 0.19
+    wheel_separation: Annotated[
+        float, described("distance between the wheel contact points, m", gt=0.0)
+    ] = 0.19
     left_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     right_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     wheel_separation_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
-    ticks_per_revolution: Annotated[int, described(
-        "encoder ticks per wheel revolution", gt=0)] = 1632
-    encoder_counter_bits: Annotated[int, described(
-        "width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)] = 32
-    max_wheel_speed: Annotated[float, described(
-        "a wheel reported faster than this is a glitch, not motion, rad/s (2.5 m/s at r = "
-        "0.05 m: far beyond any Puzzlebot motor)", gt=0.0)] = 50.0
+    ticks_per_revolution: Annotated[int, described("encoder ticks per wheel revolution", gt=0)] = (
+        1632
+    )
+    encoder_counter_bits: Annotated[
+        int, described("width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)
+    ] = 32
+    max_wheel_speed: Annotated[
+        float,
+        described(
+            "a wheel reported faster than this is a glitch, not motion, rad/s (2.5 m/s at r = "
+            "0.05 m: far beyond any Puzzlebot motor)",
+            gt=0.0,
+        ),
+    ] = 50.0
 
 
 class LocalisationParameters(Section):
@@ -60,81 +68,170 @@ class LocalisationParameters(Section):
     initial_x: Annotated[float, described("initial pose x, m")] = 0.0
     initial_y: Annotated[float, described("initial pose y, m")] = 0.0
     initial_yaw: Annotated[float, described("initial pose yaw, rad")] = 0.0
-    integration_method: Annotated[Literal["exact", "rk2", "euler"], described(
-        "exact: arc; rk2: midpoint heading; euler: the course's formula")] = "exact"
-    input: Annotated[Literal["auto", "ticks", "angles", "speeds"], described(
-        "which encoder reading to integrate; auto: ticks, else angles, else speeds")] = "auto"
-    kr: Annotated[float, described(
-        "right wheel noise: variance of the angle increment per rad turned, rad^2/rad",
-        ge=0.0)] = 1e-3
-    kl: Annotated[float, described(
-        "left wheel noise: variance of the angle increment per rad turned, rad^2/rad",
-        ge=0.0)] = 1e-3
-    max_gap: Annotated[float, described(
-        "a longer interval between samples is reported (and, with speeds, not bridged), s",
-        gt=0.0)] = 0.5
+    integration_method: Annotated[
+        Literal["exact", "rk2", "euler"],
+        described("exact: arc; rk2: midpoint heading; euler: the course's formula"),
+    ] = "exact"
+    input: Annotated[
+        Literal["auto", "ticks", "angles", "speeds"],
+        described("which encoder reading to integrate; auto: ticks, else angles, else speeds"),
+    ] = "auto"
+    kr: Annotated[
+        float,
+        described(
+            "right wheel noise: variance of the angle increment per rad turned, rad^2/rad", ge=0.0
+        ),
+    ] = 1e-3
+    kl: Annotated[
+        float,
+        described(
+            "left wheel noise: variance of the angle increment per rad turned, rad^2/rad", ge=0.0
+        ),
+    ] = 1e-3
+    max_gap: Annotated[
+        float,
+        described(
+            "a longer interval between samples is reported (and, with speeds, not bridged), s",
+            gt=0.0,
+        ),
+    ] = 0.5
     min_dt: Annotated[float, described("a shorter interval is rejected, s", ge=0.0)] = 1e-4
-    time_jump_reset: Annotated[float, described(
-        "a stamp this far behind the last one resets the state (a replay restarted), s",
-        gt=0.0)] = 1.0
-    speed_applies_to: Annotated[Literal["previous_interval", "next_interval"], described(
-        "a speed sample is the mean over the interval before its stamp (encoders) "
-        "or a command held until the next sample (logs of commands)")] = "previous_interval"
-    wheel_angle_wrap: Annotated[bool, described(
-        "wheel angles are reported wrapped to [-pi, pi]; unwrap them")] = False
-    time_offset: Annotated[float, described(
-        "added to every wheel stamp before it is integrated, s: the lag of the wheels' clock "
-        "behind the pose reference's, as odos calibrate finds it", ge=-10.0, le=10.0)] = 0.0
-    linear_scale: Annotated[float, described(
-        "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
-        gt=0.0)] = 1.0
+    time_jump_reset: Annotated[
+        float,
+        described(
+            "a stamp this far behind the last one resets the state (a replay restarted), s", gt=0.0
+        ),
+    ] = 1.0
+    speed_applies_to: Annotated[
+        Literal["previous_interval", "next_interval"],
+        described(
+            "a speed sample is the mean over the interval before its stamp (encoders) "
+            "or a command held until the next sample (logs of commands)"
+        ),
+    ] = "previous_interval"
+    wheel_angle_wrap: Annotated[
+        bool, described("wheel angles are reported wrapped to [-pi, pi]; unwrap them")
+    ] = False
+    time_offset: Annotated[
+        float,
+        described(
+            "added to every wheel stamp before it is integrated, s: the lag of the wheels' clock "
+            "behind the pose reference's, as odos calibrate finds it",
+            ge=-10.0,
+            le=10.0,
+        ),
+    ] = 0.0
+    linear_scale: Annotated[
+        float,
+        described(
+            "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
+            gt=0.0,
+        ),
+    ] = 1.0
     linear_bias: Annotated[float, described("m/s; see linear_scale")] = 0.0
-    angular_scale: Annotated[float, described(
-        "body-twist logs: w is taken as angular_scale * w + angular_bias", gt=0.0)] = 1.0
+    angular_scale: Annotated[
+        float, described("body-twist logs: w is taken as angular_scale * w + angular_bias", gt=0.0)
+    ] = 1.0
     angular_bias: Annotated[float, described("rad/s; see angular_scale")] = 0.0
-    state_file: Annotated[str, described(
-        "where localisation keeps its state (pose, covariance, encoder reference), so a "
-        "restarted process continues from the pose it had; empty: not kept")] = ""
-    clock_tolerance: Annotated[float, described(
-        "live: a wheel stamp whose offset from the receipt time differs from the stream's by "
-        "more than this is refused, not taken as time, s", gt=0.0)] = 1.0
-    resync_samples: Annotated[int, described(
-        "this many consecutive samples that agree with each other but not with the stream "
-        "(a restarted source, a new clock) become the new reference; the pose is kept",
-        ge=2, le=1000)] = 5
-    velocity_rolling_window_size: Annotated[int, described(
-        "samples averaged in the published twist only (never the pose)", ge=1)] = 1
-    imu_fusion: Annotated[Literal["off", "gyro"], described(
-        "gyro: fuse the yaw rate of {ns}/imu with the wheels (a Kalman filter of heading and "
-        "gyro bias, with a chi-square gate that rejects wheel slip)")] = "off"
-    imu_frame_id: Annotated[str, described(
-        "the frame the IMU messages must name (its z axis is the robot's, up)",
-        min_length=1)] = "imu_link"
-    gyro_noise_density: Annotated[float, described(
-        "gyro white noise, rad/s/sqrt(Hz) (the datasheet's rate noise density)", gt=0.0)] = 2e-4
-    gyro_bias_random_walk: Annotated[float, described(
-        "how fast the gyro bias wanders, rad/s/sqrt(s)", gt=0.0)] = 2e-5
-    gyro_bias_initial_std: Annotated[float, described(
-        "prior uncertainty of the gyro bias, rad/s (0.02 = 1.1 deg/s)", gt=0.0)] = 0.02
-    gyro_scale: Annotated[float, described(
-        "the gyro reads gyro_scale * rate + gyro_bias (odos calibrate finds both; the filter "
-        "tracks the bias from there)", gt=0.5, lt=2.0)] = 1.0
+    state_file: Annotated[
+        str,
+        described(
+            "where localisation keeps its state (pose, covariance, encoder reference), so a "
+            "restarted process continues from the pose it had; empty: not kept"
+        ),
+    ] = ""
+    clock_tolerance: Annotated[
+        float,
+        described(
+            "live: a wheel stamp whose offset from the receipt time differs from the stream's by "
+            "more than this is refused, not taken as time, s",
+            gt=0.0,
+        ),
+    ] = 1.0
+    resync_samples: Annotated[
+        int,
+        described(
+            "this many consecutive samples that agree with each other but not with the stream "
+            "(a restarted source, a new clock) become the new reference; the pose is kept",
+            ge=2,
+            le=1000,
+        ),
+    ] = 5
+    velocity_rolling_window_size: Annotated[
+        int, described("samples averaged in the published twist only (never the pose)", ge=1)
+    ] = 1
+    imu_fusion: Annotated[
+        Literal["off", "gyro"],
+        described(
+            "gyro: fuse the yaw rate of {ns}/imu with the wheels (a Kalman filter of heading and "
+            "gyro bias, with a chi-square gate that rejects wheel slip)"
+        ),
+    ] = "off"
+    imu_frame_id: Annotated[
+        str,
+        described(
+            "the frame the IMU messages must name (its z axis is the robot's, up)", min_length=1
+        ),
+    ] = "imu_link"
+    gyro_noise_density: Annotated[
+        float,
+        described("gyro white noise, rad/s/sqrt(Hz) (the datasheet's rate noise density)", gt=0.0),
+    ] = 2e-4
+    gyro_bias_random_walk: Annotated[
+        float, described("how fast the gyro bias wanders, rad/s/sqrt(s)", gt=0.0)
+    ] = 2e-5
+    gyro_bias_initial_std: Annotated[
+        float, described("prior uncertainty of the gyro bias, rad/s (0.02 = 1.1 deg/s)", gt=0.0)
+    ] = 0.02
+    gyro_scale: Annotated[
+        float,
+        described(
+            "the gyro reads gyro_scale * rate + gyro_bias (odos calibrate finds both; the filter "
+            "tracks the bias from there)",
+            gt=0.5,
+            lt=2.0,
+        ),
+    ] = 1.0
     gyro_bias: Annotated[float, described("rad/s; see gyro_scale")] = 0.0
-    gyro_scale_std: Annotated[float, described(
-        "how far gyro_scale may be off, relative (0.03: an uncalibrated MEMS gyro); 0 once "
-        "odos calibrate has found it", ge=0.0, le=0.5)] = 0.03
-    slip_gate: Annotated[float, described(
-        "a wheel heading increment whose squared innovation exceeds this many variances is "
-        "slip: the gyro alone moves the heading (chi-square, 1 DOF; 9 = 3 sigma)", gt=0.0)] = 9.0
-    imu_max_delay: Annotated[float, described(
-        "a wheel sample waits at most this long (by stamps) for the gyro to cover it, s",
-        gt=0.0, le=5.0)] = 0.1
-    max_gyro_rate: Annotated[float, described(
-        "a yaw rate beyond this is a glitch, rad/s (a Puzzlebot turns at most ~10 rad/s)",
-        gt=0.0)] = 35.0
-    namespaces: Annotated[list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]], described(
-        "robots this one process localises (each with its own keys, frames and state); "
-        "empty: the one robot of ns")] = field(default_factory=list)
+    gyro_scale_std: Annotated[
+        float,
+        described(
+            "how far gyro_scale may be off, relative (0.03: an uncalibrated MEMS gyro); 0 once "
+            "odos calibrate has found it",
+            ge=0.0,
+            le=0.5,
+        ),
+    ] = 0.03
+    slip_gate: Annotated[
+        float,
+        described(
+            "a wheel heading increment whose squared innovation exceeds this many variances is "
+            "slip: the gyro alone moves the heading (chi-square, 1 DOF; 9 = 3 sigma)",
+            gt=0.0,
+        ),
+    ] = 9.0
+    imu_max_delay: Annotated[
+        float,
+        described(
+            "a wheel sample waits at most this long (by stamps) for the gyro to cover it, s",
+            gt=0.0,
+            le=5.0,
+        ),
+    ] = 0.1
+    max_gyro_rate: Annotated[
+        float,
+        described(
+            "a yaw rate beyond this is a glitch, rad/s (a Puzzlebot turns at most ~10 rad/s)",
+            gt=0.0,
+        ),
+    ] = 35.0
+    namespaces: Annotated[
+        list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]],
+        described(
+            "robots this one process localises (each with its own keys, frames and state); "
+            "empty: the one robot of ns"
+        ),
+    ] = field(default_factory=list)
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:

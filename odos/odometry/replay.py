@@ -20,8 +20,10 @@ BATCH_ABOVE = 10_000  # samples; the auto engine uses the vectorised path for lo
 
 #: How a log of velocity commands is read unless the user says otherwise: each command holds until
 #: the next sample, and the robots' pauses between commands (up to 2 s in MRCLAM) are bridged.
-COMMAND_LOG_DEFAULTS = {"localisation.speed_applies_to": "next_interval",
-                        "localisation.max_gap": "2.0"}
+COMMAND_LOG_DEFAULTS = {
+    "localisation.speed_applies_to": "next_interval",
+    "localisation.max_gap": "2.0",
+}
 
 
 def format_defaults(log: WheelLog) -> dict[str, str]:
@@ -36,35 +38,45 @@ def choose_engine(samples: int, engine: str = "auto", gyro: bool = False) -> str
         raise ValueError(f"engine: {engine!r} is not one of {', '.join(ENGINES)}")
     if gyro:
         if engine == "batch":
-            raise ValueError("engine: batch cannot fuse a gyro (localisation.imu_fusion = gyro); "
-                             "use auto or per-sample")
+            raise ValueError(
+                "engine: batch cannot fuse a gyro (localisation.imu_fusion = gyro); "
+                "use auto or per-sample"
+            )
         return "per-sample"
     if engine == "auto":
         return "batch" if samples > BATCH_ABOVE else "per-sample"
     return engine
 
 
-def fuses_gyro(log: WheelLog, localisation: LocalisationParameters | None,
-               imu: ImuLog | None = None) -> bool:
-    return (localisation is not None and localisation.imu_fusion == "gyro"
-            and (imu or log.imu) is not None)
+def fuses_gyro(
+    log: WheelLog, localisation: LocalisationParameters | None, imu: ImuLog | None = None
+) -> bool:
+    return (
+        localisation is not None
+        and localisation.imu_fusion == "gyro"
+        and (imu or log.imu) is not None
+    )
 
 
-def replay(log: WheelLog, localisation: LocalisationParameters | None = None,
-           kinematics: KinematicsParameters | None = None, engine: str = "auto",
-           progress: Callable[[Iterable, int], Iterable] | None = None,
-           imu: ImuLog | None = None) -> Trajectory:
+def replay(
+    log: WheelLog,
+    localisation: LocalisationParameters | None = None,
+    kinematics: KinematicsParameters | None = None,
+    engine: str = "auto",
+    progress: Callable[[Iterable, int], Iterable] | None = None,
+    imu: ImuLog | None = None,
+) -> Trajectory:
     """The pose after every accepted sample (references, integrated steps, skipped gaps);
     rejected samples are left out and counted in ``counters``. With imu_fusion = gyro, the
     gyro of ``imu`` (else the log's own gz column) is fused as the live service fuses it."""
     gyro = fuses_gyro(log, localisation, imu)
     if choose_engine(len(log.t), engine, gyro) == "batch":
         return integrate_batch(log.t, log.right, log.left, log.kind, localisation, kinematics)
-    samples: Iterable = zip(log.t.tolist(), log.right.tolist(), log.left.tolist())
+    samples: Iterable = zip(log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False)
     if progress is not None:
         samples = progress(samples, len(log.t))
     gyro_samples = None
     if gyro:
         imu = imu or log.imu
-        gyro_samples = zip(imu.t.tolist(), imu.gz.tolist())
+        gyro_samples = zip(imu.t.tolist(), imu.gz.tolist(), strict=False)
     return integrate_samples(samples, log.kind, localisation, kinematics, gyro_samples)

@@ -83,8 +83,11 @@ STATUS_CODE = {Status.REFERENCE: 0, Status.INTEGRATED: 1, Status.GAP_SKIPPED: 2}
 class WheelOdometry:
     """Pose (x, y, yaw) of base_frame in odom, its 3x3 covariance and the body twist."""
 
-    def __init__(self, localisation: LocalisationParameters | None = None,
-                 kinematics: KinematicsParameters | None = None):
+    def __init__(
+        self,
+        localisation: LocalisationParameters | None = None,
+        kinematics: KinematicsParameters | None = None,
+    ):
         self.cfg = localisation or LocalisationParameters()
         self.encoder = kinematics or KinematicsParameters()
         self.kin = DiffDriveKinematics(self.encoder)
@@ -94,8 +97,9 @@ class WheelOdometry:
         # the variance of one heading reading's quantisation (a tick of each wheel, uniform):
         # the gyro filter models it as an error of the reading, so it does not accumulate
         tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
-        self._heading_quantisation = ((self.kin.jacobian[2] ** 2 + self.kin.jacobian[3] ** 2)
-                                      * tick ** 2 / 12)
+        self._heading_quantisation = (
+            (self.kin.jacobian[2] ** 2 + self.kin.jacobian[3] ** 2) * tick**2 / 12
+        )
         self.reset()
 
     # --- state ------------------------------------------------------------------------------
@@ -140,8 +144,18 @@ class WheelOdometry:
             self.gyro.set_heading_variance(0.0)
 
     #: What survives a restart of the process (see snapshot / restore).
-    _STATE = ("x", "y", "theta", "cov6", "stamp", "distance", "_ref_ticks", "_ref_angles",
-              "_pending_speeds", "_offset")
+    _STATE = (
+        "x",
+        "y",
+        "theta",
+        "cov6",
+        "stamp",
+        "distance",
+        "_ref_ticks",
+        "_ref_angles",
+        "_pending_speeds",
+        "_offset",
+    )
 
     def snapshot(self) -> dict:
         """The state a restarted process needs to continue without a jump: the pose, its
@@ -177,39 +191,47 @@ class WheelOdometry:
         """3x3 covariance of (x, y, theta)."""
         return to_matrix(self.cov6)
 
-
     # --- inputs -----------------------------------------------------------------------------
 
-    def update_ticks(self, t: float, ticks_right: int, ticks_left: int,
-                     received: float | None = None) -> Update:
+    def update_ticks(
+        self, t: float, ticks_right: int, ticks_left: int, received: float | None = None
+    ) -> Update:
         """Cumulative tick counters (they may wrap at encoder_counter_bits). ``received``
         (live only): when the sample arrived, s on the same epoch as the stamps."""
         bits = self.encoder.encoder_counter_bits
         rad_per_tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
         for name, value in (("right", ticks_right), ("left", ticks_left)):
-            if bits and isinstance(value, int) and not (
-                    -(1 << (bits - 1)) <= value < (1 << bits)):
+            if bits and isinstance(value, int) and not (-(1 << (bits - 1)) <= value < (1 << bits)):
                 return self._reject(f"{name} ticks {value} outside the {bits}-bit counter")
 
         def increments(ref):
-            return (tick_difference(ticks_right, ref[0], bits) * rad_per_tick,
-                    tick_difference(ticks_left, ref[1], bits) * rad_per_tick)
-        return self._update_positions(t, "_ref_ticks", (ticks_right, ticks_left), int, increments,
-                                      received)
+            return (
+                tick_difference(ticks_right, ref[0], bits) * rad_per_tick,
+                tick_difference(ticks_left, ref[1], bits) * rad_per_tick,
+            )
 
-    def update_angles(self, t: float, angle_right: float, angle_left: float,
-                      received: float | None = None) -> Update:
+        return self._update_positions(
+            t, "_ref_ticks", (ticks_right, ticks_left), int, increments, received
+        )
+
+    def update_angles(
+        self, t: float, angle_right: float, angle_left: float, received: float | None = None
+    ) -> Update:
         """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
+
         def increments(ref):
             dr, dl = angle_right - ref[0], angle_left - ref[1]
             if self.cfg.wheel_angle_wrap:
                 return wrap_angle(float(dr)), wrap_angle(float(dl))
             return dr, dl
-        return self._update_positions(t, "_ref_angles", (angle_right, angle_left), float,
-                                      increments, received)
 
-    def _update_positions(self, t, ref_name: str, reading, cast, increments,
-                          received: float | None) -> Update:
+        return self._update_positions(
+            t, "_ref_angles", (angle_right, angle_left), float, increments, received
+        )
+
+    def _update_positions(
+        self, t, ref_name: str, reading, cast, increments, received: float | None
+    ) -> Update:
         """The shared rule of position inputs: the first reading is the reference; a rejected
         sample leaves the reference alone, so the next accepted one carries its motion."""
         t = t + self.cfg.time_offset
@@ -235,8 +257,9 @@ class WheelOdometry:
         self._candidates.clear()
         return self._integrate(t, dr, dl, kind, reason)
 
-    def update_speeds(self, t: float, speed_right: float, speed_left: float,
-                      received: float | None = None) -> Update:
+    def update_speeds(
+        self, t: float, speed_right: float, speed_left: float, received: float | None = None
+    ) -> Update:
         """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
         the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
         t = t + self.cfg.time_offset
@@ -266,8 +289,7 @@ class WheelOdometry:
             return Update(Status.GAP_SKIPPED, reason, gap=True)
         return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
 
-    def update_twist(self, t: float, v: float, w: float,
-                     received: float | None = None) -> Update:
+    def update_twist(self, t: float, v: float, w: float, received: float | None = None) -> Update:
         """Body twist (m/s, rad/s), for logs that only have that; through the wheel model so the
         noise model and the calibration apply the same way."""
         if not (math.isfinite(v) and math.isfinite(w)):
@@ -299,8 +321,9 @@ class WheelOdometry:
         limit = self.encoder.max_wheel_speed
         for name, speed in (("right", speed_right), ("left", speed_left)):
             if abs(speed) > limit:
-                return (f"implausible {name} wheel speed {speed:.4g} rad/s (max_wheel_speed "
-                        f"{limit:g})")
+                return (
+                    f"implausible {name} wheel speed {speed:.4g} rad/s (max_wheel_speed {limit:g})"
+                )
         return ""
 
     def _check_clock(self, t: float, received: float | None, reading: dict) -> Update | None:
@@ -311,21 +334,31 @@ class WheelOdometry:
             return None
         offset = t - received
         if self._offset is None or abs(offset - self._offset) <= self.cfg.clock_tolerance:
-            self._offset = offset if self._offset is None else (
-                self._offset + 0.01 * (offset - self._offset))
+            self._offset = (
+                offset if self._offset is None else (self._offset + 0.01 * (offset - self._offset))
+            )
             return None
-        return self._candidate(t, f"stamp {t:.3f} s is {offset - self._offset:+.3f} s off the "
-                                  f"stream's clock (clock_tolerance "
-                                  f"{self.cfg.clock_tolerance:g} s)", reading, offset)
+        return self._candidate(
+            t,
+            f"stamp {t:.3f} s is {offset - self._offset:+.3f} s off the "
+            f"stream's clock (clock_tolerance "
+            f"{self.cfg.clock_tolerance:g} s)",
+            reading,
+            offset,
+        )
 
-    def _candidate(self, t: float, reason: str, reading: dict,
-                   offset: float | None = None) -> Update:
+    def _candidate(
+        self, t: float, reason: str, reading: dict, offset: float | None = None
+    ) -> Update:
         """Refuse a sample; if resync_samples refused ones in a row agree with each other (a
         restarted source, a new clock), the last becomes the reference and the pose is kept."""
         c = self._candidates
         tol = self.cfg.clock_tolerance
-        if c and 0 < t - c[-1][0] <= self.cfg.max_gap and (
-                offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= tol):
+        if (
+            c
+            and 0 < t - c[-1][0] <= self.cfg.max_gap
+            and (offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= tol)
+        ):
             c.append((t, offset))
         else:
             c[:] = [(t, offset)]
@@ -335,8 +368,7 @@ class WheelOdometry:
         self.counters["resynchronised"] += 1
         if offset is not None:
             self._offset = offset
-        update = self._reference(t, reason=f"resynchronised to a new stream ({reason})",
-                                 **reading)
+        update = self._reference(t, reason=f"resynchronised to a new stream ({reason})", **reading)
         return Update(update.status, update.reason, resync=True)
 
     def _reject(self, reason: str) -> Update:
@@ -371,8 +403,14 @@ class WheelOdometry:
             self._wheel_speed_smoothed = (sr, sl)
             j10, j11 = self.kin.jacobian[2:]
             var_wheels = j10 * j10 * self.cfg.kr * sr * dt + j11 * j11 * self.cfg.kl * sl * dt
-            heading = self.gyro.step(self.stamp, t, dth, var_wheels, self._heading_quantisation,
-                                     wheels_moved=dphi_r != 0.0 or dphi_l != 0.0)
+            heading = self.gyro.step(
+                self.stamp,
+                t,
+                dth,
+                var_wheels,
+                self._heading_quantisation,
+                wheels_moved=dphi_r != 0.0 or dphi_l != 0.0,
+            )
             dth = heading.dtheta
         dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
         q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
@@ -394,16 +432,24 @@ class WheelOdometry:
         # (v, w) = J (dphi_r, dphi_l) / dt with N = diag(kr |dphi_r|, kl |dphi_l|)
         j00, j01, j10, j11 = self.kin.jacobian
         nr, nl = self.cfg.kr * abs(dphi_r) / (dt * dt), self.cfg.kl * abs(dphi_l) / (dt * dt)
-        self.twist_cov3 = (j00 * j00 * nr + j01 * j01 * nl, j00 * j10 * nr + j01 * j11 * nl,
-                           j10 * j10 * nr + j11 * j11 * nl)
+        self.twist_cov3 = (
+            j00 * j00 * nr + j01 * j01 * nl,
+            j00 * j10 * nr + j01 * j11 * nl,
+            j10 * j10 * nr + j11 * j11 * nl,
+        )
         self.stamp = float(t)
         if kind == "gap":
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1
         if heading is None:
             return Update(Status.INTEGRATED, reason, gap=kind == "gap")
-        return Update(Status.INTEGRATED, reason, gap=kind == "gap", slip=heading.slip,
-                      gyro_event=heading.event)
+        return Update(
+            Status.INTEGRATED,
+            reason,
+            gap=kind == "gap",
+            slip=heading.slip,
+            gyro_event=heading.event,
+        )
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -418,17 +464,27 @@ def _with_heading_variance(cov6, variance: float):
     return (xx, xy, xt * f, yy, yt * f, variance)
 
 
-def integrate_samples(samples, kind: str, localisation: LocalisationParameters | None = None,
-                      kinematics: KinematicsParameters | None = None, gyro_samples=None):
+def integrate_samples(
+    samples,
+    kind: str,
+    localisation: LocalisationParameters | None = None,
+    kinematics: KinematicsParameters | None = None,
+    gyro_samples=None,
+):
     """(t, right, left) samples one by one through WheelOdometry: the per-sample engine of
     offline replay. With ``gyro_samples`` ((t, gz) pairs, stamp order) and imu_fusion = gyro, the
     two streams are paired by stamps as the live service pairs them (a wheel sample waits for
     the gyro, at most imu_max_delay). Returns a Trajectory of the accepted samples."""
     from ..trajectory import Trajectory
     from .gyro import GyroPairing
+
     odo = WheelOdometry(localisation, kinematics)
-    update = {"ticks": odo.update_ticks, "angles": odo.update_angles, "speeds": odo.update_speeds,
-              "twist": odo.update_twist}[kind]
+    update = {
+        "ticks": odo.update_ticks,
+        "angles": odo.update_angles,
+        "speeds": odo.update_speeds,
+        "twist": odo.update_twist,
+    }[kind]
     cast = int if kind == "ticks" else float
     rows = []
 
@@ -436,8 +492,10 @@ def integrate_samples(samples, kind: str, localisation: LocalisationParameters |
         t, a, b = sample
         u = update(t, cast(a), cast(b))
         if u.status is not Status.REJECTED:  # odo.stamp: t on the reference's clock
-            rows.append((odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov,
-                         STATUS_CODE[u.status]))
+            rows.append(
+                (odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status])
+            )
+
     if odo.gyro is None or gyro_samples is None:
         for sample in samples:
             integrate(sample)
@@ -461,6 +519,10 @@ def integrate_samples(samples, kind: str, localisation: LocalisationParameters |
         odo.counters.update({f"gyro {name}": n for name, n in odo.gyro.counters.items()})
     if not rows:
         return Trajectory.concatenate([], odo.counters)
-    cols = list(zip(*rows))
-    return Trajectory(*(np.array(c) for c in cols[:6]), np.array(cols[6]),
-                      np.array(cols[7], dtype=np.uint8), odo.counters)
+    cols = list(zip(*rows, strict=False))
+    return Trajectory(
+        *(np.array(c) for c in cols[:6]),
+        np.array(cols[6]),
+        np.array(cols[7], dtype=np.uint8),
+        odo.counters,
+    )

@@ -38,15 +38,23 @@ def use_agg() -> None:
 def covariance_ellipses(ax, x, y, cov, count: int = 12, sigma: float = 2.0, **style) -> None:
     """``sigma``-sigma ellipses of the (x, y) block at ``count`` points along the path."""
     from matplotlib.patches import Ellipse
+
     if cov is None or len(cov) == 0:
         return
     for k in np.unique(np.linspace(0, len(cov) - 1, count).astype(int)):
         vals, vecs = np.linalg.eigh(np.asarray(cov[k])[:2, :2])
         vals = np.maximum(vals, 0.0)
         angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
-        ax.add_patch(Ellipse((x[k], y[k]), 2 * sigma * math.sqrt(vals[1]),
-                             2 * sigma * math.sqrt(vals[0]), angle=angle, fill=False,
-                             **({"color": "tab:orange", "lw": 0.8} | style)))
+        ax.add_patch(
+            Ellipse(
+                (x[k], y[k]),
+                2 * sigma * math.sqrt(vals[1]),
+                2 * sigma * math.sqrt(vals[0]),
+                angle=angle,
+                fill=False,
+                **({"color": "tab:orange", "lw": 0.8} | style),
+            )
+        )
 
 
 #: One colour per kind of track, whatever the order or the source (live, bag, file), so odom is
@@ -91,8 +99,12 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
     axes = fig.subplots(3, 1, sharex=True)
     t0 = min(float(s.t[0]) for s in series if len(s.t))
     for s in series:
-        for ax, values, label in zip(axes, (s.x, s.y, unwrapped_degrees(s.theta)),
-                                     ("x [m]", "y [m]", "theta [deg]")):
+        for ax, values, label in zip(
+            axes,
+            (s.x, s.y, unwrapped_degrees(s.theta)),
+            ("x [m]", "y [m]", "theta [deg]"),
+            strict=False,
+        ):
             ax.plot(s.t - t0, values, label=s.name, lw=1, color=colours[s.name])
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
@@ -154,8 +166,9 @@ def plot_evaluation(est: Trajectory, ref: Trajectory, out: str, title: str = "",
     plt.close(fig)
 
 
-def _paths_and_errors(ref: Trajectory, tracks, error_of, error_label: str, path_title: str,
-                      error_title: str, out: str) -> None:
+def _paths_and_errors(
+    ref: Trajectory, tracks, error_of, error_label: str, path_title: str, error_title: str, out: str
+) -> None:
     """Left: the reference's path and each track's; right: each track's error over time.
     ``tracks``: (path label, error label, trajectory); ``error_of(traj, ref)`` the error at each
     of traj's stamps."""
@@ -163,8 +176,9 @@ def _paths_and_errors(ref: Trajectory, tracks, error_of, error_label: str, path_
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     ax1.plot(ref.x, ref.y, label="ground truth", color="black", lw=1)
-    for (path_label, error_label_, traj), colour in zip(tracks, ("tab:red", "tab:blue",
-                                                                 "tab:green", "tab:orange")):
+    for (path_label, error_label_, traj), colour in zip(
+        tracks, ("tab:red", "tab:blue", "tab:green", "tab:orange"), strict=False
+    ):
         ax1.plot(traj.x, traj.y, label=path_label, color=colour, lw=1)
         ax2.plot(traj.t - traj.t[0], error_of(traj, ref), label=error_label_, color=colour, lw=1)
     ax1.set_aspect("equal", adjustable="datalim")
@@ -178,24 +192,41 @@ def _paths_and_errors(ref: Trajectory, tracks, error_of, error_label: str, path_
     plt.close(fig)
 
 
-def plot_calibration(before: Trajectory, after: Trajectory, ref: Trajectory, out: str,
-                     title: str = "") -> None:
+def plot_calibration(
+    before: Trajectory, after: Trajectory, ref: Trajectory, out: str, title: str = ""
+) -> None:
     """The part not fitted: ground truth, the estimate before and after calibration, and both
     position errors over time."""
+
     def position_error(traj, ref):
         at = interpolate_pose(ref, traj.t)
         return np.hypot(traj.x - at.x, traj.y - at.y)
-    _paths_and_errors(ref, [("before calibration", "before", before),
-                            ("after calibration", "after", after)], position_error,
-                      "position error [m]", title or "held-out part",
-                      "error on the part not fitted", out)
+
+    _paths_and_errors(
+        ref,
+        [("before calibration", "before", before), ("after calibration", "after", after)],
+        position_error,
+        "position error [m]",
+        title or "held-out part",
+        "error on the part not fitted",
+        out,
+    )
 
 
-def plot_heading_fusion(truth: Trajectory, estimates: dict[str, Trajectory], out: str,
-                        title: str = "") -> None:
+def plot_heading_fusion(
+    truth: Trajectory, estimates: dict[str, Trajectory], out: str, title: str = ""
+) -> None:
     """Paths against the truth, and each estimate's heading error over time (deg)."""
+
     def heading_error(traj, ref):
         return np.degrees(wrap_angle(traj.theta - interpolate_pose(ref, traj.t).theta))
-    _paths_and_errors(truth, [(label, label, traj) for label, traj in estimates.items()],
-                      heading_error, "heading error [deg]", title or "paths", "heading error",
-                      out)
+
+    _paths_and_errors(
+        truth,
+        [(label, label, traj) for label, traj in estimates.items()],
+        heading_error,
+        "heading error [deg]",
+        title or "paths",
+        "heading error",
+        out,
+    )

@@ -29,6 +29,7 @@ def draw_frame_tree(rows, out: str) -> None:
         else:
             pos[node] = (x_next[0], -depth)
             x_next[0] += 1
+
     for r in roots:
         place(r, 0)
     width = max(x_next[0], 2)
@@ -36,13 +37,23 @@ def draw_frame_tree(rows, out: str) -> None:
     fig, ax = plt.subplots(figsize=(max(6, width * 1.9), max(3, depth * 1.1)))
     for c, p in parents.items():
         (x0, y0), (x1, y1) = pos[p], pos[c]
-        ax.annotate("", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
-                    arrowprops=dict(arrowstyle="->", color="grey"))
-        ax.text((x0 + x1) / 2, (y0 + y1) / 2, labels[c], fontsize=7, color="tab:blue",
-                ha="center")
+        ax.annotate(
+            "",
+            xy=(x1, y1 + 0.18),
+            xytext=(x0, y0 - 0.18),
+            arrowprops=dict(arrowstyle="->", color="grey"),
+        )
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2, labels[c], fontsize=7, color="tab:blue", ha="center")
     for node, (x, y) in pos.items():
-        ax.text(x, y, node, ha="center", va="center", fontsize=8,
-                bbox=dict(boxstyle="round", fc="lightyellow", ec="black"))
+        ax.text(
+            x,
+            y,
+            node,
+            ha="center",
+            va="center",
+            fontsize=8,
+            bbox=dict(boxstyle="round", fc="lightyellow", ec="black"),
+        )
     ax.set_xlim(-1, width)
     ax.set_ylim(-depth, 1)
     ax.axis("off")

@@ -39,7 +39,8 @@ _TYPESTORE = None
 def typestore():
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
         store = get_typestore(Stores.ROS2_HUMBLE)
         store.register(get_types_from_msg(WHEEL_ENCODERS_MSG, WHEEL_ENCODERS))
         _TYPESTORE = store
@@ -84,6 +85,7 @@ def _builder(typename: str):
     if built is not None:
         return built
     from rosbags.typesys.base import Nodetype
+
     store = typestore()
     cls = store.types[typename]
     _, fdefs = store.fielddefs[typename]
@@ -101,8 +103,14 @@ def _builder(typename: str):
                 dtype = bool if sub_spec[0] == "bool" else sub_spec[0]
                 # a fixed-length array left out is zeros of its length (CDR has no "absent")
                 empty = length if kind == Nodetype.ARRAY else 0
-                fields_.append((name, lambda v, t=dtype, n=empty:
-                                np.asarray(v, dtype=t) if v else np.zeros(n, dtype=t)))
+                fields_.append(
+                    (
+                        name,
+                        lambda v, t=dtype, n=empty: (
+                            np.asarray(v, dtype=t) if v else np.zeros(n, dtype=t)
+                        ),
+                    )
+                )
             elif sub_kind == Nodetype.BASE:
                 fields_.append((name, lambda v: list(v or [])))
             else:
@@ -139,21 +147,23 @@ def from_ros(msg) -> dict:
 def encode(msg: _Msg) -> bytes:
     """A schemas Struct -> CDR bytes of its ROS type."""
     store = typestore()
-    return bytes(store.serialize_cdr(to_ros(msg.ros_type, msgspec.to_builtins(msg)),
-                                     msg.ros_type))
+    return bytes(store.serialize_cdr(to_ros(msg.ros_type, msgspec.to_builtins(msg)), msg.ros_type))
 
 
 def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
     """CDR bytes -> a validated schemas Struct (NaN and inf refused like on the native keys,
     except in types whose fields allow them)."""
     if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1) or payload[2:4] != b"\0\0":
-        raise CdrError(f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
-                       f"(little endian) or 00 00 00 00 ({msg_type.ros_type})")
+        raise CdrError(
+            f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
+            f"(little endian) or 00 00 00 00 ({msg_type.ros_type})"
+        )
     try:
         raw = typestore().deserialize_cdr(payload, msg_type.ros_type)
     except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input
-        raise CdrError(f"not a {msg_type.ros_type} in CDR ({len(payload)} bytes: "
-                       f"{type(exc).__name__})") from None
+        raise CdrError(
+            f"not a {msg_type.ros_type} in CDR ({len(payload)} bytes: {type(exc).__name__})"
+        ) from None
     try:
         return msgspec.convert(from_ros(raw), msg_type)
     except msgspec.ValidationError as exc:

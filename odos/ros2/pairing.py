@@ -51,8 +51,10 @@ class WheelPairer:
             raise PairingError(f"non-finite speed: {side} wheel data {speed!r}")
         if self.last_pair_ns is not None and stamp_ns <= self.last_pair_ns:
             self.counters["stamp not after the last pair"] += 1
-            raise PairingError(f"stamp not after the last pair: {side} wheel at "
-                               f"{stamp_ns / 1e9:.6f} s, last pair at {self.last_pair_ns / 1e9:.6f} s")
+            raise PairingError(
+                f"stamp not after the last pair: {side} wheel at "
+                f"{stamp_ns / 1e9:.6f} s, last pair at {self.last_pair_ns / 1e9:.6f} s"
+            )
         self.newest_ns = stamp_ns if self.newest_ns is None else max(self.newest_ns, stamp_ns)
         other_side = "left" if side == "right" else "right"
         other = self.pending[other_side]

@@ -54,8 +54,16 @@ class Ros2Topics:
     imu: RosTopic
 
     def all(self) -> list[RosTopic]:
-        return [self.odom, self.tf, self.tf_static, self.joint_states, self.cmd_vel,
-                self.right_wheel, self.left_wheel, self.imu]
+        return [
+            self.odom,
+            self.tf,
+            self.tf_static,
+            self.joint_states,
+            self.cmd_vel,
+            self.right_wheel,
+            self.left_wheel,
+            self.imu,
+        ]
 
 
 def ros2_topics(p: Ros2Parameters, ns: str) -> Ros2Topics:
@@ -63,14 +71,17 @@ def ros2_topics(p: Ros2Parameters, ns: str) -> Ros2Topics:
     return Ros2Topics(
         odom=RosTopic(join_name(out, "odom"), "nav_msgs/msg/Odometry", RELIABLE_10),
         tf=RosTopic(join_name(out, "tf"), "tf2_msgs/msg/TFMessage", RELIABLE_10),
-        tf_static=RosTopic(join_name(out, "tf_static"), "tf2_msgs/msg/TFMessage",
-                           TRANSIENT_LOCAL_1),
-        joint_states=RosTopic(join_name(out, "joint_states"), "sensor_msgs/msg/JointState",
-                              RELIABLE_10),
+        tf_static=RosTopic(
+            join_name(out, "tf_static"), "tf2_msgs/msg/TFMessage", TRANSIENT_LOCAL_1
+        ),
+        joint_states=RosTopic(
+            join_name(out, "joint_states"), "sensor_msgs/msg/JointState", RELIABLE_10
+        ),
         cmd_vel=RosTopic(p.cmd_vel_topic, "geometry_msgs/msg/Twist", RELIABLE_10),
         right_wheel=RosTopic(p.right_wheel_topic, "std_msgs/msg/Float32", SENSOR_DATA),
         left_wheel=RosTopic(p.left_wheel_topic, "std_msgs/msg/Float32", SENSOR_DATA),
-        imu=RosTopic(p.imu_topic, "sensor_msgs/msg/Imu", SENSOR_DATA))
+        imu=RosTopic(p.imu_topic, "sensor_msgs/msg/Imu", SENSOR_DATA),
+    )
 
 
 def check_bridge_keys(p: Ros2Parameters, namespaces: list[str]) -> None:
@@ -81,14 +92,20 @@ def check_bridge_keys(p: Ros2Parameters, namespaces: list[str]) -> None:
     for ns in namespaces:
         for topic in ros2_topics(p, ns).all():
             key = bridge_key(p.bridge_namespace, topic.name)
-            owner = next((space for space in (ns, "odos")
-                          if key == space or key.startswith(space + "/")), None)
+            owner = next(
+                (space for space in (ns, "odos") if key == space or key.startswith(space + "/")),
+                None,
+            )
             if owner is None:
                 continue
-            where = (f"bridge namespace {p.bridge_namespace!r}" if p.bridge_namespace
-                     else "a bridge with no namespace")
+            where = (
+                f"bridge namespace {p.bridge_namespace!r}"
+                if p.bridge_namespace
+                else "a bridge with no namespace"
+            )
             raise ValueError(
                 f"ros2.bridge_namespace: through {where}, the ROS topic {topic.name} is the Zenoh "
                 f"key {key!r}, inside odos's own keys {owner}/**; set ros2.bridge_namespace = "
                 f"'ros2' (and the bridge's namespace: \"/ros2\"), or leave ros2.namespace 'auto' "
-                f"(outputs on /odom, /tf, ... through a bridge)")
+                f"(outputs on /odom, /tf, ... through a bridge)"
+            )

@@ -20,18 +20,12 @@ from dataclasses import dataclass
 #: RIHS01 type hashes (identical in Jazzy, Kilted and Rolling), from the official .msg files;
 #: tests/unit/test_ros2_wire.py checks each against rosbags' independent hash_rihs01.
 TYPE_HASHES = {
-    "nav_msgs/msg/Odometry":
-        "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
-    "tf2_msgs/msg/TFMessage":
-        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
-    "sensor_msgs/msg/JointState":
-        "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
-    "geometry_msgs/msg/Twist":
-        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
-    "std_msgs/msg/Float32":
-        "RIHS01_7170d3d8f841f7be3172ce5f4f59f3a4d7f63b0447e8b33327601ad64d83d6e2",
-    "sensor_msgs/msg/Imu":
-        "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b",
+    "nav_msgs/msg/Odometry": "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
+    "tf2_msgs/msg/TFMessage": "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+    "sensor_msgs/msg/JointState": "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+    "geometry_msgs/msg/Twist": "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
+    "std_msgs/msg/Float32": "RIHS01_7170d3d8f841f7be3172ce5f4f59f3a4d7f63b0447e8b33327601ad64d83d6e2",
+    "sensor_msgs/msg/Imu": "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b",
 }
 
 ATTACHMENT_SIZE = 33
@@ -53,7 +47,7 @@ class Attachment:
         return _ATTACHMENT.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE) + self.gid
 
     @staticmethod
-    def decode(raw: bytes | None) -> "Attachment":
+    def decode(raw: bytes | None) -> Attachment:
         if raw is None:
             raise AttachmentError("attachment: missing (rmw_zenoh puts one on every sample)")
         if len(raw) != ATTACHMENT_SIZE:
@@ -119,24 +113,38 @@ def qos_of_topic(name: str) -> QosProfile:
 
 def node_token(domain_id: int, zid: str, node_id: int, namespace: str, node_name: str) -> str:
     """The liveliness token that makes a node appear in ``ros2 node list``."""
-    return (f"@ros2_lv/{domain_id}/{zid}/{node_id}/{node_id}/NN/%/{mangle(namespace)}/"
-            f"{mangle(node_name)}")
+    return (
+        f"@ros2_lv/{domain_id}/{zid}/{node_id}/{node_id}/NN/%/{mangle(namespace)}/"
+        f"{mangle(node_name)}"
+    )
 
 
-def endpoint_token(domain_id: int, zid: str, node_id: int, entity_id: int, kind: str,
-                   namespace: str, node_name: str, topic: str, ros_type: str,
-                   qos: QosProfile) -> str:
+def endpoint_token(
+    domain_id: int,
+    zid: str,
+    node_id: int,
+    entity_id: int,
+    kind: str,
+    namespace: str,
+    node_name: str,
+    topic: str,
+    ros_type: str,
+    qos: QosProfile,
+) -> str:
     """A publisher (``MP``) or subscriber (``MS``) token: ``ros2 topic list / info -v``."""
     if kind not in ("MP", "MS"):
         raise ValueError(f"kind: {kind!r} is not MP or MS")
-    return (f"@ros2_lv/{domain_id}/{zid}/{node_id}/{entity_id}/{kind}/%/{mangle(namespace)}/"
-            f"{mangle(node_name)}/{mangle(topic)}/{dds_type_name(ros_type)}/"
-            f"{TYPE_HASHES[ros_type]}/{qos.token()}")
+    return (
+        f"@ros2_lv/{domain_id}/{zid}/{node_id}/{entity_id}/{kind}/%/{mangle(namespace)}/"
+        f"{mangle(node_name)}/{mangle(topic)}/{dds_type_name(ros_type)}/"
+        f"{TYPE_HASHES[ros_type]}/{qos.token()}"
+    )
 
 
 def gid_of(token: str) -> bytes:
     """An entity's GID: XXH3-128 of its liveliness token, 16 bytes little endian."""
     import xxhash
+
     return xxhash.xxh3_128_intdigest(token.encode()).to_bytes(16, "little")
 
 

@@ -2,13 +2,35 @@
 liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
 
 from .node import PUBLISHER_OPTIONS, Node, TypedPublisher, query_parameters, setup_logging
-from .processes import (ProcessGroupError, Respawner, ServiceGroup, alive, endpoint_address, port_in_use,
-                        terminate)
+from .processes import (
+    ProcessGroupError,
+    Respawner,
+    ServiceGroup,
+    alive,
+    endpoint_address,
+    port_in_use,
+    terminate,
+)
 from .service import load_or_exit, service_main, service_parser
 from .session import open_session, zenoh_config, zenoh_reason
 
 __all__ = [
-    "PUBLISHER_OPTIONS", "Node", "TypedPublisher", "query_parameters", "setup_logging",
-    "ProcessGroupError", "Respawner", "ServiceGroup", "alive", "endpoint_address", "port_in_use", "terminate",
-    "load_or_exit", "service_main", "service_parser", "open_session", "zenoh_config", "zenoh_reason",
+    "PUBLISHER_OPTIONS",
+    "Node",
+    "TypedPublisher",
+    "query_parameters",
+    "setup_logging",
+    "ProcessGroupError",
+    "Respawner",
+    "ServiceGroup",
+    "alive",
+    "endpoint_address",
+    "port_in_use",
+    "terminate",
+    "load_or_exit",
+    "service_main",
+    "service_parser",
+    "open_session",
+    "zenoh_config",
+    "zenoh_reason",
 ]

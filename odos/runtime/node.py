@@ -9,10 +9,10 @@ blocks in them.
 
 from __future__ import annotations
 
-import logging
 import itertools
-import re
+import logging
 import os
+import re
 import signal
 import socket
 import threading
@@ -31,6 +31,7 @@ from schemas.messages import _Msg
 from .. import __version__
 from ..config import Settings
 from .session import open_session
+import contextlib
 
 M = TypeVar("M", bound=_Msg)
 
@@ -67,8 +68,9 @@ class TypedPublisher(Generic[M]):
         self.key = key
         self.codec = Codec(msg_type)
         self.mirrors = list(mirrors)
-        self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(self.codec.encoding),
-                                              **PUBLISHER_OPTIONS)
+        self._pub = session.declare_publisher(
+            key, encoding=zenoh.Encoding(self.codec.encoding), **PUBLISHER_OPTIONS
+        )
 
     def put(self, msg: M) -> None:
         self._pub.put(self.codec.encode(msg))
@@ -98,10 +100,14 @@ class Node:
         self.started = time.time()
         self._warned: dict[str, list] = {}
         self._busy_since: float | None = None
-        self.endpoints: dict[str, dict[str, str]] = {"publishes": {}, "subscribes": {},
-                                                     "serves": {}}
-        self.session = session or open_session(settings.zenoh,
-                                               timestamping=settings.ros2.format != "off")
+        self.endpoints: dict[str, dict[str, str]] = {
+            "publishes": {},
+            "subscribes": {},
+            "serves": {},
+        }
+        self.session = session or open_session(
+            settings.zenoh, timestamping=settings.ros2.format != "off"
+        )
         self._entities: list = []
         self._ros2_links: dict = {}
         self._ros2_ids = itertools.count(0)
@@ -109,8 +115,9 @@ class Node:
 
     # --- entities ---------------------------------------------------------------------------
 
-    def publisher(self, key: str, msg_type: type[M], ros2_topic: str = "",
-                  settings: Settings | None = None) -> TypedPublisher[M]:
+    def publisher(
+        self, key: str, msg_type: type[M], ros2_topic: str = "", settings: Settings | None = None
+    ) -> TypedPublisher[M]:
         """A native publisher; with ``ros2_topic`` (a field of odos.ros2.Ros2Topics: odom, tf,
         ...) and ros2.format on, it also publishes on that ROS 2 topic of ``settings``' robot."""
         link = self.ros2(settings or self.settings) if ros2_topic else None
@@ -132,6 +139,7 @@ class Node:
             return None
         if settings.ns not in self._ros2_links:
             from .ros2 import Ros2Link
+
             self._ros2_links[settings.ns] = Ros2Link(self, settings)
         return self._ros2_links[settings.ns]
 
@@ -151,8 +159,9 @@ class Node:
                 if encoding != codec.encoding:  # the usual case costs one string compare
                     named = type_from_encoding(encoding)
                     if named is not None and named is not msg_type:
-                        raise DecodeError(msg_type.ros_type,
-                                          f"wrong type: the sample is a {named.ros_type}")
+                        raise DecodeError(
+                            msg_type.ros_type, f"wrong type: the sample is a {named.ros_type}"
+                        )
                 msg = codec.decode(sample.payload.to_bytes())
             except DecodeError as exc:
                 self.reject(str(sample.key_expr), str(exc))
@@ -162,12 +171,18 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def relay(self, key: str, compute: Callable, publish: Callable,
-              refused: tuple[type[Exception], ...] = (ValueError,),
-              warnings: list[str] | None = None) -> Callable:
+    def relay(
+        self,
+        key: str,
+        compute: Callable,
+        publish: Callable,
+        refused: tuple[type[Exception], ...] = (ValueError,),
+        warnings: list[str] | None = None,
+    ) -> Callable:
         """The shape of a thin service handler: the core computes the output of one message; an
         input the core refuses is rejected under ``key``; the core's warnings go through the
         rate limit; a result (not None) is published."""
+
         def handler(msg) -> None:
             try:
                 out = compute(msg)
@@ -180,13 +195,16 @@ class Node:
                 warnings.clear()
             if out is not None:
                 publish(out)
+
         return handler
 
-    def queryable(self, key: str, handler: Callable[[zenoh.Query], None],
-                  answers: str = "") -> None:
+    def queryable(
+        self, key: str, handler: Callable[[zenoh.Query], None], answers: str = ""
+    ) -> None:
         """``answers``: the ROS type of the replies (for odos topic list / info)."""
         if not key.startswith("odos/"):
             self.endpoints["serves"][key] = answers
+
         def on_query(query: zenoh.Query) -> None:
             self._call(handler, query, key)
 
@@ -234,12 +252,18 @@ class Node:
 
     def info(self) -> NodeInfo:
         busy = self._busy_since
-        return NodeInfo(service=self.service, ns=self.settings.ns, host=socket.gethostname(),
-                        pid=os.getpid(), version=__version__, started=self.started,
-                        counters=dict(self.counters),
-                        parameters=msgspec.to_builtins(self.settings),
-                        busy_s=0.0 if busy is None else time.monotonic() - busy,
-                        endpoints=self.endpoints)
+        return NodeInfo(
+            service=self.service,
+            ns=self.settings.ns,
+            host=socket.gethostname(),
+            pid=os.getpid(),
+            version=__version__,
+            started=self.started,
+            counters=dict(self.counters),
+            parameters=msgspec.to_builtins(self.settings),
+            busy_s=0.0 if busy is None else time.monotonic() - busy,
+            endpoints=self.endpoints,
+        )
 
     # --- lifetime ---------------------------------------------------------------------------
 
@@ -251,13 +275,24 @@ class Node:
         pid = os.getpid()
         tokens = []
         for ns in self.namespaces:
-            self.queryable(info_key(ns, self.service, pid),
-                           lambda q: q.reply(q.key_expr, info_codec.encode(self.info()),
-                                             encoding=zenoh.Encoding(info_codec.encoding)))
-            tokens.append(self.session.liveliness().declare_token(
-                liveliness_key(ns, self.service, pid)))
-        self.log.info("%s up (ns %s, pid %d, connect %s)", self.service, ",".join(self.namespaces),
-                      pid, ",".join(self.settings.zenoh.connect))
+            self.queryable(
+                info_key(ns, self.service, pid),
+                lambda q: q.reply(
+                    q.key_expr,
+                    info_codec.encode(self.info()),
+                    encoding=zenoh.Encoding(info_codec.encoding),
+                ),
+            )
+            tokens.append(
+                self.session.liveliness().declare_token(liveliness_key(ns, self.service, pid))
+            )
+        self.log.info(
+            "%s up (ns %s, pid %d, connect %s)",
+            self.service,
+            ",".join(self.namespaces),
+            pid,
+            ",".join(self.settings.zenoh.connect),
+        )
         if self.settings.health_file:
             threading.Thread(target=self._keep_health_file, name="health", daemon=True).start()
         try:
@@ -291,10 +326,8 @@ class Node:
                     self.warn_limited("health_file", f"health_file {path}: {exc.strerror}")
             if self.stop_event.wait(1.0):
                 break
-        try:
+        with contextlib.suppress(OSError):
             os.remove(path)
-        except OSError:
-            pass
 
     def close(self) -> None:
         self.stop_event.set()
@@ -302,10 +335,8 @@ class Node:
             self._entities.extend(link.entities)
         self._ros2_links.clear()
         for entity in reversed(self._entities):
-            try:
+            with contextlib.suppress(Exception):
                 entity.undeclare()
-            except Exception:
-                pass
         self._entities.clear()
         if not self.session.is_closed():
             self.session.close()

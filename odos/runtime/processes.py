@@ -45,8 +45,9 @@ def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> None:
             p.wait()
 
 
-def alive(session: zenoh.Session, ns: str = "*", service: str = "*",
-          timeout: float = 1.0) -> list[tuple[str, str, int]]:
+def alive(
+    session: zenoh.Session, ns: str = "*", service: str = "*", timeout: float = 1.0
+) -> list[tuple[str, str, int]]:
     """(ns, service, pid) of every liveliness token seen through the router."""
     found = []
     for reply in session.liveliness().get(f"odos/alive/{ns}/{service}/*", timeout=timeout):
@@ -87,15 +88,23 @@ def _die_with_parent() -> None:
 class ServiceGroup:
     """Processes started together and stopped together (a context manager)."""
 
-    def __init__(self, log_dir: str | Path, env: Mapping[str, str] | None = None,
-                 cwd: str | Path | None = None, clean_env: bool = False):
+    def __init__(
+        self,
+        log_dir: str | Path,
+        env: Mapping[str, str] | None = None,
+        cwd: str | Path | None = None,
+        clean_env: bool = False,
+    ):
         """``env`` is added to the environment; ``clean_env`` first drops the ODOS_* variables
         of this process but the log level (tests, benchmarks and ``odos up``'s children take
         their settings from what they are given, never from a stray variable)."""
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        base = {k: v for k, v in os.environ.items()
-                if not (clean_env and k.startswith("ODOS_") and k != "ODOS_LOG_LEVEL")}
+        base = {
+            k: v
+            for k, v in os.environ.items()
+            if not (clean_env and k.startswith("ODOS_") and k != "ODOS_LOG_LEVEL")
+        }
         self.env = {**base, **(env or {})}
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
@@ -104,7 +113,7 @@ class ServiceGroup:
         self._started = itertools.count()
         self._lock = threading.Lock()
 
-    def __enter__(self) -> "ServiceGroup":
+    def __enter__(self) -> ServiceGroup:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -112,16 +121,23 @@ class ServiceGroup:
 
     # --- starting ---------------------------------------------------------------------------
 
-    def start(self, name: str, args: list[str], env: Mapping[str, str] | None = None
-              ) -> subprocess.Popen:
+    def start(
+        self, name: str, args: list[str], env: Mapping[str, str] | None = None
+    ) -> subprocess.Popen:
         """``python ARGS`` with its output in ``<log_dir>/<name>-<n>.log``."""
         with self._lock:
             log = self.log_dir / f"{name}-{next(self._started)}.log"
             with open(log, "wb") as fh:
                 proc = subprocess.Popen(
-                    [sys.executable, *args], stdout=fh, stderr=subprocess.STDOUT,
-                    stdin=subprocess.DEVNULL, cwd=self.cwd, env={**self.env, **(env or {})},
-                    start_new_session=True, preexec_fn=_die_with_parent)
+                    [sys.executable, *args],
+                    stdout=fh,
+                    stderr=subprocess.STDOUT,
+                    stdin=subprocess.DEVNULL,
+                    cwd=self.cwd,
+                    env={**self.env, **(env or {})},
+                    start_new_session=True,
+                    preexec_fn=_die_with_parent,
+                )
             self.procs.append((name, proc))
             self.logs[proc.pid] = log
             self._specs[proc.pid] = (name, list(args), env)
@@ -135,8 +151,9 @@ class ServiceGroup:
             self.procs = [(n, p) for n, p in self.procs if p is not proc]
         return new
 
-    def start_service(self, service: str, *args: str, env: Mapping[str, str] | None = None
-                      ) -> subprocess.Popen:
+    def start_service(
+        self, service: str, *args: str, env: Mapping[str, str] | None = None
+    ) -> subprocess.Popen:
         return self.start(service, ["-m", f"services.{service}", *args], env=env)
 
     def start_router(self, endpoint: str, *args: str, timeout: float = 15.0) -> subprocess.Popen:
@@ -154,16 +171,23 @@ class ServiceGroup:
             if proc.poll() is not None:
                 raise ProcessGroupError(
                     f"the router exited with code {proc.returncode} before listening on "
-                    f"{endpoint}:\n{self.tail(proc)}")
+                    f"{endpoint}:\n{self.tail(proc)}"
+                )
             if port_in_use(endpoint):
                 return
             time.sleep(0.05)
         if addr:
             raise ProcessGroupError(f"nothing listens on {endpoint} after {timeout:.0f} s")
 
-    def wait_alive(self, session: zenoh.Session, ns: str, services: Iterable[str],
-                   timeout: float = 30.0, count: int = 1,
-                   stop: threading.Event | None = None) -> None:
+    def wait_alive(
+        self,
+        session: zenoh.Session,
+        ns: str,
+        services: Iterable[str],
+        timeout: float = 30.0,
+        count: int = 1,
+        stop: threading.Event | None = None,
+    ) -> None:
         """Until every service has ``count`` liveliness tokens in ``ns``; raises when one of the
         group's processes dies first or the time runs out."""
         wanted = set(services)
@@ -179,7 +203,8 @@ class ServiceGroup:
             if time.monotonic() > deadline:
                 raise ProcessGroupError(
                     f"no liveliness from {', '.join(sorted(wanted))} within {timeout:.0f} s; "
-                    f"see the logs in {self.log_dir}")
+                    f"see the logs in {self.log_dir}"
+                )
             time.sleep(0.1)
 
     def dead(self) -> list[tuple[str, int]]:
@@ -188,8 +213,9 @@ class ServiceGroup:
     def check_running(self) -> None:
         for name, proc in self.procs:
             if proc.poll() is not None:
-                raise ProcessGroupError(f"{name} exited with code {proc.returncode}:\n"
-                                        f"{self.tail(proc)}")
+                raise ProcessGroupError(
+                    f"{name} exited with code {proc.returncode}:\n{self.tail(proc)}"
+                )
 
     # --- logs and stopping ------------------------------------------------------------------
 
@@ -212,8 +238,14 @@ class Respawner:
     within ``window_s``, or exited with code 2 (invalid configuration: it would only die
     again), is given up on, and ``check`` raises ProcessGroupError."""
 
-    def __init__(self, group: ServiceGroup, max_restarts: int = 5, window_s: float = 60.0,
-                 max_delay_s: float = 5.0, on_restart=None):
+    def __init__(
+        self,
+        group: ServiceGroup,
+        max_restarts: int = 5,
+        window_s: float = 60.0,
+        max_delay_s: float = 5.0,
+        on_restart=None,
+    ):
         self.group = group
         self.max_restarts, self.window_s, self.max_delay_s = max_restarts, window_s, max_delay_s
         self.deaths: dict[str, list[float]] = {}
@@ -232,10 +264,15 @@ class Respawner:
                 recent.append(now)
                 self.deaths[name] = recent
                 if code == 2 or len(recent) > self.max_restarts:
-                    why = ("invalid configuration" if code == 2 else
-                           f"{len(recent)} deaths in {self.window_s:.0f} s")
-                    raise ProcessGroupError(f"{name} exited with code {code} ({why}); giving up:"
-                                            f"\n{self.group.tail(proc)}")
+                    why = (
+                        "invalid configuration"
+                        if code == 2
+                        else f"{len(recent)} deaths in {self.window_s:.0f} s"
+                    )
+                    raise ProcessGroupError(
+                        f"{name} exited with code {code} ({why}); giving up:"
+                        f"\n{self.group.tail(proc)}"
+                    )
                 delay = min(self.max_delay_s, 0.1 * 2 ** (len(recent) - 1))
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:

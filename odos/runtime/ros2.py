@@ -24,9 +24,22 @@ import zenoh.ext
 from schemas.messages import _Msg
 
 from ..config import Settings
-from ..ros2 import (Attachment, AttachmentError, CdrError, RosTopic, bridge_key, decode,
-                    domain_id, encode, endpoint_token, gid_of, node_token, output_namespace,
-                    rmw_zenoh_key, ros2_topics)
+from ..ros2 import (
+    Attachment,
+    AttachmentError,
+    CdrError,
+    RosTopic,
+    bridge_key,
+    decode,
+    domain_id,
+    encode,
+    endpoint_token,
+    gid_of,
+    node_token,
+    output_namespace,
+    rmw_zenoh_key,
+    ros2_topics,
+)
 
 #: rmw_zenoh_cpp's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (s) for RELIABLE + TRANSIENT_LOCAL.
 HEARTBEAT_PERIOD_S = 0.5
@@ -35,24 +48,32 @@ HEARTBEAT_PERIOD_S = 0.5
 class Ros2Publisher:
     """Puts a Struct as CDR on its ROS topic (with the attachment in the rmw_zenoh format)."""
 
-    def __init__(self, link: "Ros2Link", topic: RosTopic):
+    def __init__(self, link: Ros2Link, topic: RosTopic):
         self.topic = topic
         self.key = link.key(topic)
         session = link.session
-        reliability = (zenoh.Reliability.RELIABLE if topic.qos.reliable
-                       else zenoh.Reliability.BEST_EFFORT)
+        reliability = (
+            zenoh.Reliability.RELIABLE if topic.qos.reliable else zenoh.Reliability.BEST_EFFORT
+        )
         if topic.qos.transient_local:
-            miss = (zenoh.ext.MissDetectionConfig(heartbeat=None,
-                                                  sporadic_heartbeat=HEARTBEAT_PERIOD_S)
-                    if link.format == "rmw_zenoh" and topic.qos.reliable else None)
+            miss = (
+                zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD_S)
+                if link.format == "rmw_zenoh" and topic.qos.reliable
+                else None
+            )
             self._pub = zenoh.ext.declare_advanced_publisher(
-                session, self.key, congestion_control=zenoh.CongestionControl.DROP,
-                reliability=reliability, cache=zenoh.ext.CacheConfig(topic.qos.depth),
-                sample_miss_detection=miss, publisher_detection=True)
+                session,
+                self.key,
+                congestion_control=zenoh.CongestionControl.DROP,
+                reliability=reliability,
+                cache=zenoh.ext.CacheConfig(topic.qos.depth),
+                sample_miss_detection=miss,
+                publisher_detection=True,
+            )
         else:  # rmw_zenoh: DROP unless RELIABLE + KEEP_ALL, which odos never offers
             self._pub = session.declare_publisher(
-                self.key, congestion_control=zenoh.CongestionControl.DROP,
-                reliability=reliability)
+                self.key, congestion_control=zenoh.CongestionControl.DROP, reliability=reliability
+            )
         link.entities.append(self._pub)
         self.gid = b""
         self._sequence = itertools.count(1)
@@ -64,8 +85,10 @@ class Ros2Publisher:
     def put(self, msg: _Msg) -> None:
         payload = encode(msg)
         if self.gid:
-            self._pub.put(payload, attachment=Attachment(next(self._sequence), time.time_ns(),
-                                                         self.gid).encode())
+            self._pub.put(
+                payload,
+                attachment=Attachment(next(self._sequence), time.time_ns(), self.gid).encode(),
+            )
         else:
             self._pub.put(payload)
 
@@ -87,8 +110,9 @@ class Ros2Link:
         self.entities: list = []
         self.node_id = node.next_ros2_id()
         if self.format == "rmw_zenoh":
-            self.declare_token(node_token(self.domain_id, self.zid, self.node_id, self.namespace,
-                                          self.node_name))
+            self.declare_token(
+                node_token(self.domain_id, self.zid, self.node_id, self.namespace, self.node_name)
+            )
 
     def key(self, topic: RosTopic) -> str:
         if self.format == "rmw_zenoh":
@@ -96,9 +120,18 @@ class Ros2Link:
         return bridge_key(self.bridge_namespace, topic.name)
 
     def endpoint_token(self, kind: str, topic: RosTopic) -> str:
-        return endpoint_token(self.domain_id, self.zid, self.node_id, self.node.next_ros2_id(),
-                              kind, self.namespace, self.node_name, topic.name, topic.ros_type,
-                              topic.qos)
+        return endpoint_token(
+            self.domain_id,
+            self.zid,
+            self.node_id,
+            self.node.next_ros2_id(),
+            kind,
+            self.namespace,
+            self.node_name,
+            topic.name,
+            topic.ros_type,
+            topic.qos,
+        )
 
     def declare_token(self, key: str) -> None:
         self.entities.append(self.session.liveliness().declare_token(key))
@@ -106,8 +139,9 @@ class Ros2Link:
     def publisher(self, topic: RosTopic) -> Ros2Publisher:
         return Ros2Publisher(self, topic)
 
-    def subscribe(self, topic: RosTopic, msg_type: type[_Msg],
-                  handler: Callable[[_Msg, int], None]) -> None:
+    def subscribe(
+        self, topic: RosTopic, msg_type: type[_Msg], handler: Callable[[_Msg, int], None]
+    ) -> None:
         """``handler(msg, stamp_ns)``: the stamp is the sender's clock where the format carries
         one (rmw_zenoh's attachment; the sample's Zenoh timestamp through a bridge with
         timestamping on) and the receipt time otherwise. Bad samples are rejected, counted

@@ -14,8 +14,9 @@ from .session import open_session
 
 
 def main(argv=None) -> int:
-    parser = service_parser("router", ["router"], "Run a Zenoh router for odos.",
-                            "odos router -l tcp/127.0.0.1:7447")
+    parser = service_parser(
+        "router", ["router"], "Run a Zenoh router for odos.", "odos router -l tcp/127.0.0.1:7447"
+    )
     loaded = load_or_exit(parser, argv)
     s = loaded.settings
     # -l on the command line wins; then router.listen if it was set or no JSON5 file is given
@@ -33,5 +34,7 @@ def main(argv=None) -> int:
     except Exception as exc:
         parser.exit(1, f"{parser.prog}: error: cannot start the router on {listen}: {exc}\n")
     node = Node("router", s, session=session)
-    node.log.info("router listening on %s", ", ".join(listen) or f"the endpoints of {s.zenoh.config}")
+    node.log.info(
+        "router listening on %s", ", ".join(listen) or f"the endpoints of {s.zenoh.config}"
+    )
     return node.run()

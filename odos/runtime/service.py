@@ -7,8 +7,13 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 
-from ..config import (ConfigError, LoadedConfig, OneLineArgumentParser, add_config_arguments,
-                      config_from_args)
+from ..config import (
+    ConfigError,
+    LoadedConfig,
+    OneLineArgumentParser,
+    add_config_arguments,
+    config_from_args,
+)
 from .node import Node
 from .session import zenoh_reason
 
@@ -16,11 +21,15 @@ from .session import zenoh_reason
 Setup = Callable[[Node], Callable[[threading.Event], None] | None]
 
 
-def service_parser(name: str, sections: Sequence[str], description: str,
-                   example: str) -> argparse.ArgumentParser:
+def service_parser(
+    name: str, sections: Sequence[str], description: str, example: str
+) -> argparse.ArgumentParser:
     parser = OneLineArgumentParser(
-        prog=f"python -m services.{name}", description=description,
-        epilog=f"example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
+        prog=f"python -m services.{name}",
+        description=description,
+        epilog=f"example:\n  {example}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_config_arguments(parser, sections, identity=name)
     return parser
 
@@ -35,8 +44,14 @@ def load_or_exit(parser: argparse.ArgumentParser, argv: Sequence[str] | None) ->
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
 
 
-def service_main(name: str, sections: Sequence[str], description: str, example: str,
-                 setup: Setup, argv: Sequence[str] | None = None) -> int:
+def service_main(
+    name: str,
+    sections: Sequence[str],
+    description: str,
+    example: str,
+    setup: Setup,
+    argv: Sequence[str] | None = None,
+) -> int:
     parser = service_parser(name, sections, description, example)
     loaded = load_or_exit(parser, argv)
     try:
@@ -44,8 +59,10 @@ def service_main(name: str, sections: Sequence[str], description: str, example: 
     except ConfigError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:  # the session could not open: say so in one line
-        print(f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",
-              file=sys.stderr)
+        print(
+            f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",
+            file=sys.stderr,
+        )
         return 1
     try:
         loop = setup(node)

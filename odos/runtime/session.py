@@ -15,8 +15,13 @@ import zenoh
 from ..config import ConfigError, ZenohParameters
 
 
-def zenoh_config(p: ZenohParameters, mode: str | None = None, listen: list[str] | None = None,
-                 connect: list[str] | None = None, timestamping: bool = False) -> zenoh.Config:
+def zenoh_config(
+    p: ZenohParameters,
+    mode: str | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    timestamping: bool = False,
+) -> zenoh.Config:
     """A zenoh.Config from the parameters; ``mode``, ``listen``, ``connect`` override them.
     ``timestamping`` stamps every sample this session publishes (a Zenoh publication cache
     without miss detection needs it, and a subscriber then knows the sender's time)."""
@@ -35,18 +40,25 @@ def zenoh_config(p: ZenohParameters, mode: str | None = None, listen: list[str] 
             conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(p.multicast_scouting))
         if timestamping:
-            conf.insert_json5("timestamping/enabled", json.dumps(
-                {"router": True, "peer": True, "client": True}))
+            conf.insert_json5(
+                "timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True})
+            )
     except Exception as exc:
         raise ConfigError(f"zenoh: invalid endpoint or mode ({exc})") from None
     return conf
 
 
-def open_session(p: ZenohParameters, mode: str | None = None, listen: list[str] | None = None,
-                 connect: list[str] | None = None, timestamping: bool = False) -> zenoh.Session:
+def open_session(
+    p: ZenohParameters,
+    mode: str | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    timestamping: bool = False,
+) -> zenoh.Session:
     """Open a session; the caller closes it (a Node does so on shutdown)."""
-    return zenoh.open(zenoh_config(p, mode=mode, listen=listen, connect=connect,
-                                   timestamping=timestamping))
+    return zenoh.open(
+        zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
+    )
 
 
 def zenoh_reason(exc: Exception) -> str:

@@ -4,5 +4,15 @@ default-deny ACL. Pure: makes files and dicts; the router and sessions load them
 from .certs import CertError, client_config, make_certs, router_config
 from .identities import IDENTITIES, SERVICES, TOOLS, Grants, acl, grants
 
-__all__ = ["CertError", "client_config", "make_certs", "router_config", "IDENTITIES",
-           "SERVICES", "TOOLS", "Grants", "acl", "grants"]
+__all__ = [
+    "CertError",
+    "client_config",
+    "make_certs",
+    "router_config",
+    "IDENTITIES",
+    "SERVICES",
+    "TOOLS",
+    "Grants",
+    "acl",
+    "grants",
+]

@@ -26,35 +26,53 @@ def _crypto():
         from cryptography.hazmat.primitives.asymmetric import ec
         from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
     except ImportError:
-        raise CertError("odos certs needs the cryptography package: pip install "
-                        "'odos[secure]'") from None
+        raise CertError(
+            "odos certs needs the cryptography package: pip install 'odos[secure]'"
+        ) from None
     return x509, hashes, serialization, ec, NameOID, ExtendedKeyUsageOID
 
 
 def _write_key(path: Path, key) -> None:
     _, _, serialization, _, _, _ = _crypto()
-    path.write_bytes(key.private_bytes(serialization.Encoding.PEM,
-                                       serialization.PrivateFormat.PKCS8,
-                                       serialization.NoEncryption()))
+    path.write_bytes(
+        key.private_bytes(
+            serialization.Encoding.PEM,
+            serialization.PrivateFormat.PKCS8,
+            serialization.NoEncryption(),
+        )
+    )
     path.chmod(0o600)
 
 
-def _sign(subject_cn: str, issuer_cert, issuer_key, sans=(), ca: bool = False,
-          server: bool = False):
+def _sign(
+    subject_cn: str, issuer_cert, issuer_key, sans=(), ca: bool = False, server: bool = False
+):
     x509, hashes, _, ec, NameOID, Eku = _crypto()
     key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject_cn),
-                      x509.NameAttribute(NameOID.ORGANIZATION_NAME, "odos")])
-    now = datetime.datetime.now(datetime.timezone.utc)
-    builder = (x509.CertificateBuilder().subject_name(name)
-               .issuer_name(issuer_cert.subject if issuer_cert is not None else name)
-               .public_key(key.public_key()).serial_number(x509.random_serial_number())
-               .not_valid_before(now - datetime.timedelta(minutes=5))
-               .not_valid_after(now + datetime.timedelta(days=VALID_DAYS if not ca else 3650))
-               .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True))
+    name = x509.Name(
+        [
+            x509.NameAttribute(NameOID.COMMON_NAME, subject_cn),
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "odos"),
+        ]
+    )
+    now = datetime.datetime.now(datetime.UTC)
+    builder = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(issuer_cert.subject if issuer_cert is not None else name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=VALID_DAYS if not ca else 3650))
+        .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True)
+    )
     if not ca:
-        builder = builder.add_extension(x509.ExtendedKeyUsage(
-            [Eku.SERVER_AUTH, Eku.CLIENT_AUTH] if server else [Eku.CLIENT_AUTH]), critical=False)
+        builder = builder.add_extension(
+            x509.ExtendedKeyUsage(
+                [Eku.SERVER_AUTH, Eku.CLIENT_AUTH] if server else [Eku.CLIENT_AUTH]
+            ),
+            critical=False,
+        )
     if sans:
         names = []
         for host in sans:
@@ -78,13 +96,17 @@ def client_config(directory: Path, identity: str) -> dict:
     return {
         "mode": "client",
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {"tls": {
-            "root_ca_certificate": str(d / "ca.pem"),
-            "enable_mtls": True,
-            "connect_certificate": str(d / f"{identity}.pem"),
-            "connect_private_key": str(d / f"{identity}.key"),
-            "verify_name_on_connect": True,
-        }}},
+        "transport": {
+            "link": {
+                "tls": {
+                    "root_ca_certificate": str(d / "ca.pem"),
+                    "enable_mtls": True,
+                    "connect_certificate": str(d / f"{identity}.pem"),
+                    "connect_private_key": str(d / f"{identity}.key"),
+                    "verify_name_on_connect": True,
+                }
+            }
+        },
     }
 
 
@@ -95,12 +117,17 @@ def router_config(directory: Path, listen: str = "tls/127.0.0.1:7447") -> dict:
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {
-            "protocols": ["tls"],  # plain TCP is refused on the secured router
-            "tls": {"listen_certificate": str(d / "router.pem"),
+        "transport": {
+            "link": {
+                "protocols": ["tls"],  # plain TCP is refused on the secured router
+                "tls": {
+                    "listen_certificate": str(d / "router.pem"),
                     "listen_private_key": str(d / "router.key"),
                     "root_ca_certificate": str(d / "ca.pem"),
-                    "enable_mtls": True}}},
+                    "enable_mtls": True,
+                },
+            }
+        },
         "access_control": acl(),
     }
 
@@ -111,8 +138,10 @@ def make_certs(directory: str | Path, hosts: list[str] = (), force: bool = False
     x509, *_ = _crypto()
     out = Path(directory)
     if (out / "ca.key").exists() and not force:
-        raise CertError(f"{out}: already holds a CA (ca.key); pass --force to make a new one "
-                        f"(every identity must then be replaced)")
+        raise CertError(
+            f"{out}: already holds a CA (ca.key); pass --force to make a new one "
+            f"(every identity must then be replaced)"
+        )
     out.mkdir(parents=True, exist_ok=True)
     ca_cert, ca_key = _sign("odos CA", None, None, ca=True)
     written = []

@@ -44,22 +44,37 @@ def grants() -> dict[str, Grants]:
     everything = ("**",)
     readable_queries = ("odos/**", "*/tf/lookup", "*/tf_static")
     return {
-        "encoder_bridge": Grants(publish=("*/wheels", "*/ground_truth", "*/imu"),
-                                 subscribe=("*/cmd_vel",),
-                                 watch=("odos/alive/*/localisation/*",),  # the sim waits for it
-                                 **_service_bookkeeping("encoder_bridge")),
-        "localisation": Grants(publish=("*/odom",), subscribe=("*/wheels", "*/imu"),
-                               watch=("odos/alive/*/encoder_bridge/*",),
-                               serve=("odos/info/*/localisation/*", "*/localisation/set_pose"),
-                               tokens=("odos/alive/*/localisation/*",)),
-        "tf_tree": Grants(publish=("*/tf", "*/tf_static"), subscribe=("*/odom", "*/joint_states"),
-                          serve=("odos/info/*/tf_tree/*", "*/tf/lookup", "*/tf_static"),
-                          tokens=("odos/alive/*/tf_tree/*",)),
-        "joint_states": Grants(publish=("*/joint_states",), subscribe=("*/odom",),
-                               **_service_bookkeeping("joint_states")),
+        "encoder_bridge": Grants(
+            publish=("*/wheels", "*/ground_truth", "*/imu"),
+            subscribe=("*/cmd_vel",),
+            watch=("odos/alive/*/localisation/*",),  # the sim waits for it
+            **_service_bookkeeping("encoder_bridge"),
+        ),
+        "localisation": Grants(
+            publish=("*/odom",),
+            subscribe=("*/wheels", "*/imu"),
+            watch=("odos/alive/*/encoder_bridge/*",),
+            serve=("odos/info/*/localisation/*", "*/localisation/set_pose"),
+            tokens=("odos/alive/*/localisation/*",),
+        ),
+        "tf_tree": Grants(
+            publish=("*/tf", "*/tf_static"),
+            subscribe=("*/odom", "*/joint_states"),
+            serve=("odos/info/*/tf_tree/*", "*/tf/lookup", "*/tf_static"),
+            tokens=("odos/alive/*/tf_tree/*",),
+        ),
+        "joint_states": Grants(
+            publish=("*/joint_states",),
+            subscribe=("*/odom",),
+            **_service_bookkeeping("joint_states"),
+        ),
         "monitor": Grants(subscribe=everything, ask=readable_queries, watch=everything),
-        "operator": Grants(publish=("*/cmd_vel",), subscribe=everything,
-                           ask=(*readable_queries, "*/localisation/set_pose"), watch=everything),
+        "operator": Grants(
+            publish=("*/cmd_vel",),
+            subscribe=everything,
+            ask=(*readable_queries, "*/localisation/set_pose"),
+            watch=everything,
+        ),
     }
 
 
@@ -74,8 +89,15 @@ def acl(grants_by_identity: dict[str, Grants] | None = None) -> dict:
             if not keys:
                 return
             rid = f"{identity}_{kind}"
-            rules.append({"id": rid, "messages": messages, "flows": flows,
-                          "permission": "allow", "key_exprs": list(keys)})
+            rules.append(
+                {
+                    "id": rid,
+                    "messages": messages,
+                    "flows": flows,
+                    "permission": "allow",
+                    "key_exprs": list(keys),
+                }
+            )
             own.append(rid)
 
         rule("publish", ["put", "delete"], ["ingress"], g.publish)
@@ -92,5 +114,10 @@ def acl(grants_by_identity: dict[str, Grants] | None = None) -> dict:
         rule("watch_tokens", ["liveliness_token", "reply"], ["egress"], g.watch)
         subjects.append({"id": identity, "cert_common_names": [identity]})
         policies.append({"id": f"{identity}_policy", "rules": own, "subjects": [identity]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": subjects, "policies": policies}
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }

@@ -9,42 +9,67 @@ from ..odometry.parameters import Section, described
 
 
 class SimulationParameters(Section):
-    rate_hz: Annotated[float, described(
-        "simulator wheel loop rate, Hz", gt=0.0, le=10000.0)] = 100.0
-    path: Annotated[Literal["square", "circle", "umbmark", "none"], described(
-        "path driven while no cmd_vel arrives; umbmark: the bidirectional square of "
-        "odos calibrate umbmark (ccw, a 5 s pause, cw), square_side its side")] = "square"
+    rate_hz: Annotated[float, described("simulator wheel loop rate, Hz", gt=0.0, le=10000.0)] = (
+        100.0
+    )
+    path: Annotated[
+        Literal["square", "circle", "umbmark", "none"],
+        described(
+            "path driven while no cmd_vel arrives; umbmark: the bidirectional square of "
+            "odos calibrate umbmark (ccw, a 5 s pause, cw), square_side its side"
+        ),
+    ] = "square"
     square_side: Annotated[float, described("side of the square path, m", gt=0.0)] = 1.0
     linear_speed: Annotated[float, described("speed on the built-in path, m/s", gt=0.0)] = 0.2
-    angular_speed: Annotated[float, described("turn rate on the built-in path, rad/s",
-                                              gt=0.0)] = 0.5
+    angular_speed: Annotated[float, described("turn rate on the built-in path, rad/s", gt=0.0)] = (
+        0.5
+    )
     noise_kr: Annotated[float, described("simulated right wheel noise, rad^2/rad", ge=0.0)] = 1e-4
     noise_kl: Annotated[float, described("simulated left wheel noise, rad^2/rad", ge=0.0)] = 1e-4
     seed: Annotated[int, described("random seed of the simulated noise")] = 1
-    right_radius_error: Annotated[float, described(
-        "true right radius = nominal * (1 + this): a systematic error", gt=-0.5, lt=0.5)] = 0.0
+    right_radius_error: Annotated[
+        float,
+        described("true right radius = nominal * (1 + this): a systematic error", gt=-0.5, lt=0.5),
+    ] = 0.0
     left_radius_error: Annotated[float, described("as right_radius_error", gt=-0.5, lt=0.5)] = 0.0
-    separation_error: Annotated[float, described(
-        "true separation = nominal * (1 + this)", gt=-0.5, lt=0.5)] = 0.0
-    imu_rate_hz: Annotated[float, described(
-        "simulated gyro rate on {ns}/imu, Hz; 0: no IMU", ge=0.0, le=2000.0)] = 100.0
-    gyro_bias: Annotated[float, described(
-        "simulated gyro's constant bias, rad/s (0.0087 = 0.5 deg/s, a cheap MEMS gyro)")] = 0.0087
-    gyro_bias_random_walk: Annotated[float, described(
-        "simulated bias random walk, rad/s/sqrt(s)", ge=0.0)] = 2e-5
-    gyro_noise_density: Annotated[float, described(
-        "simulated gyro white noise, rad/s/sqrt(Hz)", ge=0.0)] = 2e-4
-    gyro_scale_error: Annotated[float, described(
-        "the simulated gyro reads (1 + this) times the true rate", gt=-0.5, lt=0.5)] = 0.0
-    imu_latency: Annotated[float, described(
-        "the simulated IMU's messages arrive this long after their stamp, s", ge=0.0,
-        le=1.0)] = 0.0
-    slip_rate: Annotated[float, described(
-        "simulated wheel slip events per second (a wheel turns, the ground does not follow)",
-        ge=0.0)] = 0.0
+    separation_error: Annotated[
+        float, described("true separation = nominal * (1 + this)", gt=-0.5, lt=0.5)
+    ] = 0.0
+    imu_rate_hz: Annotated[
+        float, described("simulated gyro rate on {ns}/imu, Hz; 0: no IMU", ge=0.0, le=2000.0)
+    ] = 100.0
+    gyro_bias: Annotated[
+        float,
+        described("simulated gyro's constant bias, rad/s (0.0087 = 0.5 deg/s, a cheap MEMS gyro)"),
+    ] = 0.0087
+    gyro_bias_random_walk: Annotated[
+        float, described("simulated bias random walk, rad/s/sqrt(s)", ge=0.0)
+    ] = 2e-5
+    gyro_noise_density: Annotated[
+        float, described("simulated gyro white noise, rad/s/sqrt(Hz)", ge=0.0)
+    ] = 2e-4
+    gyro_scale_error: Annotated[
+        float, described("the simulated gyro reads (1 + this) times the true rate", gt=-0.5, lt=0.5)
+    ] = 0.0
+    imu_latency: Annotated[
+        float,
+        described(
+            "the simulated IMU's messages arrive this long after their stamp, s", ge=0.0, le=1.0
+        ),
+    ] = 0.0
+    slip_rate: Annotated[
+        float,
+        described(
+            "simulated wheel slip events per second (a wheel turns, the ground does not follow)",
+            ge=0.0,
+        ),
+    ] = 0.0
     slip_duration: Annotated[float, described("length of a slip event, s", gt=0.0)] = 0.3
-    slip_fraction: Annotated[float, described(
-        "share of the slipping wheel's rotation that does not move the robot",
-        ge=0.0, le=1.0)] = 0.5
+    slip_fraction: Annotated[
+        float,
+        described(
+            "share of the slipping wheel's rotation that does not move the robot", ge=0.0, le=1.0
+        ),
+    ] = 0.5
     initial_ticks_right: Annotated[int, described("tick counter at start (a restarted robot)")] = 0
     initial_ticks_left: Annotated[int, described("tick counter at start")] = 0

@@ -15,12 +15,16 @@ import bisect
 import math
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
-import msgspec
-
-from ..odometry import (DiffDriveKinematics, KinematicsParameters, pose_increment, wrap_angle,
-                       wrap_counter)
+from ..odometry import (
+    DiffDriveKinematics,
+    KinematicsParameters,
+    pose_increment,
+    wrap_angle,
+    wrap_counter,
+)
 from .parameters import SimulationParameters
 
 
@@ -36,17 +40,26 @@ class EncoderReading:
 
 
 class PuzzlebotSim:
-    def __init__(self, kinematics: KinematicsParameters | None = None,
-                 parameters: SimulationParameters | None = None, t0: float = 0.0):
+    def __init__(
+        self,
+        kinematics: KinematicsParameters | None = None,
+        parameters: SimulationParameters | None = None,
+        t0: float = 0.0,
+    ):
         kinematics = kinematics or KinematicsParameters()
         p = parameters or SimulationParameters()
         self.nominal = DiffDriveKinematics(kinematics)
         # the real robot: nominal geometry times its (unknown to odometry) systematic errors;
         # the configured multipliers are odometry's belief, not the robot's truth
-        self.true = DiffDriveKinematics(msgspec.structs.replace(
-            kinematics, wheel_separation=kinematics.wheel_separation * (1 + p.separation_error),
-            wheel_separation_multiplier=1.0, left_wheel_radius_multiplier=1 + p.left_radius_error,
-            right_wheel_radius_multiplier=1 + p.right_radius_error))
+        self.true = DiffDriveKinematics(
+            msgspec.structs.replace(
+                kinematics,
+                wheel_separation=kinematics.wheel_separation * (1 + p.separation_error),
+                wheel_separation_multiplier=1.0,
+                left_wheel_radius_multiplier=1 + p.left_radius_error,
+                right_wheel_radius_multiplier=1 + p.right_radius_error,
+            )
+        )
         self.ticks_per_revolution = kinematics.ticks_per_revolution
         self.counter_bits = kinematics.encoder_counter_bits
         self.noise = (p.noise_kr, p.noise_kl)
@@ -71,8 +84,10 @@ class PuzzlebotSim:
         """Drive for dt seconds at the commanded body velocity (m/s, rad/s)."""
         wr, wl = self.nominal.wheel_increment(v, w)  # the board's controller uses nominal values
         dphi = (wr * dt, wl * dt)
-        slip = [self.rng.normal(0.0, math.sqrt(k * abs(d))) if k > 0 and d else 0.0
-                for k, d in zip(self.noise, dphi)]
+        slip = [
+            self.rng.normal(0.0, math.sqrt(k * abs(d))) if k > 0 and d else 0.0
+            for k, d in zip(self.noise, dphi, strict=False)
+        ]
         p = self.parameters
         if p.slip_rate and self.t >= self.slip_until and self.slip_rng.random() < p.slip_rate * dt:
             self.slip_until = self.t + p.slip_duration
@@ -112,8 +127,7 @@ class PuzzlebotSim:
             rate = (self._heading_when(t) - self._heading_when(t - period)) / period
             self.gyro_drift += p.gyro_bias_random_walk * math.sqrt(period) * self.gyro_rng.normal()
             noise = p.gyro_noise_density * math.sqrt(p.imu_rate_hz) * self.gyro_rng.normal()
-            out.append((t, (1 + p.gyro_scale_error) * rate + p.gyro_bias + self.gyro_drift
-                        + noise))
+            out.append((t, (1 + p.gyro_scale_error) * rate + p.gyro_bias + self.gyro_drift + noise))
             self._next_gyro = t + period
         while len(self._heading_at) > 2 and self._heading_at[1][0] < self.t - 2 * period - 0.1:
             self._heading_at.pop(0)
@@ -133,12 +147,18 @@ class PuzzlebotSim:
     def reading(self, right_speed: float = 0.0, left_speed: float = 0.0) -> EncoderReading:
         """What the encoders report now."""
         scale = self.ticks_per_revolution / (2 * math.pi)
-        ticks = [math.floor(p * scale) + t0 for p, t0 in zip(self.phi, self.initial_ticks)]
+        ticks = [
+            math.floor(p * scale) + t0 for p, t0 in zip(self.phi, self.initial_ticks, strict=False)
+        ]
         return EncoderReading(
-            t=self.t, right_angle=ticks[0] / scale, left_angle=ticks[1] / scale,
-            right_speed=right_speed, left_speed=left_speed,
+            t=self.t,
+            right_angle=ticks[0] / scale,
+            left_angle=ticks[1] / scale,
+            right_speed=right_speed,
+            left_speed=left_speed,
             right_ticks=wrap_counter(ticks[0], self.counter_bits),
-            left_ticks=wrap_counter(ticks[1], self.counter_bits))
+            left_ticks=wrap_counter(ticks[1], self.counter_bits),
+        )
 
 
 def square_path(t: float, side: float, v: float, w: float) -> tuple[float, float]:
@@ -169,16 +189,25 @@ def umbmark_path(t: float, side: float, v: float, w: float) -> tuple[float, floa
     return 0.0, 0.0
 
 
-PATHS = {"square": square_path, "circle": circle_path, "umbmark": umbmark_path,
-         "none": lambda t, s, v, w: (0.0, 0.0)}
+PATHS = {
+    "square": square_path,
+    "circle": circle_path,
+    "umbmark": umbmark_path,
+    "none": lambda t, s, v, w: (0.0, 0.0),
+}
 
 
-def simulate_log(seconds: float, parameters: SimulationParameters | None = None,
-                 path="square", kinematics: KinematicsParameters | None = None):
+def simulate_log(
+    seconds: float,
+    parameters: SimulationParameters | None = None,
+    path="square",
+    kinematics: KinematicsParameters | None = None,
+):
     """An offline run at ``rate_hz`` of a built-in path (its name) or of ``path(t, side, v, w)
     -> (v m/s, w rad/s)``: (wheel log of ticks, gyro log or None, true trajectory with the
     heading unwrapped, the simulator). What tests and benchmarks replay."""
     from ..trajectory import ImuLog, Trajectory, WheelLog
+
     p = parameters or SimulationParameters()
     sim = PuzzlebotSim(kinematics, p)
     dt = 1.0 / p.rate_hz
@@ -189,8 +218,11 @@ def simulate_log(seconds: float, parameters: SimulationParameters | None = None,
         rows.append(sim.step(dt, v, w))
         truth.append((sim.t, sim.x, sim.y, sim.heading))
         gyro += sim.gyro_samples()
-    log = WheelLog("ticks", np.array([r.t for r in rows]),
-                   np.array([r.right_ticks for r in rows], dtype=np.int64),
-                   np.array([r.left_ticks for r in rows], dtype=np.int64))
-    imu = ImuLog(*(np.array(c) for c in zip(*gyro))) if gyro else None
-    return log, imu, Trajectory(*(np.array(c) for c in zip(*truth))), sim
+    log = WheelLog(
+        "ticks",
+        np.array([r.t for r in rows]),
+        np.array([r.right_ticks for r in rows], dtype=np.int64),
+        np.array([r.left_ticks for r in rows], dtype=np.int64),
+    )
+    imu = ImuLog(*(np.array(c) for c in zip(*gyro, strict=False))) if gyro else None
+    return log, imu, Trajectory(*(np.array(c) for c in zip(*truth, strict=False))), sim

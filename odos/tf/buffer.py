@@ -70,12 +70,14 @@ def _check(parent: str, child: str, translation, rotation) -> float:
     tx, ty, tz = translation
     qx, qy, qz, qw = rotation
     if not math.isfinite(tx + ty + tz + qx + qy + qz + qw):  # any NaN or inf makes the sum so
-        raise InvalidTransformError(f"{parent} -> {child}: NaN or infinite value in "
-                                    f"{[tx, ty, tz, qx, qy, qz, qw]}")
+        raise InvalidTransformError(
+            f"{parent} -> {child}: NaN or infinite value in {[tx, ty, tz, qx, qy, qz, qw]}"
+        )
     n2 = qx * qx + qy * qy + qz * qz + qw * qw
     if abs(n2 - 1.0) >= 1e-2:
         raise InvalidTransformError(
-            f"{parent} -> {child}: quaternion {list(rotation)} is not normalised (|q|^2 = {n2:g})")
+            f"{parent} -> {child}: quaternion {list(rotation)} is not normalised (|q|^2 = {n2:g})"
+        )
     return math.sqrt(n2)
 
 
@@ -90,8 +92,16 @@ class TfBuffer:
 
     # --- insertion --------------------------------------------------------------------------
 
-    def set_transform(self, parent: str, child: str, stamp_ns: int, translation, rotation,
-                      static: bool = False, authority: str = "") -> None:
+    def set_transform(
+        self,
+        parent: str,
+        child: str,
+        stamp_ns: int,
+        translation,
+        rotation,
+        static: bool = False,
+        authority: str = "",
+    ) -> None:
         norm = _check(parent, child, translation, rotation)
         tf = (tuple(float(v) for v in translation), tuple(float(v) / norm for v in rotation))
         edge = self._edges.get(child)
@@ -128,8 +138,14 @@ class TfBuffer:
 
     def edge_info(self, child: str) -> dict:
         e = self._edges[child]
-        return {"parent": e.parent, "static": e.static, "samples": len(e.stamps),
-                "oldest": e.stamps[0], "newest": e.stamps[-1], "authority": e.authority}
+        return {
+            "parent": e.parent,
+            "static": e.static,
+            "samples": len(e.stamps),
+            "oldest": e.stamps[0],
+            "newest": e.stamps[-1],
+            "authority": e.authority,
+        }
 
     def has_frame(self, frame: str) -> bool:
         return frame in self._edges or any(e.parent == frame for e in self._edges.values())
@@ -149,18 +165,21 @@ class TfBuffer:
     def _path(self, target: str, source: str) -> tuple[list[str], list[str]]:
         for f in (target, source):
             if not self.has_frame(f):
-                raise LookupException(f'"{f}" passed to lookupTransform argument '
-                                      f"{'target_frame' if f == target else 'source_frame'} "
-                                      f"does not exist.")
+                raise LookupException(
+                    f'"{f}" passed to lookupTransform argument '
+                    f"{'target_frame' if f == target else 'source_frame'} "
+                    f"does not exist."
+                )
         up_src = self._chain(source)
         up_tgt = self._chain(target)
         common = set(up_tgt)
         for i, f in enumerate(up_src):
             if f in common:
-                return up_src[:i + 1], up_tgt[:up_tgt.index(f) + 1]
+                return up_src[: i + 1], up_tgt[: up_tgt.index(f) + 1]
         raise ConnectivityException(
             f'Could not find a connection between "{target}" and "{source}" because they are '
-            f"not part of the same tree (roots {up_tgt[-1]!r} and {up_src[-1]!r}).")
+            f"not part of the same tree (roots {up_tgt[-1]!r} and {up_src[-1]!r})."
+        )
 
     def _at(self, child: str, t_ns: int) -> RigidTransform:
         e = self._edges[child]
@@ -173,15 +192,18 @@ class TfBuffer:
                 return _rigid(e.transforms[0])
             raise ExtrapolationException(
                 f"Lookup would require extrapolation: only one sample of {name} at "
-                f"{stamps[0] / NANOSECONDS_PER_SECOND:.9f}, requested {t_ns / NANOSECONDS_PER_SECOND:.9f}")
+                f"{stamps[0] / NANOSECONDS_PER_SECOND:.9f}, requested {t_ns / NANOSECONDS_PER_SECOND:.9f}"
+            )
         if t_ns > stamps[-1]:
             raise ExtrapolationException(
                 f"Lookup would require extrapolation into the future: requested "
-                f"{t_ns / NANOSECONDS_PER_SECOND:.9f} but the latest data of {name} is at {stamps[-1] / NANOSECONDS_PER_SECOND:.9f}")
+                f"{t_ns / NANOSECONDS_PER_SECOND:.9f} but the latest data of {name} is at {stamps[-1] / NANOSECONDS_PER_SECOND:.9f}"
+            )
         if t_ns < stamps[0]:
             raise ExtrapolationException(
                 f"Lookup would require extrapolation into the past: requested {t_ns / NANOSECONDS_PER_SECOND:.9f} "
-                f"but the earliest data of {name} is at {stamps[0] / NANOSECONDS_PER_SECOND:.9f}")
+                f"but the earliest data of {name} is at {stamps[0] / NANOSECONDS_PER_SECOND:.9f}"
+            )
         i = bisect.bisect_left(stamps, t_ns)
         if stamps[i] == t_ns:
             return _rigid(e.transforms[i])
@@ -191,12 +213,14 @@ class TfBuffer:
     def latest_common_time(self, target: str, source: str) -> int:
         """Newest time at which the whole chain is known (0 if it is all static)."""
         up, down = self._path(target, source)
-        newest = [self._edges[f].stamps[-1] for f in up[:-1] + down[:-1]
-                  if not self._edges[f].static]
+        newest = [
+            self._edges[f].stamps[-1] for f in up[:-1] + down[:-1] if not self._edges[f].static
+        ]
         return min(newest) if newest else 0
 
-    def lookup_transform(self, target: str, source: str, t_ns: int = 0
-                         ) -> tuple[RigidTransform, int]:
+    def lookup_transform(
+        self, target: str, source: str, t_ns: int = 0
+    ) -> tuple[RigidTransform, int]:
         """The transform target <- source (maps source data into target) and its time (ns)."""
         if target == source:  # tf2 answers identity before it validates the frame ids
             return RigidTransform.identity(), t_ns

@@ -16,8 +16,14 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
 
 
 def quaternion_from_yaw(yaw: float) -> np.ndarray:
@@ -60,8 +66,14 @@ def rpy_from_quaternion(q) -> tuple[float, float, float]:
 def quaternion_multiply(a, b) -> np.ndarray:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
 
 
 def quaternion_conjugate(q) -> np.ndarray:
@@ -71,9 +83,13 @@ def quaternion_conjugate(q) -> np.ndarray:
 def rotation_matrix(q) -> np.ndarray:
     """The 3x3 rotation matrix of a unit quaternion (x, y, z, w)."""
     x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rotate(q, v) -> np.ndarray:
@@ -102,26 +118,30 @@ class RigidTransform:
     rotation: np.ndarray  # (4,) unit quaternion x, y, z, w
 
     @staticmethod
-    def identity() -> "RigidTransform":
+    def identity() -> RigidTransform:
         return RigidTransform(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
 
     @staticmethod
-    def from_xyz_rpy(xyz, rpy) -> "RigidTransform":
+    def from_xyz_rpy(xyz, rpy) -> RigidTransform:
         return RigidTransform(np.asarray(xyz, dtype=float), quaternion_from_rpy(*rpy))
 
-    def __matmul__(self, other: "RigidTransform") -> "RigidTransform":
+    def __matmul__(self, other: RigidTransform) -> RigidTransform:
         """self * other: first other, then self (parent<-mid composed with mid<-child)."""
-        return RigidTransform(self.translation + rotate(self.rotation, other.translation),
-                              quaternion_multiply(self.rotation, other.rotation))
+        return RigidTransform(
+            self.translation + rotate(self.rotation, other.translation),
+            quaternion_multiply(self.rotation, other.rotation),
+        )
 
-    def inverse(self) -> "RigidTransform":
+    def inverse(self) -> RigidTransform:
         qc = quaternion_conjugate(self.rotation)
         return RigidTransform(-rotate(qc, self.translation), qc)
 
     def apply(self, point) -> np.ndarray:
         return self.translation + rotate(self.rotation, point)
 
-    def interpolate(self, other: "RigidTransform", s: float) -> "RigidTransform":
+    def interpolate(self, other: RigidTransform, s: float) -> RigidTransform:
         """Linear in translation, slerp in rotation (tf2's rule)."""
-        return RigidTransform(self.translation + s * (other.translation - self.translation),
-                              slerp(self.rotation, other.rotation, s))
+        return RigidTransform(
+            self.translation + s * (other.translation - self.translation),
+            slerp(self.rotation, other.rotation, s),
+        )

@@ -38,8 +38,9 @@ class JointModel:
         """parent <- child at this joint position."""
         if self.type in ("continuous", "revolute"):
             q = quaternion_from_axis_angle(self.axis, position)
-            return RigidTransform(self.origin.translation,
-                                  quaternion_multiply(self.origin.rotation, q))
+            return RigidTransform(
+                self.origin.translation, quaternion_multiply(self.origin.rotation, q)
+            )
         if self.type == "prismatic":
             return self.origin @ RigidTransform(self.axis * position, np.array([0, 0, 0, 1.0]))
         return self.origin
@@ -54,7 +55,6 @@ class RobotModel:
     @property
     def fixed_joints(self) -> list[JointModel]:
         return [j for j in self.joints.values() if j.type not in MOVING_TYPES]
-
 
 
 def read_robot_description(path: str = "") -> str:
@@ -82,9 +82,14 @@ def parse_urdf(text: str) -> RobotModel:
         axis = np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], dtype=float)
         if j.type in MOVING_TYPES and not np.linalg.norm(axis) > 0:
             raise UrdfError(f"robot_description: joint {j.name!r} has a zero axis")
-        joints[j.name] = JointModel(j.name, j.type, j.parent, j.child,
-                                    RigidTransform.from_xyz_rpy(xyz, rpy),
-                                    axis / np.linalg.norm(axis) if np.linalg.norm(axis) else axis)
+        joints[j.name] = JointModel(
+            j.name,
+            j.type,
+            j.parent,
+            j.child,
+            RigidTransform.from_xyz_rpy(xyz, rpy),
+            axis / np.linalg.norm(axis) if np.linalg.norm(axis) else axis,
+        )
     try:
         root = robot.get_root()
     except Exception as exc:

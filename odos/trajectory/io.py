@@ -40,7 +40,7 @@ class WheelLog:
     #: the log holds commands, not measurements (MRCLAM): each holds until the next sample
     holds_commands: bool = False
     #: a gyro recorded with the wheels (a ``gz`` column), if any
-    imu: "ImuLog | None" = None
+    imu: ImuLog | None = None
 
 
 @dataclass
@@ -58,8 +58,10 @@ def read_imu_log(path: str | Path) -> ImuLog:
     header, _, body = text.partition("\n")
     cols = [c.strip() for c in header.split(",")]
     if cols[:1] != ["t"] or "gz" not in cols:
-        raise LogFormatError(f"{path}: header {header.strip()!r} has no t and gz columns "
-                             f"(t,gz or a wheel log with a gz column)")
+        raise LogFormatError(
+            f"{path}: header {header.strip()!r} has no t and gz columns "
+            f"(t,gz or a wheel log with a gz column)"
+        )
     data = _numbers(body, len(cols), path)
     return ImuLog(data[:, 0], data[:, cols.index("gz")])
 
@@ -102,13 +104,16 @@ def read_wheel_log(path: str | Path) -> WheelLog:
     kind = CSV_COLUMNS.get(cols[:3] if with_gyro else cols)
     if kind is None:
         known = " or ".join(",".join(c) for c in CSV_COLUMNS)
-        raise LogFormatError(f"{path}: header {header.strip()!r} is none of {known} "
-                             f"(each optionally with a fourth column gz)")
+        raise LogFormatError(
+            f"{path}: header {header.strip()!r} is none of {known} "
+            f"(each optionally with a fourth column gz)"
+        )
     data = _numbers(body, 4 if with_gyro else 3, path)
     imu = ImuLog(data[:, 0], data[:, 3]) if with_gyro else None
     if kind == "ticks":
-        return WheelLog(kind, data[:, 0], data[:, 1].astype(np.int64), data[:, 2].astype(np.int64),
-                        imu=imu)
+        return WheelLog(
+            kind, data[:, 0], data[:, 1].astype(np.int64), data[:, 2].astype(np.int64), imu=imu
+        )
     return WheelLog(kind, data[:, 0], data[:, 1], data[:, 2], imu=imu)
 
 
@@ -137,8 +142,18 @@ def read_pose_log(path: str | Path) -> Trajectory:
 def write_tum(path: str | Path, traj: Trajectory) -> None:
     """TUM: t x y z qx qy qz qw (planar: z = qx = qy = 0)."""
     half = np.asarray(traj.theta) / 2
-    table = np.column_stack([traj.t, traj.x, traj.y, np.zeros_like(half), np.zeros_like(half),
-                             np.zeros_like(half), np.sin(half), np.cos(half)])
+    table = np.column_stack(
+        [
+            traj.t,
+            traj.x,
+            traj.y,
+            np.zeros_like(half),
+            np.zeros_like(half),
+            np.zeros_like(half),
+            np.sin(half),
+            np.cos(half),
+        ]
+    )
     np.savetxt(path, table, fmt=["%.9f"] + ["%.9g"] * 7, delimiter=" ")
 
 
@@ -148,10 +163,25 @@ CSV_HEADER = "t,x,y,theta,v,w,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_the
 def write_csv(path: str | Path, traj: Trajectory) -> None:
     """Pose, twist and the (x, y, theta) covariance's six entries, one row per pose."""
     cov = np.asarray(traj.cov)
-    table = np.column_stack([traj.t, traj.x, traj.y, traj.theta, traj.v, traj.w, cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2],
-                             cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]])
-    np.savetxt(path, table, fmt=["%.9f"] + ["%.12g"] * 11, delimiter=",", header=CSV_HEADER,
-               comments="")
+    table = np.column_stack(
+        [
+            traj.t,
+            traj.x,
+            traj.y,
+            traj.theta,
+            traj.v,
+            traj.w,
+            cov[:, 0, 0],
+            cov[:, 0, 1],
+            cov[:, 0, 2],
+            cov[:, 1, 1],
+            cov[:, 1, 2],
+            cov[:, 2, 2],
+        ]
+    )
+    np.savetxt(
+        path, table, fmt=["%.9f"] + ["%.12g"] * 11, delimiter=",", header=CSV_HEADER, comments=""
+    )
 
 
 def interpolate_pose(log: Trajectory, t: np.ndarray) -> Trajectory:
@@ -161,7 +191,9 @@ def interpolate_pose(log: Trajectory, t: np.ndarray) -> Trajectory:
     idx = order[keep]
     theta = np.unwrap(log.theta[idx])
     out_theta = np.interp(t, ts, theta)
-    return Trajectory(np.asarray(t), np.interp(t, ts, log.x[idx]), np.interp(t, ts, log.y[idx]),
-                   wrap_angle(out_theta))
-
-
+    return Trajectory(
+        np.asarray(t),
+        np.interp(t, ts, log.x[idx]),
+        np.interp(t, ts, log.y[idx]),
+        wrap_angle(out_theta),
+    )

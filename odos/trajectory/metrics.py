@@ -47,8 +47,9 @@ class Metrics:
     ape_heading_rmse_deg: float = math.nan  # |wrap(theta_est - theta_gt)|, RMSE
     rpe_heading_deg_per_m: float = math.nan  # heading part of the RPE, per metre
     #: how stamps were paired (evo pairs nearest stamps within 10 ms; this interpolates)
-    association: str = ("ground truth interpolated at the estimate's stamps (linear, heading "
-                        "unwrapped)")
+    association: str = (
+        "ground truth interpolated at the estimate's stamps (linear, heading unwrapped)"
+    )
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -67,8 +68,9 @@ def align_start(est: Trajectory, gt: Trajectory) -> Trajectory:
     dth = g.theta[0] - est.theta[0]
     c, s = math.cos(dth), math.sin(dth)
     x0, y0 = est.x - est.x[0], est.y - est.y[0]
-    return Trajectory(est.t, g.x[0] + c * x0 - s * y0, g.y[0] + s * x0 + c * y0,
-                   wrap_angle(est.theta + dth))
+    return Trajectory(
+        est.t, g.x[0] + c * x0 - s * y0, g.y[0] + s * x0 + c * y0, wrap_angle(est.theta + dth)
+    )
 
 
 def rpe_pairs(steps: np.ndarray, delta: float) -> list[tuple[int, int]]:
@@ -81,11 +83,16 @@ def rpe_pairs(steps: np.ndarray, delta: float) -> list[tuple[int, int]]:
         if path >= delta:
             ends.append(k)
             path = 0.0
-    return list(zip(ends, ends[1:]))
+    return list(zip(ends, ends[1:], strict=False))
 
 
-def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: float = 1.0,
-             align: bool = True) -> tuple[Metrics, Trajectory, Trajectory]:
+def evaluate(
+    est: Trajectory,
+    gt: Trajectory,
+    horizon_s: float = 60.0,
+    delta_m: float = 1.0,
+    align: bool = True,
+) -> tuple[Metrics, Trajectory, Trajectory]:
     """Metrics, the associated estimate and the ground truth at its stamps."""
     inside = (est.t >= gt.t.min()) & (est.t <= gt.t.max())
     if np.count_nonzero(inside) < 2:
@@ -101,10 +108,12 @@ def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: 
     pairs = rpe_pairs(steps, delta_m)
     if pairs:
         i, j = np.array(pairs).T
-        gx, gy, gth = _se2_compose_inv(ref.x[i], ref.y[i], ref.theta[i], ref.x[j], ref.y[j],
-                                       ref.theta[j])
-        ex, ey, eth = _se2_compose_inv(est.x[i], est.y[i], est.theta[i], est.x[j], est.y[j],
-                                       est.theta[j])
+        gx, gy, gth = _se2_compose_inv(
+            ref.x[i], ref.y[i], ref.theta[i], ref.x[j], ref.y[j], ref.theta[j]
+        )
+        ex, ey, eth = _se2_compose_inv(
+            est.x[i], est.y[i], est.theta[i], est.x[j], est.y[j], est.theta[j]
+        )
         rx, ry, rth = _se2_compose_inv(gx, gy, gth, ex, ey, eth)
         rpe = float(np.sqrt(np.mean(rx * rx + ry * ry))) / delta_m
         rth = wrap_angle(rth)
@@ -123,21 +132,30 @@ def evaluate(est: Trajectory, gt: Trajectory, horizon_s: float = 60.0, delta_m: 
         b = int(np.searchsorted(est.t, start + horizon_s))
         if b >= len(est.t):
             break
-        gx, gy, _ = _se2_compose_inv(ref.x[a], ref.y[a], ref.theta[a], ref.x[b], ref.y[b],
-                                     ref.theta[b])
-        ex, ey, _ = _se2_compose_inv(est.x[a], est.y[a], est.theta[a], est.x[b], est.y[b],
-                                     est.theta[b])
+        gx, gy, _ = _se2_compose_inv(
+            ref.x[a], ref.y[a], ref.theta[a], ref.x[b], ref.y[b], ref.theta[b]
+        )
+        ex, ey, _ = _se2_compose_inv(
+            est.x[a], est.y[a], est.theta[a], est.x[b], est.y[b], est.theta[b]
+        )
         windows.append(math.hypot(gx - ex, gy - ey))
     total = float(distance[-1])
     m = Metrics(
-        samples=len(est.t), duration_s=float(est.t[-1] - est.t[0]), distance_m=total,
-        ape_rmse_m=float(np.sqrt(np.mean(err * err))), ape_max_m=float(err.max()),
-        rpe_per_m=rpe, final_error_m=float(err[-1]),
+        samples=len(est.t),
+        duration_s=float(est.t[-1] - est.t[0]),
+        distance_m=total,
+        ape_rmse_m=float(np.sqrt(np.mean(err * err))),
+        ape_max_m=float(err.max()),
+        rpe_per_m=rpe,
+        final_error_m=float(err[-1]),
         final_error_percent=100.0 * float(err[-1]) / total if total > 0 else math.nan,
         error_after_horizon_m=after,
         windowed_error_after_horizon_m=float(np.mean(windows)) if windows else math.nan,
-        horizon_s=horizon_s, ape_mean_m=float(np.mean(err)), ape_median_m=float(np.median(err)),
+        horizon_s=horizon_s,
+        ape_mean_m=float(np.mean(err)),
+        ape_median_m=float(np.median(err)),
         ape_std_m=float(np.std(err)),
         ape_heading_rmse_deg=math.degrees(float(np.sqrt(np.mean(heading * heading)))),
-        rpe_heading_deg_per_m=rpe_heading)
+        rpe_heading_deg_per_m=rpe_heading,
+    )
     return m, est, ref

@@ -32,23 +32,26 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t)
 
-    def select(self, index) -> "Trajectory":
+    def select(self, index) -> Trajectory:
         """The rows at ``index`` (a slice, a mask or indices), every column alike."""
-        columns = {c: None if getattr(self, c) is None else getattr(self, c)[index]
-                   for c in ("t", "x", "y", "theta", *OPTIONAL_COLUMNS)}
+        columns = {
+            c: None if getattr(self, c) is None else getattr(self, c)[index]
+            for c in ("t", "x", "y", "theta", *OPTIONAL_COLUMNS)
+        }
         return replace(self, **columns)
 
-    def drop_first(self) -> "Trajectory":
+    def drop_first(self) -> Trajectory:
         return self.select(slice(1, None))
 
     @staticmethod
-    def concatenate(parts: list["Trajectory"], counters: Counter | None = None) -> "Trajectory":
+    def concatenate(parts: list[Trajectory], counters: Counter | None = None) -> Trajectory:
         """Rows of every part in order (parts must carry the same columns)."""
         counters = Counter() if counters is None else counters
         if not parts:
             e = np.empty(0)
-            return Trajectory(e, e, e, e, e, e, np.empty((0, 3, 3)), np.empty(0, dtype=np.uint8),
-                              counters)
+            return Trajectory(
+                e, e, e, e, e, e, np.empty((0, 3, 3)), np.empty(0, dtype=np.uint8), counters
+            )
         columns = {}
         for c in ("t", "x", "y", "theta", *OPTIONAL_COLUMNS):
             values = [getattr(p, c) for p in parts]

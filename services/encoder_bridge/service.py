@@ -14,14 +14,24 @@ from __future__ import annotations
 import threading
 import time
 
-from schemas import (Float32, Header, Imu, Point, Pose, PoseStamped, Time, Twist, Vector3,
-                     WheelEncoders, liveliness_key)
-
 from odos.ros2 import PairingError, WheelPairer
 from odos.runtime import Node, service_main
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
 from odos.trajectory import ImuLog, LogFormatError, WheelLog, read_imu_log, read_wheel_log
+from schemas import (
+    Float32,
+    Header,
+    Imu,
+    Point,
+    Pose,
+    PoseStamped,
+    Time,
+    Twist,
+    Vector3,
+    WheelEncoders,
+    liveliness_key,
+)
 
 
 class CommandFollower:
@@ -37,12 +47,16 @@ class CommandFollower:
 
     def on_twist(self, msg: Twist) -> None:
         v, w = msg.linear.x, msg.angular.z
-        clamped = (max(-self.limits[0], min(self.limits[0], v)),
-                   max(-self.limits[1], min(self.limits[1], w)))
+        clamped = (
+            max(-self.limits[0], min(self.limits[0], v)),
+            max(-self.limits[1], min(self.limits[1], w)),
+        )
         if clamped != (v, w):
             self.node.counters["cmd_vel clamped"] += 1
-            self.node.warn_limited("cmd_vel clamped", f"cmd_vel ({v:.4g} m/s, {w:.4g} rad/s) "
-                                   f"clamped to ({clamped[0]:g}, {clamped[1]:g})")
+            self.node.warn_limited(
+                "cmd_vel clamped",
+                f"cmd_vel ({v:.4g} m/s, {w:.4g} rad/s) clamped to ({clamped[0]:g}, {clamped[1]:g})",
+            )
         self.command = clamped
         self.received = time.monotonic()
 
@@ -80,30 +94,47 @@ def setup(node: Node):
 
     def publish(r) -> None:
         stamp = Time.from_sec(r.t)
-        wheels.put(WheelEncoders(
-            header=Header(stamp=stamp, frame_id=s.frame(s.localisation.base_frame_id)),
-            right_angle=r.right_angle, left_angle=r.left_angle, right_speed=r.right_speed,
-            left_speed=r.left_speed, right_ticks=r.right_ticks, left_ticks=r.left_ticks))
-        truth.put(PoseStamped(header=Header(stamp=stamp, frame_id=odom_frame),
-                              pose=Pose(position=Point(x=sim.x, y=sim.y),
-                                        orientation=quaternion_msg_from_yaw(sim.theta))))
+        wheels.put(
+            WheelEncoders(
+                header=Header(stamp=stamp, frame_id=s.frame(s.localisation.base_frame_id)),
+                right_angle=r.right_angle,
+                left_angle=r.left_angle,
+                right_speed=r.right_speed,
+                left_speed=r.left_speed,
+                right_ticks=r.right_ticks,
+                left_ticks=r.left_ticks,
+            )
+        )
+        truth.put(
+            PoseStamped(
+                header=Header(stamp=stamp, frame_id=odom_frame),
+                pose=Pose(
+                    position=Point(x=sim.x, y=sim.y), orientation=quaternion_msg_from_yaw(sim.theta)
+                ),
+            )
+        )
         node.counters["published"] += 1
 
     imu = node.publisher(node.keys.imu, Imu) if p.imu_rate_hz else None
     imu_frame = s.frame(s.localisation.imu_frame_id)
     imu_due: list = []  # (stamp s, gz rad/s) waiting out the simulated imu_latency
     # the simulated gyro's white noise, as a ROS consumer reads it from the message
-    gyro_variance = (p.gyro_noise_density ** 2) * p.imu_rate_hz if p.imu_rate_hz else 0.0
+    gyro_variance = (p.gyro_noise_density**2) * p.imu_rate_hz if p.imu_rate_hz else 0.0
 
     def publish_imu() -> None:
         imu_due.extend(sim.gyro_samples())
         now = time.time()
         while imu_due and imu_due[0][0] + p.imu_latency <= now:
             t, gz = imu_due.pop(0)
-            imu.put(Imu(header=Header(stamp=Time.from_sec(t), frame_id=imu_frame),
-                        angular_velocity=Vector3(z=gz),
-                        angular_velocity_covariance=[gyro_variance if i % 4 == 0 else 0.0
-                                                     for i in range(9)]))
+            imu.put(
+                Imu(
+                    header=Header(stamp=Time.from_sec(t), frame_id=imu_frame),
+                    angular_velocity=Vector3(z=gz),
+                    angular_velocity_covariance=[
+                        gyro_variance if i % 4 == 0 else 0.0 for i in range(9)
+                    ],
+                )
+            )
 
     def loop(stop: threading.Event) -> None:
         wait_for_localisation(node, wheels, stop)
@@ -120,8 +151,11 @@ def setup(node: Node):
                 break
             with node.lock:
                 cmd = follower.current()
-            v, w = cmd if cmd is not None else path(sim.t - t_start, p.square_side,
-                                                    p.linear_speed, p.angular_speed)
+            v, w = (
+                cmd
+                if cmd is not None
+                else path(sim.t - t_start, p.square_side, p.linear_speed, p.angular_speed)
+            )
             publish(sim.step(period, v, w))
             if imu is not None:
                 publish_imu()
@@ -130,8 +164,11 @@ def setup(node: Node):
 
 
 #: WheelEncoders fields of each wheel-log kind (a twist log is no encoder reading)
-_LOG_FIELDS = {"speeds": ("right_speed", "left_speed"), "ticks": ("right_ticks", "left_ticks"),
-               "angles": ("right_angle", "left_angle")}
+_LOG_FIELDS = {
+    "speeds": ("right_speed", "left_speed"),
+    "ticks": ("right_ticks", "left_ticks"),
+    "angles": ("right_angle", "left_angle"),
+}
 
 
 def read_replay_log(path: str) -> WheelLog:
@@ -142,8 +179,10 @@ def read_replay_log(path: str) -> WheelLog:
     except LogFormatError as exc:
         raise ValueError(f"encoder_bridge.replay_file: {exc}") from None
     if log.kind not in _LOG_FIELDS:
-        raise ValueError(f"encoder_bridge.replay_file: {path!r} holds body twist (t,v,w), not "
-                         f"wheel readings; replay it offline with `odos replay`")
+        raise ValueError(
+            f"encoder_bridge.replay_file: {path!r} holds body twist (t,v,w), not "
+            f"wheel readings; replay it offline with `odos replay`"
+        )
     if not len(log.t):
         raise ValueError(f"encoder_bridge.replay_file: {path!r} has no samples")
     return log
@@ -154,11 +193,17 @@ def wait_for_localisation(node: Node, wheels, stop: threading.Event) -> None:
     (its liveliness token comes after its subscription), so the odom frame of a localisation
     started a moment later still begins where the robot began; another subscriber (joint_states,
     a recorder) is not enough."""
+
     def localisation_listens() -> bool:
         if not wheels.has_subscribers():
             return False
-        return any(r.ok is not None for r in node.session.liveliness().get(
-            liveliness_key(node.settings.ns, "localisation", "*"), timeout=0.5))
+        return any(
+            r.ok is not None
+            for r in node.session.liveliness().get(
+                liveliness_key(node.settings.ns, "localisation", "*"), timeout=0.5
+            )
+        )
+
     waited = time.monotonic()
     while not localisation_listens() and not stop.wait(0.05):
         if time.monotonic() - waited > 5.0:
@@ -173,8 +218,15 @@ def read_replay_imu(path: str) -> ImuLog:
         raise ValueError(f"encoder_bridge.replay_imu_file: {exc}") from None
 
 
-def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
-                stop: threading.Event, imu=None, imu_log: ImuLog | None = None) -> None:
+def replay_loop(
+    node: Node,
+    wheels,
+    log: WheelLog,
+    loop_forever: bool,
+    stop: threading.Event,
+    imu=None,
+    imu_log: ImuLog | None = None,
+) -> None:
     """The log (and its gyro) at its recorded pace, restamped from now on (the stamps keep
     their intervals, the two streams their offsets)."""
     s = node.settings
@@ -182,10 +234,12 @@ def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
     imu_frame = s.frame(s.localisation.imu_frame_id)
     right_field, left_field = _LOG_FIELDS[log.kind]
     cast = int if log.kind == "ticks" else float
-    rows = [(t, 0, (r, l)) for t, r, l in zip(log.t.tolist(), log.right.tolist(),
-                                               log.left.tolist())]
+    rows = [
+        (t, 0, (r, l))
+        for t, r, l in zip(log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False)
+    ]
     if imu is not None:
-        rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist())]
+        rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist(), strict=False)]
         rows.sort(key=lambda row: row[0])
     wait_for_localisation(node, wheels, stop)
     while not stop.is_set():
@@ -197,11 +251,19 @@ def replay_loop(node: Node, wheels, log: WheelLog, loop_forever: bool,
                 return
             stamp = Time.from_sec(wall0 + t - t0)
             if kind:
-                imu.put(Imu(header=Header(stamp=stamp, frame_id=imu_frame),
-                            angular_velocity=Vector3(z=value)))
+                imu.put(
+                    Imu(
+                        header=Header(stamp=stamp, frame_id=imu_frame),
+                        angular_velocity=Vector3(z=value),
+                    )
+                )
                 continue
-            wheels.put(WheelEncoders(header=Header(stamp=stamp, frame_id=frame),
-                                     **{right_field: cast(value[0]), left_field: cast(value[1])}))
+            wheels.put(
+                WheelEncoders(
+                    header=Header(stamp=stamp, frame_id=frame),
+                    **{right_field: cast(value[0]), left_field: cast(value[1])},
+                )
+            )
             node.counters["published"] += 1
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))
@@ -226,13 +288,21 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
                 node.reject(topic, str(exc))
                 return
             for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
-                node.reject(names[lost], f"unpaired {lost} sample: its partner never came "
-                                         f"(window {s.ros2.wheel_pair_window:g} s)")
+                node.reject(
+                    names[lost],
+                    f"unpaired {lost} sample: its partner never came "
+                    f"(window {s.ros2.wheel_pair_window:g} s)",
+                )
             if pair is not None:
-                wheels.put(WheelEncoders(header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns),
-                                                       frame_id=frame),
-                                         right_speed=pair.right_speed, left_speed=pair.left_speed))
+                wheels.put(
+                    WheelEncoders(
+                        header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns), frame_id=frame),
+                        right_speed=pair.right_speed,
+                        left_speed=pair.left_speed,
+                    )
+                )
                 node.counters["published"] += 1
+
         return handler
 
     topics = ros2.topics
@@ -244,14 +314,21 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     # the robot's IMU, as it is (its own stamp and frame: localisation checks both)
     imu = node.publisher(node.keys.imu, Imu)
     ros2.subscribe(topics.imu, Imu, lambda msg, _stamp: imu.put(msg))
-    node.log.info("wheel speeds from ROS 2 %s and %s, IMU from %s (%s format)",
-                  topics.right_wheel.name, topics.left_wheel.name, topics.imu.name,
-                  s.ros2.format)
+    node.log.info(
+        "wheel speeds from ROS 2 %s and %s, IMU from %s (%s format)",
+        topics.right_wheel.name,
+        topics.left_wheel.name,
+        topics.imu.name,
+        s.ros2.format,
+    )
 
 
 def main(argv=None) -> int:
     return service_main(
-        "encoder_bridge", ["kinematics", "encoder_bridge", "ros2"],
+        "encoder_bridge",
+        ["kinematics", "encoder_bridge", "ros2"],
         "Publish wheel encoder samples from a simulated Puzzlebot or a recorded log.",
         "python -m services.encoder_bridge -e tcp/127.0.0.1:7447 --path square",
-        setup, argv)
+        setup,
+        argv,
+    )

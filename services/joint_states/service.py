@@ -3,22 +3,25 @@
 
 from __future__ import annotations
 
-from schemas import JointState, Odometry, WheelEncoders
-
 from odos.runtime import Node, service_main
 from odos.tf import parse_urdf, read_robot_description
+from schemas import JointState, Odometry, WheelEncoders
+
 from .core import WheelJoints
 
 
 def setup(node: Node):
-    joints = WheelJoints(node.settings, parse_urdf(read_robot_description(
-        node.settings.robot_description)))
+    joints = WheelJoints(
+        node.settings, parse_urdf(read_robot_description(node.settings.robot_description))
+    )
     pub = node.publisher(node.keys.joint_states, JointState, ros2_topic="joint_states")
 
-    on_odom = node.relay(node.keys.odom, joints.from_odometry, pub.put, (ValueError,),
-                         joints.warnings)
-    on_wheels = node.relay(node.keys.wheels, joints.from_wheels, pub.put, (ValueError,),
-                           joints.warnings)
+    on_odom = node.relay(
+        node.keys.odom, joints.from_odometry, pub.put, (ValueError,), joints.warnings
+    )
+    on_wheels = node.relay(
+        node.keys.wheels, joints.from_wheels, pub.put, (ValueError,), joints.warnings
+    )
     node.subscribe(node.keys.wheels, WheelEncoders, on_wheels)
     node.subscribe(node.keys.odom, Odometry, on_odom)
     return None
@@ -26,6 +29,10 @@ def setup(node: Node):
 
 def main(argv=None) -> int:
     return service_main(
-        "joint_states", ["kinematics", "joint_states", "ros2"],
+        "joint_states",
+        ["kinematics", "joint_states", "ros2"],
         "Publish the wheel joint states: measured encoder positions, or integrated odometry.",
-        "python -m services.joint_states -e tcp/127.0.0.1:7447", setup, argv)
+        "python -m services.joint_states -e tcp/127.0.0.1:7447",
+        setup,
+        argv,
+    )

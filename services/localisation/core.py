@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
-from schemas import (Header, Imu, Odometry, Point, Pose, PoseWithCovariance, Time, Twist,
-                     TwistWithCovariance, Vector3, WheelEncoders)
-
 from odos.config import Settings
 from odos.odometry import GyroPairing, Update, WheelOdometry
 from odos.tf import quaternion_msg_from_yaw
+from schemas import (
+    Header,
+    Imu,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Time,
+    Twist,
+    TwistWithCovariance,
+    Vector3,
+    WheelEncoders,
+)
 
 #: Variance written for z, roll and pitch (pose) and vy, vz, wx, wy (twist). The robot is planar
 #: and non-holonomic, so these are known to be zero; a tiny positive value keeps the 6x6 matrix
@@ -49,8 +59,9 @@ class Localisation:
         self.imu_frame = settings.frame(settings.localisation.imu_frame_id)
         gyro = self.odometry.gyro
         #: imu_fusion = gyro: wheel samples wait (by stamps) for the gyro to cover them
-        self.pairing = (GyroPairing(gyro, settings.localisation.imu_max_delay)
-                        if gyro is not None else None)
+        self.pairing = (
+            GyroPairing(gyro, settings.localisation.imu_max_delay) if gyro is not None else None
+        )
 
     def offer_wheels(self, msg: WheelEncoders, received: float) -> list:
         """The wheel samples ready to integrate now: this one, or (fusing a gyro) those the gyro
@@ -62,8 +73,10 @@ class Localisation:
     def offer_imu(self, msg: Imu) -> tuple[str, list]:
         """(why refused or '', the wheel samples it releases)."""
         if msg.header.frame_id != self.imu_frame:
-            return (f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
-                    f"{self.imu_frame!r} (localisation.imu_frame_id)"), []
+            return (
+                f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
+                f"{self.imu_frame!r} (localisation.imu_frame_id)"
+            ), []
         reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
         return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)
 
@@ -73,23 +86,39 @@ class Localisation:
         t = msg.header.stamp.to_sec()
         kind = self.input
         if kind == "auto":
-            kind = ("ticks" if msg.right_ticks is not None and msg.left_ticks is not None else
-                    "angles" if msg.right_angle is not None and msg.left_angle is not None else
-                    "speeds")
+            kind = (
+                "ticks"
+                if msg.right_ticks is not None and msg.left_ticks is not None
+                else "angles"
+                if msg.right_angle is not None and msg.left_angle is not None
+                else "speeds"
+            )
         if kind == "ticks":
-            return self.odometry.update_ticks(t, _need(msg.right_ticks, "right_ticks"),
-                                              _need(msg.left_ticks, "left_ticks"), received)
+            return self.odometry.update_ticks(
+                t,
+                _need(msg.right_ticks, "right_ticks"),
+                _need(msg.left_ticks, "left_ticks"),
+                received,
+            )
         if kind == "angles":
-            return self.odometry.update_angles(t, _need(msg.right_angle, "right_angle"),
-                                               _need(msg.left_angle, "left_angle"), received)
-        return self.odometry.update_speeds(t, _need(msg.right_speed, "right_speed"),
-                                           _need(msg.left_speed, "left_speed"), received)
+            return self.odometry.update_angles(
+                t,
+                _need(msg.right_angle, "right_angle"),
+                _need(msg.left_angle, "left_angle"),
+                received,
+            )
+        return self.odometry.update_speeds(
+            t, _need(msg.right_speed, "right_speed"), _need(msg.left_speed, "left_speed"), received
+        )
 
     def stamp_of(self, msg: WheelEncoders) -> Time:
         """The odom's stamp: the sample's, on the reference's clock (localisation.time_offset)."""
         offset_ns = round(self.odometry.cfg.time_offset * 1e9)
-        return Time.from_nanoseconds(msg.header.stamp.to_nanoseconds() + offset_ns) \
-            if offset_ns else msg.header.stamp
+        return (
+            Time.from_nanoseconds(msg.header.stamp.to_nanoseconds() + offset_ns)
+            if offset_ns
+            else msg.header.stamp
+        )
 
     def message(self, stamp: Time) -> Odometry:
         o = self.odometry
@@ -97,12 +126,16 @@ class Localisation:
             header=Header(stamp=stamp, frame_id=self.odom_frame),
             child_frame_id=self.base_frame,
             pose=PoseWithCovariance(
-                pose=Pose(position=Point(x=o.x, y=o.y),
-                          orientation=quaternion_msg_from_yaw(o.theta)),
-                covariance=pose_covariance_6x6(o.cov6)),
+                pose=Pose(
+                    position=Point(x=o.x, y=o.y), orientation=quaternion_msg_from_yaw(o.theta)
+                ),
+                covariance=pose_covariance_6x6(o.cov6),
+            ),
             twist=TwistWithCovariance(
                 twist=Twist(linear=Vector3(x=o.v), angular=Vector3(z=o.w)),
-                covariance=twist_covariance_6x6(o.twist_cov3)))
+                covariance=twist_covariance_6x6(o.twist_cov3),
+            ),
+        )
 
 
 class MissingReading(ValueError):

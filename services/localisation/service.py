@@ -15,11 +15,11 @@ import time
 import msgspec
 import zenoh
 
+from odos.odometry import Status
+from odos.runtime import Node, query_parameters, service_main
 from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders, liveliness_key
 from schemas.codec import DecodeError
 
-from odos.odometry import Status
-from odos.runtime import Node, query_parameters, service_main
 from .core import Localisation, MissingReading
 
 
@@ -68,8 +68,11 @@ def serve_robot(node: Node, settings) -> None:
             node.log.warning(
                 "%s: no gyro sample on %s covers the wheels' stamp %.3f (newest gyro stamp: "
                 "%s): wheels alone. A gyro that stopped, or one on another clock",
-                settings.ns, keys.imu, loc.odometry.stamp,
-                "none" if newest is None else f"{newest:.3f}")
+                settings.ns,
+                keys.imu,
+                loc.odometry.stamp,
+                "none" if newest is None else f"{newest:.3f}",
+            )
 
     def on_wheels(msg: WheelEncoders) -> None:
         for ready in loc.offer_wheels(msg, time.time()):
@@ -91,16 +94,20 @@ def serve_robot(node: Node, settings) -> None:
     def on_set_pose(query: zenoh.Query) -> None:
         try:
             if str(query.key_expr) != keys.set_pose:  # get("**") must not move the robot
-                raise ValueError(f"the query names {str(query.key_expr)!r}; set_pose acts only "
-                                 f"on a query for {keys.set_pose} itself")
+                raise ValueError(
+                    f"the query names {str(query.key_expr)!r}; set_pose acts only "
+                    f"on a query for {keys.set_pose} itself"
+                )
             if query.payload is not None and query.payload.to_bytes():
                 req = set_pose_codec.decode(query.payload.to_bytes())
             else:
                 params = query_parameters(query)
                 missing = [k for k in ("x", "y", "yaw") if k not in params]
                 if missing:
-                    raise ValueError(f"set_pose needs x, y and yaw; {', '.join(missing)} "
-                                     f"missing (?x=1;y=2;yaw=0.5)")
+                    raise ValueError(
+                        f"set_pose needs x, y and yaw; {', '.join(missing)} "
+                        f"missing (?x=1;y=2;yaw=0.5)"
+                    )
                 req = msgspec.convert({k: float(params[k]) for k in ("x", "y", "yaw")}, SetPose)
             loc.odometry.set_pose(req.x, req.y, req.yaw)
         except (DecodeError, ValueError, msgspec.ValidationError) as exc:
@@ -111,8 +118,11 @@ def serve_robot(node: Node, settings) -> None:
         state.save()
         last = loc.odometry.stamp
         stamp = Time.from_sec(last) if last is not None else Time()
-        query.reply(query.key_expr, odom.codec.encode(loc.message(stamp)),
-                    encoding=zenoh.Encoding(odom.codec.encoding))
+        query.reply(
+            query.key_expr,
+            odom.codec.encode(loc.message(stamp)),
+            encoding=zenoh.Encoding(odom.codec.encoding),
+        )
 
     node.queryable(keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry")
 
@@ -131,12 +141,18 @@ def watch_source_restarts(node: Node, ns: str, loc: Localisation) -> None:
         if before is not None and before != pid:
             loc.odometry.source_restarted()
             node.counters["source restarts"] += 1
-            node.log.info("%s: encoder_bridge restarted (pid %d -> %d): its next sample is the "
-                          "reference", ns, before, pid)
+            node.log.info(
+                "%s: encoder_bridge restarted (pid %d -> %d): its next sample is the reference",
+                ns,
+                before,
+                pid,
+            )
 
     sub = node.session.liveliness().declare_subscriber(
         liveliness_key(ns, "encoder_bridge", "*"),
-        lambda s: node.call_handler(on_token, s, "encoder_bridge liveliness"), history=True)
+        lambda s: node.call_handler(on_token, s, "encoder_bridge liveliness"),
+        history=True,
+    )
     node.keep(sub)
 
 
@@ -168,8 +184,9 @@ class StateFile:
             return
         o = self.loc.odometry
         self.node.counters["state restored"] += 1
-        self.node.log.info("continuing from %s: x=%.3f y=%.3f yaw=%.3f", self.path, o.x, o.y,
-                           o.theta)
+        self.node.log.info(
+            "continuing from %s: x=%.3f y=%.3f yaw=%.3f", self.path, o.x, o.y, o.theta
+        )
 
     def save_now_and_then(self) -> None:
         now = time.monotonic()
@@ -191,7 +208,10 @@ class StateFile:
 
 def main(argv=None) -> int:
     return service_main(
-        "localisation", ["kinematics", "localisation", "ros2"],
+        "localisation",
+        ["kinematics", "localisation", "ros2"],
         "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
-        setup, argv)
+        setup,
+        argv,
+    )

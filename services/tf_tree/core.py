@@ -9,12 +9,27 @@ from __future__ import annotations
 
 import logging
 
-from schemas import (Header, JointState, Odometry, TFMessage, Time, Transform, TransformStamped,
-                     Vector3)
-
 from odos.config import Settings
-from odos.tf import (MOVING_TYPES, RigidTransform, RobotModel, TfBuffer, insert_message,
-                     parse_urdf, read_robot_description, transform_stamped)
+from odos.tf import (
+    MOVING_TYPES,
+    RigidTransform,
+    RobotModel,
+    TfBuffer,
+    insert_message,
+    parse_urdf,
+    read_robot_description,
+    transform_stamped,
+)
+from schemas import (
+    Header,
+    JointState,
+    Odometry,
+    TFMessage,
+    Time,
+    Transform,
+    TransformStamped,
+    Vector3,
+)
 
 log = logging.getLogger("odos.tf_tree")
 
@@ -43,10 +58,15 @@ class TfTree:
         if p.publish_map_to_odom:
             m = p.map_to_odom
             tf = RigidTransform.from_xyz_rpy(m[:3], m[3:])
-            out.append(transform_stamped(p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id),
-                              stamp, tf))
+            out.append(
+                transform_stamped(
+                    p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id), stamp, tf
+                )
+            )
         for j in self.robot.fixed_joints:
-            out.append(transform_stamped(self.frame(j.parent), self.frame(j.child), stamp, j.transform()))
+            out.append(
+                transform_stamped(self.frame(j.parent), self.frame(j.child), stamp, j.transform())
+            )
         for msg in out:
             insert_message(self.buffer, msg, static=True, authority="urdf")
         return TFMessage(transforms=out)
@@ -56,8 +76,10 @@ class TfTree:
         last = self._last_stamp.get(source)
         self._last_stamp[source] = ns
         if last is not None and ns < last:
-            self.warnings.append(f"time moved backwards on {source} ({ns / 1e9:.3f} s < "
-                                 f"{last / 1e9:.3f} s): clearing the buffer")
+            self.warnings.append(
+                f"time moved backwards on {source} ({ns / 1e9:.3f} s < "
+                f"{last / 1e9:.3f} s): clearing the buffer"
+            )
             self.buffer.clear()
             self._last_stamp = {source: ns}
             return True
@@ -70,16 +92,21 @@ class TfTree:
         odom_frame = self.frame(self.settings.localisation.odom_frame_id)
         base_frame = self.frame(self.settings.localisation.base_frame_id)
         if (msg.header.frame_id, msg.child_frame_id) != (odom_frame, base_frame):
-            raise FrameError(f"odometry frames not the configured ones: "
-                             f"{msg.header.frame_id!r} -> {msg.child_frame_id!r}, expected "
-                             f"{odom_frame!r} -> {base_frame!r}")
+            raise FrameError(
+                f"odometry frames not the configured ones: "
+                f"{msg.header.frame_id!r} -> {msg.child_frame_id!r}, expected "
+                f"{odom_frame!r} -> {base_frame!r}"
+            )
         self._time_moved_backwards("odom", msg.header.stamp)
         p = msg.pose.pose
         ts = TransformStamped(
             header=Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id),
             child_frame_id=msg.child_frame_id,
-            transform=Transform(translation=Vector3(x=p.position.x, y=p.position.y,
-                                                    z=p.position.z), rotation=p.orientation))
+            transform=Transform(
+                translation=Vector3(x=p.position.x, y=p.position.y, z=p.position.z),
+                rotation=p.orientation,
+            ),
+        )
         insert_message(self.buffer, ts, static=False, authority="odom")
         return TFMessage(transforms=[ts])
 
@@ -87,15 +114,17 @@ class TfTree:
         """Moving joints at the JointState's stamp; joints the URDF does not know are ignored."""
         if len(msg.name) != len(msg.position):
             raise JointStateError(
-                f"JointState has {len(msg.name)} names but {len(msg.position)} positions")
+                f"JointState has {len(msg.name)} names but {len(msg.position)} positions"
+            )
         self._time_moved_backwards("joint_states", msg.header.stamp)
         out = []
-        for name, position in zip(msg.name, msg.position):
+        for name, position in zip(msg.name, msg.position, strict=False):
             j = self.robot.joints.get(name)
             if j is None or j.type not in MOVING_TYPES:
                 continue
-            ts = transform_stamped(self.frame(j.parent), self.frame(j.child), msg.header.stamp,
-                        j.transform(position))
+            ts = transform_stamped(
+                self.frame(j.parent), self.frame(j.child), msg.header.stamp, j.transform(position)
+            )
             insert_message(self.buffer, ts, static=False, authority="joint_states")
             out.append(ts)
         return TFMessage(transforms=out)

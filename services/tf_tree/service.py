@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import zenoh
 
-from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamped
-
 from odos.runtime import Node, query_parameters, service_main
 from odos.tf import TransformError, transform_stamped
+from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamped
 
 from .core import FrameError, JointStateError, TfTree
 
@@ -37,10 +36,12 @@ def setup(node: Node):
         out = tree.from_joint_state(msg)
         return out if out.transforms else None
 
-    on_odom = node.relay(node.keys.odom, tree.from_odometry, tf_pub.put, (FrameError,),
-                         tree.warnings)
-    on_joints = node.relay(node.keys.joint_states, joints_to_tf, tf_pub.put, (JointStateError,),
-                           tree.warnings)
+    on_odom = node.relay(
+        node.keys.odom, tree.from_odometry, tf_pub.put, (FrameError,), tree.warnings
+    )
+    on_joints = node.relay(
+        node.keys.joint_states, joints_to_tf, tf_pub.put, (JointStateError,), tree.warnings
+    )
 
     ts_codec = Codec(TransformStamped)
 
@@ -55,25 +56,34 @@ def setup(node: Node):
             query.reply_err(f"InvalidArgument: {exc}")
             return
         msg = transform_stamped(target, source, Time.from_nanoseconds(at), tf)
-        query.reply(query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding))
+        query.reply(
+            query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding)
+        )
 
     def on_static_query(query: zenoh.Query) -> None:
-        query.reply(node.keys.tf_static, static_payload,
-                    encoding=zenoh.Encoding(static_pub.codec.encoding))
+        query.reply(
+            node.keys.tf_static, static_payload, encoding=zenoh.Encoding(static_pub.codec.encoding)
+        )
 
     node.subscribe(node.keys.odom, Odometry, on_odom)
     node.subscribe(node.keys.joint_states, JointState, on_joints)
     node.queryable(node.keys.tf_lookup, on_lookup, answers="geometry_msgs/msg/TransformStamped")
     node.queryable(node.keys.tf_static, on_static_query, answers="tf2_msgs/msg/TFMessage")
     static_pub.put(statics)  # and, with ros2 on, once into the transient-local ROS cache
-    node.log.info("%d static transforms from %s", len(statics.transforms),
-                  node.settings.robot_description or "the bundled Puzzlebot URDF")
+    node.log.info(
+        "%d static transforms from %s",
+        len(statics.transforms),
+        node.settings.robot_description or "the bundled Puzzlebot URDF",
+    )
     return None
 
 
 def main(argv=None) -> int:
     return service_main(
-        "tf_tree", ["localisation", "tf_tree", "ros2"],
+        "tf_tree",
+        ["localisation", "tf_tree", "ros2"],
         "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
         "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
-        setup, argv)
+        setup,
+        argv,
+    )

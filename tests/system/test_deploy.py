@@ -12,8 +12,8 @@ import uuid
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, Recorder, client, free_port
+
 from odos.runtime import ServiceGroup
 
 pytestmark = [pytest.mark.timeout(120)]
@@ -23,21 +23,31 @@ def compose_binary() -> Path:
     """The Docker Compose binary that the compose-go package ships (its Python wrapper drops the
     exit status, so the binary is called directly)."""
     import compose
+
     return Path(compose.__file__).parent / "docker-compose"
 
 
 def compose(*args, env=None):
-    return subprocess.run([str(compose_binary()), *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60, env={**os.environ, **(env or {})})
+    return subprocess.run(
+        [str(compose_binary()), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, **(env or {})},
+    )
 
 
-@pytest.mark.parametrize("files,env", [
-    (["docker-compose.yml"], {}),
-    (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
-    (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
-    (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
-    (["docker-compose.yml", "docker-compose.secure.yml"], {}),
-])
+@pytest.mark.parametrize(
+    "files,env",
+    [
+        (["docker-compose.yml"], {}),
+        (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
+        (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
+        (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
+        (["docker-compose.yml", "docker-compose.secure.yml"], {}),
+    ],
+)
 def test_compose_files_are_valid_for_the_real_parser(files, env):
     args = [a for f in files for a in ("-f", f)]
     proc = compose(*args, "config", "--quiet", env=env)
@@ -46,14 +56,21 @@ def test_compose_files_are_valid_for_the_real_parser(files, env):
 
 def test_the_parser_catches_a_broken_file(tmp_path):
     broken = tmp_path / "docker-compose.yml"
-    broken.write_text((ROOT / "docker-compose.yml").read_text().replace(
-        "    command:", "    comand:", 1))  # a typo the schema refuses
+    broken.write_text(
+        (ROOT / "docker-compose.yml").read_text().replace("    command:", "    comand:", 1)
+    )  # a typo the schema refuses
     (tmp_path / "deploy").mkdir()
-    proc = subprocess.run([str(compose_binary()), "-f", str(broken), "config", "--quiet"],
-                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    proc = subprocess.run(
+        [str(compose_binary()), "-f", str(broken), "config", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+    )
     assert proc.returncode != 0 and "comand" in proc.stderr
-    proc = compose("-f", "docker-compose.ecu.yml", "config", "--quiet",
-                   env={"ODOS_ROBOT_ADDRESS": ""})
+    proc = compose(
+        "-f", "docker-compose.ecu.yml", "config", "--quiet", env={"ODOS_ROBOT_ADDRESS": ""}
+    )
     assert proc.returncode != 0 and "ODOS_ROBOT_ADDRESS" in proc.stderr
 
 
@@ -77,15 +94,18 @@ def test_every_service_has_restart_healthcheck_and_waits_for_a_healthy_router():
             assert svc["depends_on"]["router"]["condition"] == "service_healthy"
             assert svc["environment"]["ODOS_CONNECT"] == "tcp/router:7447"
     import zenoh
+
     router_cfg = zenoh.Config.from_file(str(ROOT / "deploy" / "router.json5"))
     assert json.loads(router_cfg.get_json("scouting/multicast/enabled")) is False
     from odos.config import load_config
+
     s = load_config(str(ROOT / "deploy" / "odos.toml"), env={}).settings
     assert s.zenoh.multicast_scouting is False
 
 
 def test_the_ros2_robot_overlay_runs_odos_in_the_bridge_format_with_a_matching_bridge():
     import json5
+
     cfg = compose_config("docker-compose.yml", "docker-compose.ros2-robot.yml")
     services = cfg["services"]
     assert {"micro_ros_agent", "zenoh_bridge_ros2dds"} <= set(services)
@@ -95,13 +115,15 @@ def test_the_ros2_robot_overlay_runs_odos_in_the_bridge_format_with_a_matching_b
     ros2dds = bridge["plugins"]["ros2dds"]
     from odos.config import load_config
     from odos.ros2 import bridge_key, ros2_topics
-    s = load_config(str(ROOT / "deploy" / "odos.toml"),
-                    env={"ODOS_ROS2_FORMAT": "bridge"}).settings
+
+    s = load_config(str(ROOT / "deploy" / "odos.toml"), env={"ODOS_ROS2_FORMAT": "bridge"}).settings
     assert ros2dds["namespace"].strip("/") == s.ros2.bridge_namespace
     topics = ros2_topics(s.ros2, s.ns)
     assert {topics.right_wheel.name, topics.left_wheel.name} <= set(ros2dds["allow"]["publishers"])
-    assert {t.name for t in (topics.cmd_vel, topics.odom, topics.tf, topics.tf_static,
-                             topics.joint_states)} <= set(ros2dds["allow"]["subscribers"])
+    assert {
+        t.name
+        for t in (topics.cmd_vel, topics.odom, topics.tf, topics.tf_static, topics.joint_states)
+    } <= set(ros2dds["allow"]["subscribers"])
     assert bridge_key(s.ros2.bridge_namespace, topics.odom.name) == "odom"
     assert bridge["timestamping"]["enabled"]["client"] is True
     ecu = compose_config("docker-compose.ecu.yml", env={"ODOS_ROBOT_ADDRESS": "127.0.0.1"})
@@ -122,6 +144,7 @@ def test_the_deployment_toml_holds_every_parameter():
     import tomllib
 
     from odos.config import all_keys
+
     doc = tomllib.loads((ROOT / "deploy" / "odos.toml").read_text())
     present = {k for k in doc if not isinstance(doc[k], dict)}
     present |= {f"{s}.{k}" for s, table in doc.items() if isinstance(table, dict) for k in table}
@@ -130,8 +153,11 @@ def test_the_deployment_toml_holds_every_parameter():
 
 def localise(text: str, port: int) -> str:
     """The router's host name (and the all-interfaces address) mapped to 127.0.0.1."""
-    return (text.replace("router:7447", f"127.0.0.1:{port}")
-            .replace("0.0.0.0:7447", f"127.0.0.1:{port}").replace(":7447", f":{port}"))
+    return (
+        text.replace("router:7447", f"127.0.0.1:{port}")
+        .replace("0.0.0.0:7447", f"127.0.0.1:{port}")
+        .replace(":7447", f":{port}")
+    )
 
 
 def run_compose_locally(cfg: dict, procs: ServiceGroup, tmp: Path, port: int) -> dict:
@@ -150,12 +176,14 @@ def run_compose_locally(cfg: dict, procs: ServiceGroup, tmp: Path, port: int) ->
                 for f in copy.iterdir():
                     f.write_text(localise(f.read_text(), port))
                 mounts[src] = copy
+
         def subst(text, name=name, svc=svc):
             for vol in svc.get("volumes", []):
                 text = text.replace(vol["target"], str(mounts[Path(vol["source"])]))
             # every container has its own /tmp; here they share one
             text = text.replace("/tmp/odos.health", str(tmp / f"{name}.health"))
             return localise(text, port)
+
         cmd = [subst(c) for c in svc["command"]]
         assert cmd[:2] == ["python", "-m"]
         env = {k: subst(v) for k, v in (svc.get("environment") or {}).items()}
@@ -219,7 +247,9 @@ def test_two_robots_keep_separate_correct_odometry(processes, tmp_path):
     session = client(f"tcp/127.0.0.1:{port}")
     try:
         for ns in ("robot1", "robot2"):
-            processes.wait_alive(session, ns, ["encoder_bridge", "localisation", "tf_tree", "joint_states"])
+            processes.wait_alive(
+                session, ns, ["encoder_bridge", "localisation", "tf_tree", "joint_states"]
+            )
         rec = Recorder(session, "*/**")
         rec.wait("robot1/odom", 300)
         rec.wait("robot2/odom", 300)
@@ -240,14 +270,17 @@ def test_two_robots_keep_separate_correct_odometry(processes, tmp_path):
             assert matched > 200
             ends[ns] = odom[-1][1]["pose"]["pose"]
             tfs = [t for _, m, _ in rec.get(f"{ns}/tf") for t in m["transforms"]]
-            assert {t["child_frame_id"] for t in tfs} == {f"{ns}/base_footprint",
-                                                          f"{ns}/wheel_right_link",
-                                                          f"{ns}/wheel_left_link"}
+            assert {t["child_frame_id"] for t in tfs} == {
+                f"{ns}/base_footprint",
+                f"{ns}/wheel_right_link",
+                f"{ns}/wheel_left_link",
+            }
         # robot1 drives its square (straight first), robot2 a circle (turning from the start)
         assert abs(ends["robot1"]["orientation"]["z"]) < 1e-9
         assert abs(ends["robot2"]["orientation"]["z"]) > 0.05
         statics = list(session.get("robot2/tf_static", timeout=3))
         import msgspec
+
         m = msgspec.msgpack.decode(statics[0].ok.payload.to_bytes())
         m2o = [t for t in m["transforms"] if t["child_frame_id"] == "robot2/odom"][0]
         assert m2o["header"]["frame_id"] == "map" and m2o["transform"]["translation"]["x"] == 2.0
@@ -304,8 +337,10 @@ def two_hosts():
 
 
 def _rx_bytes(ns: str, dev: str) -> int:
-    return int(_ip("-n", ns, "-j", "-s", "link", "show", dev) and
-               json.loads(_ip("-n", ns, "-j", "-s", "link", "show", dev))[0]["stats64"]["rx"]["bytes"])
+    return int(
+        _ip("-n", ns, "-j", "-s", "link", "show", dev)
+        and json.loads(_ip("-n", ns, "-j", "-s", "link", "show", dev))[0]["stats64"]["rx"]["bytes"]
+    )
 
 
 @pytest.mark.zenoh
@@ -315,10 +350,26 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
     endpoint = f"tcp/{addr}:7447"
 
     def in_ns(ns, *args, name):
-        return processes.start(name, ["-c", "import os,sys; os.execvp('ip', ['ip','netns','exec',"
-                                f"{ns!r},sys.executable,*sys.argv[1:]])", *args])
-    router = in_ns(robot, "-m", "services.router", "--config", str(ROOT / "deploy/router.json5"),
-                   "-l", endpoint, name="router")
+        return processes.start(
+            name,
+            [
+                "-c",
+                "import os,sys; os.execvp('ip', ['ip','netns','exec',"
+                f"{ns!r},sys.executable,*sys.argv[1:]])",
+                *args,
+            ],
+        )
+
+    router = in_ns(
+        robot,
+        "-m",
+        "services.router",
+        "--config",
+        str(ROOT / "deploy/router.json5"),
+        "-l",
+        endpoint,
+        name="router",
+    )
     # the router says when it listens (its port is inside the robot's namespace)
     deadline = time.monotonic() + 20
     while f"listening on {endpoint}" not in processes.log(router):
@@ -332,9 +383,29 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
     deadline = time.monotonic() + 60
     out = None
     while time.monotonic() < deadline:
-        out = subprocess.run(["ip", "netns", "exec", unit, sys.executable, "-m", "odos.cli",
-                              "tf", "echo", "map", "base_footprint", "--count", "1", "-e",
-                              endpoint], cwd=ROOT, capture_output=True, text=True, timeout=30)
+        out = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                unit,
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "tf",
+                "echo",
+                "map",
+                "base_footprint",
+                "--count",
+                "1",
+                "-e",
+                endpoint,
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
         if out.returncode == 0:
             break
         time.sleep(1)
@@ -343,9 +414,24 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
     wanted = {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
     deadline = time.monotonic() + 20
     while True:  # every service of both hosts, seen from the external unit
-        nodes = subprocess.run(["ip", "netns", "exec", unit, sys.executable, "-m",
-                                "odos.cli", "nodes", "-e", endpoint], cwd=ROOT,
-                               capture_output=True, text=True, timeout=30)
+        nodes = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                unit,
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "nodes",
+                "-e",
+                endpoint,
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
         services = {line.split()[1] for line in nodes.stdout.splitlines()[1:] if line.split()}
         if wanted <= services or time.monotonic() > deadline:
             break

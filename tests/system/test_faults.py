@@ -13,7 +13,6 @@ import time
 
 import psutil
 import pytest
-
 from conftest import ROOT, Recorder, client, free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
@@ -39,7 +38,7 @@ def first_after(rec: Recorder, key: str, t: float, timeout: float = 15.0):
 
 def pose(sample) -> tuple[float, float, float]:
     p = sample[1]["pose"]
-    p = p["pose"] if "pose" in p else p
+    p = p.get("pose", p)
     q = p["orientation"]
     return p["position"]["x"], p["position"]["y"], 2 * math.atan2(q["z"], q["w"])
 
@@ -58,10 +57,23 @@ def error_to_truth(rec: Recorder, odom_sample) -> float:
 def up(tmp_path):
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.Popen([sys.executable, "-m", "odos.cli", "up", "-l",
-                             f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")})
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            f"tcp/127.0.0.1:{port}",
+            "--log-dir",
+            str(log_dir),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+    )
     line = ""
     deadline = time.monotonic() + 40
     while not line.startswith("x ") and time.monotonic() < deadline and proc.poll() is None:
@@ -79,8 +91,11 @@ def up(tmp_path):
 @pytest.mark.parametrize("service", ["localisation", "tf_tree", "joint_states"])
 def test_a_killed_service_is_back_within_two_seconds(up, service):
     proc, endpoint, log_dir = up
-    key = {"localisation": "puzzlebot/odom", "tf_tree": "puzzlebot/tf",
-           "joint_states": "puzzlebot/joint_states"}[service]
+    key = {
+        "localisation": "puzzlebot/odom",
+        "tf_tree": "puzzlebot/tf",
+        "joint_states": "puzzlebot/joint_states",
+    }[service]
     with client(endpoint) as session:
         rec = Recorder(session, "puzzlebot/**")
         rec.wait("puzzlebot/ground_truth", 100)

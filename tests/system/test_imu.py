@@ -10,9 +10,9 @@ import time
 
 import msgspec
 import pytest
+from conftest import SERVICES, Recorder, client, node_info, service_group, start_router
 from rosbags.typesys import Stores, get_typestore
 
-from conftest import SERVICES, Recorder, client, node_info, service_group, start_router
 from odos.tf import yaw_from_quaternion
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
@@ -23,22 +23,28 @@ R, B = 0.05, 0.19
 
 def ros_imu(t_ns: int, gz: float, frame: str = "imu_link") -> bytes:
     T = STORE.types
-    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
-        sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame)
+    header = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9),
+        frame_id=frame,
+    )
     import numpy as np
+
     msg = T["sensor_msgs/msg/Imu"](
-        header=header, orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        header=header,
+        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=np.array([-1.0] + [0.0] * 8),
         angular_velocity=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=gz),
         angular_velocity_covariance=np.zeros(9),
         linear_acceleration=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81),
-        linear_acceleration_covariance=np.zeros(9))
+        linear_acceleration_covariance=np.zeros(9),
+    )
     return bytes(STORE.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
 
 
 def cdr_float(value: float) -> bytes:
-    return bytes(STORE.serialize_cdr(STORE.types["std_msgs/msg/Float32"](data=value),
-                                     "std_msgs/msg/Float32"))
+    return bytes(
+        STORE.serialize_cdr(STORE.types["std_msgs/msg/Float32"](data=value), "std_msgs/msg/Float32")
+    )
 
 
 def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
@@ -48,8 +54,9 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
     group = service_group(tmp_path)
     endpoint = start_router(group)
     for name in SERVICES:
-        group.start_service(name, "-e", endpoint, "-p", "ros2.format=bridge",
-                            "-p", "localisation.imu_fusion=gyro")
+        group.start_service(
+            name, "-e", endpoint, "-p", "ros2.format=bridge", "-p", "localisation.imu_fusion=gyro"
+        )
     with group, client(endpoint) as bridge:
         group.wait_alive(bridge, "puzzlebot", SERVICES)
         native = Recorder(bridge, "puzzlebot/imu")
@@ -91,20 +98,34 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
     group = service_group(tmp_path)
     endpoint = start_router(group)
     for name in ("encoder_bridge", "localisation"):
-        group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
-                            "-p", "encoder_bridge.imu_rate_hz=0")
+        group.start_service(
+            name,
+            "-e",
+            endpoint,
+            "-p",
+            "localisation.imu_fusion=gyro",
+            "-p",
+            "encoder_bridge.imu_rate_hz=0",
+        )
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         odom = Recorder(peer, "puzzlebot/odom")
         last = {}
 
         def encode(t: float, gz, frame="imu_link") -> bytes:
-            return msgspec.msgpack.encode({"header": {"stamp": {"sec": int(t // 1),
-                                                                "nanosec": int(t % 1 * 1e9)},
-                                                      "frame_id": frame},
-                                           "angular_velocity": {"x": 0.0, "y": 0.0, "z": gz}})
-        imu = peer.declare_publisher("puzzlebot/imu",
-                                     encoding="application/msgpack;sensor_msgs/msg/Imu")
+            return msgspec.msgpack.encode(
+                {
+                    "header": {
+                        "stamp": {"sec": int(t // 1), "nanosec": int(t % 1 * 1e9)},
+                        "frame_id": frame,
+                    },
+                    "angular_velocity": {"x": 0.0, "y": 0.0, "z": gz},
+                }
+            )
+
+        imu = peer.declare_publisher(
+            "puzzlebot/imu", encoding="application/msgpack;sensor_msgs/msg/Imu"
+        )
 
         def on_truth(sample) -> None:  # a gyro that tells the truth, stamped as the wheels
             msg = msgspec.msgpack.decode(sample.payload.to_bytes())
@@ -116,17 +137,20 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
                 imu.put(encode(t, rate))
                 last["sent"] = last.get("sent", 0) + 1
             last.update(t=t, yaw=yaw)
+
         truth = peer.declare_subscriber("puzzlebot/ground_truth", on_truth)
         deadline = time.monotonic() + 20
         while last.get("sent", 0) < 300:  # 3 s fused
             assert time.monotonic() < deadline
             time.sleep(0.05)
         t_bad = last["t"] + 0.002
-        for payload in (b"\xc1 not msgpack",
-                        encode(t_bad, float("nan")),
-                        encode(t_bad, 0.1, frame="base_link"),
-                        encode(t_bad - 10.0, 0.1),
-                        encode(t_bad + 0.001, 400.0)):
+        for payload in (
+            b"\xc1 not msgpack",
+            encode(t_bad, float("nan")),
+            encode(t_bad, 0.1, frame="base_link"),
+            encode(t_bad - 10.0, 0.1),
+            encode(t_bad + 0.001, 400.0),
+        ):
             imu.put(payload)
         time.sleep(0.5)
         last["stop"] = True
@@ -139,16 +163,25 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
         assert sum(rejected.values()) == 5, rejected  # each lie once, under its reason
         # not MessagePack, and NaN (a Finite field): both refused by the schema's decoder
         assert rejected["rejected puzzlebot/imu: sensor_msgs/msg/Imu"] == 2, rejected
-        for reason in ("frame_id 'base_link' is not the IMU frame", "out-of-order stamp",
-                       "beyond max_gyro_rate", "angular_velocity.z"):
+        for reason in (
+            "frame_id 'base_link' is not the IMU frame",
+            "out-of-order stamp",
+            "beyond max_gyro_rate",
+            "angular_velocity.z",
+        ):
             assert any(reason in k for k in rejected), (reason, rejected)
         assert info["gyro lost: wheels alone"] == 1, info
         # the odom's heading never jumps: at most a 10 ms step of the 0.5 rad/s turn
-        poses = [yaw_from_quaternion(**{k: d["pose"]["pose"]["orientation"][k]
-                                        for k in ("x", "y", "z", "w")})
-                 for _, d, _ in odom.get("puzzlebot/odom")]
-        steps = [abs(math.remainder(float(b) - float(a), 2 * math.pi))
-                 for a, b in zip(poses, poses[1:])]
+        poses = [
+            yaw_from_quaternion(
+                **{k: d["pose"]["pose"]["orientation"][k] for k in ("x", "y", "z", "w")}
+            )
+            for _, d, _ in odom.get("puzzlebot/odom")
+        ]
+        steps = [
+            abs(math.remainder(float(b) - float(a), 2 * math.pi))
+            for a, b in zip(poses, poses[1:], strict=False)
+        ]
         assert len(steps) > 400 and max(steps) < 0.02, max(steps)
 
 
@@ -161,12 +194,21 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
     from odos.odometry import LocalisationParameters, replay
     from odos.trajectory import ImuLog, WheelLog
     from schemas import Time
+
     group = service_group(tmp_path)
     endpoint = start_router(group)
     with group, client(endpoint) as peer:
         seen = Recorder(peer, "puzzlebot/**")  # before the services: nothing is missed
-        params = ("-p", "localisation.imu_fusion=gyro", "-p", "encoder_bridge.slip_rate=0.5",
-                  "-p", "localisation.kr=1e-4", "-p", "localisation.kl=1e-4")
+        params = (
+            "-p",
+            "localisation.imu_fusion=gyro",
+            "-p",
+            "encoder_bridge.slip_rate=0.5",
+            "-p",
+            "localisation.kr=1e-4",
+            "-p",
+            "localisation.kl=1e-4",
+        )
         for name in ("encoder_bridge", "localisation"):
             group.start_service(name, "-e", endpoint, *params)
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
@@ -178,14 +220,23 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
 
     def sec(header) -> float:
         return Time(**header["stamp"]).to_sec()
+
     t = np.array([sec(d["header"]) for _, d, _ in wheels])
-    log = WheelLog("ticks", t, np.array([d["right_ticks"] for _, d, _ in wheels]),
-                   np.array([d["left_ticks"] for _, d, _ in wheels]))
-    imu = ImuLog(np.array([sec(d["header"]) for _, d, _ in gyro]),
-                 np.array([d["angular_velocity"]["z"] for _, d, _ in gyro]))
+    log = WheelLog(
+        "ticks",
+        t,
+        np.array([d["right_ticks"] for _, d, _ in wheels]),
+        np.array([d["left_ticks"] for _, d, _ in wheels]),
+    )
+    imu = ImuLog(
+        np.array([sec(d["header"]) for _, d, _ in gyro]),
+        np.array([d["angular_velocity"]["z"] for _, d, _ in gyro]),
+    )
     offline = replay(log, LocalisationParameters(imu_fusion="gyro", kr=1e-4, kl=1e-4), imu=imu)
-    by_stamp = {round(float(s), 9): (x, y, th) for s, x, y, th in
-                zip(offline.t, offline.x, offline.y, offline.theta)}
+    by_stamp = {
+        round(float(s), 9): (x, y, th)
+        for s, x, y, th in zip(offline.t, offline.x, offline.y, offline.theta, strict=False)
+    }
     compared = 0
     for _, d, _ in odom[:-20]:  # the last few may still wait for their gyro offline too
         stamp = round(sec(d["header"]), 9)
@@ -202,11 +253,11 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
 #: serialises from them: an independent implementation of the rmw_zenoh side)
 MSG_FILES = {
     "sensor_msgs/msg/Imu": "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\n"
-                           "float64[9] orientation_covariance\n"
-                           "geometry_msgs/Vector3 angular_velocity\n"
-                           "float64[9] angular_velocity_covariance\n"
-                           "geometry_msgs/Vector3 linear_acceleration\n"
-                           "float64[9] linear_acceleration_covariance\n",
+    "float64[9] orientation_covariance\n"
+    "geometry_msgs/Vector3 angular_velocity\n"
+    "float64[9] angular_velocity_covariance\n"
+    "geometry_msgs/Vector3 linear_acceleration\n"
+    "float64[9] linear_acceleration_covariance\n",
     "std_msgs/msg/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
     "builtin_interfaces/msg/Time": "int32 sec\nuint32 nanosec\n",
     "geometry_msgs/msg/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
@@ -222,30 +273,50 @@ def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
     import zenoh_ros2_sdk.message_registry as registry
     import zenoh_ros2_sdk.session as sdk_session
     from zenoh_ros2_sdk import ROS2Publisher
+
     for name, text in MSG_FILES.items():
         path = tmp_path / "msgs" / f"{name}.msg"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
     monkeypatch.setattr(registry, "_registry", registry.MessageRegistry(str(tmp_path / "msgs")))
-    monkeypatch.setenv("ZENOH_CONFIG_OVERRIDE", 'mode="client";listen/endpoints=[];'
-                       'scouting/multicast/enabled=false')
+    monkeypatch.setenv(
+        "ZENOH_CONFIG_OVERRIDE",
+        'mode="client";listen/endpoints=[];scouting/multicast/enabled=false',
+    )
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)
     port = int(endpoint.rsplit(":", 1)[1])
     for name in ("encoder_bridge", "localisation"):
-        group.start_service(name, "-e", endpoint, "-p", "ros2.format=rmw_zenoh",
-                            "-p", "localisation.imu_fusion=gyro")
+        group.start_service(
+            name,
+            "-e",
+            endpoint,
+            "-p",
+            "ros2.format=rmw_zenoh",
+            "-p",
+            "localisation.imu_fusion=gyro",
+        )
     try:
         with group, client(endpoint) as peer:
             group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
             native = Recorder(peer, "puzzlebot/imu")
             odom = Recorder(peer, "puzzlebot/odom")
-            imu = ROS2Publisher(topic="/imu", msg_type="sensor_msgs/msg/Imu",
-                                router_ip="127.0.0.1", router_port=port)
+            imu = ROS2Publisher(
+                topic="/imu",
+                msg_type="sensor_msgs/msg/Imu",
+                router_ip="127.0.0.1",
+                router_port=port,
+            )
             assert imu.type_hash == STORE.hash_rihs01("sensor_msgs/msg/Imu")
-            wheels = [ROS2Publisher(topic=t, msg_type="std_msgs/msg/Float32",
-                                    router_ip="127.0.0.1", router_port=port)
-                      for t in ("/VelocityEncR", "/VelocityEncL")]
+            wheels = [
+                ROS2Publisher(
+                    topic=t,
+                    msg_type="std_msgs/msg/Float32",
+                    router_ip="127.0.0.1",
+                    router_port=port,
+                )
+                for t in ("/VelocityEncR", "/VelocityEncL")
+            ]
             deadline = time.monotonic() + 10
             while not all(p.pub.matching_status.matching for p in (imu, *wheels)):
                 assert time.monotonic() < deadline, "the ROS topics are not subscribed"
@@ -260,14 +331,19 @@ def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
                 rate = R * (wr - wl) / B
                 turned += rate * 0.01
                 imu.publish(
-                    header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
-                        sec=now // 10**9, nanosec=now % 10**9), frame_id="imu_link"),
+                    header=T["std_msgs/msg/Header"](
+                        stamp=T["builtin_interfaces/msg/Time"](
+                            sec=now // 10**9, nanosec=now % 10**9
+                        ),
+                        frame_id="imu_link",
+                    ),
                     orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
                     orientation_covariance=np.array([-1.0] + [0.0] * 8),
                     angular_velocity=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=rate),
                     angular_velocity_covariance=np.zeros(9),
                     linear_acceleration=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81),
-                    linear_acceleration_covariance=np.zeros(9))
+                    linear_acceleration_covariance=np.zeros(9),
+                )
                 time.sleep(0.01)
             got = native.wait("puzzlebot/imu", len(steps))
             assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B)
@@ -296,8 +372,15 @@ def test_a_late_gyro_is_waited_for_up_to_imu_max_delay(tmp_path, latency, fused)
     group = service_group(tmp_path)
     endpoint = start_router(group)
     for name in ("encoder_bridge", "localisation"):
-        group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
-                            "-p", f"encoder_bridge.imu_latency={latency}")
+        group.start_service(
+            name,
+            "-e",
+            endpoint,
+            "-p",
+            "localisation.imu_fusion=gyro",
+            "-p",
+            f"encoder_bridge.imu_latency={latency}",
+        )
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         odom = Recorder(peer, "puzzlebot/odom")
@@ -316,21 +399,34 @@ def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
     from odos.odometry import LocalisationParameters, replay
     from odos.simulation import SimulationParameters, simulate_log
     from odos.trajectory import read_wheel_log
+
     log, imu, _, _ = simulate_log(3.0, SimulationParameters(slip_rate=1.0))
     csv = tmp_path / "run.csv"
-    np.savetxt(csv, np.column_stack([log.t, log.right, log.left,
-                                     np.interp(log.t, imu.t, imu.gz)]),
-               fmt=["%.6f", "%d", "%d", "%.9f"], delimiter=",", header="t,ticks_r,ticks_l,gz",
-               comments="")
+    np.savetxt(
+        csv,
+        np.column_stack([log.t, log.right, log.left, np.interp(log.t, imu.t, imu.gz)]),
+        fmt=["%.6f", "%d", "%d", "%.9f"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l,gz",
+        comments="",
+    )
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)
     with group, client(endpoint) as peer:
         odom = Recorder(peer, "puzzlebot/odom")
         gyro = Recorder(peer, "puzzlebot/imu")
         for name in ("localisation", "encoder_bridge"):
-            group.start_service(name, "-e", endpoint, "-p", "localisation.imu_fusion=gyro",
-                                "-p", "encoder_bridge.source=replay",
-                                "-p", f"encoder_bridge.replay_file={csv}")
+            group.start_service(
+                name,
+                "-e",
+                endpoint,
+                "-p",
+                "localisation.imu_fusion=gyro",
+                "-p",
+                "encoder_bridge.source=replay",
+                "-p",
+                f"encoder_bridge.replay_file={csv}",
+            )
         got = odom.wait("puzzlebot/odom", len(log.t) - 2, timeout=30)
         assert len(gyro.wait("puzzlebot/imu", len(log.t))) == len(log.t)
         time.sleep(0.3)
@@ -342,5 +438,8 @@ def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
     assert last["position"]["x"] == pytest.approx(offline.x[k], abs=1e-6)
     assert last["position"]["y"] == pytest.approx(offline.y[k], abs=1e-6)
     assert float(yaw_from_quaternion(**last["orientation"])) == pytest.approx(
-        offline.theta[k], abs=1e-6)
-    assert info.get("gyro fusion began", 0) >= 1 and not any("rejected" in key for key in info), info
+        offline.theta[k], abs=1e-6
+    )
+    assert info.get("gyro fusion began", 0) >= 1 and not any("rejected" in key for key in info), (
+        info
+    )

@@ -4,8 +4,8 @@ import math
 
 import msgspec
 import pytest
-
 from conftest import Recorder, client, node_info, wait_alive
+
 from schemas import Codec, Header, SetPose, Time, WheelEncoders
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
@@ -23,8 +23,13 @@ def fed(router, processes):
     sent = [0]
 
     def send(t, right, left):
-        pub.put(codec.encode(WheelEncoders(header=Header(stamp=Time.from_sec(t)),
-                                           right_ticks=right, left_ticks=left)))
+        pub.put(
+            codec.encode(
+                WheelEncoders(
+                    header=Header(stamp=Time.from_sec(t)), right_ticks=right, left_ticks=left
+                )
+            )
+        )
         sent[0] += 1
 
     yield session, send, rec
@@ -53,10 +58,13 @@ def test_set_pose_over_zenoh_has_no_spike(fed):
     send(1.0, 0, 0)
     send(1.01, 20, 20)
     rec.wait("puzzlebot/odom", 2)
-    replies = list(session.get("puzzlebot/localisation/set_pose",
-                               payload=Codec(SetPose).encode(SetPose(x=2.0, y=3.0,
-                                                                     yaw=math.pi / 2)),
-                               timeout=5))
+    replies = list(
+        session.get(
+            "puzzlebot/localisation/set_pose",
+            payload=Codec(SetPose).encode(SetPose(x=2.0, y=3.0, yaw=math.pi / 2)),
+            timeout=5,
+        )
+    )
     assert replies and replies[0].ok is not None
     reply = msgspec.msgpack.decode(replies[0].ok.payload.to_bytes())
     assert reply["pose"]["pose"]["position"] == {"x": 2.0, "y": 3.0, "z": 0.0}
@@ -86,7 +94,9 @@ def test_bad_stamps_are_rejected_and_counted_over_zenoh(fed):
 
 
 def test_one_process_localises_several_robots_separately(router, processes):
-    processes.start_service("localisation", "-e", router, "-p", "localisation.namespaces=robotA,robotB")
+    processes.start_service(
+        "localisation", "-e", router, "-p", "localisation.namespaces=robotA,robotB"
+    )
     session = client(router)
     try:
         wait_alive(processes, session, "robotA", ["localisation"])
@@ -96,10 +106,16 @@ def test_one_process_localises_several_robots_separately(router, processes):
         rec = Recorder(session, "*/odom")
         for k in range(11):  # robotA drives straight, robotB turns on the spot
             t = Time.from_sec(50.0 + 0.01 * k)
-            pubs["robotA"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
-                                                          right_ticks=10 * k, left_ticks=10 * k)))
-            pubs["robotB"].put(codec.encode(WheelEncoders(header=Header(stamp=t),
-                                                          right_ticks=10 * k, left_ticks=-10 * k)))
+            pubs["robotA"].put(
+                codec.encode(
+                    WheelEncoders(header=Header(stamp=t), right_ticks=10 * k, left_ticks=10 * k)
+                )
+            )
+            pubs["robotB"].put(
+                codec.encode(
+                    WheelEncoders(header=Header(stamp=t), right_ticks=10 * k, left_ticks=-10 * k)
+                )
+            )
         a = rec.wait("robotA/odom", 11)[-1][1]
         b = rec.wait("robotB/odom", 11)[-1][1]
         rec.close()
@@ -110,6 +126,6 @@ def test_one_process_localises_several_robots_separately(router, processes):
     assert a["pose"]["pose"]["position"]["x"] == pytest.approx(100 * M_PER_TICK, abs=1e-12)
     assert b["header"]["frame_id"] == "robotB/odom"
     assert b["pose"]["pose"]["position"]["x"] == pytest.approx(0.0, abs=1e-12)
-    assert 2 * math.atan2(b["pose"]["pose"]["orientation"]["z"],
-                          b["pose"]["pose"]["orientation"]["w"]) == pytest.approx(
-        2 * 100 * M_PER_TICK / 0.19, abs=1e-9)
+    assert 2 * math.atan2(
+        b["pose"]["pose"]["orientation"]["z"], b["pose"]["pose"]["orientation"]["w"]
+    ) == pytest.approx(2 * 100 * M_PER_TICK / 0.19, abs=1e-9)

@@ -6,8 +6,8 @@ import time
 import msgspec
 import numpy as np
 import pytest
-
 from conftest import Recorder, node_info
+
 from schemas import Codec, JointState, WheelEncoders
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
@@ -130,8 +130,14 @@ def test_a_late_subscriber_receives_the_statics(pipeline):
     assert by_child["odom"]["header"]["frame_id"] == "map"
     assert by_child["base_link"]["header"]["frame_id"] == "base_footprint"
     assert by_child["base_link"]["transform"]["translation"]["z"] == 0.05
-    assert {"chassis", "caster_link", "base_laser", "camera_link",
-            "camera_link_optical", "imu_link"} <= set(by_child)
+    assert {
+        "chassis",
+        "caster_link",
+        "base_laser",
+        "camera_link",
+        "camera_link_optical",
+        "imu_link",
+    } <= set(by_child)
     assert by_child["imu_link"]["header"]["frame_id"] == "base_link"
 
 
@@ -142,14 +148,21 @@ def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):
     good = msgspec.to_builtins(WheelEncoders(right_speed=1.0, left_speed=1.0))
     nan = dict(good, right_speed=float("nan"))
     inf = dict(good, left_speed=float("-inf"))
-    bad_payloads = [b"\xc1not msgpack", msgspec.msgpack.encode(nan), msgspec.msgpack.encode(inf),
-                    Codec(JointState).encode(JointState(name=["x"], position=[1.0])),
-                    msgspec.msgpack.encode({"header": "not a header"})]
+    bad_payloads = [
+        b"\xc1not msgpack",
+        msgspec.msgpack.encode(nan),
+        msgspec.msgpack.encode(inf),
+        Codec(JointState).encode(JointState(name=["x"], position=[1.0])),
+        msgspec.msgpack.encode({"header": "not a header"}),
+    ]
     for payload in bad_payloads:
         session.put("puzzlebot/wheels", payload)
     # a sample whose encoding names another type is refused as the wrong type
-    session.put("puzzlebot/wheels", wheels.encode(WheelEncoders()),
-                encoding="application/msgpack;sensor_msgs/msg/JointState")
+    session.put(
+        "puzzlebot/wheels",
+        wheels.encode(WheelEncoders()),
+        encoding="application/msgpack;sensor_msgs/msg/JointState",
+    )
     session.put("puzzlebot/odom", b"garbage")
     session.put("puzzlebot/joint_states", b"garbage")
     deadline = time.monotonic() + 10
@@ -169,7 +182,9 @@ def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):
         for _, raw, _ in rec.get("puzzlebot/odom")[-20:]:
             gt = truth.get(stamp(raw))
             if gt is not None:
-                assert abs(raw["pose"]["pose"]["position"]["x"] - gt["pose"]["position"]["x"]) < 0.05
+                assert (
+                    abs(raw["pose"]["pose"]["position"]["x"] - gt["pose"]["position"]["x"]) < 0.05
+                )
     finally:
         rec.close()
     assert info["counters"].get("handler errors", 0) == 0

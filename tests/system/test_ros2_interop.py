@@ -19,12 +19,11 @@ import msgspec
 import pytest
 import zenoh
 import zenoh.ext
+from conftest import SERVICES, client, node_info, service_group, start_router
 from rosbags.typesys import Stores, get_typestore
 from zenoh_ros2_sdk import keyexpr as sdk_keys
 from zenoh_ros2_sdk.attachment import Attachment as SdkAttachment
 from zenoh_ros2_sdk.utils import ros2_to_dds_type
-
-from conftest import SERVICES, client, node_info, service_group, start_router
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
@@ -36,8 +35,9 @@ SPIN = (4.0, -4.0)
 
 def rmw_key(topic: str, ros_type: str, domain: int = 0) -> str:
     """The peer's own idea of an rmw_zenoh key (the SDK's builder, rosbags' hash)."""
-    return sdk_keys.topic_keyexpr(domain, topic, ros2_to_dds_type(ros_type),
-                                  STORE.hash_rihs01(ros_type))
+    return sdk_keys.topic_keyexpr(
+        domain, topic, ros2_to_dds_type(ros_type), STORE.hash_rihs01(ros_type)
+    )
 
 
 def cdr(ros_type: str, **fields) -> bytes:
@@ -75,7 +75,7 @@ def analytic_pose(pairs: list[tuple[int, float, float]]) -> tuple[float, float, 
     that ends at its stamp; the first pair is the reference. Straight and spin-in-place segments
     only, so the closed form is exact."""
     x = y = th = 0.0
-    for (t0, _, _), (t1, wr, wl) in zip(pairs, pairs[1:]):
+    for (t0, _, _), (t1, wr, wl) in zip(pairs, pairs[1:], strict=False):
         dt = (t1 - t0) / 1e9
         v, w = R * (wr + wl) / 2, R * (wr - wl) / B
         assert v == 0 or w == 0
@@ -89,10 +89,13 @@ def late_static_subscriber(session, key: str, got: list):
     """A transient-local subscription as rmw_zenoh_cpp declares it for /tf_static (history with
     late-publisher detection, depth samples, heartbeat recovery, subscriber detection)."""
     return zenoh.ext.declare_advanced_subscriber(
-        session, key, lambda s: got.append(s.payload.to_bytes()),
+        session,
+        key,
+        lambda s: got.append(s.payload.to_bytes()),
         history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
         recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
-        subscriber_detection=True)
+        subscriber_detection=True,
+    )
 
 
 def wait_for(predicate, timeout=10.0, what="condition"):
@@ -120,8 +123,11 @@ def frames(tf_payload: bytes) -> dict[str, tuple[str, object]]:
 def sdk_env(monkeypatch):
     """zenoh-ros2-sdk's session: a client of our router, no listener, no scouting."""
     import zenoh_ros2_sdk.session as sdk_session
-    monkeypatch.setenv("ZENOH_CONFIG_OVERRIDE", 'mode="client";listen/endpoints=[];'
-                       'scouting/multicast/enabled=false')
+
+    monkeypatch.setenv(
+        "ZENOH_CONFIG_OVERRIDE",
+        'mode="client";listen/endpoints=[];scouting/multicast/enabled=false',
+    )
     yield
     if sdk_session.ZenohSession._instance is not None:
         sdk_session.ZenohSession._instance.close()
@@ -129,6 +135,7 @@ def sdk_env(monkeypatch):
 
 def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tmp_path, sdk_env):
     from zenoh_ros2_sdk import ROS2Publisher, get_topic_names_and_types
+
     group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
     port = int(endpoint.rsplit(":", 1)[1])
     with group, client(endpoint) as peer:
@@ -139,9 +146,16 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         right_seen = Collector(peer, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"))
         left_seen = Collector(peer, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"))
         # a real ROS 2 publisher of the robot's topics (the SDK computes its own type hash)
-        pubs = [ROS2Publisher(topic=t, msg_type="std_msgs/msg/Float32",
-                              msg_definition="float32 data", router_ip="127.0.0.1",
-                              router_port=port) for t in ("/VelocityEncR", "/VelocityEncL")]
+        pubs = [
+            ROS2Publisher(
+                topic=t,
+                msg_type="std_msgs/msg/Float32",
+                msg_definition="float32 data",
+                router_ip="127.0.0.1",
+                router_port=port,
+            )
+            for t in ("/VelocityEncR", "/VelocityEncL")
+        ]
         assert pubs[0].type_hash == STORE.hash_rihs01("std_msgs/msg/Float32")
         wait_for(lambda: all(p.pub.matching_status.matching for p in pubs), what="matching")
         n = 0
@@ -157,7 +171,7 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         joints.wait(n)
         # the peer's view: its own stamps, paired by sequence number
         pairs = []
-        for (rp, ra), (lp, la) in zip(rights, lefts):
+        for (rp, ra), (lp, la) in zip(rights, lefts, strict=False):
             r, l_ = SdkAttachment.from_bytes(ra), SdkAttachment.from_bytes(la)
             assert r.sequence_id == l_.sequence_id
             wr = STORE.deserialize_cdr(rp, "std_msgs/msg/Float32").data
@@ -178,8 +192,11 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         assert {len(a.gid) for a in atts} == {16} and len({a.gid for a in atts}) == 1
         assert abs(atts[-1].timestamp_ns - time.time_ns()) < 30e9
         # tf at the odom's pose and stamp; joint_states with the wheel speeds
-        last_tf = frames(tf.items[-1][0]) if "base_footprint" in frames(tf.items[-1][0]) else \
-            next(frames(p) for p, _ in reversed(tf.items) if "base_footprint" in frames(p))
+        last_tf = (
+            frames(tf.items[-1][0])
+            if "base_footprint" in frames(tf.items[-1][0])
+            else next(frames(p) for p, _ in reversed(tf.items) if "base_footprint" in frames(p))
+        )
         parent, transform = last_tf["base_footprint"]
         assert parent == "odom" and transform.translation.x == pytest.approx(x, abs=1e-6)
         js = STORE.deserialize_cdr(joints.items[-1][0], "sensor_msgs/msg/JointState")
@@ -187,8 +204,9 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         assert list(js.velocity) == pytest.approx(list(SPIN), abs=1e-9)
         # a subscriber that joins late still gets the whole static tree (tf2's static listener)
         statics: list[bytes] = []
-        sub = late_static_subscriber(peer, rmw_key("/puzzlebot/tf_static",
-                                                   "tf2_msgs/msg/TFMessage"), statics)
+        sub = late_static_subscriber(
+            peer, rmw_key("/puzzlebot/tf_static", "tf2_msgs/msg/TFMessage"), statics
+        )
         wait_for(lambda: statics, what="late tf_static")
         sub.undeclare()
         tree = frames(statics[0])
@@ -196,22 +214,28 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         assert tree["base_link"][1].translation.z == pytest.approx(0.05)
         assert {"caster_link", "base_laser", "camera_link_optical"} <= set(tree)
         # the ROS graph, as `ros2 topic list -t` sees it through the SDK's discovery
-        topics = dict(get_topic_names_and_types(domain_id=0, router_ip="127.0.0.1",
-                                                router_port=port, timeout=1.0))
-        for name, ros_type in [("/puzzlebot/odom", "nav_msgs/msg/Odometry"),
-                               ("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"),
-                               ("/puzzlebot/tf_static", "tf2_msgs/msg/TFMessage"),
-                               ("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"),
-                               ("/VelocityEncR", "std_msgs/msg/Float32"),
-                               ("/cmd_vel", "geometry_msgs/msg/Twist")]:
+        topics = dict(
+            get_topic_names_and_types(
+                domain_id=0, router_ip="127.0.0.1", router_port=port, timeout=1.0
+            )
+        )
+        for name, ros_type in [
+            ("/puzzlebot/odom", "nav_msgs/msg/Odometry"),
+            ("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"),
+            ("/puzzlebot/tf_static", "tf2_msgs/msg/TFMessage"),
+            ("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"),
+            ("/VelocityEncR", "std_msgs/msg/Float32"),
+            ("/cmd_vel", "geometry_msgs/msg/Twist"),
+        ]:
             assert ros_type in topics.get(name, []), (name, topics)
         for p in pubs:
             p.close()
 
 
 def ntp_stamp(session, t_ns: int):
-    return zenoh.Timestamp(zenoh.NTP64(t_ns // 1_000_000_000, t_ns % 1_000_000_000),
-                           session.new_timestamp().get_id())
+    return zenoh.Timestamp(
+        zenoh.NTP64(t_ns // 1_000_000_000, t_ns % 1_000_000_000), session.new_timestamp().get_id()
+    )
 
 
 def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
@@ -229,10 +253,12 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
         for k, (wr, wl) in enumerate([STRAIGHT] * 50 + [SPIN] * 50):
             t = t0 + k * 10_000_000
             time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
-            pubs["VelocityEncR"].put(cdr("std_msgs/msg/Float32", data=wr),
-                                     timestamp=ntp_stamp(bridge, t))
-            pubs["VelocityEncL"].put(cdr("std_msgs/msg/Float32", data=wl),
-                                     timestamp=ntp_stamp(bridge, t + 1_000))
+            pubs["VelocityEncR"].put(
+                cdr("std_msgs/msg/Float32", data=wr), timestamp=ntp_stamp(bridge, t)
+            )
+            pubs["VelocityEncL"].put(
+                cdr("std_msgs/msg/Float32", data=wl), timestamp=ntp_stamp(bridge, t + 1_000)
+            )
             sent.append((t + 1_000, wr, wl))
         got = odom.wait(len(sent))
         assert all(att is None for _, att in got)  # the bridge format has no attachment
@@ -242,20 +268,32 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
         # the stamps crossed as NTP64 (2^-32 s resolution): well under a micrometre here
         assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
         assert 2 * math.atan2(q.z, q.w) == pytest.approx(yaw, abs=1e-6)
-        assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == \
-            pytest.approx(sent[-1][0], abs=1000)
+        assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == pytest.approx(
+            sent[-1][0], abs=1000
+        )
         # a late DDS reader behind the laptop's bridge: transient-local tf_static
         statics: list[bytes] = []
         sub = zenoh.ext.declare_advanced_subscriber(
-            bridge, "tf_static", lambda s: statics.append(s.payload.to_bytes()),
-            history=zenoh.ext.HistoryConfig(detect_late_publishers=True), subscriber_detection=True)
+            bridge,
+            "tf_static",
+            lambda s: statics.append(s.payload.to_bytes()),
+            history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+            subscriber_detection=True,
+        )
         wait_for(lambda: statics, what="late tf_static through the bridge")
         sub.undeclare()
         assert frames(statics[0])["odom"][0] == "map"
         # odos's own cmd_vel is offered to the robot on /cmd_vel
-        bridge.put("puzzlebot/cmd_vel", msgspec.msgpack.encode(
-            {"linear": {"x": 0.1, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.3}}),
-            encoding="application/msgpack;geometry_msgs/msg/Twist")
+        bridge.put(
+            "puzzlebot/cmd_vel",
+            msgspec.msgpack.encode(
+                {
+                    "linear": {"x": 0.1, "y": 0.0, "z": 0.0},
+                    "angular": {"x": 0.0, "y": 0.0, "z": 0.3},
+                }
+            ),
+            encoding="application/msgpack;geometry_msgs/msg/Twist",
+        )
         twist = STORE.deserialize_cdr(cmd.wait(1)[0][0], "geometry_msgs/msg/Twist")
         assert (twist.linear.x, twist.angular.z) == (0.1, 0.3)
 
@@ -265,8 +303,10 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", SERVICES)
         odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
-        keys = {s: rmw_key(t, "std_msgs/msg/Float32")
-                for s, t in (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))}
+        keys = {
+            s: rmw_key(t, "std_msgs/msg/Float32")
+            for s, t in (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))
+        }
         pubs = {s: peer.declare_publisher(k) for s, k in keys.items()}
         wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
         gid = os.urandom(16)
@@ -274,11 +314,13 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         t0 = time.time_ns()
 
         def put(side, speed, t_ns, attachment=None, payload=None):
-            att = SdkAttachment(next(seq), t_ns, gid).to_bytes() if attachment is None \
-                else attachment
-            pubs[side].put(payload if payload is not None else
-                           cdr("std_msgs/msg/Float32", data=speed),
-                           attachment=None if att == b"" else att)
+            att = (
+                SdkAttachment(next(seq), t_ns, gid).to_bytes() if attachment is None else attachment
+            )
+            pubs[side].put(
+                payload if payload is not None else cdr("std_msgs/msg/Float32", data=speed),
+                attachment=None if att == b"" else att,
+            )
 
         def rejected():
             return node_info(peer, "puzzlebot", "encoder_bridge")["counters"].get("rejected", 0)
@@ -313,8 +355,9 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         # dt = 30 ms between the two pairs (stamps as float seconds: ~1e-8 m of rounding)
         assert last.pose.pose.position.x == pytest.approx(R * 4.0 * 0.030, abs=1e-7)
         # counted under named reasons; logged once per reason (the limiter)
-        by_reason = {k[len("rejected "):]: v for k, v in counters.items()
-                     if k.startswith("rejected /")}
+        by_reason = {
+            k[len("rejected ") :]: v for k, v in counters.items() if k.startswith("rejected /")
+        }
         assert by_reason == {
             "/VelocityEncR: attachment": 2,  # missing, then malformed
             "/VelocityEncR: CDR header N": 1,
@@ -322,25 +365,46 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
             "/VelocityEncR: non-finite speed": 1,
             "/VelocityEncR: unpaired right sample": 1,
             "/VelocityEncR: stamp not after the last pair": 1,
-            "/VelocityEncL: stamp not after the last pair": 1}
+            "/VelocityEncL: stamp not after the last pair": 1,
+        }
         log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
-        for reason in ("attachment: missing", "CDR header 07070000",
-                       "not a std_msgs/msg/Float32 in CDR", "non-finite speed: right wheel",
-                       "unpaired right sample", "stamp not after the last pair: right wheel"):
+        for reason in (
+            "attachment: missing",
+            "CDR header 07070000",
+            "not a std_msgs/msg/Float32 in CDR",
+            "non-finite speed: right wheel",
+            "unpaired right sample",
+            "stamp not after the last pair: right wheel",
+        ):
             assert reason in log, reason
         assert "attachment: 20 bytes" not in log  # the same reason again: counted, not logged
         assert "Traceback" not in log
 
 
 def test_a_configuration_whose_bridge_keys_collide_is_refused(tmp_path):
-    from conftest import odos_cli
     import subprocess
     import sys
-    from conftest import ROOT
-    proc = subprocess.run([sys.executable, "-m", "services.localisation", "-p",
-                           "ros2.format=bridge", "-p", "ros2.namespace=/puzzlebot"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=30)
+
+    from conftest import ROOT, odos_cli
+
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.localisation",
+            "-p",
+            "ros2.format=bridge",
+            "-p",
+            "ros2.namespace=/puzzlebot",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 2
-    assert "ros2.bridge_namespace" in proc.stderr and "set ros2.bridge_namespace = 'ros2'" in \
-        proc.stderr
+    assert (
+        "ros2.bridge_namespace" in proc.stderr
+        and "set ros2.bridge_namespace = 'ros2'" in proc.stderr
+    )
     assert odos_cli("config", "show", "-p", "ros2.format=bridge").returncode == 0

@@ -8,7 +8,6 @@ import sys
 import time
 
 import pytest
-
 from conftest import ROOT, odos_cli
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
@@ -16,9 +15,24 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
 def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
     endpoint, session, _ = pipeline
-    hz = subprocess.Popen([sys.executable, "-m", "odos.cli", "topic", "hz", "test/beat",
-                           "--count", "5", "-e", endpoint], cwd=ROOT, stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True)
+    hz = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "topic",
+            "hz",
+            "test/beat",
+            "--count",
+            "5",
+            "-e",
+            endpoint,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pub = session.declare_publisher("test/beat")
     stop = time.monotonic() + 2.5
     while time.monotonic() < stop:
@@ -33,8 +47,9 @@ def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
 
 def test_tf_static_is_latched_for_echo_and_listed_with_what_only_has_subscribers(pipeline):
     endpoint, _, _ = pipeline
-    echo = odos_cli("topic", "echo", "puzzlebot/tf_static", "--once", "--timeout", "5",
-                    "-e", endpoint)
+    echo = odos_cli(
+        "topic", "echo", "puzzlebot/tf_static", "--once", "--timeout", "5", "-e", endpoint
+    )
     assert echo.returncode == 0, echo.stderr
     assert "child_frame_id: 'base_link'" in echo.stdout
     listing = odos_cli("topic", "list", "--listen-time", "1", "-e", endpoint)
@@ -49,35 +64,51 @@ def test_tf_static_is_latched_for_echo_and_listed_with_what_only_has_subscribers
 
 def test_pub_refuses_a_type_the_key_does_not_carry(pipeline):
     endpoint, _, _ = pipeline
-    proc = odos_cli("topic", "pub", "puzzlebot/cmd_vel", "nav_msgs/msg/Odometry", "{}", "--once",
-                    "-e", endpoint)
+    proc = odos_cli(
+        "topic", "pub", "puzzlebot/cmd_vel", "nav_msgs/msg/Odometry", "{}", "--once", "-e", endpoint
+    )
     assert proc.returncode == 2
-    assert "puzzlebot/cmd_vel carries geometry_msgs/msg/Twist, not nav_msgs/msg/Odometry" in \
-        proc.stderr
+    assert (
+        "puzzlebot/cmd_vel carries geometry_msgs/msg/Twist, not nav_msgs/msg/Odometry"
+        in proc.stderr
+    )
 
 
 def test_pub_takes_ros_yaml_the_short_type_and_ros_flags(pipeline):
     endpoint, session, _ = pipeline
     got = []
     sub = session.declare_subscriber("test/twist", lambda s: got.append(s.payload.to_bytes()))
-    proc = odos_cli("topic", "pub", "test/twist", "geometry_msgs/Twist",
-                    "{linear: {x: 0.1}, angular: {z: -0.2}}", "-r", "50", "-t", "3",
-                    "-e", endpoint)
+    proc = odos_cli(
+        "topic",
+        "pub",
+        "test/twist",
+        "geometry_msgs/Twist",
+        "{linear: {x: 0.1}, angular: {z: -0.2}}",
+        "-r",
+        "50",
+        "-t",
+        "3",
+        "-e",
+        endpoint,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "published 3 geometry_msgs/msg/Twist on test/twist" in proc.stdout
-    once = odos_cli("topic", "pub", "-1", "test/twist", "geometry_msgs/msg/Twist", "{}",
-                    "-e", endpoint)
+    once = odos_cli(
+        "topic", "pub", "-1", "test/twist", "geometry_msgs/msg/Twist", "{}", "-e", endpoint
+    )
     assert "published 1 " in once.stdout
     sub.undeclare()
     import msgspec
+
     first = msgspec.msgpack.decode(got[0])
     assert (first["linear"]["x"], first["angular"]["z"]) == (0.1, -0.2)
 
 
 def test_echo_indexes_fields_and_names_keys_under_a_wildcard(pipeline):
     endpoint, _, _ = pipeline
-    one = odos_cli("topic", "echo", "puzzlebot/joint_states", "--once", "--field", "name[1]",
-                   "-e", endpoint)
+    one = odos_cli(
+        "topic", "echo", "puzzlebot/joint_states", "--once", "--field", "name[1]", "-e", endpoint
+    )
     assert one.stdout.splitlines()[0] == "'wheel_left_joint'", one.stdout + one.stderr
     many = odos_cli("topic", "echo", "puzzlebot/*", "--count", "20", "-e", endpoint)
     heads = {line for line in many.stdout.splitlines() if line.startswith("# puzzlebot/")}
@@ -103,12 +134,18 @@ def test_set_pose_tf_lookup_and_param_commands(pipeline):
 def test_errors_are_one_line_without_rust_paths_or_broken_pipes(pipeline):
     endpoint, _, _ = pipeline
     ignored = odos_cli("nodes", "-e", endpoint, "-l", "tcp/127.0.0.1:9")  # said, would be ignored
-    assert ignored.returncode == 2 and "-l/--listen: a command-line tool is a client" in \
-        ignored.stderr
+    assert (
+        ignored.returncode == 2 and "-l/--listen: a command-line tool is a client" in ignored.stderr
+    )
     unreachable = odos_cli("nodes", "-e", "tcp/127.0.0.1:1")
     assert unreachable.returncode == 2 and ".rs:" not in unreachable.stderr
     assert len(unreachable.stderr.strip().splitlines()) == 1
-    shell = subprocess.run(f"{sys.executable} -m odos.cli topic echo puzzlebot/odom -e {endpoint}"
-                           f" | head -1", shell=True, cwd=ROOT, capture_output=True, text=True,
-                           timeout=30)
+    shell = subprocess.run(
+        f"{sys.executable} -m odos.cli topic echo puzzlebot/odom -e {endpoint} | head -1",
+        shell=True,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert shell.stdout.startswith("header:") and "Traceback" not in shell.stderr

@@ -13,8 +13,8 @@ import time
 import msgspec
 import pytest
 import zenoh
-
 from conftest import ROOT, SERVICES, free_port, odos_cli, service_group
+
 from odos.security import make_certs
 from schemas import Codec, Header, Odometry, Time, Twist, Vector3
 
@@ -36,8 +36,9 @@ def secured(tmp_path_factory):
         endpoint = f"tls/127.0.0.1:{free_port()}"
         group.start_router(endpoint, "--secure", str(certs))
         for name in SERVICES:  # the gyro fused too: its key is under the ACL like the others
-            group.start_service(name, "-e", endpoint, "--secure", str(certs),
-                                "-p", "localisation.imu_fusion=gyro")
+            group.start_service(
+                name, "-e", endpoint, "--secure", str(certs), "-p", "localisation.imu_fusion=gyro"
+            )
         with session_as(certs, "monitor", endpoint) as monitor:
             group.wait_alive(monitor, "puzzlebot", SERVICES)
             yield certs, endpoint, monitor, group
@@ -46,8 +47,9 @@ def secured(tmp_path_factory):
 class Seen:
     def __init__(self, session, key):
         self.items = []
-        self.sub = session.declare_subscriber(key, lambda s: self.items.append(
-            msgspec.msgpack.decode(s.payload.to_bytes())))
+        self.sub = session.declare_subscriber(
+            key, lambda s: self.items.append(msgspec.msgpack.decode(s.payload.to_bytes()))
+        )
 
     def wait(self, n, timeout=10.0):
         deadline = time.monotonic() + timeout
@@ -59,11 +61,20 @@ class Seen:
 
 def test_every_service_works_and_monitor_reads_everything(secured):
     certs, endpoint, monitor, _ = secured
-    for key in ("puzzlebot/odom", "puzzlebot/tf", "puzzlebot/joint_states",
-                "puzzlebot/ground_truth", "puzzlebot/wheels", "puzzlebot/imu"):
+    for key in (
+        "puzzlebot/odom",
+        "puzzlebot/tf",
+        "puzzlebot/joint_states",
+        "puzzlebot/ground_truth",
+        "puzzlebot/wheels",
+        "puzzlebot/imu",
+    ):
         assert Seen(monitor, key).wait(20), key
-    info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
-            monitor.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
+    info = [
+        msgspec.msgpack.decode(r.ok.payload.to_bytes())
+        for r in monitor.get("odos/info/puzzlebot/localisation/*", timeout=3)
+        if r.ok is not None
+    ]
     assert info[0]["counters"].get("gyro fusion began", 0) >= 1, info[0]["counters"]
     statics = [r.ok for r in monitor.get("puzzlebot/tf_static", timeout=3) if r.ok is not None]
     assert statics
@@ -77,8 +88,11 @@ def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
     with session_as(certs, "operator", endpoint) as witness:
         odom = Seen(witness, "puzzlebot/odom")
         odom.wait(20)
-        fake = Codec(Odometry).encode(Odometry(header=Header(stamp=Time(sec=1), frame_id="odom"),
-                                               child_frame_id="base_footprint"))
+        fake = Codec(Odometry).encode(
+            Odometry(
+                header=Header(stamp=Time(sec=1), frame_id="odom"), child_frame_id="base_footprint"
+            )
+        )
         pub = monitor.declare_publisher("puzzlebot/odom")
         for _ in range(50):
             pub.put(fake, encoding="application/msgpack;nav_msgs/msg/Odometry")
@@ -92,9 +106,11 @@ def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
         assert not any(o["header"]["stamp"]["sec"] == 1 for o in odom.items)  # no fake arrived
         x = [o["pose"]["pose"]["position"]["x"] for o in odom.items[n:]]
         assert max(x) < 2.0  # the square is 1 m: the robot was never moved to x = 5
-        pids = [str(r.ok.key_expr) for r in
-                witness.liveliness().get("odos/alive/puzzlebot/localisation/*", timeout=2)
-                if r.ok is not None]
+        pids = [
+            str(r.ok.key_expr)
+            for r in witness.liveliness().get("odos/alive/puzzlebot/localisation/*", timeout=2)
+            if r.ok is not None
+        ]
         assert not any(p.endswith("/4242") for p in pids) and len(pids) == 1
         probe = odos_cli("probe", "localisation", "-e", endpoint, "--secure", str(certs))
         assert probe.returncode == 0, probe.stdout + probe.stderr
@@ -104,13 +120,19 @@ def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
 
 def test_a_service_identity_cannot_publish_anothers_output(secured):
     certs, endpoint, _, _ = secured
-    with session_as(certs, "encoder_bridge", endpoint) as rogue, \
-            session_as(certs, "operator", endpoint) as witness:
+    with (
+        session_as(certs, "encoder_bridge", endpoint) as rogue,
+        session_as(certs, "operator", endpoint) as witness,
+    ):
         tf = Seen(witness, "puzzlebot/tf")
         tf.wait(5)
         for _ in range(30):
-            rogue.put("puzzlebot/tf", msgspec.msgpack.encode({"transforms": [
-                {"header": {"frame_id": "odom"}, "child_frame_id": "intruder"}]}))
+            rogue.put(
+                "puzzlebot/tf",
+                msgspec.msgpack.encode(
+                    {"transforms": [{"header": {"frame_id": "odom"}, "child_frame_id": "intruder"}]}
+                ),
+            )
         n = len(tf.items)
         tf.wait(n + 30)
         assert not any(t["child_frame_id"] == "intruder" for m in tf.items for t in m["transforms"])
@@ -121,9 +143,12 @@ def test_monitor_cannot_feed_localisation_a_gyro(secured):
     would be refused and counted under that frame's name; no such count appears, and another
     session sees none of them."""
     certs, endpoint, monitor, _ = secured
-    fake = msgspec.msgpack.encode({"header": {"stamp": {"sec": int(time.time()) + 1},
-                                              "frame_id": "intruder_imu"},
-                                   "angular_velocity": {"z": 3.0}})
+    fake = msgspec.msgpack.encode(
+        {
+            "header": {"stamp": {"sec": int(time.time()) + 1}, "frame_id": "intruder_imu"},
+            "angular_velocity": {"z": 3.0},
+        }
+    )
     with session_as(certs, "operator", endpoint) as witness:
         imu = Seen(witness, "puzzlebot/imu")
         imu.wait(20)
@@ -133,8 +158,11 @@ def test_monitor_cannot_feed_localisation_a_gyro(secured):
         n = len(imu.items)
         imu.wait(n + 50)  # the real gyro went on meanwhile
         assert not any(m["header"]["frame_id"] == "intruder_imu" for m in imu.items)
-        info = [msgspec.msgpack.decode(r.ok.payload.to_bytes()) for r in
-                witness.get("odos/info/puzzlebot/localisation/*", timeout=3) if r.ok is not None]
+        info = [
+            msgspec.msgpack.decode(r.ok.payload.to_bytes())
+            for r in witness.get("odos/info/puzzlebot/localisation/*", timeout=3)
+            if r.ok is not None
+        ]
         counters = info[0]["counters"]
         assert counters.get("gyro fusion began", 0) >= 1
         assert not [k for k in counters if "intruder_imu" in k], counters
@@ -178,9 +206,12 @@ def test_strangers_are_refused(secured, tmp_path, how):
             zenoh.open(conf)
         return
     if how == "tls without identity":
-        conf = {"mode": "client", "connect": {"endpoints": [endpoint]},
-                "scouting": {"multicast": {"enabled": False}},
-                "transport": {"link": {"tls": {"root_ca_certificate": str(certs / "ca.pem")}}}}
+        conf = {
+            "mode": "client",
+            "connect": {"endpoints": [endpoint]},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"link": {"tls": {"root_ca_certificate": str(certs / "ca.pem")}}},
+        }
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
         return
@@ -195,10 +226,26 @@ def test_odos_up_secure_runs_everything_over_tls(tmp_path):
     made = odos_cli("certs", str(certs))
     assert made.returncode == 0, made.stderr
     port = free_port()
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", "up", "--secure", str(certs), "-l",
-                           f"tls/127.0.0.1:{port}", "--duration", "3", "--log-dir",
-                           str(tmp_path / "logs")], cwd=ROOT, capture_output=True, text=True,
-                          timeout=90)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "--secure",
+            str(certs),
+            "-l",
+            f"tls/127.0.0.1:{port}",
+            "--duration",
+            "3",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=90,
+    )
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
     assert lines and float(lines[-1].split()[-2]) > 50  # odom at 100 Hz, read as monitor

@@ -4,7 +4,6 @@ import time
 
 import msgspec
 import pytest
-
 from conftest import odos_cli
 
 I = (0.0, 0.0, 0.0, 1.0)
@@ -26,16 +25,18 @@ def test_lookup_queryable_answers_transforms_and_named_errors(pipeline):
 
     # the services are alive before tf_tree has its first joint state: wait for the data
     deadline = time.monotonic() + 15.0
-    while (ok := ask("target=map&source=wheel_left_link")).ok is None and \
-            time.monotonic() < deadline:
+    while (
+        ok := ask("target=map&source=wheel_left_link")
+    ).ok is None and time.monotonic() < deadline:
         time.sleep(0.1)
     assert ok.ok is not None, ok.err.payload.to_string()
     assert str(ok.ok.encoding) == "application/msgpack;geometry_msgs/msg/TransformStamped"
     ts = msgspec.msgpack.decode(ok.ok.payload.to_bytes())
     assert ts["header"]["frame_id"] == "map" and ts["child_frame_id"] == "wheel_left_link"
     assert ts["transform"]["translation"]["z"] == pytest.approx(0.0475)
-    static = msgspec.msgpack.decode(ask("target=base_link;source=caster_link;time=5").ok
-                                    .payload.to_bytes())
+    static = msgspec.msgpack.decode(
+        ask("target=base_link;source=caster_link;time=5").ok.payload.to_bytes()
+    )
     assert static["transform"]["translation"]["x"] == pytest.approx(-0.095)
     err = ask("target=map&source=nowhere").err.payload.to_string()
     assert err.startswith("LookupException:") and "nowhere" in err

@@ -9,9 +9,16 @@ import time
 
 import msgspec
 import pytest
-
-from conftest import (ROOT, Recorder, client, free_port, odos_cli, service_group,
-                      start_router, wait_routed)
+from conftest import (
+    ROOT,
+    Recorder,
+    client,
+    free_port,
+    odos_cli,
+    service_group,
+    start_router,
+    wait_routed,
+)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
@@ -34,11 +41,14 @@ def test_topic_list_echo_and_hz(pipeline):
     assert echo.returncode == 0
     assert "  frame_id: 'odom'" in echo.stdout and "child_frame_id: 'base_footprint'" in echo.stdout
     assert echo.stdout.count("---") == 1 and "covariance:\n  - " in echo.stdout
-    field = odos(endpoint, "topic", "echo", "puzzlebot/joint_states", "--count", "3",
-                 "--field", "name")
+    field = odos(
+        endpoint, "topic", "echo", "puzzlebot/joint_states", "--count", "3", "--field", "name"
+    )
     assert field.stdout.count("- 'wheel_right_joint'") == 3
     silent = odos(endpoint, "topic", "echo", "puzzlebot/nothing", "--timeout", "1")
-    assert silent.returncode == 2 and "no message on puzzlebot/nothing within 1.0 s" in silent.stderr
+    assert (
+        silent.returncode == 2 and "no message on puzzlebot/nothing within 1.0 s" in silent.stderr
+    )
     hz = odos(endpoint, "topic", "hz", "puzzlebot/odom", "--count", "2")
     lines = [line for line in hz.stdout.splitlines() if line.startswith("average rate:")]
     assert len(lines) == 2 and 50 < float(lines[-1].split()[-1]) < 150
@@ -47,6 +57,7 @@ def test_topic_list_echo_and_hz(pipeline):
 
 def test_period_statistics():
     from odos.cli.topic_cmd import period_stats
+
     rate, lo, hi, std = period_stats([0.0, 0.1, 0.3, 0.4])
     assert rate == pytest.approx(7.5) and (lo, hi) == pytest.approx((0.1, 0.2))
     assert std == pytest.approx(0.04714045, rel=1e-6)
@@ -70,6 +81,7 @@ def test_record_writes_a_rosbag2_mcap_that_an_independent_decoder_reads(bag):
     assert (out / "metadata.yaml").exists()
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     seen = {}
     for raw in rec.get("puzzlebot/odom"):
         s = raw[1]["header"]["stamp"]
@@ -101,16 +113,21 @@ def test_bags_offer_tf_static_as_transient_local_and_play_latches_it(bag, tmp_pa
     transient local (RViz gets it latched); odos play answers late queries for it."""
     import yaml
     from mcap.reader import make_reader
+
     out, _, _ = bag
     with open(next(out.glob("*.mcap")), "rb") as fh:
         channels = {c.topic: c for c in make_reader(fh).get_summary().channels.values()}
-    qos = {topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0]
-           for topic, c in channels.items()}
+    qos = {
+        topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0]
+        for topic, c in channels.items()
+    }
     # rosbag2 metadata version 9 (Jazzy) spells the policies out
     assert qos["/puzzlebot/tf_static"]["durability"] == "transient_local"
     assert qos["/puzzlebot/tf_static"]["depth"] == 1
-    assert (qos["/puzzlebot/odom"]["durability"], qos["/puzzlebot/odom"]["reliability"]) == \
-        ("volatile", "reliable")
+    assert (qos["/puzzlebot/odom"]["durability"], qos["/puzzlebot/odom"]["reliability"]) == (
+        "volatile",
+        "reliable",
+    )
     procs = service_group(tmp_path)
     try:
         endpoint = start_router(procs)
@@ -119,8 +136,11 @@ def test_bags_offer_tf_static_as_transient_local_and_play_latches_it(bag, tmp_pa
             deadline = time.monotonic() + 20
             answers = []
             while not answers and time.monotonic() < deadline and play.poll() is None:
-                answers = [r.ok for r in session.get("puzzlebot/tf_static", timeout=1.0)
-                           if r.ok is not None]
+                answers = [
+                    r.ok
+                    for r in session.get("puzzlebot/tf_static", timeout=1.0)
+                    if r.ok is not None
+                ]
             assert answers, procs.log(play)
             statics = msgspec.msgpack.decode(answers[0].payload.to_bytes())
             assert {t["child_frame_id"] for t in statics["transforms"]} >= {"odom", "base_link"}
@@ -142,6 +162,7 @@ def test_bag_info_shows_topics_counts_types_and_qos(bag):
 def test_play_publishes_the_recording_back(bag, tmp_path):
     out, _, _ = bag
     from odos.bag import read_bag
+
     recorded = [d for k, t, _, d in read_bag(out) if k == "puzzlebot/odom"]
     procs = service_group(tmp_path)
     try:
@@ -184,24 +205,52 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     endpoint, _, _ = pipeline
     websockets = pytest.importorskip("websockets")
     port = free_port()
-    view = subprocess.Popen([sys.executable, "-m", "odos.cli", "view", "--port", str(port),
-                             "--duration", "30", "-e", endpoint], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    view = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "view",
+            "--port",
+            str(port),
+            "--duration",
+            "30",
+            "-e",
+            endpoint,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "Foxglove WebSocket server" in view.stdout.readline()
 
         async def session():
-            async with websockets.connect(f"ws://127.0.0.1:{port}", compression=None,
-                                          subprotocols=[protocol], max_size=None) as ws:
+            async with websockets.connect(
+                f"ws://127.0.0.1:{port}", compression=None, subprotocols=[protocol], max_size=None
+            ) as ws:
                 assert ws.subprotocol == protocol
                 channels = {}
                 while len(channels) < 7:
                     m = json.loads(await asyncio.wait_for(ws.recv(), 5))
                     channels.update({c["topic"]: c for c in m.get("channels", [])})
-                ids = {9: "/puzzlebot/odom", 10: "/robot_description", 11: "/puzzlebot/path",
-                       12: "/puzzlebot/joint_states"}
-                await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                    {"id": k, "channelId": channels[t]["id"]} for k, t in ids.items()]}))
+                ids = {
+                    9: "/puzzlebot/odom",
+                    10: "/robot_description",
+                    11: "/puzzlebot/path",
+                    12: "/puzzlebot/joint_states",
+                }
+                await ws.send(
+                    json.dumps(
+                        {
+                            "op": "subscribe",
+                            "subscriptions": [
+                                {"id": k, "channelId": channels[t]["id"]} for k, t in ids.items()
+                            ],
+                        }
+                    )
+                )
                 frames: dict[int, list] = {k: [] for k in ids}
                 while min(len(v) for v in frames.values()) < 2:
                     m = await asyncio.wait_for(ws.recv(), 5)
@@ -209,17 +258,22 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
                         _, sub, _ = struct.unpack_from("<BIQ", m)
                         frames[sub].append(m[13:])
                 return channels, frames
+
         channels, frames = asyncio.run(session())
     finally:
         view.terminate()
         view.communicate(timeout=10)  # waits, and closes its pipes
     assert {c: v["schemaName"] for c, v in channels.items()} == {
-        "/tf": "foxglove.FrameTransforms", "/puzzlebot/odom": "nav_msgs/msg/Odometry",
-        "/puzzlebot/pose": "foxglove.PoseInFrame", "/puzzlebot/path": "foxglove.SceneUpdate",
+        "/tf": "foxglove.FrameTransforms",
+        "/puzzlebot/odom": "nav_msgs/msg/Odometry",
+        "/puzzlebot/pose": "foxglove.PoseInFrame",
+        "/puzzlebot/path": "foxglove.SceneUpdate",
         "/puzzlebot/joint_states": "sensor_msgs/msg/JointState",
         "/puzzlebot/ground_truth": "geometry_msgs/msg/PoseStamped",
-        "/robot_description": "std_msgs/msg/String"}
+        "/robot_description": "std_msgs/msg/String",
+    }
     from odos.bag import typestore
+
     store = typestore()
     msg = store.deserialize_cdr(frames[9][0], "nav_msgs/msg/Odometry")
     assert msg.header.frame_id == "odom" and len(msg.pose.covariance) == 36
@@ -231,12 +285,38 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     assert max(len(f) for f in frames[11]) < 2000
 
 
-@pytest.mark.parametrize("command", [
-    ["up"], ["router"], ["replay"], ["eval"], ["tf", "echo"], ["tf", "tree"], ["tf", "check"],
-    ["topic", "list"], ["topic", "echo"], ["topic", "hz"], ["topic", "pub"], ["nodes"], ["probe"],
-    ["config", "show"], ["record"], ["play"], ["plot"], ["view"], ["calibrate"], ["certs"],
-    ["set-pose"], ["tf", "lookup"], ["topic", "info"], ["bag", "info"], ["param", "get"],
-    ["umbmark"], ["calibrate", "umbmark"]])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["up"],
+        ["router"],
+        ["replay"],
+        ["eval"],
+        ["tf", "echo"],
+        ["tf", "tree"],
+        ["tf", "check"],
+        ["topic", "list"],
+        ["topic", "echo"],
+        ["topic", "hz"],
+        ["topic", "pub"],
+        ["nodes"],
+        ["probe"],
+        ["config", "show"],
+        ["record"],
+        ["play"],
+        ["plot"],
+        ["view"],
+        ["calibrate"],
+        ["certs"],
+        ["set-pose"],
+        ["tf", "lookup"],
+        ["topic", "info"],
+        ["bag", "info"],
+        ["param", "get"],
+        ["umbmark"],
+        ["calibrate", "umbmark"],
+    ],
+)
 def test_every_command_has_help_with_an_example(command):
     proc = odos_cli(*command, "--help", timeout=30)
     assert proc.returncode == 0
@@ -253,37 +333,65 @@ def test_bad_arguments_give_one_line_that_says_what_to_do():
 def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
     import os
     import shutil
+
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb): the live window is not drawn")
     endpoint, _, _ = pipeline
     display = f":{free_port() % 500 + 100}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    xvfb = subprocess.Popen(
+        ["Xvfb", display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         time.sleep(1.0)
-        proc = odos_cli("plot", "--window", "--duration", "3", "--out", str(tmp_path / "win"),
-                        "-e", endpoint, env={"DISPLAY": display, "MPLBACKEND": "TkAgg"})
+        proc = odos_cli(
+            "plot",
+            "--window",
+            "--duration",
+            "3",
+            "--out",
+            str(tmp_path / "win"),
+            "-e",
+            endpoint,
+            env={"DISPLAY": display, "MPLBACKEND": "TkAgg"},
+        )
     finally:
         xvfb.terminate()
         xvfb.wait(10)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "win_xy.png").stat().st_size > 10_000
-    no_display = subprocess.run([sys.executable, "-m", "odos.cli", "plot", "--window",
-                                 "-e", endpoint], cwd=ROOT, capture_output=True, text=True,
-                                timeout=30, env={k: v for k, v in os.environ.items()
-                                                 if k != "DISPLAY"})
+    no_display = subprocess.run(
+        [sys.executable, "-m", "odos.cli", "plot", "--window", "-e", endpoint],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env={k: v for k, v in os.environ.items() if k != "DISPLAY"},
+    )
     assert no_display.returncode == 2 and "needs a display" in no_display.stderr
 
 
 def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
     endpoint, session, _ = pipeline
     rec = Recorder(session, "puzzlebot/ground_truth")
-    proc = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
-                '{"linear": {"x": 0.0}, "angular": {"z": 1.0}}', "--rate", "20", "--count", "30")
+    proc = odos(
+        endpoint,
+        "topic",
+        "pub",
+        "puzzlebot/cmd_vel",
+        "geometry_msgs/msg/Twist",
+        '{"linear": {"x": 0.0}, "angular": {"z": 1.0}}',
+        "--rate",
+        "20",
+        "--count",
+        "30",
+    )
     rec.close()
     assert proc.returncode == 0 and "published 30 geometry_msgs/msg/Twist" in proc.stdout
     poses = [r["pose"] for _, r, _ in rec.get("puzzlebot/ground_truth")]
     import math
+
     # turning on the spot at 1 rad/s: the position stands still while the heading turns
     last = poses[-20:]
     xs = [p["position"]["x"] for p in last]
@@ -291,8 +399,15 @@ def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
     assert max(xs) - min(xs) < 1e-3
     turned = math.remainder(yaws[-1] - yaws[0], 2 * math.pi)
     assert 0.1 < turned < 0.3  # 20 samples = 0.2 s at 1 rad/s
-    bad = odos(endpoint, "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
-               '{"linear": {"x": "fast"}}', "--once")
+    bad = odos(
+        endpoint,
+        "topic",
+        "pub",
+        "puzzlebot/cmd_vel",
+        "geometry_msgs/msg/Twist",
+        '{"linear": {"x": "fast"}}',
+        "--once",
+    )
     assert bad.returncode == 2 and "linear.x" in bad.stderr
     unknown = odos(endpoint, "topic", "pub", "k", "std_msgs/msg/Nope", "{}", "--once")
     assert unknown.returncode == 2 and "is not an odos message" in unknown.stderr

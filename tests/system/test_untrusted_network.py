@@ -10,10 +10,22 @@ import time
 import msgspec
 import pytest
 import zenoh
-
 from conftest import Recorder, node_info
-from schemas import (Codec, Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time,
-                     Twist, TwistWithCovariance, Vector3, WheelEncoders)
+
+from schemas import (
+    Codec,
+    Header,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Quaternion,
+    Time,
+    Twist,
+    TwistWithCovariance,
+    Vector3,
+    WheelEncoders,
+)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
@@ -23,8 +35,10 @@ BLOCK = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 def odom_error(rec: Recorder) -> float:
     """The latest odom's distance to the ground truth at the same stamp."""
-    truth = {tuple(s[1]["header"]["stamp"].values()): s[1]["pose"]["position"]
-             for s in rec.get("puzzlebot/ground_truth")[-400:]}
+    truth = {
+        tuple(s[1]["header"]["stamp"].values()): s[1]["pose"]["position"]
+        for s in rec.get("puzzlebot/ground_truth")[-400:]
+    }
     for s in reversed(rec.get("puzzlebot/odom")):
         g = truth.get(tuple(s[1]["header"]["stamp"].values()))
         if g is not None:
@@ -51,11 +65,13 @@ def test_plausible_lies_are_refused_and_the_pose_stays_true(pipeline):
         now = time.time()
         lies = [
             WheelEncoders(header=Header(stamp=Time(sec=0)), right_ticks=10, left_ticks=10),
-            WheelEncoders(header=Header(stamp=Time(sec=-2**31)), right_ticks=10, left_ticks=10),
-            WheelEncoders(header=Header(stamp=Time.from_sec(now + 100)), right_ticks=10,
-                          left_ticks=10),
-            WheelEncoders(header=Header(stamp=Time.from_sec(now)), right_ticks=2**64 - 1,
-                          left_ticks=2**64 - 1),
+            WheelEncoders(header=Header(stamp=Time(sec=-(2**31))), right_ticks=10, left_ticks=10),
+            WheelEncoders(
+                header=Header(stamp=Time.from_sec(now + 100)), right_ticks=10, left_ticks=10
+            ),
+            WheelEncoders(
+                header=Header(stamp=Time.from_sec(now)), right_ticks=2**64 - 1, left_ticks=2**64 - 1
+            ),
         ]
         for lie in lies:
             session.put("puzzlebot/wheels", wheels.encode(lie), **BLOCK)
@@ -68,9 +84,14 @@ def test_plausible_lies_are_refused_and_the_pose_stays_true(pipeline):
         settle(rec)
         c = counters(session, "localisation")
         assert c.get("resets", 0) == 0 and c.get("resynchronised", 0) == 0
+
         def refused(prefix):
-            return sum(v for k, v in c.items()
-                       if k.startswith(f"rejected puzzlebot/localisation/set_pose: {prefix}"))
+            return sum(
+                v
+                for k, v in c.items()
+                if k.startswith(f"rejected puzzlebot/localisation/set_pose: {prefix}")
+            )
+
         assert refused("set_pose needs x, y and yaw") == 1  # the bare query
         assert refused("the query names '**'") == 1  # the wildcard one
         assert sum(v for k, v in c.items() if "off the stream's clock" in k) >= 2003
@@ -88,29 +109,45 @@ def test_crafted_odometry_cannot_break_the_tf_tree_or_the_joint_states(pipeline)
         codec = Codec(Odometry)
 
         def odom(parent, child, vx=0.1):
-            return codec.encode(Odometry(
-                header=Header(stamp=Time.from_sec(time.time()), frame_id=parent),
-                child_frame_id=child, pose=PoseWithCovariance(pose=Pose(
-                    position=Point(x=4.59), orientation=Quaternion())),
-                twist=TwistWithCovariance(twist=Twist(linear=Vector3(x=vx)))))
-        for payload in (odom("base_footprint", "odom"),  # a loop
-                        odom("odom", "base_link"),  # re-parents a URDF frame
-                        odom("odom", "base_footprint", vx=1.7e308)):  # infinite wheel speed
+            return codec.encode(
+                Odometry(
+                    header=Header(stamp=Time.from_sec(time.time()), frame_id=parent),
+                    child_frame_id=child,
+                    pose=PoseWithCovariance(
+                        pose=Pose(position=Point(x=4.59), orientation=Quaternion())
+                    ),
+                    twist=TwistWithCovariance(twist=Twist(linear=Vector3(x=vx))),
+                )
+            )
+
+        for payload in (
+            odom("base_footprint", "odom"),  # a loop
+            odom("odom", "base_link"),  # re-parents a URDF frame
+            odom("odom", "base_footprint", vx=1.7e308),
+        ):  # infinite wheel speed
             session.put("puzzlebot/odom", payload, **BLOCK)
         for k in range(300):  # unique frame ids, which would grow the buffer
             session.put("puzzlebot/odom", odom("odom", f"ghost{k}"), **BLOCK)
         settle(rec)
         deadline = time.monotonic() + 10
-        while counters(session, "tf_tree").get(
-                "rejected puzzlebot/odom: odometry frames not the configured ones", 0) < 302:
+        while (
+            counters(session, "tf_tree").get(
+                "rejected puzzlebot/odom: odometry frames not the configured ones", 0
+            )
+            < 302
+        ):
             assert time.monotonic() < deadline, counters(session, "tf_tree")
             time.sleep(0.1)
-        ghost = [r for r in session.get("puzzlebot/tf/lookup?target=odom&source=ghost7",
-                                        timeout=3)]
+        ghost = [r for r in session.get("puzzlebot/tf/lookup?target=odom&source=ghost7", timeout=3)]
         assert ghost and ghost[0].err is not None  # never entered the buffer
         assert "LookupException" in ghost[0].err.payload.to_string()
-        replies = [r.ok for r in session.get(
-            "puzzlebot/tf/lookup?target=base_footprint&source=base_link", timeout=3) if r.ok]
+        replies = [
+            r.ok
+            for r in session.get(
+                "puzzlebot/tf/lookup?target=base_footprint&source=base_link", timeout=3
+            )
+            if r.ok
+        ]
         t = msgspec.msgpack.decode(replies[0].payload.to_bytes())["transform"]["translation"]
         assert (t["x"], t["z"]) == (0.0, 0.05)  # the URDF's, not the crafted 4.59
         # the wheels report ticks, so joint_states publish the measured positions and an odom

@@ -5,11 +5,9 @@ import subprocess
 import sys
 import time
 
+import msgspec
 import psutil
 import pytest
-
-import msgspec
-
 from conftest import ROOT, SERVICES, Recorder, client, free_port, node_info, start_router
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
@@ -30,9 +28,23 @@ def odos_children(log_dir) -> list:
 def run_up(tmp_path, *args, timeout=60):
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", "up", "-l",
-                           f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir), *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            f"tcp/127.0.0.1:{port}",
+            "--log-dir",
+            str(log_dir),
+            *args,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     return proc, log_dir
 
 
@@ -40,9 +52,23 @@ def start_up(tmp_path, *args) -> tuple[subprocess.Popen, str, object]:
     """odos up in the background, returned once it prints the first pose line."""
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.Popen([sys.executable, "-m", "odos.cli", "up", "-l",
-                             f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir), *args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            f"tcp/127.0.0.1:{port}",
+            "--log-dir",
+            str(log_dir),
+            *args,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     line = ""
     deadline = time.monotonic() + 40
     while not line.startswith("x ") and time.monotonic() < deadline and proc.poll() is None:
@@ -73,8 +99,9 @@ def test_up_shows_the_live_pose_and_stops_cleanly(tmp_path):
 
 
 def test_up_exits_non_zero_when_a_service_dies(tmp_path):
-    proc, log_dir = run_up(tmp_path, "--duration", "20",
-                           "-p", "joint_states.right_wheel_joint=no_such_joint")
+    proc, log_dir = run_up(
+        tmp_path, "--duration", "20", "-p", "joint_states.right_wheel_joint=no_such_joint"
+    )
     assert proc.returncode == 1
     assert "joint_states exited with code 2" in proc.stderr
     assert "no_such_joint" in proc.stderr
@@ -100,8 +127,15 @@ def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp
     urdf.write_text(bundled.replace("base_laser", "lidar_mount"))
     zenoh_config = tmp_path / "zenoh.json5"
     zenoh_config.write_text('{ "scouting": { "multicast": { "enabled": false } } }\n')
-    proc, endpoint, _ = start_up(tmp_path, "--robot-description", str(urdf),
-                                 "--tf-frame-prefix", "bot7/", "-c", str(zenoh_config))
+    proc, endpoint, _ = start_up(
+        tmp_path,
+        "--robot-description",
+        str(urdf),
+        "--tf-frame-prefix",
+        "bot7/",
+        "-c",
+        str(zenoh_config),
+    )
     try:
         session = client(endpoint)
         try:
@@ -110,16 +144,21 @@ def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp
                 assert params["robot_description"] == str(urdf), service
                 assert params["tf_frame_prefix"] == "bot7/", service
                 assert params["zenoh"]["config"] == str(zenoh_config), service
-            statics = [r.ok for r in session.get("puzzlebot/tf_static", timeout=5)
-                       if r.ok is not None]
-            frames = {t["child_frame_id"] for t in
-                      msgspec.msgpack.decode(statics[0].payload.to_bytes())["transforms"]}
+            statics = [
+                r.ok for r in session.get("puzzlebot/tf_static", timeout=5) if r.ok is not None
+            ]
+            frames = {
+                t["child_frame_id"]
+                for t in msgspec.msgpack.decode(statics[0].payload.to_bytes())["transforms"]
+            }
             assert "bot7/lidar_mount" in frames and "bot7/base_laser" not in frames
             rec = Recorder(session, "puzzlebot/odom")
             odom = rec.wait("puzzlebot/odom", 1)[0][1]
             rec.close()
-            assert (odom["header"]["frame_id"], odom["child_frame_id"]) == \
-                ("bot7/odom", "bot7/base_footprint")
+            assert (odom["header"]["frame_id"], odom["child_frame_id"]) == (
+                "bot7/odom",
+                "bot7/base_footprint",
+            )
         finally:
             session.close()
     finally:
@@ -128,9 +167,24 @@ def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp
 
 def test_up_refuses_a_port_another_router_holds(tmp_path, processes):
     endpoint = start_router(processes)
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", "up", "-l", endpoint,
-                           "--log-dir", str(tmp_path / "logs"), "--duration", "2"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=30)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            endpoint,
+            "--log-dir",
+            str(tmp_path / "logs"),
+            "--duration",
+            "2",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 2
     assert f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT" in proc.stderr
     assert odos_children(tmp_path / "logs") == []
@@ -140,7 +194,12 @@ def test_up_refuses_a_port_another_router_holds(tmp_path, processes):
 def test_invalid_configuration_stops_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[kinematics]\nwheel_radius = -0.05\n")
-    proc = subprocess.run([sys.executable, "-m", "services.localisation", "--params-file",
-                           str(bad)], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.localisation", "--params-file", str(bad)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 2
     assert "kinematics.wheel_radius: expected `float` > 0.0, got -0.05" in proc.stderr

@@ -19,11 +19,17 @@ def test_import_contracts_are_kept():
 
 
 def test_init_files_only_re_export():
-    for init in [*ROOT.glob("odos/**/__init__.py"), *ROOT.glob("schemas/__init__.py"),
-                 *ROOT.glob("services/**/__init__.py")]:
+    for init in [
+        *ROOT.glob("odos/**/__init__.py"),
+        *ROOT.glob("schemas/__init__.py"),
+        *ROOT.glob("services/**/__init__.py"),
+    ]:
         tree = ast.parse(init.read_text())
-        code = [n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef,
-                                                       ast.AsyncFunctionDef))]
+        code = [
+            n
+            for n in tree.body
+            if isinstance(n, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef))
+        ]
         assert not code, f"{init.relative_to(ROOT)} defines {[n.name for n in code]}"
 
 
@@ -41,8 +47,13 @@ def test_shell_completion_completes_commands(tmp_path):
     odos = shutil.which("odos", path=str(Path(sys.executable).parent))
     assert odos, "the odos console script is installed with the package"
     out = tmp_path / "completions"
-    env = {"_ARGCOMPLETE": "1", "_ARGCOMPLETE_STDOUT_FILENAME": str(out),
-           "COMP_LINE": "odos topic ", "COMP_POINT": "11", "PATH": "/usr/bin:/bin"}
+    env = {
+        "_ARGCOMPLETE": "1",
+        "_ARGCOMPLETE_STDOUT_FILENAME": str(out),
+        "COMP_LINE": "odos topic ",
+        "COMP_POINT": "11",
+        "PATH": "/usr/bin:/bin",
+    }
     subprocess.run([odos], env=env, timeout=60, capture_output=True)
     offered = set(out.read_text().replace("\x0b", " ").split())
     assert {"list", "echo", "pub", "info", "hz"} <= offered

@@ -13,8 +13,16 @@ from hypothesis import strategies as st
 from odos.odometry import KinematicsParameters, LocalisationParameters, replay
 from odos.trajectory import WheelLog
 
-GLITCHES = ("duplicate", "out_of_order", "nan_stamp", "nan_value", "jump_back", "gap", "spike",
-            "counter_reset")
+GLITCHES = (
+    "duplicate",
+    "out_of_order",
+    "nan_stamp",
+    "nan_value",
+    "jump_back",
+    "gap",
+    "spike",
+    "counter_reset",
+)
 
 
 @st.composite
@@ -25,8 +33,9 @@ def logs(draw):
     t = 100.0 + np.cumsum(dt)
     bits = draw(st.sampled_from([0, 8, 16, 32, 63, 64])) if kind == "ticks" else 32
     wrap = kind == "angles" and draw(st.booleans())
-    rates = draw(st.lists(st.tuples(st.floats(-30, 30), st.floats(-30, 30)),
-                          min_size=n, max_size=n))
+    rates = draw(
+        st.lists(st.tuples(st.floats(-30, 30), st.floats(-30, 30)), min_size=n, max_size=n)
+    )
     right, left = (np.array([r[i] for r in rates]) for i in (0, 1))
     if kind == "ticks":
         # start a few ticks below the counter's top, so the run crosses the wrap
@@ -36,8 +45,10 @@ def logs(draw):
         steps_l = np.round(left * dt * 1632 / (2 * math.pi)).astype(np.int64)
         raw_r = [start_r + int(c) for c in np.cumsum(steps_r)]
         raw_l = [start_l + int(c) for c in np.cumsum(steps_l)]
-        wrapped = [(v + (1 << (bits - 1))) % (1 << bits) - (1 << (bits - 1)) if bits else v
-                   for v in raw_r + raw_l]
+        wrapped = [
+            (v + (1 << (bits - 1))) % (1 << bits) - (1 << (bits - 1)) if bits else v
+            for v in raw_r + raw_l
+        ]
         right = np.array(wrapped[:n], dtype=np.int64)
         left = np.array(wrapped[n:], dtype=np.int64)
     elif kind == "angles":
@@ -71,12 +82,18 @@ def logs(draw):
     local = LocalisationParameters(
         integration_method=draw(st.sampled_from(["exact", "rk2", "euler"])),
         speed_applies_to=draw(st.sampled_from(["previous_interval", "next_interval"])),
-        wheel_angle_wrap=wrap, velocity_rolling_window_size=draw(st.integers(1, 10)),
-        initial_x=draw(st.floats(-5, 5)), initial_y=draw(st.floats(-5, 5)),
-        initial_yaw=draw(st.floats(-3, 3)), max_gap=0.5, kr=1e-3, kl=2e-3,
+        wheel_angle_wrap=wrap,
+        velocity_rolling_window_size=draw(st.integers(1, 10)),
+        initial_x=draw(st.floats(-5, 5)),
+        initial_y=draw(st.floats(-5, 5)),
+        initial_yaw=draw(st.floats(-3, 3)),
+        max_gap=0.5,
+        kr=1e-3,
+        kl=2e-3,
         time_offset=draw(st.sampled_from([0.0, 0.18, -0.5])),
-        linear_scale=draw(st.sampled_from([1.0, 0.96])), angular_bias=draw(st.sampled_from(
-            [0.0, 0.01])))
+        linear_scale=draw(st.sampled_from([1.0, 0.96])),
+        angular_bias=draw(st.sampled_from([0.0, 0.01])),
+    )
     kin = KinematicsParameters(encoder_counter_bits=bits, right_wheel_radius_multiplier=1.01)
     return WheelLog(kind, t, right, left), local, kin
 
@@ -100,8 +117,12 @@ def test_batch_engine_equals_per_sample_engine(case):
 def test_one_tick_across_the_63_bit_wrap_is_one_tick_in_both_engines():
     """The old batch engine's modulo overflowed int64 at 63 bits: x = -1.8e15 m."""
     top = (1 << 62) - 1
-    log = WheelLog("ticks", np.array([0.0, 0.01]), np.array([top, -(1 << 62)], dtype=np.int64),
-                   np.array([top, -(1 << 62)], dtype=np.int64))
+    log = WheelLog(
+        "ticks",
+        np.array([0.0, 0.01]),
+        np.array([top, -(1 << 62)], dtype=np.int64),
+        np.array([top, -(1 << 62)], dtype=np.int64),
+    )
     kin = KinematicsParameters(encoder_counter_bits=63)
     for engine in ("per-sample", "batch"):
         traj = replay(log, kinematics=kin, engine=engine)

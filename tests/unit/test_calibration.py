@@ -19,20 +19,28 @@ TRUE = {"right_radius_error": 0.008, "left_radius_error": -0.005, "separation_er
 def drive(commands, seconds: float, seed: int = 7, errors=TRUE, noise=(0.0, 0.0)):
     """A simulated run at 100 Hz with ticks (1632 CPR) and a motion-capture reference with
     1 mm and 0.3 deg of noise; ``noise``: the wheels' (kr, kl), rad^2/rad."""
-    sim = PuzzlebotSim(parameters=SimulationParameters(noise_kr=noise[0], noise_kl=noise[1],
-                                                       seed=seed, **errors))
+    sim = PuzzlebotSim(
+        parameters=SimulationParameters(noise_kr=noise[0], noise_kl=noise[1], seed=seed, **errors)
+    )
     rows, truth = [sim.reading()], [(sim.t, sim.x, sim.y, sim.theta)]
     for k in range(int(seconds * 100)):
         v, w = commands(k / 100)
         rows.append(sim.step(0.01, v, w))
         truth.append((sim.t, sim.x, sim.y, sim.theta))
     rng = np.random.default_rng(seed)
-    t, x, y, th = (np.array(c) for c in zip(*truth))
-    gt = Trajectory(t, x + rng.normal(0, 1e-3, len(t)), y + rng.normal(0, 1e-3, len(t)),
-                    th + rng.normal(0, math.radians(0.3), len(t)))
-    log = WheelLog("ticks", np.array([r.t for r in rows]),
-                   np.array([r.right_ticks for r in rows], dtype=np.int64),
-                   np.array([r.left_ticks for r in rows], dtype=np.int64))
+    t, x, y, th = (np.array(c) for c in zip(*truth, strict=False))
+    gt = Trajectory(
+        t,
+        x + rng.normal(0, 1e-3, len(t)),
+        y + rng.normal(0, 1e-3, len(t)),
+        th + rng.normal(0, math.radians(0.3), len(t)),
+    )
+    log = WheelLog(
+        "ticks",
+        np.array([r.t for r in rows]),
+        np.array([r.right_ticks for r in rows], dtype=np.int64),
+        np.array([r.left_ticks for r in rows], dtype=np.int64),
+    )
     return log, gt
 
 
@@ -48,8 +56,11 @@ def test_the_simulators_systematic_errors_are_found_back():
     assert cal.right_wheel_radius_multiplier.value == pytest.approx(1.008, rel=5e-4)
     assert cal.left_wheel_radius_multiplier.value == pytest.approx(0.995, rel=5e-4)
     assert cal.wheel_separation_multiplier.value == pytest.approx(1.03, rel=5e-4)
-    for e in (cal.right_wheel_radius_multiplier, cal.left_wheel_radius_multiplier,
-              cal.wheel_separation_multiplier):
+    for e in (
+        cal.right_wheel_radius_multiplier,
+        cal.left_wheel_radius_multiplier,
+        cal.wheel_separation_multiplier,
+    ):
         assert 0 < e.std < 5e-4  # the standard errors say how sure it is (a lower bound)
     # on the part not used for fitting, the APE falls by at least 10x
     held_out = log.t >= log.t[0] + 60.0
@@ -70,17 +81,41 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
     import sys
 
     from conftest import ROOT
+
     from odos.config import load_config
     from odos.trajectory import write_tum
+
     log, gt = drive(mixed, 300.0)
     wheels = tmp_path / "wheels.csv"
-    np.savetxt(wheels, np.column_stack([log.t, log.right, log.left]), fmt=["%.6f", "%d", "%d"],
-               delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    np.savetxt(
+        wheels,
+        np.column_stack([log.t, log.right, log.left]),
+        fmt=["%.6f", "%d", "%d"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l",
+        comments="",
+    )
     write_tum(tmp_path / "mocap.tum", gt)
-    out = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(wheels),
-                          str(tmp_path / "mocap.tum"), "--fit-until", "20%", "--out",
-                          str(tmp_path / "calib.toml"), "--plot", str(tmp_path / "c.png")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "calibrate",
+            str(wheels),
+            str(tmp_path / "mocap.tum"),
+            "--fit-until",
+            "20%",
+            "--out",
+            str(tmp_path / "calib.toml"),
+            "--plot",
+            str(tmp_path / "c.png"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "c.png").stat().st_size > 10_000
     assert "on the other 240 s: APE" in out.stdout
@@ -98,18 +133,38 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
             assert getattr(local, name) == pytest.approx(float(printed), rel=1e-3)
             assert 0 < getattr(local, name) < 1e-4
     straight, gt2 = drive(lambda t: (0.2, 0.0), 60.0)
-    np.savetxt(wheels, np.column_stack([straight.t, straight.right, straight.left]),
-               fmt=["%.6f", "%d", "%d"], delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    np.savetxt(
+        wheels,
+        np.column_stack([straight.t, straight.right, straight.left]),
+        fmt=["%.6f", "%d", "%d"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l",
+        comments="",
+    )
     write_tum(tmp_path / "mocap.tum", gt2)
-    refused = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(wheels),
-                              str(tmp_path / "mocap.tum"), "--fit-until", "50%"], cwd=ROOT,
-                             capture_output=True, text=True, timeout=120)
+    refused = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "calibrate",
+            str(wheels),
+            str(tmp_path / "mocap.tum"),
+            "--fit-until",
+            "50%",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert refused.returncode == 2 and "drive turns" in refused.stderr
 
 
 @pytest.mark.parametrize("lag", [0.15, -0.08])
 def test_the_time_offset_between_wheels_and_reference_is_found(lag):
     from odos.calibration import estimate_time_offset
+
     log, gt = drive(mixed, 120.0)
     # the reference's clock: it stamps the same motion `lag` s later than the wheels do
     shifted = Trajectory(gt.t + lag, gt.x, gt.y, gt.theta)
@@ -121,8 +176,10 @@ def test_the_time_offset_between_wheels_and_reference_is_found(lag):
 def test_mrclams_commands_lead_the_motion_by_the_known_lag():
     """calibration.md: 0.16-0.20 s for all five robots of MRCLAM Dataset 7."""
     from conftest import MRCLAM
+
     from odos.calibration import estimate_time_offset
     from odos.trajectory import read_pose_log, read_wheel_log
+
     for n in (1, 3):
         log = read_wheel_log(MRCLAM / f"Robot{n}_Odometry.dat")
         gt = read_pose_log(MRCLAM / f"Robot{n}_Groundtruth.dat")
@@ -135,6 +192,7 @@ def test_scale_and_bias_of_a_twist_log_are_found_back():
     scale error: the calibration finds the terms that map it back onto the truth."""
     from odos.calibration import calibrate_twist
     from odos.odometry import LocalisationParameters
+
     errors = {"right_radius_error": 0.0, "left_radius_error": 0.0, "separation_error": 0.0}
     log, gt = drive(mixed, 300.0, errors=errors)
     t = log.t
@@ -153,8 +211,10 @@ def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_tr
     """Issue 11, point 5: kr and kl from the residuals of a run with known, unequal wheel noise
     (right twice the left), after the systematic errors are calibrated out; with them as the
     model the NEES averages 3 within 20 %, where the default (1e-3) would claim 5-10x too much."""
-    from odos.calibration import estimate_wheel_noise
     from test_covariance_truth import nees_at
+
+    from odos.calibration import estimate_wheel_noise
+
     log, gt = drive(mixed, 600.0, seed=seed, noise=(2e-4, 1e-4))
     nominal = KinematicsParameters()
     cal = calibrate_wheels(log, gt, nominal, fit_until_s=600.0)
@@ -163,8 +223,9 @@ def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_tr
     assert noise.kl.value == pytest.approx(1e-4, rel=0.3)
     assert noise.kr.value > 1.4 * noise.kl.value  # the two wheels are told apart
     assert 0 < noise.kr.std < 0.5 * noise.kr.value
-    assert nees_at(100, seed, model=(noise.kr.value, noise.kl.value),
-                   truth=(2e-4, 1e-4)) == pytest.approx(3.0, rel=0.2)
+    assert nees_at(
+        100, seed, model=(noise.kr.value, noise.kl.value), truth=(2e-4, 1e-4)
+    ) == pytest.approx(3.0, rel=0.2)
     assert nees_at(100, seed, model=(1e-3, 1e-3), truth=(2e-4, 1e-4)) < 1.0
 
 
@@ -173,16 +234,38 @@ def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
     import sys
 
     from conftest import ROOT
+
     from odos.config import load_config
     from odos.trajectory import write_tum
+
     log, gt = drive(mixed, 600.0, seed=3, noise=(2e-4, 1e-4))
-    np.savetxt(tmp_path / "w.csv", np.column_stack([log.t, log.right, log.left]),
-               fmt=["%.6f", "%d", "%d"], delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    np.savetxt(
+        tmp_path / "w.csv",
+        np.column_stack([log.t, log.right, log.left]),
+        fmt=["%.6f", "%d", "%d"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l",
+        comments="",
+    )
     write_tum(tmp_path / "gt.tum", gt)
-    out = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", str(tmp_path / "w.csv"),
-                          str(tmp_path / "gt.tum"), "--fit-until", "50%", "--out",
-                          str(tmp_path / "calib.toml")], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "calibrate",
+            str(tmp_path / "w.csv"),
+            str(tmp_path / "gt.tum"),
+            "--fit-until",
+            "50%",
+            "--out",
+            str(tmp_path / "calib.toml"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert re.search(r"^kr +\S+ +\+- \S+ rad\^2/rad \(wheel noise\)$", out.stdout, re.M)
     local = load_config(str(tmp_path / "calib.toml"), env={}).settings.localisation
@@ -195,6 +278,7 @@ def test_a_twist_log_turns_into_the_wheel_angles_its_noise_is_measured_on():
     kinematics and the fitted scale, give back the wheel rotations that produced them."""
     from odos.calibration import twist_as_wheel_angles
     from odos.odometry import DiffDriveKinematics, LocalisationParameters
+
     rng = np.random.default_rng(5)
     t = np.cumsum(rng.uniform(0.01, 0.03, 400))
     wr, wl = rng.uniform(-4, 4, 400), rng.uniform(-4, 4, 400)

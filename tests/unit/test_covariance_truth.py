@@ -34,10 +34,21 @@ def nees_at(rate_hz: float, seed: int, model=(K, K), truth=(K, K)) -> float:
     for _ in range(RUNS):
         slip_r = rng.normal(0.0, np.sqrt(truth[0] * np.abs(speed_r * dt)))
         slip_l = rng.normal(0.0, np.sqrt(truth[1] * np.abs(speed_l * dt)))
-        true = integrate_batch(t, speed_r + slip_r / dt, speed_l + slip_l / dt, "speeds",
-                               LocalisationParameters(kr=0.0, kl=0.0, max_gap=1.0), kin)
-        e = np.array([est.x[-1] - true.x[-1], est.y[-1] - true.y[-1],
-                      math.remainder(est.theta[-1] - true.theta[-1], 2 * math.pi)])
+        true = integrate_batch(
+            t,
+            speed_r + slip_r / dt,
+            speed_l + slip_l / dt,
+            "speeds",
+            LocalisationParameters(kr=0.0, kl=0.0, max_gap=1.0),
+            kin,
+        )
+        e = np.array(
+            [
+                est.x[-1] - true.x[-1],
+                est.y[-1] - true.y[-1],
+                math.remainder(est.theta[-1] - true.theta[-1], 2 * math.pi),
+            ]
+        )
         values.append(float(e @ np.linalg.solve(est.cov[-1], e)))
     return float(np.mean(values))
 

@@ -56,8 +56,10 @@ def test_an_uncalibrated_three_percent_scale_is_never_worse_than_the_wheels(scal
     log, imu, truth, _ = scaled_run
     wheels, fused = replay(log, WHEELS, imu=imu), replay(log, FUSED, imu=imu)
     assert heading_rms(fused, truth) <= heading_rms(wheels, truth)
-    err = lambda est: np.abs(np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
-                             - np.interp(np.arange(60, 601, 60), truth.t, truth.theta))
+    err = lambda est: np.abs(
+        np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
+        - np.interp(np.arange(60, 601, 60), truth.t, truth.theta)
+    )
     assert np.all(err(fused) <= err(wheels) + 0.02)  # at every minute, not only on average
     assert heading_rms(fused, truth) * 3 <= heading_rms(wheels, truth)
 
@@ -67,9 +69,14 @@ def test_a_three_percent_scale_error_is_calibrated_back_to_the_threefold_gain(sc
     found = calibrate_gyro(imu, truth, fit_until_s=120.0)
     assert found["gyro_scale"].value == pytest.approx(1.03, rel=2e-3)
     assert found["gyro_bias"].value == pytest.approx(0.0087, abs=5e-4)
-    calibrated = LocalisationParameters(kr=1e-4, kl=1e-4, imu_fusion="gyro", gyro_scale_std=0.0,
-                                        gyro_scale=found["gyro_scale"].value,
-                                        gyro_bias=found["gyro_bias"].value)
+    calibrated = LocalisationParameters(
+        kr=1e-4,
+        kl=1e-4,
+        imu_fusion="gyro",
+        gyro_scale_std=0.0,
+        gyro_scale=found["gyro_scale"].value,
+        gyro_bias=found["gyro_bias"].value,
+    )
     wheels = replay(log, WHEELS, imu=imu)
     assert heading_rms(replay(log, calibrated, imu=imu), truth) * 3 <= heading_rms(wheels, truth)
 
@@ -101,14 +108,16 @@ def test_when_the_gyro_stops_the_wheels_go_on_alone_without_a_jump():
     wheels = replay(log, WHEELS)
     after = fused.t > 30.5
     # after the cut every heading step is the wheels' step: no jump, no gyro
-    np.testing.assert_allclose(np.diff(np.unwrap(fused.theta[after])),
-                               np.diff(np.unwrap(wheels.theta[after])), atol=1e-12)
+    np.testing.assert_allclose(
+        np.diff(np.unwrap(fused.theta[after])), np.diff(np.unwrap(wheels.theta[after])), atol=1e-12
+    )
     step = np.abs(np.diff(np.unwrap(fused.theta)))
     assert step.max() < 0.02  # 0.5 rad/s * 10 ms is 0.005: nothing near a jump
 
 
 def test_wheel_samples_wait_for_the_gyro_by_stamps_not_arrival():
     from odos.odometry import GyroPairing
+
     f = GyroHeadingFilter(FUSED)
     pairing = GyroPairing(f, max_delay=0.1)
     assert pairing.offer_wheels(1.00, "a") == []  # no gyro yet: it waits
@@ -143,38 +152,72 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     import sys
 
     from conftest import ROOT
+
     from odos.bag import BagWriter
     from odos.config import load_config
     from odos.trajectory import read_pose_log, write_tum
+
     log, imu, truth, _ = simulate(120.0, slip_rate=0.05, gyro_scale_error=0.02)
     wheels = tmp_path / "wheels.csv"
-    np.savetxt(wheels, np.column_stack([log.t, log.right, log.left]), fmt=["%.6f", "%d", "%d"],
-               delimiter=",", header="t,ticks_r,ticks_l", comments="")
+    np.savetxt(
+        wheels,
+        np.column_stack([log.t, log.right, log.left]),
+        fmt=["%.6f", "%d", "%d"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l",
+        comments="",
+    )
     gz = tmp_path / "gz.csv"
-    np.savetxt(gz, np.column_stack([imu.t, imu.gz]), fmt="%.9f", delimiter=",",
-               header="t,gz", comments="")
+    np.savetxt(
+        gz, np.column_stack([imu.t, imu.gz]), fmt="%.9f", delimiter=",", header="t,gz", comments=""
+    )
     with_column = tmp_path / "wheels_gz.csv"  # the gyro sampled with the wheels
-    np.savetxt(with_column, np.column_stack([log.t, log.right, log.left,
-                                             np.interp(log.t, imu.t, imu.gz)]),
-               fmt=["%.6f", "%d", "%d", "%.9f"], delimiter=",", header="t,ticks_r,ticks_l,gz",
-               comments="")
+    np.savetxt(
+        with_column,
+        np.column_stack([log.t, log.right, log.left, np.interp(log.t, imu.t, imu.gz)]),
+        fmt=["%.6f", "%d", "%d", "%.9f"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l,gz",
+        comments="",
+    )
     bag = BagWriter(tmp_path / "imu_bag")
-    for t, g in zip(imu.t, imu.gz):
+    for t, g in zip(imu.t, imu.gz, strict=False):
         ns = int(round(t * 1e9))
-        bag.write("imu", "sensor_msgs/msg/Imu", ns, {
-            "header": {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9},
-                       "frame_id": "imu_link"},
-            "orientation": {"w": 1.0}, "angular_velocity": {"z": float(g)}})
+        bag.write(
+            "imu",
+            "sensor_msgs/msg/Imu",
+            ns,
+            {
+                "header": {
+                    "stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9},
+                    "frame_id": "imu_link",
+                },
+                "orientation": {"w": 1.0},
+                "angular_velocity": {"z": float(g)},
+            },
+        )
     bag.close()
     write_tum(tmp_path / "truth.tum", truth)
 
     def odos(*args):
-        out = subprocess.run([sys.executable, "-m", "odos.cli", *args], cwd=ROOT,
-                             capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            [sys.executable, "-m", "odos.cli", *args],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert out.returncode == 0, out.stderr
         return out.stdout
-    fused = ["-p", "localisation.imu_fusion=gyro", "-p", "localisation.kr=1e-4",
-             "-p", "localisation.kl=1e-4"]
+
+    fused = [
+        "-p",
+        "localisation.imu_fusion=gyro",
+        "-p",
+        "localisation.kr=1e-4",
+        "-p",
+        "localisation.kl=1e-4",
+    ]
     expected = replay(log, FUSED, imu=imu)
     for name, extra in (("csv", ["--imu", str(gz)]), ("bag", ["--imu", str(tmp_path / "imu_bag")])):
         text = odos("replay", str(wheels), *extra, "--out", str(tmp_path / f"{name}.tum"), *fused)
@@ -186,8 +229,17 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     text = odos("replay", str(with_column), "--out", str(tmp_path / "col.tum"), *fused)
     col = read_pose_log(tmp_path / "col.tum")
     assert heading_rms(col, truth) * 3 <= heading_rms(replay(log, WHEELS), truth)
-    odos("calibrate", str(wheels), str(tmp_path / "truth.tum"), "--imu", str(gz),
-         "--fit-until", "60", "--out", str(tmp_path / "calib.toml"))
+    odos(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "truth.tum"),
+        "--imu",
+        str(gz),
+        "--fit-until",
+        "60",
+        "--out",
+        str(tmp_path / "calib.toml"),
+    )
     local = load_config(str(tmp_path / "calib.toml"), env={}).settings.localisation
     assert local.gyro_scale == pytest.approx(1.02, rel=2e-3)
     assert local.gyro_bias == pytest.approx(0.0087, abs=5e-4)
@@ -196,11 +248,12 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
 
 def test_standing_still_the_bias_is_learnt_within_seconds():
     from odos.odometry import WheelOdometry
+
     log, imu, _, _ = simulate(10.0, path="none", gyro_bias=0.0087)
     odo = WheelOdometry(FUSED)
     g = 0
     learnt_at = None
-    for t, r, l in zip(log.t, log.right, log.left):
+    for t, r, l in zip(log.t, log.right, log.left, strict=False):
         while g < len(imu.t) and imu.t[g] <= t:
             odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
             g += 1
@@ -216,10 +269,11 @@ def test_a_restarted_service_continues_with_the_gyros_bias_and_covariance():
     import msgspec
 
     from odos.odometry import WheelOdometry
+
     log, imu, _, _ = simulate(5.0)
     odo = WheelOdometry(FUSED)
     g = 0
-    for t, r, l in zip(log.t, log.right, log.left):
+    for t, r, l in zip(log.t, log.right, log.left, strict=False):
         while g < len(imu.t) and imu.t[g] <= t:
             odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
             g += 1
@@ -234,8 +288,17 @@ def test_a_restarted_service_continues_with_the_gyros_bias_and_covariance():
         WheelOdometry(FUSED).restore({**state, "gyro": [0.0, float("nan")]})
 
 
-_steps = st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0), st.floats(-0.05, 0.05),
-                            st.floats(0.0, 1e-4), st.booleans()), min_size=1, max_size=60)
+_steps = st.lists(
+    st.tuples(
+        st.floats(0.002, 0.05),
+        st.floats(-3.0, 3.0),
+        st.floats(-0.05, 0.05),
+        st.floats(0.0, 1e-4),
+        st.booleans(),
+    ),
+    min_size=1,
+    max_size=60,
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -256,8 +319,7 @@ def test_property_the_covariance_stays_symmetric_and_positive_semidefinite(steps
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0)), min_size=1,
-                max_size=60))
+@given(st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0)), min_size=1, max_size=60))
 def test_property_a_gyro_that_agrees_with_the_wheels_changes_nothing(steps):
     """A bias-free, scale-true gyro that says exactly what the wheels say: every fused heading
     change is the wheels' own, and the bias and scale stay at zero."""
@@ -279,6 +341,7 @@ def test_property_the_pairing_keeps_stamp_order_and_never_waits_past_max_delay(e
     """Wheel samples come out in their stamp order, each either covered by a gyro sample at
     or after its stamp or released because a wheel sample max_delay newer came."""
     from odos.odometry import GyroPairing
+
     f = GyroHeadingFilter(FUSED)
     pairing = GyroPairing(f, max_delay=0.1)
     t_wheel = t_gyro = 0.0
@@ -302,11 +365,12 @@ def test_property_the_pairing_keeps_stamp_order_and_never_waits_past_max_delay(e
 
 
 @pytest.mark.parametrize("imu_rate_hz", [200.0, 150.0])
-def test_a_gyro_at_another_rate_than_the_wheels_is_integrated_over_each_wheel_interval(
-        imu_rate_hz):
+def test_a_gyro_at_another_rate_than_the_wheels_is_integrated_over_each_wheel_interval(imu_rate_hz):
     """200 Hz (two samples a wheel interval) and 150 Hz (samples straddling the wheels' stamps:
     their intervals are split by overlap)."""
-    log, imu, truth, _ = simulate_log(300.0, SimulationParameters(
-        seed=2, imu_rate_hz=imu_rate_hz, slip_rate=0.05))
+    log, imu, truth, _ = simulate_log(
+        300.0, SimulationParameters(seed=2, imu_rate_hz=imu_rate_hz, slip_rate=0.05)
+    )
     assert heading_rms(replay(log, FUSED, imu=imu), truth) * 3 <= heading_rms(
-        replay(log, WHEELS), truth)
+        replay(log, WHEELS), truth
+    )

@@ -24,8 +24,8 @@ def test_exact_method_follows_a_constant_curvature_arc_to_1e_12(theta, ds, curva
     k, s = curvature, ds
     if abs(k * s) < 1e-4:  # Taylor to k^2 (the closed form loses digits, denormals all of them)
         c, n = math.cos(theta), math.sin(theta)
-        ax = s * c - k * s * s / 2 * n - k * k * s ** 3 / 6 * c
-        ay = s * n + k * s * s / 2 * c - k * k * s ** 3 / 6 * n
+        ax = s * c - k * s * s / 2 * n - k * k * s**3 / 6 * c
+        ay = s * n + k * s * s / 2 * c - k * k * s**3 / 6 * n
     else:  # the analytic circle, (sin(theta+ks) - sin(theta))/k written without cancellation
         half = k * s / 2
         ax = 2 * math.cos(theta + half) * math.sin(half) / k
@@ -41,11 +41,11 @@ def test_exact_method_is_smooth_through_zero_turn(theta, ds, dtheta):
     assert math.hypot(dx - sx, dy - sy) <= abs(ds) * abs(dtheta) * 0.5 + 1e-15
 
 
-
 @pytest.mark.parametrize("u", [1e-3 * (1 - 1e-9), 1e-3 * (1 + 1e-9), 1e-5, 0.5e-3])
 def test_sinc_series_and_closed_form_agree_at_the_switch(u):
     """Where the series takes over, it equals sin(u)/u and its derivative to rounding."""
     from odos.odometry.integration import _sinc_and_derivative
+
     s, d = _sinc_and_derivative(u)
     assert abs(s - math.sin(u) / u) < 2e-16
     # the closed form cancels (its own error is about 1e-16 / u), so compare loosely
@@ -85,12 +85,14 @@ def test_steps_are_rotation_invariant(rot, theta, ds, dtheta):
 
 def test_rk2_and_euler_converge_to_exact_with_their_orders():
     """Integrating a fixed arc in n steps: euler's error falls as 1/n, rk2's as 1/n^2."""
+
     def end(method, n):
         x = y = th = 0.0
         for _ in range(n):
             dx, dy = pose_increment(th, 1.0 / n, 2.0 / n, method)
             x, y, th = x + float(dx), y + float(dy), th + 2.0 / n
         return np.array([x, y])
+
     truth = end("exact", 1)
     e = [np.linalg.norm(end("euler", n) - truth) for n in (10, 100)]
     r = [np.linalg.norm(end("rk2", n) - truth) for n in (10, 100)]
@@ -107,6 +109,7 @@ def path_covariance(rate_hz: float, seconds: float = 10.0):
 
     def angles(tt):  # wheel angles (rad) as smooth functions of time
         return 8 * tt + 0.3 * np.sin(tt), 6 * tt - 0.2 * np.cos(0.7 * tt)
+
     for ti in t:
         o.update_angles(float(ti), *map(float, angles(ti)))
     return o.cov.copy(), o.distance
@@ -130,21 +133,28 @@ def test_covariance_grows_with_distance_and_stays_a_covariance():
         assert np.allclose(o.cov, o.cov.T)
         assert np.all(np.linalg.eigvalsh(o.cov) >= -1e-15)
         traces.append(np.trace(o.cov))
-    assert all(b > a for a, b in zip(traces, traces[1:]))
+    assert all(b > a for a, b in zip(traces, traces[1:], strict=False))
     assert traces[-1] > 10 * traces[10]
 
 
-finite_series = st.lists(st.tuples(st.floats(0.0005, 0.05), st.floats(-20, 20),
-                                   st.floats(-20, 20)), min_size=2, max_size=300)
+finite_series = st.lists(
+    st.tuples(st.floats(0.0005, 0.05), st.floats(-20, 20), st.floats(-20, 20)),
+    min_size=2,
+    max_size=300,
+)
 
 
 @settings(max_examples=30, deadline=None)
-@given(steps=finite_series, kind=st.sampled_from(["speeds", "angles", "ticks"]),
-       applies=st.sampled_from(["previous_interval", "next_interval"]),
-       chunk=st.integers(2, 40))
+@given(
+    steps=finite_series,
+    kind=st.sampled_from(["speeds", "angles", "ticks"]),
+    applies=st.sampled_from(["previous_interval", "next_interval"]),
+    chunk=st.integers(2, 40),
+)
 def test_chunked_batch_equals_one_piece(steps, kind, applies, chunk):
     """Long logs are integrated in chunks; the boundary must not show."""
     import odos.odometry.batch as batch_mod
+
     t = np.cumsum([s[0] for s in steps]) + 10.0
     a = np.array([s[1] for s in steps])
     b = np.array([s[2] for s in steps])
@@ -152,8 +162,9 @@ def test_chunked_batch_equals_one_piece(steps, kind, applies, chunk):
         a, b = np.cumsum(a) * 0.01, np.cumsum(b) * 0.01
     if kind == "ticks":
         a, b = np.round(a * 100).astype(np.int64), np.round(b * 100).astype(np.int64)
-    cfg = LocalisationParameters(speed_applies_to=applies, max_gap=0.03, initial_x=1.0,
-                                 initial_y=-2.0, initial_yaw=0.3)
+    cfg = LocalisationParameters(
+        speed_applies_to=applies, max_gap=0.03, initial_x=1.0, initial_y=-2.0, initial_yaw=0.3
+    )
     whole = integrate_batch(t, a, b, kind, cfg)
     saved = batch_mod.CHUNK
     batch_mod.CHUNK = chunk

@@ -2,13 +2,18 @@
 
 import math
 
+import msgspec
 import numpy as np
 import pytest
 
-import msgspec
-
-from odos.odometry import (DiffDriveKinematics, KinematicsParameters, LocalisationParameters,
-                           Status, WheelOdometry, tick_difference)
+from odos.odometry import (
+    DiffDriveKinematics,
+    KinematicsParameters,
+    LocalisationParameters,
+    Status,
+    WheelOdometry,
+    tick_difference,
+)
 
 UNIT = KinematicsParameters(wheel_radius=1.0, wheel_separation=1.0)
 PUZZLEBOT = KinematicsParameters()
@@ -20,15 +25,17 @@ def odo(kinematics: KinematicsParameters = UNIT, **kw) -> WheelOdometry:
     """WheelOdometry with keys of either section (kinematic ones go to the kinematics)."""
     kin = {k: kw.pop(k) for k in list(kw) if k in _KINEMATIC_KEYS}
     kw.setdefault("max_gap", 10.0)
-    return WheelOdometry(LocalisationParameters(**kw),
-                         msgspec.structs.replace(kinematics, **kin))
+    return WheelOdometry(LocalisationParameters(**kw), msgspec.structs.replace(kinematics, **kin))
 
 
-@pytest.mark.parametrize("wl,wr,x,y,heading,linear,angular", [
-    (1, 1, 1.0, 0.0, 0.0, 1.0, 0.0),
-    (-1, 1, 0.0, 0.0, 2.0, 0.0, 2.0),
-    (1, 2, 1.2622064772, 0.6895465412, 1.0, 1.5, 1.0),
-])
+@pytest.mark.parametrize(
+    "wl,wr,x,y,heading,linear,angular",
+    [
+        (1, 1, 1.0, 0.0, 0.0, 1.0, 0.0),
+        (-1, 1, 0.0, 0.0, 2.0, 0.0, 2.0),
+        (1, 2, 1.2622064772, 0.6895465412, 1.0, 1.5, 1.0),
+    ],
+)
 def test_diff_drive_controller_vectors(wl, wr, x, y, heading, linear, angular):
     o = odo()
     assert o.update_speeds(0.0, wr, wl).status is Status.REFERENCE
@@ -179,9 +186,15 @@ def test_heading_is_wrapped():
 
 
 def test_calibration_multipliers_scale_as_diff_drive_controller():
-    k = DiffDriveKinematics(KinematicsParameters(
-        wheel_radius=0.05, wheel_separation=0.19, left_wheel_radius_multiplier=1.02,
-        right_wheel_radius_multiplier=0.98, wheel_separation_multiplier=1.05))
+    k = DiffDriveKinematics(
+        KinematicsParameters(
+            wheel_radius=0.05,
+            wheel_separation=0.19,
+            left_wheel_radius_multiplier=1.02,
+            right_wheel_radius_multiplier=0.98,
+            wheel_separation_multiplier=1.05,
+        )
+    )
     ds, dth = k.body_increment(10.0, 10.0)
     assert ds == pytest.approx(0.05 * 10 * (1.02 + 0.98) / 2)
     assert dth == pytest.approx(0.05 * 10 * (0.98 - 1.02) / (0.19 * 1.05))

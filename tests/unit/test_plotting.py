@@ -25,10 +25,14 @@ def _without(module: str, *argv: str):
     import sys
 
     from conftest import ROOT
-    code = (f"import sys; sys.modules[{module!r}] = None; from odos.cli import main; "
-            f"sys.exit(main({list(argv)!r}))")
-    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60)
+
+    code = (
+        f"import sys; sys.modules[{module!r}] = None; from odos.cli import main; "
+        f"sys.exit(main({list(argv)!r}))"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
 
 
 def test_commands_of_a_missing_extra_say_which_extra_in_one_line(tmp_path):
@@ -36,7 +40,9 @@ def test_commands_of_a_missing_extra_say_which_extra_in_one_line(tmp_path):
     est.write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n")
     plot = _without("matplotlib", "plot", str(est), "--out", str(tmp_path / "p"))
     assert plot.returncode == 2
-    assert plot.stderr.strip() == "odos plot: error: plots need matplotlib: pip install 'odos[plot]'"
+    assert (
+        plot.stderr.strip() == "odos plot: error: plots need matplotlib: pip install 'odos[plot]'"
+    )
     view = _without("foxglove", "view", "-e", "tcp/127.0.0.1:1")
     assert view.returncode == 2 and "pip install 'odos[view]'" in view.stderr
     assert "Traceback" not in plot.stderr + view.stderr

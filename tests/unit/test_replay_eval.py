@@ -4,12 +4,17 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import MRCLAM, odos_cli
-from odos.odometry import replay
-from odos.trajectory import evaluate, rpe_pairs
-from odos.trajectory import LogFormatError, Trajectory, read_pose_log, read_wheel_log
-from odos.odometry import LocalisationParameters
+
+from odos.odometry import LocalisationParameters, replay
+from odos.trajectory import (
+    LogFormatError,
+    Trajectory,
+    evaluate,
+    read_pose_log,
+    read_wheel_log,
+    rpe_pairs,
+)
 
 R, B, TPR = 0.05, 0.19, 1632
 
@@ -31,13 +36,26 @@ def wheel_logs(tmp_path):
     v, w = R * (wr + wl) / 2, R * (wr - wl) / B
     files = {}
     for name, header, a, b, fmt in [
-        ("speeds", "t,wr,wl", wr, wl, "%.17g"), ("angles", "t,phi_r,phi_l", phi_r, phi_l, "%.17g"),
+        ("speeds", "t,wr,wl", wr, wl, "%.17g"),
+        ("angles", "t,phi_r,phi_l", phi_r, phi_l, "%.17g"),
         ("twist", "t,v,w", v, w, "%.17g"),
-        ("ticks", "t,ticks_r,ticks_l", np.floor(phi_r / (2 * math.pi) * TPR),
-         np.floor(phi_l / (2 * math.pi) * TPR), "%d")]:
+        (
+            "ticks",
+            "t,ticks_r,ticks_l",
+            np.floor(phi_r / (2 * math.pi) * TPR),
+            np.floor(phi_l / (2 * math.pi) * TPR),
+            "%d",
+        ),
+    ]:
         path = tmp_path / f"{name}.csv"
-        np.savetxt(path, np.column_stack([t, a, b]), fmt=["%.6f", fmt, fmt], delimiter=",",
-                   header=header, comments="")
+        np.savetxt(
+            path,
+            np.column_stack([t, a, b]),
+            fmt=["%.6f", fmt, fmt],
+            delimiter=",",
+            header=header,
+            comments="",
+        )
         files[name] = path
     return files
 
@@ -62,16 +80,27 @@ def test_replay_cli_writes_tum_and_csv_and_engines_agree(tmp_path, out):
     files = wheel_logs(tmp_path)
     a, b = tmp_path / ("a_" + out), tmp_path / ("b_" + out)
     first = odos("replay", str(files["speeds"]), "--out", str(a), "--engine", "batch")
-    second = odos("replay", str(files["speeds"]), "--out", str(b), "--engine", "per-sample",
-                  "--integration-method", "exact", "--initial-x", "0")
+    second = odos(
+        "replay",
+        str(files["speeds"]),
+        "--out",
+        str(b),
+        "--engine",
+        "per-sample",
+        "--integration-method",
+        "exact",
+        "--initial-x",
+        "0",
+    )
     assert "2000 samples (speeds, batch engine) -> 2000 poses" in first.stdout
     assert "2000 samples (speeds, per-sample engine) -> 2000 poses" in second.stdout
     pa, pb = read_pose_log(a), read_pose_log(b)
     assert np.abs(pa.x - pb.x).max() < 1e-9 and np.abs(pa.y - pb.y).max() < 1e-9
     if out.endswith(".csv"):
         header = a.read_text().splitlines()[0]
-        assert header == ("t,x,y,theta,v,w,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,"
-                          "cov_thetatheta")
+        assert header == (
+            "t,x,y,theta,v,w,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta"
+        )
         cov_xx = np.loadtxt(a, delimiter=",", skiprows=1)[:, 6]
         assert cov_xx[-1] > cov_xx[100] > 0
     else:
@@ -82,8 +111,18 @@ def test_replay_cli_writes_tum_and_csv_and_engines_agree(tmp_path, out):
 def test_replay_flags_and_initial_pose(tmp_path):
     files = wheel_logs(tmp_path)
     out = tmp_path / "o.tum"
-    odos("replay", str(files["speeds"]), "--out", str(out), "--initial-x", "1.5",
-         "--initial-yaw", str(math.pi / 2), "--wheel-radius", "0.1")
+    odos(
+        "replay",
+        str(files["speeds"]),
+        "--out",
+        str(out),
+        "--initial-x",
+        "1.5",
+        "--initial-yaw",
+        str(math.pi / 2),
+        "--wheel-radius",
+        "0.1",
+    )
     p = read_pose_log(out)
     assert p.x[0] == pytest.approx(1.5) and p.y[0] == 0
     # doubled radius: twice the distance; heading +y at the start, so x stays 1.5 for 10 s
@@ -104,8 +143,9 @@ def test_replay_errors_are_one_line(tmp_path):
 
 
 def line(t, speed=1.0, scale=1.0, offset=(0.0, 0.0)):
-    return Trajectory(t, offset[0] + scale * speed * (t - t[0]), np.full_like(t, offset[1]),
-                   np.zeros_like(t))
+    return Trajectory(
+        t, offset[0] + scale * speed * (t - t[0]), np.full_like(t, offset[1]), np.zeros_like(t)
+    )
 
 
 def test_metrics_on_known_errors():
@@ -119,7 +159,7 @@ def test_metrics_on_known_errors():
     assert m.error_after_horizon_m == pytest.approx(6.0, rel=1e-3)
     assert m.windowed_error_after_horizon_m == pytest.approx(6.0, rel=1e-3)
     err = 0.1 * (t - t[0])
-    assert m.ape_rmse_m == pytest.approx(math.sqrt(np.mean(err ** 2)), rel=1e-9)
+    assert m.ape_rmse_m == pytest.approx(math.sqrt(np.mean(err**2)), rel=1e-9)
     # a constant offset disappears with the common start, not without it
     m, _, _ = evaluate(line(t, offset=(3.0, 4.0)), gt)
     assert m.ape_rmse_m == pytest.approx(0.0, abs=1e-12)
@@ -133,22 +173,39 @@ def test_rpe_pairs_follow_the_path_length():
     assert rpe_pairs(steps, 0.5) == [(0, 2), (2, 4), (4, 5), (5, 6)]
 
 
-needs_mrclam = pytest.mark.skipif(not MRCLAM.exists(),
-                                  reason=f"MRCLAM dataset not found at {MRCLAM}")
+needs_mrclam = pytest.mark.skipif(
+    not MRCLAM.exists(), reason=f"MRCLAM dataset not found at {MRCLAM}"
+)
 
 
 @needs_mrclam
 @pytest.mark.timeout(120)
 def test_mrclam_robot1_replays_and_evaluates(tmp_path):
     est = tmp_path / "r1.csv"
-    out = odos("replay", str(MRCLAM / "Robot1_Odometry.dat"), "--out", str(est),
-               "--initial-from", str(MRCLAM / "Robot1_Groundtruth.dat"),
-               "--speed-applies-to", "next_interval", "--max-gap", "2")
+    out = odos(
+        "replay",
+        str(MRCLAM / "Robot1_Odometry.dat"),
+        "--out",
+        str(est),
+        "--initial-from",
+        str(MRCLAM / "Robot1_Groundtruth.dat"),
+        "--speed-applies-to",
+        "next_interval",
+        "--max-gap",
+        "2",
+    )
     assert "58598 samples (twist, batch engine)" in out.stdout
-    ev = odos("eval", str(est), str(MRCLAM / "Robot1_Groundtruth.dat"), "--json",
-              "--plot", str(tmp_path / "r1.png"))
+    ev = odos(
+        "eval",
+        str(est),
+        str(MRCLAM / "Robot1_Groundtruth.dat"),
+        "--json",
+        "--plot",
+        str(tmp_path / "r1.png"),
+    )
     import json
-    m = json.loads(ev.stdout[:ev.stdout.rindex("}") + 1])
+
+    m = json.loads(ev.stdout[: ev.stdout.rindex("}") + 1])
     assert 45 < m["distance_m"] < 60
     assert m["ape_rmse_m"] < 5.0 and m["rpe_per_m"] < 0.2
     assert m["error_after_horizon_m"] < 1.0
@@ -163,17 +220,33 @@ def test_mrclam_logs_are_read_as_commands_by_default(tmp_path):
     """MRCLAM's odometry is velocity commands: with no flags, each is held until the next sample
     and its pauses are bridged (issue 11: 5.55 m APE with the encoder reading, 4.09 m so)."""
     import json
+
     est, flagged = tmp_path / "default.tum", tmp_path / "flagged.tum"
-    out = odos("replay", str(MRCLAM / "Robot1_Odometry.dat"), "--out", str(est),
-               "--initial-from", str(MRCLAM / "Robot1_Groundtruth.dat"))
+    out = odos(
+        "replay",
+        str(MRCLAM / "Robot1_Odometry.dat"),
+        "--out",
+        str(est),
+        "--initial-from",
+        str(MRCLAM / "Robot1_Groundtruth.dat"),
+    )
     assert "a log of commands: localisation.speed_applies_to=next_interval" in out.stdout
-    odos("replay", str(MRCLAM / "Robot1_Odometry.dat"), "--out", str(flagged),
-         "--initial-from", str(MRCLAM / "Robot1_Groundtruth.dat"),
-         "--speed-applies-to", "previous_interval", "--max-gap", "0.5")  # the user's flags win
+    odos(
+        "replay",
+        str(MRCLAM / "Robot1_Odometry.dat"),
+        "--out",
+        str(flagged),
+        "--initial-from",
+        str(MRCLAM / "Robot1_Groundtruth.dat"),
+        "--speed-applies-to",
+        "previous_interval",
+        "--max-gap",
+        "0.5",
+    )  # the user's flags win
     ape = {}
     for name, path in (("default", est), ("flagged", flagged)):
         ev = odos("eval", str(path), str(MRCLAM / "Robot1_Groundtruth.dat"), "--json")
-        ape[name] = json.loads(ev.stdout[:ev.stdout.rindex("}") + 1])["ape_rmse_m"]
+        ape[name] = json.loads(ev.stdout[: ev.stdout.rindex("}") + 1])["ape_rmse_m"]
     assert ape["default"] == pytest.approx(4.09, abs=0.02)
     assert ape["flagged"] == pytest.approx(5.55, abs=0.05)  # read as encoder means: worse
 
@@ -182,8 +255,11 @@ def test_mrclam_logs_are_read_as_commands_by_default(tmp_path):
 def test_mrclam_bad_stamps_are_rejected_not_integrated():
     for n in range(1, 6):
         log = read_wheel_log(MRCLAM / f"Robot{n}_Odometry.dat")
-        traj = replay(log, LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0),
-                      engine="batch")
+        traj = replay(
+            log,
+            LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0),
+            engine="batch",
+        )
         bad = int(np.count_nonzero(np.diff(log.t) <= 0))
         assert traj.counters["rejected"] >= bad
         assert np.all(np.diff(traj.t) > 0)

@@ -16,9 +16,24 @@ from zenoh_ros2_sdk.utils import ros2_to_dds_type
 
 from odos.config import load_config
 from odos.errors import ConfigError
-from odos.ros2 import (TRANSIENT_LOCAL_1, TYPE_HASHES, Attachment, AttachmentError, CdrError,
-                       PairingError, WheelPairer, bridge_key, dds_type_name, decode, encode,
-                       endpoint_token, gid_of, node_token, rmw_zenoh_key, ros2_topics)
+from odos.ros2 import (
+    TRANSIENT_LOCAL_1,
+    TYPE_HASHES,
+    Attachment,
+    AttachmentError,
+    CdrError,
+    PairingError,
+    WheelPairer,
+    bridge_key,
+    dds_type_name,
+    decode,
+    encode,
+    endpoint_token,
+    gid_of,
+    node_token,
+    rmw_zenoh_key,
+    ros2_topics,
+)
 from schemas import Float32, Header, Odometry, Point, Pose, PoseWithCovariance, Time
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
@@ -30,42 +45,72 @@ def test_type_hashes_equal_rosbags_hash_rihs01(ros_type):
 
 
 def test_data_keys_equal_zenoh_ros2_sdk():
-    for topic, ros_type in [("/puzzlebot/odom", "nav_msgs/msg/Odometry"),
-                            ("/VelocityEncR", "std_msgs/msg/Float32"),
-                            ("/tf_static", "tf2_msgs/msg/TFMessage")]:
+    for topic, ros_type in [
+        ("/puzzlebot/odom", "nav_msgs/msg/Odometry"),
+        ("/VelocityEncR", "std_msgs/msg/Float32"),
+        ("/tf_static", "tf2_msgs/msg/TFMessage"),
+    ]:
         assert dds_type_name(ros_type) == ros2_to_dds_type(ros_type)
         assert rmw_zenoh_key(7, topic, ros_type) == sdk_keys.topic_keyexpr(
-            7, topic, ros2_to_dds_type(ros_type), STORE.hash_rihs01(ros_type))
+            7, topic, ros2_to_dds_type(ros_type), STORE.hash_rihs01(ros_type)
+        )
     assert rmw_zenoh_key(0, "/puzzlebot/odom", "nav_msgs/msg/Odometry") == (
         "0/puzzlebot/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_3cc97dc7fb7502f8714462c526d369e35"
-        "b603cfc34d946e3f2eda2766dfec6e0")
+        "b603cfc34d946e3f2eda2766dfec6e0"
+    )
 
 
 def test_liveliness_tokens_equal_zenoh_ros2_sdk():
-    node = NodeEntity(domain_id=0, session_id="abc123", node_id=4, node_name="localisation",
-                      namespace="/puzzlebot", enclave="%")
-    assert node_token(0, "abc123", 4, "/puzzlebot", "localisation") == \
-        sdk_keys.node_liveliness_keyexpr(node)
+    node = NodeEntity(
+        domain_id=0,
+        session_id="abc123",
+        node_id=4,
+        node_name="localisation",
+        namespace="/puzzlebot",
+        enclave="%",
+    )
+    assert node_token(
+        0, "abc123", 4, "/puzzlebot", "localisation"
+    ) == sdk_keys.node_liveliness_keyexpr(node)
     qos = TRANSIENT_LOCAL_1.token()
-    ep = EndpointEntity(node=node, entity_id=9, kind=EntityKind.PUBLISHER,
-                        name="/puzzlebot/tf_static",
-                        dds_type_name=ros2_to_dds_type("tf2_msgs/msg/TFMessage"),
-                        type_hash=STORE.hash_rihs01("tf2_msgs/msg/TFMessage"), qos=qos)
-    assert endpoint_token(0, "abc123", 4, 9, "MP", "/puzzlebot", "localisation",
-                          "/puzzlebot/tf_static", "tf2_msgs/msg/TFMessage", TRANSIENT_LOCAL_1) == \
-        sdk_keys.endpoint_liveliness_keyexpr(ep)
+    ep = EndpointEntity(
+        node=node,
+        entity_id=9,
+        kind=EntityKind.PUBLISHER,
+        name="/puzzlebot/tf_static",
+        dds_type_name=ros2_to_dds_type("tf2_msgs/msg/TFMessage"),
+        type_hash=STORE.hash_rihs01("tf2_msgs/msg/TFMessage"),
+        qos=qos,
+    )
+    assert endpoint_token(
+        0,
+        "abc123",
+        4,
+        9,
+        "MP",
+        "/puzzlebot",
+        "localisation",
+        "/puzzlebot/tf_static",
+        "tf2_msgs/msg/TFMessage",
+        TRANSIENT_LOCAL_1,
+    ) == sdk_keys.endpoint_liveliness_keyexpr(ep)
 
 
 def test_qos_strings_are_rmw_zenohs():
     assert TRANSIENT_LOCAL_1.token() == ":1:,1:,:,:,,"  # tf_static: transient local, depth 1
-    assert ros2_topics(load_config(env={}).settings.ros2, "puzzlebot").odom.qos.token() == \
-        "::,10:,:,:,,"
-    assert ros2_topics(load_config(env={}).settings.ros2, "p").right_wheel.qos.token() == \
-        "2::,5:,:,:,,"  # best effort, as micro-ROS sensor data
+    assert (
+        ros2_topics(load_config(env={}).settings.ros2, "puzzlebot").odom.qos.token()
+        == "::,10:,:,:,,"
+    )
+    assert (
+        ros2_topics(load_config(env={}).settings.ros2, "p").right_wheel.qos.token()
+        == "2::,5:,:,:,,"
+    )  # best effort, as micro-ROS sensor data
 
 
 def test_gid_is_xxh3_128_of_the_token_little_endian():
     import xxhash
+
     token = "@ros2_lv/0/z/0/1/MP/%/%/n/%odom/nav_msgs::msg::dds_::Odometry_/h/::,10:,:,:,,"
     assert gid_of(token) == xxhash.xxh3_128(token.encode()).digest()[::-1]
     assert len(gid_of(token)) == 16
@@ -76,17 +121,23 @@ def test_attachment_layout_and_refusals():
     raw = a.encode()
     assert len(raw) == 33 and raw[:16] == struct.pack("<qq", 3, 1_700_000_000_123_456_789)
     assert raw[16] == 16 and Attachment.decode(raw) == a
-    for bad, reason in [(None, "missing"), (raw[:20], "20 bytes"),
-                        (raw[:16] + b"\x08" + raw[17:], "GID length byte 8")]:
+    for bad, reason in [
+        (None, "missing"),
+        (raw[:20], "20 bytes"),
+        (raw[:16] + b"\x08" + raw[17:], "GID length byte 8"),
+    ]:
         with pytest.raises(AttachmentError, match=reason):
             Attachment.decode(bad)
 
 
 def test_cdr_round_trip_equals_rosbags_and_bad_bytes_are_refused():
-    odom = Odometry(header=Header(stamp=Time(sec=5, nanosec=7), frame_id="odom"),
-                    child_frame_id="base_footprint",
-                    pose=PoseWithCovariance(pose=Pose(position=Point(x=1.5, y=-2.0)),
-                                            covariance=[float(i) for i in range(36)]))
+    odom = Odometry(
+        header=Header(stamp=Time(sec=5, nanosec=7), frame_id="odom"),
+        child_frame_id="base_footprint",
+        pose=PoseWithCovariance(
+            pose=Pose(position=Point(x=1.5, y=-2.0)), covariance=[float(i) for i in range(36)]
+        ),
+    )
     raw = encode(odom)
     assert raw[:4] == b"\x00\x01\x00\x00"
     theirs = STORE.deserialize_cdr(raw, "nav_msgs/msg/Odometry")  # rosbags reads ours
@@ -129,8 +180,9 @@ def test_pairing_counts_a_partner_that_never_comes_and_refuses_bad_samples():
 
 
 @settings(max_examples=100, deadline=None)
-@given(jitter=st.lists(st.integers(-2_000_000, 2_000_000), min_size=2, max_size=40),
-       order=st.randoms())
+@given(
+    jitter=st.lists(st.integers(-2_000_000, 2_000_000), min_size=2, max_size=40), order=st.randoms()
+)
 def test_pairing_never_mixes_samples_of_different_periods(jitter, order):
     """Whatever the arrival order within a period, each pair holds one period's right and left."""
     p = WheelPairer(0.005)
@@ -152,21 +204,34 @@ def test_pairing_never_mixes_samples_of_different_periods(jitter, order):
 def test_bridge_keys_that_would_land_in_odos_own_keys_are_refused():
     ok = load_config(flags={"ros2.format": "bridge"}, env={}).settings
     topics = ros2_topics(ok.ros2, ok.ns)
-    assert [bridge_key("", t.name) for t in (topics.odom, topics.tf_static, topics.right_wheel)] \
-        == ["odom", "tf_static", "VelocityEncR"]
-    with pytest.raises(ConfigError, match=r"ros2.bridge_namespace: .* /puzzlebot/odom is the "
-                                          r"Zenoh key 'puzzlebot/odom'.*set ros2.bridge_namespace"):
+    assert [
+        bridge_key("", t.name) for t in (topics.odom, topics.tf_static, topics.right_wheel)
+    ] == ["odom", "tf_static", "VelocityEncR"]
+    with pytest.raises(
+        ConfigError,
+        match=r"ros2.bridge_namespace: .* /puzzlebot/odom is the "
+        r"Zenoh key 'puzzlebot/odom'.*set ros2.bridge_namespace",
+    ):
         load_config(flags={"ros2.format": "bridge", "ros2.namespace": "/puzzlebot"}, env={})
     with pytest.raises(ConfigError, match="bridge namespace 'robot1'"):
-        load_config(flags={"ros2.format": "bridge", "ros2.bridge_namespace": "robot1",
-                           "ns": "robot1"}, env={})
-    fixed = load_config(flags={"ros2.format": "bridge", "ros2.namespace": "/puzzlebot",
-                               "ros2.bridge_namespace": "ros2"}, env={}).settings
+        load_config(
+            flags={"ros2.format": "bridge", "ros2.bridge_namespace": "robot1", "ns": "robot1"},
+            env={},
+        )
+    fixed = load_config(
+        flags={
+            "ros2.format": "bridge",
+            "ros2.namespace": "/puzzlebot",
+            "ros2.bridge_namespace": "ros2",
+        },
+        env={},
+    ).settings
     assert bridge_key("ros2", ros2_topics(fixed.ros2, fixed.ns).odom.name) == "ros2/puzzlebot/odom"
 
 
 def test_domain_comes_from_ros_domain_id_or_the_key():
     from odos.ros2 import domain_id
+
     p = load_config(env={}).settings.ros2
     assert domain_id(p, env={}) == 0 and domain_id(p, env={"ROS_DOMAIN_ID": "42"}) == 42
     assert domain_id(msgspec.structs.replace(p, domain_id=5), env={"ROS_DOMAIN_ID": "42"}) == 5

@@ -8,9 +8,11 @@ from schemas import Codec, DecodeError, Keys
 
 
 def test_odometry_is_a_plain_messagepack_map_with_ros_field_names():
-    msg = s.Odometry(header=s.Header(stamp=s.Time(sec=12, nanosec=5), frame_id="odom"),
-                     child_frame_id="base_footprint",
-                     pose=s.PoseWithCovariance(pose=s.Pose(position=s.Point(x=1.5, y=-2.0))))
+    msg = s.Odometry(
+        header=s.Header(stamp=s.Time(sec=12, nanosec=5), frame_id="odom"),
+        child_frame_id="base_footprint",
+        pose=s.PoseWithCovariance(pose=s.Pose(position=s.Point(x=1.5, y=-2.0))),
+    )
     raw = msgspec.msgpack.decode(Codec(s.Odometry).encode(msg))  # untyped: any decoder sees this
     assert raw["header"]["frame_id"] == "odom"
     assert raw["header"]["stamp"] == {"sec": 12, "nanosec": 5}
@@ -70,8 +72,14 @@ def test_time_conversions():
 def test_keys_follow_the_namespace():
     k = Keys()
     assert (k.wheels, k.odom, k.tf, k.tf_static, k.joint_states, k.cmd_vel, k.ground_truth) == (
-        "puzzlebot/wheels", "puzzlebot/odom", "puzzlebot/tf", "puzzlebot/tf_static",
-        "puzzlebot/joint_states", "puzzlebot/cmd_vel", "puzzlebot/ground_truth")
+        "puzzlebot/wheels",
+        "puzzlebot/odom",
+        "puzzlebot/tf",
+        "puzzlebot/tf_static",
+        "puzzlebot/joint_states",
+        "puzzlebot/cmd_vel",
+        "puzzlebot/ground_truth",
+    )
     assert Keys("robot1").odom == "robot1/odom"
     with pytest.raises(ValueError, match="namespace"):
         Keys("bad ns*")

@@ -7,10 +7,22 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from odos.tf import (NANOSECONDS_PER_SECOND, ConnectivityException, ExtrapolationException, InvalidTransformError,
-                         LookupException, LoopError, RigidTransform, TfBuffer, parse_urdf,
-                         quaternion_from_rpy, quaternion_from_yaw, read_robot_description,
-                         rpy_from_quaternion, slerp)
+from odos.tf import (
+    NANOSECONDS_PER_SECOND,
+    ConnectivityException,
+    ExtrapolationException,
+    InvalidTransformError,
+    LookupException,
+    LoopError,
+    RigidTransform,
+    TfBuffer,
+    parse_urdf,
+    quaternion_from_rpy,
+    quaternion_from_yaw,
+    read_robot_description,
+    rpy_from_quaternion,
+    slerp,
+)
 
 I = (0.0, 0.0, 0.0, 1.0)
 
@@ -45,8 +57,12 @@ def test_static_transform_is_valid_at_every_time():
 
 def test_midway_interpolation_lerps_translation_and_slerps_rotation():
     b = TfBuffer()
-    b.set_transform("odom", "base", 10 * NANOSECONDS_PER_SECOND, (0, 0, 0), quaternion_from_yaw(0.0))
-    b.set_transform("odom", "base", 11 * NANOSECONDS_PER_SECOND, (2, 4, 0), quaternion_from_yaw(math.pi / 2))
+    b.set_transform(
+        "odom", "base", 10 * NANOSECONDS_PER_SECOND, (0, 0, 0), quaternion_from_yaw(0.0)
+    )
+    b.set_transform(
+        "odom", "base", 11 * NANOSECONDS_PER_SECOND, (2, 4, 0), quaternion_from_yaw(math.pi / 2)
+    )
     tf, _ = b.lookup_transform("odom", "base", int(10.5 * NANOSECONDS_PER_SECOND))
     assert tf.translation == pytest.approx([1, 2, 0])
     assert rpy_from_quaternion(tf.rotation)[2] == pytest.approx(math.pi / 4)
@@ -77,17 +93,23 @@ def test_the_cache_keeps_cache_time_behind_the_newest():
     for k in range(30):
         b.set_transform("odom", "base", k * NANOSECONDS_PER_SECOND, (k, 0, 0), I)
     info = b.edge_info("base")
-    assert info["oldest"] == 19 * NANOSECONDS_PER_SECOND and info["newest"] == 29 * NANOSECONDS_PER_SECOND
+    assert (
+        info["oldest"] == 19 * NANOSECONDS_PER_SECOND
+        and info["newest"] == 29 * NANOSECONDS_PER_SECOND
+    )
     with pytest.raises(ExtrapolationException, match="past"):
         b.lookup_transform("odom", "base", 5 * NANOSECONDS_PER_SECOND)
 
 
-@pytest.mark.parametrize("parent,child,t,q,match", [
-    ("a", "a", (0, 0, 0), I, "both 'a'"),
-    ("", "b", (0, 0, 0), I, "empty frame id"),
-    ("a", "b", (math.nan, 0, 0), I, "NaN"),
-    ("a", "b", (0, 0, 0), (0, 0, 0, 1.02), "not normalised"),
-])
+@pytest.mark.parametrize(
+    "parent,child,t,q,match",
+    [
+        ("a", "a", (0, 0, 0), I, "both 'a'"),
+        ("", "b", (0, 0, 0), I, "empty frame id"),
+        ("a", "b", (math.nan, 0, 0), I, "NaN"),
+        ("a", "b", (0, 0, 0), (0, 0, 0, 1.02), "not normalised"),
+    ],
+)
 def test_invalid_transforms_are_refused(parent, child, t, q, match):
     with pytest.raises(InvalidTransformError, match=match):
         TfBuffer().set_transform(parent, child, 0, t, q)
@@ -102,8 +124,12 @@ def test_a_loop_is_reported():
         b.lookup_transform("a", "c", 0)
 
 
-@given(st.floats(-3, 3), st.floats(-1.5, 1.5), st.floats(-3, 3),
-       st.lists(st.floats(-5, 5), min_size=3, max_size=3))
+@given(
+    st.floats(-3, 3),
+    st.floats(-1.5, 1.5),
+    st.floats(-3, 3),
+    st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+)
 def test_transform_inverse_and_rpy_round_trip(roll, pitch, yaw, xyz):
     tf = RigidTransform.from_xyz_rpy(xyz, (roll, pitch, yaw))
     ident = tf @ tf.inverse()
@@ -132,9 +158,11 @@ def test_urdf_parses_with_defaults_and_rep103_frames():
     assert opt.apply([0, 0, 1]) == pytest.approx([1, 0, 0], abs=1e-12)  # z forward
     assert opt.apply([1, 0, 0]) == pytest.approx([0, -1, 0], abs=1e-12)  # x right
     assert opt.apply([0, 1, 0]) == pytest.approx([0, 0, -1], abs=1e-12)  # y down
-    custom = parse_urdf('<robot name="r"><link name="a"/><link name="b"/>'
-                        '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
-                        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    custom = parse_urdf(
+        '<robot name="r"><link name="a"/><link name="b"/>'
+        '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>'
+    )
     assert custom.joints["j"].axis == pytest.approx([1, 0, 0])  # URDF's default axis
 
 
@@ -143,14 +171,27 @@ def test_a_chain_through_a_wheel_joint_matches_hand_computed_values():
     pi/2: a point 0.05 m ahead of the wheel centre (+x of the wheel link) ends up below it."""
     model = parse_urdf(read_robot_description())
     b = TfBuffer()
-    b.set_transform("map", "odom", 0, (1.0, 2.0, 0.0), quaternion_from_yaw(math.pi / 2),
-                    static=True)
-    b.set_transform("odom", "base_footprint", 5 * NANOSECONDS_PER_SECOND, (0.5, 0.0, 0.0), quaternion_from_yaw(0.0))
+    b.set_transform(
+        "map", "odom", 0, (1.0, 2.0, 0.0), quaternion_from_yaw(math.pi / 2), static=True
+    )
+    b.set_transform(
+        "odom",
+        "base_footprint",
+        5 * NANOSECONDS_PER_SECOND,
+        (0.5, 0.0, 0.0),
+        quaternion_from_yaw(0.0),
+    )
     for jn in ("base_link_joint",):
         jt = model.joints[jn].transform()
         b.set_transform("base_footprint", "base_link", 0, jt.translation, jt.rotation, static=True)
     wheel = model.joints["wheel_right_joint"].transform(math.pi / 2)
-    b.set_transform("base_link", "wheel_right_link", 5 * NANOSECONDS_PER_SECOND, wheel.translation, wheel.rotation)
+    b.set_transform(
+        "base_link",
+        "wheel_right_link",
+        5 * NANOSECONDS_PER_SECOND,
+        wheel.translation,
+        wheel.rotation,
+    )
     tf, _ = b.lookup_transform("map", "wheel_right_link", 5 * NANOSECONDS_PER_SECOND)
     # wheel centre in base_footprint: (0.052, -0.095, 0.0475); odom: +0.5 in x;
     # map: rotate by +90 deg about z then add (1, 2, 0)

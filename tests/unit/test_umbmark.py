@@ -11,12 +11,16 @@ from odos.odometry import KinematicsParameters
 from odos.simulation import PuzzlebotSim, SimulationParameters
 
 E_D, E_B = 1.01, 1.03
-ERRORS = {"right_radius_error": 2 * E_D / (E_D + 1) - 1, "left_radius_error": 2 / (E_D + 1) - 1,
-          "separation_error": E_B - 1}
+ERRORS = {
+    "right_radius_error": 2 * E_D / (E_D + 1) - 1,
+    "left_radius_error": 2 / (E_D + 1) - 1,
+    "separation_error": E_B - 1,
+}
 
 
-def square(direction: str, kin: KinematicsParameters, side: float = 2.0, v: float = 0.2,
-           w: float = 0.5) -> UmbmarkRun:
+def square(
+    direction: str, kin: KinematicsParameters, side: float = 2.0, v: float = 0.2, w: float = 0.5
+) -> UmbmarkRun:
     """An L x L square by odometry: the simulated board drives the nominal model's wheel angles
     exactly (one exact step per leg), so the commanded motion is what odometry believes."""
     sim = PuzzlebotSim(kin, SimulationParameters(noise_kr=0.0, noise_kl=0.0, **ERRORS))
@@ -30,8 +34,9 @@ def test_end_headings_give_e_d_and_e_b_at_once():
     kin = KinematicsParameters()
     r = umbmark([square("cw", kin), square("ccw", kin)], 2.0, kin.wheel_separation)
     assert (r.e_d, r.e_b) == (pytest.approx(E_D, rel=2e-3), pytest.approx(E_B, rel=2e-3))
-    assert r.right_wheel_radius_multiplier / r.left_wheel_radius_multiplier == \
-        pytest.approx(E_D, rel=2e-3)
+    assert r.right_wheel_radius_multiplier / r.left_wheel_radius_multiplier == pytest.approx(
+        E_D, rel=2e-3
+    )
 
 
 def test_positions_only_converge_in_one_re_run():
@@ -39,18 +44,21 @@ def test_positions_only_converge_in_one_re_run():
     compounding the factors, removes that (calibration.md)."""
     kin, e_d, e_b = KinematicsParameters(), 1.0, 1.0
     for _ in range(2):
-        runs = [UmbmarkRun(r.direction, r.x, r.y) for r in (square("cw", kin),
-                                                            square("ccw", kin))]
+        runs = [UmbmarkRun(r.direction, r.x, r.y) for r in (square("cw", kin), square("ccw", kin))]
         r = umbmark(runs, 2.0, 0.19 * e_b)
         e_d, e_b = e_d * r.e_d, e_b * r.e_b
         kin = msgspec.structs.replace(
-            kin, right_wheel_radius_multiplier=2 / (1 / e_d + 1),
-            left_wheel_radius_multiplier=2 / (e_d + 1), wheel_separation_multiplier=e_b)
+            kin,
+            right_wheel_radius_multiplier=2 / (1 / e_d + 1),
+            left_wheel_radius_multiplier=2 / (e_d + 1),
+            wheel_separation_multiplier=e_b,
+        )
     assert (e_d, e_b) == (pytest.approx(E_D, rel=2e-3), pytest.approx(E_B, rel=2e-3))
 
 
 def test_runs_in_one_direction_only_are_refused():
     from odos.calibration import CalibrationError
+
     with pytest.raises(CalibrationError, match="both directions"):
         umbmark([UmbmarkRun("cw", 0.1, 0.0)], 2.0, 0.19)
 
@@ -60,14 +68,31 @@ def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_pa
     import sys
 
     from conftest import ROOT
+
     from odos.config import load_config
+
     kin = KinematicsParameters()
     cw, ccw = square("cw", kin), square("ccw", kin)
     out = tmp_path / "umb.toml"
-    proc = subprocess.run([sys.executable, "-m", "odos.cli", "calibrate", "umbmark", "--side",
-                           "2", f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
-                           f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}", "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "calibrate",
+            "umbmark",
+            "--side",
+            "2",
+            f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
+            f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "E_d 1.0100" in proc.stdout and "E_b 1.0300" in proc.stdout
     k = load_config(str(out), env={}).settings.kinematics
@@ -79,12 +104,14 @@ def test_the_simulators_umbmark_path_drives_both_squares_back_to_the_start_by_od
     is back at the start after each square; with E_d and E_b the counter-clockwise end error is
     the one of the exact square above (what odos calibrate umbmark is given)."""
     from odos.simulation import umbmark_path
+
     side, v, w = 2.0, 0.2, 0.5
     loop = 4 * (side / v + (math.pi / 2) / w)
     marks = (int(round((loop + 2.5) * 100)), int((2 * loop + 6) * 100) - 1)
     for errors in ({}, ERRORS):
-        sim = PuzzlebotSim(KinematicsParameters(),
-                           SimulationParameters(noise_kr=0.0, noise_kl=0.0, **errors))
+        sim = PuzzlebotSim(
+            KinematicsParameters(), SimulationParameters(noise_kr=0.0, noise_kl=0.0, **errors)
+        )
         ends = []
         for k in range(marks[1] + 1):
             if k in marks:

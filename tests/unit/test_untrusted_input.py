@@ -13,23 +13,37 @@ from schemas.codec import MAX_PAYLOAD_BYTES, DecodeError
 TICK = 2 * math.pi / 1632 * 0.05  # m per tick per wheel
 
 
-def driven(o: WheelOdometry, n: int, t0: float = 100.0, received_offset: float | None = 0.0,
-           ticks0: int = 0, step: int = 10):
+def driven(
+    o: WheelOdometry,
+    n: int,
+    t0: float = 100.0,
+    received_offset: float | None = 0.0,
+    ticks0: int = 0,
+    step: int = 10,
+):
     """n samples at 100 Hz, both wheels ``step`` ticks a sample; received = stamp - offset."""
     for k in range(n):
         t = t0 + k * 0.01
-        o.update_ticks(t, ticks0 + k * step, ticks0 + k * step,
-                       received=None if received_offset is None else t - received_offset)
+        o.update_ticks(
+            t,
+            ticks0 + k * step,
+            ticks0 + k * step,
+            received=None if received_offset is None else t - received_offset,
+        )
     return t0 + (n - 1) * 0.01, ticks0 + (n - 1) * step
 
 
-@pytest.mark.parametrize("stray", [0.0, -2.0**31, 100.0, -100.0])
+@pytest.mark.parametrize("stray", [0.0, -(2.0**31), 100.0, -100.0])
 def test_one_stray_stamp_is_refused_not_a_reset(stray):
     o = WheelOdometry()
     t, ticks = driven(o, 50)
     x = o.x
-    u = o.update_ticks(t + stray if stray not in (0.0, -2.0**31) else stray, ticks + 10, ticks + 10,
-                       received=t + 0.01)
+    u = o.update_ticks(
+        t + stray if stray not in (0.0, -(2.0**31)) else stray,
+        ticks + 10,
+        ticks + 10,
+        received=t + 0.01,
+    )
     assert u.status is Status.REJECTED and "off the stream's clock" in u.reason
     assert o.x == x and o.counters["resets"] == 0
     o.update_ticks(t + 0.02, ticks + 20, ticks + 20, received=t + 0.02)  # the stream goes on
