@@ -46,9 +46,15 @@ class KinematicsParameters(Section):
     left_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     right_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     wheel_separation_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
-    ticks_per_revolution: Annotated[int, described("encoder ticks per wheel revolution", gt=0)] = (
-        1632
-    )
+    ticks_per_revolution: Annotated[
+        float,
+        described(
+            "encoder ticks per wheel revolution: gear ratio x encoder counts per motor revolution "
+            "x quadrature factor (a real number: a 43.7:1 gearbox on a 64-count encoder is "
+            "2796.8; the Puzzlebot's 34:1 on 48 counts is 1632)",
+            gt=0.0,
+        ),
+    ] = 1632.0
     encoder_counter_bits: Annotated[
         int, described("width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)
     ] = 32
@@ -124,7 +130,8 @@ class LocalisationParameters(Section):
     linear_scale: Annotated[
         float,
         described(
-            "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
+            "body-twist logs: v is taken as linear_scale * v + linear_bias "
+            "(found by odos calibrate)",
             gt=0.0,
         ),
     ] = 1.0

@@ -36,13 +36,15 @@ def logs(draw):
     rates = draw(
         st.lists(st.tuples(st.floats(-30, 30), st.floats(-30, 30)), min_size=n, max_size=n)
     )
+    # a real gear ratio (43.7:1 on a 64-count encoder) as well as the Puzzlebot's whole 1632
+    tpr = draw(st.sampled_from([1632.0, 2796.8, 90.25]))
     right, left = (np.array([r[i] for r in rates]) for i in (0, 1))
     if kind == "ticks":
         # start a few ticks below the counter's top, so the run crosses the wrap
         top = (1 << (bits - 1)) - 1 if bits else 1 << 40
         start_r, start_l = top - draw(st.integers(0, 50)), top - draw(st.integers(0, 50))
-        steps_r = np.round(right * dt * 1632 / (2 * math.pi)).astype(np.int64)
-        steps_l = np.round(left * dt * 1632 / (2 * math.pi)).astype(np.int64)
+        steps_r = np.round(right * dt * tpr / (2 * math.pi)).astype(np.int64)
+        steps_l = np.round(left * dt * tpr / (2 * math.pi)).astype(np.int64)
         raw_r = [start_r + int(c) for c in np.cumsum(steps_r)]
         raw_l = [start_l + int(c) for c in np.cumsum(steps_l)]
         wrapped = [
@@ -94,7 +96,9 @@ def logs(draw):
         linear_scale=draw(st.sampled_from([1.0, 0.96])),
         angular_bias=draw(st.sampled_from([0.0, 0.01])),
     )
-    kin = KinematicsParameters(encoder_counter_bits=bits, right_wheel_radius_multiplier=1.01)
+    kin = KinematicsParameters(
+        encoder_counter_bits=bits, right_wheel_radius_multiplier=1.01, ticks_per_revolution=tpr
+    )
     return WheelLog(kind, t, right, left), local, kin
 
 

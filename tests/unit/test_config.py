@@ -50,7 +50,7 @@ def test_layers_flags_beat_environment_beat_file(tmp_path):
             {},
             {},
             "[kinematics]\nticks_per_revolution = 'many'\n",
-            "kinematics.ticks_per_revolution: expected `int`, got 'many'",
+            "kinematics.ticks_per_revolution: expected `float`, got 'many'",
         ),
         ({}, {}, "not = toml = at all", "is not valid TOML"),
     ],
@@ -136,3 +136,16 @@ def test_another_programs_odos_variable_is_ignored_but_a_typo_of_ours_stops():
 def test_an_enum_error_lists_the_choices():
     with pytest.raises(ConfigError, match=r"\(one of: exact, rk2, euler\)"):
         load_config(flags={"localisation.integration_method": "rk4"}, env={})
+
+
+def test_a_real_gear_ratio_is_accepted_in_every_source(tmp_path):
+    """43.7:1 on a 64-count encoder: 2796.8 ticks per wheel revolution, from a file, the
+    environment and a flag alike (it was refused as 'expected int')."""
+    f = tmp_path / "odos.toml"
+    f.write_text("[kinematics]\nticks_per_revolution = 2796.8\n")
+    assert load_config(str(f), env={}).settings.kinematics.ticks_per_revolution == 2796.8
+    env = {"ODOS_KINEMATICS_TICKS_PER_REVOLUTION": "2796.8"}
+    assert load_config(None, env=env).settings.kinematics.ticks_per_revolution == 2796.8
+    flags = {"kinematics.ticks_per_revolution": "2796.8"}
+    got = load_config(None, env={}, flags=flags).settings.kinematics.ticks_per_revolution
+    assert got == 2796.8

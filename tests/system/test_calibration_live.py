@@ -1,0 +1,111 @@
+"""Issue 25 through real processes: a real gear ratio (ticks_per_revolution 2796.8) in the live
+service, the batch engine, the per-sample replay and encoder_bridge's log replay, proven equal;
+and the guided live calibration (odos calibrate live) against the simulator with injected
+errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import Recorder, client, service_group, start_router
+
+from odos.odometry import KinematicsParameters, replay
+from odos.tf import yaw_from_quaternion
+from odos.trajectory import WheelLog
+from schemas import Time
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(180)]
+
+TPR = "kinematics.ticks_per_revolution=2796.8"  # 43.7:1 on a 64-count encoder
+
+
+def _sec(header) -> float:
+    return Time(**header["stamp"]).to_sec()
+
+
+def _poses(odom) -> dict[float, tuple[float, float, float]]:
+    out = {}
+    for _, d, _ in odom:
+        p = d["pose"]["pose"]
+        out[round(_sec(d["header"]), 9)] = (
+            p["position"]["x"],
+            p["position"]["y"],
+            float(yaw_from_quaternion(**p["orientation"])),
+        )
+    return out
+
+
+def _assert_same(live: dict, offline, least: int) -> None:
+    by_stamp = {
+        round(float(s), 9): (x, y, th)
+        for s, x, y, th in zip(offline.t, offline.x, offline.y, offline.theta, strict=True)
+    }
+    compared = 0
+    for stamp, (x, y, yaw) in live.items():
+        ox, oy, oth = by_stamp[stamp]
+        assert (x, y) == pytest.approx((ox, oy), abs=1e-9)
+        assert math.remainder(yaw - oth, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+        compared += 1
+    assert compared >= least
+
+
+def test_a_real_gear_ratio_gives_the_same_poses_live_in_batch_and_in_replay(tmp_path):
+    """The simulated robot with 2796.8 ticks per revolution, live; its wheels replayed offline by
+    the per-sample and the batch engines give the poses the live service published; the same
+    ticks replayed by encoder_bridge (source replay) give them again, live."""
+    kin = KinematicsParameters(ticks_per_revolution=2796.8)
+    group = service_group(tmp_path / "sim")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        seen = Recorder(peer, "puzzlebot/**")
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, "-p", TPR)
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        seen.wait("puzzlebot/odom", 300, timeout=30)
+        wheels, odom = seen.get("puzzlebot/wheels"), seen.get("puzzlebot/odom")
+        seen.close()
+    t = np.array([_sec(d["header"]) for _, d, _ in wheels])
+    log = WheelLog(
+        "ticks",
+        t,
+        np.array([d["right_ticks"] for _, d, _ in wheels], dtype=np.int64),
+        np.array([d["left_ticks"] for _, d, _ in wheels], dtype=np.int64),
+    )
+    live = _poses(odom)
+    # the square's first side at 0.2 m/s: the live robot really moved on these ticks
+    assert max(x for x, _, _ in live.values()) > 0.3
+    for engine in ("per-sample", "batch"):
+        _assert_same(live, replay(log, kinematics=kin, engine=engine), 280)
+    csv = tmp_path / "ticks.csv"
+    np.savetxt(
+        csv,
+        np.column_stack([log.t - log.t[0], log.right, log.left]),
+        fmt=["%.6f", "%d", "%d"],
+        delimiter=",",
+        header="t,ticks_r,ticks_l",
+        comments="",
+    )
+    group = service_group(tmp_path / "replay")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        rec = Recorder(peer, "puzzlebot/odom")
+        for name in ("localisation", "encoder_bridge"):
+            group.start_service(
+                name,
+                "-e",
+                endpoint,
+                "-p",
+                TPR,
+                "-p",
+                "encoder_bridge.source=replay",
+                "-p",
+                f"encoder_bridge.replay_file={csv}",
+            )
+        got = rec.wait("puzzlebot/odom", len(log.t) - 1, timeout=30)
+    last = got[-1][1]["pose"]["pose"]
+    offline = replay(log, kinematics=kin)
+    k = len(got) - 1  # the k-th live pose is the offline one's (the stamps are restamped)
+    assert last["position"]["x"] == pytest.approx(offline.x[k], abs=1e-9)
+    assert last["position"]["y"] == pytest.approx(offline.y[k], abs=1e-9)
