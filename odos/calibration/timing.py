@@ -27,6 +27,20 @@ def yaw_rate_of_log(log: WheelLog, kin: KinematicsParameters) -> tuple[np.ndarra
     return t, np.cumsum(dth)
 
 
+#: The lag search needs this many times its half-width of data (the correlation's peak must
+#: stand out of what shifting it moves past the ends), plus the half-width at each end.
+SPAN_PER_LAG = 20
+#: The narrowest lag search odos makes (s): below it a clock offset is not worth finding.
+MIN_LAG_S = 0.25
+#: The reference's yaw rate must spread at least this much (rad/s) for its turns to time it.
+MIN_TURN_RATE = 0.05
+
+
+def needed_for_offset(max_lag_s: float = 1.0) -> float:
+    """Seconds of data (with turns) the offset search over +-max_lag_s needs."""
+    return (SPAN_PER_LAG + 2) * max_lag_s
+
+
 def estimate_time_offset(
     log: WheelLog,
     truth: Trajectory,
@@ -34,16 +48,24 @@ def estimate_time_offset(
     max_lag_s: float = 1.0,
     until_s: float | None = None,
 ) -> float:
-    """The offset (s) to add to the log's stamps, within +-max_lag_s."""
+    """The offset (s) to add to the log's stamps, within +-max_lag_s, from the log's first
+    ``until_s`` seconds (its fitted part). A shorter part narrows the search (down to
+    +-MIN_LAG_S) rather than fail; the error says which of the two (the fitted part or the
+    overlap of log and reference) is too short, and what it needs."""
     t, heading = yaw_rate_of_log(log, kin)
-    start = max(t[0], truth.t.min()) + max_lag_s
-    stop = min(t[-1], truth.t.max()) - max_lag_s
-    if until_s is not None:
-        stop = min(stop, t[0] + until_s)
-    if stop - start < 20 * max_lag_s:
+    lo, hi = max(t[0], truth.t.min()), min(t[-1], truth.t.max())
+    limit = "overlap of the log and the reference"
+    if until_s is not None and t[0] + until_s < hi:
+        hi, limit = t[0] + until_s, "fitted part"
+    span = hi - lo
+    max_lag_s = min(max_lag_s, span / (SPAN_PER_LAG + 2))
+    if max_lag_s < MIN_LAG_S:
         raise CalibrationError(
-            "too little overlap between the log and the reference to find their time offset"
+            f"the {limit} is {max(span, 0.0):.1f} s; finding the time offset needs at least "
+            f"{needed_for_offset(MIN_LAG_S):.1f} s with turns (+-{MIN_LAG_S:g} s searched; "
+            f"{needed_for_offset(1.0):.0f} s for +-1 s)"
         )
+    start, stop = lo + max_lag_s, hi - max_lag_s
     grid = np.arange(start, stop, GRID_S)
     odo_rate = np.gradient(np.interp(grid, t, heading), GRID_S)
     order = np.argsort(truth.t)
@@ -53,6 +75,11 @@ def estimate_time_offset(
     kernel = np.ones(21) / 21
     gt_rate = np.convolve(np.gradient(gt_heading, GRID_S), kernel, mode="same")
     odo_rate = np.convolve(odo_rate, kernel, mode="same")
+    if float(np.std(gt_rate)) < MIN_TURN_RATE:
+        raise CalibrationError(
+            f"the robot hardly turns in the {limit} (yaw rate spread {np.std(gt_rate):.3f} "
+            f"rad/s): finding the time offset needs turns (>= {MIN_TURN_RATE:g} rad/s spread)"
+        )
     a = (odo_rate - odo_rate.mean()) / (odo_rate.std() or 1.0)
     b = (gt_rate - gt_rate.mean()) / (gt_rate.std() or 1.0)
     lags = np.arange(-int(max_lag_s / GRID_S), int(max_lag_s / GRID_S) + 1)
@@ -69,7 +96,10 @@ def estimate_time_offset(
         denom = y0 - 2 * y1 + y2
         frac = 0.5 * (y0 - y2) / denom if denom else 0.0
     else:
-        frac = 0.0
+        raise CalibrationError(
+            f"the best lag is at the edge of the +-{max_lag_s:.2f} s searched in the {limit} "
+            f"({span:.1f} s): the offset may lie beyond it (a longer part searches wider)"
+        )
     lag = (lags[k] + frac) * GRID_S  # the reference shows the motion `lag` s after the log
     if not math.isfinite(lag) or corr[k] < 0.2:
         raise CalibrationError(

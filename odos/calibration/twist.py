@@ -5,6 +5,7 @@ low by the robot's dynamics (calibration.md: 0.953 found for a true 0.96, 0.9595
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
 from ..odometry import (
@@ -14,7 +15,7 @@ from ..odometry import (
     corrected_twist,
 )
 from ..trajectory import Trajectory, WheelLog, interpolate_pose
-from .wheels import MAX_CONDITION, CalibrationError, Estimate, _lstsq, _windows
+from .wheels import MAX_CONDITION, CalibrationError, Estimate, FitRun, _lstsq, _windows
 
 
 def calibrate_twist(
@@ -24,52 +25,123 @@ def calibrate_twist(
     fit_until_s: float,
     window_s: float = 4.0,
 ) -> dict[str, Estimate]:
-    """``linear_scale``, ``linear_bias`` (m/s), ``angular_scale``, ``angular_bias`` (rad/s)."""
-    if log.kind != "twist":
-        raise CalibrationError(f"a {log.kind} log: calibrate its wheel multipliers instead")
-    t = np.asarray(log.t, dtype=float) + local.time_offset
-    v, w = np.asarray(log.right, float), np.asarray(log.left, float)
-    dt = np.diff(t)
-    if local.speed_applies_to == "next_interval":  # a command holds until the next sample
-        v_int, w_int = v[:-1], w[:-1]
-    else:  # a measurement is the mean over the interval before its stamp
-        v_int, w_int = v[1:], w[1:]
-    ok = dt <= local.max_gap  # a gap is not bridged by a guess
-    dt_used = np.where(ok, dt, 0.0)
-    inside = (t >= truth.t.min()) & (t <= truth.t.max())
-    first = int(np.argmax(inside))
-    end = int(np.searchsorted(t, t[first] + fit_until_s))
-    pairs = _windows(t[first:], end - first, window_s)
-    if len(pairs) < 4:
-        raise CalibrationError("too few windows in the fitted part; fit over a longer part")
-    i, j = np.array(pairs).T + first
-    gt = interpolate_pose(truth, t)
-    yaw = np.unwrap(gt.theta)
-    cw = np.concatenate([[0.0], np.cumsum(w_int * dt_used)])
-    ct = np.concatenate([[0.0], np.cumsum(dt_used)])
-    (sw, bw), (sw_std, bw_std) = fit_turn(cw, ct, yaw, i, j)
-    dth = np.concatenate([[0.0], (sw * w_int + bw) * dt_used])
-    cum = np.cumsum(dth)
-    theta = yaw[first] + (cum - cum[first]) - 0.5 * dth  # mid-step heading, from the reference
-    c, s = np.cos(theta[1:]), np.sin(theta[1:])
-    cvx = np.concatenate([[0.0], np.cumsum(v_int * dt_used * c)])
-    cvy = np.concatenate([[0.0], np.cumsum(v_int * dt_used * s)])
-    cbx = np.concatenate([[0.0], np.cumsum(dt_used * c)])
-    cby = np.concatenate([[0.0], np.cumsum(dt_used * s)])
-    b = np.column_stack(
-        [
-            np.concatenate([cvx[j] - cvx[i], cvy[j] - cvy[i]]),
-            np.concatenate([cbx[j] - cbx[i], cby[j] - cby[i]]),
-        ]
+    """``linear_scale``, ``linear_bias`` (m/s), ``angular_scale``, ``angular_bias`` (rad/s) of
+    one log over its first ``fit_until_s`` seconds (refused if either part cannot be fitted)."""
+    shifted = WheelLog(log.kind, log.t + local.time_offset, log.right, log.left)
+    fit, skipped = calibrate_twist_runs(
+        [FitRun(shifted, truth, fit_until_s)],
+        msgspec.structs.replace(local, time_offset=0.0),
+        window_s,
     )
-    _check(b, "speeds: drive at different speeds in the fitted part")
-    (sv, bv), (sv_std, bv_std) = _lstsq(b, np.concatenate([gt.x[j] - gt.x[i], gt.y[j] - gt.y[i]]))
-    return {
-        "linear_scale": Estimate(sv, sv_std),
-        "linear_bias": Estimate(bv, bv_std),
-        "angular_scale": Estimate(sw, sw_std),
-        "angular_bias": Estimate(bw, bw_std),
-    }
+    if skipped:
+        raise CalibrationError(next(iter(skipped.values())))
+    return fit
+
+
+class _TwistRun:
+    def __init__(self, run: FitRun, local: LocalisationParameters, window_s: float):
+        log, truth = run.log, run.truth
+        if log.kind != "twist":
+            raise CalibrationError(f"a {log.kind} log: calibrate its wheel multipliers instead")
+        t = np.asarray(log.t, dtype=float)
+        v, w = np.asarray(log.right, float), np.asarray(log.left, float)
+        dt = np.diff(t)
+        if local.speed_applies_to == "next_interval":  # a command holds until the next sample
+            self.v, self.w = v[:-1], w[:-1]
+        else:  # a measurement is the mean over the interval before its stamp
+            self.v, self.w = v[1:], w[1:]
+        # a gap is not bridged by a guess, a stamp out of order not integrated backwards
+        self.dt = np.where((dt > 0) & (dt <= local.max_gap), dt, 0.0)
+        inside = (t >= truth.t.min()) & (t <= truth.t.max())
+        if not np.any(inside):
+            raise CalibrationError("the log and its reference do not overlap in time")
+        first = int(np.argmax(inside))
+        end = int(np.searchsorted(t, t[first] + run.fit_until_s))
+        pairs = _windows(t[first:], end - first, window_s)
+        self.i, self.j = (
+            (np.array(pairs, dtype=int).T + first) if pairs else (np.zeros(0, int),) * 2
+        )
+        gt = interpolate_pose(truth, t)
+        self.yaw, self.pos = np.unwrap(gt.theta), gt.x + 1j * gt.y
+        self.fitted_s = float(t[max(end - 1, first)] - t[first])
+
+    def turn_rows(self):
+        cw = np.concatenate([[0.0], np.cumsum(self.w * self.dt)])
+        ct = np.concatenate([[0.0], np.cumsum(self.dt)])
+        i, j = self.i, self.j
+        return np.column_stack([cw[j] - cw[i], ct[j] - ct[i]]), self.yaw[j] - self.yaw[i]
+
+    def position_rows(self, sw: float, bw: float, rebuilt: bool = True):
+        """Each window's displacement per unit of linear scale and of linear bias, and the
+        reference's own, complex: the heading either rebuilt from the fitted w from the run's
+        first fitted sample on (as replay integrates it; the reference's heading noise stays out
+        of the windows) or the reference's own at each mid-step."""
+        first = int(self.i[0]) if len(self.i) else 0
+        if rebuilt:
+            dth = np.concatenate([[0.0], (sw * self.w + bw) * self.dt])
+            big = np.cumsum(dth)
+            e = np.exp(1j * (self.yaw[first] + big - big[first] - 0.5 * dth))[1:]
+        else:
+            e = np.exp(1j * (self.yaw[:-1] + 0.5 * np.diff(self.yaw)))
+        cv = np.concatenate([[0.0], np.cumsum(self.v * self.dt * e)])
+        cb = np.concatenate([[0.0], np.cumsum(self.dt * e)])
+        i, j = self.i, self.j
+        return cv[j] - cv[i], cb[j] - cb[i], self.pos[j] - self.pos[i]
+
+
+def calibrate_twist_runs(
+    runs: list[FitRun], local: LocalisationParameters, window_s: float = 4.0
+) -> tuple[dict[str, Estimate], dict[str, str]]:
+    """Scale and bias of w (from the heading) and of v (from the positions) over every fitted
+    run (stamps already on the reference's clock; ``local.time_offset`` is not applied again),
+    and what was skipped, with why. Standard errors: least squares' own, widened by the
+    square root of the windows per independent window (they overlap)."""
+    data = [_TwistRun(r, local, window_s) for r in runs]
+    n = sum(len(d.i) for d in data)
+    fitted_s = sum(d.fitted_s for d in data)
+    skipped: dict[str, str] = {}
+    out: dict[str, Estimate] = {}
+    if n < 4 or fitted_s < 2 * window_s:
+        reason = (
+            f"the fitted part ({fitted_s:.1f} s) holds {n} windows of {window_s:g} s; scale and "
+            f"bias need at least {2 * window_s:g} s of driving"
+        )
+        return out, {"angular": reason, "linear": reason}
+    widen = np.sqrt(n / max(fitted_s / window_s, 1.0))
+    rows = [d.turn_rows() for d in data]
+    a, y = np.concatenate([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    sw, bw = local.angular_scale, local.angular_bias
+    try:
+        _check(a, "turn rates: drive turns of different rates (and stand still) in the fitted part")
+        (sw, bw), (sw_std, bw_std) = _lstsq(a, y)
+        out["angular_scale"] = Estimate(sw, sw_std * widen)
+        out["angular_bias"] = Estimate(bw, bw_std * widen)
+    except CalibrationError as exc:
+        skipped["angular"] = str(exc)
+    # Two headings to project the distance on: the one rebuilt from the fitted w (as replay
+    # integrates it), and the reference's own; the fit whose windows it explains better is kept
+    # (the first where the reference's heading is noisy, as on MRCLAM; the second where the w
+    # fit leaves a drift)
+    best = None
+    for rebuilt in (True, False):
+        rows = [d.position_rows(sw, bw, rebuilt) for d in data]
+        pv, pb, got = (np.concatenate([r[k] for r in rows]) for k in range(3))
+        b = np.column_stack(
+            [np.concatenate([pv.real, pv.imag]), np.concatenate([pb.real, pb.imag])]
+        )
+        y = np.concatenate([got.real, got.imag])
+        try:
+            _check(b, "speeds: drive at different speeds in the fitted part")
+        except CalibrationError as exc:
+            skipped["linear"] = str(exc)
+            break
+        (sv, bv), (sv_std, bv_std) = _lstsq(b, y)
+        rms = float(np.sqrt(np.mean((y - b @ [sv, bv]) ** 2)))
+        if best is None or rms < best[0]:
+            best = (rms, Estimate(sv, sv_std * widen), Estimate(bv, bv_std * widen))
+    if best is not None and "linear" not in skipped:
+        out["linear_scale"], out["linear_bias"] = best[1], best[2]
+    return out, skipped
 
 
 def fit_turn(

@@ -1,10 +1,14 @@
-"""``odos calibrate LOG GROUND_TRUTH``: the time offset, and diff_drive_controller's multipliers
-(wheel logs; the two-step least squares) or the scale and bias of v and w (body-twist logs) from a
-pose reference, written as a TOML that ``--params-file`` reads unchanged."""
+"""``odos calibrate LOG GROUND_TRUTH [LOG GROUND_TRUTH ...]``: the time offset, and
+diff_drive_controller's multipliers (wheel logs; the two-step least squares) or the scale and
+bias of v and w (body-twist logs) from a pose reference, fitted over one or several runs (each
+on its own start), judged on held-out runs or the part not fitted, and written as a TOML that
+``--params-file`` reads unchanged."""
 
 from __future__ import annotations
 
 import argparse
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgspec
@@ -12,11 +16,14 @@ import numpy as np
 
 from ..calibration import (
     CalibrationError,
+    Estimate,
+    FitRun,
     calibrate_gyro,
-    calibrate_twist,
-    calibrate_wheels,
+    calibrate_twist_runs,
+    calibrate_wheel_runs,
     estimate_time_offset,
     estimate_wheel_noise,
+    requirements,
     twist_as_wheel_angles,
 )
 from ..config import add_config_arguments, flags_from_args
@@ -24,24 +31,55 @@ from ..odometry import format_defaults, replay
 from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
 from .common import CliError, load, load_imu
 
+#: Ground-truth file names in a folder of runs: NAME<suffix>.<ext> pairs with NAME<log suffix>.*
+GT_SUFFIXES = ("_groundtruth", "_gt", ".gt", "-gt")
+LOG_SUFFIXES = ("_odometry", "_wheels", "_odom", "")
+
 
 def add_parsers(sub) -> None:
+    needs = "\n".join(f"  {k:<11}{v}" for k, v in requirements().items())
     p = sub.add_parser(
         "calibrate",
         help="find the wheel multipliers, the wheel noise, the time offset and the gyro's scale "
-        "and bias from ground truth",
+        "and bias from ground truth, over one or several runs (also: calibrate umbmark, "
+        "calibrate live)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example:\n  odos calibrate wheels.csv mocap.tum --fit-until 20% --out calib.toml\n"
-        "then: odos replay wheels.csv --params-file calib.toml --out est.tum",
+        epilog="examples:\n  odos calibrate wheels.csv mocap.tum --fit-until 20% --out calib.toml\n"
+        "  odos calibrate sq_cw.csv sq_cw.tum sq_ccw.csv sq_ccw.tum free.csv free.tum "
+        "--hold-out free --out calib.toml\n"
+        "  odos calibrate runs/            (NAME.csv with NAME_gt.tum, ...)\n"
+        "  odos calibrate runs.txt         (one 'LOG GROUND_TRUTH' per line)\n"
+        "then: odos replay wheels.csv --params-file calib.toml --out est.tum\n\n"
+        f"what each parameter needs in the fitted part:\n{needs}",
     )
-    p.add_argument("log", help="wheel log: t,ticks_r,ticks_l | t,phi_r,phi_l | t,wr,wl")
-    p.add_argument("ground_truth", help="TUM, MRCLAM Groundtruth.dat or odos CSV")
+    p.add_argument(
+        "inputs",
+        nargs="+",
+        metavar="LOG GROUND_TRUTH",
+        help="pairs of a wheel log (t,ticks_r,ticks_l | t,phi_r,phi_l | t,wr,wl | t,v,w) and its "
+        "reference (TUM, MRCLAM Groundtruth.dat or odos CSV); or one folder of pairs; or one "
+        "list file with a pair per line",
+    )
+    p.add_argument(
+        "--hold-out",
+        action="append",
+        default=[],
+        metavar="RUN",
+        help="a run (its log's path or name) only judged, never fitted; repeat for more",
+    )
     p.add_argument(
         "--fit-until",
-        default="20%",
+        default=None,
         metavar="S|P%",
-        help="fit on the first S seconds or P percent of the log (default 20%%); the "
-        "rest is for the before/after figures",
+        help="fit on the first S seconds or P percent of each fitted run (default: 20%% of a "
+        "single run, whose rest is judged; all of each run when there are several)",
+    )
+    p.add_argument(
+        "--offset",
+        choices=["shared", "per-run"],
+        default="shared",
+        help="shared (default): one clock offset for every run, the fitted runs' mean (one "
+        "robot, one clock); per-run: each fitted run on its own offset (the file gets the mean)",
     )
     p.add_argument(
         "--window",
@@ -53,17 +91,29 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--imu",
         metavar="GYRO",
-        help="a gyro log whose scale and bias to fit too: t,gz CSV or a rosbag2 bag "
-        "with sensor_msgs/Imu (a gz column of the wheel log is used without this)",
+        help="a gyro log whose scale and bias to fit too (with the first fitted run): t,gz CSV "
+        "or a rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used without)",
     )
     p.add_argument("--out", default="calib.toml", help="TOML to write (default calib.toml)")
     p.add_argument(
         "--plot",
         metavar="PNG",
-        help="draw the part not fitted: truth, before and after, and the errors",
+        help="draw the first judged part: truth, before and after, and the errors",
     )
     add_config_arguments(p, ["kinematics", "localisation"], zenoh=False)
     p.set_defaults(func=run)
+
+
+@dataclass
+class Run:
+    name: str
+    log_path: str
+    gt_path: str
+    log: WheelLog
+    truth: object
+    held_out: bool
+    fit_s: float = math.inf  # seconds of it fitted (0 when held out)
+    offset: float = 0.0
 
 
 def _fit_until(text: str, duration: float) -> float:
@@ -71,76 +121,224 @@ def _fit_until(text: str, duration: float) -> float:
         value = float(text[:-1]) / 100 * duration if text.endswith("%") else float(text)
     except ValueError:
         raise CliError(f"--fit-until {text!r}: seconds (300) or a percentage (20%)") from None
-    if not 0 < value < duration:
+    if not 0 < value <= duration * (1 + 1e-9):
+        raise CliError(f"--fit-until {text}: must be within the {duration:.0f} s log")
+    return min(value, duration)
+
+
+def pairs_of(inputs: list[str]) -> list[tuple[str, str]]:
+    """(log, ground truth) paths from the positional arguments: pairs, a folder, a list file."""
+    if len(inputs) == 1:
+        path = Path(inputs[0])
+        if path.is_dir():
+            return _folder_pairs(path)
+        if path.is_file():
+            return _list_pairs(path)
+        raise CliError(f"{inputs[0]}: no such folder or list file")
+    if len(inputs) % 2:
         raise CliError(
-            f"--fit-until {text}: must leave part of the {duration:.0f} s log "
-            f"for the before/after check"
+            f"{len(inputs)} files: give them in pairs, a log and its ground truth each "
+            f"(or one folder, or one list file)"
         )
-    return value
+    return list(zip(inputs[::2], inputs[1::2], strict=True))
+
+
+def _folder_pairs(folder: Path) -> list[tuple[str, str]]:
+    files = sorted(p for p in folder.iterdir() if p.is_file())
+    pairs = []
+    for gt in files:
+        stem = gt.name.rsplit(".", 1)[0] if "." in gt.name else gt.name
+        for suffix in GT_SUFFIXES:
+            if stem.lower().endswith(suffix):
+                name = stem[: len(stem) - len(suffix)]
+                break
+        else:
+            continue
+        logs = [
+            f
+            for f in files
+            if f != gt
+            and any((f.name.rsplit(".", 1)[0]).lower() == (name + s).lower() for s in LOG_SUFFIXES)
+        ]
+        if len(logs) != 1:
+            raise CliError(f"{gt}: {len(logs)} logs named {name}.* beside it; expected one")
+        pairs.append((str(logs[0]), str(gt)))
+    if not pairs:
+        raise CliError(
+            f"{folder}: no ground truth named NAME_gt.*, NAME.gt.* or NAME_Groundtruth.*"
+        )
+    return pairs
+
+
+def _list_pairs(path: Path) -> list[tuple[str, str]]:
+    pairs = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.replace(",", " ").split()
+        if len(parts) != 2:
+            raise CliError(f"{path}:{n}: expected 'LOG GROUND_TRUTH', got {line!r}")
+        pairs.append(tuple(str(path.parent / p) for p in parts))
+    if not pairs:
+        raise CliError(f"{path}: no 'LOG GROUND_TRUTH' line")
+    return pairs
+
+
+def _read_runs(pairs, hold_out: list[str]) -> list[Run]:
+    runs, names = [], set()
+    for log_path, gt_path in pairs:
+        try:
+            log, truth = read_wheel_log(log_path), read_pose_log(gt_path)
+        except LogFormatError as exc:
+            raise CliError(str(exc)) from None
+        name = Path(log_path).stem
+        name = log_path if name in names else name
+        names.add(name)
+        held = any(h in (name, log_path, Path(log_path).name) for h in hold_out)
+        runs.append(Run(name, log_path, gt_path, log, truth, held))
+    unknown = [h for h in hold_out if not any(h in (r.name, r.log_path) for r in runs)]
+    if unknown:
+        raise CliError(f"--hold-out {unknown[0]}: no such run ({', '.join(r.name for r in runs)})")
+    if all(r.held_out for r in runs):
+        raise CliError("--hold-out: every run is held out; nothing left to fit")
+    kinds = {"twist" if r.log.kind == "twist" else "wheels" for r in runs}
+    if len(kinds) > 1:
+        raise CliError("the runs mix body-twist and wheel logs: calibrate them separately")
+    return runs
+
+
+def _shifted(log: WheelLog, offset: float) -> WheelLog:
+    return WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
+
+
+def _combined(estimates: list[Estimate]) -> Estimate:
+    """The inverse-variance mean of per-run estimates."""
+    good = [e for e in estimates if e.std > 0]
+    if not good:
+        return estimates[0]
+    w = np.array([1 / e.std**2 for e in good])
+    return Estimate(float(np.sum(w * [e.value for e in good]) / w.sum()), float(w.sum() ** -0.5))
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        log = read_wheel_log(args.log)
-        truth = read_pose_log(args.ground_truth)
-        imu = load_imu(args.imu) if args.imu else log.imu
-    except LogFormatError as exc:
-        raise CliError(str(exc)) from None
+    runs = _read_runs(pairs_of(args.inputs), args.hold_out)
     settings = load(args).settings
     nominal, local = settings.kinematics, settings.localisation
     given = flags_from_args(args)
-    for key, value in format_defaults(log).items():  # a log of commands is read as commands
+    for key, value in format_defaults(runs[0].log).items():  # a log of commands is read so
         if key not in given:
             name = key.split(".")[1]
             local = msgspec.structs.replace(local, **{name: type(getattr(local, name))(value)})
-    fit = _fit_until(args.fit_until, float(log.t[-1] - log.t[0]))
+    single = len(runs) == 1
+    fit_text = args.fit_until or ("20%" if single else "100%")
+    fitted = [r for r in runs if not r.held_out]
+    for r in fitted:
+        r.fit_s = _fit_until(fit_text, float(r.log.t[-1] - r.log.t[0]))
+    skipped: dict[str, str] = {}
+    # -- the clock offset: each fitted run's own, then shared (or kept per run)
+    found: dict[str, float] = {}
+    reasons = []
+    for r in fitted:
+        try:
+            found[r.name] = estimate_time_offset(r.log, r.truth, nominal, until_s=r.fit_s)
+        except CalibrationError as exc:
+            reasons.append(f"{r.name}: {exc}" if not single else str(exc))
+    if found:
+        weights = {r.name: min(r.fit_s, float(np.ptp(r.log.t))) for r in fitted}
+        shared = sum(found[n] * weights[n] for n in found) / sum(weights[n] for n in found)
+    else:
+        shared = local.time_offset
+        skipped["time_offset"] = f"{reasons[0]}; {local.time_offset:+g} s kept"
+    for r in runs:
+        own = found.get(r.name, shared)
+        r.offset = own if args.offset == "per-run" and not r.held_out else shared
+    fit_runs = [FitRun(_shifted(r.log, r.offset), r.truth, r.fit_s) for r in fitted]
+    twist_log = runs[0].log.kind == "twist"
+    cal, twist, gyro, noise = None, {}, {}, None
     try:
-        offset = estimate_time_offset(log, truth, nominal, until_s=fit)
-        shifted = WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
-        cal = (
-            calibrate_wheels(shifted, truth, nominal, fit, window_s=args.window)
-            if log.kind != "twist"
-            else None
-        )
-        twist = (
-            calibrate_twist(
-                log,
-                truth,
-                msgspec.structs.replace(local, time_offset=offset),
-                fit,
-                window_s=args.window,
+        if not twist_log:
+            cal = calibrate_wheel_runs(fit_runs, nominal, window_s=args.window)
+            skipped.update(cal.skipped)
+        else:
+            twist, why = calibrate_twist_runs(
+                fit_runs, msgspec.structs.replace(local, time_offset=0.0), window_s=args.window
             )
-            if log.kind == "twist"
-            else {}
-        )
-        if cal is not None:
-            noise = estimate_wheel_noise(shifted, truth, cal.kinematics(nominal), fit)
-        else:  # a body-twist log: its wheels as the nominal kinematics and the fit turn it
-            wheels = twist_as_wheel_angles(
-                log,
-                msgspec.structs.replace(
-                    local, time_offset=offset, **{k: e.value for k, e in twist.items()}
-                ),
-                nominal,
-            )
-            noise = estimate_wheel_noise(wheels, truth, nominal, fit)
-        gyro = (
-            calibrate_gyro(imu, truth, fit, window_s=args.window, time_offset=offset)
-            if imu is not None
-            else {}
-        )
+            skipped.update(why)
+            if len(why) == 2:
+                raise CalibrationError(next(iter(why.values())))
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
-    held = log.t >= log.t[0] + fit
-    part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
     calibrated = cal.kinematics(nominal) if cal is not None else nominal
-    before, est_before, ref = evaluate(replay(part, local, nominal), truth)
-    fitted = msgspec.structs.replace(
-        local, time_offset=offset, **{k: e.value for k, e in twist.items()}
+    terms = {k: e.value for k, e in twist.items()}
+    # -- wheel noise, per fitted run on the calibrated model, combined
+    per_run_noise, noise_reason = [], None
+    for r, fr in zip(fitted, fit_runs, strict=True):
+        try:
+            if twist_log:
+                wheels = twist_as_wheel_angles(
+                    r.log, msgspec.structs.replace(local, time_offset=r.offset, **terms), nominal
+                )
+                per_run_noise.append(estimate_wheel_noise(wheels, r.truth, nominal, r.fit_s))
+            else:
+                per_run_noise.append(estimate_wheel_noise(fr.log, r.truth, calibrated, r.fit_s))
+        except CalibrationError as exc:
+            noise_reason = noise_reason or str(exc)
+    if per_run_noise:
+        noise = {
+            "kr": _combined([n.kr for n in per_run_noise]),
+            "kl": _combined([n.kl for n in per_run_noise]),
+        }
+    else:
+        skipped["noise"] = noise_reason or "no run to measure it on"
+    # -- the gyro, with the first fitted run
+    imu = load_imu(args.imu) if args.imu else fitted[0].log.imu
+    if imu is not None:
+        try:
+            gyro = calibrate_gyro(
+                imu,
+                fitted[0].truth,
+                fitted[0].fit_s,
+                window_s=args.window,
+                time_offset=fitted[0].offset,
+            )
+        except CalibrationError as exc:
+            skipped["gyro"] = str(exc)
+    # -- the table: every run, or a single run's fitted part and the rest
+    rows = []
+    for r in runs:
+        parts = [(r.held_out and "held out" or "fitted", r.log)]
+        if not r.held_out and r.fit_s < float(np.ptp(r.log.t)):
+            cut = r.log.t < r.log.t[0] + r.fit_s
+            parts = [
+                ("fitted", WheelLog(r.log.kind, r.log.t[cut], r.log.right[cut], r.log.left[cut])),
+                (
+                    "judged",
+                    WheelLog(r.log.kind, r.log.t[~cut], r.log.right[~cut], r.log.left[~cut]),
+                ),
+            ]
+        for role, part in parts:
+            if len(part.t) < 2:
+                continue
+            try:
+                before, est_before, _ = evaluate(replay(part, local, nominal), r.truth)
+                after_local = msgspec.structs.replace(local, time_offset=r.offset, **terms)
+                after, est_after, _ = evaluate(replay(part, after_local, calibrated), r.truth)
+            except ValueError as exc:
+                raise CliError(f"{r.name}: {exc}") from None
+            rows.append((r, role, part, before, after, est_before, est_after))
+    offsets = ", ".join(f"{n} {v:+.4f}" for n, v in found.items())
+    mode = (
+        "per run"
+        if args.offset == "per-run" and len(fitted) > 1
+        else ("shared by the fitted runs" if len(fitted) > 1 else "")
     )
-    after, est_after, _ = evaluate(replay(part, fitted, calibrated), truth)
-    print(f"{'time_offset':<31} {offset:+.4f} s  (add to the log's stamps)")
-    rows = (
+    print(
+        f"{'time_offset':<31} {shared:+.4f} s  (add to the log's stamps"
+        + (f"; {mode}: {offsets}" if mode else "")
+        + ")"
+    )
+    mult = (
         ()
         if cal is None
         else (
@@ -149,35 +347,80 @@ def run(args: argparse.Namespace) -> int:
             ("wheel_separation_multiplier", cal.wheel_separation_multiplier),
         )
     )
-    for name, e in rows:
+    for name, e in mult:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
     for name, e in [*twist.items(), *gyro.items()]:
         print(f"{name:<31} {e.value:+.6f}  +- {e.std:.6f}")
     # a zero estimate means noise below what the reference resolves: the configured value stays
     # (a zero covariance would claim certainty no robot has)
-    noise_rows = [("kr", noise.kr), ("kl", noise.kl)]
+    noise_rows = list(noise.items()) if noise else []
     for name, e in noise_rows:
         if e.value > 0:
             print(f"{name:<31} {e.value:.3e}  +- {e.std:.1e} rad^2/rad (wheel noise)")
         else:
             print(f"{name:<31} below what the reference resolves: {getattr(local, name):g} kept")
+    for name, why in skipped.items():
+        print(f"skipped {name}: {why}")
     if cal is not None:
         print(
             f"condition number {cal.condition_number:.2f} over {cal.windows} windows of "
-            f"{args.window:g} s in the first {cal.fit_until_s:.0f} s"
+            f"{args.window:g} s in {cal.fit_until_s:.0f} s fitted ({len(fitted)} run"
+            f"{'s' if len(fitted) > 1 else ''}); +- from {cal.clusters} independent 1 s clusters"
         )
     print(
-        f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
-        f"{after.ape_rmse_m:.4f} m, RPE {before.rpe_per_m:.4f} -> {after.rpe_per_m:.4f} m/m"
+        f"\n{'run':<20} {'part':<9} {'s':>6}  {'APE m nominal -> calibrated':>28}  "
+        f"{'final m nominal -> calibrated':>30}"
     )
+    for r, role, part, before, after, _, _ in rows:
+        print(
+            f"{r.name[:20]:<20} {role:<9} {float(np.ptp(part.t)):>6.0f}  "
+            f"{before.ape_rmse_m:>12.4f} -> {after.ape_rmse_m:<12.4f}  "
+            f"{before.final_error_m:>13.4f} -> {after.final_error_m:<13.4f}"
+        )
+    judged = [row for row in rows if row[1] != "fitted"]
+    if single and judged:
+        _, _, part, before, after, _, _ = judged[0]
+        print(
+            f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
+            f"{after.ape_rmse_m:.4f} m, RPE {before.rpe_per_m:.4f} -> {after.rpe_per_m:.4f} m/m"
+        )
+    write_toml(args, runs, shared, mode, mult, twist, gyro, noise_rows, skipped, judged)
+    if args.plot:
+        from ..plotting import plot_calibration
+
+        r, role, part, _, _, est_before, est_after = (judged or rows)[0]
+        plot_calibration(
+            est_before,
+            est_after,
+            r.truth,
+            args.plot,
+            title=f"{Path(r.log_path).name}: {'the part not fitted' if judged else role}",
+        )
+        print(f"plot written to {args.plot}")
+    print(f"written to {args.out} (use it with --params-file)")
+    return 0
+
+
+def write_toml(args, runs, offset, mode, mult, twist, gyro, noise_rows, skipped, judged) -> None:
+    fitted = [r.name for r in runs if not r.held_out]
+    held = [r.name for r in runs if r.held_out]
     lines = [
         "# odos calibrate "
-        + " ".join([args.log, args.ground_truth, "--fit-until", args.fit_until]),
-        f"# held-out APE {before.ape_rmse_m:.4f} m -> {after.ape_rmse_m:.4f} m",
-        "",
-        "[localisation]",
-        f"time_offset = {offset!r}",
+        + " ".join([*args.inputs, *(f"--hold-out {h}" for h in args.hold_out)])
+        + (f" --fit-until {args.fit_until}" if args.fit_until else ""),
+        f"# fitted: {', '.join(fitted)}" + (f"; held out: {', '.join(held)}" if held else ""),
     ]
+    lines += [
+        f"# judged {r.name} ({role}): APE {b.ape_rmse_m:.4f} m -> {a.ape_rmse_m:.4f} m"
+        for r, role, _, b, a, _, _ in judged
+    ]
+    lines += [f"# skipped {name}: {why}" for name, why in skipped.items()]
+    if mult:
+        lines.append(
+            "# +-: standard errors from a sandwich over 1 s clusters of the residual (overlapping "
+            "windows and correlated residuals counted)"
+        )
+    lines += ["", "[localisation]", f"time_offset = {offset!r}" + (f"  # {mode}" if mode else "")]
     lines += [
         f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}"
         for name, e in [*twist.items(), *gyro.items()]
@@ -189,20 +432,7 @@ def run(args: argparse.Namespace) -> int:
         for name, e in noise_rows
         if e.value > 0
     ]
-    if rows:
+    if mult:
         lines += ["", "[kinematics]"]
-    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in rows]
+    lines += [f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}" for name, e in mult]
     Path(args.out).write_text("\n".join(lines) + "\n")
-    if args.plot:
-        from ..plotting import plot_calibration
-
-        plot_calibration(
-            est_before,
-            est_after,
-            truth,
-            args.plot,
-            title=f"{Path(args.log).name}: the part not fitted",
-        )
-        print(f"plot written to {args.plot}")
-    print(f"written to {args.out} (use it with --params-file)")
-    return 0

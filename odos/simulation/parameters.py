@@ -71,5 +71,14 @@ class SimulationParameters(Section):
             "share of the slipping wheel's rotation that does not move the robot", ge=0.0, le=1.0
         ),
     ] = 0.5
+    wheel_clock_offset: Annotated[
+        float,
+        described(
+            "the wheel stamps run this far behind the true time (the ground truth's clock), s: "
+            "a clock offset for odos calibrate to find (it writes it as localisation.time_offset)",
+            ge=-1.0,
+            le=1.0,
+        ),
+    ] = 0.0
     initial_ticks_right: Annotated[int, described("tick counter at start (a restarted robot)")] = 0
     initial_ticks_left: Annotated[int, described("tick counter at start")] = 0

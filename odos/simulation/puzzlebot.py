@@ -226,3 +226,39 @@ def simulate_log(
     )
     imu = ImuLog(*(np.array(c) for c in zip(*gyro, strict=False))) if gyro else None
     return log, imu, Trajectory(*(np.array(c) for c in zip(*truth, strict=False))), sim
+
+
+def simulate_batch(
+    seconds: float,
+    parameters: SimulationParameters | None = None,
+    path="square",
+    kinematics: KinematicsParameters | None = None,
+):
+    """:func:`simulate_log`'s wheels and truth, vectorised (no gyro, no slip events): the
+    commanded wheel rotations through the nominal inverse kinematics, slip ~ N(0, k |dphi|) on
+    each, the true pose by the batch engine from the slipped rotations and the true geometry,
+    the ticks floored from the commanded rotations, the wheel stamps ``wheel_clock_offset``
+    behind the truth's. Thousands of runs for coverage tests: (wheel log, true trajectory)."""
+    from ..odometry import integrate_batch
+    from ..trajectory import Trajectory, WheelLog
+
+    p = parameters or SimulationParameters()
+    kinematics = kinematics or KinematicsParameters()
+    sim = PuzzlebotSim(kinematics, p)  # its nominal and true models, nothing stepped
+    n = int(round(seconds * p.rate_hz))
+    dt = 1.0 / p.rate_hz
+    t = np.arange(n + 1) * dt
+    drive = PATHS[path] if isinstance(path, str) else path
+    cmd = np.array([drive(tk, p.square_side, p.linear_speed, p.angular_speed) for tk in t[:-1]])
+    wr, wl = sim.nominal.wheel_increment(cmd[:, 0], cmd[:, 1])
+    dphi = np.column_stack([wr * dt, wl * dt])
+    noise = np.array(sim.noise)
+    slip = sim.rng.normal(0.0, 1.0, dphi.shape) * np.sqrt(noise * np.abs(dphi))
+    angles = np.vstack([[0.0, 0.0], np.cumsum(dphi + slip, axis=0)])
+    true_kin = sim.true.parameters
+    truth = integrate_batch(t, angles[:, 0], angles[:, 1], "angles", None, true_kin)
+    heading = np.concatenate([[0.0], np.cumsum(np.diff(np.unwrap(truth.theta)))])
+    scale = sim.ticks_per_revolution / (2 * math.pi)
+    ticks = np.floor(np.vstack([[0.0, 0.0], np.cumsum(dphi, axis=0)]) * scale).astype(np.int64)
+    log = WheelLog("ticks", t - p.wheel_clock_offset, ticks[:, 0], ticks[:, 1])
+    return log, Trajectory(t, truth.x, truth.y, heading)

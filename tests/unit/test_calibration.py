@@ -61,7 +61,9 @@ def test_the_simulators_systematic_errors_are_found_back():
         cal.left_wheel_radius_multiplier,
         cal.wheel_separation_multiplier,
     ):
-        assert 0 < e.std < 5e-4  # the standard errors say how sure it is (a lower bound)
+        assert (
+            0 < e.std < 2e-3
+        )  # honest standard errors (conservative where the reference dominates)
     # on the part not used for fitting, the APE falls by at least 10x
     held_out = log.t >= log.t[0] + 60.0
     part = WheelLog("ticks", log.t[held_out], log.right[held_out], log.left[held_out])
@@ -152,13 +154,25 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
             str(tmp_path / "mocap.tum"),
             "--fit-until",
             "50%",
+            "--out",
+            str(tmp_path / "straight.toml"),
         ],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert refused.returncode == 2 and "drive turns" in refused.stderr
+    # issue 25: what the data supports is fitted (one common scale), what it cannot is skipped
+    # in one line each, with why: no turns, so neither the offset nor the wheels' difference
+    assert refused.returncode == 0, refused.stderr
+    assert re.search(r"^skipped separation: .*drive turns", refused.stdout, re.M)
+    assert re.search(
+        r"^skipped time_offset: the robot hardly turns in the fitted part", refused.stdout, re.M
+    )
+    k = load_config(str(tmp_path / "straight.toml"), env={}).settings.kinematics
+    assert k.right_wheel_radius_multiplier == k.left_wheel_radius_multiplier
+    # the straight's scale is the mean of the two true radii (1.008 and 0.995)
+    assert k.right_wheel_radius_multiplier == pytest.approx(1.0015, abs=5e-4)
 
 
 @pytest.mark.parametrize("lag", [0.15, -0.08])
