@@ -35,7 +35,7 @@ class _NotVectorisable(Exception):
 
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
-CHUNK = 1_000_000  # samples; longer segments are integrated in chunks so arrays stay in cache
+CHUNK = 1 << 15  # samples; segments are integrated in chunks so the temporaries stay in cache
 
 
 def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
@@ -103,9 +103,22 @@ def _integrate_batch(
         raw_r, raw_l = kin.wheel_increment(v, w)
         kind = "speeds"
     keep, starts, gaps = _accept(t, cfg, counters)
-    t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
-    parts = []
-    bounds = list(starts) + [len(t)]
+    if len(keep) != len(t):
+        t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
+    n = len(t)
+    # every row is written once into its place (no per-chunk Trajectory, no concatenate copy)
+    out = Trajectory(
+        t,
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty((n, 3, 3)),
+        np.empty(n, dtype=np.uint8),
+        counters,
+    )
+    bounds = list(starts) + [n]
     x0, y0, th0 = cfg.initial_pose
     for a, b in zip(bounds[:-1], bounds[1:], strict=False):
         start, cov0 = (float(x0), float(y0), float(wrap_angle(float(th0)))), np.zeros((3, 3))
@@ -113,9 +126,10 @@ def _integrate_batch(
         lo = a
         while True:
             # each chunk after the first starts at the previous chunk's last sample, which is
-            # its reference: the increments, the held speed and the gap flag carry over exactly
+            # its reference: the increments, the held speed and the gap flag carry over exactly;
+            # that reference row was written by the chunk before and is not written again
             hi = min(lo + step, b)
-            part = _segment(
+            _segment(
                 t[lo:hi],
                 raw_r[lo:hi],
                 raw_l[lo:hi],
@@ -127,15 +141,15 @@ def _integrate_batch(
                 counters,
                 start,
                 cov0,
+                out.select(slice(lo, hi)),
+                lo > a,
             )
-            if lo > a:
-                part = part.drop_first()
-            parts.append(part)
             if hi >= b:
                 break
-            start, cov0 = (part.x[-1], part.y[-1], part.theta[-1]), part.cov[-1]
+            start, cov0 = (out.x[hi - 1], out.y[hi - 1], out.theta[hi - 1]), out.cov[hi - 1]
+            cov0 = cov0.copy()
             lo = hi - 1
-    return Trajectory.concatenate(parts, counters)
+    return out
 
 
 def _segment(
@@ -150,9 +164,12 @@ def _segment(
     counters: Counter,
     start: tuple[float, float, float],
     cov0: np.ndarray,
-) -> Trajectory:
+    out: Trajectory,
+    continued: bool,
+) -> None:
     """Integrate from ``start`` (x, y, theta) with covariance ``cov0`` at the first sample, the
-    reference."""
+    reference, into the rows of ``out`` (views of the whole result; ``continued``: the first
+    row is the previous chunk's last, already written, and its counts are not taken again)."""
     n = len(t)
     dt = np.concatenate([[np.inf], np.diff(t)])
     integrated = np.ones(n, dtype=bool)
@@ -174,26 +191,31 @@ def _segment(
         if cfg.wheel_angle_wrap:
             dr, dl = wrap_angle(dr), wrap_angle(dl)
     else:  # speeds
-        sr, sl = raw_r.astype(float), raw_l.astype(float)
+        sr, sl = np.asarray(raw_r, dtype=float), np.asarray(raw_l, dtype=float)
         if cfg.speed_applies_to == "next_interval":
             sr = np.concatenate([[0.0], sr[:-1]])
             sl = np.concatenate([[0.0], sl[:-1]])
-        dtz = np.where(integrated, dt, 0.0)
+        dtz = dt.copy()
+        dtz[0] = 0.0
         dr, dl = sr * dtz, sl * dtz
         skipped = gaps & integrated
-        integrated &= ~skipped
-        dr = np.where(skipped, 0.0, dr)
-        dl = np.where(skipped, 0.0, dl)
+        if skipped.any():  # a gap's interval integrates nothing
+            integrated &= ~skipped
+            dr = np.where(skipped, 0.0, dr)
+            dl = np.where(skipped, 0.0, dl)
     dr[0] = dl[0] = 0.0
     limit = encoder.max_wheel_speed
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fast = (
-            (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt)
-            if kind != "speeds"
-            else (np.abs(raw_r.astype(float)) > limit) | (np.abs(raw_l.astype(float)) > limit)
+    if kind == "speeds":
+        fast = (np.abs(np.asarray(raw_r, dtype=float)) > limit) | (
+            np.abs(np.asarray(raw_l, dtype=float)) > limit
         )
-    if np.any(fast[integrated | (kind == "speeds")]):
-        raise _NotVectorisable
+        if fast.any():
+            raise _NotVectorisable
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fast = (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt)
+        if np.any(fast[integrated]):
+            raise _NotVectorisable
     counters["gaps"] += int(np.count_nonzero(gaps[1:]))
     counters["integrated"] += int(np.count_nonzero(integrated))
     ds, dth = kin.body_increment(dr, dl)
@@ -202,12 +224,42 @@ def _segment(
     theta_before = np.concatenate([[th0], theta_after[:-1]])
     method = cfg.integration_method
     dx, dy, *jac = step_terms(theta_before, ds, dth, method)
-    x = x0 + np.cumsum(dx)
-    y = y0 + np.cumsum(dy)
+    x = np.cumsum(dx, out=out.x)
+    x += x0
+    y = np.cumsum(dy, out=out.y)
+    y += y0
     q = step_noise(kin, jac, dr, dl, cfg.kr, cfg.kl)
-    cov = batch_covariance(x, y, q, cov0)  # the reference row (no increment) holds cov0
+    first = 1 if continued else 0
+    # the reference row (no increment) holds cov0
+    batch_covariance(x, y, q, cov0, out=out.cov, skip=first)
     # twist: mean over the last `window` integrated steps, held through other rows
     win = cfg.velocity_rolling_window_size
+    if win == 1:  # the mean over one step is that step's rate: no prefix sums needed
+        v, w = _held_rates(ds, dth, dt, integrated)
+    else:
+        v, w = _window_rates(ds, dth, dt, integrated, win)
+    status = np.where(integrated, STATUS_CODE[Status.INTEGRATED], STATUS_CODE[Status.GAP_SKIPPED])
+    status[0] = STATUS_CODE[Status.REFERENCE]
+    out.theta[first:] = wrap_angle(theta_after[first:])
+    out.v[first:], out.w[first:], out.status[first:] = v[first:], w[first:], status[first:]
+
+
+def _held_rates(ds, dth, dt, integrated):
+    """(v, w) of each integrated step, held through the rows that integrate nothing (0 before
+    the first integrated step)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v, w = ds / dt, dth / dt
+    if integrated[1:].all():  # the usual log: every row after the reference integrates
+        v[0] = w[0] = 0.0
+        return v, w
+    last = np.maximum.accumulate(np.where(integrated, np.arange(len(ds)), -1))
+    valid = last >= 0
+    return np.where(valid, v[last], 0.0), np.where(valid, w[last], 0.0)
+
+
+def _window_rates(ds, dth, dt, integrated, win: int):
+    """(v, w): the mean over the last ``win`` integrated steps, held through other rows."""
+    n = len(ds)
     idx = np.flatnonzero(integrated)
     v = np.zeros(n)
     w = np.zeros(n)
@@ -221,7 +273,4 @@ def _segment(
         valid = last >= 0
         v[valid] = (sums[0] / sums[2])[pos[valid]]
         w[valid] = (sums[1] / sums[2])[pos[valid]]
-    status = np.where(integrated, STATUS_CODE[Status.INTEGRATED], STATUS_CODE[Status.GAP_SKIPPED])
-    status = status.astype(np.uint8)
-    status[0] = STATUS_CODE[Status.REFERENCE]
-    return Trajectory(t, x, y, wrap_angle(theta_after), v, w, cov, status)
+    return v, w

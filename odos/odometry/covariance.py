@@ -64,28 +64,51 @@ def to_matrix(cov) -> np.ndarray:
     return np.array([[s00, s01, s02], [s01, s11, s12], [s02, s12, s22]])
 
 
-def batch_covariance(x: np.ndarray, y: np.ndarray, q, cov0: np.ndarray) -> np.ndarray:
+def batch_covariance(
+    x: np.ndarray,
+    y: np.ndarray,
+    q,
+    cov0: np.ndarray,
+    out: np.ndarray | None = None,
+    skip: int = 0,
+) -> np.ndarray:
     """Sigma after every step, (n, 3, 3), for positions x, y after each step (x[0], y[0] the
-    start, where Sigma = cov0) and per-step noise q (six arrays, q[.][0] ignored)."""
+    start, where Sigma = cov0) and per-step noise q (six arrays, q[.][0] ignored). ``out``: where
+    to write (n, 3, 3); its first ``skip`` rows are left as they are.
+
+    With F_j..k = [[1, 0, -(y_k - y_j)], [0, 1, x_k - x_j], [0, 0, 1]], Sigma_k is the sum over
+    j <= k of F Q_j F^T, a polynomial in x_k, y_k whose coefficients are prefix sums over j.
+    Grouping the terms that do not depend on k leaves eight prefix sums (a cumulative sum costs
+    several times an elementwise product: it is sequential)."""
+    n = len(x)
     x = x - x[0]  # positions relative to the start keep the cancellation small
     y = y - y[0]
-    q = [np.array(v, dtype=float, copy=True) for v in q]
-    q00, q01, q02, q11, q12, q22 = q
-    # the initial covariance is the j = 0 term, located at the start
+    q00, q01, q02, q11, q12, q22 = (np.array(v, dtype=float, copy=True) for v in q)
+    # the initial covariance is the j = 0 term, located at the start (x = y = 0)
     q00[0], q01[0], q02[0] = cov0[0, 0], cov0[0, 1], cov0[0, 2]
     q11[0], q12[0], q22[0] = cov0[1, 1], cov0[1, 2], cov0[2, 2]
+    yq22, xq22 = y * q22, x * q22
     c = np.cumsum
-    C00, C01, C02, C11, C12, C22 = c(q00), c(q01), c(q02), c(q11), c(q12), c(q22)
-    CyQ02, CxQ02, CyQ12, CxQ12 = c(y * q02), c(x * q02), c(y * q12), c(x * q12)
-    CyQ22, CxQ22 = c(y * q22), c(x * q22)
-    Cy2, Cx2, Cxy = c(y * y * q22), c(x * x * q22), c(x * y * q22)
-    out = np.empty((len(x), 3, 3))
-    s00 = C00 - 2 * y * C02 + 2 * CyQ02 + y * y * C22 - 2 * y * CyQ22 + Cy2
-    s01 = C01 - y * C12 + CyQ12 + x * C02 - CxQ02 - (x * y * C22 - x * CyQ22 - y * CxQ22 + Cxy)
-    s02 = C02 - y * C22 + CyQ22
-    s11 = C11 + 2 * x * C12 - 2 * CxQ12 + x * x * C22 - 2 * x * CxQ22 + Cx2
-    s12 = C12 + x * C22 - CxQ22
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = s00, s01, s02
-    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = s01, s11, s12
-    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = s02, s12, C22
+    C02, C12, C22, CyQ22, CxQ22 = c(q02), c(q12), c(q22), c(yq22), c(xq22)
+    # the j-only parts of (s00, s11, s01): q00 + 2 y q02 + y^2 q22, q11 - 2 x q12 + x^2 q22,
+    # q01 + y q12 - x q02 - x y q22
+    P00 = c(q00 + y * (2 * q02 + yq22))
+    P11 = c(q11 + x * (xq22 - 2 * q12))
+    P01 = c(q01 + y * q12 - x * (q02 + yq22))
+    yC22 = y * C22
+    xC22 = x * C22
+    s02 = C02 - yC22 + CyQ22
+    s12 = C12 + xC22 - CxQ22
+    # s00 = sum (q00 - 2 (y_k - y_j) q02 + (y_k - y_j)^2 q22)
+    s00 = P00 + y * (yC22 - 2 * (C02 + CyQ22))
+    s11 = P11 + x * (xC22 + 2 * (C12 - CxQ22))
+    # s01 = sum (q01 - (y_k - y_j) q12 + (x_k - x_j) q02 - (x_k - x_j)(y_k - y_j) q22)
+    s01 = P01 - y * C12 + x * (C02 - yC22 + CyQ22) + y * CxQ22
+    if out is None:
+        out = np.empty((n, 3, 3))
+    o = out[skip:]
+    k = slice(skip, None)
+    o[:, 0, 0], o[:, 0, 1], o[:, 0, 2] = s00[k], s01[k], s02[k]
+    o[:, 1, 0], o[:, 1, 1], o[:, 1, 2] = s01[k], s11[k], s12[k]
+    o[:, 2, 0], o[:, 2, 1], o[:, 2, 2] = s02[k], s12[k], C22[k]
     return out

@@ -20,6 +20,9 @@ from ..tf.transforms import wrap_angle  # noqa: F401 (re-exported: the heading's
 
 METHODS = ("exact", "rk2", "euler")
 _SMALL = 1e-3  # |u| below this uses the series; its truncation error is below 1e-21
+#: arrays whose |u| all stay below this take the longer series (truncation below 1e-17: the
+#: float rounding itself), four times cheaper than numpy's sin and cos
+_SERIES = 0.05
 
 
 def _sinc_and_derivative(u):
@@ -34,10 +37,16 @@ def _sinc_and_derivative(u):
         return su / u, (u * cu - su) / (u * u)
     u = np.asarray(u, dtype=float)
     small = np.abs(u) < _SMALL
+    if len(u) and np.abs(u).max() < _SERIES:  # the usual chunk: steps of a few degrees
+        u2 = u * u  # the series to u^8 and u^7: truncation below 1e-17, no sin or cos needed
+        s = 1.0 + u2 * (-1 / 6 + u2 * (1 / 120 + u2 * (-1 / 5040 + u2 * (1 / 362880))))
+        ds = u * (-1 / 3 + u2 * (1 / 30 + u2 * (-1 / 840 + u2 * (1 / 45360))))
+        return s, ds
     us = np.where(small, 1.0, u)
     u2 = u * u
-    s = np.where(small, 1.0 - u2 / 6.0 + u2 * u2 / 120.0, np.sin(us) / us)
-    ds = np.where(small, -u / 3.0 + u * u2 / 30.0, (us * np.cos(us) - np.sin(us)) / (us * us))
+    su = np.sin(us)  # once: the transcendental functions are most of this function's time
+    s = np.where(small, 1.0 - u2 / 6.0 + u2 * u2 / 120.0, su / us)
+    ds = np.where(small, -u / 3.0 + u * u2 / 30.0, (us * np.cos(us) - su) / (us * us))
     return s, ds
 
 
