@@ -60,6 +60,13 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S")
     p.add_argument(
+        "--compose",
+        action="store_true",
+        help="run localisation, tf_tree and joint_states as components of one process "
+        "(services.container: odom handed over in-process, half the CPU per wheel sample); "
+        "default: a process per service, so one crash or hang takes down one service",
+    )
+    p.add_argument(
         "--ros2",
         choices=["off", "rmw_zenoh", "bridge"],
         dest="param:ros2.format",
@@ -121,7 +128,13 @@ def run(args: argparse.Namespace) -> int:
         router_pid = None
         if not args.no_router:
             router_pid = group.start_router(endpoint, "--params-file", str(params), *secure).pid
-        for name in SERVICES:  # with --secure, each with its own identity
+        if args.compose and args.secure:
+            raise CliError(
+                "--compose and --secure: each service has its own identity and ACL rules; "
+                "secured, run them as separate processes"
+            )
+        for name in ["encoder_bridge", "container"] if args.compose else SERVICES:
+            # with --secure, each with its own identity
             group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(LoadedConfig(child_settings(s, endpoint)))
         if router_pid is not None:

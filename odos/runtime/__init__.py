@@ -1,7 +1,15 @@
 """The only place in the library that imports zenoh: the session helper, Node (typed pub/sub,
 liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
 
-from .node import PUBLISHER_OPTIONS, Node, TypedPublisher, query_parameters, setup_logging
+from .node import (
+    PUBLISHER_OPTIONS,
+    LocalBus,
+    Node,
+    TypedPublisher,
+    query_parameters,
+    run_nodes,
+    setup_logging,
+)
 from .processes import (
     ProcessGroupError,
     Respawner,
@@ -16,7 +24,9 @@ from .session import open_session, zenoh_config, zenoh_reason
 
 __all__ = [
     "PUBLISHER_OPTIONS",
+    "LocalBus",
     "Node",
+    "run_nodes",
     "TypedPublisher",
     "query_parameters",
     "setup_logging",

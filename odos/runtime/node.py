@@ -9,6 +9,8 @@ blocks in them.
 
 from __future__ import annotations
 
+import contextlib
+import collections
 import itertools
 import logging
 import os
@@ -31,7 +33,6 @@ from schemas.messages import _Msg
 from .. import __version__
 from ..config import Settings
 from .session import open_session
-import contextlib
 
 M = TypeVar("M", bound=_Msg)
 
@@ -62,34 +63,138 @@ PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 class TypedPublisher(Generic[M]):
     """A Struct publisher on a native key; ``mirrors`` get the same Struct (the ROS 2 topic of
-    the same data, when ros2.format is on), so a service publishes once."""
+    the same data, when ros2.format is on), so a service publishes once.
 
-    def __init__(self, session: zenoh.Session, key: str, msg_type: type[M], mirrors=()):
+    Nothing is encoded while no subscriber matches the key (Zenoh's matching listener keeps a
+    flag): a tf nobody listens to costs no encode and no put. With a ``bus`` (components in one
+    process) the Struct is handed to the components that subscribe to the key, in this thread,
+    and Zenoh carries it only to other processes."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        msg_type: type[M],
+        mirrors=(),
+        bus: LocalBus | None = None,
+    ):
         self.key = key
         self.codec = Codec(msg_type)
         self.mirrors = list(mirrors)
+        self.bus = bus
+        options = dict(PUBLISHER_OPTIONS)
+        if bus is not None:  # the components of this process get it from the bus, not twice
+            options["allowed_destination"] = zenoh.Locality.REMOTE
         self._pub = session.declare_publisher(
-            key, encoding=zenoh.Encoding(self.codec.encoding), **PUBLISHER_OPTIONS
+            key, encoding=zenoh.Encoding(self.codec.encoding), **options
         )
+        self._matching = [bool(self._status())]
+        self._listener = self._pub.declare_matching_listener(self._on_matching)
+        self._matching[0] = bool(self._status())  # a change before the listener existed
+
+    def _status(self) -> bool:
+        status = self._pub.matching_status
+        return getattr(status, "matching", status)
+
+    def _on_matching(self, status) -> None:
+        self._matching[0] = bool(status.matching)
 
     def put(self, msg: M) -> None:
-        self._pub.put(self.codec.encode(msg))
+        if self.bus is not None:
+            self.bus.deliver(self.key, msg)
+        if self._matching[0]:
+            self._pub.put(self.codec.encode(msg))
         for mirror in self.mirrors:
             mirror.put(msg)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
-        return self._pub.matching_status.matching
+        return self._matching[0] or bool(self._status())
 
     def put_bytes(self, payload: bytes) -> None:
         self._pub.put(payload)
+
+    def undeclare(self) -> None:
+        with contextlib.suppress(Exception):
+            self._listener.undeclare()
+        self._pub.undeclare()
+
+
+class LocalBus:
+    """Components in one process (``python -m services.container``, like a ROS 2 component
+    container with intra-process communication): a Struct one of them publishes is handed to
+    the others that subscribe to the same key, with no encode, no decode, no router hop and no
+    wake-up of another thread. Samples from other processes come through one Zenoh subscriber
+    per key (decoded once, whoever of the components subscribes). Keys are matched exactly."""
+
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self.handlers: dict[str, list[tuple[Node, Callable]]] = {}
+        self.types: dict[str, type] = {}
+        self.entities: list = []
+        self._local = threading.local()
+
+    def deliver(self, key: str, msg) -> None:
+        """Hand ``msg`` to every component subscribed to ``key``. What a handler publishes is
+        delivered after the message it is handling has reached every component (breadth
+        first), so each sees its inputs in the order separate processes would: a wheel sample
+        reaches joint_states before the odom computed from it."""
+        queue = getattr(self._local, "queue", None)
+        if queue is not None:  # inside a delivery in this thread: after the current one
+            queue.append((key, msg))
+            return
+        queue = self._local.queue = collections.deque([(key, msg)])
+        try:
+            while queue:
+                key, msg = queue.popleft()
+                for node, handler in self.handlers.get(key, ()):
+                    node.counters[f"received {key}"] += 1
+                    node.call_handler(handler, msg, key)
+        finally:
+            self._local.queue = None
+
+    def subscribe(self, node: Node, key: str, msg_type: type, handler: Callable) -> None:
+        known = self.types.get(key)
+        if known is not None and known is not msg_type:
+            raise ValueError(f"{key}: subscribed as {known.ros_type} and {msg_type.ros_type}")
+        self.handlers.setdefault(key, []).append((node, handler))
+        if known is not None:
+            return
+        self.types[key] = msg_type
+        decode = node.sample_decoder(msg_type)
+        subscribers = self.handlers[key]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(sample, subscribers[0][0])
+            if msg is not None:
+                self.deliver(key, msg)
+
+        self.entities.append(
+            self.session.declare_subscriber(key, on_sample, allowed_origin=zenoh.Locality.REMOTE)
+        )
+
+    def close(self) -> None:
+        for entity in reversed(self.entities):
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        self.entities.clear()
 
 
 class Node:
     """One running service."""
 
-    def __init__(self, service: str, settings: Settings, session: zenoh.Session | None = None):
+    def __init__(
+        self,
+        service: str,
+        settings: Settings,
+        session: zenoh.Session | None = None,
+        bus: LocalBus | None = None,
+    ):
+        """``session`` and ``bus``: shared by the components of one process (then the
+        session is closed by whoever opened it, not by this node)."""
         setup_logging()
+        self.bus = bus
+        self.owns_session = session is None
         self.service = service
         self.settings = settings
         self.keys = Keys(settings.ns)
@@ -122,8 +227,8 @@ class Node:
         ...) and ros2.format on, it also publishes on that ROS 2 topic of ``settings``' robot."""
         link = self.ros2(settings or self.settings) if ros2_topic else None
         mirrors = [link.publisher(getattr(link.topics, ros2_topic))] if link else []
-        pub = TypedPublisher(self.session, key, msg_type, mirrors)
-        self._entities.append(pub._pub)
+        pub = TypedPublisher(self.session, key, msg_type, mirrors, self.bus)
+        self._entities.append(pub)
         self.endpoints["publishes"][key] = msg_type.ros_type
         return pub
 
@@ -148,12 +253,30 @@ class Node:
         return next(self._ros2_ids)
 
     def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
-        codec = Codec(msg_type)
         self.endpoints["subscribes"][key] = msg_type.ros_type
+        if self.bus is not None:
+            self.bus.subscribe(self, key, msg_type, handler)
+            return
+        decode = self.sample_decoder(msg_type)
         received = f"received {key}"
         counters = self.counters
+        call = self._call
 
         def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(sample, self)
+            if msg is not None:
+                counters[received] += 1
+                call(handler, msg, key)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    @staticmethod
+    def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:
+        """``decode(sample, node)``: the sample's Struct, or None once ``node`` has rejected
+        it (a wrong type named by its encoding, bytes that are not the type)."""
+        codec = Codec(msg_type)
+
+        def decode(sample: zenoh.Sample, node: Node) -> M | None:
             try:
                 encoding = str(sample.encoding)
                 if encoding != codec.encoding:  # the usual case costs one string compare
@@ -162,14 +285,12 @@ class Node:
                         raise DecodeError(
                             msg_type.ros_type, f"wrong type: the sample is a {named.ros_type}"
                         )
-                msg = codec.decode(sample.payload.to_bytes())
+                return codec.decode(sample.payload.to_bytes())
             except DecodeError as exc:
-                self.reject(str(sample.key_expr), str(exc))
-                return
-            counters[received] += 1
-            self._call(handler, msg, key)
+                node.reject(str(sample.key_expr), str(exc))
+                return None
 
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        return decode
 
     def relay(
         self,
@@ -269,8 +390,10 @@ class Node:
 
     def run(self, loop: Callable[[threading.Event], None] | None = None) -> int:
         """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close."""
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: self.stop_event.set())
+        return run_nodes([self], loop)
+
+    def announce(self) -> list:
+        """The info queryable and liveliness token of every namespace this node serves."""
         info_codec = Codec(NodeInfo)
         pid = os.getpid()
         tokens = []
@@ -293,20 +416,7 @@ class Node:
             pid,
             ",".join(self.settings.zenoh.connect),
         )
-        if self.settings.health_file:
-            threading.Thread(target=self._keep_health_file, name="health", daemon=True).start()
-        try:
-            if loop is not None:
-                loop(self.stop_event)
-            else:
-                while not self.stop_event.wait(0.5):
-                    pass
-        finally:
-            for token in tokens:
-                token.undeclare()
-            self.close()
-        self.log.info("%s stopped: %s", self.service, dict(self.counters))
-        return 0
+        return tokens
 
     #: A handler running longer than this makes the service unhealthy (the health file ages).
     STUCK_S = 5.0
@@ -338,8 +448,35 @@ class Node:
             with contextlib.suppress(Exception):
                 entity.undeclare()
         self._entities.clear()
-        if not self.session.is_closed():
+        if self.owns_session and not self.session.is_closed():
             self.session.close()
+
+
+def run_nodes(nodes: list[Node], loop: Callable[[threading.Event], None] | None = None) -> int:
+    """Run the nodes of one process (one service, or the components of a container) until
+    SIGTERM/SIGINT or ``loop`` returns: announce each, keep the health file (the first node's
+    settings), then undeclare and close them all."""
+    first = nodes[0]
+    stop = first.stop_event
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    tokens = [token for node in nodes for token in node.announce()]
+    if first.settings.health_file:
+        threading.Thread(target=first._keep_health_file, name="health", daemon=True).start()
+    try:
+        if loop is not None:
+            loop(stop)
+        else:
+            while not stop.wait(0.5):
+                pass
+    finally:
+        for token in tokens:
+            token.undeclare()
+        for node in reversed(nodes):
+            node.close()
+    for node in nodes:
+        node.log.info("%s stopped: %s", node.service, dict(node.counters))
+    return 0
 
 
 def query_parameters(query: zenoh.Query) -> dict[str, str]:

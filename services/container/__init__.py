@@ -1,0 +1,1 @@
+"""container: several services' components in one process, handing messages over in-process."""
