@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     big = generated(args.samples)
     logs.append((f"generated {args.samples:,}", big))
     for name, log in logs:
-        batch, n_batch = rate(log, "batch")
+        batch, _ = rate(log, "batch")
         per, n_per = rate(log, "per-sample", args.per_sample_limit)
         rows.append(
             {

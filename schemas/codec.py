@@ -67,7 +67,10 @@ def _value_at(raw: Any, path: str) -> Any:
 
 
 class Codec(Generic[M]):
-    """Encoder and decoder for one message type (reusable; msgspec encoders are not free to make)."""
+    """Encoder and decoder for one message type.
+
+    Reusable: msgspec encoders are not free to make.
+    """
 
     def __init__(self, msg_type: type[M]):
         self.msg_type = msg_type

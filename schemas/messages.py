@@ -18,7 +18,6 @@ _DBL_MAX = 1.7976931348623157e308
 #: A finite IEEE double. Decoding rejects NaN and +-inf (msgspec's range check fails on them).
 Finite = Annotated[float, msgspec.Meta(ge=-_DBL_MAX, le=_DBL_MAX)]
 Int32 = Annotated[int, msgspec.Meta(ge=-(2**31), le=2**31 - 1)]
-UInt32 = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
 Nanosec = Annotated[int, msgspec.Meta(ge=0, le=999_999_999)]
 
 

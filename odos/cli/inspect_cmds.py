@@ -227,7 +227,7 @@ def nodes(args: argparse.Namespace) -> int:
     if not tokens:
         raise CliError("no odos service is alive; is `odos up` running and -e right?")
     print(
-        f"{'NANOSECONDS_PER_SECOND':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
+        f"{'NAMESPACE':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
         f"  COUNTERS"
     )
     now = time.time()

@@ -36,7 +36,6 @@ class TfListener:
         self.codec = Codec(TFMessage)
         self.arrivals: dict[str, deque] = defaultdict(lambda: deque(maxlen=100))
         self.parents: dict[str, set[str]] = defaultdict(set)
-        self.rejected = 0
         self._subs = [
             session.declare_subscriber(keys.tf, lambda s: self._on(s, False)),
             session.declare_subscriber(keys.tf_static, lambda s: self._on(s, True)),
@@ -48,16 +47,14 @@ class TfListener:
     def _on(self, sample, static: bool) -> None:
         try:
             msg = self.codec.decode(sample.payload.to_bytes())
-        except ValueError:
-            self.rejected += 1
+        except ValueError:  # not a TFMessage: nothing to insert
             return
         now = time.monotonic()
         with self.lock:
             for ts in msg.transforms:
                 try:
                     insert_message(self.buffer, ts, static=static)
-                except TransformError:
-                    self.rejected += 1
+                except TransformError:  # an invalid transform: the others still count
                     continue
                 self.arrivals[ts.child_frame_id].append(now)
                 self.parents[ts.child_frame_id].add(ts.header.frame_id)

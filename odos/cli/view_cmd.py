@@ -11,6 +11,7 @@ Zenoh callbacks only enqueue; conversion and logging happen in the main thread.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import queue
 import signal
 import sys
@@ -241,10 +242,8 @@ class SubprotocolRelay:
                 self.error = exc
                 self.ready.set()
 
-        try:
+        with contextlib.suppress(Exception):  # stopped
             self.loop.run_until_complete(main())
-        except Exception:  # stopped
-            pass
 
     async def _client(self, client) -> None:
         import asyncio
@@ -308,10 +307,9 @@ def run(args: argparse.Namespace) -> int:
 
     def enqueue(kind):
         def on(sample):
-            try:
+            # a slow viewer drops frames instead of blocking Zenoh
+            with contextlib.suppress(queue.Full):
                 inbox.put_nowait((kind, sample.payload.to_bytes()))
-            except queue.Full:  # a slow viewer drops frames instead of blocking Zenoh
-                pass
 
         return on
 

@@ -1,6 +1,7 @@
 """The one configuration loader: defaults < TOML file < environment < flags.
 
-Every key is declared once (:mod:`odos.config.parameters` and the sections it composes). A key can be set as
+Every key is declared once (:mod:`odos.config.parameters` and the sections it composes). A key
+can be set as
 - TOML: ``[localisation] wheel_radius = 0.05`` in the file given by ``--params-file`` or
   ``ODOS_PARAMS_FILE``;
 - environment: ``ODOS_KINEMATICS_WHEEL_RADIUS=0.05`` (``ODOS_<SECTION>_<KEY>``; top-level keys as

@@ -57,8 +57,8 @@ class EncoderBridgeParameters(SimulationParameters):
     replay_file: Annotated[
         str,
         _d(
-            "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l (a fourth "
-            "column gz is published on {ns}/imu)"
+            "wheel log for source replay: CSV t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l "
+            "(a fourth column gz is published on {ns}/imu)"
         ),
     ] = ""
     replay_imu_file: Annotated[

@@ -27,8 +27,9 @@ comes from their smoothed speeds, not from the sample's own |dphi| (which carrie
 error); the scale's Jacobian uses the turn rate smoothed over earlier samples, not this step's
 (which carries this step's noise).
 
-Plain floats for the 6x6 update (numpy's per-call cost dominates at that size); :class:`GyroPairing` holds wheel samples until the gyro covers their
-stamp, the same way live and in replay.
+Plain floats for the 6x6 update (numpy's per-call cost dominates at that size);
+:class:`GyroPairing` holds wheel samples until the gyro covers their stamp, the same way live
+and in replay.
 """
 
 from __future__ import annotations

@@ -124,7 +124,8 @@ class LocalisationParameters(Section):
     linear_scale: Annotated[
         float,
         described(
-            "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
+            "body-twist logs: v is taken as linear_scale * v + linear_bias "
+            "(found by odos calibrate)",
             gt=0.0,
         ),
     ] = 1.0

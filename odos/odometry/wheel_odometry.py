@@ -50,10 +50,6 @@ class Update:
     slip: bool = False  # the gyro gate refused the wheels' turn over this interval
     gyro_event: str = ""  # "fusing" or "lost": the gyro began or stopped covering the intervals
 
-    @property
-    def moved(self) -> bool:
-        return self.status is Status.INTEGRATED
-
 
 def corrected_twist(v, w, cfg: LocalisationParameters):
     """A body-twist log's (v, w) with its calibrated scale and bias (scalars or arrays)."""

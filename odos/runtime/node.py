@@ -9,6 +9,7 @@ blocks in them.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
@@ -31,7 +32,6 @@ from schemas.messages import _Msg
 from .. import __version__
 from ..config import Settings
 from .session import open_session
-import contextlib
 
 M = TypeVar("M", bound=_Msg)
 
@@ -80,9 +80,6 @@ class TypedPublisher(Generic[M]):
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
         return self._pub.matching_status.matching
-
-    def put_bytes(self, payload: bytes) -> None:
-        self._pub.put(payload)
 
 
 class Node:

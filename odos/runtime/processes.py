@@ -8,6 +8,7 @@ services until their liveliness tokens are seen; stopping is SIGTERM, services b
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import itertools
 import os
@@ -79,10 +80,8 @@ def port_in_use(endpoint: str) -> bool:
 
 
 def _die_with_parent() -> None:
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 class ServiceGroup:
@@ -251,7 +250,6 @@ class Respawner:
         self.deaths: dict[str, list[float]] = {}
         self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
         self.on_restart = on_restart
-        self.restarts = 0
 
     def check(self) -> None:
         now = time.monotonic()
@@ -278,6 +276,5 @@ class Respawner:
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
                 new = self.group.respawn(proc)
-                self.restarts += 1
                 if self.on_restart is not None:
                     self.on_restart(name, code, new)

@@ -85,7 +85,7 @@ def acl(grants_by_identity: dict[str, Grants] | None = None) -> dict:
     for identity, g in grants_by_identity.items():
         own = []
 
-        def rule(kind: str, messages: list[str], flows: list[str], keys) -> None:
+        def rule(kind, messages, flows, keys, identity=identity, own=own) -> None:
             if not keys:
                 return
             rid = f"{identity}_{kind}"

@@ -192,16 +192,19 @@ class TfBuffer:
                 return _rigid(e.transforms[0])
             raise ExtrapolationException(
                 f"Lookup would require extrapolation: only one sample of {name} at "
-                f"{stamps[0] / NANOSECONDS_PER_SECOND:.9f}, requested {t_ns / NANOSECONDS_PER_SECOND:.9f}"
+                f"{stamps[0] / NANOSECONDS_PER_SECOND:.9f}, "
+                f"requested {t_ns / NANOSECONDS_PER_SECOND:.9f}"
             )
         if t_ns > stamps[-1]:
             raise ExtrapolationException(
                 f"Lookup would require extrapolation into the future: requested "
-                f"{t_ns / NANOSECONDS_PER_SECOND:.9f} but the latest data of {name} is at {stamps[-1] / NANOSECONDS_PER_SECOND:.9f}"
+                f"{t_ns / NANOSECONDS_PER_SECOND:.9f} but the latest data of {name} is at "
+                f"{stamps[-1] / NANOSECONDS_PER_SECOND:.9f}"
             )
         if t_ns < stamps[0]:
             raise ExtrapolationException(
-                f"Lookup would require extrapolation into the past: requested {t_ns / NANOSECONDS_PER_SECOND:.9f} "
+                f"Lookup would require extrapolation into the past: requested "
+                f"{t_ns / NANOSECONDS_PER_SECOND:.9f} "
                 f"but the earliest data of {name} is at {stamps[0] / NANOSECONDS_PER_SECOND:.9f}"
             )
         i = bisect.bisect_left(stamps, t_ns)

@@ -12,7 +12,10 @@ import numpy as np
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Fixed-axis roll (x), pitch (y), yaw (z), as URDF and tf2 use: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    """Fixed-axis roll (x), pitch (y), yaw (z), as URDF and tf2 use.
+
+    R = Rz(yaw) Ry(pitch) Rx(roll).
+    """
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)

@@ -235,8 +235,10 @@ def replay_loop(
     right_field, left_field = _LOG_FIELDS[log.kind]
     cast = int if log.kind == "ticks" else float
     rows = [
-        (t, 0, (r, l))
-        for t, r, l in zip(log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False)
+        (t, 0, (right, left))
+        for t, right, left in zip(
+            log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False
+        )
     ]
     if imu is not None:
         rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist(), strict=False)]

@@ -6,7 +6,7 @@ import msgspec
 import pytest
 from conftest import odos_cli
 
-I = (0.0, 0.0, 0.0, 1.0)
+IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
 def odos(endpoint, *args):
@@ -72,7 +72,15 @@ def test_tf_and_nodes_commands(pipeline, tmp_path):
     assert bad.returncode == 2 and "LookupException" in bad.stderr
     nodes = odos(endpoint, "nodes")
     assert nodes.returncode == 0
-    services = {line.split()[1] for line in nodes.stdout.splitlines()[1:]}
+    header, *lines = nodes.stdout.splitlines()
+    columns = ["NAMESPACE", "SERVICE", "HOST", "PID", "VERSION", "UPTIME", "COUNTERS"]
+    assert header.split() == columns
+    for line in lines:  # each column starts under its heading (PID and UPTIME are right-aligned)
+        assert line[: len("puzzlebot")] == "puzzlebot"
+        assert line[header.index("SERVICE") - 1] == " " and line[header.index("SERVICE")] != " "
+        assert line[header.index("HOST")] != " " and line[header.index("VERSION")] != " "
+        assert line[header.index("PID") + 2] != " " and line[header.index("PID") + 3] == " "
+    services = {line.split()[1] for line in lines}
     assert services == {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
     probe = odos(endpoint, "probe", "tf_tree")
     assert probe.returncode == 0 and "alive" in probe.stdout

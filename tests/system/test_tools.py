@@ -87,9 +87,10 @@ def test_record_writes_a_rosbag2_mcap_that_an_independent_decoder_reads(bag):
         s = raw[1]["header"]["stamp"]
         seen[(s["sec"], s["nanosec"])] = raw[1]
     types, compared = {}, 0
-    fh = open(next(out.glob("*.mcap")), "rb")
-    reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-    for schema, channel, _, msg in reader.iter_decoded_messages():
+    with open(next(out.glob("*.mcap")), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        decoded = list(reader.iter_decoded_messages())
+    for schema, channel, _, msg in decoded:
         types[channel.topic] = schema.name
         if channel.topic == "/puzzlebot/odom":
             ours = seen.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
@@ -99,7 +100,6 @@ def test_record_writes_a_rosbag2_mcap_that_an_independent_decoder_reads(bag):
                 assert list(msg.pose.covariance) == ours["pose"]["covariance"]
                 assert msg.twist.twist.linear.x == ours["twist"]["twist"]["linear"]["x"]
                 compared += 1
-    fh.close()
     assert compared > 100
     assert types["/puzzlebot/odom"] == "nav_msgs/msg/Odometry"
     assert types["/puzzlebot/tf"] == "tf2_msgs/msg/TFMessage"

@@ -56,10 +56,13 @@ def test_an_uncalibrated_three_percent_scale_is_never_worse_than_the_wheels(scal
     log, imu, truth, _ = scaled_run
     wheels, fused = replay(log, WHEELS, imu=imu), replay(log, FUSED, imu=imu)
     assert heading_rms(fused, truth) <= heading_rms(wheels, truth)
-    err = lambda est: np.abs(
-        np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
-        - np.interp(np.arange(60, 601, 60), truth.t, truth.theta)
-    )
+
+    def err(est):
+        return np.abs(
+            np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
+            - np.interp(np.arange(60, 601, 60), truth.t, truth.theta)
+        )
+
     assert np.all(err(fused) <= err(wheels) + 0.02)  # at every minute, not only on average
     assert heading_rms(fused, truth) * 3 <= heading_rms(wheels, truth)
 
@@ -253,11 +256,11 @@ def test_standing_still_the_bias_is_learnt_within_seconds():
     odo = WheelOdometry(FUSED)
     g = 0
     learnt_at = None
-    for t, r, l in zip(log.t, log.right, log.left, strict=False):
+    for t, right, left in zip(log.t, log.right, log.left, strict=False):
         while g < len(imu.t) and imu.t[g] <= t:
             odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
             g += 1
-        odo.update_ticks(float(t), int(r), int(l))
+        odo.update_ticks(float(t), int(right), int(left))
         if learnt_at is None and abs(odo.gyro.bias - 0.0087) < 2e-4:
             learnt_at = float(t)
     assert learnt_at is not None and learnt_at < 2.0, learnt_at  # from a prior of 0 +- 0.02
@@ -273,11 +276,11 @@ def test_a_restarted_service_continues_with_the_gyros_bias_and_covariance():
     log, imu, _, _ = simulate(5.0)
     odo = WheelOdometry(FUSED)
     g = 0
-    for t, r, l in zip(log.t, log.right, log.left, strict=False):
+    for t, right, left in zip(log.t, log.right, log.left, strict=False):
         while g < len(imu.t) and imu.t[g] <= t:
             odo.add_gyro(float(imu.t[g]), float(imu.gz[g]))
             g += 1
-        odo.update_ticks(float(t), int(r), int(l))
+        odo.update_ticks(float(t), int(right), int(left))
     state = msgspec.json.decode(msgspec.json.encode(odo.snapshot()))  # as the state file holds it
     again = WheelOdometry(FUSED)
     again.restore(state)

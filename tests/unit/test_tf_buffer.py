@@ -24,7 +24,7 @@ from odos.tf import (
     slerp,
 )
 
-I = (0.0, 0.0, 0.0, 1.0)
+IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
 def test_lookup_in_an_empty_buffer_is_a_lookup_exception():
@@ -34,12 +34,12 @@ def test_lookup_in_an_empty_buffer_is_a_lookup_exception():
 
 def test_one_sample_found_at_its_time_not_later():
     b = TfBuffer()
-    b.set_transform("foo", "bar", 2 * NANOSECONDS_PER_SECOND, (1, 0, 0), I)
+    b.set_transform("foo", "bar", 2 * NANOSECONDS_PER_SECOND, (1, 0, 0), IDENTITY_Q)
     tf, t = b.lookup_transform("foo", "bar", 2 * NANOSECONDS_PER_SECOND)
     assert tf.translation[0] == 1 and t == 2 * NANOSECONDS_PER_SECOND
     with pytest.raises(ExtrapolationException, match="only one sample"):
         b.lookup_transform("foo", "bar", 4 * NANOSECONDS_PER_SECOND)
-    b.set_transform("foo", "bar", 3 * NANOSECONDS_PER_SECOND, (2, 0, 0), I)
+    b.set_transform("foo", "bar", 3 * NANOSECONDS_PER_SECOND, (2, 0, 0), IDENTITY_Q)
     with pytest.raises(ExtrapolationException, match="into the past"):
         b.lookup_transform("foo", "bar", 1 * NANOSECONDS_PER_SECOND)
     with pytest.raises(ExtrapolationException, match="into the future"):
@@ -50,7 +50,7 @@ def test_one_sample_found_at_its_time_not_later():
 
 def test_static_transform_is_valid_at_every_time():
     b = TfBuffer()
-    b.set_transform("foo", "bar", 1 * NANOSECONDS_PER_SECOND, (0, 0, 1), I, static=True)
+    b.set_transform("foo", "bar", 1 * NANOSECONDS_PER_SECOND, (0, 0, 1), IDENTITY_Q, static=True)
     for t in (0, 2 * NANOSECONDS_PER_SECOND, 10**6 * NANOSECONDS_PER_SECOND):
         assert b.lookup_transform("foo", "bar", t)[0].translation[2] == 1
 
@@ -72,10 +72,12 @@ def test_midway_interpolation_lerps_translation_and_slerps_rotation():
 
 def test_identity_connectivity_and_time_zero():
     b = TfBuffer()
-    b.set_transform("map", "odom", 0, (1, 0, 0), I, static=True)
-    b.set_transform("odom", "base", 1 * NANOSECONDS_PER_SECOND, (0, 1, 0), I)
-    b.set_transform("odom", "base", 3 * NANOSECONDS_PER_SECOND, (0, 3, 0), I)
-    b.set_transform("other_root", "x", 1 * NANOSECONDS_PER_SECOND, (0, 0, 0), I, static=True)
+    b.set_transform("map", "odom", 0, (1, 0, 0), IDENTITY_Q, static=True)
+    b.set_transform("odom", "base", 1 * NANOSECONDS_PER_SECOND, (0, 1, 0), IDENTITY_Q)
+    b.set_transform("odom", "base", 3 * NANOSECONDS_PER_SECOND, (0, 3, 0), IDENTITY_Q)
+    b.set_transform(
+        "other_root", "x", 1 * NANOSECONDS_PER_SECOND, (0, 0, 0), IDENTITY_Q, static=True
+    )
     tf, t = b.lookup_transform("base", "base", 0)
     assert np.allclose(tf.translation, 0) and tf.rotation[3] == 1
     tf, t = b.lookup_transform("map", "base", 0)  # time 0: the latest common time
@@ -91,7 +93,7 @@ def test_identity_connectivity_and_time_zero():
 def test_the_cache_keeps_cache_time_behind_the_newest():
     b = TfBuffer(cache_time=10.0)
     for k in range(30):
-        b.set_transform("odom", "base", k * NANOSECONDS_PER_SECOND, (k, 0, 0), I)
+        b.set_transform("odom", "base", k * NANOSECONDS_PER_SECOND, (k, 0, 0), IDENTITY_Q)
     info = b.edge_info("base")
     assert (
         info["oldest"] == 19 * NANOSECONDS_PER_SECOND
@@ -104,9 +106,9 @@ def test_the_cache_keeps_cache_time_behind_the_newest():
 @pytest.mark.parametrize(
     "parent,child,t,q,match",
     [
-        ("a", "a", (0, 0, 0), I, "both 'a'"),
-        ("", "b", (0, 0, 0), I, "empty frame id"),
-        ("a", "b", (math.nan, 0, 0), I, "NaN"),
+        ("a", "a", (0, 0, 0), IDENTITY_Q, "both 'a'"),
+        ("", "b", (0, 0, 0), IDENTITY_Q, "empty frame id"),
+        ("a", "b", (math.nan, 0, 0), IDENTITY_Q, "NaN"),
         ("a", "b", (0, 0, 0), (0, 0, 0, 1.02), "not normalised"),
     ],
 )
@@ -117,9 +119,9 @@ def test_invalid_transforms_are_refused(parent, child, t, q, match):
 
 def test_a_loop_is_reported():
     b = TfBuffer()
-    b.set_transform("a", "b", 0, (0, 0, 0), I, static=True)
-    b.set_transform("b", "c", 0, (0, 0, 0), I, static=True)
-    b.set_transform("c", "a", 0, (0, 0, 0), I, static=True)
+    b.set_transform("a", "b", 0, (0, 0, 0), IDENTITY_Q, static=True)
+    b.set_transform("b", "c", 0, (0, 0, 0), IDENTITY_Q, static=True)
+    b.set_transform("c", "a", 0, (0, 0, 0), IDENTITY_Q, static=True)
     with pytest.raises(LoopError, match="loop"):
         b.lookup_transform("a", "c", 0)
 

@@ -9,7 +9,7 @@ from odos.tf import NANOSECONDS_PER_SECOND, TfBuffer, check_tree, quaternion_fro
 from schemas import Header, JointState, Odometry, Time
 from services.tf_tree.core import JointStateError, TfTree
 
-I = (0.0, 0.0, 0.0, 1.0)
+IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
 def tree(**env) -> TfTree:
@@ -77,8 +77,8 @@ def test_namespace_prefixes_every_robot_frame_but_not_map():
 
 def test_rep105_check_explains_what_is_wrong():
     b = TfBuffer()
-    b.set_transform("odom", "base_footprint", NANOSECONDS_PER_SECOND, (0, 0, 0), I)
-    b.set_transform("world", "camera_link_optical", 0, (0, 0, 0), I, static=True)
+    b.set_transform("odom", "base_footprint", NANOSECONDS_PER_SECOND, (0, 0, 0), IDENTITY_Q)
+    b.set_transform("world", "camera_link_optical", 0, (0, 0, 0), IDENTITY_Q, static=True)
     problems = check_tree(b, conflicting_parents={"base_footprint": {"odom", "map"}})
     text = "\n".join(problems)
     assert "'base_footprint' has 2 parents" in text
@@ -86,8 +86,8 @@ def test_rep105_check_explains_what_is_wrong():
     assert "'odom' has no parent: REP-105 wants map -> odom" in text
     assert "camera_link_optical: an _optical frame should have z forward" in text
     good = TfBuffer()
-    good.set_transform("map", "odom", 0, (0, 0, 0), I, static=True)
-    good.set_transform("odom", "base_footprint", NANOSECONDS_PER_SECOND, (0, 0, 0), I)
+    good.set_transform("map", "odom", 0, (0, 0, 0), IDENTITY_Q, static=True)
+    good.set_transform("odom", "base_footprint", NANOSECONDS_PER_SECOND, (0, 0, 0), IDENTITY_Q)
     assert check_tree(good) == []
 
 

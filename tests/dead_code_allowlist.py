@@ -1,0 +1,30 @@
+"""vulture's allow-list: names no odos code reads but that are public API on purpose.
+
+tests/unit/test_lint.py runs ``vulture odos schemas services bench tests/dead_code_allowlist.py``
+and fails on any finding. Add a name here only with the reason it is kept; dead code is deleted.
+"""
+
+# ruff: noqa: B018, F821  (vulture's allow-list format: bare names and attribute reads)
+
+# ROS 2 message fields: the wire contract carries them whether or not odos reads them
+# (nav_msgs/Odometry covariances, sensor_msgs/JointState velocity and effort, sensor_msgs/Imu).
+covariance
+velocity
+effort
+orientation_covariance
+angular_velocity_covariance
+linear_acceleration
+linear_acceleration_covariance
+
+# odos.calibration.NoiseFit: the reference's share of the variance, reported with the fit.
+reference_variance
+
+# odos.odometry.GyroFilter.bias: the estimated bias (rad/s), public read-out of the filter state.
+_.bias
+
+# odos.odometry.WheelOdometry: the reference readings, set and read through getattr by name.
+_._ref_ticks
+_._ref_angles
+
+# odos.tf.RigidTransform.apply: transform a point (tf2's doTransform for a point).
+_.apply
