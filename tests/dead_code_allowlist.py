@@ -28,3 +28,6 @@ _._ref_angles
 
 # odos.tf.RigidTransform.apply: transform a point (tf2's doTransform for a point).
 _.apply
+
+# odos.config.LoadedConfig.deprecations: the renamed keys' notices (also logged), for callers.
+deprecations

@@ -243,9 +243,9 @@ def check(args: argparse.Namespace) -> int:
         with listener.lock:
             problems = check_tree(
                 listener.buffer,
-                s.tf_tree.map_frame_id,
-                s.frame(s.localisation.odom_frame_id),
-                s.frame(s.localisation.base_frame_id),
+                s.frames.map_frame_id,
+                s.frame(s.frames.odom_frame_id),
+                s.frame(s.frames.base_frame_id),
                 listener.parents,
             )
     finally:
@@ -258,7 +258,7 @@ def check(args: argparse.Namespace) -> int:
         return 1
     print(
         f"REP-105 check: ok ({len(listener.buffer.frames())} frames, one root, "
-        f"{s.tf_tree.map_frame_id} -> {s.frame(s.localisation.odom_frame_id)} -> "
-        f"{s.frame(s.localisation.base_frame_id)})"
+        f"{s.frames.map_frame_id} -> {s.frame(s.frames.odom_frame_id)} -> "
+        f"{s.frame(s.frames.base_frame_id)})"
     )
     return 0

@@ -16,6 +16,7 @@ opens.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import re
 import tomllib
@@ -27,10 +28,11 @@ from typing import Any
 import msgspec
 
 from ..errors import ConfigError
-from .parameters import ENV_ALIASES, SECTIONS, TOP_LEVEL, Settings
+from .parameters import ENV_ALIASES, RENAMED, SECTIONS, TOP_LEVEL, Settings
 
 _KNOWN_EXTRA_ENV = {"ODOS_PARAMS_FILE", "ODOS_LOG_LEVEL"}
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+_log = logging.getLogger("odos.config")
 
 
 @dataclass
@@ -39,6 +41,8 @@ class LoadedConfig:
 
     settings: Settings
     sources: dict[str, str] = field(default_factory=dict)
+    #: one line per renamed key that was used under its old name (also logged as a warning)
+    deprecations: list[str] = field(default_factory=list)
 
     def source_of(self, key: str) -> str:
         return self.sources.get(key, "default")
@@ -72,6 +76,33 @@ def all_keys() -> list[str]:
     return keys
 
 
+def _env_name(key: str) -> str:
+    return f"ODOS_{key.replace('.', '_').upper()}"
+
+
+def _toml_name(key: str) -> str:
+    section, _, name = key.rpartition(".")
+    return f"[{section}] {name}" if section else f"{name} (top level)"
+
+
+def _renamed(key: str, origin: str, notices: list[str]) -> str:
+    """A key's current name. An old name (RENAMED) still works, for one release, with a one-line
+    notice naming the new key in the form it was given (TOML, environment or flag)."""
+    new = RENAMED.get(key)
+    if new is None:
+        return key
+    if origin.startswith("env "):
+        old_form, new_form = _env_name(key), _env_name(new)
+    elif origin.startswith("flag "):
+        old_form, new_form = f"--{key} (or -p {key}=)", f"--{new} (or -p {new}=)"
+    else:
+        old_form, new_form = f"{_toml_name(key)} in {origin.removeprefix('file ')}", _toml_name(new)
+    notice = f"{old_form} is deprecated: use {new_form}; the old name goes in the next release"
+    notices.append(notice)
+    _log.warning("%s", notice)
+    return new
+
+
 def _from_text(key: str, text: str) -> Any:
     """A value given as text (environment, flag): lists are comma separated."""
     if _is_list(_key_type(key)):
@@ -87,22 +118,33 @@ def _set(tree: dict, sources: dict, key: str, value: Any, origin: str) -> None:
     sources[key] = origin
 
 
-def _merge(base: dict, layer: Mapping, sources: dict, origin: str, prefix: str = "") -> None:
-    for name, value in layer.items():
-        key = f"{prefix}{name}"
-        if isinstance(value, Mapping) and not prefix:
+def _merge(root: dict, doc: Mapping, sources: dict, origin: str, notices: list[str]) -> None:
+    """One TOML document onto the tree; its tables are sections."""
+    items = []
+    for name, value in doc.items():
+        if isinstance(value, Mapping):
             if name not in SECTIONS:
-                raise ConfigError(f"{key}: unknown section (known: {', '.join(SECTIONS)})")
-            _merge(base.setdefault(name, {}), value, sources, origin, prefix=f"{name}.")
+                raise ConfigError(f"{name}: unknown section (known: {', '.join(SECTIONS)})")
+            root.setdefault(name, {})
+            items += [(f"{name}.{k}", v) for k, v in value.items()]
         else:
-            _key_type(key)  # unknown keys are an error here, with the key named
-            base[name] = value
-            sources[key] = origin
+            items.append((name, value))
+    given = {key for key, _ in items}
+    for key, value in items:
+        if key in RENAMED:
+            key = _renamed(key, origin, notices)
+            if key in given:  # the new name, given in the same file too, wins
+                continue
+        _set(root, sources, key, value, origin)  # an unknown key is an error naming it
 
 
-def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
+def env_values(
+    env: Mapping[str, str], notices: list[str] | None = None
+) -> dict[str, tuple[Any, str]]:
     """Dotted key -> (value, the variable it came from) for every ODOS_* variable."""
-    lookup = {f"ODOS_{k.replace('.', '_').upper()}": k for k in all_keys()}
+    notices = [] if notices is None else notices
+    lookup = {_env_name(k): k for k in all_keys()}
+    lookup.update({_env_name(old): old for old in RENAMED})
     lookup.update({name: f"{s}.{k}" for name, (s, k) in ENV_ALIASES.items()})
     out = {}
     for var, text in env.items():
@@ -122,6 +164,10 @@ def env_values(env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
             if any(rest.startswith(section + "_") for section in SECTIONS) or rest in TOP_LEVEL:
                 raise ConfigError(f"{var}: unknown environment variable (no such key)")
             continue
+        if key in RENAMED:
+            key = _renamed(key, f"env {var}", notices)
+            if _env_name(key) in env:  # the new name, set too, wins
+                continue
         out[key] = (_from_text(key, text), f"env {var}")
     return out
 
@@ -139,6 +185,7 @@ def load_config(
     params_file = params_file or env.get("ODOS_PARAMS_FILE") or None
     merged: dict = {}
     sources: dict[str, str] = {}
+    notices: list[str] = []
     if params_file:
         try:
             with open(params_file, "rb") as fh:
@@ -155,18 +202,22 @@ def load_config(
             ) from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"params_file: {params_file!r} is not valid TOML: {exc}") from None
-        _merge(merged, doc, sources, f"file {params_file}")
-    for key, (value, where) in env_values(env).items():
+        _merge(merged, doc, sources, f"file {params_file}", notices)
+    for key, (value, where) in env_values(env, notices).items():
         _set(merged, sources, key, value, where)
-    for key, value in (flags or {}).items():
+    flags = flags or {}
+    for given, value in flags.items():
+        key = _renamed(given, f"flag {given}", notices) if given in RENAMED else given
+        if key != given and key in flags:  # the new name, given too, wins
+            continue
         _key_type(key)
         value = _from_text(key, value) if isinstance(value, str) else value
-        _set(merged, sources, key, value, f"flag {key}")
+        _set(merged, sources, key, value, f"flag {given}")
     try:
         settings = msgspec.convert(merged, Settings, strict=False)
     except msgspec.ValidationError as exc:
         raise ConfigError(_explain(str(exc), merged, sources)) from None
-    return LoadedConfig(settings, sources)
+    return LoadedConfig(settings, sources, notices)
 
 
 def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
@@ -255,9 +306,10 @@ def add_config_arguments(
             metavar="URDF",
             help="URDF file (default: the bundled Puzzlebot)",
         )
+    if zenoh and "frames" not in sections:  # a tool: the one frame key it may need
         g.add_argument(
             "--tf-frame-prefix",
-            dest="param:tf_frame_prefix",
+            dest="param:frames.tf_frame_prefix",
             metavar="PREFIX",
             help="prefix of this robot's frame ids ('auto': '<ns>/' outside the default namespace)",
         )
@@ -270,16 +322,47 @@ def add_config_arguments(
         help="set any key, e.g. -p kinematics.wheel_radius=0.0505",
     )
     seen = {"connect", "listen", "mode", "config", "ns"}
-    for section in sections:
-        for f in msgspec.structs.fields(SECTIONS[section]):
-            key = f"{section}.{f.name}"
-            names = [f"--{key}"]
-            short = "--" + f.name.replace("_", "-")
-            if f.name not in seen:
-                names.insert(0, short)
-                seen.add(f.name)
-            meta = description_of(f.type)
-            g.add_argument(*names, dest=f"param:{key}", metavar="V", help=meta)
+    if zenoh and "frames" not in sections:
+        seen.add("tf_frame_prefix")
+    for old in RENAMED:  # the old names of renamed keys still work, unlisted, for one release
+        if "." in old:
+            g.add_argument(f"--{old}", dest=f"param:{old}", help=argparse.SUPPRESS)
+    for section, f in declared_fields(sections):
+        key = f"{section}.{f.name}"
+        names = [f"--{key}"]
+        short = "--" + f.name.replace("_", "-")
+        if f.name not in seen:
+            names.insert(0, short)
+            seen.add(f.name)
+        meta = description_of(f.type)
+        g.add_argument(*names, dest=f"param:{key}", metavar="V", help=meta)
+
+
+def declared_fields(sections: Sequence[str]) -> list[tuple[str, Any]]:
+    """(section, field) of what a program declares it reads: whole sections (``"kinematics"``)
+    or single keys of a section it otherwise does not read (``"localisation.wheel_angle_wrap"``)."""
+    out = []
+    for entry in sections:
+        section, _, name = entry.partition(".")
+        if section not in SECTIONS:
+            raise ConfigError(f"{entry}: unknown section {section!r}")
+        fields = msgspec.structs.fields(SECTIONS[section])
+        picked = [f for f in fields if not name or f.name == name]
+        if not picked:
+            raise ConfigError(f"{entry}: unknown key")
+        out += [(section, f) for f in picked]
+    return out
+
+
+def declared_parameters(settings: Settings, sections: Sequence[str]) -> dict:
+    """The settings a program reads, as builtins: the top-level keys, zenoh, and what it
+    declares (what ``odos param list SERVICE`` shows)."""
+    tree = msgspec.to_builtins(settings)
+    out = {k: tree[k] for k in TOP_LEVEL}
+    out["zenoh"] = tree["zenoh"]
+    for section, f in declared_fields(sections):
+        out.setdefault(section, {})[f.name] = tree[section][f.name]
+    return out
 
 
 def description_of(tp: Any) -> str:

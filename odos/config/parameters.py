@@ -7,7 +7,7 @@ the config loader builds the TOML schema, the environment variables and the comm
 from these declarations.
 
 Names follow diff_drive_controller where it has one (wheel_separation, wheel_radius,
-left_wheel_radius_multiplier, odom_frame_id, base_frame_id, ...).
+left_wheel_radius_multiplier, odom_frame_id, base_frame_id, tf_frame_prefix, ...).
 """
 
 from __future__ import annotations
@@ -76,8 +76,29 @@ class EncoderBridgeParameters(SimulationParameters):
     ] = 5.0
 
 
+class FramesParameters(_Section):
+    """Every frame id, read by each service that stamps or checks one (diff_drive_controller's
+    names; REP-105 defaults)."""
+
+    tf_frame_prefix: Annotated[
+        str,
+        _d(
+            "prefix of every frame id of this robot; 'auto': none in the default namespace, "
+            "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)"
+        ),
+    ] = "auto"
+    map_frame_id: Annotated[
+        str, _d("the fixed world frame, shared by every robot (never prefixed)", min_length=1)
+    ] = "map"
+    odom_frame_id: Annotated[str, _d("frame of the published pose", min_length=1)] = "odom"
+    base_frame_id: Annotated[str, _d("the robot's frame", min_length=1)] = "base_footprint"
+    imu_frame_id: Annotated[
+        str,
+        _d("the frame the IMU messages must name (its z axis is the robot's, up)", min_length=1),
+    ] = "imu_link"
+
+
 class TfTreeParameters(_Section):
-    map_frame_id: Annotated[str, _d("the fixed world frame", min_length=1)] = "map"
     map_to_odom: Annotated[
         list[float],
         _d("static map -> odom: x, y, z (m), roll, pitch, yaw (rad)", min_length=6, max_length=6),
@@ -101,13 +122,6 @@ class Settings(_Section):
     ns: Annotated[str, _d("robot namespace: prefix of every key", pattern=NAMESPACE_PATTERN)] = (
         DEFAULT_NS
     )
-    tf_frame_prefix: Annotated[
-        str,
-        _d(
-            "prefix of every frame id of this robot; 'auto': none in the default namespace, "
-            "'<ns>/' in any other (as diff_drive_controller's empty tf_frame_prefix)"
-        ),
-    ] = "auto"
     robot_description: Annotated[str, _d("URDF file; empty: the bundled Puzzlebot")] = ""
     health_file: Annotated[
         str,
@@ -117,6 +131,7 @@ class Settings(_Section):
         ),
     ] = ""
     zenoh: ZenohParameters = field(default_factory=ZenohParameters)
+    frames: FramesParameters = field(default_factory=FramesParameters)
     router: RouterParameters = field(default_factory=RouterParameters)
     kinematics: KinematicsParameters = field(default_factory=KinematicsParameters)
     localisation: LocalisationParameters = field(default_factory=LocalisationParameters)
@@ -141,20 +156,21 @@ class Settings(_Section):
 
     @property
     def frame_prefix(self) -> str:
-        """The resolved tf_frame_prefix ('' or ends in '/')."""
-        if self.tf_frame_prefix == "auto":
+        """The resolved frames.tf_frame_prefix ('' or ends in '/')."""
+        if self.frames.tf_frame_prefix == "auto":
             return "" if self.ns == DEFAULT_NS else f"{self.ns}/"
-        p = self.tf_frame_prefix
+        p = self.frames.tf_frame_prefix
         return p if (not p or p.endswith("/")) else p + "/"
 
     def frame(self, frame_id: str) -> str:
         """A frame id of this robot with its prefix (the map frame is shared and never prefixed)."""
-        return frame_id if frame_id == self.tf_tree.map_frame_id else self.frame_prefix + frame_id
+        return frame_id if frame_id == self.frames.map_frame_id else self.frame_prefix + frame_id
 
 
 #: Sections, by the name used in TOML tables, flags ("--section.key") and environment variables.
 SECTIONS: dict[str, type[_Section]] = {
     "zenoh": ZenohParameters,
+    "frames": FramesParameters,
     "router": RouterParameters,
     "kinematics": KinematicsParameters,
     "localisation": LocalisationParameters,
@@ -163,7 +179,17 @@ SECTIONS: dict[str, type[_Section]] = {
     "joint_states": JointStatesParameters,
     "ros2": Ros2Parameters,
 }
-TOP_LEVEL = ("ns", "tf_frame_prefix", "robot_description", "health_file")
+TOP_LEVEL = ("ns", "robot_description", "health_file")
+
+#: Keys renamed, old -> new. The old name keeps working for one release (in TOML, environment,
+#: -p and --section.key flags), with a one-line notice naming the new key; then it goes.
+RENAMED = {
+    "tf_frame_prefix": "frames.tf_frame_prefix",
+    "tf_tree.map_frame_id": "frames.map_frame_id",
+    "localisation.odom_frame_id": "frames.odom_frame_id",
+    "localisation.base_frame_id": "frames.base_frame_id",
+    "localisation.imu_frame_id": "frames.imu_frame_id",
+}
 
 #: Short environment names for containers (besides ODOS_<SECTION>_<KEY> for every key).
 ENV_ALIASES = {

@@ -69,8 +69,6 @@ class KinematicsParameters(Section):
 
 
 class LocalisationParameters(Section):
-    odom_frame_id: Annotated[str, described("frame of the published pose", min_length=1)] = "odom"
-    base_frame_id: Annotated[str, described("the robot's frame", min_length=1)] = "base_footprint"
     initial_x: Annotated[float, described("initial pose x, m")] = 0.0
     initial_y: Annotated[float, described("initial pose y, m")] = 0.0
     initial_yaw: Annotated[float, described("initial pose yaw, rad")] = 0.0
@@ -174,12 +172,6 @@ class LocalisationParameters(Section):
             "gyro bias, with a chi-square gate that rejects wheel slip)"
         ),
     ] = "off"
-    imu_frame_id: Annotated[
-        str,
-        described(
-            "the frame the IMU messages must name (its z axis is the robot's, up)", min_length=1
-        ),
-    ] = "imu_link"
     gyro_noise_density: Annotated[
         float,
         described("gyro white noise, rad/s/sqrt(Hz) (the datasheet's rate noise density)", gt=0.0),

@@ -19,7 +19,7 @@ import socket
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
 
 import msgspec
@@ -30,7 +30,7 @@ from schemas.codec import DecodeError, shorten
 from schemas.messages import _Msg
 
 from .. import __version__
-from ..config import Settings
+from ..config import Settings, declared_parameters
 from .session import open_session
 
 M = TypeVar("M", bound=_Msg)
@@ -85,10 +85,19 @@ class TypedPublisher(Generic[M]):
 class Node:
     """One running service."""
 
-    def __init__(self, service: str, settings: Settings, session: zenoh.Session | None = None):
+    def __init__(
+        self,
+        service: str,
+        settings: Settings,
+        session: zenoh.Session | None = None,
+        sections: Sequence[str] | None = None,
+    ):
+        """``sections``: what the service reads (its --help and ``odos param list`` show only
+        those); None: every section."""
         setup_logging()
         self.service = service
         self.settings = settings
+        self.sections = sections
         self.keys = Keys(settings.ns)
         self.log = logging.getLogger(f"odos.{service}")
         self.counters: Counter[str] = Counter()
@@ -257,7 +266,11 @@ class Node:
             version=__version__,
             started=self.started,
             counters=dict(self.counters),
-            parameters=msgspec.to_builtins(self.settings),
+            parameters=(
+                msgspec.to_builtins(self.settings)
+                if self.sections is None
+                else declared_parameters(self.settings, self.sections)
+            ),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
         )

@@ -33,7 +33,7 @@ def main(argv=None) -> int:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:
         parser.exit(1, f"{parser.prog}: error: cannot start the router on {listen}: {exc}\n")
-    node = Node("router", s, session=session)
+    node = Node("router", s, session=session, sections=["router"])
     node.log.info(
         "router listening on %s", ", ".join(listen) or f"the endpoints of {s.zenoh.config}"
     )

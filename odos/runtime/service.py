@@ -55,7 +55,7 @@ def service_main(
     parser = service_parser(name, sections, description, example)
     loaded = load_or_exit(parser, argv)
     try:
-        node = Node(name, loaded.settings)
+        node = Node(name, loaded.settings, sections=sections)
     except ConfigError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:  # the session could not open: say so in one line

@@ -72,7 +72,7 @@ def setup(node: Node):
     s = node.settings
     p = s.encoder_bridge
     wheels = node.publisher(node.keys.wheels, WheelEncoders)
-    odom_frame = s.frame(s.localisation.odom_frame_id)
+    odom_frame = s.frame(s.frames.odom_frame_id)
     source = s.encoder_source
     if source == "replay":
         log = read_replay_log(p.replay_file)
@@ -96,7 +96,7 @@ def setup(node: Node):
         stamp = Time.from_sec(r.t)
         wheels.put(
             WheelEncoders(
-                header=Header(stamp=stamp, frame_id=s.frame(s.localisation.base_frame_id)),
+                header=Header(stamp=stamp, frame_id=s.frame(s.frames.base_frame_id)),
                 right_angle=r.right_angle,
                 left_angle=r.left_angle,
                 right_speed=r.right_speed,
@@ -116,7 +116,7 @@ def setup(node: Node):
         node.counters["published"] += 1
 
     imu = node.publisher(node.keys.imu, Imu) if p.imu_rate_hz else None
-    imu_frame = s.frame(s.localisation.imu_frame_id)
+    imu_frame = s.frame(s.frames.imu_frame_id)
     imu_due: list = []  # (stamp s, gz rad/s) waiting out the simulated imu_latency
     # the simulated gyro's white noise, as a ROS consumer reads it from the message
     gyro_variance = (p.gyro_noise_density**2) * p.imu_rate_hz if p.imu_rate_hz else 0.0
@@ -230,8 +230,8 @@ def replay_loop(
     """The log (and its gyro) at its recorded pace, restamped from now on (the stamps keep
     their intervals, the two streams their offsets)."""
     s = node.settings
-    frame = s.frame(s.localisation.base_frame_id)
-    imu_frame = s.frame(s.localisation.imu_frame_id)
+    frame = s.frame(s.frames.base_frame_id)
+    imu_frame = s.frame(s.frames.imu_frame_id)
     right_field, left_field = _LOG_FIELDS[log.kind]
     cast = int if log.kind == "ticks" else float
     rows = [
@@ -280,7 +280,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     s = node.settings
     ros2 = node.ros2()
     pairer = WheelPairer(s.ros2.wheel_pair_window)
-    frame = s.frame(s.localisation.base_frame_id)
+    frame = s.frame(s.frames.base_frame_id)
 
     def on_speed(side: str, topic: str):
         def handler(msg: Float32, stamp_ns: int) -> None:
@@ -328,7 +328,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
 def main(argv=None) -> int:
     return service_main(
         "encoder_bridge",
-        ["kinematics", "encoder_bridge", "ros2"],
+        ["kinematics", "frames", "encoder_bridge", "ros2"],
         "Publish wheel encoder samples from a simulated Puzzlebot or a recorded log.",
         "python -m services.encoder_bridge -e tcp/127.0.0.1:7447 --path square",
         setup,

@@ -30,7 +30,7 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "joint_states",
-        ["kinematics", "joint_states", "ros2"],
+        ["kinematics", "localisation.wheel_angle_wrap", "joint_states", "ros2"],
         "Publish the wheel joint states: measured encoder positions, or integrated odometry.",
         "python -m services.joint_states -e tcp/127.0.0.1:7447",
         setup,

@@ -54,9 +54,9 @@ class Localisation:
     def __init__(self, settings: Settings):
         self.odometry = WheelOdometry(settings.localisation, settings.kinematics)
         self.input = settings.localisation.input
-        self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
-        self.base_frame = settings.frame(settings.localisation.base_frame_id)
-        self.imu_frame = settings.frame(settings.localisation.imu_frame_id)
+        self.odom_frame = settings.frame(settings.frames.odom_frame_id)
+        self.base_frame = settings.frame(settings.frames.base_frame_id)
+        self.imu_frame = settings.frame(settings.frames.imu_frame_id)
         gyro = self.odometry.gyro
         #: imu_fusion = gyro: wheel samples wait (by stamps) for the gyro to cover them
         self.pairing = (
@@ -75,7 +75,7 @@ class Localisation:
         if msg.header.frame_id != self.imu_frame:
             return (
                 f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
-                f"{self.imu_frame!r} (localisation.imu_frame_id)"
+                f"{self.imu_frame!r} (frames.imu_frame_id)"
             ), []
         reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
         return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)

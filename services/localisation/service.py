@@ -209,7 +209,7 @@ class StateFile:
 def main(argv=None) -> int:
     return service_main(
         "localisation",
-        ["kinematics", "localisation", "ros2"],
+        ["kinematics", "frames", "localisation", "ros2"],
         "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
         setup,

@@ -60,7 +60,10 @@ class TfTree:
             tf = RigidTransform.from_xyz_rpy(m[:3], m[3:])
             out.append(
                 transform_stamped(
-                    p.map_frame_id, self.frame(self.settings.localisation.odom_frame_id), stamp, tf
+                    self.settings.frames.map_frame_id,
+                    self.frame(self.settings.frames.odom_frame_id),
+                    stamp,
+                    tf,
                 )
             )
         for j in self.robot.fixed_joints:
@@ -89,8 +92,8 @@ class TfTree:
         """odom -> base_footprint at the odom's stamp. Frames other than the configured odom
         and base frames are refused: an odom message must not re-parent a URDF frame or make a
         loop (the network is not trusted)."""
-        odom_frame = self.frame(self.settings.localisation.odom_frame_id)
-        base_frame = self.frame(self.settings.localisation.base_frame_id)
+        odom_frame = self.frame(self.settings.frames.odom_frame_id)
+        base_frame = self.frame(self.settings.frames.base_frame_id)
         if (msg.header.frame_id, msg.child_frame_id) != (odom_frame, base_frame):
             raise FrameError(
                 f"odometry frames not the configured ones: "

@@ -81,7 +81,7 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "tf_tree",
-        ["localisation", "tf_tree", "ros2"],
+        ["frames", "tf_tree", "ros2"],
         "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
         "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
         setup,

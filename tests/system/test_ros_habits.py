@@ -120,7 +120,9 @@ def test_set_pose_tf_lookup_and_param_commands(pipeline):
     got = odos_cli("param", "get", "localisation", "kinematics.wheel_radius", "-e", endpoint)
     assert got.returncode == 0 and got.stdout.strip() == "0.05", got.stderr
     listed = odos_cli("param", "list", "tf_tree", "-e", endpoint)
-    assert "tf_tree.map_frame_id = 'map'" in listed.stdout
+    assert "frames.map_frame_id = 'map'" in listed.stdout
+    sections = {line.split(".")[0] for line in listed.stdout.splitlines() if "." in line.split()[0]}
+    assert sections == {"zenoh", "frames", "tf_tree", "ros2"}, listed.stdout  # what it reads
     lookup = odos_cli("tf", "lookup", "base_footprint", "base_link", "-e", endpoint)
     assert lookup.returncode == 0, lookup.stderr
     assert "- Translation: [0.000, 0.000, 0.050]" in lookup.stdout

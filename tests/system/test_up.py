@@ -142,7 +142,10 @@ def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp
             for service in SERVICES:
                 params = node_info(session, "puzzlebot", service)["parameters"]
                 assert params["robot_description"] == str(urdf), service
-                assert params["tf_frame_prefix"] == "bot7/", service
+                if service == "joint_states":  # names joints, no frame: it reads no frame id
+                    assert "frames" not in params
+                else:
+                    assert params["frames"]["tf_frame_prefix"] == "bot7/", service
                 assert params["zenoh"]["config"] == str(zenoh_config), service
             statics = [
                 r.ok for r in session.get("puzzlebot/tf_static", timeout=5) if r.ok is not None

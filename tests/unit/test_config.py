@@ -69,8 +69,67 @@ def test_frame_prefix_follows_the_namespace():
     assert load_config(env={}).settings.frame("odom") == "odom"
     s = load_config(env={"ODOS_NS": "robot1"}).settings
     assert s.frame("odom") == "robot1/odom" and s.frame("map") == "map"
-    s = load_config(env={"ODOS_NS": "robot1", "ODOS_TF_FRAME_PREFIX": ""}).settings
+    s = load_config(env={"ODOS_NS": "robot1", "ODOS_FRAMES_TF_FRAME_PREFIX": ""}).settings
     assert s.frame("odom") == "odom"
+
+
+#: Every renamed key, its new name, and a value that is not the default.
+RENAMED_CASES = [
+    ("tf_frame_prefix", "frames.tf_frame_prefix", "r7/"),
+    ("tf_tree.map_frame_id", "frames.map_frame_id", "world"),
+    ("localisation.odom_frame_id", "frames.odom_frame_id", "odom_x"),
+    ("localisation.base_frame_id", "frames.base_frame_id", "base_x"),
+    ("localisation.imu_frame_id", "frames.imu_frame_id", "imu_x"),
+]
+
+
+def _frames_value(settings, new):
+    return getattr(settings.frames, new.partition(".")[2])
+
+
+@pytest.mark.parametrize("old,new,value", RENAMED_CASES)
+def test_a_renamed_frame_key_works_under_its_old_name_with_one_notice_naming_the_new(
+    tmp_path, old, new, value
+):
+    section, _, name = old.rpartition(".")
+    f = tmp_path / "old.toml"
+    f.write_text(f'[{section}]\n{name} = "{value}"\n' if section else f'{name} = "{value}"\n')
+    var = "ODOS_" + old.replace(".", "_").upper()
+    forms = {
+        "toml": (load_config(str(f), env={}), f"use [frames] {new.partition('.')[2]}"),
+        "env": (load_config(env={var: value}), "use ODOS_" + new.replace(".", "_").upper()),
+        "flag": (load_config(flags={old: value}, env={}), f"use --{new} (or -p {new}=)"),
+    }
+    for form, (loaded, advice) in forms.items():
+        assert _frames_value(loaded.settings, new) == value, form
+        assert len(loaded.deprecations) == 1, (form, loaded.deprecations)
+        notice = loaded.deprecations[0]
+        assert "\n" not in notice and "deprecated" in notice and advice in notice, (form, notice)
+    # the new name, given in the same layer as the old, wins
+    f.write_text(f.read_text() + f'[frames]\n{new.partition(".")[2]} = "new"\n')
+    assert _frames_value(load_config(str(f), env={}).settings, new) == "new"
+    both = {var: value, "ODOS_" + new.replace(".", "_").upper(): "new"}
+    assert _frames_value(load_config(env=both).settings, new) == "new"
+    assert _frames_value(load_config(flags={old: value, new: "new"}, env={}).settings, new) == "new"
+
+
+def test_the_old_frame_flags_still_parse(capsys):
+    import argparse
+
+    from odos.config import add_config_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser, ["frames", "tf_tree"])
+    args = parser.parse_args(["--localisation.odom_frame_id", "o2", "--tf-frame-prefix", "r/"])
+    loaded = config_from_args(args)
+    assert loaded.settings.frames.odom_frame_id == "o2"
+    assert loaded.settings.frames.tf_frame_prefix == "r/"
+    assert loaded.deprecations == [
+        "--localisation.odom_frame_id (or -p localisation.odom_frame_id=) is deprecated: use "
+        "--frames.odom_frame_id (or -p frames.odom_frame_id=); the old name goes in the next "
+        "release"
+    ]
+    assert "--localisation.odom_frame_id" not in parser.format_help()  # works, not offered
 
 
 def test_missing_params_file_is_an_error():
@@ -149,3 +208,43 @@ def test_a_real_gear_ratio_is_accepted_in_every_source(tmp_path):
     flags = {"kinematics.ticks_per_revolution": "2796.8"}
     got = load_config(None, env={}, flags=flags).settings.kinematics.ticks_per_revolution
     assert got == 2796.8
+
+
+#: What each service reads, and so all its --help offers (besides zenoh and the top-level keys).
+SERVICE_SECTIONS = {
+    "encoder_bridge": {"kinematics", "frames", "encoder_bridge", "ros2"},
+    "localisation": {"kinematics", "frames", "localisation", "ros2"},
+    "tf_tree": {"frames", "tf_tree", "ros2"},
+    "joint_states": {"kinematics", "localisation.wheel_angle_wrap", "joint_states", "ros2"},
+    "router": {"router"},
+}
+
+
+@pytest.mark.parametrize("service", sorted(SERVICE_SECTIONS))
+def test_a_services_help_offers_only_the_sections_it_reads(service, capsys):
+    """``python -m services.<name> --help``, in this process (its main with argv)."""
+    import importlib
+    import re
+
+    import msgspec
+
+    from odos.config import SECTIONS
+
+    main = importlib.import_module(f"services.{service}.service").main
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    dotted = set(re.findall(r"--(\w+)\.(\w+)", out))
+    offered = {s for s, _ in dotted}
+    declared = SERVICE_SECTIONS[service]
+    whole = {d for d in declared if "." not in d}
+    assert offered == {d.partition(".")[0] for d in declared}, out
+    for section, key in dotted:  # a single declared key brings only itself
+        assert section in whole or f"{section}.{key}" in declared, (section, key)
+    for section in whole:  # and a declared section every one of its keys
+        keys = {f.name for f in msgspec.structs.fields(SECTIONS[section])}
+        assert {k for s, k in dotted if s == section} == keys, section
+    if service == "tf_tree":
+        assert "--kr" not in out and "--slip-gate" not in out
+        assert "--gyro-noise-density" not in out and "--odom-frame-id" in out
