@@ -14,6 +14,7 @@ import msgspec
 
 from schemas import type_from_encoding
 
+from ..trajectory.series import FieldPathError, field_value
 from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
 
 
@@ -146,19 +147,12 @@ def _scalar(v) -> str:
 
 
 def _field(data, path: str):
-    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field)."""
-    import re
-
-    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
-        if name:
-            if not (isinstance(data, dict) and name in data):
-                raise CliError(f"--field {path}: no field {name!r} in the message")
-            data = data[name]
-        else:
-            if not (isinstance(data, list) and int(index) < len(data)):
-                raise CliError(f"--field {path}: no element [{index}]")
-            data = data[int(index)]
-    return data
+    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field): the library's one
+    field-path rule, the same ``odos plot`` and the page read ``KEY:FIELD`` with."""
+    try:
+        return field_value(data, path)
+    except FieldPathError as exc:
+        raise CliError(f"--field {path}: {exc} in the message") from None
 
 
 def topic_list(args: argparse.Namespace) -> int:

@@ -34,6 +34,7 @@ from schemas import (
 from ..bag import to_ros, typestore
 from ..tf import read_robot_description
 from .common import CliError, add_zenoh, client_session, load
+from .view_web import start_web
 
 PATH_EVERY_NS = 100_000_000  # keep one pose of the path every 0.1 s
 
@@ -41,13 +42,28 @@ PATH_EVERY_NS = 100_000_000  # keep one pose of the path every 0.1 s
 def add_parsers(sub) -> None:
     p = sub.add_parser(
         "view",
-        help="live view in Foxglove (WebSocket server on localhost)",
+        help="live view: a page on http://127.0.0.1:8080/ and Foxglove's WebSocket server",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example:\n  odos view --port 8765\n"
-        "then open Foxglove and connect to ws://127.0.0.1:8765",
+        "then open http://127.0.0.1:8080/ in a browser, or connect Foxglove to "
+        "ws://127.0.0.1:8765",
     )
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback)")
     p.add_argument("--port", type=int, default=8765)
+    p.add_argument(
+        "--http",
+        default="127.0.0.1:8080",
+        metavar="HOST:PORT",
+        help="also serve the live page here (default 127.0.0.1:8080; 'off': none); off "
+        "loopback, the URL carries an access token",
+    )
+    p.add_argument(
+        "--ground-truth",
+        default="{ns}/ground_truth",
+        metavar="KEY",
+        help="PoseStamped key drawn as the ground truth on the page (a motion-capture topic; "
+        "{ns}: each robot's namespace; default the simulator's {ns}/ground_truth)",
+    )
     p.add_argument(
         "--duration",
         type=float,
@@ -333,6 +349,14 @@ def run(args: argparse.Namespace) -> int:
             if r.ok is not None
         ]
         print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{args.port}", flush=True)
+        try:
+            page = start_web(args, loaded, session)
+        except CliError:
+            for s in subs:
+                s.undeclare()
+            relay.stop()
+            server.stop()
+            raise
         last_static = 0.0
         start = time.monotonic()
         try:
@@ -358,6 +382,9 @@ def run(args: argparse.Namespace) -> int:
                     if skipped == 1:
                         print(f"odos view: skipped a {kind} message ({exc})", file=sys.stderr)
         finally:
+            if page is not None:
+                page[0].stop()
+                page[1].close()
             for s in subs:
                 s.undeclare()
             relay.stop()

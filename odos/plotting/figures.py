@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import OdosError
 from ..tf import wrap_angle
 from ..trajectory import Trajectory, interpolate_pose
+from ..trajectory.series import SERIES_BY_NAME, unwrapped_degrees
 
 
 class PlotError(OdosError):
@@ -70,9 +71,8 @@ def colour_of(name: str, index: int) -> str:
     return TRACK_COLOURS.get(kind, TRACK_COLOURS.get(name, _OTHER_COLOURS[index % 6]))
 
 
-def unwrapped_degrees(theta: np.ndarray) -> np.ndarray:
-    """Heading in degrees, continuous: a turn through +-180 deg is not a 360 deg jump."""
-    return np.degrees(np.unwrap(np.asarray(theta, dtype=float)))
+#: the y labels of the pose figure: the series odos view's page plots too, in the same units
+POSE_LABELS = tuple(SERIES_BY_NAME[n].label for n in ("x", "y", "yaw"))
 
 
 def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) -> list[Path]:
@@ -102,7 +102,7 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
         for ax, values, label in zip(
             axes,
             (s.x, s.y, unwrapped_degrees(s.theta)),
-            ("x [m]", "y [m]", "theta [deg]"),
+            POSE_LABELS,
             strict=False,
         ):
             ax.plot(s.t - t0, values, label=s.name, lw=1, color=colours[s.name])
@@ -119,8 +119,8 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
         for s in with_twist:
             axes[0].plot(s.t - t0, s.v, label=s.name, lw=1, color=colours[s.name])
             axes[1].plot(s.t - t0, s.w, label=s.name, lw=1, color=colours[s.name])
-        axes[0].set_ylabel("v [m/s]")
-        axes[1].set_ylabel("w [rad/s]")
+        axes[0].set_ylabel(SERIES_BY_NAME["v"].label)
+        axes[1].set_ylabel(SERIES_BY_NAME["w"].label)
         axes[1].set_xlabel("time [s]")
         for ax in axes:
             ax.grid(True, alpha=0.3)
