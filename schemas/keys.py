@@ -30,6 +30,16 @@ class Keys:
     def __post_init__(self) -> None:
         validate_ns(self.ns)
 
+    @classmethod
+    def matching(cls, ns_expr: str) -> Keys:
+        """The keys of every robot whose namespace matches the key expression ``ns_expr``
+        (``*``: any one-chunk namespace), for access rules; a plain namespace is validated."""
+        if ns_expr.replace("**", "x").replace("*", "x") == ns_expr:
+            return cls(ns_expr)
+        keys = object.__new__(cls)
+        object.__setattr__(keys, "ns", ns_expr)
+        return keys
+
     @property
     def wheels(self) -> str:
         """odos_msgs/WheelEncoders from encoder_bridge."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from schemas import Codec, Keys, NodeInfo, Odometry, info_key
 
@@ -55,7 +56,8 @@ def add_parsers(sub) -> None:
         "certs",
         help="make a CA, a router certificate and one identity per service"
         " and tool (mutual TLS), with their Zenoh configs and an ACL",
-        epilog="example: odos certs deploy/secure --host robot.local --host 192.168.1.20",
+        epilog="examples: odos certs deploy/secure --host router --host robot.local\n"
+        "  odos certs deploy/secure --robots robot1,robot2 --ca ~/odos-ca",
     )
     c.add_argument("dir", help="folder to write into")
     c.add_argument(
@@ -64,7 +66,25 @@ def add_parsers(sub) -> None:
         metavar="NAME_OR_IP",
         help="another name or address of the router (repeatable)",
     )
-    c.add_argument("--force", action="store_true", help="replace an existing CA")
+    c.add_argument("--force", action="store_true", help="replace existing identities")
+    c.add_argument(
+        "--ca",
+        metavar="CA_DIR",
+        help="issue the identities from the CA kept in CA_DIR (ca.pem, ca.key); only ca.pem is "
+        "copied, so the CA's key never needs to sit next to the services",
+    )
+    c.add_argument(
+        "--robots",
+        metavar="NS,NS",
+        help="grants per robot namespace: one folder of identities per robot (DIR/robot1/...), "
+        "none of which may drive, set_pose or feed another robot; monitor stays fleet-wide",
+    )
+    c.add_argument(
+        "--params-file",
+        metavar="FILE",
+        help="odos TOML whose [ros2] section names the ROS 2 topics the ACL grants "
+        "(default: the defaults, both formats)",
+    )
     c.set_defaults(func=certs)
 
     p = sub.add_parser(
@@ -168,15 +188,40 @@ def param_get(args: argparse.Namespace) -> int:
 
 
 def certs(args: argparse.Namespace) -> int:
-    from ..security import IDENTITIES, make_certs
+    from ..config import ConfigError, load_config
+    from ..security import make_certs
 
-    written = make_certs(args.dir, args.host or [], force=args.force)
-    print(
-        f"wrote {len(written)} files in {args.dir}: a CA, the router's certificate (SAN "
-        f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), and for each of "
-        f"{', '.join(IDENTITIES)} a certificate and a Zenoh client config <identity>.json5; "
-        f"the router's config with its ACL is router.json5"
+    robots = [r.strip() for r in (args.robots or "").split(",") if r.strip()]
+    try:
+        settings = load_config(args.params_file, env={}).settings if args.params_file else None
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    written = make_certs(
+        args.dir,
+        args.host or [],
+        force=args.force,
+        ca_dir=args.ca,
+        robots=robots,
+        settings=settings,
     )
+    out = Path(args.dir)
+    secret = sorted(str(p.relative_to(out)) for p in written if p.suffix == ".key")
+    print(
+        f"wrote {len(written)} files in {args.dir} (folder 0700): the router's certificate (SAN "
+        f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), one certificate, "
+        f"key and Zenoh client config <identity>.json5 per identity"
+        + (f" (per robot in {', '.join(r + '/' for r in robots)})" if robots else "")
+        + ", router.json5 with the ACL"
+    )
+    print(f"SECRET (mode 0600, give each only to the host that runs it): {' '.join(secret)}")
+    if args.ca:
+        print(f"the CA's key stayed in {args.ca}; only its certificate ca.pem was copied")
+    else:
+        print(
+            f"ca.key is the CA's private key: it belongs on no robot and in no image; move it "
+            f"off this folder (e.g. to an offline USB stick) and issue new identities with "
+            f"`odos certs {args.dir} --ca <that folder> --force`"
+        )
     print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} --as monitor")
     return 0
 

@@ -77,6 +77,15 @@ def add_parsers(sub) -> None:
     pb.add_argument(
         "-t", "--times", "--count", dest="count", type=int, default=0, help="exit after N messages"
     )
+    pb.add_argument(
+        "-w",
+        "--wait-matching",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for a matching subscriber before publishing; none: exit 1 "
+        "(default 5)",
+    )
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
     i = tsub.add_parser(
@@ -318,7 +327,23 @@ def topic_pub(args: argparse.Namespace) -> int:
     payload = codec.encode(msg)
     sent = 0
     try:
-        time.sleep(0.3)  # let the router learn the subscribers before the first message
+        # as `ros2 topic pub -w`: publish once a subscriber matches (Zenoh's matching status
+        # is true only if the router told this session of one, which a secured router does
+        # only for an identity allowed to publish here); else say so, never "published"
+        deadline = time.monotonic() + args.wait_matching
+        while not pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                hint = (
+                    f"; secured, only an identity allowed to publish there reaches it (cmd_vel: "
+                    f"--as operator, not {args.identity})"
+                    if getattr(args, "secure", None)
+                    else "; is the subscribing service running, and -e right?"
+                )
+                raise CliError(
+                    f"no subscriber matched {args.key} within {args.wait_matching:g} s: "
+                    f"nothing published{hint}"
+                )
+            time.sleep(0.02)
         while not limit or sent < limit:
             pub.put(payload)
             sent += 1

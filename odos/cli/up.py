@@ -28,7 +28,14 @@ import msgspec
 from schemas import Codec, DecodeError, Keys, Odometry
 
 from ..config import LoadedConfig, Settings, to_toml
-from ..runtime import ProcessGroupError, Respawner, ServiceGroup, alive, port_in_use
+from ..runtime import (
+    ProcessGroupError,
+    Respawner,
+    ServiceGroup,
+    alive,
+    exposure_warning,
+    port_in_use,
+)
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
@@ -40,8 +47,10 @@ def add_parser(sub) -> None:
         "up",
         help="run the router and the four services, show the live pose",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  odos up\n  odos up --duration 10\n"
-        "  odos up --params-file deploy/odos.toml --ns robot1",
+        epilog="examples (a laptop: loopback only):\n  odos up\n  odos up --duration 10\n"
+        "  odos up -l tcp/127.0.0.1:7448 --ns robot1\n"
+        "  odos certs ~/odos-secure && odos up --secure ~/odos-secure\n"
+        "(deploy/odos.toml is the containers' config: its router listens on 0.0.0.0)",
     )
     p.add_argument(
         "--duration",
@@ -95,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
     if args.secure and not args.no_router and not s.zenoh.listen:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured
     secure = ["--secure", args.secure] if args.secure else []
+    if not args.no_router and (warning := exposure_warning([endpoint])):
+        print(warning, file=sys.stderr, flush=True)
     if not args.no_router and port_in_use(endpoint):
         raise CliError(
             f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "

@@ -303,13 +303,7 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if getattr(args, "secure", None):
         if getattr(args, "config", None):
             raise ConfigError("--secure and -c/--config: give one Zenoh configuration")
-        path = os.path.join(args.secure, f"{args.identity}.json5")
-        if not os.path.isfile(path):
-            raise ConfigError(
-                f"--secure {args.secure}: no {args.identity}.json5 there; make the "
-                f"identities with `odos certs {args.secure}`"
-            )
-        flags["zenoh.config"] = path
+        flags["zenoh.config"] = os.path.join(args.secure, f"{args.identity}.json5")
     if getattr(args, "ns", None):
         flags["ns"] = args.ns
     for item in getattr(args, "param", []) or []:
@@ -323,8 +317,26 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return flags
 
 
+def secure_config(directory: str, identity: str, ns: str) -> str:
+    """The Zenoh config of ``identity`` in an ``odos certs`` folder: the robot's own
+    (``DIR/<ns>/<identity>.json5``, made by ``--robots``) where there is one, else the
+    fleet-wide ``DIR/<identity>.json5``."""
+    for path in (os.path.join(directory, ns, f"{identity}.json5"), f"{directory}/{identity}.json5"):
+        if os.path.isfile(path):
+            return os.path.normpath(path)
+    raise ConfigError(
+        f"--secure {directory}: no {identity}.json5 there (nor in {ns}/); make the "
+        f"identities with `odos certs {directory}`"
+    )
+
+
 def config_from_args(args: argparse.Namespace) -> LoadedConfig:
-    return load_config(getattr(args, "params_file", None), flags_from_args(args))
+    flags = flags_from_args(args)
+    loaded = load_config(getattr(args, "params_file", None), flags)
+    if getattr(args, "secure", None):  # the identity's file depends on the robot's namespace
+        flags["zenoh.config"] = secure_config(args.secure, args.identity, loaded.settings.ns)
+        loaded = load_config(getattr(args, "params_file", None), flags)
+    return loaded
 
 
 def describe(loaded: LoadedConfig) -> list[tuple[str, Any, str]]:

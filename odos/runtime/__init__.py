@@ -8,6 +8,7 @@ from .processes import (
     ServiceGroup,
     alive,
     endpoint_address,
+    exposure_warning,
     port_in_use,
     terminate,
 )
@@ -25,6 +26,7 @@ __all__ = [
     "ServiceGroup",
     "alive",
     "endpoint_address",
+    "exposure_warning",
     "port_in_use",
     "terminate",
     "load_or_exit",

@@ -9,6 +9,7 @@ blocks in them.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
@@ -31,7 +32,6 @@ from schemas.messages import _Msg
 from .. import __version__
 from ..config import Settings
 from .session import open_session
-import contextlib
 
 M = TypeVar("M", bound=_Msg)
 

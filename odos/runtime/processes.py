@@ -66,6 +66,38 @@ def endpoint_address(endpoint: str) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
+def exposed_without_tls(endpoints: Iterable[str]) -> list[str]:
+    """The endpoints that listen beyond loopback (another address, 0.0.0.0, [::], a host name
+    other than localhost) without TLS: anyone on that network may join unauthenticated."""
+    import ipaddress
+
+    out = []
+    for endpoint in endpoints:
+        proto, _, rest = endpoint.partition("/")
+        if proto == "tls":
+            continue
+        host = rest.split("#")[0].rpartition(":")[0].strip("[]") or rest
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = host == "localhost"
+        if not loopback:
+            out.append(endpoint)
+    return out
+
+
+def exposure_warning(endpoints: Iterable[str]) -> str | None:
+    """One warning line for endpoints that listen beyond loopback without --secure."""
+    exposed = exposed_without_tls(endpoints)
+    if not exposed:
+        return None
+    return (
+        f"warning: listening on {', '.join(exposed)} beyond loopback without --secure: anyone on "
+        f"that network can read and drive the robot (make identities with `odos certs DIR`, "
+        f"then --secure DIR; on a laptop listen on tcp/127.0.0.1:7447)"
+    )
+
+
 def port_in_use(endpoint: str) -> bool:
     """Whether something already accepts connections at a tcp/tls endpoint."""
     addr = endpoint_address(endpoint)

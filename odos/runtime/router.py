@@ -7,10 +7,22 @@ and answers ``odos probe router``.
 
 from __future__ import annotations
 
+import json
+import sys
+
 from ..config import ConfigError
 from .node import Node
+from .processes import exposure_warning
 from .service import load_or_exit, service_parser
-from .session import open_session
+from .session import open_session, zenoh_config
+
+
+def _config_listen(s) -> list[str]:
+    """The listen endpoints of the router's JSON5 file (a list, or one per mode)."""
+    found = json.loads(zenoh_config(s.zenoh, mode="router").get_json("listen/endpoints"))
+    if isinstance(found, dict):
+        found = found.get("router", [])
+    return list(found or [])
 
 
 def main(argv=None) -> int:
@@ -34,6 +46,9 @@ def main(argv=None) -> int:
     except Exception as exc:
         parser.exit(1, f"{parser.prog}: error: cannot start the router on {listen}: {exc}\n")
     node = Node("router", s, session=session)
+    warning = exposure_warning(listen or _config_listen(s))
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     node.log.info(
         "router listening on %s", ", ".join(listen) or f"the endpoints of {s.zenoh.config}"
     )

@@ -8,6 +8,7 @@ talks through an explicit router, and scouting on a shared network finds strange
 from __future__ import annotations
 
 import json
+import os
 import re
 
 import zenoh
@@ -29,6 +30,8 @@ def zenoh_config(
         conf = zenoh.Config.from_file(p.config) if p.config else zenoh.Config()
     except Exception as exc:  # zenoh raises ZError with the parser's text
         raise ConfigError(f"zenoh.config: cannot load {p.config!r}: {exc}") from None
+    if p.config:
+        _resolve_tls_files(conf, os.path.dirname(os.path.abspath(p.config)))
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
@@ -46,6 +49,26 @@ def zenoh_config(
     except Exception as exc:
         raise ConfigError(f"zenoh: invalid endpoint or mode ({exc})") from None
     return conf
+
+
+#: The TLS file keys of a Zenoh config; a relative path is relative to the config file.
+TLS_FILES = (
+    "root_ca_certificate",
+    "listen_certificate",
+    "listen_private_key",
+    "connect_certificate",
+    "connect_private_key",
+)
+
+
+def _resolve_tls_files(conf: zenoh.Config, folder: str) -> None:
+    """Relative TLS file names in a config file are taken relative to that file's folder (as
+    `odos certs` writes them), so a certs folder works wherever it is mounted or copied."""
+    for key in TLS_FILES:
+        path = f"transport/link/tls/{key}"
+        value = json.loads(conf.get_json(path))
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            conf.insert_json5(path, json.dumps(os.path.join(folder, value)))
 
 
 def open_session(

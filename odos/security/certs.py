@@ -1,16 +1,23 @@
 """``odos certs``: a private CA, the router's certificate and one client identity per service
 and tool, plus a Zenoh config for each (mutual TLS; the certificate's CN is the identity the
-router's ACL names). Pure file work with ``cryptography``; nothing here opens a session."""
+router's ACL names). Pure file work with ``cryptography``; nothing here opens a session.
+
+Private keys never exist with a wider mode than 0600 (created so, in 0700 folders), and the
+configs name their files relative to themselves, so a folder copied or mounted anywhere (a
+container's /etc/odos/secure) works as made."""
 
 from __future__ import annotations
 
 import datetime
 import ipaddress
 import json
+import os
 from pathlib import Path
 
+from schemas import validate_ns
+
 from ..errors import OdosError
-from .identities import IDENTITIES, acl
+from .identities import IDENTITIES, PER_ROBOT, acl, grants
 
 VALID_DAYS = 825  # the longest a TLS leaf certificate is accepted for by common clients
 
@@ -32,16 +39,31 @@ def _crypto():
     return x509, hashes, serialization, ec, NameOID, ExtendedKeyUsageOID
 
 
+def _private_file(path: Path) -> int:
+    """A new file only its owner may read, 0600 from its first byte: O_EXCL (never an existing
+    file, never through a link an attacker planted), the mode given to open(2), which the umask
+    can only narrow; an old file of the same name is removed first."""
+    if path.is_symlink() or path.exists():
+        path.unlink()
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
+
+
 def _write_key(path: Path, key) -> None:
     _, _, serialization, _, _, _ = _crypto()
-    path.write_bytes(
-        key.private_bytes(
-            serialization.Encoding.PEM,
-            serialization.PrivateFormat.PKCS8,
-            serialization.NoEncryption(),
-        )
+    data = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
     )
-    path.chmod(0o600)
+    fd = _private_file(path)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+
+
+def _private_folder(path: Path) -> None:
+    """A folder only its owner may enter (0700), made so from the start."""
+    path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    path.chmod(0o700)
 
 
 def _sign(
@@ -90,19 +112,32 @@ def _write_cert(path: Path, cert) -> None:
     path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
 
 
+def _tls_paths(tls: dict, base: Path, config_folder: Path) -> dict:
+    """The TLS file names relative to the config's own folder: odos resolves them against it,
+    so the folder works wherever it is mounted."""
+    return {k: os.path.relpath(base / v, config_folder) for k, v in tls.items()}
+
+
 def client_config(directory: Path, identity: str) -> dict:
-    """The Zenoh client config of one identity: TLS to the router with its own certificate."""
-    d = directory.resolve()
+    """The Zenoh client config of one identity (``robot1/operator``: in ``robot1/``): TLS to the
+    router with its own certificate; paths relative to the config file."""
+    where = (directory / identity).parent
     return {
         "mode": "client",
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
             "link": {
                 "tls": {
-                    "root_ca_certificate": str(d / "ca.pem"),
+                    **_tls_paths(
+                        {
+                            "root_ca_certificate": "ca.pem",
+                            "connect_certificate": f"{identity}.pem",
+                            "connect_private_key": f"{identity}.key",
+                        },
+                        directory,
+                        where,
+                    ),
                     "enable_mtls": True,
-                    "connect_certificate": str(d / f"{identity}.pem"),
-                    "connect_private_key": str(d / f"{identity}.key"),
                     "verify_name_on_connect": True,
                 }
             }
@@ -110,9 +145,10 @@ def client_config(directory: Path, identity: str) -> dict:
     }
 
 
-def router_config(directory: Path, listen: str = "tls/127.0.0.1:7447") -> dict:
+def router_config(
+    directory: Path, listen: str = "tls/127.0.0.1:7447", robots=(), settings=None
+) -> dict:
     """The router's config: TLS only, mutual TLS, the ACL with default deny."""
-    d = directory.resolve()
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
@@ -121,45 +157,85 @@ def router_config(directory: Path, listen: str = "tls/127.0.0.1:7447") -> dict:
             "link": {
                 "protocols": ["tls"],  # plain TCP is refused on the secured router
                 "tls": {
-                    "listen_certificate": str(d / "router.pem"),
-                    "listen_private_key": str(d / "router.key"),
-                    "root_ca_certificate": str(d / "ca.pem"),
+                    "listen_certificate": "router.pem",
+                    "listen_private_key": "router.key",
+                    "root_ca_certificate": "ca.pem",
                     "enable_mtls": True,
                 },
             }
         },
-        "access_control": acl(),
+        "access_control": acl(grants(robots, settings)),
     }
 
 
-def make_certs(directory: str | Path, hosts: list[str] = (), force: bool = False) -> list[Path]:
-    """Write ca.pem/key, router.pem/key (SAN: 127.0.0.1, localhost and ``hosts``), one
-    <identity>.pem/key and <identity>.json5 per identity, and router.json5. Returns the files."""
-    x509, *_ = _crypto()
+def _load_ca(ca_dir: Path):
+    x509, _, serialization, _, _, _ = _crypto()
+    try:
+        cert = x509.load_pem_x509_certificate((ca_dir / "ca.pem").read_bytes())
+        key = serialization.load_pem_private_key((ca_dir / "ca.key").read_bytes(), None)
+    except (OSError, ValueError) as exc:
+        raise CertError(f"--ca {ca_dir}: no CA there (ca.pem and ca.key): {exc}") from None
+    return cert, key
+
+
+def make_certs(
+    directory: str | Path,
+    hosts: list[str] = (),
+    force: bool = False,
+    ca_dir: str | Path | None = None,
+    robots: list[str] = (),
+    settings=None,
+) -> list[Path]:
+    """Write the CA (ca.pem, and ca.key unless ``ca_dir`` holds the CA to issue from),
+    router.pem/key (SAN: 127.0.0.1, localhost and ``hosts``), one <identity>.pem/key/json5 per
+    identity (with ``robots``: monitor at the top, the rest in one folder per robot), and
+    router.json5. Private keys are 0600 from their first byte, in 0700 folders. Returns the
+    files."""
+    _crypto()
     out = Path(directory)
-    if (out / "ca.key").exists() and not force:
+    for robot in robots:
+        try:
+            validate_ns(robot)
+        except ValueError as exc:
+            raise CertError(f"--robots: {exc}") from None
+    held = [p for p in ("ca.key", "router.key") if (out / p).exists()]
+    if held and not force:
         raise CertError(
-            f"{out}: already holds a CA (ca.key); pass --force to make a new one "
+            f"{out}: already holds identities ({', '.join(held)}); pass --force to replace them "
             f"(every identity must then be replaced)"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    ca_cert, ca_key = _sign("odos CA", None, None, ca=True)
+    _private_folder(out)
     written = []
 
     def save(stem: str, cert, key) -> None:
+        _private_folder((out / stem).parent)
         _write_cert(out / f"{stem}.pem", cert)
-        _write_key(out / f"{stem}.key", key)
-        written.extend([out / f"{stem}.pem", out / f"{stem}.key"])
+        written.append(out / f"{stem}.pem")
+        if key is not None:
+            _write_key(out / f"{stem}.key", key)
+            written.append(out / f"{stem}.key")
 
-    save("ca", ca_cert, ca_key)
+    if ca_dir is not None:
+        ca_cert, ca_key = _load_ca(Path(ca_dir))
+        save("ca", ca_cert, None)  # the CA's key stays where it is kept
+        if (out / "ca.key").exists() and Path(ca_dir).resolve() != out.resolve():
+            (out / "ca.key").unlink()
+    else:
+        ca_cert, ca_key = _sign("odos CA", None, None, ca=True)
+        save("ca", ca_cert, ca_key)
     sans = ["127.0.0.1", "localhost", *hosts]
     save("router", *_sign("router", ca_cert, ca_key, sans=sans, server=True))
-    for identity in IDENTITIES:
+    identities = (
+        ["monitor", *(f"{r}/{i}" for r in robots for i in PER_ROBOT)] if robots else IDENTITIES
+    )
+    for identity in identities:
         save(identity, *_sign(identity, ca_cert, ca_key))
         path = out / f"{identity}.json5"
         path.write_text(json.dumps(client_config(out, identity), indent=2) + "\n")
         written.append(path)
     path = out / "router.json5"
-    path.write_text(json.dumps(router_config(out), indent=2) + "\n")
+    path.write_text(
+        json.dumps(router_config(out, robots=robots, settings=settings), indent=2) + "\n"
+    )
     written.append(path)
     return written

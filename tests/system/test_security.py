@@ -15,6 +15,8 @@ import pytest
 import zenoh
 from conftest import ROOT, SERVICES, free_port, odos_cli, service_group
 
+from odos.config import ZenohParameters
+from odos.runtime import zenoh_config
 from odos.security import make_certs
 from schemas import Codec, Header, Odometry, Time, Twist, Vector3
 
@@ -22,10 +24,16 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(120)]
 
 
 def session_as(certs, identity: str, endpoint: str, **tls) -> zenoh.Session:
-    conf = json.loads((certs / f"{identity}.json5").read_text())
-    conf["connect"] = {"endpoints": [endpoint]}
-    conf["transport"]["link"]["tls"].update(tls)
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    """A session with one identity's config file as odos opens it (its relative paths are
+    relative to the file), plus ``tls`` overrides."""
+    conf = zenoh_config(
+        ZenohParameters(config=str(certs / f"{identity}.json5"), connect=[endpoint]),
+        mode="client",
+        listen=[],
+    )
+    for key, value in tls.items():
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
+    return zenoh.open(conf)
 
 
 @pytest.fixture(scope="module")
