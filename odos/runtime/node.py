@@ -81,9 +81,6 @@ class TypedPublisher(Generic[M]):
         """Whether any subscriber matches this key (Zenoh's matching status)."""
         return self._pub.matching_status.matching
 
-    def put_bytes(self, payload: bytes) -> None:
-        self._pub.put(payload)
-
 
 class Node:
     """One running service."""
