@@ -28,3 +28,13 @@ _._ref_angles
 
 # odos.tf.RigidTransform.apply: transform a point (tf2's doTransform for a point).
 _.apply
+
+# odos.web.server: http.server's hooks and settings, called and read by the standard library
+# (ThreadingHTTPServer and BaseHTTPRequestHandler), never by odos's own code.
+_.daemon_threads
+protocol_version
+server_version
+_.log_message
+_.do_GET
+_.do_POST
+_.close_connection

@@ -206,8 +206,6 @@ def _truth_pattern(template: str) -> tuple[str, re.Pattern]:
 class LiveModel:
     """Everything the page shows. ``on_sample`` from one feeding thread; the rest from any."""
 
-    KINDS = ("odom", "joint_states", "ground_truth", "tf", "tf_static")
-
     def __init__(self, default_ns: str = "puzzlebot", ground_truth: str = "{ns}/ground_truth"):
         self.lock = threading.Lock()
         self.default_ns = default_ns

@@ -213,6 +213,8 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
             "view",
             "--port",
             str(port),
+            "--http",
+            f"127.0.0.1:{free_port()}",
             "--duration",
             "30",
             "-e",
