@@ -14,6 +14,7 @@ import msgspec
 
 from schemas import type_from_encoding
 
+from ..trajectory.series import FieldPathError, field_value
 from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
 
 
@@ -76,6 +77,15 @@ def add_parsers(sub) -> None:
     pb.add_argument("-1", "--once", action="store_true", help="publish one message and exit")
     pb.add_argument(
         "-t", "--times", "--count", dest="count", type=int, default=0, help="exit after N messages"
+    )
+    pb.add_argument(
+        "-w",
+        "--wait-matching",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for a matching subscriber before publishing; none: exit 1 "
+        "(default 5)",
     )
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
@@ -146,19 +156,12 @@ def _scalar(v) -> str:
 
 
 def _field(data, path: str):
-    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field)."""
-    import re
-
-    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
-        if name:
-            if not (isinstance(data, dict) and name in data):
-                raise CliError(f"--field {path}: no field {name!r} in the message")
-            data = data[name]
-        else:
-            if not (isinstance(data, list) and int(index) < len(data)):
-                raise CliError(f"--field {path}: no element [{index}]")
-            data = data[int(index)]
-    return data
+    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field): the library's one
+    field-path rule, the same ``odos plot`` and the page read ``KEY:FIELD`` with."""
+    try:
+        return field_value(data, path)
+    except FieldPathError as exc:
+        raise CliError(f"--field {path}: {exc} in the message") from None
 
 
 def topic_list(args: argparse.Namespace) -> int:
@@ -318,7 +321,23 @@ def topic_pub(args: argparse.Namespace) -> int:
     payload = codec.encode(msg)
     sent = 0
     try:
-        time.sleep(0.3)  # let the router learn the subscribers before the first message
+        # as `ros2 topic pub -w`: publish once a subscriber matches (Zenoh's matching status
+        # is true only if the router told this session of one, which a secured router does
+        # only for an identity allowed to publish here); else say so, never "published"
+        deadline = time.monotonic() + args.wait_matching
+        while not pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                hint = (
+                    f"; secured, only an identity allowed to publish there reaches it (cmd_vel: "
+                    f"--as operator, not {args.identity})"
+                    if getattr(args, "secure", None)
+                    else "; is the subscribing service running, and -e right?"
+                )
+                raise CliError(
+                    f"no subscriber matched {args.key} within {args.wait_matching:g} s: "
+                    f"nothing published{hint}"
+                )
+            time.sleep(0.02)
         while not limit or sent < limit:
             pub.put(payload)
             sent += 1
