@@ -16,6 +16,7 @@ from .processes import (
     ServiceGroup,
     alive,
     endpoint_address,
+    exposure_warning,
     port_in_use,
     terminate,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "ServiceGroup",
     "alive",
     "endpoint_address",
+    "exposure_warning",
     "port_in_use",
     "terminate",
     "load_or_exit",

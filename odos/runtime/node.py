@@ -9,8 +9,8 @@ blocks in them.
 
 from __future__ import annotations
 
-import contextlib
 import collections
+import contextlib
 import itertools
 import logging
 import os
@@ -20,7 +20,7 @@ import socket
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
 
 import msgspec
@@ -31,7 +31,7 @@ from schemas.codec import DecodeError, shorten
 from schemas.messages import _Msg
 
 from .. import __version__
-from ..config import Settings
+from ..config import Settings, declared_parameters
 from .session import open_session
 
 M = TypeVar("M", bound=_Msg)
@@ -111,9 +111,6 @@ class TypedPublisher(Generic[M]):
         """Whether any subscriber matches this key (Zenoh's matching status)."""
         return self._matching[0] or bool(self._status())
 
-    def put_bytes(self, payload: bytes) -> None:
-        self._pub.put(payload)
-
     def undeclare(self) -> None:
         with contextlib.suppress(Exception):
             self._listener.undeclare()
@@ -188,15 +185,18 @@ class Node:
         service: str,
         settings: Settings,
         session: zenoh.Session | None = None,
+        sections: Sequence[str] | None = None,
         bus: LocalBus | None = None,
     ):
-        """``session`` and ``bus``: shared by the components of one process (then the
-        session is closed by whoever opened it, not by this node)."""
+        """``sections``: what the service reads (its --help and ``odos param list`` show only
+        those); None: every section. ``session`` and ``bus``: shared by the components of one
+        process (then the session is closed by whoever opened it, not by this node)."""
         setup_logging()
         self.bus = bus
         self.owns_session = session is None
         self.service = service
         self.settings = settings
+        self.sections = sections
         self.keys = Keys(settings.ns)
         self.log = logging.getLogger(f"odos.{service}")
         self.counters: Counter[str] = Counter()
@@ -381,7 +381,11 @@ class Node:
             version=__version__,
             started=self.started,
             counters=dict(self.counters),
-            parameters=msgspec.to_builtins(self.settings),
+            parameters=(
+                msgspec.to_builtins(self.settings)
+                if self.sections is None
+                else declared_parameters(self.settings, self.sections)
+            ),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
         )

@@ -33,7 +33,7 @@ FLEET_AWARE = ("localisation",)
 def main(argv=None) -> int:
     parser = service_parser(
         "container",
-        ["kinematics", "localisation", "tf_tree", "joint_states", "ros2"],
+        ["kinematics", "frames", "localisation", "tf_tree", "joint_states", "ros2"],
         "Run localisation, tf_tree and joint_states in one process (intra-process odom).",
         "python -m services.container -e tcp/127.0.0.1:7447",
     )
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         for name in names:
             setup = importlib.import_module(f"services.{name}.service").setup
             for ns in [settings.ns] if name in FLEET_AWARE else robots:
-                node = Node(name, msgspec.structs.replace(settings, ns=ns), session, bus)
+                node = Node(name, msgspec.structs.replace(settings, ns=ns), session, bus=bus)
                 nodes.append(node)
                 if setup(node) is not None:
                     raise ValueError(f"{name}: a component must not need a main loop")

@@ -51,9 +51,7 @@ def outputs(tmp_path, services: list[tuple[str, ...]]) -> dict[str, list[bytes]]
 
 
 def test_the_container_publishes_what_separate_processes_publish(tmp_path):
-    apart = outputs(
-        tmp_path / "apart", [("localisation",), ("tf_tree",), ("joint_states",)]
-    )
+    apart = outputs(tmp_path / "apart", [("localisation",), ("tf_tree",), ("joint_states",)])
     together = outputs(tmp_path / "together", [("container",)])
     for key in ("odom", "tf", "joint_states"):
         assert len(together[key]) == len(apart[key]), key
