@@ -40,9 +40,6 @@ class Trajectory:
         }
         return replace(self, **columns)
 
-    def drop_first(self) -> Trajectory:
-        return self.select(slice(1, None))
-
     @staticmethod
     def concatenate(parts: list[Trajectory], counters: Counter | None = None) -> Trajectory:
         """Rows of every part in order (parts must carry the same columns)."""
