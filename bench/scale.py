@@ -20,11 +20,10 @@ import msgspec
 import numpy as np
 import psutil
 
+from schemas import SERVICE_NAMES as SERVICES
 from schemas import Codec, Header, Time, WheelEncoders
 
 from .common import Cluster, percentiles, save, session, table
-
-SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
 
 
 class _Head(msgspec.Struct):

@@ -1,7 +1,19 @@
 """odos's contract: ROS-shaped messages, their wire codec and the key expressions."""
 
 from .codec import Codec, DecodeError, encoding_for, to_builtins, type_from_encoding
-from .keys import DEFAULT_NS, INFO_ALL, LIVELINESS_ALL, Keys, info_key, liveliness_key, validate_ns
+from .keys import (
+    DEFAULT_NS,
+    INFO_ALL,
+    LIVELINESS_ALL,
+    ROUTER,
+    SERVICE_NAMES,
+    SERVICES,
+    Keys,
+    Service,
+    info_key,
+    liveliness_key,
+    validate_ns,
+)
 from .messages import (
     MESSAGE_TYPES,
     Float32,
@@ -36,6 +48,10 @@ __all__ = [
     "INFO_ALL",
     "LIVELINESS_ALL",
     "Keys",
+    "ROUTER",
+    "SERVICE_NAMES",
+    "SERVICES",
+    "Service",
     "info_key",
     "liveliness_key",
     "validate_ns",

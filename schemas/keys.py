@@ -102,6 +102,29 @@ class Keys:
         }
 
 
+@dataclass(frozen=True)
+class Service:
+    """One odos process: its name (``python -m services.<name>``, its liveliness and info keys,
+    its security identity) and what it is for."""
+
+    name: str
+    role: str
+
+
+#: The router every process connects to (started first, stopped last).
+ROUTER = Service("router", "the Zenoh router every service and tool connects to")
+
+#: The services, in the order of the data flow (and of starting). The one list: odos up, the
+#: security identities, bench and the tests read it.
+SERVICES = (
+    Service("encoder_bridge", "wheel motion in: the simulator, a log, or the robot's ROS 2 topics"),
+    Service("localisation", "dead reckoning: wheels (and gyro) to odom, with covariance"),
+    Service("tf_tree", "TF: odom -> base_footprint and the URDF's transforms; lookup_transform"),
+    Service("joint_states", "the wheel joints' positions and velocities, for the robot model"),
+)
+SERVICE_NAMES = tuple(s.name for s in SERVICES)
+
+
 def liveliness_key(ns: str, service: str, pid: int) -> str:
     """Liveliness token of one running service."""
     return f"odos/alive/{ns}/{service}/{pid}"

@@ -22,11 +22,12 @@ import zenoh
 
 from odos.config import ZenohParameters
 from odos.runtime import ServiceGroup, open_session
+from schemas import SERVICE_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
 MRCLAM = SHARED / "datasets" / "mrclam7"
-SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
+SERVICES = SERVICE_NAMES  # the one list (schemas.SERVICES)
 
 
 def free_port() -> int:

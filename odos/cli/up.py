@@ -25,7 +25,9 @@ from pathlib import Path
 
 import msgspec
 
-from schemas import Codec, DecodeError, Keys, Odometry
+from schemas import ROUTER, Codec, DecodeError, Keys, Odometry
+from schemas import SERVICE_NAMES as SERVICES
+from schemas import SERVICES as SERVICE_ROLES
 
 from ..config import LoadedConfig, Settings, to_toml
 from ..runtime import (
@@ -39,13 +41,13 @@ from ..runtime import (
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
-SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "up",
         help="run the router and the four services, show the live pose",
+        description="Run the router and the services, each its own process:\n"
+        + "".join(f"  {s.name:<15} {s.role}\n" for s in (ROUTER, *SERVICE_ROLES)),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="examples (a laptop: loopback only):\n  odos up\n  odos up --duration 10\n"
         "  odos up -l tcp/127.0.0.1:7448 --ns robot1\n"

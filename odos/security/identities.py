@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 
 import msgspec
 
-from schemas import INFO_ALL, Keys, info_key, liveliness_key
+from schemas import INFO_ALL, SERVICE_NAMES, Keys, info_key, liveliness_key
 
-SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
+SERVICES = SERVICE_NAMES  # each service is an identity of its own (schemas.SERVICES)
 TOOLS = ("monitor", "operator")
 ROS2_IDENTITY = "ros2"
 IDENTITIES = (*SERVICES, *TOOLS, ROS2_IDENTITY)

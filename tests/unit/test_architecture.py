@@ -15,7 +15,7 @@ def test_import_contracts_are_kept():
     assert lint, "import-linter is a test dependency (pip install -e '.[test]')"
     proc = subprocess.run([lint], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "4 kept, 0 broken" in proc.stdout
+    assert "6 kept, 0 broken" in proc.stdout
 
 
 def test_init_files_only_re_export():
@@ -34,7 +34,12 @@ def test_init_files_only_re_export():
 
 
 def test_services_hold_only_processes():
+    from schemas import ROUTER, SERVICES
+
     allowed = {"__init__.py", "__main__.py", "service.py", "core.py"}
+    processes = {p.name for p in (ROOT / "services").iterdir() if (p / "__main__.py").exists()}
+    assert processes == {s.name for s in (ROUTER, *SERVICES)}  # the one list names them all
+    assert all(s.role for s in (ROUTER, *SERVICES))
     for service in (ROOT / "services").iterdir():
         if service.is_dir() and service.name != "__pycache__":
             files = {f.name for f in service.glob("*.py")}
