@@ -45,7 +45,7 @@ def main(argv=None) -> int:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:
         parser.exit(1, f"{parser.prog}: error: cannot start the router on {listen}: {exc}\n")
-    node = Node("router", s, session=session)
+    node = Node("router", s, session=session, sections=["router"])
     warning = exposure_warning(listen or _config_listen(s))
     if warning:
         print(warning, file=sys.stderr, flush=True)
