@@ -44,6 +44,47 @@ def setup_logging() -> None:
     )
 
 
+class CallbackProfile:
+    """``ODOS_PROFILE=FILE``: every subscription callback runs under cProfile (one profiler per
+    Zenoh thread), written to FILE as pstats when the process stops. For bench.cost's
+    breakdown per stage; off (and free) otherwise."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.profiles: list = []
+        self._local = threading.local()
+
+    def wrap(self, callback: Callable) -> Callable:
+        import cProfile
+
+        def profiled(arg) -> None:
+            prof = getattr(self._local, "prof", None)
+            if prof is None:
+                prof = self._local.prof = cProfile.Profile()
+                self.profiles.append(prof)
+            prof.enable()
+            try:
+                callback(arg)
+            finally:
+                prof.disable()
+
+        return profiled
+
+    def dump(self) -> None:
+        import pstats
+
+        if self.profiles:
+            stats = pstats.Stats(*self.profiles)
+            stats.dump_stats(self.path)
+
+
+PROFILE = CallbackProfile(os.environ["ODOS_PROFILE"]) if os.environ.get("ODOS_PROFILE") else None
+
+
+def _subscriber_callback(callback: Callable) -> Callable:
+    return PROFILE.wrap(callback) if PROFILE is not None else callback
+
+
 #: A repeated warning (same reason) is logged at most once per this many seconds.
 LOG_INTERVAL_S = 10.0
 
@@ -167,7 +208,9 @@ class LocalBus:
                 self.deliver(key, msg)
 
         self.entities.append(
-            self.session.declare_subscriber(key, on_sample, allowed_origin=zenoh.Locality.REMOTE)
+            self.session.declare_subscriber(
+                key, _subscriber_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
+            )
         )
 
     def close(self) -> None:
@@ -268,7 +311,7 @@ class Node:
                 counters[received] += 1
                 call(handler, msg, key)
 
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        self._entities.append(self.session.declare_subscriber(key, _subscriber_callback(on_sample)))
 
     @staticmethod
     def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:
@@ -480,6 +523,8 @@ def run_nodes(nodes: list[Node], loop: Callable[[threading.Event], None] | None 
             node.close()
     for node in nodes:
         node.log.info("%s stopped: %s", node.service, dict(node.counters))
+    if PROFILE is not None:
+        PROFILE.dump()
     return 0
 
 

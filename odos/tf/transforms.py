@@ -51,12 +51,12 @@ def wrap_angle(theta):
 
 
 def quaternion_from_axis_angle(axis, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=float)
-    n = np.linalg.norm(axis)
+    ax, ay, az = (float(v) for v in axis)  # plain floats: a wheel joint's hot path, 100 Hz
+    n = math.sqrt(ax * ax + ay * ay + az * az)
     if n == 0:
         raise ValueError("axis: zero vector")
     s = math.sin(angle / 2) / n
-    return np.array([axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2)])
+    return np.array([ax * s, ay * s, az * s, math.cos(angle / 2)])
 
 
 def rpy_from_quaternion(q) -> tuple[float, float, float]:
