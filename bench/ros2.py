@@ -3,8 +3,9 @@
 - native: WheelEncoders on ``puzzlebot/wheels`` -> localisation -> ``puzzlebot/odom``
   (MessagePack);
 - ROS 2 (rmw_zenoh): the robot's two std_msgs/Float32 topics with rmw_zenoh's attachment ->
-  encoder_bridge (pairs them) -> localisation -> ``/puzzlebot/odom`` in CDR with attachment.
-  This path has one more process (the pairing bridge) than the native one, as on a robot;
+  localisation (pairs them itself, in-process: the library's subscribe_wheel_speeds) ->
+  ``/puzzlebot/odom`` in CDR with attachment (the fixed-layout encoder). The same hops as the
+  native path; encoder_bridge runs beside it, republishing the pairs on puzzlebot/wheels;
 - ROS 2 output only: the same run's CDR odom against the MessagePack odom the same localisation
   publishes for the same wheel sample (what turning ros2.format on costs the output side).
 And the CPU cost of one Odometry's CDR encoding against its MessagePack encoding, in-process.
@@ -146,7 +147,7 @@ def main(argv=None) -> int:
     rows = []
     for name, label, base in (
         ("native", "native: wheels -> localisation -> odom", native),
-        ("ros2", "ROS 2: Float32 x2 -> encoder_bridge -> localisation -> CDR odom", native),
+        ("ros2", "ROS 2: Float32 x2 -> localisation (pairing in-process) -> CDR odom", native),
         ("native_out", "the ROS 2 run's MessagePack odom (same samples)", native_out),
         ("ros2", "the ROS 2 run's CDR odom (same samples)", native_out),
     ):

@@ -16,6 +16,8 @@ import numpy as np
 
 from schemas.messages import _Msg
 
+from .cdr_fixed import ENCODERS, decode_float32
+
 
 class CdrError(ValueError):
     """Bytes that are not a CDR sample of the expected type; the message says what is wrong."""
@@ -145,7 +147,15 @@ def from_ros(msg) -> dict:
 
 
 def encode(msg: _Msg) -> bytes:
-    """A schemas Struct -> CDR bytes of its ROS type."""
+    """A schemas Struct -> CDR bytes of its ROS type (the hot types by their fixed layout)."""
+    fixed = ENCODERS.get(msg.ros_type)
+    if fixed is not None:
+        return fixed(msg)
+    return encode_generic(msg)
+
+
+def encode_generic(msg: _Msg) -> bytes:
+    """Through rosbags' serializer, for any type."""
     store = typestore()
     return bytes(store.serialize_cdr(to_ros(msg.ros_type, msgspec.to_builtins(msg)), msg.ros_type))
 
@@ -158,6 +168,10 @@ def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
             f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
             f"(little endian) or 00 00 00 00 ({msg_type.ros_type})"
         )
+    if msg_type.ros_type == "std_msgs/msg/Float32":  # every wheel sample of the robot
+        value = decode_float32(payload)
+        if value is not None:
+            return msg_type(data=value)
     try:
         raw = typestore().deserialize_cdr(payload, msg_type.ros_type)
     except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input

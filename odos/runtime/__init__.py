@@ -20,6 +20,7 @@ from .processes import (
     port_in_use,
     terminate,
 )
+from .ros2 import subscribe_wheel_speeds
 from .service import load_or_exit, service_main, service_parser
 from .session import open_session, zenoh_config, zenoh_reason
 
@@ -39,6 +40,7 @@ __all__ = [
     "exposure_warning",
     "port_in_use",
     "terminate",
+    "subscribe_wheel_speeds",
     "load_or_exit",
     "service_main",
     "service_parser",

@@ -169,3 +169,49 @@ class Ros2Link:
         self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
         if rmw:
             self.declare_token(self.endpoint_token("MS", topic))
+
+
+def subscribe_wheel_speeds(node, settings: Settings, on_wheels: Callable) -> None:
+    """The robot's wheel speed topics (std_msgs/Float32, rad/s, one per wheel) paired by stamp
+    (odos.ros2.WheelPairer) into WheelEncoders handed to ``on_wheels``: what encoder_bridge
+    republishes on {ns}/wheels, and what localisation integrates directly when the wheels come
+    from ROS 2 (no process hop between the robot's topics and the odometry). Refused and
+    unpaired samples are counted and logged by ``node`` under the topic's name."""
+    from schemas import Float32, Header, Time, WheelEncoders
+
+    from ..ros2 import PairingError, WheelPairer
+
+    link = node.ros2(settings)
+    window = settings.ros2.wheel_pair_window
+    pairer = WheelPairer(window)
+    frame = settings.frame(settings.frames.base_frame_id)
+    topics = link.topics
+    names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
+
+    def on_speed(side: str):
+        topic = names[side]
+
+        def handler(msg, stamp_ns: int) -> None:
+            try:
+                pair = pairer.add(side, stamp_ns, msg.data)
+            except PairingError as exc:
+                node.reject(topic, str(exc))
+                return
+            for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
+                node.reject(
+                    names[lost],
+                    f"unpaired {lost} sample: its partner never came (window {window:g} s)",
+                )
+            if pair is not None:
+                on_wheels(
+                    WheelEncoders(
+                        header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns), frame_id=frame),
+                        right_speed=pair.right_speed,
+                        left_speed=pair.left_speed,
+                    )
+                )
+
+        return handler
+
+    link.subscribe(topics.right_wheel, Float32, on_speed("right"))
+    link.subscribe(topics.left_wheel, Float32, on_speed("left"))

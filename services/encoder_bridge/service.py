@@ -14,13 +14,11 @@ from __future__ import annotations
 import threading
 import time
 
-from odos.ros2 import PairingError, WheelPairer
-from odos.runtime import Node, service_main
+from odos.runtime import Node, service_main, subscribe_wheel_speeds
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
 from odos.trajectory import ImuLog, LogFormatError, WheelLog, read_imu_log, read_wheel_log
 from schemas import (
-    Float32,
     Header,
     Imu,
     Point,
@@ -279,38 +277,13 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     the ROS cmd_vel topic."""
     s = node.settings
     ros2 = node.ros2()
-    pairer = WheelPairer(s.ros2.wheel_pair_window)
-    frame = s.frame(s.frames.base_frame_id)
 
-    def on_speed(side: str, topic: str):
-        def handler(msg: Float32, stamp_ns: int) -> None:
-            try:
-                pair = pairer.add(side, stamp_ns, msg.data)
-            except PairingError as exc:
-                node.reject(topic, str(exc))
-                return
-            for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
-                node.reject(
-                    names[lost],
-                    f"unpaired {lost} sample: its partner never came "
-                    f"(window {s.ros2.wheel_pair_window:g} s)",
-                )
-            if pair is not None:
-                wheels.put(
-                    WheelEncoders(
-                        header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns), frame_id=frame),
-                        right_speed=pair.right_speed,
-                        left_speed=pair.left_speed,
-                    )
-                )
-                node.counters["published"] += 1
+    def publish(msg: WheelEncoders) -> None:
+        wheels.put(msg)
+        node.counters["published"] += 1
 
-        return handler
-
+    subscribe_wheel_speeds(node, s, publish)
     topics = ros2.topics
-    names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
-    ros2.subscribe(topics.right_wheel, Float32, on_speed("right", topics.right_wheel.name))
-    ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
     cmd_vel = ros2.publisher(topics.cmd_vel)
     node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)
     # the robot's IMU, as it is (its own stamp and frame: localisation checks both)

@@ -16,7 +16,7 @@ import msgspec
 import zenoh
 
 from odos.odometry import Status
-from odos.runtime import Node, query_parameters, service_main
+from odos.runtime import Node, query_parameters, service_main, subscribe_wheel_speeds
 from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders, liveliness_key
 from schemas.codec import DecodeError
 
@@ -85,7 +85,12 @@ def serve_robot(node: Node, settings) -> None:
         for item in ready:
             integrate(*item)
 
-    node.subscribe(key, WheelEncoders, on_wheels)
+    if settings.encoder_source == "ros2":
+        # the robot's own wheel topics, paired here: no encoder_bridge hop on the odometry's
+        # path (encoder_bridge still republishes the pairs on {ns}/wheels for other tools)
+        subscribe_wheel_speeds(node, settings, on_wheels)
+    else:
+        node.subscribe(key, WheelEncoders, on_wheels)
     if loc.pairing is not None:
         node.subscribe(keys.imu, Imu, on_imu)
     watch_source_restarts(node, settings.ns, loc)
@@ -209,7 +214,7 @@ class StateFile:
 def main(argv=None) -> int:
     return service_main(
         "localisation",
-        ["kinematics", "frames", "localisation", "ros2"],
+        ["kinematics", "frames", "localisation", "encoder_bridge.source", "ros2"],
         "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
         setup,
