@@ -146,9 +146,24 @@ def run(args: argparse.Namespace) -> int:
                 "--compose and --secure: each service has its own identity and ACL rules; "
                 "secured, run them as separate processes"
             )
-        for name in ["encoder_bridge", "container"] if args.compose else SERVICES:
-            # with --secure, each with its own identity
-            group.start_service(name, "--params-file", str(params), *secure)
+        fleet = s.localisation.fleet_processes()
+        if len(fleet) > 1:  # localisation.robots_per_process robots in each process
+            apart = ["encoder_bridge"] + ([] if args.compose else ["tf_tree", "joint_states"])
+            for name in apart:
+                group.start_service(name, "--params-file", str(params), *secure)
+            for robots in fleet:
+                group.start_service(
+                    "container" if args.compose else "localisation",
+                    "--params-file",
+                    str(params),
+                    "-p",
+                    "localisation.namespaces=" + ",".join(robots),
+                    *secure,
+                )
+        else:
+            for name in ["encoder_bridge", "container"] if args.compose else SERVICES:
+                # with --secure, each with its own identity
+                group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(LoadedConfig(child_settings(s, endpoint)))
         if router_pid is not None:
             _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)

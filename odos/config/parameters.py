@@ -145,7 +145,7 @@ class Settings(_Section):
             raise ValueError("encoder_bridge.replay_file: required when source is 'replay'")
         if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
             raise ValueError("encoder_bridge.source: 'ros2' needs ros2.format rmw_zenoh or bridge")
-        check_bridge_keys(self.ros2, self.localisation.namespaces or [self.ns])
+        check_bridge_keys(self.ros2, self.localisation.robots or [self.ns])
 
     @property
     def encoder_source(self) -> str:

@@ -11,12 +11,43 @@ Constructing a Struct in code does not check the ranges (msgspec validates on de
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Literal, TypeVar
 
 import msgspec
 from msgspec import Meta, field
 
 NAMESPACE_PATTERN = r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$"
+#: A namespace, or a range of them: ``robot{1..200}`` is robot1, robot2, ... robot200.
+NAMESPACE_RANGE_PATTERN = r"^([A-Za-z0-9_\-]|/(?!/)|\{\d{1,5}\.\.\d{1,5}\})+$"
+_RANGE = re.compile(r"\{(\d+)\.\.(\d+)\}")
+MAX_ROBOTS = 10_000
+
+
+def expand_namespaces(names: list[str]) -> list[str]:
+    """``robot{1..3}`` -> robot1, robot2, robot3 (one range per name; other names as they
+    are), in order, each once. Raises ValueError naming the entry that is not a fleet."""
+    out: list[str] = []
+    for name in names:
+        ranges = _RANGE.findall(name)
+        if len(ranges) > 1:
+            raise ValueError(f"localisation.namespaces: {name!r} has more than one range")
+        if ranges:
+            lo, hi = (int(v) for v in ranges[0])
+            if hi < lo:
+                raise ValueError(f"localisation.namespaces: {name!r} counts down ({lo} > {hi})")
+            out.extend(_RANGE.sub(str(i), name, count=1) for i in range(lo, hi + 1))
+        else:
+            out.append(name)
+        if len(out) > MAX_ROBOTS:
+            raise ValueError(f"localisation.namespaces: more than {MAX_ROBOTS} robots")
+    for name in out:
+        if not re.match(NAMESPACE_PATTERN, name):
+            raise ValueError(f"localisation.namespaces: {name!r} is not a namespace")
+    if len(set(out)) != len(out):
+        twice = sorted({n for n in out if out.count(n) > 1})[:3]
+        raise ValueError(f"localisation.namespaces: {', '.join(twice)} given twice")
+    return out
 
 
 def described(text: str, **constraints) -> Meta:
@@ -225,12 +256,33 @@ class LocalisationParameters(Section):
         ),
     ] = 35.0
     namespaces: Annotated[
-        list[Annotated[str, Meta(pattern=NAMESPACE_PATTERN)]],
+        list[Annotated[str, Meta(pattern=NAMESPACE_RANGE_PATTERN)]],
         described(
             "robots this one process localises (each with its own keys, frames and state); "
-            "empty: the one robot of ns"
+            "robot{1..200} names 200 of them; empty: the one robot of ns"
         ),
     ] = field(default_factory=list)
+    robots_per_process: Annotated[
+        int,
+        described(
+            "a fleet of namespaces is split into localisation processes of this many robots "
+            "(odos up and odos fleet start them; one Python process saturates near 100)",
+            ge=1,
+        ),
+    ] = 25
+
+    def __post_init__(self) -> None:
+        expand_namespaces(self.namespaces)  # a bad range stops the program, naming the entry
+
+    @property
+    def robots(self) -> list[str]:
+        """The namespaces with their ranges expanded."""
+        return expand_namespaces(self.namespaces)
+
+    def fleet_processes(self) -> list[list[str]]:
+        """The robots split into processes of robots_per_process (empty: no fleet)."""
+        robots, k = self.robots, self.robots_per_process
+        return [robots[a : a + k] for a in range(0, len(robots), k)]
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:

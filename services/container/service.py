@@ -63,7 +63,7 @@ def main(argv=None) -> int:
         return 1
     bus = LocalBus(session)
     nodes: list[Node] = []
-    robots = settings.localisation.namespaces or [settings.ns]
+    robots = settings.localisation.robots or [settings.ns]
     try:
         for name in names:
             setup = importlib.import_module(f"services.{name}.service").setup

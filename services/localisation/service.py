@@ -25,7 +25,7 @@ from .core import Localisation, MissingReading
 
 def setup(node: Node):
     """One robot, or every robot of localisation.namespaces, each with its own state."""
-    namespaces = node.settings.localisation.namespaces or [node.settings.ns]
+    namespaces = node.settings.localisation.robots or [node.settings.ns]
     node.namespaces = list(namespaces)
     for ns in namespaces:
         serve_robot(node, msgspec.structs.replace(node.settings, ns=ns))

@@ -1,0 +1,40 @@
+"""A fleet is named by a range, not by 200 names, and split into processes for the user."""
+
+from __future__ import annotations
+
+import pytest
+
+from odos.config import ConfigError, load_config
+
+
+def fleet(**flags):
+    return load_config(flags=flags, env={}).settings.localisation
+
+
+def test_a_range_names_the_fleet_and_is_split_into_processes():
+    loc = fleet(
+        **{"localisation.namespaces": "robot{1..200}", "localisation.robots_per_process": "25"}
+    )
+    assert loc.robots[:2] == ["robot1", "robot2"] and loc.robots[-1] == "robot200"
+    parts = loc.fleet_processes()
+    assert len(parts) == 8 and all(len(p) == 25 for p in parts)
+    assert sum(parts, []) == loc.robots
+    mixed = fleet(**{"localisation.namespaces": "lab/bot{0..2},spare"})
+    assert mixed.robots == ["lab/bot0", "lab/bot1", "lab/bot2", "spare"]
+    assert fleet().fleet_processes() == []
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        ("robot{3..1}", "counts down"),
+        ("r{1..2}x{1..2}", "more than one range"),
+        ("robot{1..2},robot1", "robot1 given twice"),
+        ("robot{0..20000}", "more than 10000 robots"),
+        ("rob ot", "localisation.namespaces"),
+    ],
+)
+def test_a_bad_fleet_stops_the_program_naming_the_key(value, says):
+    with pytest.raises(ConfigError, match="localisation.namespaces") as err:
+        fleet(**{"localisation.namespaces": value})
+    assert says in str(err.value)
