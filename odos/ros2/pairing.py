@@ -2,7 +2,10 @@
 other's old one puts centimetres of lateral error into a few seconds of driving. WheelPairer
 joins them by stamp: a right and a left within ``window`` of each other are one sample, stamped
 with the later of the two. Arrival order does not matter (a router may deliver a burst of one
-topic before the other); what cannot be paired is counted, never integrated half-updated."""
+topic before the other); what cannot be paired is counted, never integrated half-updated.
+
+Each side's stamps go through the time policy (odos.odometry.stamps) against the receipt time:
+one pair stamped a day ahead is refused, never the "last pair" every genuine sample must beat."""
 
 from __future__ import annotations
 
@@ -10,6 +13,8 @@ import bisect
 import math
 from collections import Counter
 from dataclasses import dataclass
+
+from ..odometry.stamps import RESYNC, StreamClock
 
 #: A pending sample this far behind the newest stamp of either side will never be paired.
 HORIZON_NS = 500_000_000
@@ -28,8 +33,25 @@ class PairingError(ValueError):
 
 
 class WheelPairer:
-    def __init__(self, window_s: float):
+    def __init__(
+        self,
+        window_s: float,
+        clock_tolerance: float = 1.0,
+        resync_samples: int = 5,
+        time_jump_reset: float = 1.0,
+    ):
         self.window_ns = round(window_s * 1e9)
+        #: each topic's clock, checked against the receipt time (localisation's parameters)
+        self.clocks = {
+            side: StreamClock(
+                clock_tolerance,
+                resync_samples,
+                time_jump_reset,
+                max_gap=HORIZON_NS / 1e9,
+                name=f"{side} wheel stamp",
+            )
+            for side in ("right", "left")
+        }
         self.pending: dict[str, list[tuple[int, float]]] = {"right": [], "left": []}
         self.last_pair_ns: int | None = None
         self.newest_ns: int | None = None
@@ -41,14 +63,26 @@ class WheelPairer:
         out, self.dropped = self.dropped, []
         return out
 
-    def add(self, side: str, stamp_ns: int, speed: float) -> WheelPair | None:
-        """One side's sample; returns the pair it completes, if any. Raises PairingError for a
-        sample that is refused (counted under its reason)."""
+    def add(
+        self, side: str, stamp_ns: int, speed: float, received: float | None = None
+    ) -> WheelPair | None:
+        """One side's sample; returns the pair it completes, if any. ``received``: when it
+        arrived (s, the stamps' epoch), to check its stamp against the topic's clock. Raises
+        PairingError for a sample that is refused (counted under its reason)."""
         if side not in self.pending:
             raise ValueError(f"side: {side!r} is not right or left")
         if not math.isfinite(speed):
             self.counters["non-finite speed"] += 1
             raise PairingError(f"non-finite speed: {side} wheel data {speed!r}")
+        if received is not None:
+            verdict = self.clocks[side].check(stamp_ns / 1e9, received)
+            if verdict.kind == RESYNC:  # a restarted robot: its old stamps are no reference
+                self.counters["resynchronised"] += 1
+                self.last_pair_ns = self.newest_ns = None
+                self._drop(side, len(self.pending[side]))
+            elif not verdict.ok and "off the stream's clock" in verdict.reason:
+                self.counters["stamp off the clock"] += 1
+                raise PairingError(verdict.reason)
         if self.last_pair_ns is not None and stamp_ns <= self.last_pair_ns:
             self.counters["stamp not after the last pair"] += 1
             raise PairingError(

@@ -11,6 +11,11 @@ Inputs (time in seconds):
 
 from __future__ import annotations
 
+import io
+import math
+import re
+import stat
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,30 +64,114 @@ def read_imu_log(path: str | Path) -> ImuLog:
     cols = [c.strip() for c in header.split(",")]
     if cols[:1] != ["t"] or "gz" not in cols:
         raise LogFormatError(
-            f"{path}: header {header.strip()!r} has no t and gz columns "
+            f"{path}:1: header {header.strip()[:80]!r} has no t and gz columns "
             f"(t,gz or a wheel log with a gz column)"
         )
-    data = _numbers(body, len(cols), path)
+    data = read_table(path, body, cols, first_line=2)
     return ImuLog(data[:, 0], data[:, cols.index("gz")])
 
 
-def _numbers(text: str, columns: int, path: Path) -> np.ndarray:
-    """Whitespace or comma separated numbers, parsed in C (fast for 10-million-line logs)."""
-    flat = np.fromstring(text.replace(",", " "), sep=" ")  # noqa: NPY201 (text mode is supported)
-    if flat.size % columns:
-        raise LogFormatError(f"{path}: expected {columns} numbers per line")
-    return flat.reshape(-1, columns)
+def read_table(
+    path: Path,
+    body: str,
+    names,
+    first_line: int = 1,
+    delimiter: str | None = ",",
+    integer: tuple[int, ...] = (),
+) -> np.ndarray:
+    """The rows of ``body`` (the file from line ``first_line`` on) as floats, one column per
+    name; blank lines and ``#`` comments are skipped. ``delimiter`` None: whitespace (commas
+    allowed too). Columns in ``integer`` must hold whole numbers (tick counters).
+
+    Every row is checked as a row: a ragged row, a cell that is not a number or a fraction in a
+    counter column raises LogFormatError naming the file, the line and the column; nothing is
+    ever shifted into another column. Clean files take numpy's C reader (strict per cell); only
+    a file it refuses is scanned in Python, to name the first bad line."""
+    columns = len(names)
+    if delimiter is None and "," in body:
+        body = body.replace(",", " ")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an empty body: reported as no rows, not a warning
+            data = np.loadtxt(
+                io.StringIO(body), delimiter=delimiter, comments="#", ndmin=2, dtype=float
+            )
+    except ValueError:
+        data = None
+    if data is not None and data.size == 0:
+        return np.empty((0, columns))
+    if (
+        data is None
+        or data.shape[1] != columns
+        or any(not np.array_equal(data[:, c], np.floor(data[:, c])) for c in integer)
+    ):
+        return _rows(path, body, names, first_line, delimiter, integer)
+    return data
 
 
-def _strip_comments(text: str) -> str:
-    return "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
+#: a number as a log writes it (Python's float() also takes "1_000" and other spellings no log
+#: writer produces; those are refused)
+_NUMBER = re.compile(
+    r"[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)", re.IGNORECASE
+)
+
+
+def _rows(path, body, names, first_line, delimiter, integer) -> np.ndarray:
+    """Row by row: the table, or LogFormatError for the first row that is not ``len(names)``
+    numbers (the file, the line, the column)."""
+    columns = len(names)
+    rows = []
+    for number, line in enumerate(body.split("\n"), start=first_line):
+        content = line.split("#", 1)[0].strip()
+        if not content:
+            continue
+        cells = [c.strip() for c in content.split(delimiter)]
+        if len(cells) != columns:
+            missing = len(cells) < columns
+            raise LogFormatError(
+                f"{path}:{number}: {len(cells)} cells, expected {columns} ({','.join(names)}): "
+                f"column {min(len(cells), columns) + 1} {'missing' if missing else 'extra'}"
+            )
+        row = []
+        for col, (name, cell) in enumerate(zip(names, cells, strict=True), start=1):
+            if not _NUMBER.fullmatch(cell):
+                raise LogFormatError(
+                    f"{path}:{number}: column {col} ({name}): {cell[:40]!r} is not a number"
+                )
+            value = float(cell)
+            if col - 1 in integer and not (math.isfinite(value) and value == math.floor(value)):
+                raise LogFormatError(
+                    f"{path}:{number}: column {col} ({name}): {cell[:40]!r} is not a whole "
+                    f"number of ticks"
+                )
+            row.append(value)
+        rows.append(row)
+    return np.array(rows, dtype=float).reshape(-1, columns)
 
 
 def _read_text(path: Path) -> str:
+    """The file as text, or LogFormatError: a directory or device, a binary file (a NUL byte)
+    or bytes that are not UTF-8 are named with the line and column where they are."""
     try:
-        return path.read_text()
+        mode = path.stat().st_mode
+        if stat.S_ISDIR(mode) or stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+            raise LogFormatError(f"{path}: not a log file (a directory or a device)")
+        raw = path.read_bytes()
     except OSError as exc:
         raise LogFormatError(f"{path}: cannot read ({exc.strerror})") from None
+    nul = raw.find(b"\0")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        nul = exc.start if nul < 0 else min(nul, exc.start)
+    if nul >= 0:
+        line = raw.count(b"\n", 0, nul) + 1
+        column = nul - (raw.rfind(b"\n", 0, nul) + 1) + 1
+        raise LogFormatError(
+            f"{path}:{line}: column {column}: byte 0x{raw[nul]:02x} is not text "
+            f"(a binary file, not a log)"
+        )
+    return text.replace("\r\n", "\n") if "\r" in text else text
 
 
 def _is_mrclam(text: str) -> bool:
@@ -96,7 +185,7 @@ def read_wheel_log(path: str | Path) -> WheelLog:
     if _is_mrclam(text):
         if "forward velocity" not in text[:400]:
             raise LogFormatError(f"{path}: an MRCLAM file, but not an Odometry.dat (t, v, w)")
-        data = _numbers(_strip_comments(text), 3, path)
+        data = read_table(path, text, ("t", "v", "w"), delimiter=None)
         return WheelLog("twist", data[:, 0], data[:, 1], data[:, 2], holds_commands=True)
     header, _, body = text.partition("\n")
     cols = tuple(c.strip() for c in header.split(","))
@@ -105,10 +194,10 @@ def read_wheel_log(path: str | Path) -> WheelLog:
     if kind is None:
         known = " or ".join(",".join(c) for c in CSV_COLUMNS)
         raise LogFormatError(
-            f"{path}: header {header.strip()!r} is none of {known} "
+            f"{path}:1: header {header.strip()[:80]!r} is none of {known} "
             f"(each optionally with a fourth column gz)"
         )
-    data = _numbers(body, 4 if with_gyro else 3, path)
+    data = read_table(path, body, cols, first_line=2, integer=(1, 2) if kind == "ticks" else ())
     imu = ImuLog(data[:, 0], data[:, 3]) if with_gyro else None
     if kind == "ticks":
         return WheelLog(
@@ -117,24 +206,27 @@ def read_wheel_log(path: str | Path) -> WheelLog:
     return WheelLog(kind, data[:, 0], data[:, 1], data[:, 2], imu=imu)
 
 
+TUM_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
+
+
 def read_pose_log(path: str | Path) -> Trajectory:
     """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV."""
     path = Path(path)
     text = _read_text(path)
     if _is_mrclam(text):
-        data = _numbers(_strip_comments(text), 4, path)
+        data = read_table(path, text, ("t", "x", "y", "heading"), delimiter=None)
         return Trajectory(data[:, 0], data[:, 1], data[:, 2], data[:, 3], name=path.name)
     if text.startswith("t,x,y,theta"):
         header, _, body = text.partition("\n")
         names = [c.strip() for c in header.split(",")]
-        data = _numbers(body, len(names), path)
+        data = read_table(path, body, names, first_line=2)
         traj = Trajectory(data[:, 0], data[:, 1], data[:, 2], data[:, 3], name=path.name)
         if names == CSV_HEADER.split(","):  # odos replay's CSV: twist and covariance too
             traj.v, traj.w = data[:, 4], data[:, 5]
             c = data[:, 6:12]
             traj.cov = np.stack([c[:, [0, 1, 2]], c[:, [1, 3, 4]], c[:, [2, 4, 5]]], axis=1)
         return traj
-    data = _numbers(_strip_comments(text), 8, path)
+    data = read_table(path, text, TUM_COLUMNS, delimiter=None)
     yaw = yaw_from_quaternion(data[:, 4], data[:, 5], data[:, 6], data[:, 7])
     return Trajectory(data[:, 0], data[:, 1], data[:, 2], yaw, name=path.name)
 

@@ -277,13 +277,16 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     the ROS cmd_vel topic."""
     s = node.settings
     ros2 = node.ros2()
-    pairer = WheelPairer(s.ros2.wheel_pair_window)
+    loc = s.localisation
+    pairer = WheelPairer(
+        s.ros2.wheel_pair_window, loc.clock_tolerance, loc.resync_samples, loc.time_jump_reset
+    )
     frame = s.frame(s.localisation.base_frame_id)
 
     def on_speed(side: str, topic: str):
         def handler(msg: Float32, stamp_ns: int) -> None:
             try:
-                pair = pairer.add(side, stamp_ns, msg.data)
+                pair = pairer.add(side, stamp_ns, msg.data, received=time.time())
             except PairingError as exc:
                 node.reject(topic, str(exc))
                 return

@@ -299,7 +299,11 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
 
 
 def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
-    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    # the stamps are t0 + a few ms whenever the samples are sent (seconds later on a loaded
+    # machine): a wide clock_tolerance keeps them on the stream's clock
+    group, endpoint = odos_stack(
+        tmp_path, "-p", "ros2.format=rmw_zenoh", "-p", "localisation.clock_tolerance=60"
+    )
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", SERVICES)
         odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
@@ -408,3 +412,47 @@ def test_a_configuration_whose_bridge_keys_collide_is_refused(tmp_path):
         and "set ros2.bridge_namespace = 'ros2'" in proc.stderr
     )
     assert odos_cli("config", "show", "-p", "ros2.format=bridge").returncode == 0
+
+
+def test_one_wheel_pair_stamped_a_day_ahead_does_not_lock_odom(tmp_path):
+    """Issue 19, point 3: the pair a day ahead is refused against the receipt time; the genuine
+    pairs around it are integrated as if it had never come (the analytic pose of those)."""
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
+        pubs = {
+            s: peer.declare_publisher(rmw_key(t, "std_msgs/msg/Float32"))
+            for s, t in (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))
+        }
+        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
+        gid = os.urandom(16)
+        seq = iter(range(1, 1000))
+
+        def put_pair(t_ns, wr, wl):
+            for side, speed, t in (("right", wr, t_ns), ("left", wl, t_ns + 1000)):
+                att = SdkAttachment(next(seq), t, gid).to_bytes()
+                pubs[side].put(cdr("std_msgs/msg/Float32", data=speed), attachment=att)
+
+        t0 = time.time_ns()
+        genuine = []
+        for k in range(20):
+            if k == 10:  # a robot whose clock glitched once: a day ahead
+                put_pair(t0 + k * 20_000_000 + 86_400 * 10**9, 4.0, 4.0)
+            t = t0 + k * 20_000_000
+            time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
+            put_pair(t, *STRAIGHT)
+            genuine.append((t + 1000, *STRAIGHT))
+        got = odom.wait(len(genuine))
+        last = STORE.deserialize_cdr(got[-1][0], "nav_msgs/msg/Odometry")
+        x, _, _ = analytic_pose(genuine)
+        assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
+        assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == pytest.approx(
+            genuine[-1][0], abs=1000
+        )
+        counters = node_info(peer, "puzzlebot", "encoder_bridge")["counters"]
+        assert counters["published"] == len(genuine)
+        off = {k: v for k, v in counters.items() if "off the stream's clock" in k}
+        assert list(off.values()) == [1, 1], counters  # the right and the left of that pair
+        log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
+        assert "off the stream's clock" in log and "Traceback" not in log

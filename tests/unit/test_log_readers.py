@@ -1,0 +1,179 @@
+"""Every log reader reads row by row (issue 19, point 7): a ragged row, a cell that is not a
+number, a binary file or a file of another type is refused with one line naming the file, the
+line and the column; never a shifted column, never another exception. Hypothesis writes the
+files: clean ones must read back exactly, each with one fault must be refused at that line."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from odos.trajectory import LogFormatError, read_imu_log, read_pose_log, read_wheel_log
+
+MRCLAM_ODOMETRY = (
+    "# UTIAS Multi-Robot Cooperative Localization and Mapping Dataset\n"
+    "# Time [s]    forward velocity [m/s]    angular velocity [rad/s]\n"
+)
+MRCLAM_TRUTH = (
+    "# UTIAS Multi-Robot Cooperative Localization and Mapping Dataset\n"
+    "# Time [s]    x [m]    y [m]    orientation [rad]\n"
+)
+
+#: name -> (reader, text before the rows, the lines that text takes, columns, separator,
+#: integer columns)
+FORMATS = {
+    "wheel speeds": (read_wheel_log, "t,wr,wl\n", 1, 3, ",", ()),
+    "ticks": (read_wheel_log, "t,ticks_r,ticks_l\n", 1, 3, ",", (1, 2)),
+    "angles with gz": (read_wheel_log, "t,phi_r,phi_l,gz\n", 1, 4, ",", ()),
+    "twist": (read_wheel_log, "t,v,w\n", 1, 3, ",", ()),
+    "MRCLAM odometry": (read_wheel_log, MRCLAM_ODOMETRY, 2, 3, "\t", ()),
+    "imu": (read_imu_log, "t,gz\n", 1, 2, ",", ()),
+    "TUM": (read_pose_log, "# t x y z qx qy qz qw\n", 1, 8, " ", ()),
+    "MRCLAM truth": (read_pose_log, MRCLAM_TRUTH, 2, 4, "   ", ()),
+}
+
+cell = st.floats(-1e6, 1e6, allow_nan=False).map(lambda v: f"{v:.6g}")
+ticks = st.integers(-(2**31), 2**31 - 1).map(str)
+not_a_number = st.sampled_from(["abc", "1.2.3", "", "0x1f", "--1", "1e", "NaNx", "one", "1,5"])
+
+
+@st.composite
+def table(draw, fmt: str):
+    _, _, _, columns, _, integer = FORMATS[fmt]
+    n = draw(st.integers(1, 30))
+    return [[draw(ticks if c in integer else cell) for c in range(columns)] for _ in range(n)]
+
+
+def write(tmp_path, fmt: str, rows, name="log.txt") -> tuple:
+    _, head, _, _, sep, _ = FORMATS[fmt]
+    path = tmp_path / name
+    path.write_text(head + "".join(sep.join(r) + "\n" for r in rows))
+    return path
+
+
+def values(fmt: str, log) -> np.ndarray:
+    """What the reader made of the rows, in the file's column order."""
+    if fmt == "imu":
+        return np.column_stack([log.t, log.gz])
+    if fmt in ("TUM",):
+        return np.column_stack([log.t, log.x, log.y])
+    if fmt == "MRCLAM truth":
+        return np.column_stack([log.t, log.x, log.y, log.theta])
+    cols = [log.t, log.right, log.left] + ([log.imu.gz] if log.imu is not None else [])
+    return np.column_stack(cols).astype(float)
+
+
+def refused_at(exc: LogFormatError, path, line: int, column: int | None = None) -> None:
+    text = str(exc)
+    assert "\n" not in text, text
+    assert text.startswith(f"{path}:{line}:"), text
+    if column is not None:
+        assert re.search(rf"column {column}\b", text), text
+
+
+@pytest.mark.parametrize("fmt", sorted(FORMATS))
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_clean_files_read_back_exactly(tmp_path, fmt, data):
+    rows = data.draw(table(fmt))
+    reader = FORMATS[fmt][0]
+    log = reader(write(tmp_path, fmt, rows))
+    expected = np.array([[float(c) for c in r] for r in rows])
+    got = values(fmt, log)
+    np.testing.assert_array_equal(got, expected[:, : got.shape[1]])
+
+
+@pytest.mark.parametrize("fmt", sorted(FORMATS))
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_one_bad_row_is_refused_at_its_line_and_column(tmp_path, fmt, data):
+    reader, _, head_lines, columns, _, _ = FORMATS[fmt]
+    rows = data.draw(table(fmt))
+    i = data.draw(st.integers(0, len(rows) - 1))
+    col = data.draw(st.integers(0, columns - 1))
+    fault = data.draw(st.sampled_from(["missing cell", "extra cell", "not a number"]))
+    line = head_lines + i + 1
+    if fault == "missing cell":
+        del rows[i][col]
+        expected_column = columns  # the first column that has no cell
+    elif fault == "extra cell":
+        rows[i].insert(col, "1")
+        expected_column = columns + 1
+    else:
+        bad = data.draw(not_a_number)
+        if "," in bad:  # a comma separates cells in every format
+            bad = "1;5"
+        if bad == "" and FORMATS[fmt][4] != ",":
+            bad = "?"  # an empty cell between spaces is no cell: that is the ragged case
+        rows[i][col] = bad
+        expected_column = col + 1
+    path = write(tmp_path, fmt, rows)
+    with pytest.raises(LogFormatError) as exc:
+        reader(path)
+    refused_at(exc.value, path, line, expected_column)
+
+
+@pytest.mark.parametrize("fmt", ["ticks"])
+def test_a_fraction_of_a_tick_is_refused(tmp_path, fmt):
+    path = write(tmp_path, fmt, [["0", "1", "2"], ["0.01", "3.5", "4"]])
+    with pytest.raises(LogFormatError) as exc:
+        read_wheel_log(path)
+    refused_at(exc.value, path, 3, 2)
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    fmt=st.sampled_from(sorted(FORMATS)),
+    junk=st.binary(min_size=1, max_size=64).filter(lambda b: b"\0" in b or not _utf8(b)),
+    data=st.data(),
+)
+def test_a_binary_file_is_refused_with_its_line(tmp_path, fmt, junk, data):
+    reader = FORMATS[fmt][0]
+    rows = data.draw(table(fmt))
+    path = write(tmp_path, fmt, rows, name=f"bin-{fmt}.log")
+    clean = path.read_bytes()
+    at = data.draw(st.integers(0, len(clean)))
+    path.write_bytes(clean[:at] + junk + clean[at:])
+    with pytest.raises(LogFormatError) as exc:
+        reader(path)
+    text = str(exc.value)
+    assert "\n" not in text and re.match(rf"{re.escape(str(path))}:\d+: column \d+", text), text
+
+
+def _utf8(b: bytes) -> bool:
+    try:
+        b.decode("utf-8")
+        return True
+    except UnicodeDecodeError:
+        return False
+
+
+@pytest.mark.parametrize("fmt", sorted(FORMATS))
+@pytest.mark.parametrize("reader", [read_wheel_log, read_imu_log, read_pose_log])
+def test_a_file_of_another_type_is_refused_or_read_right(tmp_path, fmt, reader):
+    """Every reader against every format: it reads what it is for, refuses the rest in one line
+    (never another exception)."""
+    rows = [[str(c + r) for c in range(FORMATS[fmt][3])] for r in range(3)]
+    path = write(tmp_path, fmt, rows)
+    try:
+        reader(path)
+    except LogFormatError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith(f"{path}"), exc
+    else:
+        own = FORMATS[fmt][0]
+        assert own is reader or (fmt == "angles with gz" and reader is read_imu_log), (fmt, reader)
+
+
+def test_a_directory_is_not_a_log(tmp_path):
+    with pytest.raises(LogFormatError, match="not a log file"):
+        read_wheel_log(tmp_path)
