@@ -272,10 +272,13 @@ class Node:
         pid = os.getpid()
         tokens = []
         for ns in self.namespaces:
+            # the reply names this service's own key, not the query's `odos/info/**`: a
+            # secured router lets a service reply only on its own keys
+            own = info_key(ns, self.service, pid)
             self.queryable(
-                info_key(ns, self.service, pid),
-                lambda q: q.reply(
-                    q.key_expr,
+                own,
+                lambda q, own=own: q.reply(
+                    own,
                     info_codec.encode(self.info()),
                     encoding=zenoh.Encoding(info_codec.encoding),
                 ),

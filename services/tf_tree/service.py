@@ -56,8 +56,8 @@ def setup(node: Node):
             query.reply_err(f"InvalidArgument: {exc}")
             return
         msg = transform_stamped(target, source, Time.from_nanoseconds(at), tf)
-        query.reply(
-            query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding)
+        query.reply(  # on its own key (a wildcard query's key is no reply a secured router passes)
+            node.keys.tf_lookup, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding)
         )
 
     def on_static_query(query: zenoh.Query) -> None:
