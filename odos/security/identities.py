@@ -78,15 +78,16 @@ WATCHES = {"encoder_bridge": ("localisation",), "localisation": ("encoder_bridge
 ROS2_GRAPH = "@ros2_lv/**"
 
 
-def _keys_of(keys_type=Keys) -> set[str]:
-    return {n for n, v in vars(keys_type).items() if isinstance(v, property)}
+def _keys_of(keys_type) -> set[str]:
+    """The key properties of a Keys class (its bases' too)."""
+    return {n for cls in keys_type.__mro__ for n, v in vars(cls).items() if isinstance(v, property)}
 
 
 def check_contract() -> None:
     """Every key of schemas.Keys and every ROS 2 topic has an owner here (else ValueError)."""
     from ..ros2.topics import Ros2Topics
 
-    missing = _keys_of() - set(TOPICS) - set(QUERYABLES)
+    missing = _keys_of(Keys) - set(TOPICS) - set(QUERYABLES)
     ros_missing = set(Ros2Topics.__dataclass_fields__) - set(ROS2_TOPICS)
     if missing or ros_missing:
         raise ValueError(

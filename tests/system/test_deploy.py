@@ -3,6 +3,7 @@ processes, two robots in one router, and two hosts joined by a veth pair."""
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -140,6 +141,56 @@ def test_the_secure_overlay_runs_every_service_with_its_own_identity_over_tls():
     assert "tls/0.0.0.0:7447" in cfg["services"]["router"]["command"]
 
 
+@pytest.mark.zenoh
+def test_the_secure_overlay_runs_as_compose_starts_it_from_a_folder_made_elsewhere(
+    processes, tmp_path
+):
+    """`odos certs` as the README says (the CA kept in another folder), the folder then copied
+    to another path (ODOS_SECURE_DIR), and every service started with compose's own command,
+    environment and mount points: they connect over TLS, and the keys are the image user's
+    alone."""
+    from odos.security import make_certs
+
+    ca, made = tmp_path / "ca", tmp_path / "made"
+    make_certs(ca)
+    make_certs(made, ["router"], ca_dir=ca)
+    assert not (made / "ca.key").exists()  # the CA's key stayed where it is kept
+    elsewhere = tmp_path / "srv" / "odos-secure"
+    shutil.copytree(made, elsewhere)
+    shutil.rmtree(made)  # no path of the folder it was made in survives
+    cfg = compose_config(
+        "docker-compose.yml", "docker-compose.secure.yml", env={"ODOS_SECURE_DIR": str(elsewhere)}
+    )
+    uid = re.search(r"useradd .*--uid (\d+)", (ROOT / "Dockerfile").read_text()).group(1)
+    for name, svc in cfg["services"].items():
+        assert svc["user"] == f"{uid}:{uid}", name  # the image's user reads the keys
+        assert {"source": str(elsewhere), "target": "/etc/odos/secure"}.items() <= next(
+            v for v in svc["volumes"] if v["target"] == "/etc/odos/secure"
+        ).items()
+    for key in elsewhere.rglob("*.key"):
+        assert key.stat().st_mode & 0o777 == 0o600, key  # readable by their owner only
+    port = free_port()
+    started = run_compose_locally(cfg, processes, tmp_path, port)
+    from odos.config import ZenohParameters
+    from odos.runtime import open_session
+
+    monitor = open_session(
+        ZenohParameters(
+            config=str(elsewhere / "monitor.json5"), connect=[f"tls/127.0.0.1:{port}"]
+        ),
+        mode="client",
+        listen=[],
+    )
+    try:
+        processes.wait_alive(monitor, "puzzlebot", [n for n in started if n != "router"])
+        rec = Recorder(monitor, "puzzlebot/**")
+        rec.wait("puzzlebot/odom", 20)
+        rec.wait("puzzlebot/joint_states", 20)
+        rec.close()
+    finally:
+        monitor.close()
+
+
 def test_the_deployment_toml_holds_every_parameter():
     import tomllib
 
@@ -172,13 +223,15 @@ def run_compose_locally(cfg: dict, procs: ServiceGroup, tmp: Path, port: int) ->
             src = Path(vol["source"])
             if src not in mounts:
                 copy = tmp / f"mount{len(mounts)}"
-                shutil.copytree(src, copy)
-                for f in copy.iterdir():
-                    f.write_text(localise(f.read_text(), port))
+                shutil.copytree(src, copy)  # modes kept (a key stays 0600)
+                for f in copy.rglob("*"):
+                    if f.suffix in (".json5", ".toml"):
+                        f.write_text(localise(f.read_text(), port))
                 mounts[src] = copy
 
         def subst(text, name=name, svc=svc):
-            for vol in svc.get("volumes", []):
+            # the deepest mount first: /etc/odos/secure inside /etc/odos
+            for vol in sorted(svc.get("volumes", []), key=lambda v: -len(v["target"])):
                 text = text.replace(vol["target"], str(mounts[Path(vol["source"])]))
             # every container has its own /tmp; here they share one
             text = text.replace("/tmp/odos.health", str(tmp / f"{name}.health"))
