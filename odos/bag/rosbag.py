@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+from ..errors import OdosError
 from ..ros2 import QosProfile, qos_of_topic
 from ..ros2.cdr import from_ros, to_ros, typestore
 
@@ -40,7 +41,7 @@ def rosbag2_qos(qos: QosProfile):
     )
 
 
-class BagError(ValueError):
+class BagError(OdosError, ValueError):
     """A bag that cannot be read or written; the message names the file."""
 
 
@@ -127,10 +128,15 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
     if not path.exists():
         raise BagError(f"{path}: no such bag")
     store = typestore()
-    with AnyReader([path], default_typestore=store) as reader:
-        for conn, t_ns, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
-            yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
+    try:
+        with AnyReader([path], default_typestore=store) as reader:
+            for conn, t_ns, raw in reader.messages():
+                msg = reader.deserialize(raw, conn.msgtype)
+                yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
+        raise BagError(f"{path}: cannot read the bag ({exc})") from None
 
 
 def read_imu_bag(path: str | Path, topic: str = ""):

@@ -86,10 +86,7 @@ def info(args: argparse.Namespace) -> int:
 def record(args: argparse.Namespace) -> int:
     loaded = load(args)
     keys = args.keys or list(Keys(loaded.settings.ns).all_topics().values())
-    try:
-        writer = BagWriter(args.out)
-    except BagError as exc:
-        raise CliError(str(exc)) from None
+    writer = BagWriter(args.out)
     session = client_session(loaded)
     samples: queue.Queue = queue.Queue()
     stop = threading.Event()
@@ -149,12 +146,7 @@ def _write(writer: BagWriter, t_ns: int, sample) -> bool:
 def play(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise CliError(f"--rate {args.rate}: must be > 0")
-    try:
-        messages = list(read_bag(args.bag))
-    except BagError as exc:
-        raise CliError(str(exc)) from None
-    except Exception as exc:  # rosbags raises its own types for unreadable bags
-        raise CliError(f"{args.bag}: cannot read the bag ({exc})") from None
+    messages = list(read_bag(args.bag))
     if not messages:
         raise CliError(f"{args.bag}: no messages")
     session = client_session(load(args))

@@ -11,7 +11,6 @@ import msgspec
 import numpy as np
 
 from ..calibration import (
-    CalibrationError,
     calibrate_gyro,
     calibrate_twist,
     calibrate_wheels,
@@ -21,7 +20,7 @@ from ..calibration import (
 )
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
-from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
+from ..trajectory import WheelLog, evaluate, read_pose_log, read_wheel_log
 from .common import CliError, load, load_imu
 
 
@@ -80,12 +79,9 @@ def _fit_until(text: str, duration: float) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        log = read_wheel_log(args.log)
-        truth = read_pose_log(args.ground_truth)
-        imu = load_imu(args.imu) if args.imu else log.imu
-    except LogFormatError as exc:
-        raise CliError(str(exc)) from None
+    log = read_wheel_log(args.log)
+    truth = read_pose_log(args.ground_truth)
+    imu = load_imu(args.imu) if args.imu else log.imu
     settings = load(args).settings
     nominal, local = settings.kinematics, settings.localisation
     given = flags_from_args(args)
@@ -94,43 +90,40 @@ def run(args: argparse.Namespace) -> int:
             name = key.split(".")[1]
             local = msgspec.structs.replace(local, **{name: type(getattr(local, name))(value)})
     fit = _fit_until(args.fit_until, float(log.t[-1] - log.t[0]))
-    try:
-        offset = estimate_time_offset(log, truth, nominal, until_s=fit)
-        shifted = WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
-        cal = (
-            calibrate_wheels(shifted, truth, nominal, fit, window_s=args.window)
-            if log.kind != "twist"
-            else None
+    offset = estimate_time_offset(log, truth, nominal, until_s=fit)
+    shifted = WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
+    cal = (
+        calibrate_wheels(shifted, truth, nominal, fit, window_s=args.window)
+        if log.kind != "twist"
+        else None
+    )
+    twist = (
+        calibrate_twist(
+            log,
+            truth,
+            msgspec.structs.replace(local, time_offset=offset),
+            fit,
+            window_s=args.window,
         )
-        twist = (
-            calibrate_twist(
-                log,
-                truth,
-                msgspec.structs.replace(local, time_offset=offset),
-                fit,
-                window_s=args.window,
-            )
-            if log.kind == "twist"
-            else {}
+        if log.kind == "twist"
+        else {}
+    )
+    if cal is not None:
+        noise = estimate_wheel_noise(shifted, truth, cal.kinematics(nominal), fit)
+    else:  # a body-twist log: its wheels as the nominal kinematics and the fit turn it
+        wheels = twist_as_wheel_angles(
+            log,
+            msgspec.structs.replace(
+                local, time_offset=offset, **{k: e.value for k, e in twist.items()}
+            ),
+            nominal,
         )
-        if cal is not None:
-            noise = estimate_wheel_noise(shifted, truth, cal.kinematics(nominal), fit)
-        else:  # a body-twist log: its wheels as the nominal kinematics and the fit turn it
-            wheels = twist_as_wheel_angles(
-                log,
-                msgspec.structs.replace(
-                    local, time_offset=offset, **{k: e.value for k, e in twist.items()}
-                ),
-                nominal,
-            )
-            noise = estimate_wheel_noise(wheels, truth, nominal, fit)
-        gyro = (
-            calibrate_gyro(imu, truth, fit, window_s=args.window, time_offset=offset)
-            if imu is not None
-            else {}
-        )
-    except CalibrationError as exc:
-        raise CliError(str(exc)) from None
+        noise = estimate_wheel_noise(wheels, truth, nominal, fit)
+    gyro = (
+        calibrate_gyro(imu, truth, fit, window_s=args.window, time_offset=offset)
+        if imu is not None
+        else {}
+    )
     held = log.t >= log.t[0] + fit
     part = WheelLog(log.kind, log.t[held], log.right[held], log.left[held])
     calibrated = cal.kinematics(nominal) if cal is not None else nominal

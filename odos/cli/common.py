@@ -9,13 +9,13 @@ import zenoh
 
 from schemas import INFO_ALL, Codec, NodeInfo
 
-from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
+from ..config import LoadedConfig, OdosError, add_config_arguments, config_from_args
 from ..ros2 import qos_of_topic
 from ..runtime import open_session as _open
 from ..runtime import zenoh_reason
 
 
-class CliError(Exception):
+class CliError(OdosError):
     """A one-line error that tells the user what to do; the command exits 2."""
 
 
@@ -24,10 +24,7 @@ def add_zenoh(parser: argparse.ArgumentParser, sections=()) -> None:
 
 
 def load(args: argparse.Namespace) -> LoadedConfig:
-    try:
-        return config_from_args(args)
-    except ConfigError as exc:
-        raise CliError(str(exc)) from None
+    return config_from_args(args)  # a ConfigError names the key; main prints it
 
 
 def client_session(loaded: LoadedConfig) -> zenoh.Session:
@@ -40,8 +37,8 @@ def client_session(loaded: LoadedConfig) -> zenoh.Session:
     try:
         # a command-line tool is a client of the router and never listens itself
         return _open(loaded.settings.zenoh, mode="client", listen=[])
-    except ConfigError as exc:
-        raise CliError(str(exc)) from None
+    except OdosError:
+        raise
     except Exception as exc:
         raise CliError(
             f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"

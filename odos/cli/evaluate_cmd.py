@@ -7,8 +7,7 @@ import json
 import math
 
 from ..plotting import plot_evaluation as plot
-from ..trajectory import LogFormatError, evaluate, read_pose_log, write_tum
-from .common import CliError
+from ..trajectory import evaluate, read_pose_log, write_tum
 
 
 def add_parsers(sub) -> None:
@@ -44,12 +43,9 @@ def add_parsers(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        est = read_pose_log(args.estimate)
-        gt = read_pose_log(args.ground_truth)
-        m, est_a, ref = evaluate(est, gt, horizon_s=args.horizon, align=not args.no_align)
-    except (LogFormatError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+    est = read_pose_log(args.estimate)
+    gt = read_pose_log(args.ground_truth)
+    m, est_a, ref = evaluate(est, gt, horizon_s=args.horizon, align=not args.no_align)
     if args.json:
         print(json.dumps(m.as_dict(), indent=2))
     else:

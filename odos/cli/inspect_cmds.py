@@ -188,14 +188,11 @@ def param_get(args: argparse.Namespace) -> int:
 
 
 def certs(args: argparse.Namespace) -> int:
-    from ..config import ConfigError, load_config
+    from ..config import load_config
     from ..security import make_certs
 
     robots = [r.strip() for r in (args.robots or "").split(",") if r.strip()]
-    try:
-        settings = load_config(args.params_file, env={}).settings if args.params_file else None
-    except ConfigError as exc:
-        raise CliError(str(exc)) from None
+    settings = load_config(args.params_file, env={}).settings if args.params_file else None
     written = make_certs(
         args.dir,
         args.host or [],

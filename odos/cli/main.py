@@ -9,14 +9,11 @@ import os
 import sys
 
 from .. import __version__
-from ..bag import BagError
 from ..config import OdosError, OneLineArgumentParser
-from ..tf import TransformError, UrdfError
-from ..trajectory import LogFormatError
-from .common import CliError
 
-#: Domain errors that are the user's input, not odos's bug: one line, exit 2.
-USER_ERRORS = (CliError, OdosError, LogFormatError, BagError, UrdfError, TransformError)
+#: Every error a user can cause is an OdosError (ConfigError, LogFormatError, BagError, UrdfError,
+#: TransformError, CalibrationError, CliError, ...) whose message is the line printed here.
+USER_ERRORS = (OdosError,)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,9 +13,9 @@ import msgspec
 
 from schemas import Keys
 
-from ..bag import BagError, read_bag
+from ..bag import read_bag
 from ..plotting import plot_series, pyplot, use_agg
-from ..trajectory import LogFormatError, Trajectory, read_pose_log
+from ..trajectory import Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
 from .common import CliError, add_zenoh, client_session, load
 
@@ -51,22 +51,15 @@ def load_inputs(paths: list[str]) -> list[Trajectory]:
             p = p.parent
         if p.is_dir():
             by_type: dict[tuple[str, str], list] = {}
-            try:
-                for key, typename, _, data in read_bag(p):
-                    by_type.setdefault((key, typename), []).append(data)
-            except (BagError, Exception) as exc:
-                raise CliError(f"{path}: cannot read the bag ({exc})") from None
+            for key, typename, _, data in read_bag(p):
+                by_type.setdefault((key, typename), []).append(data)
             for (key, typename), rows in sorted(by_type.items()):
                 if typename == "nav_msgs/msg/Odometry":
                     out.append(from_odometry(rows, f"{p.name}:/{key}"))
                 elif typename == "geometry_msgs/msg/PoseStamped":
                     out.append(from_pose_stamped(rows, f"{p.name}:/{key}"))
             continue
-        try:
-            log = read_pose_log(p)
-        except LogFormatError as exc:
-            raise CliError(str(exc)) from None
-        out.append(log)
+        out.append(read_pose_log(p))
     if not out:
         raise CliError("nothing to plot in " + ", ".join(paths))
     return out

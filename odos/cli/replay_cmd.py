@@ -14,7 +14,6 @@ from pathlib import Path
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
 from ..trajectory import (
-    LogFormatError,
     interpolate_pose,
     read_pose_log,
     read_wheel_log,
@@ -65,16 +64,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in (".tum", ".csv"):
         raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
-    try:
-        log = read_wheel_log(args.input)
-        imu = load_imu(args.imu) if args.imu else None
-    except LogFormatError as exc:
-        raise CliError(str(exc)) from None
+    log = read_wheel_log(args.input)
+    imu = load_imu(args.imu) if args.imu else None
     if args.initial_from:
-        try:
-            gt = read_pose_log(args.initial_from)
-        except LogFormatError as exc:
-            raise CliError(str(exc)) from None
+        gt = read_pose_log(args.initial_from)
         start = interpolate_pose(gt, log.t[:1])
         args.param = (args.param or []) + [
             f"localisation.initial_x={float(start.x[0])!r}",
@@ -91,10 +84,7 @@ def run(args: argparse.Namespace) -> int:
         )
     settings = load(args).settings
     gyro = fuses_gyro(log, settings.localisation, imu)
-    try:
-        engine = choose_engine(len(log.t), args.engine, gyro)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    engine = choose_engine(len(log.t), args.engine, gyro)
     if settings.localisation.imu_fusion == "gyro" and not gyro:
         print(f"{args.input}: imu_fusion = gyro but no gyro (--imu or a gz column): wheels alone")
     t0 = time.perf_counter()

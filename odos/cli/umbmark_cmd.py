@@ -20,7 +20,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..calibration import CalibrationError, UmbmarkRun, umbmark
+from ..calibration import UmbmarkRun, umbmark
 from ..config import add_config_arguments
 from .common import CliError, load
 
@@ -79,10 +79,7 @@ def run(args: argparse.Namespace) -> int:
             scale = true / odo
         except (ValueError, ZeroDivisionError):
             raise CliError(f"--straight {args.straight!r}: expected TRUE,ODOMETRY in m") from None
-    try:
-        r = umbmark(runs, args.side, kin.wheel_separation * kin.wheel_separation_multiplier, scale)
-    except CalibrationError as exc:
-        raise CliError(str(exc)) from None
+    r = umbmark(runs, args.side, kin.wheel_separation * kin.wheel_separation_multiplier, scale)
     # compound with what the squares were driven with, so a re-run refines the file
     right = kin.right_wheel_radius_multiplier * r.right_wheel_radius_multiplier
     left = kin.left_wheel_radius_multiplier * r.left_wheel_radius_multiplier

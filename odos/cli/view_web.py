@@ -12,7 +12,7 @@ from schemas import Codec, Keys, Odometry
 
 from ..runtime import alive
 from ..web import LiveModel, WebServer
-from .common import CliError, collect_nodes
+from .common import collect_nodes
 
 NODES_EVERY_S = 2.0
 STATICS_EVERY_S = 5.0
@@ -143,10 +143,7 @@ def start_web(args, loaded, session) -> tuple[WebServer, WebFeed] | None:
         return None
     from ..web import WebError, parse_http
 
-    try:
-        host, port = parse_http(args.http)
-    except WebError as exc:
-        raise CliError(str(exc)) from None
+    host, port = parse_http(args.http)
     settings = loaded.settings
     model = LiveModel(settings.ns, ground_truth=args.ground_truth)
     feed = WebFeed(session, model, model.user_keys)
@@ -159,9 +156,9 @@ def start_web(args, loaded, session) -> tuple[WebServer, WebFeed] | None:
     )
     try:
         web.start()
-    except WebError as exc:
+    except WebError:
         feed.close()
-        raise CliError(str(exc)) from None
+        raise
     if not web.loopback:
         print(
             f"odos view: warning: the page is served on {host}, not loopback: anyone who can "

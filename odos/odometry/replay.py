@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
+from ..errors import OdosError
 from ..trajectory import ImuLog, Trajectory, WheelLog
 from .batch import integrate_batch
 from .parameters import KinematicsParameters, LocalisationParameters
@@ -31,14 +32,18 @@ def format_defaults(log: WheelLog) -> dict[str, str]:
     return dict(COMMAND_LOG_DEFAULTS) if log.holds_commands else {}
 
 
+class EngineError(OdosError, ValueError):
+    """A replay engine that does not exist, or cannot run this log."""
+
+
 def choose_engine(samples: int, engine: str = "auto", gyro: bool = False) -> str:
     """The engine that runs: ``batch`` or ``per-sample`` (always, when a gyro is fused: the
     filter is sequential, and the per-sample engine is the live service's)."""
     if engine not in ENGINES:
-        raise ValueError(f"engine: {engine!r} is not one of {', '.join(ENGINES)}")
+        raise EngineError(f"engine: {engine!r} is not one of {', '.join(ENGINES)}")
     if gyro:
         if engine == "batch":
-            raise ValueError(
+            raise EngineError(
                 "engine: batch cannot fuse a gyro (localisation.imu_fusion = gyro); "
                 "use auto or per-sample"
             )

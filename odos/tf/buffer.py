@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OdosError
 from .transforms import RigidTransform
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
 
-class TransformError(Exception):
+class TransformError(OdosError):
     """Base of the lookup errors (tf2's TransformException)."""
 
 

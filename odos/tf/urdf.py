@@ -15,13 +15,14 @@ from importlib import resources
 import numpy as np
 from urdf_parser_py.urdf import URDF
 
+from ..errors import OdosError
 from .transforms import RigidTransform, quaternion_from_axis_angle, quaternion_multiply
 
 BUNDLED_URDF = "puzzlebot.urdf"
 MOVING_TYPES = ("continuous", "revolute", "prismatic")
 
 
-class UrdfError(ValueError):
+class UrdfError(OdosError, ValueError):
     """A robot description that cannot be used."""
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import OdosError
 from ..tf.transforms import wrap_angle, yaw_from_quaternion
 from .trajectory import Trajectory
 
@@ -27,7 +28,7 @@ CSV_COLUMNS = {
 }
 
 
-class LogFormatError(ValueError):
+class LogFormatError(OdosError, ValueError):
     """A file that is not in the format it was taken for; the message names the file."""
 
 

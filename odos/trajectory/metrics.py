@@ -23,9 +23,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..errors import OdosError
 from ..tf.transforms import wrap_angle
 from .io import interpolate_pose
 from .trajectory import Trajectory
+
+
+class EvaluationError(OdosError, ValueError):
+    """An estimate that cannot be compared with the ground truth (the message says why)."""
 
 
 @dataclass
@@ -96,7 +101,7 @@ def evaluate(
     """Metrics, the associated estimate and the ground truth at its stamps."""
     inside = (est.t >= gt.t.min()) & (est.t <= gt.t.max())
     if np.count_nonzero(inside) < 2:
-        raise ValueError("estimate and ground truth share fewer than two stamps in time")
+        raise EvaluationError("estimate and ground truth share fewer than two stamps in time")
     est = Trajectory(est.t[inside], est.x[inside], est.y[inside], est.theta[inside])
     if align:
         est = align_start(est, gt)

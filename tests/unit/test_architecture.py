@@ -62,3 +62,53 @@ def test_shell_completion_completes_commands(tmp_path):
     subprocess.run([odos], env=env, timeout=60, capture_output=True)
     offered = set(out.read_text().replace("\x0b", " ").split())
     assert {"list", "echo", "pub", "info", "hz"} <= offered
+
+
+def test_cli_errors_are_mapped_in_main_only():
+    """No ``except X as exc: raise CliError(str(exc))`` in odos/cli: a library error carries
+    the line the CLI prints, and odos/cli/main.py maps every OdosError to it."""
+    wrappers = []
+    for path in (ROOT / "odos" / "cli").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ExceptHandler) or node.name is None:
+                continue
+            for stmt in node.body:
+                call = stmt.exc if isinstance(stmt, ast.Raise) else None
+                if (
+                    isinstance(call, ast.Call)
+                    and getattr(call.func, "id", "") == "CliError"
+                    and len(call.args) == 1
+                    and isinstance(call.args[0], ast.Call)
+                    and getattr(call.args[0].func, "id", "") == "str"
+                ):
+                    wrappers.append(f"{path.relative_to(ROOT)}:{stmt.lineno}")
+    assert not wrappers
+
+
+def test_every_error_a_user_can_cause_is_an_odos_error():
+    from odos.bag import BagError
+    from odos.calibration.wheels import CalibrationError
+    from odos.cli.common import CliError
+    from odos.config import ConfigError, OdosError
+    from odos.odometry.replay import EngineError
+    from odos.tf import TransformError, UrdfError
+    from odos.trajectory import LogFormatError
+    from odos.trajectory.metrics import EvaluationError
+
+    for error in (BagError, CalibrationError, CliError, ConfigError, EngineError):
+        assert issubclass(error, OdosError), error
+    for error in (TransformError, UrdfError, LogFormatError, EvaluationError):
+        assert issubclass(error, OdosError), error
+
+
+def test_a_library_error_is_one_line_from_main(tmp_path, capsys):
+    from odos.cli.main import main
+
+    bad = tmp_path / "bad.tum"
+    bad.write_text("0 1 2\n")
+    assert main(["eval", str(bad), str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("odos eval: error: ") and "bad.tum" in err
+    assert main(["replay", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o.tum")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing.csv" in err, err
