@@ -2,6 +2,7 @@
 
 from .codec import Codec, DecodeError, encoding_for, to_builtins, type_from_encoding
 from .keys import (
+    CONTAINER,
     DEFAULT_NS,
     INFO_ALL,
     LIVELINESS_ALL,
@@ -49,6 +50,7 @@ __all__ = [
     "LIVELINESS_ALL",
     "Keys",
     "ROUTER",
+    "CONTAINER",
     "SERVICE_NAMES",
     "SERVICES",
     "Service",

@@ -124,6 +124,10 @@ SERVICES = (
 )
 SERVICE_NAMES = tuple(s.name for s in SERVICES)
 
+#: localisation, tf_tree and joint_states as components of one process (``odos up --compose``);
+#: each component still announces itself under its own service name.
+CONTAINER = Service("container", "localisation, tf_tree and joint_states in one process")
+
 
 def liveliness_key(ns: str, service: str, pid: int) -> str:
     """Liveliness token of one running service."""

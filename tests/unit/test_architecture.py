@@ -34,12 +34,13 @@ def test_init_files_only_re_export():
 
 
 def test_services_hold_only_processes():
-    from schemas import ROUTER, SERVICES
+    from schemas import CONTAINER, ROUTER, SERVICES
 
     allowed = {"__init__.py", "__main__.py", "service.py", "core.py"}
     processes = {p.name for p in (ROOT / "services").iterdir() if (p / "__main__.py").exists()}
-    assert processes == {s.name for s in (ROUTER, *SERVICES)}  # the one list names them all
-    assert all(s.role for s in (ROUTER, *SERVICES))
+    declared = (ROUTER, *SERVICES, CONTAINER)
+    assert processes == {s.name for s in declared}  # the one list names them all
+    assert all(s.role for s in declared)
     for service in (ROOT / "services").iterdir():
         if service.is_dir() and service.name != "__pycache__":
             files = {f.name for f in service.glob("*.py")}
