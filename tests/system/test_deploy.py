@@ -231,7 +231,7 @@ def run_compose_locally(cfg: dict, procs: ServiceGroup, tmp: Path, port: int) ->
 
         def subst(text, name=name, svc=svc):
             # the deepest mount first: /etc/odos/secure inside /etc/odos
-            for vol in sorted(svc.get("volumes", []), key=lambda v: -len(v["target"])):
+            for vol in sorted(svc.get("volumes", []), key=lambda mount: -len(mount["target"])):
                 text = text.replace(vol["target"], str(mounts[Path(vol["source"])]))
             # every container has its own /tmp; here they share one
             text = text.replace("/tmp/odos.health", str(tmp / f"{name}.health"))
