@@ -175,9 +175,7 @@ def test_the_secure_overlay_runs_as_compose_starts_it_from_a_folder_made_elsewhe
     from odos.runtime import open_session
 
     monitor = open_session(
-        ZenohParameters(
-            config=str(elsewhere / "monitor.json5"), connect=[f"tls/127.0.0.1:{port}"]
-        ),
+        ZenohParameters(config=str(elsewhere / "monitor.json5"), connect=[f"tls/127.0.0.1:{port}"]),
         mode="client",
         listen=[],
     )
