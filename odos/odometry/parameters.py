@@ -46,9 +46,15 @@ class KinematicsParameters(Section):
     left_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     right_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
     wheel_separation_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
-    ticks_per_revolution: Annotated[int, described("encoder ticks per wheel revolution", gt=0)] = (
-        1632
-    )
+    ticks_per_revolution: Annotated[
+        float,
+        described(
+            "encoder ticks per wheel revolution: gear ratio x encoder counts per motor revolution "
+            "x quadrature factor (a real number: a 43.7:1 gearbox on a 64-count encoder is "
+            "2796.8; the Puzzlebot's 34:1 on 48 counts is 1632)",
+            gt=0.0,
+        ),
+    ] = 1632.0
     encoder_counter_bits: Annotated[
         int, described("width of the tick counter, which wraps; 0 = never wraps", ge=0, le=64)
     ] = 32
@@ -63,8 +69,6 @@ class KinematicsParameters(Section):
 
 
 class LocalisationParameters(Section):
-    odom_frame_id: Annotated[str, described("frame of the published pose", min_length=1)] = "odom"
-    base_frame_id: Annotated[str, described("the robot's frame", min_length=1)] = "base_footprint"
     initial_x: Annotated[float, described("initial pose x, m")] = 0.0
     initial_y: Annotated[float, described("initial pose y, m")] = 0.0
     initial_yaw: Annotated[float, described("initial pose yaw, rad")] = 0.0
@@ -124,7 +128,8 @@ class LocalisationParameters(Section):
     linear_scale: Annotated[
         float,
         described(
-            "body-twist logs: v is taken as linear_scale * v + linear_bias (found by odos calibrate)",
+            "body-twist logs: v is taken as linear_scale * v + linear_bias "
+            "(found by odos calibrate)",
             gt=0.0,
         ),
     ] = 1.0
@@ -167,12 +172,6 @@ class LocalisationParameters(Section):
             "gyro bias, with a chi-square gate that rejects wheel slip)"
         ),
     ] = "off"
-    imu_frame_id: Annotated[
-        str,
-        described(
-            "the frame the IMU messages must name (its z axis is the robot's, up)", min_length=1
-        ),
-    ] = "imu_link"
     gyro_noise_density: Annotated[
         float,
         described("gyro white noise, rad/s/sqrt(Hz) (the datasheet's rate noise density)", gt=0.0),

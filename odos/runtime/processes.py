@@ -8,6 +8,7 @@ services until their liveliness tokens are seen; stopping is SIGTERM, services b
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import itertools
 import os
@@ -66,6 +67,38 @@ def endpoint_address(endpoint: str) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
+def exposed_without_tls(endpoints: Iterable[str]) -> list[str]:
+    """The endpoints that listen beyond loopback (another address, 0.0.0.0, [::], a host name
+    other than localhost) without TLS: anyone on that network may join unauthenticated."""
+    import ipaddress
+
+    out = []
+    for endpoint in endpoints:
+        proto, _, rest = endpoint.partition("/")
+        if proto == "tls":
+            continue
+        host = rest.split("#")[0].rpartition(":")[0].strip("[]") or rest
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = host == "localhost"
+        if not loopback:
+            out.append(endpoint)
+    return out
+
+
+def exposure_warning(endpoints: Iterable[str]) -> str | None:
+    """One warning line for endpoints that listen beyond loopback without --secure."""
+    exposed = exposed_without_tls(endpoints)
+    if not exposed:
+        return None
+    return (
+        f"warning: listening on {', '.join(exposed)} beyond loopback without --secure: anyone on "
+        f"that network can read and drive the robot (make identities with `odos certs DIR`, "
+        f"then --secure DIR; on a laptop listen on tcp/127.0.0.1:7447)"
+    )
+
+
 def port_in_use(endpoint: str) -> bool:
     """Whether something already accepts connections at a tcp/tls endpoint."""
     addr = endpoint_address(endpoint)
@@ -79,10 +112,8 @@ def port_in_use(endpoint: str) -> bool:
 
 
 def _die_with_parent() -> None:
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 class ServiceGroup:
@@ -251,7 +282,6 @@ class Respawner:
         self.deaths: dict[str, list[float]] = {}
         self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
         self.on_restart = on_restart
-        self.restarts = 0
 
     def check(self) -> None:
         now = time.monotonic()
@@ -278,6 +308,5 @@ class Respawner:
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
                 new = self.group.respawn(proc)
-                self.restarts += 1
                 if self.on_restart is not None:
                     self.on_restart(name, code, new)

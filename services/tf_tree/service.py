@@ -56,8 +56,8 @@ def setup(node: Node):
             query.reply_err(f"InvalidArgument: {exc}")
             return
         msg = transform_stamped(target, source, Time.from_nanoseconds(at), tf)
-        query.reply(
-            query.key_expr, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding)
+        query.reply(  # on its own key (a wildcard query's key is no reply a secured router passes)
+            node.keys.tf_lookup, ts_codec.encode(msg), encoding=zenoh.Encoding(ts_codec.encoding)
         )
 
     def on_static_query(query: zenoh.Query) -> None:
@@ -81,7 +81,7 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "tf_tree",
-        ["localisation", "tf_tree", "ros2"],
+        ["frames", "tf_tree", "ros2"],
         "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
         "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
         setup,
