@@ -5,12 +5,24 @@ from __future__ import annotations
 
 import sys
 
-from . import faults, health, imu, latency, noise, offline, ros2, scale, soak, throughput
+from . import faults, health, imu, latency, noise, offline, ros2, scale, soak, throughput, web
 
 
 def main() -> int:
     failed = []
-    for module in (latency, ros2, throughput, offline, scale, faults, health, noise, imu, soak):
+    for module in (
+        latency,
+        ros2,
+        throughput,
+        offline,
+        scale,
+        faults,
+        health,
+        noise,
+        imu,
+        soak,
+        web,
+    ):
         print(f"\n== {module.__name__} ==", flush=True)
         try:
             module.main([])

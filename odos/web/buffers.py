@@ -65,13 +65,35 @@ def decimate(
     if len(t) <= 4 * buckets or not t1 > t0:
         return t, v
     col = np.clip(((t - t0) / (t1 - t0) * buckets).astype(np.int64), 0, buckets - 1)
+    keep = _m4(v, col)
+    return t[keep], v[keep]
+
+
+def decimate_aligned(
+    t: np.ndarray, v: np.ndarray, bucket_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M4 over buckets fixed in absolute time (bucket k holds k * bucket_s <= t < (k + 1) *
+    bucket_s), so a bucket that is complete never changes: a stream sends it once. Returns the
+    kept (t, v) and each kept sample's bucket number."""
+    t, v = np.asarray(t, dtype=float), np.asarray(v, dtype=float)
+    if not bucket_s > 0:
+        raise ValueError(f"bucket_s {bucket_s}: must be > 0")
+    col = np.floor(t / bucket_s).astype(np.int64)
+    if len(t) == 0:
+        return t, v, col
+    keep = _m4(v, col)
+    return t[keep], v[keep], col[keep]
+
+
+def _m4(v: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """Indices of the first, lowest, highest and last sample of each run of equal ``col``
+    (``col`` non-decreasing), in order. O(n)."""
     starts = np.flatnonzero(np.r_[True, col[1:] != col[:-1]])
-    ends = np.r_[starts[1:], len(t)] - 1
-    run = np.cumsum(np.r_[False, col[1:] != col[:-1]])  # run number of each sample (O(n))
+    ends = np.r_[starts[1:], len(v)] - 1
+    run = np.cumsum(np.r_[False, col[1:] != col[:-1]])  # run number of each sample
     mins = _first_where(v == np.minimum.reduceat(v, starts)[run], run)
     maxs = _first_where(v == np.maximum.reduceat(v, starts)[run], run)
-    keep = np.unique(np.concatenate((starts, ends, mins, maxs)))
-    return t[keep], v[keep]
+    return np.unique(np.concatenate((starts, ends, mins, maxs)))
 
 
 def _first_where(mask: np.ndarray, run: np.ndarray) -> np.ndarray:

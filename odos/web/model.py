@@ -31,7 +31,7 @@ from ..trajectory.series import (
     parse_field_path,
     parse_key_field,
 )
-from .buffers import PathTrack, SeriesBuffer, decimate
+from .buffers import PathTrack, SeriesBuffer, decimate, decimate_aligned
 
 #: a frame is stale when no transform came for this long, or for 5 periods when slower than 5 Hz
 STALE_AFTER_S = 1.0
@@ -40,6 +40,9 @@ PATH_JUMP_M = 0.25
 MAX_NAMESPACES = 64
 MAX_USER_FIELDS = 16
 MAX_FRAMES = 256
+#: a stream resends the newest buckets until they are this old (a sample may still be on its way
+#: from the Zenoh callback to the buffer when a bucket's end passes)
+SETTLE_S = 0.5
 
 
 def _round(a: np.ndarray, digits: int) -> list:
@@ -127,6 +130,29 @@ class Series:
         return self.describe() | {
             "t": _round(t, 3),
             "v": _round(v, 6),
+            "last": None if last is None else [round(last[0], 3), last[1]],
+            "error": self.error,
+        }
+
+    def stream(self, sent: dict, now: float, window: float, width: int) -> dict:
+        """What a page that has ``sent`` (this stream's state, updated in place) still needs:
+        ``append``, the buckets completed since (sent once), and ``tail``, the newest ones
+        (replaced by the page each update). Buckets are fixed in time (``width // 2`` per
+        window), so the page's plot holds the same points a whole decimation would give."""
+        bucket_s = window / max(1, width // 2)
+        settled = math.floor((now - SETTLE_S) / bucket_s)  # buckets below this are complete
+        done = sent.get("done")
+        reset = done is None
+        start = now - window if reset else max(now - window, (done + 1) * bucket_s)
+        t, v = self.buffer.window(start, now)
+        t, v, col = decimate_aligned(t, v, bucket_s)
+        fixed = col < settled
+        sent["done"] = max(settled - 1, done if done is not None else settled - 1)
+        last = self.buffer.last()
+        return self.describe() | {
+            "reset": reset,
+            "append": {"t": _round(t[fixed], 3), "v": _round(v[fixed], 6)},
+            "tail": {"t": _round(t[~fixed], 3), "v": _round(v[~fixed], 6)},
             "last": None if last is None else [round(last[0], 3), last[1]],
             "error": self.error,
         }
@@ -353,8 +379,9 @@ class LiveModel:
             return out + [s.window(t0, t1, width) for s in self.user.values()]
 
     def frame(self, ns: str, cursor: dict, now: float, window: float, width: int) -> dict:
-        """One update for a page: ``cursor`` ({"odom": [generation, seq], "truth": [...]}) says
-        which path points it holds; it is advanced in place."""
+        """One update for a page: ``cursor`` ({"odom": [generation, seq], "truth": [...],
+        "series": {name: stream state}}) says which path points and series buckets it holds;
+        it is advanced in place."""
         with self.lock:
             robot = self.robots.get(ns)
             out: dict = {"now": round(now, 3), "ns": ns}
@@ -372,10 +399,13 @@ class LiveModel:
                 out["paths"] = paths
                 out["pose"] = robot.pose
                 out["truth"] = robot.truth
-            series = [s.window(now - window, now, width) for s in (robot.series if robot else [])]
-            out["series"] = series + [
-                s.window(now - window, now, width) for s in self.user.values()
+            shown = (robot.series if robot else []) + list(self.user.values())
+            sent = cursor.setdefault("series", {})
+            out["series"] = [
+                s.stream(sent.setdefault(s.name, {}), now, window, width) for s in shown
             ]
+            for name in set(sent) - {s.name for s in shown}:
+                del sent[name]
             return out
 
     def tf_rows(self, ns: str, now: float) -> list[dict]:

@@ -387,3 +387,32 @@ def test_http_spec():
     assert parse_http("[::1]:9000") == ("::1", 9000)
     with pytest.raises(WebError, match="HOST:PORT"):
         parse_http("8080")
+
+
+def test_series_stream_sends_each_bucket_once_and_adds_up_to_the_whole_decimation():
+    from odos.web.buffers import decimate_aligned
+    from odos.web.model import Series
+
+    s = Series("puzzlebot/odom", "pose.pose.position.x", "x", "m", "position")
+    rng = np.random.default_rng(3)
+    sent: dict = {}
+    held_t: list = []
+    held_v: list = []
+    tail = {"t": [], "v": []}
+    window, width = 10.0, 200
+    t = 1000.0
+    for frame in range(40):  # 4 s of 100 Hz, a frame every 0.1 s
+        for _ in range(10):
+            t += 0.01
+            s.feed(t, {"pose": {"pose": {"position": {"x": float(rng.normal())}}}})
+        out = s.stream(sent, t, window, width)
+        assert out["reset"] == (frame == 0)
+        assert not set(out["append"]["t"]) & set(held_t)  # nothing sent twice
+        held_t += out["append"]["t"]
+        held_v += out["append"]["v"]
+        tail = out["tail"]
+        assert len(out["append"]["t"]) + len(tail["t"]) < 80  # an update is small
+    bt, bv = s.buffer.window(t - window, t)
+    wt, wv, _ = decimate_aligned(bt, bv, window / (width // 2))
+    np.testing.assert_allclose(held_t + tail["t"], np.round(wt, 3))
+    np.testing.assert_allclose(held_v + tail["v"], np.round(wv, 6))

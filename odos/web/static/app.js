@@ -11,7 +11,7 @@ const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2
 const state = {
   config: null, ns: "", epoch: "", es: null, lastId: "", paused: false, zoom: null,
   window: 30, paths: { odom: [], truth: [] }, pose: null, truth: null, charts: {},
-  outline: null, frames: 0, drawPending: false, reconnectTimer: null,
+  outline: null, frames: 0, drawPending: false, reconnectTimer: null, store: {},
 };
 
 function url(path, params = {}) {
@@ -104,7 +104,10 @@ function onFrame(f) {
   state.pose = f.pose || null;
   state.truth = f.truth || null;
   scheduleDraw();
-  if (f.series && !state.paused && !state.zoom) updateCharts(f.series, f.now);
+  if (f.series) {
+    const members = mergeSeries(f.series, f.now);
+    if (!state.paused && !state.zoom) updateCharts(members, f.now);
+  }
   if (f.tf) renderTF(f.tf);
   if (f.nodes) renderNodes(f.nodes);
   if (f.namespaces) updateRobots(f.namespaces);
@@ -247,6 +250,25 @@ function renderPose() {
 }
 
 // --- time plots ---------------------------------------------------------------------------------
+
+// The stream sends each series' completed buckets once ("append") and its newest ones each time
+// ("tail"); the page keeps the window's worth (reset when the stream starts anew).
+function mergeSeries(series, now) {
+  const keep = {};
+  const out = [];
+  for (const s of series) {
+    let st = state.store[s.name];
+    if (s.reset || !st) st = { t: [], v: [] };
+    for (let i = 0; i < s.append.t.length; i++) { st.t.push(s.append.t[i]); st.v.push(s.append.v[i]); }
+    let cut = 0;
+    while (cut < st.t.length && st.t[cut] < now - state.window) cut++;
+    if (cut) { st.t.splice(0, cut); st.v.splice(0, cut); }
+    keep[s.name] = st;
+    out.push(Object.assign({}, s, { t: st.t.concat(s.tail.t), v: st.v.concat(s.tail.v) }));
+  }
+  state.store = keep;  // series no longer sent are forgotten
+  return out;
+}
 
 function groupsOf(series) {
   const groups = new Map();

@@ -1,0 +1,267 @@
+"""odos view's page: what it costs the view process per robot, and its memory over a long run.
+
+Robots' odom, tf and joint_states at 100 Hz each (synthetic, from this process) through a real
+router into a real `odos view`, with a page client reading the live stream (what a browser's
+EventSource receives: the path increments, the series decimated to 800 px, the TF tree and the
+nodes). Baseline in the same run: the same view with the page off (`--http off`, Foxglove only).
+CPU is the view process's own (user + system, every thread), divided by the odom messages
+published; memory is its resident set at 60 s and at the end.
+
+  python -m bench.web                        (the figures of the README: 10 minutes at 4 robots)
+  python -m bench.web --duration 60 --robots 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+
+import psutil
+
+from schemas import (
+    Codec,
+    Header,
+    JointState,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Quaternion,
+    TFMessage,
+    Time,
+    Transform,
+    TransformStamped,
+    Twist,
+    TwistWithCovariance,
+    Vector3,
+)
+
+from .common import ROOT, Cluster, free_port, save, session, table
+
+RATE_HZ = 100.0
+
+
+def namespaces(robots: int) -> list[str]:
+    return ["puzzlebot"] + [f"robot{k}" for k in range(2, robots + 1)]
+
+
+class Traffic:
+    """odom + tf + joint_states of each robot at 100 Hz, driving circles (1 m, 0.2 m/s)."""
+
+    def __init__(self, endpoint: str, robots: int):
+        self.s = session(endpoint)
+        self.ns = namespaces(robots)
+        self.pubs = {
+            ns: {k: self.s.declare_publisher(f"{ns}/{k}") for k in ("odom", "tf", "joint_states")}
+            for ns in self.ns
+        }
+        self.codecs = {"odom": Codec(Odometry), "tf": Codec(TFMessage), "js": Codec(JointState)}
+        self.sent = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _messages(self, ns: str, t: float):
+        a = 0.2 * t  # rad along a 1 m circle
+        x, y, yaw = math.sin(a), 1 - math.cos(a), a
+        q = Quaternion(z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+        stamp = Time.from_sec(time.time())
+        cov = [1e-9] * 36
+        cov[0], cov[7], cov[35] = 1e-4 * (1 + t), 1e-4 * (1 + t), 1e-3
+        odom = Odometry(
+            header=Header(stamp=stamp, frame_id="odom"),
+            child_frame_id="base_footprint",
+            pose=PoseWithCovariance(
+                pose=Pose(position=Point(x=x, y=y), orientation=q), covariance=cov
+            ),
+            twist=TwistWithCovariance(twist=Twist(linear=Vector3(x=0.2), angular=Vector3(z=0.2))),
+        )
+        tf = TFMessage(
+            transforms=[
+                TransformStamped(
+                    header=Header(stamp=stamp, frame_id="odom"),
+                    child_frame_id="base_footprint",
+                    transform=Transform(translation=Vector3(x=x, y=y), rotation=q),
+                )
+            ]
+        )
+        js = JointState(
+            header=Header(stamp=stamp),
+            name=["wheel_right_joint", "wheel_left_joint"],
+            position=[4.0 * t + 0.4, 4.0 * t - 0.4],
+            velocity=[4.4, 3.6],
+        )
+        return odom, tf, js
+
+    def _run(self) -> None:
+        start = time.monotonic()
+        k = 0
+        while not self.stop.is_set():
+            t = k / RATE_HZ
+            for ns in self.ns:
+                odom, tf, js = self._messages(ns, t)
+                p = self.pubs[ns]
+                p["odom"].put(self.codecs["odom"].encode(odom))
+                p["tf"].put(self.codecs["tf"].encode(tf))
+                p["joint_states"].put(self.codecs["js"].encode(js))
+            self.sent += len(self.ns)
+            k += 1
+            delay = start + k / RATE_HZ - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.s.close()
+
+
+class PageClient:
+    """Reads the page's live stream as a browser would, counting frames and bytes."""
+
+    def __init__(self, url: str, window_s: float):
+        self.url = f"{url}api/stream?width=800&window={window_s}"
+        self.frames = self.bytes = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                with urllib.request.urlopen(self.url, timeout=10) as r:
+                    for line in r:
+                        self.bytes += len(line)
+                        self.frames += line.startswith(b"data:")
+                        if self.stop.is_set():
+                            return
+            except OSError:
+                time.sleep(0.2)
+
+
+def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
+    http_port = free_port()
+    view = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "view",
+            "--port",
+            str(free_port()),
+            "--http",
+            f"127.0.0.1:{http_port}" if page else "off",
+            "-e",
+            endpoint,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        wanted = "page on" if page else "Foxglove WebSocket server"
+        line = ""
+        while wanted not in line:
+            line = view.stdout.readline()
+            if not line and view.poll() is not None:
+                raise RuntimeError(f"odos view exited {view.returncode}")
+        traffic = Traffic(endpoint, robots)
+        clients = (
+            [
+                PageClient(f"http://127.0.0.1:{http_port}/", 30),
+                PageClient(f"http://127.0.0.1:{http_port}/", 600),
+            ]
+            if page
+            else []
+        )
+        proc = psutil.Process(view.pid)
+        traffic.start()
+        time.sleep(min(5.0, duration / 4))  # warm-up: buffers filling, imports done
+        cpu0, sent0, t0 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
+        rss = {}
+        while time.monotonic() - t0 < duration:
+            time.sleep(1.0)
+            elapsed = time.monotonic() - t0
+            if "rss_60s_mb" not in rss and elapsed >= min(60.0, duration / 2):
+                rss["rss_60s_mb"] = proc.memory_info().rss / 1e6
+        cpu1, sent1, t1 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
+        rss["rss_end_mb"] = proc.memory_info().rss / 1e6
+        bytes_s = sum(c.bytes for c in clients) / (t1 - t0) / max(len(clients), 1)
+        for c in clients:
+            c.stop.set()
+        traffic.close()
+    finally:
+        view.terminate()
+        try:
+            view.wait(15)
+        except subprocess.TimeoutExpired:
+            view.kill()
+            view.wait()
+    odoms = sent1 - sent0
+    return {
+        "page": page,
+        "robots": robots,
+        "seconds": round(t1 - t0, 1),
+        "odom_msgs": odoms,
+        "cpu_s": cpu1 - cpu0,
+        "cpu_us_per_odom": (cpu1 - cpu0) * 1e6 / odoms,
+        "cpu_percent": (cpu1 - cpu0) / (t1 - t0) * 100,
+        "stream_kB_s": bytes_s / 1e3 if page else None,
+        **rss,
+        "rss_growth_percent": (rss["rss_end_mb"] / rss["rss_60s_mb"] - 1) * 100,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=600.0, help="the long run, s (default 600)")
+    ap.add_argument("--robots", type=int, default=4, help="robots of the long run (default 4)")
+    ap.add_argument("--short", type=float, default=60.0, help="the other runs, s (default 60)")
+    args = ap.parse_args(argv)
+    rows = []
+    with Cluster() as c:
+        rows.append(run_view(c.endpoint, args.robots, args.short, page=False))  # baseline
+        rows.append(run_view(c.endpoint, 1, args.short, page=True))
+        rows.append(run_view(c.endpoint, args.robots, args.duration, page=True))
+    base = rows[0]["cpu_us_per_odom"]
+    for r in rows:
+        r["cpu / baseline"] = r["cpu_us_per_odom"] / base
+    page_cost = (rows[2]["cpu_s"] / rows[2]["seconds"] - rows[0]["cpu_s"] / rows[0]["seconds"]) / (
+        args.robots * RATE_HZ
+    )
+    print(
+        table(
+            rows,
+            [
+                "page",
+                "robots",
+                "seconds",
+                "odom_msgs",
+                "cpu_us_per_odom",
+                "cpu / baseline",
+                "cpu_percent",
+                "stream_kB_s",
+                "rss_60s_mb",
+                "rss_end_mb",
+                "rss_growth_percent",
+            ],
+        )
+    )
+    print(
+        f"the page's own cost: {page_cost * 1e6:.0f} CPU-us per odom (with its tf and "
+        f"joint_states), {page_cost * RATE_HZ * 100:.2f} % of a core per robot at 100 Hz"
+    )
+    print(f"written to {save('web', {'rows': rows, 'page_us_per_odom': page_cost * 1e6})}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
