@@ -5,7 +5,20 @@ from __future__ import annotations
 
 import sys
 
-from . import faults, health, imu, latency, noise, offline, readers, ros2, scale, soak, throughput
+from . import (
+    faults,
+    health,
+    imu,
+    latency,
+    noise,
+    offline,
+    readers,
+    ros2,
+    scale,
+    soak,
+    throughput,
+    web,
+)
 
 
 def main() -> int:
@@ -22,6 +35,7 @@ def main() -> int:
         noise,
         imu,
         soak,
+        web,
     ):
         print(f"\n== {module.__name__} ==", flush=True)
         try:
