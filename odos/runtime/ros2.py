@@ -183,7 +183,8 @@ def subscribe_wheel_speeds(node, settings: Settings, on_wheels: Callable) -> Non
 
     link = node.ros2(settings)
     window = settings.ros2.wheel_pair_window
-    pairer = WheelPairer(window)
+    loc = settings.localisation
+    pairer = WheelPairer(window, loc.clock_tolerance, loc.resync_samples, loc.time_jump_reset)
     frame = settings.frame(settings.frames.base_frame_id)
     topics = link.topics
     names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
@@ -193,7 +194,7 @@ def subscribe_wheel_speeds(node, settings: Settings, on_wheels: Callable) -> Non
 
         def handler(msg, stamp_ns: int) -> None:
             try:
-                pair = pairer.add(side, stamp_ns, msg.data)
+                pair = pairer.add(side, stamp_ns, msg.data, received=time.time())
             except PairingError as exc:
                 node.reject(topic, str(exc))
                 return
