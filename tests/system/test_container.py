@@ -32,8 +32,10 @@ def outputs(tmp_path, services: list[tuple[str, ...]]) -> dict[str, list[bytes]]
             for k in range(SAMPLES):
                 msg = WheelEncoders(
                     header=Header(stamp=Time.from_sec(100.0 + 0.01 * k)),
-                    right_ticks=15 * k + (k * k) % 7,
-                    left_ticks=12 * k,
+                    # speeds: joint_states integrates them from odom alone, so what it
+                    # publishes cannot depend on whether odom or the wheels reach it first
+                    right_speed=3.0 + (k % 7) * 0.1,
+                    left_speed=2.5,
                 )
                 pub.put(codec.encode(msg))
             rec.wait(f"{NS}/odom", SAMPLES)
