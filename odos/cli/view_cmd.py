@@ -34,6 +34,7 @@ from schemas import (
 
 from ..bag import to_ros, typestore
 from ..tf import read_robot_description
+from ..web import parse_http
 from .common import CliError, add_zenoh, client_session, load
 from .view_web import start_web
 
@@ -299,6 +300,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(
             "odos view needs foxglove-sdk and websockets: pip install 'odos[view]'"
         ) from None
+    if args.http not in ("off", "none", ""):
+        parse_http(args.http)  # a bad --http stops odos view before anything starts
     loaded = load(args)
     keys = Keys(loaded.settings.ns)
     try:  # the SDK's server on a private loopback port; the relay takes the public one
@@ -349,7 +352,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"odos view: Foxglove WebSocket server on ws://{args.host}:{args.port}", flush=True)
         try:
             page = start_web(args, loaded, session)
-        except CliError:
+        except Exception:  # the port taken: nothing of the Foxglove side left behind
             for s in subs:
                 s.undeclare()
             relay.stop()

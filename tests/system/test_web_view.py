@@ -19,7 +19,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import ROOT, Recorder, client, free_port, service_group
 
 from odos.tf import parse_urdf, read_robot_description
 
@@ -355,6 +355,38 @@ def test_set_pose_from_the_page_moves_odom(page, up):
     finally:
         odom.close()
         session.close()
+    assert console_errors(page) == []
+
+
+def test_a_robot_selector_when_several_namespaces_are_live(page, up, tmp_path):
+    endpoint, _ = up
+    assert js(page, "return document.getElementById('robot-box').hidden") is True
+    with service_group(tmp_path) as group:
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, "--ns", "robot2")
+        wait_for(
+            "the selector, with both robots",
+            lambda: js(
+                page,
+                "const s = document.getElementById('robot');"
+                "return !document.getElementById('robot-box').hidden &&"
+                " Array.from(s.options).map(o => o.value).join() === 'puzzlebot,robot2'",
+            ),
+        )
+        from selenium.webdriver.support.ui import Select
+
+        Select(page.find_element("id", "robot")).select_by_value("robot2")
+        wait_for(
+            "robot2's pose and plots",
+            lambda: (
+                page.find_element("id", "pose").text.startswith("robot2:")
+                and js(page, "return odosView.lastPlotted('x')") is not None
+            ),
+        )
+        Select(page.find_element("id", "robot")).select_by_value("puzzlebot")
+        wait_for(
+            "puzzlebot again", lambda: page.find_element("id", "pose").text.startswith("puzzlebot:")
+        )
     assert console_errors(page) == []
 
 

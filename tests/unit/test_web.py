@@ -416,3 +416,22 @@ def test_series_stream_sends_each_bucket_once_and_adds_up_to_the_whole_decimatio
     wt, wv, _ = decimate_aligned(bt, bv, window / (width // 2))
     np.testing.assert_allclose(held_t + tail["t"], np.round(wt, 3))
     np.testing.assert_allclose(held_v + tail["v"], np.round(wv, 6))
+
+
+def test_a_bad_http_address_stops_odos_view_before_anything_starts():
+    from conftest import odos_cli
+
+    pytest.importorskip("foxglove", reason="odos view needs the view extra")
+    proc = odos_cli("view", "--http", "8080", "-e", "tcp/127.0.0.1:1", timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "--http '8080'" in proc.stderr, proc.stderr
+
+
+def test_only_an_operator_may_set_pose_in_secure_mode():
+    from argparse import Namespace
+
+    from odos.cli.view_web import may_set_pose
+
+    assert may_set_pose(Namespace(secure=None, identity="monitor"))
+    assert not may_set_pose(Namespace(secure="certs", identity="monitor"))
+    assert may_set_pose(Namespace(secure="certs", identity="operator"))
