@@ -1,4 +1,4 @@
-"""``odos topic list | echo | hz``: ros2 topic, on Zenoh keys."""
+"""``odos topic list | echo | hz | info | pub``: ros2 topic, on Zenoh keys and ROS names."""
 
 from __future__ import annotations
 
@@ -6,27 +6,30 @@ import argparse
 import math
 import queue
 import statistics
+import sys
 import threading
 import time
 from collections import defaultdict, deque
 
 import msgspec
+import zenoh
 
-from schemas import type_from_encoding
-
+from ..ros2 import domain_id
+from ..ros2.graph import describe_qos, parse_rmw_key, ros_name
 from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
+from .topics import Graph, OneFormatPerName, decode_sample, subscription_keys, user_key
 
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
         "topic",
-        help="topic tools: list, echo, hz, pub",
-        epilog="example: odos topic echo puzzlebot/odom --once",
+        help="topic tools: list, echo, hz, info, pub",
+        epilog="example: odos topic echo /puzzlebot/odom --once",
     )
     tsub = p.add_subparsers(dest="topic_command", required=True)
     ls = tsub.add_parser(
         "list",
-        help="keys seen, their types and rates",
+        help="topics seen (ROS names), their types, rates, formats and roles",
         epilog="example: odos topic list --listen-time 3",
     )
     ls.add_argument("--listen-time", type=float, default=2.0, metavar="S")
@@ -37,13 +40,16 @@ def add_parsers(sub) -> None:
         "echo",
         help="print decoded messages, like ros2 topic echo",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  odos topic echo puzzlebot/odom --once\n"
-        "  odos topic echo puzzlebot/joint_states --count 3 --field position",
+        epilog="examples:\n  odos topic echo /puzzlebot/odom --once --no-arr\n"
+        "  odos topic echo puzzlebot/joint_states --count 3 --field position\n"
+        "  odos topic echo /puzzlebot/odom --csv --field pose.pose.position",
     )
-    e.add_argument("key", help="a key expression, e.g. puzzlebot/odom")
+    key_argument(e, "a ROS name or key expression, e.g. /puzzlebot/odom or 'puzzlebot/*'")
     e.add_argument("--once", action="store_true", help="print one message and exit")
     e.add_argument("--count", type=int, default=0, help="exit after N messages")
     e.add_argument("--field", help="print only this field, e.g. pose.pose.position")
+    e.add_argument("--no-arr", action="store_true", help="do not print arrays (their size only)")
+    e.add_argument("--csv", action="store_true", help="one comma-separated line per message")
     e.add_argument(
         "--timeout",
         type=float,
@@ -57,11 +63,11 @@ def add_parsers(sub) -> None:
         "pub",
         help="publish a message, like ros2 topic pub",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist "
-        '\'{"linear": {"x": 0.2}, "angular": {"z": 0.5}}\'\n'
-        "  odos topic pub puzzlebot/cmd_vel geometry_msgs/msg/Twist '{}' --once",
+        epilog="examples:\n  odos topic pub /puzzlebot/cmd_vel geometry_msgs/msg/Twist "
+        "'{linear: {x: 0.2}, angular: {z: 0.5}}' -r 10\n"
+        "  odos topic pub -1 -w 1 puzzlebot/cmd_vel geometry_msgs/Twist '{}'",
     )
-    pb.add_argument("key")
+    key_argument(pb, "a ROS name or key, e.g. /puzzlebot/cmd_vel")
     pb.add_argument("type", help="ROS type, e.g. geometry_msgs/msg/Twist or geometry_msgs/Twist")
     pb.add_argument(
         "values",
@@ -71,68 +77,112 @@ def add_parsers(sub) -> None:
         "takes it: '{linear: {x: 0.1}}' (missing fields: defaults)",
     )
     pb.add_argument(
-        "-r", "--rate", type=float, default=10.0, help="messages per second (default 10)"
+        "-r", "--rate", type=float, default=1.0, help="messages per second (default 1, as ros2)"
     )
     pb.add_argument("-1", "--once", action="store_true", help="publish one message and exit")
     pb.add_argument(
         "-t", "--times", "--count", dest="count", type=int, default=0, help="exit after N messages"
     )
+    pb.add_argument(
+        "-w",
+        "--wait-matching-subscriptions",
+        dest="wait_matching",
+        type=int,
+        default=None,
+        metavar="N",
+        help="wait until N subscribers of the key are known before publishing (default: 1 "
+        "with --once or --times, else 0)",
+    )
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
     i = tsub.add_parser(
         "info",
-        help="a key's type, publishers, subscribers and queryables",
-        epilog="example: odos topic info puzzlebot/cmd_vel",
+        help="a topic's type, publishers, subscribers and queryables (-v: their QoS)",
+        epilog="example: odos topic info /puzzlebot/cmd_vel -v",
     )
-    i.add_argument("key")
+    key_argument(i, "a ROS name or key, e.g. /puzzlebot/cmd_vel")
+    i.add_argument("-v", "--verbose", action="store_true", help="every endpoint and its QoS")
     add_zenoh(i)
     i.set_defaults(func=topic_info)
     h = tsub.add_parser(
         "hz",
         help="message rate and period statistics, like ros2 topic hz",
-        epilog="example: odos topic hz puzzlebot/odom --window 100 --count 3",
+        epilog="example: odos topic hz /puzzlebot/odom /puzzlebot/tf --window 100 --count 3",
     )
-    h.add_argument("key")
+    h.add_argument("keys", nargs="+", metavar="KEY", help="one block per topic (wildcards too)")
     h.add_argument("--window", type=int, default=10000, help="periods kept (default 10000)")
     h.add_argument("--count", type=int, default=0, help="exit after N reports (0: until Ctrl-C)")
     add_zenoh(h)
     h.set_defaults(func=topic_hz)
 
 
-def decode(sample) -> tuple[str, object]:
-    """(type name, plain data) of a sample: by its encoding when it names an odos type."""
-    encoding = str(sample.encoding)
-    raw = sample.payload.to_bytes()
-    msg_type = type_from_encoding(encoding)
+def key_argument(parser, help_text: str, name: str = "key", nargs=None):
+    """A positional key, completed from the live graph (shell completion)."""
+    action = parser.add_argument(name, help=help_text, nargs=nargs)
+    action.completer = complete_keys
+    return action
+
+
+def complete_keys(prefix: str, parsed_args, **_) -> list[str]:
+    """argcomplete: the ROS names of what the router has now (a short timeout)."""
     try:
-        data = msgspec.msgpack.decode(raw)
-    except msgspec.DecodeError:
-        return encoding or "bytes", raw
-    return (msg_type.ros_type if msg_type else encoding or "msgpack"), data
+        loaded = load(parsed_args)
+        session = client_session(loaded)
+    except Exception:  # completion never prints an error into the user's shell line
+        return []
+    try:
+        graph = Graph(session, timeout=0.5)
+        names = {t.name for t in graph.topics.values() if not t.key.startswith("odos/")}
+    finally:
+        session.close()
+    return sorted(n for n in names if n.startswith(prefix) or n.lstrip("/").startswith(prefix))
 
 
-def to_text(data, indent: int = 0) -> str:
-    """ros2 topic echo's YAML-like layout."""
+def to_text(data, indent: int = 0, no_arr: bool = False) -> str:
+    """ros2 topic echo's YAML-like layout (``no_arr``: an array's size in its place)."""
     pad = "  " * indent
     if isinstance(data, dict):
         lines = []
         for k, v in data.items():
-            if isinstance(v, (dict, list)) and v:
+            if isinstance(v, list) and no_arr:
+                lines.append(f"{pad}{k}: '<sequence of {len(v)} values>'")
+            elif isinstance(v, (dict, list)) and v:
                 lines.append(f"{pad}{k}:")
-                lines.append(to_text(v, indent + 1 if isinstance(v, dict) else indent))
+                lines.append(to_text(v, indent + 1 if isinstance(v, dict) else indent, no_arr))
             else:
                 lines.append(f"{pad}{k}: {_scalar(v)}")
         return "\n".join(lines)
     if isinstance(data, list):
+        if no_arr:
+            return f"{pad}'<sequence of {len(data)} values>'"
         out = []
         for v in data:
             if isinstance(v, dict):
-                body = to_text(v, indent + 1).lstrip()
+                body = to_text(v, indent + 1, no_arr).lstrip()
                 out.append(f"{pad}- {body}")
             else:
                 out.append(f"{pad}- {_scalar(v)}")
         return "\n".join(out)
     return pad + _scalar(data)
+
+
+def to_csv(data, no_arr: bool = False) -> str:
+    """ros2 topic echo --csv: every leaf value in field order, comma separated."""
+    out: list[str] = []
+
+    def walk(v) -> None:
+        if isinstance(v, dict):
+            for x in v.values():
+                walk(x)
+        elif isinstance(v, list):
+            if not no_arr:
+                for x in v:
+                    walk(x)
+        else:
+            out.append(v if isinstance(v, str) else repr(v) if isinstance(v, bytes) else str(v))
+
+    walk(data)
+    return ",".join(out)
 
 
 def _scalar(v) -> str:
@@ -161,86 +211,122 @@ def _field(data, path: str):
     return data
 
 
+def _domain(loaded) -> int:
+    try:
+        return domain_id(loaded.settings.ros2)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
 def topic_list(args: argparse.Namespace) -> int:
     session = client_session(load(args))
     seen: dict[str, list] = defaultdict(list)
-    types: dict[str, str] = {}
+    samples: dict[str, object] = {}
     lock = threading.Lock()
 
     def on(sample):
         with lock:
             key = str(sample.key_expr)
             seen[key].append(time.monotonic())
-            types[key] = str(sample.encoding)
+            samples.setdefault(key, sample)
 
     sub = session.declare_subscriber("**", on)
     try:
         time.sleep(args.listen_time)
-        endpoints = collect_nodes(session, 1.0)
+        graph = Graph(session, 1.0)
     finally:
         sub.undeclare()
         session.close()
-    roles: dict[str, set] = defaultdict(set)
-    for info in endpoints:
-        for role in ("publishes", "subscribes", "serves"):
-            for key, type_name in info.endpoints.get(role, {}).items():
-                roles[key].add(role)
-                types.setdefault(key, type_name)
-    keys = sorted(k for k in set(seen) | set(roles) if args.all or not k.startswith(("odos/", "@")))
-    if not keys:
-        raise CliError("no messages seen; is `odos up` running and -e right?")
-    print(f"{'KEY':<32} {'TYPE':<36} {'RATE Hz':>8}  ROLES")
-    for k in keys:
-        arr = seen.get(k, [])
+    with lock:
+        firsts = dict(samples)
+    rows = []
+    for key in sorted(set(seen) | set(graph.topics)):
+        if not args.all and key.startswith(("odos/", "@")):
+            continue
+        topic = graph.topics.get(key)
+        ros_type, fmt = (topic.ros_type, topic.fmt) if topic else ("", "odos")
+        if key in firsts:  # the sample says how it travels (MessagePack or CDR)
+            d = decode_sample(firsts[key], graph)
+            ros_type, fmt = ros_type or d.ros_type, d.fmt
+        arr = seen.get(key, [])
         rate = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
-        t = type_from_encoding(types.get(k, ""))
-        name = t.ros_type if t else types.get(k, "")
-        print(f"{k:<32} {name:<36} {rate:8.1f}  {','.join(sorted(roles.get(k, ())))}")
+        roles = ",".join(sorted(topic.roles)) if topic else ""
+        rows.append((ros_name(key), ros_type or "?", f"{rate:.1f}", fmt, roles or "-"))
+    if not rows:
+        raise CliError("no messages seen; is `odos up` running and -e right?")
+    rows.sort(key=lambda r: (r[0], r[3]))
+    print_table(("TOPIC", "TYPE", "RATE Hz", "FORMAT", "ROLES"), rows, right=(2,))
     return 0
 
 
-def topic_info(args: argparse.Namespace) -> int:
-    """ros2 topic info: the key's type, and which services publish, subscribe or serve it."""
-    import zenoh
+def print_table(header, rows, right=()) -> None:
+    """Columns as wide as their longest cell, so long ROS names never break the table."""
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
 
+    def line(cells):
+        return "  ".join(
+            (f"{c:>{w}}" if i in right else f"{c:<{w}}")
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    print(line(header))
+    for r in rows:
+        print(line(r))
+
+
+def topic_info(args: argparse.Namespace) -> int:
+    """ros2 topic info: the topic's type, and who publishes, subscribes to or serves it."""
+    key = user_key(args.key)
     with client_session(load(args)) as session:
-        endpoints = collect_nodes(session, 1.0)
-    ke = zenoh.KeyExpr(args.key)
-    found = {"publishes": [], "subscribes": [], "serves": []}
-    type_name = ""
-    for info in endpoints:
-        for role in found:
-            for key, t in info.endpoints.get(role, {}).items():
-                if ke.intersects(zenoh.KeyExpr(key)):
-                    found[role].append(info.service)
-                    type_name = type_name or t
-    if not any(found.values()):
-        raise CliError(f"no live service publishes, subscribes to or serves {args.key}")
-    print(f"Key: {args.key}\nType: {type_name}")
-    for role, label in (
-        ("publishes", "Publisher"),
-        ("subscribes", "Subscription"),
-        ("serves", "Queryable"),
-    ):
-        print(
-            f"{label} count: {len(found[role])}"
-            + (f" ({', '.join(sorted(found[role]))})" if found[role] else "")
-        )
+        graph = Graph(session, 1.0)
+    topics = graph.matching(key)
+    if not topics:
+        raise CliError(f"no live service or ROS 2 node publishes, subscribes to or serves {key}")
+    first = True
+    for topic in topics:
+        if not first:
+            print()
+        first = False
+        print(f"Topic: {topic.name}\nKey: {topic.key}\nFormat: {topic.fmt}")
+        if topic.request:
+            print(f"Type: {topic.request} (request)\nReply type: {topic.ros_type}")
+        else:
+            print(f"Type: {topic.ros_type}")
+        for role, label in (
+            ("publishes", "Publisher"),
+            ("subscribes", "Subscription"),
+            ("serves", "Queryable"),
+        ):
+            who = sorted(topic.roles.get(role, ()))
+            print(f"{label} count: {len(who)}" + (f" ({', '.join(who)})" if who else ""))
+        if args.verbose:
+            qos = graph.qos_of(topic)
+            for role, label in (("publishes", "PUBLISHER"), ("subscribes", "SUBSCRIPTION")):
+                for node in sorted(topic.roles.get(role, ())):
+                    print(
+                        f"\nNode name: {node}\nEndpoint type: {label}\nQoS profile:\n"
+                        f"  {describe_qos(qos)}"
+                    )
     return 0
 
 
 def topic_echo(args: argparse.Namespace) -> int:
+    key = user_key(args.key)
     limit = 1 if args.once else args.count
-    wildcard = "*" in args.key or "$" in args.key
-    session = client_session(load(args))
+    wildcard = "*" in key
+    loaded = load(args)
+    session = client_session(loaded)
     q: queue.Queue = queue.Queue()
-    sub = session.declare_subscriber(
-        args.key, q.put
-    )  # printing happens here, not in Zenoh's thread
-    for key in latched_keys(session, args.key):  # tf_static is transient local: ask for it
-        for reply in session.get(key, timeout=2.0):
+    # printing happens here, not in Zenoh's thread
+    subs = [session.declare_subscriber(k, q.put) for k in subscription_keys(key, _domain(loaded))]
+    for latched in latched_keys(session, key):  # tf_static is transient local: ask for it
+        for reply in session.get(latched, timeout=2.0):
             if reply.ok is not None:
                 q.put(reply.ok)
+    graph = Graph(session, 1.0)
+    if q.empty() and not any(t.roles.get("publishes") for t in graph.matching(key)):
+        print(f"WARNING: topic [/{key}] does not appear to be published yet", file=sys.stderr)
+    one_format = OneFormatPerName()
     printed = 0
     try:
         while not limit or printed < limit:
@@ -248,16 +334,23 @@ def topic_echo(args: argparse.Namespace) -> int:
                 sample = q.get(timeout=args.timeout or None)
             except queue.Empty:
                 raise CliError(f"no message on {args.key} within {args.timeout} s") from None
-            type_name, data = decode(sample)
-            if args.field:
-                data = _field(data, args.field)
-            text = to_text(data) if isinstance(data, (dict, list)) else _scalar(data)
-            if wildcard:  # which key, when an expression matches several
-                text = f"# {sample.key_expr} ({type_name})\n{text}"
-            print(text, "---", sep="\n", flush=True)
+            d = decode_sample(sample, graph)
+            if not one_format.accept(d.name, d.fmt):
+                continue
+            data = _field(d.data, args.field) if args.field else d.data
+            if args.csv:
+                text = to_csv(data, args.no_arr)
+            elif isinstance(data, (dict, list)):
+                text = to_text(data, no_arr=args.no_arr)
+            else:
+                text = _scalar(data)
+            if wildcard and not args.csv:  # which topic, when an expression matches several
+                text = f"# {d.name} ({d.ros_type})\n{text}"
+            print(text, *(() if args.csv else ("---",)), sep="\n", flush=True)
             printed += 1
     finally:
-        sub.undeclare()
+        for s in subs:
+            s.undeclare()
         session.close()
     return 0
 
@@ -297,40 +390,67 @@ def build_message(type_name: str, values: str):
 def topic_pub(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise CliError(f"--rate {args.rate}: must be > 0")
+    key = user_key(args.key)
     codec, msg = build_message(args.type, args.values)
     limit = 1 if args.once else args.count
+    wanted = args.wait_matching if args.wait_matching is not None else (1 if limit else 0)
+    if wanted < 0:
+        raise CliError(f"-w {wanted}: a number of subscribers >= 0")
     session = client_session(load(args))
-    expected = {
-        t
-        for info in collect_nodes(session, 1.0)
-        for key, t in info.endpoints.get("subscribes", {}).items()
-        if key == args.key
-    }
-    if expected and codec.msg_type.ros_type not in expected:
-        session.close()
-        raise CliError(
-            f"{args.key} carries {', '.join(sorted(expected))}, not "
-            f"{codec.msg_type.ros_type}; its subscribers would refuse every message"
-        )
-    import zenoh
+    try:
+        expected = {
+            t
+            for info in collect_nodes(session, 1.0)
+            for k, t in info.endpoints.get("subscribes", {}).items()
+            if k == key
+        }
+        if expected and codec.msg_type.ros_type not in expected:
+            raise CliError(
+                f"{key} carries {', '.join(sorted(expected))}, not "
+                f"{codec.msg_type.ros_type}; its subscribers would refuse every message"
+            )
 
-    pub = session.declare_publisher(args.key, encoding=zenoh.Encoding(codec.encoding))
-    payload = codec.encode(msg)
+
+        pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding))
+        try:
+            _wait_subscribers(session, pub, key, wanted)
+            sent = _publish_loop(pub, codec.encode(msg), limit, args.rate)
+        finally:
+            pub.undeclare()
+    finally:
+        session.close()
+    print(f"published {sent} {codec.msg_type.ros_type} on {key}")
+    return 0
+
+
+def _subscriber_count(session, key: str) -> int:
+    return sum(len(t.roles.get("subscribes", ())) for t in Graph(session, 0.5).matching(key))
+
+
+def _wait_subscribers(session, pub, key: str, wanted: int) -> None:
+    """ros2 topic pub -w N: publish only once N subscribers of the key are known (odos's
+    services by their endpoints, ROS 2 nodes by their tokens) and the router routes to them."""
+    if wanted <= 0:
+        return
+    said = False
+    while _subscriber_count(session, key) < wanted or not pub.matching_status.matching:
+        if not said:
+            print(f"Waiting for at least {wanted} matching subscription(s)...", flush=True)
+            said = True
+        time.sleep(0.2)
+
+
+def _publish_loop(pub, payload: bytes, limit: int, rate: float) -> int:
     sent = 0
     try:
-        time.sleep(0.3)  # let the router learn the subscribers before the first message
         while not limit or sent < limit:
             pub.put(payload)
             sent += 1
             if not limit or sent < limit:
-                time.sleep(1.0 / args.rate)
+                time.sleep(1.0 / rate)
     except KeyboardInterrupt:
         pass
-    finally:
-        pub.undeclare()
-        session.close()
-    print(f"published {sent} {codec.msg_type.ros_type} on {args.key}")
-    return 0
+    return sent
 
 
 def period_stats(arrivals) -> tuple[float, float, float, float]:
@@ -344,39 +464,64 @@ def period_stats(arrivals) -> tuple[float, float, float, float]:
 
 
 def topic_hz(args: argparse.Namespace) -> int:
-    session = client_session(load(args))
-    arrivals: deque = deque(maxlen=args.window + 1)
+    """One block per topic: every key given, and every topic a wildcard covers."""
+    keys = [user_key(k) for k in args.keys]
+    loaded = load(args)
+    session = client_session(loaded)
+    domain = _domain(loaded)
+    arrivals: dict[str, deque] = {}
+    totals: dict[str, int] = defaultdict(int)
     lock = threading.Lock()
+    one_format = OneFormatPerName()
 
-    total = [0]
+    expressions = [k for key in keys for k in subscription_keys(key, domain)]
+    ke = [zenoh.KeyExpr(k) for k in expressions]
 
-    def on(_sample):
-        with lock:
-            arrivals.append(time.monotonic())
-            total[0] += 1
+    def on(index: int):
+        def count(sample):
+            key = str(sample.key_expr)
+            # a sample that several of the given keys cover is counted by the first only
+            if next(i for i, k in enumerate(ke) if k.intersects(sample.key_expr)) != index:
+                return
+            parsed = parse_rmw_key(key)
+            name, fmt = (parsed.name, "rmw_zenoh") if parsed else ("/" + key, "other")
+            with lock:
+                if not one_format.accept(name, fmt):
+                    return
+                arrivals.setdefault(name, deque(maxlen=args.window + 1)).append(time.monotonic())
+                totals[name] += 1
 
-    sub = session.declare_subscriber(args.key, on)
+        return count
+
+    subs = [session.declare_subscriber(k, on(i)) for i, k in enumerate(expressions)]
+    several = len(keys) > 1 or any("*" in k for k in keys)
+    reported: dict[str, int] = {}
     reports = 0
-    reported_total = 0
     try:
         while not args.count or reports < args.count:
             time.sleep(1.0)
             with lock:
-                snapshot, n = list(arrivals), total[0]
-            if len(snapshot) < 2 or n == reported_total:
-                # as ros2 topic hz: a publisher that stopped must not look alive
+                snapshot = {n: (list(a), totals[n]) for n, a in arrivals.items()}
+            names = sorted(snapshot) or (["/" + k for k in keys] if several else [])
+            if not names:
                 print("no new messages", flush=True)
-                reports += 1
-                continue
-            reported_total = n
-            rate, lo, hi, std = period_stats(snapshot)
-            print(
-                f"average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: {std:.5f}s "
-                f"window: {len(snapshot)}",
-                flush=True,
-            )
+            for name in names:
+                times, n = snapshot.get(name, ([], 0))
+                head = f"{name}\n" if several else ""
+                if len(times) < 2 or n == reported.get(name):
+                    # as ros2 topic hz: a publisher that stopped must not look alive
+                    print(f"{head}no new messages", flush=True)
+                    continue
+                reported[name] = n
+                rate, lo, hi, std = period_stats(times)
+                print(
+                    f"{head}average rate: {rate:.3f}\n\tmin: {lo:.3f}s max: {hi:.3f}s std dev: "
+                    f"{std:.5f}s window: {len(times)}",
+                    flush=True,
+                )
             reports += 1
     finally:
-        sub.undeclare()
+        for s in subs:
+            s.undeclare()
         session.close()
     return 0

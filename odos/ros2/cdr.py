@@ -168,3 +168,27 @@ def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
         return msgspec.convert(from_ros(raw), msg_type)
     except msgspec.ValidationError as exc:
         raise CdrError(f"{msg_type.ros_type}: {exc}") from None
+
+
+def decode_data(payload: bytes, ros_type: str) -> dict:
+    """CDR bytes of any type rosbags knows (ROS 2 Humble's, and odos's own) -> a plain dict with
+    ROS field names, unvalidated: what a tool shows of another program's sample."""
+    store = typestore()
+    if ros_type not in store.types:
+        raise CdrError(f"{ros_type}: no ROS 2 definition of this type")
+    if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1):
+        raise CdrError(f"CDR header {payload[:4].hex() or 'empty'}: not CDR ({ros_type})")
+    try:
+        return from_ros(store.deserialize_cdr(payload, ros_type))
+    except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input
+        raise CdrError(
+            f"not a {ros_type} in CDR ({len(payload)} bytes: {type(exc).__name__})"
+        ) from None
+
+
+def encode_data(data: dict, ros_type: str) -> bytes:
+    """A plain dict with ROS field names -> CDR bytes of ``ros_type`` (little endian)."""
+    store = typestore()
+    if ros_type not in store.types:
+        raise CdrError(f"{ros_type}: no ROS 2 definition of this type")
+    return bytes(store.serialize_cdr(to_ros(ros_type, data), ros_type))

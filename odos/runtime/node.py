@@ -199,11 +199,18 @@ class Node:
         return handler
 
     def queryable(
-        self, key: str, handler: Callable[[zenoh.Query], None], answers: str = ""
+        self,
+        key: str,
+        handler: Callable[[zenoh.Query], None],
+        answers: str = "",
+        request: str = "",
     ) -> None:
-        """``answers``: the ROS type of the replies (for odos topic list / info)."""
+        """``answers``: the ROS type of the replies, ``request`` that of a query's payload, if
+        it takes one (for odos topic list / info)."""
         if not key.startswith("odos/"):
             self.endpoints["serves"][key] = answers
+            if request:
+                self.endpoints.setdefault("requests", {})[key] = request
 
         def on_query(query: zenoh.Query) -> None:
             self._call(handler, query, key)

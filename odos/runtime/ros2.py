@@ -75,6 +75,8 @@ class Ros2Publisher:
                 self.key, congestion_control=zenoh.CongestionControl.DROP, reliability=reliability
             )
         link.entities.append(self._pub)
+        if link.format == "bridge":  # its keys carry no type and it declares no token: odos
+            link.node.endpoints["publishes"][self.key] = topic.ros_type  # topic list reads it here
         self.gid = b""
         self._sequence = itertools.count(1)
         if link.format == "rmw_zenoh":
@@ -167,5 +169,7 @@ class Ros2Link:
             node.call_handler(lambda m: handler(m, stamp_ns), msg, topic.name)
 
         self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
+        if not rmw:  # rmw_zenoh's token below says it; a bridge key carries no type
+            node.endpoints["subscribes"][self.key(topic)] = topic.ros_type
         if rmw:
             self.declare_token(self.endpoint_token("MS", topic))

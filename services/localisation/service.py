@@ -124,7 +124,9 @@ def serve_robot(node: Node, settings) -> None:
             encoding=zenoh.Encoding(odom.codec.encoding),
         )
 
-    node.queryable(keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry")
+    node.queryable(
+        keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry", request=SetPose.ros_type
+    )
 
 
 def watch_source_restarts(node: Node, ns: str, loc: Localisation) -> None:

@@ -55,8 +55,8 @@ def test_tf_static_is_latched_for_echo_and_listed_with_what_only_has_subscribers
     listing = odos_cli("topic", "list", "--listen-time", "1", "-e", endpoint)
     assert listing.returncode == 0, listing.stderr
     rows = {line.split()[0]: line for line in listing.stdout.splitlines()[1:]}
-    assert "subscribes" in rows["puzzlebot/cmd_vel"]  # nobody publishes it, it is still there
-    assert "serves" in rows["puzzlebot/tf_static"] and "puzzlebot/tf/lookup" in rows
+    assert "subscribes" in rows["/puzzlebot/cmd_vel"]  # nobody publishes it, it is still there
+    assert "serves" in rows["/puzzlebot/tf_static"] and "/puzzlebot/tf/lookup" in rows
     info = odos_cli("topic", "info", "puzzlebot/cmd_vel", "-e", endpoint)
     assert "Type: geometry_msgs/msg/Twist" in info.stdout
     assert "Subscription count: 1 (encoder_bridge)" in info.stdout

@@ -32,11 +32,11 @@ def test_topic_list_echo_and_hz(pipeline):
     ls = odos(endpoint, "topic", "list", "--listen-time", "1.5")
     assert ls.returncode == 0, ls.stderr
     rows = {line.split()[0]: line.split()[1:] for line in ls.stdout.splitlines()[1:]}
-    assert rows["puzzlebot/odom"][0] == "nav_msgs/msg/Odometry"
-    assert rows["puzzlebot/wheels"][0] == "odos_msgs/msg/WheelEncoders"
-    assert rows["puzzlebot/joint_states"][0] == "sensor_msgs/msg/JointState"
-    assert 50 < float(rows["puzzlebot/odom"][1]) < 150
-    assert not any(k.startswith("odos/") for k in rows)
+    assert rows["/puzzlebot/odom"][0] == "nav_msgs/msg/Odometry"
+    assert rows["/puzzlebot/wheels"][0] == "odos_msgs/msg/WheelEncoders"
+    assert rows["/puzzlebot/joint_states"][0] == "sensor_msgs/msg/JointState"
+    assert 50 < float(rows["/puzzlebot/odom"][1]) < 150
+    assert not any(k.startswith("/odos/") for k in rows)
     echo = odos(endpoint, "topic", "echo", "puzzlebot/odom", "--once")
     assert echo.returncode == 0
     assert "  frame_id: 'odom'" in echo.stdout and "child_frame_id: 'base_footprint'" in echo.stdout
