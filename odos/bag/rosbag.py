@@ -54,28 +54,54 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f"{self.path}: already exists (rosbag2 writes a new folder)")
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        try:
+            self._writer.open()
+        except Exception as exc:  # rosbags: a folder it cannot create
+            raise BagError(f"{self.path}: cannot create the bag ({exc})") from None
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
 
     def write(self, key: str, typename: str, stamp_ns: int, data: dict) -> None:
+        """A plain dict of a native key (topic ``/key``, the QoS odos offers it with)."""
         store = typestore()
         if typename not in store.types:
             raise BagError(f"{key}: type {typename!r} has no ROS 2 definition")
-        conn = self._connections.get(key)
+        payload = store.serialize_cdr(to_ros(typename, data), typename)
+        self.write_cdr("/" + key, typename, stamp_ns, payload, qos_of_topic(key))
+
+    def write_cdr(
+        self, topic: str, typename: str, stamp_ns: int, payload: bytes, qos: QosProfile
+    ) -> None:
+        """A CDR sample as it came off the wire (rmw_zenoh, a bridge), under its ROS name."""
+        store = typestore()
+        if typename not in store.types:
+            raise BagError(f"{topic}: type {typename!r} has no ROS 2 definition")
+        conn = self._connections.get(topic)
         if conn is None:
-            conn = self._connections[key] = self._writer.add_connection(
-                "/" + key,
+            conn = self._connections[topic] = self._writer.add_connection(
+                topic,
                 typename,
                 typestore=store,
-                offered_qos_profiles=[rosbag2_qos(qos_of_topic(key))],
+                offered_qos_profiles=[rosbag2_qos(qos)],
             )
-        payload = store.serialize_cdr(to_ros(typename, data), typename)
         self._writer.write(conn, stamp_ns, payload)
+        key = topic.lstrip("/")
         self.counts[key] = self.counts.get(key, 0) + 1
 
     def close(self) -> None:
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def abandon(self) -> None:
+        """Close and remove the bag folder this writer created (a failed or empty recording)."""
+        import shutil
+
+        try:
+            self.close()
+        except Exception:  # a half-written bag may not close cleanly; it goes either way
+            self._writer = None
+        shutil.rmtree(self.path, ignore_errors=True)
 
 
 def bag_info(path: str | Path) -> dict:

@@ -7,6 +7,7 @@ import queue
 import signal
 import threading
 import time
+from pathlib import Path
 
 import msgspec
 
@@ -14,7 +15,9 @@ from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 
 from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
+from ..ros2.graph import parse_rmw_key, ros_name
 from .common import CliError, add_zenoh, client_session, latched_keys, load, progress
+from .topics import Graph, OneFormatPerName, ros_domain, subscription_keys, user_key
 
 
 def add_parsers(sub) -> None:
@@ -51,14 +54,35 @@ def add_parsers(sub) -> None:
     r.set_defaults(func=record)
     p = sub.add_parser(
         "play",
-        help="publish a recorded bag back onto Zenoh at its pace",
-        epilog="example: odos play run1 --rate 2 --loop",
+        help="publish a recorded bag back onto Zenoh at its pace, like ros2 bag play",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  odos play run1 --rate 2 --loop\n"
+        "  odos play run1 --topics /puzzlebot/odom /puzzlebot/tf --start-offset 5\n"
+        "  odos play run1 --remap puzzlebot:=replay   (beside a live puzzlebot, not mixed)",
     )
     p.add_argument(
         "bag", help="bag folder written by odos record (or any rosbag2 with these types)"
     )
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument(
+        "--topics", nargs="+", metavar="TOPIC", default=[], help="play only these (wildcards too)"
+    )
+    p.add_argument(
+        "--remap",
+        nargs="+",
+        metavar="FROM:=TO",
+        default=[],
+        help="rename topics: a whole name, or a leading part of it (puzzlebot:=replay puts "
+        "/puzzlebot/odom on /replay/odom)",
+    )
+    p.add_argument(
+        "--start-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="start this many seconds into the bag",
+    )
     add_zenoh(p)
     p.set_defaults(func=play)
 
@@ -84,79 +108,169 @@ def info(args: argparse.Namespace) -> int:
 
 
 def record(args: argparse.Namespace) -> int:
+    """Session and subscribers first, the bag only once they are up; whatever this command
+    created is removed on any failure (and when nothing came), so a retry starts clean."""
     loaded = load(args)
-    keys = args.keys or list(Keys(loaded.settings.ns).all_topics().values())
-    try:
-        writer = BagWriter(args.out)
-    except BagError as exc:
-        raise CliError(str(exc)) from None
+    out = Path(args.out)
+    if out.exists():
+        raise CliError(f"{out}: already exists (rosbag2 writes a new folder); give another name")
+    if not out.parent.is_dir():
+        raise CliError(f"{out}: the folder {out.parent} does not exist")
+    keys = [user_key(k) for k in args.keys] or list(Keys(loaded.settings.ns).all_topics().values())
+    domain = ros_domain(loaded)
     session = client_session(loaded)
     samples: queue.Queue = queue.Queue()
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    # callbacks only enqueue; serialisation and disk writes happen in this thread
-    subs = [session.declare_subscriber(k, lambda s: samples.put((time.time_ns(), s))) for k in keys]
-    latched = {key for k in keys for key in latched_keys(session, k)}
-    for k in sorted(latched):  # transient local: ask for what was sent before we started
-        for reply in session.get(k, timeout=2.0):
-            if reply.ok is not None:
-                samples.put((time.time_ns(), reply.ok))
-    skipped = 0
-    start = time.monotonic()
-    bar = progress(desc="record", unit="msg")
+    writer = None
     try:
-        while not stop.is_set() and not (
-            args.duration and time.monotonic() - start >= args.duration
-        ):
-            try:
-                t_ns, sample = samples.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            skipped += not _write(writer, t_ns, sample)
-            bar.update(1)
+        # callbacks only enqueue; decoding and disk writes happen in this thread
+        subs = [
+            session.declare_subscriber(k, lambda s: samples.put((time.time_ns(), s)))
+            for key in keys
+            for k in subscription_keys(key, domain)
+        ]
+        graph = Graph(session, 1.0)  # the types of bridge keys, which carry none
+        latched = {key for k in keys for key in latched_keys(session, k)}
+        for k in sorted(latched):  # transient local: ask for what was sent before we started
+            for reply in session.get(k, timeout=2.0):
+                if reply.ok is not None:
+                    samples.put((time.time_ns(), reply.ok))
+        writer = BagWriter(out)
+        skipped, start = _record_loop(writer, samples, graph, stop, args.duration, subs, session)
+    except BaseException:
+        if writer is not None:
+            writer.abandon()
+        raise
     finally:
-        for s in subs:
-            s.undeclare()
         session.close()
-        while not samples.empty():
-            t_ns, sample = samples.get()
-            skipped += not _write(writer, t_ns, sample)
-        writer.close()
-        bar.close()
     total = sum(writer.counts.values())
+    if not total:
+        writer.abandon()
+        raise CliError(
+            f"nothing arrived on {', '.join(keys)} in {time.monotonic() - start:.1f} s: no bag "
+            f"written (is `odos up` running, --ns right? `odos topic list` shows the keys)"
+        )
     print(
         f"recorded {total} messages into {args.out} in {time.monotonic() - start:.1f} s"
-        + (f" ({skipped} skipped: not odos messages)" if skipped else "")
+        + (f" ({skipped} skipped: no ROS 2 type known)" if skipped else "")
     )
     for key, n in sorted(writer.counts.items()):
         print(f"  /{key}: {n}")
     return 0
 
 
-def _write(writer: BagWriter, t_ns: int, sample) -> bool:
-    msg_type = type_from_encoding(str(sample.encoding))
-    if msg_type is None:
-        return False
+def _record_loop(writer, samples, graph, stop, duration, subs, session):
+    one_format = OneFormatPerName()
+    skipped = 0
+    start = time.monotonic()
+    bar = progress(desc="record", unit="msg")
     try:
-        data = msgspec.msgpack.decode(sample.payload.to_bytes())
-        writer.write(str(sample.key_expr), msg_type.ros_type, t_ns, data)
+        while not stop.is_set() and not (duration and time.monotonic() - start >= duration):
+            try:
+                t_ns, sample = samples.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            skipped += not _write(writer, t_ns, sample, graph, one_format)
+            bar.update(1)
+    finally:
+        for s in subs:
+            s.undeclare()
+        while not samples.empty():
+            t_ns, sample = samples.get()
+            skipped += not _write(writer, t_ns, sample, graph, one_format)
+        writer.close()
+        bar.close()
+    return skipped, start
+
+
+def _write(writer: BagWriter, t_ns: int, sample, graph, one_format) -> bool:
+    """A native sample re-encoded in CDR; a ROS 2 one (rmw_zenoh, bridge) written verbatim."""
+    key = str(sample.key_expr)
+    msg_type = type_from_encoding(str(sample.encoding))
+    try:
+        if msg_type is not None:
+            if not one_format.accept("/" + key, "odos"):
+                return True
+            data = msgspec.msgpack.decode(sample.payload.to_bytes())
+            writer.write(key, msg_type.ros_type, t_ns, data)
+            return True
+        parsed = parse_rmw_key(key)
+        ros_type = parsed.ros_type if parsed else graph.type_of(key)
+        if not ros_type:
+            return False
+        name = ros_name(key)
+        if not one_format.accept(name, "ros2"):
+            return True
+        topic = graph.topics.get(key)
+        qos = graph.qos_of(topic) if topic else qos_of_topic(name)
+        writer.write_cdr(name, ros_type, t_ns, sample.payload.to_bytes(), qos)
     except (msgspec.DecodeError, BagError, KeyError, TypeError, ValueError):
         return False
     return True
 
 
+def parse_remaps(rules: list[str]) -> list[tuple[str, str]]:
+    """``FROM:=TO`` rules (ROS's remap syntax) as key pairs, each side a valid key."""
+    out = []
+    for rule in rules:
+        src, sep, dst = rule.partition(":=")
+        if not sep or not src.strip("/") or not dst.strip("/"):
+            raise CliError(f"--remap {rule!r}: write FROM:=TO, e.g. /puzzlebot:=/replay")
+        out.append((user_key(src, "--remap FROM"), user_key(dst, "--remap TO")))
+    return out
+
+
+def remap(key: str, rules: list[tuple[str, str]]) -> str:
+    """The first rule whose FROM is the whole key or a leading part of it (up to a '/')."""
+    for src, dst in rules:
+        if key == src:
+            return dst
+        if key.startswith(src + "/"):
+            return dst + key[len(src) :]
+    return key
+
+
+def select(messages: list, topics: list[str], start_offset: float) -> list:
+    """The messages of ``topics`` (key expressions) from ``start_offset`` s into the bag."""
+    import zenoh
+
+    wanted = [zenoh.KeyExpr(t) for t in topics]
+    t_start = messages[0][2] + round(start_offset * 1e9)
+    return [
+        m
+        for m in messages
+        if m[2] >= t_start
+        and (not wanted or any(w.intersects(zenoh.KeyExpr(m[0])) for w in wanted))
+    ]
+
+
 def play(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise CliError(f"--rate {args.rate}: must be > 0")
+    if args.start_offset < 0:
+        raise CliError(f"--start-offset {args.start_offset}: seconds >= 0")
+    topics = [user_key(t, "--topics") for t in args.topics]
+    rules = parse_remaps(args.remap)
     try:
         messages = list(read_bag(args.bag))
-    except BagError as exc:
-        raise CliError(str(exc)) from None
+    except BagError:
+        raise
     except Exception as exc:  # rosbags raises its own types for unreadable bags
         raise CliError(f"{args.bag}: cannot read the bag ({exc})") from None
     if not messages:
         raise CliError(f"{args.bag}: no messages")
+    duration = (messages[-1][2] - messages[0][2]) / 1e9
+    messages = select(messages, topics, args.start_offset)
+    if not messages:
+        raise CliError(
+            f"{args.bag}: no messages"
+            + (f" on {', '.join(topics)}" if topics else "")
+            + (f" after {args.start_offset} s" if args.start_offset else "")
+            + f" (it lasts {duration:.1f} s; odos bag info lists its topics)"
+        )
+    messages = [(remap(k, rules), t, ns, d) for k, t, ns, d in messages]
     session = client_session(load(args))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -14,10 +14,16 @@ from collections import defaultdict, deque
 import msgspec
 import zenoh
 
-from ..ros2 import domain_id
 from ..ros2.graph import describe_qos, parse_rmw_key, ros_name
 from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
-from .topics import Graph, OneFormatPerName, decode_sample, subscription_keys, user_key
+from .topics import (
+    Graph,
+    OneFormatPerName,
+    decode_sample,
+    ros_domain,
+    subscription_keys,
+    user_key,
+)
 
 
 def add_parsers(sub) -> None:
@@ -211,13 +217,6 @@ def _field(data, path: str):
     return data
 
 
-def _domain(loaded) -> int:
-    try:
-        return domain_id(loaded.settings.ros2)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-
-
 def topic_list(args: argparse.Namespace) -> int:
     session = client_session(load(args))
     seen: dict[str, list] = defaultdict(list)
@@ -318,7 +317,9 @@ def topic_echo(args: argparse.Namespace) -> int:
     session = client_session(loaded)
     q: queue.Queue = queue.Queue()
     # printing happens here, not in Zenoh's thread
-    subs = [session.declare_subscriber(k, q.put) for k in subscription_keys(key, _domain(loaded))]
+    subs = [
+        session.declare_subscriber(k, q.put) for k in subscription_keys(key, ros_domain(loaded))
+    ]
     for latched in latched_keys(session, key):  # tf_static is transient local: ask for it
         for reply in session.get(latched, timeout=2.0):
             if reply.ok is not None:
@@ -410,7 +411,6 @@ def topic_pub(args: argparse.Namespace) -> int:
                 f"{codec.msg_type.ros_type}; its subscribers would refuse every message"
             )
 
-
         pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding))
         try:
             _wait_subscribers(session, pub, key, wanted)
@@ -423,17 +423,21 @@ def topic_pub(args: argparse.Namespace) -> int:
     return 0
 
 
-def _subscriber_count(session, key: str) -> int:
-    return sum(len(t.roles.get("subscribes", ())) for t in Graph(session, 0.5).matching(key))
+def _subscriber_count(session, pub, key: str) -> int:
+    """Subscribers of ``key`` the graph knows (odos's services by their endpoints, ROS 2 nodes
+    by their tokens); a plain Zenoh subscriber, which the graph does not list, counts as one
+    once the router routes to it."""
+    known = sum(len(t.roles.get("subscribes", ())) for t in Graph(session, 0.5).matching(key))
+    matching = pub.matching_status.matching
+    return max(known, 1) if matching else 0
 
 
 def _wait_subscribers(session, pub, key: str, wanted: int) -> None:
-    """ros2 topic pub -w N: publish only once N subscribers of the key are known (odos's
-    services by their endpoints, ROS 2 nodes by their tokens) and the router routes to them."""
+    """ros2 topic pub -w N: publish only once N subscribers of the key are matched."""
     if wanted <= 0:
         return
     said = False
-    while _subscriber_count(session, key) < wanted or not pub.matching_status.matching:
+    while _subscriber_count(session, pub, key) < wanted:
         if not said:
             print(f"Waiting for at least {wanted} matching subscription(s)...", flush=True)
             said = True
@@ -468,7 +472,7 @@ def topic_hz(args: argparse.Namespace) -> int:
     keys = [user_key(k) for k in args.keys]
     loaded = load(args)
     session = client_session(loaded)
-    domain = _domain(loaded)
+    domain = ros_domain(loaded)
     arrivals: dict[str, deque] = {}
     totals: dict[str, int] = defaultdict(int)
     lock = threading.Lock()

@@ -13,29 +13,36 @@ import zenoh
 
 from schemas import type_from_encoding
 
-from ..ros2 import QosProfile, qos_of_topic
+from ..ros2 import QosProfile, domain_id, qos_of_topic
 from ..ros2.cdr import CdrError, decode_data
 from ..ros2.graph import LIVELINESS_PREFIX, parse_rmw_key, parse_token, ros_name
 from .common import CliError, collect_nodes
 
 KEY_HELP = (
     "type a ROS name such as /puzzlebot/odom or a Zenoh key expression such as "
-    "puzzlebot/odom, 'puzzlebot/*' or 'puzzlebot/**' (chunks between single '/', "
-    "'*' and '**' only as whole chunks, no spaces, '#' or '?')"
+    "puzzlebot/odom, 'puzzlebot/*', 'puzzlebot/joint_*' or 'puzzlebot/**' (chunks "
+    "between single '/', no spaces, '#' or '?')"
 )
 
 
 def user_key(text: str, what: str = "key") -> str:
     """A key as the user typed it -> a Zenoh key expression: ROS's leading '/' (and a trailing
     one) dropped; anything Zenoh would refuse is one line saying what to type."""
-    key = text.strip().strip("/")
-    if not key or any(c in key for c in " #?$"):
+    key = "/".join(_glob_chunk(c) for c in text.strip().strip("/").split("/"))
+    if not key or any(c in key for c in " #?"):
         raise CliError(f"{what} {text!r}: not a key; {KEY_HELP}")
     try:
         zenoh.KeyExpr(key)
     except Exception:  # zenoh.ZError carries a Rust source path: say what to type instead
         raise CliError(f"{what} {text!r}: not a key; {KEY_HELP}") from None
     return key
+
+
+def _glob_chunk(chunk: str) -> str:
+    """``joint_*`` as a shell glob: Zenoh spells a wildcard inside a chunk ``joint_$*``."""
+    if chunk in ("*", "**") or "*" not in chunk or "$*" in chunk:
+        return chunk
+    return chunk.replace("*", "$*")
 
 
 def rmw_form(key: str, domain: int) -> str | None:
@@ -45,6 +52,14 @@ def rmw_form(key: str, domain: int) -> str | None:
         return None
     rmw = zenoh.KeyExpr.autocanonize(f"{domain}/{key}/*/*")
     return None if zenoh.KeyExpr(key).includes(rmw) else str(rmw)
+
+
+def ros_domain(loaded) -> int:
+    """The ROS domain of rmw_zenoh keys (ros2.domain_id, or ROS_DOMAIN_ID)."""
+    try:
+        return domain_id(loaded.settings.ros2)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def subscription_keys(key: str, domain: int) -> list[str]:
