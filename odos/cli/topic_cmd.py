@@ -15,6 +15,7 @@ import msgspec
 import zenoh
 
 from ..ros2.graph import describe_qos, parse_rmw_key, ros_name
+from ..trajectory.series import FieldPathError, field_value
 from .common import CliError, add_zenoh, client_session, collect_nodes, latched_keys, load
 from .topics import (
     Graph,
@@ -94,10 +95,17 @@ def add_parsers(sub) -> None:
         "--wait-matching-subscriptions",
         dest="wait_matching",
         type=int,
-        default=None,
+        default=1,
         metavar="N",
-        help="wait until N subscribers of the key are known before publishing (default: 1 "
-        "with --once or --times, else 0)",
+        help="publish once N subscribers of the key match (default 1; 0: at once)",
+    )
+    pb.add_argument(
+        "--wait-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="give up after S seconds without them: nothing published, exit 2 (default 5; "
+        "0: wait forever)",
     )
     add_zenoh(pb)
     pb.set_defaults(func=topic_pub)
@@ -202,19 +210,12 @@ def _scalar(v) -> str:
 
 
 def _field(data, path: str):
-    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field)."""
-    import re
-
-    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
-        if name:
-            if not (isinstance(data, dict) and name in data):
-                raise CliError(f"--field {path}: no field {name!r} in the message")
-            data = data[name]
-        else:
-            if not (isinstance(data, list) and int(index) < len(data)):
-                raise CliError(f"--field {path}: no element [{index}]")
-            data = data[int(index)]
-    return data
+    """``pose.pose.position`` or ``position[0]`` (ros2 topic echo --field): the library's one
+    field-path rule, the same ``odos plot`` and the page read ``KEY:FIELD`` with."""
+    try:
+        return field_value(data, path)
+    except FieldPathError as exc:
+        raise CliError(f"--field {path}: {exc} in the message") from None
 
 
 def topic_list(args: argparse.Namespace) -> int:
@@ -394,9 +395,9 @@ def topic_pub(args: argparse.Namespace) -> int:
     key = user_key(args.key)
     codec, msg = build_message(args.type, args.values)
     limit = 1 if args.once else args.count
-    wanted = args.wait_matching if args.wait_matching is not None else (1 if limit else 0)
-    if wanted < 0:
-        raise CliError(f"-w {wanted}: a number of subscribers >= 0")
+    wanted = args.wait_matching
+    if wanted < 0 or args.wait_timeout < 0:
+        raise CliError(f"-w {wanted} --wait-timeout {args.wait_timeout:g}: both must be >= 0")
     session = client_session(load(args))
     try:
         expected = {
@@ -413,7 +414,7 @@ def topic_pub(args: argparse.Namespace) -> int:
 
         pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding))
         try:
-            _wait_subscribers(session, pub, key, wanted)
+            _wait_subscribers(session, pub, key, wanted, args)
             sent = _publish_loop(pub, codec.encode(msg), limit, args.rate)
         finally:
             pub.undeclare()
@@ -432,16 +433,30 @@ def _subscriber_count(session, pub, key: str) -> int:
     return max(known, 1) if matching else 0
 
 
-def _wait_subscribers(session, pub, key: str, wanted: int) -> None:
-    """ros2 topic pub -w N: publish only once N subscribers of the key are matched."""
+def _wait_subscribers(session, pub, key: str, wanted: int, args) -> None:
+    """ros2 topic pub -w N: publish only once N subscribers of the key match. Zenoh's matching
+    status is true only if the router told this session of one, which a secured router does
+    only for an identity allowed to publish here: else say so, never "published"."""
     if wanted <= 0:
         return
     said = False
+    deadline = time.monotonic() + args.wait_timeout
     while _subscriber_count(session, pub, key) < wanted:
+        if args.wait_timeout and time.monotonic() >= deadline:
+            hint = (
+                f"; secured, only an identity allowed to publish there reaches it (cmd_vel: "
+                f"--as operator, not {args.identity})"
+                if getattr(args, "secure", None)
+                else "; is the subscribing service running, and -e right?"
+            )
+            raise CliError(
+                f"no subscriber matched {key} within {args.wait_timeout:g} s: "
+                f"nothing published{hint}"
+            )
         if not said:
             print(f"Waiting for at least {wanted} matching subscription(s)...", flush=True)
             said = True
-        time.sleep(0.2)
+        time.sleep(0.05)
 
 
 def _publish_loop(pub, payload: bytes, limit: int, rate: float) -> int:

@@ -184,7 +184,7 @@ def test_pub_waits_for_matching_subscribers_and_defaults_to_1_hz(pipeline):
     assert args.rate == 1.0  # ros2 topic pub's default
     nobody = subprocess.Popen(
         [sys.executable, "-m", "odos.cli", "topic", "pub", "-w", "1", "-t", "2", "/test/nobody"]
-        + ["geometry_msgs/msg/Twist", "{}", "-e", endpoint],
+        + ["geometry_msgs/msg/Twist", "{}", "--wait-timeout", "0", "-e", endpoint],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
