@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, odos_cli
+from conftest import ROOT, odos_cli, wait_routed
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
@@ -33,6 +33,7 @@ def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
         stderr=subprocess.PIPE,
         text=True,
     )
+    wait_routed(endpoint, "test/beat", timeout=60)  # hz has subscribed (a loaded machine is slow)
     pub = session.declare_publisher("test/beat")
     stop = time.monotonic() + 2.5
     while time.monotonic() < stop:
@@ -111,8 +112,8 @@ def test_echo_indexes_fields_and_names_keys_under_a_wildcard(pipeline):
     )
     assert one.stdout.splitlines()[0] == "'wheel_left_joint'", one.stdout + one.stderr
     many = odos_cli("topic", "echo", "puzzlebot/*", "--count", "20", "-e", endpoint)
-    heads = {line for line in many.stdout.splitlines() if line.startswith("# puzzlebot/")}
-    assert "# puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
+    heads = {line for line in many.stdout.splitlines() if line.startswith("# /puzzlebot/")}
+    assert "# /puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
 
 
 def test_set_pose_tf_lookup_and_param_commands(pipeline):
