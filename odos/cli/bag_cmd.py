@@ -253,12 +253,7 @@ def play(args: argparse.Namespace) -> int:
         raise CliError(f"--start-offset {args.start_offset}: seconds >= 0")
     topics = [user_key(t, "--topics") for t in args.topics]
     rules = parse_remaps(args.remap)
-    try:
-        messages = list(read_bag(args.bag))
-    except BagError:
-        raise
-    except Exception as exc:  # rosbags raises its own types for unreadable bags
-        raise CliError(f"{args.bag}: cannot read the bag ({exc})") from None
+    messages = list(read_bag(args.bag))
     if not messages:
         raise CliError(f"{args.bag}: no messages")
     duration = (messages[-1][2] - messages[0][2]) / 1e9

@@ -56,10 +56,7 @@ def rmw_form(key: str, domain: int) -> str | None:
 
 def ros_domain(loaded) -> int:
     """The ROS domain of rmw_zenoh keys (ros2.domain_id, or ROS_DOMAIN_ID)."""
-    try:
-        return domain_id(loaded.settings.ros2)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    return domain_id(loaded.settings.ros2)  # a bad ROS_DOMAIN_ID is a ConfigError
 
 
 def subscription_keys(key: str, domain: int) -> list[str]:
