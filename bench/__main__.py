@@ -5,7 +5,20 @@ from __future__ import annotations
 
 import sys
 
-from . import faults, health, imu, latency, noise, offline, ros2, scale, soak, throughput, web
+from . import (
+    faults,
+    health,
+    imu,
+    latency,
+    noise,
+    offline,
+    readers,
+    ros2,
+    scale,
+    soak,
+    throughput,
+    web,
+)
 
 
 def main() -> int:
@@ -15,6 +28,7 @@ def main() -> int:
         ros2,
         throughput,
         offline,
+        readers,
         scale,
         faults,
         health,
