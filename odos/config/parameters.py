@@ -42,6 +42,13 @@ class RouterParameters(_Section):
     listen: Annotated[list[str], _d("endpoints the router listens on")] = field(
         default_factory=lambda: ["tcp/127.0.0.1:7447"]
     )
+    connect: Annotated[
+        list[str],
+        _d(
+            "other routers this one joins (a robot's router joining the external unit's: "
+            "tcp/ecu.local:7447); Zenoh retries until they answer, and again after a drop"
+        ),
+    ] = field(default_factory=list)
 
 
 class EncoderBridgeParameters(SimulationParameters):

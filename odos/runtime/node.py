@@ -236,7 +236,7 @@ class Node:
         process (then the session is closed by whoever opened it, not by this node)."""
         setup_logging()
         self.bus = bus
-        self.owns_session = session is None
+        self.owns_session = bus is None  # a container's components share one
         self.service = service
         self.settings = settings
         self.sections = sections

@@ -40,7 +40,8 @@ def main(argv=None) -> int:
     else:
         listen = s.router.listen
     try:
-        session = open_session(s.zenoh, mode="router", listen=listen, connect=[])
+        # router.connect, never zenoh.connect: a child's configuration connects to this router
+        session = open_session(s.zenoh, mode="router", listen=listen, connect=s.router.connect)
     except ConfigError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:

@@ -1,0 +1,104 @@
+"""Several routers, as robots run: each robot has its own router, joined to the external unit's
+(router.connect), and localisation runs on the unit. The same wheel samples give the same odom
+as through one router, and a robot's router that dies and comes back heals with nothing on the
+unit restarted."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import msgspec
+import pytest
+from conftest import Recorder, client, free_port, service_group, start_router, wait_routed
+
+from schemas import Codec, Header, Time, WheelEncoders
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
+
+ROBOTS = ("robot1", "robot2")
+CODEC = Codec(WheelEncoders)
+
+
+def wheels(k: int, robot: int, base: float) -> bytes:
+    """Sample k of a robot at 100 Hz from ``base`` (s since the epoch: localisation checks
+    stamps against its clock)."""
+    return CODEC.encode(
+        WheelEncoders(
+            header=Header(stamp=Time.from_sec(base + 0.01 * k)),
+            right_speed=2.0 + 0.5 * robot + (k % 5) * 0.1,
+            left_speed=2.0,
+        )
+    )
+
+
+def drive(endpoint: str, robot: int, ks: range, base: float) -> None:
+    """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router)."""
+    key = f"{ROBOTS[robot]}/wheels"
+    wait_routed(endpoint, key, timeout=30)
+    with client(endpoint) as s:
+        pub = s.declare_publisher(key)
+        for k in ks:
+            pub.put(wheels(k, robot, base))
+
+
+def odom_bytes(rec: Recorder, robot: int, n: int) -> list[bytes]:
+    """The odom messages but their stamps (each run has its own base time)."""
+    got = rec.wait(f"{ROBOTS[robot]}/odom", n, 30)
+    return [msgspec.msgpack.encode({**d, "header": d["header"]["frame_id"]}) for _, d, _ in got]
+
+
+def start_unit(group):
+    unit = start_router(group)
+    group.start_service(
+        "localisation", "-e", unit, "-p", "localisation.namespaces=" + ",".join(ROBOTS)
+    )
+    return unit
+
+
+def robot_router(group, unit: str, port: int | None = None) -> str:
+    endpoint = f"tcp/127.0.0.1:{port or free_port()}"
+    group.start_router(endpoint, "-p", f"router.connect={unit}")
+    return endpoint
+
+
+def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_path):
+    n = 30
+    with service_group(tmp_path / "one") as group:
+        unit = start_unit(group)
+        with client(unit) as s:
+            group.wait_alive(s, "*", ["localisation"], count=2)
+            rec = Recorder(s, "*/odom")
+            base = time.time()
+            for robot in (0, 1):
+                drive(unit, robot, range(n), base)
+            one = [odom_bytes(rec, robot, n) for robot in (0, 1)]
+            rec.close()
+
+    with service_group(tmp_path / "three") as group:
+        unit = start_unit(group)
+        robots = [robot_router(group, unit) for _ in ROBOTS]
+        with client(unit) as s:
+            group.wait_alive(s, "*", ["localisation"], count=2)
+            rec = Recorder(s, "*/odom")
+            base = time.time()
+            for robot in (0, 1):
+                drive(robots[robot], robot, range(n), base)
+            three = [odom_bytes(rec, robot, n) for robot in (0, 1)]
+            assert three == one  # the same odom, byte for byte, in the same order
+
+            # robot1's router dies (kill -9) and comes back on its port
+            loc = next(p for name, p in group.procs if name == "localisation")
+            dead = next(p for name, p in group.procs if name == "router" and robots[0] in p.args)
+            dead.send_signal(signal.SIGKILL)
+            dead.wait(10)
+            robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
+            # the robot's clock went on meanwhile: a gap, then samples on the same clock
+            drive(robots[0], 0, range(n, n + 10), time.time() - 0.01 * n)
+            healed = rec.wait("robot1/odom", n + 10, 30)
+            assert loc.poll() is None  # nothing on the unit was restarted
+            # the pose went on from where it was: the samples after the gap extend the same
+            # track (x grows), and no sample was integrated twice
+            xs = [d["pose"]["pose"]["position"]["x"] for _, d, _ in healed]
+            assert len(healed) == n + 10 and xs[-1] > xs[n - 1] > 0
+            rec.close()
