@@ -47,6 +47,7 @@ def compose(*args, env=None):
         (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
         (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
         (["docker-compose.yml", "docker-compose.secure.yml"], {}),
+        (["docker-compose.fleet.yml"], {"ODOS_UNIT_ADDRESS": "127.0.0.1"}),
     ],
 )
 def test_compose_files_are_valid_for_the_real_parser(files, env):
