@@ -47,7 +47,12 @@ def run(args: argparse.Namespace) -> int:
     gt = read_pose_log(args.ground_truth)
     m, est_a, ref = evaluate(est, gt, horizon_s=args.horizon, align=not args.no_align)
     if args.json:
-        print(json.dumps(m.as_dict(), indent=2))
+        # strict JSON: a metric that does not exist (NaN, inf) is null, never NaN
+        finite = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in m.as_dict().items()
+        }
+        print(json.dumps(finite, indent=2, allow_nan=False))
     else:
 
         def f(v, unit):

@@ -41,9 +41,9 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--imu",
         metavar="GYRO",
-        help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
+        help="a gyro log to fuse (turns localisation.imu_fusion=gyro on): t,gz CSV or a "
         "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
-        "without this)",
+        "with -p localisation.imu_fusion=gyro)",
     )
     p.add_argument(
         "--engine",
@@ -75,6 +75,15 @@ def run(args: argparse.Namespace) -> int:
             f"localisation.initial_yaw={float(start.theta[0])!r}",
         ]
     given = flags_from_args(args)
+    if args.imu:  # a gyro given on the command line is meant to be fused
+        if given.get("localisation.imu_fusion", "gyro") != "gyro":
+            raise CliError(
+                f"--imu {args.imu} with localisation.imu_fusion="
+                f"{given['localisation.imu_fusion']}: drop one (--imu turns the gyro fusion on)"
+            )
+        if "localisation.imu_fusion" not in given:
+            args.param = (args.param or []) + ["localisation.imu_fusion=gyro"]
+            print(f"{args.input}: --imu: localisation.imu_fusion=gyro")
     implied = {k: v for k, v in format_defaults(log).items() if k not in given}
     if implied:  # the format says what its samples mean, unless the user said otherwise
         args.param = (args.param or []) + [f"{k}={v}" for k, v in implied.items()]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import threading
 import time
 from collections import defaultdict, deque
@@ -90,12 +91,23 @@ def add_parsers(sub) -> None:
         "echo",
         help="print a transform repeatedly, like tf2_echo",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
+        epilog="examples:\n  odos tf echo map base_footprint 5     (5 prints a second, as "
+        "tf2_echo)\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
         "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)",
     )
     e.add_argument("source")
     e.add_argument("target")
+    e.add_argument(
+        "positional_rate", nargs="?", type=float, metavar="RATE", help="as tf2_echo's: --rate"
+    )
     e.add_argument("--rate", type=float, default=1.0, help="prints per second (default 1)")
+    e.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="give up if the transform is not there within S seconds (0: wait, as tf2_echo)",
+    )
     e.add_argument("--count", type=int, default=0, help="stop after N prints (0: until Ctrl-C)")
     add_zenoh(e)
     e.set_defaults(func=echo)
@@ -139,27 +151,37 @@ def format_transform(tf, at_ns: int) -> str:
 
 
 def echo(args: argparse.Namespace) -> int:
-    if args.rate <= 0:
-        raise CliError(f"--rate {args.rate}: must be > 0")
+    rate = args.positional_rate if args.positional_rate is not None else args.rate
+    if rate <= 0:
+        raise CliError(f"rate {rate}: must be > 0")
     _, session, listener = _listener(args)
     printed = 0
+    said = ""
     try:
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + args.timeout
         while args.count == 0 or printed < args.count:
             with listener.lock:
                 try:
                     tf, at = listener.buffer.lookup_transform(args.source, args.target, 0)
                 except TransformError as exc:
-                    if time.monotonic() > deadline:
-                        raise CliError(f"{type(exc).__name__}: {exc}") from None
+                    reason = f"{type(exc).__name__}: {exc}"
+                    if args.timeout and time.monotonic() > deadline:
+                        raise CliError(reason) from None
                     tf = None
             if tf is None:
+                if reason != said:  # tf2_echo waits for frames that do not exist yet, and says so
+                    print(
+                        f"Waiting for transform {args.source} -> {args.target}: {reason}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    said = reason
                 time.sleep(0.1)
                 continue
             print(format_transform(tf, at), flush=True)
             printed += 1
             if args.count == 0 or printed < args.count:
-                time.sleep(1.0 / args.rate)
+                time.sleep(1.0 / rate)
     finally:
         listener.close()
         session.close()
@@ -229,8 +251,7 @@ def lookup(args: argparse.Namespace) -> int:
     print(
         format_transform(
             RigidTransform(np.array([t.x, t.y, t.z]), np.array([q.x, q.y, q.z, q.w])), at_ns
-        ),
-        end="",
+        )
     )
     return 0
 

@@ -122,7 +122,15 @@ def run(args: argparse.Namespace) -> int:
             f"to join it"
         )
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="odos-logs-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        (log_dir / ".odos-write-test").touch()
+        (log_dir / ".odos-write-test").unlink()
+    except OSError as exc:
+        raise CliError(
+            f"--log-dir {log_dir}: not a folder odos can write ({exc.strerror}); give another "
+            f"--log-dir, or none for a temporary one"
+        ) from None
     # every child reads this one file: nothing the user set can be dropped on the way
     params = log_dir / "odos.toml"
     params.write_text(

@@ -138,6 +138,23 @@ def _merge(root: dict, doc: Mapping, sources: dict, origin: str, notices: list[s
         _set(root, sources, key, value, origin)  # an unknown key is an error naming it
 
 
+def _misspelt_section(var: str, rest: str) -> None:
+    """ODOS_LOCALISATON_KR: a section name one typo away is a mistake, not another program's
+    variable; it stops with the sections listed (and the variable meant, when there is one)."""
+    import difflib
+
+    chunks = rest.split("_")
+    for i in range(1, len(chunks)):
+        prefix, key = "_".join(chunks[:i]), "_".join(chunks[i:])
+        near = difflib.get_close_matches(prefix, list(SECTIONS), n=1, cutoff=0.8)
+        if near:
+            meant = f"{near[0]}.{key}"
+            hint = f"; did you mean {_env_name(meant)}?" if meant in all_keys() else ""
+            raise ConfigError(
+                f"{var}: no section {prefix!r} (the sections: {', '.join(SECTIONS)}){hint}"
+            )
+
+
 def env_values(
     env: Mapping[str, str], notices: list[str] | None = None
 ) -> dict[str, tuple[Any, str]]:
@@ -163,6 +180,7 @@ def env_values(
                 )
             if any(rest.startswith(section + "_") for section in SECTIONS) or rest in TOP_LEVEL:
                 raise ConfigError(f"{var}: unknown environment variable (no such key)")
+            _misspelt_section(var, rest)
             continue
         if key in RENAMED:
             key = _renamed(key, f"env {var}", notices)

@@ -15,6 +15,9 @@ import zenoh
 
 from ..config import ConfigError, ZenohParameters
 
+#: ``<protocol>/<address>[?<metadata>][#<config>]``, as Zenoh's endpoint parser wants it.
+_ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/[^/\s].*$")
+
 
 def zenoh_config(
     p: ZenohParameters,
@@ -35,6 +38,13 @@ def zenoh_config(
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
+    for key, endpoints in (("zenoh.connect (-e)", connect), ("zenoh.listen (-l)", listen)):
+        for endpoint in endpoints or ():
+            if not _ENDPOINT.match(endpoint):
+                raise ConfigError(
+                    f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
+                    f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
+                )
     try:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:
@@ -47,7 +57,7 @@ def zenoh_config(
                 "timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True})
             )
     except Exception as exc:
-        raise ConfigError(f"zenoh: invalid endpoint or mode ({exc})") from None
+        raise ConfigError(f"zenoh: invalid endpoint or mode ({zenoh_reason(exc)})") from None
     return conf
 
 

@@ -5,6 +5,7 @@ that leaves nothing behind, play with topics, remaps and an offset, hz per topic
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 from conftest import Recorder, client, odos_cli, service_group, start_router, wait_routed
@@ -289,3 +290,49 @@ def test_play_selects_topics_remaps_and_starts_at_an_offset(pipeline, tmp_path):
     assert bad.returncode == 2 and "FROM:=TO" in bad.stderr
     none = odos(endpoint, "play", str(bag), "--topics", "/x", "--start-offset", "1")
     assert none.returncode == 2 and "no messages on x after 1.0 s (it lasts 3.9 s" in none.stderr
+
+
+def test_tf_echo_takes_the_positional_rate_and_waits_for_a_frame_that_comes_later(pipeline):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    from schemas import Codec, Header, TFMessage, Time, Transform, TransformStamped, Vector3
+
+    endpoint, session, _ = pipeline
+    echo = subprocess.Popen(
+        [sys.executable, "-m", "odos.cli", "tf", "echo", "base_link", "late_frame", "5"]
+        + ["--count", "2", "-e", endpoint],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first = echo.stderr.readline()
+        assert first.startswith("Waiting for transform base_link -> late_frame: LookupException")
+        codec = Codec(TFMessage)
+        pub = session.declare_publisher("puzzlebot/tf", encoding=codec.encoding)
+        while echo.poll() is None:  # the frame appears now, and keeps coming until it is shown
+            pub.put(
+                codec.encode(
+                    TFMessage(
+                        transforms=[
+                            TransformStamped(
+                                header=Header(stamp=Time.now(), frame_id="base_link"),
+                                child_frame_id="late_frame",
+                                transform=Transform(translation=Vector3(x=1.0)),
+                            )
+                        ]
+                    )
+                )
+            )
+            time.sleep(0.05)  # a 20 Hz publisher, as tf_tree would send it
+        pub.undeclare()
+        out, err = echo.communicate(timeout=30)
+    finally:
+        if echo.poll() is None:
+            echo.kill()
+    assert echo.returncode == 0, err
+    assert out.count("- Translation: [1.000, 0.000, 0.000]") == 2

@@ -68,8 +68,11 @@ def test_tf_and_nodes_commands(pipeline, tmp_path):
     assert png.stat().st_size > 5000 and '"odom" -> "base_footprint"' in dot.read_text()
     chk = odos(endpoint, "tf", "check", "--listen-time", "1")
     assert chk.returncode == 0 and "REP-105 check: ok" in chk.stdout
-    bad = odos(endpoint, "tf", "echo", "map", "nowhere", "--count", "1")
+    bad = odos(endpoint, "tf", "echo", "map", "nowhere", "--count", "1", "--timeout", "2")
     assert bad.returncode == 2 and "LookupException" in bad.stderr
+    assert bad.stderr.startswith("Waiting for transform map -> nowhere: LookupException")
+    lookup = odos(endpoint, "tf", "lookup", "odom", "base_footprint")
+    assert lookup.returncode == 0 and lookup.stdout.endswith("]\n")  # the line ends
     nodes = odos(endpoint, "nodes")
     assert nodes.returncode == 0
     header, *lines = nodes.stdout.splitlines()

@@ -248,3 +248,16 @@ def test_a_services_help_offers_only_the_sections_it_reads(service, capsys):
     if service == "tf_tree":
         assert "--kr" not in out and "--slip-gate" not in out
         assert "--gyro-noise-density" not in out and "--odom-frame-id" in out
+
+
+def test_a_misspelt_section_in_the_environment_stops_with_the_sections_listed():
+    import pytest
+
+    from odos.config import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        load_config(env={"ODOS_LOCALISATON_KR": "1"})
+    text = str(err.value)
+    assert text.startswith("ODOS_LOCALISATON_KR: no section 'localisaton'")
+    assert "localisation, encoder_bridge" in text and "did you mean ODOS_LOCALISATION_KR?" in text
+    assert load_config(env={"ODOS_HOME": "/x"}).settings.ns == "puzzlebot"  # not odos's

@@ -1,0 +1,138 @@
+"""No traceback from any command for any user input (issue 24): every command the parser has
+(walked from the parser, not a hand list) given a wrong file type, a binary file, a folder, a
+missing file, a bad endpoint and a taken log dir answers with one line and exit 2. No command
+here reaches a router: the endpoint given is refused before any session opens."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+
+from odos.cli.main import build_parser, main
+
+BAD_ENDPOINT = "127.0.0.1:7447"  # without tcp/: the mistake users make
+
+
+def leaf_commands(parser: argparse.ArgumentParser, prefix=()):
+    """(command words, its parser) for every command that runs."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield prefix, parser
+        return
+    for name, sub in subs[0].choices.items():
+        yield from leaf_commands(sub, (*prefix, name))
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("inputs")
+    (d / "README.md").write_text("# not a log\n\nsome words, and more words\n")
+    (d / "binary.dat").write_bytes(bytes(range(256)) * 4)
+    (d / "folder").mkdir()
+    return {
+        "wrong file type": str(d / "README.md"),
+        "binary file": str(d / "binary.dat"),
+        "folder": str(d / "folder"),
+        "missing file": str(d / "missing.csv"),
+    }
+
+
+def argv_for(words, parser, value: str, tmp) -> list[str]:
+    argv = list(words)
+    for action in parser._actions:
+        if action.option_strings or action.dest in ("help",):
+            continue
+        if action.type in (float, int):
+            argv.append("1")
+        elif action.nargs in ("*", "+") or action.nargs is None:
+            argv.append(value)
+    if words == ("up",):  # never starts anything: its log dir is taken by a file
+        return ["up", "--log-dir", value if not value.endswith("folder") else str(tmp)]
+    if words == ("certs",):  # writes into a folder of its own, never the shared one
+        argv[-1] = str(tmp / "certs" / "x")
+    if any(o in parser._option_string_actions for o in ("-e", "--connect")):
+        argv += ["-e", BAD_ENDPOINT]
+    return argv
+
+
+def test_every_command_answers_bad_input_with_one_line(inputs, tmp_path, capsys):
+    parser = build_parser()
+    commands = list(leaf_commands(parser))
+    assert len(commands) > 25  # the walk found the commands
+    readme = inputs["wrong file type"]
+    for words, sub in commands:
+        if words == ("router",):
+            cases = {"bad endpoint": ["router", "-l", BAD_ENDPOINT]}
+        elif words == ("up",):
+            cases = {
+                "taken log dir": ["up", "--log-dir", readme],
+                "bad endpoint": ["up", "--no-router", "-e", BAD_ENDPOINT],
+            }
+        else:
+            cases = {what: argv_for(words, sub, v, tmp_path) for what, v in inputs.items()}
+        for what, argv in cases.items():
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # argparse's own one-line refusal
+                code = exc.code
+            except BaseException as exc:  # the bug this test exists for
+                pytest.fail(f"odos {' '.join(argv)} ({what}): {type(exc).__name__}: {exc}")
+            err = capsys.readouterr().err
+            if code == 0:
+                continue  # e.g. certs into a new folder, or --help-like commands
+            lines = err.strip().splitlines()
+            assert code in (1, 2), (argv, code, err)
+            assert lines and "Traceback" not in err, (argv, err)
+            assert ".rs:" not in err and "Json5Err" not in err, (argv, err)
+            assert len(lines) == 1 or argv[0] == "up", (argv, err)
+
+
+def test_a_bad_endpoint_says_what_to_type(capsys):
+    assert main(["nodes", "-e", BAD_ENDPOINT]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "odos nodes: error: zenoh.connect (-e): '127.0.0.1:7447' is not a Zenoh endpoint; "
+        "write <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+    )
+
+
+def test_a_taken_log_dir_is_one_line(inputs, capsys):
+    assert main(["up", "--log-dir", inputs["wrong file type"]]) in (1, 2)
+    err = capsys.readouterr().err
+    assert "--log-dir" in err and "FileExistsError" not in err and "Traceback" not in err
+
+
+def test_eval_json_is_strict_json_with_null_for_what_does_not_exist(tmp_path, capsys):
+    t = np.arange(0.0, 10.0, 0.1)  # 10 s: no error after the 60 s horizon exists
+    rows = "\n".join(f"{x:.1f} {x * 0.1:.4f} 0 0 0 0 0 1" for x in t)
+    (tmp_path / "est.tum").write_text(rows + "\n")
+    (tmp_path / "gt.tum").write_text(rows + "\n")
+    assert main(["eval", str(tmp_path / "est.tum"), str(tmp_path / "gt.tum"), "--json"]) == 0
+    text = capsys.readouterr().out
+
+    def refuse(name):
+        raise ValueError(f"{name} is not JSON")
+
+    metrics = json.loads(text, parse_constant=refuse)
+    assert metrics["error_after_horizon_m"] is None
+    assert metrics["ape_rmse_m"] == pytest.approx(0.0, abs=1e-9)
+    assert all(v is None or not isinstance(v, float) or math.isfinite(v) for v in metrics.values())
+
+
+def test_replay_imu_turns_the_fusion_on_or_refuses_saying_how(tmp_path, capsys):
+    t = np.arange(0.0, 5.0, 0.01)
+    (tmp_path / "wheels.csv").write_text("t,wr,wl\n" + "".join(f"{x:.2f},4.2,3.8\n" for x in t))
+    (tmp_path / "gyro.csv").write_text("t,gz\n" + "".join(f"{x:.3f},0.42\n" for x in t))
+    base = ["replay", str(tmp_path / "wheels.csv"), "--imu", str(tmp_path / "gyro.csv")]
+    assert main([*base, "--out", str(tmp_path / "fused.tum")]) == 0
+    out = capsys.readouterr().out
+    assert "--imu: localisation.imu_fusion=gyro" in out and "gyro over" in out
+    refused = main([*base, "--out", str(tmp_path / "x.tum"), "-p", "localisation.imu_fusion=off"])
+    assert refused == 2
+    err = capsys.readouterr().err
+    assert "--imu" in err and "drop one (--imu turns the gyro fusion on)" in err
+    assert not (tmp_path / "x.tum").exists()
