@@ -13,7 +13,7 @@ import time
 import msgspec
 import pytest
 import zenoh
-from conftest import ROOT, SERVICES, free_port, odos_cli, service_group
+from conftest import ROOT, SERVICES, free_port, node_info, odos_cli, service_group
 
 from odos.config import ZenohParameters
 from odos.runtime import zenoh_config
@@ -257,3 +257,201 @@ def test_odos_up_secure_runs_everything_over_tls(tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
     assert lines and float(lines[-1].split()[-2]) > 50  # odom at 100 Hz, read as monitor
+
+
+def test_a_robots_key_has_no_effect_on_another_robot(tmp_path):
+    """`odos certs --robots robot1,robot2`: robot2's encoder_bridge key feeding robot1's wheels,
+    and robot2's operator key driving or moving robot1, change nothing on robot1 (seen from
+    another session: its pose stays on its ground truth, no fake sample arrives, no command
+    is received), while robot1's own operator moves it and robot2's key feeds robot2."""
+    certs = tmp_path / "certs"
+    made = odos_cli("certs", str(certs), "--robots", "robot1,robot2")
+    assert made.returncode == 0, made.stderr
+    with service_group(tmp_path / "logs") as group:
+        endpoint = f"tls/127.0.0.1:{free_port()}"
+        group.start_router(endpoint, "--secure", str(certs))
+        for name in ("encoder_bridge", "localisation"):  # robot1's own identities, by --ns
+            group.start_service(name, "-e", endpoint, "--secure", str(certs), "--ns", "robot1")
+        with (
+            session_as(certs, "monitor", endpoint) as monitor,
+            session_as(certs / "robot2", "encoder_bridge", endpoint) as rogue,
+            session_as(certs / "robot2", "operator", endpoint) as rogue_op,
+            session_as(certs / "robot1", "operator", endpoint) as op,
+        ):
+            group.wait_alive(monitor, "robot1", ("encoder_bridge", "localisation"))
+            wheels, odom = Seen(monitor, "robot1/wheels"), Seen(monitor, "robot1/odom")
+            truth = Seen(monitor, "robot1/ground_truth")
+            real = wheels.wait(5)[-1]
+            fake = dict(real, right_ticks=real["right_ticks"] + 50_000, left_ticks=0)
+            fake["header"] = dict(real["header"], frame_id="intruder")
+            received = "received robot1/cmd_vel"
+            before = node_info(monitor, "robot1", "encoder_bridge")["counters"].get(received, 0)
+            pub = rogue.declare_publisher("robot1/wheels")
+            cmd = rogue_op.declare_publisher("robot1/cmd_vel")
+            twist = Codec(Twist).encode(Twist(angular=Vector3(z=3.0)))
+            for _ in range(50):
+                pub.put(msgspec.msgpack.encode(fake), encoding="application/msgpack")
+                rogue.put("robot1/wheels", msgspec.msgpack.encode(fake))
+                cmd.put(twist, encoding="application/msgpack;geometry_msgs/msg/Twist")
+            moved = list(rogue_op.get("robot1/localisation/set_pose?x=5;y=5;yaw=0", timeout=2))
+            assert all(r.ok is None for r in moved)
+            n = len(odom.items)
+            odom.wait(n + 100)
+            assert not any(w["header"]["frame_id"] == "intruder" for w in wheels.items)
+            info = node_info(monitor, "robot1", "encoder_bridge")["counters"]
+            assert info.get(received, 0) == before  # no command from robot2's operator
+            last, true = odom.items[-1]["pose"]["pose"]["position"], truth.items[-1]["pose"]
+            assert (
+                math.hypot(last["x"] - true["position"]["x"], last["y"] - true["position"]["y"])
+                < 0.05
+            )
+            assert not any(o["twist"]["twist"]["angular"]["z"] > 2.9 for o in odom.items[n:])
+            # the same actions with the right keys do take effect
+            ok = list(op.get("robot1/localisation/set_pose?x=5;y=5;yaw=0", timeout=3))
+            assert ok and ok[0].ok is not None
+            n = len(odom.items)
+            odom.wait(n + 20)  # samples in flight before the reply came may precede it
+            assert any(
+                math.hypot(
+                    o["pose"]["pose"]["position"]["x"] - 5, o["pose"]["pose"]["position"]["y"] - 5
+                )
+                < 0.3
+                for o in odom.items[n:]
+            )
+            own = Seen(monitor, "robot2/wheels")
+            wait_routed_as(rogue, "robot2/wheels")
+            rogue.put("robot2/wheels", msgspec.msgpack.encode(fake))
+            assert own.wait(1)[0]["header"]["frame_id"] == "intruder"
+            pub.undeclare()
+            cmd.undeclare()
+
+
+def wait_routed_as(session, key, timeout=10.0):
+    pub = session.declare_publisher(key)
+    deadline = time.monotonic() + timeout
+    while not pub.matching_status.matching:
+        assert time.monotonic() < deadline, f"no subscriber of {key} reached this session"
+        time.sleep(0.02)
+    pub.undeclare()
+
+
+def test_ros2_inside_the_acl_end_to_end(tmp_path, monkeypatch):
+    """--secure with ROS 2 (rmw_zenoh): zenoh-ros2-sdk's own ROS 2 publishers, as the `ros2`
+    identity, drive the wheel topics; odom on the ROS key integrates exactly their samples.
+    monitor reads the ROS odom but its own wheel samples (a spin) have no effect."""
+    pytest.importorskip("zenoh_ros2_sdk")
+    import zenoh_ros2_sdk.session as sdk_session
+    from test_ros2_interop import STORE, Collector, rmw_key, wait_for
+    from zenoh_ros2_sdk import ROS2Publisher
+
+    certs = tmp_path / "certs"
+    make_certs(certs)
+    port = free_port()
+    endpoint = f"tls/127.0.0.1:{port}"
+    tls = "transport/link/tls"
+    monkeypatch.setenv(
+        "ZENOH_CONFIG_OVERRIDE",
+        ";".join(
+            [
+                'mode="client"',
+                f'connect/endpoints=["{endpoint}"]',
+                "listen/endpoints=[]",
+                "scouting/multicast/enabled=false",
+                f'{tls}/root_ca_certificate="{certs / "ca.pem"}"',
+                f"{tls}/enable_mtls=true",
+                f'{tls}/connect_certificate="{certs / "ros2.pem"}"',
+                f'{tls}/connect_private_key="{certs / "ros2.key"}"',
+            ]
+        ),
+    )
+    with service_group(tmp_path / "logs") as group:
+        group.start_router(endpoint, "--secure", str(certs))
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(
+                name, "-e", endpoint, "--secure", str(certs), "-p", "ros2.format=rmw_zenoh"
+            )
+        try:
+            with (
+                session_as(certs, "monitor", endpoint) as monitor,
+                session_as(certs, "ros2", endpoint) as ros_side,
+                session_as(certs, "monitor", endpoint) as intruder,
+            ):
+                group.wait_alive(monitor, "puzzlebot", ("encoder_bridge", "localisation"))
+                odom_key = rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry")
+                odom, seen_by_monitor = Collector(ros_side, odom_key), Collector(monitor, odom_key)
+                wheels_native = Seen(monitor, "puzzlebot/wheels")
+                rights = Collector(monitor, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"))
+                lefts = Collector(monitor, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"))
+                pubs = [
+                    ROS2Publisher(
+                        topic=t,
+                        msg_type="std_msgs/msg/Float32",
+                        msg_definition="float32 data",
+                        router_ip="127.0.0.1",
+                        router_port=port,
+                    )
+                    for t in ("/VelocityEncR", "/VelocityEncL")
+                ]
+                wait_for(lambda: all(p.pub.matching_status.matching for p in pubs), what="match")
+                fake_r = intruder.declare_publisher(
+                    rmw_key("/VelocityEncR", "std_msgs/msg/Float32")
+                )
+                fake_l = intruder.declare_publisher(
+                    rmw_key("/VelocityEncL", "std_msgs/msg/Float32")
+                )
+                spin = [
+                    STORE.serialize_cdr(
+                        STORE.types["std_msgs/msg/Float32"](data=v), "std_msgs/msg/Float32"
+                    )
+                    for v in (9.0, -9.0)
+                ]
+                n = 60
+                for _ in range(n):
+                    pubs[0].publish(data=4.0)
+                    pubs[1].publish(data=4.0)
+                    for fake, cdr in zip(
+                        (fake_r, fake_l), spin, strict=True
+                    ):  # a spin, from monitor
+                        fake.put(bytes(cdr), attachment=bytes(33))
+                    time.sleep(0.01)
+                rights.wait(n)
+                lefts.wait(n)
+                assert len(rights.items) == len(lefts.items) == n  # the peer's samples only
+
+                def ros_odom():
+                    return [
+                        STORE.deserialize_cdr(p, "nav_msgs/msg/Odometry") for p, _ in odom.items
+                    ]
+
+                def stamp(h):
+                    return (h["sec"], h["nanosec"]) if isinstance(h, dict) else (h.sec, h.nanosec)
+
+                # until the odom of the last wheel pair is out on the ROS key
+                wait_for(
+                    lambda: (
+                        wheels_native.items
+                        and odom.items
+                        and stamp(ros_odom()[-1].header.stamp)
+                        == stamp(wheels_native.items[-1]["header"]["stamp"])
+                    ),
+                    what="the odom of the last wheel pair",
+                )
+                counters = node_info(monitor, "puzzlebot", "encoder_bridge")["counters"]
+                assert counters["received /VelocityEncR"] == counters["received /VelocityEncL"] == n
+                assert seen_by_monitor.items  # monitor reads the ROS odom
+                msgs = ros_odom()
+                first, last = msgs[0], msgs[-1]
+                dt = (
+                    last.header.stamp.sec
+                    - first.header.stamp.sec
+                    + (last.header.stamp.nanosec - first.header.stamp.nanosec) / 1e9
+                )
+                # the peer's straight run, integrated: x = R * 4 rad/s * the time it covered
+                # (monitor's spin would have turned it)
+                assert dt > 0.3 and last.pose.pose.position.x == pytest.approx(
+                    0.05 * 4 * dt, abs=1e-6
+                )
+                assert last.pose.pose.position.y == 0 and last.pose.pose.orientation.z == 0
+        finally:
+            if sdk_session.ZenohSession._instance is not None:
+                sdk_session.ZenohSession._instance.close()
