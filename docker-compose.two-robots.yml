@@ -19,9 +19,10 @@ x-env2: &env2
   ODOS_NS: robot2
 
 x-health: &health
-  # the service rewrites ODOS_HEALTH_FILE every second while no handler is stuck: a shell reads
-  # its age (no Python, no Zenoh session per check), and a foreign token cannot fake it
-  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health) )) -lt 5"]
+  # the service rewrites its own health file, ODOS_HEALTH_FILE.<ns>.<service> (one per process,
+  # never shared), every second while no handler is stuck: a shell reads its age (no Python, no
+  # Zenoh session per check), and a foreign token cannot fake it
+  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health.*) )) -lt 5"]
   interval: 5s
   timeout: 4s
   retries: 5

@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from odos.runtime import health_path
+
 from .common import ROOT, Cluster, save, session, table
 
 RUNS = 10
@@ -31,9 +33,10 @@ def _cost(cmd: list[str]) -> dict:
 
 
 def main(argv=None) -> int:
-    health = Path(tempfile.mkdtemp()) / "odos.health"
+    given = Path(tempfile.mkdtemp()) / "odos.health"
+    health = Path(health_path(str(given), "puzzlebot", "localisation"))  # its own file
     with Cluster() as c:
-        c.service("localisation", "-p", f"health_file={health}")
+        c.service("localisation", "-p", f"health_file={given}")
         with session(c.endpoint) as s:
             c.wait_alive(s, "puzzlebot", ["localisation"])
         while not health.exists():

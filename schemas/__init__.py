@@ -1,7 +1,17 @@
 """odos's contract: ROS-shaped messages, their wire codec and the key expressions."""
 
 from .codec import Codec, DecodeError, encoding_for, to_builtins, type_from_encoding
-from .keys import DEFAULT_NS, INFO_ALL, LIVELINESS_ALL, Keys, info_key, liveliness_key, validate_ns
+from .keys import (
+    DEFAULT_NS,
+    INFO_ALL,
+    LIVELINESS_ALL,
+    Keys,
+    info_key,
+    is_instance,
+    liveliness_key,
+    parse_instance_key,
+    validate_ns,
+)
 from .messages import (
     MESSAGE_TYPES,
     Float32,
@@ -37,6 +47,8 @@ __all__ = [
     "LIVELINESS_ALL",
     "Keys",
     "info_key",
+    "is_instance",
+    "parse_instance_key",
     "liveliness_key",
     "validate_ns",
     "MESSAGE_TYPES",

@@ -92,14 +92,37 @@ class Keys:
         }
 
 
-def liveliness_key(ns: str, service: str, pid: int) -> str:
-    """Liveliness token of one running service."""
-    return f"odos/alive/{ns}/{service}/{pid}"
+#: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),
+#: unique across restarts and hosts. A pid is not an identity: every container is pid 1.
+_INSTANCE_RE = re.compile(r"^[0-9a-f]{1,32}$")
 
 
-def info_key(ns: str, service: str, pid: int) -> str:
-    """Queryable answering a NodeInfo for one running service."""
-    return f"odos/info/{ns}/{service}/{pid}"
+def is_instance(text: str) -> bool:
+    """Whether ``text`` has the shape of an odos instance id (a Zenoh session id)."""
+    return bool(_INSTANCE_RE.match(text))
+
+
+def liveliness_key(ns: str, service: str, instance: str) -> str:
+    """Liveliness token of one running service instance (``instance``: its Zenoh session id;
+    ``*`` to match every instance)."""
+    return f"odos/alive/{ns}/{service}/{instance}"
+
+
+def info_key(ns: str, service: str, instance: str) -> str:
+    """Queryable answering a NodeInfo for one running service instance."""
+    return f"odos/info/{ns}/{service}/{instance}"
+
+
+def parse_instance_key(key: str) -> tuple[str, str, str] | None:
+    """(ns, service, instance) of an ``odos/alive/...`` or ``odos/info/...`` key, or None when
+    the key does not have the shape odos gives it (a token odos did not make)."""
+    parts = key.split("/")
+    if len(parts) < 5 or parts[0] != "odos" or parts[1] not in ("alive", "info"):
+        return None
+    ns, service, instance = "/".join(parts[2:-2]), parts[-2], parts[-1]
+    if not (_NS_RE.match(ns) and re.match(r"^[a-z_]+$", service) and is_instance(instance)):
+        return None
+    return ns, service, instance
 
 
 LIVELINESS_ALL = "odos/alive/**"

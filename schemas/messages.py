@@ -256,6 +256,7 @@ class NodeInfo(_Msg):
     service: str
     ns: str
     host: str
+    #: the process id on its host (for display: in a container it is 1; never an identity)
     pid: int
     version: str
     started: float
@@ -266,6 +267,9 @@ class NodeInfo(_Msg):
     busy_s: float = 0.0
     #: what it does on which keys: {"publishes" | "subscribes" | "serves": {key: ROS type}}
     endpoints: dict[str, dict[str, str]] = msgspec.field(default_factory=dict)
+    #: the instance's identity: its Zenoh session id, unique across restarts and hosts (the last
+    #: chunk of its liveliness and info keys)
+    instance: str = ""
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

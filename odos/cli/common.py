@@ -7,7 +7,7 @@ import sys
 
 import zenoh
 
-from schemas import INFO_ALL, Codec, NodeInfo
+from schemas import INFO_ALL, Codec, NodeInfo, info_key
 
 from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
 from ..ros2 import qos_of_topic
@@ -72,10 +72,13 @@ def collect_nodes(session: zenoh.Session, timeout: float) -> list[NodeInfo]:
     ):
         if reply.ok is not None:
             try:
-                out.append(codec.decode(reply.ok.payload.to_bytes()))
+                info = codec.decode(reply.ok.payload.to_bytes())
             except ValueError:
                 continue
-    return sorted(out, key=lambda n: (n.ns, n.service, n.pid))
+            # an answer counts only for the instance its key names (a stranger's is not it)
+            if info_key(info.ns, info.service, info.instance) == str(reply.ok.key_expr):
+                out.append(info)
+    return sorted(out, key=lambda n: (n.ns, n.service, n.instance))
 
 
 def latched_keys(session: zenoh.Session, key_expr: str) -> list[str]:

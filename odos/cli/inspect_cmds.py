@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
 
 from schemas import Codec, Keys, NodeInfo, Odometry, info_key
 
@@ -182,65 +183,80 @@ def certs(args: argparse.Namespace) -> int:
 
 
 def probe(args: argparse.Namespace) -> int:
-    """Healthy = a liveliness token of the service AND an answer from that very process (its
-    info queryable, with its pid), within the timeout, with no handler stuck for more than
-    --max-busy seconds. A foreign token alone does not pass; on a secured router the ACL lets
-    only the service's own identity declare either."""
+    """Healthy = a liveliness token of the service AND an answer from that very instance (its
+    info queryable, with its instance id: a Zenoh session id, never a pid, which is 1 in every
+    container), within the timeout, with no handler stuck for more than --max-busy seconds. A
+    foreign token alone does not pass; a token odos did not make (another shape) is ignored; on
+    a secured router the ACL lets only the service's own identity declare either."""
     loaded = load(args)
     codec = Codec(NodeInfo)
     ns = loaded.settings.ns
     problem = f"no liveliness token in ns {ns!r}"
+    ignored: Counter = Counter()
     with client_session(loaded) as session:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
-            for _, service, pid in alive(session, ns, args.service, timeout=0.5):
+            for _, service, instance in alive(
+                session, ns, args.service, timeout=0.5, ignored=ignored
+            ):
                 replies = [
                     r.ok
-                    for r in session.get(info_key(ns, service, pid), timeout=1.0)
+                    for r in session.get(info_key(ns, service, instance), timeout=1.0)
                     if r.ok is not None
                 ]
                 try:
                     info = codec.decode(replies[0].payload.to_bytes()) if replies else None
                 except ValueError:
                     info = None
-                if info is None or (info.service, info.pid) != (service, pid):
-                    problem = f"a token for pid {pid}, but no answer from that process"
+                if info is None or (info.service, info.instance) != (service, instance):
+                    problem = f"a token for instance {instance}, but no answer from it"
                 elif info.busy_s > args.max_busy:
-                    problem = f"pid {pid} is stuck in a handler for {info.busy_s:.1f} s"
+                    problem = f"instance {instance} is stuck in a handler for {info.busy_s:.1f} s"
                 else:
-                    print(f"{args.service}: alive (pid {pid})")
+                    print(f"{args.service}: alive (instance {instance}, pid {info.pid})")
                     return 0
             time.sleep(0.1)
+    if ignored:
+        problem += f" ({sum(ignored.values())} tokens odos did not make ignored)"
     print(f"{args.service}: {problem}")
     return 1
 
 
 def nodes(args: argparse.Namespace) -> int:
-    """The live services from their liveliness tokens; host, version and counters from their
-    info queryables (a service whose info does not answer in time is still listed)."""
+    """The live services from their liveliness tokens, one row per instance (its Zenoh session
+    id, unique across restarts and hosts; the pid is shown, but in a container every pid is
+    1); host, version and counters from that instance's info queryable. A token whose
+    instance does not answer in time is still listed, marked; tokens odos did not make (another
+    shape) are ignored and counted."""
     session = client_session(load(args))
+    ignored: Counter = Counter()
     try:
-        tokens = alive(session, timeout=args.timeout)
-        infos = {(n.ns, n.service, n.pid): n for n in collect_nodes(session, args.timeout)}
+        tokens = alive(session, timeout=args.timeout, ignored=ignored)
+        infos = {(n.ns, n.service, n.instance): n for n in collect_nodes(session, args.timeout)}
     finally:
         session.close()
     if not tokens:
         raise CliError("no odos service is alive; is `odos up` running and -e right?")
     print(
-        f"{'NANOSECONDS_PER_SECOND':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
-        f"  COUNTERS"
+        f"{'NAMESPACE':<12} {'SERVICE':<15} {'INSTANCE':<12} {'HOST':<16} {'PID':>7} "
+        f"{'VERSION':<8} {'UPTIME':>8}  COUNTERS"
     )
     now = time.time()
-    for ns, service, pid in sorted(tokens):
-        n = infos.get((ns, service, pid))
+    for ns, service, instance in sorted(tokens):
+        n = infos.get((ns, service, instance))
         if n is None:
-            print(f"{ns:<12} {service:<15} {'?':<16} {pid:>7} {'?':<8} {'?':>8}  (no info reply)")
+            print(
+                f"{ns:<12} {service:<15} {instance[:12]:<12} {'?':<16} {'?':>7} {'?':<8} "
+                f"{'?':>8}  (no info reply from this instance)"
+            )
             continue
         counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
         print(
-            f"{ns:<12} {service:<15} {n.host[:16]:<16} {pid:>7} {n.version:<8} "
-            f"{now - n.started:7.0f}s  {counters}"
+            f"{ns:<12} {service:<15} {instance[:12]:<12} {n.host[:16]:<16} {n.pid:>7} "
+            f"{n.version:<8} {now - n.started:7.0f}s  {counters}"
         )
+    if ignored:
+        print(f"({sum(ignored.values())} liveliness tokens odos did not make ignored)")
     return 0
 
 

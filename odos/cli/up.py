@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -25,10 +26,17 @@ from pathlib import Path
 
 import msgspec
 
-from schemas import Codec, DecodeError, Keys, Odometry
+from schemas import Codec, DecodeError, Keys, Odometry, is_instance
 
 from ..config import LoadedConfig, Settings, to_toml
-from ..runtime import ProcessGroupError, Respawner, ServiceGroup, alive, port_in_use
+from ..runtime import (
+    ProcessGroupError,
+    Respawner,
+    ServiceGroup,
+    alive,
+    health_path,
+    port_in_use,
+)
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
@@ -73,9 +81,12 @@ def add_parser(sub) -> None:
 
 def child_settings(settings: Settings, endpoint: str, log_dir: Path | None = None) -> Settings:
     """What every child runs with: the effective configuration, connected to the router; a
-    restarted localisation continues from the state it keeps in the log folder."""
+    restarted localisation continues from the state it keeps in the log folder, and each child
+    keeps its own health file there (unless health_file is set: each derives its own from it)."""
     zenoh_p = msgspec.structs.replace(settings.zenoh, connect=[endpoint], listen=[])
     out = msgspec.structs.replace(settings, zenoh=zenoh_p)
+    if log_dir is not None and not settings.health_file:
+        out = msgspec.structs.replace(out, health_file=str(log_dir / "health"))
     if log_dir is not None and not settings.localisation.state_file:
         out = msgspec.structs.replace(
             out,
@@ -117,15 +128,19 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     code = 0
     session = None
+    health_file = child_settings(s, endpoint, log_dir).health_file
+    health = {name: health_path(health_file, s.ns, name) for name in ("router", *SERVICES)}
     try:
-        router_pid = None
         if not args.no_router:
-            router_pid = group.start_router(endpoint, "--params-file", str(params), *secure).pid
+            started = time.time()
+            group.start_router(endpoint, "--params-file", str(params), *secure)
         for name in SERVICES:  # with --secure, each with its own identity
             group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(LoadedConfig(child_settings(s, endpoint)))
-        if router_pid is not None:
-            _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)
+        if not args.no_router:
+            _wait_own_router(
+                session, s.ns, health["router"], started, group, args.startup_timeout, stop
+            )
         group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
         print(
             f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
@@ -136,6 +151,14 @@ def run(args: argparse.Namespace) -> int:
             on_restart=lambda name, code, _: print(
                 f"odos up: {name} exited with code {code}; restarted", file=sys.stderr, flush=True
             ),
+            health=health,
+            on_hung=lambda name, age: print(
+                f"odos up: {name} stopped answering (health file {age:.1f} s old); killing "
+                f"and restarting it",
+                file=sys.stderr,
+                flush=True,
+            ),
+            keep_trying=("router",),  # every service needs it: as long as it can be started
         )
         code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration)
     except (CliError, ProcessGroupError) as exc:
@@ -153,29 +176,74 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _wait_own_router(
-    session, ns: str, pid: int, group: ServiceGroup, timeout: float, stop: threading.Event
+    session,
+    ns: str,
+    health: str,
+    started: float,
+    group: ServiceGroup,
+    timeout: float,
+    stop: threading.Event,
 ) -> None:
-    """The router's liveliness token with the pid of the router this command started: a router
-    that another program runs on the same port does not count."""
+    """The liveliness token of the router this command started, by its instance id (its Zenoh
+    session id, which it writes in its health file): a router that another program runs on the
+    same port does not count, and neither does a pid (every container is pid 1)."""
     deadline = time.monotonic() + timeout
     while not stop.is_set():
         group.check_running()
-        if any(service == "router" and p == pid for _, service, p in alive(session, ns)):
+        instance = _instance_in(health, started)
+        if instance and any(
+            service == "router" and i == instance for _, service, i in alive(session, ns)
+        ):
             return
         if time.monotonic() > deadline:
-            raise CliError(f"the router started here (pid {pid}) is not the one at the endpoint")
+            raise CliError(
+                f"the router started here (instance {instance or '?'}) is not the one at the "
+                f"endpoint"
+            )
         time.sleep(0.05)
+
+
+def _instance_in(health: str, since: float) -> str:
+    """The instance id in a health file written since ``since`` (``service pid instance t``)."""
+    try:
+        if os.stat(health).st_mtime < since - 1.0:
+            return ""
+        with open(health) as fh:
+            parts = fh.read(200).split()
+    except OSError:
+        return ""
+    return parts[2] if len(parts) == 4 and is_instance(parts[2]) else ""
+
+
+class ArrivalRate:
+    """Arrival times of a stream: appended on a Zenoh thread, read on the main thread, so every
+    access takes the lock (iterating a deque another thread appends to raises)."""
+
+    def __init__(self, window_s: float = 2.0, maxlen: int = 200):
+        self.window_s = window_s
+        self._times: deque = deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+
+    def add(self, t: float) -> None:
+        with self._lock:
+            self._times.append(t)
+
+    def rate(self, now: float) -> float:
+        """Samples per second over the last window_s seconds."""
+        with self._lock:
+            recent = [t for t in self._times if now - t < self.window_s]
+        return (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
 
 
 def _show_pose(
     session, keys: Keys, respawner: Respawner, stop: threading.Event, duration: float
 ) -> int:
     codec = Codec(Odometry)
-    arrivals: deque = deque(maxlen=200)
+    arrivals = ArrivalRate()
     latest: list = [None]
 
     def on_odom(sample) -> None:
-        arrivals.append(time.monotonic())
+        arrivals.add(time.monotonic())
         latest[0] = sample.payload.to_bytes()
 
     sub = session.declare_subscriber(keys.odom, on_odom)
@@ -198,8 +266,7 @@ def _show_pose(
                 continue
             p = msg.pose.pose
             yaw = yaw_of(p.orientation)
-            recent = [t for t in arrivals if now - t < 2.0]
-            rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+            rate = arrivals.rate(now)
             line = (
                 f"x {p.position.x:+8.3f} m  y {p.position.y:+8.3f} m  "
                 f"theta {math.degrees(wrap_angle(yaw)):+7.1f} deg  "

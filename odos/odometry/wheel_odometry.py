@@ -121,6 +121,11 @@ class WheelOdometry:
         self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
         self._candidates: list = []  # refused samples that may be a new stream
         self._wheel_speed_smoothed = (0.0, 0.0)  # rad/s, |speed| of each wheel, low-passed
+        #: the source instance the reference belongs to (an encoder_bridge's instance id; None:
+        #: samples that name none) and whether this process has seen it continue the reference
+        #: (a restored reference is not confirmed until that same instance sends again)
+        self.source: str | None = None
+        self._source_confirmed = True
         if self.gyro is not None:
             self.gyro.reset()
 
@@ -131,6 +136,30 @@ class WheelOdometry:
         self.stamp = self._offset = None
         self._candidates.clear()
         self.counters["source restarts"] += 1
+
+    def accept_source(self, source: str | None) -> str:
+        """Before a sample from ``source`` (the sending instance's id, None when it names none):
+        a sample of another instance than the reference's, or (after a restore) any sample
+        that is not provably from the instance the restored reference belongs to, makes its
+        sample the reference: the pose is kept, nothing is integrated across the change.
+        Returns why the reference was dropped, or ''."""
+        if source == self.source and (self._source_confirmed or source is not None):
+            self._source_confirmed = True
+            return ""
+        if source is None and self._source_confirmed:
+            return ""  # a sample that names no instance: the usual rules (clock, speed) judge it
+        if self.stamp is None:  # no reference yet: nothing to drop
+            self.source, self._source_confirmed = source, True
+            return ""
+        before = self.source
+        self.source_restarted()
+        self.source = source
+        self._source_confirmed = True
+        return (
+            f"encoder source {source or 'without an instance id'} is not the instance "
+            f"{before or 'without an instance id'} the reference belongs to: its first sample "
+            f"is the reference (the pose is kept)"
+        )
 
     def set_pose(self, x: float, y: float, yaw: float) -> None:
         """Move the estimate (like diff_drive's ~/set_odometry). The encoder reference is kept,
@@ -155,6 +184,7 @@ class WheelOdometry:
         "_ref_angles",
         "_pending_speeds",
         "_offset",
+        "source",
     )
 
     def snapshot(self) -> dict:
@@ -166,21 +196,23 @@ class WheelOdometry:
             state["gyro"] = self.gyro.snapshot()
         return state
 
-    def restore(self, state: dict) -> None:
-        """Continue from a snapshot. The next position sample bridges the outage exactly (its
-        increment from the saved reference); speeds across it are not bridged (a gap)."""
+    def restore(self, state) -> None:
+        """Continue from a snapshot (a dict, or an OdometryState already checked): every field
+        is checked first and nothing is applied when one is wrong (StateFileError, a
+        ValueError). The next sample of the instance the reference belongs to bridges the
+        outage exactly (its increment from the saved reference); any other source's first
+        sample is the reference; speeds across the outage are not bridged (a gap)."""
+        from .state import OdometryState, validate_snapshot
+
+        checked = state if isinstance(state, OdometryState) else validate_snapshot(state)
+        if self.gyro is not None and checked.gyro is not None:
+            self.gyro.restore(checked.gyro)  # checked: 19 finite values, so this cannot fail
         for name in self._STATE:
-            value = state.get(name)
-            if isinstance(value, list):
-                value = tuple(value)
-            setattr(self, name, value)
-        for name, value in (("x", self.x), ("y", self.y), ("theta", self.theta)):
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"state: {name} = {value!r} is not a finite number")
-        if len(self.cov6) != 6:
-            raise ValueError(f"state: cov6 has {len(self.cov6)} entries, expected 6")
-        if self.gyro is not None and state.get("gyro") is not None:
-            self.gyro.restore(state["gyro"])
+            setattr(self, name, getattr(checked, name))
+        self.cov6 = tuple(float(v) for v in checked.cov6)
+        self.theta = float(wrap_angle(self.theta))
+        self._candidates.clear()
+        self._source_confirmed = False
 
     @property
     def pose(self) -> tuple[float, float, float]:

@@ -1,12 +1,23 @@
 """The only place in the library that imports zenoh: the session helper, Node (typed pub/sub,
 liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
 
-from .node import PUBLISHER_OPTIONS, Node, TypedPublisher, query_parameters, setup_logging
+from .node import (
+    LATCHED_PUBLISHER_OPTIONS,
+    PUBLISHER_OPTIONS,
+    Node,
+    TypedPublisher,
+    answering,
+    health_path,
+    query_parameters,
+    setup_logging,
+    source_of,
+)
 from .processes import (
     ProcessGroupError,
     Respawner,
     ServiceGroup,
     alive,
+    die_with_parent,
     endpoint_address,
     port_in_use,
     terminate,
@@ -15,7 +26,11 @@ from .service import load_or_exit, service_main, service_parser
 from .session import open_session, zenoh_config, zenoh_reason
 
 __all__ = [
+    "LATCHED_PUBLISHER_OPTIONS",
     "PUBLISHER_OPTIONS",
+    "answering",
+    "health_path",
+    "source_of",
     "Node",
     "TypedPublisher",
     "query_parameters",
@@ -24,6 +39,7 @@ __all__ = [
     "Respawner",
     "ServiceGroup",
     "alive",
+    "die_with_parent",
     "endpoint_address",
     "port_in_use",
     "terminate",

@@ -9,6 +9,7 @@ blocks in them.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
@@ -24,14 +25,23 @@ from typing import Generic, TypeVar
 import msgspec
 import zenoh
 
-from schemas import Codec, Keys, NodeInfo, info_key, liveliness_key, type_from_encoding
+from schemas import (
+    Codec,
+    Keys,
+    NodeInfo,
+    info_key,
+    is_instance,
+    liveliness_key,
+    parse_instance_key,
+    type_from_encoding,
+)
 from schemas.codec import DecodeError, shorten
 from schemas.messages import _Msg
 
 from .. import __version__
 from ..config import Settings
+from .processes import die_with_parent
 from .session import open_session
-import contextlib
 
 M = TypeVar("M", bound=_Msg)
 
@@ -55,25 +65,44 @@ def reason_kind(reason: str) -> str:
     return re.sub(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])", "N", head)[:80]
 
 
-#: odos never drops what it produced: under congestion a put waits instead of dropping (Zenoh's
-#: default for put is DROP). Odometry is cumulative and ROS users expect reliable odom and tf.
-PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
+#: Streaming outputs (odom, tf, joint_states, wheels, imu, ground_truth) are published from Zenoh
+#: callbacks, where nothing may block: under congestion (a subscriber that stopped reading) a put
+#: drops instead of waiting, so one stalled peer cannot stall the wheel callback, the pose, or
+#: every other subscriber. The transport stays reliable; only a full queue drops. Odometry from
+#: cumulative ticks loses no distance with a dropped wheel sample, and each odom holds the whole
+#: pose, so the next one replaces a dropped one.
+PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.DROP}
+#: What never drops: latched outputs (tf_static, robot_description) published outside callbacks.
+LATCHED_PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 
 class TypedPublisher(Generic[M]):
     """A Struct publisher on a native key; ``mirrors`` get the same Struct (the ROS 2 topic of
     the same data, when ros2.format is on), so a service publishes once."""
 
-    def __init__(self, session: zenoh.Session, key: str, msg_type: type[M], mirrors=()):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        msg_type: type[M],
+        mirrors=(),
+        latched: bool = False,
+        source: str = "",
+    ):
+        """``source``: the publishing instance's id, sent as the attachment of every sample, so
+        a subscriber knows which instance (not which pid) a sample comes from."""
         self.key = key
         self.codec = Codec(msg_type)
         self.mirrors = list(mirrors)
+        self._attachment = source.encode() if source else None
         self._pub = session.declare_publisher(
-            key, encoding=zenoh.Encoding(self.codec.encoding), **PUBLISHER_OPTIONS
+            key,
+            encoding=zenoh.Encoding(self.codec.encoding),
+            **(LATCHED_PUBLISHER_OPTIONS if latched else PUBLISHER_OPTIONS),
         )
 
     def put(self, msg: M) -> None:
-        self._pub.put(self.codec.encode(msg))
+        self._pub.put(self.codec.encode(msg), attachment=self._attachment)
         for mirror in self.mirrors:
             mirror.put(msg)
 
@@ -82,20 +111,24 @@ class TypedPublisher(Generic[M]):
         return self._pub.matching_status.matching
 
     def put_bytes(self, payload: bytes) -> None:
-        self._pub.put(payload)
+        self._pub.put(payload, attachment=self._attachment)
 
 
 class Node:
     """One running service."""
 
     def __init__(self, service: str, settings: Settings, session: zenoh.Session | None = None):
+        die_with_parent()
         setup_logging()
         self.service = service
         self.settings = settings
         self.keys = Keys(settings.ns)
         self.log = logging.getLogger(f"odos.{service}")
+        #: written only under ``lock`` (Zenoh calls back on several threads)
         self.counters: Counter[str] = Counter()
-        self.lock = threading.Lock()
+        #: one message at a time reaches the core, and every counter and warning is taken under
+        #: it; reentrant, since a handler holding it rejects and counts too
+        self.lock = threading.RLock()
         self.stop_event = threading.Event()
         self.started = time.time()
         self._warned: dict[str, list] = {}
@@ -108,7 +141,13 @@ class Node:
         self.session = session or open_session(
             settings.zenoh, timestamping=settings.ros2.format != "off"
         )
+        #: this instance's identity: its Zenoh session id, unique across restarts and hosts
+        #: (a pid is not: every container is pid 1); the last chunk of its liveliness and info
+        #: keys, and the attachment of every sample it publishes
+        self.instance = str(self.session.info.zid())
         self._entities: list = []
+        self._closers: list[Callable[[], None]] = []
+        self._checked_unique: set[str] = set()
         self._ros2_links: dict = {}
         self._ros2_ids = itertools.count(0)
         self.namespaces = [settings.ns]  # announced with a liveliness token each
@@ -116,16 +155,28 @@ class Node:
     # --- entities ---------------------------------------------------------------------------
 
     def publisher(
-        self, key: str, msg_type: type[M], ros2_topic: str = "", settings: Settings | None = None
+        self,
+        key: str,
+        msg_type: type[M],
+        ros2_topic: str = "",
+        settings: Settings | None = None,
+        latched: bool = False,
     ) -> TypedPublisher[M]:
         """A native publisher; with ``ros2_topic`` (a field of odos.ros2.Ros2Topics: odom, tf,
-        ...) and ros2.format on, it also publishes on that ROS 2 topic of ``settings``' robot."""
+        ...) and ros2.format on, it also publishes on that ROS 2 topic of ``settings``' robot.
+        ``latched`` outputs never drop under congestion (see PUBLISHER_OPTIONS)."""
         link = self.ros2(settings or self.settings) if ros2_topic else None
         mirrors = [link.publisher(getattr(link.topics, ros2_topic))] if link else []
-        pub = TypedPublisher(self.session, key, msg_type, mirrors)
+        pub = TypedPublisher(
+            self.session, key, msg_type, mirrors, latched=latched, source=self.instance
+        )
         self._entities.append(pub._pub)
         self.endpoints["publishes"][key] = msg_type.ros_type
         return pub
+
+    def on_close(self, closer: Callable[[], None]) -> None:
+        """Call ``closer`` when the node closes (before its session does)."""
+        self._closers.append(closer)
 
     def keep(self, entity) -> None:
         """Undeclare ``entity`` (a subscriber, a token, ...) when the node closes."""
@@ -147,11 +198,19 @@ class Node:
         """Node and entity ids of this session's ROS 2 graph entities (one counter, as rmw)."""
         return next(self._ros2_ids)
 
-    def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None]) -> None:
+    def subscribe(
+        self,
+        key: str,
+        msg_type: type[M],
+        handler: Callable[[M], None],
+        with_source: bool = False,
+    ) -> None:
+        """``with_source``: the handler gets (msg, source), source being the publishing odos
+        instance's id from the sample's attachment, or None for a sample odos did not publish
+        (no attachment, or one of another shape: never trusted as an identity)."""
         codec = Codec(msg_type)
         self.endpoints["subscribes"][key] = msg_type.ros_type
         received = f"received {key}"
-        counters = self.counters
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -166,8 +225,8 @@ class Node:
             except DecodeError as exc:
                 self.reject(str(sample.key_expr), str(exc))
                 return
-            counters[received] += 1
-            self._call(handler, msg, key)
+            arg = (msg, source_of(sample)) if with_source else msg
+            self._call(handler, arg, key, count=received)
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
@@ -210,33 +269,47 @@ class Node:
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
-    def call_handler(self, handler, arg, key: str) -> None:
-        """Run a handler under the node's lock; a bug in it is logged and counted, never fatal."""
-        self._call(handler, arg, key)
+    def call_handler(self, handler, arg, key: str, count: str = "") -> None:
+        """Run a handler under the node's lock (adding one to the counter ``count``, if given);
+        a bug in it is logged and counted, never fatal."""
+        self._call(handler, arg, key, count)
 
-    def _call(self, handler, arg, key: str) -> None:
+    def _call(self, handler, arg, key: str, count: str = "") -> None:
         try:
             with self.lock:
+                if count:
+                    self.counters[count] += 1
                 self._busy_since = time.monotonic()
                 try:
                     handler(arg)
                 finally:
                     self._busy_since = None
         except Exception:  # a bug in a handler must not kill the service: log it, count it
-            self.counters["handler errors"] += 1
+            with self.lock:
+                self.counters["handler errors"] += 1
             self.log.exception("handler for %s failed", key)
 
     def reject(self, key: str, reason: str) -> None:
         """Count one bad input under its reason (``rejected <key>: <kind>``) and log it through
         the rate limit: the first of each reason at once, then at most one line per reason every
         LOG_INTERVAL_S with the count since. Values are cut to a few dozen characters."""
-        self.counters["rejected"] += 1
         kind = reason_kind(reason)
-        self.counters[f"rejected {key}: {kind}"] += 1
-        self.warn_limited(f"{key} {kind}", f"rejected input on {key}: {shorten(reason, 300)}")
+        with self.lock:  # also called from Zenoh threads outside any handler
+            self.counters["rejected"] += 1
+            self.counters[f"rejected {key}: {kind}"] += 1
+            self.warn_limited(f"{key} {kind}", f"rejected input on {key}: {shorten(reason, 300)}")
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Add to a counter from any thread."""
+        with self.lock:
+            self.counters[name] += n
 
     def warn_limited(self, reason: str, text: str) -> None:
         """A warning that a flood cannot turn into a flood of log lines."""
+        with self.lock:
+            self._warn_limited(reason, text)
+
+    def _warn_limited(self, reason: str, text: str) -> None:
         now = time.monotonic()
         seen = self._warned.get(reason)
         if seen is None:
@@ -252,14 +325,17 @@ class Node:
 
     def info(self) -> NodeInfo:
         busy = self._busy_since
+        with self.lock:
+            counters = dict(self.counters)
         return NodeInfo(
+            instance=self.instance,
             service=self.service,
             ns=self.settings.ns,
             host=socket.gethostname(),
             pid=os.getpid(),
             version=__version__,
             started=self.started,
-            counters=dict(self.counters),
+            counters=counters,
             parameters=msgspec.to_builtins(self.settings),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
@@ -268,15 +344,19 @@ class Node:
     # --- lifetime ---------------------------------------------------------------------------
 
     def run(self, loop: Callable[[threading.Event], None] | None = None) -> int:
-        """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close."""
+        """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close.
+        Another live instance of this service in one of its namespaces (a token whose session
+        answers info) makes it refuse to start: one line, exit code 2."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: self.stop_event.set())
+        if not self.unique(self.namespaces):
+            self.close()
+            return 2
         info_codec = Codec(NodeInfo)
-        pid = os.getpid()
         tokens = []
         for ns in self.namespaces:
             self.queryable(
-                info_key(ns, self.service, pid),
+                info_key(ns, self.service, self.instance),
                 lambda q: q.reply(
                     q.key_expr,
                     info_codec.encode(self.info()),
@@ -284,13 +364,16 @@ class Node:
                 ),
             )
             tokens.append(
-                self.session.liveliness().declare_token(liveliness_key(ns, self.service, pid))
+                self.session.liveliness().declare_token(
+                    liveliness_key(ns, self.service, self.instance)
+                )
             )
         self.log.info(
-            "%s up (ns %s, pid %d, connect %s)",
+            "%s up (ns %s, instance %s, pid %d, connect %s)",
             self.service,
             ",".join(self.namespaces),
-            pid,
+            self.instance,
+            os.getpid(),
             ",".join(self.settings.zenoh.connect),
         )
         if self.settings.health_file:
@@ -308,20 +391,51 @@ class Node:
         self.log.info("%s stopped: %s", self.service, dict(self.counters))
         return 0
 
+    def unique(self, namespaces) -> bool:
+        """Whether no other live instance of this service (a token whose session answers info)
+        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns."""
+        for ns in namespaces:
+            if ns in self._checked_unique:
+                continue
+            others = answering(self.session, ns, self.service)
+            other = next((n for n in others if n.instance != self.instance), None)
+            if other is not None:
+                self.log.error(
+                    "%s: another %s (instance %s, pid %d on %s) already serves ns %s; "
+                    "refusing to start a second one",
+                    self.service,
+                    self.service,
+                    other.instance,
+                    other.pid,
+                    other.host,
+                    ns,
+                )
+                return False
+            self._checked_unique.add(ns)
+        return True
+
     #: A handler running longer than this makes the service unhealthy (the health file ages).
     STUCK_S = 5.0
 
+    @property
+    def health_path(self) -> str:
+        """This process's own health file (see health_path)."""
+        return health_path(self.settings.health_file, self.settings.ns, self.service)
+
     def _keep_health_file(self) -> None:
-        """Touch settings.health_file every second while no handler is stuck: a healthcheck
-        reads its age with a shell (no new Python, no Zenoh session: cheap on a Jetson), and a
-        foreign liveliness token cannot make a dead service look alive."""
-        path = self.settings.health_file
+        """Rewrite this process's health file every second while no handler is stuck: a
+        healthcheck (or `odos up`) reads its age with a shell (no new Python, no Zenoh session:
+        cheap on a Jetson), and a foreign liveliness token cannot make a dead service look
+        alive. A stopped process (SIGSTOP) stops rewriting it, so its age tells."""
+        path = self.health_path
         while True:
             busy = self._busy_since
             if busy is None or time.monotonic() - busy <= self.STUCK_S:
                 try:
                     with open(path, "w") as fh:
-                        fh.write(f"{self.service} {os.getpid()} {time.time():.3f}\n")
+                        fh.write(
+                            f"{self.service} {os.getpid()} {self.instance} {time.time():.3f}\n"
+                        )
                 except OSError as exc:
                     self.warn_limited("health_file", f"health_file {path}: {exc.strerror}")
             if self.stop_event.wait(1.0):
@@ -331,6 +445,12 @@ class Node:
 
     def close(self) -> None:
         self.stop_event.set()
+        for closer in reversed(self._closers):
+            try:
+                closer()
+            except Exception:  # one failing closer must not keep the session open
+                self.log.exception("closing")
+        self._closers.clear()
         for link in self._ros2_links.values():
             self._entities.extend(link.entities)
         self._ros2_links.clear()
@@ -340,6 +460,52 @@ class Node:
         self._entities.clear()
         if not self.session.is_closed():
             self.session.close()
+
+
+def health_path(health_file: str, ns: str, service: str) -> str:
+    """The health file of one process: ``<health_file>.<ns>.<service>`` ('/' in ns as '_'), so
+    several processes given one health_file (`-p health_file=F`, one TOML for all) never share
+    a file that any one of them keeps fresh. Empty when health_file is empty."""
+    if not health_file:
+        return ""
+    return f"{health_file}.{ns.replace('/', '_')}.{service}"
+
+
+def answering(
+    session: zenoh.Session, ns: str, service: str = "*", timeout: float = 1.0
+) -> list[NodeInfo]:
+    """The instances of ``service`` in ``ns`` that are alive AND answer: a liveliness token of
+    odos's shape whose session answers its info query with the same instance id. A token alone
+    (a stranger's, or a stopped process's) is not an instance."""
+    codec = Codec(NodeInfo)
+    out = []
+    for reply in session.liveliness().get(liveliness_key(ns, service, "*"), timeout=timeout):
+        parsed = parse_instance_key(str(reply.ok.key_expr)) if reply.ok is not None else None
+        if parsed is None:
+            continue
+        for r in session.get(info_key(*parsed), timeout=timeout):
+            if r.ok is None:
+                continue
+            try:
+                info = codec.decode(r.ok.payload.to_bytes())
+            except DecodeError:
+                continue
+            if (info.ns, info.service, info.instance) == parsed:
+                out.append(info)
+                break
+    return out
+
+
+def source_of(sample: zenoh.Sample) -> str | None:
+    """The odos instance that published ``sample`` (its attachment), or None."""
+    att = sample.attachment
+    if att is None:
+        return None
+    try:
+        text = att.to_bytes()[:64].decode("ascii")
+    except UnicodeDecodeError:
+        return None
+    return text if is_instance(text) else None
 
 
 def query_parameters(query: zenoh.Query) -> dict[str, str]:

@@ -8,6 +8,7 @@ services until their liveliness tokens are seen; stopping is SIGTERM, services b
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import itertools
 import os
@@ -17,10 +18,13 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import zenoh
+
+from schemas import liveliness_key, parse_instance_key
 
 from ..config import OdosError
 
@@ -46,14 +50,26 @@ def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> None:
 
 
 def alive(
-    session: zenoh.Session, ns: str = "*", service: str = "*", timeout: float = 1.0
-) -> list[tuple[str, str, int]]:
-    """(ns, service, pid) of every liveliness token seen through the router."""
+    session: zenoh.Session,
+    ns: str = "*",
+    service: str = "*",
+    timeout: float = 1.0,
+    ignored: Counter | None = None,
+) -> list[tuple[str, str, str]]:
+    """(ns, service, instance) of every liveliness token seen through the router. A token that
+    does not have the shape odos gives its tokens (a stranger's, or one naming a pid) is left out
+    and counted in ``ignored`` under its key, never parsed further."""
     found = []
-    for reply in session.liveliness().get(f"odos/alive/{ns}/{service}/*", timeout=timeout):
-        if reply.ok is not None:
-            parts = str(reply.ok.key_expr).split("/")
-            found.append(("/".join(parts[2:-2]), parts[-2], int(parts[-1])))
+    for reply in session.liveliness().get(liveliness_key(ns, service, "*"), timeout=timeout):
+        if reply.ok is None:
+            continue
+        key = str(reply.ok.key_expr)
+        parsed = parse_instance_key(key)
+        if parsed is None:
+            if ignored is not None:
+                ignored[key[:120]] += 1
+            continue
+        found.append(parsed)
     return found
 
 
@@ -78,11 +94,25 @@ def port_in_use(endpoint: str) -> bool:
         return False
 
 
-def _die_with_parent() -> None:
+#: ServiceGroup puts its pid here; a child that finds it asks the kernel for SIGTERM when that
+#: parent dies (see die_with_parent).
+PARENT_ENV = "ODOS_PARENT_PID"
+
+
+def die_with_parent() -> None:
+    """In a child of a ServiceGroup: SIGTERM when the parent dies (PR_SET_PDEATHSIG), so even a
+    killed `odos up` leaves no process behind. Set by the child itself after exec, not in a
+    preexec_fn: forking a process whose Zenoh threads hold locks and running Python in the fork
+    before exec can deadlock. A parent already gone by then makes the child exit at once."""
+    parent = os.environ.get(PARENT_ENV, "")
+    if not parent.isdigit():
+        return
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(parent):
+        os._exit(0)
 
 
 class ServiceGroup:
@@ -134,9 +164,10 @@ class ServiceGroup:
                     stderr=subprocess.STDOUT,
                     stdin=subprocess.DEVNULL,
                     cwd=self.cwd,
-                    env={**self.env, **(env or {})},
+                    env={**self.env, **(env or {}), PARENT_ENV: str(os.getpid())},
+                    # its own session (a Ctrl-C to the terminal reaches odos up alone, which
+                    # stops the children in order); no preexec_fn: see die_with_parent
                     start_new_session=True,
-                    preexec_fn=_die_with_parent,
                 )
             self.procs.append((name, proc))
             self.logs[proc.pid] = log
@@ -233,10 +264,18 @@ class ServiceGroup:
 
 
 class Respawner:
-    """ROS 2 launch's respawn, with backoff: a process that dies is started again after
-    0.1 s, 0.2 s, 0.4 s, ... (at most ``max_delay_s``); one that died ``max_restarts`` times
-    within ``window_s``, or exited with code 2 (invalid configuration: it would only die
-    again), is given up on, and ``check`` raises ProcessGroupError."""
+    """ROS 2 launch's respawn, with backoff, and a watchdog for hung processes.
+
+    A process that dies is started again after 0.1 s, 0.2 s, 0.4 s, ... (at most
+    ``max_delay_s``); one that died ``max_restarts`` times within ``window_s``, or exited with
+    code 2 (invalid configuration: it would only die again), is given up on, and ``check``
+    raises ProcessGroupError. Names in ``keep_trying`` (the router: every service needs it) are
+    never given up on while they can be started, and wait at most ``keep_trying_delay_s``.
+
+    ``health`` maps a name to the health file its process rewrites every second (see
+    Node.health_path): a process whose file, once written, is older than ``hung_after_s``
+    stopped answering (SIGSTOP, a stuck handler, a dead lock); it is killed (``on_hung`` says
+    so first) and restarted like one that died."""
 
     def __init__(
         self,
@@ -245,6 +284,11 @@ class Respawner:
         window_s: float = 60.0,
         max_delay_s: float = 5.0,
         on_restart=None,
+        health: Mapping[str, str] | None = None,
+        hung_after_s: float = 4.0,
+        on_hung=None,
+        keep_trying: Iterable[str] = (),
+        keep_trying_delay_s: float = 0.5,
     ):
         self.group = group
         self.max_restarts, self.window_s, self.max_delay_s = max_restarts, window_s, max_delay_s
@@ -252,18 +296,26 @@ class Respawner:
         self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
         self.on_restart = on_restart
         self.restarts = 0
+        self.health = dict(health or {})
+        self.hung_after_s = hung_after_s
+        self.on_hung = on_hung
+        self.hung = 0
+        self.keep_trying = set(keep_trying)
+        self.keep_trying_delay_s = keep_trying_delay_s
+        self._since: dict[int, float] = {}  # pid -> wall time its process was first seen
 
     def check(self) -> None:
         now = time.monotonic()
         for name, proc in list(self.group.procs):
             code = proc.poll()
             if code is None:
+                self._watch(name, proc)
                 continue
             if proc.pid not in self.due:
                 recent = [t for t in self.deaths.get(name, []) if now - t < self.window_s]
                 recent.append(now)
                 self.deaths[name] = recent
-                if code == 2 or len(recent) > self.max_restarts:
+                if code == 2 or (len(recent) > self.max_restarts and name not in self.keep_trying):
                     why = (
                         "invalid configuration"
                         if code == 2
@@ -273,11 +325,36 @@ class Respawner:
                         f"{name} exited with code {code} ({why}); giving up:"
                         f"\n{self.group.tail(proc)}"
                     )
-                delay = min(self.max_delay_s, 0.1 * 2 ** (len(recent) - 1))
+                cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
+                delay = min(cap, 0.1 * 2 ** (len(recent) - 1))
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
+                self._since.pop(proc.pid, None)
                 new = self.group.respawn(proc)
                 self.restarts += 1
                 if self.on_restart is not None:
                     self.on_restart(name, code, new)
+
+    def _watch(self, name: str, proc) -> None:
+        """Kill a running process whose health file stopped being rewritten."""
+        path = self.health.get(name)
+        if not path:
+            return
+        since = self._since.setdefault(proc.pid, time.time())
+        try:
+            written = os.stat(path).st_mtime
+        except OSError:
+            return  # not written yet (starting), or removed
+        if written < since - 1.0:  # an earlier process's file (kill -9 leaves it behind)
+            return
+        age = time.time() - written
+        if age <= self.hung_after_s:
+            return
+        self.hung += 1
+        if self.on_hung is not None:
+            self.on_hung(name, age)
+        with contextlib.suppress(OSError):
+            os.remove(path)  # the new process writes its own; this one's would look hung
+        proc.kill()  # SIGKILL works on a stopped process too
+        proc.wait()

@@ -163,8 +163,7 @@ class Ros2Link:
             except (AttachmentError, CdrError) as exc:
                 node.reject(topic.name, str(exc))
                 return
-            node.counters[received] += 1
-            node.call_handler(lambda m: handler(m, stamp_ns), msg, topic.name)
+            node.call_handler(lambda m: handler(m, stamp_ns), msg, topic.name, count=received)
 
         self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
         if rmw:

@@ -64,6 +64,9 @@ def service_main(
             file=sys.stderr,
         )
         return 1
+    if not node.unique([loaded.settings.ns]):  # before it subscribes to or publishes anything
+        node.close()
+        return 2
     try:
         loop = setup(node)
     except (ConfigError, ValueError, OSError) as exc:

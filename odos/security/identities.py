@@ -35,8 +35,19 @@ class Grants:
     watch: tuple[str, ...] = ()  # liveliness it queries and subscribes to
 
 
-def _service_bookkeeping(name: str) -> dict:
-    return {"serve": (f"odos/info/*/{name}/*",), "tokens": (f"odos/alive/*/{name}/*",)}
+def _service(name: str, **grants) -> Grants:
+    """A service's grants plus its bookkeeping: it serves its info and declares its token, and
+    (before it starts) asks whether another instance of it already answers, so it may query its
+    own name's tokens and info."""
+    own = {
+        "serve": (f"odos/info/*/{name}/*",),
+        "tokens": (f"odos/alive/*/{name}/*",),
+        "ask": (f"odos/info/*/{name}/*",),
+        "watch": (f"odos/alive/*/{name}/*",),
+    }
+    for kind, keys in own.items():
+        grants[kind] = tuple(dict.fromkeys((*grants.get(kind, ()), *keys)))
+    return Grants(**grants)
 
 
 def grants() -> dict[str, Grants]:
@@ -44,29 +55,28 @@ def grants() -> dict[str, Grants]:
     everything = ("**",)
     readable_queries = ("odos/**", "*/tf/lookup", "*/tf_static")
     return {
-        "encoder_bridge": Grants(
+        "encoder_bridge": _service(
+            "encoder_bridge",
             publish=("*/wheels", "*/ground_truth", "*/imu"),
             subscribe=("*/cmd_vel",),
             watch=("odos/alive/*/localisation/*",),  # the sim waits for it
-            **_service_bookkeeping("encoder_bridge"),
         ),
-        "localisation": Grants(
+        "localisation": _service(
+            "localisation",
             publish=("*/odom",),
             subscribe=("*/wheels", "*/imu"),
-            watch=("odos/alive/*/encoder_bridge/*",),
-            serve=("odos/info/*/localisation/*", "*/localisation/set_pose"),
-            tokens=("odos/alive/*/localisation/*",),
+            serve=("*/localisation/set_pose",),
         ),
-        "tf_tree": Grants(
+        "tf_tree": _service(
+            "tf_tree",
             publish=("*/tf", "*/tf_static"),
             subscribe=("*/odom", "*/joint_states"),
-            serve=("odos/info/*/tf_tree/*", "*/tf/lookup", "*/tf_static"),
-            tokens=("odos/alive/*/tf_tree/*",),
+            serve=("*/tf/lookup", "*/tf_static"),
         ),
-        "joint_states": Grants(
+        "joint_states": _service(
+            "joint_states",
             publish=("*/joint_states",),
             subscribe=("*/odom",),
-            **_service_bookkeeping("joint_states"),
         ),
         "monitor": Grants(subscribe=everything, ask=readable_queries, watch=everything),
         "operator": Grants(

@@ -113,7 +113,7 @@ def setup(node: Node):
                 ),
             )
         )
-        node.counters["published"] += 1
+        node.count("published")
 
     imu = node.publisher(node.keys.imu, Imu) if p.imu_rate_hz else None
     imu_frame = s.frame(s.localisation.imu_frame_id)
@@ -264,7 +264,7 @@ def replay_loop(
                     **{right_field: cast(value[0]), left_field: cast(value[1])},
                 )
             )
-            node.counters["published"] += 1
+            node.count("published")
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))
             stop.wait()
@@ -301,7 +301,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
                         left_speed=pair.left_speed,
                     )
                 )
-                node.counters["published"] += 1
+                node.count("published")
 
         return handler
 

@@ -63,12 +63,13 @@ class Localisation:
             GyroPairing(gyro, settings.localisation.imu_max_delay) if gyro is not None else None
         )
 
-    def offer_wheels(self, msg: WheelEncoders, received: float) -> list:
-        """The wheel samples ready to integrate now: this one, or (fusing a gyro) those the gyro
-        covers or has kept waiting imu_max_delay."""
+    def offer_wheels(self, msg: WheelEncoders, received: float, source: str | None = None) -> list:
+        """The wheel samples ready to integrate now, as (msg, received, source): this one, or
+        (fusing a gyro) those the gyro covers or has kept waiting imu_max_delay. ``source``: the
+        sending instance's id (None: the sample named none)."""
         if self.pairing is None:
-            return [(msg, received)]
-        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received))
+            return [(msg, received, source)]
+        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received, source))
 
     def offer_imu(self, msg: Imu) -> tuple[str, list]:
         """(why refused or '', the wheel samples it releases)."""

@@ -9,15 +9,15 @@ base_frame_id, twist in the child frame. ``{ns}/localisation/set_pose`` moves th
 
 from __future__ import annotations
 
-import os
 import time
 
 import msgspec
 import zenoh
 
 from odos.odometry import Status
+from odos.odometry.state import StateFileError, StateWriter, read_state_file
 from odos.runtime import Node, query_parameters, service_main
-from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders, liveliness_key
+from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders
 from schemas.codec import DecodeError
 
 from .core import Localisation, MissingReading
@@ -37,10 +37,13 @@ def serve_robot(node: Node, settings) -> None:
     loc = Localisation(settings)
     odom = node.publisher(keys.odom, Odometry, ros2_topic="odom", settings=settings)
     key = keys.wheels
-    state = StateFile(node, loc, state_path(settings))
-    state.load()
+    state = wire_state_file(node, loc, state_path(settings))
 
-    def integrate(msg: WheelEncoders, received: float) -> None:
+    def integrate(msg: WheelEncoders, received: float, source: str | None) -> None:
+        changed = loc.odometry.accept_source(source)
+        if changed:
+            node.counters["source restarts"] += 1
+            node.warn_limited(f"{key} source", f"{settings.ns}: {changed}")
         try:
             update = loc.update(msg, received=received)
         except MissingReading as exc:
@@ -58,7 +61,7 @@ def serve_robot(node: Node, settings) -> None:
             node.counters["gaps"] += 1
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
         odom.put(loc.message(loc.stamp_of(msg)))
-        state.save_now_and_then()
+        state.offer()
         if update.gyro_event == "fusing":  # say when the gyro comes and goes
             node.counters["gyro fusion began"] += 1
             node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
@@ -74,8 +77,9 @@ def serve_robot(node: Node, settings) -> None:
                 "none" if newest is None else f"{newest:.3f}",
             )
 
-    def on_wheels(msg: WheelEncoders) -> None:
-        for ready in loc.offer_wheels(msg, time.time()):
+    def on_wheels(arg: tuple[WheelEncoders, str | None]) -> None:
+        msg, source = arg
+        for ready in loc.offer_wheels(msg, time.time(), source):
             integrate(*ready)
 
     def on_imu(msg: Imu) -> None:
@@ -85,10 +89,11 @@ def serve_robot(node: Node, settings) -> None:
         for item in ready:
             integrate(*item)
 
-    node.subscribe(key, WheelEncoders, on_wheels)
+    # each sample names the encoder_bridge instance that sent it: a restarted bridge (a new
+    # instance, new counters) is a new reference, whatever its pid
+    node.subscribe(key, WheelEncoders, on_wheels, with_source=True)
     if loc.pairing is not None:
         node.subscribe(keys.imu, Imu, on_imu)
-    watch_source_restarts(node, settings.ns, loc)
     set_pose_codec = Codec(SetPose)
 
     def on_set_pose(query: zenoh.Query) -> None:
@@ -115,7 +120,7 @@ def serve_robot(node: Node, settings) -> None:
             query.reply_err(f"set_pose rejected: {exc}")
             return
         node.log.info("%s: pose set to x=%.3f y=%.3f yaw=%.3f", settings.ns, req.x, req.y, req.yaw)
-        state.save()
+        state.offer(urgent=True)
         last = loc.odometry.stamp
         stamp = Time.from_sec(last) if last is not None else Time()
         query.reply(
@@ -127,35 +132,6 @@ def serve_robot(node: Node, settings) -> None:
     node.queryable(keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry")
 
 
-def watch_source_restarts(node: Node, ns: str, loc: Localisation) -> None:
-    """A new encoder_bridge (a new liveliness token) means new counters: its next sample is the
-    reference, so a restarted bridge never shows as motion. The pose is kept."""
-    known: dict[str, int] = {}
-
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        pid = int(str(sample.key_expr).rsplit("/", 1)[-1])
-        before = known.get("pid")
-        known["pid"] = pid
-        if before is not None and before != pid:
-            loc.odometry.source_restarted()
-            node.counters["source restarts"] += 1
-            node.log.info(
-                "%s: encoder_bridge restarted (pid %d -> %d): its next sample is the reference",
-                ns,
-                before,
-                pid,
-            )
-
-    sub = node.session.liveliness().declare_subscriber(
-        liveliness_key(ns, "encoder_bridge", "*"),
-        lambda s: node.call_handler(on_token, s, "encoder_bridge liveliness"),
-        history=True,
-    )
-    node.keep(sub)
-
-
 def state_path(settings) -> str:
     """The robot's state file (one per namespace when one process serves a fleet)."""
     path = settings.localisation.state_file
@@ -164,46 +140,68 @@ def state_path(settings) -> str:
     return f"{path}.{settings.ns.replace('/', '_')}"
 
 
-class StateFile:
-    """The odometry state on disk, written atomically a few times a second, read at start."""
+class StateKeeper:
+    """Wires the library's state file (odos.odometry.state) to one robot: restored at start
+    (checked whole first: a bad file is one line and the configured initial pose), offered
+    after each odom, written by the StateWriter's own thread, last written at close."""
 
-    PERIOD_S = 0.2
+    OFFER_S = 0.1  # a snapshot is taken at most this often (the writer writes every 0.2 s)
 
     def __init__(self, node: Node, loc: Localisation, path: str):
         self.node, self.loc, self.path = node, loc, path
-        self.last = 0.0
+        self.writer: StateWriter | None = None
+        self._last = 0.0
 
     def load(self) -> None:
-        if not self.path or not os.path.exists(self.path):
-            return
         try:
-            with open(self.path, "rb") as fh:
-                self.loc.odometry.restore(msgspec.json.decode(fh.read()))
-        except (OSError, ValueError, TypeError, msgspec.DecodeError) as exc:
-            self.node.log.warning("localisation.state_file %s: not used (%s)", self.path, exc)
+            saved = read_state_file(self.path)
+            if saved is None:
+                return
+            self.loc.odometry.restore(saved.odometry)
+        except StateFileError as exc:
+            self.node.counters["state file refused"] += 1
+            self.node.log.warning(
+                "localisation.state_file not used, starting from the initial pose: %s", exc
+            )
             return
         o = self.loc.odometry
         self.node.counters["state restored"] += 1
         self.node.log.info(
-            "continuing from %s: x=%.3f y=%.3f yaw=%.3f", self.path, o.x, o.y, o.theta
+            "continuing from %s (written %.1f s ago; encoder reference of instance %s): "
+            "x=%.3f y=%.3f yaw=%.3f",
+            self.path,
+            time.time() - saved.written,
+            saved.odometry.source or "none",
+            o.x,
+            o.y,
+            o.theta,
         )
 
-    def save_now_and_then(self) -> None:
-        now = time.monotonic()
-        if self.path and now - self.last >= self.PERIOD_S:
-            self.last = now
-            self.save()
+    def start(self) -> None:
+        self.writer = StateWriter(
+            self.path,
+            on_error=lambda exc: self.node.warn_limited(
+                "state_file", f"localisation.state_file {self.path}: {exc}"
+            ),
+        )
+        self.node.on_close(self.writer.close)
 
-    def save(self) -> None:
-        if not self.path:
+    def offer(self, urgent: bool = False) -> None:
+        """Hand the writer the current state (called under the node's lock; no I/O)."""
+        if self.writer is None:
             return
-        tmp = f"{self.path}.tmp"
-        try:
-            with open(tmp, "wb") as fh:
-                fh.write(msgspec.json.encode(self.loc.odometry.snapshot()))
-            os.replace(tmp, self.path)
-        except OSError as exc:
-            self.node.warn_limited("state_file", f"localisation.state_file {self.path}: {exc}")
+        now = time.monotonic()
+        if urgent or now - self._last >= self.OFFER_S:
+            self._last = now
+            self.writer.offer(self.loc.odometry.snapshot(), urgent=urgent)
+
+
+def wire_state_file(node: Node, loc: Localisation, path: str) -> StateKeeper:
+    keeper = StateKeeper(node, loc, path)
+    if path:
+        keeper.load()
+        keeper.start()
+    return keeper
 
 
 def main(argv=None) -> int:

@@ -28,7 +28,9 @@ def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
 def setup(node: Node):
     tree = TfTree(node.settings)
     tf_pub = node.publisher(node.keys.tf, TFMessage, ros2_topic="tf")
-    static_pub = node.publisher(node.keys.tf_static, TFMessage, ros2_topic="tf_static")
+    static_pub = node.publisher(
+        node.keys.tf_static, TFMessage, ros2_topic="tf_static", latched=True
+    )
     statics = tree.static_message(Time.now())
     static_payload = static_pub.codec.encode(statics)
 

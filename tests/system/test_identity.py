@@ -1,0 +1,247 @@
+"""Identity, not pid (issue 19, point 1): every service instance is known by its Zenoh session
+id, so restart detection, `odos nodes`, `odos probe` and `odos up` work when every process is
+pid 1 (each service in its own PID namespace, as under compose); a second instance of a
+service in a namespace is refused in one line; liveliness tokens odos did not make are ignored
+and counted, never trusted, never a traceback."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from conftest import ROOT, Recorder, client, node_info, odos_cli, start_router
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(240)]
+
+
+def _pidns_reason() -> str:
+    if shutil.which("unshare") is None:
+        return "unshare (util-linux) is not installed"
+    probe = subprocess.run(
+        ["unshare", "--pid", "--fork", "--kill-child", "--mount-proc", "true"],
+        capture_output=True,
+        text=True,
+    )
+    if probe.returncode != 0:
+        return f"cannot make a PID namespace here (needs root): {probe.stderr.strip()[:100]}"
+    return ""
+
+
+def in_pid_namespace(service: str, endpoint: str, log) -> subprocess.Popen:
+    """``python -m services.<service>`` as pid 1 of its own PID namespace; killing the returned
+    unshare process kills it (--kill-child)."""
+    return subprocess.Popen(
+        [
+            "unshare",
+            "--pid",
+            "--fork",
+            "--kill-child",
+            "--mount-proc",
+            sys.executable,
+            "-m",
+            f"services.{service}",
+            "-e",
+            endpoint,
+        ],
+        cwd=ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+    )
+
+
+def pose(sample) -> tuple[float, float, float]:
+    p = sample[1]["pose"]
+    p = p.get("pose", p)
+    q = p["orientation"]
+    return p["position"]["x"], p["position"]["y"], 2 * math.atan2(q["z"], q["w"])
+
+
+def wait_for(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise TimeoutError(what)
+
+
+def test_every_service_as_pid_1_is_told_apart_and_a_restarted_bridge_is_not_motion(
+    processes, tmp_path
+):
+    reason = _pidns_reason()
+    if reason:
+        pytest.skip(reason)
+    endpoint = start_router(processes)
+    logs = {}
+    procs = {}
+    try:
+        for name in ("encoder_bridge", "localisation", "tf_tree", "joint_states"):
+            logs[name] = open(tmp_path / f"{name}.log", "wb")  # noqa: SIM115 (closed below)
+            procs[name] = in_pid_namespace(name, endpoint, logs[name])
+        with client(endpoint) as session:
+            processes.wait_alive(
+                session, "puzzlebot", ["encoder_bridge", "localisation", "tf_tree", "joint_states"]
+            )
+            nodes = odos_cli("nodes", "-e", endpoint)
+            assert nodes.returncode == 0, nodes.stderr
+            rows = [line.split() for line in nodes.stdout.splitlines()[1:] if line.strip()]
+            services = {r[1]: r for r in rows}
+            assert set(services) == {
+                "router",
+                "encoder_bridge",
+                "localisation",
+                "tf_tree",
+                "joint_states",
+            }, nodes.stdout
+            pid_of = {r[1]: r[4] for r in rows}
+            assert all(pid_of[s] == "1" for s in services if s != "router"), nodes.stdout
+            assert len({r[2] for r in rows}) == 5  # five instances, told apart
+            probe = odos_cli("probe", "localisation", "-e", endpoint)
+            assert probe.returncode == 0 and "pid 1)" in probe.stdout, probe.stdout
+
+            rec = Recorder(session, "puzzlebot/**")
+            rec.wait("puzzlebot/odom", 150)
+            procs["encoder_bridge"].send_signal(signal.SIGKILL)  # pid 1 of its namespace
+            procs["encoder_bridge"].wait(10)
+            before = rec.get("puzzlebot/odom")[-1]
+            n_truth = len(rec.get("puzzlebot/ground_truth"))
+            procs["encoder_bridge"] = in_pid_namespace(
+                "encoder_bridge", endpoint, logs["encoder_bridge"]
+            )
+            # the new bridge is pid 1 again, with counters from 0: a new instance, a new reference
+            truths = rec.wait("puzzlebot/ground_truth", n_truth + 200, timeout=60)[n_truth:]
+            by_stamp = {str(s[1]["header"]["stamp"]): s for s in truths}
+            after = [
+                s for s in rec.get("puzzlebot/odom") if str(s[1]["header"]["stamp"]) in by_stamp
+            ]
+            assert after, "no odom from the new bridge's samples"
+            x0, y0, th0 = pose(before)
+            worst = 0.0
+            for s in after:  # the kept pose, moved by what the new simulator truly drove
+                gx, gy, _ = pose(by_stamp[str(s[1]["header"]["stamp"])])
+                ex = x0 + math.cos(th0) * gx - math.sin(th0) * gy
+                ey = y0 + math.sin(th0) * gx + math.cos(th0) * gy
+                x, y, _ = pose(s)
+                worst = max(worst, math.hypot(x - ex, y - ey))
+            assert worst < 0.05, f"the restarted bridge moved the pose by {worst:.3f} m"
+            rec.close()
+            counters = node_info(session, "puzzlebot", "localisation")["counters"]
+            assert counters.get("source restarts", 0) >= 1, counters
+
+            # a second localisation in the namespace: refused in one line, nothing published
+            with open(tmp_path / "second.log", "wb") as log:
+                second = in_pid_namespace("localisation", endpoint, log)
+                assert second.wait(120) == 2
+            out = (tmp_path / "second.log").read_text()
+            assert "Traceback" not in out
+            refusal = [line for line in out.splitlines() if "refusing" in line]
+            assert len(refusal) == 1 and "already serves ns puzzlebot" in refusal[0], out
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGKILL)
+                p.wait(10)
+        for log in logs.values():
+            log.close()
+
+
+def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipeline, tmp_path):
+    endpoint, session, _ = pipeline
+    rec = Recorder(session, "puzzlebot/**")
+    stop = threading.Event()
+    declared = [0]
+
+    def flood():  # anonymous encoder_bridge tokens coming and going, fast
+        with client(endpoint) as stranger:
+            k = 0
+            while not stop.is_set():
+                k += 1
+                token = stranger.liveliness().declare_token(
+                    f"odos/alive/puzzlebot/encoder_bridge/{100000 + k}"
+                )
+                token.undeclare()
+                declared[0] = k
+
+    try:
+        rec.wait("puzzlebot/odom", 100)
+        with client(endpoint) as stranger:
+            odd = [
+                stranger.liveliness().declare_token(key)
+                for key in (
+                    "odos/alive/puzzlebot/encoder_bridge/notanumber",
+                    "odos/alive/puzzlebot/localisation/4242",
+                    "odos/alive/other/encoder_bridge/not-a-number",
+                    "odos/alive/puzzlebot/encoder_bridge/deadbeef",  # right shape, no answer
+                )
+            ]
+            thread = threading.Thread(target=flood, daemon=True)
+            thread.start()
+            n = len(rec.get("puzzlebot/odom"))
+            rec.wait("puzzlebot/odom", n + 300, timeout=60)  # 3 s of odom under the flood
+            wait_for(lambda: declared[0] > 200, 60, "the flood did not run")
+            stop.set()
+            thread.join(10)
+            # the pose still follows the truth: not frozen by the tokens
+            truth = {str(s[1]["header"]["stamp"]): s for s in rec.get("puzzlebot/ground_truth")}
+            recent = [
+                s for s in rec.get("puzzlebot/odom")[-100:] if str(s[1]["header"]["stamp"]) in truth
+            ]
+            assert recent
+            errors = [
+                math.dist(pose(s)[:2], pose(truth[str(s[1]["header"]["stamp"])])[:2])
+                for s in recent
+            ]
+            assert max(errors) < 0.03, max(errors)
+            assert math.dist(pose(recent[0])[:2], pose(recent[-1])[:2]) > 0.02  # moving
+
+            nodes = odos_cli("nodes", "-e", endpoint)
+            assert nodes.returncode == 0 and "Traceback" not in nodes.stderr, nodes.stderr
+            assert "4242" not in nodes.stdout and "notanumber" not in nodes.stdout
+            assert "tokens odos did not make ignored" in nodes.stdout
+            deadbeef = [line for line in nodes.stdout.splitlines() if "deadbeef" in line]
+            assert len(deadbeef) == 1 and "no info reply" in deadbeef[0]
+            probe = odos_cli("probe", "encoder_bridge", "-e", endpoint)
+            assert probe.returncode == 0 and "Traceback" not in probe.stderr, probe.stderr
+            none = odos_cli("probe", "localisation", "-e", endpoint, "--ns", "other")
+            assert none.returncode == 1 and "Traceback" not in none.stderr
+            # odos up joining this router for another robot: the odd tokens do not stop it
+            up = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "odos.cli",
+                    "up",
+                    "--no-router",
+                    "-e",
+                    endpoint,
+                    "--ns",
+                    "other",
+                    "--duration",
+                    "2",
+                    "--log-dir",
+                    str(tmp_path / "up"),
+                    "--startup-timeout",
+                    "120",
+                ],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=200,
+                env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+            )
+            assert "Traceback" not in up.stderr, up.stderr
+            assert up.returncode == 0 and "odos up: router at" in up.stdout, up.stderr
+            for token in odd:
+                token.undeclare()
+    finally:
+        stop.set()
+        rec.close()
