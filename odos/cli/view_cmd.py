@@ -11,6 +11,7 @@ Zenoh callbacks only enqueue; conversion and logging happen in the main thread.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import queue
 import signal
 import sys
@@ -343,7 +344,10 @@ def run(args: argparse.Namespace) -> int:
                     # statics and the URDF go out once a second, so a viewer that connects
                     # later has them (latched, as in ROS)
                     for raw in statics:
-                        inbox.put(("tf", raw))
+                        # never a blocking put: this thread is the queue's only reader, so a
+                        # full queue would wait for ever; a dropped resend comes again in 1 s
+                        with contextlib.suppress(queue.Full):
+                            inbox.put_nowait(("tf", raw))
                     bridge.robot_description(urdf)
                     last_static = time.monotonic()
                 try:

@@ -1,0 +1,207 @@
+"""Hung is noticed, and a restored state continues only what it knows (issue 19, points 2 and
+5), under `odos up`, against the simulator's ground truth:
+
+- a service or the router stopped with SIGSTOP is seen by `odos up` (its own health file stops
+  being rewritten), said in one line, killed and restarted; the pose stays on the truth;
+- the router killed again and again is started again every time;
+- localisation and encoder_bridge killed together (and `odos up` with them), then `odos up`
+  again on the same --log-dir: the pose is kept, and the new bridge's first sample is the
+  reference, so the pose does not jump.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import psutil
+import pytest
+from conftest import ROOT, Recorder, client, free_port
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(400)]
+
+
+class Up:
+    """`odos up` in the background, its stderr lines collected as they come."""
+
+    def __init__(self, log_dir, port: int | None = None):
+        self.endpoint = f"tcp/127.0.0.1:{port or free_port()}"
+        self.log_dir = log_dir
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "up",
+                "-l",
+                self.endpoint,
+                "--log-dir",
+                str(log_dir),
+                "--startup-timeout",
+                "120",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+        )
+        self.errors: list[str] = []
+        threading.Thread(target=self._read_errors, daemon=True).start()
+        line = ""
+        while not line.startswith("x ") and self.proc.poll() is None:
+            line = self.proc.stdout.readline()
+        assert line.startswith("x "), "\n".join(self.errors)
+        threading.Thread(target=self._drain, daemon=True).start()
+
+    def _read_errors(self) -> None:
+        for line in self.proc.stderr:
+            self.errors.append(line.rstrip())
+
+    def _drain(self) -> None:
+        for _ in self.proc.stdout:
+            pass
+
+    def said(self, text: str, timeout: float = 90.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in self.errors:
+                if text in line:
+                    return line
+            time.sleep(0.05)
+        raise TimeoutError(f"odos up never said {text!r}: {self.errors}")
+
+    def child(self, service: str) -> psutil.Process:
+        for p in psutil.process_iter(["cmdline"]):
+            cmd = " ".join(p.info["cmdline"] or [])
+            if f"services.{service}" in cmd and str(self.log_dir) in cmd:
+                return p
+        raise LookupError(service)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def pose(sample) -> tuple[float, float, float]:
+    p = sample[1]["pose"]
+    p = p.get("pose", p)
+    q = p["orientation"]
+    return p["position"]["x"], p["position"]["y"], 2 * math.atan2(q["z"], q["w"])
+
+
+def stamp(sample) -> str:
+    return str(sample[1]["header"]["stamp"])
+
+
+def error_to_truth(rec: Recorder, n: int = 50) -> float:
+    """The largest distance of the last ``n`` odom poses to the truth at the same stamps."""
+    truth = {stamp(s): s for s in rec.get("puzzlebot/ground_truth")}
+    pairs = [(s, truth[stamp(s)]) for s in rec.get("puzzlebot/odom")[-n:] if stamp(s) in truth]
+    assert pairs, "no odom with a ground truth at its stamp"
+    return max(math.dist(pose(o)[:2], pose(g)[:2]) for o, g in pairs)
+
+
+def more(rec: Recorder, key: str, n: int, timeout: float = 90.0) -> None:
+    rec.wait(key, len(rec.get(key)) + n, timeout=timeout)
+
+
+@pytest.mark.parametrize("victim", ["localisation", "router"])
+def test_a_stopped_process_is_noticed_killed_restarted_and_the_pose_stays_true(tmp_path, victim):
+    up = Up(tmp_path / "logs")
+    try:
+        with client(up.endpoint) as session:
+            rec = Recorder(session, "puzzlebot/**")
+            more(rec, "puzzlebot/ground_truth", 100)
+            stopped = up.child(victim)
+            stopped.send_signal(signal.SIGSTOP)
+            line = up.said(f"odos up: {victim} stopped answering")
+            assert "restarting" in line
+            stopped.wait(30)  # killed: not left stopped
+            up.said(f"odos up: {victim} exited with code -9; restarted")
+            assert up.child(victim).pid != stopped.pid
+            more(rec, "puzzlebot/odom", 100)
+            more(rec, "puzzlebot/ground_truth", 50)
+            # positions bridge the outage exactly: within 10 cm of the truth (it drove on)
+            assert error_to_truth(rec) < 0.10
+            rec.close()
+        assert up.proc.poll() is None
+    finally:
+        up.stop()
+
+
+def test_the_router_killed_again_and_again_is_started_again_every_time(tmp_path):
+    up = Up(tmp_path / "logs")
+    try:
+        with client(up.endpoint) as session:
+            rec = Recorder(session, "puzzlebot/odom")
+            more(rec, "puzzlebot/odom", 50)
+            for _ in range(7):  # more deaths in a minute than any service is allowed
+                router = up.child("router")
+                router.send_signal(signal.SIGKILL)
+                router.wait(10)
+                more(rec, "puzzlebot/odom", 50)  # back, and odom flows through it again
+                assert up.proc.poll() is None, "\n".join(up.errors)
+            rec.close()
+        assert "giving up" not in "\n".join(up.errors)
+        assert sum("router exited with code -9; restarted" in e for e in up.errors) == 7
+    finally:
+        up.stop()
+
+
+def test_killed_together_and_up_again_on_the_same_log_dir_the_pose_does_not_jump(tmp_path):
+    log_dir = tmp_path / "logs"
+    first = Up(log_dir)
+    try:
+        with client(first.endpoint) as session:
+            rec = Recorder(session, "puzzlebot/odom")
+            more(rec, "puzzlebot/odom", 250)  # 2.5 s on the square: well away from the origin
+            rec.close()
+        victims = [first.child("localisation"), first.child("encoder_bridge")]
+        for v in victims:
+            v.send_signal(signal.SIGKILL)
+        first.proc.send_signal(signal.SIGKILL)  # and odos up itself: a power cut, nearly
+        first.proc.wait(10)
+        psutil.wait_procs(victims, timeout=30)
+        # the rest go with their parent (PR_SET_PDEATHSIG)
+        rest = [
+            p
+            for p in psutil.process_iter(["cmdline"])
+            if str(log_dir) in " ".join(p.info["cmdline"] or [])
+        ]
+        psutil.wait_procs(rest, timeout=60)
+        last = pose(rec.get("puzzlebot/odom")[-1])
+    finally:
+        first.stop()
+    assert math.hypot(last[0], last[1]) > 0.2
+    second = Up(log_dir)
+    try:
+        with client(second.endpoint) as session:
+            rec = Recorder(session, "puzzlebot/**")
+            more(rec, "puzzlebot/ground_truth", 200)
+            truth = {stamp(s): s for s in rec.get("puzzlebot/ground_truth")}
+            x0, y0, th0 = last
+            worst = 0.0
+            for s in rec.get("puzzlebot/odom"):
+                if stamp(s) not in truth:
+                    continue
+                # the kept pose, moved by what the new simulator (from its origin) truly drove
+                gx, gy, _ = pose(truth[stamp(s)])
+                ex = x0 + math.cos(th0) * gx - math.sin(th0) * gy
+                ey = y0 + math.sin(th0) * gx + math.cos(th0) * gy
+                worst = max(worst, math.hypot(pose(s)[0] - ex, pose(s)[1] - ey))
+            rec.close()
+        assert worst < 0.05, f"the pose jumped by {worst:.3f} m across the restart"
+        log = "".join(p.read_text() for p in log_dir.glob("localisation-*.log"))
+        assert "continuing from" in log and "is not the instance" in log
+    finally:
+        second.stop()

@@ -1,0 +1,246 @@
+"""Threads (issue 19, point 8): each race, provoked (a short switch interval, a full queue, a
+flood), against a real router: `odos up`'s rate display while odom arrives; `odos view` with
+its own queue full; a Node's counters incremented from several Zenoh threads at once; child
+processes started without a preexec_fn, yet still gone when their parent is killed."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import psutil
+import pytest
+import zenoh
+from conftest import ROOT, client, free_port, service_group
+
+from odos.config import Settings, ZenohParameters
+from odos.runtime import Node, Respawner, open_session
+from schemas import Codec, Header, Keys, Odometry, TFMessage, Time, TransformStamped, WheelEncoders
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(180)]
+
+
+@pytest.fixture
+def short_switch_interval():
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads interleave between almost every bytecode
+    yield
+    sys.setswitchinterval(before)
+
+
+def flood(endpoint: str, key: str, payload: bytes, stop: threading.Event, sent: list) -> None:
+    with client(endpoint) as s:
+        pub = s.declare_publisher(key)
+        while not stop.is_set():
+            pub.put(payload)
+            sent[0] += 1
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:  # the display then redraws every 0.2 s, computing the rate
+        return True
+
+
+def test_up_shows_the_rate_while_odom_arrives_on_a_zenoh_thread(
+    router, short_switch_interval, monkeypatch, tmp_path
+):
+    from odos.cli.up import _show_pose
+
+    payload = Codec(Odometry).encode(Odometry(header=Header(stamp=Time(sec=1))))
+    stop, flooding, sent = threading.Event(), threading.Event(), [0]
+    feeder = threading.Thread(
+        target=flood, args=(router, "puzzlebot/odom", payload, flooding, sent), daemon=True
+    )
+    feeder.start()
+    screen = Terminal()
+    monkeypatch.setattr(sys, "stdout", screen)
+    try:
+        with client(router) as session, service_group(tmp_path) as group:
+            timer = threading.Timer(6.0, stop.set)  # the display's --duration, by its own event
+            timer.start()
+            code = _show_pose(session, Keys(), Respawner(group), stop, 0.0)
+            timer.cancel()
+    finally:
+        flooding.set()
+        feeder.join(10)
+    lines = [line for line in screen.getvalue().split("\r") if line.startswith("x ")]
+    assert code == 0 and len(lines) >= 10 and sent[0] > 1000, (code, len(lines), sent[0])
+    assert " Hz" in lines[-1]
+
+
+def test_view_never_blocks_on_its_own_full_queue(router, tmp_path):
+    """A flood fills the view's queue; its once-a-second resend of tf_static must not wait for
+    room that only it could make (it did, for ever: --duration was never reached)."""
+    static = Codec(TFMessage).encode(
+        TFMessage(
+            transforms=[TransformStamped(header=Header(frame_id="base_link"), child_frame_id="x")]
+        )
+    )
+    odom = Codec(Odometry).encode(Odometry(header=Header(stamp=Time(sec=1), frame_id="odom")))
+    stop, sent = threading.Event(), [0]
+    with client(router) as session:
+        statics = session.declare_queryable(
+            "puzzlebot/tf_static", lambda q: q.reply(q.key_expr, static)
+        )
+        feeders = [
+            threading.Thread(
+                target=flood, args=(router, "puzzlebot/odom", odom, stop, sent), daemon=True
+            )
+            for _ in range(2)
+        ]
+        view = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "view",
+                "-e",
+                router,
+                "--port",
+                str(free_port()),
+                "--duration",
+                "8",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+        )
+        try:
+            assert "Foxglove WebSocket server" in view.stdout.readline()
+            for f in feeders:
+                f.start()
+            try:
+                code = view.wait(timeout=120)  # it stops at --duration, flood or not
+            except subprocess.TimeoutExpired:
+                view.kill()
+                pytest.fail(f"odos view still running 120 s after --duration 8 ({sent[0]} sent)")
+        finally:
+            stop.set()
+            for f in feeders:
+                if f.is_alive():
+                    f.join(10)
+            statics.undeclare()
+            if view.poll() is None:
+                view.kill()
+            view.communicate(timeout=10)
+    assert code == 0 and sent[0] > 10_000, (code, sent[0])
+
+
+def test_node_counters_are_exact_when_zenoh_calls_back_on_several_threads(
+    short_switch_interval,
+):
+    """Peers on their own links flood a Node with good and bad samples while two more threads
+    reject input through the same Node (as a second Zenoh callback thread does): every one is
+    counted, none lost to a race between the threads."""
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    settings = Settings(zenoh=ZenohParameters(listen=[listen], mode="peer"))
+    node = Node("counting", settings)
+    n, peers = 3000, 2
+    try:
+        node.subscribe("test/wheels", WheelEncoders, lambda msg: None)
+        good = Codec(WheelEncoders).encode(WheelEncoders())
+        sessions = [
+            open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+            for _ in range(2 * peers)
+        ]
+
+        def put(session, payload: bytes) -> None:
+            pub = session.declare_publisher(
+                "test/wheels", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for _ in range(n):
+                pub.put(payload)
+
+        def reject() -> None:
+            for _ in range(n):
+                node.reject("test/wheels", "garbage: not MessagePack")
+
+        workers = [
+            threading.Thread(target=put, args=(s, b"\xc1" if k % 2 else good))
+            for k, s in enumerate(sessions)
+        ] + [threading.Thread(target=reject) for _ in range(2)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join(120)
+        expected_rejected = n * peers + 2 * n
+        deadline = time.monotonic() + 30
+        while (
+            node.counters["received test/wheels"] + node.counters["rejected"]
+            < n * peers + expected_rejected
+            and time.monotonic() < deadline
+        ):
+            time.sleep(0.05)
+        for s in sessions:
+            s.close()
+        assert node.counters["received test/wheels"] == n * peers
+        assert node.counters["rejected"] == expected_rejected
+        by_reason = sum(v for k, v in node.counters.items() if k.startswith("rejected test/"))
+        assert by_reason == expected_rejected
+    finally:
+        node.close()
+
+
+def test_children_start_without_preexec_fn_and_still_die_with_their_parent(tmp_path, monkeypatch):
+    import odos.runtime.processes as processes
+
+    seen = []
+    real = subprocess.Popen
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(processes.subprocess, "Popen", spy)
+    with service_group(tmp_path / "group") as group:
+        group.start_router(f"tcp/127.0.0.1:{free_port()}", timeout=120)
+    assert seen and all(k.get("preexec_fn") is None for k in seen)
+    assert all(k.get("start_new_session") or k.get("process_group") == 0 for k in seen)
+    monkeypatch.undo()
+
+    # odos up killed outright: its children are told by the kernel (PR_SET_PDEATHSIG, which
+    # each child asks for itself after exec) and leave nothing behind
+    log_dir = tmp_path / "logs"
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "odos.cli",
+            "up",
+            "-l",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--log-dir",
+            str(log_dir),
+            "--startup-timeout",
+            "120",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+    )
+    try:
+        line = ""
+        while not line.startswith("x ") and up.poll() is None:
+            line = up.stdout.readline()
+        children = [
+            p
+            for p in psutil.process_iter(["cmdline"])
+            if str(log_dir) in " ".join(p.info["cmdline"] or []) and p.pid != up.pid
+        ]
+        assert len(children) == 5, [p.info["cmdline"] for p in children]
+        up.send_signal(signal.SIGKILL)
+        up.wait(10)
+        gone, alive = psutil.wait_procs(children, timeout=60)
+        assert not alive, [p.pid for p in alive]
+    finally:
+        if up.poll() is None:
+            up.kill()
