@@ -30,6 +30,16 @@ class Keys:
     def __post_init__(self) -> None:
         validate_ns(self.ns)
 
+    @classmethod
+    def matching(cls, ns_expr: str) -> Keys:
+        """The keys of every robot whose namespace matches the key expression ``ns_expr``
+        (``*``: any one-chunk namespace), for access rules; a plain namespace is validated."""
+        if ns_expr.replace("**", "x").replace("*", "x") == ns_expr:
+            return cls(ns_expr)
+        keys = object.__new__(cls)
+        object.__setattr__(keys, "ns", ns_expr)
+        return keys
+
     @property
     def wheels(self) -> str:
         """odos_msgs/WheelEncoders from encoder_bridge."""
@@ -90,6 +100,29 @@ class Keys:
             "imu": self.imu,
             "ground_truth": self.ground_truth,
         }
+
+
+@dataclass(frozen=True)
+class Service:
+    """One odos process: its name (``python -m services.<name>``, its liveliness and info keys,
+    its security identity) and what it is for."""
+
+    name: str
+    role: str
+
+
+#: The router every process connects to (started first, stopped last).
+ROUTER = Service("router", "the Zenoh router every service and tool connects to")
+
+#: The services, in the order of the data flow (and of starting). The one list: odos up, the
+#: security identities, bench and the tests read it.
+SERVICES = (
+    Service("encoder_bridge", "wheel motion in: the simulator, a log, or the robot's ROS 2 topics"),
+    Service("localisation", "dead reckoning: wheels (and gyro) to odom, with covariance"),
+    Service("tf_tree", "TF: odom -> base_footprint and the URDF's transforms; lookup_transform"),
+    Service("joint_states", "the wheel joints' positions and velocities, for the robot model"),
+)
+SERVICE_NAMES = tuple(s.name for s in SERVICES)
 
 
 #: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),

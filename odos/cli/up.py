@@ -26,7 +26,9 @@ from pathlib import Path
 
 import msgspec
 
-from schemas import Codec, DecodeError, Keys, Odometry, is_instance
+from schemas import ROUTER, Codec, DecodeError, Keys, Odometry, is_instance
+from schemas import SERVICE_NAMES as SERVICES
+from schemas import SERVICES as SERVICE_ROLES
 
 from ..config import LoadedConfig, Settings, to_toml
 from ..runtime import (
@@ -34,22 +36,25 @@ from ..runtime import (
     Respawner,
     ServiceGroup,
     alive,
+    exposure_warning,
     health_path,
     port_in_use,
 )
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
-SERVICES = ("encoder_bridge", "localisation", "tf_tree", "joint_states")
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "up",
         help="run the router and the four services, show the live pose",
+        description="Run the router and the services, each its own process:\n"
+        + "".join(f"  {s.name:<15} {s.role}\n" for s in (ROUTER, *SERVICE_ROLES)),
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  odos up\n  odos up --duration 10\n"
-        "  odos up --params-file deploy/odos.toml --ns robot1",
+        epilog="examples (a laptop: loopback only):\n  odos up\n  odos up --duration 10\n"
+        "  odos up -l tcp/127.0.0.1:7448 --ns robot1\n"
+        "  odos certs ~/odos-secure && odos up --secure ~/odos-secure\n"
+        "(deploy/odos.toml is the containers' config: its router listens on 0.0.0.0)",
     )
     p.add_argument(
         "--duration",
@@ -67,6 +72,13 @@ def add_parser(sub) -> None:
         "--log-dir", default="", help="where the services' logs go (default: a temp dir)"
     )
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S")
+    p.add_argument(
+        "--compose",
+        action="store_true",
+        help="run localisation, tf_tree and joint_states as components of one process "
+        "(services.container: odom handed over in-process, half the CPU per wheel sample); "
+        "default: a process per service, so one crash or hang takes down one service",
+    )
     p.add_argument(
         "--ros2",
         choices=["off", "rmw_zenoh", "bridge"],
@@ -106,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     if args.secure and not args.no_router and not s.zenoh.listen:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured
     secure = ["--secure", args.secure] if args.secure else []
+    if not args.no_router and (warning := exposure_warning([endpoint])):
+        print(warning, file=sys.stderr, flush=True)
     if not args.no_router and port_in_use(endpoint):
         raise CliError(
             f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT "
@@ -129,12 +143,20 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     session = None
     health_file = child_settings(s, endpoint, log_dir).health_file
-    health = {name: health_path(health_file, s.ns, name) for name in ("router", *SERVICES)}
+    health = {
+        name: health_path(health_file, s.ns, name) for name in ("router", *SERVICES, "container")
+    }
     try:
         if not args.no_router:
             started = time.time()
             group.start_router(endpoint, "--params-file", str(params), *secure)
-        for name in SERVICES:  # with --secure, each with its own identity
+        if args.compose and args.secure:
+            raise CliError(
+                "--compose and --secure: each service has its own identity and ACL rules; "
+                "secured, run them as separate processes"
+            )
+        for name in ["encoder_bridge", "container"] if args.compose else SERVICES:
+            # with --secure, each with its own identity
             group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(LoadedConfig(child_settings(s, endpoint)))
         if not args.no_router:

@@ -9,6 +9,7 @@ blocks in them.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import itertools
 import logging
@@ -19,7 +20,7 @@ import socket
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
 
 import msgspec
@@ -39,7 +40,7 @@ from schemas.codec import DecodeError, shorten
 from schemas.messages import _Msg
 
 from .. import __version__
-from ..config import Settings
+from ..config import Settings, declared_parameters
 from .processes import die_with_parent
 from .session import open_session
 
@@ -78,7 +79,12 @@ LATCHED_PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK
 
 class TypedPublisher(Generic[M]):
     """A Struct publisher on a native key; ``mirrors`` get the same Struct (the ROS 2 topic of
-    the same data, when ros2.format is on), so a service publishes once."""
+    the same data, when ros2.format is on), so a service publishes once.
+
+    Nothing is encoded while no subscriber matches the key (Zenoh's matching listener keeps a
+    flag): a tf nobody listens to costs no encode and no put. With a ``bus`` (components in one
+    process) the Struct is handed to the components that subscribe to the key, in this thread,
+    and Zenoh carries it only to other processes."""
 
     def __init__(
         self,
@@ -86,42 +92,137 @@ class TypedPublisher(Generic[M]):
         key: str,
         msg_type: type[M],
         mirrors=(),
+        bus: LocalBus | None = None,
         latched: bool = False,
         source: str = "",
     ):
         """``source``: the publishing instance's id, sent as the attachment of every sample, so
-        a subscriber knows which instance (not which pid) a sample comes from."""
+        a subscriber knows which instance (not which pid) a sample comes from. ``latched``
+        outputs never drop under congestion (see PUBLISHER_OPTIONS)."""
         self.key = key
         self.codec = Codec(msg_type)
         self.mirrors = list(mirrors)
+        self.bus = bus
         self._attachment = source.encode() if source else None
+        self.source = source or None
+        options = dict(LATCHED_PUBLISHER_OPTIONS if latched else PUBLISHER_OPTIONS)
+        if bus is not None:  # the components of this process get it from the bus, not twice
+            options["allowed_destination"] = zenoh.Locality.REMOTE
         self._pub = session.declare_publisher(
-            key,
-            encoding=zenoh.Encoding(self.codec.encoding),
-            **(LATCHED_PUBLISHER_OPTIONS if latched else PUBLISHER_OPTIONS),
+            key, encoding=zenoh.Encoding(self.codec.encoding), **options
         )
+        self._matching = [bool(self._status())]
+        self._listener = self._pub.declare_matching_listener(self._on_matching)
+        self._matching[0] = bool(self._status())  # a change before the listener existed
+
+    def _status(self) -> bool:
+        status = self._pub.matching_status
+        return getattr(status, "matching", status)
+
+    def _on_matching(self, status) -> None:
+        self._matching[0] = bool(status.matching)
 
     def put(self, msg: M) -> None:
-        self._pub.put(self.codec.encode(msg), attachment=self._attachment)
+        if self.bus is not None:
+            self.bus.deliver(self.key, msg, self.source)
+        if self._matching[0]:
+            self._pub.put(self.codec.encode(msg), attachment=self._attachment)
         for mirror in self.mirrors:
             mirror.put(msg)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
-        return self._pub.matching_status.matching
+        return self._matching[0] or bool(self._status())
 
-    def put_bytes(self, payload: bytes) -> None:
-        self._pub.put(payload, attachment=self._attachment)
+    def undeclare(self) -> None:
+        with contextlib.suppress(Exception):
+            self._listener.undeclare()
+        self._pub.undeclare()
+
+
+class LocalBus:
+    """Components in one process (``python -m services.container``, like a ROS 2 component
+    container with intra-process communication): a Struct one of them publishes is handed to
+    the others that subscribe to the same key, with no encode, no decode, no router hop and no
+    wake-up of another thread. Samples from other processes come through one Zenoh subscriber
+    per key (decoded once, whoever of the components subscribes). Keys are matched exactly."""
+
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self.handlers: dict[str, list[tuple[Node, Callable, bool]]] = {}
+        self.types: dict[str, type] = {}
+        self.entities: list = []
+        self._local = threading.local()
+
+    def deliver(self, key: str, msg, source: str | None = None) -> None:
+        """Hand ``msg`` to every component subscribed to ``key``. What a handler publishes is
+        delivered after the message it is handling has reached every component (breadth
+        first), so each sees its inputs in the order separate processes would: a wheel sample
+        reaches joint_states before the odom computed from it."""
+        queue = getattr(self._local, "queue", None)
+        if queue is not None:  # inside a delivery in this thread: after the current one
+            queue.append((key, msg, source))
+            return
+        queue = self._local.queue = collections.deque([(key, msg, source)])
+        try:
+            while queue:
+                key, msg, source = queue.popleft()
+                for node, handler, with_source in self.handlers.get(key, ()):
+                    arg = (msg, source) if with_source else msg
+                    node.call_handler(handler, arg, key, count=f"received {key}")
+        finally:
+            self._local.queue = None
+
+    def subscribe(
+        self, node: Node, key: str, msg_type: type, handler: Callable, with_source: bool = False
+    ) -> None:
+        known = self.types.get(key)
+        if known is not None and known is not msg_type:
+            raise ValueError(f"{key}: subscribed as {known.ros_type} and {msg_type.ros_type}")
+        self.handlers.setdefault(key, []).append((node, handler, with_source))
+        if known is not None:
+            return
+        self.types[key] = msg_type
+        decode = node.sample_decoder(msg_type)
+        subscribers = self.handlers[key]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(sample, subscribers[0][0])
+            if msg is not None:
+                self.deliver(key, msg, source_of(sample))
+
+        self.entities.append(
+            self.session.declare_subscriber(key, on_sample, allowed_origin=zenoh.Locality.REMOTE)
+        )
+
+    def close(self) -> None:
+        for entity in reversed(self.entities):
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        self.entities.clear()
 
 
 class Node:
     """One running service."""
 
-    def __init__(self, service: str, settings: Settings, session: zenoh.Session | None = None):
+    def __init__(
+        self,
+        service: str,
+        settings: Settings,
+        session: zenoh.Session | None = None,
+        sections: Sequence[str] | None = None,
+        bus: LocalBus | None = None,
+    ):
+        """``sections``: what the service reads (its --help and ``odos param list`` show only
+        those); None: every section. ``session`` and ``bus``: shared by the components of one
+        process (then the session is closed by whoever opened it, not by this node)."""
         die_with_parent()
         setup_logging()
+        self.bus = bus
+        self.owns_session = session is None
         self.service = service
         self.settings = settings
+        self.sections = sections
         self.keys = Keys(settings.ns)
         self.log = logging.getLogger(f"odos.{service}")
         #: written only under ``lock`` (Zenoh calls back on several threads)
@@ -143,8 +244,11 @@ class Node:
         )
         #: this instance's identity: its Zenoh session id, unique across restarts and hosts
         #: (a pid is not: every container is pid 1); the last chunk of its liveliness and info
-        #: keys, and the attachment of every sample it publishes
+        #: keys, and the attachment of every sample it publishes (the components of one
+        #: container share it; their service names tell them apart)
         self.instance = str(self.session.info.zid())
+        #: the process's name for its health file: the service, or "container" for components
+        self.process = service
         self._entities: list = []
         self._closers: list[Callable[[], None]] = []
         self._checked_unique: set[str] = set()
@@ -168,9 +272,15 @@ class Node:
         link = self.ros2(settings or self.settings) if ros2_topic else None
         mirrors = [link.publisher(getattr(link.topics, ros2_topic))] if link else []
         pub = TypedPublisher(
-            self.session, key, msg_type, mirrors, latched=latched, source=self.instance
+            self.session,
+            key,
+            msg_type,
+            mirrors,
+            self.bus,
+            latched=latched,
+            source=self.instance,
         )
-        self._entities.append(pub._pub)
+        self._entities.append(pub)
         self.endpoints["publishes"][key] = msg_type.ros_type
         return pub
 
@@ -208,11 +318,29 @@ class Node:
         """``with_source``: the handler gets (msg, source), source being the publishing odos
         instance's id from the sample's attachment, or None for a sample odos did not publish
         (no attachment, or one of another shape: never trusted as an identity)."""
-        codec = Codec(msg_type)
         self.endpoints["subscribes"][key] = msg_type.ros_type
+        if self.bus is not None:
+            self.bus.subscribe(self, key, msg_type, handler, with_source)
+            return
+        decode = self.sample_decoder(msg_type)
         received = f"received {key}"
+        call = self._call
 
         def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(sample, self)
+            if msg is not None:
+                arg = (msg, source_of(sample)) if with_source else msg
+                call(handler, arg, key, count=received)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    @staticmethod
+    def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:
+        """``decode(sample, node)``: the sample's Struct, or None once ``node`` has rejected
+        it (a wrong type named by its encoding, bytes that are not the type)."""
+        codec = Codec(msg_type)
+
+        def decode(sample: zenoh.Sample, node: Node) -> M | None:
             try:
                 encoding = str(sample.encoding)
                 if encoding != codec.encoding:  # the usual case costs one string compare
@@ -221,14 +349,12 @@ class Node:
                         raise DecodeError(
                             msg_type.ros_type, f"wrong type: the sample is a {named.ros_type}"
                         )
-                msg = codec.decode(sample.payload.to_bytes())
+                return codec.decode(sample.payload.to_bytes())
             except DecodeError as exc:
-                self.reject(str(sample.key_expr), str(exc))
-                return
-            arg = (msg, source_of(sample)) if with_source else msg
-            self._call(handler, arg, key, count=received)
+                node.reject(str(sample.key_expr), str(exc))
+                return None
 
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        return decode
 
     def relay(
         self,
@@ -336,7 +462,11 @@ class Node:
             version=__version__,
             started=self.started,
             counters=counters,
-            parameters=msgspec.to_builtins(self.settings),
+            parameters=(
+                msgspec.to_builtins(self.settings)
+                if self.sections is None
+                else declared_parameters(self.settings, self.sections)
+            ),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
         )
@@ -344,21 +474,21 @@ class Node:
     # --- lifetime ---------------------------------------------------------------------------
 
     def run(self, loop: Callable[[threading.Event], None] | None = None) -> int:
-        """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close.
-        Another live instance of this service in one of its namespaces (a token whose session
-        answers info) makes it refuse to start: one line, exit code 2."""
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: self.stop_event.set())
-        if not self.unique(self.namespaces):
-            self.close()
-            return 2
+        """Announce the service, run until SIGTERM/SIGINT (or ``loop`` returns), then close."""
+        return run_nodes([self], loop)
+
+    def announce(self) -> list:
+        """The info queryable and liveliness token of every namespace this node serves."""
         info_codec = Codec(NodeInfo)
         tokens = []
         for ns in self.namespaces:
+            # the reply names this service's own key, not the query's `odos/info/**`: a
+            # secured router lets a service reply only on its own keys
+            own = info_key(ns, self.service, self.instance)
             self.queryable(
-                info_key(ns, self.service, self.instance),
-                lambda q: q.reply(
-                    q.key_expr,
+                own,
+                lambda q, own=own: q.reply(
+                    own,
                     info_codec.encode(self.info()),
                     encoding=zenoh.Encoding(info_codec.encoding),
                 ),
@@ -376,20 +506,7 @@ class Node:
             os.getpid(),
             ",".join(self.settings.zenoh.connect),
         )
-        if self.settings.health_file:
-            threading.Thread(target=self._keep_health_file, name="health", daemon=True).start()
-        try:
-            if loop is not None:
-                loop(self.stop_event)
-            else:
-                while not self.stop_event.wait(0.5):
-                    pass
-        finally:
-            for token in tokens:
-                token.undeclare()
-            self.close()
-        self.log.info("%s stopped: %s", self.service, dict(self.counters))
-        return 0
+        return tokens
 
     def unique(self, namespaces) -> bool:
         """Whether no other live instance of this service (a token whose session answers info)
@@ -420,7 +537,7 @@ class Node:
     @property
     def health_path(self) -> str:
         """This process's own health file (see health_path)."""
-        return health_path(self.settings.health_file, self.settings.ns, self.service)
+        return health_path(self.settings.health_file, self.settings.ns, self.process)
 
     def _keep_health_file(self) -> None:
         """Rewrite this process's health file every second while no handler is stuck: a
@@ -458,8 +575,44 @@ class Node:
             with contextlib.suppress(Exception):
                 entity.undeclare()
         self._entities.clear()
-        if not self.session.is_closed():
+        if self.owns_session and not self.session.is_closed():
             self.session.close()
+
+
+def run_nodes(
+    nodes: list[Node],
+    loop: Callable[[threading.Event], None] | None = None,
+    process: str | None = None,
+) -> int:
+    """Run the nodes of one process (one service, or the components of a container) until
+    SIGTERM/SIGINT or ``loop`` returns: announce each, keep the health file (the first node's
+    settings), then undeclare and close them all."""
+    first = nodes[0]
+    first.process = process or first.service  # names the process's one health file
+    stop = first.stop_event
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    if not all(node.unique(node.namespaces) for node in nodes):
+        for node in reversed(nodes):
+            node.close()
+        return 2
+    tokens = [token for node in nodes for token in node.announce()]
+    if first.settings.health_file:
+        threading.Thread(target=first._keep_health_file, name="health", daemon=True).start()
+    try:
+        if loop is not None:
+            loop(stop)
+        else:
+            while not stop.wait(0.5):
+                pass
+    finally:
+        for token in tokens:
+            token.undeclare()
+        for node in reversed(nodes):
+            node.close()
+    for node in nodes:
+        node.log.info("%s stopped: %s", node.service, dict(node.counters))
+    return 0
 
 
 def health_path(health_file: str, ns: str, service: str) -> str:

@@ -82,6 +82,38 @@ def endpoint_address(endpoint: str) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
+def exposed_without_tls(endpoints: Iterable[str]) -> list[str]:
+    """The endpoints that listen beyond loopback (another address, 0.0.0.0, [::], a host name
+    other than localhost) without TLS: anyone on that network may join unauthenticated."""
+    import ipaddress
+
+    out = []
+    for endpoint in endpoints:
+        proto, _, rest = endpoint.partition("/")
+        if proto == "tls":
+            continue
+        host = rest.split("#")[0].rpartition(":")[0].strip("[]") or rest
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = host == "localhost"
+        if not loopback:
+            out.append(endpoint)
+    return out
+
+
+def exposure_warning(endpoints: Iterable[str]) -> str | None:
+    """One warning line for endpoints that listen beyond loopback without --secure."""
+    exposed = exposed_without_tls(endpoints)
+    if not exposed:
+        return None
+    return (
+        f"warning: listening on {', '.join(exposed)} beyond loopback without --secure: anyone on "
+        f"that network can read and drive the robot (make identities with `odos certs DIR`, "
+        f"then --secure DIR; on a laptop listen on tcp/127.0.0.1:7447)"
+    )
+
+
 def port_in_use(endpoint: str) -> bool:
     """Whether something already accepts connections at a tcp/tls endpoint."""
     addr = endpoint_address(endpoint)
@@ -295,11 +327,9 @@ class Respawner:
         self.deaths: dict[str, list[float]] = {}
         self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
         self.on_restart = on_restart
-        self.restarts = 0
         self.health = dict(health or {})
         self.hung_after_s = hung_after_s
         self.on_hung = on_hung
-        self.hung = 0
         self.keep_trying = set(keep_trying)
         self.keep_trying_delay_s = keep_trying_delay_s
         self._since: dict[int, float] = {}  # pid -> wall time its process was first seen
@@ -332,7 +362,6 @@ class Respawner:
                 del self.due[proc.pid]
                 self._since.pop(proc.pid, None)
                 new = self.group.respawn(proc)
-                self.restarts += 1
                 if self.on_restart is not None:
                     self.on_restart(name, code, new)
 
@@ -351,7 +380,6 @@ class Respawner:
         age = time.time() - written
         if age <= self.hung_after_s:
             return
-        self.hung += 1
         if self.on_hung is not None:
             self.on_hung(name, age)
         with contextlib.suppress(OSError):
