@@ -49,7 +49,11 @@ _Instance = Annotated[str, msgspec.Meta(pattern=r"^[0-9a-f]{1,32}$")]
 
 
 class StateFileError(OdosError, ValueError):
-    """A state file that is not used; the message names the file and what is wrong."""
+    """A state file that is not used; the message names the file and what is wrong, in one
+    line (a field name from the file cannot break it)."""
+
+    def __init__(self, message: str):
+        super().__init__(message.replace("\r", "\\r").replace("\n", "\\n")[:300])
 
 
 class OdometryState(msgspec.Struct, forbid_unknown_fields=True):
@@ -192,8 +196,6 @@ class StateWriter:
 
     def __init__(self, path: str, period_s: float = 0.2, on_error: Callable | None = None):
         self.path, self.period_s, self.on_error = path, period_s, on_error
-        self.writes = 0
-        self.failures = 0
         self._latest: dict | None = None
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()  # the thread and close() never write at once
@@ -221,14 +223,12 @@ class StateWriter:
         try:
             write_state_file(self.path, encode_state(snapshot))
         except OSError as exc:
-            self.failures += 1
             with self._lock:  # keep it unless something newer came meanwhile
                 if self._latest is None:
                     self._latest = snapshot
             if self.on_error is not None:
                 self.on_error(exc)
             return False
-        self.writes += 1
         return True
 
     def _run(self) -> None:
