@@ -124,6 +124,10 @@ SERVICES = (
 )
 SERVICE_NAMES = tuple(s.name for s in SERVICES)
 
+#: localisation, tf_tree and joint_states as components of one process (``odos up --compose``);
+#: each component still announces itself under its own service name.
+CONTAINER = Service("container", "localisation, tf_tree and joint_states in one process")
+
 
 #: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),
 #: unique across restarts and hosts. A pid is not an identity: every container is pid 1.
