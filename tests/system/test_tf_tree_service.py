@@ -73,12 +73,13 @@ def test_tf_and_nodes_commands(pipeline, tmp_path):
     nodes = odos(endpoint, "nodes")
     assert nodes.returncode == 0
     header, *lines = nodes.stdout.splitlines()
-    columns = ["NAMESPACE", "SERVICE", "HOST", "PID", "VERSION", "UPTIME", "COUNTERS"]
+    columns = ["NAMESPACE", "SERVICE", "INSTANCE", "HOST", "PID", "VERSION", "UPTIME", "COUNTERS"]
     assert header.split() == columns
     for line in lines:  # each column starts under its heading (PID and UPTIME are right-aligned)
         assert line[: len("puzzlebot")] == "puzzlebot"
         assert line[header.index("SERVICE") - 1] == " " and line[header.index("SERVICE")] != " "
         assert line[header.index("HOST")] != " " and line[header.index("VERSION")] != " "
+        assert line[header.index("INSTANCE") : header.index("HOST")].strip().isalnum()
         assert line[header.index("PID") + 2] != " " and line[header.index("PID") + 3] == " "
     services = {line.split()[1] for line in lines}
     assert services == {"router", "encoder_bridge", "localisation", "tf_tree", "joint_states"}
