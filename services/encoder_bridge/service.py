@@ -14,13 +14,11 @@ from __future__ import annotations
 import threading
 import time
 
-from odos.ros2 import PairingError, WheelPairer
-from odos.runtime import Node, service_main
+from odos.runtime import Node, service_main, subscribe_wheel_speeds
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
 from odos.trajectory import ImuLog, LogFormatError, WheelLog, read_imu_log, read_wheel_log
 from schemas import (
-    Float32,
     Header,
     Imu,
     Point,
@@ -279,12 +277,8 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     the ROS cmd_vel topic."""
     s = node.settings
     ros2 = node.ros2()
-    loc = s.localisation
-    pairer = WheelPairer(
-        s.ros2.wheel_pair_window, loc.clock_tolerance, loc.resync_samples, loc.time_jump_reset
-    )
-    frame = s.frame(s.frames.base_frame_id)
 
+<<<<<<< HEAD
     def on_speed(side: str, topic: str):
         def handler(msg: Float32, stamp_ns: int) -> None:
             try:
@@ -309,11 +303,14 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
                 node.count("published")
 
         return handler
+=======
+    def publish(msg: WheelEncoders) -> None:
+        wheels.put(msg)
+        node.counters["published"] += 1
+>>>>>>> main
 
+    subscribe_wheel_speeds(node, s, publish)
     topics = ros2.topics
-    names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
-    ros2.subscribe(topics.right_wheel, Float32, on_speed("right", topics.right_wheel.name))
-    ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
     cmd_vel = ros2.publisher(topics.cmd_vel)
     node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)
     # the robot's IMU, as it is (its own stamp and frame: localisation checks both)

@@ -16,7 +16,7 @@ import zenoh
 
 from odos.odometry import Status
 from odos.odometry.state import StateFileError, StateWriter, read_state_file
-from odos.runtime import Node, query_parameters, service_main
+from odos.runtime import Node, query_parameters, service_main, subscribe_wheel_speeds
 from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders
 from schemas.codec import DecodeError
 
@@ -25,7 +25,7 @@ from .core import Localisation, MissingReading
 
 def setup(node: Node):
     """One robot, or every robot of localisation.namespaces, each with its own state."""
-    namespaces = node.settings.localisation.namespaces or [node.settings.ns]
+    namespaces = node.settings.localisation.robots or [node.settings.ns]
     node.namespaces = list(namespaces)
     for ns in namespaces:
         serve_robot(node, msgspec.structs.replace(node.settings, ns=ns))
@@ -89,9 +89,15 @@ def serve_robot(node: Node, settings) -> None:
         for item in ready:
             integrate(*item)
 
-    # each sample names the encoder_bridge instance that sent it: a restarted bridge (a new
-    # instance, new counters) is a new reference, whatever its pid
-    node.subscribe(key, WheelEncoders, on_wheels, with_source=True)
+    if settings.encoder_source == "ros2":
+        # the robot's own wheel topics, paired here: no encoder_bridge hop on the odometry's
+        # path (encoder_bridge still republishes the pairs on {ns}/wheels for other tools);
+        # speeds name no instance (and are not cumulative: nothing to bridge across a restart)
+        subscribe_wheel_speeds(node, settings, lambda msg: on_wheels((msg, None)))
+    else:
+        # each sample names the encoder_bridge instance that sent it: a restarted bridge (a
+        # new instance, new counters) is a new reference, whatever its pid
+        node.subscribe(key, WheelEncoders, on_wheels, with_source=True)
     if loc.pairing is not None:
         node.subscribe(keys.imu, Imu, on_imu)
     set_pose_codec = Codec(SetPose)
@@ -129,7 +135,9 @@ def serve_robot(node: Node, settings) -> None:
             encoding=zenoh.Encoding(odom.codec.encoding),
         )
 
-    node.queryable(keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry")
+    node.queryable(
+        keys.set_pose, on_set_pose, answers="nav_msgs/msg/Odometry", request=SetPose.ros_type
+    )
 
 
 def state_path(settings) -> str:
@@ -207,7 +215,7 @@ def wire_state_file(node: Node, loc: Localisation, path: str) -> StateKeeper:
 def main(argv=None) -> int:
     return service_main(
         "localisation",
-        ["kinematics", "frames", "localisation", "ros2"],
+        ["kinematics", "frames", "localisation", "encoder_bridge.source", "ros2"],
         "Integrate wheel motion into nav_msgs/Odometry (exact arc, honest covariance).",
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
         setup,

@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, odos_cli
+from conftest import ROOT, odos_cli, wait_routed
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
@@ -33,6 +33,7 @@ def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
         stderr=subprocess.PIPE,
         text=True,
     )
+    wait_routed(endpoint, "test/beat", timeout=60)  # hz has subscribed (a loaded machine is slow)
     pub = session.declare_publisher("test/beat")
     stop = time.monotonic() + 2.5
     while time.monotonic() < stop:
@@ -55,8 +56,8 @@ def test_tf_static_is_latched_for_echo_and_listed_with_what_only_has_subscribers
     listing = odos_cli("topic", "list", "--listen-time", "1", "-e", endpoint)
     assert listing.returncode == 0, listing.stderr
     rows = {line.split()[0]: line for line in listing.stdout.splitlines()[1:]}
-    assert "subscribes" in rows["puzzlebot/cmd_vel"]  # nobody publishes it, it is still there
-    assert "serves" in rows["puzzlebot/tf_static"] and "puzzlebot/tf/lookup" in rows
+    assert "subscribes" in rows["/puzzlebot/cmd_vel"]  # nobody publishes it, it is still there
+    assert "serves" in rows["/puzzlebot/tf_static"] and "/puzzlebot/tf/lookup" in rows
     info = odos_cli("topic", "info", "puzzlebot/cmd_vel", "-e", endpoint)
     assert "Type: geometry_msgs/msg/Twist" in info.stdout
     assert "Subscription count: 1 (encoder_bridge)" in info.stdout
@@ -111,8 +112,8 @@ def test_echo_indexes_fields_and_names_keys_under_a_wildcard(pipeline):
     )
     assert one.stdout.splitlines()[0] == "'wheel_left_joint'", one.stdout + one.stderr
     many = odos_cli("topic", "echo", "puzzlebot/*", "--count", "20", "-e", endpoint)
-    heads = {line for line in many.stdout.splitlines() if line.startswith("# puzzlebot/")}
-    assert "# puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
+    heads = {line for line in many.stdout.splitlines() if line.startswith("# /puzzlebot/")}
+    assert "# /puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
 
 
 def test_set_pose_tf_lookup_and_param_commands(pipeline):
