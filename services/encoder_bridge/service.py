@@ -278,36 +278,9 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     s = node.settings
     ros2 = node.ros2()
 
-<<<<<<< HEAD
-    def on_speed(side: str, topic: str):
-        def handler(msg: Float32, stamp_ns: int) -> None:
-            try:
-                pair = pairer.add(side, stamp_ns, msg.data, received=time.time())
-            except PairingError as exc:
-                node.reject(topic, str(exc))
-                return
-            for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
-                node.reject(
-                    names[lost],
-                    f"unpaired {lost} sample: its partner never came "
-                    f"(window {s.ros2.wheel_pair_window:g} s)",
-                )
-            if pair is not None:
-                wheels.put(
-                    WheelEncoders(
-                        header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns), frame_id=frame),
-                        right_speed=pair.right_speed,
-                        left_speed=pair.left_speed,
-                    )
-                )
-                node.count("published")
-
-        return handler
-=======
     def publish(msg: WheelEncoders) -> None:
         wheels.put(msg)
-        node.counters["published"] += 1
->>>>>>> main
+        node.count("published")
 
     subscribe_wheel_speeds(node, s, publish)
     topics = ros2.topics
