@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         session.close()
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     try:
-        return run_nodes(nodes)
+        return run_nodes(nodes, process="container")
     finally:
         bus.close()
         if not session.is_closed():
