@@ -31,6 +31,7 @@ from schemas import SERVICE_NAMES as SERVICES
 from schemas import SERVICES as SERVICE_ROLES
 
 from ..config import LoadedConfig, Settings, to_toml
+from ..ros2 import bridge_key, domain_id, rmw_zenoh_key, ros2_topics
 from ..runtime import (
     ProcessGroupError,
     Respawner,
@@ -205,7 +206,8 @@ def run(args: argparse.Namespace) -> int:
             ),
             keep_trying=("router",),  # every service needs it: as long as it can be started
         )
-        code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration)
+        waiting = ros2_waiting_text(s) if s.encoder_source == "ros2" else ""
+        code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration, waiting)
     except (CliError, ProcessGroupError) as exc:
         print(f"odos up: error: {exc}", file=sys.stderr)
         code = 1
@@ -280,12 +282,40 @@ class ArrivalRate:
         return (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
 
 
+def ros2_waiting_text(s: Settings) -> str:
+    """What odos up waits for when the wheels come from ROS 2: the topics, the format and the
+    keys they travel on, and how to run without a robot."""
+    topics = ros2_topics(s.ros2, s.ns)
+    link = (
+        (lambda t: rmw_zenoh_key(domain_id(s.ros2), t.name, t.ros_type))
+        if s.ros2.format == "rmw_zenoh"
+        else (lambda t: bridge_key(s.ros2.bridge_namespace, t.name))
+    )
+    right, left = topics.right_wheel, topics.left_wheel
+    return (
+        f"odos up: waiting for the robot's wheel speeds: ROS 2 {right.name} and {left.name} "
+        f"({right.ros_type}, rad/s, {s.ros2.format} format; keys {link(right)} and "
+        f"{link(left)}). No robot? simulate instead: odos up --ros2 {s.ros2.format} "
+        f"-p encoder_bridge.source=sim"
+    )
+
+
 def _show_pose(
-    session, keys: Keys, respawner: Respawner, stop: threading.Event, duration: float
+    session,
+    keys: Keys,
+    respawner: Respawner,
+    stop: threading.Event,
+    duration: float,
+    waiting: str = "",
 ) -> int:
+    """The live pose; until the first wheel pair arrives, ``waiting`` (what it waits for)."""
     codec = Codec(Odometry)
     arrivals = ArrivalRate()
     latest: list = [None]
+    wheels_seen = threading.Event()
+    wheel_sub = session.declare_subscriber(keys.wheels, lambda _s: wheels_seen.set())
+    if waiting:
+        print(waiting, flush=True)
 
     def on_odom(sample) -> None:
         arrivals.add(time.monotonic())
@@ -301,6 +331,9 @@ def _show_pose(
             now = time.monotonic()
             if duration and now - start >= duration:
                 break
+            if waiting and wheels_seen.is_set():
+                print("odos up: the first wheel pair arrived", flush=True)
+                waiting = ""
             if latest[0] is None or (not tty and now - last_print < 1.0):
                 continue
             last_print = now
@@ -324,6 +357,7 @@ def _show_pose(
         return 1
     finally:
         sub.undeclare()
+        wheel_sub.undeclare()
         if tty:
             print()
     return 0

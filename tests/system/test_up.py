@@ -206,3 +206,52 @@ def test_invalid_configuration_stops_before_anything_starts(tmp_path):
     )
     assert proc.returncode == 2
     assert "kinematics.wheel_radius: expected `float` > 0.0, got -0.05" in proc.stderr
+
+
+def test_up_with_ros2_says_what_it_waits_for_until_the_first_wheel_pair(tmp_path):
+    """Without a robot, odos up --ros2 is not silent: it names the wheel topics, the format and
+    the keys, and how to simulate instead; the first wheel pair ends the wait."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from odos.ros2 import Attachment, rmw_zenoh_key
+
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "odos.cli", "up", "-l", f"tcp/127.0.0.1:{port}", "--log-dir"]
+        + [str(tmp_path / "logs"), "--ros2", "rmw_zenoh"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = ""
+        while proc.poll() is None and "waiting for the robot's wheel speeds" not in line:
+            line = proc.stdout.readline()
+        assert "ROS 2 /VelocityEncR and /VelocityEncL (std_msgs/msg/Float32" in line, line
+        assert "rmw_zenoh format; keys 0/VelocityEncR/std_msgs::msg::dds_::Float32_/RIHS01_" in line
+        assert "simulate instead: odos up --ros2 rmw_zenoh -p encoder_bridge.source=sim" in line
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        cdr = bytes(
+            store.serialize_cdr(
+                store.types["std_msgs/msg/Float32"](data=1.0), "std_msgs/msg/Float32"
+            )
+        )
+        with client(f"tcp/127.0.0.1:{port}") as robot:
+            pubs = {
+                side: robot.declare_publisher(
+                    rmw_zenoh_key(0, f"/VelocityEnc{side}", "std_msgs/msg/Float32")
+                )
+                for side in "RL"
+            }
+            seq = 0
+            while proc.poll() is None and "the first wheel pair arrived" not in line:
+                seq += 1
+                stamp = time.time_ns()
+                for pub in pubs.values():
+                    pub.put(cdr, attachment=Attachment(seq, stamp, bytes(16)).encode())
+                line = proc.stdout.readline() if seq % 10 == 0 else line
+                time.sleep(0.01)
+            assert "the first wheel pair arrived" in line
+    finally:
+        stop_up(proc)
