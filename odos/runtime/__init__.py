@@ -2,19 +2,24 @@
 liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
 
 from .node import (
+    LATCHED_PUBLISHER_OPTIONS,
     PUBLISHER_OPTIONS,
     LocalBus,
     Node,
     TypedPublisher,
+    answering,
+    health_path,
     query_parameters,
     run_nodes,
     setup_logging,
+    source_of,
 )
 from .processes import (
     ProcessGroupError,
     Respawner,
     ServiceGroup,
     alive,
+    die_with_parent,
     endpoint_address,
     exposure_warning,
     port_in_use,
@@ -25,7 +30,11 @@ from .service import load_or_exit, service_main, service_parser
 from .session import open_session, zenoh_config, zenoh_reason
 
 __all__ = [
+    "LATCHED_PUBLISHER_OPTIONS",
     "PUBLISHER_OPTIONS",
+    "answering",
+    "health_path",
+    "source_of",
     "LocalBus",
     "Node",
     "run_nodes",
@@ -36,6 +45,7 @@ __all__ = [
     "Respawner",
     "ServiceGroup",
     "alive",
+    "die_with_parent",
     "endpoint_address",
     "exposure_warning",
     "port_in_use",

@@ -428,7 +428,7 @@ function renderNodes(rows) {
     cell(tr, Object.entries(r.rates || {}).map(([k, v]) => `${k} ${v}`).join("\n"));
     cell(tr, Object.entries(r.rejected || {}).map(([k, v]) => `${k}: ${v}`).join("\n") || "none");
     const td = cell(tr, "");
-    const id = `${r.ns}/${r.service}/${r.pid}`;
+    const id = `${r.ns}/${r.service}/${r.instance}`;
     const det = document.createElement("details");
     det.dataset.id = id;
     if (open.has(id)) det.open = true;
