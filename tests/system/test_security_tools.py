@@ -98,10 +98,10 @@ def test_topic_list_with_wildcards(modes):
     p, s = table(plain), table(secure)
     assert set(p) == set(s)
     assert {
-        "puzzlebot/tf",
-        "puzzlebot/tf_static",
-        "puzzlebot/ground_truth",
-        "puzzlebot/imu",
+        "/puzzlebot/tf",
+        "/puzzlebot/tf_static",
+        "/puzzlebot/ground_truth",
+        "/puzzlebot/imu",
     } <= set(s)
     for key in p:  # type and roles the same; a rate in both where plain has one
         assert (p[key][0], p[key][2:]) == (s[key][0], s[key][2:]), key
@@ -111,7 +111,7 @@ def test_topic_list_with_wildcards(modes):
 
 def test_topic_echo_a_wildcard_misses_nothing(modes):
     plain, secure = both(modes, "topic", "echo", "puzzlebot/*", "--count", "300")
-    seen = [set(re.findall(r"^# (\S+) ", out, re.M)) for out in (plain, secure)]
+    seen = [{k.lstrip("/") for k in re.findall(r"^# (\S+) ", out, re.M)} for out in (plain, secure)]
     assert seen[0] == seen[1]
     assert {
         "puzzlebot/tf",
@@ -201,7 +201,7 @@ def test_operator_sets_the_pose_and_drives_monitor_cannot(secured):
         before = node_info(monitor, "puzzlebot", "encoder_bridge")["counters"]
         pub = odos_cli(
             "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
-            "{angular: {z: 1.5}}", "-t", "5", "-w", "2", *secure, "--as", "monitor",
+            "{angular: {z: 1.5}}", "-t", "5", "--wait-timeout", "2", *secure, "--as", "monitor",
         )  # fmt: skip
         assert pub.returncode == 2 and "--as operator" in pub.stderr, pub.stderr
         assert "published" not in pub.stdout
