@@ -14,7 +14,7 @@ from collections import Counter
 import numpy as np
 
 from ..trajectory import Trajectory
-from .covariance import batch_covariance, step_noise
+from .covariance import batch_covariance, bridged_gap_variance, step_noise
 from .encoders import tick_increments
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
@@ -229,6 +229,9 @@ def _segment(
     y = np.cumsum(dy, out=out.y)
     y += y0
     q = step_noise(kin, jac, dr, dl, cfg.kr, cfg.kl)
+    if kind != "speeds" and gaps[1:].any():  # bridged gaps: the path's shape is unknown
+        extra = np.where(gaps & integrated, bridged_gap_variance(kin, dr, dl), 0.0)
+        q = (q[0] + extra, q[1], q[2], q[3] + extra, q[4], q[5])
     first = 1 if continued else 0
     # the reference row (no increment) holds cov0
     batch_covariance(x, y, q, cov0, out=out.cov, skip=first)

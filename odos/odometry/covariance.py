@@ -42,6 +42,15 @@ def step_noise(kin: DiffDriveKinematics, jac, dphi_r, dphi_l, kr: float, kl: flo
     )
 
 
+def bridged_gap_variance(kin: DiffDriveKinematics, dphi_r, dphi_l):
+    """The position variance (m^2, per axis) a gap bridged from cumulative positions adds: the
+    wheels' rotation over it is known, the shape of the path is not (one arc is assumed). The
+    endpoint of a path of the length the wheels rolled, L, lies anywhere in a disc of radius L;
+    uniform over it, each axis has variance L^2 / 4. L = 0 (standing) adds nothing."""
+    rolled, _ = kin.body_increment(abs(dphi_r), abs(dphi_l))
+    return rolled * rolled / 4.0
+
+
 def propagate(cov, dx: float, dy: float, q):
     """One step of Sigma_k = F Sigma F^T + Q, F = [[1, 0, -dy], [0, 1, dx], [0, 0, 1]], on the six
     distinct entries (s00, s01, s02, s11, s12, s22). Closed form: the algebra that

@@ -7,7 +7,11 @@ Rules (the ones diff_drive_controller gets wrong are marked *):
 - The first reading of ticks or angles is the reference, not motion from zero.*
 - Tick counters of a fixed width wrap; increments are taken modulo the width.*
 - With positions, the increment between accepted samples is integrated, so a dropped or rejected
-  message loses no distance; a gap longer than ``max_gap`` is reported and still bridged.
+  message loses no distance; a gap longer than ``max_gap`` is reported and still bridged, its
+  position variance grown by the path it may have taken (covariance.bridged_gap_variance).
+- A resync (a run of refused samples that agree with each other) keeps the known motion: with
+  positions the increment from the old reference (or, if that is implausible, a counter reset,
+  from the first of the run) to the new reference is integrated.
 - With speeds (or twist), a gap longer than ``max_gap`` is reported and not bridged by a guess.
 - Non-finite values, dt <= 0 (duplicates, out of order) and dt < ``min_dt`` are rejected and
   counted; the state is unchanged. A stamp more than ``time_jump_reset`` behind the last one is
@@ -25,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .covariance import propagate, step_noise, to_matrix
+from .covariance import bridged_gap_variance, propagate, step_noise, to_matrix
 from .encoders import tick_difference
 from .gyro import GyroHeadingFilter
 from .integration import step_terms, wrap_angle
@@ -235,7 +239,7 @@ class WheelOdometry:
         if pre is not None:
             return pre
         reading = (cast(reading[0]), cast(reading[1]))
-        off_clock = self._check_clock(t, received, {ref_name: reading})
+        off_clock = self._check_clock(t, received, {ref_name: reading}, increments)
         if off_clock is not None:
             return off_clock
         if getattr(self, ref_name) is None:
@@ -248,7 +252,7 @@ class WheelOdometry:
         dr, dl = increments(getattr(self, ref_name))
         too_fast = self._too_fast(dr / (t - self.stamp), dl / (t - self.stamp))
         if too_fast:  # a counter reset, a glitch: never motion; a run of them is a new stream
-            return self._candidate(t, too_fast, {ref_name: reading})
+            return self._candidate(t, too_fast, {ref_name: reading}, increments=increments)
         setattr(self, ref_name, reading)
         self._candidates.clear()
         return self._integrate(t, dr, dl, kind, reason)
@@ -322,7 +326,9 @@ class WheelOdometry:
                 )
         return ""
 
-    def _check_clock(self, t: float, received: float | None, reading: dict) -> Update | None:
+    def _check_clock(
+        self, t: float, received: float | None, reading: dict, increments=None
+    ) -> Update | None:
         """Live: a stamp is taken as time only if it keeps the stream's offset from the
         receipt time (within clock_tolerance); one stray stamp (0, -2^31, +100 s) is refused,
         never a reset. The offset follows slow drift."""
@@ -341,13 +347,25 @@ class WheelOdometry:
             f"{self.cfg.clock_tolerance:g} s)",
             reading,
             offset,
+            increments,
+            same_clock=False,
         )
 
     def _candidate(
-        self, t: float, reason: str, reading: dict, offset: float | None = None
+        self,
+        t: float,
+        reason: str,
+        reading: dict,
+        offset: float | None = None,
+        increments=None,
+        same_clock: bool = True,
     ) -> Update:
         """Refuse a sample; if resync_samples refused ones in a row agree with each other (a
-        restarted source, a new clock), the last becomes the reference and the pose is kept."""
+        restarted source, a new clock, stamps bunched by a stalled network), the last becomes
+        the reference and the pose is kept. With positions (``increments`` of a reading from
+        a reference) the known motion is kept too: from the old reference if that is a
+        plausible motion over the time between (``same_clock``: the stamps are comparable),
+        else from the first sample of the run (a counter that restarted from 0)."""
         c = self._candidates
         tol = self.cfg.clock_tolerance
         if (
@@ -355,17 +373,72 @@ class WheelOdometry:
             and 0 < t - c[-1][0] <= self.cfg.max_gap
             and (offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= tol)
         ):
-            c.append((t, offset))
+            c.append((t, offset, reading))
         else:
-            c[:] = [(t, offset)]
+            c[:] = [(t, offset, reading)]
         if len(c) < self.cfg.resync_samples:
             return self._reject(reason)
+        first_t, _, first_reading = c[0]
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
             self._offset = offset
-        update = self._reference(t, reason=f"resynchronised to a new stream ({reason})", **reading)
+        reason = f"resynchronised to a new stream ({reason})"
+        ((ref_name, value),) = reading.items() if increments is not None else ((None, None),)
+        start = None
+        if increments is not None:
+            start = self._resync_start(
+                ref_name,
+                first_t,
+                first_reading[ref_name],
+                t,
+                increments,
+                same_clock,
+                len_run=self.cfg.resync_samples,
+            )
+        if start is not None:
+            start_t, start_reading = start
+            dr, dl = increments(start_reading)
+            self.stamp = float(start_t)
+            setattr(self, ref_name, value)
+            kind = "gap" if t - start_t > self.cfg.max_gap else "ok"
+            update = self._integrate(t, dr, dl, kind, reason)
+            self.counters["motion kept at resync"] += 1
+            return Update(
+                update.status,
+                reason,
+                gap=update.gap,
+                resync=True,
+                slip=update.slip,
+                gyro_event=update.gyro_event,
+            )
+        update = self._reference(t, reason=reason, **reading)
         return Update(update.status, update.reason, resync=True)
+
+    def _resync_start(self, ref_name, first_t, first_reading, t, increments, same_clock, len_run):
+        """Where the known motion of a resync starts: the old reference when the readings ran
+        on continuously from it (its jump to the run's first sample is no larger than the run's
+        own steps, as when a stalled network bunches the stamps, or a plausible speed over the
+        time between), else the run's first sample when the run itself is plausible (a counter
+        that restarted from 0), else nowhere (the last sample is only the reference)."""
+
+        def size(d):
+            return max(abs(d[0]), abs(d[1]))
+
+        run = increments(first_reading)
+        run_dt = t - first_t
+        old = getattr(self, ref_name)
+        if same_clock and old is not None and self.stamp is not None and t > self.stamp:
+            whole = increments(old)
+            jump = size(whole) - size(run)
+            mean_step = size(run) / max(len_run - 1, 1)
+            if abs(jump) <= 2.0 * mean_step or not self._too_fast(
+                whole[0] / (t - self.stamp), whole[1] / (t - self.stamp)
+            ):
+                return self.stamp, old
+        if run_dt > 0 and not self._too_fast(run[0] / run_dt, run[1] / run_dt):
+            return first_t, first_reading
+        return None
 
     def _reject(self, reason: str) -> Update:
         self.counters["rejected"] += 1
@@ -410,6 +483,9 @@ class WheelOdometry:
             dth = heading.dtheta
         dx, dy, *jac = step_terms(self.theta, ds, dth, self.cfg.integration_method)
         q = step_noise(self.kin, jac, dphi_r, dphi_l, self.cfg.kr, self.cfg.kl)
+        if kind == "gap":  # bridged from positions: the path's shape over it is unknown
+            v = bridged_gap_variance(self.kin, dphi_r, dphi_l)
+            q = (q[0] + v, q[1], q[2], q[3] + v, q[4], q[5])
         self.cov6 = propagate(self.cov6, dx, dy, q)
         if heading is not None:  # the heading variance is the filter's; correlations are kept
             self.cov6 = _with_heading_variance(self.cov6, self.gyro.heading_variance)

@@ -66,9 +66,12 @@ def test_a_source_with_a_new_clock_is_taken_after_resync_samples_without_a_jump(
     # the source restarts: its clock starts near 0 and its counters at 0
     for k in range(5):
         u = o.update_ticks(5.0 + k * 0.01, k * 10, k * 10, received=t + 1 + k * 0.01)
-    assert u.resync and o.counters["resynchronised"] == 1 and o.x == x
+    # no jump: the new source's first sample is its reference, and the motion of the run after
+    # it (40 ticks) is kept (issue 19: a resync never throws away known motion)
+    assert u.resync and o.counters["resynchronised"] == 1
+    assert o.x == pytest.approx(x + 40 * TICK, abs=1e-12)
     o.update_ticks(5.05, 50, 50, received=t + 1.05)
-    assert o.x == pytest.approx(x + 10 * TICK)  # integrating again, from where it was
+    assert o.x == pytest.approx(x + 50 * TICK)  # integrating again, from where it was
 
 
 def test_a_counter_reset_is_never_motion():
@@ -80,9 +83,10 @@ def test_a_counter_reset_is_never_motion():
     for k in range(1, 5):  # five refused samples in a row that agree: the new reference
         o.update_ticks(t + 0.01 + k * 0.01, k * 10, k * 10, received=t + 0.01 + k * 0.01)
     assert o.counters["resynchronised"] == 1
-    assert o.x == pytest.approx(x, abs=1e-12)  # nothing of the reset was integrated
+    # nothing of the reset was integrated; the run's own motion after its first sample was
+    assert o.x == pytest.approx(x + 40 * TICK, abs=1e-12)
     o.update_ticks(t + 0.06, 50, 50, received=t + 0.06)
-    assert o.x == pytest.approx(x + 10 * TICK)
+    assert o.x == pytest.approx(x + 50 * TICK)
 
 
 def test_source_restarted_makes_the_next_sample_the_reference_and_keeps_the_pose():

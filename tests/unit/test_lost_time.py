@@ -1,0 +1,118 @@
+"""Lost time is honest (issue 19, point 4): a gap bridged from cumulative positions keeps its
+distance and its covariance grows by the path it may have taken, so the published sigma covers
+the error of a bridged 30 s pause; a resync never throws away known motion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from odos.odometry import (
+    DiffDriveKinematics,
+    KinematicsParameters,
+    LocalisationParameters,
+    Status,
+    WheelOdometry,
+    integrate_batch,
+)
+
+CHI2_95_2DOF = 5.991  # chi-square 95 % quantile, 2 degrees of freedom (x, y)
+KIN = KinematicsParameters()
+
+
+def drive(rng, seconds: float, step: float = 0.01):
+    """A path of random constant-(v, w) segments: true (x, y, theta) at the end and the wheel
+    angles turned (rad), integrated exactly (arcs)."""
+    kin = DiffDriveKinematics(KIN)
+    x = y = th = 0.0
+    phi_r = phi_l = 0.0
+    t = 0.0
+    while t < seconds - 1e-9:
+        seg = min(rng.uniform(1.0, 6.0), seconds - t)
+        v, w = rng.uniform(0.0, 0.3), rng.uniform(-1.2, 1.2)
+        for _ in range(round(seg / step)):
+            ds, dth = v * step, w * step
+            if abs(dth) > 1e-12:
+                x += ds / dth * (math.sin(th + dth) - math.sin(th))
+                y -= ds / dth * (math.cos(th + dth) - math.cos(th))
+            else:
+                x += ds * math.cos(th)
+                y += ds * math.sin(th)
+            th += dth
+            dr, dl = kin.wheel_increment(ds, dth)
+            phi_r += dr
+            phi_l += dl
+        t += seg
+    return (x, y, th), (phi_r, phi_l)
+
+
+def test_a_bridged_30_s_pause_is_covered_by_its_covariance():
+    """200 runs, each a random path driven during a 30 s pause of a wheel-angle stream: the NEES
+    of the bridged (x, y) stays within the chi-square 95 % bound in at least 95 % of them, and
+    its mean is at most 2 (the mean of a consistent or conservative estimate)."""
+    rng = np.random.default_rng(19)
+    cfg = LocalisationParameters(kr=1e-4, kl=1e-4)
+    nees = []
+    for _ in range(200):
+        (x, y, _), (phi_r, phi_l) = drive(rng, 30.0)
+        odo = WheelOdometry(cfg, KIN)
+        odo.update_angles(100.0, 0.0, 0.0)
+        u = odo.update_angles(130.0, phi_r, phi_l)
+        assert u.gap and u.status is Status.INTEGRATED
+        e = np.array([odo.x - x, odo.y - y])
+        nees.append(float(e @ np.linalg.solve(odo.cov[:2, :2], e)))
+        # the batch engine bridges the same gap with the same covariance
+        traj = integrate_batch([100.0, 130.0], [0.0, phi_r], [0.0, phi_l], "angles", cfg, KIN)
+        np.testing.assert_allclose(traj.cov[-1], odo.cov, rtol=1e-9, atol=1e-15)
+    nees = np.array(nees)
+    assert np.mean(nees > CHI2_95_2DOF) <= 0.05, np.sort(nees)[-15:]
+    assert nees.mean() <= 2.0, nees.mean()
+
+
+def test_a_standing_robot_gains_no_variance_across_a_gap():
+    odo = WheelOdometry(LocalisationParameters(), KIN)
+    odo.update_ticks(0.0, 100, 200)
+    odo.update_ticks(30.0, 100, 200)
+    assert odo.cov6 == (0.0,) * 6
+
+
+def test_bunched_stamps_after_a_network_stall_lose_no_distance():
+    """20 Hz ticks at 0.2 m/s; a 10 s stall, after which the bridge sends the 200 samples it
+    held with stamps of the moment it sends them (0.2 ms apart). They trip the speed check and
+    the stream resynchronises every resync_samples: the distance they carry is kept (the old
+    main dropped the motion of each run: 1.6 m of the 2 m driven in the stall)."""
+    cfg = LocalisationParameters()
+    odo = WheelOdometry(cfg, KIN)
+    per_m = KIN.ticks_per_revolution / (2 * math.pi * KIN.wheel_radius)
+    speed, period = 0.2, 0.05
+    resyncs = bunched = 0
+    for k in range(800):  # 40 s
+        t_true = k * period
+        stamp = t_true
+        if 10.0 < t_true <= 20.1:  # held by the stall, then sent in a burst
+            stamp = 20.1 + bunched * 0.0002
+            bunched += 1
+        ticks = round(speed * t_true * per_m)
+        u = odo.update_ticks(stamp, ticks, ticks)
+        resyncs += u.resync
+    truth = speed * 799 * period
+    assert abs(odo.x - truth) < 2 / per_m, (odo.x, truth)  # within a tick or two
+    assert abs(odo.distance - truth) < 2 / per_m
+    assert odo.counters["motion kept at resync"] == resyncs >= 10
+
+
+def test_a_counter_that_restarts_from_zero_is_no_motion_but_the_run_after_it_is():
+    """A resync after a counter reset integrates the motion from the run's first sample (the
+    jump from the old reference to 0 is implausible, so it is no motion)."""
+    cfg = LocalisationParameters()
+    odo = WheelOdometry(cfg, KIN)
+    for k in range(20):
+        odo.update_ticks(k * 0.01, 50_000 + 10 * k, 50_000 + 10 * k)
+    x_before = odo.x
+    for k in range(20, 40):  # restarted from 0, still driving 10 ticks per sample
+        odo.update_ticks(k * 0.01, 10 * (k - 20), 10 * (k - 20))
+    per_tick = 2 * math.pi * KIN.wheel_radius / KIN.ticks_per_revolution
+    # the run of resync_samples: its first sample is the reference, the rest is motion
+    expected = x_before + (40 - 20 - 1) * 10 * per_tick
+    assert abs(odo.x - expected) < 1e-12, (odo.x, expected)
