@@ -241,8 +241,8 @@ def test_operator_sets_the_pose_and_drives_monitor_cannot(secured):
 
 def test_topic_pub_without_a_subscriber_says_so(pipeline):
     proc = odos_cli(
-        "topic", "pub", "nobody/listens", "geometry_msgs/msg/Twist", "{}", "--once", "-w", "0.5",
-        "-e", pipeline[0],
+        "topic", "pub", "nobody/listens", "geometry_msgs/msg/Twist", "{}", "--once",
+        "--wait-timeout", "0.5", "-e", pipeline[0],
     )  # fmt: skip
     assert proc.returncode == 2
     assert "no subscriber matched nobody/listens within 0.5 s: nothing published" in proc.stderr
