@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -25,17 +26,19 @@ from pathlib import Path
 
 import msgspec
 
-from schemas import ROUTER, Codec, DecodeError, Keys, Odometry
+from schemas import ROUTER, Codec, DecodeError, Keys, Odometry, is_instance
 from schemas import SERVICE_NAMES as SERVICES
 from schemas import SERVICES as SERVICE_ROLES
 
 from ..config import LoadedConfig, Settings, to_toml
+from ..ros2 import bridge_key, domain_id, rmw_zenoh_key, ros2_topics
 from ..runtime import (
     ProcessGroupError,
     Respawner,
     ServiceGroup,
     alive,
     exposure_warning,
+    health_path,
     port_in_use,
 )
 from ..tf import wrap_angle, yaw_of
@@ -91,9 +94,12 @@ def add_parser(sub) -> None:
 
 def child_settings(settings: Settings, endpoint: str, log_dir: Path | None = None) -> Settings:
     """What every child runs with: the effective configuration, connected to the router; a
-    restarted localisation continues from the state it keeps in the log folder."""
+    restarted localisation continues from the state it keeps in the log folder, and each child
+    keeps its own health file there (unless health_file is set: each derives its own from it)."""
     zenoh_p = msgspec.structs.replace(settings.zenoh, connect=[endpoint], listen=[])
     out = msgspec.structs.replace(settings, zenoh=zenoh_p)
+    if log_dir is not None and not settings.health_file:
+        out = msgspec.structs.replace(out, health_file=str(log_dir / "health"))
     if log_dir is not None and not settings.localisation.state_file:
         out = msgspec.structs.replace(
             out,
@@ -122,7 +128,15 @@ def run(args: argparse.Namespace) -> int:
             f"to join it"
         )
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="odos-logs-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        (log_dir / ".odos-write-test").touch()
+        (log_dir / ".odos-write-test").unlink()
+    except OSError as exc:
+        raise CliError(
+            f"--log-dir {log_dir}: not a folder odos can write ({exc.strerror}); give another "
+            f"--log-dir, or none for a temporary one"
+        ) from None
     # every child reads this one file: nothing the user set can be dropped on the way
     params = log_dir / "odos.toml"
     params.write_text(
@@ -137,10 +151,14 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     code = 0
     session = None
+    health_file = child_settings(s, endpoint, log_dir).health_file
+    health = {
+        name: health_path(health_file, s.ns, name) for name in ("router", *SERVICES, "container")
+    }
     try:
-        router_pid = None
         if not args.no_router:
-            router_pid = group.start_router(endpoint, "--params-file", str(params), *secure).pid
+            started = time.time()
+            group.start_router(endpoint, "--params-file", str(params), *secure)
         if args.compose and args.secure:
             raise CliError(
                 "--compose and --secure: each service has its own identity and ACL rules; "
@@ -165,8 +183,10 @@ def run(args: argparse.Namespace) -> int:
                 # with --secure, each with its own identity
                 group.start_service(name, "--params-file", str(params), *secure)
         session = client_session(LoadedConfig(child_settings(s, endpoint)))
-        if router_pid is not None:
-            _wait_own_router(session, s.ns, router_pid, group, args.startup_timeout, stop)
+        if not args.no_router:
+            _wait_own_router(
+                session, s.ns, health["router"], started, group, args.startup_timeout, stop
+            )
         group.wait_alive(session, s.ns, SERVICES, args.startup_timeout, stop=stop)
         print(
             f"odos up: router at {endpoint}, ns {s.ns}, logs and configuration in {log_dir}",
@@ -177,8 +197,17 @@ def run(args: argparse.Namespace) -> int:
             on_restart=lambda name, code, _: print(
                 f"odos up: {name} exited with code {code}; restarted", file=sys.stderr, flush=True
             ),
+            health=health,
+            on_hung=lambda name, age: print(
+                f"odos up: {name} stopped answering (health file {age:.1f} s old); killing "
+                f"and restarting it",
+                file=sys.stderr,
+                flush=True,
+            ),
+            keep_trying=("router",),  # every service needs it: as long as it can be started
         )
-        code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration)
+        waiting = ros2_waiting_text(s) if s.encoder_source == "ros2" else ""
+        code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration, waiting)
     except (CliError, ProcessGroupError) as exc:
         print(f"odos up: error: {exc}", file=sys.stderr)
         code = 1
@@ -194,29 +223,102 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _wait_own_router(
-    session, ns: str, pid: int, group: ServiceGroup, timeout: float, stop: threading.Event
+    session,
+    ns: str,
+    health: str,
+    started: float,
+    group: ServiceGroup,
+    timeout: float,
+    stop: threading.Event,
 ) -> None:
-    """The router's liveliness token with the pid of the router this command started: a router
-    that another program runs on the same port does not count."""
+    """The liveliness token of the router this command started, by its instance id (its Zenoh
+    session id, which it writes in its health file): a router that another program runs on the
+    same port does not count, and neither does a pid (every container is pid 1)."""
     deadline = time.monotonic() + timeout
     while not stop.is_set():
         group.check_running()
-        if any(service == "router" and p == pid for _, service, p in alive(session, ns)):
+        instance = _instance_in(health, started)
+        if instance and any(
+            service == "router" and i == instance for _, service, i in alive(session, ns)
+        ):
             return
         if time.monotonic() > deadline:
-            raise CliError(f"the router started here (pid {pid}) is not the one at the endpoint")
+            raise CliError(
+                f"the router started here (instance {instance or '?'}) is not the one at the "
+                f"endpoint"
+            )
         time.sleep(0.05)
 
 
+def _instance_in(health: str, since: float) -> str:
+    """The instance id in a health file written since ``since`` (``service pid instance t``)."""
+    try:
+        if os.stat(health).st_mtime < since - 1.0:
+            return ""
+        with open(health) as fh:
+            parts = fh.read(200).split()
+    except OSError:
+        return ""
+    return parts[2] if len(parts) == 4 and is_instance(parts[2]) else ""
+
+
+class ArrivalRate:
+    """Arrival times of a stream: appended on a Zenoh thread, read on the main thread, so every
+    access takes the lock (iterating a deque another thread appends to raises)."""
+
+    def __init__(self, window_s: float = 2.0, maxlen: int = 200):
+        self.window_s = window_s
+        self._times: deque = deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+
+    def add(self, t: float) -> None:
+        with self._lock:
+            self._times.append(t)
+
+    def rate(self, now: float) -> float:
+        """Samples per second over the last window_s seconds."""
+        with self._lock:
+            recent = [t for t in self._times if now - t < self.window_s]
+        return (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+
+
+def ros2_waiting_text(s: Settings) -> str:
+    """What odos up waits for when the wheels come from ROS 2: the topics, the format and the
+    keys they travel on, and how to run without a robot."""
+    topics = ros2_topics(s.ros2, s.ns)
+    link = (
+        (lambda t: rmw_zenoh_key(domain_id(s.ros2), t.name, t.ros_type))
+        if s.ros2.format == "rmw_zenoh"
+        else (lambda t: bridge_key(s.ros2.bridge_namespace, t.name))
+    )
+    right, left = topics.right_wheel, topics.left_wheel
+    return (
+        f"odos up: waiting for the robot's wheel speeds: ROS 2 {right.name} and {left.name} "
+        f"({right.ros_type}, rad/s, {s.ros2.format} format; keys {link(right)} and "
+        f"{link(left)}). No robot? simulate instead: odos up --ros2 {s.ros2.format} "
+        f"-p encoder_bridge.source=sim"
+    )
+
+
 def _show_pose(
-    session, keys: Keys, respawner: Respawner, stop: threading.Event, duration: float
+    session,
+    keys: Keys,
+    respawner: Respawner,
+    stop: threading.Event,
+    duration: float,
+    waiting: str = "",
 ) -> int:
+    """The live pose; until the first wheel pair arrives, ``waiting`` (what it waits for)."""
     codec = Codec(Odometry)
-    arrivals: deque = deque(maxlen=200)
+    arrivals = ArrivalRate()
     latest: list = [None]
+    wheels_seen = threading.Event()
+    wheel_sub = session.declare_subscriber(keys.wheels, lambda _s: wheels_seen.set())
+    if waiting:
+        print(waiting, flush=True)
 
     def on_odom(sample) -> None:
-        arrivals.append(time.monotonic())
+        arrivals.add(time.monotonic())
         latest[0] = sample.payload.to_bytes()
 
     sub = session.declare_subscriber(keys.odom, on_odom)
@@ -229,6 +331,9 @@ def _show_pose(
             now = time.monotonic()
             if duration and now - start >= duration:
                 break
+            if waiting and wheels_seen.is_set():
+                print("odos up: the first wheel pair arrived", flush=True)
+                waiting = ""
             if latest[0] is None or (not tty and now - last_print < 1.0):
                 continue
             last_print = now
@@ -239,8 +344,7 @@ def _show_pose(
                 continue
             p = msg.pose.pose
             yaw = yaw_of(p.orientation)
-            recent = [t for t in arrivals if now - t < 2.0]
-            rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+            rate = arrivals.rate(now)
             line = (
                 f"x {p.position.x:+8.3f} m  y {p.position.y:+8.3f} m  "
                 f"theta {math.degrees(wrap_angle(yaw)):+7.1f} deg  "
@@ -253,6 +357,7 @@ def _show_pose(
         return 1
     finally:
         sub.undeclare()
+        wheel_sub.undeclare()
         if tty:
             print()
     return 0

@@ -339,13 +339,19 @@ class LiveModel:
         with self.lock:
             return {s.key for s in self.user.values()}
 
-    def set_nodes(self, tokens: list[tuple[str, str, int]], infos: list[NodeInfo], now: float):
-        """The live services (liveliness tokens) with what their info queryables said."""
-        by_id = {(n.ns, n.service, n.pid): n for n in infos}
+    def set_nodes(self, tokens: list[tuple[str, str, str]], infos: list[NodeInfo], now: float):
+        """The live services (liveliness tokens: ns, service, instance id) with what their info
+        queryables said; the pid is the one the instance reports (1 in a container)."""
+        by_id = {(n.ns, n.service, n.instance): n for n in infos}
         rows = []
-        for ns, service, pid in sorted(set(tokens)):
-            n = by_id.get((ns, service, pid))
-            row = {"ns": ns, "service": service, "pid": pid}
+        for ns, service, instance in sorted(set(tokens)):
+            n = by_id.get((ns, service, instance))
+            row = {
+                "ns": ns,
+                "service": service,
+                "instance": instance,
+                "pid": n.pid if n is not None else "?",
+            }
             if n is None:
                 rows.append(row | {"health": "no answer"})
                 continue
