@@ -30,6 +30,16 @@ class Keys:
     def __post_init__(self) -> None:
         validate_ns(self.ns)
 
+    @classmethod
+    def matching(cls, ns_expr: str) -> Keys:
+        """The keys of every robot whose namespace matches the key expression ``ns_expr``
+        (``*``: any one-chunk namespace), for access rules; a plain namespace is validated."""
+        if ns_expr.replace("**", "x").replace("*", "x") == ns_expr:
+            return cls(ns_expr)
+        keys = object.__new__(cls)
+        object.__setattr__(keys, "ns", ns_expr)
+        return keys
+
     @property
     def wheels(self) -> str:
         """odos_msgs/WheelEncoders from encoder_bridge."""
@@ -92,14 +102,64 @@ class Keys:
         }
 
 
-def liveliness_key(ns: str, service: str, pid: int) -> str:
-    """Liveliness token of one running service."""
-    return f"odos/alive/{ns}/{service}/{pid}"
+@dataclass(frozen=True)
+class Service:
+    """One odos process: its name (``python -m services.<name>``, its liveliness and info keys,
+    its security identity) and what it is for."""
+
+    name: str
+    role: str
 
 
-def info_key(ns: str, service: str, pid: int) -> str:
-    """Queryable answering a NodeInfo for one running service."""
-    return f"odos/info/{ns}/{service}/{pid}"
+#: The router every process connects to (started first, stopped last).
+ROUTER = Service("router", "the Zenoh router every service and tool connects to")
+
+#: The services, in the order of the data flow (and of starting). The one list: odos up, the
+#: security identities, bench and the tests read it.
+SERVICES = (
+    Service("encoder_bridge", "wheel motion in: the simulator, a log, or the robot's ROS 2 topics"),
+    Service("localisation", "dead reckoning: wheels (and gyro) to odom, with covariance"),
+    Service("tf_tree", "TF: odom -> base_footprint and the URDF's transforms; lookup_transform"),
+    Service("joint_states", "the wheel joints' positions and velocities, for the robot model"),
+)
+SERVICE_NAMES = tuple(s.name for s in SERVICES)
+
+#: localisation, tf_tree and joint_states as components of one process (``odos up --compose``);
+#: each component still announces itself under its own service name.
+CONTAINER = Service("container", "localisation, tf_tree and joint_states in one process")
+
+
+#: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),
+#: unique across restarts and hosts. A pid is not an identity: every container is pid 1.
+_INSTANCE_RE = re.compile(r"^[0-9a-f]{1,32}$")
+
+
+def is_instance(text: str) -> bool:
+    """Whether ``text`` has the shape of an odos instance id (a Zenoh session id)."""
+    return bool(_INSTANCE_RE.match(text))
+
+
+def liveliness_key(ns: str, service: str, instance: str) -> str:
+    """Liveliness token of one running service instance (``instance``: its Zenoh session id;
+    ``*`` to match every instance)."""
+    return f"odos/alive/{ns}/{service}/{instance}"
+
+
+def info_key(ns: str, service: str, instance: str) -> str:
+    """Queryable answering a NodeInfo for one running service instance."""
+    return f"odos/info/{ns}/{service}/{instance}"
+
+
+def parse_instance_key(key: str) -> tuple[str, str, str] | None:
+    """(ns, service, instance) of an ``odos/alive/...`` or ``odos/info/...`` key, or None when
+    the key does not have the shape odos gives it (a token odos did not make)."""
+    parts = key.split("/")
+    if len(parts) < 5 or parts[0] != "odos" or parts[1] not in ("alive", "info"):
+        return None
+    ns, service, instance = "/".join(parts[2:-2]), parts[-2], parts[-1]
+    if not (_NS_RE.match(ns) and re.match(r"^[a-z_]+$", service) and is_instance(instance)):
+        return None
+    return ns, service, instance
 
 
 LIVELINESS_ALL = "odos/alive/**"

@@ -18,7 +18,6 @@ _DBL_MAX = 1.7976931348623157e308
 #: A finite IEEE double. Decoding rejects NaN and +-inf (msgspec's range check fails on them).
 Finite = Annotated[float, msgspec.Meta(ge=-_DBL_MAX, le=_DBL_MAX)]
 Int32 = Annotated[int, msgspec.Meta(ge=-(2**31), le=2**31 - 1)]
-UInt32 = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
 Nanosec = Annotated[int, msgspec.Meta(ge=0, le=999_999_999)]
 
 
@@ -256,6 +255,7 @@ class NodeInfo(_Msg):
     service: str
     ns: str
     host: str
+    #: the process id on its host (for display: in a container it is 1; never an identity)
     pid: int
     version: str
     started: float
@@ -266,6 +266,9 @@ class NodeInfo(_Msg):
     busy_s: float = 0.0
     #: what it does on which keys: {"publishes" | "subscribes" | "serves": {key: ROS type}}
     endpoints: dict[str, dict[str, str]] = msgspec.field(default_factory=dict)
+    #: the instance's identity: its Zenoh session id, unique across restarts and hosts (the last
+    #: chunk of its liveliness and info keys)
+    instance: str = ""
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

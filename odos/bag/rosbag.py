@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+from ..errors import OdosError
 from ..ros2 import QosProfile, qos_of_topic
 from ..ros2.cdr import from_ros, to_ros, typestore
 
@@ -40,7 +41,7 @@ def rosbag2_qos(qos: QosProfile):
     )
 
 
-class BagError(ValueError):
+class BagError(OdosError, ValueError):
     """A bag that cannot be read or written; the message names the file."""
 
 
@@ -54,28 +55,54 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f"{self.path}: already exists (rosbag2 writes a new folder)")
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        try:
+            self._writer.open()
+        except Exception as exc:  # rosbags: a folder it cannot create
+            raise BagError(f"{self.path}: cannot create the bag ({exc})") from None
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
 
     def write(self, key: str, typename: str, stamp_ns: int, data: dict) -> None:
+        """A plain dict of a native key (topic ``/key``, the QoS odos offers it with)."""
         store = typestore()
         if typename not in store.types:
             raise BagError(f"{key}: type {typename!r} has no ROS 2 definition")
-        conn = self._connections.get(key)
+        payload = store.serialize_cdr(to_ros(typename, data), typename)
+        self.write_cdr("/" + key, typename, stamp_ns, payload, qos_of_topic(key))
+
+    def write_cdr(
+        self, topic: str, typename: str, stamp_ns: int, payload: bytes, qos: QosProfile
+    ) -> None:
+        """A CDR sample as it came off the wire (rmw_zenoh, a bridge), under its ROS name."""
+        store = typestore()
+        if typename not in store.types:
+            raise BagError(f"{topic}: type {typename!r} has no ROS 2 definition")
+        conn = self._connections.get(topic)
         if conn is None:
-            conn = self._connections[key] = self._writer.add_connection(
-                "/" + key,
+            conn = self._connections[topic] = self._writer.add_connection(
+                topic,
                 typename,
                 typestore=store,
-                offered_qos_profiles=[rosbag2_qos(qos_of_topic(key))],
+                offered_qos_profiles=[rosbag2_qos(qos)],
             )
-        payload = store.serialize_cdr(to_ros(typename, data), typename)
         self._writer.write(conn, stamp_ns, payload)
+        key = topic.lstrip("/")
         self.counts[key] = self.counts.get(key, 0) + 1
 
     def close(self) -> None:
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def abandon(self) -> None:
+        """Close and remove the bag folder this writer created (a failed or empty recording)."""
+        import shutil
+
+        try:
+            self.close()
+        except Exception:  # a half-written bag may not close cleanly; it goes either way
+            self._writer = None
+        shutil.rmtree(self.path, ignore_errors=True)
 
 
 def bag_info(path: str | Path) -> dict:
@@ -127,10 +154,15 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
     if not path.exists():
         raise BagError(f"{path}: no such bag")
     store = typestore()
-    with AnyReader([path], default_typestore=store) as reader:
-        for conn, t_ns, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
-            yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
+    try:
+        with AnyReader([path], default_typestore=store) as reader:
+            for conn, t_ns, raw in reader.messages():
+                msg = reader.deserialize(raw, conn.msgtype)
+                yield conn.topic.lstrip("/"), conn.msgtype, t_ns, from_ros(msg)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
+        raise BagError(f"{path}: cannot read the bag ({exc})") from None
 
 
 def read_imu_bag(path: str | Path, topic: str = ""):

@@ -28,7 +28,7 @@ from ..calibration import (
 )
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
-from ..trajectory import LogFormatError, WheelLog, evaluate, read_pose_log, read_wheel_log
+from ..trajectory import WheelLog, evaluate, read_pose_log, read_wheel_log
 from .common import CliError, load, load_imu
 
 #: Ground-truth file names in a folder of runs: NAME<suffix>.<ext> pairs with NAME<log suffix>.*
@@ -188,10 +188,7 @@ def _list_pairs(path: Path) -> list[tuple[str, str]]:
 def _read_runs(pairs, hold_out: list[str]) -> list[Run]:
     runs, names = [], set()
     for log_path, gt_path in pairs:
-        try:
-            log, truth = read_wheel_log(log_path), read_pose_log(gt_path)
-        except LogFormatError as exc:
-            raise CliError(str(exc)) from None
+        log, truth = read_wheel_log(log_path), read_pose_log(gt_path)
         name = Path(log_path).stem
         name = log_path if name in names else name
         names.add(name)
@@ -256,19 +253,16 @@ def run(args: argparse.Namespace) -> int:
     fit_runs = [FitRun(_shifted(r.log, r.offset), r.truth, r.fit_s) for r in fitted]
     twist_log = runs[0].log.kind == "twist"
     cal, twist, gyro, noise = None, {}, {}, None
-    try:
-        if not twist_log:
-            cal = calibrate_wheel_runs(fit_runs, nominal, window_s=args.window)
-            skipped.update(cal.skipped)
-        else:
-            twist, why = calibrate_twist_runs(
-                fit_runs, msgspec.structs.replace(local, time_offset=0.0), window_s=args.window
-            )
-            skipped.update(why)
-            if len(why) == 2:
-                raise CalibrationError(next(iter(why.values())))
-    except CalibrationError as exc:
-        raise CliError(str(exc)) from None
+    if not twist_log:
+        cal = calibrate_wheel_runs(fit_runs, nominal, window_s=args.window)
+        skipped.update(cal.skipped)
+    else:
+        twist, why = calibrate_twist_runs(
+            fit_runs, msgspec.structs.replace(local, time_offset=0.0), window_s=args.window
+        )
+        skipped.update(why)
+        if len(why) == 2:
+            raise CalibrationError(next(iter(why.values())))
     calibrated = cal.kinematics(nominal) if cal is not None else nominal
     terms = {k: e.value for k, e in twist.items()}
     # -- wheel noise, per fitted run on the calibrated model, combined
@@ -320,12 +314,9 @@ def run(args: argparse.Namespace) -> int:
         for role, part in parts:
             if len(part.t) < 2:
                 continue
-            try:
-                before, est_before, _ = evaluate(replay(part, local, nominal), r.truth)
-                after_local = msgspec.structs.replace(local, time_offset=r.offset, **terms)
-                after, est_after, _ = evaluate(replay(part, after_local, calibrated), r.truth)
-            except ValueError as exc:
-                raise CliError(f"{r.name}: {exc}") from None
+            before, est_before, _ = evaluate(replay(part, local, nominal), r.truth)
+            after_local = msgspec.structs.replace(local, time_offset=r.offset, **terms)
+            after, est_after, _ = evaluate(replay(part, after_local, calibrated), r.truth)
             rows.append((r, role, part, before, after, est_before, est_after))
     offsets = ", ".join(f"{n} {v:+.4f}" for n, v in found.items())
     mode = (

@@ -7,15 +7,15 @@ import sys
 
 import zenoh
 
-from schemas import INFO_ALL, Codec, NodeInfo
+from schemas import INFO_ALL, Codec, NodeInfo, info_key
 
-from ..config import ConfigError, LoadedConfig, add_config_arguments, config_from_args
+from ..config import LoadedConfig, OdosError, add_config_arguments, config_from_args
 from ..ros2 import qos_of_topic
 from ..runtime import open_session as _open
 from ..runtime import zenoh_reason
 
 
-class CliError(Exception):
+class CliError(OdosError):
     """A one-line error that tells the user what to do; the command exits 2."""
 
 
@@ -24,10 +24,7 @@ def add_zenoh(parser: argparse.ArgumentParser, sections=()) -> None:
 
 
 def load(args: argparse.Namespace) -> LoadedConfig:
-    try:
-        return config_from_args(args)
-    except ConfigError as exc:
-        raise CliError(str(exc)) from None
+    return config_from_args(args)  # a ConfigError names the key; main prints it
 
 
 def client_session(loaded: LoadedConfig) -> zenoh.Session:
@@ -40,8 +37,8 @@ def client_session(loaded: LoadedConfig) -> zenoh.Session:
     try:
         # a command-line tool is a client of the router and never listens itself
         return _open(loaded.settings.zenoh, mode="client", listen=[])
-    except ConfigError as exc:
-        raise CliError(str(exc)) from None
+    except OdosError:
+        raise
     except Exception as exc:
         raise CliError(
             f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"
@@ -72,10 +69,13 @@ def collect_nodes(session: zenoh.Session, timeout: float) -> list[NodeInfo]:
     ):
         if reply.ok is not None:
             try:
-                out.append(codec.decode(reply.ok.payload.to_bytes()))
+                info = codec.decode(reply.ok.payload.to_bytes())
             except ValueError:
                 continue
-    return sorted(out, key=lambda n: (n.ns, n.service, n.pid))
+            # an answer counts only for the instance its key names (a stranger's is not it)
+            if info_key(info.ns, info.service, info.instance) == str(reply.ok.key_expr):
+                out.append(info)
+    return sorted(out, key=lambda n: (n.ns, n.service, n.instance))
 
 
 def latched_keys(session: zenoh.Session, key_expr: str) -> list[str]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
+from pathlib import Path
 
 from schemas import Codec, Keys, NodeInfo, Odometry, info_key
 
@@ -55,7 +57,8 @@ def add_parsers(sub) -> None:
         "certs",
         help="make a CA, a router certificate and one identity per service"
         " and tool (mutual TLS), with their Zenoh configs and an ACL",
-        epilog="example: odos certs deploy/secure --host robot.local --host 192.168.1.20",
+        epilog="examples: odos certs deploy/secure --host router --host robot.local\n"
+        "  odos certs deploy/secure --robots robot1,robot2 --ca ~/odos-ca",
     )
     c.add_argument("dir", help="folder to write into")
     c.add_argument(
@@ -64,7 +67,25 @@ def add_parsers(sub) -> None:
         metavar="NAME_OR_IP",
         help="another name or address of the router (repeatable)",
     )
-    c.add_argument("--force", action="store_true", help="replace an existing CA")
+    c.add_argument("--force", action="store_true", help="replace existing identities")
+    c.add_argument(
+        "--ca",
+        metavar="CA_DIR",
+        help="issue the identities from the CA kept in CA_DIR (ca.pem, ca.key); only ca.pem is "
+        "copied, so the CA's key never needs to sit next to the services",
+    )
+    c.add_argument(
+        "--robots",
+        metavar="NS,NS",
+        help="grants per robot namespace: one folder of identities per robot (DIR/robot1/...), "
+        "none of which may drive, set_pose or feed another robot; monitor stays fleet-wide",
+    )
+    c.add_argument(
+        "--params-file",
+        metavar="FILE",
+        help="odos TOML whose [ros2] section names the ROS 2 topics the ACL grants "
+        "(default: the defaults, both formats)",
+    )
     c.set_defaults(func=certs)
 
     p = sub.add_parser(
@@ -168,79 +189,116 @@ def param_get(args: argparse.Namespace) -> int:
 
 
 def certs(args: argparse.Namespace) -> int:
-    from ..security import IDENTITIES, make_certs
+    from ..config import load_config
+    from ..security import make_certs
 
-    written = make_certs(args.dir, args.host or [], force=args.force)
-    print(
-        f"wrote {len(written)} files in {args.dir}: a CA, the router's certificate (SAN "
-        f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), and for each of "
-        f"{', '.join(IDENTITIES)} a certificate and a Zenoh client config <identity>.json5; "
-        f"the router's config with its ACL is router.json5"
+    robots = [r.strip() for r in (args.robots or "").split(",") if r.strip()]
+    settings = load_config(args.params_file, env={}).settings if args.params_file else None
+    written = make_certs(
+        args.dir,
+        args.host or [],
+        force=args.force,
+        ca_dir=args.ca,
+        robots=robots,
+        settings=settings,
     )
+    out = Path(args.dir)
+    secret = sorted(str(p.relative_to(out)) for p in written if p.suffix == ".key")
+    print(
+        f"wrote {len(written)} files in {args.dir} (folder 0700): the router's certificate (SAN "
+        f"127.0.0.1, localhost{''.join(', ' + h for h in args.host or [])}), one certificate, "
+        f"key and Zenoh client config <identity>.json5 per identity"
+        + (f" (per robot in {', '.join(r + '/' for r in robots)})" if robots else "")
+        + ", router.json5 with the ACL"
+    )
+    print(f"SECRET (mode 0600, give each only to the host that runs it): {' '.join(secret)}")
+    if args.ca:
+        print(f"the CA's key stayed in {args.ca}; only its certificate ca.pem was copied")
+    else:
+        print(
+            f"ca.key is the CA's private key: it belongs on no robot and in no image; move it "
+            f"off this folder (e.g. to an offline USB stick) and issue new identities with "
+            f"`odos certs {args.dir} --ca <that folder> --force`"
+        )
     print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} --as monitor")
     return 0
 
 
 def probe(args: argparse.Namespace) -> int:
-    """Healthy = a liveliness token of the service AND an answer from that very process (its
-    info queryable, with its pid), within the timeout, with no handler stuck for more than
-    --max-busy seconds. A foreign token alone does not pass; on a secured router the ACL lets
-    only the service's own identity declare either."""
+    """Healthy = a liveliness token of the service AND an answer from that very instance (its
+    info queryable, with its instance id: a Zenoh session id, never a pid, which is 1 in every
+    container), within the timeout, with no handler stuck for more than --max-busy seconds. A
+    foreign token alone does not pass; a token odos did not make (another shape) is ignored; on
+    a secured router the ACL lets only the service's own identity declare either."""
     loaded = load(args)
     codec = Codec(NodeInfo)
     ns = loaded.settings.ns
     problem = f"no liveliness token in ns {ns!r}"
+    ignored: Counter = Counter()
     with client_session(loaded) as session:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
-            for _, service, pid in alive(session, ns, args.service, timeout=0.5):
+            for _, service, instance in alive(
+                session, ns, args.service, timeout=0.5, ignored=ignored
+            ):
                 replies = [
                     r.ok
-                    for r in session.get(info_key(ns, service, pid), timeout=1.0)
+                    for r in session.get(info_key(ns, service, instance), timeout=1.0)
                     if r.ok is not None
                 ]
                 try:
                     info = codec.decode(replies[0].payload.to_bytes()) if replies else None
                 except ValueError:
                     info = None
-                if info is None or (info.service, info.pid) != (service, pid):
-                    problem = f"a token for pid {pid}, but no answer from that process"
+                if info is None or (info.service, info.instance) != (service, instance):
+                    problem = f"a token for instance {instance}, but no answer from it"
                 elif info.busy_s > args.max_busy:
-                    problem = f"pid {pid} is stuck in a handler for {info.busy_s:.1f} s"
+                    problem = f"instance {instance} is stuck in a handler for {info.busy_s:.1f} s"
                 else:
-                    print(f"{args.service}: alive (pid {pid})")
+                    print(f"{args.service}: alive (instance {instance}, pid {info.pid})")
                     return 0
             time.sleep(0.1)
+    if ignored:
+        problem += f" ({sum(ignored.values())} tokens odos did not make ignored)"
     print(f"{args.service}: {problem}")
     return 1
 
 
 def nodes(args: argparse.Namespace) -> int:
-    """The live services from their liveliness tokens; host, version and counters from their
-    info queryables (a service whose info does not answer in time is still listed)."""
+    """The live services from their liveliness tokens, one row per instance (its Zenoh session
+    id, unique across restarts and hosts; the pid is shown, but in a container every pid is
+    1); host, version and counters from that instance's info queryable. A token whose
+    instance does not answer in time is still listed, marked; tokens odos did not make (another
+    shape) are ignored and counted."""
     session = client_session(load(args))
+    ignored: Counter = Counter()
     try:
-        tokens = alive(session, timeout=args.timeout)
-        infos = {(n.ns, n.service, n.pid): n for n in collect_nodes(session, args.timeout)}
+        tokens = alive(session, timeout=args.timeout, ignored=ignored)
+        infos = {(n.ns, n.service, n.instance): n for n in collect_nodes(session, args.timeout)}
     finally:
         session.close()
     if not tokens:
         raise CliError("no odos service is alive; is `odos up` running and -e right?")
     print(
-        f"{'NANOSECONDS_PER_SECOND':<12} {'SERVICE':<15} {'HOST':<16} {'PID':>7} {'VERSION':<8} {'UPTIME':>8}"
-        f"  COUNTERS"
+        f"{'NAMESPACE':<12} {'SERVICE':<15} {'INSTANCE':<12} {'HOST':<16} {'PID':>7} "
+        f"{'VERSION':<8} {'UPTIME':>8}  COUNTERS"
     )
     now = time.time()
-    for ns, service, pid in sorted(tokens):
-        n = infos.get((ns, service, pid))
+    for ns, service, instance in sorted(tokens):
+        n = infos.get((ns, service, instance))
         if n is None:
-            print(f"{ns:<12} {service:<15} {'?':<16} {pid:>7} {'?':<8} {'?':>8}  (no info reply)")
+            print(
+                f"{ns:<12} {service:<15} {instance[:12]:<12} {'?':<16} {'?':>7} {'?':<8} "
+                f"{'?':>8}  (no info reply from this instance)"
+            )
             continue
         counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
         print(
-            f"{ns:<12} {service:<15} {n.host[:16]:<16} {pid:>7} {n.version:<8} "
-            f"{now - n.started:7.0f}s  {counters}"
+            f"{ns:<12} {service:<15} {instance[:12]:<12} {n.host[:16]:<16} {n.pid:>7} "
+            f"{n.version:<8} {now - n.started:7.0f}s  {counters}"
         )
+    if ignored:
+        print(f"({sum(ignored.values())} liveliness tokens odos did not make ignored)")
     return 0
 
 

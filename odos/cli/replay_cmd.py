@@ -14,7 +14,6 @@ from pathlib import Path
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
 from ..trajectory import (
-    LogFormatError,
     interpolate_pose,
     read_pose_log,
     read_wheel_log,
@@ -42,9 +41,9 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--imu",
         metavar="GYRO",
-        help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
+        help="a gyro log to fuse (turns localisation.imu_fusion=gyro on): t,gz CSV or a "
         "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
-        "without this)",
+        "with -p localisation.imu_fusion=gyro)",
     )
     p.add_argument(
         "--engine",
@@ -65,16 +64,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in (".tum", ".csv"):
         raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
-    try:
-        log = read_wheel_log(args.input)
-        imu = load_imu(args.imu) if args.imu else None
-    except LogFormatError as exc:
-        raise CliError(str(exc)) from None
+    log = read_wheel_log(args.input)
+    imu = load_imu(args.imu) if args.imu else None
     if args.initial_from:
-        try:
-            gt = read_pose_log(args.initial_from)
-        except LogFormatError as exc:
-            raise CliError(str(exc)) from None
+        gt = read_pose_log(args.initial_from)
         start = interpolate_pose(gt, log.t[:1])
         args.param = (args.param or []) + [
             f"localisation.initial_x={float(start.x[0])!r}",
@@ -82,6 +75,15 @@ def run(args: argparse.Namespace) -> int:
             f"localisation.initial_yaw={float(start.theta[0])!r}",
         ]
     given = flags_from_args(args)
+    if args.imu:  # a gyro given on the command line is meant to be fused
+        if given.get("localisation.imu_fusion", "gyro") != "gyro":
+            raise CliError(
+                f"--imu {args.imu} with localisation.imu_fusion="
+                f"{given['localisation.imu_fusion']}: drop one (--imu turns the gyro fusion on)"
+            )
+        if "localisation.imu_fusion" not in given:
+            args.param = (args.param or []) + ["localisation.imu_fusion=gyro"]
+            print(f"{args.input}: --imu: localisation.imu_fusion=gyro")
     implied = {k: v for k, v in format_defaults(log).items() if k not in given}
     if implied:  # the format says what its samples mean, unless the user said otherwise
         args.param = (args.param or []) + [f"{k}={v}" for k, v in implied.items()]
@@ -91,10 +93,7 @@ def run(args: argparse.Namespace) -> int:
         )
     settings = load(args).settings
     gyro = fuses_gyro(log, settings.localisation, imu)
-    try:
-        engine = choose_engine(len(log.t), args.engine, gyro)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    engine = choose_engine(len(log.t), args.engine, gyro)
     if settings.localisation.imu_fusion == "gyro" and not gyro:
         print(f"{args.input}: imu_fusion = gyro but no gyro (--imu or a gz column): wheels alone")
     t0 = time.perf_counter()

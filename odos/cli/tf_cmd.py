@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import threading
 import time
 from collections import defaultdict, deque
@@ -36,7 +37,6 @@ class TfListener:
         self.codec = Codec(TFMessage)
         self.arrivals: dict[str, deque] = defaultdict(lambda: deque(maxlen=100))
         self.parents: dict[str, set[str]] = defaultdict(set)
-        self.rejected = 0
         self._subs = [
             session.declare_subscriber(keys.tf, lambda s: self._on(s, False)),
             session.declare_subscriber(keys.tf_static, lambda s: self._on(s, True)),
@@ -48,16 +48,14 @@ class TfListener:
     def _on(self, sample, static: bool) -> None:
         try:
             msg = self.codec.decode(sample.payload.to_bytes())
-        except ValueError:
-            self.rejected += 1
+        except ValueError:  # not a TFMessage: nothing to insert
             return
         now = time.monotonic()
         with self.lock:
             for ts in msg.transforms:
                 try:
                     insert_message(self.buffer, ts, static=static)
-                except TransformError:
-                    self.rejected += 1
+                except TransformError:  # an invalid transform: the others still count
                     continue
                 self.arrivals[ts.child_frame_id].append(now)
                 self.parents[ts.child_frame_id].add(ts.header.frame_id)
@@ -93,12 +91,23 @@ def add_parsers(sub) -> None:
         "echo",
         help="print a transform repeatedly, like tf2_echo",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example:\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
+        epilog="examples:\n  odos tf echo map base_footprint 5     (5 prints a second, as "
+        "tf2_echo)\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
         "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)",
     )
     e.add_argument("source")
     e.add_argument("target")
+    e.add_argument(
+        "positional_rate", nargs="?", type=float, metavar="RATE", help="as tf2_echo's: --rate"
+    )
     e.add_argument("--rate", type=float, default=1.0, help="prints per second (default 1)")
+    e.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="give up if the transform is not there within S seconds (0: wait, as tf2_echo)",
+    )
     e.add_argument("--count", type=int, default=0, help="stop after N prints (0: until Ctrl-C)")
     add_zenoh(e)
     e.set_defaults(func=echo)
@@ -142,27 +151,37 @@ def format_transform(tf, at_ns: int) -> str:
 
 
 def echo(args: argparse.Namespace) -> int:
-    if args.rate <= 0:
-        raise CliError(f"--rate {args.rate}: must be > 0")
+    rate = args.positional_rate if args.positional_rate is not None else args.rate
+    if rate <= 0:
+        raise CliError(f"rate {rate}: must be > 0")
     _, session, listener = _listener(args)
     printed = 0
+    said = ""
     try:
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + args.timeout
         while args.count == 0 or printed < args.count:
             with listener.lock:
                 try:
                     tf, at = listener.buffer.lookup_transform(args.source, args.target, 0)
                 except TransformError as exc:
-                    if time.monotonic() > deadline:
-                        raise CliError(f"{type(exc).__name__}: {exc}") from None
+                    reason = f"{type(exc).__name__}: {exc}"
+                    if args.timeout and time.monotonic() > deadline:
+                        raise CliError(reason) from None
                     tf = None
             if tf is None:
+                if reason != said:  # tf2_echo waits for frames that do not exist yet, and says so
+                    print(
+                        f"Waiting for transform {args.source} -> {args.target}: {reason}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    said = reason
                 time.sleep(0.1)
                 continue
             print(format_transform(tf, at), flush=True)
             printed += 1
             if args.count == 0 or printed < args.count:
-                time.sleep(1.0 / args.rate)
+                time.sleep(1.0 / rate)
     finally:
         listener.close()
         session.close()
@@ -232,8 +251,7 @@ def lookup(args: argparse.Namespace) -> int:
     print(
         format_transform(
             RigidTransform(np.array([t.x, t.y, t.z]), np.array([q.x, q.y, q.z, q.w])), at_ns
-        ),
-        end="",
+        )
     )
     return 0
 
@@ -246,9 +264,9 @@ def check(args: argparse.Namespace) -> int:
         with listener.lock:
             problems = check_tree(
                 listener.buffer,
-                s.tf_tree.map_frame_id,
-                s.frame(s.localisation.odom_frame_id),
-                s.frame(s.localisation.base_frame_id),
+                s.frames.map_frame_id,
+                s.frame(s.frames.odom_frame_id),
+                s.frame(s.frames.base_frame_id),
                 listener.parents,
             )
     finally:
@@ -261,7 +279,7 @@ def check(args: argparse.Namespace) -> int:
         return 1
     print(
         f"REP-105 check: ok ({len(listener.buffer.frames())} frames, one root, "
-        f"{s.tf_tree.map_frame_id} -> {s.frame(s.localisation.odom_frame_id)} -> "
-        f"{s.frame(s.localisation.base_frame_id)})"
+        f"{s.frames.map_frame_id} -> {s.frame(s.frames.odom_frame_id)} -> "
+        f"{s.frame(s.frames.base_frame_id)})"
     )
     return 0

@@ -16,6 +16,8 @@ import numpy as np
 
 from schemas.messages import _Msg
 
+from .cdr_fixed import ENCODERS, decode_float32
+
 
 class CdrError(ValueError):
     """Bytes that are not a CDR sample of the expected type; the message says what is wrong."""
@@ -145,7 +147,15 @@ def from_ros(msg) -> dict:
 
 
 def encode(msg: _Msg) -> bytes:
-    """A schemas Struct -> CDR bytes of its ROS type."""
+    """A schemas Struct -> CDR bytes of its ROS type (the hot types by their fixed layout)."""
+    fixed = ENCODERS.get(msg.ros_type)
+    if fixed is not None:
+        return fixed(msg)
+    return encode_generic(msg)
+
+
+def encode_generic(msg: _Msg) -> bytes:
+    """Through rosbags' serializer, for any type."""
     store = typestore()
     return bytes(store.serialize_cdr(to_ros(msg.ros_type, msgspec.to_builtins(msg)), msg.ros_type))
 
@@ -158,6 +168,10 @@ def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
             f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
             f"(little endian) or 00 00 00 00 ({msg_type.ros_type})"
         )
+    if msg_type.ros_type == "std_msgs/msg/Float32":  # every wheel sample of the robot
+        value = decode_float32(payload)
+        if value is not None:
+            return msg_type(data=value)
     try:
         raw = typestore().deserialize_cdr(payload, msg_type.ros_type)
     except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input
@@ -168,3 +182,27 @@ def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
         return msgspec.convert(from_ros(raw), msg_type)
     except msgspec.ValidationError as exc:
         raise CdrError(f"{msg_type.ros_type}: {exc}") from None
+
+
+def decode_data(payload: bytes, ros_type: str) -> dict:
+    """CDR bytes of any type rosbags knows (ROS 2 Humble's, and odos's own) -> a plain dict with
+    ROS field names, unvalidated: what a tool shows of another program's sample."""
+    store = typestore()
+    if ros_type not in store.types:
+        raise CdrError(f"{ros_type}: no ROS 2 definition of this type")
+    if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1):
+        raise CdrError(f"CDR header {payload[:4].hex() or 'empty'}: not CDR ({ros_type})")
+    try:
+        return from_ros(store.deserialize_cdr(payload, ros_type))
+    except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input
+        raise CdrError(
+            f"not a {ros_type} in CDR ({len(payload)} bytes: {type(exc).__name__})"
+        ) from None
+
+
+def encode_data(data: dict, ros_type: str) -> bytes:
+    """A plain dict with ROS field names -> CDR bytes of ``ros_type`` (little endian)."""
+    store = typestore()
+    if ros_type not in store.types:
+        raise CdrError(f"{ros_type}: no ROS 2 definition of this type")
+    return bytes(store.serialize_cdr(to_ros(ros_type, data), ros_type))

@@ -55,7 +55,7 @@ def service_main(
     parser = service_parser(name, sections, description, example)
     loaded = load_or_exit(parser, argv)
     try:
-        node = Node(name, loaded.settings)
+        node = Node(name, loaded.settings, sections=sections)
     except ConfigError as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except Exception as exc:  # the session could not open: say so in one line
@@ -64,6 +64,9 @@ def service_main(
             file=sys.stderr,
         )
         return 1
+    if not node.unique([loaded.settings.ns]):  # before it subscribes to or publishes anything
+        node.close()
+        return 2
     try:
         loop = setup(node)
     except (ConfigError, ValueError, OSError) as exc:

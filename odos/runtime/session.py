@@ -8,11 +8,15 @@ talks through an explicit router, and scouting on a shared network finds strange
 from __future__ import annotations
 
 import json
+import os
 import re
 
 import zenoh
 
 from ..config import ConfigError, ZenohParameters
+
+#: ``<protocol>/<address>[?<metadata>][#<config>]``, as Zenoh's endpoint parser wants it.
+_ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/[^/\s].*$")
 
 
 def zenoh_config(
@@ -29,9 +33,18 @@ def zenoh_config(
         conf = zenoh.Config.from_file(p.config) if p.config else zenoh.Config()
     except Exception as exc:  # zenoh raises ZError with the parser's text
         raise ConfigError(f"zenoh.config: cannot load {p.config!r}: {exc}") from None
+    if p.config:
+        _resolve_tls_files(conf, os.path.dirname(os.path.abspath(p.config)))
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
+    for key, endpoints in (("zenoh.connect (-e)", connect), ("zenoh.listen (-l)", listen)):
+        for endpoint in endpoints or ():
+            if not _ENDPOINT.match(endpoint):
+                raise ConfigError(
+                    f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
+                    f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
+                )
     try:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:
@@ -44,8 +57,28 @@ def zenoh_config(
                 "timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True})
             )
     except Exception as exc:
-        raise ConfigError(f"zenoh: invalid endpoint or mode ({exc})") from None
+        raise ConfigError(f"zenoh: invalid endpoint or mode ({zenoh_reason(exc)})") from None
     return conf
+
+
+#: The TLS file keys of a Zenoh config; a relative path is relative to the config file.
+TLS_FILES = (
+    "root_ca_certificate",
+    "listen_certificate",
+    "listen_private_key",
+    "connect_certificate",
+    "connect_private_key",
+)
+
+
+def _resolve_tls_files(conf: zenoh.Config, folder: str) -> None:
+    """Relative TLS file names in a config file are taken relative to that file's folder (as
+    `odos certs` writes them), so a certs folder works wherever it is mounted or copied."""
+    for key in TLS_FILES:
+        path = f"transport/link/tls/{key}"
+        value = json.loads(conf.get_json(path))
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            conf.insert_json5(path, json.dumps(os.path.join(folder, value)))
 
 
 def open_session(

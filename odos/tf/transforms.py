@@ -12,7 +12,10 @@ import numpy as np
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Fixed-axis roll (x), pitch (y), yaw (z), as URDF and tf2 use: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    """Fixed-axis roll (x), pitch (y), yaw (z), as URDF and tf2 use.
+
+    R = Rz(yaw) Ry(pitch) Rx(roll).
+    """
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -48,12 +51,12 @@ def wrap_angle(theta):
 
 
 def quaternion_from_axis_angle(axis, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=float)
-    n = np.linalg.norm(axis)
+    ax, ay, az = (float(v) for v in axis)  # plain floats: a wheel joint's hot path, 100 Hz
+    n = math.sqrt(ax * ax + ay * ay + az * az)
     if n == 0:
         raise ValueError("axis: zero vector")
     s = math.sin(angle / 2) / n
-    return np.array([axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2)])
+    return np.array([ax * s, ay * s, az * s, math.cos(angle / 2)])
 
 
 def rpy_from_quaternion(q) -> tuple[float, float, float]:

@@ -14,13 +14,11 @@ from __future__ import annotations
 import threading
 import time
 
-from odos.ros2 import PairingError, WheelPairer
-from odos.runtime import Node, service_main
+from odos.runtime import Node, service_main, subscribe_wheel_speeds
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
 from odos.trajectory import ImuLog, LogFormatError, WheelLog, read_imu_log, read_wheel_log
 from schemas import (
-    Float32,
     Header,
     Imu,
     Point,
@@ -72,7 +70,7 @@ def setup(node: Node):
     s = node.settings
     p = s.encoder_bridge
     wheels = node.publisher(node.keys.wheels, WheelEncoders)
-    odom_frame = s.frame(s.localisation.odom_frame_id)
+    odom_frame = s.frame(s.frames.odom_frame_id)
     source = s.encoder_source
     if source == "replay":
         log = read_replay_log(p.replay_file)
@@ -96,7 +94,7 @@ def setup(node: Node):
         stamp = Time.from_sec(r.t)
         wheels.put(
             WheelEncoders(
-                header=Header(stamp=stamp, frame_id=s.frame(s.localisation.base_frame_id)),
+                header=Header(stamp=stamp, frame_id=s.frame(s.frames.base_frame_id)),
                 right_angle=r.right_angle,
                 left_angle=r.left_angle,
                 right_speed=r.right_speed,
@@ -113,10 +111,10 @@ def setup(node: Node):
                 ),
             )
         )
-        node.counters["published"] += 1
+        node.count("published")
 
     imu = node.publisher(node.keys.imu, Imu) if p.imu_rate_hz else None
-    imu_frame = s.frame(s.localisation.imu_frame_id)
+    imu_frame = s.frame(s.frames.imu_frame_id)
     imu_due: list = []  # (stamp s, gz rad/s) waiting out the simulated imu_latency
     # the simulated gyro's white noise, as a ROS consumer reads it from the message
     gyro_variance = (p.gyro_noise_density**2) * p.imu_rate_hz if p.imu_rate_hz else 0.0
@@ -230,13 +228,15 @@ def replay_loop(
     """The log (and its gyro) at its recorded pace, restamped from now on (the stamps keep
     their intervals, the two streams their offsets)."""
     s = node.settings
-    frame = s.frame(s.localisation.base_frame_id)
-    imu_frame = s.frame(s.localisation.imu_frame_id)
+    frame = s.frame(s.frames.base_frame_id)
+    imu_frame = s.frame(s.frames.imu_frame_id)
     right_field, left_field = _LOG_FIELDS[log.kind]
     cast = int if log.kind == "ticks" else float
     rows = [
-        (t, 0, (r, l))
-        for t, r, l in zip(log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False)
+        (t, 0, (right, left))
+        for t, right, left in zip(
+            log.t.tolist(), log.right.tolist(), log.left.tolist(), strict=False
+        )
     ]
     if imu is not None:
         rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist(), strict=False)]
@@ -264,7 +264,7 @@ def replay_loop(
                     **{right_field: cast(value[0]), left_field: cast(value[1])},
                 )
             )
-            node.counters["published"] += 1
+            node.count("published")
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))
             stop.wait()
@@ -277,38 +277,13 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
     the ROS cmd_vel topic."""
     s = node.settings
     ros2 = node.ros2()
-    pairer = WheelPairer(s.ros2.wheel_pair_window)
-    frame = s.frame(s.localisation.base_frame_id)
 
-    def on_speed(side: str, topic: str):
-        def handler(msg: Float32, stamp_ns: int) -> None:
-            try:
-                pair = pairer.add(side, stamp_ns, msg.data)
-            except PairingError as exc:
-                node.reject(topic, str(exc))
-                return
-            for lost in pairer.take_dropped():  # counted under the unpaired sample's topic
-                node.reject(
-                    names[lost],
-                    f"unpaired {lost} sample: its partner never came "
-                    f"(window {s.ros2.wheel_pair_window:g} s)",
-                )
-            if pair is not None:
-                wheels.put(
-                    WheelEncoders(
-                        header=Header(stamp=Time.from_nanoseconds(pair.stamp_ns), frame_id=frame),
-                        right_speed=pair.right_speed,
-                        left_speed=pair.left_speed,
-                    )
-                )
-                node.counters["published"] += 1
+    def publish(msg: WheelEncoders) -> None:
+        wheels.put(msg)
+        node.count("published")
 
-        return handler
-
+    subscribe_wheel_speeds(node, s, publish)
     topics = ros2.topics
-    names = {"right": topics.right_wheel.name, "left": topics.left_wheel.name}
-    ros2.subscribe(topics.right_wheel, Float32, on_speed("right", topics.right_wheel.name))
-    ros2.subscribe(topics.left_wheel, Float32, on_speed("left", topics.left_wheel.name))
     cmd_vel = ros2.publisher(topics.cmd_vel)
     node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)
     # the robot's IMU, as it is (its own stamp and frame: localisation checks both)
@@ -326,7 +301,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
 def main(argv=None) -> int:
     return service_main(
         "encoder_bridge",
-        ["kinematics", "encoder_bridge", "ros2"],
+        ["kinematics", "frames", "encoder_bridge", "ros2"],
         "Publish wheel encoder samples from a simulated Puzzlebot or a recorded log.",
         "python -m services.encoder_bridge -e tcp/127.0.0.1:7447 --path square",
         setup,

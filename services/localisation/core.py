@@ -54,28 +54,29 @@ class Localisation:
     def __init__(self, settings: Settings):
         self.odometry = WheelOdometry(settings.localisation, settings.kinematics)
         self.input = settings.localisation.input
-        self.odom_frame = settings.frame(settings.localisation.odom_frame_id)
-        self.base_frame = settings.frame(settings.localisation.base_frame_id)
-        self.imu_frame = settings.frame(settings.localisation.imu_frame_id)
+        self.odom_frame = settings.frame(settings.frames.odom_frame_id)
+        self.base_frame = settings.frame(settings.frames.base_frame_id)
+        self.imu_frame = settings.frame(settings.frames.imu_frame_id)
         gyro = self.odometry.gyro
         #: imu_fusion = gyro: wheel samples wait (by stamps) for the gyro to cover them
         self.pairing = (
             GyroPairing(gyro, settings.localisation.imu_max_delay) if gyro is not None else None
         )
 
-    def offer_wheels(self, msg: WheelEncoders, received: float) -> list:
-        """The wheel samples ready to integrate now: this one, or (fusing a gyro) those the gyro
-        covers or has kept waiting imu_max_delay."""
+    def offer_wheels(self, msg: WheelEncoders, received: float, source: str | None = None) -> list:
+        """The wheel samples ready to integrate now, as (msg, received, source): this one, or
+        (fusing a gyro) those the gyro covers or has kept waiting imu_max_delay. ``source``: the
+        sending instance's id (None: the sample named none)."""
         if self.pairing is None:
-            return [(msg, received)]
-        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received))
+            return [(msg, received, source)]
+        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received, source))
 
     def offer_imu(self, msg: Imu) -> tuple[str, list]:
         """(why refused or '', the wheel samples it releases)."""
         if msg.header.frame_id != self.imu_frame:
             return (
                 f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
-                f"{self.imu_frame!r} (localisation.imu_frame_id)"
+                f"{self.imu_frame!r} (frames.imu_frame_id)"
             ), []
         reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
         return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)
