@@ -172,13 +172,23 @@ def _folder_pairs(folder: Path) -> list[tuple[str, str]]:
 
 def _list_pairs(path: Path) -> list[tuple[str, str]]:
     pairs = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = "not text" if isinstance(exc, UnicodeDecodeError) else exc.strerror
+        raise CliError(
+            f"{path}: {reason}; give LOG GROUND_TRUTH pairs, a folder of them or a list file"
+        ) from None
+    for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
         parts = line.replace(",", " ").split()
         if len(parts) != 2:
-            raise CliError(f"{path}:{n}: expected 'LOG GROUND_TRUTH', got {line!r}")
+            raise CliError(
+                f"{path}:{n}: expected 'LOG GROUND_TRUTH' (a list file; or give the pairs "
+                f"themselves), got {line[:60]!r}"
+            )
         pairs.append(tuple(str(path.parent / p) for p in parts))
     if not pairs:
         raise CliError(f"{path}: no 'LOG GROUND_TRUTH' line")
