@@ -129,9 +129,10 @@ SERVICE_NAMES = tuple(s.name for s in SERVICES)
 CONTAINER = Service("container", "localisation, tf_tree and joint_states in one process")
 
 
-#: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),
-#: unique across restarts and hosts. A pid is not an identity: every container is pid 1.
-_INSTANCE_RE = re.compile(r"^[0-9a-f]{1,32}$")
+#: A service instance's identity: its Zenoh session id (lower-case hex, 128 random bits: at least
+#: 16 digits but once in 2^64), unique across restarts and hosts. A pid is not an identity
+#: (every container is pid 1), and a key ending in one is not odos's.
+_INSTANCE_RE = re.compile(r"^[0-9a-f]{16,32}$")
 
 
 def is_instance(text: str) -> bool:

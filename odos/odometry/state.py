@@ -45,7 +45,7 @@ _Stamp = Annotated[float, msgspec.Meta(ge=-1e11, le=1e11)]  # s
 _WheelAngle = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]  # rad, cumulative
 _Speed = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]  # rad/s
 _Ticks = int  # a counter of up to 64 bits, signed or not: checked in _check_ranges
-_Instance = Annotated[str, msgspec.Meta(pattern=r"^[0-9a-f]{1,32}$")]
+_Instance = Annotated[str, msgspec.Meta(pattern=r"^[0-9a-f]{16,32}$")]  # schemas.is_instance
 
 
 class StateFileError(OdosError, ValueError):

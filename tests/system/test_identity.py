@@ -180,7 +180,7 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
                     "odos/alive/puzzlebot/encoder_bridge/notanumber",
                     "odos/alive/puzzlebot/localisation/4242",
                     "odos/alive/other/encoder_bridge/not-a-number",
-                    "odos/alive/puzzlebot/encoder_bridge/deadbeef",  # right shape, no answer
+                    "odos/alive/puzzlebot/encoder_bridge/deadbeefdeadbeef",  # right shape, no answer
                 )
             ]
             thread = threading.Thread(target=flood, daemon=True)
@@ -201,13 +201,17 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
                 for s in recent
             ]
             assert max(errors) < 0.03, max(errors)
-            assert math.dist(pose(recent[0])[:2], pose(recent[-1])[:2]) > 0.02  # moving
+            # and it moves with it (driving or turning on the spot at a corner): not frozen
+            (x0, y0, t0), (x1, y1, t1) = pose(recent[0]), pose(recent[-1])
+            assert (
+                math.hypot(x1 - x0, y1 - y0) > 0.02 or abs(math.remainder(t1 - t0, math.tau)) > 0.05
+            )
 
             nodes = odos_cli("nodes", "-e", endpoint)
             assert nodes.returncode == 0 and "Traceback" not in nodes.stderr, nodes.stderr
             assert "4242" not in nodes.stdout and "notanumber" not in nodes.stdout
             assert "tokens odos did not make ignored" in nodes.stdout
-            deadbeef = [line for line in nodes.stdout.splitlines() if "deadbeef" in line]
+            deadbeef = [line for line in nodes.stdout.splitlines() if "deadbeefdead" in line]
             assert len(deadbeef) == 1 and "no info reply" in deadbeef[0]
             probe = odos_cli("probe", "encoder_bridge", "-e", endpoint)
             assert probe.returncode == 0 and "Traceback" not in probe.stderr, probe.stderr
