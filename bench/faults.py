@@ -1,6 +1,8 @@
-"""Faults, measured (issue 12): under `odos up`, kill -9 each service and the router and time
-how long until its output flows again, and how far the pose is from the ground truth after it;
-and the cost of losing 20 % of the wheel samples (ticks), against the same run without loss.
+"""Faults, measured (issues 12 and 19): under `odos up`, kill -9 each service and the router,
+SIGSTOP some (odos up must notice a process that stops answering, kill and restart it), and
+kill the router again and again; per fault, how long until its output flows again and how far
+the pose is from the ground truth after it; and the cost of losing 20 % of the wheel samples
+(ticks), against the same run without loss.
 
     python -m bench.faults
 """
@@ -14,6 +16,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -42,85 +45,148 @@ def _child(log_dir: Path, service: str) -> psutil.Process:
     raise LookupError(service)
 
 
-def kill_and_time(service: str) -> dict:
-    import msgspec
+class _Run:
+    """`odos up` on a free port with a subscriber that keeps odom, ground truth and the killed
+    service's output arrival times."""
 
-    log_dir = Path(tempfile.mkdtemp(prefix="odos-faults-"))
-    port = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    env["ODOS_LOG_LEVEL"] = "WARNING"
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            f"tcp/127.0.0.1:{port}",
-            "--log-dir",
-            str(log_dir),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-        env=env,
-    )
-    try:
-        while not up.stdout.readline().startswith("x "):
-            if up.poll() is not None:
+    def __init__(self, service: str):
+        import msgspec
+
+        self.service = service
+        self.log_dir = Path(tempfile.mkdtemp(prefix="odos-faults-"))
+        port = free_port()
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+        env["ODOS_LOG_LEVEL"] = "WARNING"
+        self.up = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "up",
+                "-l",
+                f"tcp/127.0.0.1:{port}",
+                "--log-dir",
+                str(self.log_dir),
+                "--startup-timeout",
+                "120",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        while not self.up.stdout.readline().startswith("x "):
+            if self.up.poll() is not None:
                 raise RuntimeError("odos up did not start")
-        s = session(f"tcp/127.0.0.1:{port}")
-        got: dict[str, list] = {"out": [], "odom": [], "truth": {}}
+        threading.Thread(target=lambda: [None for _ in self.up.stdout], daemon=True).start()
+        self.s = session(f"tcp/127.0.0.1:{port}")
+        self.got: dict = {"out": [], "odom": [], "truth": {}}
 
         def on(sample):
             key = str(sample.key_expr)
             now = time.monotonic()
             if key == OUTPUT[service]:
-                got["out"].append(now)
+                self.got["out"].append(now)
             if key in ("puzzlebot/odom", "puzzlebot/ground_truth"):
                 d = msgspec.msgpack.decode(sample.payload.to_bytes())
                 st = (d["header"]["stamp"]["sec"], d["header"]["stamp"]["nanosec"])
-                p = (
-                    d["pose"]["pose"]["position"]
-                    if "covariance" in d["pose"]
-                    else d["pose"]["position"]
-                )
+                pose = d["pose"]["pose"] if "covariance" in d["pose"] else d["pose"]
+                p, q = pose["position"], pose["orientation"]
+                yaw = 2 * math.atan2(q["z"], q["w"])
                 if key == "puzzlebot/odom":
-                    got["odom"].append((now, st, p["x"], p["y"]))
+                    self.got["odom"].append((now, st, p["x"], p["y"], yaw))
                 else:
-                    got["truth"][st] = (p["x"], p["y"])
+                    self.got["truth"][st] = (p["x"], p["y"], yaw)
 
-        sub = s.declare_subscriber("puzzlebot/**", on)
-        time.sleep(3.0)
-        victim = _child(log_dir, service)
-        t_kill = time.monotonic()
-        victim.send_signal(signal.SIGKILL)
-        deadline = t_kill + 20
-        while time.monotonic() < deadline and not [t for t in got["out"] if t > t_kill + 0.05]:
-            time.sleep(0.01)
-        back = min([t for t in got["out"] if t > t_kill + 0.05], default=math.nan) - t_kill
+        self.sub = self.s.declare_subscriber("puzzlebot/**", on)
+
+    def fault(self, kind: str) -> dict:
+        """kill -9 (``kill``) or SIGSTOP (``stop``: odos up must notice) the service; returns
+        how long until its output flows again and how far the pose is from the truth after."""
+        got = self.got
+        victim = _child(self.log_dir, self.service)
+        t0 = time.monotonic()
+        n_out = len(got["out"])
+        victim.send_signal(signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
+        if kind == "kill":
+            victim.wait(10)
+        deadline = t0 + 60
+        gone = t0
+        if kind == "stop":  # until odos up has noticed and killed it
+            while _running(victim):
+                if time.monotonic() > deadline:
+                    victim.send_signal(signal.SIGCONT)  # never noticed: thaw it
+                    break
+                time.sleep(0.02)
+            gone = time.monotonic()
+        back = math.nan
+        while time.monotonic() < deadline:
+            later = [t for t in got["out"][n_out:] if t > gone + 0.05]
+            if later:
+                back = later[0] - t0
+                break
+            time.sleep(0.02)
         time.sleep(1.0)
-        before = [o for o in got["odom"] if o[0] < t_kill][-1]
-        after = [o for o in got["odom"] if o[0] > t_kill + back]
+        before = [o for o in got["odom"] if o[0] < t0][-1]
+        after = [o for o in got["odom"] if o[0] > t0 + (0 if math.isnan(back) else back)]
         errors = [
             math.hypot(o[2] - got["truth"][o[1]][0], o[3] - got["truth"][o[1]][1])
-            for o in after[:5]
+            for o in after[:50]
             if o[1] in got["truth"]
         ]
-        sub.undeclare()
-        s.close()
         return {
-            "killed": service,
+            "fault": f"{kind} {self.service}",
             "output back s": back,
             "odom jump m": math.hypot(after[0][2] - before[2], after[0][3] - before[3])
             if after
             else math.nan,
             "error to truth after m": max(errors) if errors else math.nan,
         }
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.s.close()
+        self.up.send_signal(signal.SIGINT)
+        self.up.wait(60)
+
+
+def _running(proc: psutil.Process) -> bool:
+    try:
+        return proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def kill_and_time(service: str, kind: str = "kill") -> dict:
+    run = _Run(service)
+    try:
+        time.sleep(3.0)
+        return run.fault(kind)
     finally:
-        up.send_signal(signal.SIGINT)
-        up.wait(30)
+        run.close()
+
+
+def router_kills(n: int = 10, interval_s: float = 3.0) -> list[dict]:
+    """The router killed ``n`` times, ``interval_s`` after odom flows again each time: odos up
+    must start it again every time (a service is given up on after 5 deaths in 60 s)."""
+    run = _Run("router")
+    rows = []
+    try:
+        time.sleep(3.0)
+        for k in range(n):
+            row = run.fault("kill")
+            row["fault"] = f"kill router ({k + 1} of {n})"
+            rows.append(row)
+            if run.up.poll() is not None:
+                break
+            time.sleep(interval_s)
+        alive = run.up.poll() is None
+    finally:
+        run.close()
+    for row in rows:
+        row["odos up running after"] = alive
+    return rows
 
 
 def loss_cost(fraction: float = 0.2, seconds: float = 120.0, seed: int = 3) -> dict:
@@ -148,12 +214,19 @@ def loss_cost(fraction: float = 0.2, seconds: float = 120.0, seed: int = 3) -> d
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--services", default="localisation,encoder_bridge,tf_tree,joint_states,router")
+    ap.add_argument("--stops", default="localisation,tf_tree,router", help="SIGSTOP these")
+    ap.add_argument("--router-kills", type=int, default=10)
     args = ap.parse_args(argv)
-    rows = [kill_and_time(s) for s in args.services.split(",")]
-    print(table(rows, list(rows[0])))
+    rows = [kill_and_time(s) for s in args.services.split(",") if s]
+    rows += [kill_and_time(s, "stop") for s in args.stops.split(",") if s]
+    columns = list(rows[0])
+    print(table(rows, columns))
+    kills = router_kills(args.router_kills) if args.router_kills else []
+    if kills:
+        print(table(kills, list(kills[0])))
     loss = loss_cost()
     print(table([loss], list(loss)))
-    print(f"written to {save('faults', {'kills': rows, 'loss': loss})}")
+    print(f"written to {save('faults', {'faults': rows, 'router_kills': kills, 'loss': loss})}")
     return 0
 
 

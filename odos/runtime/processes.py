@@ -361,7 +361,11 @@ class Respawner:
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
                 self._since.pop(proc.pid, None)
+                if self.health.get(name):  # a killed process leaves its file behind
+                    with contextlib.suppress(OSError):
+                        os.remove(self.health[name])
                 new = self.group.respawn(proc)
+                self._since[new.pid] = time.time()
                 if self.on_restart is not None:
                     self.on_restart(name, code, new)
 
@@ -375,7 +379,7 @@ class Respawner:
             written = os.stat(path).st_mtime
         except OSError:
             return  # not written yet (starting), or removed
-        if written < since - 1.0:  # an earlier process's file (kill -9 leaves it behind)
+        if written < since:  # not yet written by this process (an earlier one's is left)
             return
         age = time.time() - written
         if age <= self.hung_after_s:

@@ -111,6 +111,15 @@ def error_to_truth(rec: Recorder, n: int = 50) -> float:
     return max(math.dist(pose(o)[:2], pose(g)[:2]) for o, g in pairs)
 
 
+#: encoder_bridge.linear_speed: the simulated robot drives its square at most this fast, m/s
+SQUARE_SPEED = 0.2
+
+
+def seconds(sample) -> float:
+    st = sample[1]["header"]["stamp"]
+    return st["sec"] + st["nanosec"] * 1e-9
+
+
 def more(rec: Recorder, key: str, n: int, timeout: float = 90.0) -> None:
     rec.wait(key, len(rec.get(key)) + n, timeout=timeout)
 
@@ -123,16 +132,21 @@ def test_a_stopped_process_is_noticed_killed_restarted_and_the_pose_stays_true(t
             rec = Recorder(session, "puzzlebot/**")
             more(rec, "puzzlebot/ground_truth", 100)
             stopped = up.child(victim)
+            t_stop = rec.get("puzzlebot/odom")[-1][0]
             stopped.send_signal(signal.SIGSTOP)
             line = up.said(f"odos up: {victim} stopped answering")
             assert "restarting" in line
             stopped.wait(30)  # killed: not left stopped
             up.said(f"odos up: {victim} exited with code -9; restarted")
             assert up.child(victim).pid != stopped.pid
+            back = rec.wait("puzzlebot/odom", len(rec.get("puzzlebot/odom")) + 1)[-1]
+            last = [s for s in rec.get("puzzlebot/odom") if s[0] <= t_stop][-1]
+            arc = SQUARE_SPEED * (seconds(back) - seconds(last))  # at most driven meanwhile
             more(rec, "puzzlebot/odom", 100)
             more(rec, "puzzlebot/ground_truth", 50)
-            # positions bridge the outage exactly: within 10 cm of the truth (it drove on)
-            assert error_to_truth(rec) < 0.10
+            # the outage is bridged from the cumulative ticks as one arc: its distance is
+            # exact, its shape assumed, so the pose is within 10 cm + that arc of the truth
+            assert error_to_truth(rec) < 0.10 + arc, (error_to_truth(rec), arc)
             rec.close()
         assert up.proc.poll() is None
     finally:
@@ -154,6 +168,7 @@ def test_the_router_killed_again_and_again_is_started_again_every_time(tmp_path)
             rec.close()
         assert "giving up" not in "\n".join(up.errors)
         assert sum("router exited with code -9; restarted" in e for e in up.errors) == 7
+        assert not any("stopped answering" in e for e in up.errors)  # a starting one is not hung
     finally:
         up.stop()
 
