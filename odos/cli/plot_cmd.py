@@ -5,19 +5,26 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
+import signal
+import sys
 import threading
 import time
 from pathlib import Path
 
 import msgspec
+import numpy as np
 
 from schemas import Keys
 
 from ..bag import read_bag
-from ..plotting import plot_series, pyplot, use_agg
+from ..plotting import plot_fields, plot_series, pyplot, use_agg
 from ..trajectory import Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
+from ..trajectory.series import FieldPathError, field_value, numeric, parse_key_field
 from .common import CliError, add_zenoh, client_session, load
+from .topic_cmd import complete_keys
+from .topics import Graph, OneFormatPerName, decode_sample, ros_domain, subscription_keys, user_key
 
 
 def add_parsers(sub) -> None:
@@ -25,18 +32,28 @@ def add_parsers(sub) -> None:
         "plot",
         help="plot the path, pose and twist (live, or from files), in place of rqt_plot",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n  odos plot --duration 20 --out plots/live   (live, PNG files)\n"
+        epilog="examples:\n  odos plot /puzzlebot/odom:twist.twist.linear.x "
+        "/puzzlebot/joint_states:velocity[0]\n"
+        "                                             (any numeric field, live, as rqt_plot)\n"
+        "  odos plot --duration 20 --out plots/live   (live, the default figures, PNG files)\n"
         "  odos plot --window                         (live window, needs a display)\n"
         "  odos plot est.csv run1 --out plots/offline (replay output and a bag)",
     )
-    p.add_argument("inputs", nargs="*", help="replay .csv/.tum files or bag folders; none: live")
+    inputs = p.add_argument(
+        "inputs",
+        nargs="*",
+        help="KEY:FIELD to plot live (rqt_plot's /topic/field), or replay .csv/.tum files and "
+        "bag folders; none: live odometry and ground truth",
+    )
+    inputs.completer = complete_keys
     p.add_argument("--out", default="odos_plot", help="PNG prefix (default odos_plot)")
     p.add_argument(
         "--duration",
         type=float,
         default=10.0,
         metavar="S",
-        help="live: how long to collect before writing the PNGs",
+        help="live: how long to collect before writing the PNGs (0: until Ctrl-C, or until "
+        "the window is closed); Ctrl-C writes what was gathered",
     )
     p.add_argument("--window", action="store_true", help="live: draw in a window (needs DISPLAY)")
     add_zenoh(p)
@@ -65,16 +82,37 @@ def load_inputs(paths: list[str]) -> list[Trajectory]:
     return out
 
 
+def is_field_spec(text: str) -> bool:
+    """``KEY:FIELD`` rather than a file (a file that exists wins)."""
+    return ":" in text and not Path(text).exists()
+
+
+def _stop_on_signals() -> threading.Event:
+    """Ctrl-C and SIGTERM end the collection; what was gathered is still written."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.inputs:
+    specs = [a for a in args.inputs if is_field_spec(a)]
+    files = [a for a in args.inputs if a not in specs]
+    if specs and files:
+        raise CliError(f"give KEY:FIELD series (live) or files ({files[0]}), not both in one plot")
+    if files:
         use_agg()
-        for path in plot_series(load_inputs(args.inputs), args.out):
+        for path in plot_series(load_inputs(files), args.out):
             print(f"wrote {path}")
         return 0
+    if args.duration < 0:
+        raise CliError(f"--duration {args.duration}: seconds >= 0")
     if args.window and not os.environ.get("DISPLAY"):
         raise CliError("--window needs a display (DISPLAY is not set); drop --window for PNGs")
     if not args.window:
         use_agg()
+    if specs:
+        return _plot_fields(args, specs)
     loaded = load(args)
     keys = Keys(loaded.settings.ns)
     session = client_session(loaded)
@@ -88,15 +126,16 @@ def run(args: argparse.Namespace) -> int:
 
         return on
 
+    stop = _stop_on_signals()
     subs = [
         session.declare_subscriber(keys.odom, keep("odom")),
         session.declare_subscriber(keys.ground_truth, keep("truth")),
     ]
     try:
         if args.window:
-            _live_window(rows, lock, args)
+            _live_window(rows, lock, args, stop)
         else:
-            time.sleep(args.duration)
+            stop.wait(args.duration or None)
     finally:
         for s in subs:
             s.undeclare()
@@ -109,6 +148,102 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class FieldSeries:
+    """The live values of KEY:FIELD specs, gathered off Zenoh's threads (callbacks only
+    enqueue; decoding happens in :meth:`drain`)."""
+
+    def __init__(self, session, specs: list[str], domain: int):
+        self.specs = [(spec, *parse_key_field(spec)) for spec in specs]
+        self.points: dict[str, tuple[list, list]] = {spec: ([], []) for spec in specs}
+        self.problems: dict[str, str] = {}
+        self.inbox: queue.Queue = queue.Queue()
+        self.graph = Graph(session, 0.5)  # the types of ROS 2 bridge keys
+        self.one_format = OneFormatPerName()
+        self.t0 = time.monotonic()
+        keys = sorted({user_key(key) for _, key, _ in self.specs})
+        self.subs = [
+            session.declare_subscriber(k, lambda s: self.inbox.put((time.monotonic(), s)))
+            for key in keys
+            for k in subscription_keys(key, domain)
+        ]
+
+    def drain(self) -> None:
+        while True:
+            try:
+                t, sample = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            d = decode_sample(sample, self.graph)
+            if not self.one_format.accept(d.name, d.fmt):
+                continue
+            for spec, key, field in self.specs:
+                if d.name.strip("/") != key:
+                    continue
+                try:
+                    value = numeric(field_value(d.data, field))
+                except FieldPathError as exc:
+                    self.problems[spec] = f"{spec}: {exc} in {d.ros_type}"
+                    continue
+                if value is None:
+                    self.problems.setdefault(spec, f"{spec}: not a number in {d.ros_type}")
+                    continue
+                ts, vs = self.points[spec]
+                ts.append(t - self.t0)
+                vs.append(value)
+
+    def series(self) -> dict[str, tuple]:
+        return {spec: (np.asarray(t), np.asarray(v)) for spec, (t, v) in self.points.items() if t}
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+
+
+def _plot_fields(args, specs: list[str]) -> int:
+    loaded = load(args)
+    session = client_session(loaded)
+    stop = _stop_on_signals()
+    fields = None
+    try:
+        fields = FieldSeries(session, specs, ros_domain(loaded))
+        if args.window:
+            plt = pyplot()
+            plt.ion()
+            figure = plt.figure("odos plot")
+            start = time.monotonic()
+            while not stop.is_set() and plt.get_fignums():
+                if args.duration and time.monotonic() - start >= args.duration:
+                    break
+                fields.drain()
+                plot_fields(fields.series(), args.out, figure=figure)
+                plt.pause(0.3)
+        else:
+            start = time.monotonic()
+            while not stop.wait(0.2):
+                fields.drain()
+                if args.duration and time.monotonic() - start >= args.duration:
+                    break
+        fields.drain()
+    finally:
+        if fields is not None:
+            fields.close()
+        session.close()
+    series = fields.series()
+    for spec in specs:
+        if spec not in series:
+            print(
+                f"odos plot: {fields.problems.get(spec, f'{spec}: nothing arrived')}",
+                file=sys.stderr,
+            )
+    if not series:
+        raise CliError(
+            "nothing to plot; is `odos up` running, -e right, and the field there? (odos "
+            "topic echo KEY --once shows a message's fields)"
+        )
+    print(f"wrote {plot_fields(series, args.out)}")
+    return 0
+
+
 def _current(rows, lock) -> list[Trajectory]:
     with lock:
         odom, truth = list(rows["odom"]), list(rows["truth"])
@@ -118,7 +253,7 @@ def _current(rows, lock) -> list[Trajectory]:
     return series
 
 
-def _live_window(rows, lock, args) -> None:
+def _live_window(rows, lock, args, stop) -> None:
     plt = pyplot()
     plt.ion()
     figures = {
@@ -127,7 +262,11 @@ def _live_window(rows, lock, args) -> None:
         "twist": plt.figure("odos: twist"),
     }
     start = time.monotonic()
-    while plt.get_fignums() and (not args.duration or time.monotonic() - start < args.duration):
+    while (
+        not stop.is_set()
+        and plt.get_fignums()
+        and (not args.duration or time.monotonic() - start < args.duration)
+    ):
         series = _current(rows, lock)
         if series:
             plot_series(series, args.out, figures=figures)

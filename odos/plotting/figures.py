@@ -129,6 +129,24 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
     return written
 
 
+def plot_fields(series: dict[str, tuple], out_prefix: str | Path, figure=None) -> Path:
+    """rqt_plot's picture: every ``KEY:FIELD`` series (label -> (t s, values)) against time, on
+    one axis; writes <prefix>_fields.png (or redraws ``figure``, a live window)."""
+    plt = pyplot()
+    prefix = Path(out_prefix)
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    fig = figure or plt.figure(figsize=(9, 5))
+    fig.clf()
+    ax = fig.add_subplot(111)
+    for i, (label, (t, values)) in enumerate(series.items()):
+        ax.plot(t, values, label=label, lw=1, color=colour_of(label, i))
+    ax.set(xlabel="time [s]", title="odos plot")
+    ax.grid(True, alpha=0.3)
+    if series:
+        ax.legend(loc="upper left")
+    return _save(fig, prefix, "fields", figure)
+
+
 def _save(fig, prefix: Path, what: str, live) -> Path:
     fig.tight_layout()
     path = prefix.with_name(f"{prefix.name}_{what}.png")

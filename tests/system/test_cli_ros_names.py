@@ -336,3 +336,59 @@ def test_tf_echo_takes_the_positional_rate_and_waits_for_a_frame_that_comes_late
             echo.kill()
     assert echo.returncode == 0, err
     assert out.count("- Translation: [1.000, 0.000, 0.000]") == 2
+
+
+def test_plot_any_numeric_field_live_and_ctrl_c_writes_what_was_gathered(pipeline, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    endpoint, session, _ = pipeline
+    proc = odos(
+        endpoint,
+        "plot",
+        "/puzzlebot/odom:twist.twist.linear.x",
+        "puzzlebot/joint_states:velocity[0]",
+        "/puzzlebot/odom:pose.pose.nope",
+        "--duration",
+        "1.5",
+        "--out",
+        str(tmp_path / "fields"),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"wrote {tmp_path / 'fields_fields.png'}"
+    assert (tmp_path / "fields_fields.png").stat().st_size > 10_000
+    assert "odos plot: /puzzlebot/odom:pose.pose.nope: no field 'nope'" in proc.stderr
+    bad = odos(endpoint, "plot", "/puzzlebot/odom:", "--duration", "1")
+    assert bad.returncode == 2 and "expected KEY:FIELD" in bad.stderr
+    # Ctrl-C of an endless plot writes what it gathered, exit 0
+    live = subprocess.Popen(
+        [sys.executable, "-m", "odos.cli", "plot", "/test/plotted:v"]
+        + ["--duration", "0", "--out", str(tmp_path / "ctrl_c"), "-e", endpoint],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_routed(endpoint, "test/plotted", timeout=60)  # it listens (its Ctrl-C handler too)
+        import msgspec
+
+        pub = session.declare_publisher("test/plotted")
+        i = 0
+        while live.poll() is None:  # a stream that is still flowing when Ctrl-C comes
+            i += 1
+            pub.put(msgspec.msgpack.encode({"v": float(i)}))
+            if i == 50:
+                live.send_signal(signal.SIGINT)
+            time.sleep(0.02)
+        pub.undeclare()
+        out, err = live.communicate(timeout=60)
+    finally:
+        if live.poll() is None:
+            live.kill()
+    assert live.returncode == 0, err
+    assert out.strip() == f"wrote {tmp_path / 'ctrl_c_fields.png'}"
+    assert (tmp_path / "ctrl_c_fields.png").stat().st_size > 10_000
