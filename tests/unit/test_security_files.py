@@ -109,7 +109,7 @@ def test_odos_certs_says_what_is_secret_and_where_ca_key_belongs(tmp_path):
 def readme_cert_folders() -> list[str]:
     """The folders the README's steps tell a user to make identities in."""
     text = (ROOT / "README.md").read_text() + (ROOT / "docker-compose.secure.yml").read_text()
-    found = set(re.findall(r"odos certs (?!DIR)([\w.][\w./-]*)", text))
+    found = set(re.findall(r"^[#\s]*odos certs ([\w.~/<][\w./-]*)", text, re.M))
     assert found, "the README shows no `odos certs` step"
     return sorted(f for f in found if not f.startswith(("~", "/", "<")))
 
