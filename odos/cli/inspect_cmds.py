@@ -190,7 +190,7 @@ def param_get(args: argparse.Namespace) -> int:
 
 def certs(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..security import make_certs
+    from ..security import make_certs, shared_ros_names
 
     robots = [r.strip() for r in (args.robots or "").split(",") if r.strip()]
     settings = load_config(args.params_file, env={}).settings if args.params_file else None
@@ -220,6 +220,14 @@ def certs(args: argparse.Namespace) -> int:
             f"off this folder (e.g. to an offline USB stick) and issue new identities with "
             f"`odos certs {args.dir} --ca <that folder> --force`"
         )
+    if robots:
+        shared = shared_ros_names(robots, settings)
+        if shared:
+            print(
+                f"note: the ROS 2 topics {', '.join(shared)} are outside the robots' namespaces, "
+                f"so every robot's identities share them; give each robot its own names in the "
+                f"[ros2] section (--params-file)"
+            )
     print(f"run: odos up --secure {args.dir}    tools: odos nodes --secure {args.dir} --as monitor")
     return 0
 

@@ -2,7 +2,7 @@
 default-deny ACL. Pure: makes files and dicts; the router and sessions load them."""
 
 from .certs import CertError, client_config, make_certs, router_config
-from .identities import IDENTITIES, SERVICES, TOOLS, Grants, acl, grants
+from .identities import IDENTITIES, SERVICES, TOOLS, Grants, acl, grants, shared_ros_names
 
 __all__ = [
     "CertError",
@@ -15,4 +15,5 @@ __all__ = [
     "Grants",
     "acl",
     "grants",
+    "shared_ros_names",
 ]

@@ -202,6 +202,21 @@ def _robot_grants(b: _Builder, ns: str, prefix: str, settings) -> None:
     b.add(who[ROS2_IDENTITY], tokens=(ROS2_GRAPH,), watch=(ROS2_GRAPH,))
 
 
+def shared_ros_names(robots: Sequence[str], settings=None) -> list[str]:
+    """The ROS 2 input topics of ``robots`` that are outside every robot's namespace (the
+    defaults /VelocityEncR, /cmd_vel, ...): with --robots, each robot's identities share them."""
+    from ..config import Settings
+    from ..ros2 import ros2_topics
+
+    p = (settings or Settings()).ros2
+    names = {
+        getattr(ros2_topics(p, r), t).name
+        for r in robots
+        for t in ("right_wheel", "left_wheel", "imu", "cmd_vel")
+    }
+    return sorted(n for n in names if not any(n.startswith(f"/{r}/") for r in robots))
+
+
 def grants(robots: Sequence[str] = (), settings=None) -> dict[str, Grants]:
     """What each identity may do. ``robots``: per-namespace identities (``robot1/localisation``,
     ...) instead of fleet-wide ones; ``settings``: an odos Settings whose ``ros2`` section names

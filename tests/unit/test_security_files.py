@@ -99,6 +99,7 @@ def test_odos_certs_says_what_is_secret_and_where_ca_key_belongs(tmp_path):
     made = {str(p.relative_to(tmp_path / "c")) for p in (tmp_path / "c").rglob("*.key")}
     assert set(secret) == made and "ca.key" in made and "robot2/encoder_bridge.key" in made
     assert "ca.key is the CA's private key: it belongs on no robot" in proc.stdout
+    assert "/VelocityEncR" in proc.stdout and "share them" in proc.stdout
     again = odos_cli("certs", str(tmp_path / "c"))
     assert again.returncode == 2 and "--force" in again.stderr
 
