@@ -18,9 +18,13 @@ from ..trajectory import (
     read_pose_log,
     read_wheel_log,
     write_csv,
+    write_npz,
     write_tum,
 )
 from .common import CliError, load, load_imu, progress
+
+#: .npz: numpy's binary columns, for long logs (10 M poses: ~1 s against a minute of text)
+WRITERS = {".tum": write_tum, ".csv": write_csv, ".npz": write_npz}
 
 
 def add_parsers(sub) -> None:
@@ -35,9 +39,9 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "input",
         help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
-        "or MRCLAM RobotN_Odometry.dat",
+        "or MRCLAM RobotN_Odometry.dat, or a .npz with arrays of those names",
     )
-    p.add_argument("--out", required=True, help="output: .tum or .csv")
+    p.add_argument("--out", required=True, help="output: .tum, .csv or .npz (binary, fast)")
     p.add_argument(
         "--imu",
         metavar="GYRO",
@@ -62,8 +66,8 @@ def add_parsers(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    if out.suffix not in (".tum", ".csv"):
-        raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
+    if out.suffix not in WRITERS:
+        raise CliError(f"--out {args.out}: the name must end in .tum, .csv or .npz")
     log = read_wheel_log(args.input)
     imu = load_imu(args.imu) if args.imu else None
     if args.initial_from:
@@ -106,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         imu=imu,
     )
     elapsed = time.perf_counter() - t0
-    (write_tum if out.suffix == ".tum" else write_csv)(out, traj)
+    WRITERS[out.suffix](out, traj)
     c = traj.counters
     print(
         f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "

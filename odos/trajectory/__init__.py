@@ -12,6 +12,7 @@ from .io import (
     read_pose_log,
     read_wheel_log,
     write_csv,
+    write_npz,
     write_tum,
 )
 from .metrics import Metrics, align_start, evaluate, rpe_pairs
@@ -28,6 +29,7 @@ __all__ = [
     "read_pose_log",
     "read_wheel_log",
     "write_csv",
+    "write_npz",
     "write_tum",
     "Metrics",
     "align_start",

@@ -180,8 +180,50 @@ def _is_mrclam(text: str) -> bool:
     return "UTIAS Multi-Robot" in text[:400]
 
 
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of a .npz (numpy's own binary columns: no parsing, read at disk speed)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise LogFormatError(f"{path}: not a readable .npz ({exc})") from None
+    lengths = {k: a.shape for k, a in arrays.items()}
+    for name, a in arrays.items():
+        if a.ndim != 1 or a.dtype.kind not in "iuf":
+            raise LogFormatError(f"{path}: array {name!r} is not one column of numbers")
+    if len({a.shape for a in arrays.values()}) > 1:
+        raise LogFormatError(f"{path}: the arrays differ in length ({lengths})")
+    return arrays
+
+
+def read_wheel_log_npz(path: Path) -> WheelLog:
+    """A wheel log as .npz: arrays named like a CSV's columns (t, wr, wl | t, ticks_r, ticks_l |
+    t, phi_r, phi_l | t, v, w; optionally gz)."""
+    arrays = _read_npz(path)
+    found = next(
+        ((cols, kind) for cols, kind in CSV_COLUMNS.items() if all(c in arrays for c in cols)),
+        None,
+    )
+    if found is None:
+        known = " or ".join(",".join(c) for c in CSV_COLUMNS)
+        raise LogFormatError(f"{path}: arrays {sorted(arrays)} are none of {known}")
+    cols, kind = found
+    t, right, left = (arrays[c] for c in cols)
+    if kind == "ticks":
+        for c in cols[1:]:
+            if arrays[c].dtype.kind not in "iu":
+                raise LogFormatError(f"{path}: array {c!r}: ticks must be integers")
+        right, left = right.astype(np.int64), left.astype(np.int64)
+    else:
+        right, left = right.astype(float), left.astype(float)
+    imu = ImuLog(t.astype(float), arrays["gz"].astype(float)) if "gz" in arrays else None
+    return WheelLog(kind, t.astype(float), right, left, imu=imu)
+
+
 def read_wheel_log(path: str | Path) -> WheelLog:
     path = Path(path)
+    if path.suffix == ".npz":
+        return read_wheel_log_npz(path)
     text = _read_text(path)
     if _is_mrclam(text):
         if "forward velocity" not in text[:400]:
@@ -211,8 +253,25 @@ TUM_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 
 def read_pose_log(path: str | Path) -> Trajectory:
-    """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV."""
+    """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV or .npz."""
     path = Path(path)
+    if path.suffix == ".npz":
+        a = _read_npz(path)
+        if not all(c in a for c in ("t", "x", "y", "theta")):
+            raise LogFormatError(f"{path}: arrays {sorted(a)} lack t, x, y and theta")
+        traj = Trajectory(a["t"], a["x"], a["y"], a["theta"], name=path.name)
+        if all(c in a for c in NPZ_COLUMNS[:12]):
+            traj.v, traj.w = a["v"], a["w"]
+            c = [a[k] for k in NPZ_COLUMNS[6:12]]
+            traj.cov = np.stack(
+                [
+                    np.stack([c[0], c[1], c[2]], 1),
+                    np.stack([c[1], c[3], c[4]], 1),
+                    np.stack([c[2], c[4], c[5]], 1),
+                ],
+                axis=1,
+            )
+        return traj
     text = _read_text(path)
     if _is_mrclam(text):
         data = read_table(path, text, ("t", "x", "y", "heading"), delimiter=None)
@@ -275,6 +334,20 @@ def write_csv(path: str | Path, traj: Trajectory) -> None:
     np.savetxt(
         path, table, fmt=["%.9f"] + ["%.12g"] * 11, delimiter=",", header=CSV_HEADER, comments=""
     )
+
+
+NPZ_COLUMNS = CSV_HEADER.split(",") + ["status"]
+
+
+def write_npz(path: str | Path, traj: Trajectory) -> None:
+    """The CSV's columns (and the integrator's status per row) as numpy arrays, uncompressed:
+    10 million poses in about a second where text formatting takes a minute."""
+    cov = np.asarray(traj.cov)
+    columns = [traj.t, traj.x, traj.y, traj.theta, traj.v, traj.w]
+    columns += [cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]]
+    columns.append(traj.status)
+    with open(path, "wb") as fh:  # np.savez would add .npz to a name without it
+        np.savez(fh, **dict(zip(NPZ_COLUMNS, columns, strict=True)))
 
 
 def interpolate_pose(log: Trajectory, t: np.ndarray) -> Trajectory:
