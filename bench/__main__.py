@@ -6,7 +6,9 @@ from __future__ import annotations
 import sys
 
 from . import (
+    cost,
     faults,
+    flood,
     health,
     imu,
     latency,
@@ -16,9 +18,22 @@ from . import (
     ros2,
     scale,
     soak,
+    summary,
     throughput,
     web,
 )
+
+FLEET_RUN = [
+    "--robots",
+    "200",
+    "--robots-per-process",
+    "25",
+    "--repeat",
+    "3",
+    "--no-memory",
+    "--name",
+    "fleet",
+]
 
 
 def main() -> int:
@@ -26,6 +41,8 @@ def main() -> int:
     for module in (
         latency,
         ros2,
+        cost,
+        flood,
         throughput,
         offline,
         readers,
@@ -43,6 +60,14 @@ def main() -> int:
         except Exception as exc:  # one failing benchmark must not hide the others' figures
             print(f"{module.__name__} failed: {exc}", file=sys.stderr)
             failed.append(module.__name__)
+    print("\n== fleet: 200 robots x 100 Hz, 25 per process, three runs ==", flush=True)
+    try:
+        scale.main(FLEET_RUN)
+    except Exception as exc:
+        print(f"fleet failed: {exc}", file=sys.stderr)
+        failed.append("fleet")
+    print("\n== targets (every figure against a baseline of this run) ==", flush=True)
+    summary.main([])
     return 1 if failed else 0
 
 

@@ -9,7 +9,9 @@ that republishes bytes). Layouts, all in the same run:
 - ``baseline``: the three services as separate processes, from a git worktree of main before
   this work (``--baseline REV``; default: the parent of the commit that added the container);
 - ``apart``: the same layout from this tree;
-- ``compose``: this tree's container (``odos up --compose``), 25 robots per process.
+- ``compose``: this tree's container (``odos up --compose``), 25 robots per process;
+- ``raw2``: the raw hop through a robot's router joined to the unit's (router.connect): what
+  one more router on the path costs (``raw2 - raw``).
 
 With more than one robot, localisation serves 25 robots per process (fleet mode) in every
 layout; tf_tree and joint_states then run once per robot in ``baseline`` and ``apart``.
@@ -112,7 +114,7 @@ def start_layout(g: ServiceGroup, endpoint: str, layout: str, n: int, profile_di
             )
         )
         return procs, ["null_relay"]
-    if layout == "raw":
+    if layout in ("raw", "raw2"):
         return procs, []
     if layout == "compose":
         for names in groups(n):
@@ -139,10 +141,18 @@ def measure(
     with ServiceGroup(log_dir, env=env, cwd=tree, clean_env=True) as g:
         router = g.start_router(endpoint)
         procs, wanted = start_layout(g, endpoint, layout, n, profile_dir)
-        tx, rx = session(endpoint), session(endpoint)
+        tx_endpoint = endpoint
+        if layout == "raw2":  # a robot's router joined to the unit's: one more router hop
+            tx_endpoint = f"tcp/127.0.0.1:{free_port()}"
+            procs.append(
+                ("robot router", g.start_router(tx_endpoint, "-p", f"router.connect={endpoint}"))
+            )
+        tx, rx = session(tx_endpoint), session(endpoint)
         try:
             if wanted:
                 g.wait_alive(rx, "*", wanted, timeout=300, count=1 if layout == "relay" else n)
+            if layout == "raw2":  # until the robot's router routes to the unit's subscriber
+                wait_matching(tx_endpoint, "robot0/wheels", rx)
             received = [0]
             lock = threading.Lock()
 
@@ -150,7 +160,9 @@ def measure(
                 with lock:
                     received[0] += 1
 
-            out_key = {"raw": "*/wheels", "relay": "bench/relayed"}.get(layout, "*/odom")
+            out_key = {"raw": "*/wheels", "raw2": "*/wheels", "relay": "bench/relayed"}.get(
+                layout, "*/odom"
+            )
             sub = rx.declare_subscriber(out_key, on_out)
             pubs = [tx.declare_publisher(f"robot{i}/wheels") for i in range(n)]
             codec = Codec(WheelEncoders)
@@ -210,6 +222,19 @@ def measure(
     }
 
 
+def wait_matching(endpoint: str, key: str, rx, timeout: float = 30.0) -> None:
+    sub = rx.declare_subscriber("*/wheels", lambda _s: None)
+    probe = session(endpoint)
+    try:
+        pub = probe.declare_publisher(key)
+        deadline = time.monotonic() + timeout
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        probe.close()
+        sub.undeclare()
+
+
 def stage_of(entry: tuple[str, int, str]) -> str:
     """Which stage a profiled function's own time belongs to."""
     path, _, func = entry
@@ -263,6 +288,7 @@ def main(argv=None) -> int:
         for n in (int(x) for x in args.robots.split(",")):
             for layout, tree in (
                 ("raw", ROOT),
+                ("raw2", ROOT),
                 ("relay", ROOT),
                 ("baseline", base),
                 ("apart", ROOT),
@@ -270,7 +296,7 @@ def main(argv=None) -> int:
             ):
                 if layout in ("baseline", "apart") and n > args.apart_max:
                     continue
-                if layout in ("raw", "relay") and n > 1 and n != 100:
+                if layout in ("raw", "raw2", "relay") and n > 1 and n != 100:
                     continue
                 # CPU times tick in 10 ms: one robot needs a longer window to resolve 10 us
                 r = measure(layout, tree, n, args.seconds * (3 if n == 1 else 1))
@@ -300,6 +326,7 @@ def main(argv=None) -> int:
                     k: r["us_per_sample"].get(k)
                     for k in (
                         "router",
+                        "robot router",
                         "localisation",
                         "tf_tree",
                         "joint_states",
@@ -316,6 +343,7 @@ def main(argv=None) -> int:
         "layout",
         "robots",
         "router",
+        "robot router",
         "localisation",
         "tf_tree",
         "joint_states",

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from odos.odometry import LocalisationParameters, replay
-from odos.trajectory import WheelLog, read_wheel_log
+from odos.trajectory import WheelLog, read_wheel_log, write_npz
 
 from .common import ROOT, save, table
 
@@ -37,6 +38,47 @@ def rate(log: WheelLog, engine: str, limit: int | None = None) -> tuple[float, i
     start = time.perf_counter()
     replay(log, cfg, engine=engine)
     return len(log.t) / (time.perf_counter() - start), len(log.t)
+
+
+def plain_numpy(log: WheelLog) -> None:
+    """The same arcs integrated in the fewest numpy passes (midpoint heading, no covariance, no
+    stamp rules): what numpy itself costs on this machine now."""
+    dt = np.diff(log.t)
+    ds = (log.right[:-1] + log.left[:-1]) * (0.5 * 0.05 * dt)
+    dth = (log.right[:-1] - log.left[:-1]) * (0.05 / 0.19 * dt)
+    th = np.cumsum(dth)
+    a = th - 0.5 * dth
+    np.cumsum(ds * np.cos(a))
+    np.cumsum(ds * np.sin(a))
+
+
+def end_to_end(log: WheelLog) -> dict:
+    """`odos replay` of a .npz log into a .npz, timed by stage, and the plain-numpy baseline."""
+    cfg = LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0)
+    with tempfile.TemporaryDirectory() as d:
+        src, out = Path(d) / "wheels.npz", Path(d) / "est.npz"
+        np.savez(src, t=log.t, wr=log.right, wl=log.left)
+        t0 = time.perf_counter()
+        back = read_wheel_log(src)
+        t1 = time.perf_counter()
+        traj = replay(back, cfg, engine="batch")
+        t2 = time.perf_counter()
+        write_npz(out, traj)
+        t3 = time.perf_counter()
+    b0 = time.perf_counter()
+    plain_numpy(log)
+    b1 = time.perf_counter()
+    n = len(log.t)
+    return {
+        "samples": n,
+        "read_s": t1 - t0,
+        "replay_s": t2 - t1,
+        "write_s": t3 - t2,
+        "replay_samples_per_s": n / (t2 - t1),
+        "end_to_end_samples_per_s": n / (t3 - t0),
+        "baseline_samples_per_s": n / (b1 - b0),
+        "load": os.getloadavg()[0],
+    }
 
 
 def main(argv=None) -> int:
@@ -83,6 +125,14 @@ def main(argv=None) -> int:
         start = time.perf_counter()
         read_wheel_log(path)
         read_rate = n / (time.perf_counter() - start)
+    io = end_to_end(big)
+    print(
+        f"10 M samples end to end: read .npz {io['read_s']:.2f} s, replay with covariance "
+        f"{io['replay_s']:.2f} s ({io['replay_samples_per_s'] / 1e6:.2f} M samples/s), write .npz "
+        f"{io['write_s']:.2f} s; plain numpy pose integration of the same arcs (no covariance, "
+        f"no checks: the baseline) {io['baseline_samples_per_s'] / 1e6:.2f} M samples/s, ratio "
+        f"{io['replay_samples_per_s'] / io['baseline_samples_per_s']:.2f}"
+    )
     print(
         table(
             rows,
@@ -97,7 +147,8 @@ def main(argv=None) -> int:
         )
     )
     print(f"reading CSV: {read_rate:,.0f} lines/s")
-    print(f"written to {save('offline', {'rows': rows, 'csv_read_lines_per_s': read_rate})}")
+    result = {"rows": rows, "csv_read_lines_per_s": read_rate, "end_to_end": io}
+    print(f"written to {save('offline', result)}")
     return 0
 
 

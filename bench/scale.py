@@ -13,6 +13,7 @@ localisation and the router under the 100-robot load.
 from __future__ import annotations
 
 import argparse
+import os
 import threading
 import time
 
@@ -161,18 +162,26 @@ def main(argv=None) -> int:
         default="1,25",
         help="run every robot count with each of these (1: a process per robot)",
     )
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="run each configuration this many times in a row"
+    )
+    ap.add_argument("--no-memory", action="store_true", help="skip the memory-at-rest figure")
+    ap.add_argument("--name", default="scale", help="results file bench/results/NAME.json")
     args = ap.parse_args(argv)
-    rest = memory_at_rest()
+    rest = {} if args.no_memory else memory_at_rest()
     print("resident memory at rest (MB):", ", ".join(f"{k} {v:.1f}" for k, v in rest.items()))
     rows = []
     for k in (int(x) for x in args.robots_per_process.split(",")):
         for n in (int(x) for x in args.robots.split(",")):
             if k > 1 and n <= 1:
                 continue
-            rows.append(run_robots(n, args.seconds, per_process=k))
-            print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
+            for run in range(args.repeat):
+                rows.append({**run_robots(n, args.seconds, per_process=k), "run": run + 1})
+                rows[-1]["load"] = os.getloadavg()[0]
+                print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
     cols = [
         "robots",
+        "run",
         "robots_per_process",
         "processes",
         "loss",
@@ -183,9 +192,10 @@ def main(argv=None) -> int:
         "p99_us",
         "localisation_rss_mb_max",
         "router_rss_mb",
+        "load",
     ]
     print(table(rows, cols))
-    print(f"written to {save('scale', {'memory_at_rest_mb': rest, 'rows': rows})}")
+    print(f"written to {save(args.name, {'memory_at_rest_mb': rest, 'rows': rows})}")
     return 0
 
 
