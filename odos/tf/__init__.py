@@ -10,6 +10,7 @@ from .buffer import (
     LoopError,
     TfBuffer,
     TransformError,
+    validate_transform,
 )
 from .messages import insert_message, quaternion_msg_from_yaw, transform_stamped, yaw_of
 from .rep105 import check_tree
@@ -37,6 +38,7 @@ __all__ = [
     "ConnectivityException",
     "ExtrapolationException",
     "InvalidTransformError",
+    "validate_transform",
     "LookupException",
     "LoopError",
     "TfBuffer",

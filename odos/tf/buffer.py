@@ -72,14 +72,19 @@ def _check(parent: str, child: str, translation, rotation) -> float:
     qx, qy, qz, qw = rotation
     if not math.isfinite(tx + ty + tz + qx + qy + qz + qw):  # any NaN or inf makes the sum so
         raise InvalidTransformError(
-            f"{parent} -> {child}: NaN or infinite value in {[tx, ty, tz, qx, qy, qz, qw]}"
+            f"NaN or infinite value: {parent} -> {child} {[tx, ty, tz, qx, qy, qz, qw]}"
         )
     n2 = qx * qx + qy * qy + qz * qz + qw * qw
     if abs(n2 - 1.0) >= 1e-2:
         raise InvalidTransformError(
-            f"{parent} -> {child}: quaternion {list(rotation)} is not normalised (|q|^2 = {n2:g})"
+            f"quaternion not normalised: {parent} -> {child} {list(rotation)} (|q|^2 = {n2:g})"
         )
     return math.sqrt(n2)
+
+
+def validate_transform(parent: str, child: str, translation, rotation) -> None:
+    """Raise InvalidTransformError for what set_transform would refuse (the same checks)."""
+    _check(parent, child, translation, rotation)
 
 
 def _rigid(stored: tuple[tuple, tuple]) -> RigidTransform:
@@ -122,9 +127,14 @@ class TfBuffer:
         if cut:
             del edge.stamps[:cut], edge.transforms[:cut]
 
-    def clear(self) -> None:
-        """Forget dynamic transforms (time went backwards); statics stay."""
-        for child in [c for c, e in self._edges.items() if not e.static]:
+    def clear(self, authority: str | None = None) -> None:
+        """Forget dynamic transforms (the clock the buffer runs on jumped back), or only those
+        of one ``authority`` (a source that restarted); statics stay."""
+        for child in [
+            c
+            for c, e in self._edges.items()
+            if not e.static and (authority is None or e.authority == authority)
+        ]:
             del self._edges[child]
 
     # --- queries ----------------------------------------------------------------------------

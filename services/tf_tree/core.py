@@ -3,15 +3,24 @@
 Builds TFMessages: the statics (fixed joints and map -> odom) merged into one, odom ->
 base_footprint from each Odometry, moving joints from each JointState (stamped with its stamp).
 Everything published also goes into a TfBuffer, which answers lookups.
+
+Time (odos's one time policy, odos.odometry.stamps): each input's stamps are checked against its
+own clock and the receipt time. One message never clears the buffer: a replayed old odom or a
+small step back is refused and counted; a source that restarted (a large jump confirmed by
+resync_samples consecutive samples) has its own transforms cleared. As tf2, the whole dynamic
+buffer is cleared only when the clock tf_tree runs on jumps back (:meth:`TfTree.clock_now`).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
 from odos.config import Settings
+from odos.odometry.stamps import RESYNC, StreamClock
 from odos.tf import (
     MOVING_TYPES,
+    InvalidTransformError,
     RigidTransform,
     RobotModel,
     TfBuffer,
@@ -19,6 +28,7 @@ from odos.tf import (
     parse_urdf,
     read_robot_description,
     transform_stamped,
+    validate_transform,
 )
 from schemas import (
     Header,
@@ -42,14 +52,49 @@ class FrameError(ValueError):
     """A message whose frames contradict the URDF or the configured frames."""
 
 
+class StampError(ValueError):
+    """A stamp the time policy refuses (a step back, a duplicate, off the input's clock)."""
+
+
+#: the clock tf_tree runs on jumped back by more than this (s): the dynamic buffer is cleared
+CLOCK_JUMP_S = 1.0
+
+#: what the service refuses (one line under the reason, counted), never a traceback
+REFUSED = (FrameError, JointStateError, StampError, InvalidTransformError)
+
+
 class TfTree:
     def __init__(self, settings: Settings, robot: RobotModel | None = None):
         self.settings = settings
         self.robot = robot or parse_urdf(read_robot_description(settings.robot_description))
         self.frame = settings.frame
         self.buffer = TfBuffer(settings.tf_tree.cache_time)
-        self._last_stamp: dict[str, int] = {}  # per input: odom, joint_states
+        loc = settings.localisation
+        self.clocks = {  # per input
+            source: StreamClock(
+                loc.clock_tolerance,
+                loc.resync_samples,
+                loc.time_jump_reset,
+                max_gap=max(loc.max_gap, 1.0),
+                name=f"{source} stamp",
+            )
+            for source in ("odom", "joint_states")
+        }
+        self._now: float | None = None  # the clock tf_tree runs on, s
         self.warnings: list[str] = []  # for the service to log through its rate limit
+
+    def clock_now(self, now: float) -> None:
+        """The clock tf_tree runs on (s): if it jumped back, every dynamic transform is
+        forgotten, as tf2 does when ROS time jumps back."""
+        if self._now is not None and now < self._now - CLOCK_JUMP_S:
+            self.warnings.append(
+                f"the system clock jumped back by {self._now - now:.3f} s: dynamic transforms "
+                f"cleared"
+            )
+            self.buffer.clear()
+            for clock in self.clocks.values():
+                clock.reset()
+        self._now = now
 
     def static_message(self, stamp: Time) -> TFMessage:
         """Every static transform, merged into one message (as /tf_static latches them)."""
@@ -74,21 +119,16 @@ class TfTree:
             insert_message(self.buffer, msg, static=True, authority="urdf")
         return TFMessage(transforms=out)
 
-    def _time_moved_backwards(self, source: str, stamp: Time) -> bool:
-        ns = stamp.to_nanoseconds()
-        last = self._last_stamp.get(source)
-        self._last_stamp[source] = ns
-        if last is not None and ns < last:
-            self.warnings.append(
-                f"time moved backwards on {source} ({ns / 1e9:.3f} s < "
-                f"{last / 1e9:.3f} s): clearing the buffer"
-            )
-            self.buffer.clear()
-            self._last_stamp = {source: ns}
-            return True
-        return False
+    def _admit(self, source: str, stamp: Time, received: float | None) -> None:
+        """The time policy for one input's stamp: raises StampError for a refused one."""
+        verdict = self.clocks[source].check(stamp.to_sec(), received)
+        if verdict.kind == RESYNC:  # that source restarted: its old transforms are another time
+            self.warnings.append(f"{source} restarted ({verdict.reason}): its transforms cleared")
+            self.buffer.clear(authority=source)
+        elif not verdict.ok:
+            raise StampError(verdict.reason)
 
-    def from_odometry(self, msg: Odometry) -> TFMessage:
+    def from_odometry(self, msg: Odometry, received: float | None = None) -> TFMessage:
         """odom -> base_footprint at the odom's stamp. Frames other than the configured odom
         and base frames are refused: an odom message must not re-parent a URDF frame or make a
         loop (the network is not trusted)."""
@@ -100,7 +140,6 @@ class TfTree:
                 f"{msg.header.frame_id!r} -> {msg.child_frame_id!r}, expected "
                 f"{odom_frame!r} -> {base_frame!r}"
             )
-        self._time_moved_backwards("odom", msg.header.stamp)
         p = msg.pose.pose
         ts = TransformStamped(
             header=Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id),
@@ -110,16 +149,21 @@ class TfTree:
                 rotation=p.orientation,
             ),
         )
+        t, q = ts.transform.translation, ts.transform.rotation
+        validate_transform(odom_frame, base_frame, (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+        self._admit("odom", msg.header.stamp, received)
         insert_message(self.buffer, ts, static=False, authority="odom")
         return TFMessage(transforms=[ts])
 
-    def from_joint_state(self, msg: JointState) -> TFMessage:
+    def from_joint_state(self, msg: JointState, received: float | None = None) -> TFMessage:
         """Moving joints at the JointState's stamp; joints the URDF does not know are ignored."""
         if len(msg.name) != len(msg.position):
             raise JointStateError(
                 f"JointState has {len(msg.name)} names but {len(msg.position)} positions"
             )
-        self._time_moved_backwards("joint_states", msg.header.stamp)
+        if not all(math.isfinite(p) for p in msg.position):
+            raise JointStateError("JointState position is not finite")
+        self._admit("joint_states", msg.header.stamp, received)
         out = []
         for name, position in zip(msg.name, msg.position, strict=False):
             j = self.robot.joints.get(name)

@@ -4,13 +4,15 @@ queryable on the same key), odom -> base_footprint and the wheel joints on ``{ns
 
 from __future__ import annotations
 
+import time
+
 import zenoh
 
 from odos.runtime import Node, query_parameters, service_main
 from odos.tf import TransformError, transform_stamped
 from schemas import Codec, JointState, Odometry, TFMessage, Time, TransformStamped
 
-from .core import FrameError, JointStateError, TfTree
+from .core import REFUSED, TfTree
 
 
 def parse_lookup(parameters: dict[str, str]) -> tuple[str, str, int]:
@@ -35,15 +37,20 @@ def setup(node: Node):
     static_payload = static_pub.codec.encode(statics)
 
     def joints_to_tf(msg: JointState) -> TFMessage | None:
-        out = tree.from_joint_state(msg)
+        now = time.time()
+        tree.clock_now(now)
+        out = tree.from_joint_state(msg, received=now)
         return out if out.transforms else None
 
-    on_odom = node.relay(
-        node.keys.odom, tree.from_odometry, tf_pub.put, (FrameError,), tree.warnings
-    )
-    on_joints = node.relay(
-        node.keys.joint_states, joints_to_tf, tf_pub.put, (JointStateError,), tree.warnings
-    )
+    def odom_to_tf(msg: Odometry) -> TFMessage:
+        now = time.time()
+        tree.clock_now(now)
+        return tree.from_odometry(msg, received=now)
+
+    # a refused message (frames, a stamp the time policy refuses, a quaternion that is not unit)
+    # is one line under its reason, counted, rate-limited: never a traceback
+    on_odom = node.relay(node.keys.odom, odom_to_tf, tf_pub.put, REFUSED, tree.warnings)
+    on_joints = node.relay(node.keys.joint_states, joints_to_tf, tf_pub.put, REFUSED, tree.warnings)
 
     ts_codec = Codec(TransformStamped)
 

@@ -89,3 +89,66 @@ def test_tf_and_nodes_commands(pipeline, tmp_path):
     probe = odos(endpoint, "probe", "tf_tree")
     assert probe.returncode == 0 and "alive" in probe.stdout
     assert odos(endpoint, "probe", "nonexistent", "--timeout", "0.5").returncode == 1
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(90)
+def test_one_replayed_odom_or_a_bad_quaternion_never_wipes_or_floods(pipeline):
+    """Issue 19, point 6: one old odom replayed is refused by the time policy (tf2 clears on a
+    jump of its own clock, not on a message): lookups into the recent past still answer. 50
+    odoms with a quaternion that is not unit are refused under one reason, counted, logged once
+    (no traceback per message)."""
+    import zenoh
+    from conftest import node_info
+
+    from schemas import Codec, Header, Odometry, Pose, PoseWithCovariance, Quaternion, Time
+
+    _, session, group = pipeline
+    codec = Codec(Odometry)
+
+    def lookup(t: float = 0.0):
+        (reply,) = list(
+            session.get(
+                f"puzzlebot/tf/lookup?target=odom;source=base_footprint;time={t}", timeout=5
+            )
+        )
+        return reply
+
+    deadline = time.monotonic() + 15.0
+    while (ok := lookup()).ok is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert ok.ok is not None, ok.err.payload.to_string()
+    newest = msgspec.msgpack.decode(ok.ok.payload.to_bytes())["header"]["stamp"]
+    past = newest["sec"] + newest["nanosec"] / 1e9 - 0.5  # half a second back: in the cache
+
+    def odom(stamp: Time, q: Quaternion) -> bytes:
+        return codec.encode(
+            Odometry(
+                header=Header(stamp=stamp, frame_id="odom"),
+                child_frame_id="base_footprint",
+                pose=PoseWithCovariance(pose=Pose(orientation=q)),
+            )
+        )
+
+    enc = zenoh.Encoding(codec.encoding)
+    session.put("puzzlebot/odom", odom(Time(sec=1), Quaternion(w=1.0)), encoding=enc)
+    for k in range(50):
+        session.put("puzzlebot/odom", odom(Time.now(), Quaternion(w=2.0 + k * 0.01)), encoding=enc)
+
+    def counters():
+        return node_info(session, "puzzlebot", "tf_tree")["counters"]
+
+    deadline = time.monotonic() + 15.0
+    while (
+        counters().get("rejected puzzlebot/odom: quaternion not normalised", 0) < 50
+        and time.monotonic() < deadline
+    ):
+        time.sleep(0.1)
+    c = counters()
+    assert c.get("rejected puzzlebot/odom: quaternion not normalised") == 50, c
+    assert sum(v for k, v in c.items() if k.startswith("rejected puzzlebot/odom: odom")) >= 1, c
+    back = lookup(past)  # the recent past is still there: nothing was cleared
+    assert back.ok is not None, back.err.payload.to_string()
+    log = group.log(next(p for n, p in group.procs if n == "tf_tree"))
+    assert "Traceback" not in log
+    assert log.count("quaternion not normalised") == 1

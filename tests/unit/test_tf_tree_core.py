@@ -5,9 +5,15 @@ import math
 import pytest
 
 from odos.config import load_config
-from odos.tf import NANOSECONDS_PER_SECOND, TfBuffer, check_tree, quaternion_from_rpy
-from schemas import Header, JointState, Odometry, Time
-from services.tf_tree.core import JointStateError, TfTree
+from odos.tf import (
+    NANOSECONDS_PER_SECOND,
+    InvalidTransformError,
+    TfBuffer,
+    check_tree,
+    quaternion_from_rpy,
+)
+from schemas import Header, JointState, Odometry, Pose, PoseWithCovariance, Quaternion, Time
+from services.tf_tree.core import JointStateError, StampError, TfTree
 
 IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
@@ -51,21 +57,66 @@ def test_moving_joints_are_stamped_with_the_joint_state_and_unknown_ones_ignored
     assert abs(ts.transform.rotation.y) == pytest.approx(1.0)  # pi about +y
 
 
-def test_time_moving_backwards_clears_the_dynamic_transforms():
+def _odom(sec: float, w: float = 1.0) -> Odometry:
+    return Odometry(
+        header=Header(stamp=Time.from_sec(sec), frame_id="odom"),
+        child_frame_id="base_footprint",
+        pose=PoseWithCovariance(pose=Pose(orientation=Quaternion(w=w))),
+    )
+
+
+def test_one_old_message_is_refused_and_never_clears_the_buffer():
+    """Issue 19, point 6: tf2 clears on a jump of the clock it runs on, not on a message."""
     t = tree()
     t.static_message(Time(sec=1))
-    for sec in (10, 11):
-        t.from_odometry(
-            Odometry(
-                header=Header(stamp=Time(sec=sec), frame_id="odom"), child_frame_id="base_footprint"
-            )
-        )
-    assert "base_footprint" in t.buffer.frames()
-    t.from_odometry(
-        Odometry(header=Header(stamp=Time(sec=3), frame_id="odom"), child_frame_id="base_footprint")
-    )
-    assert t.buffer.edge_info("base_footprint")["samples"] == 1  # history cleared
+    for k in range(20):
+        t.from_odometry(_odom(10 + k * 0.1))
+    for stamp in (3.0, 11.0, 11.9):  # replayed old, a step back, a duplicate
+        with pytest.raises(StampError):
+            t.from_odometry(_odom(stamp))
+    assert t.buffer.edge_info("base_footprint")["samples"] == 20  # nothing cleared
+    t.from_odometry(_odom(12.0))
+    assert t.buffer.edge_info("base_footprint")["samples"] == 21
+
+
+def test_a_restarted_source_resynchronises_after_resync_samples_and_clears_only_its_own():
+    t = tree()
+    t.static_message(Time(sec=1))
+    for k in range(20):
+        t.from_odometry(_odom(100 + k * 0.1))
+    t.from_joint_state(JointState(header=Header(stamp=Time(sec=100)), name=[], position=[]))
+    n = t.clocks["odom"].resync_samples
+    for k in range(n - 1):  # a restarted localisation: its stamps start again near 0
+        with pytest.raises(StampError):
+            t.from_odometry(_odom(1 + k * 0.1))
+    t.from_odometry(_odom(1 + (n - 1) * 0.1))  # n in a row that agree: the new clock
+    assert t.buffer.edge_info("base_footprint")["samples"] == 1
     assert "base_link" in t.buffer.frames()  # statics stay
+    assert any("odom restarted" in w for w in t.warnings)
+
+
+def test_the_clock_tf_tree_runs_on_jumping_back_clears_the_dynamic_buffer():
+    t = tree()
+    t.static_message(Time(sec=1))
+    t.clock_now(1000.0)
+    for k in range(5):
+        t.from_odometry(_odom(10 + k * 0.1))
+    t.clock_now(1000.5)
+    assert t.buffer.edge_info("base_footprint")["samples"] == 5
+    t.clock_now(900.0)  # the system clock stepped back
+    assert "base_footprint" not in t.buffer.frames() and "base_link" in t.buffer.frames()
+    t.from_odometry(_odom(3.0))  # and the inputs' clocks start afresh
+    assert t.buffer.edge_info("base_footprint")["samples"] == 1
+
+
+def test_a_quaternion_that_is_not_unit_is_refused_under_its_reason_and_changes_nothing():
+    t = tree()
+    t.from_odometry(_odom(10.0))
+    with pytest.raises(InvalidTransformError, match="^quaternion not normalised: "):
+        t.from_odometry(_odom(10.1, w=2.0))
+    assert t.buffer.edge_info("base_footprint")["samples"] == 1
+    t.from_odometry(_odom(10.1))  # its stamp was not taken either
+    assert t.buffer.edge_info("base_footprint")["samples"] == 2
 
 
 def test_namespace_prefixes_every_robot_frame_but_not_map():
