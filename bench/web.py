@@ -3,9 +3,11 @@
 Robots' odom, tf and joint_states at 100 Hz each (synthetic, from this process) through a real
 router into a real `odos view`, with a page client reading the live stream (what a browser's
 EventSource receives: the path increments, the series decimated to 800 px, the TF tree and the
-nodes). Baseline in the same run: the same view with the page off (`--http off`, Foxglove only).
-CPU is the view process's own (user + system, every thread), divided by the odom messages
-published; memory is its resident set at 60 s and at the end.
+nodes), one with a 30 s and one with a 10 min window, and Debian's headless Chromium on the page
+when installed (its JavaScript heap: the page's own memory). Baseline in the same run: the same
+view with the page off (`--http off`, Foxglove only). CPU is the view process's own (user +
+system, every thread), divided by the odom messages published; memory is its resident set at
+60 s and at the end.
 
   python -m bench.web                        (the figures of the README: 10 minutes at 4 robots)
   python -m bench.web --duration 60 --robots 1
@@ -123,6 +125,48 @@ class Traffic:
         self.s.close()
 
 
+class Browser:
+    """Debian's headless Chromium on the page (when installed): its JavaScript heap, the page's
+    own memory, read with performance.memory."""
+
+    def __init__(self, url: str):
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+
+        options = webdriver.ChromeOptions()
+        options.binary_location = "/usr/bin/chromium"
+        for arg in (
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            "--window-size=1400,1200",
+            "--enable-precise-memory-info",
+        ):
+            options.add_argument(arg)
+        self.driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=options)
+        self.driver.get(url)
+
+    def heap_mb(self) -> float:
+        self.driver.execute_script("window.gc && window.gc()")
+        return self.driver.execute_script("return performance.memory.usedJSHeapSize") / 1e6
+
+    def close(self) -> None:
+        self.driver.quit()
+
+
+def browser_or_none(url: str):
+    import os
+
+    if not (os.path.exists("/usr/bin/chromium") and os.path.exists("/usr/bin/chromedriver")):
+        return None
+    try:
+        return Browser(url)
+    except Exception as exc:  # selenium missing, Chromium refusing: the other figures stand
+        print(f"no browser for the page's heap ({exc})", file=sys.stderr)
+        return None
+
+
 class PageClient:
     """Reads the page's live stream as a browser would, counting frames and bytes."""
 
@@ -184,6 +228,7 @@ def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
         )
         proc = psutil.Process(view.pid)
         traffic.start()
+        browser = browser_or_none(f"http://127.0.0.1:{http_port}/") if page else None
         time.sleep(min(5.0, duration / 4))  # warm-up: buffers filling, imports done
         cpu0, sent0, t0 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss = {}
@@ -192,8 +237,13 @@ def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
             elapsed = time.monotonic() - t0
             if "rss_60s_mb" not in rss and elapsed >= min(60.0, duration / 2):
                 rss["rss_60s_mb"] = proc.memory_info().rss / 1e6
+                if browser is not None:
+                    rss["page_heap_60s_mb"] = browser.heap_mb()
         cpu1, sent1, t1 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss["rss_end_mb"] = proc.memory_info().rss / 1e6
+        if browser is not None:
+            rss["page_heap_end_mb"] = browser.heap_mb()
+            browser.close()
         bytes_s = sum(c.bytes for c in clients) / (t1 - t0) / max(len(clients), 1)
         for c in clients:
             c.stop.set()
@@ -252,6 +302,8 @@ def main(argv=None) -> int:
                 "rss_60s_mb",
                 "rss_end_mb",
                 "rss_growth_percent",
+                "page_heap_60s_mb",
+                "page_heap_end_mb",
             ],
         )
     )

@@ -17,8 +17,9 @@ class SeriesBuffer:
     def __init__(self, capacity: int = 60_000):
         if capacity < 2:
             raise ValueError(f"capacity {capacity}: at least 2")
-        self.t = np.empty(capacity)
-        self.v = np.empty(capacity)
+        # written now, so the memory is taken at the start and never grows with the run
+        self.t = np.full(capacity, np.nan)
+        self.v = np.full(capacity, np.nan)
         self.capacity = capacity
         self.count = 0  # samples ever appended
         self.start = 0  # index of the oldest kept

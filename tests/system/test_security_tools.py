@@ -11,6 +11,8 @@ import math
 import re
 import subprocess
 import sys
+import urllib.error
+import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -160,11 +162,13 @@ def test_tf_commands(modes):
 
 def test_view_serves_the_same_channels(modes):
     websockets = pytest.importorskip("websockets")
-    seen = []
+    seen, offers, answers = [], [], []
     for m in modes:
         port = free_port()
+        http = f"127.0.0.1:{free_port()}"
         view = subprocess.Popen(
-            [sys.executable, "-m", "odos.cli", "view", "--port", str(port), "--duration", "30", *m],
+            [sys.executable, "-m", "odos.cli", "view", "--port", str(port), "--http", http]
+            + ["--duration", "30", *m],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -184,10 +188,27 @@ def test_view_serves_the_same_channels(modes):
                     return found
 
             seen.append(asyncio.run(channels()))
+            page = view.stdout.readline().split("page on", 1)[1].strip()
+            with urllib.request.urlopen(page + "api/config", timeout=10) as r:
+                offers.append(json.loads(r.read())["may_set_pose"])
+            if offers[-1]:  # plain: set_pose would move the module's robot
+                continue
+            refused = urllib.request.Request(
+                page + "api/set_pose",
+                data=b'{"x": 7, "y": 7, "yaw": 0}',
+                headers={"Content-Type": "application/json"},
+            )
+            try:
+                urllib.request.urlopen(refused, timeout=10).close()
+                answers.append(200)
+            except urllib.error.HTTPError as exc:
+                answers.append(exc.code)
         finally:
             view.terminate()
             view.communicate(timeout=10)
     assert seen[0] == seen[1] and "/puzzlebot/ground_truth" in seen[1]
+    # the page offers set_pose on the plain router, not to the monitor identity, which it refuses
+    assert offers == [True, False] and answers == [403]
 
 
 def test_operator_sets_the_pose_and_drives_monitor_cannot(secured):

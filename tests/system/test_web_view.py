@@ -257,6 +257,49 @@ def tenths_covered(points, side: float = SQUARE_SIDE, near: float = 0.08) -> dic
     }
 
 
+def test_pause_time_window_and_zoom(page):
+    def x_range():
+        return js(
+            page,
+            "const u = odosView.state.charts.position.plot;"
+            "return [u.scales.x.min, u.scales.x.max, u.data[0].length]",
+        )
+
+    def frames():
+        return js(page, "return odosView.state.frames")
+
+    page.find_element("id", "pause").click()
+    frozen, n = x_range(), frames()
+    wait_for("frames while paused", lambda: frames() > n + 5)
+    assert x_range() == frozen  # paused: the plots stand still while data keeps coming
+    page.find_element("id", "pause").click()
+    wait_for("moving again", lambda: x_range() != frozen)
+    from selenium.webdriver.support.ui import Select
+
+    Select(page.find_element("id", "window")).select_by_value("10")
+    wait_for("a 10 s window", lambda: abs(x_range()[1] - x_range()[0] - 10) < 0.01)
+    # drag-zoom: the zoomed span comes decimated from the server again, and stays put
+    js(
+        page,
+        "odosView.state.charts.position.plot.setSelect({left: 100, width: 200, top: 0, height: 5})",
+    )
+    wait_for("zoomed", lambda: js(page, "return odosView.state.zoom") is not None)
+    zoom = js(page, "return odosView.state.zoom")
+
+    def zoomed():
+        lo, hi, _ = x_range()
+        return abs(lo - zoom[0]) < 1e-6 and abs(hi - zoom[1]) < 1e-6
+
+    wait_for("the zoomed span shown", zoomed)
+    n = frames()
+    wait_for("frames while zoomed", lambda: frames() > n + 5)
+    assert zoomed() and 0 < zoom[1] - zoom[0] < 10
+    page.find_element("id", "live").click()
+    wait_for("live again", lambda: not zoomed())
+    Select(page.find_element("id", "window")).select_by_value("30")
+    wait_for("a 30 s window", lambda: abs(x_range()[1] - x_range()[0] - 30) < 0.01)
+
+
 def test_path_pixels_follow_the_simulators_square(page):
     from PIL import Image
 
