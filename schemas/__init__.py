@@ -12,7 +12,9 @@ from .keys import (
     Keys,
     Service,
     info_key,
+    is_instance,
     liveliness_key,
+    parse_instance_key,
     validate_ns,
 )
 from .messages import (
@@ -55,6 +57,8 @@ __all__ = [
     "SERVICES",
     "Service",
     "info_key",
+    "is_instance",
+    "parse_instance_key",
     "liveliness_key",
     "validate_ns",
     "MESSAGE_TYPES",

@@ -73,7 +73,10 @@ ROS2_TOPICS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 #: Whose liveliness each service watches (the simulator waits for localisation; localisation
 #: notices a restarted encoder_bridge by its new token).
-WATCHES = {"encoder_bridge": ("localisation",), "localisation": ("encoder_bridge",)}
+#: whose liveliness a service watches beyond its own (the simulator waits for localisation).
+#: Every service also watches its own name's tokens and asks its own name's info: that is how a
+#: second instance finds the first and refuses to start.
+WATCHES = {"encoder_bridge": ("localisation",)}
 #: rmw_zenoh's graph tokens: @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<ns>/<node>/...
 ROS2_GRAPH = "@ros2_lv/**"
 
@@ -171,8 +174,9 @@ def _robot_grants(b: _Builder, ns: str, prefix: str, settings) -> None:
         b.add(
             who[service],
             serve=(info_key(ns, service, "*"),),
+            ask=(info_key(ns, service, "*"),),
             tokens=(liveliness_key(ns, service, "*"),),
-            watch=tuple(liveliness_key(ns, w, "*") for w in WATCHES.get(service, ())),
+            watch=tuple(liveliness_key(ns, w, "*") for w in (service, *WATCHES.get(service, ()))),
         )
     if settings is None:
         return
