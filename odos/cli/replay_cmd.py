@@ -18,9 +18,13 @@ from ..trajectory import (
     read_pose_log,
     read_wheel_log,
     write_csv,
+    write_npz,
     write_tum,
 )
 from .common import CliError, load, load_imu, progress
+
+#: .npz: numpy's binary columns, for long logs (10 M poses: ~1 s against a minute of text)
+WRITERS = {".tum": write_tum, ".csv": write_csv, ".npz": write_npz}
 
 
 def add_parsers(sub) -> None:
@@ -35,15 +39,15 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "input",
         help="CSV (t,wr,wl | t,ticks_r,ticks_l | t,phi_r,phi_l | t,v,w) "
-        "or MRCLAM RobotN_Odometry.dat",
+        "or MRCLAM RobotN_Odometry.dat, or a .npz with arrays of those names",
     )
-    p.add_argument("--out", required=True, help="output: .tum or .csv")
+    p.add_argument("--out", required=True, help="output: .tum, .csv or .npz (binary, fast)")
     p.add_argument(
         "--imu",
         metavar="GYRO",
-        help="a gyro log to fuse with -p localisation.imu_fusion=gyro: t,gz CSV or a "
+        help="a gyro log to fuse (turns localisation.imu_fusion=gyro on): t,gz CSV or a "
         "rosbag2 bag with sensor_msgs/Imu (a gz column of the wheel log is used "
-        "without this)",
+        "with -p localisation.imu_fusion=gyro)",
     )
     p.add_argument(
         "--engine",
@@ -62,8 +66,8 @@ def add_parsers(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    if out.suffix not in (".tum", ".csv"):
-        raise CliError(f"--out {args.out}: the name must end in .tum or .csv")
+    if out.suffix not in WRITERS:
+        raise CliError(f"--out {args.out}: the name must end in .tum, .csv or .npz")
     log = read_wheel_log(args.input)
     imu = load_imu(args.imu) if args.imu else None
     if args.initial_from:
@@ -75,6 +79,15 @@ def run(args: argparse.Namespace) -> int:
             f"localisation.initial_yaw={float(start.theta[0])!r}",
         ]
     given = flags_from_args(args)
+    if args.imu:  # a gyro given on the command line is meant to be fused
+        if given.get("localisation.imu_fusion", "gyro") != "gyro":
+            raise CliError(
+                f"--imu {args.imu} with localisation.imu_fusion="
+                f"{given['localisation.imu_fusion']}: drop one (--imu turns the gyro fusion on)"
+            )
+        if "localisation.imu_fusion" not in given:
+            args.param = (args.param or []) + ["localisation.imu_fusion=gyro"]
+            print(f"{args.input}: --imu: localisation.imu_fusion=gyro")
     implied = {k: v for k, v in format_defaults(log).items() if k not in given}
     if implied:  # the format says what its samples mean, unless the user said otherwise
         args.param = (args.param or []) + [f"{k}={v}" for k, v in implied.items()]
@@ -97,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         imu=imu,
     )
     elapsed = time.perf_counter() - t0
-    (write_tum if out.suffix == ".tum" else write_csv)(out, traj)
+    WRITERS[out.suffix](out, traj)
     c = traj.counters
     print(
         f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "

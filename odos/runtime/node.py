@@ -262,7 +262,7 @@ class Node:
         die_with_parent()
         setup_logging()
         self.bus = bus
-        self.owns_session = session is None
+        self.owns_session = bus is None  # a container's components share one
         self.service = service
         self.settings = settings
         self.sections = sections
