@@ -180,7 +180,8 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
                     "odos/alive/puzzlebot/encoder_bridge/notanumber",
                     "odos/alive/puzzlebot/localisation/4242",
                     "odos/alive/other/encoder_bridge/not-a-number",
-                    "odos/alive/puzzlebot/encoder_bridge/deadbeefdeadbeef",  # right shape, no answer
+                    # the right shape, from a session that does not answer info
+                    "odos/alive/puzzlebot/encoder_bridge/deadbeefdeadbeef",
                 )
             ]
             thread = threading.Thread(target=flood, daemon=True)
