@@ -99,6 +99,7 @@ def test_odos_certs_says_what_is_secret_and_where_ca_key_belongs(tmp_path):
     made = {str(p.relative_to(tmp_path / "c")) for p in (tmp_path / "c").rglob("*.key")}
     assert set(secret) == made and "ca.key" in made and "robot2/encoder_bridge.key" in made
     assert "ca.key is the CA's private key: it belongs on no robot" in proc.stdout
+    assert "/VelocityEncR" in proc.stdout and "share them" in proc.stdout
     again = odos_cli("certs", str(tmp_path / "c"))
     assert again.returncode == 2 and "--force" in again.stderr
 
@@ -109,7 +110,7 @@ def test_odos_certs_says_what_is_secret_and_where_ca_key_belongs(tmp_path):
 def readme_cert_folders() -> list[str]:
     """The folders the README's steps tell a user to make identities in."""
     text = (ROOT / "README.md").read_text() + (ROOT / "docker-compose.secure.yml").read_text()
-    found = set(re.findall(r"odos certs (?!DIR)([\w.][\w./-]*)", text))
+    found = set(re.findall(r"^[#\s]*odos certs ([\w.~/<][\w./-]*)", text, re.M))
     assert found, "the README shows no `odos certs` step"
     return sorted(f for f in found if not f.startswith(("~", "/", "<")))
 
