@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import (
         bag_cmd,
         calibrate_cmd,
+        calibrate_live_cmd,
         evaluate_cmd,
         inspect_cmds,
         plot_cmd,
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         replay_cmd,
         evaluate_cmd,
         calibrate_cmd,
+        calibrate_live_cmd,
         umbmark_cmd,
         tf_cmd,
         topic_cmd,
@@ -64,6 +66,8 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:2] == ["calibrate", "umbmark"]:  # the tape-measure calibration, as documented
         argv = ["umbmark", *argv[2:]]
+    if argv[:2] == ["calibrate", "live"]:  # the guided calibration that drives the robot
+        argv = ["calibrate-live", *argv[2:]]
     if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
         from ..runtime.router import main as router_main
 

@@ -91,10 +91,13 @@ def setup(node: Node):
     path = PATHS[p.path]
 
     def publish(r) -> None:
-        stamp = Time.from_sec(r.t)
+        stamp = Time.from_sec(r.t)  # the true time: the ground truth's clock
         wheels.put(
             WheelEncoders(
-                header=Header(stamp=stamp, frame_id=s.frame(s.frames.base_frame_id)),
+                header=Header(
+                    stamp=Time.from_sec(r.t - p.wheel_clock_offset),
+                    frame_id=s.frame(s.frames.base_frame_id),
+                ),
                 right_angle=r.right_angle,
                 left_angle=r.left_angle,
                 right_speed=r.right_speed,

@@ -109,3 +109,95 @@ def test_a_real_gear_ratio_gives_the_same_poses_live_in_batch_and_in_replay(tmp_
     k = len(got) - 1  # the k-th live pose is the offline one's (the stamps are restamped)
     assert last["position"]["x"] == pytest.approx(offline.x[k], abs=1e-9)
     assert last["position"]["y"] == pytest.approx(offline.y[k], abs=1e-9)
+
+
+def test_calibrate_live_drives_the_simulator_and_recovers_its_injected_errors(tmp_path):
+    """Issue 25.6 end to end: the simulator (its errors set through the configuration: right
+    +0.8 %, left -0.5 %, track +3 %, its wheel clock 0.1 s behind the truth), a real router and
+    the services; ``odos calibrate live`` drives UMBmark's squares over cmd_vel, records the
+    wheels and puzzlebot/ground_truth, fits, writes, and says what changed."""
+    from conftest import odos_cli
+
+    from odos.config import load_config
+
+    sim = [
+        "encoder_bridge.path=none",
+        "encoder_bridge.noise_kr=0",
+        "encoder_bridge.noise_kl=0",
+        "encoder_bridge.imu_rate_hz=0",
+        "encoder_bridge.right_radius_error=0.008",
+        "encoder_bridge.left_radius_error=-0.005",
+        "encoder_bridge.separation_error=0.03",
+        "encoder_bridge.wheel_clock_offset=0.1",
+    ]
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, *(a for kv in sim for a in ("-p", kv)))
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        out = tmp_path / "calib.toml"
+        done = odos_cli(
+            "calibrate",
+            "live",
+            "--path",
+            "umbmark",
+            "--side",
+            "0.5",
+            "--truth",
+            "puzzlebot/ground_truth",
+            "-e",
+            endpoint,
+            "--out",
+            str(out),
+            timeout=150,
+        )
+    assert done.returncode == 0, done.stderr + done.stdout
+    cfg = load_config(str(out), env={}).settings
+    k = cfg.kinematics
+    assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4)
+    assert k.left_wheel_radius_multiplier == pytest.approx(0.995, rel=5e-4)
+    assert k.wheel_separation_multiplier == pytest.approx(1.03, rel=5e-4)
+    assert cfg.localisation.time_offset == pytest.approx(0.1, abs=0.005)
+    assert "what changed:" in done.stdout
+    assert "kinematics.right_wheel_radius_multiplier" in done.stdout
+
+
+def test_calibrate_live_stops_the_robot_when_it_leaves_the_safety_box(tmp_path):
+    """A 0.3 m box around the start and a 0.5 m square: the command stops the robot (cmd_vel
+    zero: the truth stands still afterwards), says where it was, and writes nothing."""
+    from conftest import odos_cli
+
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        truth = Recorder(peer, "puzzlebot/ground_truth")
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, "-p", "encoder_bridge.path=none")
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        out = tmp_path / "calib.toml"
+        done = odos_cli(
+            "calibrate",
+            "live",
+            "--path",
+            "umbmark",
+            "--side",
+            "0.5",
+            "--box",
+            "0.3",
+            "--truth",
+            "puzzlebot/ground_truth",
+            "-e",
+            endpoint,
+            "--out",
+            str(out),
+            timeout=60,
+        )
+        n = len(truth.get("puzzlebot/ground_truth"))
+        last = truth.wait("puzzlebot/ground_truth", n + 100)[-1][1]["pose"]["position"]
+        later = truth.wait("puzzlebot/ground_truth", n + 150)[-1][1]["pose"]["position"]
+    assert done.returncode == 2
+    assert "stopped: the robot left the 0.3 m safety box" in done.stderr
+    assert not out.exists()
+    assert (later["x"], later["y"]) == (last["x"], last["y"])  # it stands
+    assert 0.15 <= last["x"] < 0.25  # stopped within a step or two of the box's edge
