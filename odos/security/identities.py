@@ -67,8 +67,9 @@ ROS2_TOPICS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "tf_static": (("tf_tree",), (ROS2_IDENTITY,)),
     "joint_states": (("joint_states",), (ROS2_IDENTITY,)),
     "cmd_vel": ((ROS2_IDENTITY, "encoder_bridge"), ("encoder_bridge", ROS2_IDENTITY)),
-    "right_wheel": ((ROS2_IDENTITY,), ("encoder_bridge",)),
-    "left_wheel": ((ROS2_IDENTITY,), ("encoder_bridge",)),
+    # localisation pairs the robot's wheel speeds itself (no hop through encoder_bridge)
+    "right_wheel": ((ROS2_IDENTITY,), ("encoder_bridge", "localisation")),
+    "left_wheel": ((ROS2_IDENTITY,), ("encoder_bridge", "localisation")),
     "imu": ((ROS2_IDENTITY,), ("encoder_bridge",)),
 }
 #: Whose liveliness each service watches (the simulator waits for localisation; localisation

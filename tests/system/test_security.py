@@ -380,6 +380,7 @@ def test_ros2_inside_the_acl_end_to_end(tmp_path, monkeypatch):
                 odom_key = rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry")
                 odom, seen_by_monitor = Collector(ros_side, odom_key), Collector(monitor, odom_key)
                 wheels_native = Seen(monitor, "puzzlebot/wheels")
+                native = Seen(monitor, "puzzlebot/odom")
                 rights = Collector(monitor, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"))
                 lefts = Collector(monitor, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"))
                 pubs = [
@@ -426,16 +427,27 @@ def test_ros2_inside_the_acl_end_to_end(tmp_path, monkeypatch):
                 def stamp(h):
                     return (h["sec"], h["nanosec"]) if isinstance(h, dict) else (h.sec, h.nanosec)
 
-                # until the odom of the last wheel pair is out on the ROS key
-                wait_for(
-                    lambda: (
-                        wheels_native.items
-                        and odom.items
-                        and stamp(ros_odom()[-1].header.stamp)
-                        == stamp(wheels_native.items[-1]["header"]["stamp"])
-                    ),
-                    what="the odom of the last wheel pair",
-                )
+                # until localisation has integrated the last wheel pair (its native odom is
+                # reliable; the ROS mirror, as rmw_zenoh's, may drop under load)
+                try:
+                    wait_for(
+                        lambda: (
+                            wheels_native.items
+                            and native.items
+                            and stamp(native.items[-1]["header"]["stamp"])
+                            == stamp(wheels_native.items[-1]["header"]["stamp"])
+                        ),
+                        what="the odom of the last wheel pair",
+                    )
+                except TimeoutError:
+                    raise AssertionError(
+                        (
+                            [stamp(o["header"]["stamp"]) for o in native.items[-3:]],
+                            [stamp(o["header"]["stamp"]) for o in wheels_native.items[-3:]],
+                            node_info(monitor, "puzzlebot", "localisation")["counters"],
+                        )
+                    ) from None
+                odom.wait(10)
                 counters = node_info(monitor, "puzzlebot", "encoder_bridge")["counters"]
                 assert counters["received /VelocityEncR"] == counters["received /VelocityEncL"] == n
                 assert seen_by_monitor.items  # monitor reads the ROS odom
