@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..tf.transforms import wrap_angle  # noqa: F401 (re-exported: the heading's wrap)
+from ..geometry import wrap_angle  # noqa: F401 (re-exported: the heading's wrap)
 
 METHODS = ("exact", "rk2", "euler")
 _SMALL = 1e-3  # |u| below this uses the series; its truncation error is below 1e-21

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import OdosError
-from .transforms import RigidTransform
+from ..geometry import RigidTransform
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 

@@ -6,8 +6,8 @@ import math
 
 from schemas import Header, Quaternion, Time, Transform, TransformStamped, Vector3
 
+from ..geometry import RigidTransform, yaw_from_quaternion
 from .buffer import TfBuffer
-from .transforms import RigidTransform, yaw_from_quaternion
 
 
 def quaternion_msg_from_yaw(yaw: float) -> Quaternion:

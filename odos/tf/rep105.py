@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import rotation_matrix
 from .buffer import TfBuffer
-from .transforms import rotation_matrix
 
 
 def check_tree(

@@ -16,7 +16,7 @@ import numpy as np
 from urdf_parser_py.urdf import URDF
 
 from ..errors import OdosError
-from .transforms import RigidTransform, quaternion_from_axis_angle, quaternion_multiply
+from ..geometry import RigidTransform, quaternion_from_axis_angle, quaternion_multiply
 
 BUNDLED_URDF = "puzzlebot.urdf"
 MOVING_TYPES = ("continuous", "revolute", "prismatic")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OdosError
-from ..tf.transforms import wrap_angle, yaw_from_quaternion
+from ..geometry import wrap_angle, yaw_from_quaternion
 from .trajectory import Trajectory
 
 CSV_COLUMNS = {

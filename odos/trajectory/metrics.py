@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import OdosError
-from ..tf.transforms import wrap_angle
+from ..geometry import wrap_angle
 from .io import interpolate_pose
 from .trajectory import Trajectory
 

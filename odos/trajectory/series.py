@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import OdosError
-from ..tf import yaw_from_quaternion
+from ..geometry import yaw_from_quaternion
 
 
 class FieldPathError(OdosError, ValueError):

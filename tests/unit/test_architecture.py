@@ -15,7 +15,7 @@ def test_import_contracts_are_kept():
     assert lint, "import-linter is a test dependency (pip install -e '.[test]')"
     proc = subprocess.run([lint], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "6 kept, 0 broken" in proc.stdout
+    assert "7 kept, 0 broken" in proc.stdout
 
 
 def test_init_files_only_re_export():
@@ -113,3 +113,23 @@ def test_a_library_error_is_one_line_from_main(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o.tum")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing.csv" in err, err
+
+
+def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
+    """A fresh interpreter: ``import odos.odometry`` (the integrator, replay, the gyro filter)
+    brings numpy and the trajectory types, not urdfdom-py, zenoh, or schemas through odos.tf."""
+    code = (
+        "import sys, odos.odometry\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('urdf_parser_py', 'zenoh', 'schemas') or m.startswith('odos.tf')))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
