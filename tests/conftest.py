@@ -64,12 +64,22 @@ def client(endpoint: str) -> zenoh.Session:
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
+def cli_env(env: dict | None = None, unset: tuple[str, ...] = ()) -> dict[str, str]:
+    """The environment of a CLI call in the tests: the caller's without any ODOS_* variable (a
+    developer's own settings never leak into a test), without ``unset``, plus ``env``."""
+    full = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_") and k not in unset}
+    full.update(env or {})
+    return full
+
+
 def odos_cli(
-    *args: str, timeout: float = 60, input: str | None = None, env: dict | None = None
+    *args: str,
+    timeout: float = 60,
+    input: str | None = None,
+    env: dict | None = None,
+    unset: tuple[str, ...] = (),
 ) -> subprocess.CompletedProcess:
     """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured)."""
-    full_env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    full_env.update(env or {})
     return subprocess.run(
         [sys.executable, "-m", "odos.cli", *args],
         cwd=ROOT,
@@ -77,26 +87,89 @@ def odos_cli(
         text=True,
         timeout=timeout,
         input=input,
-        env=full_env,
+        env=cli_env(env, unset),
     )
 
 
-class Recorder:
-    """Subscribes to a key expression and keeps every sample: (arrival s, key, raw dict)."""
+def odos_popen(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
+    """``odos ARGS`` in the background (a long-running command: up, view, topic hz), with the
+    same clean environment as :func:`odos_cli`; ``kwargs`` go to Popen (pipes, text)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env), **kwargs
+    )
 
-    def __init__(self, session: zenoh.Session, key: str):
+
+def wait_for(condition, timeout: float = 15.0, what: str = "the condition", every: float = 0.02):
+    """Poll ``condition()`` until it returns something true, and return that: the one way the
+    tests wait for a fact (a counter, a message count, a file), never for a fixed time. On
+    timeout, a TimeoutError saying what was awaited and what was last seen."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while True:
+        last = condition()
+        if last:
+            return last
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what}: not within {timeout} s (last seen: {last!r})")
+        time.sleep(every)
+
+
+def wait_counters(session, ns: str, service: str, done, timeout: float = 15.0) -> dict:
+    """A service's counters (its info queryable) once ``done(counters)`` holds."""
+    seen: dict = {}
+
+    def check():
+        try:
+            seen.update(node_info(session, ns, service)["counters"])
+        except LookupError:
+            return None
+        return dict(seen) if done(seen) else None
+
+    try:
+        return wait_for(check, timeout, f"{service}'s counters", every=0.05)
+    except TimeoutError as exc:
+        raise TimeoutError(f"{exc}; counters: {seen}") from None
+
+
+class Recorder:
+    """The one listener of the tests: subscribes to a key expression and keeps every sample.
+
+    Per key (:meth:`get`, :meth:`wait`): (arrival s, data, encoding). Over every key, in arrival
+    order (:attr:`items`, :meth:`wait_all`): data. ``data`` is the decoded MessagePack, or with
+    ``decode=False`` (CDR from a ROS peer) the pair (payload bytes, attachment bytes or None)."""
+
+    def __init__(self, session: zenoh.Session, key: str, decode: bool = True):
         self.samples: dict[str, list] = defaultdict(list)
+        self.items: list = []
+        self.decode = decode
         self.lock = threading.Lock()
         self.changed = threading.Condition(self.lock)
         self.sub = session.declare_subscriber(key, self._on)
 
     def _on(self, sample) -> None:
-        data = msgspec.msgpack.decode(sample.payload.to_bytes())
+        payload = sample.payload.to_bytes()
+        if self.decode:
+            data = msgspec.msgpack.decode(payload)
+        else:
+            att = sample.attachment
+            data = (payload, att.to_bytes() if att is not None else None)
         with self.lock:
             self.samples[str(sample.key_expr)].append(
                 (time.monotonic(), data, str(sample.encoding))
             )
+            self.items.append(data)
             self.changed.notify_all()
+
+    def wait_all(self, n: int, timeout: float = 15.0) -> list:
+        """Until ``n`` samples have arrived on any key of the expression; their data."""
+        deadline = time.monotonic() + timeout
+        with self.lock:
+            while len(self.items) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{len(self.items)} of {n} samples in {timeout} s")
+                self.changed.wait(left)
+            return list(self.items)
 
     def get(self, key: str) -> list:
         with self.lock:

@@ -5,15 +5,13 @@ its state; a restarted encoder_bridge is a new source, never motion)."""
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
 
 import psutil
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import Recorder, client, free_port, odos_popen
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
 
@@ -57,22 +55,15 @@ def error_to_truth(rec: Recorder, odom_sample) -> float:
 def up(tmp_path):
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            f"tcp/127.0.0.1:{port}",
-            "--log-dir",
-            str(log_dir),
-        ],
-        cwd=ROOT,
+    proc = odos_popen(
+        "up",
+        "-l",
+        f"tcp/127.0.0.1:{port}",
+        "--log-dir",
+        str(log_dir),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
     line = ""
     deadline = time.monotonic() + 40

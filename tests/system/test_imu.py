@@ -10,7 +10,15 @@ import time
 
 import msgspec
 import pytest
-from conftest import SERVICES, Recorder, client, node_info, service_group, start_router
+from conftest import (
+    SERVICES,
+    Recorder,
+    client,
+    node_info,
+    service_group,
+    start_router,
+    wait_counters,
+)
 from rosbags.typesys import Stores, get_typestore
 
 from odos.tf import yaw_from_quaternion
@@ -84,8 +92,12 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         assert first["angular_velocity"]["z"] == pytest.approx(0.0)
         assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B, rel=1e-6)
         odom.wait("puzzlebot/odom", 60)
-        time.sleep(0.5)
-        info = node_info(bridge, "puzzlebot", "localisation")["counters"]
+        info = wait_counters(
+            bridge,
+            "puzzlebot",
+            "localisation",
+            lambda c: c.get("received puzzlebot/imu", 0) >= len(sent),
+        )
         assert info["received puzzlebot/imu"] == len(sent)
         assert info.get("gyro fusion began", 0) >= 1
         assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
@@ -152,11 +164,15 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
             encode(t_bad + 0.001, 400.0),
         ):
             imu.put(payload)
-        time.sleep(0.5)
-        last["stop"] = True
-        stopped = time.monotonic()
-        while time.monotonic() - stopped < 2.0:
-            time.sleep(0.05)
+        wait_counters(  # every lie has arrived and been refused
+            peer,
+            "puzzlebot",
+            "localisation",
+            lambda c: sum(v for k, v in c.items() if k.startswith("rejected puzzlebot/imu")) >= 5,
+        )
+        last["stop"] = True  # the gyro stops: the wheels go on alone (2 s of it, 200 poses)
+        wait_counters(peer, "puzzlebot", "localisation", lambda c: "gyro lost: wheels alone" in c)
+        odom.wait("puzzlebot/odom", len(odom.get("puzzlebot/odom")) + 200)
         truth.undeclare()
         info = node_info(peer, "puzzlebot", "localisation")["counters"]
         rejected = {k: v for k, v in info.items() if k.startswith("rejected puzzlebot/imu")}
@@ -349,8 +365,12 @@ def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
             assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B)
             assert got[-1][1]["header"]["frame_id"] == "imu_link"
             odom.wait("puzzlebot/odom", len(steps) - 15)
-            time.sleep(0.3)
-            info = node_info(peer, "puzzlebot", "localisation")["counters"]
+            info = wait_counters(
+                peer,
+                "puzzlebot",
+                "localisation",
+                lambda c: c.get("received puzzlebot/imu", 0) >= len(steps),
+            )
             assert info.get("gyro fusion began", 0) >= 1, info
             assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
             last = odom.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["orientation"]
@@ -429,8 +449,12 @@ def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
             )
         got = odom.wait("puzzlebot/odom", len(log.t) - 2, timeout=30)
         assert len(gyro.wait("puzzlebot/imu", len(log.t))) == len(log.t)
-        time.sleep(0.3)
-        info = node_info(peer, "puzzlebot", "localisation")["counters"]
+        info = wait_counters(
+            peer,
+            "puzzlebot",
+            "localisation",
+            lambda c: c.get("received puzzlebot/imu", 0) >= len(log.t),
+        )
     offline = replay(read_wheel_log(csv), LocalisationParameters(imu_fusion="gyro"))
     assert offline.counters["gyro wheels alone"] <= 1  # the first interval
     last = got[-1][1]["pose"]["pose"]

@@ -179,12 +179,14 @@ def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):
     try:
         rec.wait("puzzlebot/odom", 50)
         truth = {stamp(r): r for _, r, _ in rec.get("puzzlebot/ground_truth")}
-        for _, raw, _ in rec.get("puzzlebot/odom")[-20:]:
-            gt = truth.get(stamp(raw))
-            if gt is not None:
-                assert (
-                    abs(raw["pose"]["pose"]["position"]["x"] - gt["pose"]["position"]["x"]) < 0.05
-                )
+        paired = [
+            (raw, truth[stamp(raw)])
+            for _, raw, _ in rec.get("puzzlebot/odom")[-20:]
+            if stamp(raw) in truth
+        ]
+        assert len(paired) >= 10, len(paired)  # compared against the truth, not skipped
+        for raw, gt in paired:
+            assert abs(raw["pose"]["pose"]["position"]["x"] - gt["pose"]["position"]["x"]) < 0.05
     finally:
         rec.close()
     assert info["counters"].get("handler errors", 0) == 0

@@ -12,14 +12,13 @@ from __future__ import annotations
 import math
 import os
 import struct
-import threading
 import time
 
 import msgspec
 import pytest
 import zenoh
 import zenoh.ext
-from conftest import SERVICES, client, node_info, service_group, start_router
+from conftest import SERVICES, Recorder, client, node_info, service_group, start_router
 from rosbags.typesys import Stores, get_typestore
 from zenoh_ros2_sdk import keyexpr as sdk_keys
 from zenoh_ros2_sdk.attachment import Attachment as SdkAttachment
@@ -43,31 +42,6 @@ def rmw_key(topic: str, ros_type: str, domain: int = 0) -> str:
 def cdr(ros_type: str, **fields) -> bytes:
     cls = STORE.types[ros_type]
     return bytes(STORE.serialize_cdr(cls(**fields), ros_type))
-
-
-class Collector:
-    """Every sample on a key: (payload, attachment bytes or None)."""
-
-    def __init__(self, session, key):
-        self.items: list[tuple[bytes, bytes | None]] = []
-        self.cond = threading.Condition()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        att = sample.attachment.to_bytes() if sample.attachment is not None else None
-        with self.cond:
-            self.items.append((sample.payload.to_bytes(), att))
-            self.cond.notify_all()
-
-    def wait(self, n: int, timeout: float = 15.0) -> list:
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while len(self.items) < n:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise TimeoutError(f"{len(self.items)} of {n} samples")
-                self.cond.wait(left)
-            return list(self.items)
 
 
 def analytic_pose(pairs: list[tuple[int, float, float]]) -> tuple[float, float, float]:
@@ -140,11 +114,13 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
     port = int(endpoint.rsplit(":", 1)[1])
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", SERVICES)
-        odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
-        tf = Collector(peer, rmw_key("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"))
-        joints = Collector(peer, rmw_key("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"))
-        right_seen = Collector(peer, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"))
-        left_seen = Collector(peer, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"))
+        odom = Recorder(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"), decode=False)
+        tf = Recorder(peer, rmw_key("/puzzlebot/tf", "tf2_msgs/msg/TFMessage"), decode=False)
+        joints = Recorder(
+            peer, rmw_key("/puzzlebot/joint_states", "sensor_msgs/msg/JointState"), decode=False
+        )
+        right_seen = Recorder(peer, rmw_key("/VelocityEncR", "std_msgs/msg/Float32"), decode=False)
+        left_seen = Recorder(peer, rmw_key("/VelocityEncL", "std_msgs/msg/Float32"), decode=False)
         # a real ROS 2 publisher of the robot's topics (the SDK computes its own type hash)
         pubs = [
             ROS2Publisher(
@@ -165,10 +141,10 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
                 pubs[1].publish(data=wl)
                 n += 1
                 time.sleep(0.01)
-        rights, lefts = right_seen.wait(n), left_seen.wait(n)
-        got = odom.wait(n)
-        tf.wait(n)
-        joints.wait(n)
+        rights, lefts = right_seen.wait_all(n), left_seen.wait_all(n)
+        got = odom.wait_all(n)
+        tf.wait_all(n)
+        joints.wait_all(n)
         # the peer's view: its own stamps, paired by sequence number
         pairs = []
         for (rp, ra), (lp, la) in zip(rights, lefts, strict=False):
@@ -242,8 +218,8 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
     group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=bridge")
     with group, client(endpoint) as bridge:
         group.wait_alive(bridge, "puzzlebot", SERVICES)
-        odom = Collector(bridge, "odom")  # /odom through a bridge with no namespace
-        cmd = Collector(bridge, "cmd_vel")
+        odom = Recorder(bridge, "odom", decode=False)  # /odom through a bridge with no namespace
+        cmd = Recorder(bridge, "cmd_vel", decode=False)
         pubs = {k: bridge.declare_publisher(k) for k in ("VelocityEncR", "VelocityEncL")}
         wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
         # a bridge with timestamping on stamps each sample: the robot's time, exact here (and
@@ -260,7 +236,7 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
                 cdr("std_msgs/msg/Float32", data=wl), timestamp=ntp_stamp(bridge, t + 1_000)
             )
             sent.append((t + 1_000, wr, wl))
-        got = odom.wait(len(sent))
+        got = odom.wait_all(len(sent))
         assert all(att is None for _, att in got)  # the bridge format has no attachment
         x, y, yaw = analytic_pose(sent)
         last = STORE.deserialize_cdr(got[-1][0], "nav_msgs/msg/Odometry")
@@ -294,7 +270,7 @@ def test_bridge_format_reads_the_robots_topics_and_serves_ddss_laptop(tmp_path):
             ),
             encoding="application/msgpack;geometry_msgs/msg/Twist",
         )
-        twist = STORE.deserialize_cdr(cmd.wait(1)[0][0], "geometry_msgs/msg/Twist")
+        twist = STORE.deserialize_cdr(cmd.wait_all(1)[0][0], "geometry_msgs/msg/Twist")
         assert (twist.linear.x, twist.angular.z) == (0.1, 0.3)
 
 
@@ -302,7 +278,7 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
     group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", SERVICES)
-        odom = Collector(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"))
+        odom = Recorder(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"), decode=False)
         keys = {
             s: rmw_key(t, "std_msgs/msg/Float32")
             for s, t in (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))
@@ -327,7 +303,7 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
 
         put("right", 4.0, t0)
         put("left", 4.0, t0 + 1000)  # a good pair: the reference
-        odom.wait(1)
+        odom.wait_all(1)
         good = SdkAttachment(1, t0, gid).to_bytes()
         bad = [
             ("right", dict(attachment=b"")),  # no attachment
@@ -342,7 +318,7 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         put("right", 4.0, t0 + 20_000_000)  # its left never comes ...
         put("right", 4.0, t0 + 30_000_000)  # ... and the next right finds no partner either
         put("left", 4.0, t0 + 30_001_000)  # a good pair
-        odom.wait(2)
+        odom.wait_all(2)
         put("right", 4.0, t0 + 5_000_000)  # stamps going backwards
         put("left", 4.0, t0 + 5_001_000)
         wait_for(lambda: rejected() >= len(bad) + 3, what="backwards stamps counted")

@@ -8,27 +8,21 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, odos_cli
+from conftest import ROOT, odos_cli, odos_popen
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
 
 def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
     endpoint, session, _ = pipeline
-    hz = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "topic",
-            "hz",
-            "test/beat",
-            "--count",
-            "5",
-            "-e",
-            endpoint,
-        ],
-        cwd=ROOT,
+    hz = odos_popen(
+        "topic",
+        "hz",
+        "test/beat",
+        "--count",
+        "5",
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

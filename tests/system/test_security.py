@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import time
 
 import msgspec
 import pytest
 import zenoh
-from conftest import ROOT, SERVICES, free_port, odos_cli, service_group
+from conftest import SERVICES, Recorder, free_port, odos_cli, service_group
 
 from odos.config import ZenohParameters
 from odos.runtime import zenoh_config
@@ -52,21 +50,6 @@ def secured(tmp_path_factory):
             yield certs, endpoint, monitor, group
 
 
-class Seen:
-    def __init__(self, session, key):
-        self.items = []
-        self.sub = session.declare_subscriber(
-            key, lambda s: self.items.append(msgspec.msgpack.decode(s.payload.to_bytes()))
-        )
-
-    def wait(self, n, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while len(self.items) < n:
-            assert time.monotonic() < deadline, f"{len(self.items)} of {n}"
-            time.sleep(0.02)
-        return self.items
-
-
 def test_every_service_works_and_monitor_reads_everything(secured):
     certs, endpoint, monitor, _ = secured
     for key in (
@@ -77,7 +60,7 @@ def test_every_service_works_and_monitor_reads_everything(secured):
         "puzzlebot/wheels",
         "puzzlebot/imu",
     ):
-        assert Seen(monitor, key).wait(20), key
+        assert Recorder(monitor, key).wait_all(20), key
     info = [
         msgspec.msgpack.decode(r.ok.payload.to_bytes())
         for r in monitor.get("odos/info/puzzlebot/localisation/*", timeout=3)
@@ -94,8 +77,8 @@ def test_every_service_works_and_monitor_reads_everything(secured):
 def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
     certs, endpoint, monitor, _ = secured
     with session_as(certs, "operator", endpoint) as witness:
-        odom = Seen(witness, "puzzlebot/odom")
-        odom.wait(20)
+        odom = Recorder(witness, "puzzlebot/odom")
+        odom.wait_all(20)
         fake = Codec(Odometry).encode(
             Odometry(
                 header=Header(stamp=Time(sec=1), frame_id="odom"), child_frame_id="base_footprint"
@@ -110,7 +93,7 @@ def test_monitor_cannot_publish_odom_call_set_pose_or_fake_a_token(secured):
         assert all(r.ok is None for r in replies)
         token = monitor.liveliness().declare_token("odos/alive/puzzlebot/localisation/4242")
         n = len(odom.items)
-        odom.wait(n + 50)
+        odom.wait_all(n + 50)
         assert not any(o["header"]["stamp"]["sec"] == 1 for o in odom.items)  # no fake arrived
         x = [o["pose"]["pose"]["position"]["x"] for o in odom.items[n:]]
         assert max(x) < 2.0  # the square is 1 m: the robot was never moved to x = 5
@@ -132,8 +115,8 @@ def test_a_service_identity_cannot_publish_anothers_output(secured):
         session_as(certs, "encoder_bridge", endpoint) as rogue,
         session_as(certs, "operator", endpoint) as witness,
     ):
-        tf = Seen(witness, "puzzlebot/tf")
-        tf.wait(5)
+        tf = Recorder(witness, "puzzlebot/tf")
+        tf.wait_all(5)
         for _ in range(30):
             rogue.put(
                 "puzzlebot/tf",
@@ -142,7 +125,7 @@ def test_a_service_identity_cannot_publish_anothers_output(secured):
                 ),
             )
         n = len(tf.items)
-        tf.wait(n + 30)
+        tf.wait_all(n + 30)
         assert not any(t["child_frame_id"] == "intruder" for m in tf.items for t in m["transforms"])
 
 
@@ -158,13 +141,13 @@ def test_monitor_cannot_feed_localisation_a_gyro(secured):
         }
     )
     with session_as(certs, "operator", endpoint) as witness:
-        imu = Seen(witness, "puzzlebot/imu")
-        imu.wait(20)
+        imu = Recorder(witness, "puzzlebot/imu")
+        imu.wait_all(20)
         pub = monitor.declare_publisher("puzzlebot/imu")
         for _ in range(50):
             pub.put(fake, encoding="application/msgpack;sensor_msgs/msg/Imu")
         n = len(imu.items)
-        imu.wait(n + 50)  # the real gyro went on meanwhile
+        imu.wait_all(n + 50)  # the real gyro went on meanwhile
         assert not any(m["header"]["frame_id"] == "intruder_imu" for m in imu.items)
         info = [
             msgspec.msgpack.decode(r.ok.payload.to_bytes())
@@ -182,8 +165,8 @@ def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
     with session_as(certs, "operator", endpoint) as op:
         reply = [r for r in op.get("puzzlebot/localisation/set_pose?x=3;y=-1;yaw=0.5", timeout=3)]
         assert reply and reply[0].ok is not None
-        odom = Seen(op, "puzzlebot/odom")
-        first = odom.wait(1)[0]["pose"]["pose"]["position"]
+        odom = Recorder(op, "puzzlebot/odom")
+        first = odom.wait_all(1)[0]["pose"]["pose"]["position"]
         assert math.hypot(first["x"] - 3, first["y"] + 1) < 0.1
         cmd = Codec(Twist).encode(Twist(linear=Vector3(x=0.0), angular=Vector3(z=1.0)))
         pub = op.declare_publisher("puzzlebot/cmd_vel")
@@ -191,7 +174,7 @@ def test_operator_drives_cmd_vel_and_sets_the_pose(secured):
         for _ in range(30):
             pub.put(cmd, encoding="application/msgpack;geometry_msgs/msg/Twist")
             time.sleep(0.02)
-        twists = [o["twist"]["twist"] for o in odom.wait(n + 20)[n:]]
+        twists = [o["twist"]["twist"] for o in odom.wait_all(n + 20)[n:]]
         obeyed = [t for t in twists if t["angular"]["z"] == pytest.approx(1.0, abs=0.05)]
         assert obeyed, twists[-3:]  # it turned as the operator said ...
         # ... in place: no forward speed beyond one tick's worth in 10 ms (0.0096 m/s), none on
@@ -234,24 +217,16 @@ def test_odos_up_secure_runs_everything_over_tls(tmp_path):
     made = odos_cli("certs", str(certs))
     assert made.returncode == 0, made.stderr
     port = free_port()
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "--secure",
-            str(certs),
-            "-l",
-            f"tls/127.0.0.1:{port}",
-            "--duration",
-            "3",
-            "--log-dir",
-            str(tmp_path / "logs"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    proc = odos_cli(
+        "up",
+        "--secure",
+        str(certs),
+        "-l",
+        f"tls/127.0.0.1:{port}",
+        "--duration",
+        "3",
+        "--log-dir",
+        str(tmp_path / "logs"),
         timeout=90,
     )
     assert proc.returncode == 0, proc.stderr

@@ -10,11 +10,18 @@ import json
 import math
 import re
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from conftest import ROOT, SERVICES, Recorder, free_port, node_info, odos_cli, service_group
+from conftest import (
+    SERVICES,
+    Recorder,
+    free_port,
+    node_info,
+    odos_cli,
+    odos_popen,
+    service_group,
+)
 
 from odos.security import make_certs
 
@@ -163,9 +170,13 @@ def test_view_serves_the_same_channels(modes):
     seen = []
     for m in modes:
         port = free_port()
-        view = subprocess.Popen(
-            [sys.executable, "-m", "odos.cli", "view", "--port", str(port), "--duration", "30", *m],
-            cwd=ROOT,
+        view = odos_popen(
+            "view",
+            "--port",
+            str(port),
+            "--duration",
+            "30",
+            *m,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

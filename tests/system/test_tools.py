@@ -4,19 +4,20 @@ import asyncio
 import json
 import struct
 import subprocess
-import sys
 import time
+from pathlib import Path
 
 import msgspec
 import pytest
 from conftest import (
-    ROOT,
     Recorder,
     client,
     free_port,
     odos_cli,
+    odos_popen,
     service_group,
     start_router,
+    wait_for,
     wait_routed,
 )
 
@@ -205,22 +206,16 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     endpoint, _, _ = pipeline
     websockets = pytest.importorskip("websockets")
     port = free_port()
-    view = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "view",
-            "--port",
-            str(port),
-            "--http",
-            f"127.0.0.1:{free_port()}",
-            "--duration",
-            "30",
-            "-e",
-            endpoint,
-        ],
-        cwd=ROOT,
+    view = odos_popen(
+        "view",
+        "--port",
+        str(port),
+        "--http",
+        f"127.0.0.1:{free_port()}",
+        "--duration",
+        "30",
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -333,7 +328,6 @@ def test_bad_arguments_give_one_line_that_says_what_to_do():
 
 
 def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
-    import os
     import shutil
 
     if shutil.which("Xvfb") is None:
@@ -345,8 +339,8 @@ def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    try:
-        time.sleep(1.0)
+    try:  # the server is up once its socket exists
+        wait_for(lambda: Path(f"/tmp/.X11-unix/X{display[1:]}").exists(), 15, f"Xvfb {display}")
         proc = odos_cli(
             "plot",
             "--window",
@@ -363,14 +357,7 @@ def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
         xvfb.wait(10)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "win_xy.png").stat().st_size > 10_000
-    no_display = subprocess.run(
-        [sys.executable, "-m", "odos.cli", "plot", "--window", "-e", endpoint],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=30,
-        env={k: v for k, v in os.environ.items() if k != "DISPLAY"},
-    )
+    no_display = odos_cli("plot", "--window", "-e", endpoint, timeout=30, unset=("DISPLAY",))
     assert no_display.returncode == 2 and "needs a display" in no_display.stderr
 
 

@@ -8,7 +8,17 @@ import time
 import msgspec
 import psutil
 import pytest
-from conftest import ROOT, SERVICES, Recorder, client, free_port, node_info, start_router
+from conftest import (
+    ROOT,
+    SERVICES,
+    Recorder,
+    client,
+    free_port,
+    node_info,
+    odos_cli,
+    odos_popen,
+    start_router,
+)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
@@ -28,22 +38,8 @@ def odos_children(log_dir) -> list:
 def run_up(tmp_path, *args, timeout=60):
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            f"tcp/127.0.0.1:{port}",
-            "--log-dir",
-            str(log_dir),
-            *args,
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
+    proc = odos_cli(
+        "up", "-l", f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir), *args, timeout=timeout
     )
     return proc, log_dir
 
@@ -52,19 +48,13 @@ def start_up(tmp_path, *args) -> tuple[subprocess.Popen, str, object]:
     """odos up in the background, returned once it prints the first pose line."""
     port = free_port()
     log_dir = tmp_path / "logs"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            f"tcp/127.0.0.1:{port}",
-            "--log-dir",
-            str(log_dir),
-            *args,
-        ],
-        cwd=ROOT,
+    proc = odos_popen(
+        "up",
+        "-l",
+        f"tcp/127.0.0.1:{port}",
+        "--log-dir",
+        str(log_dir),
+        *args,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -170,23 +160,8 @@ def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp
 
 def test_up_refuses_a_port_another_router_holds(tmp_path, processes):
     endpoint = start_router(processes)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            endpoint,
-            "--log-dir",
-            str(tmp_path / "logs"),
-            "--duration",
-            "2",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=30,
+    proc = odos_cli(
+        "up", "-l", endpoint, "--log-dir", str(tmp_path / "logs"), "--duration", "2", timeout=30
     )
     assert proc.returncode == 2
     assert f"{endpoint} is in use: another router? use -l tcp/127.0.0.1:PORT" in proc.stderr

@@ -13,13 +13,12 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import psutil
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import Recorder, client, free_port, odos_popen
 
 from odos.tf import parse_urdf, read_robot_description
 
@@ -77,25 +76,18 @@ def up(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("up")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp / "up.out"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            endpoint,
-            "--log-dir",
-            str(tmp / "logs"),
-            "-p",
-            "encoder_bridge.linear_speed=0.5",
-            "-p",
-            "encoder_bridge.angular_speed=2.0",
-        ],
-        cwd=ROOT,
+    proc = odos_popen(
+        "up",
+        "-l",
+        endpoint,
+        "--log-dir",
+        str(tmp / "logs"),
+        "-p",
+        "encoder_bridge.linear_speed=0.5",
+        "-p",
+        "encoder_bridge.angular_speed=2.0",
         stdout=out.open("w"),
         stderr=subprocess.STDOUT,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
     try:
         wait_line(out, "Hz", proc)  # the first live pose line
@@ -106,23 +98,16 @@ def up(tmp_path_factory):
 
 def start_view(tmp: Path, endpoint: str, http_port: int) -> tuple[subprocess.Popen, str, Path]:
     out = tmp / f"view-{time.monotonic_ns()}.out"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "view",
-            "--port",
-            str(free_port()),
-            "--http",
-            f"127.0.0.1:{http_port}",
-            "-e",
-            endpoint,
-        ],
-        cwd=ROOT,
+    proc = odos_popen(
+        "view",
+        "--port",
+        str(free_port()),
+        "--http",
+        f"127.0.0.1:{http_port}",
+        "-e",
+        endpoint,
         stdout=out.open("w"),
         stderr=subprocess.STDOUT,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
     line = wait_line(out, "page on", proc)
     return proc, line.split("page on", 1)[1].strip(), out

@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import odos_cli
 
 from odos.calibration import CalibrationError, calibrate_wheels
 from odos.odometry import KinematicsParameters, replay
@@ -77,10 +78,6 @@ def test_a_log_that_only_drives_straight_is_refused_with_what_is_missing():
 
 
 def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -96,24 +93,16 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "20%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-            "--plot",
-            str(tmp_path / "c.png"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "mocap.tum"),
+        "--fit-until",
+        "20%",
+        "--out",
+        str(tmp_path / "calib.toml"),
+        "--plot",
+        str(tmp_path / "c.png"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
@@ -142,21 +131,8 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt2)
-    refused = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "50%",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    refused = odos_cli(
+        "calibrate", str(wheels), str(tmp_path / "mocap.tum"), "--fit-until", "50%", timeout=120
     )
     assert refused.returncode == 2 and "drive turns" in refused.stderr
 
@@ -230,10 +206,6 @@ def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_tr
 
 
 def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -248,22 +220,14 @@ def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
         comments="",
     )
     write_tum(tmp_path / "gt.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(tmp_path / "w.csv"),
-            str(tmp_path / "gt.tum"),
-            "--fit-until",
-            "50%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(tmp_path / "w.csv"),
+        str(tmp_path / "gt.tum"),
+        "--fit-until",
+        "50%",
+        "--out",
+        str(tmp_path / "calib.toml"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr

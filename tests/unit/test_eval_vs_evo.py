@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import MRCLAM
+from conftest import MRCLAM, odos_cli
 
 from odos.odometry import LocalisationParameters, replay
 from odos.trajectory import Trajectory, evaluate, interpolate_pose, read_pose_log, read_wheel_log
@@ -97,10 +97,6 @@ def test_heading_errors_and_ape_statistics_match_evo(seed):
 def test_the_exported_pairs_give_evo_the_same_ape(tmp_path):
     """evo pairs nearest stamps; with the ground truth exported at the estimate's stamps it sees
     odos eval's pairs exactly."""
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.trajectory import write_tum
 
@@ -108,21 +104,13 @@ def test_the_exported_pairs_give_evo_the_same_ape(tmp_path):
     est = est.select(slice(None, None, 3))  # stamps between the ground truth's
     write_tum(tmp_path / "est.tum", est)
     write_tum(tmp_path / "gt.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "eval",
-            str(tmp_path / "est.tum"),
-            str(tmp_path / "gt.tum"),
-            "--export-gt",
-            str(tmp_path / "pairs.tum"),
-            "--json",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "eval",
+        str(tmp_path / "est.tum"),
+        str(tmp_path / "gt.tum"),
+        "--export-gt",
+        str(tmp_path / "pairs.tum"),
+        "--json",
         timeout=60,
     )
     assert out.returncode == 0, out.stderr

@@ -151,10 +151,8 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     """odos replay fuses the gyro of a wheel CSV's gz column, of a t,gz CSV or of a rosbag2 bag
     alike, with the library's (and the service's) one implementation; odos calibrate fits the
     gyro's scale and bias into the file --params-file reads."""
-    import subprocess
-    import sys
 
-    from conftest import ROOT
+    from conftest import odos_cli
 
     from odos.bag import BagWriter
     from odos.config import load_config
@@ -203,13 +201,7 @@ def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp
     write_tum(tmp_path / "truth.tum", truth)
 
     def odos(*args):
-        out = subprocess.run(
-            [sys.executable, "-m", "odos.cli", *args],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        out = odos_cli(*args, timeout=120)
         assert out.returncode == 0, out.stderr
         return out.stdout
 

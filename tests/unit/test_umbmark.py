@@ -64,33 +64,23 @@ def test_runs_in_one_direction_only_are_refused():
 
 
 def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_path):
-    import subprocess
-    import sys
 
-    from conftest import ROOT
+    from conftest import odos_cli
 
     from odos.config import load_config
 
     kin = KinematicsParameters()
     cw, ccw = square("cw", kin), square("ccw", kin)
     out = tmp_path / "umb.toml"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            "umbmark",
-            "--side",
-            "2",
-            f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
-            f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
-            "--out",
-            str(out),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    proc = odos_cli(
+        "calibrate",
+        "umbmark",
+        "--side",
+        "2",
+        f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
+        f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
+        "--out",
+        str(out),
         timeout=60,
     )
     assert proc.returncode == 0, proc.stderr
