@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell $(PYTHON) -c "import hashlib,sys;print(hashlib.sha1(open('pyproject.toml','rb').read()).hexdigest()[:12])")
 ARGS   ?=
 
-.PHONY: run test bench install clean
+.PHONY: run test test-full bench install clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { $(PYTHON) -m pip install --user --quiet virtualenv && $(PYTHON) -m virtualenv $(VENV); }
@@ -18,10 +18,16 @@ install: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/odos up $(ARGS)
 
+# two workers (pytest-xdist), each test module whole on one (its module-scoped router and services)
 test: $(STAMP)
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n 2 --dist loadfile $(ARGS)
+
+# the same with every property test's full number of examples (hypothesis profile "full")
+test-full: $(STAMP)
+	$(PY) -m pytest -n 2 --dist loadfile --hypothesis-profile=full $(ARGS)
 
 bench: $(STAMP)
+	$(PY) -m pytest -q -n 2 --dist loadfile --hypothesis-profile=full tests/unit
 	$(PY) -m bench $(ARGS)
 
 clean:

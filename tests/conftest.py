@@ -19,6 +19,7 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
+from hypothesis import settings
 
 from odos.config import ZenohParameters
 from odos.runtime import ServiceGroup, open_session
@@ -28,6 +29,19 @@ ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
 MRCLAM = SHARED / "datasets" / "mrclam7"
 SERVICES = SERVICE_NAMES  # the one list (schemas.SERVICES)
+
+
+# Property tests: no deadline (a shared machine's timing is no property of the code), and under
+# `--hypothesis-profile=full` (make test-full) every test's full number of examples.
+settings.register_profile("odos", deadline=None)
+settings.register_profile("full", deadline=None)
+settings.load_profile("odos")
+
+
+def examples(full: int) -> int:
+    """How many examples a property test runs: ``full`` under --hypothesis-profile=full, a fifth
+    of it (at least 10) in `make test`."""
+    return full if settings.default is settings.get_profile("full") else max(10, full // 5)
 
 
 def free_port() -> int:
