@@ -51,10 +51,8 @@ def error_to_truth(rec: Recorder, odom_sample) -> float:
     raise LookupError("no ground truth at that stamp")
 
 
-@pytest.fixture
-def up(tmp_path):
+def _up(log_dir):
     port = free_port()
-    log_dir = tmp_path / "logs"
     proc = odos_popen(
         "up",
         "-l",
@@ -70,7 +68,10 @@ def up(tmp_path):
     while not line.startswith("x ") and time.monotonic() < deadline and proc.poll() is None:
         line = proc.stdout.readline()
     assert line.startswith("x "), proc.stderr.read() if proc.poll() is not None else line
-    yield proc, f"tcp/127.0.0.1:{port}", log_dir
+    return proc, f"tcp/127.0.0.1:{port}", log_dir
+
+
+def _down(proc) -> None:
     proc.send_signal(signal.SIGINT)
     try:
         proc.communicate(timeout=30)
@@ -79,9 +80,25 @@ def up(tmp_path):
             proc.kill()
 
 
+@pytest.fixture
+def up(tmp_path):
+    started = _up(tmp_path / "logs")
+    yield started
+    _down(started[0])
+
+
+@pytest.fixture(scope="module")
+def shared_up(tmp_path_factory):
+    """One odos up for the kill-one-service tests: each kills another service (its respawn
+    count is its own), and odos up must keep running through all of them."""
+    started = _up(tmp_path_factory.mktemp("shared") / "logs")
+    yield started
+    _down(started[0])
+
+
 @pytest.mark.parametrize("service", ["localisation", "tf_tree", "joint_states"])
-def test_a_killed_service_is_back_within_two_seconds(up, service):
-    proc, endpoint, log_dir = up
+def test_a_killed_service_is_back_within_two_seconds(shared_up, service):
+    proc, endpoint, log_dir = shared_up
     key = {
         "localisation": "puzzlebot/odom",
         "tf_tree": "puzzlebot/tf",
