@@ -42,6 +42,13 @@ class RouterParameters(_Section):
     listen: Annotated[list[str], _d("endpoints the router listens on")] = field(
         default_factory=lambda: ["tcp/127.0.0.1:7447"]
     )
+    connect: Annotated[
+        list[str],
+        _d(
+            "other routers this one joins (a robot's router joining the external unit's: "
+            "tcp/ecu.local:7447); Zenoh retries until they answer, and again after a drop"
+        ),
+    ] = field(default_factory=list)
 
 
 class EncoderBridgeParameters(SimulationParameters):
@@ -145,7 +152,7 @@ class Settings(_Section):
             raise ValueError("encoder_bridge.replay_file: required when source is 'replay'")
         if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
             raise ValueError("encoder_bridge.source: 'ros2' needs ros2.format rmw_zenoh or bridge")
-        check_bridge_keys(self.ros2, self.localisation.namespaces or [self.ns])
+        check_bridge_keys(self.ros2, self.localisation.robots or [self.ns])
 
     @property
     def encoder_source(self) -> str:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from ..errors import ConfigError
 from .parameters import Ros2Parameters
 from .wire import RELIABLE_10, SENSOR_DATA, TRANSIENT_LOCAL_1, QosProfile, bridge_key, join_name
 
@@ -30,6 +31,10 @@ def output_namespace(p: Ros2Parameters, ns: str) -> str:
     return f"/{ns}" if p.format == "rmw_zenoh" else "/"
 
 
+class DomainIdError(ConfigError, ValueError):
+    """ROS_DOMAIN_ID set to something that is not a domain."""
+
+
 def domain_id(p: Ros2Parameters, env=None) -> int:
     """``ros2.domain_id``, or ROS_DOMAIN_ID when it is -1, else 0 (ROS 2's rule)."""
     if p.domain_id >= 0:
@@ -38,7 +43,7 @@ def domain_id(p: Ros2Parameters, env=None) -> int:
     if not text:
         return 0
     if not text.isdigit() or int(text) > 232:
-        raise ValueError(f"ROS_DOMAIN_ID: {text!r} is not a domain id (0..232)")
+        raise DomainIdError(f"ROS_DOMAIN_ID: {text!r} is not a domain id (0..232)")
     return int(text)
 
 

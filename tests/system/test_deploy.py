@@ -13,7 +13,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import ROOT, Recorder, cli_env, client, free_port
 
 from odos.runtime import ServiceGroup
 
@@ -47,6 +47,7 @@ def compose(*args, env=None):
         (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
         (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
         (["docker-compose.yml", "docker-compose.secure.yml"], {}),
+        (["docker-compose.fleet.yml"], {"ODOS_UNIT_ADDRESS": "127.0.0.1"}),
     ],
 )
 def test_compose_files_are_valid_for_the_real_parser(files, env):
@@ -453,6 +454,7 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
                 endpoint,
             ],
             cwd=ROOT,
+            env=cli_env(),
             capture_output=True,
             text=True,
             timeout=30,
@@ -479,6 +481,7 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
                 endpoint,
             ],
             cwd=ROOT,
+            env=cli_env(),
             capture_output=True,
             text=True,
             timeout=30,

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen
+from conftest import Recorder, client, free_port, odos_popen, service_group
 
 from odos.tf import parse_urdf, read_robot_description
 
@@ -242,6 +242,49 @@ def tenths_covered(points, side: float = SQUARE_SIDE, near: float = 0.08) -> dic
     }
 
 
+def test_pause_time_window_and_zoom(page):
+    def x_range():
+        return js(
+            page,
+            "const u = odosView.state.charts.position.plot;"
+            "return [u.scales.x.min, u.scales.x.max, u.data[0].length]",
+        )
+
+    def frames():
+        return js(page, "return odosView.state.frames")
+
+    page.find_element("id", "pause").click()
+    frozen, n = x_range(), frames()
+    wait_for("frames while paused", lambda: frames() > n + 5)
+    assert x_range() == frozen  # paused: the plots stand still while data keeps coming
+    page.find_element("id", "pause").click()
+    wait_for("moving again", lambda: x_range() != frozen)
+    from selenium.webdriver.support.ui import Select
+
+    Select(page.find_element("id", "window")).select_by_value("10")
+    wait_for("a 10 s window", lambda: abs(x_range()[1] - x_range()[0] - 10) < 0.01)
+    # drag-zoom: the zoomed span comes decimated from the server again, and stays put
+    js(
+        page,
+        "odosView.state.charts.position.plot.setSelect({left: 100, width: 200, top: 0, height: 5})",
+    )
+    wait_for("zoomed", lambda: js(page, "return odosView.state.zoom") is not None)
+    zoom = js(page, "return odosView.state.zoom")
+
+    def zoomed():
+        lo, hi, _ = x_range()
+        return abs(lo - zoom[0]) < 1e-6 and abs(hi - zoom[1]) < 1e-6
+
+    wait_for("the zoomed span shown", zoomed)
+    n = frames()
+    wait_for("frames while zoomed", lambda: frames() > n + 5)
+    assert zoomed() and 0 < zoom[1] - zoom[0] < 10
+    page.find_element("id", "live").click()
+    wait_for("live again", lambda: not zoomed())
+    Select(page.find_element("id", "window")).select_by_value("30")
+    wait_for("a 30 s window", lambda: abs(x_range()[1] - x_range()[0] - 30) < 0.01)
+
+
 def test_path_pixels_follow_the_simulators_square(page):
     from PIL import Image
 
@@ -340,6 +383,38 @@ def test_set_pose_from_the_page_moves_odom(page, up):
     finally:
         odom.close()
         session.close()
+    assert console_errors(page) == []
+
+
+def test_a_robot_selector_when_several_namespaces_are_live(page, up, tmp_path):
+    endpoint, _ = up
+    assert js(page, "return document.getElementById('robot-box').hidden") is True
+    with service_group(tmp_path) as group:
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, "--ns", "robot2")
+        wait_for(
+            "the selector, with both robots",
+            lambda: js(
+                page,
+                "const s = document.getElementById('robot');"
+                "return !document.getElementById('robot-box').hidden &&"
+                " Array.from(s.options).map(o => o.value).join() === 'puzzlebot,robot2'",
+            ),
+        )
+        from selenium.webdriver.support.ui import Select
+
+        Select(page.find_element("id", "robot")).select_by_value("robot2")
+        wait_for(
+            "robot2's pose and plots",
+            lambda: (
+                page.find_element("id", "pose").text.startswith("robot2:")
+                and js(page, "return odosView.lastPlotted('x')") is not None
+            ),
+        )
+        Select(page.find_element("id", "robot")).select_by_value("puzzlebot")
+        wait_for(
+            "puzzlebot again", lambda: page.find_element("id", "pose").text.startswith("puzzlebot:")
+        )
     assert console_errors(page) == []
 
 

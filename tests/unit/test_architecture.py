@@ -133,3 +133,31 @@ def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_every_odos_call_in_the_tests_goes_through_the_clean_helper():
+    """``[sys.executable, "-m", "odos.cli", ...]`` only in conftest.odos_cli / odos_popen, which
+    drop every inherited ODOS_* variable (a developer's own settings never reach a test)."""
+    raw = []
+    for path in (ROOT / "tests").rglob("*.py"):
+        if path.name == "conftest.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.List)
+                and node.elts
+                and ast.unparse(node.elts[0]) == "sys.executable"
+                and any(isinstance(e, ast.Constant) and e.value == "odos.cli" for e in node.elts)
+            ):
+                raw.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not raw
+
+
+def test_one_recorder_listens_for_every_test():
+    """conftest.Recorder is the tests' only class that declares a subscriber."""
+    others = []
+    for path in (ROOT / "tests").rglob("test_*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and "declare_subscriber" in ast.unparse(node):
+                others.append(f"{path.relative_to(ROOT)}:{node.name}")
+    assert not others
