@@ -41,3 +41,10 @@ _.log_message
 _.do_GET
 _.do_POST
 _.close_connection
+
+# odos.ros2.cdr.encode_data: the inverse of decode_data (a dict -> CDR), public API of the module.
+encode_data
+
+# argcomplete reads an argparse action's .completer; selenium reads Options.binary_location.
+_.completer
+_.binary_location
