@@ -359,9 +359,6 @@ def test_tf_echo_takes_the_positional_rate_and_waits_for_a_frame_that_comes_late
 def test_plot_any_numeric_field_live_and_ctrl_c_writes_what_was_gathered(pipeline, tmp_path):
     import signal
     import subprocess
-    import sys
-
-    from conftest import ROOT
 
     endpoint, session, _ = pipeline
     proc = odos(
@@ -382,10 +379,15 @@ def test_plot_any_numeric_field_live_and_ctrl_c_writes_what_was_gathered(pipelin
     bad = odos(endpoint, "plot", "/puzzlebot/odom:", "--duration", "1")
     assert bad.returncode == 2 and "expected KEY:FIELD" in bad.stderr
     # Ctrl-C of an endless plot writes what it gathered, exit 0
-    live = subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", "plot", "/test/plotted:v"]
-        + ["--duration", "0", "--out", str(tmp_path / "ctrl_c"), "-e", endpoint],
-        cwd=ROOT,
+    live = odos_popen(
+        "plot",
+        "/test/plotted:v",
+        "--duration",
+        "0",
+        "--out",
+        str(tmp_path / "ctrl_c"),
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

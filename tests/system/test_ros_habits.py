@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, odos_cli, odos_popen, wait_routed
+from conftest import ROOT, cli_env, odos_cli, odos_popen, wait_routed
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
@@ -141,6 +141,7 @@ def test_errors_are_one_line_without_rust_paths_or_broken_pipes(pipeline):
         f"{sys.executable} -m odos.cli topic echo puzzlebot/odom -e {endpoint} | head -1",
         shell=True,
         cwd=ROOT,
+        env=cli_env(),
         capture_output=True,
         text=True,
         timeout=30,
