@@ -10,13 +10,20 @@ import json
 import math
 import re
 import subprocess
-import sys
 import urllib.error
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from conftest import ROOT, SERVICES, Recorder, free_port, node_info, odos_cli, service_group
+from conftest import (
+    SERVICES,
+    Recorder,
+    free_port,
+    node_info,
+    odos_cli,
+    odos_popen,
+    service_group,
+)
 
 from odos.security import make_certs
 
@@ -166,10 +173,15 @@ def test_view_serves_the_same_channels(modes):
     for m in modes:
         port = free_port()
         http = f"127.0.0.1:{free_port()}"
-        view = subprocess.Popen(
-            [sys.executable, "-m", "odos.cli", "view", "--port", str(port), "--http", http]
-            + ["--duration", "30", *m],
-            cwd=ROOT,
+        view = odos_popen(
+            "view",
+            "--port",
+            str(port),
+            "--http",
+            http,
+            "--duration",
+            "30",
+            *m,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

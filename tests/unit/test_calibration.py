@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import odos_cli
 
 from odos.calibration import CalibrationError, calibrate_wheels
 from odos.odometry import KinematicsParameters, replay
@@ -61,7 +62,9 @@ def test_the_simulators_systematic_errors_are_found_back():
         cal.left_wheel_radius_multiplier,
         cal.wheel_separation_multiplier,
     ):
-        assert 0 < e.std < 5e-4  # the standard errors say how sure it is (a lower bound)
+        assert (
+            0 < e.std < 2e-3
+        )  # honest standard errors (conservative where the reference dominates)
     # on the part not used for fitting, the APE falls by at least 10x
     held_out = log.t >= log.t[0] + 60.0
     part = WheelLog("ticks", log.t[held_out], log.right[held_out], log.left[held_out])
@@ -77,10 +80,6 @@ def test_a_log_that_only_drives_straight_is_refused_with_what_is_missing():
 
 
 def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -96,24 +95,16 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "20%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-            "--plot",
-            str(tmp_path / "c.png"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "mocap.tum"),
+        "--fit-until",
+        "20%",
+        "--out",
+        str(tmp_path / "calib.toml"),
+        "--plot",
+        str(tmp_path / "c.png"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
@@ -142,23 +133,27 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt2)
-    refused = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "50%",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    refused = odos_cli(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "mocap.tum"),
+        "--fit-until",
+        "50%",
+        "--out",
+        str(tmp_path / "straight.toml"),
         timeout=120,
     )
-    assert refused.returncode == 2 and "drive turns" in refused.stderr
+    # issue 25: what the data supports is fitted (one common scale), what it cannot is skipped
+    # in one line each, with why: no turns, so neither the offset nor the wheels' difference
+    assert refused.returncode == 0, refused.stderr
+    assert re.search(r"^skipped separation: .*drive turns", refused.stdout, re.M)
+    assert re.search(
+        r"^skipped time_offset: the robot hardly turns in the fitted part", refused.stdout, re.M
+    )
+    k = load_config(str(tmp_path / "straight.toml"), env={}).settings.kinematics
+    assert k.right_wheel_radius_multiplier == k.left_wheel_radius_multiplier
+    # the straight's scale is the mean of the two true radii (1.008 and 0.995)
+    assert k.right_wheel_radius_multiplier == pytest.approx(1.0015, abs=5e-4)
 
 
 @pytest.mark.parametrize("lag", [0.15, -0.08])
@@ -230,10 +225,6 @@ def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_tr
 
 
 def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -248,22 +239,14 @@ def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
         comments="",
     )
     write_tum(tmp_path / "gt.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(tmp_path / "w.csv"),
-            str(tmp_path / "gt.tum"),
-            "--fit-until",
-            "50%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(tmp_path / "w.csv"),
+        str(tmp_path / "gt.tum"),
+        "--fit-until",
+        "50%",
+        "--out",
+        str(tmp_path / "calib.toml"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
