@@ -89,6 +89,12 @@ class Keys:
         """Queryable: SetPose request, like diff_drive_controller's ~/set_odometry."""
         return f"{self.ns}/localisation/set_pose"
 
+    @property
+    def set_parameters(self) -> str:
+        """Queryable: ``?key=K;value=V`` changes one of the simulator's live parameters (ROS's
+        ``~/set_parameters``); its reply is the value now in force."""
+        return f"{self.ns}/encoder_bridge/set_parameters"
+
     def all_topics(self) -> dict[str, str]:
         return {
             "wheels": self.wheels,

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections import Counter
 from pathlib import Path
 
 from schemas import Codec, Keys, NodeInfo, Odometry, info_key
 
-from ..config import describe, to_toml
+from ..config import LIVE_PARAMETERS, describe, not_live_reason, parameters_to_toml, to_toml
 from ..runtime import alive
 from .common import CliError, add_zenoh, client_session, collect_nodes, load
 
@@ -52,6 +53,29 @@ def add_parsers(sub) -> None:
     pg.add_argument("key", help="a dotted key, e.g. kinematics.wheel_radius")
     add_zenoh(pg)
     pg.set_defaults(func=param_get)
+
+    ps = psub.add_parser(
+        "set",
+        help="change a parameter of a running service, if it can change live "
+        f"({', '.join(k for keys in LIVE_PARAMETERS.values() for k in keys)}); the others "
+        "are refused with the reason",
+        epilog="example: odos param set encoder_bridge encoder_bridge.linear_speed 0.3 "
+        "--secure deploy/secure --as operator",
+    )
+    ps.add_argument("service")
+    ps.add_argument("key", help="a dotted key, e.g. encoder_bridge.linear_speed")
+    ps.add_argument("value")
+    add_zenoh(ps)
+    ps.set_defaults(func=param_set)
+    pd = psub.add_parser(
+        "dump",
+        help="a running service's parameters as TOML that --params-file reads (ros2 param dump)",
+        epilog="example: odos param dump localisation --out localisation.toml",
+    )
+    pd.add_argument("service")
+    pd.add_argument("--out", metavar="TOML", help="write here (default: print)")
+    add_zenoh(pd)
+    pd.set_defaults(func=param_dump)
 
     c = sub.add_parser(
         "certs",
@@ -185,6 +209,40 @@ def param_get(args: argparse.Namespace) -> int:
     if args.key not in flat:
         raise CliError(f"{args.key}: no such key (odos param list {args.service})")
     print(repr(flat[args.key]))
+    return 0
+
+
+def param_set(args: argparse.Namespace) -> int:
+    """Only a live parameter is sent; the service validates it as a file's value is."""
+    reason = not_live_reason(args.service, args.key)
+    if reason:
+        raise CliError(reason)
+    loaded = load(args)
+    key = Keys(loaded.settings.ns).set_parameters
+    with client_session(loaded) as session:
+        replies = list(session.get(f"{key}?key={args.key};value={args.value}", timeout=3.0))
+    if not replies:
+        raise CliError(
+            f"no answer from {key}: is {args.service} running its simulator (and, secured, are "
+            f"you --as operator)?"
+        )
+    if replies[0].err is not None:
+        raise CliError(replies[0].err.payload.to_string())
+    value = json.loads(replies[0].ok.payload.to_string())[args.key]
+    print(f"Set parameter successful: {args.key} = {value!r}")
+    return 0
+
+
+def param_dump(args: argparse.Namespace) -> int:
+    text = parameters_to_toml(
+        _parameters(args), f"parameters of {args.service} (odos param dump; --params-file reads it)"
+    )
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
     return 0
 
 

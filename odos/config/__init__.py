@@ -4,6 +4,7 @@ middleware."""
 
 from ..errors import ConfigError, OdosError
 from .loader import (
+    LIVE_PARAMETERS,
     LoadedConfig,
     OneLineArgumentParser,
     add_config_arguments,
@@ -15,6 +16,8 @@ from .loader import (
     description_of,
     flags_from_args,
     load_config,
+    not_live_reason,
+    with_value,
 )
 from .parameters import (
     ENV_ALIASES,
@@ -29,7 +32,7 @@ from .parameters import (
     TfTreeParameters,
     ZenohParameters,
 )
-from .toml_out import to_toml
+from .toml_out import parameters_to_toml, to_toml
 
 __all__ = [
     "ConfigError",
@@ -40,7 +43,10 @@ __all__ = [
     "all_keys",
     "config_from_args",
     "declared_fields",
+    "LIVE_PARAMETERS",
     "declared_parameters",
+    "not_live_reason",
+    "with_value",
     "describe",
     "description_of",
     "flags_from_args",
@@ -56,5 +62,6 @@ __all__ = [
     "Settings",
     "TfTreeParameters",
     "ZenohParameters",
+    "parameters_to_toml",
     "to_toml",
 ]

@@ -372,6 +372,39 @@ def declared_fields(sections: Sequence[str]) -> list[tuple[str, Any]]:
     return out
 
 
+#: The parameters a running service changes live (``odos param set``), by service; every
+#: other key is read once at start (the service is restarted with it: odos up -p KEY=VALUE).
+LIVE_PARAMETERS: dict[str, tuple[str, ...]] = {
+    # the simulator reads its built-in path's speeds at every step
+    "encoder_bridge": ("encoder_bridge.linear_speed", "encoder_bridge.angular_speed"),
+}
+
+
+def not_live_reason(service: str, key: str) -> str | None:
+    """Why ``key`` of ``service`` cannot be set live, or None when it can."""
+    live = LIVE_PARAMETERS.get(service, ())
+    if key in live:
+        return None
+    _key_type(key)  # an unknown key is an error naming it
+    which = f"the live ones: {', '.join(live)}" if live else f"{service} has none"
+    return (
+        f"{key}: read once when {service} starts, so it cannot change live ({which}); "
+        f"restart with it: odos up -p {key}=VALUE (or --params-file)"
+    )
+
+
+def with_value(settings: Settings, key: str, text: str) -> Settings:
+    """``settings`` with one key changed, validated as the loader validates a file (ConfigError
+    naming the key and the value)."""
+    tree = msgspec.to_builtins(settings)
+    sources: dict[str, str] = {}
+    _set(tree, sources, key, _from_text(key, text), "param set")
+    try:
+        return msgspec.convert(tree, Settings, strict=False)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(_explain(str(exc), tree, sources)) from None
+
+
 def declared_parameters(settings: Settings, sections: Sequence[str]) -> dict:
     """The settings a program reads, as builtins: the top-level keys, zenoh, and what it
     declares (what ``odos param list SERVICE`` shows)."""

@@ -42,3 +42,23 @@ def to_toml(
             lines.append(f"# {description_of(f.type)}")
             lines.append(f"{f.name} = {_toml_value(builtins[section][f.name])}")
     return "\n".join(lines) + "\n"
+
+
+def parameters_to_toml(tree: dict, title: str) -> str:
+    """A running service's declared parameters (NodeInfo.parameters) as a TOML file that
+    ``--params-file`` reads back (``odos param dump``). The zenoh section is left out: where
+    the router is belongs to the deployment, not to the service's parameters."""
+    lines = [f"# {title}", ""]
+    for key in TOP_LEVEL:
+        if key in tree:
+            lines.append(f"{key} = {_toml_value(tree[key])}")
+    for section, cls in SECTIONS.items():
+        values = tree.get(section)
+        if section == "zenoh" or not isinstance(values, dict):
+            continue
+        lines += ["", f"[{section}]"]
+        for f in msgspec.structs.fields(cls):
+            if f.name in values:
+                lines.append(f"# {description_of(f.type)}")
+                lines.append(f"{f.name} = {_toml_value(values[f.name])}")
+    return "\n".join(lines) + "\n"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import itertools
+import json
 import logging
 import os
 import re
@@ -444,6 +445,35 @@ class Node:
             self._call(handler, query, key)
 
         self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def serve_live_parameters(self, key: str) -> None:
+        """``key?key=K;value=V`` (``odos param set``): one of this service's live parameters
+        (odos.config.LIVE_PARAMETERS) validated like a file's value, then set on the section
+        object the service's loop reads; every other key is refused with the reason."""
+        from ..config import ConfigError, not_live_reason, with_value
+
+        def on_query(query: zenoh.Query) -> None:
+            params = query_parameters(query)
+            name, text = params.get("key", ""), params.get("value", "")
+            try:
+                if str(query.key_expr) != key:  # get("**") must not change anything
+                    raise ConfigError(f"a query for {str(query.key_expr)!r}, not {key}")
+                reason = not_live_reason(self.service, name)
+                if reason:
+                    raise ConfigError(reason)
+                changed = with_value(self.settings, name, text)
+            except ConfigError as exc:
+                self.reject(key, str(exc))
+                query.reply_err(str(exc))
+                return
+            section, field_name = name.split(".")
+            value = getattr(getattr(changed, section), field_name)
+            setattr(getattr(self.settings, section), field_name, value)
+            self.counters["parameters set"] += 1
+            self.log.info("parameter %s set to %r (odos param set)", name, value)
+            query.reply(key, json.dumps({name: value}))
+
+        self.queryable(key, on_query, answers="application/json")
 
     def call_handler(self, handler, arg, key: str, count: str = "") -> None:
         """Run a handler under the node's lock (adding one to the counter ``count``, if given);

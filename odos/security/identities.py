@@ -57,6 +57,7 @@ QUERYABLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "tf_lookup": ("tf_tree", ("monitor", "operator")),
     "tf_static": ("tf_tree", ("monitor", "operator")),
     "set_pose": ("localisation", ("operator",)),
+    "set_parameters": ("encoder_bridge", ("operator",)),
 }
 #: Each ROS 2 topic of odos.ros2.Ros2Topics: (its publishers, its subscribers) among odos's
 #: identities and ros2. cmd_vel goes both ways: a ROS teleop drives the simulator, and odos's

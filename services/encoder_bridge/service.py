@@ -86,6 +86,7 @@ def setup(node: Node):
     ros2 = node.ros2()
     if ros2 is not None:  # a ROS 2 teleop or Nav2 drives the simulated robot too
         ros2.subscribe(ros2.topics.cmd_vel, Twist, lambda msg, _stamp: follower.on_twist(msg))
+    node.serve_live_parameters(node.keys.set_parameters)  # its path's speeds change live
     t0 = time.time()
     sim = PuzzlebotSim(s.kinematics, p, t0=t0)
     path = PATHS[p.path]

@@ -392,3 +392,55 @@ def test_plot_any_numeric_field_live_and_ctrl_c_writes_what_was_gathered(pipelin
     assert live.returncode == 0, err
     assert out.strip() == f"wrote {tmp_path / 'ctrl_c_fields.png'}"
     assert (tmp_path / "ctrl_c_fields.png").stat().st_size > 10_000
+
+
+def test_param_set_changes_a_live_parameter_refuses_the_others_and_dump_reads_back(
+    pipeline, tmp_path
+):
+    from conftest import node_info
+
+    from odos.config import load_config
+
+    endpoint, session, _ = pipeline
+    odom = Recorder(session, "puzzlebot/odom")
+    try:
+        done = odos(
+            endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "0.35"
+        )
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.strip() == "Set parameter successful: encoder_bridge.linear_speed = 0.35"
+        # the simulated robot now drives its straight sides at 0.35 m/s: odom says so
+        n = 0
+        while True:
+            got = odom.wait("puzzlebot/odom", n + 50, timeout=60)
+            n = len(got)
+            if any(abs(o["twist"]["twist"]["linear"]["x"] - 0.35) < 0.02 for _, o, _ in got):
+                break
+    finally:
+        odos(endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "0.2")
+        odom.close()
+    refused = odos(endpoint, "param", "set", "localisation", "localisation.kr", "0.1")
+    assert refused.returncode == 2
+    assert "localisation.kr: read once when localisation starts" in refused.stderr
+    # the service refuses too (a client that skips odos's check changes nothing)
+    reply = list(
+        session.get(
+            "puzzlebot/encoder_bridge/set_parameters?key=encoder_bridge.rate_hz;value=5",
+            timeout=5,
+        )
+    )
+    assert reply[0].err is not None and "read once" in reply[0].err.payload.to_string()
+    assert (
+        node_info(session, "puzzlebot", "encoder_bridge")["parameters"]["encoder_bridge"]["rate_hz"]
+        != 5
+    )
+    bad = odos(endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "-1")
+    assert bad.returncode == 2 and "encoder_bridge.linear_speed" in bad.stderr
+    out = tmp_path / "localisation.toml"
+    dump = odos(endpoint, "param", "dump", "localisation", "--out", str(out))
+    assert dump.returncode == 0, dump.stderr
+    running = node_info(session, "puzzlebot", "localisation")["parameters"]
+    read = load_config(str(out), env={}).settings
+    assert read.localisation.kr == running["localisation"]["kr"]
+    assert read.kinematics.wheel_radius == running["kinematics"]["wheel_radius"]
+    assert "[zenoh]" not in out.read_text()  # where the router is belongs to the deployment
