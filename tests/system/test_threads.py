@@ -6,7 +6,6 @@ processes started without a preexec_fn, yet still gone when their parent is kill
 from __future__ import annotations
 
 import io
-import os
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ import time
 import psutil
 import pytest
 import zenoh
-from conftest import ROOT, client, free_port, service_group
+from conftest import client, free_port, odos_popen, service_group
 
 from odos.config import Settings, ZenohParameters
 from odos.runtime import Node, Respawner, open_session
@@ -93,24 +92,17 @@ def test_view_never_blocks_on_its_own_full_queue(router, tmp_path):
             )
             for _ in range(2)
         ]
-        view = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "odos.cli",
-                "view",
-                "-e",
-                router,
-                "--port",
-                str(free_port()),
-                "--duration",
-                "8",
-            ],
-            cwd=ROOT,
+        view = odos_popen(
+            "view",
+            "-e",
+            router,
+            "--port",
+            str(free_port()),
+            "--duration",
+            "8",
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
         )
         try:
             assert "Foxglove WebSocket server" in view.stdout.readline()
@@ -208,24 +200,17 @@ def test_children_start_without_preexec_fn_and_still_die_with_their_parent(tmp_p
     # odos up killed outright: its children are told by the kernel (PR_SET_PDEATHSIG, which
     # each child asks for itself after exec) and leave nothing behind
     log_dir = tmp_path / "logs"
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "up",
-            "-l",
-            f"tcp/127.0.0.1:{free_port()}",
-            "--log-dir",
-            str(log_dir),
-            "--startup-timeout",
-            "120",
-        ],
-        cwd=ROOT,
+    up = odos_popen(
+        "up",
+        "-l",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--log-dir",
+        str(log_dir),
+        "--startup-timeout",
+        "120",
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
     try:
         line = ""
