@@ -13,7 +13,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import ROOT, Recorder, cli_env, client, free_port
 
 from odos.runtime import ServiceGroup
 
@@ -454,6 +454,7 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
                 endpoint,
             ],
             cwd=ROOT,
+            env=cli_env(),
             capture_output=True,
             text=True,
             timeout=30,
@@ -480,6 +481,7 @@ def test_localisation_on_an_external_unit_over_a_veth_pair(two_hosts, processes)
                 endpoint,
             ],
             cwd=ROOT,
+            env=cli_env(),
             capture_output=True,
             text=True,
             timeout=30,

@@ -15,7 +15,7 @@ def test_import_contracts_are_kept():
     assert lint, "import-linter is a test dependency (pip install -e '.[test]')"
     proc = subprocess.run([lint], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "6 kept, 0 broken" in proc.stdout
+    assert "7 kept, 0 broken" in proc.stdout
 
 
 def test_init_files_only_re_export():
@@ -113,3 +113,51 @@ def test_a_library_error_is_one_line_from_main(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o.tum")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing.csv" in err, err
+
+
+def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
+    """A fresh interpreter: ``import odos.odometry`` (the integrator, replay, the gyro filter)
+    brings numpy and the trajectory types, not urdfdom-py, zenoh, or schemas through odos.tf."""
+    code = (
+        "import sys, odos.odometry\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('urdf_parser_py', 'zenoh', 'schemas') or m.startswith('odos.tf')))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_every_odos_call_in_the_tests_goes_through_the_clean_helper():
+    """``[sys.executable, "-m", "odos.cli", ...]`` only in conftest.odos_cli / odos_popen, which
+    drop every inherited ODOS_* variable (a developer's own settings never reach a test)."""
+    raw = []
+    for path in (ROOT / "tests").rglob("*.py"):
+        if path.name == "conftest.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.List)
+                and node.elts
+                and ast.unparse(node.elts[0]) == "sys.executable"
+                and any(isinstance(e, ast.Constant) and e.value == "odos.cli" for e in node.elts)
+            ):
+                raw.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not raw
+
+
+def test_one_recorder_listens_for_every_test():
+    """conftest.Recorder is the tests' only class that declares a subscriber."""
+    others = []
+    for path in (ROOT / "tests").rglob("test_*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and "declare_subscriber" in ast.unparse(node):
+                others.append(f"{path.relative_to(ROOT)}:{node.name}")
+    assert not others

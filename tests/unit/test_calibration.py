@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import odos_cli
 
 from odos.calibration import CalibrationError, calibrate_wheels
 from odos.odometry import KinematicsParameters, replay
@@ -79,10 +80,6 @@ def test_a_log_that_only_drives_straight_is_refused_with_what_is_missing():
 
 
 def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -98,24 +95,16 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "20%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-            "--plot",
-            str(tmp_path / "c.png"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "mocap.tum"),
+        "--fit-until",
+        "20%",
+        "--out",
+        str(tmp_path / "calib.toml"),
+        "--plot",
+        str(tmp_path / "c.png"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
@@ -144,22 +133,14 @@ def test_the_command_writes_a_params_file_that_replay_and_the_services_read(tmp_
         comments="",
     )
     write_tum(tmp_path / "mocap.tum", gt2)
-    refused = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(wheels),
-            str(tmp_path / "mocap.tum"),
-            "--fit-until",
-            "50%",
-            "--out",
-            str(tmp_path / "straight.toml"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    refused = odos_cli(
+        "calibrate",
+        str(wheels),
+        str(tmp_path / "mocap.tum"),
+        "--fit-until",
+        "50%",
+        "--out",
+        str(tmp_path / "straight.toml"),
         timeout=120,
     )
     # issue 25: what the data supports is fitted (one common scale), what it cannot is skipped
@@ -244,10 +225,6 @@ def test_the_wheel_noise_is_found_from_the_residuals_and_makes_the_covariance_tr
 
 
 def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
-    import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.config import load_config
     from odos.trajectory import write_tum
@@ -262,22 +239,14 @@ def test_the_command_writes_the_wheel_noise_it_measures(tmp_path):
         comments="",
     )
     write_tum(tmp_path / "gt.tum", gt)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "calibrate",
-            str(tmp_path / "w.csv"),
-            str(tmp_path / "gt.tum"),
-            "--fit-until",
-            "50%",
-            "--out",
-            str(tmp_path / "calib.toml"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    out = odos_cli(
+        "calibrate",
+        str(tmp_path / "w.csv"),
+        str(tmp_path / "gt.tum"),
+        "--fit-until",
+        "50%",
+        "--out",
+        str(tmp_path / "calib.toml"),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
