@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 
 from . import (
+    calibration,
     cost,
     faults,
     flood,
@@ -50,6 +51,7 @@ def main() -> int:
         faults,
         health,
         noise,
+        calibration,
         imu,
         soak,
         web,
