@@ -137,7 +137,7 @@ def test_replay_errors_are_one_line(tmp_path):
     assert proc.returncode == 2
     assert "header 'time,a,b' is none of t,wr,wl" in proc.stderr
     proc = odos("replay", str(bad), "--out", str(tmp_path / "o.txt"), check=False)
-    assert proc.returncode == 2 and "must end in .tum or .csv" in proc.stderr
+    assert proc.returncode == 2 and "must end in .tum, .csv or .npz" in proc.stderr
     with pytest.raises(LogFormatError, match="cannot read"):
         read_wheel_log(tmp_path / "missing.csv")
 
