@@ -8,7 +8,15 @@ import threading
 import time
 
 import pytest
-from conftest import Recorder, client, odos_cli, service_group, start_router, wait_routed
+from conftest import (
+    Recorder,
+    client,
+    odos_cli,
+    odos_popen,
+    service_group,
+    start_router,
+    wait_routed,
+)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(240)]
 
@@ -174,19 +182,26 @@ def test_hz_prints_one_block_per_topic(pipeline):
 
 def test_pub_waits_for_matching_subscribers_and_defaults_to_1_hz(pipeline):
     import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from odos.cli.main import build_parser
 
     endpoint, session, _ = pipeline
     args = build_parser().parse_args(["topic", "pub", "k", "geometry_msgs/msg/Twist"])
     assert args.rate == 1.0  # ros2 topic pub's default
-    nobody = subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", "topic", "pub", "-w", "1", "-t", "2", "/test/nobody"]
-        + ["geometry_msgs/msg/Twist", "{}", "--wait-timeout", "0", "-e", endpoint],
-        cwd=ROOT,
+    nobody = odos_popen(
+        "topic",
+        "pub",
+        "-w",
+        "1",
+        "-t",
+        "2",
+        "/test/nobody",
+        "geometry_msgs/msg/Twist",
+        "{}",
+        "--wait-timeout",
+        "0",
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -294,17 +309,20 @@ def test_play_selects_topics_remaps_and_starts_at_an_offset(pipeline, tmp_path):
 
 def test_tf_echo_takes_the_positional_rate_and_waits_for_a_frame_that_comes_later(pipeline):
     import subprocess
-    import sys
-
-    from conftest import ROOT
 
     from schemas import Codec, Header, TFMessage, Time, Transform, TransformStamped, Vector3
 
     endpoint, session, _ = pipeline
-    echo = subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", "tf", "echo", "base_link", "late_frame", "5"]
-        + ["--count", "2", "-e", endpoint],
-        cwd=ROOT,
+    echo = odos_popen(
+        "tf",
+        "echo",
+        "base_link",
+        "late_frame",
+        "5",
+        "--count",
+        "2",
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -336,3 +354,113 @@ def test_tf_echo_takes_the_positional_rate_and_waits_for_a_frame_that_comes_late
             echo.kill()
     assert echo.returncode == 0, err
     assert out.count("- Translation: [1.000, 0.000, 0.000]") == 2
+
+
+def test_plot_any_numeric_field_live_and_ctrl_c_writes_what_was_gathered(pipeline, tmp_path):
+    import signal
+    import subprocess
+
+    endpoint, session, _ = pipeline
+    proc = odos(
+        endpoint,
+        "plot",
+        "/puzzlebot/odom:twist.twist.linear.x",
+        "puzzlebot/joint_states:velocity[0]",
+        "/puzzlebot/odom:pose.pose.nope",
+        "--duration",
+        "1.5",
+        "--out",
+        str(tmp_path / "fields"),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"wrote {tmp_path / 'fields_fields.png'}"
+    assert (tmp_path / "fields_fields.png").stat().st_size > 10_000
+    assert "odos plot: /puzzlebot/odom:pose.pose.nope: no field 'nope'" in proc.stderr
+    bad = odos(endpoint, "plot", "/puzzlebot/odom:", "--duration", "1")
+    assert bad.returncode == 2 and "expected KEY:FIELD" in bad.stderr
+    # Ctrl-C of an endless plot writes what it gathered, exit 0
+    live = odos_popen(
+        "plot",
+        "/test/plotted:v",
+        "--duration",
+        "0",
+        "--out",
+        str(tmp_path / "ctrl_c"),
+        "-e",
+        endpoint,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_routed(endpoint, "test/plotted", timeout=60)  # it listens (its Ctrl-C handler too)
+        import msgspec
+
+        pub = session.declare_publisher("test/plotted")
+        i = 0
+        while live.poll() is None:  # a stream that is still flowing when Ctrl-C comes
+            i += 1
+            pub.put(msgspec.msgpack.encode({"v": float(i)}))
+            if i == 50:
+                live.send_signal(signal.SIGINT)
+            time.sleep(0.02)
+        pub.undeclare()
+        out, err = live.communicate(timeout=60)
+    finally:
+        if live.poll() is None:
+            live.kill()
+    assert live.returncode == 0, err
+    assert out.strip() == f"wrote {tmp_path / 'ctrl_c_fields.png'}"
+    assert (tmp_path / "ctrl_c_fields.png").stat().st_size > 10_000
+
+
+def test_param_set_changes_a_live_parameter_refuses_the_others_and_dump_reads_back(
+    pipeline, tmp_path
+):
+    from conftest import node_info
+
+    from odos.config import load_config
+
+    endpoint, session, _ = pipeline
+    odom = Recorder(session, "puzzlebot/odom")
+    try:
+        done = odos(
+            endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "0.35"
+        )
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.strip() == "Set parameter successful: encoder_bridge.linear_speed = 0.35"
+        # the simulated robot now drives its straight sides at 0.35 m/s: odom says so
+        n = 0
+        while True:
+            got = odom.wait("puzzlebot/odom", n + 50, timeout=60)
+            n = len(got)
+            if any(abs(o["twist"]["twist"]["linear"]["x"] - 0.35) < 0.02 for _, o, _ in got):
+                break
+    finally:
+        odos(endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "0.2")
+        odom.close()
+    refused = odos(endpoint, "param", "set", "localisation", "localisation.kr", "0.1")
+    assert refused.returncode == 2
+    assert "localisation.kr: read once when localisation starts" in refused.stderr
+    # the service refuses too (a client that skips odos's check changes nothing)
+    reply = list(
+        session.get(
+            "puzzlebot/encoder_bridge/set_parameters?key=encoder_bridge.rate_hz;value=5",
+            timeout=5,
+        )
+    )
+    assert reply[0].err is not None and "read once" in reply[0].err.payload.to_string()
+    assert (
+        node_info(session, "puzzlebot", "encoder_bridge")["parameters"]["encoder_bridge"]["rate_hz"]
+        != 5
+    )
+    bad = odos(endpoint, "param", "set", "encoder_bridge", "encoder_bridge.linear_speed", "-1")
+    assert bad.returncode == 2 and "encoder_bridge.linear_speed" in bad.stderr
+    out = tmp_path / "localisation.toml"
+    dump = odos(endpoint, "param", "dump", "localisation", "--out", str(out))
+    assert dump.returncode == 0, dump.stderr
+    running = node_info(session, "puzzlebot", "localisation")["parameters"]
+    read = load_config(str(out), env={}).settings
+    assert read.localisation.kr == running["localisation"]["kr"]
+    assert read.kinematics.wheel_radius == running["kinematics"]["wheel_radius"]
+    assert "[zenoh]" not in out.read_text()  # where the router is belongs to the deployment

@@ -7,7 +7,6 @@ and counted, never trusted, never a traceback."""
 from __future__ import annotations
 
 import math
-import os
 import shutil
 import signal
 import subprocess
@@ -53,7 +52,6 @@ def in_pid_namespace(service: str, endpoint: str, log) -> subprocess.Popen:
         cwd=ROOT,
         stdout=log,
         stderr=subprocess.STDOUT,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
 
 
@@ -180,7 +178,8 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
                     "odos/alive/puzzlebot/encoder_bridge/notanumber",
                     "odos/alive/puzzlebot/localisation/4242",
                     "odos/alive/other/encoder_bridge/not-a-number",
-                    "odos/alive/puzzlebot/encoder_bridge/deadbeef",  # right shape, no answer
+                    # the right shape, from a session that does not answer info
+                    "odos/alive/puzzlebot/encoder_bridge/deadbeefdeadbeef",
                 )
             ]
             thread = threading.Thread(target=flood, daemon=True)
@@ -201,42 +200,37 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
                 for s in recent
             ]
             assert max(errors) < 0.03, max(errors)
-            assert math.dist(pose(recent[0])[:2], pose(recent[-1])[:2]) > 0.02  # moving
+            # and it moves with it (driving or turning on the spot at a corner): not frozen
+            (x0, y0, t0), (x1, y1, t1) = pose(recent[0]), pose(recent[-1])
+            assert (
+                math.hypot(x1 - x0, y1 - y0) > 0.02 or abs(math.remainder(t1 - t0, math.tau)) > 0.05
+            )
 
             nodes = odos_cli("nodes", "-e", endpoint)
             assert nodes.returncode == 0 and "Traceback" not in nodes.stderr, nodes.stderr
             assert "4242" not in nodes.stdout and "notanumber" not in nodes.stdout
             assert "tokens odos did not make ignored" in nodes.stdout
-            deadbeef = [line for line in nodes.stdout.splitlines() if "deadbeef" in line]
+            deadbeef = [line for line in nodes.stdout.splitlines() if "deadbeefdead" in line]
             assert len(deadbeef) == 1 and "no info reply" in deadbeef[0]
             probe = odos_cli("probe", "encoder_bridge", "-e", endpoint)
             assert probe.returncode == 0 and "Traceback" not in probe.stderr, probe.stderr
             none = odos_cli("probe", "localisation", "-e", endpoint, "--ns", "other")
             assert none.returncode == 1 and "Traceback" not in none.stderr
             # odos up joining this router for another robot: the odd tokens do not stop it
-            up = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "odos.cli",
-                    "up",
-                    "--no-router",
-                    "-e",
-                    endpoint,
-                    "--ns",
-                    "other",
-                    "--duration",
-                    "2",
-                    "--log-dir",
-                    str(tmp_path / "up"),
-                    "--startup-timeout",
-                    "120",
-                ],
-                cwd=ROOT,
-                capture_output=True,
-                text=True,
+            up = odos_cli(
+                "up",
+                "--no-router",
+                "-e",
+                endpoint,
+                "--ns",
+                "other",
+                "--duration",
+                "2",
+                "--log-dir",
+                str(tmp_path / "up"),
+                "--startup-timeout",
+                "120",
                 timeout=200,
-                env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
             )
             assert "Traceback" not in up.stderr, up.stderr
             assert up.returncode == 0 and "odos up: router at" in up.stdout, up.stderr
