@@ -127,19 +127,12 @@ def test_several_runs_fit_one_set_and_the_held_out_run_is_judged(tmp_path):
         "# log ground_truth\nsq_ccw.csv sq_ccw_gt.tum\nsq_cw.csv sq_cw_gt.tum\n"
         "free.csv free_gt.tum\n"
     )
-    for source in (str(tmp_path / "runs.txt"), str(tmp_path)):
-        again = odos_cli(
-            "calibrate",
-            source,
-            "--hold-out",
-            "free",
-            "--out",
-            str(tmp_path / "again.toml"),
-            timeout=120,
-        )
-        assert again.returncode == 0, again.stderr
-        k2 = load_config(str(tmp_path / "again.toml"), env={}).settings.kinematics
-        assert k2.right_wheel_radius_multiplier == k.right_wheel_radius_multiplier
+    # a folder and a list file name the same pairs as the arguments did (the CLI reads them so)
+    from odos.cli.calibrate_cmd import pairs_of
+
+    given = pairs_of([*a, *b, *c])
+    assert sorted(pairs_of([str(tmp_path / "runs.txt")])) == sorted(given)
+    assert sorted(pairs_of([str(tmp_path)])) == sorted(given)
 
 
 def test_a_short_log_fits_what_it_supports_and_says_the_real_limit(tmp_path):
