@@ -201,3 +201,62 @@ def test_calibrate_live_stops_the_robot_when_it_leaves_the_safety_box(tmp_path):
     assert not out.exists()
     assert (later["x"], later["y"]) == (last["x"], last["y"])  # it stands
     assert 0.15 <= last["x"] < 0.25  # stopped within a step or two of the box's edge
+
+
+def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
+    """The simulator hung (SIGSTOP) while the robot drives: its ground truth stops; the command
+    stops within --truth-timeout, says so, and writes nothing."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        cmd = Recorder(peer, "puzzlebot/cmd_vel")
+        bridge = group.start_service(
+            "encoder_bridge", "-e", endpoint, "-p", "encoder_bridge.path=none"
+        )
+        group.start_service("localisation", "-e", endpoint)
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        out = tmp_path / "calib.toml"
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+        live = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "odos.cli",
+                "calibrate",
+                "live",
+                "--path",
+                "circles",
+                "--truth",
+                "puzzlebot/ground_truth",
+                "-e",
+                endpoint,
+                "--out",
+                str(out),
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        try:
+            cmd.wait("puzzlebot/cmd_vel", 40, timeout=30)  # it drives
+            bridge.send_signal(signal.SIGSTOP)
+            _, err = live.communicate(timeout=30)
+        finally:
+            bridge.send_signal(signal.SIGCONT)
+            if live.poll() is None:
+                live.kill()
+                live.communicate()
+    assert live.returncode == 2, err
+    assert "stopped: the reference puzzlebot/ground_truth has been silent for" in err
+    assert not out.exists()
+    last = cmd.get("puzzlebot/cmd_vel")[-1][1]
+    assert last["linear"]["x"] == 0.0 and last["angular"]["z"] == 0.0  # the last command: stop
