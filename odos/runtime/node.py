@@ -167,7 +167,9 @@ class TypedPublisher(Generic[M]):
     def put(self, msg: M) -> None:
         if self.bus is not None:
             self.bus.deliver(self.key, msg, self.source)
-        if self._matching[0]:
+        # the listener's flag can lag a subscriber that just appeared (its callback runs on
+        # another thread); Zenoh's own status is current, so a "no" is asked again
+        if self._matching[0] or self._status():
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
         for mirror in self.mirrors:
             mirror.put(msg)
