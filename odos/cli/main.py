@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="odos",
         description="Dead-reckoning localisation for differential-drive robots, "
         "as Zenoh microservices.",
-        epilog="example: odos up --duration 10",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"odos {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -57,7 +57,21 @@ def build_parser() -> argparse.ArgumentParser:
         view_cmd,
     ):
         module.add_parsers(sub)
+    parser.epilog = (
+        "commands: " + ", ".join(" ".join(words) for words in leaf_commands(parser)) + "\n"
+        "(odos COMMAND --help for each)\nexample: odos up --duration 10"
+    )
     return parser
+
+
+def leaf_commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()):
+    """The words of every command that runs (``tf lookup``, ``topic info``, ...)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield prefix
+        return
+    for name, sub in subs[0].choices.items():
+        yield from leaf_commands(sub, (*prefix, name))
 
 
 def main(argv=None) -> int:

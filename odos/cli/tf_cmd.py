@@ -76,8 +76,8 @@ def add_parsers(sub) -> None:
         "like lookupTransform(target, source, time)",
         epilog="example: odos tf lookup odom wheel_left_link --time 0",
     )
-    lk.add_argument("target")
-    lk.add_argument("source")
+    lk.add_argument("target").completer = complete_frames
+    lk.add_argument("source").completer = complete_frames
     lk.add_argument(
         "--time",
         type=float,
@@ -95,8 +95,8 @@ def add_parsers(sub) -> None:
         "tf2_echo)\n  odos tf echo map wheel_left_link --rate 2 --count 5\n"
         "(the pose of TARGET in SOURCE, as tf2_echo SOURCE TARGET)",
     )
-    e.add_argument("source")
-    e.add_argument("target")
+    e.add_argument("source").completer = complete_frames
+    e.add_argument("target").completer = complete_frames
     e.add_argument(
         "positional_rate", nargs="?", type=float, metavar="RATE", help="as tf2_echo's: --rate"
     )
@@ -129,6 +129,22 @@ def add_parsers(sub) -> None:
     c.add_argument("--listen-time", type=float, default=2.0, metavar="S")
     add_zenoh(c, ["tf_tree", "localisation"])
     c.set_defaults(func=check)
+
+
+def complete_frames(prefix: str, parsed_args, **_) -> list[str]:
+    """argcomplete: the frames tf_tree publishes now (its statics, half a second of tf)."""
+    try:
+        _, session, listener = _listener(parsed_args)
+    except Exception:  # completion never prints an error into the user's shell line
+        return []
+    try:
+        time.sleep(0.5)
+        with listener.lock:
+            frames = set(listener.buffer.frames()) | set(listener.buffer.frames().values())
+    finally:
+        listener.close()
+        session.close()
+    return sorted(f for f in frames if f and f.startswith(prefix))
 
 
 def _listener(args):

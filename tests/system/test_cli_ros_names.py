@@ -464,3 +464,31 @@ def test_param_set_changes_a_live_parameter_refuses_the_others_and_dump_reads_ba
     assert read.localisation.kr == running["localisation"]["kr"]
     assert read.kinematics.wheel_radius == running["kinematics"]["wheel_radius"]
     assert "[zenoh]" not in out.read_text()  # where the router is belongs to the deployment
+
+
+def test_completion_offers_live_keys_and_frames(pipeline, tmp_path):
+    """bash completion (argcomplete) asks the router: keys for topic tools, frames for tf."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    endpoint, _, _ = pipeline
+
+    def offered(line: str) -> set[str]:
+        out = tmp_path / "completions"
+        env = {
+            "_ARGCOMPLETE": "1",
+            "_ARGCOMPLETE_STDOUT_FILENAME": str(out),
+            "COMP_LINE": line,
+            "COMP_POINT": str(len(line)),
+            "PATH": "/usr/bin:/bin",
+        }
+        subprocess.run(
+            [sys.executable, "-m", "odos.cli"], cwd=ROOT, env=env, timeout=60, capture_output=True
+        )
+        return set(out.read_text().replace("\x0b", " ").split())
+
+    assert offered(f"odos topic echo -e {endpoint} /puzzlebot/od") == {"/puzzlebot/odom"}
+    frames = offered(f"odos tf echo -e {endpoint} map ")
+    assert {"base_footprint", "odom", "wheel_left_link"} <= frames

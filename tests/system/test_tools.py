@@ -282,38 +282,13 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     assert max(len(f) for f in frames[11]) < 2000
 
 
-@pytest.mark.parametrize(
-    "command",
-    [
-        ["up"],
-        ["router"],
-        ["replay"],
-        ["eval"],
-        ["tf", "echo"],
-        ["tf", "tree"],
-        ["tf", "check"],
-        ["topic", "list"],
-        ["topic", "echo"],
-        ["topic", "hz"],
-        ["topic", "pub"],
-        ["nodes"],
-        ["probe"],
-        ["config", "show"],
-        ["record"],
-        ["play"],
-        ["plot"],
-        ["view"],
-        ["calibrate"],
-        ["certs"],
-        ["set-pose"],
-        ["tf", "lookup"],
-        ["topic", "info"],
-        ["bag", "info"],
-        ["param", "get"],
-        ["umbmark"],
-        ["calibrate", "umbmark"],
-    ],
-)
+def _every_command():
+    from odos.cli.main import build_parser, leaf_commands
+
+    return [list(words) for words in leaf_commands(build_parser())] + [["calibrate", "umbmark"]]
+
+
+@pytest.mark.parametrize("command", _every_command(), ids=" ".join)
 def test_every_command_has_help_with_an_example(command):
     proc = odos_cli(*command, "--help", timeout=30)
     assert proc.returncode == 0

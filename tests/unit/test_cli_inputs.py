@@ -136,3 +136,34 @@ def test_replay_imu_turns_the_fusion_on_or_refuses_saying_how(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--imu" in err and "drop one (--imu turns the gyro fusion on)" in err
     assert not (tmp_path / "x.tum").exists()
+
+
+def test_readme_table_and_odos_help_list_every_command_of_the_parser():
+    import subprocess
+    import sys
+
+    from odos.cli.main import leaf_commands
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text()
+    table = readme[readme.index("## Commands") :].split("\n\n")[1]
+    rows = [line for line in table.splitlines() if line.startswith("| `odos ")]
+    commands = [" ".join(words) for words in leaf_commands(build_parser())]
+
+    def row_of(command: str) -> list[str]:
+        head = f"| `odos {command}"
+        return [r for r in rows if r.startswith(head) and r[len(head)] in " `"]
+
+    missing = [c for c in commands if not row_of(c)]
+    assert not missing, f"README's command table lacks {missing}"
+    # and every row is a command the parser has
+    assert all(any(row in row_of(c) for c in commands) for row in rows)
+    help_text = subprocess.run(
+        [sys.executable, "-m", "odos.cli", "--help"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    ).stdout
+    listed = help_text[help_text.index("commands: ") :].split("\n")[0]
+    assert [c.strip() for c in listed[len("commands: ") :].split(",")] == commands
