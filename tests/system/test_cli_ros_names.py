@@ -468,11 +468,6 @@ def test_param_set_changes_a_live_parameter_refuses_the_others_and_dump_reads_ba
 
 def test_completion_offers_live_keys_and_frames(pipeline, tmp_path):
     """bash completion (argcomplete) asks the router: keys for topic tools, frames for tf."""
-    import subprocess
-    import sys
-
-    from conftest import ROOT
-
     endpoint, _, _ = pipeline
 
     def offered(line: str) -> set[str]:
@@ -484,9 +479,7 @@ def test_completion_offers_live_keys_and_frames(pipeline, tmp_path):
             "COMP_POINT": str(len(line)),
             "PATH": "/usr/bin:/bin",
         }
-        subprocess.run(
-            [sys.executable, "-m", "odos.cli"], cwd=ROOT, env=env, timeout=60, capture_output=True
-        )
+        odos_cli(env=env)
         return set(out.read_text().replace("\x0b", " ").split())
 
     assert offered(f"odos topic echo -e {endpoint} /puzzlebot/od") == {"/puzzlebot/odom"}

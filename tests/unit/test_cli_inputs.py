@@ -139,8 +139,7 @@ def test_replay_imu_turns_the_fusion_on_or_refuses_saying_how(tmp_path, capsys):
 
 
 def test_readme_table_and_odos_help_list_every_command_of_the_parser():
-    import subprocess
-    import sys
+    from conftest import odos_cli
 
     from odos.cli.main import leaf_commands
 
@@ -158,12 +157,6 @@ def test_readme_table_and_odos_help_list_every_command_of_the_parser():
     assert not missing, f"README's command table lacks {missing}"
     # and every row is a command the parser has
     assert all(any(row in row_of(c) for c in commands) for row in rows)
-    help_text = subprocess.run(
-        [sys.executable, "-m", "odos.cli", "--help"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    ).stdout
+    help_text = odos_cli("--help").stdout
     listed = help_text[help_text.index("commands: ") :].split("\n")[0]
     assert [c.strip() for c in listed[len("commands: ") :].split(",")] == commands
