@@ -81,14 +81,21 @@ def test_nodes_with_their_info(modes):
     plain, secure = both(modes, "nodes")
     for out in (plain, secure):
         assert "(no info reply)" not in out
-    rows = [
-        {s: r for s, *r in (line.split()[1:] for line in out.splitlines()[1:])}
-        for out in (plain, secure)
-    ]
+    rows = []
+    for out in (plain, secure):
+        header, *lines = out.splitlines()
+        names = header.split()
+        rows.append(
+            {
+                dict(zip(names, line.split(), strict=False))["SERVICE"]: line.split()
+                for line in lines
+            }
+        )
+        version = names.index("VERSION")
     assert set(rows[0]) == set(rows[1]) == {*SERVICES, "router"}
     for service in SERVICES:  # the same version, and counters present in both
-        assert rows[0][service][2] == rows[1][service][2], service
-        assert len(rows[1][service]) > 4, (service, rows[1][service])
+        assert rows[0][service][version] == rows[1][service][version], service
+        assert len(rows[1][service]) > len(names) - 1, (service, rows[1][service])
 
 
 def test_param_list_and_get(modes):
