@@ -164,8 +164,15 @@ def router_config(
                 },
             }
         },
-        "access_control": acl(grants(robots, settings)),
+        "access_control": acl(_grants(robots, settings)),
     }
+
+
+def _grants(robots, settings):
+    try:
+        return grants(robots, settings)
+    except ValueError as exc:  # a key of the contract with no owner: no ACL can be made
+        raise CertError(str(exc)) from None
 
 
 def _load_ca(ca_dir: Path):
