@@ -19,6 +19,10 @@ from ..config import ConfigError, ZenohParameters
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/[^/\s].*$")
 
 
+#: How often a session tries to reach its router again after losing it (ms).
+CONNECT_RETRY = {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}
+
+
 def zenoh_config(
     p: ZenohParameters,
     mode: str | None = None,
@@ -52,6 +56,10 @@ def zenoh_config(
         if listen:
             conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(p.multicast_scouting))
+        if not p.config:  # a config file says for itself how to retry
+            # a restarted router is found again within a second (Zenoh's default backs off to
+            # 4 s between attempts, which made each router restart an outage of 10 s or more)
+            conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
         if timestamping:
             conf.insert_json5(
                 "timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True})
