@@ -12,16 +12,14 @@
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
 import psutil
 import pytest
-from conftest import ROOT, Recorder, client, free_port
+from conftest import Recorder, client, free_port, odos_popen
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(400)]
 
@@ -32,24 +30,17 @@ class Up:
     def __init__(self, log_dir, port: int | None = None):
         self.endpoint = f"tcp/127.0.0.1:{port or free_port()}"
         self.log_dir = log_dir
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "odos.cli",
-                "up",
-                "-l",
-                self.endpoint,
-                "--log-dir",
-                str(log_dir),
-                "--startup-timeout",
-                "120",
-            ],
-            cwd=ROOT,
+        self.proc = odos_popen(
+            "up",
+            "-l",
+            self.endpoint,
+            "--log-dir",
+            str(log_dir),
+            "--startup-timeout",
+            "120",
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
         )
         self.errors: list[str] = []
         threading.Thread(target=self._read_errors, daemon=True).start()

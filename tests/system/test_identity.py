@@ -7,7 +7,6 @@ and counted, never trusted, never a traceback."""
 from __future__ import annotations
 
 import math
-import os
 import shutil
 import signal
 import subprocess
@@ -53,7 +52,6 @@ def in_pid_namespace(service: str, endpoint: str, log) -> subprocess.Popen:
         cwd=ROOT,
         stdout=log,
         stderr=subprocess.STDOUT,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
     )
 
 
@@ -219,29 +217,20 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
             none = odos_cli("probe", "localisation", "-e", endpoint, "--ns", "other")
             assert none.returncode == 1 and "Traceback" not in none.stderr
             # odos up joining this router for another robot: the odd tokens do not stop it
-            up = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "odos.cli",
-                    "up",
-                    "--no-router",
-                    "-e",
-                    endpoint,
-                    "--ns",
-                    "other",
-                    "--duration",
-                    "2",
-                    "--log-dir",
-                    str(tmp_path / "up"),
-                    "--startup-timeout",
-                    "120",
-                ],
-                cwd=ROOT,
-                capture_output=True,
-                text=True,
+            up = odos_cli(
+                "up",
+                "--no-router",
+                "-e",
+                endpoint,
+                "--ns",
+                "other",
+                "--duration",
+                "2",
+                "--log-dir",
+                str(tmp_path / "up"),
+                "--startup-timeout",
+                "120",
                 timeout=200,
-                env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
             )
             assert "Traceback" not in up.stderr, up.stderr
             assert up.returncode == 0 and "odos up: router at" in up.stdout, up.stderr

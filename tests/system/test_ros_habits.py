@@ -8,27 +8,21 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, odos_cli, wait_routed
+from conftest import ROOT, cli_env, odos_cli, odos_popen, wait_routed
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
 
 def test_hz_says_no_new_messages_when_the_publisher_stops(pipeline):
     endpoint, session, _ = pipeline
-    hz = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "odos.cli",
-            "topic",
-            "hz",
-            "test/beat",
-            "--count",
-            "5",
-            "-e",
-            endpoint,
-        ],
-        cwd=ROOT,
+    hz = odos_popen(
+        "topic",
+        "hz",
+        "test/beat",
+        "--count",
+        "5",
+        "-e",
+        endpoint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -147,6 +141,7 @@ def test_errors_are_one_line_without_rust_paths_or_broken_pipes(pipeline):
         f"{sys.executable} -m odos.cli topic echo puzzlebot/odom -e {endpoint} | head -1",
         shell=True,
         cwd=ROOT,
+        env=cli_env(),
         capture_output=True,
         text=True,
         timeout=30,
