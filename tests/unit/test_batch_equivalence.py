@@ -7,6 +7,7 @@ their status codes, every counter, and every column (pose, twist, covariance).""
 import math
 
 import numpy as np
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -102,7 +103,7 @@ def logs(draw):
     return WheelLog(kind, t, right, left), local, kin
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))  # all 300 under --hypothesis-profile=full
 @given(case=logs())
 def test_batch_engine_equals_per_sample_engine(case):
     log, local, kin = case

@@ -213,7 +213,7 @@ def test_a_real_gear_ratio_is_accepted_in_every_source(tmp_path):
 #: What each service reads, and so all its --help offers (besides zenoh and the top-level keys).
 SERVICE_SECTIONS = {
     "encoder_bridge": {"kinematics", "frames", "encoder_bridge", "ros2"},
-    "localisation": {"kinematics", "frames", "localisation", "ros2"},
+    "localisation": {"kinematics", "frames", "localisation", "encoder_bridge.source", "ros2"},
     "tf_tree": {"frames", "tf_tree", "ros2"},
     "joint_states": {"kinematics", "localisation.wheel_angle_wrap", "joint_states", "ros2"},
     "router": {"router"},
