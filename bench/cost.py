@@ -149,8 +149,8 @@ def measure(
             )
         tx, rx = session(tx_endpoint), session(endpoint)
         try:
-            if wanted:
-                g.wait_alive(rx, "*", wanted, timeout=300, count=1 if layout == "relay" else n)
+            if wanted:  # by counting tokens: the baseline tree's token keys may differ
+                wait_tokens(g, rx, 1 + (1 if layout == "relay" else len(wanted) * n))  # + router
             if layout == "raw2":  # until the robot's router routes to the unit's subscriber
                 wait_matching(tx_endpoint, "robot0/wheels", rx)
             received = [0]
@@ -220,6 +220,17 @@ def measure(
         "total_us": sum(per_role.values()),
         "load": os.getloadavg()[0],
     }
+
+
+def wait_tokens(g: ServiceGroup, rx, count: int, timeout: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        g.check_running()
+        replies = list(rx.liveliness().get("odos/alive/**", timeout=2.0))
+        if sum(r.ok is not None for r in replies) >= count:
+            return
+        time.sleep(0.2)
+    raise TimeoutError(f"fewer than {count} liveliness tokens after {timeout:.0f} s")
 
 
 def wait_matching(endpoint: str, key: str, rx, timeout: float = 30.0) -> None:

@@ -592,7 +592,11 @@ class Node:
 
     def unique(self, namespaces) -> bool:
         """Whether no other live instance of this service (a token whose session answers info)
-        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns."""
+        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns.
+        Routers are exempt: a robot's router joined to the unit's (router.connect) is a second
+        router of the same system by design, and sees the other's token."""
+        if self.service == "router":
+            return True
         for ns in namespaces:
             if ns in self._checked_unique:
                 continue
