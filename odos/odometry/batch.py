@@ -51,9 +51,8 @@ def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
         if kind == "reject":
             counters["rejected"] += 1
             continue
-        if kind == "reset":
-            counters["resets"] += 1
-            starts.append(len(keep))
+        if kind == "reset":  # a jump back: its resync rule is sequential
+            raise _NotVectorisable
         keep.append(i)
         gaps.append(kind == "gap" and len(keep) - 1 != starts[-1])
         last = t[i]

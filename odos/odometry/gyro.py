@@ -41,11 +41,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from .parameters import LocalisationParameters
+from .stamps import StreamClock
 
 #: the scale's random walk, 1/sqrt(s): tiny (a scale drifts with temperature only), not zero, so
 #: the filter never becomes certain of it
 SCALE_RANDOM_WALK = 1e-5
 RATE_SMOOTHING_S = 0.2  # s
+#: fusion is reported as begun or lost only after the new state held this long (s, by the
+#: wheels' stamps): one late gyro sample under CPU load is no "lost"/"began" pair of log lines
+FUSION_HOLD_S = 0.5
+#: a gyro whose bias jumped: the wheels and the gyro disagree in every quarter of this window
+#: (s), all the same way, beyond 3 sigma each. A slip is shorter than a quarter-window pair
+#: (the simulator's: 0.3 s), so it never looks like one.
+BIAS_JUMP_WINDOW_S = 1.0
+_QUARTERS = 4
 
 
 @dataclass(frozen=True)
@@ -54,9 +63,11 @@ class HeadingStep:
     fused: bool  # the gyro covered the interval
     slip: bool = False  # the wheels disagreed beyond the gate: the gyro alone moved the heading
     innovation: float = 0.0  # rad, wheels minus gyro prediction
-    #: "fusing" when the gyro covers an interval again (or for the first time), "lost" when it
-    #: stops covering them after it did, else ""
+    #: "fusing" when the gyro covers the intervals again (or for the first time), "lost" when it
+    #: stops covering them after it did (both after FUSION_HOLD_S), "bias jump" when the gyro's
+    #: bias was re-learnt, else ""
     event: str = ""
+    bias_jump: float = 0.0  # rad/s, what the re-learnt bias moved by
 
 
 class GyroHeadingFilter:
@@ -86,7 +97,16 @@ class GyroHeadingFilter:
         ):
             self._P[i][i] = v
         self.samples.clear()
-        self.fusing: bool | None = None  # None until the first interval
+        self.fusing: bool | None = None  # None until the first interval (reported state)
+        self._covered: bool | None = None  # whether the last interval was covered
+        self._covered_since = 0.0  # s (wheel stamp) when that began
+        self._window: deque = deque()  # (t1, innovation, wheels - applied, variance) per step
+        self.clock = StreamClock(
+            c.clock_tolerance, c.resync_samples, c.time_jump_reset, c.max_gap, name="gyro stamp"
+        )
+        self.clock_offset: float | None = None  # s, the gyro's clock minus the wheels'
+        self._arrivals = 0  # gyro samples offered since fusion was last reported
+        self._clock_refusals = 0  # of them, refused as off the wheels' clock
 
     def set_heading_variance(self, variance: float) -> None:
         """The heading was set from outside (set_pose): its variance, no correlation left."""
@@ -115,8 +135,23 @@ class GyroHeadingFilter:
 
     # --- gyro samples -----------------------------------------------------------------------
 
-    def add_gyro(self, t: float, rate: float) -> str:
-        """One yaw-rate sample (s, rad/s); returns why it was refused, or ''."""
+    def add_gyro(
+        self,
+        t: float,
+        rate: float,
+        wheel_stamp: float | None = None,
+        received: float | None = None,
+        wheel_offset: float | None = None,
+    ) -> str:
+        """One yaw-rate sample (s, rad/s); returns why it was refused, or ''.
+
+        Its clock is checked against the wheels': ``wheel_stamp`` the newest wheel stamp seen
+        (a gyro stamp more than clock_tolerance + imu_max_delay ahead of it is refused: it
+        would "cover" wheel stamps it never measured), and live ``received`` (its receipt time)
+        with ``wheel_offset`` (the wheels' stamp minus receipt time): the gyro's clock offset
+        from the wheels', refused beyond clock_tolerance. Then the one time policy
+        (odos.odometry.stamps) on its own stream: no single stamp locks it."""
+        self._arrivals += 1
         for name, value in (("stamp", t), ("angular_velocity.z", rate)):
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 return f"{name} is not finite: {value!r}"
@@ -125,13 +160,50 @@ class GyroHeadingFilter:
                 f"angular_velocity.z {rate:.4g} rad/s beyond max_gyro_rate "
                 f"{self.cfg.max_gyro_rate:g}"
             )
-        if self.samples and t <= self.samples[-1][0]:
-            last = self.samples[-1][0]
-            return (
-                "duplicate stamp" if t == last else f"out-of-order stamp ({t - last:.6f} s behind)"
+        tol = self.cfg.clock_tolerance
+        if received is not None and wheel_offset is not None:
+            offset = (t - received) - wheel_offset
+            self.clock_offset = (
+                offset
+                if self.clock_offset is None
+                else self.clock_offset + 0.05 * (offset - self.clock_offset)
             )
+            if abs(offset) > tol:
+                self._clock_refusals += 1
+                self.counters["off the wheels' clock"] += 1
+                return (
+                    f"gyro stamp {t:.3f} s is {offset:+.3f} s off the wheels' clock "
+                    f"(clock_tolerance {tol:g} s)"
+                )
+        if wheel_stamp is not None and t - wheel_stamp > tol + self.cfg.imu_max_delay:
+            self._clock_refusals += 1
+            self.counters["off the wheels' clock"] += 1
+            return (
+                f"gyro stamp {t:.3f} s is {t - wheel_stamp:+.3f} s ahead of the wheels' newest "
+                f"stamp (clock_tolerance {tol:g} s)"
+            )
+        verdict = self.clock.check(t, received)
+        if verdict.kind == "refused":
+            return verdict.reason
+        if verdict.kind == "resync":  # a restarted gyro: its old samples are another clock
+            self.samples.clear()
+            self.counters["resynchronised"] += 1
         self.samples.append((float(t), float(rate)))
         return ""
+
+    def diagnosis(self, wheel_stamp: float | None) -> str:
+        """Why no gyro sample covers the wheels' stamp: late, stopped, or on another clock."""
+        newest = self.covered_until()
+        lag = None if newest is None or wheel_stamp is None else wheel_stamp - newest
+        where = "none" if newest is None else f"{newest:.3f}"
+        if self._clock_refusals or (
+            lag is not None and self._arrivals and abs(lag) > (self.cfg.clock_tolerance)
+        ):
+            off = "" if self.clock_offset is None else f", {self.clock_offset:+.3f} s"
+            return f"on another clock (newest gyro stamp {where}{off} off the wheels')"
+        if self._arrivals:
+            return f"late (newest gyro stamp {where}, {lag or 0.0:.3f} s behind the wheels')"
+        return f"stopped (no gyro sample since {where})"
 
     def covered_until(self) -> float | None:
         return self.samples[-1][0] if self.samples else None
@@ -174,11 +246,12 @@ class GyroHeadingFilter:
         noise over it (rad^2), the variance of one reading's quantisation (rad^2: a tick of each
         wheel) and whether any tick changed (if none did, the quantisation error is the same at
         both ends and cancels exactly: standing still is an exact "no turn")."""
+        self._quantisation = quantisation
         g = self.integral(t0, t1)
         if g is None:
-            return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels + 2 * quantisation)
-        event = "" if self.fusing is True else "fusing"
-        self.fusing = True
+            event = self._report(False, t1)
+            return self._wheels_alone(t1 - t0, dtheta_wheels, var_wheels + 2 * quantisation, event)
+        event = self._report(True, t1)
         c = self.cfg
         dt = t1 - t0
         k = c.gyro_scale * (1.0 + self.s)
@@ -222,23 +295,90 @@ class GyroHeadingFilter:
             self.counters["slip rejected"] += 1
             self._P = [row[:4] for row in A[:4]]
             self.e = e_now
-            return HeadingStep(predicted, fused=True, slip=True, innovation=innovation, event=event)
-        gain = [h / innovation_var for h in h_a]
-        self.b += gain[1] * innovation
-        self.s += gain[2] * innovation
-        self.e = e_now + gain[3] * innovation
-        # P - K S K^T, with K S = (H A)^T: symmetric by construction
-        self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
-        self.counters["fused"] += 1
+            step = HeadingStep(predicted, fused=True, slip=True, innovation=innovation, event=event)
+        else:
+            gain = [h / innovation_var for h in h_a]
+            self.b += gain[1] * innovation
+            self.s += gain[2] * innovation
+            self.e = e_now + gain[3] * innovation
+            # P - K S K^T, with K S = (H A)^T: symmetric by construction
+            self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
+            self.counters["fused"] += 1
+            step = HeadingStep(
+                predicted + gain[0] * innovation, fused=True, innovation=innovation, event=event
+            )
+        return self._bias_jump(t1, dt, k, innovation, dtheta_wheels, var_wheels, step)
+
+    def _bias_jump(self, t1, dt, k, innovation, dtheta_wheels, var_wheels, step) -> HeadingStep:
+        """The gyro's bias jumped if the wheels and the gyro disagree persistently: in every
+        quarter of the last BIAS_JUMP_WINDOW_S, the same way, beyond 3 sigma of what the wheels'
+        noise, the quantisation and the gyro's noise explain. Then the wheels are believed:
+        the bias is re-learnt from the disagreement (its variance widened by it) and the heading
+        the gyro moved wrongly over the window is given back to the wheels'."""
+        c = self.cfg
+        w = self._window
+        w.append((t1, innovation, dtheta_wheels - step.dtheta, var_wheels, dt))
+        while w and t1 - w[0][0] > BIAS_JUMP_WINDOW_S:
+            w.popleft()
+        span = t1 - w[0][0] + w[0][4]
+        if span < BIAS_JUMP_WINDOW_S * 0.999 or len(w) < 2 * _QUARTERS:
+            return step
+        quarter = BIAS_JUMP_WINDOW_S / _QUARTERS
+        start = t1 - BIAS_JUMP_WINDOW_S
+        sums = [0.0] * _QUARTERS
+        variances = [0.0] * _QUARTERS
+        for t, innov, _, var, _ in w:
+            i = min(int((t - start) / quarter), _QUARTERS - 1)
+            sums[i] += innov
+            variances[i] += var
+        floor = 2 * self._quantisation + c.gyro_noise_density**2 * quarter / (k * k)
+        floor += self._P[1][1] * quarter * quarter
+        sign = math.copysign(1.0, sums[0])
+        for total, var in zip(sums, variances, strict=True):
+            if total * sign <= 0 or total * total <= 9.0 * (var + floor):
+                return step
+        total = sum(x[1] for x in w)
+        jump = -k * total / span  # rad/s of gyro reading: what the bias moved by
+        given_back = sum(x[2] for x in w)
+        self.b += jump
+        self._P[1][1] += jump * jump
+        for i in (0, 2, 3):
+            self._P[1][i] = self._P[i][1] = 0.0
+        w.clear()
+        self.counters["bias re-learnt"] += 1
         return HeadingStep(
-            predicted + gain[0] * innovation, fused=True, innovation=innovation, event=event
+            step.dtheta + given_back,
+            fused=True,
+            slip=step.slip,
+            innovation=step.innovation,
+            event=step.event or "bias jump",
+            bias_jump=jump,
         )
 
-    def _wheels_alone(self, dt: float, dtheta_wheels: float, var_wheels: float) -> HeadingStep:
-        event = "lost" if self.fusing is True else ""
-        if event:
+    def _report(self, covered: bool, t1: float) -> str:
+        """Fusion begins or ends with hysteresis: the reported state changes (and an event is
+        returned) only once the new state has held FUSION_HOLD_S of the wheels' time."""
+        if covered != self._covered:
+            self._covered, self._covered_since = covered, t1
+        if (
+            covered == self.fusing
+            or t1 - self._covered_since < FUSION_HOLD_S
+            and not (covered and self.fusing is None)
+        ):
+            return ""
+        before, self.fusing = self.fusing, covered
+        self._arrivals = self._clock_refusals = 0
+        if covered:
+            return "fusing"
+        if before:
             self.counters["lost"] += 1
-        self.fusing = False
+            return "lost"
+        return ""
+
+    def _wheels_alone(
+        self, dt: float, dtheta_wheels: float, var_wheels: float, event: str = ""
+    ) -> HeadingStep:
+        self._window.clear()  # a bias jump is judged on consecutive fused intervals
         self.counters["wheels alone"] += 1
         self._P[0][0] += var_wheels
         self._P[1][1] += self.cfg.gyro_bias_random_walk**2 * dt

@@ -15,7 +15,8 @@ Rules (the ones diff_drive_controller gets wrong are marked *):
 - With speeds (or twist), a gap longer than ``max_gap`` is reported and not bridged by a guess.
 - Non-finite values, dt <= 0 (duplicates, out of order) and dt < ``min_dt`` are rejected and
   counted; the state is unchanged. A stamp more than ``time_jump_reset`` behind the last one is
-  a restarted source: the state resets to the initial pose.
+  refused too; ``resync_samples`` of them in a row that agree with each other are a restarted
+  source, which resynchronises with the pose kept (odos.odometry.stamps: the one time policy).
 - Integration does not depend on any velocity command.*
 - The heading is wrapped to [-pi, pi).*
 """
@@ -52,7 +53,9 @@ class Update:
     gap: bool = False  # the interval was longer than max_gap
     resync: bool = False  # a new stream became the reference (the pose was kept)
     slip: bool = False  # the gyro gate refused the wheels' turn over this interval
-    gyro_event: str = ""  # "fusing" or "lost": the gyro began or stopped covering the intervals
+    #: "fusing" or "lost": the gyro began or stopped covering the intervals; "bias jump"
+    gyro_event: str = ""
+    bias_jump: float = 0.0  # rad/s: the gyro's bias was re-learnt, moved by this
 
 
 def corrected_twist(v, w, cfg: LocalisationParameters):
@@ -64,7 +67,7 @@ def classify_interval(dt: float, cfg: LocalisationParameters) -> tuple[str, str]
     """What a sample dt (s) after the last accepted one means: ('reset'|'reject'|'gap'|'ok',
     reason). Shared by the per-sample and the vectorised paths."""
     if dt < -cfg.time_jump_reset:
-        return "reset", f"time jumped back by {-dt:.3f} s: state reset"
+        return "reset", f"time jumped back by {-dt:.3f} s"
     if dt == 0:
         return "reject", "duplicate stamp"
     if dt < 0:
@@ -121,6 +124,10 @@ class WheelOdometry:
         self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
         self._candidates: list = []  # refused samples that may be a new stream
         self._wheel_speed_smoothed = (0.0, 0.0)  # rad/s, |speed| of each wheel, low-passed
+        #: rad: each wheel's angle turned, summed over the accepted increments (what
+        #: joint_states publishes: one wheel-position rule for both services)
+        self.wheel_angles = (0.0, 0.0)
+        self.wheel_speeds = (0.0, 0.0)  # rad/s, each wheel over the last interval
         #: the source instance the reference belongs to (an encoder_bridge's instance id; None:
         #: samples that name none) and whether this process has seen it continue the reference
         #: (a restored reference is not confirmed until that same instance sends again)
@@ -277,8 +284,8 @@ class WheelOdometry:
         if getattr(self, ref_name) is None:
             return self._reference(t, **{ref_name: reading})
         kind, reason = classify_interval(t - self.stamp, self.cfg)
-        if kind == "reset":
-            return self._reset_and_reference(t, reason, **{ref_name: reading})
+        if kind == "reset":  # one stamp never resets: a run of them is a restarted source
+            return self._candidate(t, reason, {ref_name: reading}, increments=increments)
         if kind == "reject":
             return self._reject(reason)
         dr, dl = increments(getattr(self, ref_name))
@@ -309,8 +316,8 @@ class WheelOdometry:
             return self._reference(t, _pending_speeds=now)
         dt = t - self.stamp
         kind, reason = classify_interval(dt, self.cfg)
-        if kind == "reset":
-            return self._reset_and_reference(t, reason, _pending_speeds=now)
+        if kind == "reset":  # one stamp never resets: a run of them is a restarted source
+            return self._candidate(t, reason, {"_pending_speeds": now})
         if kind == "reject":
             return self._reject(reason)
         applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
@@ -330,12 +337,27 @@ class WheelOdometry:
         wr, wl = self.kin.wheel_increment(v, w)
         return self.update_speeds(t, wr, wl, received)
 
-    def add_gyro(self, t: float, rate: float) -> str:
+    def add_gyro(
+        self,
+        t: float,
+        rate: float,
+        wheel_stamp: float | None = None,
+        received: float | None = None,
+    ) -> str:
         """One gyro yaw-rate sample (s, rad/s) on the wheels' clock (localisation.time_offset
-        applies to it too: one robot, one clock); returns why it was refused, or ''."""
+        applies to it too: one robot, one clock); returns why it was refused, or ''.
+        ``wheel_stamp``: the newest wheel stamp seen; ``received`` (live): when the sample
+        arrived. Both check the gyro's clock against the wheels' (GyroHeadingFilter.add_gyro)."""
         if self.gyro is None:
             return "localisation.imu_fusion is off"
-        reason = self.gyro.add_gyro(t + self.cfg.time_offset, rate)
+        off = self.cfg.time_offset
+        reason = self.gyro.add_gyro(
+            t + off,
+            rate,
+            None if wheel_stamp is None else wheel_stamp + off,
+            received,
+            self._offset if received is not None else None,
+        )
         if reason:
             self.counters["gyro rejected"] += 1
         return reason
@@ -443,6 +465,7 @@ class WheelOdometry:
                 resync=True,
                 slip=update.slip,
                 gyro_event=update.gyro_event,
+                bias_jump=update.bias_jump,
             )
         update = self._reference(t, reason=reason, **reading)
         return Update(update.status, update.reason, resync=True)
@@ -484,11 +507,6 @@ class WheelOdometry:
             setattr(self, name, value)
         return Update(Status.REFERENCE, reason, reset=reset)
 
-    def _reset_and_reference(self, t, reason, **reading) -> Update:
-        self.counters["resets"] += 1
-        self.reset()
-        return self._reference(t, reason=reason, reset=True, **reading)
-
     def _integrate(self, t: float, dphi_r: float, dphi_l: float, kind: str, reason: str) -> Update:
         dt = t - self.stamp
         dphi_r, dphi_l = float(dphi_r), float(dphi_l)
@@ -524,6 +542,8 @@ class WheelOdometry:
         self.x += dx
         self.y += dy
         self.theta = wrap_angle(self.theta + dth)
+        self.wheel_angles = (self.wheel_angles[0] + dphi_r, self.wheel_angles[1] + dphi_l)
+        self.wheel_speeds = (dphi_r / dt, dphi_l / dt)
         self.distance += abs(ds)
         window = self._window
         window.append((ds, dth, dt))
@@ -553,6 +573,7 @@ class WheelOdometry:
             gap=kind == "gap",
             slip=heading.slip,
             gyro_event=heading.event,
+            bias_jump=heading.bias_jump,
         )
 
 
@@ -610,8 +631,13 @@ def integrate_samples(
         for sample in samples:
             # what the live service has received by the time this wheel sample is due: the gyro
             # up to its stamp plus the longest wait (a gyro that arrives later is not waited for)
-            while nxt is not None and nxt[0] <= sample[0] + odo.cfg.imu_max_delay:
-                if not odo.add_gyro(*nxt):
+            # (a gyro stamp far ahead of the wheels is offered now, when it would arrive, and
+            # refused: it must not hold back the gyro samples after it)
+            while nxt is not None and (
+                nxt[0] <= sample[0] + odo.cfg.imu_max_delay
+                or nxt[0] > sample[0] + odo.cfg.imu_max_delay + odo.cfg.clock_tolerance
+            ):
+                if not odo.add_gyro(*nxt, wheel_stamp=sample[0]):
                     for ready in pairing.offer_gyro():
                         integrate(ready)
                 nxt = next(gyro, None)

@@ -10,8 +10,11 @@ from __future__ import annotations
 import logging
 import math
 
+import msgspec
+
 from odos.config import Settings
-from odos.odometry import DiffDriveKinematics, tick_difference, wrap_angle
+from odos.odometry import DiffDriveKinematics, Status, WheelOdometry
+from odos.odometry.stamps import REFUSED, RESYNC, StreamClock
 from odos.tf import RobotModel, UrdfError
 from schemas import Header, JointState, Odometry, WheelEncoders
 
@@ -37,40 +40,47 @@ class WheelJoints:
         self.kinematics = settings.kinematics
         self.angle_wrap = settings.localisation.wheel_angle_wrap
         self.measured = False  # positions come from the encoders (then odom is not integrated)
-        self._last_reading: tuple | None = None  # (kind, right, left, stamp ns)
+        # localisation's own wheel-position rules (no gyro: joint_states needs no heading)
+        loc = msgspec.structs.replace(settings.localisation, imu_fusion="off")
+        self.wheels = WheelOdometry(loc, settings.kinematics)
+        self._origin = [0.0, 0.0]  # rad, the first reading's angles
+        self.odom_clock = StreamClock(
+            loc.clock_tolerance,
+            loc.resync_samples,
+            loc.time_jump_reset,
+            max(loc.max_gap, 1.0),
+            name="odom stamp",
+        )
 
-    def from_wheels(self, msg: WheelEncoders) -> JointState | None:
+    def from_wheels(self, msg: WheelEncoders, received: float | None = None) -> JointState | None:
         """Measured positions (rad) and speeds (rad/s) of an encoder sample; None when the
-        sample has speeds only (positions then come from the odometry)."""
+        sample has speeds only (positions then come from the odometry). The rules (reference,
+        counter and angle wrap, plausibility, resync, the time policy) are localisation's own:
+        the same WheelOdometry, whose wheel_angles sum the increments it accepts."""
         if msg.right_ticks is not None and msg.left_ticks is not None:
             kind, reading = "ticks", (msg.right_ticks, msg.left_ticks)
         elif msg.right_angle is not None and msg.left_angle is not None:
             kind, reading = "angles", (msg.right_angle, msg.left_angle)
         else:
             return None
-        ns = msg.header.stamp.to_nanoseconds()
-        last = self._last_reading
-        if last is None or last[0] != kind or ns <= last[3]:
-            if last is not None and ns <= last[3]:
-                self.warnings.append(
-                    f"time moved backwards ({ns / 1e9:.3f} s): wheel positions re-referenced"
-                )
-            start = self._angles(kind, reading, None) if last is None else self.position
-            self.position = list(start)
-            speeds = (msg.right_speed or 0.0, msg.left_speed or 0.0)
+        o = self.wheels
+        first = o.stamp is None and not self.measured
+        t = msg.header.stamp.to_sec()
+        if kind == "ticks":
+            u = o.update_ticks(t, reading[0], reading[1], received)
         else:
-            step = self._angles(kind, reading, last)
-            dt = (ns - last[3]) / 1e9
-            speeds = tuple(d / dt for d in step)
-            for name, speed in zip(("right", "left"), speeds, strict=False):
-                if abs(speed) > self.max_wheel_speed:
-                    raise ValueError(
-                        f"implausible {name} wheel: {speed:.4g} rad/s (max_wheel_speed "
-                        f"{self.max_wheel_speed:g})"
-                    )
-            self.position = [p + d for p, d in zip(self.position, step, strict=False)]
-        self._last_reading = (kind, *reading, ns)
+            u = o.update_angles(t, float(reading[0]), float(reading[1]), received)
+        if u.status is Status.REJECTED:
+            raise ValueError(u.reason)
+        if first:  # the first reading is where the wheels are: positions from the encoders
+            per = 2 * math.pi / self.kinematics.ticks_per_revolution if kind == "ticks" else 1.0
+            self._origin = [reading[0] * per, reading[1] * per]
+        if u.resync:
+            self.warnings.append(f"wheel positions re-referenced ({u.reason})")
         self.measured = True
+        moved = u.status is Status.INTEGRATED
+        speeds = o.wheel_speeds if moved else (msg.right_speed or 0.0, msg.left_speed or 0.0)
+        self.position = [a + b for a, b in zip(self._origin, o.wheel_angles, strict=True)]
         return JointState(
             header=Header(stamp=msg.header.stamp),
             name=list(self.names),
@@ -78,23 +88,7 @@ class WheelJoints:
             velocity=[float(v) for v in speeds],
         )
 
-    def _angles(self, kind: str, reading, last) -> tuple[float, float]:
-        """The absolute angles of a first reading (last None), else the increments since it."""
-        k = self.kinematics
-        if kind == "ticks":
-            per_tick = 2 * math.pi / k.ticks_per_revolution
-            if last is None:
-                return tuple(t * per_tick for t in reading)
-            return tuple(
-                tick_difference(t, p, k.encoder_counter_bits) * per_tick
-                for t, p in zip(reading, last[1:3], strict=False)
-            )
-        if last is None:
-            return tuple(float(a) for a in reading)
-        d = tuple(a - p for a, p in zip(reading, last[1:3], strict=False))
-        return tuple(wrap_angle(float(x)) for x in d) if self.angle_wrap else d
-
-    def from_odometry(self, msg: Odometry) -> JointState | None:
+    def from_odometry(self, msg: Odometry, received: float | None = None) -> JointState | None:
         """Positions integrated from the twist, for wheels that report speeds only (None once
         the encoders report positions)."""
         if self.measured:
@@ -108,12 +102,11 @@ class WheelJoints:
                     f"implausible twist: {name} wheel {speed:.4g} rad/s "
                     f"(max_wheel_speed {self.max_wheel_speed:g})"
                 )
-        if self.last_ns is not None and ns < self.last_ns:
-            self.warnings.append(
-                f"time moved backwards ({ns / 1e9:.3f} s < "
-                f"{self.last_ns / 1e9:.3f} s): wheel positions reset"
-            )
-            self.position = [0.0, 0.0]
+        verdict = self.odom_clock.check(ns / 1e9, received)  # the one time policy
+        if verdict.kind == REFUSED:
+            raise ValueError(verdict.reason)
+        if verdict.kind == RESYNC:  # a restarted localisation: positions go on from here
+            self.warnings.append(f"wheel positions re-referenced ({verdict.reason})")
         elif self.last_ns is not None:
             dt = (ns - self.last_ns) / 1e9
             self.position = [p + s * dt for p, s in zip(self.position, speeds, strict=False)]

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import time
+
 from odos.runtime import Node, service_main
 from odos.tf import parse_urdf, read_robot_description
 from schemas import JointState, Odometry, WheelEncoders
@@ -16,11 +18,20 @@ def setup(node: Node):
     )
     pub = node.publisher(node.keys.joint_states, JointState, ros2_topic="joint_states")
 
+    # with the receipt time: the one time policy checks each stream's stamps against it
     on_odom = node.relay(
-        node.keys.odom, joints.from_odometry, pub.put, (ValueError,), joints.warnings
+        node.keys.odom,
+        lambda msg: joints.from_odometry(msg, time.time()),
+        pub.put,
+        (ValueError,),
+        joints.warnings,
     )
     on_wheels = node.relay(
-        node.keys.wheels, joints.from_wheels, pub.put, (ValueError,), joints.warnings
+        node.keys.wheels,
+        lambda msg: joints.from_wheels(msg, time.time()),
+        pub.put,
+        (ValueError,),
+        joints.warnings,
     )
     node.subscribe(node.keys.wheels, WheelEncoders, on_wheels)
     node.subscribe(node.keys.odom, Odometry, on_odom)

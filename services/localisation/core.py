@@ -58,6 +58,7 @@ class Localisation:
         self.base_frame = settings.frame(settings.frames.base_frame_id)
         self.imu_frame = settings.frame(settings.frames.imu_frame_id)
         gyro = self.odometry.gyro
+        self.newest_wheel: float | None = None  # s, the newest wheel stamp offered
         #: imu_fusion = gyro: wheel samples wait (by stamps) for the gyro to cover them
         self.pairing = (
             GyroPairing(gyro, settings.localisation.imu_max_delay) if gyro is not None else None
@@ -69,16 +70,21 @@ class Localisation:
         sending instance's id (None: the sample named none)."""
         if self.pairing is None:
             return [(msg, received, source)]
-        return self.pairing.offer_wheels(msg.header.stamp.to_sec(), (msg, received, source))
+        t = msg.header.stamp.to_sec()
+        if self.newest_wheel is None or t > self.newest_wheel:
+            self.newest_wheel = t
+        return self.pairing.offer_wheels(t, (msg, received, source))
 
-    def offer_imu(self, msg: Imu) -> tuple[str, list]:
+    def offer_imu(self, msg: Imu, received: float | None = None) -> tuple[str, list]:
         """(why refused or '', the wheel samples it releases)."""
         if msg.header.frame_id != self.imu_frame:
             return (
                 f"header.frame_id {msg.header.frame_id[:60]!r} is not the IMU frame "
                 f"{self.imu_frame!r} (frames.imu_frame_id)"
             ), []
-        reason = self.odometry.add_gyro(msg.header.stamp.to_sec(), msg.angular_velocity.z)
+        reason = self.odometry.add_gyro(
+            msg.header.stamp.to_sec(), msg.angular_velocity.z, self.newest_wheel, received
+        )
         return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)
 
     def update(self, msg: WheelEncoders, received: float | None = None) -> Update:

@@ -15,6 +15,7 @@ import msgspec
 import zenoh
 
 from odos.odometry import Status
+from odos.odometry.gyro import BIAS_JUMP_WINDOW_S
 from odos.odometry.state import StateFileError, StateWriter, read_state_file
 from odos.runtime import Node, query_parameters, service_main, subscribe_wheel_speeds
 from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders
@@ -62,19 +63,27 @@ def serve_robot(node: Node, settings) -> None:
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
         odom.put(loc.message(loc.stamp_of(msg)))
         state.offer()
-        if update.gyro_event == "fusing":  # say when the gyro comes and goes
+        gyro = loc.odometry.gyro
+        if update.gyro_event == "fusing":  # say when the gyro comes and goes (hysteresis: once)
             node.counters["gyro fusion began"] += 1
             node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
         elif update.gyro_event == "lost":
             node.counters["gyro lost: wheels alone"] += 1
-            newest = loc.odometry.gyro.covered_until()
             node.log.warning(
-                "%s: no gyro sample on %s covers the wheels' stamp %.3f (newest gyro stamp: "
-                "%s): wheels alone. A gyro that stopped, or one on another clock",
+                "%s: no gyro sample on %s covers the wheels' stamp %.3f: wheels alone. The gyro "
+                "is %s",
                 settings.ns,
                 keys.imu,
                 loc.odometry.stamp,
-                "none" if newest is None else f"{newest:.3f}",
+                gyro.diagnosis(loc.odometry.stamp),
+            )
+        elif update.gyro_event == "bias jump":
+            node.counters["gyro bias re-learnt"] += 1
+            node.warn_limited(
+                f"{keys.imu} bias",
+                f"{settings.ns}: the gyro on {keys.imu} disagreed with the wheels for "
+                f"{BIAS_JUMP_WINDOW_S:g} s: its bias jumped by {update.bias_jump:+.4f} rad/s; "
+                f"re-learnt, the heading follows the wheels",
             )
 
     def on_wheels(arg: tuple[WheelEncoders, str | None]) -> None:
@@ -83,7 +92,7 @@ def serve_robot(node: Node, settings) -> None:
             integrate(*ready)
 
     def on_imu(msg: Imu) -> None:
-        reason, ready = loc.offer_imu(msg)
+        reason, ready = loc.offer_imu(msg, time.time())
         if reason:
             node.reject(keys.imu, reason)
         for item in ready:

@@ -3,7 +3,6 @@
 import math
 
 import msgspec
-import numpy as np
 import pytest
 
 from odos.odometry import (
@@ -131,15 +130,24 @@ def test_non_finite_input_is_rejected_without_touching_the_state():
     assert o.update_twist(0.1, math.nan, 0.0).status is Status.REJECTED
 
 
-def test_a_backwards_jump_resets_the_state():
+def test_one_backwards_jump_is_refused_and_a_run_of_them_resynchronises_keeping_the_pose():
+    """The one time policy (issue 19, point 6): one stamp never resets the state; a run of
+    resync_samples that agree with each other is a restarted source, the pose is kept."""
     o = odo(initial_x=1.0, initial_y=2.0, initial_yaw=0.5)
     o.update_angles(100.0, 0.0, 0.0)
     o.update_angles(101.0, 1.0, 1.0)
-    assert o.x != 1.0
-    u = o.update_angles(3.0, 50.0, 60.0)  # a replay restarted from its beginning
-    assert u.reset and u.status is Status.REFERENCE
-    assert o.pose == pytest.approx((1.0, 2.0, 0.5)) and o.counters["resets"] == 1
-    assert np.all(o.cov == 0)
+    pose = o.pose
+    u = o.update_angles(3.0, 50.0, 60.0)  # one stamp far back
+    assert u.status is Status.REJECTED and "time jumped back" in u.reason
+    assert o.pose == pose and o.counters["resets"] == 0
+    u = o.update_angles(101.1, 1.1, 1.1)  # the stream goes on: nothing was lost
+    assert u.status is Status.INTEGRATED
+    moved = o.pose
+    n = o.cfg.resync_samples
+    for k in range(n):  # a replay restarted from its beginning: n in a row
+        u = o.update_angles(3.0 + k * 0.01, 50.0, 50.0)
+    assert u.resync and o.counters["resets"] == 0
+    assert o.pose == pytest.approx(moved)  # the run stood still: no motion, no jump
 
 
 def test_a_gap_is_reported_bridged_with_positions_and_not_with_speeds():

@@ -166,3 +166,40 @@ def test_joint_states_refuse_a_twist_no_wheel_can_turn_and_prefer_measured_posit
     )
     assert second.velocity == pytest.approx([16 * 2 * math.pi / 1632 / 0.01, 0.0])
     assert joints.from_odometry(fast) is None  # measured positions win from now on
+
+
+def test_joint_states_share_localisations_wheel_position_rules():
+    """One wheel-position class (issue 19, point 6): joint_states' wheel angles are
+    localisation's WheelOdometry's, so a spike, a replayed old sample and a counter reset are
+    handled the same way (refused; a run of them resynchronises without a jump)."""
+    from odos.odometry import WheelOdometry
+    from odos.tf import parse_urdf, read_robot_description
+    from schemas import WheelEncoders
+    from services.joint_states.core import WheelJoints
+
+    settings = load_config(env={}).settings
+    joints = WheelJoints(settings, parse_urdf(read_robot_description("")))
+    odo = WheelOdometry(settings.localisation, settings.kinematics)
+    per_tick = 2 * math.pi / settings.kinematics.ticks_per_revolution
+
+    def sample(t, r, l_):
+        return WheelEncoders(header=Header(stamp=Time.from_sec(t)), right_ticks=r, left_ticks=l_)
+
+    stream = [(1.0 + k * 0.01, 5000 + 10 * k, 7000 + 10 * k) for k in range(10)]
+    stream += [(1.1, 10**6, 0), (0.5, 5000, 7000)]  # a spike, a replayed old sample
+    stream += [(1.1 + k * 0.01, 10 * k, 10 * k) for k in range(8)]  # the counters restarted
+    refused = 0
+    for t, r, l_ in stream:
+        u = odo.update_ticks(t, r, l_)
+        try:
+            js = joints.from_wheels(sample(t, r, l_))
+        except ValueError:
+            refused += 1
+            continue
+        assert u.status.value != "rejected"
+        assert js.position == pytest.approx(
+            [5000 * per_tick + odo.wheel_angles[0], 7000 * per_tick + odo.wheel_angles[1]]
+        )
+    assert refused == odo.counters["rejected"] >= 2
+    # no jump: 9 steps of 10 ticks before, the restarted run's motion after its first sample
+    assert js.position[0] == pytest.approx((5000 + 90 + 70) * per_tick)
