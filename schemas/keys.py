@@ -89,6 +89,12 @@ class Keys:
         """Queryable: SetPose request, like diff_drive_controller's ~/set_odometry."""
         return f"{self.ns}/localisation/set_pose"
 
+    @property
+    def set_parameters(self) -> str:
+        """Queryable: ``?key=K;value=V`` changes one of the simulator's live parameters (ROS's
+        ``~/set_parameters``); its reply is the value now in force."""
+        return f"{self.ns}/encoder_bridge/set_parameters"
+
     def all_topics(self) -> dict[str, str]:
         return {
             "wheels": self.wheels,
@@ -129,9 +135,10 @@ SERVICE_NAMES = tuple(s.name for s in SERVICES)
 CONTAINER = Service("container", "localisation, tf_tree and joint_states in one process")
 
 
-#: A service instance's identity: its Zenoh session id (lower-case hex, at most 32 digits),
-#: unique across restarts and hosts. A pid is not an identity: every container is pid 1.
-_INSTANCE_RE = re.compile(r"^[0-9a-f]{1,32}$")
+#: A service instance's identity: its Zenoh session id (lower-case hex, 128 random bits: at least
+#: 16 digits but once in 2^64), unique across restarts and hosts. A pid is not an identity
+#: (every container is pid 1), and a key ending in one is not odos's.
+_INSTANCE_RE = re.compile(r"^[0-9a-f]{16,32}$")
 
 
 def is_instance(text: str) -> bool:

@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import (
         bag_cmd,
         calibrate_cmd,
+        calibrate_live_cmd,
         evaluate_cmd,
         inspect_cmds,
         plot_cmd,
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="odos",
         description="Dead-reckoning localisation for differential-drive robots, "
         "as Zenoh microservices.",
-        epilog="example: odos up --duration 10",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"odos {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         replay_cmd,
         evaluate_cmd,
         calibrate_cmd,
+        calibrate_live_cmd,
         umbmark_cmd,
         tf_cmd,
         topic_cmd,
@@ -57,13 +59,29 @@ def build_parser() -> argparse.ArgumentParser:
         view_cmd,
     ):
         module.add_parsers(sub)
+    parser.epilog = (
+        "commands: " + ", ".join(" ".join(words) for words in leaf_commands(parser)) + "\n"
+        "(odos COMMAND --help for each)\nexample: odos up --duration 10"
+    )
     return parser
+
+
+def leaf_commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()):
+    """The words of every command that runs (``tf lookup``, ``topic info``, ...)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield prefix
+        return
+    for name, sub in subs[0].choices.items():
+        yield from leaf_commands(sub, (*prefix, name))
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:2] == ["calibrate", "umbmark"]:  # the tape-measure calibration, as documented
         argv = ["umbmark", *argv[2:]]
+    if argv[:2] == ["calibrate", "live"]:  # the guided calibration that drives the robot
+        argv = ["calibrate-live", *argv[2:]]
     if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
         from ..runtime.router import main as router_main
 

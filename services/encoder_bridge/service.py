@@ -86,15 +86,19 @@ def setup(node: Node):
     ros2 = node.ros2()
     if ros2 is not None:  # a ROS 2 teleop or Nav2 drives the simulated robot too
         ros2.subscribe(ros2.topics.cmd_vel, Twist, lambda msg, _stamp: follower.on_twist(msg))
+    node.serve_live_parameters(node.keys.set_parameters)  # its path's speeds change live
     t0 = time.time()
     sim = PuzzlebotSim(s.kinematics, p, t0=t0)
     path = PATHS[p.path]
 
     def publish(r) -> None:
-        stamp = Time.from_sec(r.t)
+        stamp = Time.from_sec(r.t)  # the true time: the ground truth's clock
         wheels.put(
             WheelEncoders(
-                header=Header(stamp=stamp, frame_id=s.frame(s.frames.base_frame_id)),
+                header=Header(
+                    stamp=Time.from_sec(r.t - p.wheel_clock_offset),
+                    frame_id=s.frame(s.frames.base_frame_id),
+                ),
                 right_angle=r.right_angle,
                 left_angle=r.left_angle,
                 right_speed=r.right_speed,

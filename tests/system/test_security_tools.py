@@ -10,13 +10,20 @@ import json
 import math
 import re
 import subprocess
-import sys
 import urllib.error
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from conftest import ROOT, SERVICES, Recorder, free_port, node_info, odos_cli, service_group
+from conftest import (
+    SERVICES,
+    Recorder,
+    free_port,
+    node_info,
+    odos_cli,
+    odos_popen,
+    service_group,
+)
 
 from odos.security import make_certs
 
@@ -74,14 +81,21 @@ def test_nodes_with_their_info(modes):
     plain, secure = both(modes, "nodes")
     for out in (plain, secure):
         assert "(no info reply)" not in out
-    rows = [
-        {s: r for s, *r in (line.split()[1:] for line in out.splitlines()[1:])}
-        for out in (plain, secure)
-    ]
+    rows = []
+    for out in (plain, secure):
+        header, *lines = out.splitlines()
+        names = header.split()
+        rows.append(
+            {
+                dict(zip(names, line.split(), strict=False))["SERVICE"]: line.split()
+                for line in lines
+            }
+        )
+        version = names.index("VERSION")
     assert set(rows[0]) == set(rows[1]) == {*SERVICES, "router"}
     for service in SERVICES:  # the same version, and counters present in both
-        assert rows[0][service][2] == rows[1][service][2], service
-        assert len(rows[1][service]) > 4, (service, rows[1][service])
+        assert rows[0][service][version] == rows[1][service][version], service
+        assert len(rows[1][service]) > len(names) - 1, (service, rows[1][service])
 
 
 def test_param_list_and_get(modes):
@@ -166,10 +180,15 @@ def test_view_serves_the_same_channels(modes):
     for m in modes:
         port = free_port()
         http = f"127.0.0.1:{free_port()}"
-        view = subprocess.Popen(
-            [sys.executable, "-m", "odos.cli", "view", "--port", str(port), "--http", http]
-            + ["--duration", "30", *m],
-            cwd=ROOT,
+        view = odos_popen(
+            "view",
+            "--port",
+            str(port),
+            "--http",
+            http,
+            "--duration",
+            "30",
+            *m,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
