@@ -6,8 +6,9 @@ EventSource receives: the path increments, the series decimated to 800 px, the T
 nodes), one with a 30 s and one with a 10 min window, and Debian's headless Chromium on the page
 when installed (its JavaScript heap: the page's own memory). Baseline in the same run: the same
 view with the page off (`--http off`, Foxglove only). CPU is the view process's own (user +
-system, every thread), divided by the odom messages published; memory is its resident set at
-60 s and at the end.
+system, every thread), divided by the odom messages published; memory is its resident set (and
+the page's heap) at 60 s, 300 s and the end; growth is from 300 s, when every bound has been
+reached.
 
   python -m bench.web                        (the figures of the README: 10 minutes at 4 robots)
   python -m bench.web --duration 60 --robots 1
@@ -232,13 +233,15 @@ def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
         time.sleep(min(5.0, duration / 4))  # warm-up: buffers filling, imports done
         cpu0, sent0, t0 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss = {}
+        marks = {"60s": min(60.0, duration / 2), "300s": min(300.0, duration * 0.75)}
         while time.monotonic() - t0 < duration:
             time.sleep(1.0)
             elapsed = time.monotonic() - t0
-            if "rss_60s_mb" not in rss and elapsed >= min(60.0, duration / 2):
-                rss["rss_60s_mb"] = proc.memory_info().rss / 1e6
-                if browser is not None:
-                    rss["page_heap_60s_mb"] = browser.heap_mb()
+            for name, at in marks.items():
+                if f"rss_{name}_mb" not in rss and elapsed >= at:
+                    rss[f"rss_{name}_mb"] = proc.memory_info().rss / 1e6
+                    if browser is not None:
+                        rss[f"page_heap_{name}_mb"] = browser.heap_mb()
         cpu1, sent1, t1 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss["rss_end_mb"] = proc.memory_info().rss / 1e6
         if browser is not None:
@@ -266,7 +269,9 @@ def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
         "cpu_percent": (cpu1 - cpu0) / (t1 - t0) * 100,
         "stream_kB_s": bytes_s / 1e3 if page else None,
         **rss,
-        "rss_growth_percent": (rss["rss_end_mb"] / rss["rss_60s_mb"] - 1) * 100,
+        # from 300 s on every bound is reached (the rings are written at the start; the path
+        # reaches its 20,000 points at 200 s at 0.2 m/s): growth after that would be a leak
+        "rss_growth_percent": (rss["rss_end_mb"] / rss["rss_300s_mb"] - 1) * 100,
     }
 
 
@@ -300,9 +305,11 @@ def main(argv=None) -> int:
                 "cpu_percent",
                 "stream_kB_s",
                 "rss_60s_mb",
+                "rss_300s_mb",
                 "rss_end_mb",
                 "rss_growth_percent",
                 "page_heap_60s_mb",
+                "page_heap_300s_mb",
                 "page_heap_end_mb",
             ],
         )
