@@ -57,6 +57,7 @@ QUERYABLES: dict[str, tuple[str, tuple[str, ...]]] = {
     "tf_lookup": ("tf_tree", ("monitor", "operator")),
     "tf_static": ("tf_tree", ("monitor", "operator")),
     "set_pose": ("localisation", ("operator",)),
+    "set_parameters": ("encoder_bridge", ("operator",)),
 }
 #: Each ROS 2 topic of odos.ros2.Ros2Topics: (its publishers, its subscribers) among odos's
 #: identities and ros2. cmd_vel goes both ways: a ROS teleop drives the simulator, and odos's
@@ -67,8 +68,9 @@ ROS2_TOPICS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "tf_static": (("tf_tree",), (ROS2_IDENTITY,)),
     "joint_states": (("joint_states",), (ROS2_IDENTITY,)),
     "cmd_vel": ((ROS2_IDENTITY, "encoder_bridge"), ("encoder_bridge", ROS2_IDENTITY)),
-    "right_wheel": ((ROS2_IDENTITY,), ("encoder_bridge",)),
-    "left_wheel": ((ROS2_IDENTITY,), ("encoder_bridge",)),
+    # localisation pairs the robot's wheel speeds itself (no hop through encoder_bridge)
+    "right_wheel": ((ROS2_IDENTITY,), ("encoder_bridge", "localisation")),
+    "left_wheel": ((ROS2_IDENTITY,), ("encoder_bridge", "localisation")),
     "imu": ((ROS2_IDENTITY,), ("encoder_bridge",)),
 }
 #: Whose liveliness each service watches (the simulator waits for localisation; localisation
@@ -200,6 +202,21 @@ def _robot_grants(b: _Builder, ns: str, prefix: str, settings) -> None:
             tokens=(f"@ros2_lv/*/*/*/*/NN/*/*/{service}", f"@ros2_lv/*/*/*/*/*/*/*/{service}/**"),
         )
     b.add(who[ROS2_IDENTITY], tokens=(ROS2_GRAPH,), watch=(ROS2_GRAPH,))
+
+
+def shared_ros_names(robots: Sequence[str], settings=None) -> list[str]:
+    """The ROS 2 input topics of ``robots`` that are outside every robot's namespace (the
+    defaults /VelocityEncR, /cmd_vel, ...): with --robots, each robot's identities share them."""
+    from ..config import Settings
+    from ..ros2 import ros2_topics
+
+    p = (settings or Settings()).ros2
+    names = {
+        getattr(ros2_topics(p, r), t).name
+        for r in robots
+        for t in ("right_wheel", "left_wheel", "imu", "cmd_vel")
+    }
+    return sorted(n for n in names if not any(n.startswith(f"/{r}/") for r in robots))
 
 
 def grants(robots: Sequence[str] = (), settings=None) -> dict[str, Grants]:

@@ -1,19 +1,7 @@
 """TF core: transforms (every quaternion and yaw helper), a tf2-style buffer, URDF to
 transforms, the REP-105 check, and conversions to the wire's messages. No middleware here."""
 
-from .buffer import (
-    NANOSECONDS_PER_SECOND,
-    ConnectivityException,
-    ExtrapolationException,
-    InvalidTransformError,
-    LookupException,
-    LoopError,
-    TfBuffer,
-    TransformError,
-)
-from .messages import insert_message, quaternion_msg_from_yaw, transform_stamped, yaw_of
-from .rep105 import check_tree
-from .transforms import (
+from ..geometry import (
     RigidTransform,
     quaternion_from_axis_angle,
     quaternion_from_rpy,
@@ -23,6 +11,19 @@ from .transforms import (
     wrap_angle,
     yaw_from_quaternion,
 )
+from .buffer import (
+    NANOSECONDS_PER_SECOND,
+    ConnectivityException,
+    ExtrapolationException,
+    InvalidTransformError,
+    LookupException,
+    LoopError,
+    TfBuffer,
+    TransformError,
+    validate_transform,
+)
+from .messages import insert_message, quaternion_msg_from_yaw, transform_stamped, yaw_of
+from .rep105 import check_tree
 from .urdf import (
     MOVING_TYPES,
     JointModel,
@@ -37,6 +38,7 @@ __all__ = [
     "ConnectivityException",
     "ExtrapolationException",
     "InvalidTransformError",
+    "validate_transform",
     "LookupException",
     "LoopError",
     "TfBuffer",
