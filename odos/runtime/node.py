@@ -167,7 +167,9 @@ class TypedPublisher(Generic[M]):
     def put(self, msg: M) -> None:
         if self.bus is not None:
             self.bus.deliver(self.key, msg, self.source)
-        if self._matching[0]:
+        # the listener's flag can lag a subscriber that just appeared (its callback runs on
+        # another thread); Zenoh's own status is current, so a "no" is asked again
+        if self._matching[0] or self._status():
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
         for mirror in self.mirrors:
             mirror.put(msg)
@@ -590,7 +592,11 @@ class Node:
 
     def unique(self, namespaces) -> bool:
         """Whether no other live instance of this service (a token whose session answers info)
-        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns."""
+        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns.
+        Routers are exempt: a robot's router joined to the unit's (router.connect) is a second
+        router of the same system by design, and sees the other's token."""
+        if self.service == "router":
+            return True
         for ns in namespaces:
             if ns in self._checked_unique:
                 continue
