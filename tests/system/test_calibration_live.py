@@ -260,3 +260,58 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
     assert not out.exists()
     last = cmd.get("puzzlebot/cmd_vel")[-1][1]
     assert last["linear"]["x"] == 0.0 and last["angular"]["z"] == 0.0  # the last command: stop
+
+
+def test_without_motion_capture_umbmark_drives_each_square_and_asks_for_the_tape(tmp_path):
+    """No --truth: the procedure is printed, odos drives the ccw and then the cw square over
+    cmd_vel when asked, takes the typed end errors and writes what odos calibrate umbmark writes
+    for them."""
+    from conftest import odos_cli
+
+    from odos.config import load_config
+
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        cmd = Recorder(peer, "puzzlebot/cmd_vel")
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint, "-p", "encoder_bridge.path=none")
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        out = tmp_path / "tape.toml"
+        done = odos_cli(
+            "calibrate",
+            "live",
+            "--path",
+            "umbmark",
+            "--side",
+            "0.5",
+            "--speed",
+            "0.5",
+            "--turn-rate",
+            "2",
+            "-e",
+            endpoint,
+            "--out",
+            str(out),
+            input="\n0.031,-0.012,1.8\n\n-0.027,0.019,-1.1\n",
+            timeout=90,
+        )
+        turns = [d["angular"]["z"] for _, d, _ in cmd.get("puzzlebot/cmd_vel")]
+    assert done.returncode == 0, done.stderr
+    assert "Mark the start on the floor" in done.stdout
+    assert max(turns) == 2.0 and min(turns) == -2.0  # both squares driven, ccw then cw
+    assert turns.index(2.0) < turns.index(-2.0)
+    ref = odos_cli(
+        "calibrate",
+        "umbmark",
+        "--side",
+        "0.5",
+        "--cw=-0.027,0.019,-1.1",
+        "--ccw=0.031,-0.012,1.8",
+        "--out",
+        str(tmp_path / "ref.toml"),
+    )
+    assert ref.returncode == 0, ref.stderr
+    got = load_config(str(out), env={}).settings.kinematics
+    want = load_config(str(tmp_path / "ref.toml"), env={}).settings.kinematics
+    assert got == want and got.wheel_separation_multiplier != 1.0
