@@ -3,13 +3,15 @@
 Each child runs ``python -m services.<name> --params-file <log-dir>/odos.toml``: the effective
 configuration this command loaded (flags, environment, TOML), written once, so no flag is dropped
 on the way. Logs go to --log-dir. It refuses a port another router holds, waits for its own
-router's token (by pid) and every service's, shows x, y, theta and the odom rate, and on Ctrl-C,
-SIGTERM or --duration stops the services (then the router) with SIGTERM, killing any that do not
-exit within 5 s. A service or the router that dies is restarted with backoff (ros2 launch's
-respawn); one that keeps dying, or exits with an invalid configuration, makes it stop the rest
-and exit 1. Children are told to die
-with their parent (PR_SET_PDEATHSIG), so even a killed `odos up` leaves no process behind.
-"""
+router's token (by the instance id the router writes in its health file, never a pid) and every
+service's, shows x, y, theta and the odom rate, and on Ctrl-C, SIGTERM or --duration stops the
+services (then the router) with SIGTERM, killing any that do not exit within 5 s. A service or
+the router that dies is restarted with backoff (ros2 launch's respawn), and so is one that stops
+answering (its own health file in --log-dir older than 4 s: SIGSTOP, a stuck handler), after it
+is killed; a service that keeps dying, or exits with an invalid configuration, makes it stop the
+rest and exit 1; the router is started again as long as it can be. Children ask the kernel to
+be told when their parent dies (PR_SET_PDEATHSIG, set by each child after exec: no preexec_fn),
+so even a killed `odos up` leaves no process behind."""
 
 from __future__ import annotations
 
