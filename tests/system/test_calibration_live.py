@@ -206,12 +206,10 @@ def test_calibrate_live_stops_the_robot_when_it_leaves_the_safety_box(tmp_path):
 def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
     """The simulator hung (SIGSTOP) while the robot drives: its ground truth stops; the command
     stops within --truth-timeout, says so, and writes nothing."""
-    import os
     import signal
     import subprocess
-    import sys
 
-    from conftest import ROOT
+    from conftest import odos_popen
 
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)
@@ -223,28 +221,20 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
         group.start_service("localisation", "-e", endpoint)
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         out = tmp_path / "calib.toml"
-        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-        live = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "odos.cli",
-                "calibrate",
-                "live",
-                "--path",
-                "circles",
-                "--truth",
-                "puzzlebot/ground_truth",
-                "-e",
-                endpoint,
-                "--out",
-                str(out),
-            ],
-            cwd=ROOT,
+        live = odos_popen(
+            "calibrate",
+            "live",
+            "--path",
+            "circles",
+            "--truth",
+            "puzzlebot/ground_truth",
+            "-e",
+            endpoint,
+            "--out",
+            str(out),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=env,
         )
         try:
             cmd.wait("puzzlebot/cmd_vel", 40, timeout=30)  # it drives
