@@ -234,3 +234,28 @@ def test_up_with_ros2_says_what_it_waits_for_until_the_first_wheel_pair(tmp_path
             assert "the first wheel pair arrived" in line
     finally:
         stop_up(proc)
+
+
+def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
+    """--compose with a fleet named by a range: containers of robots_per_process robots each,
+    the pose of the robot the simulator drives shown live."""
+    proc, log_dir = run_up(
+        tmp_path,
+        "--compose",
+        "--duration",
+        "3",
+        "--ns",
+        "robot1",
+        "-p",
+        "localisation.namespaces=robot{1..30}",
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
+    assert lines and float(lines[-1].split()[-2]) > 50, proc.stdout  # odom keeps arriving
+    containers = sorted(log_dir.glob("container-*.log"))
+    assert len(containers) == 2  # 25 + 5 robots
+    assert not list(log_dir.glob("localisation-*.log"))
+    text = "".join(p.read_text() for p in containers)
+    assert "localisation up (ns robot1," in text and "localisation up (ns robot26," in text
+    assert odos_children(log_dir) == []
