@@ -38,7 +38,6 @@ class WheelJoints:
         self.max_wheel_speed = settings.kinematics.max_wheel_speed
         self.warnings: list[str] = []  # for the service to log through its rate limit
         self.kinematics = settings.kinematics
-        self.angle_wrap = settings.localisation.wheel_angle_wrap
         self.measured = False  # positions come from the encoders (then odom is not integrated)
         # localisation's own wheel-position rules (no gyro: joint_states needs no heading)
         loc = msgspec.structs.replace(settings.localisation, imu_fusion="off")

@@ -41,7 +41,7 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "joint_states",
-        ["kinematics", "localisation.wheel_angle_wrap", "joint_states", "ros2"],
+        ["kinematics", "localisation", "joint_states", "ros2"],  # localisation: its wheel rules
         "Publish the wheel joint states: measured encoder positions, or integrated odometry.",
         "python -m services.joint_states -e tcp/127.0.0.1:7447",
         setup,

@@ -215,7 +215,7 @@ SERVICE_SECTIONS = {
     "encoder_bridge": {"kinematics", "frames", "encoder_bridge", "ros2"},
     "localisation": {"kinematics", "frames", "localisation", "encoder_bridge.source", "ros2"},
     "tf_tree": {"frames", "tf_tree", "ros2"},
-    "joint_states": {"kinematics", "localisation.wheel_angle_wrap", "joint_states", "ros2"},
+    "joint_states": {"kinematics", "localisation", "joint_states", "ros2"},
     "router": {"router"},
 }
 
