@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import Recorder, client, service_group, start_router
+from conftest import Recorder, client, odos_popen, service_group, start_router
 
 from odos.odometry import KinematicsParameters, replay
 from odos.tf import yaw_from_quaternion
@@ -209,9 +209,6 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
     import os
     import signal
     import subprocess
-    import sys
-
-    from conftest import ROOT
 
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)
@@ -224,23 +221,17 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         out = tmp_path / "calib.toml"
         env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-        live = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "odos.cli",
-                "calibrate",
-                "live",
-                "--path",
-                "circles",
-                "--truth",
-                "puzzlebot/ground_truth",
-                "-e",
-                endpoint,
-                "--out",
-                str(out),
-            ],
-            cwd=ROOT,
+        live = odos_popen(
+            "calibrate",
+            "live",
+            "--path",
+            "circles",
+            "--truth",
+            "puzzlebot/ground_truth",
+            "-e",
+            endpoint,
+            "--out",
+            str(out),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
