@@ -206,7 +206,6 @@ def test_calibrate_live_stops_the_robot_when_it_leaves_the_safety_box(tmp_path):
 def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
     """The simulator hung (SIGSTOP) while the robot drives: its ground truth stops; the command
     stops within --truth-timeout, says so, and writes nothing."""
-    import os
     import signal
     import subprocess
 
@@ -220,7 +219,6 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
         group.start_service("localisation", "-e", endpoint)
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         out = tmp_path / "calib.toml"
-        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
         live = odos_popen(
             "calibrate",
             "live",
@@ -235,7 +233,6 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=env,
         )
         try:
             cmd.wait("puzzlebot/cmd_vel", 40, timeout=30)  # it drives
