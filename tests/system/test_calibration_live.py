@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import Recorder, client, service_group, start_router
+from conftest import Recorder, client, odos_popen, service_group, start_router
 
 from odos.odometry import KinematicsParameters, replay
 from odos.tf import yaw_from_quaternion
@@ -208,8 +208,6 @@ def test_calibrate_live_stops_when_the_truth_goes_silent(tmp_path):
     stops within --truth-timeout, says so, and writes nothing."""
     import signal
     import subprocess
-
-    from conftest import odos_popen
 
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)
