@@ -155,10 +155,11 @@ def test_calibrate_live_drives_the_simulator_and_recovers_its_injected_errors(tm
     assert done.returncode == 0, done.stderr + done.stdout
     cfg = load_config(str(out), env={}).settings
     k = cfg.kinematics
-    assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4)
-    assert k.left_wheel_radius_multiplier == pytest.approx(0.995, rel=5e-4)
-    assert k.wheel_separation_multiplier == pytest.approx(1.03, rel=5e-4)
-    assert cfg.localisation.time_offset == pytest.approx(0.1, abs=0.005)
+    report = done.stdout  # the table and the estimates, should one of these fail
+    assert k.right_wheel_radius_multiplier == pytest.approx(1.008, rel=5e-4), report
+    assert k.left_wheel_radius_multiplier == pytest.approx(0.995, rel=5e-4), report
+    assert k.wheel_separation_multiplier == pytest.approx(1.03, rel=5e-4), report
+    assert cfg.localisation.time_offset == pytest.approx(0.1, abs=0.005), report
     assert "what changed:" in done.stdout
     assert "kinematics.right_wheel_radius_multiplier" in done.stdout
 
