@@ -7,6 +7,7 @@ them first)."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import os
@@ -325,7 +326,16 @@ def test_plotted_last_x_is_odoms_and_a_stale_frame_turns_stale(page, up):
     bridge = process_of(up_proc, "services.encoder_bridge")
     try:
         odom.wait("puzzlebot/odom", 5)
-        bridge.suspend()  # the wheels stop: odom stops, odom -> base_footprint goes stale
+        # the wheels stop: odom stops, odom -> base_footprint goes stale. (odos up kills a
+        # service frozen for 4 s and restarts it: every check here takes less than that.)
+        bridge.suspend()
+
+        def plotted_is_odoms():
+            last = odom.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["position"]
+            x, y = (js(page, f"return odosView.lastPlotted('{k}')") for k in ("x", "y"))
+            return abs(x - last["x"]) < 1e-3 and abs(y - last["y"]) < 1e-3
+
+        wait_for("the plotted x and y equal odom's last within 1 mm", plotted_is_odoms, 3.0)
         wait_for("base_footprint stale", lambda: frames_on_page(page).get("base_footprint"))
         rows = frames_on_page(page)
         assert rows["wheel_left_link"] and rows["wheel_right_link"]  # joint_states stopped too
@@ -340,12 +350,9 @@ def test_plotted_last_x_is_odoms_and_a_stale_frame_turns_stale(page, up):
             "'#tf tr[data-frame=base_footprint] td')).color",
         )
         assert colour == "rgb(204, 0, 0)"  # red
-        last = odom.get("puzzlebot/odom")[-1][1]
-        x, y = (last["pose"]["pose"]["position"][k] for k in ("x", "y"))
-        assert abs(js(page, "return odosView.lastPlotted('x')") - x) < 1e-3
-        assert abs(js(page, "return odosView.lastPlotted('y')") - y) < 1e-3
     finally:
-        bridge.resume()
+        with contextlib.suppress(psutil.NoSuchProcess):  # odos up restarted it meanwhile
+            bridge.resume()
         odom.close()
         session.close()
     wait_for("base_footprint fresh again", lambda: not frames_on_page(page).get("base_footprint"))
