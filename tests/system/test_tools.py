@@ -299,7 +299,7 @@ def test_bad_arguments_give_one_line_that_says_what_to_do():
     proc = odos_cli("topic", "hz", timeout=30)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
-    assert "required: key" in proc.stderr and "--help" in proc.stderr
+    assert "required: KEY" in proc.stderr and "--help" in proc.stderr
 
 
 def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
@@ -339,6 +339,7 @@ def test_live_plot_window_on_a_virtual_display(pipeline, tmp_path):
 def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
     endpoint, session, _ = pipeline
     rec = Recorder(session, "puzzlebot/ground_truth")
+    commands = Recorder(session, "puzzlebot/cmd_vel")
     proc = odos(
         endpoint,
         "topic",
@@ -352,8 +353,11 @@ def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
         "30",
     )
     rec.close()
+    commands.close()
     assert proc.returncode == 0 and "published 30 geometry_msgs/msg/Twist" in proc.stdout
-    poses = [r["pose"] for _, r, _ in rec.get("puzzlebot/ground_truth")]
+    sent = [t for t, _, _ in commands.get("puzzlebot/cmd_vel")]
+    # the poses while the commands came (after that, cmd_vel_timeout hands back to the path)
+    poses = [r["pose"] for t, r, _ in rec.get("puzzlebot/ground_truth") if sent[5] < t < sent[-1]]
     import math
 
     # turning on the spot at 1 rad/s: the position stands still while the heading turns
