@@ -100,6 +100,7 @@ class GyroHeadingFilter:
         self.fusing: bool | None = None  # None until the first interval (reported state)
         self._covered: bool | None = None  # whether the last interval was covered
         self._covered_since = 0.0  # s (wheel stamp) when that began
+        self._ever_fused = False
         self._window: deque = deque()  # (t1, innovation, wheels - applied, variance) per step
         self.clock = StreamClock(
             c.clock_tolerance, c.resync_samples, c.time_jump_reset, c.max_gap, name="gyro stamp"
@@ -149,8 +150,9 @@ class GyroHeadingFilter:
         (a gyro stamp more than clock_tolerance + imu_max_delay ahead of it is refused: it
         would "cover" wheel stamps it never measured), and live ``received`` (its receipt time)
         with ``wheel_offset`` (the wheels' stamp minus receipt time): the gyro's clock offset
-        from the wheels', refused beyond clock_tolerance. Then the one time policy
-        (odos.odometry.stamps) on its own stream: no single stamp locks it."""
+        from the wheels' is estimated, and a gyro more than clock_tolerance ahead is refused.
+        Then the one time policy (odos.odometry.stamps) on its own stream: no single stamp
+        locks it."""
         self._arrivals += 1
         for name, value in (("stamp", t), ("angular_velocity.z", rate)):
             if not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -168,7 +170,10 @@ class GyroHeadingFilter:
                 if self.clock_offset is None
                 else self.clock_offset + 0.05 * (offset - self.clock_offset)
             )
-            if abs(offset) > tol:
+            # only ahead is refused: a gyro ahead "covers" wheel stamps it never measured; one
+            # behind (or slow to arrive: its path may have an extra hop) covers none, and the
+            # pairing lets the wheels go on alone (the diagnosis then names the clock)
+            if offset > tol:
                 self._clock_refusals += 1
                 self.counters["off the wheels' clock"] += 1
                 return (
@@ -360,12 +365,10 @@ class GyroHeadingFilter:
         returned) only once the new state has held FUSION_HOLD_S of the wheels' time."""
         if covered != self._covered:
             self._covered, self._covered_since = covered, t1
-        if (
-            covered == self.fusing
-            or t1 - self._covered_since < FUSION_HOLD_S
-            and not (covered and self.fusing is None)
-        ):
+        first = covered and not self._ever_fused  # the first fusion is said at once
+        if covered == self.fusing or (t1 - self._covered_since < FUSION_HOLD_S and not first):
             return ""
+        self._ever_fused = self._ever_fused or covered
         before, self.fusing = self.fusing, covered
         self._arrivals = self._clock_refusals = 0
         if covered:

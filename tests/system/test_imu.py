@@ -99,7 +99,7 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
             lambda c: c.get("received puzzlebot/imu", 0) >= len(sent),
         )
         assert info["received puzzlebot/imu"] == len(sent)
-        assert info.get("gyro fusion began", 0) >= 1
+        assert info.get("gyro fusion began", 0) >= 1, info
         assert not [k for k in info if k.startswith("rejected puzzlebot/imu")], info
 
 
@@ -160,7 +160,8 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
             b"\xc1 not msgpack",
             encode(t_bad, float("nan")),
             encode(t_bad, 0.1, frame="base_link"),
-            encode(t_bad - 10.0, 0.1),
+            encode(t_bad - 0.5, 0.1),  # out of order (on the stream's clock)
+            encode(t_bad + 5.0, 0.1),  # a gyro 5 s ahead: off the wheels' clock (issue 19)
             encode(t_bad + 0.001, 400.0),
         ):
             imu.put(payload)
@@ -168,7 +169,7 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
             peer,
             "puzzlebot",
             "localisation",
-            lambda c: sum(v for k, v in c.items() if k.startswith("rejected puzzlebot/imu")) >= 5,
+            lambda c: sum(v for k, v in c.items() if k.startswith("rejected puzzlebot/imu")) >= 6,
         )
         last["stop"] = True  # the gyro stops: the wheels go on alone (2 s of it, 200 poses)
         wait_counters(peer, "puzzlebot", "localisation", lambda c: "gyro lost: wheels alone" in c)
@@ -176,12 +177,13 @@ def test_bad_imu_input_is_refused_and_a_lost_imu_leaves_the_wheels_without_a_jum
         truth.undeclare()
         info = node_info(peer, "puzzlebot", "localisation")["counters"]
         rejected = {k: v for k, v in info.items() if k.startswith("rejected puzzlebot/imu")}
-        assert sum(rejected.values()) == 5, rejected  # each lie once, under its reason
+        assert sum(rejected.values()) == 6, rejected  # each lie once, under its reason
         # not MessagePack, and NaN (a Finite field): both refused by the schema's decoder
         assert rejected["rejected puzzlebot/imu: sensor_msgs/msg/Imu"] == 2, rejected
         for reason in (
             "frame_id 'base_link' is not the IMU frame",
             "out-of-order stamp",
+            "off the wheels' clock",
             "beyond max_gyro_rate",
             "angular_velocity.z",
         ):
