@@ -3,7 +3,12 @@
 from .gyro import calibrate_gyro
 from .needs import requirements
 from .noise import WheelNoise, estimate_wheel_noise
-from .timing import estimate_time_offset, needed_for_offset, yaw_rate_of_log
+from .timing import (
+    estimate_time_offset,
+    needed_for_offset,
+    refine_time_offset,
+    yaw_rate_of_log,
+)
 from .twist import calibrate_twist, calibrate_twist_runs, twist_as_wheel_angles
 from .umbmark import UmbmarkResult, UmbmarkRun, umbmark
 from .wheels import (
@@ -34,6 +39,7 @@ __all__ = [
     "estimate_time_offset",
     "estimate_wheel_noise",
     "needed_for_offset",
+    "refine_time_offset",
     "requirements",
     "twist_as_wheel_angles",
     "umbmark",

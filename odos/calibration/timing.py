@@ -107,3 +107,41 @@ def estimate_time_offset(
             f"lag within +-{max_lag_s:g} s: drive turns, check the files"
         )
     return float(lag)
+
+
+def refine_time_offset(
+    log: WheelLog,
+    truth: Trajectory,
+    kin: KinematicsParameters,
+    offset: float,
+    until_s: float,
+    span_s: float = 0.03,
+) -> float:
+    """The offset that makes the (calibrated) wheels' heading changes over 1 s windows best
+    match the reference's, searched within +-span_s of ``offset`` (1 ms steps, parabolic
+    minimum): the cross-correlation's 0.2 s smoothing leaves a few ms; the residual, with the
+    multipliers known, does not."""
+    t, heading = yaw_rate_of_log(log, kin)
+    keep = t <= t[0] + until_s
+    t, heading = t[keep], heading[keep]
+    order = np.argsort(truth.t)
+    gt_t, gt_yaw = truth.t[order], np.unwrap(truth.theta[order])
+    lags = offset + np.arange(-span_s, span_s + 1e-9, 0.001)
+    cost = []
+    for lag in lags:
+        ts = t + lag
+        inside = (ts >= gt_t[0]) & (ts <= gt_t[-1])
+        grid = np.arange(ts[inside][0], ts[inside][-1], 1.0)
+        if len(grid) < 4:
+            return offset
+        wheel = np.interp(grid, ts, heading)
+        ref = np.interp(grid, gt_t, gt_yaw)
+        r = np.diff(ref) - np.diff(wheel)
+        cost.append(float(np.mean((r - r.mean()) ** 2)))
+    k = int(np.argmin(cost))
+    if 0 < k < len(lags) - 1:
+        y0, y1, y2 = cost[k - 1], cost[k], cost[k + 1]
+        denom = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / denom if denom > 0 else 0.0
+        return float(lags[k] + frac * 0.001)
+    return float(lags[k])

@@ -23,6 +23,7 @@ from ..calibration import (
     calibrate_wheel_runs,
     estimate_time_offset,
     estimate_wheel_noise,
+    refine_time_offset,
     requirements,
     twist_as_wheel_angles,
 )
@@ -265,6 +266,20 @@ def run(args: argparse.Namespace) -> int:
     cal, twist, gyro, noise = None, {}, {}, None
     if not twist_log:
         cal = calibrate_wheel_runs(fit_runs, nominal, window_s=args.window)
+        if found and "separation" not in cal.skipped:  # the offset again, the wheels known
+            kin = cal.kinematics(nominal)
+            found = {
+                r.name: refine_time_offset(r.log, r.truth, kin, found[r.name], r.fit_s)
+                for r in fitted
+                if r.name in found
+            }
+            weights = {r.name: min(r.fit_s, float(np.ptp(r.log.t))) for r in fitted}
+            shared = sum(found[n] * weights[n] for n in found) / sum(weights[n] for n in found)
+            for r in runs:
+                own = found.get(r.name, shared)
+                r.offset = own if args.offset == "per-run" and not r.held_out else shared
+            fit_runs = [FitRun(_shifted(r.log, r.offset), r.truth, r.fit_s) for r in fitted]
+            cal = calibrate_wheel_runs(fit_runs, nominal, window_s=args.window)
         skipped.update(cal.skipped)
     else:
         twist, why = calibrate_twist_runs(
