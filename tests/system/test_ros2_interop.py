@@ -160,7 +160,10 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
         assert last.pose.pose.position.y == pytest.approx(y, abs=1e-6)
         assert 2 * math.atan2(q.z, q.w) == pytest.approx(yaw, abs=1e-6)
-        assert x == pytest.approx(R * 4.0 * 0.59, rel=0.2) and abs(yaw) > 1.0  # it really moved
+        # it really moved: the straight part's distance over the peer's own stamps (a loaded
+        # machine stretches the 10 ms sleeps, so no wall-clock duration is assumed)
+        straight_s = (pairs[59][0] - pairs[0][0]) / 1e9
+        assert x == pytest.approx(R * 4.0 * straight_s, rel=0.2) and abs(yaw) > 1.0
         assert last.twist.twist.angular.z == pytest.approx(R * 8.0 / B, rel=1e-6)
         # every sample carries rmw_zenoh's 33-byte attachment: sequence from 1, one GID
         atts = [SdkAttachment.from_bytes(a) for _, a in got]
