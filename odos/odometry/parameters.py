@@ -266,7 +266,7 @@ class LocalisationParameters(Section):
         int,
         described(
             "a fleet of namespaces is split into localisation processes of this many robots "
-            "(odos up and odos fleet start them; one Python process saturates near 100)",
+            "(odos up starts them; one Python process saturates near 100)",
             ge=1,
         ),
     ] = 25
