@@ -14,8 +14,9 @@ x-service: &service
     - ./deploy:/etc/odos:ro
 
 x-health: &health
-  # the process rewrites ODOS_HEALTH_FILE every second while no handler is stuck
-  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health) )) -lt 5"]
+  # the process rewrites its own ODOS_HEALTH_FILE.<ns>.<service> every second while no handler
+  # is stuck (a container of a fleet: <ns> its first robot)
+  test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/odos.health.*) )) -lt 5"]
   interval: 5s
   timeout: 4s
   retries: 5

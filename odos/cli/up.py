@@ -42,6 +42,7 @@ from ..runtime import (
     exposure_warning,
     health_path,
     port_in_use,
+    process_health_path,
 )
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
@@ -153,9 +154,10 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     code = 0
     session = None
-    health_file = child_settings(s, endpoint, log_dir).health_file
-    health = {
-        name: health_path(health_file, s.ns, name) for name in ("router", *SERVICES, "container")
+    children = child_settings(s, endpoint, log_dir)
+    health_file = children.health_file
+    health = {  # each child's own health file, named by the first namespace it serves
+        name: process_health_path(children, name) for name in ("router", *SERVICES, "container")
     }
     try:
         if not args.no_router:
@@ -171,14 +173,19 @@ def run(args: argparse.Namespace) -> int:
             apart = ["encoder_bridge"] + ([] if args.compose else ["tf_tree", "joint_states"])
             for name in apart:
                 group.start_service(name, "--params-file", str(params), *secure)
+            service = "container" if args.compose else "localisation"
             for robots in fleet:
+                # its own child: its own health file and its own count of deaths
+                child = f"{service} {robots[0]}..{robots[-1]}"
+                health[child] = health_path(health_file, robots[0], service)
                 group.start_service(
-                    "container" if args.compose else "localisation",
+                    service,
                     "--params-file",
                     str(params),
                     "-p",
                     "localisation.namespaces=" + ",".join(robots),
                     *secure,
+                    child=child,
                 )
         else:
             for name in ["encoder_bridge", "container"] if args.compose else SERVICES:

@@ -622,8 +622,10 @@ class Node:
 
     @property
     def health_path(self) -> str:
-        """This process's own health file (see health_path)."""
-        return health_path(self.settings.health_file, self.settings.ns, self.process)
+        """This process's own health file (see health_path), named by the first namespace it
+        serves: each localisation process or container of a fleet (its own robots of
+        localisation.namespaces) has its own, so one that hangs is not hidden by the others."""
+        return health_path(self.settings.health_file, self.namespaces[0], self.process)
 
     def _keep_health_file(self) -> None:
         """Rewrite this process's health file every second while no handler is stuck: a
@@ -704,12 +706,25 @@ def run_nodes(
 
 
 def health_path(health_file: str, ns: str, service: str) -> str:
-    """The health file of one process: ``<health_file>.<ns>.<service>`` ('/' in ns as '_'), so
-    several processes given one health_file (`-p health_file=F`, one TOML for all) never share
-    a file that any one of them keeps fresh. Empty when health_file is empty."""
+    """The health file of one process: ``<health_file>.<ns>.<service>`` ('/' in ns as '_'), ns
+    the first namespace the process serves (a fleet's processes: their first robot), so several
+    processes given one health_file (`-p health_file=F`, one TOML for all) never share a file
+    that any one of them keeps fresh. Empty when health_file is empty."""
     if not health_file:
         return ""
     return f"{health_file}.{ns.replace('/', '_')}.{service}"
+
+
+#: the processes that serve the robots of localisation.namespaces (see process_health_path)
+FLEET_AWARE = ("localisation", "container")
+
+
+def process_health_path(settings: Settings, process: str) -> str:
+    """The health file a process (a service's name, or "container") started with ``settings``
+    keeps (Node.health_path, told beforehand: `odos up`, a compose healthcheck's check): a
+    localisation or container serving localisation.namespaces names it by its first robot."""
+    robots = settings.localisation.robots if process in FLEET_AWARE else []
+    return health_path(settings.health_file, (robots or [settings.ns])[0], process)
 
 
 def answering(

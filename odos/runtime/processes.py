@@ -171,7 +171,7 @@ class ServiceGroup:
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.logs: dict[int, Path] = {}
-        self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None]] = {}
+        self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None, str]] = {}
         self._started = itertools.count()
         self._lock = threading.Lock()
 
@@ -184,9 +184,15 @@ class ServiceGroup:
     # --- starting ---------------------------------------------------------------------------
 
     def start(
-        self, name: str, args: list[str], env: Mapping[str, str] | None = None
+        self,
+        name: str,
+        args: list[str],
+        env: Mapping[str, str] | None = None,
+        child: str = "",
     ) -> subprocess.Popen:
-        """``python ARGS`` with its output in ``<log_dir>/<name>-<n>.log``."""
+        """``python ARGS`` with its output in ``<log_dir>/<name>-<n>.log``. ``child`` names this
+        one among several processes of one service (a fleet's localisation processes), kept
+        across respawns (see child); default: the name."""
         with self._lock:
             log = self.log_dir / f"{name}-{next(self._started)}.log"
             with open(log, "wb") as fh:
@@ -203,21 +209,26 @@ class ServiceGroup:
                 )
             self.procs.append((name, proc))
             self.logs[proc.pid] = log
-            self._specs[proc.pid] = (name, list(args), env)
+            self._specs[proc.pid] = (name, list(args), env, child or name)
         return proc
+
+    def child(self, proc: subprocess.Popen) -> str:
+        """Which child ``proc`` is (the same for every respawn of it): its own health file and
+        its own death count in Respawner."""
+        return self._specs[proc.pid][3]
 
     def respawn(self, proc: subprocess.Popen) -> subprocess.Popen:
         """Start a dead process again, with the same command and environment, in its place."""
-        name, args, env = self._specs[proc.pid]
-        new = self.start(name, args, env=env)
+        name, args, env, child = self._specs[proc.pid]
+        new = self.start(name, args, env=env, child=child)
         with self._lock:
             self.procs = [(n, p) for n, p in self.procs if p is not proc]
         return new
 
     def start_service(
-        self, service: str, *args: str, env: Mapping[str, str] | None = None
+        self, service: str, *args: str, env: Mapping[str, str] | None = None, child: str = ""
     ) -> subprocess.Popen:
-        return self.start(service, ["-m", f"services.{service}", *args], env=env)
+        return self.start(service, ["-m", f"services.{service}", *args], env=env, child=child)
 
     def start_router(self, endpoint: str, *args: str, timeout: float = 15.0) -> subprocess.Popen:
         """A router listening on ``endpoint``; returns once the port accepts connections."""
@@ -304,7 +315,10 @@ class Respawner:
     raises ProcessGroupError. Names in ``keep_trying`` (the router: every service needs it) are
     never given up on while they can be started, and wait at most ``keep_trying_delay_s``.
 
-    ``health`` maps a name to the health file its process rewrites every second (see
+    Deaths are counted per child (ServiceGroup.child: a fleet's localisation processes each
+    their own), never summed over the processes of one service.
+
+    ``health`` maps a child to the health file its process rewrites every second (see
     Node.health_path): a process whose file, once written, is older than ``hung_after_s``
     stopped answering (SIGSTOP, a stuck handler, a dead lock); it is killed (``on_hung`` says
     so first) and restarted like one that died."""
@@ -339,12 +353,13 @@ class Respawner:
         for name, proc in list(self.group.procs):
             code = proc.poll()
             if code is None:
-                self._watch(name, proc)
+                self._watch(self.group.child(proc), proc)
                 continue
+            child = self.group.child(proc)
             if proc.pid not in self.due:
-                recent = [t for t in self.deaths.get(name, []) if now - t < self.window_s]
+                recent = [t for t in self.deaths.get(child, []) if now - t < self.window_s]
                 recent.append(now)
-                self.deaths[name] = recent
+                self.deaths[child] = recent
                 if code == 2 or (len(recent) > self.max_restarts and name not in self.keep_trying):
                     why = (
                         "invalid configuration"
@@ -352,7 +367,7 @@ class Respawner:
                         else f"{len(recent)} deaths in {self.window_s:.0f} s"
                     )
                     raise ProcessGroupError(
-                        f"{name} exited with code {code} ({why}); giving up:"
+                        f"{child} exited with code {code} ({why}); giving up:"
                         f"\n{self.group.tail(proc)}"
                     )
                 cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
@@ -361,17 +376,17 @@ class Respawner:
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
                 self._since.pop(proc.pid, None)
-                if self.health.get(name):  # a killed process leaves its file behind
+                if self.health.get(child):  # a killed process leaves its file behind
                     with contextlib.suppress(OSError):
-                        os.remove(self.health[name])
+                        os.remove(self.health[child])
                 new = self.group.respawn(proc)
                 self._since[new.pid] = time.time()
                 if self.on_restart is not None:
-                    self.on_restart(name, code, new)
+                    self.on_restart(child, code, new)
 
-    def _watch(self, name: str, proc) -> None:
+    def _watch(self, child: str, proc) -> None:
         """Kill a running process whose health file stopped being rewritten."""
-        path = self.health.get(name)
+        path = self.health.get(child)
         if not path:
             return
         since = self._since.setdefault(proc.pid, time.time())
@@ -385,7 +400,7 @@ class Respawner:
         if age <= self.hung_after_s:
             return
         if self.on_hung is not None:
-            self.on_hung(name, age)
+            self.on_hung(child, age)
         with contextlib.suppress(OSError):
             os.remove(path)  # the new process writes its own; this one's would look hung
         proc.kill()  # SIGKILL works on a stopped process too

@@ -1,6 +1,7 @@
 """Deployment (issue 5): the compose files checked by the real Compose parser and run as local
 processes, two robots in one router, and two hosts joined by a veth pair."""
 
+import fnmatch
 import json
 import os
 import re
@@ -15,7 +16,8 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, Recorder, cli_env, client, free_port
 
-from odos.runtime import ServiceGroup
+from odos.config import load_config
+from odos.runtime import ServiceGroup, process_health_path
 
 pytestmark = [pytest.mark.timeout(120)]
 
@@ -39,19 +41,28 @@ def compose(*args, env=None):
     )
 
 
-@pytest.mark.parametrize(
-    "files,env",
-    [
-        (["docker-compose.yml"], {}),
-        (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
-        (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
-        (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
-        (["docker-compose.yml", "docker-compose.secure.yml"], {}),
-        (["docker-compose.fleet.yml"], {"ODOS_UNIT_ADDRESS": "127.0.0.1"}),
-    ],
-)
+#: every compose file (with the overlays), as a user starts it
+COMPOSE_FILES = [
+    (["docker-compose.yml"], {}),
+    (["docker-compose.yml", "docker-compose.two-robots.yml"], {}),
+    (["docker-compose.ecu.yml"], {"ODOS_ROBOT_ADDRESS": "127.0.0.1"}),
+    (["docker-compose.yml", "docker-compose.ros2-robot.yml"], {}),
+    (["docker-compose.yml", "docker-compose.secure.yml"], {}),
+    (
+        ["docker-compose.fleet.yml", "--profile", "unit", "--profile", "robot"],
+        {"ODOS_UNIT_ADDRESS": "127.0.0.1"},
+    ),
+]
+
+
+def test_every_compose_file_is_listed():
+    listed = {f for files, _ in COMPOSE_FILES for f in files}
+    assert {p.name for p in ROOT.glob("docker-compose*.yml")} <= listed
+
+
+@pytest.mark.parametrize("files,env", COMPOSE_FILES)
 def test_compose_files_are_valid_for_the_real_parser(files, env):
-    args = [a for f in files for a in ("-f", f)]
+    args = compose_args(files)
     proc = compose(*args, "config", "--quiet", env=env)
     assert proc.returncode == 0, proc.stderr
 
@@ -76,11 +87,48 @@ def test_the_parser_catches_a_broken_file(tmp_path):
     assert proc.returncode != 0 and "ODOS_ROBOT_ADDRESS" in proc.stderr
 
 
+def compose_args(files) -> list[str]:
+    """-f before each file; a --profile NAME pair passed as given."""
+    out, it = [], iter(files)
+    for f in it:
+        out += [f, next(it)] if f == "--profile" else ["-f", f]
+    return out
+
+
 def compose_config(*files, env=None) -> dict:
-    args = [a for f in files for a in ("-f", f)]
+    args = compose_args(files)
     proc = compose(*args, "config", "--format", "json", env=env)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
+
+
+@pytest.mark.parametrize("files,env", COMPOSE_FILES)
+def test_every_healthcheck_reads_the_file_its_process_really_writes(files, env):
+    """The file a healthcheck stats matches the one the service's process keeps: the path the
+    real config loader gives that process from the service's own environment and the params
+    file compose mounts (deploy/), named as Node.health_path names it."""
+    cfg = compose_config(*files, env=env)
+    checked = 0
+    for name, svc in cfg["services"].items():
+        if "healthcheck" not in svc or svc["healthcheck"].get("disable"):
+            continue
+        command = svc["command"]
+        if "-m" not in command or not command[command.index("-m") + 1].startswith("services."):
+            continue  # not an odos process (a ROS bridge has its own check)
+        process = command[command.index("-m") + 1].removeprefix("services.")
+        environment = {
+            k: v.replace("/etc/odos", str(ROOT / "deploy"))
+            for k, v in (svc.get("environment") or {}).items()
+            if v is not None and not k.endswith(("ADDRESS", "CONNECT", "LISTEN"))
+        }
+        settings = load_config(env=environment).settings
+        written = process_health_path(settings, process)
+        test = " ".join(svc["healthcheck"]["test"][1:])
+        patterns = re.findall(r"/tmp/odos\.health[^\s)\"']*", test)
+        assert written and patterns, (name, written, test)
+        assert all(fnmatch.fnmatchcase(written, p) for p in patterns), (name, written, patterns)
+        checked += 1
+    assert checked
 
 
 def test_every_service_has_restart_healthcheck_and_waits_for_a_healthy_router():

@@ -238,21 +238,26 @@ def test_up_with_ros2_says_what_it_waits_for_until_the_first_wheel_pair(tmp_path
 
 def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
     """--compose with a fleet named by a range: containers of robots_per_process robots each,
-    the pose of the robot the simulator drives shown live."""
-    proc, log_dir = run_up(
-        tmp_path,
-        "--compose",
-        "--duration",
-        "3",
-        "--ns",
-        "robot1",
-        "-p",
-        "localisation.namespaces=robot{1..30}",
-        timeout=120,
+    the pose of the robot the simulator drives shown live; each container keeps its own health
+    file (named by its first robot), so one that hangs is not hidden by the other."""
+    proc, _, log_dir = start_up(
+        tmp_path, "--compose", "--ns", "robot1", "-p", "localisation.namespaces=robot{1..30}"
     )
-    assert proc.returncode == 0, proc.stderr
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
-    assert lines and float(lines[-1].split()[-2]) > 50, proc.stdout  # odom keeps arriving
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        health = sorted(p.name for p in log_dir.glob("health.*.container"))
+        if len(health) == 2:
+            break
+        time.sleep(0.1)
+    line = ""
+    while time.monotonic() < deadline and not (  # odom keeps arriving
+        line.startswith("x ") and float(line.split()[-2]) > 50
+    ):
+        line = proc.stdout.readline() or line
+    out, err = stop_up(proc)
+    assert health == ["health.robot1.container", "health.robot26.container"]
+    assert proc.returncode == 0, err
+    assert line.startswith("x ") and float(line.split()[-2]) > 50, (line, out)
     containers = sorted(log_dir.glob("container-*.log"))
     assert len(containers) == 2  # 25 + 5 robots
     assert not list(log_dir.glob("localisation-*.log"))
