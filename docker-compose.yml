@@ -1,6 +1,7 @@
 # odos on one host: `docker compose up`. Every service connects to the router by name with
 # multicast scouting off (deploy/router.json5, deploy/odos.toml), restarts on failure, and is
-# healthy once its liveliness token is seen through the router (`odos probe`).
+# healthy while its own health file is fresh (each process rewrites it every second while no
+# handler is stuck; `odos probe` is the same check through the router).
 # Two robots: docker compose -f docker-compose.yml -f docker-compose.two-robots.yml up
 # Localisation on an external computing unit: see docker-compose.ecu.yml.
 # The real Puzzlebot (micro-ROS agent + zenoh-bridge-ros2dds beside odos):

@@ -114,7 +114,8 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser(
         "probe",
-        help="exit 0 if a service's liveliness token is seen (healthcheck)",
+        help="exit 0 if a service's token is seen and that instance answers, not stuck "
+        "(a check through the router)",
         epilog="example: odos probe localisation -e tcp/router:7447",
     )
     p.add_argument("service", help="router, encoder_bridge, localisation, tf_tree or joint_states")
@@ -131,7 +132,7 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser(
         "nodes",
-        help="the live services: ns, name, host, pid, version, counters",
+        help="the live services: ns, name, instance, host, pid, version, counters",
         epilog="example: odos nodes -e tcp/127.0.0.1:7447",
     )
     p.add_argument("--timeout", type=float, default=2.0, metavar="S")

@@ -67,7 +67,9 @@ class TfListener:
 
 def add_parsers(sub) -> None:
     p = sub.add_parser(
-        "tf", help="TF tools: echo, tree, check", epilog="example: odos tf echo map base_footprint"
+        "tf",
+        help="TF tools: echo, lookup, tree, check",
+        epilog="example: odos tf echo map base_footprint",
     )
     tsub = p.add_subparsers(dest="tf_command", required=True)
     lk = tsub.add_parser(

@@ -79,7 +79,8 @@ def add_parser(sub) -> None:
         "--compose",
         action="store_true",
         help="run localisation, tf_tree and joint_states as components of one process "
-        "(services.container: odom handed over in-process, half the CPU per wheel sample); "
+        "(services.container: odom handed over in-process: 0.58x the CPU per wheel sample of "
+        "separate processes, measured by bench.cost); "
         "default: a process per service, so one crash or hang takes down one service",
     )
     p.add_argument(

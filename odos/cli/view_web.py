@@ -92,7 +92,11 @@ class WebFeed:
             self._sync_user_keys()
             if now - last_statics >= STATICS_EVERY_S:  # latched, like a late ROS subscriber
                 last_statics = now
-                for reply in self.session.get("*/tf_static", timeout=1.0):
+                try:
+                    replies = list(self.session.get("*/tf_static", timeout=1.0))
+                except Exception:  # the router is away or the session closing: next round
+                    replies = []
+                for reply in replies:
                     if reply.ok is not None:
                         self.model.on_sample(
                             "tf_static",

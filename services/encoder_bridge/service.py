@@ -305,7 +305,16 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
 def main(argv=None) -> int:
     return service_main(
         "encoder_bridge",
-        ["kinematics", "frames", "encoder_bridge", "ros2"],
+        [
+            "kinematics",
+            "frames",
+            "encoder_bridge",
+            "ros2",
+            # the ROS 2 wheel pairer's clock check (odos.ros2.pairing)
+            "localisation.clock_tolerance",
+            "localisation.resync_samples",
+            "localisation.time_jump_reset",
+        ],
         "Publish wheel encoder samples from a simulated Puzzlebot or a recorded log.",
         "python -m services.encoder_bridge -e tcp/127.0.0.1:7447 --path square",
         setup,

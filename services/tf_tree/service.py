@@ -90,7 +90,16 @@ def setup(node: Node):
 def main(argv=None) -> int:
     return service_main(
         "tf_tree",
-        ["frames", "tf_tree", "ros2"],
+        [
+            "frames",
+            "tf_tree",
+            "ros2",
+            # the one time policy (odos.odometry.stamps) with localisation's clock keys
+            "localisation.clock_tolerance",
+            "localisation.resync_samples",
+            "localisation.time_jump_reset",
+            "localisation.max_gap",
+        ],
         "Publish the TF tree (URDF statics, odom -> base_footprint, wheel joints); answer lookups.",
         "python -m services.tf_tree -e tcp/127.0.0.1:7447 --map-to-odom 1,2,0,0,0,0.5",
         setup,

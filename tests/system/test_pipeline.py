@@ -1,12 +1,11 @@
 """The running system: a real router and the four services as processes (issue 2)."""
 
 import math
-import time
 
 import msgspec
 import numpy as np
 import pytest
-from conftest import Recorder, node_info
+from conftest import Recorder, node_info, wait_counters
 
 from schemas import Codec, JointState, WheelEncoders
 
@@ -165,15 +164,16 @@ def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):
     )
     session.put("puzzlebot/odom", b"garbage")
     session.put("puzzlebot/joint_states", b"garbage")
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        info = node_info(session, "puzzlebot", "localisation")
-        if info["counters"].get("rejected", 0) - before >= len(bad_payloads) + 1:
-            break
-        time.sleep(0.2)
-    assert info["counters"]["rejected"] - before == len(bad_payloads) + 1
-    assert node_info(session, "puzzlebot", "tf_tree")["counters"]["rejected"] >= 2
-    assert node_info(session, "puzzlebot", "joint_states")["counters"]["rejected"] >= 1
+    counters = wait_counters(
+        session,
+        "puzzlebot",
+        "localisation",
+        lambda c: c.get("rejected", 0) - before >= len(bad_payloads) + 1,
+    )
+    assert counters["rejected"] - before == len(bad_payloads) + 1
+    # each service counts its own: waited for, not read once (they answer at their own pace)
+    wait_counters(session, "puzzlebot", "tf_tree", lambda c: c.get("rejected", 0) >= 2)
+    wait_counters(session, "puzzlebot", "joint_states", lambda c: c.get("rejected", 0) >= 1)
     # still running, still right
     rec = Recorder(session, "puzzlebot/**")
     try:
@@ -189,4 +189,4 @@ def test_bad_input_is_counted_skipped_and_the_pipeline_keeps_running(pipeline):
             assert abs(raw["pose"]["pose"]["position"]["x"] - gt["pose"]["position"]["x"]) < 0.05
     finally:
         rec.close()
-    assert info["counters"].get("handler errors", 0) == 0
+    assert node_info(session, "puzzlebot", "localisation")["counters"].get("handler errors", 0) == 0

@@ -210,11 +210,18 @@ def test_a_real_gear_ratio_is_accepted_in_every_source(tmp_path):
     assert got == 2796.8
 
 
+#: the one time policy's keys, read by every service that checks a stream's stamps
+_CLOCK_KEYS = (
+    "localisation.clock_tolerance",
+    "localisation.resync_samples",
+    "localisation.time_jump_reset",
+)
+
 #: What each service reads, and so all its --help offers (besides zenoh and the top-level keys).
 SERVICE_SECTIONS = {
-    "encoder_bridge": {"kinematics", "frames", "encoder_bridge", "ros2"},
+    "encoder_bridge": {"kinematics", "frames", "encoder_bridge", "ros2", *_CLOCK_KEYS},
     "localisation": {"kinematics", "frames", "localisation", "encoder_bridge.source", "ros2"},
-    "tf_tree": {"frames", "tf_tree", "ros2"},
+    "tf_tree": {"frames", "tf_tree", "ros2", *_CLOCK_KEYS, "localisation.max_gap"},
     "joint_states": {"kinematics", "localisation", "joint_states", "ros2"},
     "router": {"router"},
 }
