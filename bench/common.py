@@ -47,6 +47,13 @@ class Cluster(ServiceGroup):
     def service(self, name: str, *extra: str):
         return self.start_service(name, "-e", self.endpoint, *extra)
 
+    def null_relay(self, source: str = "bench/relay_in", target: str = "bench/relay_out"):
+        """The baseline: a Python process that only republishes ``source`` on ``target``."""
+        return self.start(
+            "null_relay",
+            ["-m", "bench.null_relay", "-e", self.endpoint, "--from", source, "--to", target],
+        )
+
 
 def session(endpoint: str) -> zenoh.Session:
     """A client session through the project's one session helper."""

@@ -22,19 +22,7 @@ def measure(samples: int = 2000, gap_s: float = 0.003) -> dict:
     with Cluster() as c:
         c.service("localisation")
         c.service("tf_tree")
-        c.start(
-            "null_relay",
-            [
-                "-m",
-                "bench.null_relay",
-                "-e",
-                c.endpoint,
-                "--from",
-                "bench/relay_in",
-                "--to",
-                "bench/relay_out",
-            ],
-        )
+        c.null_relay()
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             for name in ("localisation", "tf_tree"):

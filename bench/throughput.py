@@ -80,19 +80,7 @@ def measure(rates, seconds: float) -> dict:
     results = {"localisation": [], "null_relay": []}
     with Cluster() as c:
         c.service("localisation")
-        c.start(
-            "null_relay",
-            [
-                "-m",
-                "bench.null_relay",
-                "-e",
-                c.endpoint,
-                "--from",
-                "bench/relay_in",
-                "--to",
-                "bench/relay_out",
-            ],
-        )
+        c.null_relay()
         tx, rx = session(c.endpoint), session(c.endpoint)
         try:
             c.wait_alive(rx, "puzzlebot", ["localisation"])
