@@ -11,6 +11,7 @@ from .parameters import KinematicsParameters, LocalisationParameters, Section, c
 from .replay import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
 from .wheel_odometry import (
     STATUS_CODE,
+    UNTRACKED,
     Status,
     Update,
     WheelOdometry,
@@ -20,6 +21,7 @@ from .wheel_odometry import (
 )
 
 __all__ = [
+    "UNTRACKED",
     "INPUT_KINDS",
     "integrate_batch",
     "batch_covariance",

@@ -17,6 +17,9 @@ Rules (the ones diff_drive_controller gets wrong are marked *):
   counted; the state is unchanged. A stamp more than ``time_jump_reset`` behind the last one is
   refused too; ``resync_samples`` of them in a row that agree with each other are a restarted
   source, which resynchronises with the pose kept (odos.odometry.stamps: the one time policy).
+- Live, a sample naming another source instance than the reference's is refused until
+  ``resync_samples`` consistent samples of that one instance confirm it (a restarted bridge);
+  then it is the reference, the pose kept and the run's own motion integrated.
 - Integration does not depend on any velocity command.*
 - The heading is wrapped to [-pi, pi).*
 """
@@ -26,7 +29,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import Counter, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,6 +59,12 @@ class Update:
     #: "fusing" or "lost": the gyro began or stopped covering the intervals; "bias jump"
     gyro_event: str = ""
     bias_jump: float = 0.0  # rad/s: the gyro's bias was re-learnt, moved by this
+    source_changed: bool = False  # another source instance took the reference over
+
+
+#: ``source`` of an update when the caller does not track instances (offline replay): no
+#: instance rule. (None is a sample that names no instance.)
+UNTRACKED = object()
 
 
 def corrected_twist(v, w, cfg: LocalisationParameters):
@@ -123,6 +132,9 @@ class WheelOdometry:
         self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
         self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
         self._candidates: list = []  # refused samples that may be a new stream
+        #: (instance, [(t, offset, reading)]): the consistent run of samples of another instance
+        #: than the reference's, refused until resync_samples of them confirm it
+        self._instance_run: tuple = (None, [])
         self._wheel_speed_smoothed = (0.0, 0.0)  # rad/s, |speed| of each wheel, low-passed
         #: rad: each wheel's angle turned, summed over the accepted increments (what
         #: joint_states publishes: one wheel-position rule for both services)
@@ -142,31 +154,91 @@ class WheelOdometry:
         self._ref_ticks = self._ref_angles = self._pending_speeds = None
         self.stamp = self._offset = None
         self._candidates.clear()
+        self._instance_run = (None, [])
         self.counters["source restarts"] += 1
 
-    def accept_source(self, source: str | None) -> str:
-        """Before a sample from ``source`` (the sending instance's id, None when it names none):
-        a sample of another instance than the reference's, or (after a restore) any sample
-        that is not provably from the instance the restored reference belongs to, makes its
-        sample the reference: the pose is kept, nothing is integrated across the change.
-        Returns why the reference was dropped, or ''."""
+    def _foreign_source(self, source) -> bool:
+        """Whether a sample from ``source`` (the sending instance's id; None: it names none;
+        UNTRACKED: no instance rule) is of another instance than the reference's: one that
+        must confirm itself before it takes the reference over. Called only after the sample
+        passed its value checks. A sample of the reference's own instance ends another's run."""
+        if source is UNTRACKED:
+            return False
         if source == self.source and (self._source_confirmed or source is not None):
             self._source_confirmed = True
-            return ""
+            self._instance_run = (None, [])
+            return False
         if source is None and self._source_confirmed:
-            return ""  # a sample that names no instance: the usual rules (clock, speed) judge it
-        if self.stamp is None:  # no reference yet: nothing to drop
+            return False  # a sample that names no instance: the usual rules (clock, speed) judge it
+        if self.stamp is None:  # no reference yet: this instance's first sample is it
             self.source, self._source_confirmed = source, True
-            return ""
-        before = self.source
+            return False
+        return True
+
+    def _other_instance(
+        self, t: float, source, received: float | None, reading: dict, increments=None
+    ) -> Update:
+        """A sample of another instance than the reference's (already value-checked). A
+        restored reference its own instance has not continued yet gives way at once; a live one
+        only to ``resync_samples`` consistent samples in a row of that one instance (increasing
+        stamps within max_gap, one clock offset, plausible speeds between them), so samples
+        naming ever new instances never disturb it. On the switch the pose is kept and, with
+        positions, the run's own motion is integrated (its first sample is the reference)."""
+        before = self.source or "without an instance id"
+        name = source or "without an instance id"
+        offset = None if received is None else t - received
+        if not self._source_confirmed:
+            self.source_restarted()
+            self.source, self._source_confirmed = source, True
+            self._offset = offset
+            reason = (
+                f"encoder source {name} is not the instance {before} the restored reference "
+                f"belongs to: its first sample is the reference (the pose is kept)"
+            )
+            return replace(self._reference(t, reason=reason, **reading), source_changed=True)
+        run_source, run = self._instance_run
+        ref_name, value = next(iter(reading.items()))
+        if run and run_source == source:
+            last_t, last_offset, last_reading = run[-1]
+            dt = t - last_t
+            ok = 0 < dt <= self.cfg.max_gap and (
+                offset is None
+                or last_offset is None
+                or abs(offset - last_offset) <= self.cfg.clock_tolerance
+            )
+            if ok and increments is not None:
+                dr, dl = increments(last_reading)
+                ok = not self._too_fast(dr / dt, dl / dt)
+            if not ok:
+                run = []
+        else:
+            run = []
+        run.append((t, offset, value))
+        self._instance_run = (source, run)
+        n = self.cfg.resync_samples
+        if len(run) < n:
+            return self._reject(  # the fixed words first: one counter however many ids
+                f"a sample of another encoder source instance than the reference's: {name} "
+                f"(not {before}) is refused until {n} consistent samples confirm it "
+                f"({len(run)}/{n})"
+            )
+        first_t, _, first_value = run[0]
         self.source_restarted()
-        self.source = source
-        self._source_confirmed = True
-        return (
-            f"encoder source {source or 'without an instance id'} is not the instance "
-            f"{before or 'without an instance id'} the reference belongs to: its first sample "
-            f"is the reference (the pose is kept)"
+        self.source, self._source_confirmed = source, True
+        self._offset = offset
+        reason = (
+            f"encoder source {name} confirmed by {n} consistent samples: it takes the reference "
+            f"over from the instance {before} (the pose is kept)"
         )
+        if increments is not None:
+            dr, dl = increments(first_value)
+            run_dt = t - first_t
+            if run_dt > 0 and not self._too_fast(dr / run_dt, dl / run_dt):
+                self.stamp = float(first_t)
+                setattr(self, ref_name, value)
+                kind = "gap" if run_dt > self.cfg.max_gap else "ok"
+                return replace(self._integrate(t, dr, dl, kind, reason), source_changed=True)
+        return replace(self._reference(t, reason=reason, **reading), source_changed=True)
 
     def set_pose(self, x: float, y: float, yaw: float) -> None:
         """Move the estimate (like diff_drive's ~/set_odometry). The encoder reference is kept,
@@ -219,6 +291,7 @@ class WheelOdometry:
         self.cov6 = tuple(float(v) for v in checked.cov6)
         self.theta = float(wrap_angle(self.theta))
         self._candidates.clear()
+        self._instance_run = (None, [])
         self._source_confirmed = False
 
     @property
@@ -233,10 +306,16 @@ class WheelOdometry:
     # --- inputs -----------------------------------------------------------------------------
 
     def update_ticks(
-        self, t: float, ticks_right: int, ticks_left: int, received: float | None = None
+        self,
+        t: float,
+        ticks_right: int,
+        ticks_left: int,
+        received: float | None = None,
+        source=UNTRACKED,
     ) -> Update:
         """Cumulative tick counters (they may wrap at encoder_counter_bits). ``received``
-        (live only): when the sample arrived, s on the same epoch as the stamps."""
+        (live only): when the sample arrived, s on the same epoch as the stamps. ``source``
+        (live): the sending instance's id, None when it names none (see _other_instance)."""
         bits = self.encoder.encoder_counter_bits
         rad_per_tick = 2.0 * math.pi / self.encoder.ticks_per_revolution
         for name, value in (("right", ticks_right), ("left", ticks_left)):
@@ -250,11 +329,16 @@ class WheelOdometry:
             )
 
         return self._update_positions(
-            t, "_ref_ticks", (ticks_right, ticks_left), int, increments, received
+            t, "_ref_ticks", (ticks_right, ticks_left), int, increments, received, source
         )
 
     def update_angles(
-        self, t: float, angle_right: float, angle_left: float, received: float | None = None
+        self,
+        t: float,
+        angle_right: float,
+        angle_left: float,
+        received: float | None = None,
+        source=UNTRACKED,
     ) -> Update:
         """Cumulative wheel angles, rad (or wrapped to [-pi, pi] with wheel_angle_wrap)."""
 
@@ -265,11 +349,11 @@ class WheelOdometry:
             return dr, dl
 
         return self._update_positions(
-            t, "_ref_angles", (angle_right, angle_left), float, increments, received
+            t, "_ref_angles", (angle_right, angle_left), float, increments, received, source
         )
 
     def _update_positions(
-        self, t, ref_name: str, reading, cast, increments, received: float | None
+        self, t, ref_name: str, reading, cast, increments, received: float | None, source
     ) -> Update:
         """The shared rule of position inputs: the first reading is the reference; a rejected
         sample leaves the reference alone, so the next accepted one carries its motion."""
@@ -278,6 +362,8 @@ class WheelOdometry:
         if pre is not None:
             return pre
         reading = (cast(reading[0]), cast(reading[1]))
+        if self._foreign_source(source):
+            return self._other_instance(t, source, received, {ref_name: reading}, increments)
         off_clock = self._check_clock(t, received, {ref_name: reading}, increments)
         if off_clock is not None:
             return off_clock
@@ -297,7 +383,12 @@ class WheelOdometry:
         return self._integrate(t, dr, dl, kind, reason)
 
     def update_speeds(
-        self, t: float, speed_right: float, speed_left: float, received: float | None = None
+        self,
+        t: float,
+        speed_right: float,
+        speed_left: float,
+        received: float | None = None,
+        source=UNTRACKED,
     ) -> Update:
         """Wheel angular speeds, rad/s. With speed_applies_to = previous_interval the sample is
         the mean over (last stamp, t]; with next_interval it holds from t to the next sample."""
@@ -309,6 +400,8 @@ class WheelOdometry:
         if too_fast:
             return self._reject(too_fast)
         now = (float(speed_right), float(speed_left))
+        if self._foreign_source(source):
+            return self._other_instance(t, source, received, {"_pending_speeds": now})
         off_clock = self._check_clock(t, received, {"_pending_speeds": now})
         if off_clock is not None:
             return off_clock
@@ -328,14 +421,16 @@ class WheelOdometry:
             return Update(Status.GAP_SKIPPED, reason, gap=True)
         return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
 
-    def update_twist(self, t: float, v: float, w: float, received: float | None = None) -> Update:
+    def update_twist(
+        self, t: float, v: float, w: float, received: float | None = None, source=UNTRACKED
+    ) -> Update:
         """Body twist (m/s, rad/s), for logs that only have that; through the wheel model so the
         noise model and the calibration apply the same way."""
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._reject(f"non-finite twist ({v!r}, {w!r})")
         v, w = corrected_twist(v, w, self.cfg)
         wr, wl = self.kin.wheel_increment(v, w)
-        return self.update_speeds(t, wr, wl, received)
+        return self.update_speeds(t, wr, wl, received, source)
 
     def add_gyro(
         self,

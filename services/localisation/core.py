@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from odos.config import Settings
-from odos.odometry import GyroPairing, Update, WheelOdometry
+from odos.odometry import UNTRACKED, GyroPairing, Update, WheelOdometry
 from odos.tf import quaternion_msg_from_yaw
 from schemas import (
     Header,
@@ -87,9 +87,10 @@ class Localisation:
         )
         return reason, ([] if reason else self.pairing.offer_gyro())  # (fusion off: a reason)
 
-    def update(self, msg: WheelEncoders, received: float | None = None) -> Update:
+    def update(self, msg: WheelEncoders, received: float | None = None, source=UNTRACKED) -> Update:
         """One encoder sample; ``received`` (s since the epoch) lets the core check its stamp
-        against the stream's clock."""
+        against the stream's clock; ``source``: the sending instance's id (None: it names none),
+        which takes the reference over only once its samples confirm it."""
         t = msg.header.stamp.to_sec()
         kind = self.input
         if kind == "auto":
@@ -106,6 +107,7 @@ class Localisation:
                 _need(msg.right_ticks, "right_ticks"),
                 _need(msg.left_ticks, "left_ticks"),
                 received,
+                source,
             )
         if kind == "angles":
             return self.odometry.update_angles(
@@ -113,9 +115,14 @@ class Localisation:
                 _need(msg.right_angle, "right_angle"),
                 _need(msg.left_angle, "left_angle"),
                 received,
+                source,
             )
         return self.odometry.update_speeds(
-            t, _need(msg.right_speed, "right_speed"), _need(msg.left_speed, "left_speed"), received
+            t,
+            _need(msg.right_speed, "right_speed"),
+            _need(msg.left_speed, "left_speed"),
+            received,
+            source,
         )
 
     def stamp_of(self, msg: WheelEncoders) -> Time:

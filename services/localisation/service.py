@@ -41,15 +41,14 @@ def serve_robot(node: Node, settings) -> None:
     state = wire_state_file(node, loc, state_path(settings))
 
     def integrate(msg: WheelEncoders, received: float, source: str | None) -> None:
-        changed = loc.odometry.accept_source(source)
-        if changed:
-            node.counters["source restarts"] += 1
-            node.warn_limited(f"{key} source", f"{settings.ns}: {changed}")
-        try:
-            update = loc.update(msg, received=received)
+        try:  # a sample of another instance is checked first; it switches only once confirmed
+            update = loc.update(msg, received=received, source=source)
         except MissingReading as exc:
             node.reject(key, str(exc))
             return
+        if update.source_changed:
+            node.counters["source restarts"] += 1
+            node.warn_limited(f"{key} source", f"{settings.ns}: {update.reason}")
         if update.reset or update.resync:
             node.counters["resets" if update.reset else "resynchronised"] += 1
             node.warn_limited(f"{key} reset", f"{key}: {update.reason}")

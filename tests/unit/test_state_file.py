@@ -31,9 +31,8 @@ BRIDGE_B = "b2" * 8
 
 def driven() -> WheelOdometry:
     odo = WheelOdometry()
-    odo.accept_source(BRIDGE_A)
     for k in range(50):
-        odo.update_ticks(k * 0.01, 3 * k, 2 * k)
+        odo.update_ticks(k * 0.01, 3 * k, 2 * k, source=BRIDGE_A)
     assert odo.x > 0
     return odo
 
@@ -189,24 +188,25 @@ def test_a_restored_reference_is_used_only_by_its_own_instance():
     state = msgspec.json.decode(msgspec.json.encode(odo.snapshot()))
     same = WheelOdometry()
     same.restore(state)
-    assert same.accept_source(BRIDGE_A) == ""
-    u = same.update_ticks(0.6, 3 * 60, 2 * 60)  # the same counters, still counting: bridged
-    assert u.status is Status.INTEGRATED and same.x > odo.x
+    u = same.update_ticks(0.6, 3 * 60, 2 * 60, source=BRIDGE_A)  # still counting: bridged
+    assert u.status is Status.INTEGRATED and not u.source_changed and same.x > odo.x
 
     for source in (BRIDGE_B, None):  # a new bridge, or a source that names no instance
         other = WheelOdometry()
         other.restore(state)
-        assert other.accept_source(source) != ""
-        u = other.update_ticks(0.6, 0, 0)  # its counters start again from 0
-        assert u.status is Status.REFERENCE and other.pose == odo.pose  # no motion from it
-        u = other.update_ticks(0.61, 3, 2)
+        u = other.update_ticks(0.6, 0, 0, source=source)  # its counters start again from 0
+        assert u.status is Status.REFERENCE and u.source_changed
+        assert other.pose == odo.pose  # no motion from it
+        u = other.update_ticks(0.61, 3, 2, source=source)
         assert u.status is Status.INTEGRATED and 0 < other.x - odo.x < 0.01
 
 
 def test_an_anonymous_sample_never_takes_a_live_stream_over():
     odo = driven()
-    assert odo.accept_source(None) == ""  # judged by the usual rules, not made the reference
-    assert odo.accept_source(BRIDGE_A) == "" and odo._ref_ticks == (147, 98)
+    u = odo.update_ticks(0.5, 150, 100, source=None)  # judged by the usual rules
+    assert u.status is Status.INTEGRATED and not u.source_changed and odo.source == BRIDGE_A
+    u = odo.update_ticks(0.51, 153, 102, source=BRIDGE_A)
+    assert u.status is Status.INTEGRATED and odo._ref_ticks == (153, 102)
 
 
 json_values = st.recursive(
