@@ -21,7 +21,13 @@ from ..bag import read_bag
 from ..plotting import plot_fields, plot_series, pyplot, use_agg
 from ..trajectory import Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
-from ..trajectory.series import FieldPathError, field_value, numeric, parse_key_field
+from ..trajectory.series import (
+    SERIES_BY_NAME,
+    FieldPathError,
+    field_value,
+    numeric,
+    parse_key_field,
+)
 from .common import CliError, add_zenoh, client_session, load
 from .topic_cmd import complete_keys
 from .topics import Graph, OneFormatPerName, decode_sample, ros_domain, subscription_keys, user_key
@@ -116,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     loaded = load(args)
     keys = Keys(loaded.settings.ns)
     session = client_session(loaded)
-    rows: dict[str, list] = {"odom": [], "truth": []}
+    rows: dict[str, list] = {"odom": [], "truth": [], "joints": []}
     lock = threading.Lock()
 
     def keep(name):
@@ -130,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
     subs = [
         session.declare_subscriber(keys.odom, keep("odom")),
         session.declare_subscriber(keys.ground_truth, keep("truth")),
+        session.declare_subscriber(keys.joint_states, keep("joints")),
     ]
     try:
         if args.window:
@@ -143,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     series = _current(rows, lock)
     if not series:
         raise CliError(f"no odometry on {keys.odom}; is `odos up` running and -e right?")
-    for path in plot_series(series, args.out):
+    for path in plot_series(series, args.out, wheels=_wheel_speeds(rows, lock)):
         print(f"wrote {path}")
     return 0
 
@@ -244,6 +251,32 @@ def _plot_fields(args, specs: list[str]) -> int:
     return 0
 
 
+WHEEL_SERIES = ("wheel_right", "wheel_left")
+
+
+def _wheel_speeds(rows, lock) -> dict[str, tuple]:
+    """The joint_states wheel speeds of the default series (odos/trajectory/series.py), by their
+    stamps; a message without them is skipped."""
+    with lock:
+        joints = list(rows["joints"])
+    out: dict[str, tuple[list, list]] = {name: ([], []) for name in WHEEL_SERIES}
+    for msg in joints:
+        try:
+            stamp = field_value(msg, "header.stamp")
+            t = float(stamp["sec"]) + float(stamp["nanosec"]) * 1e-9
+        except (FieldPathError, KeyError, TypeError, ValueError):
+            continue
+        for name in WHEEL_SERIES:
+            try:
+                value = numeric(field_value(msg, SERIES_BY_NAME[name].field))
+            except FieldPathError:
+                value = None
+            if value is not None:
+                out[name][0].append(t)
+                out[name][1].append(value)
+    return {name: (np.asarray(t), np.asarray(v)) for name, (t, v) in out.items() if t}
+
+
 def _current(rows, lock) -> list[Trajectory]:
     with lock:
         odom, truth = list(rows["odom"]), list(rows["truth"])
@@ -260,6 +293,7 @@ def _live_window(rows, lock, args, stop) -> None:
         "xy": plt.figure("odos: path"),
         "pose": plt.figure("odos: pose"),
         "twist": plt.figure("odos: twist"),
+        "wheels": plt.figure("odos: wheels"),
     }
     start = time.monotonic()
     while (
@@ -269,5 +303,5 @@ def _live_window(rows, lock, args, stop) -> None:
     ):
         series = _current(rows, lock)
         if series:
-            plot_series(series, args.out, figures=figures)
+            plot_series(series, args.out, figures=figures, wheels=_wheel_speeds(rows, lock))
         plt.pause(0.5)

@@ -75,8 +75,12 @@ def colour_of(name: str, index: int) -> str:
 POSE_LABELS = tuple(SERIES_BY_NAME[n].label for n in ("x", "y", "yaw"))
 
 
-def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) -> list[Path]:
-    """Write <prefix>_xy.png, <prefix>_pose.png and <prefix>_twist.png; returns the paths."""
+def plot_series(
+    series: list[Trajectory], out_prefix: str | Path, figures=None, wheels=None
+) -> list[Path]:
+    """Write <prefix>_xy.png, <prefix>_pose.png and <prefix>_twist.png, and with ``wheels``
+    (series name -> (stamps s, wheel speeds rad/s), from joint_states) <prefix>_wheels.png, the
+    same default series as odos view's page; returns the paths."""
     plt = pyplot()
     prefix = Path(out_prefix)
     prefix.parent.mkdir(parents=True, exist_ok=True)
@@ -126,6 +130,17 @@ def plot_series(series: list[Trajectory], out_prefix: str | Path, figures=None) 
             ax.grid(True, alpha=0.3)
         axes[0].legend()
         written.append(_save(fig, prefix, "twist", figures))
+    if wheels:
+        fig = figs.get("wheels") or plt.figure(figsize=(9, 4))
+        fig.clf()
+        ax = fig.add_subplot(111)
+        for i, (name, (t, values)) in enumerate(wheels.items()):
+            label = SERIES_BY_NAME[name].label
+            ax.plot(np.asarray(t) - t0, values, label=label, lw=1, color=colour_of(name, i))
+        ax.set(xlabel="time [s]", ylabel="wheel speed [rad/s]", title="wheels (joint_states)")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        written.append(_save(fig, prefix, "wheels", figures))
     return written
 
 

@@ -192,6 +192,8 @@ def test_plot_offline_and_live(bag, pipeline, tmp_path):
     proc = odos(endpoint, "plot", "--duration", "1.5", "--out", str(tmp_path / "live"))
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "live_xy.png").stat().st_size > 10_000
+    # the wheel speeds too, as on odos view's page (the same default series)
+    assert (tmp_path / "live_wheels.png").stat().st_size > 10_000
     bad = odos(endpoint, "plot", str(tmp_path / "missing.tum"))
     assert bad.returncode == 2 and "cannot read" in bad.stderr
     mcap = odos(endpoint, "plot", str(next(out.glob("*.mcap"))), "--out", str(tmp_path / "m"))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import urllib.error
 import urllib.request
 
@@ -201,6 +202,31 @@ def test_the_page_and_odos_plot_agree_on_fields_units_and_the_unwrapped_heading(
     assert [s["name"] for s in model.series_window("puzzlebot", 0, 1, 10)] == [
         s.name for s in DEFAULT_SERIES
     ]
+
+
+def test_odos_plot_reads_the_pages_wheel_series_from_joint_states():
+    """odos plot's default live figures include the page's two wheel speeds, by their stamps."""
+    from odos.cli.plot_cmd import WHEEL_SERIES, _wheel_speeds
+
+    names = [s.name for s in DEFAULT_SERIES if s.topic == "joint_states"]
+    assert list(WHEEL_SERIES) == names
+    rows = {
+        "joints": [
+            msgspec.to_builtins(
+                JointState(
+                    header=Header(stamp=Time(sec=10, nanosec=k * 10_000_000)),
+                    name=["r", "l"],
+                    velocity=[3.0 + k, -2.0],
+                )
+            )
+            for k in range(5)
+        ]
+        + [{"velocity": [1.0, 1.0]}]  # no stamp: skipped
+    }
+    got = _wheel_speeds(rows, threading.Lock())
+    np.testing.assert_allclose(got["wheel_right"][0], [10.0, 10.01, 10.02, 10.03, 10.04])
+    np.testing.assert_allclose(got["wheel_right"][1], [3.0, 4.0, 5.0, 6.0, 7.0])
+    np.testing.assert_allclose(got["wheel_left"][1], [-2.0] * 5)
 
 
 def test_model_tracks_frames_goes_stale_and_counts_bad_input():
