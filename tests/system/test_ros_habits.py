@@ -117,7 +117,15 @@ def test_set_pose_tf_lookup_and_param_commands(pipeline):
     listed = odos_cli("param", "list", "tf_tree", "-e", endpoint)
     assert "frames.map_frame_id = 'map'" in listed.stdout
     sections = {line.split(".")[0] for line in listed.stdout.splitlines() if "." in line.split()[0]}
-    assert sections == {"zenoh", "frames", "tf_tree", "ros2"}, listed.stdout  # what it reads
+    # what it reads: its sections, and of localisation only the one time policy's clock keys
+    assert sections == {"zenoh", "frames", "tf_tree", "ros2", "localisation"}, listed.stdout
+    local = {line.split()[0] for line in listed.stdout.splitlines() if line.startswith("local")}
+    assert local == {
+        "localisation.clock_tolerance",
+        "localisation.resync_samples",
+        "localisation.time_jump_reset",
+        "localisation.max_gap",
+    }, listed.stdout
     lookup = odos_cli("tf", "lookup", "base_footprint", "base_link", "-e", endpoint)
     assert lookup.returncode == 0, lookup.stderr
     assert "- Translation: [0.000, 0.000, 0.050]" in lookup.stdout
