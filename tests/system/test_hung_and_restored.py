@@ -21,6 +21,8 @@ import psutil
 import pytest
 from conftest import Recorder, client, free_port, odos_popen
 
+from odos.odometry.state import read_state_file
+
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(400)]
 
 
@@ -189,13 +191,17 @@ def test_killed_together_and_up_again_on_the_same_log_dir_the_pose_does_not_jump
     finally:
         first.stop()
     assert math.hypot(last[0], last[1]) > 0.2
+    # the pose localisation kept is the one its state file holds (written every 0.2 s, so it may
+    # be a little behind or ahead of the last odom this test saw before the kill)
+    kept = read_state_file(str(log_dir / "localisation.state")).odometry
+    assert math.hypot(kept.x - last[0], kept.y - last[1]) < 0.3
     second = Up(log_dir)
     try:
         with client(second.endpoint) as session:
             rec = Recorder(session, "puzzlebot/**")
             more(rec, "puzzlebot/ground_truth", 200)
             truth = {stamp(s): s for s in rec.get("puzzlebot/ground_truth")}
-            x0, y0, th0 = last
+            x0, y0, th0 = kept.x, kept.y, kept.theta
             worst = 0.0
             for s in rec.get("puzzlebot/odom"):
                 if stamp(s) not in truth:
