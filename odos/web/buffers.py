@@ -103,13 +103,17 @@ def _first_where(mask: np.ndarray, run: np.ndarray) -> np.ndarray:
     return hits[np.r_[True, run[hits][1:] != run[hits][:-1]]]
 
 
+#: the most points a path keeps (the page holds at most as many: ``path_points`` in its config)
+PATH_POINTS = 20_000
+
+
 class PathTrack:
     """An XY path as numbered points, kept when the robot has moved ``min_step`` m since the
     last kept one. At ``capacity`` points every other one is
     dropped and the ``generation`` grows, which tells a page to take the path anew; otherwise a
     page asks for what follows the last point it has (``since``)."""
 
-    def __init__(self, capacity: int = 20_000, min_step: float = 0.002):
+    def __init__(self, capacity: int = PATH_POINTS, min_step: float = 0.002):
         self.capacity = capacity
         self.min_step = min_step
         self.points: list[tuple[float, float]] = []

@@ -26,6 +26,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from ..errors import OdosError
 from ..trajectory.series import FieldPathError
+from .buffers import PATH_POINTS
 from .model import LiveModel
 
 #: files served from odos/web/static, with their content types
@@ -136,6 +137,7 @@ class WebServer:
             "namespaces": self.model.namespaces(),
             "default_ns": self.model.default_ns,
             "update_period_s": UPDATE_PERIOD_S,
+            "path_points": PATH_POINTS,
         }
 
 

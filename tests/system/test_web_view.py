@@ -19,9 +19,26 @@ from pathlib import Path
 
 import psutil
 import pytest
+import zenoh
 from conftest import Recorder, client, free_port, odos_popen, service_group
 
 from odos.tf import parse_urdf, read_robot_description
+from schemas import (
+    Codec,
+    Header,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Quaternion,
+    TFMessage,
+    Time,
+    Transform,
+    TransformStamped,
+    Vector3,
+)
+
+ODOM, TF = Codec(Odometry), Codec(TFMessage)
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
@@ -134,6 +151,9 @@ def chromium():
         "--disable-dev-shm-usage",
         "--window-size=1400,1400",
         "--force-device-scale-factor=1",
+        # no JIT: compiled code, which grows as V8 warms up whatever the data, stays out of the
+        # page's heap, so the memory test sees the page's data alone
+        "--js-flags=--jitless",
     ):
         options.add_argument(arg)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
@@ -290,7 +310,7 @@ def test_path_pixels_follow_the_simulators_square(page):
     from PIL import Image
 
     def lap_done():
-        points = js(page, "return odosView.state.paths.odom.filter(q => q[0] !== null)")
+        points = js(page, "return odosView.path('odom').filter(q => q[0] !== null)")
         return all(len(b) == 10 for b in tenths_covered(points).values())
 
     wait_for("a whole lap of the square on the page", lap_done, timeout=90)
@@ -425,11 +445,103 @@ def test_a_robot_selector_when_several_namespaces_are_live(page, up, tmp_path):
     assert console_errors(page) == []
 
 
-def test_page_continues_after_odos_view_is_killed_and_restarted(up, tmp_path):
+PATH_CAP = 300  # the page's cap on each path here (?path_points=), the server's is 20,000
+
+
+def heap_and_dom(driver) -> tuple[int, int, int]:
+    """The page's JavaScript heap after a forced collection (what it retains, not its garbage),
+    its DOM nodes alive (Chromium's count) and the document's elements."""
+    driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})
+    driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})  # what the first one released
+    heap = driver.execute_cdp_cmd("Runtime.getHeapUsage", {})["usedSize"]
+    nodes = driver.execute_cdp_cmd("Memory.getDOMCounters", {})["nodes"]
+    return heap, nodes, js(driver, "return document.getElementsByTagName('*').length")
+
+
+def test_page_memory_stays_flat_while_its_caps_overflow(browser, view, up):
+    """A fast stream (odom 1 cm apart, as fast as the bus takes it) overflows the page's path
+    cap and its 2 s series window again and again: what the page retains after a forced GC, and
+    its DOM, are the same after 12 more overflows as after the first two."""
+    endpoint, _ = up
+    session = client(endpoint)
+    odom_pub = session.declare_publisher(
+        "fast/odom", congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    tf_pub = session.declare_publisher("fast/tf", congestion_control=zenoh.CongestionControl.BLOCK)
+    sent = {"k": 0, "x": 0.0}
+
+    def burst(points: int) -> None:
+        for _ in range(points):
+            a = sent["k"] * 0.01  # 1 cm along a 1 m circle: every point is a path point
+            x, y, q = math.sin(a), 1 - math.cos(a), {"z": math.sin(a / 2), "w": math.cos(a / 2)}
+            stamp = Time.from_sec(time.time())
+            odom_pub.put(
+                ODOM.encode(
+                    Odometry(
+                        header=Header(stamp=stamp, frame_id="odom"),
+                        child_frame_id="base_footprint",
+                        pose=PoseWithCovariance(
+                            pose=Pose(position=Point(x=x, y=y), orientation=Quaternion(**q))
+                        ),
+                    )
+                )
+            )
+            if sent["k"] % 20 == 0:  # a TF row on the page too
+                tf_pub.put(
+                    TF.encode(
+                        TFMessage(
+                            transforms=[
+                                TransformStamped(
+                                    header=Header(stamp=stamp, frame_id="odom"),
+                                    child_frame_id="base_footprint",
+                                    transform=Transform(translation=Vector3(x=x, y=y)),
+                                )
+                            ]
+                        )
+                    )
+                )
+            sent["k"], sent["x"] = sent["k"] + 1, x
+
+    def settled() -> bool:
+        """The page holds everything sent, and its 2 s window has passed the burst."""
+        return js(
+            browser,
+            "const s = odosView.state; return s.pose !== null && Math.abs(s.pose.x - arguments[0])"
+            " < 1e-9 && Object.entries(s.store).every(([k, b]) => k.includes(':') || !b.t.length)"
+            " && document.querySelectorAll('#tf tbody tr').length === 1",
+            sent["x"],
+        )
+
+    original = browser.current_window_handle
+    browser.switch_to.new_window("tab")
+    try:
+        browser.get(f"{view}?ns=fast&window=2&path_points={PATH_CAP}")
+        burst(2 * PATH_CAP)
+        wait_for("the page past its first two overflows", settled)
+        heap1, nodes1, elements1 = heap_and_dom(browser)
+        burst(12 * PATH_CAP)
+        wait_for("the page past 12 more overflows", settled)
+        heap2, nodes2, elements2 = heap_and_dom(browser)
+        # the page before kept every path point: 3,600 more, ~250 kB on ~1 MB
+        assert heap2 <= heap1 * 1.02, f"retained heap {heap1} -> {heap2} B"
+        assert elements2 == elements1, (elements1, elements2)
+        assert nodes2 <= nodes1 * 1.02, f"DOM nodes {nodes1} -> {nodes2}"
+        sizes = js(browser, "return odosView.sizes()")
+        assert sizes["path"] <= sizes["path_cap"] == PATH_CAP, sizes
+        assert console_errors(browser) == []
+    finally:
+        browser.close()
+        browser.switch_to.window(original)
+        session.close()
+
+
+def test_page_continues_after_odos_view_is_killed_and_restarted(browser, up, tmp_path):
     endpoint, _ = up
     port = free_port()
     proc, url, _ = start_view(tmp_path, endpoint, port)
-    driver = chromium()
+    original = browser.current_window_handle
+    browser.switch_to.new_window("tab")  # the module's browser: no second Chromium to start
+    driver = browser
     try:
         driver.get(url)
         wait_for("data", lambda: js(driver, "return odosView.lastPlotted('x')") is not None)
@@ -457,5 +569,6 @@ def test_page_continues_after_odos_view_is_killed_and_restarted(up, tmp_path):
         )
         assert js(driver, "return odosView.lastPlotted('x')") is not None
     finally:
-        driver.quit()
+        browser.close()
+        browser.switch_to.window(original)
         stop(proc, signal.SIGTERM)

@@ -333,6 +333,9 @@ def test_every_asset_ships_in_the_package(web):
     assert b"http://" not in body.replace(b"http://www.w3.org", b"")  # no CDN, nothing remote
     status, _, version = get(web.url + "static/uplot/VERSION")
     assert b"1.6.32" in version and b"MIT" in version
+    # the page caps each path at what the server keeps of it (PathTrack's capacity)
+    status, _, config = get(web.url + "api/config")
+    assert json.loads(config)["path_points"] == PathTrack().capacity == 20_000
 
 
 def test_stream_sends_the_path_then_only_what_follows(web):

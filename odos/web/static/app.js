@@ -4,15 +4,70 @@
 // continues from where it was); the page also reopens the stream itself if the browser gives up.
 "use strict";
 
-const TOKEN = new URLSearchParams(location.search).get("token");
-const MAX_PATH_POINTS = 40000; // a page's path never grows beyond this (thinned in half)
+const QUERY = new URLSearchParams(location.search);
+const TOKEN = QUERY.get("token");
+// Optional in the URL: ns (the robot), window (s, 1 to 600) and path_points (the page's cap on
+// each path, at most the server's): e.g. /?ns=robot2&window=60
+const URL_WINDOW = Math.min(Math.max(Number(QUERY.get("window")) || 30, 1), 600);
+const URL_PATH_POINTS = Math.max(Math.floor(Number(QUERY.get("path_points")) || 0), 0);
 const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
 
 const state = {
   config: null, ns: "", epoch: "", es: null, lastId: "", paused: false, zoom: null,
-  window: 30, paths: { odom: [], truth: [] }, pose: null, truth: null, charts: {},
-  outline: null, frames: 0, drawPending: false, reconnectTimer: null, store: {},
+  window: URL_WINDOW, paths: null, pose: null, truth: null, charts: {},
+  outline: null, frames: 0, drawPending: false, reconnectTimer: null, store: {}, width: 0,
 };
+
+// Every structure the page keeps has a cap fixed when it is made: memory stays bounded however
+// long the page is open. A path lives in one Float64Array (x, y interleaved, NaN for a break)
+// allocated once at its cap; when full, every other point is dropped in place (the newest
+// kept), as the server does with its own path.
+class PathStore {
+  constructor(capacity) {
+    this.capacity = Math.max(4, capacity);
+    this.xy = new Float64Array(2 * this.capacity);
+    this.length = 0;
+  }
+
+  clear() { this.length = 0; }
+
+  push(x, y) {
+    if (this.length === this.capacity) this.thin();
+    const i = 2 * this.length++;
+    this.xy[i] = x === null ? NaN : x;
+    this.xy[i + 1] = y === null ? NaN : y;
+  }
+
+  thin() {
+    const last = this.length - 1, xy = this.xy;
+    let k = 0;
+    for (let i = 0; i <= last; i += 2, k++) { xy[2 * k] = xy[2 * i]; xy[2 * k + 1] = xy[2 * i + 1]; }
+    if (last % 2) { xy[2 * k] = xy[2 * last]; xy[2 * k + 1] = xy[2 * last + 1]; k++; }
+    this.length = k;
+  }
+
+  forEach(fn) { for (let i = 0; i < this.length; i++) fn(this.xy[2 * i], this.xy[2 * i + 1]); }
+
+  points() {  // [[x, y], ...], null for a break (what the tests and the console read)
+    const out = [];
+    this.forEach((x, y) => out.push(x === x && y === y ? [x, y] : [null, null]));
+    return out;
+  }
+}
+
+function newPaths() {
+  const server = (state.config && state.config.path_points) || 20000;
+  const cap = URL_PATH_POINTS ? Math.min(URL_PATH_POINTS, server) : server;
+  if (state.paths && state.paths.odom.capacity === Math.max(4, cap)) {
+    state.paths.odom.clear(); state.paths.truth.clear();  // the same memory, reused
+  } else {
+    state.paths = { odom: new PathStore(cap), truth: new PathStore(cap) };
+  }
+}
+
+// The most points a series holds on the page: the server sends at most 4 (M4) per bucket,
+// width / 2 buckets a window, plus a partial bucket at each edge.
+function seriesCap() { return 4 * (Math.floor(state.width / 2) + 2); }
 
 function url(path, params = {}) {
   const q = new URLSearchParams(params);
@@ -52,6 +107,8 @@ async function loadConfig() {
   }
   state.outline = state.config.outline;
   document.getElementById("set-pose").hidden = !state.config.may_set_pose;
+  newPaths();
+  if (!state.ns && QUERY.get("ns")) state.ns = QUERY.get("ns");
   if (!state.ns) state.ns = state.config.namespaces.includes(state.config.default_ns)
     ? state.config.default_ns : (state.config.namespaces[0] || state.config.default_ns);
   updateRobots(state.config.namespaces);
@@ -66,7 +123,8 @@ function plotWidth() {
 function connect() {
   if (state.es) state.es.close();
   clearTimeout(state.reconnectTimer);
-  const params = { ns: state.ns, window: state.window, width: plotWidth() };
+  state.width = plotWidth();
+  const params = { ns: state.ns, window: state.window, width: state.width };
   if (state.lastId) params.last = state.lastId;
   const es = new EventSource(url("/api/stream", params));
   state.es = es;
@@ -94,11 +152,9 @@ function onFrame(f) {
     for (const name of ["odom", "truth"]) {
       const p = f.paths[name];
       if (!p) continue;
-      if (p.whole) state.paths[name] = p.points.slice();
-      else for (const pt of p.points) state.paths[name].push(pt);
-      if (state.paths[name].length > MAX_PATH_POINTS) {
-        state.paths[name] = state.paths[name].filter((_, i) => i % 2 === 0);
-      }
+      const path = state.paths[name];
+      if (p.whole) path.clear();
+      for (const [x, y] of p.points) path.push(x, y);
     }
   }
   state.pose = f.pose || null;
@@ -147,10 +203,10 @@ function scheduleDraw() {
 function bounds() {
   let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
   const take = (x, y) => {
-    if (x === null || y === null) return;
+    if (x === null || y === null || x !== x || y !== y) return;
     if (x < x0) x0 = x; if (x > x1) x1 = x; if (y < y0) y0 = y; if (y > y1) y1 = y;
   };
-  for (const name of ["odom", "truth"]) for (const [x, y] of state.paths[name]) take(x, y);
+  for (const name of ["odom", "truth"]) state.paths[name].forEach(take);
   if (state.pose) take(state.pose.x, state.pose.y);
   if (state.truth) take(state.truth.x, state.truth.y);
   if (!isFinite(x0)) { x0 = -1; x1 = 1; y0 = -1; y1 = 1; }
@@ -159,6 +215,7 @@ function bounds() {
 }
 
 function drawXY() {
+  if (!state.paths) return;  // before the configuration came
   const canvas = document.getElementById("xy");
   const dpr = window.devicePixelRatio || 1;
   const w = canvas.clientWidth, h = canvas.clientHeight;
@@ -199,11 +256,11 @@ function line(ctx, points, px, py, colour, width) {
   ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.lineJoin = "round";
   ctx.beginPath();
   let pen = false;
-  for (const [x, y] of points) {
-    if (x === null || y === null) { pen = false; continue; }
+  points.forEach((x, y) => {
+    if (x !== x || y !== y) { pen = false; return; }
     if (pen) ctx.lineTo(px(x), py(y)); else ctx.moveTo(px(x), py(y));
     pen = true;
-  }
+  });
   ctx.stroke();
 }
 
@@ -262,7 +319,8 @@ function mergeSeries(series, now) {
     for (let i = 0; i < s.append.t.length; i++) { st.t.push(s.append.t[i]); st.v.push(s.append.v[i]); }
     let cut = 0;
     while (cut < st.t.length && st.t[cut] < now - state.window) cut++;
-    if (cut) { st.t.splice(0, cut); st.v.splice(0, cut); }
+    cut = Math.max(cut, st.t.length - seriesCap());
+    if (cut > 0) { st.t.splice(0, cut); st.v.splice(0, cut); }
     keep[s.name] = st;
     out.push(Object.assign({}, s, { t: st.t.concat(s.tail.t), v: st.v.concat(s.tail.v) }));
   }
@@ -384,26 +442,41 @@ function backToLive() {
 
 // --- tables -------------------------------------------------------------------------------------
 
-function cell(tr, text, cls) {
-  const td = document.createElement("td");
-  td.textContent = text;
-  if (cls) td.className = cls;
-  tr.appendChild(td);
-  return td;
+// The tables are updated in place: a row per frame or node, made once and reused (its cells'
+// text changed, never rebuilt), so the DOM holds the same nodes however long the page is open.
+
+function rowsFor(body, count, cells) {
+  while (body.rows.length > count) body.lastElementChild.remove();
+  while (body.rows.length < count) {
+    const tr = document.createElement("tr");
+    for (let i = 0; i < cells; i++) tr.appendChild(document.createElement("td"));
+    body.appendChild(tr);
+  }
+  return Array.from(body.rows);
+}
+
+function setText(el, text) {  // the cell's one text node changed in place
+  const node = el.firstChild;
+  if (node && node.nodeType === Node.TEXT_NODE) { if (node.data !== text) node.data = text; }
+  else el.textContent = text;
+}
+
+function setCell(tr, i, text, cls) {
+  const td = tr.cells[i];
+  setText(td, text);
+  if (td.className !== (cls || "")) td.className = cls || "";
 }
 
 function renderTF(rows) {
-  const body = document.querySelector("#tf tbody");
-  body.innerHTML = "";
-  for (const r of rows) {
-    const tr = document.createElement("tr");
+  const trs = rowsFor(document.querySelector("#tf tbody"), rows.length, 4);
+  rows.forEach((r, k) => {
+    const tr = trs[k];
     tr.dataset.frame = r.frame;
-    if (r.stale) tr.className = "stale";
-    cell(tr, r.frame); cell(tr, r.parent);
-    cell(tr, r.static ? "static" : r.rate.toFixed(1), "num");
-    cell(tr, r.static ? "" : (r.age === null ? "-" : r.age.toFixed(2)) + (r.stale ? " stale" : ""), "num");
-    body.appendChild(tr);
-  }
+    tr.className = r.stale ? "stale" : "";
+    setCell(tr, 0, r.frame); setCell(tr, 1, r.parent);
+    setCell(tr, 2, r.static ? "static" : r.rate.toFixed(1), "num");
+    setCell(tr, 3, r.static ? "" : (r.age === null ? "-" : r.age.toFixed(2)) + (r.stale ? " stale" : ""), "num");
+  });
 }
 
 function flatten(obj, prefix = "", out = []) {
@@ -415,30 +488,29 @@ function flatten(obj, prefix = "", out = []) {
 }
 
 function renderNodes(rows) {
-  const body = document.querySelector("#nodes tbody");
-  const open = new Set(Array.from(body.querySelectorAll("details[open]")).map((d) => d.dataset.id));
-  body.innerHTML = "";
-  for (const r of rows) {
-    if (state.ns && r.ns !== state.ns) continue;
-    const tr = document.createElement("tr");
+  rows = rows.filter((r) => !state.ns || r.ns === state.ns);
+  const trs = rowsFor(document.querySelector("#nodes tbody"), rows.length, 7);
+  rows.forEach((r, k) => {
+    const tr = trs[k];
     tr.dataset.service = r.service;
-    if (r.health !== "ok") tr.className = "unhealthy";
-    cell(tr, r.service); cell(tr, String(r.pid), "num"); cell(tr, r.health);
-    cell(tr, r.uptime_s === undefined ? "" : r.uptime_s.toFixed(0), "num");
-    cell(tr, Object.entries(r.rates || {}).map(([k, v]) => `${k} ${v}`).join("\n"));
-    cell(tr, Object.entries(r.rejected || {}).map(([k, v]) => `${k}: ${v}`).join("\n") || "none");
-    const td = cell(tr, "");
+    tr.className = r.health !== "ok" ? "unhealthy" : "";
+    setCell(tr, 0, r.service); setCell(tr, 1, String(r.pid), "num"); setCell(tr, 2, r.health);
+    setCell(tr, 3, r.uptime_s === undefined ? "" : r.uptime_s.toFixed(0), "num");
+    setCell(tr, 4, Object.entries(r.rates || {}).map(([key, v]) => `${key} ${v}`).join("\n"));
+    setCell(tr, 5, Object.entries(r.rejected || {}).map(([key, v]) => `${key}: ${v}`).join("\n") || "none");
+    let det = tr.cells[6].firstElementChild;
+    if (!det) {
+      det = document.createElement("details");
+      det.appendChild(document.createElement("summary"));
+      det.appendChild(document.createElement("pre"));
+      tr.cells[6].appendChild(det);
+    }
     const id = `${r.ns}/${r.service}/${r.instance}`;
-    const det = document.createElement("details");
-    det.dataset.id = id;
-    if (open.has(id)) det.open = true;
-    const sum = document.createElement("summary");
-    sum.textContent = Object.entries(r.counters || {}).map(([k, v]) => `${k}=${v}`).join(", ") || "parameters";
-    const pre = document.createElement("pre");
-    pre.textContent = flatten(r.parameters).join("\n");
-    det.appendChild(sum); det.appendChild(pre); td.appendChild(det);
-    body.appendChild(tr);
-  }
+    if (det.dataset.id !== id) { det.dataset.id = id; det.open = false; }  // another node's row now
+    setText(det.firstElementChild,
+      Object.entries(r.counters || {}).map(([key, v]) => `${key}=${v}`).join(", ") || "parameters");
+    setText(det.lastElementChild, flatten(r.parameters).join("\n"));
+  });
 }
 
 // --- controls -----------------------------------------------------------------------------------
@@ -448,13 +520,19 @@ document.getElementById("pause").onclick = (ev) => {
   ev.target.textContent = state.paused ? "resume" : "pause";
 };
 document.getElementById("live").onclick = backToLive;
+(function windowFromURL() {
+  const sel = document.getElementById("window");
+  const value = String(URL_WINDOW);
+  if (!Array.from(sel.options).some((o) => o.value === value)) sel.add(new Option(`${value} s`, value));
+  sel.value = value;
+})();
 document.getElementById("window").onchange = (ev) => {
   state.window = Number(ev.target.value);
   connect();
 };
 document.getElementById("robot").onchange = (ev) => {
   state.ns = ev.target.value;
-  state.paths = { odom: [], truth: [] };
+  newPaths();
   state.lastId = "";
   for (const g of Object.keys(state.charts)) dropChart(g);
   connect();
@@ -485,6 +563,17 @@ window.addEventListener("resize", () => {
 // what the tests (and a curious user, in the console) can ask the page
 window.odosView = {
   state,
+  path(name) { return state.paths[name].points(); },
+  sizes() {  // what the page holds, against its caps
+    const series = Object.values(state.store).map((s) => s.t.length);
+    return {
+      path: state.paths.odom.length, truth: state.paths.truth.length,
+      path_cap: state.paths.odom.capacity, series: Math.max(0, ...series), series_cap: seriesCap(),
+      tf_rows: document.querySelectorAll("#tf tbody tr").length,
+      node_rows: document.querySelectorAll("#nodes tbody tr").length,
+      charts: Object.keys(state.charts).length,
+    };
+  },
   lastPlotted(name) {
     for (const c of Object.values(state.charts)) {
       const i = c.names.indexOf(name);
