@@ -81,6 +81,16 @@ class Codec(Generic[M]):
     def encode(self, msg: M) -> bytes:
         return self._encoder.encode(msg)
 
+    def try_decode(self, payload: bytes) -> M | None:
+        """The message, or None when ``payload`` is not one: the same checks as decode, with
+        no reason built (a flood of garbage is refused at msgspec's cost; decode says why)."""
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            return None
+        try:
+            return self._decoder.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
+            return None
+
     def decode(self, payload: bytes) -> M:
         if len(payload) > MAX_PAYLOAD_BYTES:
             raise DecodeError(

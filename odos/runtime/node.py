@@ -279,6 +279,7 @@ class Node:
         self.stop_event = threading.Event()
         self.started = time.time()
         self._warned: dict[str, list] = {}
+        self._refusal_names: dict[tuple[str, type], tuple[str, str]] = {}
         self._busy_since: float | None = None
         self.endpoints: dict[str, dict[str, str]] = {
             "publishes": {},
@@ -383,22 +384,32 @@ class Node:
     @staticmethod
     def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:
         """``decode(sample, node)``: the sample's Struct, or None once ``node`` has rejected
-        it (a wrong type named by its encoding, bytes that are not the type)."""
+        it (a wrong type named by its encoding, bytes that are not the type). A refusal costs
+        about what msgspec's own check does: the reason (field, value) is worked out only
+        for the lines the log limiter lets through (see Node.refuse)."""
         codec = Codec(msg_type)
+        try_decode = codec.try_decode
+        wanted = codec.encoding
 
         def decode(sample: zenoh.Sample, node: Node) -> M | None:
-            try:
-                encoding = str(sample.encoding)
-                if encoding != codec.encoding:  # the usual case costs one string compare
-                    named = type_from_encoding(encoding)
-                    if named is not None and named is not msg_type:
-                        raise DecodeError(
-                            msg_type.ros_type, f"wrong type: the sample is a {named.ros_type}"
-                        )
-                return codec.decode(sample.payload.to_bytes())
-            except DecodeError as exc:
-                node.reject(str(sample.key_expr), str(exc))
-                return None
+            encoding = str(sample.encoding)
+            if encoding != wanted:  # the usual case costs one string compare
+                named = type_from_encoding(encoding)
+                if named is not None and named is not msg_type:
+                    node.reject(
+                        str(sample.key_expr),
+                        str(
+                            DecodeError(
+                                msg_type.ros_type, f"wrong type: the sample is a {named.ros_type}"
+                            )
+                        ),
+                    )
+                    return None
+            payload = sample.payload.to_bytes()
+            msg = try_decode(payload)
+            if msg is None:
+                node.refuse(str(sample.key_expr), codec, payload)
+            return msg
 
         return decode
 
@@ -506,6 +517,35 @@ class Node:
             self.counters["rejected"] += 1
             self.counters[f"rejected {key}: {kind}"] += 1
             self.warn_limited(f"{key} {kind}", f"rejected input on {key}: {shorten(reason, 300)}")
+
+    def refuse(self, key: str, codec: Codec, payload: bytes) -> None:
+        """Reject ``payload``, which ``codec`` cannot decode, exactly as ``reject`` would with
+        the DecodeError's text (same counters, same log lines), but at O(1) cost with no string
+        built while the limiter holds the line back: the counter names depend only on the key
+        and the type (a DecodeError's kind is its type's name), and the reason (which field,
+        which value: a second decode) is made only for a line that is logged."""
+        names = self._refusal_names.get((key, codec.msg_type))
+        if names is None:
+            kind = reason_kind(f"{codec.msg_type.ros_type}: ")
+            names = (f"rejected {key}: {kind}", f"{key} {kind}")
+            if len(self._refusal_names) > 1024:  # keys are bounded too (a stranger picks them)
+                self._refusal_names.clear()
+            self._refusal_names[(key, codec.msg_type)] = names
+        counter, limited = names
+        with self.lock:
+            counters = self.counters
+            counters["rejected"] += 1
+            counters[counter] += 1
+            seen = self._warned.get(limited)
+            if seen is not None and time.monotonic() - seen[0] < LOG_INTERVAL_S:
+                seen[1] += 1  # what _warn_limited counts for a line it holds back
+                return
+            try:
+                codec.decode(payload)
+                reason = f"{codec.msg_type.ros_type}: undecodable payload"  # not reached
+            except DecodeError as exc:
+                reason = str(exc)
+            self._warn_limited(limited, f"rejected input on {key}: {shorten(reason, 300)}")
 
     def count(self, name: str, n: int = 1) -> None:
         """Add to a counter from any thread."""

@@ -229,3 +229,73 @@ def test_children_start_without_preexec_fn_and_still_die_with_their_parent(tmp_p
     finally:
         if up.poll() is None:
             up.kill()
+
+
+def test_a_flood_of_garbage_is_refused_and_counted_as_each_message_alone_would_be(
+    caplog, monkeypatch
+):
+    """The cheap refusal path (no reason built while the log limiter holds a line back) counts
+    every bad message under the counter the full DecodeError names, and the lines it lets
+    through still name the field and the value."""
+    import odos.runtime.node as node_module
+    from odos.runtime.node import reason_kind
+    from schemas.codec import DecodeError
+
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("counting", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    codec = Codec(WheelEncoders)
+    bad = [
+        b"\x81\xa6header\xc0",  # header: nil
+        b"\x00" * 40,  # trailing bytes
+        b"\x81\xabright_ticks\xa3abc",  # a string for an int
+        b"\xc1",  # never used in MessagePack
+    ]
+    expected = {}
+    for payload in bad:
+        try:
+            codec.decode(payload)
+        except DecodeError as exc:  # what the full path counts it under
+            key = f"rejected test/wheels: {reason_kind(str(exc))}"
+            expected[key] = expected.get(key, 0) + 1
+    good = codec.encode(WheelEncoders())
+    sender = open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+    try:
+        node.subscribe("test/wheels", WheelEncoders, lambda msg: None)
+        pub = sender.declare_publisher(
+            "test/wheels", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+
+        def send(rounds: int) -> None:
+            total = node.counters["rejected"] + node.counters["received test/wheels"]
+            for _ in range(rounds):
+                for payload in bad:
+                    pub.put(payload)
+                pub.put(good)
+            total += rounds * (len(bad) + 1)
+            deadline = time.monotonic() + 30
+            while (
+                node.counters["rejected"] + node.counters["received test/wheels"] < total
+                and time.monotonic() < deadline
+            ):
+                time.sleep(0.02)
+
+        with caplog.at_level("WARNING", logger="odos.counting"):
+            send(500)
+        assert node.counters["rejected"] == 500 * len(bad)
+        assert node.counters["received test/wheels"] == 500
+        by_reason = {k: v for k, v in node.counters.items() if k.startswith("rejected test/")}
+        assert by_reason == {k: 500 * v for k, v in expected.items()}
+        lines = [r.getMessage() for r in caplog.records if "rejected input" in r.getMessage()]
+        assert len(lines) == 1  # one reason (the type's), held back after its first line
+        assert "field 'header' = None" in lines[0]
+        caplog.clear()
+        monkeypatch.setattr(node_module, "LOG_INTERVAL_S", 0.0)  # every line let through
+        with caplog.at_level("WARNING", logger="odos.counting"):
+            send(1)
+        lines = [r.getMessage() for r in caplog.records if "rejected input" in r.getMessage()]
+        assert len(lines) == len(bad) and node.counters["rejected"] == 501 * len(bad)
+        assert "field 'right_ticks' = 'abc'" in lines[2], lines
+        assert "more like it" in lines[0], lines  # the count of those held back
+    finally:
+        sender.close()
+        node.close()
