@@ -28,16 +28,15 @@ import os
 import pstats
 import subprocess
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import psutil
 
 from odos.runtime import ServiceGroup
-from schemas import Codec, Header, Time, WheelEncoders
 
 from .common import ROOT, free_port, save, session, table
+from .drive import Drivers
 
 RATE_HZ = 100.0
 PER_PROCESS = 25
@@ -110,6 +109,7 @@ def start_layout(g: ServiceGroup, endpoint: str, layout: str, n: int, profile_di
                         "--to",
                         "bench/relayed",
                     ],
+                    env=env("null_relay"),
                 ),
             )
         )
@@ -147,65 +147,38 @@ def measure(
             procs.append(
                 ("robot router", g.start_router(tx_endpoint, "-p", f"router.connect={endpoint}"))
             )
-        tx, rx = session(tx_endpoint), session(endpoint)
+        rx = session(endpoint)
         try:
             if wanted:  # by counting tokens: the baseline tree's token keys may differ
                 wait_tokens(g, rx, 1 + (1 if layout == "relay" else len(wanted) * n))  # + router
             if layout == "raw2":  # until the robot's router routes to the unit's subscriber
                 wait_matching(tx_endpoint, "robot0/wheels", rx)
-            received = [0]
-            lock = threading.Lock()
-
-            def on_out(_sample) -> None:
-                with lock:
-                    received[0] += 1
-
-            out_key = {"raw": "*/wheels", "raw2": "*/wheels", "relay": "bench/relayed"}.get(
-                layout, "*/odom"
-            )
-            sub = rx.declare_subscriber(out_key, on_out)
-            pubs = [tx.declare_publisher(f"robot{i}/wheels") for i in range(n)]
-            codec = Codec(WheelEncoders)
-            time.sleep(1.0)
-            watched = [("router", router)] + procs
-            ps = [(role, psutil.Process(p.pid)) for role, p in watched]
-            start = time.perf_counter()
-            k = 0
-            sent_window = 0
-            cpu0 = None
-            warm_ticks = int(RATE_HZ)  # 1 s of samples before the window opens
-            ticks = warm_ticks + int(seconds * RATE_HZ)
-            with lock:
-                received[0] = 0
-            for k in range(ticks):
-                if k == warm_ticks:
-                    cpu0 = [(role, p.cpu_times()) for role, p in ps]
-                    t0 = time.perf_counter()
-                    with lock:
-                        received_at_open = received[0]
-                payload = codec.encode(
-                    WheelEncoders(
-                        header=Header(stamp=Time.from_sec(1000.0 + k / RATE_HZ)),
-                        right_ticks=k * 10,
-                        left_ticks=k * 9,
-                    )
-                )
-                for i, pub in enumerate(pubs):
-                    target = start + (k + i / n) / RATE_HZ  # robots on their own phases
-                    while (left := target - time.perf_counter()) > 0:
-                        time.sleep(min(left, 0.0005))
-                    pub.put(payload)
-                    if k >= warm_ticks:
-                        sent_window += 1
-            cpu1 = [(role, p.cpu_times()) for role, p in ps]
-            elapsed = time.perf_counter() - t0
-            time.sleep(1.0)
-            with lock:
-                got = received[0] - received_at_open
-            sub.undeclare()
         finally:
-            tx.close()
             rx.close()
+        out_key = {"raw": "{ns}/wheels", "raw2": "{ns}/wheels", "relay": "bench/relayed"}.get(
+            layout, "{ns}/odom"
+        )
+        warm_ticks = int(RATE_HZ)  # 1 s of samples before the window opens
+        ticks = warm_ticks + int(seconds * RATE_HZ)
+        # the robots in processes of their own (bench.drive): the benchmark's Python is not
+        # what is measured; raw2's robots publish into the robot's router
+        drivers = Drivers(g, endpoint, n, ticks, RATE_HZ, out_key, tx_endpoint=tx_endpoint)
+        watched = [("router", router)] + procs
+        ps = [(role, psutil.Process(p.pid)) for role, p in watched]
+        drivers.sleep_until(drivers.at(warm_ticks))
+        cpu0 = [(role, p.cpu_times()) for role, p in ps]
+        open_ns = time.perf_counter_ns()
+        drivers.sleep_until(drivers.at(ticks))
+        cpu1 = [(role, p.cpu_times()) for role, p in ps]
+        close_ns = time.perf_counter_ns()
+        res = drivers.result()
+    elapsed = (close_ns - open_ns) / 1e9
+    window = res.window(open_ns, close_ns)
+    sent_window = int(window.sum())
+    if "{ns}" in out_key:
+        got = int((window & (res.recv > 0)).sum())
+    else:  # the relay's one output key: what arrived in the window
+        got = res.counted_in(open_ns, close_ns)
     per_role: dict[str, float] = {}
     for (role, a), (_, b) in zip(cpu0, cpu1, strict=True):
         used = b.user + b.system - a.user - a.system
@@ -214,6 +187,7 @@ def measure(
         "layout": layout,
         "robots": n,
         "samples": sent_window,
+        "samples_total": int((res.sent > 0).sum()),
         "outputs": got,
         "offered_hz": sent_window / elapsed,
         "us_per_sample": per_role,
@@ -269,7 +243,8 @@ def stage_of(entry: tuple[str, int, str]) -> str:
 
 
 def breakdown(profile_dir: Path, samples: int) -> dict[str, dict[str, float]]:
-    """us per sample in each stage, per service (summed over its profiled processes)."""
+    """us per sample in each stage, per service (summed over its profiled processes), under
+    cProfile (own time of the functions called from the subscription callbacks)."""
     out: dict[str, dict[str, float]] = {}
     for path in sorted(profile_dir.glob("*.prof")):
         role = path.name.split("-")[0]
@@ -278,6 +253,30 @@ def breakdown(profile_dir: Path, samples: int) -> dict[str, dict[str, float]]:
         for entry, (_, _, tottime, _, _) in stats.items():
             row[stage_of(entry)] += tottime / samples * 1e6
     return out
+
+
+def stage_table(plain: dict, profiled: dict, stages: dict[str, dict[str, float]]) -> list[dict]:
+    """Each process's CPU per sample of the run without the profiler (``plain``), split into
+    what Zenoh does outside the Python callbacks (receive, send, its threads: the profiled
+    run's CPU per sample less the callbacks' profiled time) and the stages of the callbacks,
+    in the profile's proportions. The router runs no Python: all of it is Zenoh's."""
+    rows = []
+    for role, total in plain["us_per_sample"].items():
+        py = stages.get(role, {})
+        inside = sum(py.values())
+        outside = max(profiled["us_per_sample"].get(role, 0.0) - inside, 0.0)
+        outside = min(outside, total)
+        scale = (total - outside) / inside if inside else 0.0
+        rows.append(
+            {
+                "layout": plain["layout"],
+                "process": role,
+                "total us": total,
+                "zenoh (outside callbacks)": outside if inside else total,
+                **{k: v * scale for k, v in py.items()},
+            }
+        )
+    return rows
 
 
 def main(argv=None) -> int:
@@ -319,10 +318,14 @@ def main(argv=None) -> int:
                     flush=True,
                 )
         profiles = {}
-        for layout in ("apart", "compose"):
+        stage_rows: list[dict] = []
+        plain = {(r["layout"], r["robots"]): r for r in rows}
+        for layout in ("raw", "relay", "apart", "compose"):
             d = Path(tempfile.mkdtemp(prefix=f"odos-prof-{layout}-"))
-            r = measure(layout, ROOT, 1, args.seconds, profile_dir=d)
-            profiles[layout] = breakdown(d, r["samples"] + int(RATE_HZ))
+            r = measure(layout, ROOT, 1, args.seconds * 3, profile_dir=d)
+            profiles[layout] = breakdown(d, r["samples_total"])
+            if (layout, 1) in plain:
+                stage_rows += stage_table(plain[(layout, 1)], r, profiles[layout])
     finally:
         remove_tree(base)
     by = {(r["layout"], r["robots"]): r for r in rows}
@@ -365,10 +368,14 @@ def main(argv=None) -> int:
         "outputs",
     ]
     print(table(table_rows, cols))
-    for layout, per in profiles.items():
-        print(f"\nprofile, {layout}, 1 robot (us per sample under cProfile, own time):")
-        print(table([{"service": k, **v} for k, v in per.items()], ["service", *STAGES]))
-    print(f"written to {save('cost', {'rows': rows, 'profiles': profiles})}")
+    print(
+        "\nper stage, 1 robot: CPU-us per sample of the run without the profiler; the part in"
+        " the Python callbacks split in cProfile's proportions"
+    )
+    print(
+        table(stage_rows, ["layout", "process", "total us", "zenoh (outside callbacks)", *STAGES])
+    )
+    print(f"written to {save('cost', {'rows': rows, 'profiles': profiles, 'stages': stage_rows})}")
     return 0
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from odos.runtime import Node, load_or_exit, service_parser
-from odos.runtime.node import PUBLISHER_OPTIONS
+from odos.runtime.node import PUBLISHER_OPTIONS, profiled_callback
 
 
 def main(argv=None) -> int:
@@ -27,7 +27,8 @@ def main(argv=None) -> int:
     node = Node("null_relay", loaded.settings)
     pub = node.session.declare_publisher(args.dst, **PUBLISHER_OPTIONS)  # as every odos service
     node._entities.append(pub)
-    node._entities.append(node.session.declare_subscriber(args.src, lambda s: pub.put(s.payload)))
+    relay = profiled_callback(lambda s: pub.put(s.payload))  # profiled under ODOS_PROFILE
+    node._entities.append(node.session.declare_subscriber(args.src, relay))
     return node.run()
 
 

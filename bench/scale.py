@@ -14,26 +14,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import threading
 import time
 
-import msgspec
 import numpy as np
 import psutil
 
 from schemas import SERVICE_NAMES as SERVICES
-from schemas import Codec, Header, Time, WheelEncoders
 
 from .common import Cluster, percentiles, save, session, table
-
-
-class _Head(msgspec.Struct):
-    """The header of any stamped message; msgspec skips every other field unparsed."""
-
-    header: Header
-
-
-head_decoder = msgspec.msgpack.Decoder(_Head)
+from .drive import ROBOTS_PER_DRIVER, Drivers
 
 
 def rss_mb(pid: int) -> float:
@@ -55,7 +44,15 @@ def memory_at_rest(settle_s: float = 3.0) -> dict:
     return out
 
 
-def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int = 1) -> dict:
+def run_robots(
+    n: int,
+    seconds: float,
+    rate_hz: float = 100.0,
+    per_process: int = 1,
+    per_driver: int = ROBOTS_PER_DRIVER,
+) -> dict:
+    warm = int(rate_hz * 0.5)  # the first 0.5 s include route set-up
+    ticks = warm + int(seconds * rate_hz)
     with Cluster() as c:
         if per_process == 1:
             locs = [c.service("localisation", "--ns", f"robot{i}") for i in range(n)]
@@ -69,87 +66,56 @@ def run_robots(n: int, seconds: float, rate_hz: float = 100.0, per_process: int 
                 )
                 for a in range(0, n, per_process)
             ]
-        tx, rx = session(c.endpoint), session(c.endpoint)
+        rx = session(c.endpoint)
         try:
             c.wait_alive(rx, "*", ["localisation"], timeout=120, count=n)
-            sent: dict[tuple[str, int], int] = {}
-            lat: list[float] = []
-            lock = threading.Lock()
-
-            def on_odom(sample):
-                now = time.perf_counter_ns()
-                # only the header: the client's own decoding must not be what is measured
-                st = head_decoder.decode(sample.payload.to_bytes()).header.stamp
-                key = (str(sample.key_expr).split("/")[0], st.sec * 1_000_000_000 + st.nanosec)
-                with lock:
-                    t0 = sent.pop(key, None)
-                    if t0 is not None:
-                        lat.append((now - t0) / 1e9)
-
-            sub = rx.declare_subscriber("*/odom", on_odom)
-            pubs = [tx.declare_publisher(f"robot{i}/wheels") for i in range(n)]
-            codec = Codec(WheelEncoders)
-            time.sleep(1.0)
-            procs = [psutil.Process(p.pid) for p in locs]
-            router = psutil.Process(c.procs[0][1].pid)
-            cpu0 = [p.cpu_times() for p in procs]
-            r0 = router.cpu_times()
-            ticks = int(seconds * rate_hz)
-            start = time.perf_counter()
-            total = 0
-            rss_series: list[tuple[float, float]] = []  # (s since start, largest RSS MB)
-            for k in range(ticks):
-                if k % int(10 * rate_hz) == 0:  # every 10 s: for the soak's growth figure
-                    rss_series.append(
-                        (k / rate_hz, max(p.memory_info().rss for p in procs) / 2**20)
-                    )
-                stamp = Time.from_sec(1000.0 + k / rate_hz)
-                payload = codec.encode(
-                    WheelEncoders(header=Header(stamp=stamp), right_ticks=k * 10, left_ticks=k * 9)
-                )
-                ns = stamp.to_nanoseconds()
-                for i, pub in enumerate(pubs):
-                    # robots run on their own clocks: robot i's samples are offset by i/n of a
-                    # period, instead of all n arriving in one burst every period
-                    target = start + (k + i / n) / rate_hz
-                    while time.perf_counter() < target:
-                        time.sleep(0.0001)
-                    with lock:
-                        sent[(f"robot{i}", ns)] = time.perf_counter_ns()
-                    pub.put(payload)
-                    total += 1
-            elapsed = time.perf_counter() - start
-            time.sleep(2.0)
-            cpu = [
-                (b.user + b.system - a.user - a.system) / elapsed * 100
-                for a, b in zip(cpu0, (p.cpu_times() for p in procs), strict=False)
-            ]
-            r1 = router.cpu_times()
-            rss = [p.memory_info().rss / 2**20 for p in procs]
-            router_rss = router.memory_info().rss / 2**20
-            sub.undeclare()
-            with lock:
-                received = len(lat)
-                lats = list(lat)
         finally:
-            tx.close()
             rx.close()
-    warm = min(len(lats), n * 20)  # the first 0.2 s include route set-up
+        procs = [psutil.Process(p.pid) for p in locs]
+        router = psutil.Process(c.procs[0][1].pid)
+        drivers = Drivers(c, c.endpoint, n, ticks, rate_hz, per_driver=per_driver)
+        drivers.sleep_until(drivers.at(warm))
+        cpu0 = [p.cpu_times() for p in procs]
+        r0 = router.cpu_times()
+        d0 = drivers.cpu_s()
+        open_ns = time.perf_counter_ns()
+        rss_series: list[tuple[float, float]] = []  # (s since start, largest RSS MB)
+        for t in range(0, int(seconds), 10):  # every 10 s: for the soak's growth figure
+            drivers.sleep_until(drivers.at(warm) + int(t * 1e9))
+            rss_series.append((float(t), max(p.memory_info().rss for p in procs) / 2**20))
+        drivers.sleep_until(drivers.at(ticks))
+        close_ns = time.perf_counter_ns()
+        elapsed = (close_ns - open_ns) / 1e9
+        cpu = [
+            (b.user + b.system - a.user - a.system) / elapsed * 100
+            for a, b in zip(cpu0, (p.cpu_times() for p in procs), strict=False)
+        ]
+        r1 = router.cpu_times()
+        d1 = drivers.cpu_s()
+        rss = [p.memory_info().rss / 2**20 for p in procs]
+        router_rss = router.memory_info().rss / 2**20
+        res = drivers.result()
+    window = res.window(open_ns, close_ns)
+    total = int(window.sum())
+    lats = res.latencies_s(window)
     return {
         "robots": n,
         "robots_per_process": per_process,
         "processes": len(cpu),
+        "drivers": len(drivers.procs),
         "cpu_per_robot_pct": float(np.sum(cpu)) / n,
         "messages": total,
-        "received": received,
-        "loss": total - received,
+        "received": int(lats.size),
+        "loss": total - int(lats.size),
         "offered_hz": total / elapsed,
         "cpu_per_localisation_pct": float(np.mean(cpu)),
+        "localisation_us_per_sample": float(np.sum(cpu)) / 100 * elapsed / max(total, 1) * 1e6,
         "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
+        "drivers_cpu_pct": (d1 - d0) / elapsed * 100,
         "localisation_rss_mb_max": float(np.max(rss)),
         "router_rss_mb": router_rss,
         "rss_series": rss_series + [(elapsed, float(np.max(rss)))],
-        **percentiles(lats[warm:]),
+        **percentiles(lats),
     }
 
 
@@ -187,7 +153,9 @@ def main(argv=None) -> int:
         "loss",
         "offered_hz",
         "cpu_per_robot_pct",
+        "localisation_us_per_sample",
         "router_cpu_pct",
+        "drivers_cpu_pct",
         "p50_us",
         "p99_us",
         "localisation_rss_mb_max",

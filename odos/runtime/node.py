@@ -92,7 +92,7 @@ class CallbackProfile:
 PROFILE = CallbackProfile(os.environ["ODOS_PROFILE"]) if os.environ.get("ODOS_PROFILE") else None
 
 
-def _subscriber_callback(callback: Callable) -> Callable:
+def profiled_callback(callback: Callable) -> Callable:
     return PROFILE.wrap(callback) if PROFILE is not None else callback
 
 
@@ -237,7 +237,7 @@ class LocalBus:
 
         self.entities.append(
             self.session.declare_subscriber(
-                key, _subscriber_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
+                key, profiled_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
             )
         )
 
@@ -379,7 +379,7 @@ class Node:
                 arg = (msg, source_of(sample)) if with_source else msg
                 call(handler, arg, key, count=received)
 
-        self._entities.append(self.session.declare_subscriber(key, _subscriber_callback(on_sample)))
+        self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
     @staticmethod
     def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:
