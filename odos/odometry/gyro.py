@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .parameters import LocalisationParameters
-from .stamps import StreamClock
+from .stamps import OFFSET_DRIFT_GAIN, StreamClock
 
 #: the scale's random walk, 1/sqrt(s): tiny (a scale drifts with temperature only), not zero, so
 #: the filter never becomes certain of it
@@ -165,10 +165,12 @@ class GyroHeadingFilter:
         tol = self.cfg.clock_tolerance
         if received is not None and wheel_offset is not None:
             offset = (t - received) - wheel_offset
+            # the one drift rule of every learnt clock offset (stamps.OFFSET_DRIFT_GAIN); the
+            # refusal below judges each sample's own offset, so the estimate only names it
             self.clock_offset = (
                 offset
                 if self.clock_offset is None
-                else self.clock_offset + 0.05 * (offset - self.clock_offset)
+                else self.clock_offset + OFFSET_DRIFT_GAIN * (offset - self.clock_offset)
             )
             # only ahead is refused: a gyro ahead "covers" wheel stamps it never measured; one
             # behind (or slow to arrive: its path may have an extra hop) covers none, and the

@@ -15,7 +15,12 @@ samples have to beat, so no single stamp moves a stream's clock far:
   from the receipt time): that is a restarted source or a new clock, and the stream
   resynchronises to it (the caller takes the last of them as its new reference).
 
-The caller keeps its own reading; :meth:`StreamClock.check` only says what a stamp means.
+:meth:`StreamClock.check` says what a stamp means and takes an ok one as the stream's last. A
+caller with rules of its own between the clock and acceptance (WheelOdometry: min_dt, max_gap,
+plausible speeds) uses :meth:`StreamClock.observe` (the clock's verdict, nothing accepted),
+:meth:`StreamClock.accept` once it took the sample, and :meth:`StreamClock.candidate` to put a
+sample refused for its own reason into the same run of a possible new stream; each candidate may
+carry a payload (a reading), and a resync verdict hands back the run's first sample with it.
 """
 
 from __future__ import annotations
@@ -23,18 +28,47 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 OK, REFUSED, RESYNC = "ok", "refused", "resync"
+
+#: how far one sample within tolerance moves a stream's learnt clock offset (from the receipt
+#: time, or the gyro's from the wheels'), as a fraction of its deviation: 1 % follows a clock's
+#: drift (ppm) and a network's slow changes within a few hundred samples, while one sample at
+#: the tolerance's edge moves the offset by 1 % of clock_tolerance only, so no run of stray
+#: samples that each pass the check can walk the reference away from the genuine clock.
+OFFSET_DRIFT_GAIN = 0.01
+
+#: why a candidate was refused: ``OFF_CLOCK`` (its offset from the receipt time), the others
+#: compare its stamp with the stream's last (the stamps of the run are comparable with it)
+OFF_CLOCK = "off clock"
 
 
 @dataclass(frozen=True)
 class Verdict:
     kind: str  # ok, refused or resync
     reason: str = ""
+    #: resync: the run's first sample (stamp s, its payload), and why its last was a candidate
+    first: tuple[float, Any] | None = None
+    cause: str = ""
 
     @property
     def ok(self) -> bool:
         return self.kind == OK
+
+
+def step_rule(dt: float, jump: float) -> tuple[str, str]:
+    """What a stamp ``dt`` (s) after the stream's last means: ('jump'|'duplicate'|'step back'|
+    'ok', reason): a step back beyond ``jump`` is a jump (a restarted source, if a run of
+    them agrees), a smaller one or a duplicate is refused. Shared by StreamClock and the
+    vectorised replay (odos.odometry.batch via classify_interval)."""
+    if dt < -jump:
+        return "jump", f"time jumped back by {-dt:.3f} s"
+    if dt == 0:
+        return "duplicate", "duplicate stamp"
+    if dt < 0:
+        return "step back", f"out-of-order stamp ({dt:.6f} s behind)"
+    return "ok", ""
 
 
 class StreamClock:
@@ -58,67 +92,96 @@ class StreamClock:
     def reset(self) -> None:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
-        self._candidates: list[tuple[float, float | None]] = []
+        self._candidates: list[tuple[float, float | None, Any]] = []
 
     def check(self, t: float, received: float | None = None) -> Verdict:
         """What the stamp ``t`` means; an ok or resync verdict makes it the stream's last."""
+        verdict = self.observe(t, received)
+        if verdict.kind != REFUSED:
+            self.accept(t)
+        return verdict
+
+    def observe(
+        self, t: float, received: float | None = None, payload: Any = None, ordered: bool = True
+    ) -> Verdict:
+        """The clock's verdict on ``t`` without taking it as the last (see accept): the
+        receipt-clock check (a stamp within tolerance refines the offset), then, if ``ordered``
+        (the caller has a reference to compare with), the step rule against the last stamp. A
+        refused sample joins the run of candidates with its ``payload``."""
         if not isinstance(t, (int, float)) or not math.isfinite(t):
             return self._refuse(f"{self.name} is not finite: {t!r}", "not finite")
         offset = None if received is None else t - received
-        if offset is not None and self.offset is not None:
-            off = offset - self.offset
-            if abs(off) > self.tolerance:
-                return self._candidate(
+        if offset is not None:
+            if self.offset is None:
+                self.offset = offset
+            elif abs(offset - self.offset) > self.tolerance:
+                return self.candidate(
                     t,
-                    offset,
-                    f"{self.name} {t:.3f} s is {off:+.3f} s off the stream's clock "
-                    f"(clock_tolerance {self.tolerance:g} s)",
+                    received,
+                    f"{self.name} {t:.3f} s is {offset - self.offset:+.3f} s off the stream's "
+                    f"clock (clock_tolerance {self.tolerance:g} s)",
+                    payload,
+                    OFF_CLOCK,
                 )
-        if self.last is not None:
+            else:  # follow slow drift
+                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)
+        if ordered and self.last is not None:
             dt = t - self.last
-            if dt < -self.jump:
-                return self._candidate(t, offset, f"time jumped back by {-dt:.3f} s")
-            if dt == 0:
-                return self._refuse("duplicate stamp", "duplicate")
-            if dt < 0:
-                return self._refuse(f"out-of-order stamp ({dt:.6f} s behind)", "step back")
+            kind, reason = step_rule(dt, self.jump)
+            if kind == "jump":
+                return self.candidate(t, received, reason, payload, kind)
+            if kind != "ok":
+                return self._refuse(reason, kind)
             if offset is None and dt > self.jump_ahead:
-                return self._candidate(
+                return self.candidate(
                     t,
-                    offset,
+                    received,
                     f"{self.name} jumped ahead by {dt:.3f} s (beyond {self.jump_ahead:g} s)",
+                    payload,
+                    "jump ahead",
                 )
-        self._accept(t, offset)
         return Verdict(OK)
 
-    def _accept(self, t: float, offset: float | None) -> None:
+    def accept(self, t: float) -> None:
+        """The caller took the sample stamped ``t``: it is the stream's last; no run pending."""
         self.last = float(t)
         self._candidates.clear()
-        if offset is not None:
-            # follow slow drift; one sample moves the offset by 1 % of its deviation at most
-            self.offset = (
-                offset if self.offset is None else self.offset + 0.01 * (offset - self.offset)
-            )
 
-    def _refuse(self, reason: str, kind: str) -> Verdict:
-        self.counters[kind] += 1
-        return Verdict(REFUSED, reason)
+    def forget_run(self) -> None:
+        """No run of candidates pending (a restored state: its refused samples are gone)."""
+        self._candidates.clear()
 
-    def _candidate(self, t: float, offset: float | None, reason: str) -> Verdict:
+    def candidate(
+        self,
+        t: float,
+        received: float | None,
+        reason: str,
+        payload: Any = None,
+        cause: str = "",
+    ) -> Verdict:
+        """Refuse a sample (for ``reason``); the ``resync_samples``-th of a run that agrees with
+        itself (stamps increasing within max_gap, one offset from the receipt time) is a resync:
+        the offset is the run's, and the verdict names the run's first sample. The caller
+        accepts the resync (check does; accept)."""
+        offset = None if received is None else t - received
         c = self._candidates
         if (
             c
             and 0 < t - c[-1][0] <= self.max_gap
             and (offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= self.tolerance)
         ):
-            c.append((t, offset))
+            c.append((t, offset, payload))
         else:
-            c[:] = [(t, offset)]
+            c[:] = [(t, offset, payload)]
         if len(c) < self.resync_samples:
             return self._refuse(reason, "clock jump")
+        first = (c[0][0], c[0][2])
         c.clear()
         self.counters["resynchronised"] += 1
-        self.last = float(t)
         if offset is not None:
             self.offset = offset
-        return Verdict(RESYNC, f"resynchronised to a new stream ({reason})")
+        return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)
+
+    def _refuse(self, reason: str, kind: str) -> Verdict:
+        self.counters[kind] += 1
+        return Verdict(REFUSED, reason)

@@ -39,6 +39,7 @@ from .gyro import GyroHeadingFilter
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
+from .stamps import OFF_CLOCK, OK, REFUSED, StreamClock, Verdict, step_rule
 
 
 class Status(enum.Enum):
@@ -74,13 +75,13 @@ def corrected_twist(v, w, cfg: LocalisationParameters):
 
 def classify_interval(dt: float, cfg: LocalisationParameters) -> tuple[str, str]:
     """What a sample dt (s) after the last accepted one means: ('reset'|'reject'|'gap'|'ok',
-    reason). Shared by the per-sample and the vectorised paths."""
-    if dt < -cfg.time_jump_reset:
-        return "reset", f"time jumped back by {-dt:.3f} s"
-    if dt == 0:
-        return "reject", "duplicate stamp"
-    if dt < 0:
-        return "reject", f"out-of-order stamp ({dt:.6f} s behind)"
+    reason). Shared by the per-sample and the vectorised paths; the step rule is the one time
+    policy's (odos.odometry.stamps.step_rule), min_dt and max_gap are the odometry's own."""
+    kind, reason = step_rule(dt, cfg.time_jump_reset)
+    if kind == "jump":
+        return "reset", reason
+    if kind != "ok":
+        return "reject", reason
     if dt < cfg.min_dt:
         return "reject", f"dt {dt:.3g} s below min_dt {cfg.min_dt:g} s"
     if dt > cfg.max_gap:
@@ -118,20 +119,27 @@ class WheelOdometry:
 
     def reset(self) -> None:
         """Back to the initial pose, zero covariance and no reference."""
+        #: the stream's clock (the one time policy): its last accepted stamp (``stamp``), its
+        #: offset from the receipt time (``_offset``) and the run of refused samples that may
+        #: be a new stream (each with its reading)
+        self.clock = StreamClock(
+            self.cfg.clock_tolerance,
+            self.cfg.resync_samples,
+            self.cfg.time_jump_reset,
+            self.cfg.max_gap,
+            name="stamp",
+        )
         self.x, self.y, self.theta = (float(v) for v in self.cfg.initial_pose)
         self.theta = float(wrap_angle(self.theta))
         self.cov6 = _ZERO6  # (xx, xy, xtheta, yy, ytheta, thetatheta)
         self.v = 0.0  # m/s, mean over the last interval (or the rolling window)
         self.w = 0.0  # rad/s
         self.twist_cov3 = (0.0, 0.0, 0.0)  # (vv, vw, ww)
-        self.stamp: float | None = None  # s, last accepted sample
         self.distance = 0.0  # m travelled (sum of |ds|)
         self._ref_ticks: tuple[int, int] | None = None
         self._ref_angles: tuple[float, float] | None = None
         self._pending_speeds: tuple[float, float] | None = None
         self._window: deque = deque(maxlen=self.cfg.velocity_rolling_window_size)
-        self._offset: float | None = None  # live: the stream's stamp minus receipt time, s
-        self._candidates: list = []  # refused samples that may be a new stream
         #: (instance, [(t, offset, reading)]): the consistent run of samples of another instance
         #: than the reference's, refused until resync_samples of them confirm it
         self._instance_run: tuple = (None, [])
@@ -152,10 +160,27 @@ class WheelOdometry:
         """The encoder source restarted (a new liveliness token, say): its next sample is the
         reference. The pose and covariance stay; nothing is integrated across the restart."""
         self._ref_ticks = self._ref_angles = self._pending_speeds = None
-        self.stamp = self._offset = None
-        self._candidates.clear()
+        self.clock.reset()
         self._instance_run = (None, [])
         self.counters["source restarts"] += 1
+
+    @property
+    def stamp(self) -> float | None:
+        """s, the last accepted sample's stamp (on the reference's clock)."""
+        return self.clock.last
+
+    @stamp.setter
+    def stamp(self, value: float | None) -> None:
+        self.clock.last = value
+
+    @property
+    def _offset(self) -> float | None:
+        """live: the stream's stamp minus receipt time, s (the clock's)."""
+        return self.clock.offset
+
+    @_offset.setter
+    def _offset(self, value: float | None) -> None:
+        self.clock.offset = value
 
     def _foreign_source(self, source) -> bool:
         """Whether a sample from ``source`` (the sending instance's id; None: it names none;
@@ -290,7 +315,7 @@ class WheelOdometry:
             setattr(self, name, getattr(checked, name))
         self.cov6 = tuple(float(v) for v in checked.cov6)
         self.theta = float(wrap_angle(self.theta))
-        self._candidates.clear()
+        self.clock.forget_run()
         self._instance_run = (None, [])
         self._source_confirmed = False
 
@@ -364,22 +389,22 @@ class WheelOdometry:
         reading = (cast(reading[0]), cast(reading[1]))
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {ref_name: reading}, increments)
-        off_clock = self._check_clock(t, received, {ref_name: reading}, increments)
-        if off_clock is not None:
-            return off_clock
-        if getattr(self, ref_name) is None:
+        has_reference = getattr(self, ref_name) is not None
+        # one stamp never resets: a run of them that agrees is a restarted source
+        verdict = self.clock.observe(t, received, {ref_name: reading}, ordered=has_reference)
+        if verdict.kind != OK:
+            return self._clock_verdict(t, verdict, {ref_name: reading}, increments)
+        if not has_reference:
             return self._reference(t, **{ref_name: reading})
         kind, reason = classify_interval(t - self.stamp, self.cfg)
-        if kind == "reset":  # one stamp never resets: a run of them is a restarted source
-            return self._candidate(t, reason, {ref_name: reading}, increments=increments)
         if kind == "reject":
             return self._reject(reason)
         dr, dl = increments(getattr(self, ref_name))
         too_fast = self._too_fast(dr / (t - self.stamp), dl / (t - self.stamp))
         if too_fast:  # a counter reset, a glitch: never motion; a run of them is a new stream
-            return self._candidate(t, too_fast, {ref_name: reading}, increments=increments)
+            verdict = self.clock.candidate(t, received, too_fast, {ref_name: reading})
+            return self._clock_verdict(t, verdict, {ref_name: reading}, increments)
         setattr(self, ref_name, reading)
-        self._candidates.clear()
         return self._integrate(t, dr, dl, kind, reason)
 
     def update_speeds(
@@ -402,22 +427,20 @@ class WheelOdometry:
         now = (float(speed_right), float(speed_left))
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {"_pending_speeds": now})
-        off_clock = self._check_clock(t, received, {"_pending_speeds": now})
-        if off_clock is not None:
-            return off_clock
+        verdict = self.clock.observe(t, received, {"_pending_speeds": now})
+        if verdict.kind != OK:  # one stamp never resets: a run of them is a restarted source
+            return self._clock_verdict(t, verdict, {"_pending_speeds": now})
         if self.stamp is None:
             return self._reference(t, _pending_speeds=now)
         dt = t - self.stamp
         kind, reason = classify_interval(dt, self.cfg)
-        if kind == "reset":  # one stamp never resets: a run of them is a restarted source
-            return self._candidate(t, reason, {"_pending_speeds": now})
         if kind == "reject":
             return self._reject(reason)
         applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
         self._pending_speeds = now
         if kind == "gap":  # no guess across a gap: restart the integration at t
             self.counters["gaps"] += 1
-            self.stamp = t
+            self.clock.accept(t)
             return Update(Status.GAP_SKIPPED, reason, gap=True)
         return self._integrate(t, applied[0] * dt, applied[1] * dt, kind, reason)
 
@@ -475,64 +498,21 @@ class WheelOdometry:
                 )
         return ""
 
-    def _check_clock(
-        self, t: float, received: float | None, reading: dict, increments=None
-    ) -> Update | None:
-        """Live: a stamp is taken as time only if it keeps the stream's offset from the
-        receipt time (within clock_tolerance); one stray stamp (0, -2^31, +100 s) is refused,
-        never a reset. The offset follows slow drift."""
-        if received is None:
-            return None
-        offset = t - received
-        if self._offset is None or abs(offset - self._offset) <= self.cfg.clock_tolerance:
-            self._offset = (
-                offset if self._offset is None else (self._offset + 0.01 * (offset - self._offset))
-            )
-            return None
-        return self._candidate(
-            t,
-            f"stamp {t:.3f} s is {offset - self._offset:+.3f} s off the "
-            f"stream's clock (clock_tolerance "
-            f"{self.cfg.clock_tolerance:g} s)",
-            reading,
-            offset,
-            increments,
-            same_clock=False,
-        )
-
-    def _candidate(
-        self,
-        t: float,
-        reason: str,
-        reading: dict,
-        offset: float | None = None,
-        increments=None,
-        same_clock: bool = True,
-    ) -> Update:
-        """Refuse a sample; if resync_samples refused ones in a row agree with each other (a
-        restarted source, a new clock, stamps bunched by a stalled network), the last becomes
-        the reference and the pose is kept. With positions (``increments`` of a reading from
-        a reference) the known motion is kept too: from the old reference if that is a
-        plausible motion over the time between (``same_clock``: the stamps are comparable),
-        else from the first sample of the run (a counter that restarted from 0)."""
-        c = self._candidates
-        tol = self.cfg.clock_tolerance
-        if (
-            c
-            and 0 < t - c[-1][0] <= self.cfg.max_gap
-            and (offset is None or c[-1][1] is None or abs(offset - c[-1][1]) <= tol)
-        ):
-            c.append((t, offset, reading))
-        else:
-            c[:] = [(t, offset, reading)]
-        if len(c) < self.cfg.resync_samples:
-            return self._reject(reason)
-        first_t, _, first_reading = c[0]
-        c.clear()
+    def _clock_verdict(self, t: float, verdict: Verdict, reading: dict, increments=None) -> Update:
+        """A sample the stream's clock did not take as time (off the receipt clock, a jump back,
+        too fast for its reference): refused, unless it completes a run of resync_samples that
+        agree with each other (a restarted source, a new clock, stamps bunched by a stalled
+        network): then the last becomes the reference and the pose is kept. With positions
+        (``increments`` of a reading from a reference) the known motion is kept too: from the
+        old reference if that is a plausible motion over the time between (only when the
+        stamps are comparable: not a run off the receipt clock), else from the first sample of
+        the run (a counter that restarted from 0)."""
+        if verdict.kind == REFUSED:
+            return self._reject(verdict.reason)
+        same_clock = verdict.cause != OFF_CLOCK
+        first_t, first_reading = verdict.first
         self.counters["resynchronised"] += 1
-        if offset is not None:
-            self._offset = offset
-        reason = f"resynchronised to a new stream ({reason})"
+        reason = verdict.reason
         ((ref_name, value),) = reading.items() if increments is not None else ((None, None),)
         start = None
         if increments is not None:
@@ -597,7 +577,7 @@ class WheelOdometry:
     def _reference(self, t, reason="", reset=False, **reading) -> Update:
         """Take this sample as the reference: its stamp, and its reading (one of _ref_ticks,
         _ref_angles, _pending_speeds)."""
-        self.stamp = float(t)
+        self.clock.accept(t)
         for name, value in reading.items():
             setattr(self, name, value)
         return Update(Status.REFERENCE, reason, reset=reset)
@@ -656,7 +636,7 @@ class WheelOdometry:
             j00 * j10 * nr + j01 * j11 * nl,
             j10 * j10 * nr + j11 * j11 * nl,
         )
-        self.stamp = float(t)
+        self.clock.accept(t)
         if kind == "gap":
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1

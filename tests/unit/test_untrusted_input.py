@@ -122,3 +122,21 @@ def test_oversized_and_deeply_nested_payloads_are_refused_with_a_reason():
     many = {"name": [f"j{i}" for i in range(300)], "position": [0.0] * 300}
     with pytest.raises(DecodeError, match="name"):
         Codec(JointState).decode(msgspec.msgpack.encode(many))
+
+
+@pytest.mark.parametrize("live", [True, False])
+def test_speed_samples_of_an_old_clock_interleaved_with_genuine_ones_never_resync(live):
+    """One time policy for every input (odos.odometry.stamps.StreamClock): a run of refused
+    samples that may be a new stream must be consecutive, for speeds as for positions. A
+    replayed stream 5 s in the past, interleaved with the genuine one, never becomes the
+    reference (before, accepted speed samples did not end the run: after five it resynced)."""
+    o = WheelOdometry()
+    genuine, replayed = 100.0, 95.0
+    for k in range(200):
+        for t in (genuine + k * 0.02, replayed + k * 0.02):
+            o.update_speeds(t, 5.0, 5.0, received=(genuine + k * 0.02) if live else None)
+    assert o.counters["resynchronised"] == 0
+    assert o.stamp == pytest.approx(genuine + 199 * 0.02)
+    # the genuine stream is integrated throughout: 199 intervals of 0.02 s at 5 rad/s * 0.05 m
+    assert o.distance == pytest.approx(199 * 0.02 * 5.0 * 0.05, rel=1e-9)
+    assert o.counters["gaps"] == 0
