@@ -11,6 +11,8 @@ Constructing a Struct in code does not check the ranges (msgspec validates on de
 
 from __future__ import annotations
 
+import math
+import os
 import re
 from typing import Annotated, Literal, TypeVar
 
@@ -266,10 +268,11 @@ class LocalisationParameters(Section):
         int,
         described(
             "a fleet of namespaces is split into localisation processes of this many robots "
-            "(odos up starts them; one Python process saturates near 100)",
-            ge=1,
+            "(odos up starts them); 0: chosen from the fleet and the cores (a process per core, "
+            "at least 25 robots each, at most 100: one Python process saturates near 100)",
+            ge=0,
         ),
-    ] = 25
+    ] = 0
 
     def __post_init__(self) -> None:
         expand_namespaces(self.namespaces)  # a bad range stops the program, naming the entry
@@ -279,12 +282,30 @@ class LocalisationParameters(Section):
         """The namespaces with their ranges expanded."""
         return expand_namespaces(self.namespaces)
 
-    def fleet_processes(self) -> list[list[str]]:
-        """The robots split into processes of robots_per_process (empty: no fleet)."""
-        robots, k = self.robots, self.robots_per_process
+    def fleet_processes(self, cores: int | None = None) -> list[list[str]]:
+        """The robots split into processes of robots_per_process, or of the size chosen from
+        the fleet and ``cores`` (default: this machine's; see robots_per_process_for); empty:
+        no fleet."""
+        robots = self.robots
+        k = self.robots_per_process or robots_per_process_for(len(robots), cores)
         return [robots[a : a + k] for a in range(0, len(robots), k)]
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:
         """(x m, y m, yaw rad)."""
         return self.initial_x, self.initial_y, self.initial_yaw
+
+
+#: Fleet processes: fewer, fuller processes cost less CPU per sample (bench.scale, 200 robots on
+#: 2 cores: 80 us at 25 robots per process, 78 at 50, 60 at 100), one per core uses the machine,
+#: and one Python process saturates near 100 robots at 100 Hz.
+MIN_ROBOTS_PER_PROCESS = 25
+MAX_ROBOTS_PER_PROCESS = 100
+
+
+def robots_per_process_for(robots: int, cores: int | None = None) -> int:
+    """robots_per_process = 0: a process per core (``cores``, default this machine's), each of
+    at least MIN_ROBOTS_PER_PROCESS and at most MAX_ROBOTS_PER_PROCESS robots."""
+    cores = cores or os.cpu_count() or 1
+    processes = max(1, min(cores, math.ceil(robots / MIN_ROBOTS_PER_PROCESS)))
+    return max(1, min(math.ceil(robots / processes), MAX_ROBOTS_PER_PROCESS))

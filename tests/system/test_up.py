@@ -241,7 +241,14 @@ def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
     the pose of the robot the simulator drives shown live; each container keeps its own health
     file (named by its first robot), so one that hangs is not hidden by the other."""
     proc, _, log_dir = start_up(
-        tmp_path, "--compose", "--ns", "robot1", "-p", "localisation.namespaces=robot{1..30}"
+        tmp_path,
+        "--compose",
+        "--ns",
+        "robot1",
+        "-p",
+        "localisation.namespaces=robot{1..30}",
+        "-p",
+        "localisation.robots_per_process=25",
     )
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:

@@ -25,6 +25,25 @@ def test_a_range_names_the_fleet_and_is_split_into_processes():
 
 
 @pytest.mark.parametrize(
+    ("robots", "cores", "sizes"),
+    [
+        (10, 2, [10]),  # one process: fewer than 25 robots are not worth two
+        (30, 2, [15, 15]),
+        (100, 2, [50, 50]),
+        (200, 2, [100, 100]),  # a process per core
+        (250, 2, [100, 100, 50]),  # none past the 100 where one Python process saturates
+        (200, 8, [25] * 8),
+        (201, 1, [100, 100, 1]),
+    ],
+)
+def test_the_number_of_processes_is_chosen_from_the_fleet_and_the_cores(robots, cores, sizes):
+    loc = fleet(**{"localisation.namespaces": f"robot{{1..{robots}}}"})
+    assert loc.robots_per_process == 0  # the default: chosen
+    parts = loc.fleet_processes(cores=cores)
+    assert [len(p) for p in parts] == sizes and sum(parts, []) == loc.robots
+
+
+@pytest.mark.parametrize(
     ("value", "says"),
     [
         ("robot{3..1}", "counts down"),
