@@ -4,11 +4,13 @@ Robots' odom, tf and joint_states at 100 Hz each (synthetic, from this process) 
 router into a real `odos view`, with a page client reading the live stream (what a browser's
 EventSource receives: the path increments, the series decimated to 800 px, the TF tree and the
 nodes), one with a 30 s and one with a 10 min window, and Debian's headless Chromium on the page
-when installed (its JavaScript heap: the page's own memory). Baseline in the same run: the same
+when installed (its JavaScript heap after a forced collection, through the DevTools protocol:
+what the page retains, not its garbage; and its DOM nodes). Baseline in the same run: the same
 view with the page off (`--http off`, Foxglove only). CPU is the view process's own (user +
 system, every thread), divided by the odom messages published; memory is its resident set (and
-the page's heap) at 60 s, 300 s and the end; growth is from 300 s, when every bound has been
-reached.
+the page's heap) at 60 s, 120 s, 300 s and the end; the view's growth is from 300 s, when every
+bound has been reached, the page's from 120 s (its path is preallocated at its cap; by then
+the series hold their window and V8 has compiled the page's code).
 
   python -m bench.web                        (the figures of the README: 10 minutes at 4 robots)
   python -m bench.web --duration 60 --robots 1
@@ -127,8 +129,9 @@ class Traffic:
 
 
 class Browser:
-    """Debian's headless Chromium on the page (when installed): its JavaScript heap, the page's
-    own memory, read with performance.memory."""
+    """Debian's headless Chromium on the page (when installed): its JavaScript heap after a
+    forced collection (HeapProfiler.collectGarbage, then Runtime.getHeapUsage) and its DOM
+    nodes (Memory.getDOMCounters), through the DevTools protocol."""
 
     def __init__(self, url: str):
         from selenium import webdriver
@@ -142,15 +145,29 @@ class Browser:
             "--disable-gpu",
             "--disable-dev-shm-usage",
             "--window-size=1400,1200",
-            "--enable-precise-memory-info",
         ):
             options.add_argument(arg)
         self.driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=options)
         self.driver.get(url)
 
     def heap_mb(self) -> float:
-        self.driver.execute_script("window.gc && window.gc()")
-        return self.driver.execute_script("return performance.memory.usedJSHeapSize") / 1e6
+        """What the page retains: its heap after two forced collections (the second frees
+        what the first released), never its garbage; the least of three readings 0.5 s apart,
+        so that an update being parsed at that instant is not counted as kept."""
+        readings = []
+        for k in range(3):
+            if k:
+                time.sleep(0.5)
+            for _ in range(2):
+                self.driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})
+            readings.append(self.driver.execute_cdp_cmd("Runtime.getHeapUsage", {})["usedSize"])
+        return min(readings) / 1e6
+
+    def dom_nodes(self) -> int:
+        return self.driver.execute_cdp_cmd("Memory.getDOMCounters", {})["nodes"]
+
+    def path_points(self) -> int:
+        return self.driver.execute_script("return odosView.state.paths.odom.length")
 
     def close(self) -> None:
         self.driver.quit()
@@ -233,19 +250,35 @@ def run_view(endpoint: str, robots: int, duration: float, page: bool) -> dict:
         time.sleep(min(5.0, duration / 4))  # warm-up: buffers filling, imports done
         cpu0, sent0, t0 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss = {}
-        marks = {"60s": min(60.0, duration / 2), "300s": min(300.0, duration * 0.75)}
+        marks = {
+            "60s": min(60.0, duration / 4),
+            "120s": min(120.0, duration / 2),
+            "300s": min(300.0, duration * 0.75),
+        }
+        trace = []  # (s, the page's heap MB) every 30 s
         while time.monotonic() - t0 < duration:
             time.sleep(1.0)
             elapsed = time.monotonic() - t0
+            if browser is not None and elapsed >= 30 * (len(trace) + 1):
+                trace.append((round(elapsed), round(browser.heap_mb(), 3)))
             for name, at in marks.items():
                 if f"rss_{name}_mb" not in rss and elapsed >= at:
                     rss[f"rss_{name}_mb"] = proc.memory_info().rss / 1e6
                     if browser is not None:
                         rss[f"page_heap_{name}_mb"] = browser.heap_mb()
+                        rss[f"page_dom_{name}"] = browser.dom_nodes()
         cpu1, sent1, t1 = sum(proc.cpu_times()[:2]), traffic.sent, time.monotonic()
         rss["rss_end_mb"] = proc.memory_info().rss / 1e6
         if browser is not None:
             rss["page_heap_end_mb"] = browser.heap_mb()
+            rss["page_dom_end"] = browser.dom_nodes()
+            rss["page_path_points"] = browser.path_points()
+            rss["page_heap_growth_percent"] = (
+                rss["page_heap_end_mb"] / rss["page_heap_120s_mb"] - 1
+            ) * 100
+            after = [mb for at, mb in trace if at > marks["120s"]]
+            rss["page_heap_max_after_120s_mb"] = max(after, default=None)
+            rss["page_heap_trace"] = trace
             browser.close()
         bytes_s = sum(c.bytes for c in clients) / (t1 - t0) / max(len(clients), 1)
         for c in clients:
@@ -309,8 +342,14 @@ def main(argv=None) -> int:
                 "rss_end_mb",
                 "rss_growth_percent",
                 "page_heap_60s_mb",
+                "page_heap_120s_mb",
                 "page_heap_300s_mb",
                 "page_heap_end_mb",
+                "page_heap_growth_percent",
+                "page_heap_max_after_120s_mb",
+                "page_dom_120s",
+                "page_dom_end",
+                "page_path_points",
             ],
         )
     )
