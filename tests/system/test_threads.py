@@ -6,6 +6,7 @@ processes started without a preexec_fn, yet still gone when their parent is kill
 from __future__ import annotations
 
 import io
+import math
 import signal
 import subprocess
 import sys
@@ -15,7 +16,17 @@ import time
 import psutil
 import pytest
 import zenoh
-from conftest import client, free_port, odos_popen, service_group
+from conftest import (
+    ROOT,
+    Recorder,
+    client,
+    free_port,
+    node_info,
+    odos_popen,
+    service_group,
+    wait_for,
+    wait_routed,
+)
 
 from odos.config import Settings, ZenohParameters
 from odos.runtime import Node, Respawner, open_session
@@ -299,3 +310,103 @@ def test_a_flood_of_garbage_is_refused_and_counted_as_each_message_alone_would_b
     finally:
         sender.close()
         node.close()
+
+
+#: A peer that subscribes to the robot's outputs and to a bulk key, then is stopped (SIGSTOP):
+#: its link fills and stays full.
+STALLED_PEER = """
+import sys, time
+from odos.config import ZenohParameters
+from odos.runtime import open_session
+s = open_session(ZenohParameters(connect=[sys.argv[1]]), mode="client", listen=[])
+subs = [s.declare_subscriber(k, lambda sample: None) for k in ("puzzlebot/**", "test/bulk")]
+print("subscribed", flush=True)
+while True:
+    time.sleep(1)
+"""
+
+
+def test_a_stopped_subscriber_on_a_full_link_never_stalls_odom_for_the_others(tmp_path):
+    """Streaming outputs are published with CongestionControl.DROP (odos.runtime.node
+    PUBLISHER_OPTIONS): a viewer that stops reading while its link is full (SIGSTOP; the link
+    also carries 60 kB bulk samples, as a saturated Wi-Fi link to a camera viewer does) drops
+    its own copies, and nothing else. The healthy subscriber keeps getting every odom, fresh
+    (its stamp within 2 s of its arrival, on the simulator's wall clock) and on the truth, and
+    localisation keeps answering its info query. Seen failing with BLOCK (PUBLISHER_OPTIONS
+    flipped): the router's routing of localisation's link waits on the full one, odom stopped
+    for ~10 s (until the router closed the stopped peer's link) and then arrived 10.0 s late."""
+    with service_group(tmp_path) as group:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        group.start_router(endpoint)
+        for name in ("encoder_bridge", "localisation"):
+            group.start_service(name, "-e", endpoint)
+        session = client(endpoint)
+        try:
+            group.wait_alive(session, "puzzlebot", ("encoder_bridge", "localisation"))
+            rec = Recorder(session, "puzzlebot/**")
+            peer = subprocess.Popen(
+                [sys.executable, "-c", STALLED_PEER, endpoint],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            try:
+                assert peer.stdout.readline().strip() == "subscribed"
+                wait_routed(endpoint, "test/bulk")
+                rec.wait("puzzlebot/odom", 50)
+                peer.send_signal(signal.SIGSTOP)
+                stop, sent = threading.Event(), [0]
+                bulk = threading.Thread(
+                    target=flood_dropping, args=(session, stop, sent), daemon=True
+                )
+                bulk.start()
+                try:
+                    # 600 x 60 kB = 36 MB towards a stopped reader: far beyond the router's
+                    # queue and both sockets' buffers, so its link is full from here on
+                    wait_for(lambda: sent[0] >= 600, 60, "36 MB of bulk samples sent")
+                    start = len(rec.get("puzzlebot/odom"))
+                    answered = node_info(session, "puzzlebot", "localisation")
+                    fresh = rec.wait("puzzlebot/odom", start + 200, timeout=30)[start:]
+                finally:
+                    stop.set()
+                    bulk.join(10)
+            finally:
+                peer.kill()
+                peer.wait(10)
+            assert answered["service"] == "localisation"
+            wall = time.time() - time.monotonic()  # arrivals are monotonic, stamps wall clock
+            stamps = [seconds(data) for _, data, _ in fresh]
+            lateness = [
+                arrival + wall - t for (arrival, _, _), t in zip(fresh, stamps, strict=True)
+            ]
+            assert max(lateness) < 2.0, max(lateness)
+            gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+            assert min(gaps) > 0 and max(gaps) < 0.5, max(gaps)  # every odom, in order
+            truth = {str(d["header"]["stamp"]): d for _, d, _ in rec.get("puzzlebot/ground_truth")}
+            paired = [(d, truth.get(str(d["header"]["stamp"]))) for _, d, _ in fresh]
+            paired = [(o, g) for o, g in paired if g is not None]
+            assert paired, "no odom with a ground truth at its stamp"
+            assert max(math.dist(xy(o), xy(g)) for o, g in paired) < 0.05
+        finally:
+            session.close()
+
+
+def seconds(data: dict) -> float:
+    st = data["header"]["stamp"]
+    return st["sec"] + st["nanosec"] * 1e-9
+
+
+def xy(data: dict) -> tuple[float, float]:
+    p = data["pose"]
+    p = p.get("pose", p)["position"]
+    return p["x"], p["y"]
+
+
+def flood_dropping(session, stop: threading.Event, sent: list) -> None:
+    """60 kB samples on test/bulk, published with DROP (this flood must not block the test)."""
+    pub = session.declare_publisher("test/bulk", congestion_control=zenoh.CongestionControl.DROP)
+    payload = b"x" * 60_000
+    while not stop.is_set():
+        pub.put(payload)
+        sent[0] += 1
+        time.sleep(0.002)
