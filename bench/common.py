@@ -115,3 +115,23 @@ def sample_args(argv, doc: str, default: int):
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--samples", type=int, default=default)
     return ap.parse_args(argv)
+
+
+def up_child(log_dir, service: str):
+    """The running process (psutil) of ``service`` that `odos up --log-dir LOG_DIR` started; for
+    the router the one that listens (its warm spare waits beside it with the same command line).
+    Shared with the tests (tests/conftest.py)."""
+    import psutil
+
+    for p in psutil.process_iter(["cmdline"]):
+        cmd = " ".join(p.info["cmdline"] or [])
+        if f"services.{service}" not in cmd or str(log_dir) not in cmd:
+            continue
+        try:
+            if service != "router" or any(
+                c.status == psutil.CONN_LISTEN for c in p.net_connections("tcp")
+            ):
+                return p
+        except psutil.Error:
+            continue
+    raise LookupError(service)

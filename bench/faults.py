@@ -24,9 +24,10 @@ import numpy as np
 import psutil
 
 from odos.odometry import integrate_samples
+from odos.runtime.processes import port_in_use
 from odos.simulation import PuzzlebotSim, square_path
 
-from .common import ROOT, free_port, save, session, table
+from .common import ROOT, free_port, save, session, table, up_child
 
 OUTPUT = {
     "localisation": "puzzlebot/odom",
@@ -35,14 +36,6 @@ OUTPUT = {
     "encoder_bridge": "puzzlebot/odom",
     "router": "puzzlebot/odom",
 }
-
-
-def _child(log_dir: Path, service: str) -> psutil.Process:
-    for p in psutil.process_iter(["cmdline"]):
-        cmd = " ".join(p.info["cmdline"] or [])
-        if f"services.{service}" in cmd and str(log_dir) in cmd:
-            return p
-    raise LookupError(service)
 
 
 class _Run:
@@ -55,6 +48,7 @@ class _Run:
         self.service = service
         self.log_dir = Path(tempfile.mkdtemp(prefix="odos-faults-"))
         port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
         env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
         env["ODOS_LOG_LEVEL"] = "WARNING"
         self.up = subprocess.Popen(
@@ -105,7 +99,7 @@ class _Run:
         """kill -9 (``kill``) or SIGSTOP (``stop``: odos up must notice) the service; returns
         how long until its output flows again and how far the pose is from the truth after."""
         got = self.got
-        victim = _child(self.log_dir, self.service)
+        victim = up_child(self.log_dir, self.service)
         t0 = time.monotonic()
         n_out = len(got["out"])
         victim.send_signal(signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
@@ -120,8 +114,10 @@ class _Run:
                     break
                 time.sleep(0.02)
             gone = time.monotonic()
-        back = math.nan
+        back = listening = math.nan
         while time.monotonic() < deadline:
+            if self.service == "router" and math.isnan(listening) and port_in_use(self.endpoint):
+                listening = time.monotonic() - t0  # the new router accepts connections
             later = [t for t in got["out"][n_out:] if t > gone + 0.05]
             if later:
                 back = later[0] - t0
@@ -135,7 +131,7 @@ class _Run:
             for o in after[:50]
             if o[1] in got["truth"]
         ]
-        return {
+        row = {
             "fault": f"{kind} {self.service}",
             "output back s": back,
             "odom jump m": math.hypot(after[0][2] - before[2], after[0][3] - before[3])
@@ -143,6 +139,9 @@ class _Run:
             else math.nan,
             "error to truth after m": max(errors) if errors else math.nan,
         }
+        if self.service == "router":
+            row["router listening after s"] = listening
+        return row
 
     def close(self) -> None:
         self.sub.undeclare()
@@ -219,8 +218,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = [kill_and_time(s) for s in args.services.split(",") if s]
     rows += [kill_and_time(s, "stop") for s in args.stops.split(",") if s]
-    columns = list(rows[0])
-    print(table(rows, columns))
+    if rows:
+        print(table(rows, list(rows[0])))
     kills = router_kills(args.router_kills) if args.router_kills else []
     if kills:
         print(table(kills, list(kills[0])))

@@ -21,6 +21,7 @@ import pytest
 import zenoh
 from hypothesis import settings
 
+from bench.common import up_child  # noqa: F401 (the tests' one lookup of odos up's children)
 from odos.config import ZenohParameters
 from odos.runtime import ServiceGroup, open_session
 from schemas import SERVICE_NAMES

@@ -163,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         if not args.no_router:
             started = time.time()
-            group.start_router(endpoint, "--params-file", str(params), *secure)
+            router = group.start_router(endpoint, "--params-file", str(params), *secure)
+            # a warm spare waits beside it: a killed router is replaced within tens of ms,
+            # not after a Python start (seconds on a loaded robot computer)
+            group.keep_spare(router)
         if args.compose and args.secure:
             raise CliError(
                 "--compose and --secure: each service has its own identity and ACL rules; "

@@ -130,6 +130,22 @@ def port_in_use(endpoint: str) -> bool:
 #: parent dies (see die_with_parent).
 PARENT_ENV = "ODOS_PARENT_PID"
 
+#: A warm spare (ServiceGroup.keep_spare) finds this set: it starts, imports and checks its
+#: configuration like any process, then waits for a line on its stdin before it opens its session
+#: (``standby_until_told``). A router restarted from a cold start takes one Python start, 2-5 s
+#: on a loaded 2-core machine; a spare told to go listens within a few tens of ms.
+STANDBY_ENV = "ODOS_STANDBY"
+
+
+def standby_until_told() -> bool:
+    """In a process started as a warm spare: wait until the group promotes it (a line on stdin);
+    False when the group went away first (stdin closed: the caller exits). True at once in a
+    process that is no spare."""
+    if os.environ.get(STANDBY_ENV) != "1":
+        return True
+    die_with_parent()  # a spare of a killed odos up goes with it
+    return sys.stdin.readline() != ""
+
 
 def die_with_parent() -> None:
     """In a child of a ServiceGroup: SIGTERM when the parent dies (PR_SET_PDEATHSIG), so even a
@@ -145,6 +161,18 @@ def die_with_parent() -> None:
         return
     if os.getppid() != int(parent):
         os._exit(0)
+
+
+def _promote(spare: subprocess.Popen) -> bool:
+    """Tell a waiting spare to go (see standby_until_told); False if it is gone."""
+    if spare.poll() is not None:
+        return False
+    try:
+        spare.stdin.write(b"go\n")
+        spare.stdin.close()
+    except OSError:
+        return False
+    return True
 
 
 class ServiceGroup:
@@ -174,6 +202,8 @@ class ServiceGroup:
         self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None, str]] = {}
         self._started = itertools.count()
         self._lock = threading.Lock()
+        #: pid of a running process -> its warm spare, started and waiting (keep_spare)
+        self.spares: dict[int, subprocess.Popen] = {}
 
     def __enter__(self) -> ServiceGroup:
         return self
@@ -194,23 +224,38 @@ class ServiceGroup:
         one among several processes of one service (a fleet's localisation processes), kept
         across respawns (see child); default: the name."""
         with self._lock:
-            log = self.log_dir / f"{name}-{next(self._started)}.log"
-            with open(log, "wb") as fh:
-                proc = subprocess.Popen(
-                    [sys.executable, *args],
-                    stdout=fh,
-                    stderr=subprocess.STDOUT,
-                    stdin=subprocess.DEVNULL,
-                    cwd=self.cwd,
-                    env={**self.env, **(env or {}), PARENT_ENV: str(os.getpid())},
-                    # its own session (a Ctrl-C to the terminal reaches odos up alone, which
-                    # stops the children in order); no preexec_fn: see die_with_parent
-                    start_new_session=True,
-                )
+            proc = self._launch(name, args, env)
             self.procs.append((name, proc))
-            self.logs[proc.pid] = log
             self._specs[proc.pid] = (name, list(args), env, child or name)
         return proc
+
+    def _launch(self, name: str, args: list[str], env, standby: bool = False):
+        log = self.log_dir / f"{name}-{next(self._started)}.log"
+        extra = {STANDBY_ENV: "1"} if standby else {}
+        with open(log, "wb") as fh:
+            proc = subprocess.Popen(
+                [sys.executable, *args],
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
+                cwd=self.cwd,
+                env={**self.env, **(env or {}), **extra, PARENT_ENV: str(os.getpid())},
+                # its own session (a Ctrl-C to the terminal reaches odos up alone, which
+                # stops the children in order); no preexec_fn: see die_with_parent
+                start_new_session=True,
+            )
+        self.logs[proc.pid] = log
+        return proc
+
+    def keep_spare(self, proc: subprocess.Popen) -> subprocess.Popen:
+        """Start a warm spare of ``proc`` (same command and environment, waiting: see
+        STANDBY_ENV): when ``proc`` dies, respawn promotes the spare instead of a cold start,
+        and starts the next spare. For the router, which every service waits for."""
+        name, args, env, _ = self._specs[proc.pid]
+        with self._lock:
+            spare = self._launch(name, args, env, standby=True)
+            self.spares[proc.pid] = spare
+        return spare
 
     def child(self, proc: subprocess.Popen) -> str:
         """Which child ``proc`` is (the same for every respawn of it): its own health file and
@@ -220,9 +265,22 @@ class ServiceGroup:
     def respawn(self, proc: subprocess.Popen) -> subprocess.Popen:
         """Start a dead process again, with the same command and environment, in its place."""
         name, args, env, child = self._specs[proc.pid]
-        new = self.start(name, args, env=env, child=child)
+        had_spare = proc.pid in self.spares
+        spare = self.spares.pop(proc.pid, None)
+        if spare is not None and not _promote(spare):
+            terminate([spare])  # it died, or cannot be told: a cold start instead
+            spare = None
+        if spare is None:
+            new = self.start(name, args, env=env, child=child)
+        else:
+            new = spare
+            with self._lock:
+                self.procs.append((name, new))
+                self._specs[new.pid] = (name, list(args), env, child)
         with self._lock:
             self.procs = [(n, p) for n, p in self.procs if p is not proc]
+        if had_spare:
+            self.keep_spare(new)
         return new
 
     def start_service(
@@ -301,7 +359,8 @@ class ServiceGroup:
         return "\n".join(self.log(proc).splitlines()[-lines:])
 
     def stop(self, timeout: float = 10.0) -> None:
-        """The services first (newest first), then the routers."""
+        """The spares, the services (newest first), then the routers."""
+        terminate(list(self.spares.values()), timeout=timeout)
         terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout=timeout)
         terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout=timeout)
 
@@ -309,8 +368,11 @@ class ServiceGroup:
 class Respawner:
     """ROS 2 launch's respawn, with backoff, and a watchdog for hung processes.
 
-    A process that dies is started again after 0.1 s, 0.2 s, 0.4 s, ... (at most
-    ``max_delay_s``); one that died ``max_restarts`` times within ``window_s``, or exited with
+    A process killed by a signal (kill -9, the watchdog below, the OOM killer) or that ran at
+    least ``CRASH_LOOP_S`` before it exited is started again at once: it is no crash loop, and
+    a router that must come back within seconds cannot wait for a backoff grown by earlier
+    kills. One that exits by itself sooner is started again after 0.1 s, 0.2 s, 0.4 s, ... (at
+    most ``max_delay_s``); one that died ``max_restarts`` times within ``window_s``, or exited with
     code 2 (invalid configuration: it would only die again), is given up on, and ``check``
     raises ProcessGroupError. Names in ``keep_trying`` (the router: every service needs it) are
     never given up on while they can be started, and wait at most ``keep_trying_delay_s``.
@@ -347,11 +409,16 @@ class Respawner:
         self.keep_trying = set(keep_trying)
         self.keep_trying_delay_s = keep_trying_delay_s
         self._since: dict[int, float] = {}  # pid -> wall time its process was first seen
+        self._born: dict[int, float] = {}  # pid -> monotonic time its process was first seen
+
+    #: s: a process that exits by itself sooner after its start is in a crash loop (backoff)
+    CRASH_LOOP_S = 10.0
 
     def check(self) -> None:
         now = time.monotonic()
         for name, proc in list(self.group.procs):
             code = proc.poll()
+            born = self._born.setdefault(proc.pid, now)
             if code is None:
                 self._watch(self.group.child(proc), proc)
                 continue
@@ -371,16 +438,19 @@ class Respawner:
                         f"\n{self.group.tail(proc)}"
                     )
                 cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
-                delay = min(cap, 0.1 * 2 ** (len(recent) - 1))
+                crash_loop = code >= 0 and now - born < self.CRASH_LOOP_S
+                delay = min(cap, 0.1 * 2 ** (len(recent) - 1)) if crash_loop else 0.0
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
                 self._since.pop(proc.pid, None)
+                self._born.pop(proc.pid, None)
                 if self.health.get(child):  # a killed process leaves its file behind
                     with contextlib.suppress(OSError):
                         os.remove(self.health[child])
                 new = self.group.respawn(proc)
                 self._since[new.pid] = time.time()
+                self._born[new.pid] = time.monotonic()
                 if self.on_restart is not None:
                     self.on_restart(child, code, new)
 

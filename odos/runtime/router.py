@@ -12,7 +12,7 @@ import sys
 
 from ..config import ConfigError
 from .node import Node
-from .processes import exposure_warning
+from .processes import exposure_warning, standby_until_told
 from .service import load_or_exit, service_parser
 from .session import open_session, zenoh_config
 
@@ -39,6 +39,8 @@ def main(argv=None) -> int:
         listen = []
     else:
         listen = s.router.listen
+    if not standby_until_told():  # a warm spare of odos up's whose group went away
+        return 0
     try:
         # router.connect, never zenoh.connect: a child's configuration connects to this router
         session = open_session(s.zenoh, mode="router", listen=listen, connect=s.router.connect)

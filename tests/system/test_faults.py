@@ -11,17 +11,13 @@ import time
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen
+from conftest import Recorder, client, free_port, odos_popen, up_child
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
 
 
 def child(log_dir, service: str) -> psutil.Process:
-    for p in psutil.process_iter(["cmdline"]):
-        cmd = " ".join(p.info["cmdline"] or [])
-        if f"services.{service}" in cmd and str(log_dir) in cmd:
-            return p
-    raise LookupError(service)
+    return up_child(log_dir, service)
 
 
 def first_after(rec: Recorder, key: str, t: float, timeout: float = 15.0):

@@ -19,7 +19,7 @@ import time
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen
+from conftest import Recorder, client, free_port, odos_popen, up_child
 
 from odos.odometry.state import read_state_file
 
@@ -70,11 +70,7 @@ class Up:
         raise TimeoutError(f"odos up never said {text!r}: {self.errors}")
 
     def child(self, service: str) -> psutil.Process:
-        for p in psutil.process_iter(["cmdline"]):
-            cmd = " ".join(p.info["cmdline"] or [])
-            if f"services.{service}" in cmd and str(self.log_dir) in cmd:
-                return p
-        raise LookupError(service)
+        return up_child(self.log_dir, service)
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -154,10 +150,14 @@ def test_the_router_killed_again_and_again_is_started_again_every_time(tmp_path)
             more(rec, "puzzlebot/odom", 50)
             for _ in range(7):  # more deaths in a minute than any service is allowed
                 router = up.child("router")
+                killed_at = time.time()
                 router.send_signal(signal.SIGKILL)
                 router.wait(10)
                 more(rec, "puzzlebot/odom", 50)  # back, and odom flows through it again
                 assert up.proc.poll() is None, "\n".join(up.errors)
+                # the router that took over was already running before the kill: odos up's
+                # warm spare, not a cold Python start after it (seconds under load)
+                assert up.child("router").create_time() < killed_at
             rec.close()
         assert "giving up" not in "\n".join(up.errors)
         assert sum("router exited with code -9; restarted" in e for e in up.errors) == 7

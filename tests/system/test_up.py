@@ -101,7 +101,7 @@ def test_up_exits_non_zero_when_a_service_dies(tmp_path):
 def test_up_stops_on_sigint_and_leaves_nothing_behind(tmp_path):
     proc, _, log_dir = start_up(tmp_path)
     try:
-        assert len(odos_children(log_dir)) == 5
+        assert len(odos_children(log_dir)) == 6  # four services, the router and its spare
     finally:
         out, err = stop_up(proc)
     assert proc.returncode == 0, err

@@ -1,12 +1,15 @@
 """One health file and one death count per child process, a fleet's processes included."""
 
 import time
+from pathlib import Path
 
 import msgspec
 import pytest
 
 from odos.config import load_config
 from odos.runtime import ProcessGroupError, Respawner, ServiceGroup, process_health_path
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def fleet_settings(robots: str, health_file: str = "/tmp/odos.health"):
@@ -66,3 +69,55 @@ def test_deaths_are_counted_per_child_never_summed_over_a_fleet(tmp_path):
             while time.monotonic() < deadline + 30:
                 respawner.check()
                 time.sleep(0.02)
+
+
+def test_a_killed_process_is_started_again_at_once_and_only_a_crash_loop_backs_off(tmp_path):
+    """Respawner: a process killed by a signal (kill -9, a hang the watchdog killed) is no
+    crash loop: the first check after its death starts it again, however often it was killed
+    (before, the 2nd, 3rd ... death waited 0.2, 0.4 ... s, and the router's kills piled up).
+    One that exits by itself soon after its start backs off."""
+    with ServiceGroup(tmp_path) as group:
+        group.start("router", ["-c", "import time; time.sleep(600)"])
+        group.start("crashing", ["-c", "raise SystemExit(1)"])
+        respawner = Respawner(group, keep_trying=("router",))
+        respawner.check()  # first seen
+        for _ in range(4):
+            (old,) = [p for n, p in group.procs if n == "router"]
+            old.kill()
+            old.wait(10)
+            respawner.check()
+            (new,) = [p for n, p in group.procs if n == "router"]
+            assert new is not old and new.poll() is None
+        crashing = [p for n, p in group.procs if n == "crashing"]
+        for p in crashing:
+            p.wait(10)
+        respawner.check()  # its first death: due after 0.1 s
+        crashing[0].wait(10)
+        assert [p for n, p in group.procs if n == "crashing"] == crashing  # not yet started again
+        assert respawner.due  # it waits for its backoff
+
+
+def test_a_warm_spare_takes_over_and_a_new_spare_waits_beside_it(tmp_path):
+    """ServiceGroup.keep_spare: the spare is started (and has imported what it needs) before
+    the process dies; respawn promotes it (a line on its stdin) instead of a cold start, and
+    starts the next spare. The spare runs the same command (STANDBY_ENV set)."""
+    script = (
+        "import sys; from odos.runtime.processes import standby_until_told as s;"
+        "ok = s(); print('went' if ok else 'told to leave', flush=True);"
+        "import time; time.sleep(600 if ok else 0)"
+    )
+    with ServiceGroup(tmp_path, cwd=ROOT) as group:
+        first = group.start("router", ["-c", script])
+        spare = group.keep_spare(first)
+        first.kill()
+        first.wait(10)
+        new = group.respawn(first)
+        assert new is spare and new.poll() is None
+        assert group.spares[new.pid] is not spare and group.spares[new.pid].poll() is None
+        log = group.logs[new.pid]
+        deadline = time.monotonic() + 60
+        while "went" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert log.read_text().strip() == "went"
+        waiting = group.spares[new.pid]
+    assert waiting.poll() is not None  # the group's stop ends the spare too
