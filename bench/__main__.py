@@ -28,7 +28,7 @@ FLEET_RUN = [
     "--robots",
     "200",
     "--robots-per-process",
-    "25",
+    "0",
     "--repeat",
     "3",
     "--no-memory",

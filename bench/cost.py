@@ -9,12 +9,13 @@ that republishes bytes). Layouts, all in the same run:
 - ``baseline``: the three services as separate processes, from a git worktree of main before
   this work (``--baseline REV``; default: the parent of the commit that added the container);
 - ``apart``: the same layout from this tree;
-- ``compose``: this tree's container (``odos up --compose``), 25 robots per process;
+- ``compose``: this tree's container (``odos up --compose``), as many robots per process
+  as odos up chooses by default (localisation.robots_per_process = 0: 25 to 100 per core);
 - ``raw2``: the raw hop through a robot's router joined to the unit's (router.connect): what
   one more router on the path costs (``raw2 - raw``).
 
-With more than one robot, localisation serves 25 robots per process (fleet mode) in every
-layout; tf_tree and joint_states then run once per robot in ``baseline`` and ``apart``.
+With more than one robot, localisation serves 25 robots per process (fleet mode) in the other
+layouts; tf_tree and joint_states then run once per robot in ``baseline`` and ``apart``.
 The breakdown per stage (cProfile around every subscription callback, ODOS_PROFILE) is of one
 robot; the profiler inflates what it measures, so it gives proportions.
 
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import psutil
 
+from odos.odometry.parameters import robots_per_process_for
 from odos.runtime import ServiceGroup
 
 from .common import ROOT, free_port, save, session, table
@@ -70,9 +72,9 @@ def remove_tree(path: Path) -> None:
     )
 
 
-def groups(n: int) -> list[list[str]]:
+def groups(n: int, per_process: int = PER_PROCESS) -> list[list[str]]:
     names = [f"robot{i}" for i in range(n)]
-    return [names[a : a + PER_PROCESS] for a in range(0, n, PER_PROCESS)]
+    return [names[a : a + per_process] for a in range(0, n, per_process)]
 
 
 def fleet_args(names: list[str]) -> list[str]:
@@ -116,8 +118,8 @@ def start_layout(g: ServiceGroup, endpoint: str, layout: str, n: int, profile_di
         return procs, ["null_relay"]
     if layout in ("raw", "raw2"):
         return procs, []
-    if layout == "compose":
-        for names in groups(n):
+    if layout == "compose":  # as many robots per container as odos up chooses by default
+        for names in groups(n, robots_per_process_for(n)):
             svc("container", *fleet_args(names))
         return procs, ["localisation", "tf_tree", "joint_states"]
     for names in groups(n):

@@ -19,6 +19,7 @@ import time
 import numpy as np
 import psutil
 
+from odos.odometry.parameters import robots_per_process_for
 from schemas import SERVICE_NAMES as SERVICES
 
 from .common import Cluster, percentiles, save, session, table
@@ -126,7 +127,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--robots-per-process",
         default="1,25",
-        help="run every robot count with each of these (1: a process per robot)",
+        help="run every robot count with each of these (1: a process per robot; 0: as many as "
+        "odos up chooses, localisation.robots_per_process = 0)",
     )
     ap.add_argument(
         "--repeat", type=int, default=1, help="run each configuration this many times in a row"
@@ -139,16 +141,19 @@ def main(argv=None) -> int:
     rows = []
     for k in (int(x) for x in args.robots_per_process.split(",")):
         for n in (int(x) for x in args.robots.split(",")):
-            if k > 1 and n <= 1:
+            if k != 1 and n <= 1:
                 continue
+            per = k or robots_per_process_for(n)  # 0: what odos up chooses by default
             for run in range(args.repeat):
-                rows.append({**run_robots(n, args.seconds, per_process=k), "run": run + 1})
+                rows.append({**run_robots(n, args.seconds, per_process=per), "run": run + 1})
+                rows[-1]["chosen"] = k == 0
                 rows[-1]["load"] = os.getloadavg()[0]
                 print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
     cols = [
         "robots",
         "run",
         "robots_per_process",
+        "chosen",
         "processes",
         "loss",
         "offered_hz",
