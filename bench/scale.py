@@ -51,7 +51,13 @@ def run_robots(
     rate_hz: float = 100.0,
     per_process: int = 1,
     per_driver: int = ROBOTS_PER_DRIVER,
+    batch_period: float | None = None,
 ) -> dict:
+    """``batch_period``: localisation.fleet_batch_period of the fleet processes (None: the
+    default)."""
+    extra = (
+        [] if batch_period is None else ["-p", f"localisation.fleet_batch_period={batch_period}"]
+    )
     warm = int(rate_hz * 0.5)  # the first 0.5 s include route set-up
     ticks = warm + int(seconds * rate_hz)
     with Cluster() as c:
@@ -64,6 +70,7 @@ def run_robots(
                     "-p",
                     "localisation.namespaces="
                     + ",".join(f"robot{i}" for i in range(a, min(a + per_process, n))),
+                    *extra,
                 )
                 for a in range(0, n, per_process)
             ]
@@ -110,7 +117,8 @@ def run_robots(
         "loss": total - int(lats.size),
         "offered_hz": total / elapsed,
         "cpu_per_localisation_pct": float(np.mean(cpu)),
-        "localisation_us_per_sample": float(np.sum(cpu)) / 100 * elapsed / max(total, 1) * 1e6,
+        # per sample that made an odom (an overloaded process takes only some)
+        "localisation_us_per_sample": float(np.sum(cpu)) / 100 * elapsed / max(lats.size, 1) * 1e6,
         "router_cpu_pct": (r1.user + r1.system - r0.user - r0.system) / elapsed * 100,
         "drivers_cpu_pct": (d1 - d0) / elapsed * 100,
         "localisation_rss_mb_max": float(np.max(rss)),
@@ -134,6 +142,12 @@ def main(argv=None) -> int:
         "--repeat", type=int, default=1, help="run each configuration this many times in a row"
     )
     ap.add_argument("--no-memory", action="store_true", help="skip the memory-at-rest figure")
+    ap.add_argument(
+        "--compare-batching",
+        action="store_true",
+        help="run each fleet also with localisation.fleet_batch_period = 0 (a callback per "
+        "sample), just before, for the ratio",
+    )
     ap.add_argument("--name", default="scale", help="results file bench/results/NAME.json")
     args = ap.parse_args(argv)
     rest = {} if args.no_memory else memory_at_rest()
@@ -144,21 +158,31 @@ def main(argv=None) -> int:
             if k != 1 and n <= 1:
                 continue
             per = k or robots_per_process_for(n)  # 0: what odos up chooses by default
+            # with --compare-batching, each run twice: a callback per sample, then batched
+            periods = [0.0, None] if args.compare_batching and per > 1 else [None]
             for run in range(args.repeat):
-                rows.append({**run_robots(n, args.seconds, per_process=per), "run": run + 1})
-                rows[-1]["chosen"] = k == 0
-                rows[-1]["load"] = os.getloadavg()[0]
-                print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
+                for period in periods:
+                    r = run_robots(n, args.seconds, per_process=per, batch_period=period)
+                    rows.append({**r, "run": run + 1, "chosen": k == 0})
+                    rows[-1]["batched"] = per > 1 and period != 0.0
+                    if period == 0.0:
+                        base = rows[-1]["localisation_us_per_sample"]
+                    elif len(periods) == 2:
+                        rows[-1]["us / callback"] = rows[-1]["localisation_us_per_sample"] / base
+                    rows[-1]["load"] = os.getloadavg()[0]
+                    print(table(rows[-1:], [c for c in rows[-1] if c != "rss_series"]), flush=True)
     cols = [
         "robots",
         "run",
         "robots_per_process",
         "chosen",
+        "batched",
         "processes",
         "loss",
         "offered_hz",
         "cpu_per_robot_pct",
         "localisation_us_per_sample",
+        "us / callback",
         "router_cpu_pct",
         "drivers_cpu_pct",
         "p50_us",

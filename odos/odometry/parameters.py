@@ -273,6 +273,16 @@ class LocalisationParameters(Section):
             ge=0,
         ),
     ] = 0
+    fleet_batch_period: Annotated[
+        float,
+        described(
+            "s; a process localising several robots takes their queued wheel samples every "
+            "this often, all at once (less CPU per sample, up to this much more latency); 0: a "
+            "callback per sample",
+            ge=0.0,
+            le=0.05,
+        ),
+    ] = 0.002
 
     def __post_init__(self) -> None:
         expand_namespaces(self.namespaces)  # a bad range stops the program, naming the entry

@@ -302,6 +302,9 @@ class Node:
         self._ros2_links: dict = {}
         self._ros2_ids = itertools.count(0)
         self.namespaces = [settings.ns]  # announced with a liveliness token each
+        #: s; > 0: subscriptions made from now on are batched (see _batched_subscriber)
+        self.batch_period = 0.0
+        self._batch: list[tuple[str, Callable, Callable]] = []
 
     # --- entities ---------------------------------------------------------------------------
 
@@ -379,7 +382,49 @@ class Node:
                 arg = (msg, source_of(sample)) if with_source else msg
                 call(handler, arg, key, count=received)
 
+        if self.batch_period > 0:
+            self._batched_subscriber(key, profiled_callback(on_sample))
+            return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
+
+    #: Samples a batched subscription holds (2.5 s of a 100 Hz robot) before Zenoh's receive
+    #: task waits for room (what a slow callback does too: the transport's backpressure, then
+    #: the publisher's DROP); a bound on the backlog's memory and latency.
+    BATCH_QUEUE = 256
+
+    def _batched_subscriber(self, key: str, on_sample: Callable) -> None:
+        """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
+        task); one thread of this node takes every queued sample of every batched key each
+        batch_period, one after the other. In a fleet process the Python of consecutive samples
+        then runs warm instead of one cold wake-up per sample (bench.scale --compare-batching:
+        less CPU per sample), for at most batch_period more latency. Samples of one key keep
+        their order."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.BATCH_QUEUE))
+        self._entities.append(sub)
+        if not self._batch:
+            threading.Thread(target=self._drain_batches, name="batches", daemon=True).start()
+        self._batch.append((key, sub.try_recv, on_sample))
+
+    def _drain_batches(self) -> None:
+        period = self.batch_period
+        due = time.monotonic()
+        while not self.stop_event.is_set():
+            due += period
+            left = due - time.monotonic()
+            if left > 0:
+                time.sleep(left)
+            else:  # behind (a burst, a stolen core): on at once, and no catching up later
+                due = time.monotonic()
+            for key, try_recv, on_sample in list(self._batch):
+                try:
+                    while (sample := try_recv()) is not None:
+                        on_sample(sample)
+                except Exception:  # a closed subscriber while stopping; never a dead thread
+                    if self.stop_event.is_set():
+                        return
+                    with self.lock:
+                        self.counters["handler errors"] += 1
+                    self.log.exception("batched samples of %s", key)
 
     @staticmethod
     def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:

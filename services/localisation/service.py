@@ -28,6 +28,8 @@ def setup(node: Node):
     """One robot, or every robot of localisation.namespaces, each with its own state."""
     namespaces = node.settings.localisation.robots or [node.settings.ns]
     node.namespaces = list(namespaces)
+    if len(namespaces) > 1:  # a fleet process: its robots' samples taken in batches
+        node.batch_period = node.settings.localisation.fleet_batch_period
     for ns in namespaces:
         serve_robot(node, msgspec.structs.replace(node.settings, ns=ns))
     return None
