@@ -299,3 +299,53 @@ def test_a_flood_of_garbage_is_refused_and_counted_as_each_message_alone_would_b
     finally:
         sender.close()
         node.close()
+
+
+def test_batched_subscriptions_deliver_every_sample_of_each_key_in_order():
+    """A fleet process's batched subscriptions (Node.batch_period): every sample reaches the
+    handler, one at a time under the node's lock, in each key's order; garbage is refused and
+    counted as with a callback per sample."""
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("batched", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    node.batch_period = 0.002
+    codec = Codec(WheelEncoders)
+    got: dict[str, list[int]] = {"a": [], "b": []}
+    inside = [0, 0]  # handlers running at once, the most seen
+
+    def handler(name):
+        def on(msg) -> None:
+            inside[0] += 1
+            inside[1] = max(inside[1], inside[0])
+            got[name].append(msg.right_ticks)
+            inside[0] -= 1
+
+        return on
+
+    sender = open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+    try:
+        for name in got:
+            node.subscribe(f"test/{name}/wheels", WheelEncoders, handler(name))
+        assert [key for key, *_ in node._batch] == ["test/a/wheels", "test/b/wheels"]
+        pubs = {
+            name: sender.declare_publisher(
+                f"test/{name}/wheels", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for name in got
+        }
+        n = 1000
+        for k in range(n):
+            for pub in pubs.values():
+                pub.put(codec.encode(WheelEncoders(right_ticks=k)))
+            if k % 100 == 0:
+                pubs["a"].put(b"\xc1")
+        deadline = time.monotonic() + 60
+        while (
+            len(got["a"]) + len(got["b"]) < 2 * n or node.counters["rejected"] < 10
+        ) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got == {"a": list(range(n)), "b": list(range(n))}
+        assert node.counters["rejected"] == 10 and inside[1] == 1
+        assert node.counters["received test/a/wheels"] == n
+    finally:
+        sender.close()
+        node.close()
