@@ -1,12 +1,16 @@
 """Offline replay speed: samples per second of the vectorised path against the per-sample path
 (the live service's WheelOdometry), on MRCLAM and on a generated 10-million-sample log.
 
-    python -m bench.offline [--samples 10000000] [--per-sample-limit 200000]
+    python -m bench.offline [--samples 10000000] [--per-sample-limit 200000] [--repeat 3]
+
+Each stage is timed as wall time and as this process's CPU time (time.process_time), the best of
+--repeat runs; the replay's baseline is plain numpy integrating the same arcs right after it.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import tempfile
 import time
@@ -31,6 +35,14 @@ def generated(n: int, seed: int = 7) -> WheelLog:
     return WheelLog("speeds", t, wr, wl)
 
 
+def clocks(fn, *args):
+    """(result, (wall, CPU) seconds) of one call: the CPU time of this process counts only its
+    own work, so it moves less than the wall time when other programs share the cores."""
+    w, c = time.perf_counter(), time.process_time()
+    result = fn(*args)
+    return result, (time.perf_counter() - w, time.process_time() - c)
+
+
 def rate(log: WheelLog, engine: str, limit: int | None = None) -> tuple[float, int]:
     if limit and len(log.t) > limit:
         log = WheelLog(log.kind, log.t[:limit], log.right[:limit], log.left[:limit])
@@ -52,33 +64,68 @@ def plain_numpy(log: WheelLog) -> None:
     np.cumsum(ds * np.sin(a))
 
 
-def end_to_end(log: WheelLog) -> dict:
-    """`odos replay` of a .npz log into a .npz, timed by stage, and the plain-numpy baseline."""
+def end_to_end(log: WheelLog, repeat: int = 3) -> dict:
+    """`odos replay` of a .npz log into a .npz, timed by stage (wall and CPU, the best of
+    ``repeat`` runs), each replay followed by the plain-numpy baseline on the same arcs."""
     cfg = LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0)
+    best: dict[str, tuple[float, float]] = {}
+
+    def keep(stage: str, times: tuple[float, float]) -> None:
+        old = best.get(stage, (math.inf, math.inf))
+        best[stage] = (min(old[0], times[0]), min(old[1], times[1]))
+
     with tempfile.TemporaryDirectory() as d:
         src, out = Path(d) / "wheels.npz", Path(d) / "est.npz"
-        np.savez(src, t=log.t, wr=log.right, wl=log.left)
-        t0 = time.perf_counter()
-        back = read_wheel_log(src)
-        t1 = time.perf_counter()
-        traj = replay(back, cfg, engine="batch")
-        t2 = time.perf_counter()
-        write_npz(out, traj)
-        t3 = time.perf_counter()
-    b0 = time.perf_counter()
-    plain_numpy(log)
-    b1 = time.perf_counter()
+        write_wheel_npz(src, log)
+        for _ in range(repeat):
+            back, times = clocks(read_wheel_log, src)
+            keep("read", times)
+            traj, times = clocks(replay, back, cfg, None, "batch")
+            keep("replay", times)
+            keep("write", clocks(write_npz, out, traj)[1])
+            del traj, back  # the next run allocates its own, as a fresh `odos replay` would
+            keep("baseline", clocks(plain_numpy, log)[1])
     n = len(log.t)
+    row = {"samples": n, "repeat": repeat, "load": os.getloadavg()[0]}
+    for stage, (wall, cpu) in best.items():
+        row[f"{stage}_s"] = wall
+        row[f"{stage}_cpu_s"] = cpu
+    row["replay_samples_per_s"] = n / best["replay"][0]
+    row["replay_cpu_samples_per_s"] = n / best["replay"][1]
+    row["end_to_end_samples_per_s"] = n / sum(best[s][0] for s in ("read", "replay", "write"))
+    row["baseline_samples_per_s"] = n / best["baseline"][0]
+    row["baseline_cpu_samples_per_s"] = n / best["baseline"][1]
+    return row
+
+
+def csv_read(log: WheelLog, lines: int, repeat: int = 3) -> dict:
+    """Reading a CSV wheel log (checked row by row) against reading the same log as .npz."""
+    with tempfile.TemporaryDirectory() as d:
+        path, npz = Path(d) / "wheels.csv", Path(d) / "wheels.npz"
+        part = WheelLog(log.kind, log.t[:lines], log.right[:lines], log.left[:lines])
+        np.savetxt(
+            path,
+            np.column_stack([part.t, part.right, part.left]),
+            fmt="%.6f",
+            delimiter=",",
+            header="t,wr,wl",
+            comments="",
+        )
+        write_wheel_npz(npz, part)
+        csv = min(clocks(read_wheel_log, path)[1] for _ in range(repeat))
+        binary = min(clocks(read_wheel_log, npz)[1] for _ in range(repeat))
     return {
-        "samples": n,
-        "read_s": t1 - t0,
-        "replay_s": t2 - t1,
-        "write_s": t3 - t2,
-        "replay_samples_per_s": n / (t2 - t1),
-        "end_to_end_samples_per_s": n / (t3 - t0),
-        "baseline_samples_per_s": n / (b1 - b0),
-        "load": os.getloadavg()[0],
+        "lines": lines,
+        "csv_s": csv[0],
+        "csv_cpu_s": csv[1],
+        "npz_s": binary[0],
+        "npz_cpu_s": binary[1],
+        "csv_lines_per_s": lines / csv[0],
     }
+
+
+def write_wheel_npz(path: Path, log: WheelLog) -> None:
+    np.savez(path, t=log.t, wr=log.right, wl=log.left)
 
 
 def main(argv=None) -> int:
@@ -90,6 +137,7 @@ def main(argv=None) -> int:
         default=200_000,
         help="the per-sample path runs on this many samples (its rate is per sample)",
     )
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs of each stage (the best)")
     args = ap.parse_args(argv)
     rows = []
     logs = []
@@ -111,27 +159,25 @@ def main(argv=None) -> int:
             }
         )
     # reading a text log is part of `odos replay`; measured on a 1-million-line CSV
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "wheels.csv"
-        n = min(1_000_000, args.samples)
-        np.savetxt(
-            path,
-            np.column_stack([big.t[:n], big.right[:n], big.left[:n]]),
-            fmt="%.6f",
-            delimiter=",",
-            header="t,wr,wl",
-            comments="",
-        )
-        start = time.perf_counter()
-        read_wheel_log(path)
-        read_rate = n / (time.perf_counter() - start)
-    io = end_to_end(big)
+    reading = csv_read(big, min(1_000_000, args.samples), args.repeat)
+    io = end_to_end(big, args.repeat)
+    n = io["samples"]
     print(
-        f"10 M samples end to end: read .npz {io['read_s']:.2f} s, replay with covariance "
-        f"{io['replay_s']:.2f} s ({io['replay_samples_per_s'] / 1e6:.2f} M samples/s), write .npz "
-        f"{io['write_s']:.2f} s; plain numpy pose integration of the same arcs (no covariance, "
-        f"no checks: the baseline) {io['baseline_samples_per_s'] / 1e6:.2f} M samples/s, ratio "
-        f"{io['replay_samples_per_s'] / io['baseline_samples_per_s']:.2f}"
+        f"{n / 1e6:.0f} M samples, best of {io['repeat']}, load average {io['load']:.1f}; "
+        "wall (CPU) seconds:\n"
+        f"  read .npz {io['read_s']:.2f} ({io['read_cpu_s']:.2f}), replay with covariance "
+        f"{io['replay_s']:.2f} ({io['replay_cpu_s']:.2f}), write .npz {io['write_s']:.2f} "
+        f"({io['write_cpu_s']:.2f})\n"
+        f"  replay {io['replay_samples_per_s'] / 1e6:.2f} M samples/s wall, "
+        f"{io['replay_cpu_samples_per_s'] / 1e6:.2f} M/s CPU; plain numpy pose integration of "
+        f"the same arcs (no covariance, no checks: the baseline) "
+        f"{io['baseline_samples_per_s'] / 1e6:.2f} M/s wall, "
+        f"{io['baseline_cpu_samples_per_s'] / 1e6:.2f} M/s CPU; ratio "
+        f"{io['replay_samples_per_s'] / io['baseline_samples_per_s']:.2f} wall, "
+        f"{io['replay_cpu_samples_per_s'] / io['baseline_cpu_samples_per_s']:.2f} CPU\n"
+        f"  per sample: read .npz {io['read_cpu_s'] / n * 1e9:.0f} ns, replay "
+        f"{io['replay_cpu_s'] / n * 1e9:.0f} ns, write .npz {io['write_cpu_s'] / n * 1e9:.0f} ns "
+        f"(CPU)"
     )
     print(
         table(
@@ -146,8 +192,18 @@ def main(argv=None) -> int:
             ],
         )
     )
-    print(f"reading CSV: {read_rate:,.0f} lines/s")
-    result = {"rows": rows, "csv_read_lines_per_s": read_rate, "end_to_end": io}
+    print(
+        f"reading {reading['lines']:,} lines: CSV {reading['csv_s']:.2f} s "
+        f"({reading['csv_lines_per_s']:,.0f} lines/s, "
+        f"{reading['csv_cpu_s'] / reading['lines'] * 1e9:.0f} ns a line CPU), the same as .npz "
+        f"{reading['npz_s']:.3f} s"
+    )
+    result = {
+        "rows": rows,
+        "csv_read_lines_per_s": reading["csv_lines_per_s"],
+        "reading": reading,
+        "end_to_end": io,
+    }
     print(f"written to {save('offline', result)}")
     return 0
 

@@ -43,11 +43,27 @@ def yaw_from_quaternion(x, y, z, w):
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def wrap_angle(theta):
-    """An angle (rad) into [-pi, pi); a Python float stays a float, arrays stay arrays."""
+_TWO_PI_BELOW = math.nextafter(2.0 * math.pi, 0.0)
+
+
+def wrap_angle(theta, out: np.ndarray | None = None):
+    """An angle (rad) into [-pi, pi); a Python float stays a float, arrays stay arrays. With
+    ``out`` (a float array, which may be ``theta`` itself) the result is written there by a
+    cheaper formula, exact to a rounding of theta (for headings a cumulative sum keeps small)."""
     if isinstance(theta, float):
         return (theta + math.pi) % (2.0 * math.pi) - math.pi
-    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    if out is None:
+        return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    # t - 2 pi floor(t / 2 pi) with t = theta + pi: four cheap operations where np.remainder
+    # costs 12 ns an element here; the clip keeps a rounding from landing outside [0, 2 pi)
+    t = np.add(theta, np.pi, out=out)
+    k = np.multiply(t, 1.0 / (2.0 * np.pi))
+    np.floor(k, out=k)
+    k *= 2.0 * np.pi
+    t -= k
+    np.clip(t, 0.0, _TWO_PI_BELOW, out=t)
+    t -= np.pi
+    return t
 
 
 def quaternion_from_axis_angle(axis, angle: float) -> np.ndarray:

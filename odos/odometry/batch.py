@@ -14,9 +14,15 @@ from collections import Counter
 import numpy as np
 
 from ..trajectory import Trajectory
-from .covariance import batch_covariance, bridged_gap_variance, step_noise
+from .covariance import (
+    COVARIANCE_COMPLEX_ROWS,
+    COVARIANCE_REAL_ROWS,
+    batch_covariance,
+    body_noise,
+    bridged_gap_variance,
+)
 from .encoders import tick_increments
-from .integration import step_terms, wrap_angle
+from .integration import STEP_TERMS_ROWS, step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
 from .parameters import KinematicsParameters, LocalisationParameters
 from .wheel_odometry import (
@@ -30,33 +36,55 @@ from .wheel_odometry import (
 
 class _NotVectorisable(Exception):
     """The log holds a glitch whose rule is sequential (an implausible wheel speed, a counter
-    value outside its width, ...): the per-sample engine integrates it, with the same result by
-    construction."""
+    value outside its width, a backwards time jump, ...): the per-sample engine integrates it,
+    with the same result by construction."""
 
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
-CHUNK = 1 << 15  # samples; segments are integrated in chunks so the temporaries stay in cache
+#: samples per chunk: the scratch arrays (about 40 rows of a chunk) stay in the caches, and the
+#: Python cost of a chunk (about 120 numpy calls) stays below 10 ns a sample
+CHUNK = 1 << 14
+
+
+def _all_finite(*columns) -> bool:
+    """Every value finite: one sum per column (a NaN or an infinity makes the sum non-finite;
+    a finite sum that overflowed only sends the log to the exact check)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return all(np.isfinite(np.sum(c, dtype=float)) for c in columns)
 
 
 def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
-    """Indices of accepted samples, where each segment starts (after a reset) and which
-    intervals are gaps: the rules of classify_interval, applied in order."""
+    """Which samples are accepted (None: all) and the intervals between accepted samples (s):
+    the rules of classify_interval, applied in order. Only the few samples around a bad stamp
+    are walked one by one; the stretches between them are taken whole."""
     dt = np.diff(t)
-    if len(t) < 2 or (np.all(dt > 0) and np.all(dt >= cfg.min_dt)):
-        return np.arange(len(t)), [0], np.concatenate([[False], dt > cfg.max_gap])
-    keep, starts, gaps = [0], [0], [False]
-    last = t[0]
-    for i in range(1, len(t)):  # only for logs with bad stamps; most logs take the line above
-        kind, _ = classify_interval(t[i] - last, cfg)
-        if kind == "reject":
-            counters["rejected"] += 1
+    if len(dt) == 0 or (dt.min() > 0 and dt.min() >= cfg.min_dt):
+        return None, dt
+    ok = (dt > 0) & (dt >= cfg.min_dt)
+    keep = np.ones(len(t), dtype=bool)
+    todo = np.flatnonzero(~ok) + 1  # samples whose interval to the one before is bad
+    done = 0  # samples before this one are decided
+    last = 0.0
+    for i in todo.tolist():
+        if i < done:
             continue
-        if kind == "reset":  # a jump back: its resync rule is sequential
-            raise _NotVectorisable
-        keep.append(i)
-        gaps.append(kind == "gap" and len(keep) - 1 != starts[-1])
-        last = t[i]
-    return np.asarray(keep), starts, np.asarray(gaps)
+        last = t[i - 1] if keep[i - 1] else last
+        j = i
+        while j < len(t):
+            kind, _ = classify_interval(t[j] - last, cfg)
+            if kind == "reset":  # a jump back: its resync rule is sequential
+                raise _NotVectorisable
+            if kind == "reject":
+                counters["rejected"] += 1
+                keep[j] = False
+            else:
+                last = t[j]
+                if j + 1 >= len(t) or ok[j]:  # the next interval is good again: back to whole
+                    break
+            j += 1
+        done = j + 1
+    kept = t[keep]
+    return keep, np.diff(kept)
 
 
 def integrate_batch(
@@ -83,28 +111,73 @@ def integrate_batch(
         return integrate_samples(samples, kind, cfg, encoder)
 
 
+def _increments(raw_r, raw_l, dt, gaps, kind, cfg, encoder):
+    """The wheel angle increments (rad) of every interval between accepted samples, and which
+    intervals integrate nothing (speeds across a gap; None: none)."""
+    skipped = None
+    if kind == "ticks":
+        bits = encoder.encoder_counter_bits
+        if (
+            bits
+            and len(raw_r)
+            and (
+                min(raw_r.min(), raw_l.min()) < -(1 << (bits - 1))
+                or (bits < 64 and max(raw_r.max(), raw_l.max()) >= 1 << bits)
+            )
+        ):
+            raise _NotVectorisable
+        scale = 2.0 * math.pi / encoder.ticks_per_revolution
+        dr = tick_increments(raw_r, bits) * scale
+        dl = tick_increments(raw_l, bits) * scale
+    elif kind == "angles":
+        dr, dl = np.diff(raw_r.astype(float)), np.diff(raw_l.astype(float))
+        if cfg.wheel_angle_wrap:
+            dr, dl = wrap_angle(dr), wrap_angle(dl)
+    else:  # speeds: each interval takes the speed of its end (or, for commands, its start)
+        sr, sl = np.asarray(raw_r, dtype=float), np.asarray(raw_l, dtype=float)
+        limit = encoder.max_wheel_speed
+        if len(sr) and max(sr.max(), sl.max(), -sr.min(), -sl.min()) > limit:
+            raise _NotVectorisable
+        applied = slice(None, -1) if cfg.speed_applies_to == "next_interval" else slice(1, None)
+        dr, dl = sr[applied] * dt, sl[applied] * dt
+        if gaps is not None:  # a gap's interval integrates nothing
+            skipped = gaps
+            dr[gaps] = 0.0
+            dl[gaps] = 0.0
+        return dr, dl, skipped
+    limit = encoder.max_wheel_speed * dt
+    with np.errstate(invalid="ignore"):
+        if np.any(np.abs(dr) > limit) or np.any(np.abs(dl) > limit):
+            raise _NotVectorisable
+    return dr, dl, skipped
+
+
 def _integrate_batch(
     t, right, left, kind: str, cfg: LocalisationParameters, encoder: KinematicsParameters
 ) -> Trajectory:
     kin = DiffDriveKinematics(encoder)
-    t = np.asarray(t, dtype=float) + cfg.time_offset
     if kind not in INPUT_KINDS:
         raise ValueError(f"kind: {kind!r} is not one of {', '.join(INPUT_KINDS)}")
-    t = np.asarray(t, dtype=float)
+    t = np.asarray(t, dtype=float) + cfg.time_offset  # a new array: the result's own stamps
     raw_r = np.asarray(right)
     raw_l = np.asarray(left)
     counters: Counter = Counter()
-    finite = np.isfinite(t) & np.isfinite(raw_r.astype(float)) & np.isfinite(raw_l.astype(float))
-    counters["rejected"] += int(np.count_nonzero(~finite))
-    t, raw_r, raw_l = t[finite], raw_r[finite], raw_l[finite]
+    if not _all_finite(t, raw_r, raw_l):
+        finite = np.isfinite(t) & np.isfinite(raw_r) & np.isfinite(raw_l)
+        counters["rejected"] += int(np.count_nonzero(~finite))
+        t, raw_r, raw_l = t[finite], raw_r[finite], raw_l[finite]
     if kind == "twist":
-        v, w = corrected_twist(raw_r.astype(float), raw_l.astype(float), cfg)
+        v, w = corrected_twist(np.asarray(raw_r, float), np.asarray(raw_l, float), cfg)
         raw_r, raw_l = kin.wheel_increment(v, w)
         kind = "speeds"
-    keep, starts, gaps = _accept(t, cfg, counters)
-    if len(keep) != len(t):
+    keep, dt = _accept(t, cfg, counters)
+    if keep is not None:
         t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
     n = len(t)
+    gaps = np.flatnonzero(dt > cfg.max_gap) if len(dt) and dt.max() > cfg.max_gap else None
+    dr, dl, skipped = _increments(raw_r, raw_l, dt, gaps, kind, cfg, encoder)
+    counters["gaps"] += 0 if gaps is None else len(gaps)
+    counters["integrated"] += (n - 1 if n else 0) - (0 if skipped is None else len(skipped))
     # every row is written once into its place (no per-chunk Trajectory, no concatenate copy)
     out = Trajectory(
         t,
@@ -114,149 +187,99 @@ def _integrate_batch(
         np.empty(n),
         np.empty(n),
         np.empty((n, 3, 3)),
-        np.empty(n, dtype=np.uint8),
+        np.full(n, STATUS_CODE[Status.INTEGRATED], dtype=np.uint8),
         counters,
     )
-    bounds = list(starts) + [n]
+    if n == 0:
+        return out
     x0, y0, th0 = cfg.initial_pose
-    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
-        start, cov0 = (float(x0), float(y0), float(wrap_angle(float(th0)))), np.zeros((3, 3))
-        step = CHUNK if cfg.velocity_rolling_window_size == 1 else b - a
-        lo = a
-        while True:
-            # each chunk after the first starts at the previous chunk's last sample, which is
-            # its reference: the increments, the held speed and the gap flag carry over exactly;
-            # that reference row was written by the chunk before and is not written again
-            hi = min(lo + step, b)
-            _segment(
-                t[lo:hi],
-                raw_r[lo:hi],
-                raw_l[lo:hi],
-                gaps[lo:hi],
-                kind,
-                cfg,
-                encoder,
-                kin,
-                counters,
-                start,
-                cov0,
-                out.select(slice(lo, hi)),
-                lo > a,
-            )
-            if hi >= b:
-                break
-            start, cov0 = (out.x[hi - 1], out.y[hi - 1], out.theta[hi - 1]), out.cov[hi - 1]
-            cov0 = cov0.copy()
-            lo = hi - 1
+    out.x[0], out.y[0], out.theta[0] = x0, y0, wrap_angle(float(th0))
+    out.v[0] = out.w[0] = 0.0
+    out.cov[0] = 0.0
+    out.status[0] = STATUS_CODE[Status.REFERENCE]
+    bridged = gaps if gaps is not None and kind != "speeds" else None
+    work = _Work(min(CHUNK, n - 1))
+    lo = 0  # each chunk starts at the previous chunk's last row, its reference
+    while lo < n - 1:
+        hi = min(lo + CHUNK, n - 1)  # steps lo .. hi - 1 lead to rows lo + 1 .. hi
+        extra = None
+        if bridged is not None:
+            inside = bridged[(bridged >= lo) & (bridged < hi)]
+            if len(inside):  # bridged gaps: the path's shape over them is unknown
+                extra = inside - lo, bridged_gap_variance(kin, dr[inside], dl[inside])
+        _chunk(dr[lo:hi], dl[lo:hi], dt[lo:hi], cfg, kin, extra, work, out, lo)
+        lo = hi
+    integrated = None
+    if skipped is not None:
+        out.status[skipped + 1] = STATUS_CODE[Status.GAP_SKIPPED]
+        integrated = out.status == STATUS_CODE[Status.INTEGRATED]
+    win = cfg.velocity_rolling_window_size
+    if win > 1:  # the twist is the mean over the last win integrated steps
+        if integrated is None:
+            integrated = out.status == STATUS_CODE[Status.INTEGRATED]
+        ds, dth = kin.body_increment(dr, dl)
+        rows = (np.concatenate([[0.0], a]) for a in (ds, dth, dt))
+        out.v[:], out.w[:] = _window_rates(*rows, integrated, win)
+    elif integrated is not None:  # the rows that integrate nothing hold the last step's twist
+        last = np.maximum.accumulate(np.where(integrated, np.arange(n), -1))
+        valid = last >= 0
+        out.v[:] = np.where(valid, out.v[last], 0.0)
+        out.w[:] = np.where(valid, out.w[last], 0.0)
     return out
 
 
-def _segment(
-    t,
-    raw_r,
-    raw_l,
-    gaps,
-    kind,
-    cfg: LocalisationParameters,
-    encoder: KinematicsParameters,
-    kin: DiffDriveKinematics,
-    counters: Counter,
-    start: tuple[float, float, float],
-    cov0: np.ndarray,
-    out: Trajectory,
-    continued: bool,
-) -> None:
-    """Integrate from ``start`` (x, y, theta) with covariance ``cov0`` at the first sample, the
-    reference, into the rows of ``out`` (views of the whole result; ``continued``: the first
-    row is the previous chunk's last, already written, and its counts are not taken again)."""
-    n = len(t)
-    dt = np.concatenate([[np.inf], np.diff(t)])
-    integrated = np.ones(n, dtype=bool)
-    integrated[0] = False
-    if kind == "ticks":
-        bits = encoder.encoder_counter_bits
-        if bits and (
-            np.any(raw_r < -(1 << (bits - 1)))
-            or np.any(raw_l < -(1 << (bits - 1)))
-            or (bits < 64 and (np.any(raw_r >= 1 << bits) or np.any(raw_l >= 1 << bits)))
-        ):
-            raise _NotVectorisable
-        d = tick_increments(raw_r, bits), tick_increments(raw_l, bits)
-        scale = 2.0 * math.pi / encoder.ticks_per_revolution
-        dr, dl = (np.concatenate([[0.0], x * scale]) for x in d)
-    elif kind == "angles":
-        dr = np.concatenate([[0.0], np.diff(raw_r.astype(float))])
-        dl = np.concatenate([[0.0], np.diff(raw_l.astype(float))])
-        if cfg.wheel_angle_wrap:
-            dr, dl = wrap_angle(dr), wrap_angle(dl)
-    else:  # speeds
-        sr, sl = np.asarray(raw_r, dtype=float), np.asarray(raw_l, dtype=float)
-        if cfg.speed_applies_to == "next_interval":
-            sr = np.concatenate([[0.0], sr[:-1]])
-            sl = np.concatenate([[0.0], sl[:-1]])
-        dtz = dt.copy()
-        dtz[0] = 0.0
-        dr, dl = sr * dtz, sl * dtz
-        skipped = gaps & integrated
-        if skipped.any():  # a gap's interval integrates nothing
-            integrated &= ~skipped
-            dr = np.where(skipped, 0.0, dr)
-            dl = np.where(skipped, 0.0, dl)
-    dr[0] = dl[0] = 0.0
-    limit = encoder.max_wheel_speed
-    if kind == "speeds":
-        fast = (np.abs(np.asarray(raw_r, dtype=float)) > limit) | (
-            np.abs(np.asarray(raw_l, dtype=float)) > limit
+class _Work:
+    """The scratch arrays of one chunk, allocated once per log and reused by every chunk: a
+    fresh temporary per operation costs more than the arithmetic (this machine's allocator
+    hands freed memory back to the kernel, and every page is faulted in again: the covariance
+    of a chunk took 330 ns a sample that way, 72 with its memory kept)."""
+
+    def __init__(self, steps: int):
+        m = steps + 1
+        self.pos = np.empty(m, complex)  # x + i y relative to the reference: one cumsum for two
+        self.heading = np.empty(m)
+        self.terms = np.empty((STEP_TERMS_ROWS - 2, steps))  # dx, dy go straight into pos
+        self.noise = np.empty((5, steps))
+        self.cov = (
+            np.empty((COVARIANCE_COMPLEX_ROWS, m), complex),
+            np.empty((COVARIANCE_REAL_ROWS, m)),
         )
-        if fast.any():
-            raise _NotVectorisable
-    else:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fast = (np.abs(dr) > limit * dt) | (np.abs(dl) > limit * dt)
-        if np.any(fast[integrated]):
-            raise _NotVectorisable
-    counters["gaps"] += int(np.count_nonzero(gaps[1:]))
-    counters["integrated"] += int(np.count_nonzero(integrated))
-    ds, dth = kin.body_increment(dr, dl)
-    x0, y0, th0 = start
-    theta_after = th0 + np.cumsum(dth)
-    theta_before = np.concatenate([[th0], theta_after[:-1]])
-    method = cfg.integration_method
-    dx, dy, *jac = step_terms(theta_before, ds, dth, method)
-    x = np.cumsum(dx, out=out.x)
-    x += x0
-    y = np.cumsum(dy, out=out.y)
-    y += y0
-    q = step_noise(kin, jac, dr, dl, cfg.kr, cfg.kl)
-    if kind != "speeds" and gaps[1:].any():  # bridged gaps: the path's shape is unknown
-        extra = np.where(gaps & integrated, bridged_gap_variance(kin, dr, dl), 0.0)
-        q = (q[0] + extra, q[1], q[2], q[3] + extra, q[4], q[5])
-    first = 1 if continued else 0
-    # the reference row (no increment) holds cov0
-    batch_covariance(x, y, q, cov0, out=out.cov, skip=first)
-    # twist: mean over the last `window` integrated steps, held through other rows
-    win = cfg.velocity_rolling_window_size
-    if win == 1:  # the mean over one step is that step's rate: no prefix sums needed
-        v, w = _held_rates(ds, dth, dt, integrated)
-    else:
-        v, w = _window_rates(ds, dth, dt, integrated, win)
-    status = np.where(integrated, STATUS_CODE[Status.INTEGRATED], STATUS_CODE[Status.GAP_SKIPPED])
-    status[0] = STATUS_CODE[Status.REFERENCE]
-    out.theta[first:] = wrap_angle(theta_after[first:])
-    out.v[first:], out.w[first:], out.status[first:] = v[first:], w[first:], status[first:]
+        self.body = np.empty((3, steps))
 
 
-def _held_rates(ds, dth, dt, integrated):
-    """(v, w) of each integrated step, held through the rows that integrate nothing (0 before
-    the first integrated step)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v, w = ds / dt, dth / dt
-    if integrated[1:].all():  # the usual log: every row after the reference integrates
-        v[0] = w[0] = 0.0
-        return v, w
-    last = np.maximum.accumulate(np.where(integrated, np.arange(len(ds)), -1))
-    valid = last >= 0
-    return np.where(valid, v[last], 0.0), np.where(valid, w[last], 0.0)
+def _chunk(dr, dl, dt, cfg, kin, extra, work: _Work, out: Trajectory, lo: int) -> None:
+    """Integrate the steps ``dr``, ``dl`` (wheel angle increments, rad) over ``dt`` from row
+    ``lo`` of ``out`` (the reference: its pose and covariance are already written) into rows
+    lo + 1 .. lo + len(dr). ``extra``: (step indices, variance) of bridged gaps."""
+    m = len(dr)
+    rows = slice(lo + 1, lo + m + 1)
+    sr, sl, ds = work.body[:, :m]
+    # body_increment, with its operations into the scratch rows
+    np.multiply(dr, kin.right_radius, out=sr)
+    np.multiply(dl, kin.left_radius, out=sl)
+    np.add(sr, sl, out=ds)
+    ds *= 0.5
+    dth = np.subtract(sr, sl, out=sr)
+    dth /= kin.separation
+    heading = work.heading[: m + 1]  # the heading before each step, and after the last
+    heading[0] = out.theta[lo]
+    heading[1:] = dth
+    np.cumsum(heading, out=heading)
+    pos = work.pos[: m + 1]
+    pos[0] = 0.0
+    terms = [pos.real[1:], pos.imag[1:], *work.terms[:, :m]]
+    _, _, *jac = step_terms(heading[:-1], ds, dth, cfg.integration_method, terms)
+    noise = body_noise(kin, dr, dl, cfg.kr, cfg.kl, work.noise[:, :m])
+    np.cumsum(pos, out=pos)
+    np.add(pos.real[1:], out.x[lo], out=out.x[rows])
+    np.add(pos.imag[1:], out.y[lo], out=out.y[rows])
+    cov = out.cov[lo : lo + m + 1]
+    batch_covariance(
+        pos.real, pos.imag, jac, noise, cov[0].copy(), out=cov, skip=1, work=work.cov, extra=extra
+    )
+    np.divide(ds, dt, out=out.v[rows])
+    np.divide(dth, dt, out=out.w[rows])
+    wrap_angle(heading[1:], out=out.theta[rows])
 
 
 def _window_rates(ds, dth, dt, integrated, win: int):

@@ -73,51 +73,124 @@ def to_matrix(cov) -> np.ndarray:
     return np.array([[s00, s01, s02], [s01, s11, s12], [s02, s12, s22]])
 
 
+def body_noise(kin: DiffDriveKinematics, dphi_r, dphi_l, kr: float, kl: float, out=None):
+    """The covariance of each step's (ds, dtheta), j N j^T with N = diag(kr |dphi_r|,
+    kl |dphi_l|): its three entries (var ds, cov(ds, dtheta), var dtheta), for arrays of steps
+    (``out``: three arrays to write them into, then two as scratch)."""
+    n = len(dphi_r)
+    a, b, c, nr, nl = np.empty((5, n)) if out is None else out
+    j00, j01, j10, j11 = kin.jacobian
+    np.abs(dphi_r, out=nr)
+    np.abs(dphi_l, out=nl)
+    np.multiply(nr, kr * j00 * j00, out=a)
+    np.multiply(nr, kr * j00 * j10, out=b)
+    np.multiply(nr, kr * j10 * j10, out=c)
+    a += np.multiply(nl, kl * j01 * j01, out=nr)
+    b += np.multiply(nl, kl * j01 * j11, out=nr)
+    nl *= kl * j11 * j11
+    c += nl
+    return a, b, c
+
+
+#: rows of the complex and of the real scratch :func:`batch_covariance` takes
+COVARIANCE_COMPLEX_ROWS = 3
+COVARIANCE_REAL_ROWS = 6
+
+
 def batch_covariance(
     x: np.ndarray,
     y: np.ndarray,
-    q,
+    jac,
+    noise,
     cov0: np.ndarray,
     out: np.ndarray | None = None,
     skip: int = 0,
+    work: tuple[np.ndarray, np.ndarray] | None = None,
+    extra=None,
 ) -> np.ndarray:
     """Sigma after every step, (n, 3, 3), for positions x, y after each step (x[0], y[0] the
-    start, where Sigma = cov0) and per-step noise q (six arrays, q[.][0] ignored). ``out``: where
-    to write (n, 3, 3); its first ``skip`` rows are left as they are.
+    start, where Sigma = cov0), the steps' Jacobians ``jac`` = (dx_ds, dx_dtheta, dy_ds,
+    dy_dtheta) and noise = body_noise(...) (n - 1 steps each: step j leads from row j to row
+    j + 1). ``extra``: (step indices, variance) added to both position variances (bridged gaps).
+    ``out``: where to write (n, 3, 3); its first ``skip`` rows are left as they are. ``work``:
+    (complex COVARIANCE_COMPLEX_ROWS x n, real COVARIANCE_REAL_ROWS x n) scratch.
 
-    With F_j..k = [[1, 0, -(y_k - y_j)], [0, 1, x_k - x_j], [0, 0, 1]], Sigma_k is the sum over
-    j <= k of F Q_j F^T, a polynomial in x_k, y_k whose coefficients are prefix sums over j.
-    Grouping the terms that do not depend on k leaves eight prefix sums (a cumulative sum costs
-    several times an elementwise product: it is sequential)."""
+    Step j's noise reaches row k as N S N^T, with S the (ds, dtheta) covariance and
+    N = F_j..k M_j = [[dx_ds, ex - y_k], [dy_ds, ey + x_k], [0, 1]], where F_j..k =
+    [[1, 0, -(y_k - y_j)], [0, 1, x_k - x_j], [0, 0, 1]] is the product of the pose Jacobians
+    after it, M_j the step's Jacobian, ex = dx_dtheta + y_j and ey = dy_dtheta - x_j (the
+    position after step j). So
+    Sigma_k is a polynomial in x_k, y_k with six prefix sums over j as coefficients; the initial
+    covariance is their j = 0 term. A cumulative sum is sequential (about 4 ns an element here
+    against 0.5 for a product); a complex one runs two in one pass at the cost of one, so the six
+    are three passes, and Q = G N G^T itself is never formed."""
     n = len(x)
-    x = x - x[0]  # positions relative to the start keep the cancellation small
-    y = y - y[0]
-    q00, q01, q02, q11, q12, q22 = (np.array(v, dtype=float, copy=True) for v in q)
-    # the initial covariance is the j = 0 term, located at the start (x = y = 0)
-    q00[0], q01[0], q02[0] = cov0[0, 0], cov0[0, 1], cov0[0, 2]
-    q11[0], q12[0], q22[0] = cov0[1, 1], cov0[1, 2], cov0[2, 2]
-    yq22, xq22 = y * q22, x * q22
-    c = np.cumsum
-    C02, C12, C22, CyQ22, CxQ22 = c(q02), c(q12), c(q22), c(yq22), c(xq22)
-    # the j-only parts of (s00, s11, s01): q00 + 2 y q02 + y^2 q22, q11 - 2 x q12 + x^2 q22,
-    # q01 + y q12 - x q02 - x y q22
-    P00 = c(q00 + y * (2 * q02 + yq22))
-    P11 = c(q11 + x * (xq22 - 2 * q12))
-    P01 = c(q01 + y * q12 - x * (q02 + yq22))
-    yC22 = y * C22
-    xC22 = x * C22
-    s02 = C02 - yC22 + CyQ22
-    s12 = C12 + xC22 - CxQ22
-    # s00 = sum (q00 - 2 (y_k - y_j) q02 + (y_k - y_j)^2 q22)
-    s00 = P00 + y * (yC22 - 2 * (C02 + CyQ22))
-    s11 = P11 + x * (xC22 + 2 * (C12 - CxQ22))
-    # s01 = sum (q01 - (y_k - y_j) q12 + (x_k - x_j) q02 - (x_k - x_j)(y_k - y_j) q22)
-    s01 = P01 - y * C12 + x * (C02 - yC22 + CyQ22) + y * CxQ22
+    if work is None:
+        work = np.empty((COVARIANCE_COMPLEX_ROWS, n), complex), np.empty((COVARIANCE_REAL_ROWS, n))
+    z, r = work[0][:, :n], work[1][:, :n]
+    uv, pp, pc = z  # (U, V), (P00, P11), (P01, C): the six prefix sums
+    xr, yr, ex, ey, t1, t2 = r
+    np.subtract(x, x[0], out=xr)  # positions relative to the start keep the cancellation small
+    np.subtract(y, y[0], out=yr)
+    dx_ds, dx_dth, dy_ds, dy_dth = jac
+    sa, sb, sc = noise
+    m = n - 1
+    ex, ey, ax, ay = ex[:m], ey[:m], t1[:m], t2[:m]
+    np.add(dx_dth, yr[1:], out=ex)
+    np.subtract(dy_dth, xr[1:], out=ey)
+    # S g for g = (dx_ds, ex) and (dy_ds, ey): (ax, U term) and (ay, V term)
+    u_term = np.multiply(sb, dx_ds, out=uv.real[1:])
+    u_term += np.multiply(sc, ex, out=ax)
+    v_term = np.multiply(sb, dy_ds, out=uv.imag[1:])
+    v_term += np.multiply(sc, ey, out=ay)
+    tmp = pc.real[1:]  # scratch until P01 goes there
+    np.multiply(sa, dx_ds, out=ax)
+    ax += np.multiply(sb, ex, out=tmp)
+    np.multiply(sa, dy_ds, out=ay)
+    ay += np.multiply(sb, ey, out=tmp)
+    # g S g^T: P00 = (dx_ds, ex).(ax, U), P11 = (dy_ds, ey).(ay, V), P01 = (dx_ds, ex).(ay, V)
+    for into, g_s, s_g, g_e, s_e in (
+        (pp.real[1:], dx_ds, ax, ex, u_term),
+        (pp.imag[1:], dy_ds, ay, ey, v_term),
+        (pc.real[1:], dx_ds, ay, ex, v_term),
+    ):
+        np.multiply(g_s, s_g, out=into)
+        np.add(into, np.multiply(g_e, s_e, out=ax), out=into)
+    pc.imag[1:] = sc
+    if extra is not None:  # a variance on both positions: F diag(e, e, 0) F^T is itself
+        at, variance = extra
+        pp.real[1:][at] += variance
+        pp.imag[1:][at] += variance
+    uv[0] = complex(cov0[0, 2], cov0[1, 2])
+    pp[0] = complex(cov0[0, 0], cov0[1, 1])
+    pc[0] = complex(cov0[0, 1], cov0[2, 2])
+    for zi in z:
+        np.cumsum(zi, out=zi)
     if out is None:
         out = np.empty((n, 3, 3))
-    o = out[skip:]
     k = slice(skip, None)
-    o[:, 0, 0], o[:, 0, 1], o[:, 0, 2] = s00[k], s01[k], s02[k]
-    o[:, 1, 0], o[:, 1, 1], o[:, 1, 2] = s01[k], s11[k], s12[k]
-    o[:, 2, 0], o[:, 2, 1], o[:, 2, 2] = s02[k], s12[k], C22[k]
+    o = out[k]
+    x, y = xr[k], yr[k]
+    su, sv, c = uv.real[k], uv.imag[k], pc.imag[k]
+    t1, t2 = t1[k], t2[k]
+    s02 = np.multiply(y, c, out=t1)
+    np.subtract(su, s02, out=o[:, 0, 2])  # U - y C
+    s02 = o[:, 0, 2]
+    s12 = np.multiply(x, c, out=t2)
+    np.add(sv, s12, out=o[:, 1, 2])  # V + x C
+    s12 = o[:, 1, 2]
+    t = np.add(su, s02, out=t1)  # s00 = P00 - y (U + s02)
+    t *= y
+    np.subtract(pp.real[k], t, out=o[:, 0, 0])
+    t = np.add(sv, s12, out=t2)  # s11 = P11 + x (V + s12)
+    t *= x
+    np.add(pp.imag[k], t, out=o[:, 1, 1])
+    t = np.multiply(x, s02, out=t1)  # s01 = P01 + x s02 - y V
+    t += pc.real[k]
+    t -= np.multiply(y, sv, out=t2)
+    o[:, 0, 1] = t
+    o[:, 1, 0] = t
+    o[:, 2, 2] = c
+    o[:, 2, 0] = s02
+    o[:, 2, 1] = s12
     return out

@@ -62,9 +62,20 @@ def _terms(theta, dtheta, method: str):
     raise ValueError(f"integration_method: {method!r} is not one of {', '.join(METHODS)}")
 
 
-def step_terms(theta, ds, dtheta, method: str = "exact"):
+#: rows of the scratch array :func:`step_terms` takes for arrays of steps
+STEP_TERMS_ROWS = 11
+
+
+def step_terms(theta, ds, dtheta, method: str = "exact", work: np.ndarray | None = None):
     """One step's increment and its Jacobian, computed once:
-    (dx, dy, dx_ds, dx_dtheta, dy_ds, dy_dtheta), odom frame."""
+    (dx, dy, dx_ds, dx_dtheta, dy_ds, dy_dtheta), odom frame.
+
+    Arrays of steps are written into ``work`` (STEP_TERMS_ROWS x len(ds), reused by the caller
+    from chunk to chunk; the results are views of it): the same formulas, regrouped so each
+    operation writes into a buffer that already exists (a fresh temporary per operation costs
+    more in page faults than the arithmetic)."""
+    if not isinstance(theta, float):
+        return _step_terms_arrays(theta, ds, dtheta, method, work)
     a, c, s, sd = _terms(theta, dtheta, method)
     if isinstance(a, float):
         ca, sa = math.cos(a), math.sin(a)
@@ -85,3 +96,77 @@ def increment_jacobian(theta, ds, dtheta, method: str = "exact"):
     """Partial derivatives of (dx, dy) with respect to (ds, dtheta):
     returns (dx_ds, dx_dtheta, dy_ds, dy_dtheta)."""
     return step_terms(theta, ds, dtheta, method)[2:]
+
+
+def _sinc_series(u: np.ndarray, umax: float, s: np.ndarray, sd: np.ndarray, u2: np.ndarray):
+    """sin(u)/u and its derivative by their Taylor series, cut where the first term left out
+    is below 1e-17 for |u| <= umax (< _SERIES): the rounding of the float itself. A log at
+    100 Hz turns a few milliradians a sample and needs three terms, not five."""
+    terms = 1
+    while umax ** (2 * terms) / math.factorial(2 * terms + 1) >= 1e-17:
+        terms += 1
+    c = [(-1) ** k / math.factorial(2 * k + 1) for k in range(terms)]  # sin(u)/u
+    d = [(-1) ** k * 2 * k / math.factorial(2 * k + 1) for k in range(terms)]  # its derivative
+    if terms == 1:
+        s.fill(1.0)
+        sd.fill(0.0)
+        return
+    np.multiply(u, u, out=u2)
+    np.multiply(u2, c[-1], out=s)  # Horner's scheme, in place
+    for ck in reversed(c[1:-1]):
+        s += ck
+        s *= u2
+    s += c[0]
+    if terms == 2:
+        np.multiply(u, d[1], out=sd)
+        return
+    np.multiply(u2, d[-1], out=sd)
+    for dk in reversed(d[2:-1]):
+        sd += dk
+        sd *= u2
+    sd += d[1]
+    sd *= u
+
+
+def _step_terms_arrays(theta, ds, dtheta, method: str, work):
+    theta, ds, dtheta = (np.asarray(v, dtype=float) for v in (theta, ds, dtheta))
+    n = len(ds)
+    if work is None:
+        work = np.empty((STEP_TERMS_ROWS, n))
+    w = work if isinstance(work, (list, tuple)) else work[:, :n]
+    dx, dy, dx_ds, dx_dth, dy_ds, dy_dth, a, ca, sa, s, sd = w
+    if method not in METHODS:
+        raise ValueError(f"integration_method: {method!r} is not one of {', '.join(METHODS)}")
+    if method == "euler":  # a = theta, S = 1: no derivative through the heading change
+        np.cos(theta, out=ca)
+        np.sin(theta, out=sa)
+        dx_dth.fill(0.0)
+        dy_dth.fill(0.0)
+        return np.multiply(ds, ca, out=dx), np.multiply(ds, sa, out=dy), ca, dx_dth, sa, dy_dth
+    u = np.multiply(dtheta, 0.5, out=s if method == "rk2" else dx_ds)  # written last
+    np.add(theta, u, out=a)  # the chord's heading, theta + dtheta / 2
+    np.cos(a, out=ca)
+    np.sin(a, out=sa)
+    h = np.multiply(ds, 0.5, out=a)  # a is no longer needed
+    if method == "rk2":  # S = 1, dS/du = 0
+        np.multiply(h, sa, out=dx_dth)
+        np.negative(dx_dth, out=dx_dth)
+        np.multiply(h, ca, out=dy_dth)
+        return np.multiply(ds, ca, out=dx), np.multiply(ds, sa, out=dy), ca, dx_dth, sa, dy_dth
+    umax = max(u.max(), -u.min()) if n else 0.0
+    if umax < _SERIES:  # the usual chunk: steps of a few degrees at most; no sin or cos needed
+        _sinc_series(u, umax, s, sd, dx)
+    else:  # large steps: sin and cos
+        s[:], sd[:] = _sinc_and_derivative(u)
+    np.multiply(ca, s, out=dx_ds)
+    np.multiply(sa, s, out=dy_ds)
+    # dx/d(dtheta) = ds/2 (cos(a) S' - sin(a) S), dy/d(dtheta) = ds/2 (sin(a) S' + cos(a) S)
+    np.multiply(ca, sd, out=dx_dth)
+    dx_dth -= dy_ds
+    dx_dth *= h
+    np.multiply(sa, sd, out=dy_dth)
+    dy_dth += dx_ds
+    dy_dth *= h
+    np.multiply(ds, dx_ds, out=dx)
+    np.multiply(ds, dy_ds, out=dy)
+    return dx, dy, dx_ds, dx_dth, dy_ds, dy_dth

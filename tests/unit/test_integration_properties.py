@@ -177,3 +177,8 @@ def test_chunked_batch_equals_one_piece(steps, kind, applies, chunk):
     assert np.allclose(parts.cov, whole.cov, rtol=1e-6, atol=1e-12)
     assert np.array_equal(parts.status, whole.status)
     assert parts.counters == whole.counters
+    # the heading and the twist too: a skipped gap's row holds the twist across a boundary
+    d = np.remainder(parts.theta - whole.theta + np.pi, 2 * np.pi) - np.pi
+    assert np.abs(d).max() < 1e-9
+    assert np.allclose(parts.v, whole.v, rtol=0, atol=1e-9)
+    assert np.allclose(parts.w, whole.w, rtol=0, atol=1e-9)
