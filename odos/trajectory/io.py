@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import io
 import math
+import mmap
 import re
 import stat
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npformat
 
 from ..errors import OdosError
 from ..geometry import wrap_angle, yaw_from_quaternion
@@ -181,11 +184,13 @@ def _is_mrclam(text: str) -> bool:
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    """The arrays of a .npz (numpy's own binary columns: no parsing, read at disk speed)."""
+    """The arrays of a .npz (numpy's own binary columns: no parsing). Members stored
+    uncompressed, as np.savez and odos write them, are mapped in place (copy on write): no copy
+    is made, the pages are read when the replay reaches them; compressed members
+    (np.savez_compressed) are read by numpy."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as exc:
+        arrays = _map_npz(path)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise LogFormatError(f"{path}: not a readable .npz ({exc})") from None
     lengths = {k: a.shape for k, a in arrays.items()}
     for name, a in arrays.items():
@@ -193,6 +198,40 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
             raise LogFormatError(f"{path}: array {name!r} is not one column of numbers")
     if len({a.shape for a in arrays.values()}) > 1:
         raise LogFormatError(f"{path}: the arrays differ in length ({lengths})")
+    return arrays
+
+
+_NPY_READERS = {(1, 0): npformat.read_array_header_1_0, (2, 0): npformat.read_array_header_2_0}
+
+
+def _map_npz(path: Path) -> dict[str, np.ndarray]:
+    arrays = {}
+    with open(path, "rb") as fh, zipfile.ZipFile(fh) as zf:
+        whole = None
+        for info in zf.infolist():
+            name = info.filename.removesuffix(".npy")
+            fh.seek(info.header_offset)
+            local = fh.read(30)  # the member's local header: its name and extra field follow
+            if info.compress_type != zipfile.ZIP_STORED or local[:4] != b"PK\x03\x04":
+                with zf.open(info) as member:
+                    arrays[name] = npformat.read_array(member, allow_pickle=False)
+                continue
+            start = info.header_offset + 30 + int.from_bytes(local[26:28], "little")
+            start += int.from_bytes(local[28:30], "little")
+            fh.seek(start)
+            version = npformat.read_magic(fh)
+            if version not in _NPY_READERS:
+                raise ValueError(f"array {name!r}: .npy format {version} not supported")
+            shape, fortran, dtype = _NPY_READERS[version](fh)
+            if dtype.hasobject:
+                raise ValueError(f"array {name!r} holds Python objects")
+            offset, count = fh.tell(), math.prod(shape)
+            if offset + count * dtype.itemsize > start + info.file_size:
+                raise ValueError(f"array {name!r} is shorter than its header says")
+            if whole is None:
+                whole = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_COPY)
+            flat = np.frombuffer(whole, dtype=dtype, count=count, offset=offset)
+            arrays[name] = flat.reshape(shape, order="F" if fortran else "C")
     return arrays
 
 
@@ -213,11 +252,12 @@ def read_wheel_log_npz(path: Path) -> WheelLog:
         for c in cols[1:]:
             if arrays[c].dtype.kind not in "iu":
                 raise LogFormatError(f"{path}: array {c!r}: ticks must be integers")
-        right, left = right.astype(np.int64), left.astype(np.int64)
-    else:
-        right, left = right.astype(float), left.astype(float)
-    imu = ImuLog(t.astype(float), arrays["gz"].astype(float)) if "gz" in arrays else None
-    return WheelLog(kind, t.astype(float), right, left, imu=imu)
+        right, left = np.asarray(right, np.int64), np.asarray(left, np.int64)
+    else:  # float64 columns are used as they are mapped (no copy)
+        right, left = np.asarray(right, float), np.asarray(left, float)
+    t = np.asarray(t, float)
+    imu = ImuLog(t, np.asarray(arrays["gz"], float)) if "gz" in arrays else None
+    return WheelLog(kind, t, right, left, imu=imu)
 
 
 def read_wheel_log(path: str | Path) -> WheelLog:
@@ -341,13 +381,30 @@ NPZ_COLUMNS = CSV_HEADER.split(",") + ["status"]
 
 def write_npz(path: str | Path, traj: Trajectory) -> None:
     """The CSV's columns (and the integrator's status per row) as numpy arrays, uncompressed:
-    10 million poses in about a second where text formatting takes a minute."""
+    10 million poses in about a second where text formatting takes a minute. Each column is
+    streamed into its member in slices through one buffer (np.savez copies every column whole
+    into a new bytes object first, and a strided covariance entry twice)."""
     cov = np.asarray(traj.cov)
     columns = [traj.t, traj.x, traj.y, traj.theta, traj.v, traj.w]
     columns += [cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]]
     columns.append(traj.status)
-    with open(path, "wb") as fh:  # np.savez would add .npz to a name without it
-        np.savez(fh, **dict(zip(NPZ_COLUMNS, columns, strict=True)))
+    buffer = np.empty(_WRITE_SLICE)
+    # a name without .npz is kept as given (np.savez would add the suffix)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, column in zip(NPZ_COLUMNS, columns, strict=True):
+            column = np.asarray(column)
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                npformat.write_array_header_1_0(member, npformat.header_data_from_array_1_0(column))
+                for lo in range(0, len(column), _WRITE_SLICE):
+                    part = column[lo : lo + _WRITE_SLICE]
+                    if not part.flags.c_contiguous:  # a covariance entry: gathered first
+                        gathered = buffer[: len(part)]
+                        np.copyto(gathered, part)
+                        part = gathered
+                    member.write(part.data.cast("B"))
+
+
+_WRITE_SLICE = 1 << 17  # elements per write: 1 MB, in the caches
 
 
 def interpolate_pose(log: Trajectory, t: np.ndarray) -> Trajectory:
