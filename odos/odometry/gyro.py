@@ -185,9 +185,11 @@ class GyroHeadingFilter:
         if wheel_stamp is not None and t - wheel_stamp > tol + self.cfg.imu_max_delay:
             self._clock_refusals += 1
             self.counters["off the wheels' clock"] += 1
+            # the same words as the refusal above (measured from the wheels' newest stamp): one
+            # fault, one counter and one log line, whichever check catches it first
             return (
-                f"gyro stamp {t:.3f} s is {t - wheel_stamp:+.3f} s ahead of the wheels' newest "
-                f"stamp (clock_tolerance {tol:g} s)"
+                f"gyro stamp {t:.3f} s is {t - wheel_stamp:+.3f} s off the wheels' clock "
+                f"(clock_tolerance {tol:g} s)"
             )
         verdict = self.clock.check(t, received)
         if verdict.kind == "refused":

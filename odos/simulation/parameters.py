@@ -51,6 +51,27 @@ class SimulationParameters(Section):
     gyro_scale_error: Annotated[
         float, described("the simulated gyro reads (1 + this) times the true rate", gt=-0.5, lt=0.5)
     ] = 0.0
+    gyro_bias_step: Annotated[
+        float,
+        described(
+            "the simulated gyro's bias jumps by this at gyro_bias_step_time, rad/s (a MEMS gyro "
+            "knocked or warmed: what localisation's bias-jump detector must catch)",
+            ge=-5.0,
+            le=5.0,
+        ),
+    ] = 0.0
+    gyro_bias_step_time: Annotated[
+        float, described("when the gyro's bias jumps, s after the simulated drive starts", ge=0.0)
+    ] = 0.0
+    gyro_clock_offset: Annotated[
+        float,
+        described(
+            "the simulated gyro's stamps run this far ahead of the wheels', s (a gyro on "
+            "another clock: localisation must refuse it beyond localisation.clock_tolerance)",
+            ge=-100.0,
+            le=100.0,
+        ),
+    ] = 0.0
     imu_latency: Annotated[
         float,
         described(

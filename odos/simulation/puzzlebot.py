@@ -78,6 +78,7 @@ class PuzzlebotSim:
         self.heading = 0.0  # true heading, unwrapped, rad
         self._heading_at: list[tuple[float, float]] = [(t0, 0.0)]  # (t, heading) of recent steps
         self.gyro_drift = 0.0  # rad/s, the bias's random-walk part
+        self.started = t0  # s, the drive's start (set_time): gyro_bias_step_time counts from it
         self._next_gyro = t0 + (1.0 / p.imu_rate_hz if p.imu_rate_hz else math.inf)
 
     def step(self, dt: float, v: float, w: float) -> EncoderReading:
@@ -108,15 +109,16 @@ class PuzzlebotSim:
 
     def set_time(self, t: float) -> None:
         """Restart the clock at t (s) where the robot stands: the gyro's samples follow it."""
-        self.t = t
+        self.t = self.started = t
         self._heading_at = [(t, self.heading)]
         rate = self.parameters.imu_rate_hz
         self._next_gyro = t + (1.0 / rate if rate else math.inf)
 
     def gyro_samples(self) -> list[tuple[float, float]]:
         """The gyro samples (stamp s, yaw rate rad/s) due up to now: each the mean true rate over
-        the interval before its stamp, times (1 + gyro_scale_error), plus the bias and its random
-        walk, plus white noise."""
+        the interval before its stamp, times (1 + gyro_scale_error), plus the bias (and
+        gyro_bias_step from gyro_bias_step_time on) and its random walk, plus white noise. The
+        stamps are the true time; gyro_clock_offset is the publisher's to add."""
         p = self.parameters
         if not p.imu_rate_hz:
             return []
@@ -127,7 +129,10 @@ class PuzzlebotSim:
             rate = (self._heading_when(t) - self._heading_when(t - period)) / period
             self.gyro_drift += p.gyro_bias_random_walk * math.sqrt(period) * self.gyro_rng.normal()
             noise = p.gyro_noise_density * math.sqrt(p.imu_rate_hz) * self.gyro_rng.normal()
-            out.append((t, (1 + p.gyro_scale_error) * rate + p.gyro_bias + self.gyro_drift + noise))
+            bias = p.gyro_bias + self.gyro_drift
+            if p.gyro_bias_step and t - self.started >= p.gyro_bias_step_time:
+                bias += p.gyro_bias_step
+            out.append((t, (1 + p.gyro_scale_error) * rate + bias + noise))
             self._next_gyro = t + period
         while len(self._heading_at) > 2 and self._heading_at[1][0] < self.t - 2 * period - 0.1:
             self._heading_at.pop(0)
@@ -224,6 +229,7 @@ def simulate_log(
         np.array([r.right_ticks for r in rows], dtype=np.int64),
         np.array([r.left_ticks for r in rows], dtype=np.int64),
     )
+    gyro = [(t + p.gyro_clock_offset, gz) for t, gz in gyro]  # the gyro's own clock
     imu = ImuLog(*(np.array(c) for c in zip(*gyro, strict=False))) if gyro else None
     return log, imu, Trajectory(*(np.array(c) for c in zip(*truth, strict=False))), sim
 

@@ -130,7 +130,11 @@ def setup(node: Node):
             t, gz = imu_due.pop(0)
             imu.put(
                 Imu(
-                    header=Header(stamp=Time.from_sec(t), frame_id=imu_frame),
+                    # the gyro's own clock: gyro_clock_offset ahead of the wheels' stamps
+                    header=Header(
+                        stamp=Time.from_sec(t - p.wheel_clock_offset + p.gyro_clock_offset),
+                        frame_id=imu_frame,
+                    ),
                     angular_velocity=Vector3(z=gz),
                     angular_velocity_covariance=[
                         gyro_variance if i % 4 == 0 else 0.0 for i in range(9)

@@ -469,3 +469,84 @@ def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
     assert info.get("gyro fusion began", 0) >= 1 and not any("rejected" in key for key in info), (
         info
     )
+
+
+def _heading_errors_deg(odom: Recorder, truth: Recorder, n: int) -> list[float]:
+    """The heading error (deg) of the last ``n`` odom poses against the truth at their stamps."""
+    true = {
+        str(d["header"]["stamp"]): d["pose"]["orientation"]
+        for _, d, _ in truth.get("puzzlebot/ground_truth")
+    }
+    errors = []
+    for _, d, _ in odom.get("puzzlebot/odom")[-n:]:
+        q = true.get(str(d["header"]["stamp"]))
+        if q is not None:
+            est = float(yaw_from_quaternion(**d["pose"]["pose"]["orientation"]))
+            errors.append(
+                math.degrees(abs(math.remainder(est - float(yaw_from_quaternion(**q)), math.tau)))
+            )
+    assert errors, "no odom with a ground truth at its stamp"
+    return errors
+
+
+def _fused_pipeline(tmp_path, *sim: str):
+    group = service_group(tmp_path)
+    endpoint = start_router(group)
+    for name in ("encoder_bridge", "localisation"):
+        args = ["-e", endpoint, "-p", "localisation.imu_fusion=gyro"]
+        for p in sim:
+            args += ["-p", f"encoder_bridge.{p}"]
+        group.start_service(name, *args)
+    return group, endpoint
+
+
+def _log_lines(group, service: str, text: str) -> list[str]:
+    (proc,) = [p for n, p in group.procs if n == service]
+    return [line for line in group.logs[proc.pid].read_text().splitlines() if text in line]
+
+
+def test_a_gyro_bias_step_after_convergence_is_caught_and_the_heading_stays_true(tmp_path):
+    """The simulated gyro's bias jumps by +0.3 rad/s 2.5 s into the drive (fused, converged:
+    standing still and the first straight metre teach the bias). Localisation sees the wheels
+    and the gyro disagree persistently, re-learns the bias, and the heading is back within a
+    few degrees of the simulator's truth (the old main: 116 deg within 25 s). One log line per
+    fusion change: fused once, one bias jump, never "wheels alone"."""
+    group, endpoint = _fused_pipeline(tmp_path, "gyro_bias_step=0.3", "gyro_bias_step_time=2.5")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        odom = Recorder(peer, "puzzlebot/odom")
+        truth = Recorder(peer, "puzzlebot/ground_truth")
+        wait_counters(peer, "puzzlebot", "localisation", lambda c: "gyro fusion began" in c)
+        counters = wait_counters(
+            peer, "puzzlebot", "localisation", lambda c: "gyro bias re-learnt" in c, timeout=30
+        )
+        odom.wait("puzzlebot/odom", len(odom.get("puzzlebot/odom")) + 150)  # 1.5 s after it
+        assert max(_heading_errors_deg(odom, truth, 50)) < 3.0
+        assert counters["gyro fusion began"] == 1 and "gyro lost: wheels alone" not in counters
+        assert len(_log_lines(group, "localisation", "gyro fused")) == 1
+        assert len(_log_lines(group, "localisation", "its bias jumped by +0.")) == 1
+        assert _log_lines(group, "localisation", "wheels alone") == []
+
+
+def test_a_gyro_five_seconds_ahead_of_the_wheels_is_refused_and_the_wheels_lead(tmp_path):
+    """The simulated gyro's clock runs 5 s ahead of the wheels' (gyro_clock_offset): every
+    sample is refused as off the wheels' clock, with one line naming it (the limiter's: one per
+    reason per 10 s), fusion never begins, and the heading is the wheels' (on the truth)."""
+    group, endpoint = _fused_pipeline(tmp_path, "gyro_clock_offset=5.0")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
+        odom = Recorder(peer, "puzzlebot/odom")
+        truth = Recorder(peer, "puzzlebot/ground_truth")
+        imu = "rejected puzzlebot/imu"
+        refused = f"{imu}: gyro stamp N s is N s off the wheels' clock (clock_tolerance N s)"
+        wait_counters(peer, "puzzlebot", "localisation", lambda c: c.get(refused, 0) >= 200)
+        odom.wait("puzzlebot/odom", 300)
+        counters = node_info(peer, "puzzlebot", "localisation")["counters"]
+        assert "gyro fusion began" not in counters, counters
+        # every gyro sample refused under that one reason, none under another
+        assert [k for k in counters if k.startswith(imu)] == [refused], counters
+        # (a sample or two may be between counted as received and as refused)
+        assert 0 <= counters["received puzzlebot/imu"] - counters[refused] <= 2, counters
+        lines = _log_lines(group, "localisation", "off the wheels' clock")
+        assert len(lines) == 1 and "puzzlebot/imu" in lines[0] and "+5.0" in lines[0], lines
+        assert max(_heading_errors_deg(odom, truth, 100)) < 1.0

@@ -173,3 +173,17 @@ def test_fusion_begins_and_ends_with_hysteresis_one_event_per_change_and_says_wh
         step(k)
     assert [e for _, e in events] == ["fusing", "lost", "fusing"]
     assert events[-1][0] == pytest.approx(5.0 + FUSION_HOLD_S, abs=0.011)
+
+
+def test_the_simulated_gyro_has_a_bias_step_and_a_clock_of_its_own():
+    """SimulationParameters.gyro_bias_step (rad/s, from gyro_bias_step_time s into the drive)
+    and gyro_clock_offset (s ahead of the wheels), what the live tests drive localisation with
+    (tests/system/test_imu.py); the first side of the square is straight (5 s), so the true
+    rate is 0 and the step shows alone."""
+    log, imu, _, _ = simulate(4.0, gyro_bias_step=0.3, gyro_bias_step_time=2.0)
+    before = imu.gz[(imu.t > 0.5) & (imu.t < 2.0)].mean()
+    after = imu.gz[imu.t > 2.0].mean()
+    assert after - before == pytest.approx(0.3, abs=0.01)
+    _, ahead, _, _ = simulate(4.0, gyro_clock_offset=5.0)
+    np.testing.assert_allclose(ahead.t - imu.t, 5.0)
+    np.testing.assert_array_equal(ahead.gz[imu.t < 2.0], imu.gz[imu.t < 2.0])
