@@ -20,7 +20,7 @@ run: $(STAMP)
 
 # two workers (pytest-xdist), each test module whole on one (its module-scoped router and services)
 test: $(STAMP)
-	$(PY) -m pytest -n 2 --dist loadfile --durations=15 $(ARGS)
+	$(PY) -m pytest -n 4 --dist loadfile --durations=15 $(ARGS)
 
 # the same with every property test's full number of examples (hypothesis profile "full")
 test-full: $(STAMP)
@@ -28,6 +28,7 @@ test-full: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile --hypothesis-profile=full tests/unit
+	$(PY) -m pytest -q --long -m long tests
 	$(PY) -m bench $(ARGS)
 
 clean:

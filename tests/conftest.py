@@ -39,6 +39,28 @@ settings.register_profile("full", deadline=None)
 settings.load_profile("odos")
 
 
+def pytest_addoption(parser):
+    parser.addoption(
+        "--long",
+        action="store_true",
+        help="also run the tests marked long (soaks, repeated fault runs): `make bench` does",
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test marked ``long`` (a repeated fault run, a soak) runs under --long (`make bench`);
+    `make test` lists it as skipped with that reason, so it is never silently lost."""
+    # the system modules first: they are the long ones, and a long module started last is the
+    # tail a worker runs alone (the order is the same on every xdist worker: it is stable)
+    items.sort(key=lambda item: "tests/system/" not in item.nodeid)
+    if config.getoption("--long"):
+        return
+    skip = pytest.mark.skip(reason="a long fault run: `make bench` runs it (pytest --long)")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)
+
+
 def examples(full: int) -> int:
     """How many examples a property test runs: ``full`` under --hypothesis-profile=full, a fifth
     of it (at least 10) in `make test`."""

@@ -144,6 +144,10 @@ def test_calibrate_live_drives_the_simulator_and_recovers_its_injected_errors(tm
             "umbmark",
             "--side",
             "0.5",
+            "--speed",  # the simulator's top speeds: the same fit in half the time
+            "0.5",
+            "--turn-rate",
+            "2",
             "--truth",
             "puzzlebot/ground_truth",
             "-e",

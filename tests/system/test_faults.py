@@ -93,7 +93,9 @@ def shared_up(tmp_path_factory):
 
 
 @pytest.mark.parametrize("service", ["localisation", "tf_tree", "joint_states"])
-def test_a_killed_service_is_back_within_two_seconds(shared_up, service):
+def test_a_killed_service_is_restarted_and_publishes_again(shared_up, service):
+    """How soon it is back is a figure of `python -m bench.faults` (tests never assert on wall
+    time); here: a new process publishes again, and localisation continues from its state."""
     proc, endpoint, log_dir = shared_up
     key = {
         "localisation": "puzzlebot/odom",
@@ -108,8 +110,7 @@ def test_a_killed_service_is_back_within_two_seconds(shared_up, service):
         t_kill = time.monotonic()
         victim.send_signal(signal.SIGKILL)
         victim.wait(5)
-        back = first_after(rec, key, t_kill + 0.05)  # published by the new process
-        assert back[0] - t_kill < 2.0, f"{service} back after {back[0] - t_kill:.2f} s"
+        first_after(rec, key, t_kill + 0.05)  # published by the new process
         assert child(log_dir, service).pid != victim.pid
         if service == "localisation":
             # it continued from its state, bridging the outage from the ticks: the pose is as
@@ -132,7 +133,7 @@ def test_a_killed_encoder_bridge_is_a_new_source_not_motion(up):
         victim.wait(5)
         last = rec.get("puzzlebot/odom")[-1]
         back = first_after(rec, "puzzlebot/odom", t_kill + 0.3)
-        assert back[0] - t_kill < 2.5
+        assert child(log_dir, "encoder_bridge").pid != victim.pid
         (x0, y0, _), (x1, y1, _) = pose(last), pose(back)
         # the robot stood still while its bridge was down: no jump (its counters restarted)
         assert math.hypot(x1 - x0, y1 - y0) < 0.05
@@ -149,7 +150,7 @@ def test_a_killed_router_is_restarted_and_odom_flows_again(up):
         t_kill = time.monotonic()
         router.send_signal(signal.SIGKILL)
         router.wait(5)
-        back = first_after(rec, "puzzlebot/odom", t_kill + 0.05, timeout=20)
-        assert back[0] - t_kill < 5.0, f"odom back {back[0] - t_kill:.2f} s after the kill"
+        first_after(rec, "puzzlebot/odom", t_kill + 0.05, timeout=20)
+        assert child(log_dir, "router").pid != router.pid
         rec.close()
     assert proc.poll() is None

@@ -142,6 +142,7 @@ def test_a_stopped_process_is_noticed_killed_restarted_and_the_pose_stays_true(t
         up.stop()
 
 
+@pytest.mark.long  # seven kills one after another: make bench
 def test_the_router_killed_again_and_again_is_started_again_every_time(tmp_path):
     up = Up(tmp_path / "logs")
     try:

@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -132,19 +133,26 @@ def test_wheel_samples_wait_for_the_gyro_by_stamps_not_arrival():
     assert pairing.offer_wheels(1.12, "c") == ["b"]  # the gyro is late: b goes on alone
 
 
-def test_the_heading_variance_is_true_nees_averages_one_over_a_hundred_runs():
+def test_the_heading_variance_is_true_its_nees_averages_one_over_many_runs():
     """Consistency: each run draws its gyro bias from the filter's own prior (a fixed bias
     would test one draw, not the filter); no slip events (those are gated, not Gaussian). The
-    normalised error squared of the final heading, 1 DOF, averages 1 within 20 %."""
+    normalised error squared of the final heading, 1 DOF, summed over N runs is chi-square with
+    N degrees of freedom: its mean lies in the two-sided 95 % interval (N = 100 under
+    --hypothesis-profile=full, 20 in `make test`: a variance off by 2x is outside both)."""
+    from scipy.stats import chi2
+
+    runs = examples(100)
     rng = np.random.default_rng(0)
     values = []
-    for run in range(100):
+    for run in range(runs):
         bias = rng.normal(0.0, FUSED.gyro_bias_initial_std)
         log, imu, truth, _ = simulate(30.0, seed=100 + run, gyro_bias=bias)
         est = replay(log, FUSED, imu=imu)
         err = math.remainder(est.theta[-1] - truth.theta[-1], 2 * math.pi)
         values.append(err * err / est.cov[-1, 2, 2])
-    assert np.mean(values) == pytest.approx(1.0, rel=0.2)
+    low, high = chi2.ppf([0.025, 0.975], runs) / runs
+    assert low <= np.mean(values) <= high, (np.mean(values), low, high)
+    assert not low <= 2.0 <= high and not low <= 0.5 <= high  # the power said above
 
 
 def test_replay_and_calibrate_read_the_gyro_from_a_csv_column_a_csv_or_a_bag(tmp_path):
