@@ -138,10 +138,10 @@ def test_the_heading_variance_is_true_its_nees_averages_one_over_many_runs():
     would test one draw, not the filter); no slip events (those are gated, not Gaussian). The
     normalised error squared of the final heading, 1 DOF, summed over N runs is chi-square with
     N degrees of freedom: its mean lies in the two-sided 95 % interval (N = 100 under
-    --hypothesis-profile=full, 20 in `make test`: a variance off by 2x is outside both)."""
+    --hypothesis-profile=full, 30 in `make test`: a variance off by 2x is outside both)."""
     from scipy.stats import chi2
 
-    runs = examples(100)
+    runs = max(30, examples(100))
     rng = np.random.default_rng(0)
     values = []
     for run in range(runs):
