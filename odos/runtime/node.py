@@ -235,6 +235,11 @@ class LocalBus:
             if msg is not None:
                 self.deliver(key, msg, source_of(sample))
 
+        if node.batch_period > 0:  # a fleet's localisation: its thread drains the key
+            node._batched_subscriber(
+                key, profiled_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
+            )
+            return
         self.entities.append(
             self.session.declare_subscriber(
                 key, profiled_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
@@ -392,14 +397,16 @@ class Node:
     #: the publisher's DROP); a bound on the backlog's memory and latency.
     BATCH_QUEUE = 256
 
-    def _batched_subscriber(self, key: str, on_sample: Callable) -> None:
+    def _batched_subscriber(self, key: str, on_sample: Callable, **options) -> None:
         """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
         task); one thread of this node takes every queued sample of every batched key each
         batch_period, one after the other. In a fleet process the Python of consecutive samples
         then runs warm instead of one cold wake-up per sample (bench.scale --compare-batching:
         less CPU per sample), for at most batch_period more latency. Samples of one key keep
         their order."""
-        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.BATCH_QUEUE))
+        sub = self.session.declare_subscriber(
+            key, zenoh.handlers.FifoChannel(self.BATCH_QUEUE), **options
+        )
         self._entities.append(sub)
         if not self._batch:
             threading.Thread(target=self._drain_batches, name="batches", daemon=True).start()
