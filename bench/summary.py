@@ -29,10 +29,17 @@ def targets() -> list[dict]:
         new, old = rows.get("compose"), rows.get("baseline")
         if new and old:
             ratio = new["total_us"] / old["total_us"]
+            # CPU per sample of a process that could not keep up is no figure: it is starved
+            lost = [r for r in (new, old) if r["outputs"] < 0.99 * r["samples"]]
             add(
                 f"CPU per wheel sample, {n} robot(s): at most half of main's",
-                f"{new['total_us']:.0f} / {old['total_us']:.0f} us = {ratio:.2f}",
-                ratio <= 0.5,
+                f"{new['total_us']:.0f} / {old['total_us']:.0f} us = {ratio:.2f}"
+                + (
+                    "; outputs lost: " + ", ".join(f"{r['outputs']}/{r['samples']}" for r in lost)
+                    if lost
+                    else ""
+                ),
+                ratio <= 0.5 and not lost,
                 "main before the work, same run",
             )
         else:
