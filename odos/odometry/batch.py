@@ -54,12 +54,19 @@ def _all_finite(*columns) -> bool:
 
 
 def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
-    """Which samples are accepted (None: all) and the intervals between accepted samples (s):
-    the rules of classify_interval, applied in order. Only the few samples around a bad stamp
+    """Which samples are accepted (None: all): the rules of classify_interval, applied in
+    order. Only the few samples around a bad stamp
     are walked one by one; the stretches between them are taken whole."""
+    shortest = math.inf  # the shortest interval, from slices (no full-size array of them)
+    part = np.empty(min(max(len(t) - 1, 0), 1 << 20))
+    for lo in range(0, len(t) - 1, len(part)):
+        hi = min(lo + len(part), len(t) - 1)
+        shortest = min(
+            shortest, np.subtract(t[lo + 1 : hi + 1], t[lo:hi], out=part[: hi - lo]).min()
+        )
+    if shortest > 0 and shortest >= cfg.min_dt:
+        return None
     dt = np.diff(t)
-    if len(dt) == 0 or (dt.min() > 0 and dt.min() >= cfg.min_dt):
-        return None, dt
     ok = (dt > 0) & (dt >= cfg.min_dt)
     keep = np.ones(len(t), dtype=bool)
     todo = np.flatnonzero(~ok) + 1  # samples whose interval to the one before is bad
@@ -83,8 +90,7 @@ def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
                     break
             j += 1
         done = j + 1
-    kept = t[keep]
-    return keep, np.diff(kept)
+    return keep
 
 
 def integrate_batch(
@@ -111,45 +117,54 @@ def integrate_batch(
         return integrate_samples(samples, kind, cfg, encoder)
 
 
-def _increments(raw_r, raw_l, dt, gaps, kind, cfg, encoder):
-    """The wheel angle increments (rad) of every interval between accepted samples, and which
-    intervals integrate nothing (speeds across a gap; None: none)."""
-    skipped = None
-    if kind == "ticks":
-        bits = encoder.encoder_counter_bits
-        if (
-            bits
-            and len(raw_r)
-            and (
-                min(raw_r.min(), raw_l.min()) < -(1 << (bits - 1))
-                or (bits < 64 and max(raw_r.max(), raw_l.max()) >= 1 << bits)
-            )
-        ):
-            raise _NotVectorisable
-        scale = 2.0 * math.pi / encoder.ticks_per_revolution
-        dr = tick_increments(raw_r, bits) * scale
-        dl = tick_increments(raw_l, bits) * scale
-    elif kind == "angles":
-        dr, dl = np.diff(raw_r.astype(float)), np.diff(raw_l.astype(float))
-        if cfg.wheel_angle_wrap:
-            dr, dl = wrap_angle(dr), wrap_angle(dl)
-    else:  # speeds: each interval takes the speed of its end (or, for commands, its start)
-        sr, sl = np.asarray(raw_r, dtype=float), np.asarray(raw_l, dtype=float)
-        limit = encoder.max_wheel_speed
-        if len(sr) and max(sr.max(), sl.max(), -sr.min(), -sl.min()) > limit:
-            raise _NotVectorisable
-        applied = slice(None, -1) if cfg.speed_applies_to == "next_interval" else slice(1, None)
-        dr, dl = sr[applied] * dt, sl[applied] * dt
-        if gaps is not None:  # a gap's interval integrates nothing
-            skipped = gaps
+def _check_counters(raw_r, raw_l, encoder: KinematicsParameters) -> None:
+    bits = encoder.encoder_counter_bits
+    if (
+        bits
+        and len(raw_r)
+        and (
+            min(raw_r.min(), raw_l.min()) < -(1 << (bits - 1))
+            or (bits < 64 and max(raw_r.max(), raw_l.max()) >= 1 << bits)
+        )
+    ):
+        raise _NotVectorisable  # a value the counter cannot hold
+
+
+def _steps(raw_r, raw_l, t, lo: int, hi: int, kind: str, cfg, encoder, work: _Work):
+    """Steps lo .. hi - 1 (from sample j to j + 1) into the scratch rows: the wheel angle
+    increments (rad), the intervals (s), and the gaps among them (indices from lo, or None);
+    with speeds a gap's interval integrates nothing."""
+    m = hi - lo
+    dr, dl, dt, tmp = work.steps[:, :m]
+    np.subtract(t[lo + 1 : hi + 1], t[lo:hi], out=dt)
+    gaps = np.flatnonzero(dt > cfg.max_gap) if dt.max() > cfg.max_gap else None
+    if kind == "speeds":  # each interval takes the speed of its end (or, for commands, its start)
+        at = slice(lo, hi) if cfg.speed_applies_to == "next_interval" else slice(lo + 1, hi + 1)
+        np.multiply(raw_r[at], dt, out=dr)
+        np.multiply(raw_l[at], dt, out=dl)
+        if gaps is not None:
             dr[gaps] = 0.0
             dl[gaps] = 0.0
-        return dr, dl, skipped
-    limit = encoder.max_wheel_speed * dt
-    with np.errstate(invalid="ignore"):
-        if np.any(np.abs(dr) > limit) or np.any(np.abs(dl) > limit):
+        return dr, dl, dt, gaps
+    if kind == "ticks":
+        scale = 2.0 * math.pi / encoder.ticks_per_revolution
+        np.multiply(
+            tick_increments(raw_r[lo : hi + 1], encoder.encoder_counter_bits), scale, out=dr
+        )
+        np.multiply(
+            tick_increments(raw_l[lo : hi + 1], encoder.encoder_counter_bits), scale, out=dl
+        )
+    else:  # angles
+        np.subtract(raw_r[lo + 1 : hi + 1], raw_r[lo:hi], out=dr)
+        np.subtract(raw_l[lo + 1 : hi + 1], raw_l[lo:hi], out=dl)
+        if cfg.wheel_angle_wrap:
+            wrap_angle(dr, out=dr)
+            wrap_angle(dl, out=dl)
+    limit = np.multiply(dt, encoder.max_wheel_speed, out=tmp)
+    for d in (dr, dl):  # |d| > limit, as |d| - limit > 0: no boolean array
+        if np.subtract(np.abs(d, out=work.body[0, :m]), limit, out=work.body[0, :m]).max() > 0:
             raise _NotVectorisable
-    return dr, dl, skipped
+    return dr, dl, dt, gaps
 
 
 def _integrate_batch(
@@ -170,14 +185,15 @@ def _integrate_batch(
         v, w = corrected_twist(np.asarray(raw_r, float), np.asarray(raw_l, float), cfg)
         raw_r, raw_l = kin.wheel_increment(v, w)
         kind = "speeds"
-    keep, dt = _accept(t, cfg, counters)
+    keep = _accept(t, cfg, counters)
     if keep is not None:
         t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
     n = len(t)
-    gaps = np.flatnonzero(dt > cfg.max_gap) if len(dt) and dt.max() > cfg.max_gap else None
-    dr, dl, skipped = _increments(raw_r, raw_l, dt, gaps, kind, cfg, encoder)
-    counters["gaps"] += 0 if gaps is None else len(gaps)
-    counters["integrated"] += (n - 1 if n else 0) - (0 if skipped is None else len(skipped))
+    if kind == "speeds" and n:
+        if max(raw_r.max(), raw_l.max(), -raw_r.min(), -raw_l.min()) > encoder.max_wheel_speed:
+            raise _NotVectorisable  # a wheel faster than any motor: the sample's rule is sequential
+    elif kind == "ticks":
+        _check_counters(raw_r, raw_l, encoder)
     # every row is written once into its place (no per-chunk Trajectory, no concatenate copy)
     out = Trajectory(
         t,
@@ -190,6 +206,8 @@ def _integrate_batch(
         np.full(n, STATUS_CODE[Status.INTEGRATED], dtype=np.uint8),
         counters,
     )
+    counters["gaps"] += 0
+    counters["integrated"] += 0
     if n == 0:
         return out
     x0, y0, th0 = cfg.initial_pose
@@ -197,18 +215,23 @@ def _integrate_batch(
     out.v[0] = out.w[0] = 0.0
     out.cov[0] = 0.0
     out.status[0] = STATUS_CODE[Status.REFERENCE]
-    bridged = gaps if gaps is not None and kind != "speeds" else None
     work = _Work(min(CHUNK, n - 1))
+    skipped = []  # speeds: the steps across a gap, which integrate nothing
     lo = 0  # each chunk starts at the previous chunk's last row, its reference
     while lo < n - 1:
         hi = min(lo + CHUNK, n - 1)  # steps lo .. hi - 1 lead to rows lo + 1 .. hi
+        dr, dl, dt, gaps = _steps(raw_r, raw_l, t, lo, hi, kind, cfg, encoder, work)
         extra = None
-        if bridged is not None:
-            inside = bridged[(bridged >= lo) & (bridged < hi)]
-            if len(inside):  # bridged gaps: the path's shape over them is unknown
-                extra = inside - lo, bridged_gap_variance(kin, dr[inside], dl[inside])
-        _chunk(dr[lo:hi], dl[lo:hi], dt[lo:hi], cfg, kin, extra, work, out, lo)
+        if gaps is not None:
+            counters["gaps"] += len(gaps)
+            if kind == "speeds":
+                skipped.append(gaps + lo)
+            else:  # bridged gaps: the path's shape over them is unknown
+                extra = gaps, bridged_gap_variance(kin, dr[gaps], dl[gaps])
+        _chunk(dr, dl, dt, cfg, kin, extra, work, out, lo)
         lo = hi
+    skipped = np.concatenate(skipped) if skipped else None
+    counters["integrated"] += n - 1 - (0 if skipped is None else len(skipped))
     integrated = None
     if skipped is not None:
         out.status[skipped + 1] = STATUS_CODE[Status.GAP_SKIPPED]
@@ -217,9 +240,9 @@ def _integrate_batch(
     if win > 1:  # the twist is the mean over the last win integrated steps
         if integrated is None:
             integrated = out.status == STATUS_CODE[Status.INTEGRATED]
-        ds, dth = kin.body_increment(dr, dl)
-        rows = (np.concatenate([[0.0], a]) for a in (ds, dth, dt))
-        out.v[:], out.w[:] = _window_rates(*rows, integrated, win)
+        dt = np.concatenate([[0.0], np.diff(t)])
+        # each step's ds and dtheta, back from its rates (a skipped step's are 0)
+        out.v[:], out.w[:] = _window_rates(out.v * dt, out.w * dt, dt, integrated, win)
     elif integrated is not None:  # the rows that integrate nothing hold the last step's twist
         last = np.maximum.accumulate(np.where(integrated, np.arange(n), -1))
         valid = last >= 0
@@ -245,6 +268,7 @@ class _Work:
             np.empty((COVARIANCE_REAL_ROWS, m)),
         )
         self.body = np.empty((3, steps))
+        self.steps = np.empty((4, steps))  # dr, dl, dt and scratch
 
 
 def _chunk(dr, dl, dt, cfg, kin, extra, work: _Work, out: Trajectory, lo: int) -> None:
