@@ -57,8 +57,10 @@ def _accept(t: np.ndarray, cfg: LocalisationParameters, counters: Counter):
     """Which samples are accepted (None: all): the rules of classify_interval, applied in
     order. Only the few samples around a bad stamp
     are walked one by one; the stretches between them are taken whole."""
+    if len(t) < 2:
+        return None
     shortest = math.inf  # the shortest interval, from slices (no full-size array of them)
-    part = np.empty(min(max(len(t) - 1, 0), 1 << 20))
+    part = np.empty(min(len(t) - 1, 1 << 20))
     for lo in range(0, len(t) - 1, len(part)):
         hi = min(lo + len(part), len(t) - 1)
         shortest = min(

@@ -132,3 +132,11 @@ def test_one_tick_across_the_63_bit_wrap_is_one_tick_in_both_engines():
     for engine in ("per-sample", "batch"):
         traj = replay(log, kinematics=kin, engine=engine)
         assert traj.x[-1] == np.float64(0.05 * 2 * math.pi / 1632), engine
+
+
+def test_a_log_left_with_one_sample_is_its_reference_in_both_engines():
+    """A non-finite stamp can leave one sample: the batch engine's interval check has none."""
+    log = WheelLog("speeds", np.array([100.0, math.nan]), np.zeros(2), np.zeros(2))
+    for engine in ("per-sample", "batch"):
+        traj = replay(log, engine=engine)
+        assert len(traj) == 1 and traj.status[0] == 0 and traj.counters["rejected"] == 1, engine
