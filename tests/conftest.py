@@ -21,6 +21,7 @@ import pytest
 import zenoh
 from hypothesis import settings
 
+from bench.common import up_child  # noqa: F401 (the tests' one lookup of odos up's children)
 from odos.config import ZenohParameters
 from odos.runtime import ServiceGroup, open_session
 from schemas import SERVICE_NAMES
@@ -36,6 +37,28 @@ SERVICES = SERVICE_NAMES  # the one list (schemas.SERVICES)
 settings.register_profile("odos", deadline=None)
 settings.register_profile("full", deadline=None)
 settings.load_profile("odos")
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--long",
+        action="store_true",
+        help="also run the tests marked long (soaks, repeated fault runs): `make bench` does",
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test marked ``long`` (a repeated fault run, a soak) runs under --long (`make bench`);
+    `make test` lists it as skipped with that reason, so it is never silently lost."""
+    # the system modules first: they are the long ones, and a long module started last is the
+    # tail a worker runs alone (the order is the same on every xdist worker: it is stable)
+    items.sort(key=lambda item: "tests/system/" not in item.nodeid)
+    if config.getoption("--long"):
+        return
+    skip = pytest.mark.skip(reason="a long fault run: `make bench` runs it (pytest --long)")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)
 
 
 def examples(full: int) -> int:
