@@ -57,6 +57,10 @@ class Verdict:
         return self.kind == OK
 
 
+#: the verdict on almost every sample, shared (Verdict is frozen)
+_OK = Verdict(OK)
+
+
 def step_rule(dt: float, jump: float) -> tuple[str, str]:
     """What a stamp ``dt`` (s) after the stream's last means: ('jump'|'duplicate'|'step back'|
     'ok', reason): a step back beyond ``jump`` is a jump (a restarted source, if a run of
@@ -140,7 +144,7 @@ class StreamClock:
                     payload,
                     "jump ahead",
                 )
-        return Verdict(OK)
+        return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
     def accept(self, t: float) -> None:
         """The caller took the sample stamped ``t``: it is the stream's last; no run pending."""

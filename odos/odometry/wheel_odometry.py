@@ -641,6 +641,8 @@ class WheelOdometry:
             self.counters["gaps"] += 1
         self.counters["integrated"] += 1
         if heading is None:
+            if not reason and kind != "gap":
+                return _INTEGRATED  # the usual sample: no Update built (a frozen one: ~6 us)
             return Update(Status.INTEGRATED, reason, gap=kind == "gap")
         return Update(
             Status.INTEGRATED,
@@ -653,6 +655,8 @@ class WheelOdometry:
 
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+#: the result of almost every sample, shared (Update is frozen)
+_INTEGRATED = Update(Status.INTEGRATED)
 _SPEED_SMOOTHING_S = 0.2  # s, time constant of the wheel speeds the gyro fusion weights by
 
 
