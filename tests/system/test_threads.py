@@ -232,7 +232,8 @@ def test_children_start_without_preexec_fn_and_still_die_with_their_parent(tmp_p
             for p in psutil.process_iter(["cmdline"])
             if str(log_dir) in " ".join(p.info["cmdline"] or []) and p.pid != up.pid
         ]
-        assert len(children) == 5, [p.info["cmdline"] for p in children]
+        # four services, the router and its warm spare (which goes with odos up too)
+        assert len(children) == 6, [p.info["cmdline"] for p in children]
         up.send_signal(signal.SIGKILL)
         up.wait(10)
         gone, alive = psutil.wait_procs(children, timeout=60)
