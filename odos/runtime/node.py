@@ -392,10 +392,12 @@ class Node:
             return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
-    #: Samples a batched subscription holds (2.5 s of a 100 Hz robot) before Zenoh's receive
+    #: Samples a batched subscription holds (0.32 s of a 100 Hz robot) before Zenoh's receive
     #: task waits for room (what a slow callback does too: the transport's backpressure, then
-    #: the publisher's DROP); a bound on the backlog's memory and latency.
-    BATCH_QUEUE = 256
+    #: the publisher's DROP). A bound on the backlog: a process that falls further behind
+    #: than localisation.clock_tolerance (1 s) would refuse what it queued as off the stream's
+    #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
+    BATCH_QUEUE = 32
 
     def _batched_subscriber(self, key: str, on_sample: Callable, **options) -> None:
         """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
