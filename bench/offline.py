@@ -3,6 +3,8 @@
 
     python -m bench.offline [--samples 10000000] [--per-sample-limit 200000] [--repeat 3]
 
+    python -m bench.offline --against ../main-before --repeat 2   (before/after, CPU time)
+
 Each stage is timed as wall time and as this process's CPU time (time.process_time), the best of
 --repeat runs; the replay's baseline is plain numpy integrating the same arcs right after it.
 """
@@ -10,8 +12,12 @@ Each stage is timed as wall time and as this process's CPU time (time.process_ti
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -98,6 +104,52 @@ def end_to_end(log: WheelLog, repeat: int = 3) -> dict:
     return row
 
 
+_COST = """
+import json, sys, time
+import numpy as np
+from odos.odometry import LocalisationParameters, replay
+from odos.trajectory import WheelLog
+{generated}
+{plain_numpy}
+n, repeat = int(sys.argv[1]), int(sys.argv[2])
+log = generated(n)
+cfg = LocalisationParameters(speed_applies_to="next_interval", max_gap=2.0)
+best = [float("inf")] * 2
+for _ in range(repeat):
+    c = time.process_time()
+    traj = replay(log, cfg, engine="batch")
+    best[0] = min(best[0], time.process_time() - c)
+    del traj
+    c = time.process_time()
+    plain_numpy(log)
+    best[1] = min(best[1], time.process_time() - c)
+odos = __import__("odos").__file__
+print(json.dumps({{"replay_cpu_s": best[0], "baseline_cpu_s": best[1], "odos": odos}}))
+"""
+
+
+def replay_cost(checkout: Path, n: int, repeat: int) -> dict:
+    """The replay's CPU time with odos imported from ``checkout`` (a worktree of another
+    commit), and plain numpy's in the same process: the before/after figure."""
+    code = _COST.format(
+        generated=inspect.getsource(generated), plain_numpy=inspect.getsource(plain_numpy)
+    )
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    out = subprocess.run(  # in the checkout: python -c puts the working directory first
+        [sys.executable, "-c", code, str(n), str(repeat)],
+        cwd=checkout,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=1800,
+    )
+    row = json.loads(out.stdout.splitlines()[-1])
+    row["ns_per_sample"] = row["replay_cpu_s"] / n * 1e9
+    row["ratio"] = row["baseline_cpu_s"] / row["replay_cpu_s"]
+    return row
+
+
 def csv_read(log: WheelLog, lines: int, repeat: int = 3) -> dict:
     """Reading a CSV wheel log (checked row by row) against reading the same log as .npz."""
     with tempfile.TemporaryDirectory() as d:
@@ -138,7 +190,24 @@ def main(argv=None) -> int:
         help="the per-sample path runs on this many samples (its rate is per sample)",
     )
     ap.add_argument("--repeat", type=int, default=3, help="timed runs of each stage (the best)")
+    ap.add_argument(
+        "--against",
+        metavar="CHECKOUT",
+        type=Path,
+        help="only the replay's CPU time, alternately with odos from CHECKOUT (a worktree of "
+        "the commit before a change) and from this one, two rounds",
+    )
     args = ap.parse_args(argv)
+    if args.against:
+        rows = []
+        for _ in range(2):
+            for name, checkout in (("before", args.against), ("this", ROOT)):
+                row = replay_cost(checkout, args.samples, args.repeat)
+                rows.append({"code": name, **row, "load": os.getloadavg()[0]})
+        print(table(rows, ["code", "ns_per_sample", "replay_cpu_s", "ratio", "load", "odos"]))
+        print("ratio: plain numpy's CPU time over the replay's, same process")
+        save("offline_against", {"rows": rows, "against": str(args.against)})
+        return 0
     rows = []
     logs = []
     if MRCLAM.exists():

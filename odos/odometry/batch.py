@@ -175,7 +175,9 @@ def _integrate_batch(
     kin = DiffDriveKinematics(encoder)
     if kind not in INPUT_KINDS:
         raise ValueError(f"kind: {kind!r} is not one of {', '.join(INPUT_KINDS)}")
-    t = np.asarray(t, dtype=float) + cfg.time_offset  # a new array: the result's own stamps
+    t = np.asarray(t, dtype=float)
+    if cfg.time_offset:  # else the result's stamps are the log's own array (no copy)
+        t = t + cfg.time_offset
     raw_r = np.asarray(right)
     raw_l = np.asarray(left)
     counters: Counter = Counter()
