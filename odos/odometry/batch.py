@@ -35,9 +35,9 @@ from .wheel_odometry import (
 
 
 class _NotVectorisable(Exception):
-    """The log holds a glitch whose rule is sequential (an implausible wheel speed, a counter
-    value outside its width, a backwards time jump, ...): the per-sample engine integrates it,
-    with the same result by construction."""
+    """The log holds a glitch whose rule is sequential (an implausible increment of a wheel
+    position, a counter value outside its width, a backwards time jump, ...): the per-sample
+    engine integrates it, with the same result by construction."""
 
 
 INPUT_KINDS = ("ticks", "angles", "speeds", "twist")
@@ -189,14 +189,22 @@ def _integrate_batch(
         v, w = corrected_twist(np.asarray(raw_r, float), np.asarray(raw_l, float), cfg)
         raw_r, raw_l = kin.wheel_increment(v, w)
         kind = "speeds"
+    limit = encoder.max_wheel_speed
+    if (
+        kind == "speeds"
+        and len(t)
+        and max(raw_r.max(), raw_l.max(), -raw_r.min(), -raw_l.min()) > limit
+    ):
+        # a wheel faster than any motor: the sample is refused before its stamp is looked at,
+        # as WheelOdometry.update_speeds refuses it
+        plausible = (np.abs(raw_r) <= limit) & (np.abs(raw_l) <= limit)
+        counters["rejected"] += int(np.count_nonzero(~plausible))
+        t, raw_r, raw_l = t[plausible], raw_r[plausible], raw_l[plausible]
     keep = _accept(t, cfg, counters)
     if keep is not None:
         t, raw_r, raw_l = t[keep], raw_r[keep], raw_l[keep]
     n = len(t)
-    if kind == "speeds" and n:
-        if max(raw_r.max(), raw_l.max(), -raw_r.min(), -raw_l.min()) > encoder.max_wheel_speed:
-            raise _NotVectorisable  # a wheel faster than any motor: the sample's rule is sequential
-    elif kind == "ticks":
+    if kind == "ticks":
         _check_counters(raw_r, raw_l, encoder)
     # every row is written once into its place (no per-chunk Trajectory, no concatenate copy)
     out = Trajectory(

@@ -140,3 +140,26 @@ def test_a_log_left_with_one_sample_is_its_reference_in_both_engines():
     for engine in ("per-sample", "batch"):
         traj = replay(log, engine=engine)
         assert len(traj) == 1 and traj.status[0] == 0 and traj.counters["rejected"] == 1, engine
+
+
+def test_an_implausible_wheel_speed_is_refused_by_the_batch_engine_itself(monkeypatch):
+    """One spike in a long speed log used to send the whole log to the per-sample engine
+    (about 1,000 times slower); it is refused before its stamp is looked at, as live."""
+    import odos.odometry.batch as batch
+
+    t = 100.0 + 0.01 * np.arange(2000)
+    right, left = np.full(2000, 5.0), np.full(2000, 4.0)
+    right[700] = 1e4  # no motor turns a wheel at 10,000 rad/s
+    left[1500] = -1e4
+    log = WheelLog("speeds", t, right, left)
+    one = replay(log, engine="per-sample")
+
+    def no_fallback(*args, **kwargs):
+        raise AssertionError("the batch engine fell back to the per-sample one")
+
+    monkeypatch.setattr(batch, "integrate_samples", no_fallback)
+    two = replay(log, engine="batch")
+    assert one.counters["rejected"] == two.counters["rejected"] == 2
+    assert len(two) == len(one) == 1998
+    assert np.allclose(two.x, one.x, rtol=0, atol=1e-9) and np.allclose(two.y, one.y, atol=1e-9)
+    assert np.allclose(two.cov, one.cov, rtol=1e-6, atol=1e-12)
