@@ -16,21 +16,35 @@ from ..config import OdosError, OneLineArgumentParser
 USER_ERRORS = (OdosError,)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import (
-        bag_cmd,
-        calibrate_cmd,
-        calibrate_live_cmd,
-        evaluate_cmd,
-        inspect_cmds,
-        plot_cmd,
-        replay_cmd,
-        tf_cmd,
-        topic_cmd,
-        umbmark_cmd,
-        up,
-        view_cmd,
-    )
+#: Each command word and the module (of this package) that declares it. ``odos COMMAND`` imports
+#: only that module, so `odos nodes` does not load numpy, rosbags, the URDF parser or the web
+#: page (tests/unit/test_cli_inputs.py checks this map against the whole parser).
+COMMAND_MODULES = {
+    "up": "up",
+    "set-pose": "inspect_cmds",
+    "param": "inspect_cmds",
+    "certs": "inspect_cmds",
+    "probe": "inspect_cmds",
+    "nodes": "inspect_cmds",
+    "config": "inspect_cmds",
+    "replay": "replay_cmd",
+    "eval": "evaluate_cmd",
+    "calibrate": "calibrate_cmd",
+    "calibrate-live": "calibrate_live_cmd",
+    "umbmark": "umbmark_cmd",
+    "tf": "tf_cmd",
+    "topic": "topic_cmd",
+    "bag": "bag_cmd",
+    "record": "bag_cmd",
+    "play": "bag_cmd",
+    "plot": "plot_cmd",
+    "view": "view_cmd",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or with ``command`` (a word of COMMAND_MODULES) only that command's."""
+    from importlib import import_module
 
     parser = OneLineArgumentParser(
         prog="odos",
@@ -40,29 +54,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"odos {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    up.add_parser(sub)
-    r = sub.add_parser(
-        "router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)", add_help=False
-    )
-    r.set_defaults(func=None)
-    for module in (
-        inspect_cmds,
-        replay_cmd,
-        evaluate_cmd,
-        calibrate_cmd,
-        calibrate_live_cmd,
-        umbmark_cmd,
-        tf_cmd,
-        topic_cmd,
-        bag_cmd,
-        plot_cmd,
-        view_cmd,
-    ):
-        module.add_parsers(sub)
-    parser.epilog = (
-        "commands: " + ", ".join(" ".join(words) for words in leaf_commands(parser)) + "\n"
-        "(odos COMMAND --help for each)\nexample: odos up --duration 10"
-    )
+    names = [COMMAND_MODULES[command]] if command in COMMAND_MODULES else None
+    if names is None:
+        r = sub.add_parser(
+            "router", help="run a Zenoh router (tcp/127.0.0.1:7447 by default)", add_help=False
+        )
+        r.set_defaults(func=None)
+        names = list(dict.fromkeys(COMMAND_MODULES.values()))
+    for name in names:
+        module = import_module(f".{name}", __package__)
+        # up declares one command (add_parser), the others one or several (add_parsers)
+        (module.add_parser if name == "up" else module.add_parsers)(sub)
+    if command not in COMMAND_MODULES:
+        parser.epilog = (
+            "commands: " + ", ".join(" ".join(words) for words in leaf_commands(parser)) + "\n"
+            "(odos COMMAND --help for each)\nexample: odos up --duration 10"
+        )
     return parser
 
 
@@ -86,7 +93,9 @@ def main(argv=None) -> int:
         from ..runtime.router import main as router_main
 
         return router_main(argv[1:])
-    parser = build_parser()
+    # one command's module only, unless completing (argcomplete needs every command)
+    command = argv[0] if argv and "_ARGCOMPLETE" not in os.environ else None
+    parser = build_parser(command)
     try:  # shell completion: eval "$(register-python-argcomplete odos)"
         import argcomplete
 

@@ -1,34 +1,73 @@
 """The only place in the library that imports zenoh: the session helper, Node (typed pub/sub,
 liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
 
-from .node import (
-    LATCHED_PUBLISHER_OPTIONS,
-    PUBLISHER_OPTIONS,
-    LocalBus,
-    Node,
-    TypedPublisher,
-    answering,
-    health_path,
-    process_health_path,
-    query_parameters,
-    run_nodes,
-    setup_logging,
-    source_of,
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
+
+if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first use
+    from .node import (
+        LATCHED_PUBLISHER_OPTIONS,
+        PUBLISHER_OPTIONS,
+        LocalBus,
+        Node,
+        TypedPublisher,
+        answering,
+        health_path,
+        process_health_path,
+        query_parameters,
+        run_nodes,
+        setup_logging,
+        source_of,
+    )
+    from .processes import (
+        ProcessGroupError,
+        Respawner,
+        ServiceGroup,
+        alive,
+        die_with_parent,
+        endpoint_address,
+        exposure_warning,
+        port_in_use,
+        terminate,
+    )
+    from .ros2 import subscribe_wheel_speeds
+    from .service import load_or_exit, service_main, service_parser
+    from .session import open_session, zenoh_config, zenoh_reason
+
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "LATCHED_PUBLISHER_OPTIONS": "node",
+        "PUBLISHER_OPTIONS": "node",
+        "LocalBus": "node",
+        "Node": "node",
+        "TypedPublisher": "node",
+        "answering": "node",
+        "health_path": "node",
+        "process_health_path": "node",
+        "query_parameters": "node",
+        "run_nodes": "node",
+        "setup_logging": "node",
+        "source_of": "node",
+        "ProcessGroupError": "processes",
+        "Respawner": "processes",
+        "ServiceGroup": "processes",
+        "alive": "processes",
+        "die_with_parent": "processes",
+        "endpoint_address": "processes",
+        "exposure_warning": "processes",
+        "port_in_use": "processes",
+        "terminate": "processes",
+        "subscribe_wheel_speeds": "ros2",
+        "load_or_exit": "service",
+        "service_main": "service",
+        "service_parser": "service",
+        "open_session": "session",
+        "zenoh_config": "session",
+        "zenoh_reason": "session",
+    },
 )
-from .processes import (
-    ProcessGroupError,
-    Respawner,
-    ServiceGroup,
-    alive,
-    die_with_parent,
-    endpoint_address,
-    exposure_warning,
-    port_in_use,
-    terminate,
-)
-from .ros2 import subscribe_wheel_speeds
-from .service import load_or_exit, service_main, service_parser
-from .session import open_session, zenoh_config, zenoh_reason
 
 __all__ = [
     "LATCHED_PUBLISHER_OPTIONS",

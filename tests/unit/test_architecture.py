@@ -91,7 +91,7 @@ def test_every_error_a_user_can_cause_is_an_odos_error():
     from odos.calibration.wheels import CalibrationError
     from odos.cli.common import CliError
     from odos.config import ConfigError, OdosError
-    from odos.odometry.replay import EngineError
+    from odos.odometry.offline import EngineError
     from odos.tf import TransformError, UrdfError
     from odos.trajectory import LogFormatError
     from odos.trajectory.metrics import EvaluationError
@@ -119,7 +119,8 @@ def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
     """A fresh interpreter: ``import odos.odometry`` (the integrator, replay, the gyro filter)
     brings numpy and the trajectory types, not urdfdom-py, zenoh, or schemas through odos.tf."""
     code = (
-        "import sys, odos.odometry\n"
+        "import sys, odos.odometry as o\n"
+        "o.WheelOdometry, o.replay, o.GyroHeadingFilter, o.integrate_batch\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in "
         "('urdf_parser_py', 'zenoh', 'schemas') or m.startswith('odos.tf')))"
     )
@@ -161,3 +162,42 @@ def test_one_recorder_listens_for_every_test():
             if isinstance(node, ast.ClassDef) and "declare_subscriber" in ast.unparse(node):
                 others.append(f"{path.relative_to(ROOT)}:{node.name}")
     assert not others
+
+
+def test_the_router_and_a_light_command_start_without_numpy_rosbags_or_the_urdf_parser():
+    """The package ``__init__`` files load their names on first use (odos._lazy) and ``odos
+    COMMAND`` builds only that command's parser: the router and `odos nodes` / `odos probe`
+    import none of the heavy libraries they do not use (each costs CPU at every start)."""
+    code = (
+        "import sys\n"
+        "import services.router.service\n"
+        "from odos.cli.main import build_parser\n"
+        "build_parser('nodes').parse_args(['nodes'])\n"
+        "build_parser('probe')\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & "
+        "{'numpy', 'rosbags', 'urdf_parser_py', 'matplotlib'}))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_every_command_word_is_mapped_to_the_module_that_declares_it():
+    import argparse
+
+    from odos.cli.main import COMMAND_MODULES, build_parser
+
+    def words(parser) -> set[str]:
+        (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        return set(sub.choices)
+
+    assert words(build_parser()) - {"router"} == set(COMMAND_MODULES)
+    for command in COMMAND_MODULES:  # each module alone declares its word
+        assert command in words(build_parser(command))
