@@ -365,17 +365,22 @@ class ServiceGroup:
         terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout=timeout)
 
 
+#: exit codes of a process killed from outside (Popen: minus the signal)
+_KILLED = {-signal.SIGKILL, -signal.SIGTERM, -signal.SIGINT, -signal.SIGHUP}
+
+
 class Respawner:
     """ROS 2 launch's respawn, with backoff, and a watchdog for hung processes.
 
-    A process killed by a signal (kill -9, the watchdog below, the OOM killer) or that ran at
-    least ``CRASH_LOOP_S`` before it exited is started again at once: it is no crash loop, and
-    a router that must come back within seconds cannot wait for a backoff grown by earlier
-    kills. One that exits by itself sooner is started again after 0.1 s, 0.2 s, 0.4 s, ... (at
-    most ``max_delay_s``); one that died ``max_restarts`` times within ``window_s``, or exited with
-    code 2 (invalid configuration: it would only die again), is given up on, and ``check``
-    raises ProcessGroupError. Names in ``keep_trying`` (the router: every service needs it) are
-    never given up on while they can be started, and wait at most ``keep_trying_delay_s``.
+    A process killed from outside (SIGKILL, SIGTERM, SIGINT, SIGHUP: kill -9, the watchdog
+    below, the OOM killer) or that ran at least ``CRASH_LOOP_S`` before it died is started
+    again at once: it is no crash loop, and a router that must come back within seconds cannot
+    wait for a backoff grown by earlier kills. One that exits or crashes (a segfault) sooner is
+    started again after 0.1 s, 0.2 s, 0.4 s, ... (at most ``max_delay_s``); one that died
+    ``max_restarts`` times within ``window_s``, or exited with code 2 (invalid configuration:
+    it would only die again), is given up on, and ``check`` raises ProcessGroupError. Names
+    in ``keep_trying`` (the router: every service needs it) are never given up on while they
+    can be started, and wait at most ``keep_trying_delay_s``.
 
     Deaths are counted per child (ServiceGroup.child: a fleet's localisation processes each
     their own), never summed over the processes of one service.
@@ -438,7 +443,10 @@ class Respawner:
                         f"\n{self.group.tail(proc)}"
                     )
                 cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
-                crash_loop = code >= 0 and now - born < self.CRASH_LOOP_S
+                # killed from outside (kill -9, the watchdog, the OOM killer, a stop) is no
+                # crash; a segfault or an abort soon after the start is
+                killed = code in _KILLED
+                crash_loop = not killed and now - born < self.CRASH_LOOP_S
                 delay = min(cap, 0.1 * 2 ** (len(recent) - 1)) if crash_loop else 0.0
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:

@@ -72,7 +72,7 @@ def test_deaths_are_counted_per_child_never_summed_over_a_fleet(tmp_path):
 
 
 def test_a_killed_process_is_started_again_at_once_and_only_a_crash_loop_backs_off(tmp_path):
-    """Respawner: a process killed by a signal (kill -9, a hang the watchdog killed) is no
+    """Respawner: a process killed from outside (kill -9, a hang the watchdog killed) is no
     crash loop: the first check after its death starts it again, however often it was killed
     (before, the 2nd, 3rd ... death waited 0.2, 0.4 ... s, and the router's kills piled up).
     One that exits by itself soon after its start backs off."""
