@@ -10,7 +10,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import Recorder, client, free_port, service_group, start_router, wait_routed
+from conftest import Recorder, client, free_port, service_group, start_router
 
 from schemas import Codec, Header, Time, WheelEncoders
 
@@ -32,12 +32,25 @@ def wheels(k: int, robot: int, base: float) -> bytes:
     )
 
 
-def drive(endpoint: str, robot: int, ks: range, base: float) -> None:
-    """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router)."""
+def routed_publisher(session, key: str, timeout: float = 30.0):
+    """A publisher of ``key`` once it matches a subscriber: a client's session drops puts for
+    which it knows no subscriber yet, so the publishing session itself must see the route."""
+    pub = session.declare_publisher(key)
+    deadline = time.monotonic() + timeout
+    while not pub.matching_status.matching:
+        assert time.monotonic() < deadline, f"no subscriber of {key} reached this session"
+        time.sleep(0.01)
+    return pub
+
+
+def drive(endpoint: str, robot: int, ks: range) -> None:
+    """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router),
+    sample ``ks[0]`` stamped now: the stamps are taken once the route exists, since however
+    long that took, localisation checks them against its clock."""
     key = f"{ROBOTS[robot]}/wheels"
-    wait_routed(endpoint, key, timeout=30)
     with client(endpoint) as s:
-        pub = s.declare_publisher(key)
+        pub = routed_publisher(s, key)
+        base = time.time() - 0.01 * ks[0]
         for k in ks:
             pub.put(wheels(k, robot, base))
 
@@ -69,9 +82,8 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
         with client(unit) as s:
             group.wait_alive(s, "*", ["localisation"], count=2)
             rec = Recorder(s, "*/odom")
-            base = time.time()
             for robot in (0, 1):
-                drive(unit, robot, range(n), base)
+                drive(unit, robot, range(n))
             one = [odom_bytes(rec, robot, n) for robot in (0, 1)]
             rec.close()
 
@@ -81,9 +93,8 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
         with client(unit) as s:
             group.wait_alive(s, "*", ["localisation"], count=2)
             rec = Recorder(s, "*/odom")
-            base = time.time()
             for robot in (0, 1):
-                drive(robots[robot], robot, range(n), base)
+                drive(robots[robot], robot, range(n))
             three = [odom_bytes(rec, robot, n) for robot in (0, 1)]
             assert three == one  # the same odom, byte for byte, in the same order
 
@@ -94,7 +105,7 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             dead.wait(10)
             robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
-            drive(robots[0], 0, range(n, n + 10), time.time() - 0.01 * n)
+            drive(robots[0], 0, range(n, n + 10))
             healed = rec.wait("robot1/odom", n + 10, 30)
             assert loc.poll() is None  # nothing on the unit was restarted
             # the pose went on from where it was: the samples after the gap extend the same
