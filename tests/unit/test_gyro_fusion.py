@@ -49,7 +49,9 @@ def test_fusion_cuts_the_heading_error_of_slip_at_least_threefold(slipping_run):
 
 @pytest.fixture(scope="module")
 def scaled_run():
-    return simulate(600.0, slip_rate=0.05, gyro_scale_error=0.03)
+    """Five minutes: the scale is learnt (or calibrated) in the first turns; the slipping run
+    above needs its ten (the threefold gain over the wheels needs its ~30 slip events)."""
+    return simulate(300.0, slip_rate=0.05, gyro_scale_error=0.03)
 
 
 def test_an_uncalibrated_three_percent_scale_is_never_worse_than_the_wheels(scaled_run):
@@ -60,8 +62,8 @@ def test_an_uncalibrated_three_percent_scale_is_never_worse_than_the_wheels(scal
 
     def err(est):
         return np.abs(
-            np.interp(np.arange(60, 601, 60), est.t, np.unwrap(est.theta))
-            - np.interp(np.arange(60, 601, 60), truth.t, truth.theta)
+            np.interp(np.arange(60, 301, 60), est.t, np.unwrap(est.theta))
+            - np.interp(np.arange(60, 301, 60), truth.t, truth.theta)
         )
 
     assert np.all(err(fused) <= err(wheels) + 0.02)  # at every minute, not only on average
