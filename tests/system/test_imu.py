@@ -340,14 +340,17 @@ def test_an_rmw_zenoh_ros2_imu_publisher_is_fused(tmp_path, monkeypatch):
                 assert time.monotonic() < deadline, "the ROS topics are not subscribed"
                 time.sleep(0.02)
             T = imu.session_mgr.store.types
-            turned = 0.0
+            turned, before = 0.0, None
             steps = [(4.0, 4.0)] * 30 + [(2.0, -2.0)] * 60
             for wr, wl in steps:
                 wheels[0].publish(data=wr)
                 wheels[1].publish(data=wl)
                 now = time.time_ns()
                 rate = R * (wr - wl) / B
-                turned += rate * 0.01
+                # over the time that really passed (the wheels carry their real send times: a
+                # loaded machine's sleeps are longer than 10 ms)
+                turned += rate * (now - before) / 1e9 if before is not None else 0.0
+                before = now
                 imu.publish(
                     header=T["std_msgs/msg/Header"](
                         stamp=T["builtin_interfaces/msg/Time"](
