@@ -18,7 +18,8 @@ install: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/odos up $(ARGS)
 
-# two workers (pytest-xdist), each test module whole on one (its module-scoped router and services)
+# four workers (pytest-xdist) on two cores (the system tests mostly wait), each test module whole on
+# one (its module-scoped router and services); tests marked long run in `make bench`
 test: $(STAMP)
 	$(PY) -m pytest -n 4 --dist loadfile --durations=15 $(ARGS)
 
