@@ -110,7 +110,12 @@ def sdk_env(monkeypatch):
 def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tmp_path, sdk_env):
     from zenoh_ros2_sdk import ROS2Publisher, get_topic_names_and_types
 
-    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    # the peer stamps each side as it sends it, one after the other from one Python thread: on
+    # a loaded machine the two sends of a pair can be more than the default 5 ms apart, and such
+    # a pair is refused (counted "unpaired"); 9 ms still pairs nothing across the 10 ms period
+    group, endpoint = odos_stack(
+        tmp_path, "-p", "ros2.format=rmw_zenoh", "-p", "ros2.wheel_pair_window=0.009"
+    )
     port = int(endpoint.rsplit(":", 1)[1])
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", SERVICES)
