@@ -115,15 +115,8 @@ def test_a_library_error_is_one_line_from_main(tmp_path, capsys):
     assert err.count("\n") == 1 and "missing.csv" in err, err
 
 
-def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
-    """A fresh interpreter: ``import odos.odometry`` (the integrator, replay, the gyro filter)
-    brings numpy and the trajectory types, not urdfdom-py, zenoh, or schemas through odos.tf."""
-    code = (
-        "import sys, odos.odometry as o\n"
-        "o.WheelOdometry, o.replay, o.GyroHeadingFilter, o.integrate_batch\n"
-        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('urdf_parser_py', 'zenoh', 'schemas') or m.startswith('odos.tf')))"
-    )
+def fresh_interpreter_prints(code: str) -> str:
+    """What ``code`` prints in a fresh interpreter with only this checkout on its path."""
     proc = subprocess.run(
         [sys.executable, "-c", code],
         cwd=ROOT,
@@ -133,7 +126,19 @@ def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
     )
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    return proc.stdout.strip()
+
+
+def test_importing_the_odometry_loads_no_urdf_parser_zenoh_or_wire_messages():
+    """A fresh interpreter: ``import odos.odometry`` (the integrator, replay, the gyro filter)
+    brings numpy and the trajectory types, not urdfdom-py, zenoh, or schemas through odos.tf."""
+    code = (
+        "import sys, odos.odometry as o\n"
+        "o.WheelOdometry, o.replay, o.GyroHeadingFilter, o.integrate_batch\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('urdf_parser_py', 'zenoh', 'schemas') or m.startswith('odos.tf')))"
+    )
+    assert fresh_interpreter_prints(code) == "[]"
 
 
 def test_every_odos_call_in_the_tests_goes_through_the_clean_helper():
@@ -177,16 +182,7 @@ def test_the_router_and_a_light_command_start_without_numpy_rosbags_or_the_urdf_
         "print(sorted({m.split('.')[0] for m in sys.modules} & "
         "{'numpy', 'rosbags', 'urdf_parser_py', 'matplotlib'}))"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    assert fresh_interpreter_prints(code) == "[]"
 
 
 def test_every_command_word_is_mapped_to_the_module_that_declares_it():
