@@ -19,7 +19,7 @@ import time
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen, up_child
+from conftest import Recorder, client, free_port, odos_popen, up_child, wait_for
 
 from odos.odometry.state import read_state_file
 
@@ -70,7 +70,16 @@ class Up:
         raise TimeoutError(f"odos up never said {text!r}: {self.errors}")
 
     def child(self, service: str) -> psutil.Process:
-        return up_child(self.log_dir, service)
+        """The running process of ``service``, waited for: a restarted router is found once it
+        listens, which can be a moment after odos up says "restarted" (its spare was told to go)."""
+
+        def found():
+            try:
+                return up_child(self.log_dir, service)
+            except LookupError:
+                return None
+
+        return wait_for(found, timeout=15, what=f"a running {service}")
 
     def stop(self) -> None:
         if self.proc.poll() is None:
