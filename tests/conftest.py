@@ -7,6 +7,7 @@ tests/unit/ needs no Zenoh; tests/system/ starts a router and processes."""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -45,6 +46,61 @@ def pytest_addoption(parser):
         action="store_true",
         help="also run the tests marked long (soaks, repeated fault runs): `make bench` does",
     )
+    parser.addoption(
+        "--cpu-report",
+        metavar="PATH",
+        help="append one JSON line per test module to PATH: its CPU seconds (the pytest process "
+        "plus every child it reaped: routers, services, CLI calls) and wall seconds; a figure "
+        "that does not depend on the machine's load as wall time does (`python -m bench.suite_cpu "
+        "PATH` sums it up)",
+    )
+
+
+def _module_of(item) -> str:
+    return item.nodeid.split("::", 1)[0]
+
+
+_cpu_start: dict[str, tuple[float, float, int]] = {}
+_started = [0]  # processes this pytest process started (under --cpu-report)
+
+
+def pytest_configure(config):
+    if config.getoption("--cpu-report"):
+        popen_init = subprocess.Popen.__init__
+
+        def counted(self, *args, **kwargs):
+            _started[0] += 1
+            popen_init(self, *args, **kwargs)
+
+        subprocess.Popen.__init__ = counted
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under --cpu-report: a module's CPU from its first test's setup to its last test's teardown
+    (which closes its module-scoped routers and services, so their CPU is reaped by then)."""
+    path = item.config.getoption("--cpu-report")
+    if not path:
+        yield
+        return
+    module = _module_of(item)
+    if module not in _cpu_start:
+        t = os.times()
+        cpu = t.user + t.system + t.children_user + t.children_system
+        _cpu_start[module] = (cpu, t.elapsed, _started[0])
+    yield
+    if nextitem is None or _module_of(nextitem) != module:
+        t = os.times()
+        cpu0, wall0, started0 = _cpu_start[module]
+        cpu = t.user + t.system + t.children_user + t.children_system - cpu0
+        line = {
+            "module": module,
+            "cpu_s": round(cpu, 2),
+            "wall_s": round(t.elapsed - wall0, 2),
+            "processes": _started[0] - started0,  # started by the tests themselves
+        }
+        with open(path, "a") as out:
+            out.write(json.dumps(line) + "\n")
 
 
 def pytest_collection_modifyitems(config, items):
