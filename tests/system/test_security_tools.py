@@ -23,6 +23,7 @@ from conftest import (
     odos_cli,
     odos_popen,
     service_group,
+    wait_counters,
 )
 
 from odos.security import make_certs
@@ -264,12 +265,21 @@ def test_operator_sets_the_pose_and_drives_monitor_cannot(secured):
         n = len(odom.get("puzzlebot/odom"))
         first = odom.wait("puzzlebot/odom", n + 1)[n][1]["pose"]["pose"]["position"]
         assert math.hypot(first["x"] - 3, first["y"] + 1) < 0.3  # it drives on meanwhile
+        received = node_info(monitor, "puzzlebot", "encoder_bridge")["counters"].get(
+            "received puzzlebot/cmd_vel", 0
+        )
+        # 2 s of commands: a simulator thread starved past cmd_vel_timeout (0.5 s) by a loaded
+        # machine still drives on one of them (20 in 0.4 s once left no turn in the odom)
         pub = odos_cli(
             "topic", "pub", "puzzlebot/cmd_vel", "geometry_msgs/msg/Twist",
-            "{angular: {z: 1.5}}", "-t", "20", "-r", "50", *secure, "--as", "operator",
+            "{angular: {z: 1.5}}", "-t", "40", "-r", "20", *secure, "--as", "operator",
         )  # fmt: skip
         assert pub.returncode == 0, pub.stderr
-        assert "published 20" in pub.stdout
+        assert "published 40" in pub.stdout
+        wait_counters(
+            monitor, "puzzlebot", "encoder_bridge",
+            lambda c: c.get("received puzzlebot/cmd_vel", 0) == received + 40,
+        )  # fmt: skip
         n = len(odom.get("puzzlebot/odom"))
         turns = [
             o["twist"]["twist"]["angular"]["z"] for _, o, _ in odom.wait("puzzlebot/odom", n + 30)

@@ -448,14 +448,23 @@ def test_a_robot_selector_when_several_namespaces_are_live(page, up, tmp_path):
 PATH_CAP = 300  # the page's cap on each path here (?path_points=), the server's is 20,000
 
 
-def heap_and_dom(driver) -> tuple[int, int, int]:
+def heap_and_dom(driver, readings: int = 5) -> tuple[int, int, int]:
     """The page's JavaScript heap after a forced collection (what it retains, not its garbage),
-    its DOM nodes alive (Chromium's count) and the document's elements."""
-    driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})
-    driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})  # what the first one released
-    heap = driver.execute_cdp_cmd("Runtime.getHeapUsage", {})["usedSize"]
+    its DOM nodes alive (Chromium's count) and the document's elements. The heap is the least of
+    ``readings``, each after the page handled one more stream frame: a frame still queued or
+    being handled (the nodes table's every 2 s is ~100 kB) is alive at a collection now and then
+    (+80-250 kB seen in one reading of eight), what the page keeps is alive in every one."""
+    heaps = []
+    for _ in range(readings):
+        frames = js(driver, "return odosView.state.frames")
+        wait_for(
+            "the page's next frame", lambda n=frames: js(driver, "return odosView.state.frames") > n
+        )
+        driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})
+        driver.execute_cdp_cmd("HeapProfiler.collectGarbage", {})  # what the first one released
+        heaps.append(driver.execute_cdp_cmd("Runtime.getHeapUsage", {})["usedSize"])
     nodes = driver.execute_cdp_cmd("Memory.getDOMCounters", {})["nodes"]
-    return heap, nodes, js(driver, "return document.getElementsByTagName('*').length")
+    return min(heaps), nodes, js(driver, "return document.getElementsByTagName('*').length")
 
 
 def test_page_memory_stays_flat_while_its_caps_overflow(browser, view, up):
@@ -522,8 +531,8 @@ def test_page_memory_stays_flat_while_its_caps_overflow(browser, view, up):
         burst(12 * PATH_CAP)
         wait_for("the page past 12 more overflows", settled)
         heap2, nodes2, elements2 = heap_and_dom(browser)
-        # the page before kept every path point: 3,600 more, ~250 kB on ~1 MB
-        assert heap2 <= heap1 * 1.02, f"retained heap {heap1} -> {heap2} B"
+        # the page before kept every path point: 3,600 more, +160 kB on 1.07 MB (15 %)
+        assert heap2 <= heap1 * 1.03, f"retained heap {heap1} -> {heap2} B"
         assert elements2 == elements1, (elements1, elements2)
         assert nodes2 <= nodes1 * 1.02, f"DOM nodes {nodes1} -> {nodes2}"
         sizes = js(browser, "return odosView.sizes()")
@@ -560,7 +569,8 @@ def test_page_continues_after_odos_view_is_killed_and_restarted(browser, up, tmp
         )
         frames = js(driver, "return odosView.state.frames")
         wait_for(
-            "frames keep coming", lambda: js(driver, "return odosView.state.frames") > frames + 3
+            "frames keep coming",
+            lambda n=frames: js(driver, "return odosView.state.frames") > n + 3,
         )
         assert driver.find_element("id", "conn").text == "live"
         assert js(driver, "return window.sameDocument") == "yes"  # no reload
