@@ -229,6 +229,8 @@ def run(args: argparse.Namespace) -> int:
             session.close()
         group.stop()
     dead = [(n, c) for n, c in group.dead() if c not in (0, -signal.SIGTERM)]
+    for name, exit_code in dead:  # which one, so that "with errors" is never a riddle
+        print(f"odos up: {name} ended with code {exit_code} while stopping", file=sys.stderr)
     if dead and code == 0:
         code = 1
     print(f"odos up: stopped ({'clean' if code == 0 else 'with errors'})", flush=True)
