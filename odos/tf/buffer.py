@@ -201,8 +201,9 @@ class TfBuffer:
         if len(stamps) == 1:
             if stamps[0] == t_ns:
                 return _rigid(e.transforms[0])
+            way = "past" if t_ns < stamps[0] else "future"
             raise ExtrapolationException(
-                f"Lookup would require extrapolation: only one sample of {name} at "
+                f"Lookup would require extrapolation into the {way}: only one sample of {name} at "
                 f"{stamps[0] / NANOSECONDS_PER_SECOND:.9f}, "
                 f"requested {t_ns / NANOSECONDS_PER_SECOND:.9f}"
             )

@@ -37,8 +37,10 @@ def test_one_sample_found_at_its_time_not_later():
     b.set_transform("foo", "bar", 2 * NANOSECONDS_PER_SECOND, (1, 0, 0), IDENTITY_Q)
     tf, t = b.lookup_transform("foo", "bar", 2 * NANOSECONDS_PER_SECOND)
     assert tf.translation[0] == 1 and t == 2 * NANOSECONDS_PER_SECOND
-    with pytest.raises(ExtrapolationException, match="only one sample"):
+    with pytest.raises(ExtrapolationException, match="into the future: only one sample"):
         b.lookup_transform("foo", "bar", 4 * NANOSECONDS_PER_SECOND)
+    with pytest.raises(ExtrapolationException, match="into the past: only one sample"):
+        b.lookup_transform("foo", "bar", 1 * NANOSECONDS_PER_SECOND)
     b.set_transform("foo", "bar", 3 * NANOSECONDS_PER_SECOND, (2, 0, 0), IDENTITY_Q)
     with pytest.raises(ExtrapolationException, match="into the past"):
         b.lookup_transform("foo", "bar", 1 * NANOSECONDS_PER_SECOND)
