@@ -15,7 +15,7 @@ import threading
 import time
 
 import pytest
-from conftest import ROOT, Recorder, client, node_info, odos_cli, start_router
+from conftest import ROOT, Recorder, client, node_info, odos_cli, start_router, wait_for
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(240)]
 
@@ -55,21 +55,16 @@ def in_pid_namespace(service: str, endpoint: str, log) -> subprocess.Popen:
     )
 
 
+def stamp_s(sample) -> float:
+    stamp = sample[1]["header"]["stamp"]
+    return stamp["sec"] + stamp["nanosec"] * 1e-9
+
+
 def pose(sample) -> tuple[float, float, float]:
     p = sample[1]["pose"]
     p = p.get("pose", p)
     q = p["orientation"]
     return p["position"]["x"], p["position"]["y"], 2 * math.atan2(q["z"], q["w"])
-
-
-def wait_for(predicate, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise TimeoutError(what)
 
 
 def test_every_service_as_pid_1_is_told_apart_and_a_restarted_bridge_is_not_motion(
@@ -108,19 +103,33 @@ def test_every_service_as_pid_1_is_told_apart_and_a_restarted_bridge_is_not_moti
 
             rec = Recorder(session, "puzzlebot/**")
             rec.wait("puzzlebot/odom", 150)
+            killed_at = time.time()  # every sample of the old bridge is stamped before it
             procs["encoder_bridge"].send_signal(signal.SIGKILL)  # pid 1 of its namespace
             procs["encoder_bridge"].wait(10)
-            before = rec.get("puzzlebot/odom")[-1]
-            n_truth = len(rec.get("puzzlebot/ground_truth"))
             procs["encoder_bridge"] = in_pid_namespace(
                 "encoder_bridge", endpoint, logs["encoder_bridge"]
             )
+
             # the new bridge is pid 1 again, with counters from 0: a new instance, a new reference
-            truths = rec.wait("puzzlebot/ground_truth", n_truth + 200, timeout=60)[n_truth:]
+            # (told from the old one by the stamps: a loaded localisation still publishes the
+            # old bridge's last odom after the kill)
+            def new(s) -> bool:
+                return stamp_s(s) > killed_at
+
+            truths = wait_for(
+                lambda: (
+                    [s for s in rec.get("puzzlebot/ground_truth") if new(s)][:200]
+                    if sum(new(s) for s in rec.get("puzzlebot/ground_truth")) >= 200
+                    else None
+                ),
+                60,
+                "200 ground truth samples of the new bridge",
+            )
+            wait_for(lambda: any(new(s) for s in rec.get("puzzlebot/odom")), 30, "its odom")
+            odom = rec.get("puzzlebot/odom")
+            before = [s for s in odom if not new(s)][-1]  # in order: the old bridge's last
             by_stamp = {str(s[1]["header"]["stamp"]): s for s in truths}
-            after = [
-                s for s in rec.get("puzzlebot/odom") if str(s[1]["header"]["stamp"]) in by_stamp
-            ]
+            after = [s for s in odom if new(s) and str(s[1]["header"]["stamp"]) in by_stamp]
             assert after, "no odom from the new bridge's samples"
             x0, y0, th0 = pose(before)
             worst = 0.0
