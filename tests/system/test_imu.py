@@ -63,9 +63,12 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
     group = service_group(tmp_path)
     endpoint = start_router(group)
     for name in SERVICES:
+        # the test's sends of a pair's two sides can be preempted apart (more than the 5 ms
+        # default at load 10): they alternate, so 50 ms still pairs each right with its left
         group.start_service(
-            name, "-e", endpoint, "-p", "ros2.format=bridge", "-p", "localisation.imu_fusion=gyro"
-        )
+            name, "-e", endpoint, "-p", "ros2.format=bridge", "-p", "localisation.imu_fusion=gyro",
+            "-p", "ros2.wheel_pair_window=0.05",
+        )  # fmt: skip
     with group, client(endpoint) as bridge:
         group.wait_alive(bridge, "puzzlebot", SERVICES)
         native = Recorder(bridge, "puzzlebot/imu")
@@ -78,8 +81,8 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         t0 = time.time_ns()
         sent, rates = [], [(4.0, 4.0)] * 40 + [(2.0, -2.0)] * 60
         for k, (wr, wl) in enumerate(rates):
-            t = t0 + k * 10_000_000
-            time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
+            time.sleep(max(0.0, (t0 + k * 10_000_000 - time.time_ns()) / 1e9))
+            t = time.time_ns()  # the gyro stamps its sample when it takes it, late or not
             # a bridge with timestamping stamps the wheel samples; the IMU carries its own
             pubs["VelocityEncR"].put(cdr_float(wr))
             pubs["VelocityEncL"].put(cdr_float(wl))

@@ -111,10 +111,12 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
     from zenoh_ros2_sdk import ROS2Publisher, get_topic_names_and_types
 
     # the peer stamps each side as it sends it, one after the other from one Python thread: on
-    # a loaded machine the two sends of a pair can be more than the default 5 ms apart, and such
-    # a pair is refused (counted "unpaired"); 9 ms still pairs nothing across the 10 ms period
+    # a loaded machine the two sends of a pair came more than 5 ms (and, at load 10, 9 ms) apart
+    # and the pair was refused (counted "unpaired"). The pairer joins each side to the closest
+    # pending one of the other, and this peer's sides alternate, so a window of 50 ms still pairs
+    # each right with its own left (the next right is sent after it)
     group, endpoint = odos_stack(
-        tmp_path, "-p", "ros2.format=rmw_zenoh", "-p", "ros2.wheel_pair_window=0.009"
+        tmp_path, "-p", "ros2.format=rmw_zenoh", "-p", "ros2.wheel_pair_window=0.05"
     )
     port = int(endpoint.rsplit(":", 1)[1])
     with group, client(endpoint) as peer:
