@@ -129,9 +129,23 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+#: The simulated Puzzlebot's wheel and gyro rates in the tests' stacks (started by
+#: :func:`service_group` or ``odos up`` through :func:`odos_popen`/:func:`odos_cli`). A stack at
+#: the 100 Hz default burns about a third of a core while its tests wait for other facts (a CLI
+#: call, a restart), and `make test` runs up to four at once on two cores (issue 21). A test that
+#: checks a rate reads it from here; one whose point is the 100 Hz default passes
+#: ``-p encoder_bridge.rate_hz=100`` (flags beat the environment).
+SIM_RATE_HZ = 50.0
+SIM_ENV = {
+    "ODOS_ENCODER_BRIDGE_RATE_HZ": f"{SIM_RATE_HZ:g}",
+    "ODOS_ENCODER_BRIDGE_IMU_RATE_HZ": f"{SIM_RATE_HZ:g}",
+}
+
+
 def service_group(tmp: Path) -> ServiceGroup:
-    """A group whose processes run from the checkout with no ODOS_* variable of the caller's."""
-    return ServiceGroup(tmp, cwd=ROOT, clean_env=True)
+    """A group whose processes run from the checkout with no ODOS_* variable of the caller's
+    (but the tests' simulator rates, :data:`SIM_ENV`)."""
+    return ServiceGroup(tmp, cwd=ROOT, clean_env=True, env=SIM_ENV)
 
 
 @pytest.fixture
@@ -157,10 +171,15 @@ def client(endpoint: str) -> zenoh.Session:
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
-def cli_env(env: dict | None = None, unset: tuple[str, ...] = ()) -> dict[str, str]:
+def cli_env(
+    env: dict | None = None, unset: tuple[str, ...] = (), args: tuple[str, ...] = ()
+) -> dict[str, str]:
     """The environment of a CLI call in the tests: the caller's without any ODOS_* variable (a
-    developer's own settings never leak into a test), without ``unset``, plus ``env``."""
+    developer's own settings never leak into a test), without ``unset``, plus ``env``; for
+    ``odos up`` (``args``), the tests' simulator rates first (:data:`SIM_ENV`)."""
     full = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_") and k not in unset}
+    if args[:1] == ("up",):
+        full.update({k: v for k, v in SIM_ENV.items() if k not in unset})
     full.update(env or {})
     return full
 
@@ -180,7 +199,7 @@ def odos_cli(
         text=True,
         timeout=timeout,
         input=input,
-        env=cli_env(env, unset),
+        env=cli_env(env, unset, args),
     )
 
 
@@ -188,7 +207,7 @@ def odos_popen(*args: str, env: dict | None = None, **kwargs) -> subprocess.Pope
     """``odos ARGS`` in the background (a long-running command: up, view, topic hz), with the
     same clean environment as :func:`odos_cli`; ``kwargs`` go to Popen (pipes, text)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env), **kwargs
+        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env, args=args), **kwargs
     )
 
 

@@ -328,8 +328,11 @@ def _show_pose(
     arrivals = ArrivalRate()
     latest: list = [None]
     wheels_seen = threading.Event()
-    wheel_sub = session.declare_subscriber(keys.wheels, lambda _s: wheels_seen.set())
+    # only while waiting, and undeclared at the first pair: a wheel callback at 100 Hz costs
+    # this supervisor CPU for as long as it runs
+    wheel_sub = None
     if waiting:
+        wheel_sub = session.declare_subscriber(keys.wheels, lambda _s: wheels_seen.set())
         print(waiting, flush=True)
 
     def on_odom(sample) -> None:
@@ -349,6 +352,8 @@ def _show_pose(
             if waiting and wheels_seen.is_set():
                 print("odos up: the first wheel pair arrived", flush=True)
                 waiting = ""
+                wheel_sub.undeclare()
+                wheel_sub = None
             if latest[0] is None or (not tty and now - last_print < 1.0):
                 continue
             last_print = now
@@ -372,7 +377,8 @@ def _show_pose(
         return 1
     finally:
         sub.undeclare()
-        wheel_sub.undeclare()
+        if wheel_sub is not None:
+            wheel_sub.undeclare()
         if tty:
             print()
     return 0

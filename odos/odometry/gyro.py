@@ -334,18 +334,29 @@ class GyroHeadingFilter:
             return step
         quarter = BIAS_JUMP_WINDOW_S / _QUARTERS
         start = t1 - BIAS_JUMP_WINDOW_S
-        sums = [0.0] * _QUARTERS
-        variances = [0.0] * _QUARTERS
-        for t, innov, _, var, _ in w:
-            i = min(int((t - start) / quarter), _QUARTERS - 1)
-            sums[i] += innov
-            variances[i] += var
         floor = 2 * self._quantisation + c.gyro_noise_density**2 * quarter / (k * k)
         floor += self._P[1][1] * quarter * quarter
-        sign = math.copysign(1.0, sums[0])
-        for total, var in zip(sums, variances, strict=True):
-            if total * sign <= 0 or total * total <= 9.0 * (var + floor):
+        # The window is in stamp order, so each quarter is a run of it: each is summed and
+        # judged as soon as it is complete, and the first that does not agree ends the check
+        # (most steps: the first quarter; the sums are the same additions in the same order).
+        sign = 0.0
+        q, total, var_sum = 0, 0.0, 0.0
+        for t, innov, _, var, _ in w:
+            i = min(int((t - start) / quarter), _QUARTERS - 1)
+            while q < i:
+                if q == 0:
+                    sign = math.copysign(1.0, total)
+                if total * sign <= 0 or total * total <= 9.0 * (var_sum + floor):
+                    return step
+                q, total, var_sum = q + 1, 0.0, 0.0
+            total += innov
+            var_sum += var
+        while q < _QUARTERS:
+            if q == 0:
+                sign = math.copysign(1.0, total)
+            if total * sign <= 0 or total * total <= 9.0 * (var_sum + floor):
                 return step
+            q, total, var_sum = q + 1, 0.0, 0.0
         total = sum(x[1] for x in w)
         jump = -k * total / span  # rad/s of gyro reading: what the bias moved by
         given_back = sum(x[2] for x in w)

@@ -129,6 +129,7 @@ def test_calibrate_live_drives_the_simulator_and_recovers_its_injected_errors(tm
         "encoder_bridge.left_radius_error=-0.005",
         "encoder_bridge.separation_error=0.03",
         "encoder_bridge.wheel_clock_offset=0.1",
+        "encoder_bridge.rate_hz=100",  # the fit's figures are the 100 Hz default's
     ]
     group = service_group(tmp_path / "logs")
     endpoint = start_router(group)

@@ -9,6 +9,7 @@ import time
 
 import pytest
 from conftest import (
+    SIM_RATE_HZ,
     Recorder,
     client,
     odos_cli,
@@ -177,7 +178,8 @@ def test_hz_prints_one_block_per_topic(pipeline):
     out = hz.stdout
     assert "/puzzlebot/odom\naverage rate:" in out and "/puzzlebot/joint_states\naverage" in out
     rates = [float(x.split()[-1]) for x in out.splitlines() if x.startswith("average rate:")]
-    assert len(rates) >= 3 and all(50 < r < 150 for r in rates[-2:]), out  # ~100 Hz each
+    # the simulator's rate each (odom follows the wheels, joint_states too)
+    assert len(rates) >= 3 and all(SIM_RATE_HZ / 2 < r < SIM_RATE_HZ * 1.5 for r in rates[-2:]), out
 
 
 def test_pub_waits_for_matching_subscribers_and_defaults_to_1_hz(pipeline):

@@ -14,7 +14,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, Recorder, cli_env, client, free_port
+from conftest import ROOT, SIM_RATE_HZ, Recorder, cli_env, client, free_port
 
 from odos.config import load_config
 from odos.runtime import ServiceGroup, process_health_path
@@ -351,8 +351,9 @@ def test_two_robots_keep_separate_correct_odometry(processes, tmp_path):
                 session, ns, ["encoder_bridge", "localisation", "tf_tree", "joint_states"]
             )
         rec = Recorder(session, "*/**")
-        rec.wait("robot1/odom", 300)
-        rec.wait("robot2/odom", 300)
+        # the first 3 s: robot1 is still on its first (straight) side of 1 m at 0.2 m/s
+        rec.wait("robot1/odom", round(3 * SIM_RATE_HZ))
+        rec.wait("robot2/odom", round(3 * SIM_RATE_HZ))
         rec.close()
         ends = {}
         for ns in ("robot1", "robot2"):
@@ -367,7 +368,7 @@ def test_two_robots_keep_separate_correct_odometry(processes, tmp_path):
                     p, g = raw["pose"]["pose"]["position"], gt["pose"]["position"]
                     assert abs(p["x"] - g["x"]) < 0.02 and abs(p["y"] - g["y"]) < 0.02
                     matched += 1
-            assert matched > 200
+            assert matched > 2 * SIM_RATE_HZ  # of the 3 s
             ends[ns] = odom[-1][1]["pose"]["pose"]
             tfs = [t for _, m, _ in rec.get(f"{ns}/tf") for t in m["transforms"]]
             assert {t["child_frame_id"] for t in tfs} == {

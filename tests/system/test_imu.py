@@ -550,7 +550,10 @@ def test_a_gyro_five_seconds_ahead_of_the_wheels_is_refused_and_the_wheels_lead(
     """The simulated gyro's clock runs 5 s ahead of the wheels' (gyro_clock_offset): every
     sample is refused as off the wheels' clock, with one line naming it (the limiter's: one per
     reason per 10 s), fusion never begins, and the heading is the wheels' (on the truth)."""
-    group, endpoint = _fused_pipeline(tmp_path, "gyro_clock_offset=5.0")
+    # at the 100 Hz default: the wheels alone within 1 deg over the last 100 poses
+    group, endpoint = _fused_pipeline(
+        tmp_path, "gyro_clock_offset=5.0", "rate_hz=100", "imu_rate_hz=100"
+    )
     with group, client(endpoint) as peer:
         group.wait_alive(peer, "puzzlebot", ("encoder_bridge", "localisation"))
         odom = Recorder(peer, "puzzlebot/odom")

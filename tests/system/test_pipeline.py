@@ -5,7 +5,7 @@ import math
 import msgspec
 import numpy as np
 import pytest
-from conftest import Recorder, node_info, wait_counters
+from conftest import SIM_RATE_HZ, Recorder, node_info, wait_counters
 
 from schemas import Codec, JointState, WheelEncoders
 
@@ -40,7 +40,8 @@ def test_odom_has_ros_frames_and_the_encoder_rate(recorded):
         assert q["x"] == 0 and q["y"] == 0 and q["z"] ** 2 + q["w"] ** 2 == pytest.approx(1)
     stamps = np.array([stamp(r) for _, r, _ in odom])
     periods = np.diff(stamps) / 1e9
-    assert np.median(periods) == pytest.approx(0.01, abs=1e-6)  # 100 Hz, from the samples' stamps
+    # the simulator's rate, from the samples' stamps
+    assert np.median(periods) == pytest.approx(1 / SIM_RATE_HZ, abs=1e-6)
     assert np.all(periods > 0)
 
 

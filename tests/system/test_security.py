@@ -13,6 +13,7 @@ import pytest
 import zenoh
 from conftest import (
     SERVICES,
+    SIM_RATE_HZ,
     Recorder,
     free_port,
     node_info,
@@ -239,7 +240,9 @@ def test_odos_up_secure_runs_everything_over_tls(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("x ")]
-    assert lines and float(lines[-1].split()[-2]) > 50  # odom at 100 Hz, read as monitor
+    assert (
+        lines and float(lines[-1].split()[-2]) > SIM_RATE_HZ / 2
+    )  # odom at the sim's rate, read as monitor
 
 
 def test_a_robots_key_has_no_effect_on_another_robot(tmp_path):

@@ -4,7 +4,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import odos_cli
+from conftest import SIM_RATE_HZ, odos_cli
 
 IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
@@ -63,7 +63,7 @@ def test_tf_and_nodes_commands(pipeline, tmp_path):
     assert tr.returncode == 0, tr.stderr
     rows = {line.split()[0]: line.split() for line in tr.stdout.splitlines()[1:]}
     assert rows["base_footprint"][1] == "odom" and rows["base_footprint"][2] == "dynamic"
-    assert 50 < float(rows["base_footprint"][3]) < 150
+    assert SIM_RATE_HZ / 2 < float(rows["base_footprint"][3]) < SIM_RATE_HZ * 1.5
     assert rows["camera_link_optical"][1:3] == ["camera_link", "static"]
     assert png.stat().st_size > 5000 and '"odom" -> "base_footprint"' in dot.read_text()
     chk = odos(endpoint, "tf", "check", "--listen-time", "1")

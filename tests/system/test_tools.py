@@ -10,6 +10,7 @@ from pathlib import Path
 import msgspec
 import pytest
 from conftest import (
+    SIM_RATE_HZ,
     Recorder,
     client,
     free_port,
@@ -36,7 +37,7 @@ def test_topic_list_echo_and_hz(pipeline):
     assert rows["/puzzlebot/odom"][0] == "nav_msgs/msg/Odometry"
     assert rows["/puzzlebot/wheels"][0] == "odos_msgs/msg/WheelEncoders"
     assert rows["/puzzlebot/joint_states"][0] == "sensor_msgs/msg/JointState"
-    assert 50 < float(rows["/puzzlebot/odom"][1]) < 150
+    assert SIM_RATE_HZ / 2 < float(rows["/puzzlebot/odom"][1]) < SIM_RATE_HZ * 1.5
     assert not any(k.startswith("/odos/") for k in rows)
     echo = odos(endpoint, "topic", "echo", "puzzlebot/odom", "--once")
     assert echo.returncode == 0
@@ -52,7 +53,7 @@ def test_topic_list_echo_and_hz(pipeline):
     )
     hz = odos(endpoint, "topic", "hz", "puzzlebot/odom", "--count", "2")
     lines = [line for line in hz.stdout.splitlines() if line.startswith("average rate:")]
-    assert len(lines) == 2 and 50 < float(lines[-1].split()[-1]) < 150
+    assert len(lines) == 2 and SIM_RATE_HZ / 2 < float(lines[-1].split()[-1]) < SIM_RATE_HZ * 1.5
     assert "std dev:" in hz.stdout and "window:" in hz.stdout
 
 
@@ -363,12 +364,12 @@ def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
     import math
 
     # turning on the spot at 1 rad/s: the position stands still while the heading turns
-    last = poses[-20:]
+    last = poses[-round(SIM_RATE_HZ * 0.2) :]  # the last 0.2 s of samples
     xs = [p["position"]["x"] for p in last]
     yaws = [2 * math.atan2(p["orientation"]["z"], p["orientation"]["w"]) for p in last]
     assert max(xs) - min(xs) < 1e-3
     turned = math.remainder(yaws[-1] - yaws[0], 2 * math.pi)
-    assert 0.1 < turned < 0.3  # 20 samples = 0.2 s at 1 rad/s
+    assert 0.1 < turned < 0.3  # 0.2 s at 1 rad/s
     bad = odos(
         endpoint,
         "topic",

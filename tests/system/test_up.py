@@ -11,6 +11,7 @@ import pytest
 from conftest import (
     ROOT,
     SERVICES,
+    SIM_RATE_HZ,
     Recorder,
     client,
     free_port,
@@ -83,7 +84,9 @@ def test_up_shows_the_live_pose_and_stops_cleanly(tmp_path):
     assert lines, proc.stdout
     x_values = [float(line.split()[1]) for line in lines]
     assert x_values[-1] > x_values[0]  # the robot drives its square: x grows on the first side
-    assert "Hz" in lines[-1] and float(lines[-1].split()[-2]) > 50  # odom keeps arriving
+    assert (
+        "Hz" in lines[-1] and float(lines[-1].split()[-2]) > SIM_RATE_HZ / 2
+    )  # odom keeps arriving
     assert "stopped (clean)" in proc.stdout
     assert odos_children(log_dir) == []
 
@@ -258,13 +261,13 @@ def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
         time.sleep(0.1)
     line = ""
     while time.monotonic() < deadline and not (  # odom keeps arriving
-        line.startswith("x ") and float(line.split()[-2]) > 50
+        line.startswith("x ") and float(line.split()[-2]) > SIM_RATE_HZ / 2
     ):
         line = proc.stdout.readline() or line
     out, err = stop_up(proc)
     assert health == ["health.robot1.container", "health.robot26.container"]
     assert proc.returncode == 0, err
-    assert line.startswith("x ") and float(line.split()[-2]) > 50, (line, out)
+    assert line.startswith("x ") and float(line.split()[-2]) > SIM_RATE_HZ / 2, (line, out)
     containers = sorted(log_dir.glob("container-*.log"))
     assert len(containers) == 2  # 25 + 5 robots
     assert not list(log_dir.glob("localisation-*.log"))
