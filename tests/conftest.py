@@ -106,15 +106,42 @@ def pytest_runtest_protocol(item, nextitem):
 def pytest_collection_modifyitems(config, items):
     """A test marked ``long`` (a repeated fault run, a soak) runs under --long (`make bench`);
     `make test` lists it as skipped with that reason, so it is never silently lost."""
-    # the system modules first: they are the long ones, and a long module started last is the
-    # tail a worker runs alone (the order is the same on every xdist worker: it is stable)
-    items.sort(key=lambda item: "tests/system/" not in item.nodeid)
+    # the slowest modules first, then the other system modules, then the unit ones: a long
+    # module started last is the tail a worker runs alone while the others idle (the order is
+    # the same on every xdist worker: it is stable)
+    items.sort(key=_start_order)
     if config.getoption("--long"):
         return
     skip = pytest.mark.skip(reason="a long fault run: `make bench` runs it (pytest --long)")
     for item in items:
         if "long" in item.keywords:
             item.add_marker(skip)
+
+
+#: The modules costing the most CPU seconds, the slowest first (`pytest --cpu-report`, one module
+#: after the other, 2026-12-17: 35 s down to 15 s each); `make test` starts them first.
+SLOWEST_MODULES = (
+    "tests/system/test_tools.py",
+    "tests/unit/test_gyro_fusion.py",
+    "tests/system/test_security_tools.py",
+    "tests/system/test_cli_ros_names.py",
+    "tests/system/test_identity.py",
+    "tests/system/test_up.py",
+    "tests/system/test_deploy.py",
+    "tests/system/test_web_view.py",
+    "tests/system/test_threads.py",
+    "tests/system/test_imu.py",
+    "tests/system/test_hung_and_restored.py",
+    "tests/system/test_faults.py",
+    "tests/system/test_calibration_live.py",
+)
+
+
+def _start_order(item) -> tuple[int, int]:
+    module = _module_of(item)
+    if module in SLOWEST_MODULES:
+        return (0, SLOWEST_MODULES.index(module))
+    return (1 if "tests/system/" in module else 2, 0)
 
 
 def examples(full: int) -> int:

@@ -105,7 +105,8 @@ def test_echo_indexes_fields_and_names_keys_under_a_wildcard(pipeline):
         "topic", "echo", "puzzlebot/joint_states", "--once", "--field", "name[1]", "-e", endpoint
     )
     assert one.stdout.splitlines()[0] == "'wheel_left_joint'", one.stdout + one.stderr
-    # six keys at 100 Hz: 120 samples hold odom's even when localisation lags the others
+    # six keys at the simulator's rate: 120 samples hold odom's even when localisation lags
+    # the others
     many = odos_cli("topic", "echo", "puzzlebot/*", "--count", "120", "-e", endpoint)
     heads = {line for line in many.stdout.splitlines() if line.startswith("# /puzzlebot/")}
     assert "# /puzzlebot/odom (nav_msgs/msg/Odometry)" in heads and len(heads) >= 3
