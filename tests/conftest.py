@@ -106,15 +106,42 @@ def pytest_runtest_protocol(item, nextitem):
 def pytest_collection_modifyitems(config, items):
     """A test marked ``long`` (a repeated fault run, a soak) runs under --long (`make bench`);
     `make test` lists it as skipped with that reason, so it is never silently lost."""
-    # the system modules first: they are the long ones, and a long module started last is the
-    # tail a worker runs alone (the order is the same on every xdist worker: it is stable)
-    items.sort(key=lambda item: "tests/system/" not in item.nodeid)
+    # the slowest modules first, then the other system modules, then the unit ones: a long
+    # module started last is the tail a worker runs alone while the others idle (the order is
+    # the same on every xdist worker: it is stable)
+    items.sort(key=_start_order)
     if config.getoption("--long"):
         return
     skip = pytest.mark.skip(reason="a long fault run: `make bench` runs it (pytest --long)")
     for item in items:
         if "long" in item.keywords:
             item.add_marker(skip)
+
+
+#: The modules costing the most CPU seconds, the slowest first (`pytest --cpu-report`, one module
+#: after the other, 2026-12-17: 35 s down to 15 s each); `make test` starts them first.
+SLOWEST_MODULES = (
+    "tests/system/test_tools.py",
+    "tests/unit/test_gyro_fusion.py",
+    "tests/system/test_security_tools.py",
+    "tests/system/test_cli_ros_names.py",
+    "tests/system/test_identity.py",
+    "tests/system/test_up.py",
+    "tests/system/test_deploy.py",
+    "tests/system/test_web_view.py",
+    "tests/system/test_threads.py",
+    "tests/system/test_imu.py",
+    "tests/system/test_hung_and_restored.py",
+    "tests/system/test_faults.py",
+    "tests/system/test_calibration_live.py",
+)
+
+
+def _start_order(item) -> tuple[int, int]:
+    module = _module_of(item)
+    if module in SLOWEST_MODULES:
+        return (0, SLOWEST_MODULES.index(module))
+    return (1 if "tests/system/" in module else 2, 0)
 
 
 def examples(full: int) -> int:
@@ -129,9 +156,23 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+#: The simulated Puzzlebot's wheel and gyro rates in the tests' stacks (started by
+#: :func:`service_group` or ``odos up`` through :func:`odos_popen`/:func:`odos_cli`). A stack at
+#: the 100 Hz default burns about a third of a core while its tests wait for other facts (a CLI
+#: call, a restart), and `make test` runs up to four at once on two cores (issue 21). A test that
+#: checks a rate reads it from here; one whose point is the 100 Hz default passes
+#: ``-p encoder_bridge.rate_hz=100`` (flags beat the environment).
+SIM_RATE_HZ = 50.0
+SIM_ENV = {
+    "ODOS_ENCODER_BRIDGE_RATE_HZ": f"{SIM_RATE_HZ:g}",
+    "ODOS_ENCODER_BRIDGE_IMU_RATE_HZ": f"{SIM_RATE_HZ:g}",
+}
+
+
 def service_group(tmp: Path) -> ServiceGroup:
-    """A group whose processes run from the checkout with no ODOS_* variable of the caller's."""
-    return ServiceGroup(tmp, cwd=ROOT, clean_env=True)
+    """A group whose processes run from the checkout with no ODOS_* variable of the caller's
+    (but the tests' simulator rates, :data:`SIM_ENV`)."""
+    return ServiceGroup(tmp, cwd=ROOT, clean_env=True, env=SIM_ENV)
 
 
 @pytest.fixture
@@ -157,10 +198,15 @@ def client(endpoint: str) -> zenoh.Session:
     return open_session(ZenohParameters(connect=[endpoint]), mode="client", listen=[])
 
 
-def cli_env(env: dict | None = None, unset: tuple[str, ...] = ()) -> dict[str, str]:
+def cli_env(
+    env: dict | None = None, unset: tuple[str, ...] = (), args: tuple[str, ...] = ()
+) -> dict[str, str]:
     """The environment of a CLI call in the tests: the caller's without any ODOS_* variable (a
-    developer's own settings never leak into a test), without ``unset``, plus ``env``."""
+    developer's own settings never leak into a test), without ``unset``, plus ``env``; for
+    ``odos up`` (``args``), the tests' simulator rates first (:data:`SIM_ENV`)."""
     full = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_") and k not in unset}
+    if args[:1] == ("up",):
+        full.update({k: v for k, v in SIM_ENV.items() if k not in unset})
     full.update(env or {})
     return full
 
@@ -180,7 +226,7 @@ def odos_cli(
         text=True,
         timeout=timeout,
         input=input,
-        env=cli_env(env, unset),
+        env=cli_env(env, unset, args),
     )
 
 
@@ -188,7 +234,7 @@ def odos_popen(*args: str, env: dict | None = None, **kwargs) -> subprocess.Pope
     """``odos ARGS`` in the background (a long-running command: up, view, topic hz), with the
     same clean environment as :func:`odos_cli`; ``kwargs`` go to Popen (pipes, text)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env), **kwargs
+        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env, args=args), **kwargs
     )
 
 
