@@ -88,6 +88,13 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
             pubs["VelocityEncL"].put(cdr_float(wl))
             pubs["imu"].put(ros_imu(t, R * (wr - wl) / B))
             sent.append(t)
+        # the gyro samples on after the last wheel pair, as a robot's does: the last pairs,
+        # stamped when they reached the bridge (later than the gyro's own stamps on a loaded
+        # machine), wait for a gyro sample after them (53 of 60 odom once, the gyro stopped)
+        while len(odom.get("puzzlebot/odom")) < 60 and len(sent) < len(rates) + 1500:
+            time.sleep(0.01)
+            sent.append(time.time_ns())
+            pubs["imu"].put(ros_imu(sent[-1], R * 4.0 / B))
         got = native.wait("puzzlebot/imu", len(sent))
         first = got[0][1]
         assert first["header"]["frame_id"] == "imu_link"
@@ -95,7 +102,11 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         assert stamp["sec"] * 10**9 + stamp["nanosec"] == sent[0]
         assert first["angular_velocity"]["z"] == pytest.approx(0.0)
         assert got[-1][1]["angular_velocity"]["z"] == pytest.approx(R * 4.0 / B, rel=1e-6)
-        odom.wait("puzzlebot/odom", 60)
+        try:
+            odom.wait("puzzlebot/odom", 60)
+        except TimeoutError as exc:  # what became of the others: the counters say
+            counters = node_info(bridge, "puzzlebot", "localisation")["counters"]
+            raise AssertionError(f"{exc}; localisation's counters: {counters}") from None
         info = wait_counters(
             bridge,
             "puzzlebot",

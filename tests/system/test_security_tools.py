@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 from conftest import (
     SERVICES,
+    SIM_RATE_HZ,
     Recorder,
     free_port,
     node_info,
@@ -122,8 +123,8 @@ def test_topic_list_with_wildcards(modes):
     } <= set(s)
     for key in p:  # type and roles the same; a rate in both where plain has one
         assert (p[key][0], p[key][2:]) == (s[key][0], s[key][2:]), key
-        if float(p[key][1]) > 50:
-            assert float(s[key][1]) > 50, (key, s[key])
+        if float(p[key][1]) > SIM_RATE_HZ / 2:  # a stream at the simulator's rate
+            assert float(s[key][1]) > SIM_RATE_HZ / 2, (key, s[key])
 
 
 def test_topic_echo_a_wildcard_misses_nothing(modes):
@@ -143,7 +144,7 @@ def test_topic_info_and_hz(modes):
     assert plain == secure and "Publisher count: 1 (localisation)" in secure
     plain, secure = both(modes, "topic", "hz", "puzzlebot/tf", "--count", "2")
     rates = [float(re.findall(r"average rate: (\S+)", out)[-1]) for out in (plain, secure)]
-    assert rates[0] > 50 and rates[1] == pytest.approx(rates[0], rel=0.2), rates
+    assert rates[0] > SIM_RATE_HZ / 2 and rates[1] == pytest.approx(rates[0], rel=0.2), rates
 
 
 def test_record_gets_every_topic(modes, tmp_path):
