@@ -151,6 +151,8 @@ def test_calibrate_live_drives_the_simulator_and_recovers_its_injected_errors(tm
             "2",
             "--truth",
             "puzzlebot/ground_truth",
+            "--truth-timeout",  # the 0.5 s default is for a robot; a loaded test machine
+            "2",  # once held the truth back 0.51 s (the silent-truth test keeps the default)
             "-e",
             endpoint,
             "--out",
@@ -193,6 +195,8 @@ def test_calibrate_live_stops_the_robot_when_it_leaves_the_safety_box(tmp_path):
             "0.3",
             "--truth",
             "puzzlebot/ground_truth",
+            "--truth-timeout",
+            "2",
             "-e",
             endpoint,
             "--out",
