@@ -10,7 +10,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import Recorder, client, free_port, service_group, start_router
+from conftest import Recorder, client, free_port, node_info, service_group, start_router
 
 from schemas import Codec, Header, Time, WheelEncoders
 
@@ -106,7 +106,12 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
             drive(robots[0], 0, range(n, n + 10))
-            healed = rec.wait("robot1/odom", n + 10, 30)
+            try:
+                healed = rec.wait("robot1/odom", n + 10, 30)
+            except TimeoutError as exc:  # refused or lost: localisation's counters tell
+                with client(unit) as probe:
+                    info = node_info(probe, "robot1", "localisation")
+                raise AssertionError(f"{exc}; robot1's counters: {info['counters']}") from None
             assert loc.poll() is None  # nothing on the unit was restarted
             # the pose went on from where it was: the samples after the gap extend the same
             # track (x grows), and no sample was integrated twice
