@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import queue
-import signal
 import threading
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
 from ..ros2.graph import parse_rmw_key, ros_name
+from ..runtime.signals import stop_on_signals
 from .common import CliError, add_zenoh, client_session, latched_keys, load, progress
 from .topics import Graph, OneFormatPerName, ros_domain, subscription_keys, user_key
 
@@ -121,8 +121,7 @@ def record(args: argparse.Namespace) -> int:
     session = client_session(loaded)
     samples: queue.Queue = queue.Queue()
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     writer = None
     try:
         # callbacks only enqueue; decoding and disk writes happen in this thread
@@ -268,8 +267,7 @@ def play(args: argparse.Namespace) -> int:
     messages = [(remap(k, rules), t, ns, d) for k, t, ns, d in messages]
     session = client_session(load(args))
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     codecs: dict[str, Codec] = {}
     pubs = {}
     latched: dict[str, tuple[bytes, str]] = {}  # transient-local keys: the last payload

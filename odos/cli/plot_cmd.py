@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -19,6 +18,7 @@ from schemas import Keys
 
 from ..bag import read_bag
 from ..plotting import plot_fields, plot_series, pyplot, use_agg
+from ..runtime.signals import stop_on_signals
 from ..trajectory import Trajectory, read_pose_log
 from ..trajectory.messages import from_odometry, from_pose_stamped
 from ..trajectory.series import (
@@ -96,8 +96,7 @@ def is_field_spec(text: str) -> bool:
 def _stop_on_signals() -> threading.Event:
     """Ctrl-C and SIGTERM end the collection; what was gathered is still written."""
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     return stop
 
 

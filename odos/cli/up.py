@@ -44,6 +44,7 @@ from ..runtime import (
     port_in_use,
     process_health_path,
 )
+from ..runtime.signals import stop_on_signals
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
 
@@ -151,8 +152,7 @@ def run(args: argparse.Namespace) -> int:
     )
     group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)}, clean_env=True)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     code = 0
     session = None
     children = child_settings(s, endpoint, log_dir)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import queue
-import signal
 import sys
 import threading
 import time
@@ -33,6 +32,7 @@ from schemas import (
 )
 
 from ..bag import to_ros, typestore
+from ..runtime.signals import stop_on_signals
 from ..tf import read_robot_description
 from ..web import parse_http
 from .common import CliError, add_zenoh, client_session, load
@@ -333,8 +333,7 @@ def run(args: argparse.Namespace) -> int:
         return on
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     skipped = 0
     with client_session(loaded) as session:
         subs = [

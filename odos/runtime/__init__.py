@@ -34,6 +34,7 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
     from .ros2 import subscribe_wheel_speeds
     from .service import load_or_exit, service_main, service_parser
     from .session import open_session, zenoh_config, zenoh_reason
+    from .signals import stop_on_signals
 
 __getattr__ = lazy_exports(
     __name__,
@@ -66,6 +67,7 @@ __getattr__ = lazy_exports(
         "open_session": "session",
         "zenoh_config": "session",
         "zenoh_reason": "session",
+        "stop_on_signals": "signals",
     },
 )
 
@@ -98,4 +100,5 @@ __all__ = [
     "open_session",
     "zenoh_config",
     "zenoh_reason",
+    "stop_on_signals",
 ]

@@ -16,7 +16,6 @@ import json
 import logging
 import os
 import re
-import signal
 import socket
 import threading
 import time
@@ -44,6 +43,7 @@ from .. import __version__
 from ..config import Settings, declared_parameters
 from .processes import die_with_parent
 from .session import open_session
+from .signals import stop_on_signals
 
 M = TypeVar("M", bound=_Msg)
 
@@ -772,8 +772,7 @@ def run_nodes(
     first = nodes[0]
     first.process = process or first.service  # names the process's one health file
     stop = first.stop_event
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
     if not all(node.unique(node.namespaces) for node in nodes):
         for node in reversed(nodes):
             node.close()
