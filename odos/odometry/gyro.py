@@ -311,7 +311,11 @@ class GyroHeadingFilter:
             self.s += gain[2] * innovation
             self.e = e_now + gain[3] * innovation
             # P - K S K^T, with K S = (H A)^T: symmetric by construction
-            self._P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
+            P = [[A[i][j] - gain[i] * h_a[j] for j in range(4)] for i in range(4)]
+            for i in range(4):  # a variance the wheels pin down exactly: roundoff, not < 0
+                if P[i][i] < 0.0:  # (hypothesis found -5.2e-23 for the heading's)
+                    P[i][i] = 0.0
+            self._P = P
             self.counters["fused"] += 1
             step = HeadingStep(
                 predicted + gain[0] * innovation, fused=True, innovation=innovation, event=event

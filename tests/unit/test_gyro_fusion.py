@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 from conftest import examples
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from odos.calibration import calibrate_gyro
@@ -308,6 +308,8 @@ _steps = st.lists(
 
 @settings(max_examples=60, deadline=None)
 @given(_steps)
+# standing still twice, no wheel noise: the heading's variance came out -5.2e-23 (roundoff)
+@example([(0.00942543693155328, 0.0, 0.0, 0.0, False), (0.03125, 0.0, 0.0, 0.0, False)])
 def test_property_the_covariance_stays_symmetric_and_positive_semidefinite(steps):
     """Whatever the gyro and the wheels say (agreeing, disagreeing, slipping, standing)."""
     f = GyroHeadingFilter(FUSED)
