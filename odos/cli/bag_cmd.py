@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import queue
-import threading
 import time
 from pathlib import Path
 
@@ -120,8 +119,7 @@ def record(args: argparse.Namespace) -> int:
     domain = ros_domain(loaded)
     session = client_session(loaded)
     samples: queue.Queue = queue.Queue()
-    stop = threading.Event()
-    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
+    stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock
     writer = None
     try:
         # callbacks only enqueue; decoding and disk writes happen in this thread
@@ -266,8 +264,7 @@ def play(args: argparse.Namespace) -> int:
         )
     messages = [(remap(k, rules), t, ns, d) for k, t, ns, d in messages]
     session = client_session(load(args))
-    stop = threading.Event()
-    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
+    stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock
     codecs: dict[str, Codec] = {}
     pubs = {}
     latched: dict[str, tuple[bytes, str]] = {}  # transient-local keys: the last payload

@@ -93,13 +93,6 @@ def is_field_spec(text: str) -> bool:
     return ":" in text and not Path(text).exists()
 
 
-def _stop_on_signals() -> threading.Event:
-    """Ctrl-C and SIGTERM end the collection; what was gathered is still written."""
-    stop = threading.Event()
-    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
-    return stop
-
-
 def run(args: argparse.Namespace) -> int:
     specs = [a for a in args.inputs if is_field_spec(a)]
     files = [a for a in args.inputs if a not in specs]
@@ -131,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
 
         return on
 
-    stop = _stop_on_signals()
+    stop = stop_on_signals()  # Ctrl-C and SIGTERM end the collection; what was gathered is written
     subs = [
         session.declare_subscriber(keys.odom, keep("odom")),
         session.declare_subscriber(keys.ground_truth, keep("truth")),
@@ -208,7 +201,7 @@ class FieldSeries:
 def _plot_fields(args, specs: list[str]) -> int:
     loaded = load(args)
     session = client_session(loaded)
-    stop = _stop_on_signals()
+    stop = stop_on_signals()  # Ctrl-C and SIGTERM end the collection; what was gathered is written
     fields = None
     try:
         fields = FieldSeries(session, specs, ros_domain(loaded))

@@ -151,8 +151,7 @@ def run(args: argparse.Namespace) -> int:
         )
     )
     group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)}, clean_env=True)
-    stop = threading.Event()
-    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
+    stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock
     code = 0
     session = None
     children = child_settings(s, endpoint, log_dir)

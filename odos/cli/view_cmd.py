@@ -332,8 +332,7 @@ def run(args: argparse.Namespace) -> int:
 
         return on
 
-    stop = threading.Event()
-    stop_on_signals(stop)  # SIGTERM, SIGINT; the handler itself takes no lock
+    stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock
     skipped = 0
     with client_session(loaded) as session:
         subs = [

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -343,10 +344,13 @@ class GyroHeadingFilter:
         # The window is in stamp order, so each quarter is a run of it: each is summed and
         # judged as soon as it is complete, and the first that does not agree ends the check
         # (most steps: the first quarter; the sums are the same additions in the same order).
+        # (an end marker in quarter _QUARTERS closes the last one)
         sign = 0.0
         q, total, var_sum = 0, 0.0, 0.0
-        for t, innov, _, var, _ in w:
-            i = min(int((t - start) / quarter), _QUARTERS - 1)
+        for i, innov, var in chain(
+            ((min(int((x[0] - start) / quarter), _QUARTERS - 1), x[1], x[3]) for x in w),
+            ((_QUARTERS, 0.0, 0.0),),
+        ):
             while q < i:
                 if q == 0:
                     sign = math.copysign(1.0, total)
@@ -355,12 +359,6 @@ class GyroHeadingFilter:
                 q, total, var_sum = q + 1, 0.0, 0.0
             total += innov
             var_sum += var
-        while q < _QUARTERS:
-            if q == 0:
-                sign = math.copysign(1.0, total)
-            if total * sign <= 0 or total * total <= 9.0 * (var_sum + floor):
-                return step
-            q, total, var_sum = q + 1, 0.0, 0.0
         total = sum(x[1] for x in w)
         jump = -k * total / span  # rad/s of gyro reading: what the bias moved by
         given_back = sum(x[2] for x in w)

@@ -21,9 +21,12 @@ from collections.abc import Iterable
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
-def stop_on_signals(stop: threading.Event, signals: Iterable[int] = STOP_SIGNALS) -> None:
-    """From now on each of ``signals`` sets ``stop`` (from the main thread only, as
-    ``signal.signal`` requires)."""
+def stop_on_signals(
+    stop: threading.Event | None = None, signals: Iterable[int] = STOP_SIGNALS
+) -> threading.Event:
+    """From now on each of ``signals`` sets ``stop`` (a new Event if none is given), which is
+    returned. Call it from the main thread, as ``signal.signal`` requires."""
+    stop = stop if stop is not None else threading.Event()
     read_fd, write_fd = os.pipe()
     os.set_blocking(write_fd, False)  # the handler never waits, not even on a full pipe
 
@@ -39,3 +42,4 @@ def stop_on_signals(stop: threading.Event, signals: Iterable[int] = STOP_SIGNALS
 
     for sig in signals:
         signal.signal(sig, handler)
+    return stop
