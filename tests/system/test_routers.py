@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Callable
+from typing import TypeVar
 
 import msgspec
 import pytest
@@ -18,6 +20,7 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
 
 ROBOTS = ("robot1", "robot2")
 CODEC = Codec(WheelEncoders)
+T = TypeVar("T")
 
 
 def wheels(k: int, robot: int, base: float) -> bytes:
@@ -43,21 +46,33 @@ def routed_publisher(session, key: str, timeout: float = 30.0):
     return pub
 
 
-def drive(endpoint: str, robot: int, ks: range) -> None:
+def drive(endpoint: str, robot: int, ks: range, delivered: Callable[[], T]) -> T:
     """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router),
     sample ``ks[0]`` stamped now: the stamps are taken once the route exists, since however
-    long that took, localisation checks them against its clock."""
+    long that took, localisation checks them against its clock. Returns ``delivered()``, called
+    before the client's session closes: a session closed at once can drop the puts still queued
+    in it (robot2's 30 samples: none arrived, once, at load 5)."""
     key = f"{ROBOTS[robot]}/wheels"
     with client(endpoint) as s:
         pub = routed_publisher(s, key)
         base = time.time() - 0.01 * ks[0]
         for k in ks:
             pub.put(wheels(k, robot, base))
+        return delivered()
 
 
-def odom_bytes(rec: Recorder, robot: int, n: int) -> list[bytes]:
+def wait_odom(rec: Recorder, unit: str, robot: int, n: int) -> list:
+    """A robot's odom samples once ``n`` arrived; short of them, localisation's counters say why."""
+    try:
+        return rec.wait(f"{ROBOTS[robot]}/odom", n, 30)
+    except TimeoutError as exc:  # refused or lost: localisation's counters tell
+        with client(unit) as probe:
+            info = node_info(probe, ROBOTS[robot], "localisation")
+        raise AssertionError(f"{exc}; {ROBOTS[robot]}'s counters: {info['counters']}") from None
+
+
+def without_stamps(got: list) -> list[bytes]:
     """The odom messages but their stamps (each run has its own base time)."""
-    got = rec.wait(f"{ROBOTS[robot]}/odom", n, 30)
     return [msgspec.msgpack.encode({**d, "header": d["header"]["frame_id"]}) for _, d, _ in got]
 
 
@@ -82,9 +97,10 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
         with client(unit) as s:
             group.wait_alive(s, "*", ["localisation"], count=2)
             rec = Recorder(s, "*/odom")
-            for robot in (0, 1):
-                drive(unit, robot, range(n))
-            one = [odom_bytes(rec, robot, n) for robot in (0, 1)]
+            one = [
+                without_stamps(drive(unit, r, range(n), lambda r=r: wait_odom(rec, unit, r, n)))
+                for r in (0, 1)
+            ]
             rec.close()
 
     with service_group(tmp_path / "three") as group:
@@ -93,9 +109,12 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
         with client(unit) as s:
             group.wait_alive(s, "*", ["localisation"], count=2)
             rec = Recorder(s, "*/odom")
-            for robot in (0, 1):
-                drive(robots[robot], robot, range(n))
-            three = [odom_bytes(rec, robot, n) for robot in (0, 1)]
+            three = [
+                without_stamps(
+                    drive(robots[r], r, range(n), lambda r=r: wait_odom(rec, unit, r, n))
+                )
+                for r in (0, 1)
+            ]
             assert three == one  # the same odom, byte for byte, in the same order
 
             # robot1's router dies (kill -9) and comes back on its port
@@ -105,13 +124,7 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             dead.wait(10)
             robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
-            drive(robots[0], 0, range(n, n + 10))
-            try:
-                healed = rec.wait("robot1/odom", n + 10, 30)
-            except TimeoutError as exc:  # refused or lost: localisation's counters tell
-                with client(unit) as probe:
-                    info = node_info(probe, "robot1", "localisation")
-                raise AssertionError(f"{exc}; robot1's counters: {info['counters']}") from None
+            healed = drive(robots[0], 0, range(n, n + 10), lambda: wait_odom(rec, unit, 0, n + 10))
             assert loc.poll() is None  # nothing on the unit was restarted
             # the pose went on from where it was: the samples after the gap extend the same
             # track (x grows), and no sample was integrated twice
