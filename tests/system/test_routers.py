@@ -12,7 +12,15 @@ from typing import TypeVar
 
 import msgspec
 import pytest
-from conftest import Recorder, client, free_port, node_info, service_group, start_router
+from conftest import (
+    Recorder,
+    client,
+    free_port,
+    node_info,
+    service_group,
+    start_router,
+    wait_for,
+)
 
 from schemas import Codec, Header, Time, WheelEncoders
 
@@ -59,6 +67,24 @@ def drive(endpoint: str, robot: int, ks: range, delivered: Callable[[], T]) -> T
         for k in ks:
             pub.put(wheels(k, robot, base))
         return delivered()
+
+
+def drive_until(endpoint: str, robot: int, k0: int, arrived: Callable[[], bool]) -> None:
+    """Publish robot's samples ``k0``, ``k0 + 1``, ... at 100 Hz (sample ``k0`` stamped now) from
+    a client of ``endpoint`` until ``arrived()``, as a robot whose router came back goes on
+    publishing: what it sent while the routes between the routers healed is lost in the
+    network (seen: 10 samples sent once right after the restart, none arrived, at load 5)."""
+    key = f"{ROBOTS[robot]}/wheels"
+    with client(endpoint) as s:
+        pub = routed_publisher(s, key)
+        base = time.time() - 0.01 * k0
+        deadline = time.monotonic() + 30.0
+        k = k0
+        while not arrived():
+            assert time.monotonic() < deadline, f"{key}: no odom of its samples within 30 s"
+            pub.put(wheels(k, robot, base))
+            k += 1
+            time.sleep(0.01)  # the robot's 100 Hz
 
 
 def wait_odom(rec: Recorder, unit: str, robot: int, n: int) -> list:
@@ -124,10 +150,19 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             dead.wait(10)
             robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
-            healed = drive(robots[0], 0, range(n, n + 10), lambda: wait_odom(rec, unit, 0, n + 10))
+            drive_until(robots[0], 0, n, lambda: len(rec.get("robot1/odom")) >= n + 10)
+
+            def one_odom_per_sample_received():
+                got = rec.get("robot1/odom")
+                received = node_info(s, "robot1", "localisation")["counters"]
+                return got if len(got) == received.get("received robot1/wheels") else None
+
+            healed = wait_for(
+                one_odom_per_sample_received, 15, "robot1's odom: one per wheel sample received"
+            )
             assert loc.poll() is None  # nothing on the unit was restarted
             # the pose went on from where it was: the samples after the gap extend the same
             # track (x grows), and no sample was integrated twice
             xs = [d["pose"]["pose"]["position"]["x"] for _, d, _ in healed]
-            assert len(healed) == n + 10 and xs[-1] > xs[n - 1] > 0
+            assert len(healed) >= n + 10 and xs[-1] > xs[n - 1] > 0
             rec.close()
