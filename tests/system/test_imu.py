@@ -241,6 +241,11 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
             "localisation.kr=1e-4",
             "-p",
             "localisation.kl=1e-4",
+            # a wheel sample waits for its gyro up to 2 s of stamps (0.1 by default): a gyro
+            # sample delivered 0.1 s after the wheels at load 10 let one step go on alone live
+            # (5.8e-4 rad from the replay) where the log has it
+            "-p",
+            "localisation.imu_max_delay=2",
         )
         for name in ("encoder_bridge", "localisation"):
             group.start_service(name, "-e", endpoint, *params)
@@ -265,7 +270,11 @@ def test_replay_of_what_the_live_service_received_gives_its_very_poses(tmp_path)
         np.array([sec(d["header"]) for _, d, _ in gyro]),
         np.array([d["angular_velocity"]["z"] for _, d, _ in gyro]),
     )
-    offline = replay(log, LocalisationParameters(imu_fusion="gyro", kr=1e-4, kl=1e-4), imu=imu)
+    offline = replay(
+        log,
+        LocalisationParameters(imu_fusion="gyro", kr=1e-4, kl=1e-4, imu_max_delay=2.0),
+        imu=imu,
+    )
     by_stamp = {
         round(float(s), 9): (x, y, th)
         for s, x, y, th in zip(offline.t, offline.x, offline.y, offline.theta, strict=False)

@@ -285,17 +285,10 @@ def test_view_serves_foxglove_channels_and_messages(pipeline, protocol):
     assert max(len(f) for f in frames[11]) < 2000
 
 
-def _every_command():
-    from odos.cli.main import build_parser, leaf_commands
-
-    return [list(words) for words in leaf_commands(build_parser())] + [["calibrate", "umbmark"]]
-
-
-@pytest.mark.parametrize("command", _every_command(), ids=" ".join)
-def test_every_command_has_help_with_an_example(command):
-    proc = odos_cli(*command, "--help", timeout=30)
-    assert proc.returncode == 0
-    assert "example" in proc.stdout
+def test_help_runs_as_a_user_runs_it():
+    """One command's --help as a process (every command's text: tests/unit/test_cli_inputs.py)."""
+    proc = odos_cli("replay", "--help", timeout=30)
+    assert proc.returncode == 0 and "example" in proc.stdout, proc.stderr
 
 
 def test_bad_arguments_give_one_line_that_says_what_to_do():

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -17,14 +18,14 @@ from odos.cli.main import build_parser, main
 BAD_ENDPOINT = "127.0.0.1:7447"  # without tcp/: the mistake users make
 
 
-def leaf_commands(parser: argparse.ArgumentParser, prefix=()):
+def leaf_parsers(parser: argparse.ArgumentParser, prefix=()):
     """(command words, its parser) for every command that runs."""
     subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
     if not subs:
         yield prefix, parser
         return
     for name, sub in subs[0].choices.items():
-        yield from leaf_commands(sub, (*prefix, name))
+        yield from leaf_parsers(sub, (*prefix, name))
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +62,7 @@ def argv_for(words, parser, value: str, tmp) -> list[str]:
 
 def test_every_command_answers_bad_input_with_one_line(inputs, tmp_path, capsys):
     parser = build_parser()
-    commands = list(leaf_commands(parser))
+    commands = list(leaf_parsers(parser))
     assert len(commands) > 25  # the walk found the commands
     readme = inputs["wrong file type"]
     for words, sub in commands:
@@ -160,3 +161,20 @@ def test_readme_table_and_odos_help_list_every_command_of_the_parser():
     help_text = odos_cli("--help").stdout
     listed = help_text[help_text.index("commands: ") :].split("\n")[0]
     assert [c.strip() for c in listed[len("commands: ") :].split(",")] == commands
+
+
+def _every_command():
+    return [list(words) for words, _ in leaf_parsers(build_parser())] + [["calibrate", "umbmark"]]
+
+
+@pytest.mark.parametrize("command", _every_command(), ids=" ".join)
+def test_every_command_has_help_with_an_example(command, capsys, monkeypatch):
+    """``odos COMMAND --help`` through main() itself, in this process (one process per command
+    cost the suite 10 CPU-s; tests/system/test_tools.py runs one as a process), without the
+    developer's ODOS_* variables (they would show as defaults)."""
+    for name in [k for k in os.environ if k.startswith("ODOS_")]:
+        monkeypatch.delenv(name)
+    with pytest.raises(SystemExit) as stopped:
+        main([*command, "--help"])
+    assert stopped.value.code in (0, None)
+    assert "example" in capsys.readouterr().out
