@@ -197,3 +197,33 @@ def test_every_command_word_is_mapped_to_the_module_that_declares_it():
     assert words(build_parser()) - {"router"} == set(COMMAND_MODULES)
     for command in COMMAND_MODULES:  # each module alone declares its word
         assert command in words(build_parser(command))
+
+
+def test_localisation_and_the_tf_messages_load_no_urdf_parser():
+    """odos.tf's names load on first use: localisation (a quaternion from a yaw) and the TF
+    buffer do not pay for urdfdom-py, lxml and yaml (~50 ms of CPU at each start)."""
+    code = (
+        "import sys\n"
+        "import services.localisation.service\n"
+        "from odos.tf import TfBuffer, quaternion_msg_from_yaw\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'urdf_parser_py', 'lxml', 'yaml'}))"
+    )
+    assert fresh_interpreter_prints(code) == "[]"
+
+
+def test_a_service_runs_numpy_with_one_blas_thread_unless_the_user_says_otherwise():
+    """OpenBLAS's pool (one thread per core, ~0.13 CPU-s at numpy's import) buys nothing for 3x3
+    matrices: every odos process defaults to one thread, and a user's own choice stands."""
+    code = (
+        "import os, services.localisation.service, numpy\n"
+        "print(os.environ.get('OPENBLAS_NUM_THREADS'))"
+    )
+    assert fresh_interpreter_prints(code) == "1"
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "3"},
+    )
+    assert proc.stdout.strip() == "3", proc.stderr
