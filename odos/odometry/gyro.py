@@ -102,7 +102,7 @@ class GyroHeadingFilter:
         self._covered: bool | None = None  # whether the last interval was covered
         self._covered_since = 0.0  # s (wheel stamp) when that began
         self._ever_fused = False
-        self._window: deque = deque()  # (t1, innovation, wheels - applied, variance) per step
+        self._window = _DisagreementWindow()
         self.clock = StreamClock(
             c.clock_tolerance, c.resync_samples, c.time_jump_reset, c.max_gap, name="gyro stamp"
         )
@@ -330,10 +330,10 @@ class GyroHeadingFilter:
         the bias is re-learnt from the disagreement (its variance widened by it) and the heading
         the gyro moved wrongly over the window is given back to the wheels'."""
         c = self.cfg
-        w = self._window
-        w.append((t1, innovation, dtheta_wheels - step.dtheta, var_wheels, dt))
-        while w and t1 - w[0][0] > BIAS_JUMP_WINDOW_S:
-            w.popleft()
+        window = self._window
+        window.append(t1, innovation, dtheta_wheels - step.dtheta, var_wheels, dt)
+        window.drop_older(t1, BIAS_JUMP_WINDOW_S)
+        w = window.entries
         span = t1 - w[0][0] + w[0][4]
         if span < BIAS_JUMP_WINDOW_S * 0.999 or len(w) < 2 * _QUARTERS:
             return step
@@ -341,6 +341,14 @@ class GyroHeadingFilter:
         start = t1 - BIAS_JUMP_WINDOW_S
         floor = 2 * self._quantisation + c.gyro_noise_density**2 * quarter / (k * k)
         floor += self._P[1][1] * quarter * quarter
+        # Four quarters beyond 3 sigma the same way sum to |S| > 3 (sum of their sigmas) >=
+        # 3 sqrt(V + 4 floor) (S, V: the window's innovations and variances). Below half of
+        # that square no quarter check can find a jump: most steps end here, in O(1) (the
+        # running sums' roundoff is far inside the factor 2; a non-finite sum compares False
+        # and the quarters are judged)
+        total = window.innovation_sum
+        if total * total < 4.5 * (window.variance_sum + _QUARTERS * floor):
+            return step
         # The window is in stamp order, so each quarter is a run of it: each is summed and
         # judged as soon as it is complete, and the first that does not agree ends the check
         # (most steps: the first quarter; the sums are the same additions in the same order).
@@ -366,7 +374,7 @@ class GyroHeadingFilter:
         self._P[1][1] += jump * jump
         for i in (0, 2, 3):
             self._P[1][i] = self._P[i][1] = 0.0
-        w.clear()
+        window.clear()
         self.counters["bias re-learnt"] += 1
         return HeadingStep(
             step.dtheta + given_back,
@@ -416,6 +424,45 @@ class GyroHeadingFilter:
         self.b, self.s, self.e = (float(v) for v in state[:3])
         values = [float(v) for v in state[3:]]
         self._P = [values[4 * i : 4 * i + 4] for i in range(4)]
+
+
+class _DisagreementWindow:
+    """The bias-jump check's last BIAS_JUMP_WINDOW_S of fused steps, in stamp order, as
+    (t1, innovation, wheels - applied, variance, dt), with running sums of the innovations and
+    the variances; resummed from the entries every RESUM appends, so their roundoff never
+    builds up (and a non-finite entry stops counting once it has left)."""
+
+    RESUM = 64
+
+    __slots__ = ("entries", "innovation_sum", "variance_sum", "_appends")
+
+    def __init__(self):
+        self.entries: deque = deque()
+        self.clear()
+
+    def clear(self) -> None:
+        self.entries.clear()
+        self.innovation_sum = self.variance_sum = 0.0
+        self._appends = 0
+
+    def append(self, t1: float, innovation: float, given_back: float, variance: float, dt):
+        self.entries.append((t1, innovation, given_back, variance, dt))
+        self._appends += 1
+        if self._appends >= self.RESUM:
+            self._appends = 0
+            self.innovation_sum = sum(x[1] for x in self.entries)
+            self.variance_sum = sum(x[3] for x in self.entries)
+        else:
+            self.innovation_sum += innovation
+            self.variance_sum += variance
+
+    def drop_older(self, t1: float, seconds: float) -> None:
+        """Drop the entries more than ``seconds`` before ``t1``."""
+        entries = self.entries
+        while entries and t1 - entries[0][0] > seconds:
+            _, innovation, _, variance, _ = entries.popleft()
+            self.innovation_sum -= innovation
+            self.variance_sum -= variance
 
 
 class GyroPairing:

@@ -187,3 +187,25 @@ def test_the_simulated_gyro_has_a_bias_step_and_a_clock_of_its_own():
     _, ahead, _, _ = simulate(4.0, gyro_clock_offset=5.0)
     np.testing.assert_allclose(ahead.t - imu.t, 5.0)
     np.testing.assert_array_equal(ahead.gz[imu.t < 2.0], imu.gz[imu.t < 2.0])
+
+
+def test_the_running_sums_only_skip_steps_the_quarter_check_would_pass(monkeypatch):
+    """Most fused steps end the bias-jump check on the window's running sums; with the sums
+    made NaN (every step judged quarter by quarter, as before them) a run with a bias step and
+    slip gives the very same poses, covariances and counters, to the last bit."""
+    from odos.odometry import gyro
+
+    log, imu, _, _ = simulate(60.0, seed=4, slip_rate=0.1)
+    imu = ImuLog(imu.t, imu.gz + np.where(imu.t > 25.0, 0.1, 0.0))
+    fast = replay(log, FUSED, imu=imu)
+
+    def append_without_sums(self, *entry):
+        self.entries.append(entry)
+        self.innovation_sum = self.variance_sum = float("nan")
+
+    monkeypatch.setattr(gyro._DisagreementWindow, "append", append_without_sums)
+    judged = replay(log, FUSED, imu=imu)
+    assert fast.counters["gyro bias re-learnt"] >= 1 and fast.counters["gyro slip rejected"] > 0
+    assert fast.counters == judged.counters
+    for name in ("t", "x", "y", "theta", "cov"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(judged, name))
