@@ -15,7 +15,16 @@ import threading
 import time
 
 import pytest
-from conftest import ROOT, Recorder, client, node_info, odos_cli, start_router, wait_for
+from conftest import (
+    ROOT,
+    SIM_RATE_HZ,
+    Recorder,
+    client,
+    node_info,
+    odos_cli,
+    start_router,
+    wait_for,
+)
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(240)]
 
@@ -194,7 +203,7 @@ def test_tokens_odos_did_not_make_are_ignored_counted_and_never_a_traceback(pipe
             thread = threading.Thread(target=flood, daemon=True)
             thread.start()
             n = len(rec.get("puzzlebot/odom"))
-            rec.wait("puzzlebot/odom", n + 300, timeout=60)  # 3 s of odom under the flood
+            rec.wait("puzzlebot/odom", n + round(3 * SIM_RATE_HZ), timeout=60)  # 3 s of flood
             wait_for(lambda: declared[0] > 200, 60, "the flood did not run")
             stop.set()
             thread.join(10)

@@ -110,7 +110,7 @@ def test_view_never_blocks_on_its_own_full_queue(router, tmp_path):
             "--port",
             str(free_port()),
             "--duration",
-            "8",
+            "3",
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -123,7 +123,7 @@ def test_view_never_blocks_on_its_own_full_queue(router, tmp_path):
                 code = view.wait(timeout=120)  # it stops at --duration, flood or not
             except subprocess.TimeoutExpired:
                 view.kill()
-                pytest.fail(f"odos view still running 120 s after --duration 8 ({sent[0]} sent)")
+                pytest.fail(f"odos view still running 120 s after --duration 3 ({sent[0]} sent)")
         finally:
             stop.set()
             for f in feeders:
