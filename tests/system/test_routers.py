@@ -54,15 +54,34 @@ def routed_publisher(session, key: str, timeout: float = 30.0):
     return pub
 
 
-def drive(endpoint: str, robot: int, ks: range, delivered: Callable[[], T]) -> T:
-    """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router),
-    sample ``ks[0]`` stamped now: the stamps are taken once the route exists, since however
-    long that took, localisation checks them against its clock. Returns ``delivered()``, called
-    before the client's session closes: a session closed at once can drop the puts still queued
-    in it (robot2's 30 samples: none arrived, once, at load 5)."""
+def wait_route(pub, unit: str, robot: int) -> None:
+    """Until localisation on the unit counts a refused probe on ``pub``'s key: the path from
+    this session through every router to the subscriber is up. A matching publisher proves
+    only that its own router knows a subscriber (robot2's 30 samples sent then through its
+    router: none arrived, once at load 4). The probe does not decode: refused, counted, it
+    changes no state."""
+    key = f"{ROBOTS[robot]}/wheels"
+    with client(unit) as probe:
+
+        def refused() -> bool:
+            pub.put(b"\xc1")  # a byte msgpack never uses
+            counters = node_info(probe, ROBOTS[robot], "localisation")["counters"]
+            return any(name.startswith(f"rejected {key}") for name in counters)
+
+        wait_for(refused, 30, f"a refused probe on {key} counted by localisation", every=0.05)
+
+
+def drive(endpoint: str, unit: str, robot: int, ks: range, delivered: Callable[[], T]) -> T:
+    """Publish robot's wheel samples ``ks`` from a client of ``endpoint`` (its own router) once
+    the path to localisation on ``unit`` is proven, sample ``ks[0]`` stamped now: the stamps
+    are taken once the route exists, since however long that took, localisation checks them
+    against its clock. Returns ``delivered()``, called before the client's session closes: a
+    session closed at once can drop the puts still queued in it (robot2's 30 samples: none
+    arrived, once, at load 5)."""
     key = f"{ROBOTS[robot]}/wheels"
     with client(endpoint) as s:
         pub = routed_publisher(s, key)
+        wait_route(pub, unit, robot)
         base = time.time() - 0.01 * ks[0]
         for k in ks:
             pub.put(wheels(k, robot, base))
@@ -124,7 +143,9 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             group.wait_alive(s, "*", ["localisation"], count=2)
             rec = Recorder(s, "*/odom")
             one = [
-                without_stamps(drive(unit, r, range(n), lambda r=r: wait_odom(rec, unit, r, n)))
+                without_stamps(
+                    drive(unit, unit, r, range(n), lambda r=r: wait_odom(rec, unit, r, n))
+                )
                 for r in (0, 1)
             ]
             rec.close()
@@ -137,7 +158,7 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             rec = Recorder(s, "*/odom")
             three = [
                 without_stamps(
-                    drive(robots[r], r, range(n), lambda r=r: wait_odom(rec, unit, r, n))
+                    drive(robots[r], unit, r, range(n), lambda r=r: wait_odom(rec, unit, r, n))
                 )
                 for r in (0, 1)
             ]
