@@ -697,7 +697,7 @@ def integrate_samples(
         u = update(t, cast(a), cast(b))
         if u.status is not Status.REJECTED:  # odo.stamp: t on the reference's clock
             rows.append(
-                (odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov, STATUS_CODE[u.status])
+                (odo.stamp, odo.x, odo.y, odo.theta, odo.v, odo.w, odo.cov6, STATUS_CODE[u.status])
             )
 
     if odo.gyro is None or gyro_samples is None:
@@ -729,9 +729,16 @@ def integrate_samples(
     if not rows:
         return Trajectory.concatenate([], odo.counters)
     cols = list(zip(*rows, strict=False))
+    # the six distinct entries of each step, made 3x3 matrices at once (a matrix a sample
+    # was a fifth of this engine's time)
+    cov = np.ascontiguousarray(np.array(cols[6])[:, _SYMMETRIC_3X3]).reshape(-1, 3, 3)
     return Trajectory(
         *(np.array(c) for c in cols[:6]),
-        np.array(cols[6]),
+        cov,
         np.array(cols[7], dtype=np.uint8),
         odo.counters,
     )
+
+
+#: where each entry of a symmetric 3x3 matrix is in its six (xx, xy, xt, yy, yt, tt)
+_SYMMETRIC_3X3 = [0, 1, 2, 1, 3, 4, 2, 4, 5]
