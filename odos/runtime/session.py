@@ -89,6 +89,16 @@ def _resolve_tls_files(conf: zenoh.Config, folder: str) -> None:
             conf.insert_json5(path, json.dumps(os.path.join(folder, value)))
 
 
+#: Zenoh's runtimes in an odos process: receiving, accepting and the network's own tasks run on
+#: the application runtime's thread, sending keeps its own (a put that waits for room in the
+#: queue never waits on itself). Zenoh's default, a runtime and threads for each, costs a
+#: thread hand-off per message: measured on 2 cores, the suite 357 -> 321 CPU-s, 100 robots in
+#: 4 localisation processes 128 -> 0 samples lost (README, Benchmarks). odos's callbacks never
+#: block (a rule of the project), so one receiving thread is enough. ZENOH_RUNTIME, when a user
+#: sets it, is theirs.
+ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
+
+
 def open_session(
     p: ZenohParameters,
     mode: str | None = None,
@@ -97,6 +107,8 @@ def open_session(
     timestamping: bool = False,
 ) -> zenoh.Session:
     """Open a session; the caller closes it (a Node does so on shutdown)."""
+    # read by Zenoh when it starts its runtimes, at the process's first session
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     return zenoh.open(
         zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
     )

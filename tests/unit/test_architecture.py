@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from conftest import ROOT
 
 
@@ -227,3 +228,28 @@ def test_a_service_runs_numpy_with_one_blas_thread_unless_the_user_says_otherwis
         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "3"},
     )
     assert proc.stdout.strip() == "3", proc.stderr
+
+
+@pytest.mark.timeout(60)
+def test_sessions_share_zenohs_receiving_thread_unless_the_user_sets_zenoh_runtime():
+    """The one session helper hands Zenoh's rx, acc and net runtimes over to the application
+    runtime (one thread hand-off less per message); a user's own ZENOH_RUNTIME stands."""
+    code = (
+        "import os\n"
+        "from odos.config import ZenohParameters\n"
+        "from odos.runtime import open_session\n"
+        "s = open_session(ZenohParameters(), mode='peer', listen=['tcp/127.0.0.1:0'])\n"
+        "print(os.environ.get('ZENOH_RUNTIME'))\n"
+        "s.close()"
+    )
+    assert fresh_interpreter_prints(code) == (
+        "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "ZENOH_RUNTIME": "()"},
+    )
+    assert proc.stdout.strip() == "()", proc.stderr
