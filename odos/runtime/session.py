@@ -99,6 +99,31 @@ def _resolve_tls_files(conf: zenoh.Config, folder: str) -> None:
 ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
 
 
+_RUNTIMES = "app|acc|tx|rx|net"
+_RUNTIME_FIELD = (
+    rf"(?:(?:worker_threads|max_blocking_threads)\s*:\s*\d+|handover\s*:\s*(?:{_RUNTIMES}))"
+)
+_RUNTIME_ENTRY = (
+    rf"(?:{_RUNTIMES})\s*:\s*\(\s*(?:{_RUNTIME_FIELD}(?:\s*,\s*{_RUNTIME_FIELD})*\s*,?)?\s*\)"
+)
+#: what Zenoh's runtime parameters look like (RON): checked before Zenoh reads them, since a
+#: value it cannot parse makes it panic inside zenoh.open (a Rust backtrace, not one line)
+_ZENOH_RUNTIME = re.compile(
+    rf"\s*\(\s*(?:{_RUNTIME_ENTRY}(?:\s*,\s*{_RUNTIME_ENTRY})*\s*,?)?\s*\)\s*"
+)
+
+
+def check_zenoh_runtime(value: str) -> None:
+    """Raise ConfigError unless ``value`` is a ZENOH_RUNTIME Zenoh can read."""
+    if not _ZENOH_RUNTIME.fullmatch(value):
+        raise ConfigError(
+            f"ZENOH_RUNTIME={value[:80]!r} is not a Zenoh runtime configuration: "
+            f"'(NAME: (FIELD: VALUE, ...), ...)', NAME one of app, acc, tx, rx, net, FIELD "
+            f"worker_threads or max_blocking_threads (a number) or handover (a NAME); unset it "
+            f"for odos's default, {ZENOH_RUNTIME}"
+        )
+
+
 def open_session(
     p: ZenohParameters,
     mode: str | None = None,
@@ -108,10 +133,19 @@ def open_session(
 ) -> zenoh.Session:
     """Open a session; the caller closes it (a Node does so on shutdown)."""
     # read by Zenoh when it starts its runtimes, at the process's first session
-    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
-    return zenoh.open(
-        zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
-    )
+    check_zenoh_runtime(os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME))
+    config = zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
+    try:
+        return zenoh.open(config)
+    except BaseException as exc:  # a Rust panic (pyo3's PanicException) is not an Exception
+        if type(exc).__name__ != "PanicException":
+            raise
+        if "RuntimeParam" in str(exc):  # Zenoh could not parse ZENOH_RUNTIME
+            raise ConfigError(
+                f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '')[:80]!r} is not a Zenoh "
+                f"runtime configuration (unset it for odos's default, {ZENOH_RUNTIME})"
+            ) from None
+        raise RuntimeError(f"Zenoh failed: {zenoh_reason(exc)[:300]}") from None
 
 
 def zenoh_reason(exc: Exception) -> str:

@@ -253,3 +253,25 @@ def test_sessions_share_zenohs_receiving_thread_unless_the_user_sets_zenoh_runti
         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "ZENOH_RUNTIME": "()"},
     )
     assert proc.stdout.strip() == "()", proc.stderr
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("value", ["garbage", "(app: (nonsense: 1))", "(rx: (handover: bus))"])
+def test_a_zenoh_runtime_zenoh_cannot_read_is_one_line_naming_it_not_a_panic(value):
+    """Zenoh parses ZENOH_RUNTIME inside zenoh.open and panics on a bad one (a Rust backtrace);
+    odos checks it first: a command and a service stop before any session, with one line."""
+    from conftest import odos_cli
+
+    nodes = odos_cli("nodes", "-e", "tcp/127.0.0.1:9", env={"ZENOH_RUNTIME": value}, timeout=30)
+    router = subprocess.run(
+        [sys.executable, "-m", "services.router", "-l", "tcp/127.0.0.1:0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "ZENOH_RUNTIME": value},
+    )
+    for proc in (nodes, router):
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.count("\n") == 1 and f"ZENOH_RUNTIME={value!r}" in proc.stderr
+        assert "panicked" not in proc.stderr and "Traceback" not in proc.stderr
