@@ -268,8 +268,8 @@ class LocalisationParameters(Section):
         int,
         described(
             "a fleet of namespaces is split into localisation processes of this many robots "
-            "(odos up starts them); 0: chosen from the fleet and the cores (a process per core, "
-            "at least 25 robots each, at most 100: one Python process saturates near 100)",
+            "(odos up starts them); 0: chosen from the fleet and the cores (processes of 25, "
+            "up to four a core, then fuller, at most 100: one Python process saturates near 100)",
             ge=0,
         ),
     ] = 0
@@ -306,16 +306,23 @@ class LocalisationParameters(Section):
         return self.initial_x, self.initial_y, self.initial_yaw
 
 
-#: Fleet processes: fewer, fuller processes cost less CPU per sample (bench.scale, 200 robots on
-#: 2 cores: 80 us at 25 robots per process, 78 at 50, 60 at 100), one per core uses the machine,
-#: and one Python process saturates near 100 robots at 100 Hz.
+#: Fleet processes: one Python thread takes every sample of a process's robots, so with more
+#: robots each sample waits behind more others. 100 robots on 2 cores, one run
+#: (`bench.scale --robots 100 --robots-per-process 25,50 --repeat 2`): 4 processes of 25 p99
+#: 12-26 ms, 2 of 50 p99 115-132 ms, the same CPU per sample (87-94 us), no loss in either; 200
+#: robots: 8 of 25 lost 15 %, 2 of 100 68-82 %. So processes of 25, up to PROCESSES_PER_CORE a
+#: core; a larger fleet fills them up to 100 (one Python process saturates near 100 robots at
+#: 100 Hz), then more processes.
 MIN_ROBOTS_PER_PROCESS = 25
 MAX_ROBOTS_PER_PROCESS = 100
+PROCESSES_PER_CORE = 4
 
 
 def robots_per_process_for(robots: int, cores: int | None = None) -> int:
-    """robots_per_process = 0: a process per core (``cores``, default this machine's), each of
-    at least MIN_ROBOTS_PER_PROCESS and at most MAX_ROBOTS_PER_PROCESS robots."""
+    """robots_per_process = 0: processes of MIN_ROBOTS_PER_PROCESS robots, at most
+    PROCESSES_PER_CORE per core (``cores``, default this machine's), a larger fleet's fuller,
+    each at most MAX_ROBOTS_PER_PROCESS."""
     cores = cores or os.cpu_count() or 1
-    processes = max(1, min(cores, math.ceil(robots / MIN_ROBOTS_PER_PROCESS)))
+    wanted = math.ceil(robots / MIN_ROBOTS_PER_PROCESS)
+    processes = max(1, min(PROCESSES_PER_CORE * cores, wanted))
     return max(1, min(math.ceil(robots / processes), MAX_ROBOTS_PER_PROCESS))

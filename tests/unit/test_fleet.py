@@ -29,11 +29,12 @@ def test_a_range_names_the_fleet_and_is_split_into_processes():
     [
         (10, 2, [10]),  # one process: fewer than 25 robots are not worth two
         (30, 2, [15, 15]),
-        (100, 2, [50, 50]),
-        (200, 2, [100, 100]),  # a process per core
-        (250, 2, [100, 100, 50]),  # none past the 100 where one Python process saturates
+        (100, 2, [25] * 4),  # processes of 25 (p99 12-26 ms; 2 of 50: 115-132 ms)
+        (200, 2, [25] * 8),  # up to four a core
+        (250, 2, [32] * 7 + [26]),  # then fuller
+        (1000, 2, [100] * 10),  # none past the 100 where one Python process saturates
         (200, 8, [25] * 8),
-        (201, 1, [100, 100, 1]),
+        (201, 1, [51, 51, 51, 48]),
     ],
 )
 def test_the_number_of_processes_is_chosen_from_the_fleet_and_the_cores(robots, cores, sizes):
