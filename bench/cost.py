@@ -140,15 +140,11 @@ def measure(
     log_dir = tempfile.mkdtemp(prefix=f"odos-cost-{layout}-")
     env = {"ODOS_LOG_LEVEL": "WARNING", "PYTHONPATH": str(tree)}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    # the baseline runs as it ran: Zenoh's runtimes as that tree left them (this process's
-    # own session set ZENOH_RUNTIME to odos's choice, which its children would inherit)
-    runtime = os.environ.pop("ZENOH_RUNTIME", None) if layout == "baseline" else None
-    try:
-        g = ServiceGroup(log_dir, env=env, cwd=tree, clean_env=True)
-    finally:
-        if runtime is not None:
-            os.environ["ZENOH_RUNTIME"] = runtime
-    with g:
+    with ServiceGroup(log_dir, env=env, cwd=tree, clean_env=True) as g:
+        # the baseline runs as it ran, with Zenoh's runtimes as that tree left them (this
+        # process's own session set odos's choice, which its children would inherit)
+        if layout == "baseline":
+            g.env.pop("ZENOH_RUNTIME", None)
         router = g.start_router(endpoint)
         procs, wanted = start_layout(g, endpoint, layout, n, profile_dir)
         tx_endpoint = endpoint

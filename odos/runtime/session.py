@@ -137,14 +137,9 @@ def open_session(
     config = zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
     try:
         return zenoh.open(config)
-    except BaseException as exc:  # a Rust panic (pyo3's PanicException) is not an Exception
-        if type(exc).__name__ != "PanicException":
+    except BaseException as exc:  # a Rust panic (pyo3's PanicException) is not an Exception:
+        if type(exc).__name__ != "PanicException":  # made one, the callers' one line says it
             raise
-        if "RuntimeParam" in str(exc):  # Zenoh could not parse ZENOH_RUNTIME
-            raise ConfigError(
-                f"ZENOH_RUNTIME={os.environ.get('ZENOH_RUNTIME', '')[:80]!r} is not a Zenoh "
-                f"runtime configuration (unset it for odos's default, {ZENOH_RUNTIME})"
-            ) from None
         raise RuntimeError(f"Zenoh failed: {zenoh_reason(exc)[:300]}") from None
 
 

@@ -116,16 +116,22 @@ def test_a_library_error_is_one_line_from_main(tmp_path, capsys):
     assert err.count("\n") == 1 and "missing.csv" in err, err
 
 
-def fresh_interpreter_prints(code: str) -> str:
-    """What ``code`` prints in a fresh interpreter with only this checkout on its path."""
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
+def fresh_interpreter(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``python ARGS`` with only this checkout on its path and ``env`` as its only extra
+    variables (nothing of the developer's environment)."""
+    return subprocess.run(
+        [sys.executable, *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=60,
-        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), **(env or {})},
     )
+
+
+def fresh_interpreter_prints(code: str, env: dict | None = None) -> str:
+    """What ``code`` prints in a fresh interpreter (see fresh_interpreter)."""
+    proc = fresh_interpreter("-c", code, env=env)
     assert proc.returncode == 0, proc.stderr
     return proc.stdout.strip()
 
@@ -220,14 +226,7 @@ def test_a_service_runs_numpy_with_one_blas_thread_unless_the_user_says_otherwis
         "print(os.environ.get('OPENBLAS_NUM_THREADS'))"
     )
     assert fresh_interpreter_prints(code) == "1"
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "3"},
-    )
-    assert proc.stdout.strip() == "3", proc.stderr
+    assert fresh_interpreter_prints(code, env={"OPENBLAS_NUM_THREADS": "3"}) == "3"
 
 
 @pytest.mark.timeout(60)
@@ -245,14 +244,7 @@ def test_sessions_share_zenohs_receiving_thread_unless_the_user_sets_zenoh_runti
     assert fresh_interpreter_prints(code) == (
         "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "ZENOH_RUNTIME": "()"},
-    )
-    assert proc.stdout.strip() == "()", proc.stderr
+    assert fresh_interpreter_prints(code, env={"ZENOH_RUNTIME": "()"}) == "()"
 
 
 @pytest.mark.timeout(60)
@@ -263,13 +255,8 @@ def test_a_zenoh_runtime_zenoh_cannot_read_is_one_line_naming_it_not_a_panic(val
     from conftest import odos_cli
 
     nodes = odos_cli("nodes", "-e", "tcp/127.0.0.1:9", env={"ZENOH_RUNTIME": value}, timeout=30)
-    router = subprocess.run(
-        [sys.executable, "-m", "services.router", "-l", "tcp/127.0.0.1:0"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=30,
-        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "ZENOH_RUNTIME": value},
+    router = fresh_interpreter(
+        "-m", "services.router", "-l", "tcp/127.0.0.1:0", env={"ZENOH_RUNTIME": value}
     )
     for proc in (nodes, router):
         assert proc.returncode == 2, proc.stderr
