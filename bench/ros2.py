@@ -5,7 +5,9 @@
 - ROS 2 (rmw_zenoh): the robot's two std_msgs/Float32 topics with rmw_zenoh's attachment ->
   localisation (pairs them itself, in-process: the library's subscribe_wheel_speeds) ->
   ``/puzzlebot/odom`` in CDR with attachment (the fixed-layout encoder). The same hops as the
-  native path; encoder_bridge runs beside it, republishing the pairs on puzzlebot/wheels;
+  native path; encoder_bridge runs beside it, republishing the pairs on puzzlebot/wheels
+  (in batches: encoder_bridge.ros2_copy_period). Timed from the pair's first message sent (the
+  headline: it counts the robot's second put) and from its later one;
 - ROS 2 output only: the same run's CDR odom against the MessagePack odom the same localisation
   publishes for the same wheel sample (what turning ros2.format on costs the output side).
 And the CPU cost of one Odometry's CDR encoding against its MessagePack encoding, in-process.
@@ -54,7 +56,7 @@ def _stamp_of_msgpack(raw: bytes) -> int:
 
 
 def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
-    got: dict[str, list[float]] = {"native": [], "ros2": [], "native_out": []}
+    got: dict[str, list[float]] = {"native": [], "ros2": [], "ros2_last": [], "native_out": []}
     with Cluster() as c:
         # the native stack, and the ROS 2 stack under another namespace
         c.service("localisation", "--ns", "native")
@@ -65,6 +67,7 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
             c.wait_alive(rx, "native", ["localisation"])
             c.wait_alive(rx, "puzzlebot", ["localisation", "encoder_bridge"])
             sent: dict[tuple[str, int], int] = {}
+            sent_last: dict[tuple[str, int], int] = {}  # the ROS pair's later message
             lock = threading.Lock()
 
             def receiver(path: str, origin: str, stamp_of):
@@ -75,6 +78,8 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
                         t0 = sent.get(key)
                         if t0 is not None:
                             got[path].append((now - t0) / 1e9)
+                        if path == "ros2" and key in sent_last:
+                            got["ros2_last"].append((now - sent_last[key]) / 1e9)
 
                 return on
 
@@ -110,6 +115,8 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
                 right.put(
                     encode(Float32(data=4.0)), attachment=Attachment(i + 1, t_ns, gid).encode()
                 )
+                with lock:
+                    sent_last[("ros2", t_ns + 1000)] = time.perf_counter_ns()
                 left.put(
                     encode(Float32(data=3.6)),
                     attachment=Attachment(i + 1, t_ns + 1000, gid).encode(),
@@ -148,6 +155,7 @@ def main(argv=None) -> int:
     for name, label, base in (
         ("native", "native: wheels -> localisation -> odom", native),
         ("ros2", "ROS 2: Float32 x2 -> localisation (pairing in-process) -> CDR odom", native),
+        ("ros2_last", "the same, timed from the pair's later (left) message", native),
         ("native_out", "the ROS 2 run's MessagePack odom (same samples)", native_out),
         ("ros2", "the ROS 2 run's CDR odom (same samples)", native_out),
     ):

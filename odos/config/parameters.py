@@ -72,6 +72,17 @@ class EncoderBridgeParameters(SimulationParameters):
         str, _d("a gyro log (CSV t,gz) replayed on {ns}/imu with the wheel log, on its clock")
     ] = ""
     replay_loop: Annotated[bool, _d("restart the log at its end")] = False
+    ros2_copy_period: Annotated[
+        float,
+        _d(
+            "s; with source ros2 localisation pairs the robot's wheel topics itself, and the "
+            "bridge's copy of the pairs on {ns}/wheels (joint_states, the tools) is taken every "
+            "this often, all at once, so it does not take a core from the odometry at each "
+            "sample (bench.ros2); 0: a callback per sample",
+            ge=0.0,
+            le=0.05,
+        ),
+    ] = 0.01
     cmd_vel_timeout: Annotated[
         float, _d("a command older than this is dropped and the built-in path resumes, s", ge=0.0)
     ] = 0.5

@@ -28,12 +28,14 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
         QosProfile,
         bridge_key,
         dds_type_name,
+        encode_attachment,
         endpoint_token,
         gid_of,
         mangle,
         node_token,
         qos_of_topic,
         rmw_zenoh_key,
+        source_timestamp_ns,
     )
 
 __getattr__ = lazy_exports(
@@ -62,12 +64,14 @@ __getattr__ = lazy_exports(
         "QosProfile": "wire",
         "bridge_key": "wire",
         "dds_type_name": "wire",
+        "encode_attachment": "wire",
         "endpoint_token": "wire",
         "gid_of": "wire",
         "mangle": "wire",
         "node_token": "wire",
         "qos_of_topic": "wire",
         "rmw_zenoh_key": "wire",
+        "source_timestamp_ns": "wire",
     },
 )
 
@@ -95,10 +99,12 @@ __all__ = [
     "QosProfile",
     "bridge_key",
     "dds_type_name",
+    "encode_attachment",
     "endpoint_token",
     "gid_of",
     "mangle",
     "node_token",
     "qos_of_topic",
     "rmw_zenoh_key",
+    "source_timestamp_ns",
 ]

@@ -14,7 +14,7 @@ from dataclasses import fields, is_dataclass
 import msgspec
 import numpy as np
 
-from schemas.messages import _Msg
+from schemas.messages import Float32, _Msg
 
 from .cdr_fixed import ENCODERS, decode_float32
 
@@ -163,15 +163,15 @@ def encode_generic(msg: _Msg) -> bytes:
 def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
     """CDR bytes -> a validated schemas Struct (NaN and inf refused like on the native keys,
     except in types whose fields allow them)."""
+    if msg_type is Float32:  # every wheel sample of the robot: its plain case checked here
+        value = decode_float32(payload)
+        if value is not None:
+            return Float32(data=value)
     if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1) or payload[2:4] != b"\0\0":
         raise CdrError(
             f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
             f"(little endian) or 00 00 00 00 ({msg_type.ros_type})"
         )
-    if msg_type.ros_type == "std_msgs/msg/Float32":  # every wheel sample of the robot
-        value = decode_float32(payload)
-        if value is not None:
-            return msg_type(data=value)
     try:
         raw = typestore().deserialize_cdr(payload, msg_type.ros_type)
     except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input

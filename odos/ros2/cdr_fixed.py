@@ -63,25 +63,54 @@ def _header(w: _Writer, header) -> None:
     w.string(header.frame_id)
 
 
+_ODOMETRY_DOUBLES = struct.Struct("<85d")  # pose 7, its covariance 36, twist 6, its covariance 36
+_FRAMES_BLOCKS: dict[tuple[str, str], bytes] = {}  # a robot's odom frames do not change
+
+
+def _odometry_frames(frame_id: str, child_frame_id: str) -> bytes:
+    """The bytes between the stamp and the first double: both strings and the padding, which
+    depend on the two frame ids alone (the stamp ends at offset 8, the doubles start 8-aligned)."""
+    key = (frame_id, child_frame_id)
+    block = _FRAMES_BLOCKS.get(key)
+    if block is None:
+        w = _Writer()
+        w.parts, w.size = [], 8
+        w.string(frame_id)
+        w.string(child_frame_id)
+        w.pad(8)
+        block = w.bytes()
+        if len(_FRAMES_BLOCKS) < 64:
+            _FRAMES_BLOCKS[key] = block
+    return block
+
+
 def encode_odometry(msg) -> bytes:
-    w = _Writer()
-    _header(w, msg.header)
-    w.string(msg.child_frame_id)
+    """Every odom on the ROS 2 wire: one pack of its 85 doubles after the stamp and frames."""
+    header = msg.header
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    t = msg.twist.twist
-    w.doubles((p.x, p.y, p.z, q.x, q.y, q.z, q.w, *msg.pose.covariance))
-    w.doubles(
-        (
-            t.linear.x,
-            t.linear.y,
-            t.linear.z,
-            t.angular.x,
-            t.angular.y,
-            t.angular.z,
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    return (
+        HEADER_LE
+        + _STAMP.pack(header.stamp.sec, header.stamp.nanosec)
+        + _odometry_frames(header.frame_id, msg.child_frame_id)
+        + _ODOMETRY_DOUBLES.pack(
+            p.x,
+            p.y,
+            p.z,
+            q.x,
+            q.y,
+            q.z,
+            q.w,
+            *msg.pose.covariance,
+            lin.x,
+            lin.y,
+            lin.z,
+            ang.x,
+            ang.y,
+            ang.z,
             *msg.twist.covariance,
         )
     )
-    return w.bytes()
 
 
 def encode_tf_message(msg) -> bytes:

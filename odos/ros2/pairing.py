@@ -60,6 +60,8 @@ class WheelPairer:
 
     def take_dropped(self) -> list[str]:
         """The sides ('right', 'left') of the samples dropped unpaired since the last call."""
+        if not self.dropped:  # the usual call: nothing lost, no list made
+            return []
         out, self.dropped = self.dropped, []
         return out
 
@@ -109,6 +111,8 @@ class WheelPairer:
 
     def _closest(self, queue: list[tuple[int, float]], stamp_ns: int) -> int | None:
         best = None
+        if not queue:  # the usual first side of a pair
+            return None
         for i, (t, _) in enumerate(queue):
             d = abs(t - stamp_ns)
             if d <= self.window_ns and (best is None or d < abs(queue[best][0] - stamp_ns)):
@@ -123,6 +127,8 @@ class WheelPairer:
             del self.pending[side][:count]
 
     def _expire(self) -> None:
+        horizon_ns = self.newest_ns - HORIZON_NS
         for side, queue in self.pending.items():
-            old = bisect.bisect_left(queue, (self.newest_ns - HORIZON_NS, -math.inf))
-            self._drop(side, max(old, len(queue) - MAX_PENDING))
+            if queue and (queue[0][0] < horizon_ns or len(queue) > MAX_PENDING):
+                old = bisect.bisect_left(queue, (horizon_ns, -math.inf))
+                self._drop(side, max(old, len(queue) - MAX_PENDING))

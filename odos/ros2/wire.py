@@ -41,12 +41,37 @@ TYPE_HASHES = {
 }
 
 ATTACHMENT_SIZE = 33
-_ATTACHMENT = struct.Struct("<qqB")
+_ATTACHMENT = struct.Struct("<qqB16s")
 GID_SIZE = 16
 
 
 class AttachmentError(ValueError):
     """An rmw_zenoh attachment that is missing or malformed (rmw_zenoh drops such samples)."""
+
+
+def encode_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes) -> bytes:
+    """One sample's 33 bytes, packed in one call (every CDR sample odos puts carries one)."""
+    return _ATTACHMENT.pack(sequence_number, source_timestamp_ns, GID_SIZE, gid)
+
+
+def _checked(raw: bytes | None) -> tuple[int, int, bytes]:
+    if raw is None:
+        raise AttachmentError("attachment: missing (rmw_zenoh puts one on every sample)")
+    if len(raw) != ATTACHMENT_SIZE:
+        raise AttachmentError(f"attachment: {len(raw)} bytes, expected {ATTACHMENT_SIZE}")
+    seq, stamp, gid_len, gid = _ATTACHMENT.unpack(raw)
+    if gid_len != GID_SIZE:
+        raise AttachmentError(f"attachment: GID length byte {gid_len}, expected {GID_SIZE}")
+    if seq < 0 or stamp <= 0:  # rmw_zenoh counts from 1; other peers from 0
+        raise AttachmentError(f"attachment: sequence {seq} / source time {stamp} ns invalid")
+    return seq, stamp, gid
+
+
+def source_timestamp_ns(raw: bytes | None) -> int:
+    """The sender's clock (ns since the UNIX epoch) of a checked attachment, as
+    Attachment.decode(raw).source_timestamp_ns, without building the Attachment (every wheel
+    sample of the robot comes through here)."""
+    return _checked(raw)[1]
 
 
 @dataclass(frozen=True)
@@ -56,20 +81,11 @@ class Attachment:
     gid: bytes
 
     def encode(self) -> bytes:
-        return _ATTACHMENT.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE) + self.gid
+        return encode_attachment(self.sequence_number, self.source_timestamp_ns, self.gid)
 
     @staticmethod
     def decode(raw: bytes | None) -> Attachment:
-        if raw is None:
-            raise AttachmentError("attachment: missing (rmw_zenoh puts one on every sample)")
-        if len(raw) != ATTACHMENT_SIZE:
-            raise AttachmentError(f"attachment: {len(raw)} bytes, expected {ATTACHMENT_SIZE}")
-        seq, stamp, gid_len = _ATTACHMENT.unpack_from(raw)
-        if gid_len != GID_SIZE:
-            raise AttachmentError(f"attachment: GID length byte {gid_len}, expected {GID_SIZE}")
-        if seq < 0 or stamp <= 0:  # rmw_zenoh counts from 1; other peers from 0
-            raise AttachmentError(f"attachment: sequence {seq} / source time {stamp} ns invalid")
-        return Attachment(seq, stamp, bytes(raw[17:]))
+        return Attachment(*_checked(raw))
 
 
 def dds_type_name(ros_type: str) -> str:

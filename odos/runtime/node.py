@@ -169,10 +169,10 @@ class TypedPublisher(Generic[M]):
             self.bus.deliver(self.key, msg, self.source)
         # the listener's flag can lag a subscriber that just appeared (its callback runs on
         # another thread); Zenoh's own status is current, so a "no" is asked again
+        for mirror in self.mirrors:  # with ros2.format on, the ROS topic is what users read
+            mirror.put(msg)
         if self._matching[0] or self._status():
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
-        for mirror in self.mirrors:
-            mirror.put(msg)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
@@ -236,8 +236,11 @@ class LocalBus:
                 self.deliver(key, msg, source_of(sample))
 
         if node.batch_period > 0:  # a fleet's localisation: its thread drains the key
-            node._batched_subscriber(
-                key, profiled_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
+            node.batched_subscriber(
+                key,
+                profiled_callback(on_sample),
+                node.batch_period,
+                allowed_origin=zenoh.Locality.REMOTE,
             )
             return
         self.entities.append(
@@ -310,6 +313,7 @@ class Node:
         #: s; > 0: subscriptions made from now on are batched (see _batched_subscriber)
         self.batch_period = 0.0
         self._batch: list[tuple[str, Callable, Callable]] = []
+        self._batch_period = 0.0
 
     # --- entities ---------------------------------------------------------------------------
 
@@ -388,7 +392,7 @@ class Node:
                 call(handler, arg, key, count=received)
 
         if self.batch_period > 0:
-            self._batched_subscriber(key, profiled_callback(on_sample))
+            self.batched_subscriber(key, profiled_callback(on_sample), self.batch_period)
             return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
@@ -399,23 +403,30 @@ class Node:
     #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
     BATCH_QUEUE = 32
 
-    def _batched_subscriber(self, key: str, on_sample: Callable, **options) -> None:
+    def batched_subscriber(self, key: str, on_sample: Callable, period: float, **options) -> None:
         """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
         task); one thread of this node takes every queued sample of every batched key each
-        batch_period, one after the other. In a fleet process the Python of consecutive samples
-        then runs warm instead of one cold wake-up per sample (bench.scale --compare-batching:
-        less CPU per sample), for at most batch_period more latency. Samples of one key keep
-        their order."""
+        ``period`` (s), one after the other. In a fleet process the Python of consecutive
+        samples then runs warm instead of one cold wake-up per sample (bench.scale
+        --compare-batching: less CPU per sample), for at most ``period`` more latency; a copy
+        off the critical path (encoder_bridge's of the robot's wheel pairs) runs at other
+        moments than the odometry. Samples of one key keep their order. One period per node."""
+        if self._batch and period != self._batch_period:
+            raise ValueError(
+                f"{key}: batched every {period:g} s, but this node drains every "
+                f"{self._batch_period:g} s"
+            )
         sub = self.session.declare_subscriber(
             key, zenoh.handlers.FifoChannel(self.BATCH_QUEUE), **options
         )
         self._entities.append(sub)
         if not self._batch:
+            self._batch_period = period
             threading.Thread(target=self._drain_batches, name="batches", daemon=True).start()
         self._batch.append((key, sub.try_recv, on_sample))
 
     def _drain_batches(self) -> None:
-        period = self.batch_period
+        period = self._batch_period
         due = time.monotonic()
         while not self.stop_event.is_set():
             due += period

@@ -25,7 +25,6 @@ from schemas.messages import _Msg
 
 from ..config import Settings
 from ..ros2 import (
-    Attachment,
     AttachmentError,
     CdrError,
     RosTopic,
@@ -33,12 +32,14 @@ from ..ros2 import (
     decode,
     domain_id,
     encode,
+    encode_attachment,
     endpoint_token,
     gid_of,
     node_token,
     output_namespace,
     rmw_zenoh_key,
     ros2_topics,
+    source_timestamp_ns,
 )
 
 #: rmw_zenoh_cpp's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (s) for RELIABLE + TRANSIENT_LOCAL.
@@ -75,6 +76,7 @@ class Ros2Publisher:
                 self.key, congestion_control=zenoh.CongestionControl.DROP, reliability=reliability
             )
         link.entities.append(self._pub)
+        self._volatile = not topic.qos.transient_local
         if link.format == "bridge":  # its keys carry no type and it declares no token: odos
             link.node.endpoints["publishes"][self.key] = topic.ros_type  # topic list reads it here
         self.gid = b""
@@ -85,11 +87,13 @@ class Ros2Publisher:
             link.declare_token(token)
 
     def put(self, msg: _Msg) -> None:
+        if self._volatile and not self._pub.matching_status.matching:
+            return  # nobody on the ROS side reads it now: no CDR built (a latched one always)
         payload = encode(msg)
         if self.gid:
             self._pub.put(
                 payload,
-                attachment=Attachment(next(self._sequence), time.time_ns(), self.gid).encode(),
+                attachment=encode_attachment(next(self._sequence), time.time_ns(), self.gid),
             )
         else:
             self._pub.put(payload)
@@ -142,21 +146,29 @@ class Ros2Link:
         return Ros2Publisher(self, topic)
 
     def subscribe(
-        self, topic: RosTopic, msg_type: type[_Msg], handler: Callable[[_Msg, int], None]
+        self,
+        topic: RosTopic,
+        msg_type: type[_Msg],
+        handler: Callable[[_Msg, int], None],
+        batch_period: float = 0.0,
     ) -> None:
         """``handler(msg, stamp_ns)``: the stamp is the sender's clock where the format carries
         one (rmw_zenoh's attachment; the sample's Zenoh timestamp through a bridge with
         timestamping on) and the receipt time otherwise. Bad samples are rejected, counted
-        and logged by the node under the topic's name; they never reach the handler."""
+        and logged by the node under the topic's name; they never reach the handler.
+        ``batch_period`` > 0: taken in batches every that many seconds (Node.batched_subscriber)."""
         node = self.node
         rmw = self.format == "rmw_zenoh"
         received = f"received {topic.name}"
 
+        def deliver(arg: tuple[_Msg, int]) -> None:
+            handler(*arg)
+
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 if rmw:
-                    raw = sample.attachment.to_bytes() if sample.attachment is not None else None
-                    stamp_ns = Attachment.decode(raw).source_timestamp_ns
+                    raw = sample.attachment
+                    stamp_ns = source_timestamp_ns(None if raw is None else raw.to_bytes())
                 elif sample.timestamp is not None:
                     stamp_ns = sample.timestamp.get_time_as_ntp64().as_nanos()
                 else:
@@ -165,21 +177,27 @@ class Ros2Link:
             except (AttachmentError, CdrError) as exc:
                 node.reject(topic.name, str(exc))
                 return
-            node.call_handler(lambda m: handler(m, stamp_ns), msg, topic.name, count=received)
+            node.call_handler(deliver, (msg, stamp_ns), topic.name, count=received)
 
-        self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
+        if batch_period > 0:
+            node.batched_subscriber(self.key(topic), on_sample, batch_period)
+        else:
+            self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
         if not rmw:  # rmw_zenoh's token below says it; a bridge key carries no type
             node.endpoints["subscribes"][self.key(topic)] = topic.ros_type
         if rmw:
             self.declare_token(self.endpoint_token("MS", topic))
 
 
-def subscribe_wheel_speeds(node, settings: Settings, on_wheels: Callable) -> None:
+def subscribe_wheel_speeds(
+    node, settings: Settings, on_wheels: Callable, batch_period: float = 0.0
+) -> None:
     """The robot's wheel speed topics (std_msgs/Float32, rad/s, one per wheel) paired by stamp
     (odos.ros2.WheelPairer) into WheelEncoders handed to ``on_wheels``: what encoder_bridge
     republishes on {ns}/wheels, and what localisation integrates directly when the wheels come
     from ROS 2 (no process hop between the robot's topics and the odometry). Refused and
-    unpaired samples are counted and logged by ``node`` under the topic's name."""
+    unpaired samples are counted and logged by ``node`` under the topic's name.
+    ``batch_period`` > 0: the samples are taken in batches every that many seconds."""
     from schemas import Float32, Header, Time, WheelEncoders
 
     from ..ros2 import PairingError, WheelPairer
@@ -217,5 +235,5 @@ def subscribe_wheel_speeds(node, settings: Settings, on_wheels: Callable) -> Non
 
         return handler
 
-    link.subscribe(topics.right_wheel, Float32, on_speed("right"))
-    link.subscribe(topics.left_wheel, Float32, on_speed("left"))
+    link.subscribe(topics.right_wheel, Float32, on_speed("right"), batch_period)
+    link.subscribe(topics.left_wheel, Float32, on_speed("left"), batch_period)

@@ -290,7 +290,7 @@ def bridge_ros2_wheels(node: Node, wheels) -> None:
         wheels.put(msg)
         node.count("published")
 
-    subscribe_wheel_speeds(node, s, publish)
+    subscribe_wheel_speeds(node, s, publish, s.encoder_bridge.ros2_copy_period)
     topics = ros2.topics
     cmd_vel = ros2.publisher(topics.cmd_vel)
     node.subscribe(node.keys.cmd_vel, Twist, cmd_vel.put)

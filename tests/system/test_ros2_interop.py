@@ -25,6 +25,7 @@ from conftest import (
     node_info,
     service_group,
     start_router,
+    wait_counters,
     wait_for,
 )
 from rosbags.typesys import Stores, get_typestore
@@ -333,6 +334,8 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         put("right", 4.0, t0 + 30_000_000)  # ... and the next right finds no partner either
         put("left", 4.0, t0 + 30_001_000)  # a good pair
         odom.wait_all(2)
+        # encoder_bridge takes its copy in batches (ros2_copy_period): this stage first
+        wait_counters(peer, "puzzlebot", "encoder_bridge", lambda c: c["published"] >= 2)
         put("right", 4.0, t0 + 5_000_000)  # stamps going backwards
         put("left", 4.0, t0 + 5_001_000)
         wait_for(lambda: rejected() >= len(bad) + 3, what="backwards stamps counted")
@@ -436,7 +439,9 @@ def test_one_wheel_pair_stamped_a_day_ahead_does_not_lock_odom(tmp_path):
         assert last.header.stamp.sec * 10**9 + last.header.stamp.nanosec == pytest.approx(
             genuine[-1][0], abs=1000
         )
-        counters = node_info(peer, "puzzlebot", "encoder_bridge")["counters"]
+        counters = wait_counters(  # its copy of the pairs comes in batches (ros2_copy_period)
+            peer, "puzzlebot", "encoder_bridge", lambda c: c["published"] >= len(genuine)
+        )
         assert counters["published"] == len(genuine)
         off = {k: v for k, v in counters.items() if "off the stream's clock" in k}
         assert list(off.values()) == [1, 1], counters  # the right and the left of that pair

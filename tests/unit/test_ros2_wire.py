@@ -28,11 +28,13 @@ from odos.ros2 import (
     dds_type_name,
     decode,
     encode,
+    encode_attachment,
     endpoint_token,
     gid_of,
     node_token,
     rmw_zenoh_key,
     ros2_topics,
+    source_timestamp_ns,
 )
 from schemas import Float32, Header, Odometry, Point, Pose, PoseWithCovariance, Time
 
@@ -128,6 +130,10 @@ def test_attachment_layout_and_refusals():
     ]:
         with pytest.raises(AttachmentError, match=reason):
             Attachment.decode(bad)
+        with pytest.raises(AttachmentError, match=reason):  # the receive path's own check
+            source_timestamp_ns(bad)
+    assert source_timestamp_ns(raw) == 1_700_000_000_123_456_789
+    assert encode_attachment(3, 1_700_000_000_123_456_789, bytes(range(16))) == raw
 
 
 def test_cdr_round_trip_equals_rosbags_and_bad_bytes_are_refused():
