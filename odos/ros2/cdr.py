@@ -169,7 +169,7 @@ def decode(payload: bytes, msg_type: type[_Msg]) -> _Msg:
             return Float32(data=value)
     if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1) or payload[2:4] != b"\0\0":
         raise CdrError(
-            f"CDR header {payload[:4].hex() or 'empty'}: expected 00 01 00 00 "
+            f"CDR header: {payload[:4].hex() or 'empty'}, expected 00 01 00 00 "
             f"(little endian) or 00 00 00 00 ({msg_type.ros_type})"
         )
     try:
@@ -191,7 +191,7 @@ def decode_data(payload: bytes, ros_type: str) -> dict:
     if ros_type not in store.types:
         raise CdrError(f"{ros_type}: no ROS 2 definition of this type")
     if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1):
-        raise CdrError(f"CDR header {payload[:4].hex() or 'empty'}: not CDR ({ros_type})")
+        raise CdrError(f"CDR header: {payload[:4].hex() or 'empty'}, not CDR ({ros_type})")
     try:
         return from_ros(store.deserialize_cdr(payload, ros_type))
     except Exception as exc:  # rosbags raises struct.error, IndexError, ... on short input

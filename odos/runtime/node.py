@@ -105,7 +105,19 @@ def reason_kind(reason: str) -> str:
     'nav_msgs/msg/Odometry', 'gap of 0.7 s' becomes 'gap of N s'. Counters and the log limiter
     group by it, so a flood of different values still makes one reason."""
     head = reason.split(":")[0] if ":" in reason[:80] else reason
-    return re.sub(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])", "N", head)[:80]
+    head = _HEX.sub("X", head)  # bytes shown in hex ('CDR header 517c5d90') are values too
+    return _NUMBER.sub("N", head)[:80]
+
+
+_HEX = re.compile(
+    r"(?<![A-Za-z_\d])(?=[0-9a-fA-F]*\d)(?=[0-9a-fA-F]*[a-fA-F])[0-9a-fA-F]{4,}(?![\w])"
+)
+_NUMBER = re.compile(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])")
+
+#: Distinct refusal counters a node keeps (``rejected <key>: <kind>``); any further kind is
+#: counted as ``other reasons``: a stranger's bytes cannot grow the counters, the info reply or
+#: the log without bound, whatever text a reason carries.
+MAX_REFUSAL_KINDS = 256
 
 
 #: Streaming outputs (odom, tf, joint_states, wheels, imu, ground_truth) are published from Zenoh
@@ -288,6 +300,7 @@ class Node:
         self.started = time.time()
         self._warned: dict[str, list] = {}
         self._refusal_names: dict[tuple[str, type], tuple[str, str]] = {}
+        self._refusal_kinds: set[str] = set()
         self._busy_since: float | None = None
         self.endpoints: dict[str, dict[str, str]] = {
             "publishes": {},
@@ -579,9 +592,20 @@ class Node:
         LOG_INTERVAL_S with the count since. Values are cut to a few dozen characters."""
         kind = reason_kind(reason)
         with self.lock:  # also called from Zenoh threads outside any handler
+            counter, limited = self._refusal_kind(key, kind)
             self.counters["rejected"] += 1
-            self.counters[f"rejected {key}: {kind}"] += 1
-            self.warn_limited(f"{key} {kind}", f"rejected input on {key}: {shorten(reason, 300)}")
+            self.counters[counter] += 1
+            self._warn_limited(limited, f"rejected input on {key}: {shorten(reason, 300)}")
+
+    def _refusal_kind(self, key: str, kind: str) -> tuple[str, str]:
+        """The counter and the log limiter's reason of a refusal (under the node's lock):
+        ``rejected <key>: <kind>``, or ``... other reasons`` once MAX_REFUSAL_KINDS are known."""
+        counter = f"rejected {key}: {kind}"
+        if counter not in self._refusal_kinds:
+            if len(self._refusal_kinds) >= MAX_REFUSAL_KINDS:
+                return f"rejected {key}: other reasons", f"{key} other reasons"
+            self._refusal_kinds.add(counter)
+        return counter, f"{key} {kind}"
 
     def refuse(self, key: str, codec: Codec, payload: bytes) -> None:
         """Reject ``payload``, which ``codec`` cannot decode, exactly as ``reject`` would with
@@ -592,7 +616,8 @@ class Node:
         names = self._refusal_names.get((key, codec.msg_type))
         if names is None:
             kind = reason_kind(f"{codec.msg_type.ros_type}: ")
-            names = (f"rejected {key}: {kind}", f"{key} {kind}")
+            with self.lock:
+                names = self._refusal_kind(key, kind)
             if len(self._refusal_names) > 1024:  # keys are bounded too (a stranger picks them)
                 self._refusal_names.clear()
             self._refusal_names[(key, codec.msg_type)] = names
@@ -633,8 +658,9 @@ class Node:
         if now - seen[0] >= LOG_INTERVAL_S:
             self.log.warning("%s (%d more like it in %.0f s)", text, seen[1], now - seen[0])
             self._warned[reason] = [now, 0]
-        if len(self._warned) > 1024:  # reasons are bounded too (a stranger picks the keys)
-            self._warned.clear()
+        if len(self._warned) > 1024:  # reasons are bounded too (a stranger picks the keys):
+            # forget the quiet ones only, so a reason still flooding keeps its limit
+            self._warned = {r: v for r, v in self._warned.items() if now - v[0] < LOG_INTERVAL_S}
 
     def info(self) -> NodeInfo:
         busy = self._busy_since

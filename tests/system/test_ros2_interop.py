@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import random
 import struct
 import time
 
@@ -353,7 +354,7 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         }
         assert by_reason == {
             "/VelocityEncR: attachment": 2,  # missing, then malformed
-            "/VelocityEncR: CDR header N": 1,
+            "/VelocityEncR: CDR header": 1,
             "/VelocityEncR: not a std_msgs/msg/Float32 in CDR (N bytes": 1,
             "/VelocityEncR: non-finite speed": 1,
             "/VelocityEncR: unpaired right sample": 1,
@@ -363,7 +364,7 @@ def test_bad_ros_input_is_counted_and_never_half_integrated(tmp_path):
         log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
         for reason in (
             "attachment: missing",
-            "CDR header 07070000",
+            "CDR header: 07070000",
             "not a std_msgs/msg/Float32 in CDR",
             "non-finite speed: right wheel",
             "unpaired right sample",
@@ -447,3 +448,32 @@ def test_one_wheel_pair_stamped_a_day_ahead_does_not_lock_odom(tmp_path):
         assert list(off.values()) == [1, 1], counters  # the right and the left of that pair
         log = group.log(next(p for n, p in group.procs if n == "encoder_bridge"))
         assert "off the stream's clock" in log and "Traceback" not in log
+
+
+def test_random_bytes_on_a_wheel_topic_are_one_counter_and_one_log_line(tmp_path):
+    """Eight random bytes a sample with a valid attachment (the soak's finding): each refusal
+    named its bytes in its kind ('CDR header 517c5d90'), so 50,000 of them made 44,000 counters,
+    a 2 MB info reply and a log line each. Now one counter, one line, and odom never moved."""
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Recorder(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"), decode=False)
+        pub = peer.declare_publisher(
+            rmw_key("/VelocityEncR", "std_msgs/msg/Float32"),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        wait_for(lambda: pub.matching_status.matching, what="matching")
+        rng = random.Random(7)
+        gid, t0, n = os.urandom(16), time.time_ns(), 2000
+        for i in range(n):  # a first byte other than 0: never a CDR header
+            payload = bytes([rng.randrange(1, 256)]) + rng.randbytes(7)
+            pub.put(payload, attachment=SdkAttachment(i + 1, t0 + i * 1000, gid).to_bytes())
+        counters = wait_counters(
+            peer, "puzzlebot", "localisation", lambda c: c.get("rejected", 0) >= n
+        )
+        kinds = sorted(k for k in counters if k.startswith("rejected /VelocityEncR"))
+        assert kinds == ["rejected /VelocityEncR: CDR header"], kinds[:5]
+        assert counters["rejected /VelocityEncR: CDR header"] == n
+        log = group.log(next(p for name, p in group.procs if name == "localisation"))
+        assert log.count("rejected input on /VelocityEncR") == 1, log[-2000:]
+        assert "Traceback" not in log and not odom.items

@@ -461,3 +461,37 @@ def flood_dropping(session, stop: threading.Event, sent: list) -> None:
         pub.put(payload)
         sent[0] += 1
         time.sleep(0.002)
+
+
+def test_refusal_kinds_are_bounded_and_a_flooding_reason_keeps_its_limit(caplog):
+    """A stranger's texts cannot grow a node's counters, info reply or log without bound: past
+    MAX_REFUSAL_KINDS kinds every new one is counted as 'other reasons', and forgetting quiet
+    reasons (more than 1,024 held) never lets a still-flooding one log at every message."""
+    import odos.runtime.node as node_module
+
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("kinds", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    try:
+        words = [
+            "".join("ghijklmnopqrstuvwxyz"[(i // 20**k) % 20] for k in range(3)) for i in range(400)
+        ]
+        with caplog.at_level("WARNING", logger="odos.kinds"):
+            for word in words:
+                node.reject("robot/wheels", f"kind {word}: a value")
+            for _ in range(100):  # the first kind again and again: held back by the limiter
+                node.reject("robot/wheels", f"kind {words[0]}: a value")
+        kinds = {k for k in node.counters if k.startswith("rejected robot/wheels: ")}
+        assert len(kinds) == node_module.MAX_REFUSAL_KINDS + 1
+        other = len(words) - node_module.MAX_REFUSAL_KINDS
+        assert node.counters["rejected robot/wheels: other reasons"] == other
+        assert node.counters["rejected"] == len(words) + 100
+        lines = [r.getMessage() for r in caplog.records if "rejected input" in r.getMessage()]
+        assert len(lines) == node_module.MAX_REFUSAL_KINDS + 1  # one each, one for the rest
+        for i in range(1100):  # more than 1,024 limited reasons: the quiet ones are forgotten
+            node.warn_limited(f"quiet {i}", "a warning")
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="odos.kinds"):
+            node.reject("robot/wheels", f"kind {words[0]}: a value")
+        assert not caplog.records  # still within its interval: held back, not logged again
+    finally:
+        node.close()

@@ -152,7 +152,7 @@ def test_cdr_round_trip_equals_rosbags_and_bad_bytes_are_refused():
     assert decode(bytes(STORE.serialize_cdr(theirs, "nav_msgs/msg/Odometry")), Odometry) == odom
     big_endian = bytes(STORE.serialize_cdr(theirs, "nav_msgs/msg/Odometry", little_endian=False))
     assert big_endian[:4] == b"\x00\x00\x00\x00" and decode(big_endian, Odometry) == odom
-    with pytest.raises(CdrError, match="CDR header 01020304"):
+    with pytest.raises(CdrError, match="CDR header: 01020304"):
         decode(b"\x01\x02\x03\x04" + raw[4:], Odometry)
     with pytest.raises(CdrError, match="not a nav_msgs/msg/Odometry"):
         decode(raw[:40], Odometry)
