@@ -217,11 +217,13 @@ def odos_cli(
     input: str | None = None,
     env: dict | None = None,
     unset: tuple[str, ...] = (),
+    cwd: Path | None = None,
 ) -> subprocess.CompletedProcess:
-    """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured)."""
+    """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured); in
+    ``cwd``, as the installed ``odos`` command runs there (nothing in that folder imported)."""
     return subprocess.run(
-        [sys.executable, "-m", "odos.cli", *args],
-        cwd=ROOT,
+        [sys.executable, *(["-P"] if cwd else []), "-m", "odos.cli", *args],
+        cwd=cwd or ROOT,
         capture_output=True,
         text=True,
         timeout=timeout,

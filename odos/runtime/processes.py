@@ -128,6 +128,8 @@ def port_in_use(endpoint: str) -> bool:
 
 #: ServiceGroup puts its pid here; a child that finds it asks the kernel for SIGTERM when that
 #: parent dies (see die_with_parent).
+#: Where this process's odos, services and schemas come from (a checkout, or site-packages).
+CODE_ROOT = str(Path(__file__).resolve().parents[2])
 PARENT_ENV = "ODOS_PARENT_PID"
 
 #: A warm spare (ServiceGroup.keep_spare) finds this set: it starts, imports and checks its
@@ -196,6 +198,10 @@ class ServiceGroup:
             if not (clean_env and k.startswith("ODOS_") and k != "ODOS_LOG_LEVEL")
         }
         self.env = {**base, **(env or {})}
+        if cwd is None:
+            self.env["PYTHONPATH"] = os.pathsep.join(
+                p for p in (CODE_ROOT, self.env.get("PYTHONPATH", "")) if p
+            )
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.logs: dict[int, Path] = {}
@@ -232,9 +238,14 @@ class ServiceGroup:
     def _launch(self, name: str, args: list[str], env, standby: bool = False):
         log = self.log_dir / f"{name}-{next(self._started)}.log"
         extra = {STANDBY_ENV: "1"} if standby else {}
+        # in the user's own directory (cwd None) nothing there may shadow odos (a checkout
+        # named odos beside them made every child import that folder): -P, and the code this
+        # process runs first on the path; a given cwd (a tree, the tests' root) is imported
+        # from, as before
+        safe = ["-P"] if self.cwd is None else []
         with open(log, "wb") as fh:
             proc = subprocess.Popen(
-                [sys.executable, *args],
+                [sys.executable, *safe, *args],
                 stdout=fh,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.PIPE if standby else subprocess.DEVNULL,

@@ -91,6 +91,22 @@ def test_up_shows_the_live_pose_and_stops_cleanly(tmp_path):
     assert odos_children(log_dir) == []
 
 
+def test_up_beside_a_checkout_named_odos_runs_its_own_code(tmp_path):
+    """`odos up` in the folder that holds the clone (a folder named odos, as `git clone` makes
+    it): its children imported that folder as the odos package and the router died with an
+    ImportError traceback (the soak's finding). Now they import the code odos up runs."""
+    (tmp_path / "odos").mkdir()
+    (tmp_path / "services").mkdir()
+    port = free_port()
+    log_dir = tmp_path / "logs"
+    args = ("up", "-l", f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir), "--duration", "3")
+    proc = odos_cli(*args, cwd=tmp_path, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr
+    assert [line for line in proc.stdout.splitlines() if line.startswith("x ")], proc.stdout
+    assert "stopped (clean)" in proc.stdout
+
+
 def test_up_exits_non_zero_when_a_service_dies(tmp_path):
     proc, log_dir = run_up(
         tmp_path, "--duration", "20", "-p", "joint_states.right_wheel_joint=no_such_joint"
