@@ -13,7 +13,11 @@ samples have to beat, so no single stamp moves a stream's clock far:
   ``jump_ahead`` ahead of it): refused, unless ``resync_samples`` consecutive refused samples
   agree with each other (stamps increasing, within ``max_gap`` of each other, the same offset
   from the receipt time): that is a restarted source or a new clock, and the stream
-  resynchronises to it (the caller takes the last of them as its new reference).
+  resynchronises to it (the caller takes the last of them as its new reference). With receipt
+  times the run must also last: at least MIN_RESYNC_SPAN_S and two of the stream's own sample
+  intervals, with no genuine sample between (each one ends the run). A burst from a second
+  publisher, a dozen samples in a few milliseconds while the genuine stream goes on, is then
+  refused whole instead of taking the stream over.
 
 :meth:`StreamClock.check` says what a stamp means and takes an ok one as the stream's last. A
 caller with rules of its own between the clock and acceptance (WheelOdometry: min_dt, max_gap,
@@ -38,6 +42,13 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: the tolerance's edge moves the offset by 1 % of clock_tolerance only, so no run of stray
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
+
+#: s; the shortest receipt time a run of candidates must span before it is a new stream (and
+#: two of the stream's own sample intervals, whichever is longer; see the module's docstring)
+MIN_RESYNC_SPAN_S = 0.02
+
+#: how fast the stream's sample interval (receipt time) is learnt from its accepted samples
+INTERVAL_GAIN = 0.05
 
 #: why a candidate was refused: ``OFF_CLOCK`` (its offset from the receipt time), the others
 #: compare its stamp with the stream's last (the stamps of the run are comparable with it)
@@ -96,6 +107,8 @@ class StreamClock:
     def reset(self) -> None:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
+        self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
+        self._last_received: float | None = None
         self._candidates: list[tuple[float, float | None, Any]] = []
 
     def check(self, t: float, received: float | None = None) -> Verdict:
@@ -144,6 +157,11 @@ class StreamClock:
                     payload,
                     "jump ahead",
                 )
+        if received is not None:  # a genuine sample: the stream's own interval
+            last = self._last_received
+            if last is not None and 0.0 < received - last <= self.max_gap:
+                self.interval += INTERVAL_GAIN * (received - last - self.interval)
+            self._last_received = received
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
     def accept(self, t: float) -> None:
@@ -177,7 +195,7 @@ class StreamClock:
             c.append((t, offset, payload))
         else:
             c[:] = [(t, offset, payload)]
-        if len(c) < self.resync_samples:
+        if len(c) < self.resync_samples or not self._run_lasts(c):
             return self._refuse(reason, "clock jump")
         first = (c[0][0], c[0][2])
         c.clear()
@@ -185,6 +203,14 @@ class StreamClock:
         if offset is not None:
             self.offset = offset
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)
+
+    def _run_lasts(self, run: list[tuple[float, float | None, Any]]) -> bool:
+        """Whether the run's receipt times span MIN_RESYNC_SPAN_S and two sample intervals
+        (always, without receipt times: the stamps alone judge a log)."""
+        (t0, offset0, _), (t1, offset1, _) = run[0], run[-1]
+        if offset0 is None or offset1 is None:
+            return True
+        return (t1 - offset1) - (t0 - offset0) >= max(MIN_RESYNC_SPAN_S, 2.0 * self.interval)
 
     def _refuse(self, reason: str, kind: str) -> Verdict:
         self.counters[kind] += 1

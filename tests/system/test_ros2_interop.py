@@ -477,3 +477,51 @@ def test_random_bytes_on_a_wheel_topic_are_one_counter_and_one_log_line(tmp_path
         log = group.log(next(p for name, p in group.procs if name == "localisation"))
         assert log.count("rejected input on /VelocityEncR") == 1, log[-2000:]
         assert "Traceback" not in log and not odom.items
+
+
+def test_a_burst_from_a_second_publisher_a_day_ahead_never_takes_the_stream_over(tmp_path):
+    """The soak's finding: while the robot streamed at 50 Hz, a second publisher (its own gid)
+    sent 12 consistent pairs stamped a day ahead, 0.5 ms apart; five in a row looked like a
+    restarted robot, localisation resynchronised to them and published odom a day ahead with
+    their speeds. A run must now also last (two of the stream's intervals, 20 ms at least) with
+    no genuine sample between: the burst is refused whole, odom stays the robot's."""
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    with group, client(endpoint) as peer, client(endpoint) as stranger:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Recorder(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"), decode=False)
+        topics = (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))
+        keys = {s: rmw_key(t, "std_msgs/msg/Float32") for s, t in topics}
+        robot = {s: peer.declare_publisher(k) for s, k in keys.items()}
+        fake = {s: stranger.declare_publisher(k) for s, k in keys.items()}
+        everyone = [*robot.values(), *fake.values()]
+        wait_for(lambda: all(p.matching_status.matching for p in everyone), what="matching")
+        seq = iter(range(1, 10_000))
+        robot_gid, fake_gid = os.urandom(16), os.urandom(16)
+
+        def put_pair(pubs, gid, t_ns, wr, wl):
+            for side, speed, t in (("right", wr, t_ns), ("left", wl, t_ns + 1000)):
+                att = SdkAttachment(next(seq), t, gid).to_bytes()
+                pubs[side].put(cdr("std_msgs/msg/Float32", data=speed), attachment=att)
+
+        t0 = time.time_ns()
+        genuine = []
+        for k in range(40):
+            t = t0 + k * 20_000_000
+            time.sleep(max(0.0, (t - time.time_ns()) / 1e9))
+            put_pair(robot, robot_gid, t, *STRAIGHT)
+            genuine.append((t + 1000, *STRAIGHT))
+            if k == 20:  # right after a genuine pair: the burst, within one of its intervals
+                for j in range(12):
+                    put_pair(fake, fake_gid, t + 86_400 * 10**9 + j * 500_000, 2.0, -2.0)
+        got = odom.wait_all(len(genuine))
+        stamps = []
+        for raw, _ in got:
+            m = STORE.deserialize_cdr(raw, "nav_msgs/msg/Odometry")
+            stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+        assert max(stamps) <= genuine[-1][0] + 1000, "odom stamped a day ahead"
+        last = STORE.deserialize_cdr(got[-1][0], "nav_msgs/msg/Odometry")
+        x, _, _ = analytic_pose(genuine)
+        assert last.pose.pose.position.x == pytest.approx(x, abs=1e-6)
+        assert abs(last.pose.pose.orientation.z) < 1e-9  # none of the stranger's spin
+        counters = node_info(peer, "puzzlebot", "localisation")["counters"]
+        assert not any("resynchronised" in k for k in counters), counters
