@@ -29,7 +29,8 @@ class _Msg(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
 
 #: Bounds on what a stranger can make a service hold: names and frame ids up to 256 characters,
 #: lists (joints, transforms) up to 256 entries. Real robots are far inside them.
-_NAME = msgspec.Meta(max_length=256)
+MAX_NAME_LENGTH = 256
+_NAME = msgspec.Meta(max_length=MAX_NAME_LENGTH)
 _LIST = msgspec.Meta(max_length=256)
 
 

@@ -17,6 +17,7 @@ from typing import Annotated, Literal
 from msgspec import field
 
 from schemas.keys import DEFAULT_NS
+from schemas.messages import MAX_NAME_LENGTH
 
 from ..odometry.parameters import NAMESPACE_PATTERN, KinematicsParameters, LocalisationParameters
 from ..odometry.parameters import Section as _Section
@@ -164,6 +165,15 @@ class Settings(_Section):
         if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
             raise ValueError("encoder_bridge.source: 'ros2' needs ros2.format rmw_zenoh or bridge")
         check_bridge_keys(self.ros2, self.localisation.robots or [self.ns])
+        for key in ("map_frame_id", "odom_frame_id", "base_frame_id", "imu_frame_id"):
+            frame = self.frame(getattr(self.frames, key))
+            if (
+                len(frame) > MAX_NAME_LENGTH
+            ):  # every consumer (tf_tree, joint_states, ROS) refuses it
+                raise ValueError(
+                    f"frames.{key}: {frame[:40]!r}... is {len(frame)} characters with its prefix; "
+                    f"at most {MAX_NAME_LENGTH} (odos's and ROS tools' messages carry no longer)"
+                )
 
     @property
     def encoder_source(self) -> str:

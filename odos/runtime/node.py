@@ -416,7 +416,19 @@ class Node:
     #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
     BATCH_QUEUE = 32
 
-    def batched_subscriber(self, key: str, on_sample: Callable, period: float, **options) -> None:
+    #: Samples a batched copy off the critical path holds a key (encoder_bridge's of the robot's
+    #: wheel topics): a full channel stops the session's receive task, and with it every other
+    #: subscription and query of the process (cmd_vel seconds late at 1 kHz with 32 and 50 ms);
+    #: 0.05 s at 20 kHz fits
+    COPY_QUEUE = 1024
+
+    #: s; the batch thread rests at least this long between rounds, so a tiny period (or being
+    #: behind) never turns it into a loop that takes a core with nothing to do
+    MIN_BATCH_REST_S = 0.0005
+
+    def batched_subscriber(
+        self, key: str, on_sample: Callable, period: float, capacity: int = BATCH_QUEUE, **options
+    ) -> None:
         """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
         task); one thread of this node takes every queued sample of every batched key each
         ``period`` (s), one after the other. In a fleet process the Python of consecutive
@@ -429,9 +441,7 @@ class Node:
                 f"{key}: batched every {period:g} s, but this node drains every "
                 f"{self._batch_period:g} s"
             )
-        sub = self.session.declare_subscriber(
-            key, zenoh.handlers.FifoChannel(self.BATCH_QUEUE), **options
-        )
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **options)
         self._entities.append(sub)
         if not self._batch:
             self._batch_period = period
@@ -444,9 +454,10 @@ class Node:
         while not self.stop_event.is_set():
             due += period
             left = due - time.monotonic()
-            if left > 0:
+            if left > self.MIN_BATCH_REST_S:
                 time.sleep(left)
             else:  # behind (a burst, a stolen core): on at once, and no catching up later
+                time.sleep(self.MIN_BATCH_REST_S)
                 due = time.monotonic()
             for key, try_recv, on_sample in list(self._batch):
                 try:

@@ -87,7 +87,7 @@ class Ros2Publisher:
             link.declare_token(token)
 
     def put(self, msg: _Msg) -> None:
-        if self._volatile and not self._pub.matching_status.matching:
+        if self._volatile and not self._matching():
             return  # nobody on the ROS side reads it now: no CDR built (a latched one always)
         payload = encode(msg)
         if self.gid:
@@ -97,6 +97,12 @@ class Ros2Publisher:
             )
         else:
             self._pub.put(payload)
+
+    def _matching(self) -> bool:
+        try:
+            return self._pub.matching_status.matching
+        except (zenoh.ZError, RuntimeError):  # undeclared while stopping: nothing to put
+            return False
 
 
 class Ros2Link:
@@ -179,8 +185,8 @@ class Ros2Link:
                 return
             node.call_handler(deliver, (msg, stamp_ns), topic.name, count=received)
 
-        if batch_period > 0:
-            node.batched_subscriber(self.key(topic), on_sample, batch_period)
+        if batch_period > 0:  # a copy off the critical path: room for its whole period
+            node.batched_subscriber(self.key(topic), on_sample, batch_period, node.COPY_QUEUE)
         else:
             self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
         if not rmw:  # rmw_zenoh's token below says it; a bridge key carries no type

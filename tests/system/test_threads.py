@@ -495,3 +495,32 @@ def test_refusal_kinds_are_bounded_and_a_flooding_reason_keeps_its_limit(caplog)
         assert not caplog.records  # still within its interval: held back, not logged again
     finally:
         node.close()
+
+
+def test_a_batched_copy_never_holds_up_the_other_subscriptions_of_its_process():
+    """The attack's finding: encoder_bridge's batched copy of the robot's wheel topics held 32
+    samples a key; at 1 kHz with a 50 ms period the channel filled, Zenoh's receive task waited
+    for room and every other subscription of the process waited behind it (cmd_vel seconds
+    late). A copy now holds Node.COPY_QUEUE samples: a burst of 200 waits in its channel (no
+    drain for 5 s here) while a command put after it is handled at once (with 32 it waited)."""
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("copying", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    sender = open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+    copied, commands = [], []
+    try:
+        node.batched_subscriber("test/copy", copied.append, 5.0, node.COPY_QUEUE)
+        node.subscribe("test/cmd", WheelEncoders, lambda msg: commands.append(len(copied)))
+        block = zenoh.CongestionControl.BLOCK
+        copy = sender.declare_publisher("test/copy", congestion_control=block)
+        cmd = sender.declare_publisher("test/cmd", congestion_control=block)
+        wait_for(lambda: copy.matching_status.matching and cmd.matching_status.matching)
+        for i in range(200):
+            copy.put(i.to_bytes(4, "little"))
+        cmd.put(Codec(WheelEncoders).encode(WheelEncoders()))
+        wait_for(lambda: commands, timeout=15, what="the command")
+        assert commands == [0]  # handled with all 200 still waiting for the first drain
+        wait_for(lambda: len(copied) == 200, timeout=15, what="the copy")
+        assert [int.from_bytes(s.payload.to_bytes(), "little") for s in copied] == list(range(200))
+    finally:
+        sender.close()
+        node.close()

@@ -268,3 +268,15 @@ def test_a_misspelt_section_in_the_environment_stops_with_the_sections_listed():
     assert text.startswith("ODOS_LOCALISATON_KR: no section 'localisaton'")
     assert "localisation, encoder_bridge" in text and "did you mean ODOS_LOCALISATION_KR?" in text
     assert load_config(env={"ODOS_HOME": "/x"}).settings.ns == "puzzlebot"  # not odos's
+
+
+def test_a_frame_id_no_message_can_carry_stops_the_program_naming_its_key():
+    """A 300-character odom frame was accepted: localisation published it, and tf_tree and
+    joint_states refused every odom (header.frame_id longer than 256): no tf, no joint
+    states, nothing said at start. With the robot's prefix counted, it now stops at start."""
+    with pytest.raises(ConfigError, match=r"frames.odom_frame_id: .* 300 characters"):
+        load_config(flags={"frames.odom_frame_id": "o" * 300}, env={})
+    with pytest.raises(ConfigError, match=r"frames.base_frame_id: .* 257 characters"):
+        load_config(flags={"frames.base_frame_id": "b" * 250, "ns": "robot1"}, env={})
+    settings = load_config(flags={"frames.odom_frame_id": "o" * 256}, env={}).settings
+    assert settings.frame(settings.frames.odom_frame_id) == "o" * 256
