@@ -54,6 +54,14 @@ def cdr(ros_type: str, **fields) -> bytes:
     return bytes(STORE.serialize_cdr(cls(**fields), ros_type))
 
 
+def put_wheel_pair(pubs: dict, seq, gid: bytes, t_ns: int, wr: float, wl: float) -> None:
+    """One wheel pair as the robot sends it: right at ``t_ns``, left 1 us later (the pair's
+    stamp), each with zenoh-ros2-sdk's own rmw_zenoh attachment."""
+    for side, speed, t in (("right", wr, t_ns), ("left", wl, t_ns + 1000)):
+        att = SdkAttachment(next(seq), t, gid).to_bytes()
+        pubs[side].put(cdr("std_msgs/msg/Float32", data=speed), attachment=att)
+
+
 def analytic_pose(pairs: list[tuple[int, float, float]]) -> tuple[float, float, float]:
     """Exact dead reckoning of (stamp ns, wR, wL) pairs, each speed the mean over the interval
     that ends at its stamp; the first pair is the reference. Straight and spin-in-place segments
@@ -420,9 +428,7 @@ def test_one_wheel_pair_stamped_a_day_ahead_does_not_lock_odom(tmp_path):
         seq = iter(range(1, 1000))
 
         def put_pair(t_ns, wr, wl):
-            for side, speed, t in (("right", wr, t_ns), ("left", wl, t_ns + 1000)):
-                att = SdkAttachment(next(seq), t, gid).to_bytes()
-                pubs[side].put(cdr("std_msgs/msg/Float32", data=speed), attachment=att)
+            put_wheel_pair(pubs, seq, gid, t_ns, wr, wl)
 
         t0 = time.time_ns()
         genuine = []
@@ -499,9 +505,7 @@ def test_a_burst_from_a_second_publisher_a_day_ahead_never_takes_the_stream_over
         robot_gid, fake_gid = os.urandom(16), os.urandom(16)
 
         def put_pair(pubs, gid, t_ns, wr, wl):
-            for side, speed, t in (("right", wr, t_ns), ("left", wl, t_ns + 1000)):
-                att = SdkAttachment(next(seq), t, gid).to_bytes()
-                pubs[side].put(cdr("std_msgs/msg/Float32", data=speed), attachment=att)
+            put_wheel_pair(pubs, seq, gid, t_ns, wr, wl)
 
         t0 = time.time_ns()
         genuine = []
