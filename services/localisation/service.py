@@ -40,6 +40,9 @@ def serve_robot(node: Node, settings) -> None:
     loc = Localisation(settings)
     odom = node.publisher(keys.odom, Odometry, ros2_topic="odom", settings=settings)
     key = keys.wheels
+    if settings.encoder_source == "ros2":  # its pairs come from the robot's two topics
+        topics = node.ros2(settings).topics
+        key = f"{topics.right_wheel.name}+{topics.left_wheel.name}"
     state = wire_state_file(node, loc, state_path(settings))
 
     def integrate(msg: WheelEncoders, received: float, source: str | None) -> None:

@@ -529,3 +529,28 @@ def test_a_burst_from_a_second_publisher_a_day_ahead_never_takes_the_stream_over
         assert abs(last.pose.pose.orientation.z) < 1e-9  # none of the stranger's spin
         counters = node_info(peer, "puzzlebot", "localisation")["counters"]
         assert not any("resynchronised" in k for k in counters), counters
+
+
+def test_an_impossible_wheel_pair_is_refused_under_the_robots_topics(tmp_path):
+    """A pair at 10,000 rad/s (finite, fresh stamps) is refused by localisation, counted and
+    logged under the robot's two topics it came from, not under {ns}/wheels, a key localisation
+    does not read when the wheels come from ROS 2 (the soak's finding); odom never moves."""
+    group, endpoint = odos_stack(tmp_path, "-p", "ros2.format=rmw_zenoh")
+    with group, client(endpoint) as peer:
+        group.wait_alive(peer, "puzzlebot", SERVICES)
+        odom = Recorder(peer, rmw_key("/puzzlebot/odom", "nav_msgs/msg/Odometry"), decode=False)
+        topics = (("right", "/VelocityEncR"), ("left", "/VelocityEncL"))
+        pubs = {s: peer.declare_publisher(rmw_key(t, "std_msgs/msg/Float32")) for s, t in topics}
+        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), what="matching")
+        seq, gid, t0 = iter(range(1, 100)), os.urandom(16), time.time_ns()
+        put_wheel_pair(pubs, seq, gid, t0, *STRAIGHT)  # the reference
+        odom.wait_all(1)
+        put_wheel_pair(pubs, seq, gid, t0 + 20_000_000, 1e4, 1e4)
+        key = "rejected /VelocityEncR+/VelocityEncL"
+        counters = wait_counters(
+            peer, "puzzlebot", "localisation", lambda c: any(k.startswith(key) for k in c)
+        )
+        assert not any("puzzlebot/wheels" in k for k in counters if "rejected" in k), counters
+        log = group.log(next(p for name, p in group.procs if name == "localisation"))
+        assert "rejected input on /VelocityEncR+/VelocityEncL" in log and "1e+04 rad/s" in log
+        assert len(odom.items) == 1
