@@ -42,7 +42,7 @@ from schemas.messages import _Msg
 from .. import __version__
 from ..config import Settings, declared_parameters
 from .processes import die_with_parent
-from .session import open_session
+from .session import SubscriberMatch, open_session
 from .signals import stop_on_signals
 
 M = TypeVar("M", bound=_Msg)
@@ -165,34 +165,22 @@ class TypedPublisher(Generic[M]):
         self._pub = session.declare_publisher(
             key, encoding=zenoh.Encoding(self.codec.encoding), **options
         )
-        self._matching = [bool(self._status())]
-        self._listener = self._pub.declare_matching_listener(self._on_matching)
-        self._matching[0] = bool(self._status())  # a change before the listener existed
-
-    def _status(self) -> bool:
-        status = self._pub.matching_status
-        return getattr(status, "matching", status)
-
-    def _on_matching(self, status) -> None:
-        self._matching[0] = bool(status.matching)
+        self._matching = SubscriberMatch(self._pub)
 
     def put(self, msg: M) -> None:
         if self.bus is not None:
             self.bus.deliver(self.key, msg, self.source)
-        # the listener's flag can lag a subscriber that just appeared (its callback runs on
-        # another thread); Zenoh's own status is current, so a "no" is asked again
         for mirror in self.mirrors:  # with ros2.format on, the ROS topic is what users read
             mirror.put(msg)
-        if self._matching[0] or self._status():
+        if self._matching:
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
-        return self._matching[0] or bool(self._status())
+        return bool(self._matching)
 
     def undeclare(self) -> None:
-        with contextlib.suppress(Exception):
-            self._listener.undeclare()
+        self._matching.undeclare()
         self._pub.undeclare()
 
 
@@ -323,7 +311,7 @@ class Node:
         self._ros2_links: dict = {}
         self._ros2_ids = itertools.count(0)
         self.namespaces = [settings.ns]  # announced with a liveliness token each
-        #: s; > 0: subscriptions made from now on are batched (see _batched_subscriber)
+        #: s; > 0: subscriptions made from now on are batched (see batched_subscriber)
         self.batch_period = 0.0
         self._batch: list[tuple[str, Callable, Callable]] = []
         self._batch_period = 0.0

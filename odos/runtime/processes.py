@@ -126,10 +126,11 @@ def port_in_use(endpoint: str) -> bool:
         return False
 
 
-#: ServiceGroup puts its pid here; a child that finds it asks the kernel for SIGTERM when that
-#: parent dies (see die_with_parent).
 #: Where this process's odos, services and schemas come from (a checkout, or site-packages).
 CODE_ROOT = str(Path(__file__).resolve().parents[2])
+
+#: ServiceGroup puts its pid here; a child that finds it asks the kernel for SIGTERM when that
+#: parent dies (see die_with_parent).
 PARENT_ENV = "ODOS_PARENT_PID"
 
 #: A warm spare (ServiceGroup.keep_spare) finds this set: it starts, imports and checks its

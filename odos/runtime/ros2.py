@@ -41,6 +41,7 @@ from ..ros2 import (
     ros2_topics,
     source_timestamp_ns,
 )
+from .session import SubscriberMatch
 
 #: rmw_zenoh_cpp's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (s) for RELIABLE + TRANSIENT_LOCAL.
 HEARTBEAT_PERIOD_S = 0.5
@@ -76,7 +77,10 @@ class Ros2Publisher:
                 self.key, congestion_control=zenoh.CongestionControl.DROP, reliability=reliability
             )
         link.entities.append(self._pub)
-        self._volatile = not topic.qos.transient_local
+        #: a volatile topic nobody reads costs no CDR; a latched one is always put (its cache)
+        self._matching = None if topic.qos.transient_local else SubscriberMatch(self._pub)
+        if self._matching is not None:
+            link.entities.append(self._matching)
         if link.format == "bridge":  # its keys carry no type and it declares no token: odos
             link.node.endpoints["publishes"][self.key] = topic.ros_type  # topic list reads it here
         self.gid = b""
@@ -87,8 +91,8 @@ class Ros2Publisher:
             link.declare_token(token)
 
     def put(self, msg: _Msg) -> None:
-        if self._volatile and not self._matching():
-            return  # nobody on the ROS side reads it now: no CDR built (a latched one always)
+        if self._matching is not None and not self._matching:
+            return  # nobody on the ROS side reads it now
         payload = encode(msg)
         if self.gid:
             self._pub.put(
@@ -97,12 +101,6 @@ class Ros2Publisher:
             )
         else:
             self._pub.put(payload)
-
-    def _matching(self) -> bool:
-        try:
-            return self._pub.matching_status.matching
-        except (zenoh.ZError, RuntimeError):  # undeclared while stopping: nothing to put
-            return False
 
 
 class Ros2Link:

@@ -7,6 +7,7 @@ talks through an explicit router, and scouting on a shared network finds strange
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -122,6 +123,36 @@ def check_zenoh_runtime(value: str) -> None:
             f"worker_threads or max_blocking_threads (a number) or handover (a NAME); unset it "
             f"for odos's default, {ZENOH_RUNTIME}"
         )
+
+
+class SubscriberMatch:
+    """Whether any subscriber matches a publisher, true-ish: Zenoh's matching listener keeps a
+    flag (no call into Zenoh per message), and a "no" is asked again of Zenoh's own status,
+    since the listener's callback runs on another thread and can lag a subscriber that just
+    appeared. False once the publisher is undeclared (a service stopping)."""
+
+    def __init__(self, publisher):
+        self._publisher = publisher
+        self._flag = self._status()
+        self._listener = publisher.declare_matching_listener(self._on_matching)
+        self._flag = self._status()  # a change before the listener existed
+
+    def _status(self) -> bool:
+        try:
+            status = self._publisher.matching_status
+        except (zenoh.ZError, RuntimeError):  # undeclared (or being undeclared) while stopping
+            return False
+        return bool(getattr(status, "matching", status))
+
+    def _on_matching(self, status) -> None:
+        self._flag = bool(status.matching)
+
+    def __bool__(self) -> bool:
+        return self._flag or self._status()
+
+    def undeclare(self) -> None:
+        with contextlib.suppress(Exception):
+            self._listener.undeclare()
 
 
 def open_session(
