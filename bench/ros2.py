@@ -99,28 +99,30 @@ def measure(samples: int = 1000, gap_s: float = 0.004) -> dict:
             gid = os.urandom(16)
             time.sleep(1.0)
             for i in range(samples + 50):
+                # every payload is built before its clock starts: the paths are timed from the
+                # first byte handed to Zenoh, not from the bench's own Python encoding them
                 t_ns = time.time_ns()
-                msg = WheelEncoders(
-                    header=Header(stamp=Time.from_nanoseconds(t_ns)),
-                    right_speed=4.0,
-                    left_speed=3.6,
+                payload = codec.encode(
+                    WheelEncoders(
+                        header=Header(stamp=Time.from_nanoseconds(t_ns)),
+                        right_speed=4.0,
+                        left_speed=3.6,
+                    )
                 )
                 with lock:
                     sent[("native", t_ns)] = time.perf_counter_ns()
-                wheels.put(codec.encode(msg))
+                wheels.put(payload)
                 time.sleep(gap_s)
                 t_ns = time.time_ns()
+                right_payload, left_payload = encode(Float32(data=4.0)), encode(Float32(data=3.6))
+                right_attachment = Attachment(i + 1, t_ns, gid).encode()
+                left_attachment = Attachment(i + 1, t_ns + 1000, gid).encode()
                 with lock:  # the pair is stamped by its later sample: the left one
                     sent[("ros2", t_ns + 1000)] = time.perf_counter_ns()
-                right.put(
-                    encode(Float32(data=4.0)), attachment=Attachment(i + 1, t_ns, gid).encode()
-                )
+                right.put(right_payload, attachment=right_attachment)
                 with lock:
                     sent_last[("ros2", t_ns + 1000)] = time.perf_counter_ns()
-                left.put(
-                    encode(Float32(data=3.6)),
-                    attachment=Attachment(i + 1, t_ns + 1000, gid).encode(),
-                )
+                left.put(left_payload, attachment=left_attachment)
                 time.sleep(gap_s)
             time.sleep(1.0)
             for s in subs:

@@ -173,14 +173,20 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
             drive_until(robots[0], 0, n, lambda: len(rec.get("robot1/odom")) >= n + 10)
 
+            counters: dict = {}
+
             def one_odom_per_sample_received():
                 got = rec.get("robot1/odom")
-                received = node_info(s, "robot1", "localisation")["counters"]
-                return got if len(got) == received.get("received robot1/wheels") else None
+                counters.update(node_info(s, "robot1", "localisation")["counters"])
+                return got if len(got) == counters.get("received robot1/wheels") else None
 
-            healed = wait_for(
-                one_odom_per_sample_received, 15, "robot1's odom: one per wheel sample received"
-            )
+            try:
+                healed = wait_for(
+                    one_odom_per_sample_received, 15, "robot1's odom: one per wheel sample received"
+                )
+            except TimeoutError as exc:  # a refusal or a lost odom: the counters say which
+                got = len(rec.get("robot1/odom"))
+                raise AssertionError(f"{exc}; {got} odom, robot1's counters: {counters}") from None
             assert loc.poll() is None  # nothing on the unit was restarted
             # the pose went on from where it was: the samples after the gap extend the same
             # track (x grows), and no sample was integrated twice
