@@ -89,19 +89,21 @@ def drive(endpoint: str, unit: str, robot: int, ks: range, delivered: Callable[[
 
 
 def drive_until(endpoint: str, robot: int, k0: int, arrived: Callable[[], bool]) -> None:
-    """Publish robot's samples ``k0``, ``k0 + 1``, ... at 100 Hz (sample ``k0`` stamped now) from
-    a client of ``endpoint`` until ``arrived()``, as a robot whose router came back goes on
-    publishing: what it sent while the routes between the routers healed is lost in the
-    network (seen: 10 samples sent once right after the restart, none arrived, at load 5)."""
+    """Publish robot's samples ``k0``, ``k0 + 1``, ... at 100 Hz, each stamped by the clock when
+    it is sent, from a client of ``endpoint`` until ``arrived()``, as a robot whose router came
+    back goes on publishing: what it sent while the routes between the routers healed is lost in
+    the network (seen: 10 samples sent once right after the restart, none arrived, at load 5).
+    Stamped when sent, not 10 ms apart from the first: under load a loop's 10 ms are more, and
+    stamps counted from the first fell a second behind the clock over a long heal (refused as
+    off the stream's clock: a failure seen once at the end of a full run)."""
     key = f"{ROBOTS[robot]}/wheels"
     with client(endpoint) as s:
         pub = routed_publisher(s, key)
-        base = time.time() - 0.01 * k0
         deadline = time.monotonic() + 30.0
         k = k0
         while not arrived():
             assert time.monotonic() < deadline, f"{key}: no odom of its samples within 30 s"
-            pub.put(wheels(k, robot, base))
+            pub.put(wheels(k, robot, time.time() - 0.01 * k))  # sample k stamped now
             k += 1
             time.sleep(0.01)  # the robot's 100 Hz
 
