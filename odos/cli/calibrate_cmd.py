@@ -30,7 +30,7 @@ from ..calibration import (
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay
 from ..trajectory import WheelLog, evaluate, read_pose_log, read_wheel_log
-from .common import CliError, load, load_imu
+from .common import CliError, check_outputs, load, load_imu
 
 #: Ground-truth file names in a folder of runs: NAME<suffix>.<ext> pairs with NAME<log suffix>.*
 GT_SUFFIXES = ("_groundtruth", "_gt", ".gt", "-gt")
@@ -230,7 +230,12 @@ def _combined(estimates: list[Estimate]) -> Estimate:
 
 
 def run(args: argparse.Namespace) -> int:
-    runs = _read_runs(pairs_of(args.inputs), args.hold_out)
+    pairs = pairs_of(args.inputs)
+    check_outputs(
+        {"--out": args.out, "--plot": args.plot},
+        [*args.inputs, *(p for pair in pairs for p in pair), args.imu, args.params_file],
+    )
+    runs = _read_runs(pairs, args.hold_out)
     settings = load(args).settings
     nominal, local = settings.kinematics, settings.localisation
     given = flags_from_args(args)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 
 import zenoh
 
@@ -17,6 +20,42 @@ from ..runtime import zenoh_reason
 
 class CliError(OdosError):
     """A one-line error that tells the user what to do; the command exits 2."""
+
+
+def check_outputs(outputs: Mapping[str, str | None], inputs: Iterable[str | None]) -> None:
+    """Refuse, before any work is done, an output that would destroy an input (a replay's
+    --out naming its own log: the log is read while it is overwritten) or that cannot be
+    written. ``outputs`` maps each flag to its path (None: not given)."""
+    sources = [Path(p) for p in inputs if p]
+    seen: dict[Path, str] = {}
+    for flag, path in outputs.items():
+        if not path:
+            continue
+        out = Path(path)
+        if out.is_dir():
+            raise CliError(f"{flag} {path}: is a directory; give a file name")
+        parent = out.parent
+        if not parent.is_dir():
+            raise CliError(f"{flag} {path}: the directory {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise CliError(f"{flag} {path}: the directory {parent} is not writable")
+        for source in sources:
+            if _same_file(out, source):
+                raise CliError(
+                    f"{flag} {path}: is the input {source}; writing it would destroy it, "
+                    f"give another file"
+                )
+        resolved = out.resolve()
+        if resolved in seen:
+            raise CliError(f"{flag} {path}: is also {seen[resolved]}; give each its own file")
+        seen[resolved] = flag
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)  # a link or another spelling of the same file
+    except OSError:  # one of them does not exist (yet)
+        return a.resolve() == b.resolve()
 
 
 def add_zenoh(parser: argparse.ArgumentParser, sections=()) -> None:

@@ -8,6 +8,7 @@ import math
 
 from ..plotting import plot_evaluation as plot
 from ..trajectory import evaluate, read_pose_log, write_tum
+from .common import check_outputs
 
 
 def add_parsers(sub) -> None:
@@ -43,6 +44,9 @@ def add_parsers(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs(
+        {"--plot": args.plot, "--export-gt": args.export_gt}, [args.estimate, args.ground_truth]
+    )
     est = read_pose_log(args.estimate)
     gt = read_pose_log(args.ground_truth)
     m, est_a, ref = evaluate(est, gt, horizon_s=args.horizon, align=not args.no_align)

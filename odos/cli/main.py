@@ -114,3 +114,7 @@ def main(argv=None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except OSError as exc:  # the file system said no (a full disk, a file gone): one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"odos {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2

@@ -21,7 +21,7 @@ from ..trajectory import (
     write_npz,
     write_tum,
 )
-from .common import CliError, load, load_imu, progress
+from .common import CliError, check_outputs, load, load_imu, progress
 
 #: .npz: numpy's binary columns, for long logs (10 M poses: ~1 s against a minute of text)
 WRITERS = {".tum": write_tum, ".csv": write_csv, ".npz": write_npz}
@@ -68,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in WRITERS:
         raise CliError(f"--out {args.out}: the name must end in .tum, .csv or .npz")
+    check_outputs(
+        {"--out": args.out},
+        [args.input, args.imu, args.initial_from, getattr(args, "params_file", None)],
+    )
     log = read_wheel_log(args.input)
     imu = load_imu(args.imu) if args.imu else None
     if args.initial_from:

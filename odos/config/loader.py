@@ -254,7 +254,8 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
         value = value.get(part) if isinstance(value, dict) else None
     origin = sources.get(key, "default")
     if not where:  # raised by Settings.__post_init__, which names its key itself
-        return reason
+        named = reason.split(":", 1)[0]
+        return f"{reason} ({sources[named]})" if named in sources else reason
     return f"{key}: {reason[:1].lower() + reason[1:]}, got {value!r} ({origin})"
 
 

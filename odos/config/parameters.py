@@ -12,6 +12,7 @@ left_wheel_radius_multiplier, odom_frame_id, base_frame_id, tf_frame_prefix, ...
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from msgspec import field
@@ -160,6 +161,7 @@ class Settings(_Section):
     ros2: Ros2Parameters = field(default_factory=Ros2Parameters)
 
     def __post_init__(self) -> None:
+        _check_finite(self)
         if self.encoder_bridge.source == "replay" and not self.encoder_bridge.replay_file:
             raise ValueError("encoder_bridge.replay_file: required when source is 'replay'")
         if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
@@ -226,3 +228,19 @@ ENV_ALIASES = {
     "ODOS_MODE": ("zenoh", "mode"),
     "ODOS_ZENOH_CONFIG": ("zenoh", "config"),
 }
+
+
+def _check_finite(settings: Settings) -> None:
+    """Every number of every section finite: a range such as ``gt=0`` lets an infinity through
+    (an infinite wheel radius, an initial pose of NaN would make every pose NaN); none of
+    odos's parameters means anything at infinity."""
+    for section in settings.__struct_fields__:
+        values = getattr(settings, section)
+        if not isinstance(values, _Section):
+            continue
+        for name in values.__struct_fields__:
+            value = getattr(values, name)
+            numbers = value if isinstance(value, (list, tuple)) else [value]
+            for number in numbers:
+                if isinstance(number, float) and not math.isfinite(number):
+                    raise ValueError(f"{section}.{name}: must be a finite number, got {value!r}")

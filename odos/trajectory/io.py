@@ -302,8 +302,28 @@ TUM_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 
 def read_pose_log(path: str | Path) -> Trajectory:
-    """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV or .npz."""
+    """A TUM file, an MRCLAM Groundtruth.dat or an odos replay CSV or .npz: at least one pose,
+    every stamp and pose finite (LogFormatError naming the pose and the field otherwise)."""
     path = Path(path)
+    return _usable_poses(_read_poses(path), path)
+
+
+def _usable_poses(traj: Trajectory, path: Path) -> Trajectory:
+    if len(traj.t) == 0:
+        raise LogFormatError(f"{path}: no poses in it")
+    for field in ("t", "x", "y", "theta"):
+        values = np.asarray(getattr(traj, field), dtype=float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            i = int(bad[0])
+            raise LogFormatError(
+                f"{path}: pose {i + 1} has {field} = {float(values[i])!r} ({bad.size} poses "
+                f"like it): a pose log must be finite"
+            )
+    return traj
+
+
+def _read_poses(path: Path) -> Trajectory:
     if path.suffix == ".npz":
         a = _read_npz(path)
         if not all(c in a for c in ("t", "x", "y", "theta")):

@@ -178,3 +178,102 @@ def test_every_command_has_help_with_an_example(command, capsys, monkeypatch):
         main([*command, "--help"])
     assert stopped.value.code in (0, None)
     assert "example" in capsys.readouterr().out
+
+
+def _wheels_and_truth(tmp_path):
+    t = np.arange(0.0, 5.0, 0.01)
+    wheels = tmp_path / "wheels.csv"
+    wheels.write_text("t,wr,wl\n" + "".join(f"{x:.2f},4.2,3.8\n" for x in t))
+    truth = tmp_path / "gt.tum"
+    truth.write_text("".join(f"{x:.2f} {0.2 * x:.4f} 0 0 0 0 0 1\n" for x in t))
+    return wheels, truth
+
+
+def test_an_output_that_is_an_input_is_refused_before_any_work_and_the_input_kept(tmp_path, capsys):
+    """An output naming its own input (a replay's --out its log: a large .npz was read while
+    overwritten, a bus error and an empty file), a missing folder, a folder, two outputs on
+    one file, a full disk: one line and exit 2, the inputs unchanged."""
+    wheels, truth = _wheels_and_truth(tmp_path)
+    before = {p: p.read_bytes() for p in (wheels, truth)}
+    (tmp_path / "link.csv").symlink_to(wheels)
+    cases = {
+        ("replay", str(wheels), "--out", str(tmp_path / "link.csv")): "is the input",
+        ("replay", str(wheels), "--out", str(tmp_path / "no" / "est.tum")): "does not exist",
+        ("replay", str(wheels), "--out", str(tmp_path)): "must end in",
+        ("eval", str(truth), str(truth), "--export-gt", str(truth)): "is the input",
+        ("eval", str(truth), str(truth), "--plot", str(tmp_path / "no" / "p.png")): "does not",
+        ("calibrate", str(wheels), str(truth), "--out", str(wheels)): "is the input",
+        (
+            "calibrate",
+            str(wheels),
+            str(truth),
+            "--out",
+            str(tmp_path / "c.toml"),
+            "--plot",
+            str(tmp_path / "c.toml"),
+        ): "is also --out",
+    }
+    for argv, said in cases.items():
+        assert main(list(argv)) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1 and "Traceback" not in err, (argv, err)
+    assert {p: p.read_bytes() for p in before} == before
+    if os.path.exists("/dev/full"):  # a full disk while writing: one line too
+        (tmp_path / "full.tum").symlink_to("/dev/full")
+        assert main(["replay", str(wheels), "--out", str(tmp_path / "full.tum")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "No space left on device" in err and len(err.splitlines()) == 1
+
+
+def test_an_infinite_or_nan_parameter_stops_the_command_naming_key_value_and_origin(
+    tmp_path, capsys, monkeypatch
+):
+    """A range such as wheel_radius > 0 let an infinity through (a traceback later), and an
+    initial pose of NaN made every pose NaN with "0 rejected"."""
+    wheels, _ = _wheels_and_truth(tmp_path)
+    out = str(tmp_path / "est.tum")
+    (tmp_path / "p.toml").write_text("[kinematics]\nwheel_radius = inf\n")
+    cases = [
+        (["-p", "kinematics.wheel_radius=inf"], "kinematics.wheel_radius", "inf", "flag"),
+        (["--initial-yaw=-inf"], "localisation.initial_yaw", "-inf", "flag"),
+        (["--params-file", str(tmp_path / "p.toml")], "kinematics.wheel_radius", "inf", "file"),
+    ]
+    for extra, key, value, origin in cases:
+        assert main(["replay", str(wheels), "--out", out, *extra]) == 2, extra
+        err = capsys.readouterr().err.strip()
+        assert f"{key}: must be a finite number, got {value}" in err and origin in err, err
+    monkeypatch.setenv("ODOS_LOCALISATION_INITIAL_X", "nan")
+    assert main(["replay", str(wheels), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "localisation.initial_x: must be a finite number, got nan" in err
+    assert "ODOS_LOCALISATION_INITIAL_X" in err and not os.path.exists(out)
+
+
+def test_an_empty_or_non_finite_pose_log_is_one_line_naming_the_pose(tmp_path, capsys):
+    wheels, truth = _wheels_and_truth(tmp_path)
+    (tmp_path / "empty.tum").write_text("")
+    rows = truth.read_text().splitlines()
+    rows[3] = rows[3].replace(f" {rows[3].split()[1]} ", " nan ", 1)
+    (tmp_path / "nan.tum").write_text("\n".join(rows) + "\n")
+    for argv, said in (
+        (["eval", str(truth), str(tmp_path / "empty.tum")], "empty.tum: no poses in it"),
+        (["eval", str(tmp_path / "nan.tum"), str(truth)], "nan.tum: pose 4 has x = nan"),
+        (
+            ["calibrate", str(wheels), str(tmp_path / "nan.tum"), "--out", str(tmp_path / "c")],
+            "pose 4 has x = nan",
+        ),
+        (
+            [
+                "replay",
+                str(wheels),
+                "--out",
+                str(tmp_path / "e.tum"),
+                "--initial-from",
+                str(tmp_path / "empty.tum"),
+            ],
+            "no poses in it",
+        ),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1, (argv, err)
