@@ -28,7 +28,7 @@ from ..calibration import (
     twist_as_wheel_angles,
 )
 from ..config import add_config_arguments, flags_from_args
-from ..odometry import format_defaults, replay
+from ..odometry import format_defaults, replay, without_stray_stamps
 from ..trajectory import WheelLog, evaluate, read_pose_log, read_wheel_log
 from .common import CliError, check_outputs, load, load_imu
 
@@ -243,6 +243,10 @@ def run(args: argparse.Namespace) -> int:
         if key not in given:
             name = key.split(".")[1]
             local = msgspec.structs.replace(local, **{name: type(getattr(local, name))(value)})
+    for r in runs:  # the fit reads the samples a replay integrates: none stamped off its stream
+        r.log, _, note = without_stray_stamps(r.log, local)
+        if note:
+            print(f"{r.log_path}: {note}")
     single = len(runs) == 1
     fit_text = args.fit_until or ("20%" if single else "100%")
     fitted = [r for r in runs if not r.held_out]

@@ -129,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
         )
         + f" {len(log.t) / max(elapsed, 1e-9):,.0f} samples/s"
     )
+    for note in traj.notes:
+        print(f"{args.input}: {note}")
     if gyro and not c.get("gyro fused", 0) + c.get("gyro slip rejected", 0):
         imu_t = (imu or log.imu).t
         print(

@@ -12,7 +12,15 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
     from .gyro import GyroHeadingFilter, GyroPairing, HeadingStep
     from .integration import METHODS, increment_jacobian, pose_increment, step_terms, wrap_angle
     from .kinematics import DiffDriveKinematics
-    from .offline import BATCH_ABOVE, ENGINES, choose_engine, format_defaults, fuses_gyro, replay
+    from .offline import (
+        BATCH_ABOVE,
+        ENGINES,
+        choose_engine,
+        format_defaults,
+        fuses_gyro,
+        replay,
+        without_stray_stamps,
+    )
     from .parameters import KinematicsParameters, LocalisationParameters, Section, checked
     from .wheel_odometry import (
         STATUS_CODE,
@@ -56,6 +64,7 @@ __getattr__ = lazy_exports(
         "format_defaults": "offline",
         "fuses_gyro": "offline",
         "replay": "offline",
+        "without_stray_stamps": "offline",
         "STATUS_CODE": "wheel_odometry",
         "UNTRACKED": "wheel_odometry",
         "Status": "wheel_odometry",
@@ -92,6 +101,7 @@ __all__ = [
     "ENGINES",
     "choose_engine",
     "replay",
+    "without_stray_stamps",
     "format_defaults",
     "STATUS_CODE",
     "Status",

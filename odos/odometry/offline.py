@@ -7,12 +7,16 @@ rule it re-implements; ``auto`` picks it only for logs long enough to gain from 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable
+
+import numpy as np
 
 from ..errors import OdosError
 from ..trajectory import ImuLog, Trajectory, WheelLog
 from .batch import integrate_batch
 from .parameters import KinematicsParameters, LocalisationParameters
+from .stamps import stray_runs
 from .wheel_odometry import integrate_samples
 
 ENGINES = ("auto", "batch", "per-sample")
@@ -63,6 +67,30 @@ def fuses_gyro(
     )
 
 
+def without_stray_stamps(
+    log: WheelLog, localisation: LocalisationParameters | None = None
+) -> tuple[WheelLog, int, str]:
+    """``log`` without its runs of samples stamped ahead of their stream (the time policy's
+    look-ahead for logs, odos.odometry.stamps.stray_runs), how many were left out and a line
+    naming the first ("" if none). Replay and calibration both start here."""
+    cfg = localisation or LocalisationParameters()
+    runs = stray_runs(log.t, cfg.resync_samples)
+    if not runs:
+        return log, 0, ""
+    keep = np.ones(len(log.t), dtype=bool)
+    for start, stop in runs:
+        keep[start:stop] = False
+    first = runs[0][0]
+    step = "" if first == 0 else f", {log.t[first] - log.t[first - 1]:+.3f} s after the one before"
+    note = (
+        f"{len(log.t) - int(keep.sum())} samples stamped ahead of their stream refused (the "
+        f"first: sample {first + 1} at t = {log.t[first]:.6f} s{step}, the samples after it "
+        f"back at {log.t[runs[0][1]]:.6f} s)"
+    )
+    stripped = dataclasses.replace(log, t=log.t[keep], right=log.right[keep], left=log.left[keep])
+    return stripped, len(log.t) - int(keep.sum()), note
+
+
 def replay(
     log: WheelLog,
     localisation: LocalisationParameters | None = None,
@@ -74,6 +102,16 @@ def replay(
     """The pose after every accepted sample (references, integrated steps, skipped gaps);
     rejected samples are left out and counted in ``counters``. With imu_fusion = gyro, the
     gyro of ``imu`` (else the log's own gz column) is fused as the live service fuses it."""
+    log, stray, note = without_stray_stamps(log, localisation)
+    traj = _replay(log, localisation, kinematics, engine, progress, imu)
+    if stray:
+        traj.counters["rejected"] += stray
+        traj.counters["stamp ahead of its stream"] += stray
+        traj.notes.append(note)
+    return traj
+
+
+def _replay(log, localisation, kinematics, engine, progress, imu) -> Trajectory:
     gyro = fuses_gyro(log, localisation, imu)
     if choose_engine(len(log.t), engine, gyro) == "batch":
         return integrate_batch(log.t, log.right, log.left, log.kind, localisation, kinematics)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -215,3 +216,45 @@ class StreamClock:
     def _refuse(self, reason: str, kind: str) -> Verdict:
         self.counters[kind] += 1
         return Verdict(REFUSED, reason)
+
+
+def stray_runs(t: Sequence[float], resync_samples: int) -> list[tuple[int, int]]:
+    """The runs ``(start, stop)`` of a log's samples stamped off their stream: fewer than
+    ``resync_samples`` samples after which the stamps come back between the last one before
+    them and theirs (30.49 s in a stream at 29.99, 30.00, ...; 300000 s in the same place), or
+    as many stamped behind it after which the stream goes on (-5 s, or 0.5 s, there). Such
+    a run (a bad line, a clock glitch) is refused whole, never the reference the stream's later
+    genuine samples must beat; a longer run is a new clock, which the stream resynchronises to
+    as it does live. Only a log can look ahead like this: live, the receipt clock judges each
+    sample as it arrives. Cost: one pass over the steps, then a few samples at each step back
+    (steps back are rare)."""
+    import numpy as np  # logs are arrays
+
+    t = np.asarray(t, dtype=float)
+    runs: list[tuple[int, int]] = []
+    if len(t) < 2:
+        return runs
+    with np.errstate(invalid="ignore"):
+        steps_back = (np.flatnonzero(np.diff(t) < 0) + 1).tolist()
+    done = 0
+    for back in steps_back:
+        if back < done:
+            continue
+        start = back - 1
+        while start > done and back - start < resync_samples and t[start - 1] > t[back]:
+            start -= 1  # the run ahead reaches back this far
+        behind = t[start - 1] if start > 0 else -math.inf
+        ahead = back - start < resync_samples and behind < t[back] < t[start]
+        resumed = next(  # or the run from here is behind the stream, which goes on after it
+            (k for k in range(back + 1, min(back + resync_samples, len(t))) if t[k] > t[back - 1]),
+            None,
+        )
+        if resumed is not None and not np.all(t[back:resumed] < t[back - 1]):
+            resumed = None
+        if ahead and (start > 0 or resumed is None):  # the log's first sample: ahead or not?
+            runs.append((start, back))
+            done = back
+        elif resumed is not None:
+            runs.append((back, resumed))
+            done = resumed
+    return runs

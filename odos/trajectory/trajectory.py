@@ -28,6 +28,9 @@ class Trajectory:
     status: np.ndarray | None = None
     counters: Counter = field(default_factory=Counter)
     name: str = ""
+    #: one line per kind of sample refused before integration, naming the first (odos replay
+    #: prints them)
+    notes: list[str] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.t)
