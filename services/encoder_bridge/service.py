@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 
+from odos.odometry import without_stray_stamps
 from odos.runtime import Node, service_main, subscribe_wheel_speeds
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
@@ -73,7 +74,10 @@ def setup(node: Node):
     odom_frame = s.frame(s.frames.odom_frame_id)
     source = s.encoder_source
     if source == "replay":
-        log = read_replay_log(p.replay_file)
+        log, stray, note = without_stray_stamps(read_replay_log(p.replay_file))
+        if stray:  # a log looks ahead (the time policy's rule for logs): published, none of them
+            node.counters["stamp ahead of its stream"] += stray
+            node.log.warning("encoder_bridge.replay_file %s: %s", p.replay_file, note)
         imu_log = read_replay_imu(p.replay_imu_file) if p.replay_imu_file else log.imu
         imu = node.publisher(node.keys.imu, Imu) if imu_log is not None else None
         return lambda stop: replay_loop(node, wheels, log, p.replay_loop, stop, imu, imu_log)

@@ -598,3 +598,46 @@ def test_a_gyro_five_seconds_ahead_of_the_wheels_is_refused_and_the_wheels_lead(
         offset = float(re.search(r"is ([+-][0-9.]+) s off the wheels' clock", lines[0]).group(1))
         assert offset == pytest.approx(5.0, abs=0.2), lines
         assert max(_heading_errors_deg(odom, truth, 100)) < 1.0
+
+
+def test_encoder_bridge_replays_a_log_without_its_line_stamped_ahead_of_the_stream(tmp_path):
+    """A log can look ahead (the time policy's rule for logs): its one line stamped 0.5 s
+    ahead is left out by encoder_bridge, counted, and every other sample reaches localisation
+    and is integrated. Before, the line was published and became live localisation's reference
+    (0.5 s is within clock_tolerance), and the genuine samples after it were refused."""
+    import numpy as np
+
+    t = np.round(np.arange(0.0, 2.0, 0.01), 2)
+    t[100] = t[99] + 0.5
+    csv = tmp_path / "run.csv"
+    csv.write_text("t,wr,wl\n" + "".join(f"{x:.2f},4.2,3.8\n" for x in t))
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        odom = Recorder(peer, "puzzlebot/odom")
+        group.start_service("localisation", "-e", endpoint)
+        group.start_service(
+            "encoder_bridge",
+            "-e",
+            endpoint,
+            "-p",
+            "encoder_bridge.source=replay",
+            "-p",
+            f"encoder_bridge.replay_file={csv}",
+        )
+        bridge = wait_counters(
+            peer,
+            "puzzlebot",
+            "encoder_bridge",
+            lambda c: c.get("stamp ahead of its stream", 0) >= 1,
+        )
+        assert bridge["stamp ahead of its stream"] == 1, bridge
+        got = odom.wait("puzzlebot/odom", len(t) - 1, timeout=30)
+        info = wait_counters(
+            peer,
+            "puzzlebot",
+            "localisation",
+            lambda c: c.get("received puzzlebot/wheels", 0) >= len(t) - 1,
+        )
+    assert len(got) == len(t) - 1 and info["received puzzlebot/wheels"] == len(t) - 1
+    assert not any("rejected" in key for key in info), info
