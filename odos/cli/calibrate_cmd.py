@@ -216,6 +216,22 @@ def _read_runs(pairs, hold_out: list[str]) -> list[Run]:
     return runs
 
 
+#: a calibration is judged worse than none when its judged APE exceeds the nominal one by
+#: this fraction and this much (m): below, the difference is the evaluation's own noise
+WORSE_FRACTION, WORSE_M = 0.1, 0.001
+
+
+def _made_worse(judged: list) -> str:
+    """What says the calibration is worse than the nominal parameters on the parts it was not
+    fitted to ("" if it is not, or nothing was judged): a calibration that bends good data is
+    never written without saying so."""
+    before = sum(row[3].ape_rmse_m for row in judged)
+    after = sum(row[4].ape_rmse_m for row in judged)
+    if judged and after > before * (1 + WORSE_FRACTION) + WORSE_M:
+        return f"APE {before:.4f} m nominal -> {after:.4f} m calibrated"
+    return ""
+
+
 def _shifted(log: WheelLog, offset: float) -> WheelLog:
     return WheelLog(log.kind, log.t + offset, log.right, log.left, log.holds_commands)
 
@@ -408,6 +424,13 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"on the other {float(np.ptp(part.t)):.0f} s: APE {before.ape_rmse_m:.4f} m -> "
             f"{after.ape_rmse_m:.4f} m, RPE {before.rpe_per_m:.4f} -> {after.rpe_per_m:.4f} m/m"
+        )
+    worse = _made_worse(judged)
+    if worse:  # written all the same (a gyro fit may be right where the wheels' is not): said
+        print(
+            f"warning: the calibrated kinematics make the judged error worse ({worse}): check "
+            f"the ground truth's stamps against the log's and --fit-until before using "
+            f"{args.out}"
         )
     write_toml(args, runs, shared, mode, mult, twist, gyro, noise_rows, skipped, judged)
     if args.plot:

@@ -272,3 +272,27 @@ def test_a_twist_log_turns_into_the_wheel_angles_its_noise_is_measured_on():
     angles = twist_as_wheel_angles(log, local, kin)
     np.testing.assert_allclose(np.diff(angles.right), wr[:-1] * np.diff(t), atol=1e-12)
     np.testing.assert_allclose(np.diff(angles.left), wl[:-1] * np.diff(t), atol=1e-12)
+
+
+def test_a_calibration_worse_than_nominal_on_the_judged_parts_is_said():
+    """An outside tester's consistent log was calibrated from 0.0000 to 0.0421 m APE on its
+    judged part and written without a word; now the command warns (the rule, with the
+    evaluation's own noise below which two APEs are the same)."""
+    from types import SimpleNamespace
+
+    from odos.cli.calibrate_cmd import _made_worse
+
+    def row(before, after):
+        return (
+            None,
+            "judged",
+            None,
+            SimpleNamespace(ape_rmse_m=before),
+            SimpleNamespace(ape_rmse_m=after),
+        )
+
+    assert _made_worse([row(0.0000, 0.0421)]) == "APE 0.0000 m nominal -> 0.0421 m calibrated"
+    assert _made_worse([row(0.0132, 0.0048)]) == ""  # better
+    assert _made_worse([row(0.0500, 0.0540)]) == ""  # within the evaluation's noise
+    assert _made_worse([row(0.01, 0.02), row(0.03, 0.01)]) == ""  # over every judged part
+    assert _made_worse([]) == ""  # nothing judged (fitted on all of it): nothing to say
