@@ -15,7 +15,15 @@ from ..bag import BagError, BagWriter, bag_info, read_bag
 from ..ros2 import qos_of_topic
 from ..ros2.graph import parse_rmw_key, ros_name
 from ..runtime.signals import stop_on_signals
-from .common import CliError, add_zenoh, client_session, latched_keys, load, progress
+from .common import (
+    CliError,
+    add_zenoh,
+    client_session,
+    latched_keys,
+    load,
+    positive_number,
+    progress,
+)
 from .topics import Graph, OneFormatPerName, ros_domain, subscription_keys, user_key
 
 
@@ -62,7 +70,7 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "bag", help="bag folder written by odos record (or any rosbag2 with these types)"
     )
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    p.add_argument("--rate", type=positive_number, default=1.0, help="speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
     p.add_argument(
         "--topics", nargs="+", metavar="TOPIC", default=[], help="play only these (wildcards too)"

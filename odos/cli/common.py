@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Iterable, Mapping
@@ -20,6 +21,17 @@ from ..runtime import zenoh_reason
 
 class CliError(OdosError):
     """A one-line error that tells the user what to do; the command exits 2."""
+
+
+def positive_number(text: str) -> float:
+    """An argparse type: a finite number > 0 (a duration, a rate; NaN and infinity are not)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number > 0")
+    return value
 
 
 def check_outputs(outputs: Mapping[str, str | None], inputs: Iterable[str | None]) -> None:

@@ -8,7 +8,7 @@ import math
 
 from ..plotting import plot_evaluation as plot
 from ..trajectory import evaluate, read_pose_log, write_tum
-from .common import check_outputs
+from .common import check_outputs, positive_number
 
 
 def add_parsers(sub) -> None:
@@ -23,7 +23,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--plot", metavar="PNG", help="draw both paths and the error over time")
     p.add_argument(
         "--horizon",
-        type=float,
+        type=positive_number,
         default=60.0,
         metavar="S",
         help="report the error this long after the start (default 60 s)",

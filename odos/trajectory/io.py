@@ -72,6 +72,8 @@ def read_imu_log(path: str | Path) -> ImuLog:
             f"(t,gz or a wheel log with a gz column)"
         )
     data = read_table(path, body, cols, first_line=2)
+    if not len(data):
+        raise LogFormatError(f"{path}: no gyro samples in it")
     return ImuLog(data[:, 0], data[:, cols.index("gz")])
 
 
@@ -270,7 +272,15 @@ def read_wheel_log_npz(path: Path) -> WheelLog:
 
 
 def read_wheel_log(path: str | Path) -> WheelLog:
+    """A wheel log (CSV, .npz or an MRCLAM Odometry.dat) with at least one sample."""
     path = Path(path)
+    log = _read_wheel_log(path)
+    if not len(log.t):
+        raise LogFormatError(f"{path}: no samples in it")
+    return log
+
+
+def _read_wheel_log(path: Path) -> WheelLog:
     if path.suffix == ".npz":
         return read_wheel_log_npz(path)
     text = _read_text(path)
