@@ -245,6 +245,9 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     if reason.startswith("Object contains unknown field"):
         return f"{where + '.' if where else ''}{reason.split('`')[1]}: unknown key"
     key = where.split("[")[0]
+    if where and reason.startswith(f"{where}."):  # a section's own check names its key
+        named = reason.split(":", 1)[0]
+        return f"{reason} ({sources.get(named, 'default')})"
     if reason.startswith("Invalid enum value") and where:
         choices = _choices(key)
         if choices:

@@ -19,6 +19,10 @@ from typing import Annotated, Literal, TypeVar
 import msgspec
 from msgspec import Meta, field
 
+#: m: no robot drives further from its odom origin; a pose beyond (a set_pose in millimetres,
+#: 1e300) is refused wherever a pose comes in: the configuration, set_pose, the state file
+MAX_POSITION_M = 1e7
+
 NAMESPACE_PATTERN = r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$"
 #: A namespace, or a range of them: ``robot{1..200}`` is robot1, robot2, ... robot200.
 NAMESPACE_RANGE_PATTERN = r"^([A-Za-z0-9_\-]|/(?!/)|\{\d{1,5}\.\.\d{1,5}\})+$"
@@ -102,8 +106,12 @@ class KinematicsParameters(Section):
 
 
 class LocalisationParameters(Section):
-    initial_x: Annotated[float, described("initial pose x, m")] = 0.0
-    initial_y: Annotated[float, described("initial pose y, m")] = 0.0
+    initial_x: Annotated[
+        float, described("initial pose x, m", ge=-MAX_POSITION_M, le=MAX_POSITION_M)
+    ] = 0.0
+    initial_y: Annotated[
+        float, described("initial pose y, m", ge=-MAX_POSITION_M, le=MAX_POSITION_M)
+    ] = 0.0
     initial_yaw: Annotated[float, described("initial pose yaw, rad")] = 0.0
     integration_method: Annotated[
         Literal["exact", "rk2", "euler"],
@@ -286,6 +294,11 @@ class LocalisationParameters(Section):
 
     def __post_init__(self) -> None:
         expand_namespaces(self.namespaces)  # a bad range stops the program, naming the entry
+        if self.min_dt >= self.max_gap:  # every interval would be refused: no odom, ever
+            raise ValueError(
+                f"localisation.min_dt: {self.min_dt!r} s is not below localisation.max_gap "
+                f"({self.max_gap!r} s): every interval would be refused"
+            )
 
     @property
     def robots(self) -> list[str]:

@@ -30,15 +30,17 @@ from collections.abc import Callable
 from typing import Annotated, Literal
 
 import msgspec
+import numpy as np
 
 from ..errors import OdosError
+from .parameters import MAX_POSITION_M
 
 #: The format written; a file of any other version is refused.
 STATE_VERSION = 2
 #: A state file is a few hundred bytes; anything larger is not one (and is never read whole).
 MAX_BYTES = 16 * 1024
 
-_Coordinate = Annotated[float, msgspec.Meta(ge=-1e7, le=1e7)]  # m: no robot drives further
+_Coordinate = Annotated[float, msgspec.Meta(ge=-MAX_POSITION_M, le=MAX_POSITION_M)]  # m
 _Angle = Annotated[float, msgspec.Meta(ge=-4.0, le=4.0)]  # rad, wrapped to [-pi, pi)
 _Variance = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]
 _Stamp = Annotated[float, msgspec.Meta(ge=-1e11, le=1e11)]  # s
@@ -79,6 +81,8 @@ class StateFile(msgspec.Struct, forbid_unknown_fields=True):
     version: Literal[2]
     written: Annotated[float, msgspec.Meta(ge=0.0, le=1e11)]  # s since the epoch
     odometry: OdometryState
+    #: the robot (namespace) whose state it is; None in a file written before it was kept
+    ns: Annotated[str, msgspec.Meta(max_length=256)] | None = None
 
 
 def validate_snapshot(state) -> OdometryState:
@@ -92,9 +96,14 @@ def validate_snapshot(state) -> OdometryState:
 
 
 def _check_ranges(state: OdometryState, name: str = "state") -> None:
-    xx, _, _, yy, _, tt = state.cov6
+    xx, xy, xt, yy, yt, tt = state.cov6
     if min(xx, yy, tt) < 0.0:
         raise StateFileError(f"{name}: cov6 has a negative variance ({xx!r}, {yy!r}, {tt!r})")
+    cov = np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
+    # a covariance is positive semi-definite (up to rounding at its own scale): 1e11 off the
+    # diagonal with zero variances is no covariance, and would be propagated and published
+    if np.linalg.eigvalsh(cov)[0] < -1e-9 * max(1.0, float(np.abs(cov).max())):
+        raise StateFileError(f"{name}: cov6 {state.cov6!r} is not a covariance (not PSD)")
     has_reference = (state._ref_ticks, state._ref_angles, state._pending_speeds) != (None,) * 3
     if has_reference and state.stamp is None:
         raise StateFileError(f"{name}: an encoder reference without its stamp (stamp is null)")
@@ -103,15 +112,13 @@ def _check_ranges(state: OdometryState, name: str = "state") -> None:
             raise StateFileError(f"{name}: _ref_ticks {ticks} does not fit a 64-bit counter")
 
 
-def encode_state(snapshot: dict, written: float | None = None) -> bytes:
-    """The file's bytes for a WheelOdometry snapshot."""
-    return msgspec.json.encode(
-        {
-            "version": STATE_VERSION,
-            "written": time.time() if written is None else written,
-            "odometry": snapshot,
-        }
-    )
+def encode_state(snapshot: dict, written: float | None = None, ns: str | None = None) -> bytes:
+    """The file's bytes for a WheelOdometry snapshot of the robot ``ns``."""
+    doc = {"version": STATE_VERSION, "written": time.time() if written is None else written}
+    if ns is not None:
+        doc["ns"] = ns
+    doc["odometry"] = snapshot
+    return msgspec.json.encode(doc)
 
 
 def decode_state(data: bytes, name: str = "state file") -> StateFile:
@@ -194,8 +201,14 @@ class StateWriter:
     the wheel callback never waits for a disk. A failed write (disk full) is reported through
     ``on_error`` and retried with whatever is newest then: the next good write is current."""
 
-    def __init__(self, path: str, period_s: float = 0.2, on_error: Callable | None = None):
-        self.path, self.period_s, self.on_error = path, period_s, on_error
+    def __init__(
+        self,
+        path: str,
+        period_s: float = 0.2,
+        on_error: Callable | None = None,
+        ns: str | None = None,
+    ):
+        self.path, self.period_s, self.on_error, self.ns = path, period_s, on_error, ns
         self._latest: dict | None = None
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()  # the thread and close() never write at once
@@ -221,7 +234,7 @@ class StateWriter:
         if snapshot is None:
             return True
         try:
-            write_state_file(self.path, encode_state(snapshot))
+            write_state_file(self.path, encode_state(snapshot, ns=self.ns))
         except OSError as exc:
             with self._lock:  # keep it unless something newer came meanwhile
                 if self._latest is None:

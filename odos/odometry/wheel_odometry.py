@@ -38,7 +38,7 @@ from .encoders import tick_difference
 from .gyro import GyroHeadingFilter
 from .integration import step_terms, wrap_angle
 from .kinematics import DiffDriveKinematics
-from .parameters import KinematicsParameters, LocalisationParameters
+from .parameters import MAX_POSITION_M, KinematicsParameters, LocalisationParameters
 from .stamps import OFF_CLOCK, OK, REFUSED, StreamClock, Verdict, step_rule
 
 
@@ -271,6 +271,11 @@ class WheelOdometry:
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if not math.isfinite(v):
                 raise ValueError(f"{name}: must be finite, got {v!r}")
+        for name, v in (("x", x), ("y", y)):  # what the state file could not hold
+            if abs(v) > MAX_POSITION_M:
+                raise ValueError(
+                    f"{name}: {v:.6g} m is beyond {MAX_POSITION_M:g} m from the odom origin"
+                )
         self.x, self.y, self.theta = float(x), float(y), float(wrap_angle(float(yaw)))
         self.cov6 = _ZERO6
         if self.gyro is not None:

@@ -43,7 +43,7 @@ def serve_robot(node: Node, settings) -> None:
     if settings.encoder_source == "ros2":  # its pairs come from the robot's two topics
         topics = node.ros2(settings).topics
         key = f"{topics.right_wheel.name}+{topics.left_wheel.name}"
-    state = wire_state_file(node, loc, state_path(settings))
+    state = wire_state_file(node, loc, state_path(settings), settings.ns)
 
     def integrate(msg: WheelEncoders, received: float, source: str | None) -> None:
         try:  # a sample of another instance is checked first; it switches only once confirmed
@@ -168,8 +168,8 @@ class StateKeeper:
 
     OFFER_S = 0.1  # a snapshot is taken at most this often (the writer writes every 0.2 s)
 
-    def __init__(self, node: Node, loc: Localisation, path: str):
-        self.node, self.loc, self.path = node, loc, path
+    def __init__(self, node: Node, loc: Localisation, path: str, ns: str):
+        self.node, self.loc, self.path, self.ns = node, loc, path, ns
         self.writer: StateWriter | None = None
         self._last = 0.0
 
@@ -178,6 +178,11 @@ class StateKeeper:
             saved = read_state_file(self.path)
             if saved is None:
                 return
+            if saved.ns is not None and saved.ns != self.ns:  # checked before anything applied
+                raise StateFileError(
+                    f"{self.path} holds the state of robot {saved.ns!r}, not of {self.ns!r} "
+                    f"(give each robot its own file)"
+                )
             self.loc.odometry.restore(saved.odometry)
         except StateFileError as exc:
             self.node.counters["state file refused"] += 1
@@ -201,11 +206,21 @@ class StateKeeper:
     def start(self) -> None:
         self.writer = StateWriter(
             self.path,
+            ns=self.ns,
             on_error=lambda exc: self.node.warn_limited(
                 "state_file", f"localisation.state_file {self.path}: {exc}"
             ),
         )
-        self.node.on_close(self.writer.close)
+        self.node.on_close(self.close)
+
+    def close(self) -> None:
+        """The last state written is the last integrated, not the last offered (offers are
+        OFFER_S apart: a clean stop at 0.77 m/s kept a pose 15 mm behind)."""
+        if self.writer is None:
+            return
+        with self.node.lock:
+            self.writer.offer(self.loc.odometry.snapshot())
+        self.writer.close()
 
     def offer(self, urgent: bool = False) -> None:
         """Hand the writer the current state (called under the node's lock; no I/O)."""
@@ -217,8 +232,8 @@ class StateKeeper:
             self.writer.offer(self.loc.odometry.snapshot(), urgent=urgent)
 
 
-def wire_state_file(node: Node, loc: Localisation, path: str) -> StateKeeper:
-    keeper = StateKeeper(node, loc, path)
+def wire_state_file(node: Node, loc: Localisation, path: str, ns: str) -> StateKeeper:
+    keeper = StateKeeper(node, loc, path, ns)
     if path:
         keeper.load()
         keeper.start()

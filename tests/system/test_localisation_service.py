@@ -1,11 +1,13 @@
 """The localisation service over Zenoh, fed by the test: exact values, set_pose, bad stamps."""
 
 import math
+import time
 
 import msgspec
 import pytest
-from conftest import Recorder, client, node_info, wait_alive
+from conftest import Recorder, client, node_info, service_group, wait_alive
 
+from odos.odometry.state import read_state_file
 from schemas import Codec, Header, SetPose, Time, WheelEncoders
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
@@ -78,6 +80,12 @@ def test_set_pose_over_zenoh_has_no_spike(fed):
     assert ok[0].ok is not None
     bad = list(session.get("puzzlebot/localisation/set_pose?x=nan", timeout=5))
     assert bad[0].err is not None and "x" in bad[0].err.payload.to_string()
+    # a pose the state file could not hold (millimetres for metres) is refused, the pose kept
+    far = list(session.get("puzzlebot/localisation/set_pose?x=12000000;y=5;yaw=0", timeout=5))
+    assert far[0].err is not None and "beyond" in far[0].err.payload.to_string()
+    send(1.03, 30, 30)
+    p = rec.wait("puzzlebot/odom", 4)[-1][1]["pose"]["pose"]["position"]
+    assert p["x"] == 0.0 and p["y"] == 0.0
 
 
 def test_bad_stamps_are_rejected_and_counted_over_zenoh(fed):
@@ -129,3 +137,45 @@ def test_one_process_localises_several_robots_separately(router, processes):
     assert 2 * math.atan2(
         b["pose"]["pose"]["orientation"]["z"], b["pose"]["pose"]["orientation"]["w"]
     ) == pytest.approx(2 * 100 * M_PER_TICK / 0.19, abs=1e-9)
+
+
+def test_a_state_file_of_another_robot_is_refused_and_never_restored(router, processes, tmp_path):
+    """Two robots' localisations given one state file (or odos up --ns robot1 in a puzzlebot
+    run's log dir): the second one continued from the first's pose without a word. The file
+    names its robot; another robot's is refused in one line, counted, and the initial pose
+    kept."""
+    state = tmp_path / "shared.state"
+    session = client(router)
+    codec = Codec(WheelEncoders)
+    pub = {ns: session.declare_publisher(f"{ns}/wheels") for ns in ("r1", "r2")}
+    rec = Recorder(session, "*/odom")
+
+    def drive(ns, ticks):
+        now = time.time()
+        for k, tick in enumerate(ticks):
+            stamp = Time.from_sec(now - 0.01 * (len(ticks) - k))
+            pub[ns].put(
+                codec.encode(
+                    WheelEncoders(header=Header(stamp=stamp), right_ticks=tick, left_ticks=tick)
+                )
+            )
+
+    args = ("-e", router, "-p", f"localisation.state_file={state}")
+    with service_group(tmp_path / "r1") as first:  # stopped cleanly at the block's end
+        first.start_service("localisation", "--ns", "r1", *args)
+        wait_alive(first, session, "r1", ["localisation"])
+        drive("r1", [20 * k for k in range(21)])  # 7.7 rad/s for 0.2 s: 7.7 cm
+        rec.wait("r1/odom", 21)
+    # a clean stop writes the last integrated state, not the last one offered (0.1 s apart)
+    kept = read_state_file(str(state))
+    last = rec.get("r1/odom")[-1][1]["pose"]["pose"]["position"]["x"]
+    assert kept.ns == "r1" and kept.odometry.x == pytest.approx(last, abs=1e-12) and last > 0.05
+    processes.start_service("localisation", "--ns", "r2", *args)
+    wait_alive(processes, session, "r2", ["localisation"])
+    drive("r2", [0, 10])
+    got = rec.wait("r2/odom", 2)
+    assert got[0][1]["pose"]["pose"]["position"]["x"] == 0.0  # not r1's 7.7 cm
+    counters = node_info(session, "r2", "localisation")["counters"]
+    assert counters.get("state file refused") == 1 and "state restored" not in counters, counters
+    rec.close()
+    session.close()

@@ -245,7 +245,7 @@ def test_an_infinite_or_nan_parameter_stops_the_command_naming_key_value_and_ori
     monkeypatch.setenv("ODOS_LOCALISATION_INITIAL_X", "nan")
     assert main(["replay", str(wheels), "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "localisation.initial_x: must be a finite number, got nan" in err
+    assert "localisation.initial_x: expected `float` >= -10000000.0, got 'nan'" in err
     assert "ODOS_LOCALISATION_INITIAL_X" in err and not os.path.exists(out)
 
 
@@ -277,3 +277,30 @@ def test_an_empty_or_non_finite_pose_log_is_one_line_naming_the_pose(tmp_path, c
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert said in err and len(err.splitlines()) == 1, (argv, err)
+
+
+def test_a_log_with_no_samples_and_a_rate_or_horizon_that_is_no_number_are_one_line(
+    tmp_path, capsys
+):
+    """calibrate on a header-only wheel log was an IndexError, replay of it "0 poses" with exit
+    0; eval --horizon=-5 an IndexError, nan a numpy error; play --rate nan passed."""
+    wheels, truth = _wheels_and_truth(tmp_path)
+    (tmp_path / "header.csv").write_text("t,wr,wl\n")
+    (tmp_path / "gz.csv").write_text("t,gz\n")
+    out = str(tmp_path / "e.tum")
+    for argv, said in (
+        (["replay", str(tmp_path / "header.csv"), "--out", out], "header.csv: no samples in it"),
+        (["calibrate", str(tmp_path / "header.csv"), str(truth)], "no samples in it"),
+        (["replay", str(wheels), "--imu", str(tmp_path / "gz.csv"), "--out", out], "no gyro"),
+        (["eval", str(truth), str(truth), "--horizon=-5"], "'-5': must be a finite number > 0"),
+        (["eval", str(truth), str(truth), "--horizon=nan"], "'nan': must be a finite number"),
+        (["play", str(tmp_path), "--rate", "inf"], "'inf': must be a finite number > 0"),
+    ):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse's own refusal of a flag's value
+            code = exc.code
+        assert code == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1, (argv, err)
+    assert not os.path.exists(out)

@@ -280,3 +280,24 @@ def test_a_frame_id_no_message_can_carry_stops_the_program_naming_its_key():
         load_config(flags={"frames.base_frame_id": "b" * 250, "ns": "robot1"}, env={})
     settings = load_config(flags={"frames.odom_frame_id": "o" * 256}, env={}).settings
     assert settings.frame(settings.frames.odom_frame_id) == "o" * 256
+
+
+@pytest.mark.parametrize(
+    "flags, said",
+    [
+        (
+            {"localisation.min_dt": "1e9"},
+            "localisation.min_dt: 1000000000.0 s is not below localisation.max_gap",
+        ),
+        ({"localisation.initial_x": "1e300"}, "localisation.initial_x: expected `float` <="),
+        ({"localisation.kr": "inf"}, "localisation.kr: must be a finite number, got inf"),
+        ({"localisation.clock_tolerance": "inf"}, "localisation.clock_tolerance: must be a"),
+    ],
+)
+def test_a_configuration_that_would_disable_the_odometry_stops_it_before_it_starts(flags, said):
+    """min_dt above max_gap refused every sample (no odom, a healthy-looking service); an
+    initial pose the state file could not hold, an infinite noise or tolerance (a check
+    switched off) were accepted (an outside tester's)."""
+    with pytest.raises(ConfigError) as exc:
+        load_config(flags=flags, env={})
+    assert said in str(exc.value) and "flag" in str(exc.value)

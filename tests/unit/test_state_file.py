@@ -71,6 +71,7 @@ BAD = {
     "a negative variance": None,
     "an unknown field": None,
     "a wrong source": None,
+    "a covariance that is none (not PSD)": None,
 }
 
 
@@ -90,6 +91,10 @@ def bad_files() -> dict[str, bytes]:
     )
     out["an unknown field"] = msgspec.json.encode({**good, "odometry": {**odo, "z": 1.0}})
     out["a wrong source"] = msgspec.json.encode({**good, "odometry": {**odo, "source": "4242/x"}})
+    # an outside tester's: restored, propagated and published before
+    out["a covariance that is none (not PSD)"] = msgspec.json.encode(
+        {**good, "odometry": {**odo, "cov6": [0, 1e11, 0, 0, 0, 0]}}
+    )
     return out
 
 
