@@ -115,6 +115,19 @@ def bag_info(path: str | Path) -> dict:
         path = path.parent
     if not (path / "metadata.yaml").exists():
         raise BagError(f"{path}: not a rosbag2 bag folder (no metadata.yaml)")
+    try:
+        return _bag_info(Reader, path)
+    except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
+        raise _unreadable(path, exc) from None
+
+
+def _unreadable(path: Path, exc: Exception) -> BagError:
+    """A bag rosbags cannot read, in one line (its message may run over several)."""
+    reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+    return BagError(f"{path}: cannot read the bag ({reason})")
+
+
+def _bag_info(Reader, path: Path) -> dict:  # noqa: N803 (rosbags' class, imported lazily)
     with Reader(path) as reader:
         topics = []
         for conn in reader.connections:
@@ -162,7 +175,7 @@ def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, dict]]:
     except BagError:
         raise
     except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
-        raise BagError(f"{path}: cannot read the bag ({exc})") from None
+        raise _unreadable(path, exc) from None
 
 
 def read_imu_bag(path: str | Path, topic: str = ""):

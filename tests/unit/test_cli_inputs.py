@@ -304,3 +304,30 @@ def test_a_log_with_no_samples_and_a_rate_or_horizon_that_is_no_number_are_one_l
         err = capsys.readouterr().err.strip()
         assert said in err and len(err.splitlines()) == 1, (argv, err)
     assert not os.path.exists(out)
+
+
+def test_bag_info_on_a_broken_bag_is_one_line(tmp_path, capsys):
+    """A garbage or empty metadata.yaml and a truncated .mcap were rosbags tracebacks under
+    `odos bag info` (replay, plot and play already said it in one line)."""
+    from odos.bag import BagWriter
+
+    good = tmp_path / "good"
+    bag = BagWriter(good)
+    bag.write("puzzlebot/odom_x", "std_msgs/msg/Float32", 1, {"data": 1.0})
+    bag.close()
+    broken = {
+        "garbage metadata": ("metadata.yaml", b"{[: not yaml\n  - x: [\n"),
+        "empty metadata": ("metadata.yaml", b""),
+    }
+    for name, (file, content) in broken.items():
+        d = tmp_path / name.replace(" ", "_")
+        d.mkdir()
+        (d / file).write_bytes(content)
+        assert main(["bag", "info", str(d)]) == 2, name
+        err = capsys.readouterr().err.strip()
+        assert "cannot read the bag" in err and len(err.splitlines()) == 1, (name, err)
+    mcap = next(good.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: len(mcap.read_bytes()) // 2])  # truncated
+    code = main(["bag", "info", str(good)])
+    err = capsys.readouterr().err.strip()
+    assert code in (0, 2) and "Traceback" not in err and len(err.splitlines()) <= 1, err
