@@ -236,10 +236,13 @@ def stray_runs(t: Sequence[float], resync_samples: int) -> list[tuple[int, int]]
         return runs
     with np.errstate(invalid="ignore"):
         steps_back = (np.flatnonzero(np.diff(t) < 0) + 1).tolist()
+    step = None  # the stream's usual step (s), learnt at the first step back
     done = 0
     for back in steps_back:
         if back < done:
             continue
+        if step is None:
+            step = float(np.median(np.diff(t)))
         start = back - 1
         while start > done and back - start < resync_samples and t[start - 1] > t[back]:
             start -= 1  # the run ahead reaches back this far
@@ -251,8 +254,13 @@ def stray_runs(t: Sequence[float], resync_samples: int) -> list[tuple[int, int]]
         )
         if resumed is not None and not np.all(t[back:resumed] < t[back - 1]):
             resumed = None
-        if ahead and (start > 0 or resumed is None):  # the log's first sample: ahead or not?
-            runs.append((start, back))
+        if ahead and resumed is not None:  # either reading fits: the one whose removal leaves
+            # the stream's usual step (a sample 2 ms behind its neighbour is not one ahead)
+            ahead = start > 0 and abs(t[back] - behind - (back - start + 1) * step) <= abs(
+                t[resumed] - t[back - 1] - (resumed - back + 1) * step
+            )
+        if ahead:
+            runs.append((start, back))  # ahead of the stream, which goes on behind them
             done = back
         elif resumed is not None:
             runs.append((back, resumed))
