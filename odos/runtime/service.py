@@ -11,6 +11,7 @@ from ..config import (
     ConfigError,
     LoadedConfig,
     OneLineArgumentParser,
+    Settings,
     add_config_arguments,
     config_from_args,
 )
@@ -51,9 +52,17 @@ def service_main(
     example: str,
     setup: Setup,
     argv: Sequence[str] | None = None,
+    check: Callable[[Settings], None] | None = None,
 ) -> int:
+    """``check(settings)``: the service's own checks of its configuration, run before any
+    session opens (a ValueError names the key; the program stops with exit 2)."""
     parser = service_parser(name, sections, description, example)
     loaded = load_or_exit(parser, argv)
+    if check is not None:
+        try:
+            check(loaded.settings)
+        except ValueError as exc:
+            parser.exit(2, f"{parser.prog}: error: {exc}\n")
     try:
         node = Node(name, loaded.settings, sections=sections)
     except ConfigError as exc:

@@ -9,6 +9,7 @@ base_frame_id, twist in the child frame. ``{ns}/localisation/set_pose`` moves th
 
 from __future__ import annotations
 
+import os
 import time
 
 import msgspec
@@ -240,6 +241,22 @@ def wire_state_file(node: Node, loc: Localisation, path: str, ns: str) -> StateK
     return keeper
 
 
+def check_state_files(settings) -> None:
+    """Every robot's state file can be written: a missing folder, a directory or a read-only
+    folder is a configuration error before the service starts, never a log line a second."""
+    for ns in settings.localisation.robots or [settings.ns]:
+        path = state_path(msgspec.structs.replace(settings, ns=ns))
+        if not path:
+            continue
+        folder = os.path.dirname(os.path.abspath(path))
+        if os.path.isdir(path):
+            raise ValueError(f"localisation.state_file: {path!r} is a directory, not a file")
+        if not os.path.isdir(folder):
+            raise ValueError(f"localisation.state_file: {path!r}: no folder {folder!r}")
+        if not os.access(folder, os.W_OK):
+            raise ValueError(f"localisation.state_file: {path!r}: {folder!r} is not writable")
+
+
 def main(argv=None) -> int:
     return service_main(
         "localisation",
@@ -248,4 +265,5 @@ def main(argv=None) -> int:
         "python -m services.localisation -e tcp/127.0.0.1:7447 --wheel-radius 0.0505",
         setup,
         argv,
+        check=check_state_files,
     )

@@ -301,3 +301,19 @@ def test_a_configuration_that_would_disable_the_odometry_stops_it_before_it_star
     with pytest.raises(ConfigError) as exc:
         load_config(flags=flags, env={})
     assert said in str(exc.value) and "flag" in str(exc.value)
+
+
+@pytest.mark.parametrize("where", ["a missing folder", "a directory"])
+def test_a_state_file_that_can_never_be_written_stops_localisation_before_its_session(
+    tmp_path, capsys, where
+):
+    """Before, the service started and logged a warning every 10 s, counted nowhere (an
+    outside tester's); the endpoint here answers nothing, so an exit 2 naming the key (not the
+    session's exit 1) shows the check ran before any session."""
+    from services.localisation.service import main
+
+    path = tmp_path / "no" / "x.state" if where == "a missing folder" else tmp_path
+    with pytest.raises(SystemExit) as exc:
+        main(["-e", "tcp/127.0.0.1:1", "-p", f"localisation.state_file={path}"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "localisation.state_file" in err and str(path) in err, err
