@@ -227,7 +227,7 @@ def _made_worse(judged: list) -> str:
     never written without saying so."""
     before = sum(row[3].ape_rmse_m for row in judged)
     after = sum(row[4].ape_rmse_m for row in judged)
-    if judged and after > before * (1 + WORSE_FRACTION) + WORSE_M:
+    if after > before * (1 + WORSE_FRACTION) + WORSE_M:  # nothing judged: 0 > 0.001 is false
         return f"APE {before:.4f} m nominal -> {after:.4f} m calibrated"
     return ""
 

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--out {args.out}: the name must end in .tum, .csv or .npz")
     check_outputs(
         {"--out": args.out},
-        [args.input, args.imu, args.initial_from, getattr(args, "params_file", None)],
+        [args.input, args.imu, args.initial_from, args.params_file],
     )
     log = read_wheel_log(args.input)
     imu = load_imu(args.imu) if args.imu else None

@@ -245,9 +245,9 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     if reason.startswith("Object contains unknown field"):
         return f"{where + '.' if where else ''}{reason.split('`')[1]}: unknown key"
     key = where.split("[")[0]
-    if where and reason.startswith(f"{where}."):  # a section's own check names its key
+    if not where or reason.startswith(f"{where}."):  # a __post_init__ check names its key
         named = reason.split(":", 1)[0]
-        return f"{reason} ({sources.get(named, 'default')})"
+        return f"{reason} ({sources[named]})" if named in sources else reason
     if reason.startswith("Invalid enum value") and where:
         choices = _choices(key)
         if choices:
@@ -256,9 +256,6 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     for part in key.split("."):
         value = value.get(part) if isinstance(value, dict) else None
     origin = sources.get(key, "default")
-    if not where:  # raised by Settings.__post_init__, which names its key itself
-        named = reason.split(":", 1)[0]
-        return f"{reason} ({sources[named]})" if named in sources else reason
     return f"{key}: {reason[:1].lower() + reason[1:]}, got {value!r} ({origin})"
 
 

@@ -169,9 +169,7 @@ class Settings(_Section):
         check_bridge_keys(self.ros2, self.localisation.robots or [self.ns])
         for key in ("map_frame_id", "odom_frame_id", "base_frame_id", "imu_frame_id"):
             frame = self.frame(getattr(self.frames, key))
-            if (
-                len(frame) > MAX_NAME_LENGTH
-            ):  # every consumer (tf_tree, joint_states, ROS) refuses it
+            if len(frame) > MAX_NAME_LENGTH:  # every consumer (tf_tree, joint_states, ROS) refuses
                 raise ValueError(
                     f"frames.{key}: {frame[:40]!r}... is {len(frame)} characters with its prefix; "
                     f"at most {MAX_NAME_LENGTH} (odos's and ROS tools' messages carry no longer)"

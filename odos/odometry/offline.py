@@ -70,7 +70,7 @@ def fuses_gyro(
 def without_stray_stamps(
     log: WheelLog, localisation: LocalisationParameters | None = None
 ) -> tuple[WheelLog, int, str]:
-    """``log`` without its runs of samples stamped ahead of their stream (the time policy's
+    """``log`` without its runs of samples stamped off their stream (the time policy's
     look-ahead for logs, odos.odometry.stamps.stray_runs), how many were left out and a line
     naming the first ("" if none). Replay and calibration both start here."""
     cfg = localisation or LocalisationParameters()
@@ -80,15 +80,16 @@ def without_stray_stamps(
     keep = np.ones(len(log.t), dtype=bool)
     for start, stop in runs:
         keep[start:stop] = False
+    stray = len(log.t) - int(keep.sum())
     first = runs[0][0]
     step = "" if first == 0 else f", {log.t[first] - log.t[first - 1]:+.3f} s after the one before"
     note = (
-        f"{len(log.t) - int(keep.sum())} samples stamped ahead of their stream refused (the "
+        f"{stray} samples stamped off their stream refused (the "
         f"first: sample {first + 1} at t = {log.t[first]:.6f} s{step}, the samples after it "
         f"back at {log.t[runs[0][1]]:.6f} s)"
     )
     stripped = dataclasses.replace(log, t=log.t[keep], right=log.right[keep], left=log.left[keep])
-    return stripped, len(log.t) - int(keep.sum()), note
+    return stripped, stray, note
 
 
 def replay(
@@ -106,7 +107,7 @@ def replay(
     traj = _replay(log, localisation, kinematics, engine, progress, imu)
     if stray:
         traj.counters["rejected"] += stray
-        traj.counters["stamp ahead of its stream"] += stray
+        traj.counters["stamp off its stream"] += stray
         traj.notes.append(note)
     return traj
 

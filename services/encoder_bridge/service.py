@@ -76,7 +76,7 @@ def setup(node: Node):
     if source == "replay":
         log, stray, note = without_stray_stamps(read_replay_log(p.replay_file))
         if stray:  # a log looks ahead (the time policy's rule for logs): published, none of them
-            node.counters["stamp ahead of its stream"] += stray
+            node.counters["stamp off its stream"] += stray
             node.log.warning("encoder_bridge.replay_file %s: %s", p.replay_file, note)
         imu_log = read_replay_imu(p.replay_imu_file) if p.replay_imu_file else log.imu
         imu = node.publisher(node.keys.imu, Imu) if imu_log is not None else None

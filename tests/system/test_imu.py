@@ -629,9 +629,9 @@ def test_encoder_bridge_replays_a_log_without_its_line_stamped_ahead_of_the_stre
             peer,
             "puzzlebot",
             "encoder_bridge",
-            lambda c: c.get("stamp ahead of its stream", 0) >= 1,
+            lambda c: c.get("stamp off its stream", 0) >= 1,
         )
-        assert bridge["stamp ahead of its stream"] == 1, bridge
+        assert bridge["stamp off its stream"] == 1, bridge
         got = odom.wait("puzzlebot/odom", len(t) - 1, timeout=30)
         info = wait_counters(
             peer,

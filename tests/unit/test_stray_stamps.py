@@ -64,7 +64,7 @@ def test_replay_refuses_the_one_bad_line_and_keeps_every_other_pose(engine, bad)
     t = T.copy()
     t[3000] = bad
     got = replay(_log(t), LocalisationParameters(), engine=engine)
-    assert len(got) == len(good) - 1 and got.counters["stamp ahead of its stream"] == 1
+    assert len(got) == len(good) - 1 and got.counters["stamp off its stream"] == 1
     assert got.counters["rejected"] == 1 and "sample 3001" in got.notes[0]
     keep = np.arange(len(good)) != 3000
     assert np.all(np.diff(got.t) > 0) and np.array_equal(got.t, good.t[keep])
@@ -83,7 +83,7 @@ def test_calibrate_is_not_bent_by_the_bad_line_replay_refuses(tmp_path, capsys):
     for csv, out in ((good_csv, "good.toml"), (bad_csv, "bad.toml")):
         assert main(["calibrate", str(csv), str(truth), "--out", str(tmp_path / out)]) == 0
     said = capsys.readouterr().out
-    assert "bad.csv: 1 samples stamped ahead of their stream refused" in said
+    assert "bad.csv: 1 samples stamped off their stream refused" in said
     assert (tmp_path / "bad.toml").read_text().split("\n", 3)[3] == (
         (tmp_path / "good.toml").read_text().split("\n", 3)[3]
     )
