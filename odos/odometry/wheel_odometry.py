@@ -180,7 +180,7 @@ class WheelOdometry:
 
     @_offset.setter
     def _offset(self, value: float | None) -> None:
-        self.clock.offset = value
+        self.clock.set_offset(value)
 
     def _foreign_source(self, source) -> bool:
         """Whether a sample from ``source`` (the sending instance's id; None: it names none;
@@ -563,14 +563,18 @@ class WheelOdometry:
         run = increments(first_reading)
         run_dt = t - first_t
         old = getattr(self, ref_name)
-        if same_clock and old is not None and self.stamp is not None and t > self.stamp:
+        if same_clock and old is not None and self.stamp is not None:
             whole = increments(old)
-            jump = size(whole) - size(run)
-            mean_step = size(run) / max(len_run - 1, 1)
-            if abs(jump) <= 2.0 * mean_step or not self._too_fast(
-                whole[0] / (t - self.stamp), whole[1] / (t - self.stamp)
+            continuous = abs(size(whole) - size(run)) <= 2.0 * size(run) / max(len_run - 1, 1)
+            if t > self.stamp and (
+                continuous
+                or not self._too_fast(whole[0] / (t - self.stamp), whole[1] / (t - self.stamp))
             ):
                 return self.stamp, old
+            if t <= self.stamp and continuous and run_dt > 0:
+                # the old reference was stamped ahead of the run (a stray within the clock's
+                # AHEAD_MARGIN_S, live): its reading is genuine, its stamp is not
+                return first_t, old
         if run_dt > 0 and not self._too_fast(run[0] / run_dt, run[1] / run_dt):
             return first_t, first_reading
         return None

@@ -5,7 +5,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import Recorder, client, node_info, service_group, wait_alive
+from conftest import Recorder, client, node_info, service_group, wait_alive, wait_counters
 
 from odos.odometry.state import read_state_file
 from schemas import Codec, Header, SetPose, Time, WheelEncoders
@@ -53,6 +53,27 @@ def test_ticks_from_a_restarted_robot_integrate_without_a_jump(fed):
     assert last["header"]["stamp"] == {"sec": 100, "nanosec": 100_000_000}
     cov = last["pose"]["covariance"]
     assert cov[0] > 0 and cov[35] > 0 and cov[14] == pytest.approx(1e-9)
+
+
+def test_one_sample_stamped_ahead_within_clock_tolerance_never_stops_the_stream(fed):
+    """A robot's stream at 100 Hz stamped when sent, one sample 0.9 s ahead (within
+    clock_tolerance): that one is refused, counted, and every genuine sample after it is
+    integrated. Before, it became the reference and the 29 after it were refused as out of
+    order (the stream stopped for 0.9 s)."""
+    session, send, rec = fed
+    n, stray = 60, 30
+    for k in range(n):
+        send(time.time() + (0.9 if k == stray else 0.0), 10 * k, 10 * k)
+        time.sleep(0.01)  # the robot's own rate
+    got = rec.wait("puzzlebot/odom", n - 1)
+    counters = wait_counters(
+        session, "puzzlebot", "localisation", lambda c: c.get("received puzzlebot/wheels") == n
+    )
+    ahead = {k: v for k, v in counters.items() if "ahead of it" in k}
+    assert list(ahead.values()) == [1], counters
+    assert len(rec.get("puzzlebot/odom")) == n - 1
+    x = got[-1][1]["pose"]["pose"]["position"]["x"]
+    assert x == pytest.approx(10 * (n - 1) * M_PER_TICK, abs=1e-12)  # every tick of the run
 
 
 def test_set_pose_over_zenoh_has_no_spike(fed):

@@ -140,3 +140,46 @@ def test_speed_samples_of_an_old_clock_interleaved_with_genuine_ones_never_resyn
     # the genuine stream is integrated throughout: 199 intervals of 0.02 s at 5 rad/s * 0.05 m
     assert o.distance == pytest.approx(199 * 0.02 * 5.0 * 0.05, rel=1e-9)
     assert o.counters["gaps"] == 0
+
+
+@pytest.mark.parametrize("ahead", [0.9, 0.3, 0.09])
+def test_one_stamp_ahead_within_clock_tolerance_never_becomes_the_reference(ahead):
+    """Live, a stamp 0.9 s ahead of a 100 Hz stream (within clock_tolerance, 1 s) was taken,
+    and the 89 genuine samples after it were refused as out of order. Beyond AHEAD_MARGIN_S it
+    is refused; within it (0.09 s) the genuine samples behind it confirm each other and the
+    stream goes on after at most resync_samples of them."""
+    o = WheelOdometry()
+    t, ticks = driven(o, 50)
+    u = o.update_ticks(t + 0.01 + ahead, ticks + 10, ticks + 10, received=t + 0.01)
+    refused = []
+    for k in range(2, 52):
+        u = o.update_ticks(t + 0.01 * k, ticks + 10 * k, ticks + 10 * k, received=t + 0.01 * k)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert len(refused) <= o.cfg.resync_samples, refused
+    assert o.stamp == pytest.approx(t + 0.51) and o.counters["resets"] == 0
+    assert o.x == pytest.approx((ticks + 510) * TICK)  # every tick since the start
+
+
+def test_a_source_sooner_than_its_first_sample_is_never_refused():
+    """The first sample came 300 ms late (a loaded start): every later one is sooner than the
+    learnt delay, and the offset settles on them instead of refusing them as ahead."""
+    o = WheelOdometry()
+    o.update_ticks(100.0, 0, 0, received=100.3)
+    for k in range(1, 200):
+        u = o.update_ticks(100.0 + 0.01 * k, 10 * k, 10 * k, received=100.0 + 0.01 * k + 1e-3)
+        assert u.status is not Status.REJECTED, (k, u.reason)
+
+
+def test_the_time_policy_of_every_stream_refuses_one_stamp_ahead_within_tolerance():
+    """tf_tree's odom and joint states, joint_states' encoders, the ROS 2 wheel topics and the
+    gyro share StreamClock.check: one stamp 0.9 s ahead is refused and every genuine one after
+    it taken (before: 89 refused as out of order)."""
+    from odos.odometry.stamps import StreamClock
+
+    clock = StreamClock()
+    kinds = [clock.check(100.0 + 0.01 * k, 100.0 + 0.01 * k).kind for k in range(50)]
+    kinds.append(clock.check(100.0 + 0.5 + 0.9, 100.5).kind)
+    kinds += [clock.check(100.0 + 0.01 * k, 100.0 + 0.01 * k).kind for k in range(51, 150)]
+    assert kinds.count("refused") == 1 and kinds[50] == "refused", kinds
+    assert clock.last == pytest.approx(101.49)
