@@ -3,6 +3,7 @@ and the heading helpers (yaw, wrap_angle). Pure and light: numpy only, so the od
 trajectory tools load neither URDF parsing nor the wire's messages (odos.tf re-exports it all)."""
 
 from .transforms import (
+    QUATERNION_NORM2_TOLERANCE,
     RigidTransform,
     quaternion_conjugate,
     quaternion_from_axis_angle,
@@ -18,6 +19,7 @@ from .transforms import (
 )
 
 __all__ = [
+    "QUATERNION_NORM2_TOLERANCE",
     "RigidTransform",
     "quaternion_conjugate",
     "quaternion_from_axis_angle",

@@ -10,6 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: how far a quaternion's |q|^2 may be from 1 and still be a rotation: tf2's
+#: QUATERNION_NORMALIZATION_TOLERANCE (tf_tree's buffer, pose logs)
+QUATERNION_NORM2_TOLERANCE = 1e-2
+
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Fixed-axis roll (x), pitch (y), yaw (z), as URDF and tf2 use.

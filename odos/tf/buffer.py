@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import OdosError
-from ..geometry import RigidTransform
+from ..geometry import QUATERNION_NORM2_TOLERANCE, RigidTransform
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
@@ -75,7 +75,7 @@ def _check(parent: str, child: str, translation, rotation) -> float:
             f"NaN or infinite value: {parent} -> {child} {[tx, ty, tz, qx, qy, qz, qw]}"
         )
     n2 = qx * qx + qy * qy + qz * qz + qw * qw
-    if abs(n2 - 1.0) >= 1e-2:
+    if abs(n2 - 1.0) >= QUATERNION_NORM2_TOLERANCE:
         raise InvalidTransformError(
             f"quaternion not normalised: {parent} -> {child} {list(rotation)} (|q|^2 = {n2:g})"
         )

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.lib import format as npformat
 
 from ..errors import OdosError
-from ..geometry import wrap_angle, yaw_from_quaternion
+from ..geometry import QUATERNION_NORM2_TOLERANCE, wrap_angle, yaw_from_quaternion
 from .trajectory import Trajectory
 
 CSV_COLUMNS = {
@@ -186,6 +186,7 @@ def _read_text(path: Path) -> str:
             f"{path}:{line}: column {column}: byte 0x{raw[nul]:02x} is not text "
             f"(a binary file, not a log)"
         )
+    text = text.removeprefix("\ufeff")  # a byte-order mark (a spreadsheet's UTF-8 export)
     return text.replace("\r\n", "\n") if "\r" in text else text
 
 
@@ -330,6 +331,14 @@ def _usable_poses(traj: Trajectory, path: Path) -> Trajectory:
                 f"{path}: pose {i + 1} has {field} = {float(values[i])!r} ({bad.size} poses "
                 f"like it): a pose log must be finite"
             )
+    back = np.flatnonzero(np.diff(np.asarray(traj.t, dtype=float)) < 0)
+    if back.size:  # the metrics pair poses by time: out of order, they pair the wrong ones
+        i = int(back[0]) + 1
+        raise LogFormatError(
+            f"{path}: pose {i + 1} at t = {traj.t[i]:.6f} s is before pose {i} "
+            f"(t = {traj.t[i - 1]:.6f} s; {back.size} steps back like it): a pose log must "
+            f"be in time order"
+        )
     return traj
 
 
@@ -366,6 +375,16 @@ def _read_poses(path: Path) -> Trajectory:
             traj.cov = np.stack([c[:, [0, 1, 2]], c[:, [1, 3, 4]], c[:, [2, 4, 5]]], axis=1)
         return traj
     data = read_table(path, text, TUM_COLUMNS, delimiter=None)
+    norm2 = np.einsum("ij,ij->i", data[:, 4:8], data[:, 4:8])
+    with np.errstate(invalid="ignore"):  # a NaN is named by _usable_poses
+        bad = np.flatnonzero(np.abs(norm2 - 1.0) >= QUATERNION_NORM2_TOLERANCE)
+    if bad.size:  # (0, 0, 0, 0) or (0, 0, 0, 5): no rotation, whatever atan2 makes of it
+        i = int(bad[0])
+        raise LogFormatError(
+            f"{path}: pose {i + 1} has a quaternion of norm {math.sqrt(norm2[i]):.6g} "
+            f"(qx qy qz qw = {' '.join(f'{q:g}' for q in data[i, 4:8])}; {bad.size} poses "
+            f"like it): a rotation's is 1"
+        )
     yaw = yaw_from_quaternion(data[:, 4], data[:, 5], data[:, 6], data[:, 7])
     return Trajectory(data[:, 0], data[:, 1], data[:, 2], yaw, name=path.name)
 

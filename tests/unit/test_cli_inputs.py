@@ -331,3 +331,40 @@ def test_bag_info_on_a_broken_bag_is_one_line(tmp_path, capsys):
     code = main(["bag", "info", str(good)])
     err = capsys.readouterr().err.strip()
     assert code in (0, 2) and "Traceback" not in err and len(err.splitlines()) <= 1, err
+
+
+def test_pose_logs_out_of_time_order_or_with_no_rotation_are_refused_naming_the_pose(
+    tmp_path, capsys
+):
+    """eval paired an estimate stamped 0, 1, 0.5 by searching sorted stamps (APE 0.87 m over
+    "0.5 s", exit 0) and took a quaternion (0, 0, 0, 5) or (0, 0, 0, 0) as a heading; a pose
+    log must be in time order and its quaternions rotations (tf2's tolerance)."""
+    _, truth = _wheels_and_truth(tmp_path)
+    rows = truth.read_text().splitlines()
+    swapped = rows[:4] + [rows[5], rows[4]] + rows[6:]
+    (tmp_path / "swapped.tum").write_text("\n".join(swapped) + "\n")
+    cells = rows[2].split()
+    for name, q in (("scaled", "0 0 0 5"), ("zero", "0 0 0 0")):
+        bad = [*rows[:2], " ".join(cells[:4] + q.split()), *rows[3:]]
+        (tmp_path / f"{name}.tum").write_text("\n".join(bad) + "\n")
+    for argv, said in (
+        (["eval", str(tmp_path / "swapped.tum"), str(truth)], "swapped.tum: pose 6 at t ="),
+        (["eval", str(truth), str(tmp_path / "swapped.tum")], "must be in time order"),
+        (["eval", str(tmp_path / "scaled.tum"), str(truth)], "pose 3 has a quaternion of norm 5"),
+        (["eval", str(tmp_path / "zero.tum"), str(truth)], "pose 3 has a quaternion of norm 0"),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1, (argv, err)
+
+
+def test_a_log_with_a_byte_order_mark_is_read(tmp_path, capsys):
+    """A spreadsheet's UTF-8 export starts with a BOM: its header was 'none of t,wr,wl'."""
+    plain, bom = tmp_path / "plain.csv", tmp_path / "bom.csv"
+    body = "t,wr,wl\n" + "".join(f"{k * 0.01:.2f},4.2,3.8\n" for k in range(50))
+    plain.write_text(body)
+    bom.write_bytes(b"\xef\xbb\xbf" + body.encode())
+    for log in (plain, bom):
+        assert main(["replay", str(log), "--out", str(tmp_path / f"{log.stem}.tum")]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "bom.tum").read_text() == (tmp_path / "plain.tum").read_text()

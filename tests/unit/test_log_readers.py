@@ -45,7 +45,14 @@ not_a_number = st.sampled_from(["abc", "1.2.3", "", "0x1f", "--1", "1e", "NaNx",
 def table(draw, fmt: str):
     _, _, _, columns, _, integer = FORMATS[fmt]
     n = draw(st.integers(1, 30))
-    return [[draw(ticks if c in integer else cell) for c in range(columns)] for _ in range(n)]
+    rows = [[draw(ticks if c in integer else cell) for c in range(columns)] for _ in range(n)]
+    if FORMATS[fmt][0] is read_pose_log:  # a pose log is in time order, its quaternions unit
+        rows.sort(key=lambda r: float(r[0]))
+        if fmt == "TUM":
+            for r in rows:
+                yaw = float(r[3]) % 6.283
+                r[4:8] = ["0", "0", repr(float(np.sin(yaw / 2))), repr(float(np.cos(yaw / 2)))]
+    return rows
 
 
 def write(tmp_path, fmt: str, rows, name="log.txt") -> tuple:
