@@ -238,7 +238,10 @@ def replay_loop(
     imu_log: ImuLog | None = None,
 ) -> None:
     """The log (and its gyro) at its recorded pace, restamped from now on (the stamps keep
-    their intervals, the two streams their offsets)."""
+    their intervals, the two streams their offsets). Looped, each pass follows the last one
+    sample interval later, and positions (ticks, angles) run on from where it ended, as a robot
+    that drives the log again: a counter that went back to the log's first value would be a
+    reset to localisation (refused, resynchronised) or, for a slow log, motion backwards."""
     s = node.settings
     frame = s.frame(s.frames.base_frame_id)
     imu_frame = s.frame(s.frames.imu_frame_id)
@@ -253,15 +256,22 @@ def replay_loop(
     if imu is not None:
         rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist(), strict=False)]
         rows.sort(key=lambda row: row[0])
+    runs_on = log.kind in ("ticks", "angles")
+    wheel_t = log.t.tolist()
+    step = (wheel_t[-1] - wheel_t[0]) / (len(wheel_t) - 1) if len(wheel_t) > 1 else 0.01
+    pass_s = rows[-1][0] - rows[0][0] + step  # s from one pass's start to the next's
+    pass_r, pass_l = (log.right[-1] - log.right[0], log.left[-1] - log.left[0])
     wait_for_localisation(node, wheels, stop)
+    wall0, mono0, t0 = time.time(), time.monotonic(), rows[0][0]
+    passes = 0
     while not stop.is_set():
-        wall0, t0 = time.time(), rows[0][0]
-        mono0 = time.monotonic()
+        start = passes * pass_s
+        add_r, add_l = (passes * pass_r, passes * pass_l) if runs_on else (0, 0)
         for t, kind, value in rows:
-            delay = mono0 + (t - t0) - time.monotonic()
+            delay = mono0 + start + (t - t0) - time.monotonic()
             if delay > 0 and stop.wait(delay):
                 return
-            stamp = Time.from_sec(wall0 + t - t0)
+            stamp = Time.from_sec(wall0 + start + t - t0)
             if kind:
                 imu.put(
                     Imu(
@@ -273,10 +283,11 @@ def replay_loop(
             wheels.put(
                 WheelEncoders(
                     header=Header(stamp=stamp, frame_id=frame),
-                    **{right_field: cast(value[0]), left_field: cast(value[1])},
+                    **{right_field: cast(value[0] + add_r), left_field: cast(value[1] + add_l)},
                 )
             )
             node.count("published")
+        passes += 1
         if not loop_forever:
             node.log.info("replay finished: %d samples", len(rows))
             stop.wait()

@@ -5,7 +5,15 @@ import time
 
 import msgspec
 import pytest
-from conftest import Recorder, client, node_info, service_group, wait_alive, wait_counters
+from conftest import (
+    Recorder,
+    client,
+    node_info,
+    service_group,
+    start_router,
+    wait_alive,
+    wait_counters,
+)
 
 from odos.odometry.state import read_state_file
 from schemas import Codec, Header, SetPose, Time, WheelEncoders
@@ -200,3 +208,36 @@ def test_a_state_file_of_another_robot_is_refused_and_never_restored(router, pro
     assert counters.get("state file refused") == 1 and "state restored" not in counters, counters
     rec.close()
     session.close()
+
+
+def test_a_looped_replay_of_ticks_runs_on_as_a_robot_driving_it_again(tmp_path):
+    """encoder_bridge's replay_loop restarted a ticks log at its first count: to localisation a
+    counter reset at every pass (4 samples refused, a resync, a warning), and for a slow log
+    motion backwards. Each pass now follows the last one sample later, the counters running on
+    from where it ended: every sample is integrated, x only grows."""
+    csv = tmp_path / "run.csv"
+    csv.write_text("t,ticks_r,ticks_l\n" + "".join(f"{k * 0.01:.2f},{k},{k}\n" for k in range(50)))
+    group = service_group(tmp_path / "logs")
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        odom = Recorder(peer, "puzzlebot/odom")
+        group.start_service("localisation", "-e", endpoint)
+        group.start_service(
+            "encoder_bridge",
+            "-e",
+            endpoint,
+            "-p",
+            "encoder_bridge.source=replay",
+            "-p",
+            f"encoder_bridge.replay_file={csv}",
+            "-p",
+            "encoder_bridge.replay_loop=true",
+        )
+        got = odom.wait("puzzlebot/odom", 130, timeout=30)  # two passes and more
+        counters = node_info(peer, "puzzlebot", "localisation")["counters"]
+    x = [msg["pose"]["pose"]["position"]["x"] for _, msg, _ in got]
+    # pass p, sample j: 49 p + j ticks (each pass starts where the last ended, still for a step)
+    expected = [(49 * (k // 50) + k % 50) * M_PER_TICK for k in range(len(x))]
+    assert x == pytest.approx(expected, abs=1e-12), counters
+    assert not [k for k in counters if k.startswith("rejected")], counters
+    assert "resynchronised" not in counters, counters
