@@ -115,13 +115,44 @@ def read_table(
         data = None
     if data is not None and data.size == 0:
         return np.empty((0, columns))
-    if (
-        data is None
-        or data.shape[1] != columns
-        or any(not np.array_equal(data[:, c], np.floor(data[:, c])) for c in integer)
-    ):
-        return _rows(path, body, names, first_line, delimiter, integer)
+    if data is None or not _clean(data, columns, integer):
+        return _by_chunks(path, body, names, first_line, delimiter, integer)
     return data
+
+
+def _clean(data: np.ndarray, columns: int, integer: tuple[int, ...]) -> bool:
+    return data.shape[1] == columns and all(
+        np.array_equal(data[:, c], np.floor(data[:, c])) for c in integer
+    )
+
+
+#: characters of a refused file numpy's reader takes at a time while the bad row is looked for
+_CHUNK_CHARS = 1 << 20
+
+
+def _by_chunks(path, body, names, first_line, delimiter, integer) -> np.ndarray:
+    """A file numpy's reader refused, read again a megabyte at a time: clean chunks by numpy,
+    the first refused one row by row (_rows names its bad line). A bad last line of a 10
+    million line log is found in seconds, not after building every row in Python."""
+    columns, tables, start, line = len(names), [], 0, first_line
+    while start < len(body):
+        end = body.find("\n", start + _CHUNK_CHARS)
+        end = len(body) if end < 0 else end + 1
+        chunk = body[start:end]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a chunk of comments only: no rows
+                data = np.loadtxt(
+                    io.StringIO(chunk), delimiter=delimiter, comments="#", ndmin=2, dtype=float
+                )
+        except ValueError:
+            data = None
+        if data is None or (data.size and not _clean(data, columns, integer)):
+            data = _rows(path, chunk, names, line, delimiter, integer)
+        if data.size:
+            tables.append(data)
+        start, line = end, line + chunk.count("\n")
+    return np.concatenate(tables) if tables else np.empty((0, columns))
 
 
 #: a number as a log writes it (Python's float() also takes "1_000" and other spellings no log

@@ -184,3 +184,47 @@ def test_a_file_of_another_type_is_refused_or_read_right(tmp_path, fmt, reader):
 def test_a_directory_is_not_a_log(tmp_path):
     with pytest.raises(LogFormatError, match="not a log file"):
         read_wheel_log(tmp_path)
+
+
+def test_a_long_log_with_one_bad_line_is_named_without_reading_it_row_by_row(tmp_path):
+    """numpy's reader refuses the whole file for one bad line; the rows were then all built in
+    Python to find it (a 10 million line CSV: 91 s and 3.4 GB). Now a megabyte at a time, only
+    the refused chunk row by row: the same line named, a fraction of the memory."""
+    import tracemalloc
+
+    n = 400_000
+    path = tmp_path / "long.csv"
+    lines = ["t,wr,wl"] + [f"{k * 0.01:.2f},4.2,3.8" for k in range(n)]
+    lines[n // 2] = "# a comment half way"
+    lines.append("4000.00,4.2,oops")
+    path.write_text("\n".join(lines) + "\n")
+    tracemalloc.start()
+    with pytest.raises(LogFormatError) as exc:
+        read_wheel_log(path)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    refused_at(exc.value, path, n + 2, 3)
+    size = path.stat().st_size
+    assert peak < 8 * size, (peak, size)  # rows of Python floats: 17x the file
+
+
+def test_a_log_read_a_chunk_at_a_time_reads_back_exactly(tmp_path, monkeypatch):
+    import odos.trajectory.io as log_io
+
+    monkeypatch.setattr(log_io, "_CHUNK_CHARS", 40)  # many chunks, one comment-only
+    rows = [f"{k * 0.01:.2f},{k},{-k}" for k in range(300)]
+    rows[100:100] = ["# only a comment", "", "# and another"]
+    path = tmp_path / "ticks.csv"
+    path.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n" + "3.00,7.5,1\n")
+    with pytest.raises(LogFormatError) as exc:
+        read_wheel_log(path)  # refused by numpy as a whole: the chunks, then the bad row
+    refused_at(exc.value, path, 305, 2)
+    path.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n" + "3.00,7.5e0x,1\n")
+    with pytest.raises(LogFormatError) as exc:
+        read_wheel_log(path)
+    refused_at(exc.value, path, 305, 2)
+    clean = [r for r in rows if r and not r.startswith("#")]
+    path.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n" + "3.00,300,-300\n# end")
+    log = read_wheel_log(path)
+    assert log.t.tolist() == [float(r.split(",")[0]) for r in clean] + [3.0]
+    assert log.right.tolist() == list(range(301))
