@@ -6,11 +6,10 @@ samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
   within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
-  drift), and ahead of it by no more than AHEAD_MARGIN_S. A stamp off by more (0, -2^31, a day
-  ahead, a stale sample replayed, one line 0.9 s ahead) is refused.
+  drift), and ahead of its soonest samples' offset by no more than AHEAD_MARGIN_S. A stamp off
+  by more (0, -2^31, a day ahead, a stale sample replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
-  refused and counted; nothing else changes. Live, a run of step backs on the receipt clock can
-  confirm itself like a jump (the stream's last was a stray within the margin).
+  refused and counted; nothing else changes (re-sent old samples never take the stream over).
 - **Large jump** (more than ``jump`` behind the last, or, without receipt time, more than
   ``jump_ahead`` ahead of it): refused, unless ``resync_samples`` consecutive refused samples
   agree with each other (stamps increasing, within ``max_gap`` of each other, the same offset
@@ -46,18 +45,19 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
 
-#: s; how far ahead of the stream's clock (its learnt offset from the receipt time) a stamp may
-#: be: a genuine sample is never ahead by more than its learnt delivery delay exceeded its own,
-#: while a stamp ahead within clock_tolerance (+0.9 s) would become the reference the genuine
-#: samples after it must beat (they would be refused as out of order for 0.9 s). Such a stamp
-#: is a candidate of a new clock instead: a source whose clock really moved ahead confirms
-#: itself with resync_samples consistent samples.
-AHEAD_MARGIN_S = 0.1
+#: s; how far a stamp may be ahead of its stream's soonest samples (their offset from the
+#: receipt time: the least delayed ones, whose offset is the highest). A genuine sample is never
+#: sooner than the soonest by much, while a stamp ahead within clock_tolerance (+0.9 s) would
+#: become the reference the genuine samples after it must beat (they would be refused as out of
+#: order for 0.9 s). Such a stamp is a candidate of a new clock instead: a source whose clock
+#: really stepped ahead confirms itself with resync_samples consistent samples. A stray within
+#: the margin costs at most the margin's worth of genuine samples (5 at 100 Hz).
+AHEAD_MARGIN_S = 0.05
 
-#: the offset's gain for a sample that came sooner than the learnt delay (see observe): fast
-#: enough to settle on the least-delayed samples (a delayed first sample, a sender ahead of the
-#: receipt clock in bursts), while one sample within AHEAD_MARGIN_S moves it by 20 % of that
-OFFSET_RISE_GAIN = 0.2
+#: s per s of receipt time; how fast the soonest offset falls when no sample comes as soon
+#: (500 ppm: beyond a crystal's drift, so a clock running slow is followed, while a latency
+#: episode of 0.25 s for 14 s moves it by 7 ms, and the samples after it are not "ahead")
+SOONEST_FALL_RATE = 5e-4
 
 #: s; the shortest receipt time a run of candidates must span before it is a new stream (and
 #: two of the stream's own sample intervals, whichever is longer; see the module's docstring)
@@ -123,7 +123,10 @@ class StreamClock:
     def reset(self) -> None:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
-        self._settling = 0  # samples left in which the offset settles on the least delayed
+        #: the offset of the stream's soonest samples (s) and the receipt time it was last
+        #: updated at (see AHEAD_MARGIN_S)
+        self._soonest, self._soonest_at = 0.0, None
+        self._unconfirmed = False
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
         self._last_received: float | None = None
         self._candidates: list[tuple[float, float | None, Any]] = []
@@ -147,14 +150,9 @@ class StreamClock:
         offset = None if received is None else t - received
         if offset is not None:
             if self.offset is None:
-                self.set_offset(offset)
+                self.set_offset(offset, received, confirmed=False)
             else:
                 deviation = offset - self.offset
-                if self._settling and 0.0 < deviation <= self.tolerance:
-                    # the first samples of a stream: the least delayed of them is its clock (a
-                    # first sample that came late, on a loaded start, is not the reference)
-                    self.offset, deviation = offset, 0.0
-                self._settling = max(self._settling - 1, 0)
                 if abs(deviation) > self.tolerance:
                     return self.candidate(
                         t,
@@ -164,26 +162,30 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                if deviation > min(AHEAD_MARGIN_S, self.tolerance):
+                soonest = self._soonest
+                if self._soonest_at is not None:  # it falls slowly (a long latency episode)
+                    soonest -= SOONEST_FALL_RATE * max(received - self._soonest_at, 0.0)
+                ahead = offset - soonest
+                if self._unconfirmed and ahead > 0.0:
+                    # the stream's offset so far is one sample's (its first, or a restored
+                    # state's): a sooner second sample says that one came late (a loaded start)
+                    self.offset, soonest, ahead = offset, offset, 0.0
+                self._unconfirmed = False
+                if ahead > min(AHEAD_MARGIN_S, self.tolerance):
                     return self.candidate(
                         t,
                         received,
-                        f"{self.name} {t:.3f} s is {deviation:+.3f} s off the stream's "
-                        f"clock (ahead of it by more than {AHEAD_MARGIN_S:g} s)",
+                        f"{self.name} {t:.3f} s is {ahead:+.3f} s off the stream's clock "
+                        f"(ahead of its soonest samples by more than {AHEAD_MARGIN_S:g} s)",
                         payload,
                         OFF_CLOCK,
                     )
-                # follow slow drift; a sample that came sooner than the learnt delay is the
-                # better estimate of the stream's clock, so the offset rises faster than it falls
-                gain = OFFSET_RISE_GAIN if deviation > 0 else OFFSET_DRIFT_GAIN
-                self.offset += gain * deviation
+                self._soonest, self._soonest_at = max(soonest, offset), received
+                self.offset += OFFSET_DRIFT_GAIN * deviation  # follow slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
-            if kind == "jump" or (kind == "step back" and offset is not None):
-                # live, a step back is a candidate too: if the last accepted sample was a
-                # stray (stamped ahead, yet within AHEAD_MARGIN_S), the genuine samples
-                # behind it confirm each other and the stream resynchronises to them
+            if kind == "jump":
                 return self.candidate(t, received, reason, payload, kind)
             if kind != "ok":
                 return self._refuse(reason, kind)
@@ -202,11 +204,15 @@ class StreamClock:
             self._last_received = received
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
-    def set_offset(self, offset: float | None) -> None:
-        """The stream's offset (stamp minus receipt time, s) is ``offset`` from now on (its
-        first sample, a resync, a restored state); it settles on the least delayed of the
-        next resync_samples samples."""
-        self.offset, self._settling = offset, self.resync_samples
+    def set_offset(
+        self, offset: float | None, received: float | None = None, confirmed: bool = True
+    ) -> None:
+        """The stream's offset (stamp minus receipt time, s) is ``offset`` from now on, and its
+        soonest samples': a resync's run at ``received`` (confirmed), or one sample's (the
+        first, a restored state's), which a sooner next sample replaces."""
+        self.offset = offset
+        self._soonest, self._soonest_at = (0.0 if offset is None else offset), received
+        self._unconfirmed = not confirmed
 
     def accept(self, t: float) -> None:
         """The caller took the sample stamped ``t``: it is the stream's last; no run pending."""
@@ -245,7 +251,7 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.set_offset(offset)
+            self.set_offset(offset, received)
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)
 
     def _run_lasts(self, run: list[tuple[float, float | None, Any]]) -> bool:

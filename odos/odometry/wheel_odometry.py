@@ -180,7 +180,7 @@ class WheelOdometry:
 
     @_offset.setter
     def _offset(self, value: float | None) -> None:
-        self.clock.set_offset(value)
+        self.clock.set_offset(value, confirmed=False)
 
     def _foreign_source(self, source) -> bool:
         """Whether a sample from ``source`` (the sending instance's id; None: it names none;
@@ -563,17 +563,22 @@ class WheelOdometry:
         run = increments(first_reading)
         run_dt = t - first_t
         old = getattr(self, ref_name)
-        if same_clock and old is not None and self.stamp is not None:
+        if old is not None and self.stamp is not None:
             whole = increments(old)
             continuous = abs(size(whole) - size(run)) <= 2.0 * size(run) / max(len_run - 1, 1)
-            if t > self.stamp and (
-                continuous
-                or not self._too_fast(whole[0] / (t - self.stamp), whole[1] / (t - self.stamp))
+            if (
+                same_clock
+                and t > self.stamp
+                and (
+                    continuous
+                    or not self._too_fast(whole[0] / (t - self.stamp), whole[1] / (t - self.stamp))
+                )
             ):
                 return self.stamp, old
-            if t <= self.stamp and continuous and run_dt > 0:
-                # the old reference was stamped ahead of the run (a stray within the clock's
-                # AHEAD_MARGIN_S, live): its reading is genuine, its stamp is not
+            if continuous and run_dt > 0:
+                # the readings ran on from the old reference, whose stamp is not comparable
+                # (a clock stepped ahead, a run off the receipt clock): the distance needs no
+                # stamps, so it is kept, over the run's own time
                 return first_t, old
         if run_dt > 0 and not self._too_fast(run[0] / run_dt, run[1] / run_dt):
             return first_t, first_reading

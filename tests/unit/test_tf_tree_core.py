@@ -1,6 +1,7 @@
 """tf_tree as robot_state_publisher, its lookup queryable, and the tf / nodes CLI (issue 4)."""
 
 import math
+from contextlib import nullcontext
 
 import pytest
 
@@ -77,6 +78,27 @@ def test_one_old_message_is_refused_and_never_clears_the_buffer():
     assert t.buffer.edge_info("base_footprint")["samples"] == 20  # nothing cleared
     t.from_odometry(_odom(12.0))
     assert t.buffer.edge_info("base_footprint")["samples"] == 21
+
+
+@pytest.mark.parametrize("ahead", [0.07, 0.04])
+def test_one_odom_stamped_ahead_never_clears_the_odom_history(ahead):
+    """Live odom at 100 Hz, one message stamped ahead: beyond the time policy's margin it is
+    refused; within it the genuine ones behind it are refused until they pass it. Either way
+    no resync and nothing cleared (an outside tester's: +0.07 s made tf_tree resynchronise and
+    clear its odom transforms, and lookups 0.1-0.5 s back failed)."""
+    t = tree()
+    t.static_message(Time(sec=1))
+    for k in range(100):
+        t.from_odometry(_odom(100 + k * 0.01), received=100 + k * 0.01)
+    with pytest.raises(StampError) if ahead > 0.05 else nullcontext():
+        t.from_odometry(_odom(101 + ahead), received=101.0)
+    for k in range(101, 200):
+        try:
+            t.from_odometry(_odom(100 + k * 0.01), received=100 + k * 0.01)
+        except StampError:
+            assert k <= 104, k  # behind a stray within the margin: out of order
+    assert not any("restarted" in w for w in t.warnings), t.warnings
+    assert t.buffer.edge_info("base_footprint")["samples"] >= 195
 
 
 def test_a_restarted_source_resynchronises_after_resync_samples_and_clears_only_its_own():

@@ -142,23 +142,65 @@ def test_speed_samples_of_an_old_clock_interleaved_with_genuine_ones_never_resyn
     assert o.counters["gaps"] == 0
 
 
-@pytest.mark.parametrize("ahead", [0.9, 0.3, 0.09])
+@pytest.mark.parametrize("ahead", [0.9, 0.3, 0.06, 0.04])
 def test_one_stamp_ahead_within_clock_tolerance_never_becomes_the_reference(ahead):
     """Live, a stamp 0.9 s ahead of a 100 Hz stream (within clock_tolerance, 1 s) was taken,
-    and the 89 genuine samples after it were refused as out of order. Beyond AHEAD_MARGIN_S it
-    is refused; within it (0.09 s) the genuine samples behind it confirm each other and the
-    stream goes on after at most resync_samples of them."""
+    and the 89 genuine samples after it were refused as out of order. Beyond AHEAD_MARGIN_S
+    (0.05 s) it is refused and no genuine sample is; within it, at most the margin's worth."""
     o = WheelOdometry()
     t, ticks = driven(o, 50)
-    u = o.update_ticks(t + 0.01 + ahead, ticks + 10, ticks + 10, received=t + 0.01)
+    o.update_ticks(t + 0.01 + ahead, ticks + 10, ticks + 10, received=t + 0.01)
     refused = []
     for k in range(2, 52):
         u = o.update_ticks(t + 0.01 * k, ticks + 10 * k, ticks + 10 * k, received=t + 0.01 * k)
         if u.status is Status.REJECTED:
             refused.append(k)
-    assert len(refused) <= o.cfg.resync_samples, refused
+    assert len(refused) == (0 if ahead > 0.05 else 4), refused
     assert o.stamp == pytest.approx(t + 0.51) and o.counters["resets"] == 0
     assert o.x == pytest.approx((ticks + 510) * TICK)  # every tick since the start
+
+
+def test_old_samples_sent_again_after_a_drop_never_take_the_stream_over():
+    """After a 0.3 s drop the robot sends its last 20 samples again (already delivered), then
+    the held ones: the old ones are refused as out of order and the pose is exact (an
+    outside tester's: when step backs joined the run of a new clock, they resynchronised the
+    stream onto the old samples and counted 19 intervals twice, +36.6 mm)."""
+    o = WheelOdometry()
+    t, ticks = driven(o, 200, t0=100.0, received_offset=-0.005)
+    for k in range(180, 200):  # the re-sent samples, at the robot's own rate
+        o.update_ticks(100.0 + 0.01 * k, 10 * k, 10 * k, received=t + 0.3 + (k - 180) * 0.01)
+    for k in range(200, 260):
+        o.update_ticks(100.0 + 0.01 * k, 10 * k, 10 * k, received=100.0 + 0.01 * k + 0.005)
+    assert o.x == pytest.approx(2590 * TICK) and o.counters["resynchronised"] == 0
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 20.0, 100.0])
+def test_a_latency_episode_leaves_no_genuine_sample_ahead_of_the_stream(rate_hz):
+    """0.25 s of delivery latency for 14 s, then none again: the samples after the episode are
+    genuine, never "ahead" (an outside tester's: at 10-30 Hz the learnt offset had walked
+    down with the latency and 4 samples were refused, a resync)."""
+    o, dt = WheelOdometry(), 1.0 / rate_hz
+    refused = 0
+    for k in range(int(30 * rate_hz)):
+        t = 100.0 + k * dt
+        latency = 0.25 if 5.0 <= k * dt < 19.0 else 0.002
+        u = o.update_ticks(t, 10 * k, 10 * k, received=t + latency)
+        refused += u.status is Status.REJECTED
+    assert refused == 0 and o.counters["resynchronised"] == 0
+    assert o.x == pytest.approx(10 * (int(30 * rate_hz) - 1) * TICK)
+
+
+@pytest.mark.parametrize("step", [0.3, -0.3])
+def test_a_robot_clock_stepped_by_ntp_keeps_every_tick(step):
+    """The robot's clock steps 0.3 s ahead (or back) for good: a resync after resync_samples
+    (ahead) or the samples until it catches up (back), and no distance lost (ahead, an outside
+    tester's: the resync from a run off the receipt clock dropped one interval of motion)."""
+    o = WheelOdometry()
+    driven(o, 100)
+    for k in range(100, 200):
+        t = 100.0 + 0.01 * k
+        o.update_ticks(t + step, 10 * k, 10 * k, received=t)
+    assert o.x == pytest.approx(1990 * TICK)
 
 
 def test_a_source_sooner_than_its_first_sample_is_never_refused():
