@@ -6,10 +6,14 @@ samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
   within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
-  drift), and ahead of its soonest samples' offset by no more than AHEAD_MARGIN_S. A stamp off
-  by more (0, -2^31, a day ahead, a stale sample replayed, one line 0.9 s ahead) is refused.
+  drift), and it moved from the stream's last sample no further than the receipt time did plus
+  one of the stream's steps and AHEAD_MARGIN_S. A stamp off by more (0, -2^31, a day ahead, a
+  stale sample replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
-  refused and counted; nothing else changes (re-sent old samples never take the stream over).
+  refused and counted. Live, a sample the stream already took, sent again (same stamp, same
+  reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
+  other step backs (a clock stepped back, or the last accepted was a stray) join the run of
+  candidates and confirm themselves like a jump.
 - **Large jump** (more than ``jump`` behind the last, or, without receipt time, more than
   ``jump_ahead`` ahead of it): refused, unless ``resync_samples`` consecutive refused samples
   agree with each other (stamps increasing, within ``max_gap`` of each other, the same offset
@@ -31,7 +35,7 @@ carry a payload (a reading), and a resync verdict hands back the run's first sam
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -45,19 +49,18 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
 
-#: s; how far a stamp may be ahead of its stream's soonest samples (their offset from the
-#: receipt time: the least delayed ones, whose offset is the highest). A genuine sample is never
-#: sooner than the soonest by much, while a stamp ahead within clock_tolerance (+0.9 s) would
-#: become the reference the genuine samples after it must beat (they would be refused as out of
-#: order for 0.9 s). Such a stamp is a candidate of a new clock instead: a source whose clock
-#: really stepped ahead confirms itself with resync_samples consistent samples. A stray within
-#: the margin costs at most the margin's worth of genuine samples (5 at 100 Hz).
+#: s; how much further than the receipt time a live stamp may move from its stream's last
+#: sample, beyond one of the stream's own steps (see StreamClock.observe). Delivery is in order,
+#: so for a genuine sample the receipt time moves at least as far as its stamp less one step
+#: (a backlog draining, a latency that drops), while a stamp ahead within clock_tolerance
+#: (+0.9 s) would become the reference the genuine samples after it must beat (refused as out
+#: of order for 0.9 s). Such a stamp is a candidate of a new clock instead: a source whose
+#: clock really stepped ahead confirms itself with resync_samples consistent samples.
 AHEAD_MARGIN_S = 0.05
 
-#: s per s of receipt time; how fast the soonest offset falls when no sample comes as soon
-#: (500 ppm: beyond a crystal's drift, so a clock running slow is followed, while a latency
-#: episode of 0.25 s for 14 s moves it by 7 ms, and the samples after it are not "ahead")
-SOONEST_FALL_RATE = 5e-4
+#: how many of the samples a live stream took are remembered (stamp and payload), so that the
+#: same ones sent again are known (2.56 s at 100 Hz)
+TAKEN_SAMPLES = 256
 
 #: s; the shortest receipt time a run of candidates must span before it is a new stream (and
 #: two of the stream's own sample intervals, whichever is longer; see the module's docstring)
@@ -123,12 +126,13 @@ class StreamClock:
     def reset(self) -> None:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
-        #: the offset of the stream's soonest samples (s) and the receipt time it was last
-        #: updated at (see AHEAD_MARGIN_S)
-        self._soonest, self._soonest_at = 0.0, None
-        self._unconfirmed = False
+        self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
+        #: (stamp, receipt time) of the last sample the clock took live
+        self._last_observed: tuple[float, float] | None = None
+        #: the last TAKEN_SAMPLES samples the clock took live, stamp -> payload (see observe)
+        self._taken: dict[float, Any] = {}
+        self._taken_order: deque[float] = deque()
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
-        self._last_received: float | None = None
         self._candidates: list[tuple[float, float | None, Any]] = []
 
     def check(self, t: float, received: float | None = None) -> Verdict:
@@ -147,10 +151,16 @@ class StreamClock:
         refused sample joins the run of candidates with its ``payload``."""
         if not isinstance(t, (int, float)) or not math.isfinite(t):
             return self._refuse(f"{self.name} is not finite: {t!r}", "not finite")
+        if received is not None and t in self._taken and self._taken[t] == payload:
+            # a sample the stream already took, sent again (a robot re-sending its backlog
+            # after a drop): refused, never the start of a new clock's run
+            return self._refuse(
+                f"{self.name} {t:.3f} s: a sample already taken, sent again", "re-sent"
+            )
         offset = None if received is None else t - received
         if offset is not None:
             if self.offset is None:
-                self.set_offset(offset, received, confirmed=False)
+                self.offset = offset
             else:
                 deviation = offset - self.offset
                 if abs(deviation) > self.tolerance:
@@ -162,30 +172,32 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                soonest = self._soonest
-                if self._soonest_at is not None:  # it falls slowly (a long latency episode)
-                    soonest -= SOONEST_FALL_RATE * max(received - self._soonest_at, 0.0)
-                ahead = offset - soonest
-                if self._unconfirmed and ahead > 0.0:
-                    # the stream's offset so far is one sample's (its first, or a restored
-                    # state's): a sooner second sample says that one came late (a loaded start)
-                    self.offset, soonest, ahead = offset, offset, 0.0
-                self._unconfirmed = False
-                if ahead > min(AHEAD_MARGIN_S, self.tolerance):
-                    return self.candidate(
-                        t,
-                        received,
-                        f"{self.name} {t:.3f} s is {ahead:+.3f} s off the stream's clock "
-                        f"(ahead of its soonest samples by more than {AHEAD_MARGIN_S:g} s)",
-                        payload,
-                        OFF_CLOCK,
-                    )
-                self._soonest, self._soonest_at = max(soonest, offset), received
-                self.offset += OFFSET_DRIFT_GAIN * deviation  # follow slow drift
+                prev = self._last_observed
+                if prev is not None:
+                    # how much further the stamp moved since the stream's last sample than the
+                    # receipt time did: never more than one of its own steps for a genuine
+                    # sample (delivery is in order, so a delay that shrinks moves the receipt
+                    # time less, never back), whatever the latency did before
+                    excess = (t - prev[0]) - (received - prev[1])
+                    step = self.stamp_step if self.stamp_step > 0.0 else self.max_gap
+                    if excess > step + min(AHEAD_MARGIN_S, self.tolerance):
+                        return self.candidate(
+                            t,
+                            received,
+                            f"{self.name} {t:.3f} s is {excess - step:+.3f} s off the stream's "
+                            f"clock (ahead of it by more than {AHEAD_MARGIN_S:g} s since its "
+                            f"last sample)",
+                            payload,
+                            OFF_CLOCK,
+                        )
+                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
-            if kind == "jump":
+            if kind == "jump" or (kind == "step back" and offset is not None):
+                # live, samples behind the last that are not re-sent ones (refused above) are
+                # a clock stepped back, or the last was a stray ahead: a run of them confirms
+                # itself as a new clock does
                 return self.candidate(t, received, reason, payload, kind)
             if kind != "ok":
                 return self._refuse(reason, kind)
@@ -197,22 +209,29 @@ class StreamClock:
                     payload,
                     "jump ahead",
                 )
-        if received is not None:  # a genuine sample: the stream's own interval
-            last = self._last_received
-            if last is not None and 0.0 < received - last <= self.max_gap:
-                self.interval += INTERVAL_GAIN * (received - last - self.interval)
-            self._last_received = received
+        if received is not None:  # a genuine sample: the stream's own intervals
+            self._observed(t, received)
+            self._taken[t] = payload
+            order = self._taken_order
+            order.append(t)
+            if len(order) > TAKEN_SAMPLES:
+                self._taken.pop(order.popleft(), None)  # the oldest
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
-    def set_offset(
-        self, offset: float | None, received: float | None = None, confirmed: bool = True
-    ) -> None:
-        """The stream's offset (stamp minus receipt time, s) is ``offset`` from now on, and its
-        soonest samples': a resync's run at ``received`` (confirmed), or one sample's (the
-        first, a restored state's), which a sooner next sample replaces."""
-        self.offset = offset
-        self._soonest, self._soonest_at = (0.0 if offset is None else offset), received
-        self._unconfirmed = not confirmed
+    def _observed(self, t: float, received: float) -> None:
+        """A sample the clock took live: the stream's own sample interval (receipt time) and
+        stamp step, learnt, and the sample the next one's ahead check starts from."""
+        prev = self._last_observed
+        if prev is not None:
+            if 0.0 < received - prev[1] <= self.max_gap:
+                self.interval += INTERVAL_GAIN * (received - prev[1] - self.interval)
+            dt = t - prev[0]
+            if 0.0 < dt <= self.max_gap:
+                first = self.stamp_step == 0.0
+                self.stamp_step = (
+                    dt if first else self.stamp_step + INTERVAL_GAIN * (dt - self.stamp_step)
+                )
+        self._last_observed = (t, received)
 
     def accept(self, t: float) -> None:
         """The caller took the sample stamped ``t``: it is the stream's last; no run pending."""
@@ -251,7 +270,8 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.set_offset(offset, received)
+            self.offset = offset
+            self._last_observed = (t, received)
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)
 
     def _run_lasts(self, run: list[tuple[float, float | None, Any]]) -> bool:

@@ -180,7 +180,7 @@ class WheelOdometry:
 
     @_offset.setter
     def _offset(self, value: float | None) -> None:
-        self.clock.set_offset(value, confirmed=False)
+        self.clock.offset = value
 
     def _foreign_source(self, source) -> bool:
         """Whether a sample from ``source`` (the sending instance's id; None: it names none;

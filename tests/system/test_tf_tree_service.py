@@ -4,7 +4,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import SIM_RATE_HZ, odos_cli
+from conftest import SIM_RATE_HZ, odos_cli, wait_for
 
 IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
@@ -118,8 +118,14 @@ def test_one_replayed_odom_or_a_bad_quaternion_never_wipes_or_floods(pipeline):
     while (ok := lookup()).ok is None and time.monotonic() < deadline:
         time.sleep(0.1)
     assert ok.ok is not None, ok.err.payload.to_string()
-    newest = msgspec.msgpack.decode(ok.ok.payload.to_bytes())["header"]["stamp"]
-    past = newest["sec"] + newest["nanosec"] / 1e9 - 0.5  # half a second back: in the cache
+
+    def newest() -> float:
+        stamp = msgspec.msgpack.decode(lookup().ok.payload.to_bytes())["header"]["stamp"]
+        return stamp["sec"] + stamp["nanosec"] / 1e9
+
+    first = newest()
+    # half a second back, in the cache (run alone, the module's pipeline has just started)
+    past = wait_for(lambda: (n := newest()) > first + 0.6 and n, what="0.6 s of odom") - 0.5
 
     def odom(stamp: Time, q: Quaternion) -> bytes:
         return codec.encode(

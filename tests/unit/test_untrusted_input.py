@@ -142,11 +142,11 @@ def test_speed_samples_of_an_old_clock_interleaved_with_genuine_ones_never_resyn
     assert o.counters["gaps"] == 0
 
 
-@pytest.mark.parametrize("ahead", [0.9, 0.3, 0.06, 0.04])
+@pytest.mark.parametrize("ahead", [0.9, 0.3, 0.08, 0.04])
 def test_one_stamp_ahead_within_clock_tolerance_never_becomes_the_reference(ahead):
     """Live, a stamp 0.9 s ahead of a 100 Hz stream (within clock_tolerance, 1 s) was taken,
-    and the 89 genuine samples after it were refused as out of order. Beyond AHEAD_MARGIN_S
-    (0.05 s) it is refused and no genuine sample is; within it, at most the margin's worth."""
+    and the 89 genuine samples after it were refused as out of order. Beyond AHEAD_MARGIN_S past
+    one step (0.06 s) it is refused and no genuine sample is; within it, at most 0.05 s of them."""
     o = WheelOdometry()
     t, ticks = driven(o, 50)
     o.update_ticks(t + 0.01 + ahead, ticks + 10, ticks + 10, received=t + 0.01)
@@ -176,15 +176,17 @@ def test_old_samples_sent_again_after_a_drop_never_take_the_stream_over():
 
 @pytest.mark.parametrize("rate_hz", [10.0, 20.0, 100.0])
 def test_a_latency_episode_leaves_no_genuine_sample_ahead_of_the_stream(rate_hz):
-    """0.25 s of delivery latency for 14 s, then none again: the samples after the episode are
-    genuine, never "ahead" (an outside tester's: at 10-30 Hz the learnt offset had walked
-    down with the latency and 4 samples were refused, a resync)."""
+    """0.25 s of delivery latency for 14 s, then none again, the queued samples delivered in
+    order: the samples after the episode are genuine, never "ahead" (an outside tester's: at
+    10-30 Hz the learnt offset had walked down with the latency and 4 samples were refused, a
+    resync)."""
     o, dt = WheelOdometry(), 1.0 / rate_hz
-    refused = 0
+    refused, received = 0, 0.0
     for k in range(int(30 * rate_hz)):
         t = 100.0 + k * dt
         latency = 0.25 if 5.0 <= k * dt < 19.0 else 0.002
-        u = o.update_ticks(t, 10 * k, 10 * k, received=t + latency)
+        received = max(t + latency, received)  # in order (one link): the backlog drains
+        u = o.update_ticks(t, 10 * k, 10 * k, received=received)
         refused += u.status is Status.REJECTED
     assert refused == 0 and o.counters["resynchronised"] == 0
     assert o.x == pytest.approx(10 * (int(30 * rate_hz) - 1) * TICK)
@@ -203,14 +205,77 @@ def test_a_robot_clock_stepped_by_ntp_keeps_every_tick(step):
     assert o.x == pytest.approx(1990 * TICK)
 
 
-def test_a_source_sooner_than_its_first_sample_is_never_refused():
-    """The first sample came 300 ms late (a loaded start): every later one is sooner than the
-    learnt delay, and the offset settles on them instead of refusing them as ahead."""
+def test_a_first_sample_that_came_late_costs_one_sample():
+    """The first sample came 300 ms late (a loaded start): the samples after it are sooner,
+    and none is refused (an outside tester's: when the check compared with the soonest offset
+    seen, the first one's, every later sample was "ahead")."""
     o = WheelOdometry()
     o.update_ticks(100.0, 0, 0, received=100.3)
+    refused = []
     for k in range(1, 200):
         u = o.update_ticks(100.0 + 0.01 * k, 10 * k, 10 * k, received=100.0 + 0.01 * k + 1e-3)
-        assert u.status is not Status.REJECTED, (k, u.reason)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert refused == [] and o.x == pytest.approx(1990 * TICK)
+
+
+@pytest.mark.parametrize("speeds", [False, True])
+@pytest.mark.parametrize("first", [0.0, 0.3, 0.9])
+def test_a_first_sample_stamped_ahead_costs_at_most_resync_samples(first, speeds):
+    """A stream whose first sample is stamped ahead (+0.3, +0.9 s, within clock_tolerance):
+    the genuine samples behind it confirm each other as a new clock does (an outside tester's:
+    +0.9 s cost 94 samples and 175 mm with ticks, 225 mm with speeds). Ticks keep every tick."""
+    o = WheelOdometry()
+    refused = 0
+    for k in range(200):
+        t = 100.0 + 0.01 * k
+        stamp = t + (first if k == 0 else 0.0)
+        if speeds:
+            u = o.update_speeds(stamp, 10.0 + 1e-3 * k, 10.0, received=t)  # measured: never equal
+        else:
+            u = o.update_ticks(stamp, 10 * k, 10 * k, received=t)
+        refused += u.status is Status.REJECTED
+    assert refused <= (o.cfg.resync_samples - 1 if first else 0)
+    if not speeds:
+        assert o.x == pytest.approx(1990 * TICK)
+
+
+def test_a_stray_second_sample_never_lets_later_strays_through():
+    """A stray as the stream's second sample (+0.3 s, before the stream's step is known) is
+    taken; the genuine samples behind it confirm each other as a new clock, and later strays
+    are refused (an outside tester's: for ten minutes strays up to +0.35 s passed)."""
+    o = WheelOdometry()
+    refused = []
+    for k in range(3000):
+        t = 100.0 + 0.01 * k
+        stray = k in (1, 2000)
+        u = o.update_ticks(t + (0.3 if stray else 0.0), 10 * k, 10 * k, received=t)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert refused[-1] == 2000 and len(refused) <= o.cfg.resync_samples, refused
+    assert o.x == pytest.approx(29990 * TICK)
+
+
+@pytest.mark.parametrize("speeds", [False, True])
+@pytest.mark.parametrize("step", [-0.3, -0.9])
+def test_a_robot_clock_stepped_back_is_a_new_clock_after_resync_samples(step, speeds):
+    """The robot's clock steps back 0.3 or 0.9 s (within time_jump_reset): its new samples are
+    behind the last, but new readings, not re-sent ones: they confirm each other as a new
+    clock. Before, every sample until the stamps passed the old last was refused (94 for
+    0.9 s), and the motion over them was lost (175 mm with ticks, 225 mm with speeds)."""
+    o = WheelOdometry()
+    refused = 0
+    for k in range(300):
+        t = 100.0 + 0.01 * k
+        stamp = t + (step if k >= 100 else 0.0)
+        if speeds:
+            u = o.update_speeds(stamp, 10.0 + 1e-3 * k, 10.0, received=t)  # measured: never equal
+        else:
+            u = o.update_ticks(stamp, 10 * k, 10 * k, received=t)
+        refused += u.status is Status.REJECTED
+    assert refused == o.cfg.resync_samples - 1 and o.counters["resynchronised"] == 1
+    if not speeds:
+        assert o.x == pytest.approx(2990 * TICK)
 
 
 def test_the_time_policy_of_every_stream_refuses_one_stamp_ahead_within_tolerance():
