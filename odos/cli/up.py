@@ -97,6 +97,33 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+LOCK_FILE = "odos-up.lock"
+
+
+def hold_log_dir(log_dir: Path, endpoint: str):
+    """The log folder's lock (flock on LOCK_FILE, released by the kernel when this process
+    ends, even by SIGKILL: no stale lock), or CliError naming the odos up that holds it. Two
+    stacks on one folder overwrote each other's configuration, logs, health and state files:
+    the second's children joined the first's router and the health watchdog was fooled."""
+    import fcntl
+
+    fh = open(log_dir / LOCK_FILE, "a+")  # noqa: SIM115 (held open for the whole run)
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "another odos up"
+        fh.close()
+        raise CliError(
+            f"--log-dir {log_dir} is in use by {holder}; give each odos up its own --log-dir"
+        ) from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"odos up (router {endpoint}, pid {os.getpid()} on {os.uname().nodename})\n")
+    fh.flush()
+    return fh
+
+
 def child_settings(settings: Settings, endpoint: str, log_dir: Path | None = None) -> Settings:
     """What every child runs with: the effective configuration, connected to the router; a
     restarted localisation continues from the state it keeps in the log folder, and each child
@@ -142,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
             f"--log-dir {log_dir}: not a folder odos can write ({exc.strerror}); give another "
             f"--log-dir, or none for a temporary one"
         ) from None
+    lock = hold_log_dir(log_dir, endpoint)  # until the stack stops (or this process is killed)
     # every child reads this one file: nothing the user set can be dropped on the way
     params = log_dir / "odos.toml"
     params.write_text(
@@ -227,6 +255,7 @@ def run(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
         group.stop()
+        lock.close()  # the folder is free once every child has stopped
     dead = [(n, c) for n, c in group.dead() if c not in (0, -signal.SIGTERM)]
     for name, exit_code in dead:  # which one, so that "with errors" is never a riddle
         print(f"odos up: {name} ended with code {exit_code} while stopping", file=sys.stderr)

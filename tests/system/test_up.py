@@ -290,3 +290,27 @@ def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
     text = "".join(p.read_text() for p in containers)
     assert "localisation up (ns robot1," in text and "localisation up (ns robot26," in text
     assert odos_children(log_dir) == []
+
+
+def test_a_second_up_on_the_same_log_dir_is_refused_and_the_first_untouched(tmp_path):
+    """Two odos up on one --log-dir (another port) overwrote each other's odos.toml, logs,
+    health and state files: the first stack's restarted children joined the second's router,
+    its watchdog read the other's health files (an outside tester's). The folder is locked
+    while a stack runs; the second is one line, exit 2, the first's files unchanged; after the
+    first stops, the folder is free again."""
+    proc, _, log_dir = start_up(tmp_path)
+    try:
+        config = (log_dir / "odos.toml").read_text()
+        second = odos_cli(
+            "up", "-l", f"tcp/127.0.0.1:{free_port()}", "--log-dir", str(log_dir),
+            "--duration", "2", timeout=30,
+        )  # fmt: skip
+        assert second.returncode == 2, second.stderr
+        err = second.stderr.strip()
+        assert f"--log-dir {log_dir} is in use by odos up (router tcp/127.0.0.1:" in err, err
+        assert len(err.splitlines()) == 1, err
+        assert (log_dir / "odos.toml").read_text() == config
+    finally:
+        stop_up(proc)
+    again, _ = run_up(tmp_path, "--duration", "1")  # the same folder (tmp_path / "logs")
+    assert again.returncode == 0, again.stderr
