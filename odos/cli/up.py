@@ -7,9 +7,10 @@ router's token (by the instance id the router writes in its health file, never a
 service's, shows x, y, theta and the odom rate, and on Ctrl-C, SIGTERM or --duration stops the
 services (then the router) with SIGTERM, killing any that do not exit within 5 s. A service or
 the router that dies is restarted with backoff (ros2 launch's respawn), and so is one that stops
-answering (its own health file in --log-dir older than 4 s: SIGSTOP, a stuck handler), after it
-is killed; a service that keeps dying, or exits with an invalid configuration, makes it stop the
-rest and exit 1; the router is started again as long as it can be. Children ask the kernel to
+answering (its own health file in --log-dir not rewritten for 4 s: SIGSTOP, a stuck handler),
+after it is killed; a service that keeps dying by itself (a crash loop: kills from outside are
+not counted), or exits with an invalid configuration, makes it stop the rest and exit 1; the
+router is started again as long as it can be. Children ask the kernel to
 be told when their parent dies (PR_SET_PDEATHSIG, set by each child after exec: no preexec_fn),
 so even a killed `odos up` leaves no process behind."""
 
@@ -239,8 +240,8 @@ def run(args: argparse.Namespace) -> int:
             ),
             health=health,
             on_hung=lambda name, age: print(
-                f"odos up: {name} stopped answering (health file {age:.1f} s old); killing "
-                f"and restarting it",
+                f"odos up: {name} stopped answering (health file not rewritten for {age:.1f} "
+                f"s); killing and restarting it",
                 file=sys.stderr,
                 flush=True,
             ),

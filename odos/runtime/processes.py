@@ -425,7 +425,9 @@ class Respawner:
         self.on_hung = on_hung
         self.keep_trying = set(keep_trying)
         self.keep_trying_delay_s = keep_trying_delay_s
-        self._since: dict[int, float] = {}  # pid -> wall time its process was first seen
+        #: pid -> (its health file's mtime last seen, None: no file; the monotonic time it
+        #: last changed; whether this process wrote it)
+        self._health_seen: dict[int, tuple[float | None, float, bool]] = {}
         self._born: dict[int, float] = {}  # pid -> monotonic time its process was first seen
 
     #: s: a process that exits by itself sooner after its start is in a crash loop (backoff)
@@ -441,12 +443,17 @@ class Respawner:
                 continue
             child = self.group.child(proc)
             if proc.pid not in self.due:
+                # killed from outside (kill -9, the watchdog, the OOM killer, a stop) is no
+                # crash, and is never counted towards giving up (ROS 2 launch's respawn never
+                # gives up); a segfault or an abort soon after the start is
+                killed = code in _KILLED
                 recent = [t for t in self.deaths.get(child, []) if now - t < self.window_s]
-                recent.append(now)
+                if not killed:
+                    recent.append(now)
                 self.deaths[child] = recent
                 if code == 2 or (len(recent) > self.max_restarts and name not in self.keep_trying):
                     why = (
-                        "invalid configuration"
+                        "invalid configuration, or another instance of it in its namespace"
                         if code == 2
                         else f"{len(recent)} deaths in {self.window_s:.0f} s"
                     )
@@ -455,39 +462,44 @@ class Respawner:
                         f"\n{self.group.tail(proc)}"
                     )
                 cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
-                # killed from outside (kill -9, the watchdog, the OOM killer, a stop) is no
-                # crash; a segfault or an abort soon after the start is
-                killed = code in _KILLED
                 crash_loop = not killed and now - born < self.CRASH_LOOP_S
                 delay = min(cap, 0.1 * 2 ** (len(recent) - 1)) if crash_loop else 0.0
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]
-                self._since.pop(proc.pid, None)
+                self._health_seen.pop(proc.pid, None)
                 self._born.pop(proc.pid, None)
                 if self.health.get(child):  # a killed process leaves its file behind
                     with contextlib.suppress(OSError):
                         os.remove(self.health[child])
                 new = self.group.respawn(proc)
-                self._since[new.pid] = time.time()
                 self._born[new.pid] = time.monotonic()
                 if self.on_restart is not None:
                     self.on_restart(child, code, new)
 
     def _watch(self, child: str, proc) -> None:
-        """Kill a running process whose health file stopped being rewritten."""
+        """Kill a running process whose health file stopped being rewritten: its mtime has not
+        changed for hung_after_s of this process's monotonic time. Never the wall clock
+        against the file's time: an NTP step of +30 s made every child look hung at once, a
+        step back hid a stopped one for an hour."""
         path = self.health.get(child)
         if not path:
             return
-        since = self._since.setdefault(proc.pid, time.time())
+        now = time.monotonic()
         try:
-            written = os.stat(path).st_mtime
+            written: float | None = os.stat(path).st_mtime
         except OSError:
-            return  # not written yet (starting), or removed
-        if written < since:  # not yet written by this process (an earlier one's is left)
+            written = None  # not written yet (starting), or removed
+        seen = self._health_seen.get(proc.pid)
+        if seen is None:  # first look: a file already there is an earlier process's
+            self._health_seen[proc.pid] = (written, now, False)
             return
-        age = time.time() - written
-        if age <= self.hung_after_s:
+        last, changed_at, ours = seen
+        if written != last:
+            self._health_seen[proc.pid] = (written, now, written is not None)
+            return
+        age = now - changed_at
+        if not ours or written is None or age <= self.hung_after_s:
             return
         if self.on_hung is not None:
             self.on_hung(child, age)

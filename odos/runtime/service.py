@@ -17,6 +17,7 @@ from ..config import (
 )
 from .node import Node
 from .session import zenoh_reason
+from .signals import stop_on_signals
 
 #: What a service declares on its node; it may return a loop to run in the main thread.
 Setup = Callable[[Node], Callable[[threading.Event], None] | None]
@@ -45,6 +46,10 @@ def load_or_exit(parser: argparse.ArgumentParser, argv: Sequence[str] | None) ->
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
 
 
+#: s between two attempts of a client service to reach its router at start
+ROUTER_RETRY_S = 1.0
+
+
 def service_main(
     name: str,
     sections: Sequence[str],
@@ -63,16 +68,34 @@ def service_main(
             check(loaded.settings)
         except ValueError as exc:
             parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    try:
-        node = Node(name, loaded.settings, sections=sections)
-    except ConfigError as exc:
-        parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    except Exception as exc:  # the session could not open: say so in one line
-        print(
-            f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",
-            file=sys.stderr,
-        )
-        return 1
+    node, waiting = None, None
+    while node is None:
+        try:
+            node = Node(name, loaded.settings, sections=sections)
+        except ConfigError as exc:
+            parser.exit(2, f"{parser.prog}: error: {exc}\n")
+        except Exception as exc:  # the session could not open: say so in one line
+            reason = zenoh_reason(exc)
+            z = loaded.settings.zenoh
+            if z.mode != "client" or "Unable to connect" not in reason:
+                print(
+                    f"{parser.prog}: error: cannot open the Zenoh session: {reason}",
+                    file=sys.stderr,
+                )
+                return 1
+            # a client whose router is not up (yet, or again: a Wi-Fi drop, a router
+            # restarting) waits for it, as a ROS 2 node waits for its rmw_zenoh router;
+            # exiting made a supervisor count deaths until it gave the whole stack up
+            if waiting is None:
+                waiting = stop_on_signals()
+                print(
+                    f"{parser.prog}: waiting for the router at {', '.join(z.connect)} "
+                    f"({reason}); trying again every {ROUTER_RETRY_S:g} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            if waiting.wait(ROUTER_RETRY_S):
+                return 0  # stopped (SIGTERM, SIGINT) while waiting
     if not node.unique([loaded.settings.ns]):  # before it subscribes to or publishes anything
         node.close()
         return 2

@@ -227,3 +227,28 @@ def test_killed_together_and_up_again_on_the_same_log_dir_the_pose_does_not_jump
         assert "continuing from" in log and "is not the instance" in log
     finally:
         second.stop()
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(60)
+def test_a_service_started_before_its_router_waits_for_it_and_stops_on_sigterm(tmp_path):
+    """A client service whose router is not up (yet, or again: a Wi-Fi drop, a router
+    restarting under odos up --no-router) exited 1 at once ("Unable to connect"), so a
+    supervisor counted deaths until it gave the stack up (an outside tester's). It waits, says
+    so in one line, comes up when the router does, and stops on SIGTERM while it waits."""
+    from conftest import service_group, wait_alive
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with service_group(tmp_path) as group:
+        loc = group.start_service("localisation", "-e", endpoint)
+        wait_for(lambda: "waiting for the router" in group.log(loc), what="the waiting line")
+        assert loc.poll() is None
+        group.start_router(endpoint)
+        with client(endpoint) as session:
+            wait_alive(group, session, "puzzlebot", ["localisation"])
+        waiting = group.start_service("tf_tree", "-e", f"tcp/127.0.0.1:{free_port()}")
+        wait_for(lambda: "waiting for the router" in group.log(waiting), what="the waiting line")
+        waiting.send_signal(signal.SIGTERM)
+        assert waiting.wait(10) == 0
+        lines = [line for line in group.log(waiting).splitlines() if line.strip()]
+        assert len(lines) == 1 and "Traceback" not in group.log(waiting), lines

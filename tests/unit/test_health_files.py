@@ -1,5 +1,6 @@
 """One health file and one death count per child process, a fleet's processes included."""
 
+import signal
 import time
 from pathlib import Path
 
@@ -121,3 +122,65 @@ def test_a_warm_spare_takes_over_and_a_new_spare_waits_beside_it(tmp_path):
         assert log.read_text().strip() == "went"
         waiting = group.spares[new.pid]
     assert waiting.poll() is not None  # the group's stop ends the spare too
+
+
+def test_kills_from_outside_never_count_towards_giving_up(tmp_path):
+    """Seven SIGKILLs of one service within a minute (an operator, the OOM killer, the
+    watchdog): started again each time, never given up on (an outside tester's: the 6th made
+    odos up stop the whole stack, router included; ROS 2 launch's respawn never gives up)."""
+    with ServiceGroup(tmp_path) as group:
+        group.start("localisation", ["-c", "import time; time.sleep(600)"])
+        respawner = Respawner(group, max_restarts=5)
+        respawner.check()
+        for _ in range(7):
+            (old,) = [p for n, p in group.procs if n == "localisation"]
+            old.kill()
+            old.wait(10)
+            respawner.check()  # raises ProcessGroupError if it gave up
+            (new,) = [p for n, p in group.procs if n == "localisation"]
+            assert new is not old and new.poll() is None
+        assert respawner.deaths["localisation"] == []
+
+
+@pytest.mark.parametrize("clock_step_s", [30.0, -3600.0])
+def test_the_watchdog_reads_health_files_by_their_changes_never_the_wall_clock(
+    tmp_path, clock_step_s
+):
+    """A child rewrites its health file every 0.1 s, its mtimes as a clock stepped by NTP
+    writes them (+30 s: the watchdog's clock is ahead of them; -3600 s: behind): it is never
+    killed while it writes, and killed once it stops (SIGSTOP). Before, the watchdog compared
+    the wall clock with the file's mtime: +30 s killed every child at once, -3600 s hid a
+    stopped one for an hour (an outside tester's)."""
+    health = tmp_path / "health.puzzlebot.localisation"
+    writer = (
+        "import os, time, pathlib\n"
+        f"p = pathlib.Path({str(health)!r})\n"
+        "while True:\n"
+        "    p.write_text('ok')\n"
+        f"    t = time.time() - {clock_step_s!r}\n"
+        "    os.utime(p, (t, t))\n"
+        "    time.sleep(0.1)\n"
+    )
+    hung = []
+    with ServiceGroup(tmp_path) as group:
+        proc = group.start("localisation", ["-c", writer])
+        respawner = Respawner(
+            group,
+            health={"localisation": str(health)},
+            hung_after_s=1.0,
+            on_hung=lambda name, age: hung.append(name),
+        )
+        writes = 0
+        last = None
+        while writes < 30:  # three times hung_after_s of rewrites, each seen by the watchdog
+            respawner.check()
+            if health.exists() and (m := health.stat().st_mtime_ns) != last:
+                last, writes = m, writes + 1
+            time.sleep(0.02)
+        assert hung == [] and proc.poll() is None
+        proc.send_signal(signal.SIGSTOP)
+        deadline = time.monotonic() + 15
+        while not hung and time.monotonic() < deadline:
+            respawner.check()
+            time.sleep(0.05)
+        assert hung == ["localisation"]
