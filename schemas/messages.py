@@ -270,6 +270,9 @@ class NodeInfo(_Msg):
     #: the instance's identity: its Zenoh session id, unique across restarts and hosts (the last
     #: chunk of its liveliness and info keys)
     instance: str = ""
+    #: s since the service started, on its own monotonic clock (``started`` is its wall clock,
+    #: which may be off: a robot without NTP)
+    uptime_s: float = 0.0
 
 
 #: Every message type by its ROS name, for tools that decode by the Zenoh encoding.

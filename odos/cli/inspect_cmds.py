@@ -362,7 +362,7 @@ def nodes(args: argparse.Namespace) -> int:
         counters = ", ".join(f"{k}={v}" for k, v in sorted(n.counters.items()))
         print(
             f"{ns:<12} {service:<15} {instance[:12]:<12} {n.host[:16]:<16} {n.pid:>7} "
-            f"{n.version:<8} {now - n.started:7.0f}s  {counters}"
+            f"{n.version:<8} {n.uptime_s or now - n.started:7.0f}s  {counters}"
         )
     if ignored:
         print(f"({sum(ignored.values())} liveliness tokens odos did not make ignored)")

@@ -286,6 +286,7 @@ class Node:
         self.lock = threading.RLock()
         self.stop_event = threading.Event()
         self.started = time.time()
+        self._started_monotonic = time.monotonic()
         self._warned: dict[str, list] = {}
         self._refusal_names: dict[tuple[str, type], tuple[str, str]] = {}
         self._refusal_kinds: set[str] = set()
@@ -681,6 +682,7 @@ class Node:
             ),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
+            uptime_s=time.monotonic() - self._started_monotonic,
         )
 
     # --- lifetime ---------------------------------------------------------------------------

@@ -158,3 +158,29 @@ def test_one_replayed_odom_or_a_bad_quaternion_never_wipes_or_floods(pipeline):
     log = group.log(next(p for n, p in group.procs if n == "tf_tree"))
     assert "Traceback" not in log
     assert log.count("quaternion not normalised") == 1
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(60)
+def test_nodes_shows_the_uptime_of_a_service_whose_wall_clock_is_years_off(tmp_path):
+    """A robot without NTP: its wall clock three years ahead. `odos nodes` showed its uptime as
+    the unit's clock less the service's start on its own (-94607983 s, an outside tester's);
+    the service now says how long it has run on its monotonic clock."""
+    from conftest import ROOT, client, service_group, start_router, wait_alive
+
+    shim = tmp_path / "shim"
+    shim.mkdir()
+    (shim / "sitecustomize.py").write_text(
+        "import time\n_real = time.time\ntime.time = lambda: _real() + 3 * 365 * 86400\n"
+    )
+    with service_group(tmp_path / "logs") as group:
+        endpoint = start_router(group)
+        group.start_service("localisation", "-e", endpoint, env={"PYTHONPATH": f"{shim}:{ROOT}"})
+        with client(endpoint) as session:
+            wait_alive(group, session, "puzzlebot", ["localisation"])
+        out = odos(endpoint, "nodes")
+    assert out.returncode == 0, out.stderr
+    header, *lines = out.stdout.splitlines()
+    (row,) = [line for line in lines if " localisation " in line]
+    uptime = row[header.index("VERSION") : header.index("COUNTERS")].split()[1]
+    assert uptime.endswith("s") and 0 <= float(uptime[:-1]) < 60, row
