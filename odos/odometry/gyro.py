@@ -192,7 +192,7 @@ class GyroHeadingFilter:
                 f"gyro stamp {t:.3f} s is {t - wheel_stamp:+.3f} s off the wheels' clock "
                 f"(clock_tolerance {tol:g} s)"
             )
-        verdict = self.clock.check(t, received)
+        verdict = self.clock.check(t, received, rate)
         if verdict.kind == "refused":
             return verdict.reason
         if verdict.kind == "resync":  # a restarted gyro: its old samples are another clock

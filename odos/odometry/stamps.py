@@ -135,9 +135,11 @@ class StreamClock:
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
         self._candidates: list[tuple[float, float | None, Any]] = []
 
-    def check(self, t: float, received: float | None = None) -> Verdict:
-        """What the stamp ``t`` means; an ok or resync verdict makes it the stream's last."""
-        verdict = self.observe(t, received)
+    def check(self, t: float, received: float | None = None, payload: Any = None) -> Verdict:
+        """What the stamp ``t`` means; an ok or resync verdict makes it the stream's last.
+        ``payload``: the sample's reading, which tells a sample sent again (the same stamp and
+        reading) from a new one on a clock stepped back onto old stamps."""
+        verdict = self.observe(t, received, payload)
         if verdict.kind != REFUSED:
             self.accept(t)
         return verdict
@@ -226,7 +228,11 @@ class StreamClock:
             if 0.0 < received - prev[1] <= self.max_gap:
                 self.interval += INTERVAL_GAIN * (received - prev[1] - self.interval)
             dt = t - prev[0]
-            if 0.0 < dt <= self.max_gap:
+            # a sample that moved further than the receipt time needed the margin: it may be
+            # a stray within it, so it never widens the stream's step (strays walking ahead
+            # 0.04 s a sample made it 0.056 s, and the allowance 0.106 s)
+            ahead = dt - (received - prev[1]) > 0.5 * (self.stamp_step or dt)
+            if 0.0 < dt <= self.max_gap and not ahead:
                 first = self.stamp_step == 0.0
                 self.stamp_step = (
                     dt if first else self.stamp_step + INTERVAL_GAIN * (dt - self.stamp_step)

@@ -77,7 +77,7 @@ class WheelPairer:
             self.counters["non-finite speed"] += 1
             raise PairingError(f"non-finite speed: {side} wheel data {speed!r}")
         if received is not None:
-            verdict = self.clocks[side].check(stamp_ns / 1e9, received)
+            verdict = self.clocks[side].check(stamp_ns / 1e9, received, speed)
             if verdict.kind == RESYNC:  # a restarted robot: its old stamps are no reference
                 self.counters["resynchronised"] += 1
                 self.last_pair_ns = self.newest_ns = None

@@ -101,7 +101,8 @@ class WheelJoints:
                     f"implausible twist: {name} wheel {speed:.4g} rad/s "
                     f"(max_wheel_speed {self.max_wheel_speed:g})"
                 )
-        verdict = self.odom_clock.check(ns / 1e9, received)  # the one time policy
+        # the one time policy; the twist tells an odom sent again from a new one
+        verdict = self.odom_clock.check(ns / 1e9, received, (t.linear.x, t.angular.z))
         if verdict.kind == REFUSED:
             raise ValueError(verdict.reason)
         if verdict.kind == RESYNC:  # a restarted localisation: positions go on from here

@@ -119,9 +119,10 @@ class TfTree:
             insert_message(self.buffer, msg, static=True, authority="urdf")
         return TFMessage(transforms=out)
 
-    def _admit(self, source: str, stamp: Time, received: float | None) -> None:
-        """The time policy for one input's stamp: raises StampError for a refused one."""
-        verdict = self.clocks[source].check(stamp.to_sec(), received)
+    def _admit(self, source: str, stamp: Time, received: float | None, reading=None) -> None:
+        """The time policy for one input's stamp (``reading``: what it says, which tells one
+        sent again from a new one): raises StampError for a refused one."""
+        verdict = self.clocks[source].check(stamp.to_sec(), received, reading)
         if verdict.kind == RESYNC:  # that source restarted: its old transforms are another time
             self.warnings.append(f"{source} restarted ({verdict.reason}): its transforms cleared")
             self.buffer.clear(authority=source)
@@ -151,7 +152,7 @@ class TfTree:
         )
         t, q = ts.transform.translation, ts.transform.rotation
         validate_transform(odom_frame, base_frame, (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
-        self._admit("odom", msg.header.stamp, received)
+        self._admit("odom", msg.header.stamp, received, (t.x, t.y, t.z, q.x, q.y, q.z, q.w))
         insert_message(self.buffer, ts, static=False, authority="odom")
         return TFMessage(transforms=[ts])
 
@@ -163,7 +164,7 @@ class TfTree:
             )
         if not all(math.isfinite(p) for p in msg.position):
             raise JointStateError("JointState position is not finite")
-        self._admit("joint_states", msg.header.stamp, received)
+        self._admit("joint_states", msg.header.stamp, received, tuple(msg.position))
         out = []
         for name, position in zip(msg.name, msg.position, strict=False):
             j = self.robot.joints.get(name)

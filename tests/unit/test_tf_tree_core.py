@@ -225,3 +225,29 @@ def test_joint_states_share_localisations_wheel_position_rules():
     assert refused == odo.counters["rejected"] >= 2
     # no jump: 9 steps of 10 ticks before, the restarted run's motion after its first sample
     assert js.position[0] == pytest.approx((5000 + 90 + 70) * per_tick)
+
+
+def test_odom_on_a_clock_stepped_back_onto_old_stamps_is_new_not_sent_again():
+    """The robot's clock steps back 0.5 s onto stamps odom already had, with new poses: that is
+    a new clock (a resync after resync_samples), not 50 samples sent again (an outside
+    tester's: with the stamp alone judged, 50 were refused as re-sent). The same message sent
+    again is."""
+    t = tree()
+    t.static_message(Time(sec=1))
+
+    def odom(stamp: float, x: float) -> Odometry:
+        msg = _odom(stamp)
+        msg.pose.pose.position.x = x
+        return msg
+
+    for k in range(100):
+        t.from_odometry(odom(100 + k * 0.01, 0.001 * k), received=100 + k * 0.01)
+    with pytest.raises(StampError, match="sent again"):
+        t.from_odometry(odom(100.99, 0.099), received=101.0)
+    refused = 0
+    for k in range(100, 160):  # stamps 0.5 s back: 100.50, 100.51, ... as before, new poses
+        try:
+            t.from_odometry(odom(100 + k * 0.01 - 0.5, 0.001 * k), received=100 + k * 0.01)
+        except StampError:
+            refused += 1
+    assert refused == t.clocks["odom"].resync_samples - 1

@@ -290,3 +290,16 @@ def test_the_time_policy_of_every_stream_refuses_one_stamp_ahead_within_toleranc
     kinds += [clock.check(100.0 + 0.01 * k, 100.0 + 0.01 * k).kind for k in range(51, 150)]
     assert kinds.count("refused") == 1 and kinds[50] == "refused", kinds
     assert clock.last == pytest.approx(101.49)
+
+
+def test_strays_walking_ahead_within_the_margin_never_widen_it():
+    """Five samples in ten each 0.04 s further ahead (within the margin, one at a time): the
+    stream's learnt step grew from them to 0.056 s and the allowance to 0.106 s, so strays
+    further and further ahead were taken (an outside tester's). Samples that needed the
+    margin never teach the stream its step."""
+    o = WheelOdometry()
+    for k in range(3000):
+        t = 100.0 + 0.01 * k
+        walk = 0.04 * (k % 10) if k % 10 < 5 else 0.0
+        o.update_ticks(t + walk, 10 * k, 10 * k, received=t)
+    assert o.clock.stamp_step == pytest.approx(0.01, abs=1e-3)
