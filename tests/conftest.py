@@ -7,6 +7,7 @@ tests/unit/ needs no Zenoh; tests/system/ starts a router and processes."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -186,6 +187,23 @@ def start_router(group: ServiceGroup, *args: str) -> str:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     group.start_router(endpoint, *args)
     return endpoint
+
+
+@contextlib.contextmanager
+def replay_stack(tmp: Path, log: Path, *bridge_args: str):
+    """A router, localisation and encoder_bridge replaying the wheel ``log`` live
+    (``bridge_args``: more flags for the bridge); yields (a client session, a Recorder of
+    puzzlebot/odom made before any sample flows)."""
+    group = service_group(tmp)
+    endpoint = start_router(group)
+    with group, client(endpoint) as peer:
+        odom = Recorder(peer, "puzzlebot/odom")
+        group.start_service("localisation", "-e", endpoint)
+        group.start_service(
+            "encoder_bridge", "-e", endpoint, "-p", "encoder_bridge.source=replay",
+            "-p", f"encoder_bridge.replay_file={log}", *bridge_args,
+        )  # fmt: skip
+        yield peer, odom
 
 
 @pytest.fixture

@@ -16,6 +16,7 @@ from conftest import (
     Recorder,
     client,
     node_info,
+    replay_stack,
     service_group,
     start_router,
     wait_counters,
@@ -611,20 +612,7 @@ def test_encoder_bridge_replays_a_log_without_its_line_stamped_ahead_of_the_stre
     t[100] = t[99] + 0.5
     csv = tmp_path / "run.csv"
     csv.write_text("t,wr,wl\n" + "".join(f"{x:.2f},4.2,3.8\n" for x in t))
-    group = service_group(tmp_path / "logs")
-    endpoint = start_router(group)
-    with group, client(endpoint) as peer:
-        odom = Recorder(peer, "puzzlebot/odom")
-        group.start_service("localisation", "-e", endpoint)
-        group.start_service(
-            "encoder_bridge",
-            "-e",
-            endpoint,
-            "-p",
-            "encoder_bridge.source=replay",
-            "-p",
-            f"encoder_bridge.replay_file={csv}",
-        )
+    with replay_stack(tmp_path / "logs", csv) as (peer, odom):
         bridge = wait_counters(
             peer,
             "puzzlebot",

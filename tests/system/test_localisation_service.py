@@ -9,8 +9,8 @@ from conftest import (
     Recorder,
     client,
     node_info,
+    replay_stack,
     service_group,
-    start_router,
     wait_alive,
     wait_counters,
 )
@@ -217,22 +217,8 @@ def test_a_looped_replay_of_ticks_runs_on_as_a_robot_driving_it_again(tmp_path):
     from where it ended: every sample is integrated, x only grows."""
     csv = tmp_path / "run.csv"
     csv.write_text("t,ticks_r,ticks_l\n" + "".join(f"{k * 0.01:.2f},{k},{k}\n" for k in range(50)))
-    group = service_group(tmp_path / "logs")
-    endpoint = start_router(group)
-    with group, client(endpoint) as peer:
-        odom = Recorder(peer, "puzzlebot/odom")
-        group.start_service("localisation", "-e", endpoint)
-        group.start_service(
-            "encoder_bridge",
-            "-e",
-            endpoint,
-            "-p",
-            "encoder_bridge.source=replay",
-            "-p",
-            f"encoder_bridge.replay_file={csv}",
-            "-p",
-            "encoder_bridge.replay_loop=true",
-        )
+    looped = ("-p", "encoder_bridge.replay_loop=true")
+    with replay_stack(tmp_path / "logs", csv, *looped) as (peer, odom):
         got = odom.wait("puzzlebot/odom", 130, timeout=30)  # two passes and more
         counters = node_info(peer, "puzzlebot", "localisation")["counters"]
     x = [msg["pose"]["pose"]["position"]["x"] for _, msg, _ in got]
