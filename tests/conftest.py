@@ -190,15 +190,15 @@ def start_router(group: ServiceGroup, *args: str) -> str:
 
 
 @contextlib.contextmanager
-def replay_stack(tmp: Path, log: Path, *bridge_args: str):
+def replay_stack(tmp: Path, log: Path, *bridge_args: str, loc_args: tuple[str, ...] = ()):
     """A router, localisation and encoder_bridge replaying the wheel ``log`` live
-    (``bridge_args``: more flags for the bridge); yields (a client session, a Recorder of
-    puzzlebot/odom made before any sample flows)."""
+    (``bridge_args``, ``loc_args``: more flags for the bridge and localisation); yields (a
+    client session, a Recorder of puzzlebot/odom made before any sample flows)."""
     group = service_group(tmp)
     endpoint = start_router(group)
     with group, client(endpoint) as peer:
         odom = Recorder(peer, "puzzlebot/odom")
-        group.start_service("localisation", "-e", endpoint)
+        group.start_service("localisation", "-e", endpoint, *loc_args)
         group.start_service(
             "encoder_bridge", "-e", endpoint, "-p", "encoder_bridge.source=replay",
             "-p", f"encoder_bridge.replay_file={log}", *bridge_args,

@@ -118,6 +118,11 @@ def hold_log_dir(log_dir: Path, endpoint: str):
         raise CliError(
             f"--log-dir {log_dir} is in use by {holder}; give each odos up its own --log-dir"
         ) from None
+    except OSError as exc:  # NFS without lockd (ENOLCK), some FUSE file systems
+        fh.close()
+        raise CliError(
+            f"--log-dir {log_dir}: cannot be locked ({exc.strerror}); use a local folder"
+        ) from None
     fh.seek(0)
     fh.truncate()
     fh.write(f"odos up (router {endpoint}, pid {os.getpid()} on {os.uname().nodename})\n")

@@ -6,9 +6,11 @@ samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
   within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
-  drift), and it moved from the stream's last sample no further than the receipt time did plus
-  one of the stream's steps and AHEAD_MARGIN_S. A stamp off by more (0, -2^31, a day ahead, a
-  stale sample replayed, one line 0.9 s ahead) is refused.
+  drift: over its first resync_samples samples it settles on the soonest of them), and it is
+  not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved from the
+  stream's last sample further than the receipt time did plus one of the stream's steps, and
+  an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a stale sample
+  replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
   refused and counted. Live, a sample the stream already took, sent again (same stamp, same
   reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
@@ -49,13 +51,11 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
 
-#: s; how much further than the receipt time a live stamp may move from its stream's last
-#: sample, beyond one of the stream's own steps (see StreamClock.observe). Delivery is in order,
-#: so for a genuine sample the receipt time moves at least as far as its stamp less one step
-#: (a backlog draining, a latency that drops), while a stamp ahead within clock_tolerance
-#: (+0.9 s) would become the reference the genuine samples after it must beat (refused as out
-#: of order for 0.9 s). Such a stamp is a candidate of a new clock instead: a source whose
-#: clock really stepped ahead confirms itself with resync_samples consistent samples.
+#: s; how far ahead of its stream a live stamp may be (see StreamClock._ahead): a stamp ahead
+#: within clock_tolerance (+0.9 s) would become the reference the genuine samples after it must
+#: beat (refused as out of order for 0.9 s). Such a stamp is a candidate of a new clock
+#: instead: a source whose clock really stepped ahead confirms itself with resync_samples
+#: consistent samples.
 AHEAD_MARGIN_S = 0.05
 
 #: how many of the samples a live stream took are remembered (stamp and payload), so that the
@@ -127,9 +127,11 @@ class StreamClock:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
         self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
-        #: (stamp, receipt time) of the last sample the clock took live
+        self._settling = 0  # samples left in which the offset settles on the soonest of them
+        #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
+        #: may still refuse it for its own reasons: min_dt, a plausible speed)
         self._last_observed: tuple[float, float] | None = None
-        #: the last TAKEN_SAMPLES samples the clock took live, stamp -> payload (see observe)
+        #: the last TAKEN_SAMPLES live samples the clock judged on time, stamp -> payload
         self._taken: dict[float, Any] = {}
         self._taken_order: deque[float] = deque()
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
@@ -162,7 +164,7 @@ class StreamClock:
         offset = None if received is None else t - received
         if offset is not None:
             if self.offset is None:
-                self.offset = offset
+                self.offset, self._settling = offset, self.resync_samples
             else:
                 deviation = offset - self.offset
                 if abs(deviation) > self.tolerance:
@@ -174,25 +176,20 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                prev = self._last_observed
-                if prev is not None:
-                    # how much further the stamp moved since the stream's last sample than the
-                    # receipt time did: never more than one of its own steps for a genuine
-                    # sample (delivery is in order, so a delay that shrinks moves the receipt
-                    # time less, never back), whatever the latency did before
-                    excess = (t - prev[0]) - (received - prev[1])
-                    step = self.stamp_step if self.stamp_step > 0.0 else self.max_gap
-                    if excess > step + min(AHEAD_MARGIN_S, self.tolerance):
-                        return self.candidate(
-                            t,
-                            received,
-                            f"{self.name} {t:.3f} s is {excess - step:+.3f} s off the stream's "
-                            f"clock (ahead of it by more than {AHEAD_MARGIN_S:g} s since its "
-                            f"last sample)",
-                            payload,
-                            OFF_CLOCK,
-                        )
-                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
+                ahead = self._ahead(t, received, deviation)
+                if ahead > 0.0:
+                    return self.candidate(
+                        t,
+                        received,
+                        f"{self.name} {t:.3f} s is {ahead:+.3f} s off the stream's clock "
+                        f"(ahead of it by more than {self._margin():g} s)",
+                        payload,
+                        OFF_CLOCK,
+                    )
+                if self._settling:  # the soonest of the first samples (one may have come late)
+                    self.offset, self._settling = max(self.offset, offset), self._settling - 1
+                else:
+                    self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -220,6 +217,28 @@ class StreamClock:
                 self._taken.pop(order.popleft(), None)  # the oldest
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
+    def _margin(self) -> float:
+        return min(AHEAD_MARGIN_S, self.tolerance)
+
+    def _ahead(self, t: float, received: float, deviation: float) -> float:
+        """How far (s) beyond the margin a live stamp is ahead of its stream, or <= 0: it moved
+        from the stream's last sample further than the receipt time did plus one of the
+        stream's steps, and its offset from the receipt time is ahead of the stream's learnt
+        one (``deviation``) too. Either alone happens to genuine samples: the first after lost
+        samples whose predecessor came late; the first after a latency episode that lowered
+        the learnt offset (delivery is in order, so it moves no further than the receipt time
+        plus a step). A stray stamped ahead does both."""
+        if self._last_observed is None or self._settling:
+            return 0.0  # a stream's first samples: its offset is the soonest of them
+        step = self.stamp_step or self.max_gap  # not learnt yet (the first step teaches it)
+        return min(self._excess(t, received) - step, deviation) - self._margin()
+
+    def _excess(self, t: float, received: float) -> float:
+        """How much further (s) the stamp ``t`` moved from the stream's last sample than the
+        receipt time did (delivery is in order: at most one stamp step for a genuine one)."""
+        prev = self._last_observed
+        return (t - prev[0]) - (received - prev[1])
+
     def _observed(self, t: float, received: float) -> None:
         """A sample the clock took live: the stream's own sample interval (receipt time) and
         stamp step, learnt, and the sample the next one's ahead check starts from."""
@@ -227,16 +246,15 @@ class StreamClock:
         if prev is not None:
             if 0.0 < received - prev[1] <= self.max_gap:
                 self.interval += INTERVAL_GAIN * (received - prev[1] - self.interval)
-            dt = t - prev[0]
-            # a sample that moved further than the receipt time needed the margin: it may be
-            # a stray within it, so it never widens the stream's step (strays walking ahead
-            # 0.04 s a sample made it 0.056 s, and the allowance 0.106 s)
-            ahead = dt - (received - prev[1]) > 0.5 * (self.stamp_step or dt)
-            if 0.0 < dt <= self.max_gap and not ahead:
-                first = self.stamp_step == 0.0
-                self.stamp_step = (
-                    dt if first else self.stamp_step + INTERVAL_GAIN * (dt - self.stamp_step)
-                )
+            dt, step = t - prev[0], self.stamp_step
+            if 0.0 < dt <= self.max_gap:
+                if step == 0.0 or dt < step:  # a shorter step is taken at once (a backlog at
+                    self.stamp_step = dt  # the start teaches it too: its stamps are apart)
+                elif self._excess(t, received) <= 0.5 * step:
+                    # a longer one slowly, and never from a sample that moved further than the
+                    # receipt time: it may be a stray within the margin (strays walking ahead
+                    # 0.04 s a sample made the step 0.056 s, and the allowance 0.106 s)
+                    self.stamp_step = step + INTERVAL_GAIN * (dt - step)
         self._last_observed = (t, received)
 
     def accept(self, t: float) -> None:
@@ -273,11 +291,14 @@ class StreamClock:
         if len(c) < self.resync_samples or not self._run_lasts(c):
             return self._refuse(reason, "clock jump")
         first = (c[0][0], c[0][2])
+        run_step = (c[-1][0] - c[0][0]) / (len(c) - 1) if len(c) > 1 else 0.0  # its own step
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.offset = offset
+            self.offset, self._settling = offset, self.resync_samples
             self._last_observed = (t, received)
+            if run_step > 0.0:
+                self.stamp_step = run_step
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)
 
     def _run_lasts(self, run: list[tuple[float, float | None, Any]]) -> bool:

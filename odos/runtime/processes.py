@@ -397,10 +397,13 @@ class Respawner:
     Deaths are counted per child (ServiceGroup.child: a fleet's localisation processes each
     their own), never summed over the processes of one service.
 
+    Kills from outside (and a clean exit 0, a service's own way out of a SIGTERM) are never
+    counted towards giving up, as ROS 2 launch's respawn never gives up.
+
     ``health`` maps a child to the health file its process rewrites every second (see
-    Node.health_path): a process whose file, once written, is older than ``hung_after_s``
-    stopped answering (SIGSTOP, a stuck handler, a dead lock); it is killed (``on_hung`` says
-    so first) and restarted like one that died."""
+    Node.health_path): a process whose file, once written by it, has not changed for
+    ``hung_after_s`` (the monotonic clock) stopped answering (SIGSTOP, a stuck handler, a dead
+    lock); it is killed (``on_hung`` says so first) and restarted like one that died."""
 
     def __init__(
         self,
@@ -447,8 +450,11 @@ class Respawner:
                 # crash, and is never counted towards giving up (ROS 2 launch's respawn never
                 # gives up); a segfault or an abort soon after the start is
                 killed = code in _KILLED
+                # a service stopped by SIGTERM exits 0 through its own handler: not counted
+                # either, but one that exits 0 soon after its start waits 1 s (no hot loop)
+                counted = not killed and code != 0
                 recent = [t for t in self.deaths.get(child, []) if now - t < self.window_s]
-                if not killed:
+                if counted:
                     recent.append(now)
                 self.deaths[child] = recent
                 if code == 2 or (len(recent) > self.max_restarts and name not in self.keep_trying):
@@ -463,7 +469,8 @@ class Respawner:
                     )
                 cap = self.keep_trying_delay_s if name in self.keep_trying else self.max_delay_s
                 crash_loop = not killed and now - born < self.CRASH_LOOP_S
-                delay = min(cap, 0.1 * 2 ** (len(recent) - 1)) if crash_loop else 0.0
+                backoff = min(cap, 0.1 * 2 ** (len(recent) - 1)) if counted else min(cap, 1.0)
+                delay = backoff if crash_loop else 0.0
                 self.due[proc.pid] = now + delay
             if now >= self.due[proc.pid]:
                 del self.due[proc.pid]

@@ -88,14 +88,18 @@ def service_main(
             # exiting made a supervisor count deaths until it gave the whole stack up
             if waiting is None:
                 waiting = stop_on_signals()
+                where = ", ".join(z.connect) or f"the endpoints of {z.config}"
                 print(
-                    f"{parser.prog}: waiting for the router at {', '.join(z.connect)} "
+                    f"{parser.prog}: waiting for the router at {where} "
                     f"({reason}); trying again every {ROUTER_RETRY_S:g} s",
                     file=sys.stderr,
                     flush=True,
                 )
             if waiting.wait(ROUTER_RETRY_S):
                 return 0  # stopped (SIGTERM, SIGINT) while waiting
+    if waiting is not None and waiting.is_set():  # the stop came during the last attempt
+        node.close()
+        return 0
     if not node.unique([loaded.settings.ns]):  # before it subscribes to or publishes anything
         node.close()
         return 2

@@ -14,7 +14,9 @@ from __future__ import annotations
 import threading
 import time
 
-from odos.odometry import without_stray_stamps
+import numpy as np
+
+from odos.odometry import tick_difference, without_stray_stamps, wrap_counter
 from odos.runtime import Node, service_main, subscribe_wheel_speeds
 from odos.simulation import PATHS, PuzzlebotSim
 from odos.tf import quaternion_msg_from_yaw
@@ -260,7 +262,18 @@ def replay_loop(
     wheel_t = log.t.tolist()
     step = (wheel_t[-1] - wheel_t[0]) / (len(wheel_t) - 1) if len(wheel_t) > 1 else 0.01
     pass_s = rows[-1][0] - rows[0][0] + step  # s from one pass's start to the next's
-    pass_r, pass_l = (log.right[-1] - log.right[0], log.left[-1] - log.left[0])
+    # how far a pass moves the positions: ticks the one wheel-position rule's way (a counter
+    # that wraps at encoder_counter_bits), published wrapped as the robot's counter would be
+    bits = s.kinematics.encoder_counter_bits if log.kind == "ticks" else 0
+    pass_r, pass_l = (
+        int(np.sum(tick_difference(w[1:], w[:-1], bits))) if bits else w[-1] - w[0]
+        for w in (log.right, log.left)
+    )
+
+    def run_on(value, add):
+        """A reading moved on by ``add`` (later passes), wrapped as the counter would be."""
+        return wrap_counter(value + add, bits) if add else value
+
     wait_for_localisation(node, wheels, stop)
     wall0, mono0, t0 = time.time(), time.monotonic(), rows[0][0]
     passes = 0
@@ -283,7 +296,10 @@ def replay_loop(
             wheels.put(
                 WheelEncoders(
                     header=Header(stamp=stamp, frame_id=frame),
-                    **{right_field: cast(value[0] + add_r), left_field: cast(value[1] + add_l)},
+                    **{
+                        right_field: cast(run_on(value[0], add_r)),
+                        left_field: cast(run_on(value[1], add_l)),
+                    },
                 )
             )
             node.count("published")

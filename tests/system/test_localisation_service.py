@@ -227,3 +227,20 @@ def test_a_looped_replay_of_ticks_runs_on_as_a_robot_driving_it_again(tmp_path):
     assert x == pytest.approx(expected, abs=1e-12), counters
     assert not [k for k in counters if k.startswith("rejected")], counters
     assert "resynchronised" not in counters, counters
+
+
+def test_a_looped_replay_of_a_16_bit_counter_wraps_as_the_counter_would(tmp_path):
+    """A 16-bit counter's log (60000 -> 65000, one wrap-free pass): its later passes ran the
+    counter on past 65535 and localisation refused them as outside the counter (a reviewer's).
+    They wrap, and every sample is integrated."""
+    rows = "".join(f"{k * 0.01:.2f},{60000 + 100 * k},{60000 + 100 * k}\n" for k in range(50))
+    csv = tmp_path / "run.csv"
+    csv.write_text("t,ticks_r,ticks_l\n" + rows)
+    flags = ("-p", "encoder_bridge.replay_loop=true", "-p", "kinematics.encoder_counter_bits=16")
+    with replay_stack(tmp_path / "logs", csv, *flags, loc_args=flags[2:]) as (peer, odom):
+        got = odom.wait("puzzlebot/odom", 130, timeout=30)
+        counters = node_info(peer, "puzzlebot", "localisation")["counters"]
+    x = [msg["pose"]["pose"]["position"]["x"] for _, msg, _ in got]
+    expected = [100 * (49 * (k // 50) + k % 50) * M_PER_TICK for k in range(len(x))]
+    assert x == pytest.approx(expected, abs=1e-9), counters
+    assert not [k for k in counters if k.startswith("rejected")], counters

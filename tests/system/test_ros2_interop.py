@@ -188,10 +188,10 @@ def test_rmw_zenoh_ros2_peer_drives_the_wheels_and_reads_odom_tf_joint_states(tm
         assert {len(a.gid) for a in atts} == {16} and len({a.gid for a in atts}) == 1
         assert abs(atts[-1].timestamp_ns - time.time_ns()) < 30e9
         # tf at the odom's pose and stamp; joint_states with the wheel speeds
-        last_tf = (
-            frames(tf.items[-1][0])
-            if "base_footprint" in frames(tf.items[-1][0])
-            else next(frames(p) for p, _ in reversed(tf.items) if "base_footprint" in frames(p))
+        # the newest that has it, in a snapshot (more tf arrives meanwhile: reading the list's
+        # last item twice read two different messages once, a KeyError)
+        last_tf = next(
+            f for f in (frames(p) for p, _ in reversed(list(tf.items))) if "base_footprint" in f
         )
         parent, transform = last_tf["base_footprint"]
         assert parent == "odom" and transform.translation.x == pytest.approx(x, abs=1e-6)

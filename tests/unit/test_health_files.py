@@ -184,3 +184,23 @@ def test_the_watchdog_reads_health_files_by_their_changes_never_the_wall_clock(
             respawner.check()
             time.sleep(0.05)
         assert hung == ["localisation"]
+
+
+def test_a_service_stopped_by_sigterm_from_outside_is_never_counted(tmp_path):
+    """A service stopped by SIGTERM exits 0 through its own handler; seven such stops within a
+    minute were counted as deaths and the 6th gave the stack up (a reviewer's)."""
+    with ServiceGroup(tmp_path) as group:
+        group.start("localisation", ["-c", "import time; time.sleep(600)"])
+        respawner = Respawner(group, max_restarts=5)
+        respawner.check()
+        for _ in range(7):
+            (old,) = [p for n, p in group.procs if n == "localisation"]
+            old.terminate()
+            old.wait(10)
+            old.returncode = 0  # what a service's own SIGTERM handler exits with
+            deadline = time.monotonic() + 5
+            while [p for n, p in group.procs if n == "localisation"] == [old]:
+                respawner.check()  # raises ProcessGroupError if it gave up
+                assert time.monotonic() < deadline
+                time.sleep(0.02)
+        assert respawner.deaths["localisation"] == []

@@ -292,7 +292,8 @@ def test_the_time_policy_of_every_stream_refuses_one_stamp_ahead_within_toleranc
     assert clock.last == pytest.approx(101.49)
 
 
-def test_strays_walking_ahead_within_the_margin_never_widen_it():
+@pytest.mark.parametrize("first", [0, 1])
+def test_strays_walking_ahead_within_the_margin_never_widen_it(first):
     """Five samples in ten each 0.04 s further ahead (within the margin, one at a time): the
     stream's learnt step grew from them to 0.056 s and the allowance to 0.106 s, so strays
     further and further ahead were taken (an outside tester's). Samples that needed the
@@ -300,6 +301,41 @@ def test_strays_walking_ahead_within_the_margin_never_widen_it():
     o = WheelOdometry()
     for k in range(3000):
         t = 100.0 + 0.01 * k
-        walk = 0.04 * (k % 10) if k % 10 < 5 else 0.0
+        walk = 0.04 * (k % 10 + first) if k % 10 < 5 else 0.0  # first: from the first sample
         o.update_ticks(t + walk, 10 * k, 10 * k, received=t)
     assert o.clock.stamp_step == pytest.approx(0.01, abs=1e-3)
+
+
+@pytest.mark.parametrize("ahead", [0.1, 0.3, 0.5])
+def test_a_stray_in_a_backlog_at_the_start_is_refused(ahead):
+    """A stream that starts with a backlog of 30 samples delivered together, one of them
+    stamped ahead: the backlog's own stamps teach the stream its step, so the stray is refused
+    (an outside tester's: with the step unlearnt the allowance was max_gap, 0.55 s, and the
+    stray became the reference: 9-42 genuine refused, speeds off by up to 110 mm)."""
+    o = WheelOdometry()
+    refused = []
+    for k in range(200):
+        t = 100.0 + 0.01 * k
+        received = 100.3 if k < 30 else t  # the first 30 arrive together
+        u = o.update_speeds(t + (ahead if k == 12 else 0.0), 10.0 + 1e-3 * k, 10.0, received)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert refused == [12]
+
+
+@pytest.mark.parametrize("rate_hz, late_s", [(100.0, 0.15), (1.0, 0.6)])
+def test_the_first_sample_after_lost_ones_whose_predecessor_came_late_is_taken(rate_hz, late_s):
+    """One sample comes late, the next ones are lost, then the stream goes on in time: the
+    first on-time sample moved further than the receipt time since the late one, but its
+    offset is the stream's, so it is genuine (a reviewer's: 4 refused and a resync at 100 Hz,
+    every later sample refused for good at 1 Hz)."""
+    cfg = LocalisationParameters(max_gap=5.0) if rate_hz < 2 else None
+    o, dt = WheelOdometry(cfg), 1.0 / rate_hz
+    refused = 0
+    for k in range(80):
+        if 51 <= k <= 55:
+            continue  # lost
+        t = 100.0 + k * dt
+        u = o.update_ticks(t, 10 * k, 10 * k, received=t + 0.005 + (late_s if k == 50 else 0))
+        refused += u.status is Status.REJECTED
+    assert refused == 0 and o.counters["resynchronised"] == 0
