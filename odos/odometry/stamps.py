@@ -6,11 +6,10 @@ samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
   within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
-  drift: over its first resync_samples samples it settles on the soonest of them), and it is
-  not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved from the
-  stream's last sample further than the receipt time did plus one of the stream's steps, and
-  an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a stale sample
-  replayed, one line 0.9 s ahead) is refused.
+  drift), and not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved
+  from the stream's last sample further than the receipt time did plus one of the stream's
+  steps, and an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a
+  stale sample replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
   refused and counted. Live, a sample the stream already took, sent again (same stamp, same
   reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
@@ -127,7 +126,6 @@ class StreamClock:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
         self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
-        self._settling = 0  # samples left in which the offset settles on the soonest of them
         #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
         #: may still refuse it for its own reasons: min_dt, a plausible speed)
         self._last_observed: tuple[float, float] | None = None
@@ -164,7 +162,7 @@ class StreamClock:
         offset = None if received is None else t - received
         if offset is not None:
             if self.offset is None:
-                self.offset, self._settling = offset, self.resync_samples
+                self.offset = offset
             else:
                 deviation = offset - self.offset
                 if abs(deviation) > self.tolerance:
@@ -186,10 +184,7 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                if self._settling:  # the soonest of the first samples (one may have come late)
-                    self.offset, self._settling = max(self.offset, offset), self._settling - 1
-                else:
-                    self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # slow drift
+                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -228,8 +223,8 @@ class StreamClock:
         samples whose predecessor came late; the first after a latency episode that lowered
         the learnt offset (delivery is in order, so it moves no further than the receipt time
         plus a step). A stray stamped ahead does both."""
-        if self._last_observed is None or self._settling:
-            return 0.0  # a stream's first samples: its offset is the soonest of them
+        if self._last_observed is None:
+            return 0.0
         step = self.stamp_step or self.max_gap  # not learnt yet (the first step teaches it)
         return min(self._excess(t, received) - step, deviation) - self._margin()
 
@@ -295,7 +290,7 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.offset, self._settling = offset, self.resync_samples
+            self.offset = offset
             self._last_observed = (t, received)
             if run_step > 0.0:
                 self.stamp_step = run_step
