@@ -712,13 +712,17 @@ class Node:
                     liveliness_key(ns, self.service, self.instance)
                 )
             )
+        # what this session connects to: a router's own router.connect (other routers it
+        # joins), a service's zenoh.connect (its router)
+        router = self.service == "router"
+        connect = self.settings.router.connect if router else self.settings.zenoh.connect
         self.log.info(
             "%s up (ns %s, instance %s, pid %d, connect %s)",
             self.service,
             ",".join(self.namespaces),
             self.instance,
             os.getpid(),
-            ",".join(self.settings.zenoh.connect),
+            ",".join(connect) or "none",
         )
         return tokens
 

@@ -195,3 +195,24 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             xs = [d["pose"]["pose"]["position"]["x"] for _, d, _ in healed]
             assert len(healed) >= n + 10 and xs[-1] > xs[n - 1] > 0
             rec.close()
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(60)
+def test_a_router_names_what_it_connects_to_never_the_services_default(tmp_path):
+    """`odos router -l X` said "connect tcp/127.0.0.1:7447" (the services' zenoh.connect
+    default, which a router never uses: an outside tester's); it names its own
+    router.connect, or none."""
+    from conftest import service_group, start_router, wait_for
+
+    with service_group(tmp_path) as group:
+        unit = start_router(group)
+        robot_port = free_port()
+        group.start_router(f"tcp/127.0.0.1:{robot_port}", "-p", f"router.connect={unit}")
+        procs = [p for n, p in group.procs if n == "router"]
+        lines = [
+            wait_for(lambda p=p: [x for x in group.log(p).splitlines() if "router up" in x])[0]
+            for p in procs
+        ]
+    assert lines[0].endswith("connect none)"), lines
+    assert lines[1].endswith(f"connect {unit})"), lines
