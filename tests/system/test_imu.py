@@ -437,8 +437,20 @@ def test_a_late_gyro_is_waited_for_up_to_imu_max_delay(tmp_path, latency, fused)
         odom.wait("puzzlebot/odom", 200, timeout=20)
         info = node_info(peer, "puzzlebot", "localisation")["counters"]
         assert info["received puzzlebot/imu"] > 100
-        assert (info.get("gyro fusion began", 0) >= 1) is fused, info
-        assert "gyro lost: wheels alone" not in info, info  # (never fused: nothing was lost)
+        began, lost = info.get("gyro fusion began", 0), info.get("gyro lost: wheels alone", 0)
+        if fused:
+            assert began >= 1 and lost == 0, info
+        else:
+            # never held in fusion: a gyro this late covers a wheel sample only when the wheels'
+            # own delivery fell behind (a stall, a loaded machine: seen in two full runs), and
+            # then fusion is right for as long as it lasts; the wheels go on alone after it
+            info = wait_counters(
+                peer,
+                "puzzlebot",
+                "localisation",
+                lambda c: c.get("gyro fusion began", 0) == c.get("gyro lost: wheels alone", 0),
+                timeout=5,
+            )
 
 
 def test_encoder_bridge_replays_a_wheel_log_with_its_gyro_column(tmp_path):
