@@ -86,6 +86,9 @@ class Verdict:
         return self.kind == OK
 
 
+#: what _taken holds for a stamp it does not know (equal to no payload, None included)
+_NOT_TAKEN = object()
+
 #: the verdict on almost every sample, shared (Verdict is frozen)
 _OK = Verdict(OK)
 
@@ -153,7 +156,7 @@ class StreamClock:
         refused sample joins the run of candidates with its ``payload``."""
         if not isinstance(t, (int, float)) or not math.isfinite(t):
             return self._refuse(f"{self.name} is not finite: {t!r}", "not finite")
-        if received is not None and t in self._taken and self._taken[t] == payload:
+        if received is not None and self._taken.get(t, _NOT_TAKEN) == payload:
             # a sample the stream already took, sent again (a robot re-sending its backlog
             # after a drop): refused, never the start of a new clock's run
             return self._refuse(

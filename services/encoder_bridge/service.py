@@ -258,7 +258,6 @@ def replay_loop(
     if imu is not None:
         rows += [(t, 1, gz) for t, gz in zip(imu_log.t.tolist(), imu_log.gz.tolist(), strict=False)]
         rows.sort(key=lambda row: row[0])
-    runs_on = log.kind in ("ticks", "angles")
     wheel_t = log.t.tolist()
     step = (wheel_t[-1] - wheel_t[0]) / (len(wheel_t) - 1) if len(wheel_t) > 1 else 0.01
     pass_s = rows[-1][0] - rows[0][0] + step  # s from one pass's start to the next's
@@ -266,7 +265,9 @@ def replay_loop(
     # that wraps at encoder_counter_bits), published wrapped as the robot's counter would be
     bits = s.kinematics.encoder_counter_bits if log.kind == "ticks" else 0
     pass_r, pass_l = (
-        int(np.sum(tick_difference(w[1:], w[:-1], bits))) if bits else w[-1] - w[0]
+        (int(np.sum(tick_difference(w[1:], w[:-1], bits))) if bits else w[-1] - w[0])
+        if log.kind in ("ticks", "angles")
+        else 0  # speeds and twist: nothing runs on
         for w in (log.right, log.left)
     )
 
@@ -279,7 +280,7 @@ def replay_loop(
     passes = 0
     while not stop.is_set():
         start = passes * pass_s
-        add_r, add_l = (passes * pass_r, passes * pass_l) if runs_on else (0, 0)
+        add_r, add_l = passes * pass_r, passes * pass_l
         for t, kind, value in rows:
             delay = mono0 + start + (t - t0) - time.monotonic()
             if delay > 0 and stop.wait(delay):

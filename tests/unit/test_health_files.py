@@ -6,6 +6,7 @@ from pathlib import Path
 
 import msgspec
 import pytest
+from conftest import wait_for
 
 from odos.config import load_config
 from odos.runtime import ProcessGroupError, Respawner, ServiceGroup, process_health_path
@@ -124,21 +125,30 @@ def test_a_warm_spare_takes_over_and_a_new_spare_waits_beside_it(tmp_path):
     assert waiting.poll() is not None  # the group's stop ends the spare too
 
 
-def test_kills_from_outside_never_count_towards_giving_up(tmp_path):
-    """Seven SIGKILLs of one service within a minute (an operator, the OOM killer, the
-    watchdog): started again each time, never given up on (an outside tester's: the 6th made
+@pytest.mark.parametrize("stop", ["kill", "terminate"])
+def test_stops_from_outside_never_count_towards_giving_up(tmp_path, stop):
+    """Seven stops of one service within a minute from outside (SIGKILL: an operator, the OOM
+    killer, the watchdog; SIGTERM, which a service's own handler turns into exit 0): started
+    again each time, never given up on (an outside tester's and a reviewer's: the 6th made
     odos up stop the whole stack, router included; ROS 2 launch's respawn never gives up)."""
+    service = (  # a service's own SIGTERM handler, then it says it is up
+        "import os, signal, sys, time; signal.signal(15, lambda *_: sys.exit(0)); "
+        f"open(f'{tmp_path}/up-{{os.getpid()}}', 'w').close(); time.sleep(600)"
+    )
     with ServiceGroup(tmp_path) as group:
-        group.start("localisation", ["-c", "import time; time.sleep(600)"])
+        group.start("localisation", ["-c", service])
         respawner = Respawner(group, max_restarts=5)
         respawner.check()
         for _ in range(7):
             (old,) = [p for n, p in group.procs if n == "localisation"]
-            old.kill()
-            old.wait(10)
-            respawner.check()  # raises ProcessGroupError if it gave up
-            (new,) = [p for n, p in group.procs if n == "localisation"]
-            assert new is not old and new.poll() is None
+            wait_for(lambda p=old: (tmp_path / f"up-{p.pid}").exists(), what="the service up")
+            getattr(old, stop)()
+            assert old.wait(10) == (0 if stop == "terminate" else -signal.SIGKILL)
+            deadline = time.monotonic() + 5
+            while [p for n, p in group.procs if n == "localisation"] == [old]:
+                respawner.check()  # raises ProcessGroupError if it gave up
+                assert time.monotonic() < deadline
+                time.sleep(0.02)
         assert respawner.deaths["localisation"] == []
 
 
@@ -184,23 +194,3 @@ def test_the_watchdog_reads_health_files_by_their_changes_never_the_wall_clock(
             respawner.check()
             time.sleep(0.05)
         assert hung == ["localisation"]
-
-
-def test_a_service_stopped_by_sigterm_from_outside_is_never_counted(tmp_path):
-    """A service stopped by SIGTERM exits 0 through its own handler; seven such stops within a
-    minute were counted as deaths and the 6th gave the stack up (a reviewer's)."""
-    with ServiceGroup(tmp_path) as group:
-        group.start("localisation", ["-c", "import time; time.sleep(600)"])
-        respawner = Respawner(group, max_restarts=5)
-        respawner.check()
-        for _ in range(7):
-            (old,) = [p for n, p in group.procs if n == "localisation"]
-            old.terminate()
-            old.wait(10)
-            old.returncode = 0  # what a service's own SIGTERM handler exits with
-            deadline = time.monotonic() + 5
-            while [p for n, p in group.procs if n == "localisation"] == [old]:
-                respawner.check()  # raises ProcessGroupError if it gave up
-                assert time.monotonic() < deadline
-                time.sleep(0.02)
-        assert respawner.deaths["localisation"] == []
