@@ -5,11 +5,11 @@ A stream's stamps are its own clock. One sample must never become a reference th
 samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
-  within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
-  drift), and not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved
-  from the stream's last sample further than the receipt time did plus one of the stream's
-  steps, and an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a
-  stale sample replayed, one line 0.9 s ahead) is refused.
+  within ``tolerance`` of the stream's offset (the mean of its first samples, then following
+  slow drift: learn_offset), and not ahead of the stream by more than AHEAD_MARGIN_S both
+  ways at once: moved from the stream's last sample further than the receipt time did plus
+  one of the stream's steps, and an offset ahead of the learnt one. A stamp off by more (0,
+  -2^31, a day ahead, a stale sample replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
   refused and counted. Live, a sample the stream already took, sent again (same stamp, same
   reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
@@ -49,6 +49,19 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: the tolerance's edge moves the offset by 1 % of clock_tolerance only, so no run of stray
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
+
+
+def learn_offset(learnt: float | None, offset: float, samples: int) -> float:
+    """The one rule of every learnt clock offset (s): ``offset`` is the ``samples``-th sample's
+    (counting it) within tolerance. The mean of the first 1/OFFSET_DRIFT_GAIN samples, then
+    the slow drift: a first sample that came late (a loaded start) is no reference the stream
+    keeps for hundreds of samples (0.3 s late, the offset was still 0.16 s behind the stream's
+    after 60 samples, and a genuine sample after a sender's stall of 80 ms was "ahead"); one
+    stray within the margin among the first samples moves it by its share only."""
+    if learnt is None:
+        return offset
+    return learnt + max(OFFSET_DRIFT_GAIN, 1.0 / samples) * (offset - learnt)
+
 
 #: s; how far ahead of its stream a live stamp may be (see StreamClock._ahead): a stamp ahead
 #: within clock_tolerance (+0.9 s) would become the reference the genuine samples after it must
@@ -128,6 +141,7 @@ class StreamClock:
     def reset(self) -> None:
         self.last: float | None = None
         self.offset: float | None = None  # stamp minus receipt time, s
+        self._offset_samples = 0  # the samples the offset was learnt from (see learn_offset)
         self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
         #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
         #: may still refuse it for its own reasons: min_dt, a plausible speed)
@@ -165,7 +179,7 @@ class StreamClock:
         offset = None if received is None else t - received
         if offset is not None:
             if self.offset is None:
-                self.offset = offset
+                self.offset, self._offset_samples = offset, 1
             else:
                 deviation = offset - self.offset
                 if abs(deviation) > self.tolerance:
@@ -187,7 +201,8 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
+                self._offset_samples += 1
+                self.offset = learn_offset(self.offset, offset, self._offset_samples)
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -293,7 +308,7 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.offset = offset
+            self.offset, self._offset_samples = offset, 1
             self._last_observed = (t, received)
             if run_step > 0.0:
                 self.stamp_step = run_step

@@ -339,3 +339,22 @@ def test_the_first_sample_after_lost_ones_whose_predecessor_came_late_is_taken(r
         u = o.update_ticks(t, 10 * k, 10 * k, received=t + 0.005 + (late_s if k == 50 else 0))
         refused += u.status is Status.REJECTED
     assert refused == 0 and o.counters["resynchronised"] == 0
+
+
+@pytest.mark.parametrize("first_late_s", [0.15, 0.45])
+def test_after_a_late_first_sample_a_sender_stall_refuses_nothing(first_late_s):
+    """The first sample came late (a loaded start) and, 0.6 s later, the
+    sender stalls 80 ms after stamping one sample: the one after it moved further than the
+    receipt time since, and its offset is ahead of one learnt from the late first sample alone
+    (seen in `make test`: a gyro refused as "ahead", the offset still 0.16 s behind the
+    stream's after 60 samples). Both are genuine: nothing is refused, no resync."""
+    o = WheelOdometry()
+    refused = []
+    for k in range(200):
+        t = 100.0 + 0.01 * k + (0.08 if k > 60 else 0.0)  # the sender's schedule after its stall
+        received = t + 0.001 + (first_late_s if k == 0 else 0.0) + (0.08 if k == 60 else 0.0)
+        u = o.update_ticks(t, 10 * k, 10 * k, received=received)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert refused == [] and o.counters["resynchronised"] == 0, (refused, o.counters)
+    assert o.x == pytest.approx(1990 * TICK)
