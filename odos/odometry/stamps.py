@@ -5,8 +5,8 @@ A stream's stamps are its own clock. One sample must never become a reference th
 samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
-  within ``tolerance`` of the stream's offset (the mean of its first samples, then following
-  slow drift: learn_offset), and not ahead of the stream by more than AHEAD_MARGIN_S both
+  within ``tolerance`` of the stream's offset (the 90th percentile of its latest on-time
+  samples': OFFSET_QUANTILE), and not ahead of the stream by more than AHEAD_MARGIN_S both
   ways at once: moved from the stream's last sample further than the receipt time did plus
   one of the stream's steps, and an offset ahead of the learnt one. A stamp off by more (0,
   -2^31, a day ahead, a stale sample replayed, one line 0.9 s ahead) is refused.
@@ -35,6 +35,7 @@ carry a payload (a reading), and a resync verdict hands back the run's first sam
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import Counter, deque
 from collections.abc import Sequence
@@ -52,15 +53,49 @@ OFFSET_DRIFT_GAIN = 0.01
 
 
 def learn_offset(learnt: float | None, offset: float, samples: int) -> float:
-    """The one rule of every learnt clock offset (s): ``offset`` is the ``samples``-th sample's
-    (counting it) within tolerance. The mean of the first 1/OFFSET_DRIFT_GAIN samples, then
-    the slow drift: a first sample that came late (a loaded start) is no reference the stream
-    keeps for hundreds of samples (0.3 s late, the offset was still 0.16 s behind the stream's
-    after 60 samples, and a genuine sample after a sender's stall of 80 ms was "ahead"); one
-    stray within the margin among the first samples moves it by its share only."""
+    """An estimate of a clock offset (s) for a diagnosis (the gyro's from the wheels'):
+    ``offset`` is the ``samples``-th sample's, counting it. The mean of the first
+    1/OFFSET_DRIFT_GAIN samples, then the slow drift, so a late first one is no reference."""
     if learnt is None:
         return offset
     return learnt + max(OFFSET_DRIFT_GAIN, 1.0 / samples) * (offset - learnt)
+
+
+#: how many of a live stream's latest on-time offsets (stamp minus receipt time) its clock
+#: offset is taken from (0.64 s at 100 Hz, 6.4 s at 10 Hz: a clock's drift and a network's
+#: slow changes are followed within it)
+OFFSET_WINDOW = 64
+
+#: which of them: the 90th percentile, the soonest delivery but for a tenth. Delivery latency
+#: only adds to a stamp's offset, and under load its mean is well above its least (a receiver
+#: descheduled for 60 ms every 100 ms: a backlog of samples each time); against the mean, a
+#: genuine sample delivered at the least latency right after a sender's stall between stamping
+#: and sending was "ahead" both ways (seen in `make test`). Never the max: one stray within the
+#: margin, or a stray first or second sample, is never the reference (with n samples the
+#: percentile is at most the second largest up to n = 10, and a tenth of 64 later).
+OFFSET_QUANTILE = 0.9
+
+
+class _OffsetWindow:
+    """The latest OFFSET_WINDOW offsets (s) in arrival order and sorted; ``value`` is their
+    OFFSET_QUANTILE (None while empty)."""
+
+    __slots__ = ("_order", "_sorted", "value")
+
+    def __init__(self, value: float | None = None):
+        self._order: deque[float] = deque()
+        self._sorted: list[float] = []
+        self.value: float | None = None
+        if value is not None:
+            self.add(value)
+
+    def add(self, offset: float) -> None:
+        order, ordered = self._order, self._sorted
+        order.append(offset)
+        bisect.insort(ordered, offset)
+        if len(order) > OFFSET_WINDOW:
+            del ordered[bisect.bisect_left(ordered, order.popleft())]
+        self.value = ordered[int(OFFSET_QUANTILE * (len(ordered) - 1))]
 
 
 #: s; how far ahead of its stream a live stamp may be (see StreamClock._ahead): a stamp ahead
@@ -140,8 +175,7 @@ class StreamClock:
 
     def reset(self) -> None:
         self.last: float | None = None
-        self.offset: float | None = None  # stamp minus receipt time, s
-        self._offset_samples = 0  # the samples the offset was learnt from (see learn_offset)
+        self._offsets = _OffsetWindow()  # of the stream's latest on-time samples (live)
         self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
         #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
         #: may still refuse it for its own reasons: min_dt, a plausible speed)
@@ -151,6 +185,18 @@ class StreamClock:
         self._taken_order: deque[float] = deque()
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
         self._candidates: list[tuple[float, float | None, Any]] = []
+
+    @property
+    def offset(self) -> float | None:
+        """The stream's clock offset, stamp minus receipt time (s; None until a live sample):
+        the OFFSET_QUANTILE of its latest OFFSET_WINDOW on-time samples'."""
+        return self._offsets.value
+
+    @offset.setter
+    def offset(self, value: float | None) -> None:
+        """A reference set from outside (a restored state, another instance confirmed): the
+        offset starts again from it."""
+        self._offsets = _OffsetWindow(value)
 
     def check(self, t: float, received: float | None = None, payload: Any = None) -> Verdict:
         """What the stamp ``t`` means; an ok or resync verdict makes it the stream's last.
@@ -178,10 +224,10 @@ class StreamClock:
             )
         offset = None if received is None else t - received
         if offset is not None:
-            if self.offset is None:
-                self.offset, self._offset_samples = offset, 1
+            if self._offsets.value is None:
+                self._offsets.add(offset)
             else:
-                deviation = offset - self.offset
+                deviation = offset - self._offsets.value
                 if abs(deviation) > self.tolerance:
                     return self.candidate(
                         t,
@@ -201,8 +247,7 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                self._offset_samples += 1
-                self.offset = learn_offset(self.offset, offset, self._offset_samples)
+                self._offsets.add(offset)
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -308,7 +353,7 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self.offset, self._offset_samples = offset, 1
+            self._offsets = _OffsetWindow(offset)  # the new clock's
             self._last_observed = (t, received)
             if run_step > 0.0:
                 self.stamp_step = run_step

@@ -358,3 +358,26 @@ def test_after_a_late_first_sample_a_sender_stall_refuses_nothing(first_late_s):
             refused.append(k)
     assert refused == [] and o.counters["resynchronised"] == 0, (refused, o.counters)
     assert o.x == pytest.approx(1990 * TICK)
+
+
+@pytest.mark.parametrize("stall_at", range(300, 320, 3))
+def test_a_loaded_receiver_and_a_sender_stall_refuse_nothing(stall_at):
+    """Under load (the receiver descheduled 150 ms of every 200 ms: a backlog each time,
+    delivered in order) the mean delivery latency is some 70 ms above the least; the sender
+    then stalls 80 ms between stamping one sample and sending it. The sample after the stall
+    moved further than the receipt time since it, and its offset was ahead of the mean one:
+    refused as "ahead" (how test_imu's bridged gyro failed in `make test`). Against the soonest
+    delivery but for a tenth (OFFSET_QUANTILE) it is on time; nothing refused, no resync."""
+    o, received, refused = WheelOdometry(), 0.0, []
+    for k in range(500):
+        t = 100.0 + 0.01 * k + (0.08 if k > stall_at else 0.0)
+        sent = t + (0.08 if k == stall_at else 0.0)
+        arrived = max(sent + 0.001, received)  # one link, in order
+        if (arrived - 100.0) % 0.2 < 0.15:  # the receiver is off: it takes it when back
+            arrived += 0.15 - (arrived - 100.0) % 0.2
+        received = arrived
+        u = o.update_ticks(t, 10 * k, 10 * k, received=received)
+        if u.status is Status.REJECTED:
+            refused.append(k)
+    assert refused == [] and o.counters["resynchronised"] == 0, (refused, o.counters)
+    assert o.x == pytest.approx(4990 * TICK)
