@@ -381,3 +381,23 @@ def test_a_loaded_receiver_and_a_sender_stall_refuse_nothing(stall_at):
             refused.append(k)
     assert refused == [] and o.counters["resynchronised"] == 0, (refused, o.counters)
     assert o.x == pytest.approx(4990 * TICK)
+
+
+@pytest.mark.parametrize("every", [6, 7, 8])
+def test_strays_walking_ahead_in_every_few_samples_never_take_the_stream_over(every):
+    """A second publisher's samples, every 6th to 8th, each stamped 1 ms further ahead (up to
+    +0.9 s): the genuine samples stay the stream's (an outside tester's: with the soonest
+    delivery alone as the reference the strays moved it with them, and with a receipt interval
+    learnt from the strays alone the genuine samples behind them never confirmed their clock:
+    4903 of 5150 refused for good)."""
+    o, strays, refused_genuine = WheelOdometry(), 0, 0
+    for k in range(6000):
+        t = 100.0 + 0.01 * k
+        stray = k >= 50 and k % every == 0
+        strays += stray
+        u = o.update_ticks(
+            t + (min(0.001 * strays, 0.9) if stray else 0.0), 10 * k, 10 * k, t + 2e-3
+        )
+        refused_genuine += u.status is Status.REJECTED and not stray
+    assert refused_genuine < 0.05 * (6000 - strays), refused_genuine
+    assert o.clock.offset == pytest.approx(-2e-3, abs=0.01)
