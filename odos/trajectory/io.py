@@ -226,6 +226,15 @@ def _is_mrclam(text: str) -> bool:
     return "UTIAS Multi-Robot" in text[:400]
 
 
+def _is_wheel_log(text: str, header: str) -> bool:
+    """Whether ``text`` (its first line ``header``) is a wheel log: a CSV with a wheel header
+    (CSV_COLUMNS, optionally gz) or an MRCLAM Odometry.dat."""
+    if _is_mrclam(text):
+        return "forward velocity" in text[:400]
+    cols = tuple(c.strip() for c in header.split(","))
+    return cols in CSV_COLUMNS or (len(cols) == 4 and cols[3] == "gz" and cols[:3] in CSV_COLUMNS)
+
+
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     """The arrays of a .npz (numpy's own binary columns: no parsing). Members stored
     uncompressed, as np.savez and odos write them, are mapped in place (copy on write): no copy
@@ -392,6 +401,12 @@ def _read_poses(path: Path) -> Trajectory:
             )
         return traj
     text = _read_text(path)
+    header = text.partition("\n")[0]
+    if _is_wheel_log(text, header):
+        raise LogFormatError(
+            f"{path}: a wheel log ({header.strip()[:60]!r}), not a pose log: make its poses "
+            f"first, `odos replay {path} --out est.tum`, then use est.tum"
+        )
     if _is_mrclam(text):
         data = read_table(path, text, ("t", "x", "y", "heading"), delimiter=None)
         return Trajectory(data[:, 0], data[:, 1], data[:, 2], data[:, 3], name=path.name)

@@ -368,3 +368,22 @@ def test_a_log_with_a_byte_order_mark_is_read(tmp_path, capsys):
         assert main(["replay", str(log), "--out", str(tmp_path / f"{log.stem}.tum")]) == 0
     capsys.readouterr()
     assert (tmp_path / "bom.tum").read_text() == (tmp_path / "plain.tum").read_text()
+
+
+def test_a_wheel_log_where_a_pose_log_belongs_says_so_and_how_to_replay_it(tmp_path, capsys):
+    """odos plot or eval given the wheel log itself (an outside tester's: "3 cells, expected 8
+    (t,x,y,z,qx,qy,qz,qw): column 4 missing", also for a header-only wheel log) names what it
+    is and the command that makes poses of it."""
+    wheels, truth = _wheels_and_truth(tmp_path)
+    header_only = tmp_path / "header_only.csv"
+    header_only.write_text("t,wr,wl,gz\n")
+    for argv, log in (
+        (["plot", str(wheels), "--out", str(tmp_path / "p.png")], wheels),
+        (["plot", str(header_only), "--out", str(tmp_path / "q.png")], header_only),
+        (["eval", str(wheels), str(truth)], wheels),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert f"{log}: a wheel log" in err and f"odos replay {log} --out" in err, err
+        assert not (tmp_path / "p.png").exists()
