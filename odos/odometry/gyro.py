@@ -42,7 +42,7 @@ from itertools import chain
 import numpy as np
 
 from .parameters import LocalisationParameters
-from .stamps import StreamClock, learn_offset
+from .stamps import OFFSET_DRIFT_GAIN, StreamClock
 
 #: the scale's random walk, 1/sqrt(s): tiny (a scale drifts with temperature only), not zero, so
 #: the filter never becomes certain of it
@@ -107,7 +107,6 @@ class GyroHeadingFilter:
             c.clock_tolerance, c.resync_samples, c.time_jump_reset, c.max_gap, name="gyro stamp"
         )
         self.clock_offset: float | None = None  # s, the gyro's clock minus the wheels'
-        self._clock_offset_samples = 0
         self._arrivals = 0  # gyro samples offered since fusion was last reported
         self._clock_refusals = 0  # of them, refused as off the wheels' clock
 
@@ -167,10 +166,13 @@ class GyroHeadingFilter:
         tol = self.cfg.clock_tolerance
         if received is not None and wheel_offset is not None:
             offset = (t - received) - wheel_offset
-            # the one rule of every learnt clock offset (stamps.learn_offset); the
+            # the one drift rule of every learnt clock offset (stamps.OFFSET_DRIFT_GAIN); the
             # refusal below judges each sample's own offset, so the estimate only names it
-            self._clock_offset_samples += 1
-            self.clock_offset = learn_offset(self.clock_offset, offset, self._clock_offset_samples)
+            self.clock_offset = (
+                offset
+                if self.clock_offset is None
+                else self.clock_offset + OFFSET_DRIFT_GAIN * (offset - self.clock_offset)
+            )
             # only ahead is refused: a gyro ahead "covers" wheel stamps it never measured; one
             # behind (or slow to arrive: its path may have an extra hop) covers none, and the
             # pairing lets the wheels go on alone (the diagnosis then names the clock)

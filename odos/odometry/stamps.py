@@ -5,12 +5,11 @@ A stream's stamps are its own clock. One sample must never become a reference th
 samples have to beat, so no single stamp moves a stream's clock far:
 
 - **Receipt time known** (live): a stamp is time only if its offset from the receipt time stays
-  within ``tolerance`` of the stream's offset (the mean of its on-time samples, following
-  slow drift: learn_offset), and not ahead of the stream by more than AHEAD_MARGIN_S both
-  ways at once: moved from the stream's last sample further than the receipt time did plus
-  one of the stream's steps, and an offset ahead of its soonest deliveries (OFFSET_QUANTILE,
-  at most the margin above the mean). A stamp off by more (0, -2^31, a day ahead, a stale
-  sample replayed, one line 0.9 s ahead) is refused.
+  within ``tolerance`` of the stream's offset (learnt from the first sample, following slow
+  drift), and not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved
+  from the stream's last sample further than the receipt time did plus one of the stream's
+  steps, and an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a
+  stale sample replayed, one line 0.9 s ahead) is refused.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
   refused and counted. Live, a sample the stream already took, sent again (same stamp, same
   reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
@@ -36,7 +35,6 @@ carry a payload (a reading), and a resync verdict hands back the run's first sam
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import Counter, deque
 from collections.abc import Sequence
@@ -51,58 +49,6 @@ OK, REFUSED, RESYNC = "ok", "refused", "resync"
 #: the tolerance's edge moves the offset by 1 % of clock_tolerance only, so no run of stray
 #: samples that each pass the check can walk the reference away from the genuine clock.
 OFFSET_DRIFT_GAIN = 0.01
-
-
-def learn_offset(learnt: float | None, offset: float, samples: int) -> float:
-    """The one rule of a learnt clock offset (s: a stream's from the receipt time, the gyro's
-    from the wheels'): ``offset`` is the ``samples``-th sample's, counting it. The mean of the
-    first 1/OFFSET_DRIFT_GAIN samples, then the slow drift, so a late first one is no
-    reference the stream keeps for hundreds of samples."""
-    if learnt is None:
-        return offset
-    return learnt + max(OFFSET_DRIFT_GAIN, 1.0 / samples) * (offset - learnt)
-
-
-#: how many of a live stream's latest on-time offsets (stamp minus receipt time) its soonest
-#: delivery is taken from (0.64 s at 100 Hz, 6.4 s at 10 Hz)
-OFFSET_WINDOW = 64
-
-#: which of them is the soonest delivery: the 90th percentile (a tenth may be strays). Delivery
-#: latency only adds to a stamp's offset, and under load its mean is well above its least (a
-#: receiver descheduled 150 ms of every 200 ms: a backlog each time); against the mean alone, a
-#: genuine sample delivered at the least latency right after a sender's stall between stamping
-#: and sending was "ahead" both ways (test_imu's bridged gyro, seen in `make test`). Never the
-#: max: one stray within the margin, or a stray first or second sample, is never the reference
-#: (with n samples the percentile is at most the second largest up to n = 10).
-OFFSET_QUANTILE = 0.9
-
-
-class _Offsets:
-    """A live stream's clock offsets (s) of its on-time samples: ``mean`` (learn_offset: the
-    stream's offset, which the tolerance judges) and ``soonest``, the OFFSET_QUANTILE of the
-    latest OFFSET_WINDOW (None while empty)."""
-
-    __slots__ = ("_order", "_sorted", "_samples", "mean", "soonest")
-
-    def __init__(self, value: float | None = None):
-        self._order: deque[float] = deque()
-        self._sorted: list[float] = []
-        self._samples = 0
-        self.mean: float | None = None
-        self.soonest: float | None = None
-        if value is not None:
-            self.add(value)
-
-    def add(self, offset: float) -> None:
-        self._samples += 1
-        self.mean = learn_offset(self.mean, offset, self._samples)
-        order, ordered = self._order, self._sorted
-        order.append(offset)
-        bisect.insort(ordered, offset)
-        if len(order) > OFFSET_WINDOW:
-            del ordered[bisect.bisect_left(ordered, order.popleft())]
-        self.soonest = ordered[int(OFFSET_QUANTILE * (len(ordered) - 1))]
-
 
 #: s; how far ahead of its stream a live stamp may be (see StreamClock._ahead): a stamp ahead
 #: within clock_tolerance (+0.9 s) would become the reference the genuine samples after it must
@@ -181,7 +127,7 @@ class StreamClock:
 
     def reset(self) -> None:
         self.last: float | None = None
-        self._offsets = _Offsets()  # of the stream's on-time samples (live)
+        self.offset: float | None = None  # stamp minus receipt time, s
         self.stamp_step = 0.0  # s, the stream's usual step between stamps, learnt (0: unknown)
         #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
         #: may still refuse it for its own reasons: min_dt, a plausible speed)
@@ -191,18 +137,6 @@ class StreamClock:
         self._taken_order: deque[float] = deque()
         self.interval = 0.0  # the stream's sample interval (receipt time, s), learnt
         self._candidates: list[tuple[float, float | None, Any]] = []
-
-    @property
-    def offset(self) -> float | None:
-        """The stream's clock offset, stamp minus receipt time (s; None until a live sample):
-        the mean of its on-time samples' (learn_offset)."""
-        return self._offsets.mean
-
-    @offset.setter
-    def offset(self, value: float | None) -> None:
-        """A reference set from outside (a restored state, another instance confirmed): the
-        offset starts again from it."""
-        self._offsets = _Offsets(value)
 
     def check(self, t: float, received: float | None = None, payload: Any = None) -> Verdict:
         """What the stamp ``t`` means; an ok or resync verdict makes it the stream's last.
@@ -230,11 +164,10 @@ class StreamClock:
             )
         offset = None if received is None else t - received
         if offset is not None:
-            offsets = self._offsets
-            if offsets.mean is None:
-                offsets.add(offset)
+            if self.offset is None:
+                self.offset = offset
             else:
-                deviation = offset - offsets.mean
+                deviation = offset - self.offset
                 if abs(deviation) > self.tolerance:
                     return self.candidate(
                         t,
@@ -244,12 +177,7 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                # ahead of the soonest delivery, but never of more than the margin above the
-                # mean: strays walking ahead in a tenth of the samples or more had moved the
-                # percentile with them and taken the stream over (an outside tester's: every
-                # 7th sample 1 ms further, 4903 of 5150 genuine refused); the mean moves 1 %
-                soonest = min(offsets.soonest, offsets.mean + self._margin())
-                ahead = self._ahead(t, received, offset - soonest)
+                ahead = self._ahead(t, received, deviation)
                 if ahead > 0.0:
                     return self.candidate(
                         t,
@@ -259,7 +187,7 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                offsets.add(offset)
+                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -293,8 +221,8 @@ class StreamClock:
     def _ahead(self, t: float, received: float, deviation: float) -> float:
         """How far (s) beyond the margin a live stamp is ahead of its stream, or <= 0: it moved
         from the stream's last sample further than the receipt time did plus one of the
-        stream's steps, and its offset from the receipt time is ahead of the stream's soonest
-        delivery (``deviation``) too. Either alone happens to genuine samples: the first after lost
+        stream's steps, and its offset from the receipt time is ahead of the stream's learnt
+        one (``deviation``) too. Either alone happens to genuine samples: the first after lost
         samples whose predecessor came late; the first after a latency episode that lowered
         the learnt offset (delivery is in order, so it moves no further than the receipt time
         plus a step). A stray stamped ahead does both."""
@@ -365,7 +293,7 @@ class StreamClock:
         c.clear()
         self.counters["resynchronised"] += 1
         if offset is not None:
-            self._offsets = _Offsets(offset)  # the new clock's
+            self.offset = offset
             self._last_observed = (t, received)
             if run_step > 0.0:
                 self.stamp_step = run_step
@@ -373,16 +301,11 @@ class StreamClock:
 
     def _run_lasts(self, run: list[tuple[float, float | None, Any]]) -> bool:
         """Whether the run's receipt times span MIN_RESYNC_SPAN_S and two sample intervals
-        (always, without receipt times: the stamps alone judge a log). The interval is the
-        shorter of the receipt times' and the stamps' steps: when strays a few samples apart
-        were the only samples taken, the receipt interval learnt from them alone was theirs
-        (0.07 s for every 7th) and the genuine samples between, refused as behind them, could
-        never confirm their clock (an outside tester's: the stream taken over for good)."""
+        (always, without receipt times: the stamps alone judge a log)."""
         (t0, offset0, _), (t1, offset1, _) = run[0], run[-1]
         if offset0 is None or offset1 is None:
             return True
-        interval = min(self.interval, self.stamp_step) if self.stamp_step else self.interval
-        return (t1 - offset1) - (t0 - offset0) >= max(MIN_RESYNC_SPAN_S, 2.0 * interval)
+        return (t1 - offset1) - (t0 - offset0) >= max(MIN_RESYNC_SPAN_S, 2.0 * self.interval)
 
     def _refuse(self, reason: str, kind: str) -> Verdict:
         self.counters[kind] += 1
