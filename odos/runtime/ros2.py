@@ -40,6 +40,7 @@ from ..ros2 import (
     rmw_zenoh_key,
     ros2_topics,
     source_timestamp_ns,
+    typestore,
 )
 from .session import SubscriberMatch
 
@@ -119,6 +120,11 @@ class Ros2Link:
         self.zid = str(self.session.info.zid())
         self.entities: list = []
         self.node_id = node.next_ros2_id()
+        # the CDR typestore (0.18 CPU-s) is built now, before any subscription: built by the
+        # first message instead, it held that message 0.15-0.3 s (measured in test_imu's
+        # bridged gyro, whose first sample then came that late), and a stream whose first
+        # sample came late learns a clock offset that far behind its own for some 100 samples
+        typestore()
         if self.format == "rmw_zenoh":
             self.declare_token(
                 node_token(self.domain_id, self.zid, self.node_id, self.namespace, self.node_name)

@@ -84,10 +84,7 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         for k, (wr, wl) in enumerate(rates):
             time.sleep(max(0.0, (t0 + k * 10_000_000 - time.time_ns()) / 1e9))
             # the gyro stamps its sample when it takes it and sends it at once, as a driver
-            # does (stamped before the two wheel puts, a stall of this process between them
-            # sent it 60-90 ms late under load: a sender's stall, refused as "ahead" in two
-            # full runs; the time policy's open case, see the README); a bridge with
-            # timestamping stamps the wheel samples
+            # does; a bridge with timestamping stamps the wheel samples
             t = time.time_ns()
             pubs["imu"].put(ros_imu(t, R * (wr - wl) / B))
             pubs["VelocityEncR"].put(cdr_float(wr))

@@ -13,6 +13,8 @@ import math
 import os
 import random
 import struct
+import subprocess
+import sys
 import time
 
 import msgspec
@@ -20,6 +22,7 @@ import pytest
 import zenoh
 import zenoh.ext
 from conftest import (
+    ROOT,
     SERVICES,
     Recorder,
     client,
@@ -554,3 +557,33 @@ def test_an_impossible_wheel_pair_is_refused_under_the_robots_topics(tmp_path):
         log = group.log(next(p for name, p in group.procs if name == "localisation"))
         assert "rejected input on /VelocityEncR+/VelocityEncL" in log and "1e+04 rad/s" in log
         assert len(odom.items) == 1
+
+
+def test_a_services_ros2_node_builds_the_cdr_typestore_before_its_first_message(router):
+    """Built by the first ROS 2 message instead (0.18 CPU-s), it held that message 0.15-0.3 s:
+    test_imu's bridged gyro came that late first, the stream learnt a clock offset that far
+    behind its own, and a genuine sample after a sender's stall was refused as ahead (two full
+    `make test` runs). A fresh process, so nothing else built it before."""
+    script = (
+        "import sys\n"
+        "from odos.config import load_config\n"
+        "from odos.ros2 import cdr\n"
+        "from odos.runtime import Node\n"
+        "s = load_config(flags={'zenoh.connect': sys.argv[1], 'ros2.format': 'bridge'},"
+        " env={}).settings\n"
+        "node = Node('encoder_bridge', s)\n"
+        "before = cdr._TYPESTORE is not None\n"
+        "node.ros2()\n"
+        "print(before, cdr._TYPESTORE is not None)\n"
+        "node.close()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script, router],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "True"], out.stdout
