@@ -226,13 +226,25 @@ def _is_mrclam(text: str) -> bool:
     return "UTIAS Multi-Robot" in text[:400]
 
 
+def _is_mrclam_odometry(text: str) -> bool:
+    """An MRCLAM Odometry.dat (t, v, w): a wheel log of that dataset."""
+    return "forward velocity" in text[:400]
+
+
+def _wheel_csv_columns(header: str) -> tuple[tuple[str, ...], str | None, bool]:
+    """A CSV header's columns, the wheel log kind they name (CSV_COLUMNS; None: no wheel log)
+    and whether a fourth column gz carries the gyro."""
+    cols = tuple(c.strip() for c in header.split(","))
+    with_gyro = len(cols) == 4 and cols[3] == "gz"
+    return cols, CSV_COLUMNS.get(cols[:3] if with_gyro else cols), with_gyro
+
+
 def _is_wheel_log(text: str, header: str) -> bool:
     """Whether ``text`` (its first line ``header``) is a wheel log: a CSV with a wheel header
-    (CSV_COLUMNS, optionally gz) or an MRCLAM Odometry.dat."""
+    or an MRCLAM Odometry.dat."""
     if _is_mrclam(text):
-        return "forward velocity" in text[:400]
-    cols = tuple(c.strip() for c in header.split(","))
-    return cols in CSV_COLUMNS or (len(cols) == 4 and cols[3] == "gz" and cols[:3] in CSV_COLUMNS)
+        return _is_mrclam_odometry(text)
+    return _wheel_csv_columns(header)[1] is not None
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
@@ -326,14 +338,12 @@ def _read_wheel_log(path: Path) -> WheelLog:
         return read_wheel_log_npz(path)
     text = _read_text(path)
     if _is_mrclam(text):
-        if "forward velocity" not in text[:400]:
+        if not _is_mrclam_odometry(text):
             raise LogFormatError(f"{path}: an MRCLAM file, but not an Odometry.dat (t, v, w)")
         data = read_table(path, text, ("t", "v", "w"), delimiter=None)
         return WheelLog("twist", data[:, 0], data[:, 1], data[:, 2], holds_commands=True)
     header, _, body = text.partition("\n")
-    cols = tuple(c.strip() for c in header.split(","))
-    with_gyro = len(cols) == 4 and cols[3] == "gz"
-    kind = CSV_COLUMNS.get(cols[:3] if with_gyro else cols)
+    cols, kind, with_gyro = _wheel_csv_columns(header)
     if kind is None:
         known = " or ".join(",".join(c) for c in CSV_COLUMNS)
         raise LogFormatError(

@@ -25,6 +25,7 @@ from conftest import (
     ROOT,
     SERVICES,
     Recorder,
+    cli_env,
     client,
     node_info,
     service_group,
@@ -583,7 +584,7 @@ def test_a_services_ros2_node_builds_the_cdr_typestore_before_its_first_message(
         text=True,
         timeout=60,
         cwd=ROOT,
-        env={k: v for k, v in os.environ.items() if not k.startswith("ODOS_")},
+        env=cli_env(),
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "True"], out.stdout
