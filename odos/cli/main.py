@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import NoReturn
 
 from .. import __version__
 from ..config import OdosError, OneLineArgumentParser
@@ -118,3 +119,11 @@ def main(argv=None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"odos {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
+
+
+def run() -> NoReturn:
+    """The ``odos`` program: :func:`main` on ``sys.argv``, then the process ends without the
+    interpreter's teardown (odos.runtime.exiting says why)."""
+    from ..runtime.exiting import run_process
+
+    run_process(main)

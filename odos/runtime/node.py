@@ -316,6 +316,7 @@ class Node:
         self.batch_period = 0.0
         self._batch: list[tuple[str, Callable, Callable]] = []
         self._batch_period = 0.0
+        self._batch_thread: threading.Thread | None = None
 
     # --- entities ---------------------------------------------------------------------------
 
@@ -405,6 +406,9 @@ class Node:
     #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
     BATCH_QUEUE = 32
 
+    #: s; how long close() waits for the batch thread to finish the sample it handles
+    BATCH_JOIN_S = 2.0
+
     #: Samples a batched copy off the critical path holds a key (encoder_bridge's of the robot's
     #: wheel topics): a full channel stops the session's receive task, and with it every other
     #: subscription and query of the process (cmd_vel seconds late at 1 kHz with 32 and 50 ms);
@@ -434,7 +438,10 @@ class Node:
         self._entities.append(sub)
         if not self._batch:
             self._batch_period = period
-            threading.Thread(target=self._drain_batches, name="batches", daemon=True).start()
+            self._batch_thread = threading.Thread(
+                target=self._drain_batches, name="batches", daemon=True
+            )
+            self._batch_thread.start()
         self._batch.append((key, sub.try_recv, on_sample))
 
     def _drain_batches(self) -> None:
@@ -450,7 +457,8 @@ class Node:
                 due = time.monotonic()
             for key, try_recv, on_sample in list(self._batch):
                 try:
-                    while (sample := try_recv()) is not None:
+                    # a stop ends the round: what is still queued is never handled after close
+                    while not self.stop_event.is_set() and (sample := try_recv()) is not None:
                         on_sample(sample)
                 except Exception:  # a closed subscriber while stopping; never a dead thread
                     if self.stop_event.is_set():
@@ -662,14 +670,17 @@ class Node:
             # forget the quiet ones only, so a reason still flooding keeps its limit
             self._warned = {r: v for r, v in self._warned.items() if now - v[0] < LOG_INTERVAL_S}
 
-    def info(self) -> NodeInfo:
+    def info(self, ns: str | None = None) -> NodeInfo:
+        """What this node says of itself on ``ns``'s info key (default: its own namespace). A
+        fleet's localisation answers on each robot's key with that robot's ns: a reader
+        (`odos nodes`, the uniqueness check) takes an answer only for the key it came from."""
         busy = self._busy_since
         with self.lock:
             counters = dict(self.counters)
         return NodeInfo(
             instance=self.instance,
             service=self.service,
-            ns=self.settings.ns,
+            ns=self.settings.ns if ns is None else ns,
             host=socket.gethostname(),
             pid=os.getpid(),
             version=__version__,
@@ -701,9 +712,9 @@ class Node:
             own = info_key(ns, self.service, self.instance)
             self.queryable(
                 own,
-                lambda q, own=own: q.reply(
+                lambda q, own=own, ns=ns: q.reply(
                     own,
-                    info_codec.encode(self.info()),
+                    info_codec.encode(self.info(ns)),
                     encoding=zenoh.Encoding(info_codec.encoding),
                 ),
             )
@@ -786,6 +797,9 @@ class Node:
 
     def close(self) -> None:
         self.stop_event.set()
+        batches = self._batch_thread
+        if batches is not None and batches is not threading.current_thread():
+            batches.join(self.BATCH_JOIN_S)  # its last sample handled before anything goes
         for closer in reversed(self._closers):
             try:
                 closer()

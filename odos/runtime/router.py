@@ -14,7 +14,7 @@ from ..config import ConfigError
 from .node import Node
 from .processes import exposure_warning, standby_until_told
 from .service import load_or_exit, service_parser
-from .session import open_session, zenoh_config
+from .session import check_endpoints, open_session, zenoh_config
 
 
 def _config_listen(s) -> list[str]:
@@ -42,6 +42,9 @@ def main(argv=None) -> int:
     if not standby_until_told():  # a warm spare of odos up's whose group went away
         return 0
     try:
+        # named by where they came from: open_session below would call them zenoh.connect
+        check_endpoints("router.connect", s.router.connect)
+        check_endpoints("zenoh.listen (-l)" if s.zenoh.listen else "router.listen", listen)
         # router.connect, never zenoh.connect: a child's configuration connects to this router
         session = open_session(s.zenoh, mode="router", listen=listen, connect=s.router.connect)
     except ConfigError as exc:

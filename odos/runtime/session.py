@@ -43,13 +43,8 @@ def zenoh_config(
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
-    for key, endpoints in (("zenoh.connect (-e)", connect), ("zenoh.listen (-l)", listen)):
-        for endpoint in endpoints or ():
-            if not _ENDPOINT.match(endpoint):
-                raise ConfigError(
-                    f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
-                    f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
-                )
+    check_endpoints("zenoh.connect (-e)", connect)
+    check_endpoints("zenoh.listen (-l)", listen)
     try:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:
@@ -153,6 +148,17 @@ class SubscriberMatch:
     def undeclare(self) -> None:
         with contextlib.suppress(Exception):
             self._listener.undeclare()
+
+
+def check_endpoints(key: str, endpoints: list[str] | None) -> None:
+    """Raises ConfigError naming ``key`` (the parameter the endpoints came from) and the first
+    endpoint that is not ``<protocol>/<address>``."""
+    for endpoint in endpoints or ():
+        if not _ENDPOINT.match(endpoint):
+            raise ConfigError(
+                f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
+                f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
+            )
 
 
 def open_session(

@@ -1,3 +1,5 @@
+from odos.runtime.exiting import run_process
+
 from .service import main
 
-raise SystemExit(main())
+run_process(main)

@@ -9,6 +9,7 @@ from conftest import (
     Recorder,
     client,
     node_info,
+    odos_cli,
     replay_stack,
     service_group,
     wait_alive,
@@ -156,6 +157,21 @@ def test_one_process_localises_several_robots_separately(router, processes):
         a = rec.wait("robotA/odom", 11)[-1][1]
         b = rec.wait("robotB/odom", 11)[-1][1]
         rec.close()
+        # each robot's info key answers for that robot: `odos nodes` lists it on both, and a
+        # second process for robotB (and robotC) is refused. Before, the answer named the
+        # process's own ns (puzzlebot) and was dropped, so a second one started for robotB.
+        assert node_info(session, "robotB", "localisation")["ns"] == "robotB"
+        nodes = odos_cli("nodes", "-e", router)
+        assert nodes.returncode == 0, nodes.stderr
+        listed = [line.split() for line in nodes.stdout.splitlines()]
+        assert {row[0] for row in listed if "localisation" in row} >= {"robotA", "robotB"}
+        second = processes.start_service(
+            "localisation", "-e", router, "-p", "localisation.namespaces=robotC,robotB"
+        )
+        assert second.wait(60) == 2
+        out = processes.log(second)
+        refusal = [line for line in out.splitlines() if "refusing" in line]
+        assert len(refusal) == 1 and "already serves ns robotB" in refusal[0], out
     finally:
         session.close()
     assert a["header"]["frame_id"] == "robotA/odom"

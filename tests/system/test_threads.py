@@ -22,6 +22,7 @@ from conftest import (
     client,
     free_port,
     node_info,
+    odos_cli,
     odos_popen,
     service_group,
     wait_for,
@@ -524,3 +525,65 @@ def test_a_batched_copy_never_holds_up_the_other_subscriptions_of_its_process():
     finally:
         sender.close()
         node.close()
+
+
+#: Put on PYTHONPATH, it starts a daemon thread in the process that puts on Zenoh without a
+#: pause, so the thread is almost always inside a Zenoh call (the GIL released in Rust)
+BUSY_THREAD_SITECUSTOMIZE = """
+import json, os, threading
+
+def _busy():
+    import zenoh
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([os.environ["ODOS_TEST_BUSY_ENDPOINT"]]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    publisher = session.declare_publisher("test/busy")
+    while True:
+        publisher.put(b"busy" * 16)
+
+threading.Thread(target=_busy, name="busy", daemon=True).start()
+"""
+
+
+def test_a_process_ends_with_its_own_code_while_another_of_its_threads_is_inside_zenoh(
+    router, tmp_path
+):
+    """CI: `odos up --secure` said "encoder_bridge ended with code -6 while stopping", and the
+    service's log held "FATAL: exception not rethrown" after its "stopped" line. CPython ended a
+    thread that took the GIL back inside a Zenoh call during the interpreter's teardown, and
+    the unwinding through Rust aborted the process. Here a thread is put inside Zenoh calls on
+    purpose (a sitecustomize) in each service and in an `odos` command: each ends with 0 (all
+    of them aborted before, 5 of 5 runs), and its log says nothing of it."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(BUSY_THREAD_SITECUSTOMIZE)
+    env = {"PYTHONPATH": str(site), "ODOS_TEST_BUSY_ENDPOINT": router}
+    session = client(router)
+    received = []
+    session.declare_subscriber("test/busy", lambda _sample: received.append(1))
+    try:
+        for name in ("router", "localisation", "encoder_bridge", "tf_tree", "joint_states"):
+            ns = f"exit_{name}"
+            # a second router joins the first (router.connect), as a robot's joins the unit's
+            args = (
+                ["-l", f"tcp/127.0.0.1:{free_port()}", "--router.connect", router]
+                if name == "router"
+                else ["-e", router]
+            )
+            with service_group(tmp_path / name) as group:  # one that ends is no failure
+                proc = group.start_service(name, "--ns", ns, *args, env=env)
+                group.wait_alive(session, ns, [name])
+                started = len(received)
+                wait_for(lambda s=started: len(received) > s + 100, what=f"{name}'s busy thread")
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(30) == 0, group.tail(proc)
+                assert "FATAL" not in group.log(proc)
+        started = len(received)
+        nodes = odos_cli("nodes", "-e", router, env=env)
+        assert nodes.returncode == 0, nodes.stderr
+        assert "FATAL" not in nodes.stderr
+        assert len(received) > started  # its busy thread ran while the command did
+    finally:
+        session.close()

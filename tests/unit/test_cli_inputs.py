@@ -101,6 +101,19 @@ def test_a_bad_endpoint_says_what_to_type(capsys):
     )
 
 
+def test_a_routers_bad_endpoint_is_named_by_its_own_key(capsys):
+    """router.connect (the routers it joins) was called zenoh.connect (-e) in the refusal,
+    a key the user had not set."""
+    with pytest.raises(SystemExit) as stop:
+        main(["router", "-l", "tcp/127.0.0.1:7447", "--router.connect", BAD_ENDPOINT])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "python -m services.router: error: router.connect: '127.0.0.1:7447' is not a Zenoh "
+        "endpoint; write <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+    )
+
+
 def test_a_taken_log_dir_is_one_line(inputs, capsys):
     assert main(["up", "--log-dir", inputs["wrong file type"]]) in (1, 2)
     err = capsys.readouterr().err
