@@ -739,29 +739,30 @@ class Node:
 
     def unique(self, namespaces) -> bool:
         """Whether no other live instance of this service (a token whose session answers info)
-        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns.
-        Routers are exempt: a robot's router joined to the unit's (router.connect) is a second
-        router of the same system by design, and sees the other's token."""
+        serves one of ``namespaces``; if one does, says so in one line. Checked once per ns, in
+        one query for all of them. Routers are exempt: a robot's router joined to the unit's
+        (router.connect) is a second router of the same system by design, and sees the other's
+        token."""
         if self.service == "router":
             return True
-        for ns in namespaces:
-            if ns in self._checked_unique:
-                continue
-            others = answering(self.session, ns, self.service)
-            other = next((n for n in others if n.instance != self.instance), None)
-            if other is not None:
-                self.log.error(
-                    "%s: another %s (instance %s, pid %d on %s) already serves ns %s; "
-                    "refusing to start a second one",
-                    self.service,
-                    self.service,
-                    other.instance,
-                    other.pid,
-                    other.host,
-                    ns,
-                )
-                return False
-            self._checked_unique.add(ns)
+        wanted = [ns for ns in namespaces if ns not in self._checked_unique]
+        if not wanted:
+            return True
+        others = answering(self.session, wanted, self.service)
+        other = next((n for n in others if n.instance != self.instance), None)
+        if other is not None:
+            self.log.error(
+                "%s: another %s (instance %s, pid %d on %s) already serves ns %s; "
+                "refusing to start a second one",
+                self.service,
+                self.service,
+                other.instance,
+                other.pid,
+                other.host,
+                other.ns,
+            )
+            return False
+        self._checked_unique.update(wanted)
         return True
 
     #: A handler running longer than this makes the service unhealthy (the health file ages).
@@ -877,17 +878,28 @@ def process_health_path(settings: Settings, process: str) -> str:
 
 
 def answering(
-    session: zenoh.Session, ns: str, service: str = "*", timeout: float = 1.0
+    session: zenoh.Session, ns: str | Sequence[str], service: str = "*", timeout: float = 1.0
 ) -> list[NodeInfo]:
-    """The instances of ``service`` in ``ns`` that are alive AND answer: a liveliness token of
-    odos's shape whose session answers its info query with the same instance id. A token alone
-    (a stranger's, or a stopped process's) is not an instance."""
+    """The instances of ``service`` in ``ns`` (one namespace, or several: a fleet) that are
+    alive AND answer: a liveliness token of odos's shape whose session answers its info query
+    with the same instance id. A token alone (a stranger's, a hung or unreachable process's)
+    is not an instance. The liveliness queries of all the namespaces go out at once, and each
+    instance is asked once, on the key of the first of them it serves: a hung process holding
+    200 robots' tokens costs one info timeout, not 200."""
+    wanted = [ns] if isinstance(ns, str) else list(ns)
+    # every query sent before any answer is awaited: together they take one round trip. One
+    # per namespace, as a secured identity may query only its own robots' tokens
+    liveliness = session.liveliness()
+    pending = [liveliness.get(liveliness_key(n, service, "*"), timeout=timeout) for n in wanted]
+    found: dict[tuple[str, str], tuple[str, str, str]] = {}  # (service, instance) -> its key
+    for n, replies in zip(wanted, pending, strict=True):
+        for reply in replies:
+            parsed = parse_instance_key(str(reply.ok.key_expr)) if reply.ok is not None else None
+            if parsed is not None and parsed[0] == n:
+                found.setdefault((parsed[1], parsed[2]), parsed)
     codec = Codec(NodeInfo)
     out = []
-    for reply in session.liveliness().get(liveliness_key(ns, service, "*"), timeout=timeout):
-        parsed = parse_instance_key(str(reply.ok.key_expr)) if reply.ok is not None else None
-        if parsed is None:
-            continue
+    for parsed in found.values():
         for r in session.get(info_key(*parsed), timeout=timeout):
             if r.ok is None:
                 continue

@@ -14,10 +14,11 @@ from conftest import (
     service_group,
     wait_alive,
     wait_counters,
+    wait_for,
 )
 
 from odos.odometry.state import read_state_file
-from schemas import Codec, Header, SetPose, Time, WheelEncoders
+from schemas import Codec, Header, SetPose, Time, WheelEncoders, info_key, liveliness_key
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 M_PER_TICK = 2 * math.pi / 1632 * 0.05
@@ -182,6 +183,39 @@ def test_one_process_localises_several_robots_separately(router, processes):
     assert 2 * math.atan2(
         b["pose"]["pose"]["orientation"]["z"], b["pose"]["pose"]["orientation"]["w"]
     ) == pytest.approx(2 * 100 * M_PER_TICK / 0.19, abs=1e-9)
+
+
+def test_a_hung_instance_holding_a_fleets_tokens_is_asked_once_not_once_per_robot(
+    router, processes
+):
+    """A localisation that hangs (or whose host dropped off the Wi-Fi) keeps its 30 robots'
+    liveliness tokens until its lease ends, and never answers its info query. A new fleet
+    process checked each robot in turn: 30 info queries of 1 s each before it started (and a
+    SIGTERM unheeded meanwhile); with 200 robots, 200 s. It asks that instance once."""
+    session = client(router)
+    hung = "0123456789abcdef0123456789abcdef"
+    held = []  # the queries it never answers (a dropped Query would answer "nothing")
+    try:
+        tokens = [
+            session.liveliness().declare_token(liveliness_key(f"fleet{k}", "localisation", hung))
+            for k in range(30)
+        ]
+        session.declare_queryable(info_key("**", "localisation", hung), held.append)
+        processes.start_service(
+            "localisation", "-e", router, "-p", "localisation.namespaces=fleet{0..29}"
+        )
+
+        def started():  # its own token next to the hung one's
+            key = liveliness_key("fleet29", "localisation", "*")
+            return [r for r in session.liveliness().get(key) if hung not in str(r.ok.key_expr)]
+
+        wait_for(started, timeout=90, what="the new localisation's token")
+        assert len(held) == 1, [str(q.key_expr) for q in held]
+        for token in tokens:
+            token.undeclare()
+    finally:
+        held.clear()
+        session.close()
 
 
 def test_a_state_file_of_another_robot_is_refused_and_never_restored(router, processes, tmp_path):
