@@ -153,6 +153,13 @@ def run(args: argparse.Namespace) -> int:
     s = loaded.settings
     if args.duration < 0 or not math.isfinite(args.duration):
         raise CliError(f"--duration: {args.duration} is not a number of seconds >= 0")
+    robots = s.localisation.robots
+    if robots and s.ns not in robots:  # else it waited 30 s for a localisation of --ns
+        shown = ", ".join(robots[:3]) + (f" ... {robots[-1]}" if len(robots) > 3 else "")
+        raise CliError(
+            f"--ns {s.ns} is not one of localisation.namespaces ({shown}): the simulator, "
+            f"tf_tree and joint_states run for --ns; give --ns {robots[0]}"
+        )
     endpoint = s.zenoh.connect[0] if args.no_router else (s.zenoh.listen or s.router.listen)[0]
     if args.secure and not args.no_router and not s.zenoh.listen:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured

@@ -17,6 +17,7 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
         process_health_path,
         query_parameters,
         run_nodes,
+        served_namespaces,
         setup_logging,
         source_of,
     )
@@ -49,6 +50,7 @@ __getattr__ = lazy_exports(
         "process_health_path": "node",
         "query_parameters": "node",
         "run_nodes": "node",
+        "served_namespaces": "node",
         "setup_logging": "node",
         "source_of": "node",
         "ProcessGroupError": "processes",
@@ -81,6 +83,7 @@ __all__ = [
     "LocalBus",
     "Node",
     "run_nodes",
+    "served_namespaces",
     "TypedPublisher",
     "query_parameters",
     "setup_logging",

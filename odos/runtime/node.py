@@ -869,12 +869,18 @@ def health_path(health_file: str, ns: str, service: str) -> str:
 FLEET_AWARE = ("localisation", "container")
 
 
+def served_namespaces(settings: Settings, process: str) -> list[str]:
+    """The robots a process (a service's name, or "container") started with ``settings``
+    serves: a localisation's or container's localisation.namespaces (a fleet), else ns."""
+    robots = settings.localisation.robots if process in FLEET_AWARE else []
+    return list(robots or [settings.ns])
+
+
 def process_health_path(settings: Settings, process: str) -> str:
     """The health file a process (a service's name, or "container") started with ``settings``
     keeps (Node.health_path, told beforehand: `odos up`, a compose healthcheck's check): a
     localisation or container serving localisation.namespaces names it by its first robot."""
-    robots = settings.localisation.robots if process in FLEET_AWARE else []
-    return health_path(settings.health_file, (robots or [settings.ns])[0], process)
+    return health_path(settings.health_file, served_namespaces(settings, process)[0], process)
 
 
 def answering(

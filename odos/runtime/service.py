@@ -15,7 +15,7 @@ from ..config import (
     add_config_arguments,
     config_from_args,
 )
-from .node import Node
+from .node import Node, served_namespaces
 from .session import zenoh_reason
 from .signals import stop_on_signals
 
@@ -100,7 +100,9 @@ def service_main(
     if waiting is not None and waiting.is_set():  # the stop came during the last attempt
         node.close()
         return 0
-    if not node.unique([loaded.settings.ns]):  # before it subscribes to or publishes anything
+    # the robots it will serve (a fleet's localisation.namespaces, not --ns), before it
+    # subscribes to or publishes anything
+    if not node.unique(served_namespaces(loaded.settings, name)):
         node.close()
         return 2
     try:

@@ -18,7 +18,13 @@ import zenoh
 from odos.odometry import Status
 from odos.odometry.gyro import BIAS_JUMP_WINDOW_S
 from odos.odometry.state import StateFileError, StateWriter, read_state_file
-from odos.runtime import Node, query_parameters, service_main, subscribe_wheel_speeds
+from odos.runtime import (
+    Node,
+    query_parameters,
+    served_namespaces,
+    service_main,
+    subscribe_wheel_speeds,
+)
 from schemas import Codec, Imu, Keys, Odometry, SetPose, Time, WheelEncoders
 from schemas.codec import DecodeError
 
@@ -27,8 +33,8 @@ from .core import Localisation, MissingReading
 
 def setup(node: Node):
     """One robot, or every robot of localisation.namespaces, each with its own state."""
-    namespaces = node.settings.localisation.robots or [node.settings.ns]
-    node.namespaces = list(namespaces)
+    namespaces = served_namespaces(node.settings, node.service)
+    node.namespaces = namespaces
     if len(namespaces) > 1:  # a fleet process: its robots' samples taken in batches
         node.batch_period = node.settings.localisation.fleet_batch_period
     for ns in namespaces:

@@ -166,6 +166,15 @@ def test_one_process_localises_several_robots_separately(router, processes):
         assert nodes.returncode == 0, nodes.stderr
         listed = [line.split() for line in nodes.stdout.splitlines()]
         assert {row[0] for row in listed if "localisation" in row} >= {"robotA", "robotB"}
+        # a fleet's second process, given --ns robotA (odos up gives every process its --ns),
+        # serves robotD and robotE: it starts. The check was made on --ns, so odos up's
+        # restart of its second fleet process was refused and the whole stack given up
+        other = processes.start_service(
+            "localisation", "-e", router, "--ns", "robotA",
+            "-p", "localisation.namespaces=robotD,robotE",
+        )  # fmt: skip
+        wait_alive(processes, session, "robotE", ["localisation"])
+        assert other.poll() is None
         second = processes.start_service(
             "localisation", "-e", router, "-p", "localisation.namespaces=robotC,robotB"
         )

@@ -1,5 +1,6 @@
 """`odos up`: the main job, as a user runs it."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from conftest import (
     odos_cli,
     odos_popen,
     start_router,
+    wait_for,
 )
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
@@ -290,6 +292,47 @@ def test_up_compose_splits_a_fleet_into_containers_and_shows_the_pose(tmp_path):
     text = "".join(p.read_text() for p in containers)
     assert "localisation up (ns robot1," in text and "localisation up (ns robot26," in text
     assert odos_children(log_dir) == []
+
+
+def test_a_fleet_process_that_dies_is_restarted_and_the_stack_goes_on(tmp_path):
+    """A fleet in two localisation processes (robot1..2, robot3..4), each given --ns robot1
+    by odos up: the second, killed, was restarted and refused "another localisation already
+    serves ns robot1" (checked on --ns, not on its robots), and odos up gave the whole stack
+    up (an outside tester's). It is restarted and serves its robots again."""
+    proc, _, log_dir = start_up(
+        tmp_path, "--ns", "robot1",
+        "-p", "localisation.namespaces=robot{1..4}", "-p", "localisation.robots_per_process=2",
+    )  # fmt: skip
+    health = log_dir / "health.robot3.localisation"  # "<service> <pid> <instance> <time>"
+    try:
+        first = wait_for(lambda: health.exists() and health.read_text().split(), 30, "robot3's")
+        os.kill(int(first[1]), signal.SIGKILL)
+
+        def restarted():  # a new instance rewrites the file the killed one left
+            words = health.read_text().split() if health.exists() else []
+            return len(words) == 4 and words[2] != first[2]
+
+        wait_for(restarted, timeout=60, what="robot3's process restarted")
+        assert proc.poll() is None  # the stack goes on
+    finally:
+        out, err = stop_up(proc)
+    assert "localisation robot3..robot4 exited with code -9; restarted" in err, err
+    assert "giving up" not in err and proc.returncode == 0, (out, err)
+
+
+def test_up_with_a_fleet_that_leaves_out_its_ns_says_so_at_once():
+    """It waited 30 s for a localisation of --ns (puzzlebot), which no process serves, and
+    said "no liveliness from localisation within 30 s"."""
+    up = odos_cli(
+        "up", "-l", f"tcp/127.0.0.1:{free_port()}", "-p", "localisation.namespaces=robot{1..30}",
+        "--duration", "1",
+    )  # fmt: skip
+    assert up.returncode == 2
+    assert up.stderr.strip() == (
+        "odos up: error: --ns puzzlebot is not one of localisation.namespaces (robot1, robot2, "
+        "robot3 ... robot30): the simulator, tf_tree and joint_states run for --ns; give --ns "
+        "robot1"
+    )
 
 
 def test_a_second_up_on_the_same_log_dir_is_refused_and_the_first_untouched(tmp_path):
