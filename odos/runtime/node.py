@@ -406,7 +406,7 @@ class Node:
     #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
     BATCH_QUEUE = 32
 
-    #: s; how long close() waits for the batch thread to finish the sample it handles
+    #: s; how long close() waits for the batch thread and for a running handler to finish
     BATCH_JOIN_S = 2.0
 
     #: Samples a batched copy off the critical path holds a key (encoder_bridge's of the robot's
@@ -582,6 +582,8 @@ class Node:
     def _call(self, handler, arg, key: str, count: str = "") -> None:
         try:
             with self.lock:
+                if self.stop_event.is_set():  # stopping: its publishers are going away
+                    return
                 if count:
                     self.counters[count] += 1
                 self._busy_since = time.monotonic()
@@ -801,6 +803,11 @@ class Node:
         batches = self._batch_thread
         if batches is not None and batches is not threading.current_thread():
             batches.join(self.BATCH_JOIN_S)  # its last sample handled before anything goes
+        # the handler running now (on a Zenoh thread) ends before its publishers go; any later
+        # one sees the stop and returns. Released at once: an undeclare may wait for a callback
+        # that waits for this lock. A handler stuck longer is left (the health file says it)
+        if self.lock.acquire(timeout=self.BATCH_JOIN_S):
+            self.lock.release()
         for closer in reversed(self._closers):
             try:
                 closer()

@@ -587,3 +587,44 @@ def test_a_process_ends_with_its_own_code_while_another_of_its_threads_is_inside
         assert len(received) > started  # its busy thread ran while the command did
     finally:
         session.close()
+
+
+def test_a_stop_while_samples_flow_logs_no_handler_error(router, tmp_path):
+    """An outside tester's: 3 of 28 `odos up` stops left localisation's log with "handler for
+    puzzlebot/wheels failed ... zenoh.ZError: session closed" tracebacks and a "handler
+    errors" count: a handler running on a Zenoh thread while close() undeclared its
+    publishers. close() now waits for the running handler, and a later one sees the stop.
+    Eight stops under a flood of wheel samples (2 of 10 had the traceback before)."""
+    codec = Codec(WheelEncoders)
+    stop, sent = threading.Event(), [0]
+
+    def flood(publisher) -> None:
+        while not stop.is_set():
+            sent[0] += 1
+            stamp = Time.from_sec(time.time())
+            publisher.put(
+                codec.encode(
+                    WheelEncoders(header=Header(stamp=stamp), right_ticks=sent[0], left_ticks=0)
+                )
+            )
+            time.sleep(0.0002)
+
+    with client(router) as session, service_group(tmp_path) as group:
+        session.declare_subscriber("puzzlebot/odom", lambda _sample: None)  # odom is put
+        sender = threading.Thread(
+            target=flood, args=(session.declare_publisher("puzzlebot/wheels"),)
+        )
+        sender.start()
+        try:
+            for _ in range(8):
+                proc = group.start_service("localisation", "-e", router)
+                wait_for(lambda p=proc: "localisation up" in group.log(p), 30, "its start")
+                before = sent[0]
+                wait_for(lambda b=before: sent[0] > b + 500, what="samples while it runs")
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(30) == 0
+                log = group.log(proc)
+                assert "Traceback" not in log and "handler errors" not in log, log[-2000:]
+        finally:
+            stop.set()
+            sender.join()
