@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from typing import NoReturn
 
 from .. import __version__
@@ -104,8 +106,17 @@ def main(argv=None) -> int:
     except ImportError:
         pass
     args = parser.parse_args(argv)
+    # a batch command (replay, eval, calibrate) stopped by SIGTERM unwinds as Ctrl-C does, so
+    # a file it was writing is left as it was (odos.files); a live one installs its own stop
+    on_sigterm = (
+        _sigterm_unwinds() if threading.current_thread() is threading.main_thread() else None
+    )
     try:
         return args.func(args)
+    except SystemExit as stop:
+        if stop.code == _SIGTERM_EXIT:  # said by the shell as 143, as a process killed by it
+            return _SIGTERM_EXIT
+        raise
     except USER_ERRORS as exc:
         print(f"odos {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -119,6 +130,22 @@ def main(argv=None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"odos {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        if on_sigterm is not None:
+            signal.signal(signal.SIGTERM, on_sigterm)
+
+
+#: the exit status of a command SIGTERM stopped (128 + 15, as a shell reports a killed one)
+_SIGTERM_EXIT = 128 + signal.SIGTERM
+
+
+def _sigterm_unwinds():
+    """SIGTERM raises SystemExit(143) from now on; returns the handler it replaces."""
+
+    def unwind(_signum, _frame):
+        raise SystemExit(_SIGTERM_EXIT)
+
+    return signal.signal(signal.SIGTERM, unwind)
 
 
 def run() -> NoReturn:

@@ -33,6 +33,7 @@ import msgspec
 import numpy as np
 
 from ..errors import OdosError
+from ..files import replacing
 from .parameters import MAX_POSITION_M
 
 #: The format written; a file of any other version is refused.
@@ -172,27 +173,11 @@ def read_state_file(path: str) -> StateFile | None:
 
 
 def write_state_file(path: str, data: bytes) -> None:
-    """Atomically replace ``path`` with ``data``: ``<path>.tmp`` is created exclusively and
-    never through a symlink (a leftover or planted one is unlinked: the link, not its target),
-    fsynced, then renamed over the file. Raises OSError (disk full, ...), leaving no .tmp."""
-    tmp = f"{path}.tmp"
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-    try:
-        fd = os.open(tmp, flags, 0o644)
-    except FileExistsError:
-        os.unlink(tmp)
-        fd = os.open(tmp, flags, 0o644)
-    try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view) :]
-        os.fsync(fd)
-    except OSError:
-        os.close(fd)
-        os.unlink(tmp)
-        raise
-    os.close(fd)
-    os.replace(tmp, path)
+    """Atomically replace ``path`` with ``data`` (odos.files.replacing: an exclusive .tmp,
+    never through a symlink, fsynced, renamed). Raises OSError (disk full, ...), leaving no
+    .tmp."""
+    with replacing(path) as out:
+        out.write(data)
 
 
 class StateWriter:

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.lib import format as npformat
 
 from ..errors import OdosError
+from ..files import replacing
 from ..geometry import QUATERNION_NORM2_TOLERANCE, wrap_angle, yaw_from_quaternion
 from .trajectory import Trajectory
 
@@ -460,7 +461,10 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             np.cos(half),
         ]
     )
-    np.savetxt(path, table, fmt=["%.9f"] + ["%.9g"] * 7, delimiter=" ")
+    with replacing(
+        path, through_links=True
+    ) as out:  # a stopped write leaves the old file as it was
+        np.savetxt(out, table, fmt=["%.9f"] + ["%.9g"] * 7, delimiter=" ")
 
 
 CSV_HEADER = "t,x,y,theta,v,w,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta"
@@ -485,9 +489,10 @@ def write_csv(path: str | Path, traj: Trajectory) -> None:
             cov[:, 2, 2],
         ]
     )
-    np.savetxt(
-        path, table, fmt=["%.9f"] + ["%.12g"] * 11, delimiter=",", header=CSV_HEADER, comments=""
-    )
+    with replacing(path, through_links=True) as out:
+        np.savetxt(
+            out, table, fmt=["%.9f"] + ["%.12g"] * 11, delimiter=",", header=CSV_HEADER, comments=""
+        )
 
 
 NPZ_COLUMNS = CSV_HEADER.split(",") + ["status"]
@@ -504,7 +509,10 @@ def write_npz(path: str | Path, traj: Trajectory) -> None:
     columns.append(traj.status)
     buffer = np.empty(_WRITE_SLICE)
     # a name without .npz is kept as given (np.savez would add the suffix)
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+    with (
+        replacing(path, through_links=True) as out,
+        zipfile.ZipFile(out, "w", zipfile.ZIP_STORED, allowZip64=True) as zf,
+    ):
         for name, column in zip(NPZ_COLUMNS, columns, strict=True):
             column = np.asarray(column)
             with zf.open(f"{name}.npy", "w", force_zip64=True) as member:

@@ -3,9 +3,12 @@ columns, with the same numbers as the CSV path, and refuses a bad .npz naming th
 
 from __future__ import annotations
 
+import signal
+import subprocess
+
 import numpy as np
 import pytest
-from conftest import odos_cli
+from conftest import odos_cli, odos_popen, wait_for
 
 from odos.trajectory import LogFormatError, read_pose_log, read_wheel_log
 
@@ -49,3 +52,31 @@ def test_a_bad_npz_is_refused_naming_the_array(tmp_path, arrays, says):
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(LogFormatError, match=says):
         read_wheel_log(tmp_path / "bad.npz")
+
+
+def test_a_stopped_replay_leaves_the_old_output_as_it_was(tmp_path):
+    """An outside tester's: SIGTERM (or Ctrl-C) to `odos replay big --out prev.tum` left
+    prev.tum cut to 314,489 of its 466,258 lines, ending on a whole line (valid to eval). The
+    poses are written to prev.tum.tmp and renamed when complete: stopped once the write has
+    begun, the old file is unchanged, no .tmp is left, and the exit is 143."""
+    n = 3_000_000  # a TUM text of this takes seconds to write
+    np.savez(tmp_path / "big.npz", **log_arrays(n))
+    old = tmp_path / "prev.tum"
+    old.write_text("1.0 0 0 0 0 0 0 1\n2.0 0.1 0 0 0 0 0 1\n")
+    before = old.read_bytes()
+    tmp = tmp_path / "prev.tum.tmp"
+    proc = odos_popen(
+        "replay", str(tmp_path / "big.npz"), "--out", str(old),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for(lambda: tmp.exists() and tmp.stat().st_size > 0, 120, "the write to begin")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err, err
+    assert old.read_bytes() == before
+    assert not tmp.exists()
