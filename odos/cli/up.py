@@ -36,6 +36,7 @@ from schemas import SERVICES as SERVICE_ROLES
 from ..config import LoadedConfig, Settings, to_toml
 from ..ros2 import bridge_key, domain_id, rmw_zenoh_key, ros2_topics
 from ..runtime import (
+    KILLED_FROM_OUTSIDE,
     ProcessGroupError,
     Respawner,
     ServiceGroup,
@@ -265,14 +266,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"odos up: error: {exc}", file=sys.stderr)
         code = 1
     finally:
+        # a child that ended before the stop (killed a moment before, not restarted yet) did
+        # not end "while stopping"; a startup error has said its own line already
+        before = dict(group.dead())
         if session is not None:
             session.close()
         group.stop()
         lock.close()  # the folder is free once every child has stopped
-    dead = [(n, c) for n, c in group.dead() if c not in (0, -signal.SIGTERM)]
-    for name, exit_code in dead:  # which one, so that "with errors" is never a riddle
+    errors = 0
+    for name, exit_code in before.items() if code == 0 else ():
+        killed = exit_code in KILLED_FROM_OUTSIDE  # what odos up restarts without counting
+        errors += not killed and exit_code != 0
+        how = "was killed (code" if killed else "had ended (code"
+        print(f"odos up: {name} {how} {exit_code}) before the stop", file=sys.stderr)
+    for name, exit_code in group.dead():  # which one, so that "with errors" is never a riddle
+        if name in before or exit_code in (0, -signal.SIGTERM):
+            continue
+        if exit_code == -signal.SIGKILL and name not in group.forced:  # kill -9 as it stopped
+            print(f"odos up: {name} was killed (code -9) as the stack stopped", file=sys.stderr)
+            continue
+        errors += 1
         print(f"odos up: {name} ended with code {exit_code} while stopping", file=sys.stderr)
-    if dead and code == 0:
+    if errors and code == 0:
         code = 1
     print(f"odos up: stopped ({'clean' if code == 0 else 'with errors'})", flush=True)
     return code

@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
         source_of,
     )
     from .processes import (
+        KILLED_FROM_OUTSIDE,
         ProcessGroupError,
         Respawner,
         ServiceGroup,
@@ -53,6 +54,7 @@ __getattr__ = lazy_exports(
         "served_namespaces": "node",
         "setup_logging": "node",
         "source_of": "node",
+        "KILLED_FROM_OUTSIDE": "processes",
         "ProcessGroupError": "processes",
         "Respawner": "processes",
         "ServiceGroup": "processes",
@@ -87,6 +89,7 @@ __all__ = [
     "TypedPublisher",
     "query_parameters",
     "setup_logging",
+    "KILLED_FROM_OUTSIDE",
     "ProcessGroupError",
     "Respawner",
     "ServiceGroup",

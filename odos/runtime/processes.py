@@ -33,20 +33,23 @@ class ProcessGroupError(OdosError):
     """A process of the group died, or did not come up in time; the message says which."""
 
 
-def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> None:
+def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> list[subprocess.Popen]:
     """SIGTERM every process still running, wait up to ``timeout`` seconds in all, then SIGKILL
-    what is left."""
+    what is left; returns those it had to SIGKILL (a -9 of another is someone else's)."""
     procs = list(procs)
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + timeout
+    forced = []
     for p in procs:
         try:
             p.wait(max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+            forced.append(p)
+    return forced
 
 
 def alive(
@@ -205,6 +208,7 @@ class ServiceGroup:
             )
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.forced: set[str] = set()  # stop(): the children it had to SIGKILL
         self.logs: dict[int, Path] = {}
         self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None, str]] = {}
         self._started = itertools.count()
@@ -371,14 +375,16 @@ class ServiceGroup:
         return "\n".join(self.log(proc).splitlines()[-lines:])
 
     def stop(self, timeout: float = 10.0) -> None:
-        """The spares, the services (newest first), then the routers."""
+        """The spares, the services (newest first), then the routers. ``self.forced``: the
+        names of those that had to be SIGKILLed after ``timeout``."""
         terminate(list(self.spares.values()), timeout=timeout)
-        terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout=timeout)
-        terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout=timeout)
+        forced = terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout)
+        forced += terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout)
+        self.forced = {n for n, p in self.procs if p in forced}
 
 
 #: exit codes of a process killed from outside (Popen: minus the signal)
-_KILLED = {-signal.SIGKILL, -signal.SIGTERM, -signal.SIGINT, -signal.SIGHUP}
+KILLED_FROM_OUTSIDE = {-signal.SIGKILL, -signal.SIGTERM, -signal.SIGINT, -signal.SIGHUP}
 
 
 class Respawner:
@@ -449,7 +455,7 @@ class Respawner:
                 # killed from outside (kill -9, the watchdog, the OOM killer, a stop) is no
                 # crash, and is never counted towards giving up (ROS 2 launch's respawn never
                 # gives up); a segfault or an abort soon after the start is
-                killed = code in _KILLED
+                killed = code in KILLED_FROM_OUTSIDE
                 # a service stopped by SIGTERM exits 0 through its own handler: not counted
                 # either, but one that exits 0 soon after its start waits 1 s (no hot loop)
                 counted = not killed and code != 0

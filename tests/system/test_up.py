@@ -320,6 +320,20 @@ def test_a_fleet_process_that_dies_is_restarted_and_the_stack_goes_on(tmp_path):
     assert "giving up" not in err and proc.returncode == 0, (out, err)
 
 
+def test_a_child_killed_just_before_the_stop_did_not_end_while_stopping(tmp_path):
+    """An outside tester's (3 of 3): the router killed (kill -9) and odos up stopped at once
+    said "router ended with code -9 while stopping" and "stopped (with errors)", exit 1. It
+    ended before the stop, killed from outside (which odos up restarts without counting): one
+    line says so, and the stop is clean."""
+    proc, _, log_dir = start_up(tmp_path)
+    router = (log_dir / "health.puzzlebot.router").read_text().split()  # service pid id time
+    os.kill(int(router[1]), signal.SIGKILL)
+    out, err = stop_up(proc)
+    assert "while stopping" not in err, err
+    assert proc.returncode == 0 and "stopped (clean)" in out, (out, err)
+    assert all("was killed (code -9)" in line for line in err.splitlines() if "-9" in line), err
+
+
 def test_up_with_a_fleet_that_leaves_out_its_ns_says_so_at_once():
     """It waited 30 s for a localisation of --ns (puzzlebot), which no process serves, and
     said "no liveliness from localisation within 30 s"."""
