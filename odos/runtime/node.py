@@ -314,7 +314,7 @@ class Node:
         self.namespaces = [settings.ns]  # announced with a liveliness token each
         #: s; > 0: subscriptions made from now on are batched (see batched_subscriber)
         self.batch_period = 0.0
-        self._batch: list[tuple[str, Callable, Callable]] = []
+        self._batch: list[tuple[str, Callable, Callable, int]] = []
         self._batch_period = 0.0
         self._batch_thread: threading.Thread | None = None
 
@@ -399,11 +399,13 @@ class Node:
             return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
-    #: Samples a batched subscription holds (0.32 s of a 100 Hz robot) before Zenoh's receive
-    #: task waits for room (what a slow callback does too: the transport's backpressure, then
-    #: the publisher's DROP). A bound on the backlog: a process that falls further behind
-    #: than localisation.clock_tolerance (1 s) would refuse what it queued as off the stream's
-    #: clock (seen with 256: 2.6 s behind under overload, most samples refused).
+    #: Samples a batched subscription holds (0.32 s of a 100 Hz robot); the newest are kept,
+    #: and at most this many of a key are handled in one round. A bound on the backlog: a
+    #: process that falls further behind than localisation.clock_tolerance (1 s) would refuse
+    #: what it queued as off the stream's clock (seen with 256: 2.6 s behind under overload).
+    #: Dropping a key's oldest, not waiting for room: a full FIFO stopped Zenoh's receive task,
+    #: so one robot's flood (a broken driver at 40 kHz) starved every robot of the process
+    #: (0-2 odom/s, then their delayed samples refused as off their clocks).
     BATCH_QUEUE = 32
 
     #: s; how long close() waits for the batch thread and for a running handler to finish
@@ -420,11 +422,19 @@ class Node:
     MIN_BATCH_REST_S = 0.0005
 
     def batched_subscriber(
-        self, key: str, on_sample: Callable, period: float, capacity: int = BATCH_QUEUE, **options
+        self,
+        key: str,
+        on_sample: Callable,
+        period: float,
+        capacity: int = BATCH_QUEUE,
+        keep_newest: bool = True,
+        **options,
     ) -> None:
-        """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
-        task); one thread of this node takes every queued sample of every batched key each
-        ``period`` (s), one after the other. In a fleet process the Python of consecutive
+        """Zenoh queues ``key``'s samples (no Python per sample on its receive task): the newest
+        ``capacity`` (a ring), or with ``keep_newest`` False a FIFO whose full channel makes
+        the receive task wait. One thread of this node takes up to ``capacity`` queued samples
+        of each batched key in turn, every ``period`` (s): a flooded key never holds up the
+        others. In a fleet process the Python of consecutive
         samples then runs warm instead of one cold wake-up per sample (bench.scale
         --compare-batching: less CPU per sample), for at most ``period`` more latency; a copy
         off the critical path (encoder_bridge's of the robot's wheel pairs) runs at other
@@ -434,7 +444,8 @@ class Node:
                 f"{key}: batched every {period:g} s, but this node drains every "
                 f"{self._batch_period:g} s"
             )
-        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **options)
+        channel = zenoh.handlers.RingChannel if keep_newest else zenoh.handlers.FifoChannel
+        sub = self.session.declare_subscriber(key, channel(capacity), **options)
         self._entities.append(sub)
         if not self._batch:
             self._batch_period = period
@@ -442,7 +453,7 @@ class Node:
                 target=self._drain_batches, name="batches", daemon=True
             )
             self._batch_thread.start()
-        self._batch.append((key, sub.try_recv, on_sample))
+        self._batch.append((key, sub.try_recv, on_sample, capacity))
 
     def _drain_batches(self) -> None:
         period = self._batch_period
@@ -455,10 +466,12 @@ class Node:
             else:  # behind (a burst, a stolen core): on at once, and no catching up later
                 time.sleep(self.MIN_BATCH_REST_S)
                 due = time.monotonic()
-            for key, try_recv, on_sample in list(self._batch):
+            for key, try_recv, on_sample, capacity in list(self._batch):
                 try:
-                    # a stop ends the round: what is still queued is never handled after close
-                    while not self.stop_event.is_set() and (sample := try_recv()) is not None:
+                    for _ in range(capacity):  # a key refilled as fast as it drains waits
+                        # a stop ends the round: nothing queued is handled after close()
+                        if self.stop_event.is_set() or (sample := try_recv()) is None:
+                            break
                         on_sample(sample)
                 except Exception:  # a closed subscriber while stopping; never a dead thread
                     if self.stop_event.is_set():
