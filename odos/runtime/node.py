@@ -114,9 +114,10 @@ _HEX = re.compile(
 )
 _NUMBER = re.compile(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])")
 
-#: Distinct refusal counters a node keeps (``rejected <key>: <kind>``); any further kind is
-#: counted as ``other reasons``: a stranger's bytes cannot grow the counters, the info reply or
-#: the log without bound, whatever text a reason carries.
+#: Distinct refusal counters a node keeps per robot it serves (``rejected <key>: <kind>``); any
+#: further kind is counted as ``other reasons``: a stranger's bytes cannot grow the counters,
+#: the info reply or the log without bound, whatever text a reason carries. Per robot: a fleet
+#: process of 40 robots, nine reasons each, collapsed the last ones into "other reasons".
 MAX_REFUSAL_KINDS = 256
 
 
@@ -622,10 +623,11 @@ class Node:
 
     def _refusal_kind(self, key: str, kind: str) -> tuple[str, str]:
         """The counter and the log limiter's reason of a refusal (under the node's lock):
-        ``rejected <key>: <kind>``, or ``... other reasons`` once MAX_REFUSAL_KINDS are known."""
+        ``rejected <key>: <kind>``, or ``... other reasons`` once MAX_REFUSAL_KINDS per robot
+        served are known."""
         counter = f"rejected {key}: {kind}"
         if counter not in self._refusal_kinds:
-            if len(self._refusal_kinds) >= MAX_REFUSAL_KINDS:
+            if len(self._refusal_kinds) >= MAX_REFUSAL_KINDS * len(self.namespaces):
                 return f"rejected {key}: other reasons", f"{key} other reasons"
             self._refusal_kinds.add(counter)
         return counter, f"{key} {kind}"

@@ -467,6 +467,29 @@ def flood_dropping(session, stop: threading.Event, sent: list) -> None:
         time.sleep(0.002)
 
 
+def test_each_robot_of_a_fleet_process_keeps_its_refusal_kinds():
+    """An outside tester's: a fleet process of 40 robots sent nine kinds of bad sample each
+    counted the later robots' as "other reasons" (the bound was per process). It is per robot
+    served: each robot's nine are named, and the bound still holds per robot."""
+    import odos.runtime.node as node_module
+
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("kinds", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    node.namespaces = [f"m{i}" for i in range(40)]
+    try:
+        for ns in node.namespaces:
+            for kind in range(9):
+                node.reject(f"{ns}/wheels", f"kind k{kind}: a value")
+        assert not [k for k in node.counters if k.endswith("other reasons")]
+        assert len([k for k in node.counters if k.startswith("rejected m39/wheels: ")]) == 9
+        extra = node_module.MAX_REFUSAL_KINDS * 40 - 360 + 5
+        for i in range(extra):  # a stranger's texts on one key: bounded all the same
+            node.reject("m0/wheels", f"kind s{i}: a value")
+        assert node.counters["rejected m0/wheels: other reasons"] == 5
+    finally:
+        node.close()
+
+
 def test_refusal_kinds_are_bounded_and_a_flooding_reason_keeps_its_limit(caplog):
     """A stranger's texts cannot grow a node's counters, info reply or log without bound: past
     MAX_REFUSAL_KINDS kinds every new one is counted as 'other reasons', and forgetting quiet
