@@ -82,7 +82,10 @@ def test_a_ros2_imu_through_the_bridge_is_fused(tmp_path):
         t0 = time.time_ns()
         sent, rates = [], [(4.0, 4.0)] * 40 + [(2.0, -2.0)] * 60
         for k, (wr, wl) in enumerate(rates):
-            time.sleep(max(0.0, (t0 + k * 10_000_000 - time.time_ns()) / 1e9))
+            # never two pairs at once after a stall of this sender (a loaded machine): their
+            # stamps (taken as they pass the router: Float32 has none) would be closer than
+            # localisation.min_dt, refused as any driver's burst is (52 of 100 once)
+            time.sleep(max(0.002, (t0 + k * 10_000_000 - time.time_ns()) / 1e9))
             # the gyro stamps its sample when it takes it and sends it at once, as a driver
             # does; a bridge with timestamping stamps the wheel samples
             t = time.time_ns()
