@@ -690,23 +690,31 @@ class Node:
     def info(self, ns: str | None = None) -> NodeInfo:
         """What this node says of itself on ``ns``'s info key (default: its own namespace). A
         fleet's localisation answers on each robot's key with that robot's ns: a reader
-        (`odos nodes`, the uniqueness check) takes an answer only for the key it came from."""
+        (`odos nodes`, the uniqueness check) takes an answer only for the key it came from. Its
+        parameters say that ns, and its counters leave out those of the process's other robots
+        (``received r3/wheels`` is not r5's); the process-wide ones (``rejected``) stay."""
         busy = self._busy_since
         with self.lock:
             counters = dict(self.counters)
+        settings = self.settings
+        if ns is not None and ns != settings.ns:
+            settings = msgspec.structs.replace(settings, ns=ns)
+        if ns is not None and len(self.namespaces) > 1:
+            others = set(self.namespaces) - {ns}
+            counters = {k: v for k, v in counters.items() if _counter_ns(k) not in others}
         return NodeInfo(
             instance=self.instance,
             service=self.service,
-            ns=self.settings.ns if ns is None else ns,
+            ns=settings.ns,
             host=socket.gethostname(),
             pid=os.getpid(),
             version=__version__,
             started=self.started,
             counters=counters,
             parameters=(
-                msgspec.to_builtins(self.settings)
+                msgspec.to_builtins(settings)
                 if self.sections is None
-                else declared_parameters(self.settings, self.sections)
+                else declared_parameters(settings, self.sections)
             ),
             busy_s=0.0 if busy is None else time.monotonic() - busy,
             endpoints=self.endpoints,
@@ -889,6 +897,15 @@ def health_path(health_file: str, ns: str, service: str) -> str:
 
 #: the processes that serve the robots of localisation.namespaces (see process_health_path)
 FLEET_AWARE = ("localisation", "container")
+
+
+def _counter_ns(counter: str) -> str | None:
+    """The namespace a counter names (``received r3/wheels``, ``rejected r3/wheels: why``:
+    r3), or None for a process-wide one (``rejected``, ``gaps``)."""
+    words = counter.split(" ", 2)
+    if len(words) < 2 or "/" not in words[1]:
+        return None
+    return words[1].rstrip(":").rsplit("/", 1)[0]
 
 
 def served_namespaces(settings: Settings, process: str) -> list[str]:

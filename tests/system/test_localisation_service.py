@@ -161,7 +161,10 @@ def test_one_process_localises_several_robots_separately(router, processes):
         # each robot's info key answers for that robot: `odos nodes` lists it on both, and a
         # second process for robotB (and robotC) is refused. Before, the answer named the
         # process's own ns (puzzlebot) and was dropped, so a second one started for robotB.
-        assert node_info(session, "robotB", "localisation")["ns"] == "robotB"
+        info_b = node_info(session, "robotB", "localisation")
+        assert info_b["ns"] == "robotB" and info_b["parameters"]["ns"] == "robotB"
+        assert info_b["counters"]["received robotB/wheels"] == 11
+        assert not [k for k in info_b["counters"] if "robotA/" in k], info_b["counters"]
         nodes = odos_cli("nodes", "-e", router)
         assert nodes.returncode == 0, nodes.stderr
         listed = [line.split() for line in nodes.stdout.splitlines()]
