@@ -9,7 +9,6 @@ import os
 import signal
 import sys
 import threading
-from typing import NoReturn
 
 from .. import __version__
 from ..config import OdosError, OneLineArgumentParser
@@ -146,11 +145,3 @@ def _sigterm_unwinds():
         raise SystemExit(_SIGTERM_EXIT)
 
     return signal.signal(signal.SIGTERM, unwind)
-
-
-def run() -> NoReturn:
-    """The ``odos`` program: :func:`main` on ``sys.argv``, then the process ends without the
-    interpreter's teardown (odos.runtime.exiting says why)."""
-    from ..runtime.exiting import run_process
-
-    run_process(main)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import importlib
 import os
 import sys
 import threading
@@ -23,12 +24,18 @@ from collections.abc import Callable
 from typing import NoReturn
 
 
-def run_process(main: Callable[[], int | None]) -> NoReturn:
+def run_process(main: Callable[[], int | None] | str) -> NoReturn:
     """Run a program's ``main()`` and end the process with its exit status (see the module's
     docstring): an int as is, None as 0, anything else (a SystemExit's message) printed to
     stderr and 1, as ``sys.exit`` does. An exception that escapes ``main`` prints its
-    traceback and gives 1, as Python does; Ctrl-C gives 130, as a shell reports it."""
+    traceback and gives 1, as Python does; Ctrl-C gives 130, as a shell reports it. ``main``
+    may be named ("package.module:function"): it is then imported here, so a Ctrl-C during
+    the imports (a second or more on a loaded robot computer) is that quiet 130 too, not a
+    traceback of whatever module was loading."""
     try:
+        if isinstance(main, str):
+            module, _, function = main.partition(":")
+            main = getattr(importlib.import_module(module), function)
         code = main()
     except SystemExit as stop:  # argparse's exit(2), an explicit sys.exit(...)
         code = stop.code

@@ -1,5 +1,3 @@
 from odos.runtime.exiting import run_process
 
-from .service import main
-
-run_process(main)
+run_process(f"{__package__}.service:main")

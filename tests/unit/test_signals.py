@@ -10,6 +10,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from conftest import ROOT
@@ -42,3 +43,44 @@ def test_a_signal_stops_a_process_waiting_on_its_event(sig):
             if child.poll() is None:
                 child.kill()
                 child.wait()
+
+
+def _loading(pid: int, library: str) -> bool:
+    """Whether process ``pid`` has mapped ``library`` (its imports are under way), or ended."""
+    try:
+        with open(f"/proc/{pid}/maps") as maps:
+            return library in maps.read()
+    except OSError:
+        return True
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(
+    ("argv", "library"),
+    [
+        (["-m", "services.localisation", "-e", "tcp/127.0.0.1:9"], "_multiarray_umath"),
+        (["-m", "odos.cli", "nodes", "-e", "tcp/127.0.0.1:9"], "msgspec/_core"),
+    ],
+    ids=["service", "cli"],
+)
+def test_ctrl_c_while_a_program_loads_is_a_quiet_130(argv, library):
+    """An outside tester's: Ctrl-C in the first second of a service or an `odos` command
+    (its imports, longer on a loaded robot computer) printed a KeyboardInterrupt traceback of
+    whichever module was loading. The program's main is imported inside run_process: SIGINT
+    once a library its imports load is mapped (numpy's, msgspec's) ends it with 130, or 0 if
+    it was already stopping as a service does, and no traceback."""
+    proc = subprocess.Popen(
+        [sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not _loading(proc.pid, library):
+            assert time.monotonic() < deadline, f"{library} never loaded"
+            time.sleep(0.001)  # a polling interval, not a wait for the event
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert b"Traceback" not in out, out.decode()
+    assert proc.returncode in (130, 0), (proc.returncode, out.decode())
