@@ -400,13 +400,14 @@ class Node:
             return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
-    #: Samples a batched subscription holds (0.32 s of a 100 Hz robot); the newest are kept,
-    #: and at most this many of a key are handled in one round. A bound on the backlog: a
-    #: process that falls further behind than localisation.clock_tolerance (1 s) would refuse
+    #: Samples a batched subscription holds (0.32 s of a 100 Hz robot) before Zenoh's receive
+    #: task waits for room (what a slow callback does too: the transport's backpressure, then
+    #: the publisher's DROP); a round takes at most this many of a key. A bound on the backlog:
+    #: a process that falls further behind than localisation.clock_tolerance (1 s) would refuse
     #: what it queued as off the stream's clock (seen with 256: 2.6 s behind under overload).
-    #: Dropping a key's oldest, not waiting for room: a full FIFO stopped Zenoh's receive task,
-    #: so one robot's flood (a broken driver at 40 kHz) starved every robot of the process
-    #: (0-2 odom/s, then their delayed samples refused as off their clocks).
+    #: A FIFO, not a ring of the newest: a ring of 32 lost 68 of a 100-sample burst after a
+    #: Wi-Fi stall (with speeds, 0.82 m of 1.00 m driven) where the FIFO held it in the
+    #: transport; the price is that one robot's flood holds up its process's other robots.
     BATCH_QUEUE = 32
 
     #: s; how long close() waits for the batch thread and for a running handler to finish
@@ -423,19 +424,11 @@ class Node:
     MIN_BATCH_REST_S = 0.0005
 
     def batched_subscriber(
-        self,
-        key: str,
-        on_sample: Callable,
-        period: float,
-        capacity: int = BATCH_QUEUE,
-        keep_newest: bool = True,
-        **options,
+        self, key: str, on_sample: Callable, period: float, capacity: int = BATCH_QUEUE, **options
     ) -> None:
-        """Zenoh queues ``key``'s samples (no Python per sample on its receive task): the newest
-        ``capacity`` (a ring), or with ``keep_newest`` False a FIFO whose full channel makes
-        the receive task wait. One thread of this node takes up to ``capacity`` queued samples
-        of each batched key in turn, every ``period`` (s): a flooded key never holds up the
-        others. In a fleet process the Python of consecutive
+        """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
+        task); one thread of this node takes up to ``capacity`` queued samples of each batched
+        key in turn, every ``period`` (s). In a fleet process the Python of consecutive
         samples then runs warm instead of one cold wake-up per sample (bench.scale
         --compare-batching: less CPU per sample), for at most ``period`` more latency; a copy
         off the critical path (encoder_bridge's of the robot's wheel pairs) runs at other
@@ -445,8 +438,7 @@ class Node:
                 f"{key}: batched every {period:g} s, but this node drains every "
                 f"{self._batch_period:g} s"
             )
-        channel = zenoh.handlers.RingChannel if keep_newest else zenoh.handlers.FifoChannel
-        sub = self.session.declare_subscriber(key, channel(capacity), **options)
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), **options)
         self._entities.append(sub)
         if not self._batch:
             self._batch_period = period

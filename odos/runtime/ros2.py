@@ -190,9 +190,7 @@ class Ros2Link:
             node.call_handler(deliver, (msg, stamp_ns), topic.name, count=received)
 
         if batch_period > 0:  # a copy off the critical path: room for its whole period
-            node.batched_subscriber(
-                self.key(topic), on_sample, batch_period, node.COPY_QUEUE, keep_newest=False
-            )
+            node.batched_subscriber(self.key(topic), on_sample, batch_period, node.COPY_QUEUE)
         else:
             self.entities.append(self.session.declare_subscriber(self.key(topic), on_sample))
         if not rmw:  # rmw_zenoh's token below says it; a bridge key carries no type
