@@ -268,29 +268,42 @@ def run(args: argparse.Namespace) -> int:
     finally:
         # a child that ended before the stop (killed a moment before, not restarted yet) did
         # not end "while stopping"; a startup error has said its own line already
-        before = dict(group.dead())
+        before = group.ended()  # each process, not each name: a fleet's share one
         if session is not None:
             session.close()
         group.stop()
         lock.close()  # the folder is free once every child has stopped
-    errors = 0
-    for name, exit_code in before.items() if code == 0 else ():
-        killed = exit_code in KILLED_FROM_OUTSIDE  # what odos up restarts without counting
-        errors += not killed and exit_code != 0
-        how = "was killed (code" if killed else "had ended (code"
-        print(f"odos up: {name} {how} {exit_code}) before the stop", file=sys.stderr)
-    for name, exit_code in group.dead():  # which one, so that "with errors" is never a riddle
-        if name in before or exit_code in (0, -signal.SIGTERM):
-            continue
-        if exit_code == -signal.SIGKILL and name not in group.forced:  # kill -9 as it stopped
-            print(f"odos up: {name} was killed (code -9) as the stack stopped", file=sys.stderr)
-            continue
-        errors += 1
-        print(f"odos up: {name} ended with code {exit_code} while stopping", file=sys.stderr)
+    lines, errors = stop_report(before if code == 0 else [], group.ended(), group.forced)
+    for line in lines:  # which one, so that "with errors" is never a riddle
+        print(f"odos up: {line}", file=sys.stderr)
     if errors and code == 0:
         code = 1
     print(f"odos up: stopped ({'clean' if code == 0 else 'with errors'})", flush=True)
     return code
+
+
+def stop_report(before: list, after: list, forced: list) -> tuple[list[str], int]:
+    """What the stop says of each child process, and how many of them were errors. ``before``
+    and ``after``: the (name, Popen) that had ended before the stop and after it; ``forced``:
+    those the stop had to SIGKILL. Each process is judged on its own (a fleet's localisation
+    processes share a name: one killed before hid another that hung at the stop). Killed from
+    outside (what odos up restarts without counting) is said, not counted."""
+    lines, errors = [], 0
+    for name, proc in before:
+        killed = proc.returncode in KILLED_FROM_OUTSIDE
+        errors += not killed and proc.returncode != 0
+        how = "was killed (code" if killed else "had ended (code"
+        lines.append(f"{name} {how} {proc.returncode}) before the stop")
+    for name, proc in after:
+        code = proc.returncode
+        if any(proc is p for _, p in before) or code in (0, -signal.SIGTERM):
+            continue
+        if code == -signal.SIGKILL and not any(proc is p for p in forced):  # kill -9 meanwhile
+            lines.append(f"{name} was killed (code -9) as the stack stopped")
+            continue
+        errors += 1
+        lines.append(f"{name} ended with code {code} while stopping")
+    return lines, errors
 
 
 def _wait_own_router(

@@ -208,7 +208,7 @@ class ServiceGroup:
             )
         self.cwd = cwd
         self.procs: list[tuple[str, subprocess.Popen]] = []
-        self.forced: set[str] = set()  # stop(): the children it had to SIGKILL
+        self.forced: list[subprocess.Popen] = []  # stop(): the children it had to SIGKILL
         self.logs: dict[int, Path] = {}
         self._specs: dict[int, tuple[str, list[str], Mapping[str, str] | None, str]] = {}
         self._started = itertools.count()
@@ -355,8 +355,10 @@ class ServiceGroup:
                 )
             time.sleep(0.1)
 
-    def dead(self) -> list[tuple[str, int]]:
-        return [(n, p.returncode) for n, p in self.procs if p.poll() is not None]
+    def ended(self) -> list[tuple[str, subprocess.Popen]]:
+        """The children that have ended, each its own process (a fleet's localisation
+        processes share a name)."""
+        return [(n, p) for n, p in self.procs if p.poll() is not None]
 
     def check_running(self) -> None:
         for name, proc in self.procs:
@@ -376,11 +378,11 @@ class ServiceGroup:
 
     def stop(self, timeout: float = 10.0) -> None:
         """The spares, the services (newest first), then the routers. ``self.forced``: the
-        names of those that had to be SIGKILLed after ``timeout``."""
+        processes that had to be SIGKILLed after ``timeout``."""
         terminate(list(self.spares.values()), timeout=timeout)
         forced = terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout)
         forced += terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout)
-        self.forced = {n for n, p in self.procs if p in forced}
+        self.forced = forced
 
 
 #: exit codes of a process killed from outside (Popen: minus the signal)

@@ -9,6 +9,9 @@ import argparse
 import json
 import math
 import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -400,3 +403,26 @@ def test_a_wheel_log_where_a_pose_log_belongs_says_so_and_how_to_replay_it(tmp_p
         assert len(err.splitlines()) == 1, err
         assert f"{log}: a wheel log" in err and f"odos replay {log} --out" in err, err
         assert not (tmp_path / "p.png").exists()
+
+
+def test_each_stopped_process_is_judged_on_its_own():
+    """An outside reviewer's: a fleet's processes share the name "localisation", so one killed
+    before the stop hid another that hung and was SIGKILLed at the stop ("stopped (clean)").
+    Real processes with those ends: the hung one is an error, the killed ones are said only."""
+    from odos.cli.up import stop_report
+
+    def ended_by(sig):
+        proc = subprocess.Popen([sys.executable, "-c", f"import os; os.kill(os.getpid(), {sig})"])
+        proc.wait(30)
+        return proc
+
+    killed_before, hung, killed_during = (ended_by(signal.SIGKILL) for _ in range(3))
+    before = [("localisation", killed_before)]
+    after = [*before, ("localisation", hung), ("tf_tree", killed_during)]
+    lines, errors = stop_report(before, after, forced=[hung])
+    assert lines == [
+        "localisation was killed (code -9) before the stop",
+        "localisation ended with code -9 while stopping",
+        "tf_tree was killed (code -9) as the stack stopped",
+    ]
+    assert errors == 1
