@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import stat
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,9 +13,10 @@ from typing import BinaryIO
 
 @contextlib.contextmanager
 def replacing(path: str | Path, through_links: bool = False) -> Iterator[BinaryIO]:
-    """A binary file for ``path``'s new content. It is written to ``<path>.tmp``, created
-    exclusively and never through a symlink (a leftover or planted one is unlinked: the link,
-    not its target), fsynced, and renamed over ``path`` when the block ends. When the block
+    """A binary file for ``path``'s new content. It is written to ``<path>.<random>.tmp``,
+    created exclusively and never through a symlink, with the old file's permissions (else the
+    umask's), fsynced, and renamed over ``path`` when the block ends; a hard link to the old
+    file keeps the old content, as with any atomic replacement. When the block
     raises (a full disk, Ctrl-C, a SIGTERM turned into SystemExit) the .tmp is removed and
     ``path`` keeps what it had: a stopped `odos replay --out old.tum` cut the old file short
     and left a valid-looking part (an outside tester's). ``through_links``: a ``path`` that is
@@ -30,15 +32,14 @@ def replacing(path: str | Path, through_links: bool = False) -> Iterator[BinaryI
         with open(target, "wb") as out:
             yield out
         return
-    tmp = f"{target}.tmp"
+    # a name of its own: two writers of one output never write into each other's file
+    tmp = f"{target}.{secrets.token_hex(4)}.tmp"
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-    try:
-        fd = os.open(tmp, flags, 0o644)
-    except FileExistsError:
-        os.unlink(tmp)
-        fd = os.open(tmp, flags, 0o644)
+    fd = os.open(tmp, flags, 0o666)  # the umask applies, as to any new file
     try:
         with os.fdopen(fd, "wb") as out:
+            if mode is not None and stat.S_ISREG(mode):  # the old file's permissions (a 600
+                os.fchmod(out.fileno(), stat.S_IMODE(mode))  # output stays private)
             yield out
             out.flush()
             os.fsync(out.fileno())

@@ -57,20 +57,23 @@ def test_a_bad_npz_is_refused_naming_the_array(tmp_path, arrays, says):
 def test_a_stopped_replay_leaves_the_old_output_as_it_was(tmp_path):
     """An outside tester's: SIGTERM (or Ctrl-C) to `odos replay big --out prev.tum` left
     prev.tum cut to 314,489 of its 466,258 lines, ending on a whole line (valid to eval). The
-    poses are written to prev.tum.tmp and renamed when complete: stopped once the write has
+    poses are written to prev.tum.<random>.tmp and renamed when complete: stopped once the write has
     begun, the old file is unchanged, no .tmp is left, and the exit is 143."""
     n = 3_000_000  # a TUM text of this takes seconds to write
     np.savez(tmp_path / "big.npz", **log_arrays(n))
     old = tmp_path / "prev.tum"
     old.write_text("1.0 0 0 0 0 0 0 1\n2.0 0.1 0 0 0 0 0 1\n")
     before = old.read_bytes()
-    tmp = tmp_path / "prev.tum.tmp"
+
+    def temporary():
+        return list(tmp_path.glob("prev.tum.*.tmp"))
+
     proc = odos_popen(
         "replay", str(tmp_path / "big.npz"), "--out", str(old),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        wait_for(lambda: tmp.exists() and tmp.stat().st_size > 0, 120, "the write to begin")
+        wait_for(lambda: [t for t in temporary() if t.stat().st_size > 0], 120, "the write")
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -79,4 +82,17 @@ def test_a_stopped_replay_leaves_the_old_output_as_it_was(tmp_path):
     assert proc.returncode == 143, err
     assert "Traceback" not in err, err
     assert old.read_bytes() == before
-    assert not tmp.exists()
+    assert not temporary()
+
+
+def test_a_replaced_output_keeps_its_permissions(tmp_path):
+    """An outside reviewer's: an output the user had made private (600) came back 644 (the
+    temporary file was made 644 and renamed over it)."""
+    np.savez(tmp_path / "wheels.npz", **log_arrays(100))
+    out = tmp_path / "est.tum"
+    out.write_text("")
+    out.chmod(0o600)
+    done = odos_cli("replay", str(tmp_path / "wheels.npz"), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    assert (out.stat().st_mode & 0o777) == 0o600
+    assert len(out.read_text().splitlines()) == 100

@@ -50,7 +50,7 @@ def test_a_snapshot_round_trips_through_the_file(tmp_path):
     again = WheelOdometry()
     again.restore(saved.odometry)
     assert again.pose == odo.pose and again._ref_ticks == odo._ref_ticks
-    assert not os.path.exists(path + ".tmp")
+    assert [p.name for p in tmp_path.iterdir()] == ["state"]  # no temporary file left
 
 
 def valid_state() -> dict:
@@ -152,6 +152,8 @@ def test_a_fifo_is_refused_without_waiting_for_a_writer(tmp_path):
 
 
 def test_a_planted_tmp_symlink_is_never_followed(tmp_path):
+    """The temporary file has a random name made exclusively (O_EXCL, O_NOFOLLOW): a link
+    planted where a fixed name would be is never written through."""
     victim = tmp_path / "victim"
     victim.write_text("precious")
     path = tmp_path / "state"
@@ -159,7 +161,7 @@ def test_a_planted_tmp_symlink_is_never_followed(tmp_path):
     write_state_file(str(path), encode_state(driven().snapshot()))
     assert victim.read_text() == "precious"
     assert read_state_file(str(path)).odometry.source == BRIDGE_A
-    assert not os.path.lexists(str(path) + ".tmp")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state", "state.tmp", "victim"]
 
 
 def test_after_a_failed_write_the_next_good_write_is_the_newest_state(tmp_path):
