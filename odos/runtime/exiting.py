@@ -48,14 +48,15 @@ def run_process(main: Callable[[], int | None] | str) -> NoReturn:
 
 
 def end_process(code: object = 0) -> NoReturn:
-    """Join the threads that are not daemons, run the atexit functions, flush stdout and
-    stderr, then ``os._exit`` with ``code`` (as ``sys.exit`` reads it)."""
+    """Run threading's exit hooks and join the threads that are not daemons, run the atexit
+    functions, flush stdout and stderr, then ``os._exit`` with ``code`` (as ``sys.exit``
+    reads it): the interpreter's own calls, made here before any teardown."""
     status = _exit_status(code)
-    current = threading.current_thread()
-    for thread in threading.enumerate():
-        if thread is not current and not thread.daemon and thread.is_alive():
-            thread.join()  # what finalisation waits for too (a writer thread's last file)
-    atexit._run_exitfuncs()  # the interpreter's own call, made here before any teardown
+    # what finalisation does first, in its order: threading's exit hooks (a ThreadPoolExecutor
+    # tells its workers to end; joined without them, they waited forever), then the join of
+    # the threads that are not daemons (a writer thread's last file), then atexit
+    threading._shutdown()
+    atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):  # a closed pipe (`odos echo | head`)
             stream.flush()

@@ -84,3 +84,30 @@ def test_ctrl_c_while_a_program_loads_is_a_quiet_130(argv, library):
             proc.kill()
     assert b"Traceback" not in out, out.decode()
     assert proc.returncode in (130, 0), (proc.returncode, out.decode())
+
+
+POOL_PROGRAM = """
+import concurrent.futures
+from odos.runtime.exiting import run_process
+
+POOL = concurrent.futures.ThreadPoolExecutor(2)  # a library's pool, kept in a global
+
+
+def main():
+    return POOL.submit(lambda: 3).result()
+
+
+run_process(main)
+"""
+
+
+@pytest.mark.timeout(120)
+def test_a_program_with_a_thread_pool_ends_with_its_code():
+    """An outside reviewer's: run_process joined the threads that are not daemons without
+    threading's exit hooks, so a ThreadPoolExecutor's workers were never told to end and the
+    process hung at its exit. It ends at once with main's code."""
+    done = subprocess.run(
+        [sys.executable, "-c", POOL_PROGRAM], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 3, done.stderr
+    assert "Traceback" not in done.stderr
