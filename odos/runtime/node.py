@@ -290,7 +290,9 @@ class Node:
         self._started_monotonic = time.monotonic()
         self._warned: dict[str, list] = {}
         self._refusal_names: dict[tuple[str, type], tuple[str, str]] = {}
-        self._refusal_kinds: set[str] = set()
+        #: the refusal counters known, per robot served ("" for keys of no robot it serves)
+        self._refusal_kinds: dict[str, set[str]] = {}
+        self._served: frozenset[str] = frozenset()
         self._busy_since: float | None = None
         self.endpoints: dict[str, dict[str, str]] = {
             "publishes": {},
@@ -618,10 +620,14 @@ class Node:
         ``rejected <key>: <kind>``, or ``... other reasons`` once MAX_REFUSAL_KINDS per robot
         served are known."""
         counter = f"rejected {key}: {kind}"
-        if counter not in self._refusal_kinds:
-            if len(self._refusal_kinds) >= MAX_REFUSAL_KINDS * len(self.namespaces):
+        if len(self._served) != len(self.namespaces):  # set by the service's setup
+            self._served = frozenset(self.namespaces)
+        ns = key.rsplit("/", 1)[0] if "/" in key else ""
+        known = self._refusal_kinds.setdefault(ns if ns in self._served else "", set())
+        if counter not in known:
+            if len(known) >= MAX_REFUSAL_KINDS:
                 return f"rejected {key}: other reasons", f"{key} other reasons"
-            self._refusal_kinds.add(counter)
+            known.add(counter)
         return counter, f"{key} {kind}"
 
     def refuse(self, key: str, codec: Codec, payload: bytes) -> None:

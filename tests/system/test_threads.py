@@ -468,7 +468,8 @@ def flood_dropping(session, stop: threading.Event, sent: list) -> None:
 def test_each_robot_of_a_fleet_process_keeps_its_refusal_kinds():
     """An outside tester's: a fleet process of 40 robots sent nine kinds of bad sample each
     counted the later robots' as "other reasons" (the bound was per process). It is per robot
-    served: each robot's nine are named, and the bound still holds per robot."""
+    served: each robot's nine are named, and one robot's flood of texts fills its own room
+    only (with a pool shared by all, it took the others' too: an outside reviewer's)."""
     import odos.runtime.node as node_module
 
     listen = f"tcp/127.0.0.1:{free_port()}"
@@ -480,10 +481,12 @@ def test_each_robot_of_a_fleet_process_keeps_its_refusal_kinds():
                 node.reject(f"{ns}/wheels", f"kind k{kind}: a value")
         assert not [k for k in node.counters if k.endswith("other reasons")]
         assert len([k for k in node.counters if k.startswith("rejected m39/wheels: ")]) == 9
-        extra = node_module.MAX_REFUSAL_KINDS * 40 - 360 + 5
-        for i in range(extra):  # a stranger's texts on one key: bounded all the same
-            node.reject("m0/wheels", f"kind s{i}: a value")
+        extra = node_module.MAX_REFUSAL_KINDS - 9 + 5
+        for i in range(extra):  # a stranger's texts on one robot: bounded for that robot,
+            node.reject("m0/wheels", f"kind s{i}: a value")  # the others keep their room
         assert node.counters["rejected m0/wheels: other reasons"] == 5
+        node.reject("m39/wheels", "kind new: a value")
+        assert node.counters["rejected m39/wheels: kind new"] == 1
     finally:
         node.close()
 
