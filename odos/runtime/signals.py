@@ -1,4 +1,4 @@
-"""SIGTERM and SIGINT set a ``threading.Event``, and the handler takes no lock.
+"""SIGTERM, SIGINT and SIGHUP set a ``threading.Event``, and the handler takes no lock.
 
 A Python signal handler runs in the main thread between two bytecodes. If that thread is inside
 ``Event.wait()`` at that moment it may hold the Event's own lock, which is not reentrant, and a
@@ -18,7 +18,10 @@ import signal
 import threading
 from collections.abc import Iterable
 
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+#: SIGHUP too: a closed terminal or a dropped SSH session (a Wi-Fi drop to the robot computer)
+#: stops `odos up`, `odos record` and the rest cleanly, the bag finished and the children
+#: stopped in order, instead of killing them where they stand (exit 129, no "stopped" line)
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
 
 def stop_on_signals(

@@ -28,8 +28,10 @@ print("stopped", flush=True)
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_a_signal_stops_a_process_waiting_on_its_event(sig):
+    """SIGHUP too (an outside tester's: `odos up` given SIGHUP, a dropped SSH session, exited
+    129 without stopping its children in order or saying "stopped")."""
     for _ in range(8):
         child = subprocess.Popen(
             [sys.executable, "-c", CHILD], cwd=ROOT, stdout=subprocess.PIPE, text=True
