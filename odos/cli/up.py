@@ -161,6 +161,13 @@ def run(args: argparse.Namespace) -> int:
             f"--ns {s.ns} is not one of localisation.namespaces ({shown}): the simulator, "
             f"tf_tree and joint_states run for --ns; give --ns {robots[0]}"
         )
+    if robots and not args.compose:  # said, so that a missing robot20/odom tf is no riddle
+        print(
+            f"odos up: tf_tree and joint_states run for --ns {s.ns} only; --compose runs them "
+            f"for every robot of localisation.namespaces",
+            file=sys.stderr,
+            flush=True,
+        )
     endpoint = s.zenoh.connect[0] if args.no_router else (s.zenoh.listen or s.router.listen)[0]
     if args.secure and not args.no_router and not s.zenoh.listen:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured

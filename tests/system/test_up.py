@@ -317,6 +317,7 @@ def test_a_fleet_process_that_dies_is_restarted_and_the_stack_goes_on(tmp_path):
     finally:
         out, err = stop_up(proc)
     assert "localisation robot3..robot4 exited with code -9; restarted" in err, err
+    assert "tf_tree and joint_states run for --ns robot1 only; --compose runs them" in err
     assert "giving up" not in err and proc.returncode == 0, (out, err)
 
 
