@@ -43,7 +43,7 @@ PER_ROBOT = (*SERVICES, "operator", ROS2_IDENTITY)
 
 #: Each topic of schemas.Keys: (its publisher, its subscribers). monitor and operator read all.
 TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "wheels": ("encoder_bridge", ("localisation",)),
+    "wheels": ("encoder_bridge", ("localisation", "joint_states")),
     "imu": ("encoder_bridge", ("localisation",)),
     "ground_truth": ("encoder_bridge", ()),
     "odom": ("localisation", ("tf_tree", "joint_states")),

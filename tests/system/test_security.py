@@ -76,6 +76,16 @@ def test_every_service_works_and_monitor_reads_everything(secured):
         if r.ok is not None
     ]
     assert info[0]["counters"].get("gyro fusion began", 0) >= 1, info[0]["counters"]
+    # joint_states measures the wheel positions secured too (an outside tester's: the ACL let
+    # it read odom only, so secured it integrated the twist without a word)
+    joints = wait_for(
+        lambda: node_info(monitor, "puzzlebot", "joint_states")["counters"].get(
+            "received puzzlebot/wheels", 0
+        ),
+        20,
+        "joint_states given the wheels",
+    )
+    assert joints > 0
     statics = [r.ok for r in monitor.get("puzzlebot/tf_static", timeout=3) if r.ok is not None]
     assert statics
     nodes = odos_cli("nodes", "-e", endpoint, "--secure", str(certs), "--as", "monitor")
