@@ -83,8 +83,8 @@ def add_parser(sub) -> None:
         "--compose",
         action="store_true",
         help="run localisation, tf_tree and joint_states as components of one process "
-        "(services.container: odom handed over in-process: 0.58x the CPU per wheel sample of "
-        "separate processes, measured by bench.cost); "
+        "(services.container: odom handed over in-process: 0.47x the CPU per wheel sample of "
+        "separate processes on a quiet machine, 0.44-0.62x loaded, measured by bench.cost); "
         "default: a process per service, so one crash or hang takes down one service",
     )
     p.add_argument(
