@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     if argv[:1] == ["router"]:  # the router parses its own flags (the same as every service)
         from ..runtime.router import main as router_main
 
-        return router_main(argv[1:])
+        return router_main(argv[1:], prog="odos router")
     # one command's module only, unless completing (argcomplete needs every command)
     command = argv[0] if argv and "_ARGCOMPLETE" not in os.environ else None
     parser = build_parser(command)

@@ -25,9 +25,14 @@ def _config_listen(s) -> list[str]:
     return list(found or [])
 
 
-def main(argv=None) -> int:
+def main(argv=None, prog: str = "") -> int:
+    """``prog``: the name its usage and errors give (`odos router`)."""
     parser = service_parser(
-        "router", ["router"], "Run a Zenoh router for odos.", "odos router -l tcp/127.0.0.1:7447"
+        "router",
+        ["router"],
+        "Run a Zenoh router for odos.",
+        "odos router -l tcp/127.0.0.1:7447",
+        prog=prog,
     )
     loaded = load_or_exit(parser, argv)
     s = loaded.settings

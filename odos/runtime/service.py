@@ -24,10 +24,11 @@ Setup = Callable[[Node], Callable[[threading.Event], None] | None]
 
 
 def service_parser(
-    name: str, sections: Sequence[str], description: str, example: str
+    name: str, sections: Sequence[str], description: str, example: str, prog: str = ""
 ) -> argparse.ArgumentParser:
+    """``prog``: the program's name in its usage and errors (default python -m services.NAME)."""
     parser = OneLineArgumentParser(
-        prog=f"python -m services.{name}",
+        prog=prog or f"python -m services.{name}",
         description=description,
         epilog=f"example:\n  {example}",
         formatter_class=argparse.RawDescriptionHelpFormatter,

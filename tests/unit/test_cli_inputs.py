@@ -112,7 +112,7 @@ def test_a_routers_bad_endpoint_is_named_by_its_own_key(capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err == (
-        "python -m services.router: error: router.connect: '127.0.0.1:7447' is not a Zenoh "
+        "odos router: error: router.connect: '127.0.0.1:7447' is not a Zenoh "
         "endpoint; write <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
     )
 
