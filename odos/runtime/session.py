@@ -11,6 +11,7 @@ import contextlib
 import json
 import os
 import re
+import sys
 
 import zenoh
 
@@ -39,7 +40,7 @@ def zenoh_config(
     except Exception as exc:  # zenoh raises ZError with the parser's text
         raise ConfigError(f"zenoh.config: cannot load {p.config!r}: {exc}") from None
     if p.config:
-        _resolve_tls_files(conf, os.path.dirname(os.path.abspath(p.config)))
+        _resolve_tls_files(conf, p.config)
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
@@ -75,14 +76,30 @@ TLS_FILES = (
 )
 
 
-def _resolve_tls_files(conf: zenoh.Config, folder: str) -> None:
+def _resolve_tls_files(conf: zenoh.Config, config: str) -> None:
     """Relative TLS file names in a config file are taken relative to that file's folder (as
-    `odos certs` writes them), so a certs folder works wherever it is mounted or copied."""
+    `odos certs` writes them), so a certs folder works wherever it is mounted or copied; then
+    the files are checked (odos.security.check_tls_files: a missing file, an expired or
+    another identity's certificate is one line naming it, not "Unable to connect")."""
+    folder = os.path.dirname(os.path.abspath(config))
+    files = {}
     for key in TLS_FILES:
         path = f"transport/link/tls/{key}"
         value = json.loads(conf.get_json(path))
-        if isinstance(value, str) and value and not os.path.isabs(value):
-            conf.insert_json5(path, json.dumps(os.path.join(folder, value)))
+        if isinstance(value, str) and value:
+            if not os.path.isabs(value):
+                value = os.path.join(folder, value)
+                conf.insert_json5(path, json.dumps(value))
+            files[key] = value
+    if files:
+        from ..security import CertError, check_tls_files
+
+        try:
+            warnings = check_tls_files(files, config)
+        except CertError as exc:
+            raise ConfigError(f"zenoh.config: {exc}") from None
+        for warning in warnings:
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
 
 
 #: Zenoh's runtimes in an odos process: receiving, accepting and the network's own tasks run on

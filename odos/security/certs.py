@@ -246,3 +246,57 @@ def make_certs(
     )
     written.append(path)
     return written
+
+
+#: the TLS files of a Zenoh config's transport/link/tls that hold a certificate or a key
+CERTIFICATE_FILES = ("connect_certificate", "listen_certificate")
+KEY_FILES = ("connect_private_key", "listen_private_key")
+
+
+def check_tls_files(
+    files: dict[str, str], config: str, now: datetime.datetime | None = None
+) -> list[str]:
+    """Checks, before Zenoh reads them, the TLS files a Zenoh ``config`` names (``files``:
+    its transport/link/tls key -> the file): each exists; the certificate is valid now (not
+    expired, not yet valid: a clock that is off) and, for an identity ``odos certs`` made
+    (``<identity>.json5``), is that identity's. Raises CertError in one line naming the file
+    (Zenoh said "Unable to connect" for all of them, and a service retried forever). Returns
+    warnings: a private key that others can read."""
+    for key, path in files.items():
+        if not os.path.isfile(path):
+            raise CertError(f"{config}: transport/link/tls/{key}: no file {path}")
+    loose = [files[k] for k in KEY_FILES if k in files and os.stat(files[k]).st_mode & 0o077]
+    warnings = [
+        f"{key}: a private key that others can read (mode {os.stat(key).st_mode & 0o777:o}); "
+        f"chmod 600 {key}"
+        for key in loose
+    ]
+    cert = next((files[k] for k in CERTIFICATE_FILES if k in files), None)
+    try:
+        from cryptography import x509
+        from cryptography.x509.oid import NameOID
+    except ImportError:  # odos's own certs need it; another's config is Zenoh's to check
+        return warnings
+    if cert is None:
+        return warnings
+    try:
+        parsed = x509.load_pem_x509_certificate(Path(cert).read_bytes())
+    except ValueError:
+        raise CertError(f"{cert}: not a PEM certificate") from None
+    now = now or datetime.datetime.now(datetime.UTC)
+    if parsed.not_valid_after_utc < now:
+        raise CertError(
+            f"{cert}: the certificate expired on {parsed.not_valid_after_utc:%Y-%m-%d %H:%M} "
+            f"UTC; make new ones with `odos certs DIR --force`"
+        )
+    if parsed.not_valid_before_utc > now:
+        raise CertError(
+            f"{cert}: the certificate is valid from {parsed.not_valid_before_utc:%Y-%m-%d %H:%M} "
+            f"UTC, and this computer's clock says {now:%Y-%m-%d %H:%M} UTC: is the clock right?"
+        )
+    identity = Path(config).stem
+    names = parsed.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+    holder = str(names[0].value) if names else ""
+    if identity in (*IDENTITIES, "router") and holder.rsplit("/", 1)[-1] != identity:
+        raise CertError(f"{cert} is the certificate of {holder or 'nobody'}, not of {identity}")
+    return warnings

@@ -205,8 +205,11 @@ def _robot_grants(b: _Builder, ns: str, prefix: str, settings) -> None:
 
 
 def shared_ros_names(robots: Sequence[str], settings=None) -> list[str]:
-    """The ROS 2 input topics of ``robots`` that are outside every robot's namespace (the
-    defaults /VelocityEncR, /cmd_vel, ...): with --robots, each robot's identities share them."""
+    """The ROS 2 topics of ``robots`` that are outside every robot's namespace (the inputs'
+    defaults /VelocityEncR, /cmd_vel, ...; the outputs /odom, /tf, ... of a bridge, whose
+    namespace is the robot's own DDS): with --robots, each robot's identities share them, so
+    another robot's localisation may publish what this robot's bridge forwards (an outside
+    tester's: only the inputs were named)."""
     from ..config import Settings
     from ..ros2 import ros2_topics
 
@@ -214,7 +217,16 @@ def shared_ros_names(robots: Sequence[str], settings=None) -> list[str]:
     names = {
         getattr(ros2_topics(p, r), t).name
         for r in robots
-        for t in ("right_wheel", "left_wheel", "imu", "cmd_vel")
+        for t in (
+            "right_wheel",
+            "left_wheel",
+            "imu",
+            "cmd_vel",
+            "odom",
+            "tf",
+            "tf_static",
+            "joint_states",
+        )  # fmt: skip
     }
     return sorted(n for n in names if not any(n.startswith(f"/{r}/") for r in robots))
 

@@ -8,6 +8,7 @@ import os
 import re
 import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -271,3 +272,72 @@ def test_listening_beyond_loopback_without_tls_is_named(endpoint, exposed):
     assert (warning is not None) == exposed
     if exposed:
         assert warning.count("\n") == 0 and endpoint in warning and "--secure" in warning
+
+
+def test_a_bad_identity_file_is_one_line_naming_it_before_any_connection(tmp_path):
+    """An outside tester's: an expired or missing certificate or key, or another identity's
+    certificate, all said "cannot reach the Zenoh router ... Unable to connect", and a service
+    retried it every second for good. Each is now one line naming the file, exit 2, before
+    any session opens; a key others can read is one warning."""
+    import datetime
+
+    from cryptography import x509
+
+    from odos.security import CertError, check_tls_files
+
+    certs = tmp_path / "certs"
+    make_certs(certs)
+    files = {
+        "root_ca_certificate": str(certs / "ca.pem"),
+        "connect_certificate": str(certs / "monitor.pem"),
+        "connect_private_key": str(certs / "monitor.key"),
+    }
+    config = str(certs / "monitor.json5")
+    assert check_tls_files(files, config) == []
+    pem = x509.load_pem_x509_certificate((certs / "monitor.pem").read_bytes())
+    later = pem.not_valid_after_utc + datetime.timedelta(days=1)
+    with pytest.raises(CertError, match=r"monitor.pem: the certificate expired on \d{4}-"):
+        check_tls_files(files, config, now=later)
+    earlier = pem.not_valid_before_utc - datetime.timedelta(days=1)
+    with pytest.raises(CertError, match="is the clock right"):
+        check_tls_files(files, config, now=earlier)
+    (certs / "monitor.key").chmod(0o644)
+    assert check_tls_files(files, config) == [
+        f"{certs}/monitor.key: a private key that others can read (mode 644); "
+        f"chmod 600 {certs}/monitor.key"
+    ]
+    (certs / "monitor.pem").write_bytes((certs / "tf_tree.pem").read_bytes())
+    nodes = odos_cli("nodes", "--secure", str(certs), "--as", "monitor", "-e", "tls/127.0.0.1:9")
+    assert nodes.returncode == 2
+    assert nodes.stderr.splitlines()[-1] == (
+        f"odos nodes: error: zenoh.config: {certs}/monitor.pem is the certificate of tf_tree, "
+        f"not of monitor"
+    )
+    (certs / "tf_tree.key").unlink()
+    service = subprocess.run(
+        [sys.executable, "-m", "services.tf_tree", "--secure", str(certs), "-e", "tls/127.0.0.1:9"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert service.returncode == 2, service.stderr
+    assert service.stderr.strip() == (
+        f"python -m services.tf_tree: error: zenoh.config: {certs}/tf_tree.json5: "
+        f"transport/link/tls/connect_private_key: no file {certs}/tf_tree.key"
+    )
+
+
+def test_the_robots_note_names_the_bridge_outputs_they_share_too():
+    """An outside tester's: with --robots and a bridge, r2's localisation could publish /odom
+    and /tf that r1's bridge forwards into r1's DDS, and the note named only the inputs."""
+    import msgspec
+
+    from odos.config import Settings
+    from odos.security import shared_ros_names
+
+    plain = Settings()
+    bridge = msgspec.structs.replace(
+        plain, ros2=msgspec.structs.replace(plain.ros2, format="bridge")
+    )
+    shared = shared_ros_names(["r1", "r2"], bridge)
+    assert {"/odom", "/tf", "/tf_static", "/joint_states", "/VelocityEncR", "/cmd_vel"} <= set(
+        shared
+    )
