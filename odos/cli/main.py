@@ -112,10 +112,6 @@ def main(argv=None) -> int:
     )
     try:
         return args.func(args)
-    except SystemExit as stop:
-        if stop.code == _SIGTERM_EXIT:  # said by the shell as 143, as a process killed by it
-            return _SIGTERM_EXIT
-        raise
     except USER_ERRORS as exc:
         print(f"odos {args.command}: error: {exc}", file=sys.stderr)
         return 2

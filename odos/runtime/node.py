@@ -292,7 +292,6 @@ class Node:
         self._refusal_names: dict[tuple[str, type], tuple[str, str]] = {}
         #: the refusal counters known, per robot served ("" for keys of no robot it serves)
         self._refusal_kinds: dict[str, set[str]] = {}
-        self._served: frozenset[str] = frozenset()
         self._busy_since: float | None = None
         self.endpoints: dict[str, dict[str, str]] = {
             "publishes": {},
@@ -314,12 +313,23 @@ class Node:
         self._checked_unique: set[str] = set()
         self._ros2_links: dict = {}
         self._ros2_ids = itertools.count(0)
-        self.namespaces = [settings.ns]  # announced with a liveliness token each
+        self.namespaces = [settings.ns]
         #: s; > 0: subscriptions made from now on are batched (see batched_subscriber)
         self.batch_period = 0.0
         self._batch: list[tuple[str, Callable, Callable, int]] = []
         self._batch_period = 0.0
         self._batch_thread: threading.Thread | None = None
+
+    @property
+    def namespaces(self) -> list[str]:
+        """The robots this node serves (a fleet's localisation.namespaces, set by its setup),
+        each announced with a liveliness token."""
+        return self._namespaces
+
+    @namespaces.setter
+    def namespaces(self, names: list[str]) -> None:
+        self._namespaces = list(names)
+        self._served = frozenset(names)  # the refusal path's lookup, kept with the list
 
     # --- entities ---------------------------------------------------------------------------
 
@@ -413,7 +423,7 @@ class Node:
     BATCH_QUEUE = 32
 
     #: s; how long close() waits for the batch thread and for a running handler to finish
-    BATCH_JOIN_S = 2.0
+    CLOSE_WAIT_S = 2.0
 
     #: Samples a batched copy off the critical path holds a key (encoder_bridge's of the robot's
     #: wheel topics): a full channel stops the session's receive task, and with it every other
@@ -620,8 +630,6 @@ class Node:
         ``rejected <key>: <kind>``, or ``... other reasons`` once MAX_REFUSAL_KINDS per robot
         served are known."""
         counter = f"rejected {key}: {kind}"
-        if len(self._served) != len(self.namespaces):  # set by the service's setup
-            self._served = frozenset(self.namespaces)
         ns = key.rsplit("/", 1)[0] if "/" in key else ""
         known = self._refusal_kinds.setdefault(ns if ns in self._served else "", set())
         if counter not in known:
@@ -698,7 +706,7 @@ class Node:
         if ns is not None and ns != settings.ns:
             settings = msgspec.structs.replace(settings, ns=ns)
         if ns is not None and len(self.namespaces) > 1:
-            others = set(self.namespaces) - {ns}
+            others = self._served - {ns}
             counters = {k: v for k, v in counters.items() if _counter_ns(k) not in others}
         return NodeInfo(
             instance=self.instance,
@@ -823,11 +831,11 @@ class Node:
         self.stop_event.set()
         batches = self._batch_thread
         if batches is not None and batches is not threading.current_thread():
-            batches.join(self.BATCH_JOIN_S)  # its last sample handled before anything goes
+            batches.join(self.CLOSE_WAIT_S)  # its last sample handled before anything goes
         # the handler running now (on a Zenoh thread) ends before its publishers go; any later
         # one sees the stop and returns. Released at once: an undeclare may wait for a callback
         # that waits for this lock. A handler stuck longer is left (the health file says it)
-        if self.lock.acquire(timeout=self.BATCH_JOIN_S):
+        if self.lock.acquire(timeout=self.CLOSE_WAIT_S):
             self.lock.release()
         for closer in reversed(self._closers):
             try:

@@ -265,11 +265,11 @@ def check_tls_files(
     for key, path in files.items():
         if not os.path.isfile(path):
             raise CertError(f"{config}: transport/link/tls/{key}: no file {path}")
-    loose = [files[k] for k in KEY_FILES if k in files and os.stat(files[k]).st_mode & 0o077]
+    modes = {files[k]: os.stat(files[k]).st_mode & 0o777 for k in KEY_FILES if k in files}
     warnings = [
-        f"{key}: a private key that others can read (mode {os.stat(key).st_mode & 0o777:o}); "
-        f"chmod 600 {key}"
-        for key in loose
+        f"{key}: a private key that others can read (mode {mode:o}); chmod 600 {key}"
+        for key, mode in modes.items()
+        if mode & 0o077
     ]
     cert = next((files[k] for k in CERTIFICATE_FILES if k in files), None)
     try:

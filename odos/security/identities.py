@@ -214,20 +214,7 @@ def shared_ros_names(robots: Sequence[str], settings=None) -> list[str]:
     from ..ros2 import ros2_topics
 
     p = (settings or Settings()).ros2
-    names = {
-        getattr(ros2_topics(p, r), t).name
-        for r in robots
-        for t in (
-            "right_wheel",
-            "left_wheel",
-            "imu",
-            "cmd_vel",
-            "odom",
-            "tf",
-            "tf_static",
-            "joint_states",
-        )  # fmt: skip
-    }
+    names = {topic.name for r in robots for topic in ros2_topics(p, r).all()}
     return sorted(n for n in names if not any(n.startswith(f"/{r}/") for r in robots))
 
 

@@ -461,9 +461,8 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             np.cos(half),
         ]
     )
-    with replacing(
-        path, through_links=True
-    ) as out:  # a stopped write leaves the old file as it was
+    # a stopped write leaves the old file as it was
+    with replacing(path, through_links=True) as out:
         np.savetxt(out, table, fmt=["%.9f"] + ["%.9g"] * 7, delimiter=" ")
 
 
