@@ -395,10 +395,11 @@ class WheelOdometry:
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {ref_name: reading}, increments)
         has_reference = getattr(self, ref_name) is not None
+        counted_for = self._counted_for(source, received)  # before the clock may resync
         # one stamp never resets: a run of them that agrees is a restarted source
         verdict = self.clock.observe(t, received, {ref_name: reading}, ordered=has_reference)
         if verdict.kind != OK:
-            return self._clock_verdict(t, verdict, {ref_name: reading}, increments)
+            return self._clock_verdict(t, verdict, {ref_name: reading}, increments, counted_for)
         if not has_reference:
             return self._reference(t, **{ref_name: reading})
         kind, reason = classify_interval(t - self.stamp, self.cfg)
@@ -408,7 +409,7 @@ class WheelOdometry:
         too_fast = self._too_fast(dr / (t - self.stamp), dl / (t - self.stamp))
         if too_fast:  # a counter reset, a glitch: never motion; a run of them is a new stream
             verdict = self.clock.candidate(t, received, too_fast, {ref_name: reading})
-            return self._clock_verdict(t, verdict, {ref_name: reading}, increments)
+            return self._clock_verdict(t, verdict, {ref_name: reading}, increments, counted_for)
         setattr(self, ref_name, reading)
         return self._integrate(t, dr, dl, kind, reason)
 
@@ -503,7 +504,25 @@ class WheelOdometry:
                 )
         return ""
 
-    def _clock_verdict(self, t: float, verdict: Verdict, reading: dict, increments=None) -> Update:
+    def _counted_for(self, source, received: float | None) -> float | None:
+        """s: how long the reference's own encoder instance has been counting since its
+        reference sample, by the receipt clock (a sample of that instance, live, with a
+        reference whose receipt time the stream's clock offset gives); else None. A stepped
+        clock does not restart a counter: a new instance id does."""
+        if (
+            received is None
+            or source is UNTRACKED
+            or source is None
+            or source != self.source
+            or self.stamp is None
+            or self.clock.offset is None
+        ):
+            return None
+        return received - (self.stamp - self.clock.offset)
+
+    def _clock_verdict(
+        self, t: float, verdict: Verdict, reading: dict, increments=None, counted_for=None
+    ) -> Update:
         """A sample the stream's clock did not take as time (off the receipt clock, a jump back,
         too fast for its reference): refused, unless it completes a run of resync_samples that
         agree with each other (a restarted source, a new clock, stamps bunched by a stalled
@@ -511,7 +530,9 @@ class WheelOdometry:
         (``increments`` of a reading from a reference) the known motion is kept too: from the
         old reference if that is a plausible motion over the time between (only when the
         stamps are comparable: not a run off the receipt clock), else from the first sample of
-        the run (a counter that restarted from 0)."""
+        the run (a counter that restarted from 0). ``counted_for`` (s, see _counted_for): the
+        reference's own instance counted on that long, so its readings are the motion since
+        the reference whatever its stamps say (a clock stepped during a Wi-Fi drop)."""
         if verdict.kind == REFUSED:
             return self._reject(verdict.reason)
         same_clock = verdict.cause != OFF_CLOCK
@@ -529,6 +550,7 @@ class WheelOdometry:
                 increments,
                 same_clock,
                 len_run=self.cfg.resync_samples,
+                counted_for=counted_for,
             )
         if start is not None:
             start_t, start_reading = start
@@ -550,12 +572,17 @@ class WheelOdometry:
         update = self._reference(t, reason=reason, **reading)
         return Update(update.status, update.reason, resync=True)
 
-    def _resync_start(self, ref_name, first_t, first_reading, t, increments, same_clock, len_run):
+    def _resync_start(
+        self, ref_name, first_t, first_reading, t, increments, same_clock, len_run, counted_for
+    ):
         """Where the known motion of a resync starts: the old reference when the readings ran
         on continuously from it (its jump to the run's first sample is no larger than the run's
         own steps, as when a stalled network bunches the stamps, or a plausible speed over the
         time between), else the run's first sample when the run itself is plausible (a counter
-        that restarted from 0), else nowhere (the last sample is only the reference)."""
+        that restarted from 0), else nowhere (the last sample is only the reference). When the
+        reference's own instance counted on for ``counted_for`` s and its readings are a
+        plausible motion over that time, they are the motion from the reference, over that
+        time (by the receipt clock: its stamps are not comparable, or the drop left a jump)."""
 
         def size(d):
             return max(abs(d[0]), abs(d[1]))
@@ -575,6 +602,10 @@ class WheelOdometry:
                 )
             ):
                 return self.stamp, old
+            if counted_for is not None and counted_for > 0 and not self._too_fast(
+                whole[0] / counted_for, whole[1] / counted_for
+            ):
+                return t - counted_for, old
             if continuous and run_dt > 0:
                 # the readings ran on from the old reference, whose stamp is not comparable
                 # (a clock stepped ahead, a run off the receipt clock): the distance needs no

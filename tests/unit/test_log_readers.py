@@ -192,11 +192,11 @@ def test_a_long_log_with_one_bad_line_is_named_without_reading_it_row_by_row(tmp
     the refused chunk row by row: the same line named, a fraction of the memory."""
     import tracemalloc
 
-    n = 400_000
+    n = 160_000  # 2.3 MB: three chunks of a megabyte, the comment in the second
     path = tmp_path / "long.csv"
     lines = ["t,wr,wl"] + [f"{k * 0.01:.2f},4.2,3.8" for k in range(n)]
     lines[n // 2] = "# a comment half way"
-    lines.append("4000.00,4.2,oops")
+    lines.append(f"{n * 0.01:.2f},4.2,oops")
     path.write_text("\n".join(lines) + "\n")
     tracemalloc.start()
     with pytest.raises(LogFormatError) as exc:

@@ -116,3 +116,39 @@ def test_a_counter_that_restarts_from_zero_is_no_motion_but_the_run_after_it_is(
     # the run of resync_samples: its first sample is the reference, the rest is motion
     expected = x_before + (40 - 20 - 1) * 10 * per_tick
     assert abs(odo.x - expected) < 1e-12, (odo.x, expected)
+
+
+def stepped_outage(step: float, source="bridge-a", drop=(4.0, 5.0), seconds=9.0):
+    """50 Hz ticks of one encoder instance at 0.2 m/s, sent live (received = the true time);
+    nothing arrives during ``drop`` (a Wi-Fi drop), after which the robot's clock is ``step``
+    s off (NTP stepped it). Returns the odometry and the true distance."""
+    cfg = LocalisationParameters(kr=1e-4, kl=1e-4)
+    odo = WheelOdometry(cfg, KIN)
+    per_m = KIN.ticks_per_revolution / (2 * math.pi * KIN.wheel_radius)
+    period, speed = 0.02, 0.2
+    t_true = 0.0
+    for k in range(round(seconds / period) + 1):
+        t_true = k * period
+        if drop[0] <= t_true < drop[1]:
+            continue
+        stamp = 1000.0 + t_true + (step if t_true >= drop[1] else 0.0)
+        ticks = round(speed * t_true * per_m)
+        odo.update_ticks(stamp, ticks, ticks, received=1000.0 + t_true, source=source)
+    return odo, speed * t_true
+
+
+def test_a_clock_step_during_an_outage_keeps_the_motion_its_instance_counted():
+    """The same encoder instance counted on through a 1 s drop, after which its clock is 1.5 s
+    off: its ticks are the distance, whatever the stamps say, and the covariance grows over the
+    outage as without the step (before: the 0.2 m driven in the drop was lost, the variance
+    that of a robot that never left)."""
+    control, truth = stepped_outage(0.0)
+    assert abs(control.x - truth) < 1e-3
+    for step in (-1.5, +1.5, 3600.0):
+        odo, truth = stepped_outage(step)
+        assert odo.counters["resynchronised"] >= 1, step
+        assert abs(odo.x - truth) < 1e-3, (step, odo.x, truth)
+        assert odo.cov[0, 0] >= 0.5 * control.cov[0, 0], (step, odo.cov[0, 0], control.cov[0, 0])
+    # samples that name no instance are not known to have counted on: the rule stays theirs
+    odo, truth = stepped_outage(-1.5, source=None)
+    assert truth - odo.x > 0.15
