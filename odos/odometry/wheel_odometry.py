@@ -602,8 +602,10 @@ class WheelOdometry:
                 )
             ):
                 return self.stamp, old
-            if counted_for is not None and counted_for > 0 and not self._too_fast(
-                whole[0] / counted_for, whole[1] / counted_for
+            if (
+                counted_for is not None
+                and counted_for > 0
+                and not self._too_fast(whole[0] / counted_for, whole[1] / counted_for)
             ):
                 return t - counted_for, old
             if continuous and run_dt > 0:
