@@ -440,7 +440,9 @@ def flags_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if getattr(args, "config", None):
             raise ConfigError("--secure and -c/--config: give one Zenoh configuration")
         flags["zenoh.config"] = os.path.join(args.secure, f"{args.identity}.json5")
-    if getattr(args, "ns", None):
+    if (
+        getattr(args, "ns", None) is not None
+    ):  # --ns "" (an unset $ROBOT) is refused, not the default
         flags["ns"] = args.ns
     for item in getattr(args, "param", []) or []:
         key, sep, value = item.partition("=")

@@ -167,6 +167,17 @@ class Settings(_Section):
         if self.encoder_bridge.source == "ros2" and self.ros2.format == "off":
             raise ValueError("encoder_bridge.source: 'ros2' needs ros2.format rmw_zenoh or bridge")
         check_bridge_keys(self.ros2, self.localisation.robots or [self.ns])
+        named: dict[str, str] = {}
+        for key in ("map_frame_id", "odom_frame_id", "base_frame_id"):
+            # one frame for two roles makes every odom or map->odom message a self-loop, which
+            # tf_tree, joint_states and ROS's tf2 refuse: refused here, before anything starts
+            frame = self.frame(getattr(self.frames, key))
+            if frame in named:
+                raise ValueError(
+                    f"frames.{key}: {frame!r} is frames.{named[frame]} too; the map, odom and "
+                    f"base frames are three frames (REP-105)"
+                )
+            named[frame] = key
         for key in ("map_frame_id", "odom_frame_id", "base_frame_id", "imu_frame_id"):
             frame = self.frame(getattr(self.frames, key))
             if len(frame) > MAX_NAME_LENGTH:  # every consumer (tf_tree, joint_states, ROS) refuses

@@ -101,5 +101,11 @@ class SimulationParameters(Section):
             le=1.0,
         ),
     ] = 0.0
-    initial_ticks_right: Annotated[int, described("tick counter at start (a restarted robot)")] = 0
-    initial_ticks_left: Annotated[int, described("tick counter at start")] = 0
+    # within 2^53: ticks beyond it are no longer exact as a float angle (and did not fit the
+    # bridge's info reply: a traceback, no answer to odos nodes)
+    initial_ticks_right: Annotated[
+        int, described("tick counter at start (a restarted robot)", ge=-(2**53), le=2**53)
+    ] = 0
+    initial_ticks_left: Annotated[
+        int, described("tick counter at start", ge=-(2**53), le=2**53)
+    ] = 0

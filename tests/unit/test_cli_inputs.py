@@ -426,3 +426,11 @@ def test_each_stopped_process_is_judged_on_its_own():
         "tf_tree was killed (code -9) as the stack stopped",
     ]
     assert errors == 1
+
+
+def test_an_empty_ns_is_refused_not_the_default(capsys):
+    """`--ns "$ROBOT"` with ROBOT unset moved the default robot (puzzlebot)."""
+    assert main(["set-pose", "1", "2", "0", "--ns", "", "-e", "tcp/127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("odos set-pose: error: ns: expected `str` matching regex"), err
+    assert "''" in err and len(err.splitlines()) == 1

@@ -53,6 +53,22 @@ def test_layers_flags_beat_environment_beat_file(tmp_path):
             "kinematics.ticks_per_revolution: expected `float`, got 'many'",
         ),
         ({}, {}, "not = toml = at all", "is not valid TOML"),
+        # an outside tester's: each started, and broke later (a traceback in the bridge's info
+        # reply; tf_tree refusing every odom as a self-loop)
+        (
+            {},
+            {"encoder_bridge.initial_ticks_right": "99999999999999999999"},
+            "",
+            "encoder_bridge.initial_ticks_right: expected `int` <= 9007199254740992",
+        ),
+        (
+            {},
+            {"frames.odom_frame_id": "base_footprint"},
+            "",
+            "frames.base_frame_id: 'base_footprint' is frames.odom_frame_id too",
+        ),
+        ({}, {"frames.map_frame_id": "odom"}, "", "frames.odom_frame_id: 'odom' is frames.map_"),
+        ({}, {"ns": ""}, "", "ns: expected `str` matching regex"),
     ],
 )
 def test_invalid_configuration_names_the_key(tmp_path, env, flags, file, message):
