@@ -46,6 +46,7 @@ from ..runtime import (
     port_in_use,
     process_health_path,
 )
+from ..runtime.session import check_endpoints
 from ..runtime.signals import stop_on_signals
 from ..tf import wrap_angle, yaw_of
 from .common import CliError, add_zenoh, client_session, load
@@ -168,6 +169,13 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+    for key, endpoints, listening in (  # every child would refuse them: refused before any starts
+        ("zenoh.listen (-l)", s.zenoh.listen, True),
+        ("router.listen", s.router.listen, True),
+        ("zenoh.connect (-e)", s.zenoh.connect, False),
+        ("router.connect", s.router.connect, False),
+    ):
+        check_endpoints(key, endpoints, listening)
     endpoint = s.zenoh.connect[0] if args.no_router else (s.zenoh.listen or s.router.listen)[0]
     if args.secure and not args.no_router and not s.zenoh.listen:
         endpoint = "tls/127.0.0.1:" + endpoint.rsplit(":", 1)[1]  # TLS only when secured

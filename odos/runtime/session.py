@@ -45,7 +45,7 @@ def zenoh_config(
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
     check_endpoints("zenoh.connect (-e)", connect)
-    check_endpoints("zenoh.listen (-l)", listen)
+    check_endpoints("zenoh.listen (-l)", listen, listening=True)
     try:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:
@@ -167,15 +167,35 @@ class SubscriberMatch:
             self._listener.undeclare()
 
 
-def check_endpoints(key: str, endpoints: list[str] | None) -> None:
+#: Protocols whose address is HOST:PORT.
+_HOST_PORT = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def check_endpoints(key: str, endpoints: list[str] | None, listening: bool = False) -> None:
     """Raises ConfigError naming ``key`` (the parameter the endpoints came from) and the first
-    endpoint that is not ``<protocol>/<address>``."""
+    endpoint that can never work: not ``<protocol>/<address>``, or a tcp/udp/tls/quic/ws one
+    without a host, without a port or with a port outside 1-65535 (0 too, when
+    ``listening``: any free port). Zenoh took tcp/127.0.0.1:99999 in a connect list and
+    retried it forever, a robot's router silently cut off from the unit."""
     for endpoint in endpoints or ():
         if not _ENDPOINT.match(endpoint):
             raise ConfigError(
                 f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
                 f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
             )
+        protocol, _, address = endpoint.partition("/")
+        if protocol not in _HOST_PORT:
+            continue
+        address = re.split(r"[?#]", address, maxsplit=1)[0]
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or host == "[]":
+            raise ConfigError(
+                f"{key}: {endpoint!r} has no {'host' if colon else 'port'}; write "
+                f"{protocol}/HOST:PORT, e.g. {protocol}/127.0.0.1:7447"
+            )
+        lowest = 0 if listening else 1
+        if not (port.isascii() and port.isdigit() and lowest <= int(port) <= 65535):
+            raise ConfigError(f"{key}: {endpoint!r}: {port!r} is not a port ({lowest}-65535)")
 
 
 def open_session(

@@ -216,3 +216,22 @@ def test_a_router_names_what_it_connects_to_never_the_services_default(tmp_path)
         ]
     assert lines[0].endswith("connect none)"), lines
     assert lines[1].endswith(f"connect {unit})"), lines
+
+
+@pytest.mark.zenoh
+@pytest.mark.timeout(60)
+def test_a_routers_own_e_joins_the_router_it_names_as_zenohds_does(tmp_path):
+    """`odos router -l X -e UNIT` ran cut off from UNIT (its -e was ignored, silently: an
+    outside tester's); it now joins it, as `zenohd -e` and router.connect do: a sample put
+    through the robot's router reaches a subscriber of the unit's."""
+    with service_group(tmp_path) as group:
+        unit = start_router(group)
+        robot = start_router(group, "-e", unit)
+        procs = [p for n, p in group.procs if n == "router"]
+        line = wait_for(lambda: [x for x in group.log(procs[1]).splitlines() if "router up" in x])
+        assert line[0].endswith(f"connect {unit})"), line
+        with client(unit) as at_unit, client(robot) as at_robot:
+            seen = Recorder(at_unit, "robot1/probe", decode=False)
+            pub = routed_publisher(at_robot, "robot1/probe")
+            wait_for(lambda: (pub.put(b"x"), seen.get("robot1/probe"))[1], what="the sample")
+            seen.close()

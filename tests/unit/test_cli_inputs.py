@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from odos.cli.main import build_parser, main
 
@@ -434,3 +435,63 @@ def test_an_empty_ns_is_refused_not_the_default(capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("odos set-pose: error: ns: expected `str` matching regex"), err
     assert "''" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "endpoint,said",
+    [
+        ("tcp/127.0.0.1:99999", "'tcp/127.0.0.1:99999': '99999' is not a port (1-65535)"),
+        (
+            "tcp/127.0.0.1",
+            "'tcp/127.0.0.1' has no port; write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
+        ),
+        ("tcp/localhost:18447x", "'tcp/localhost:18447x': '18447x' is not a port (1-65535)"),
+        ("tls/:7447", "'tls/:7447' has no host; write tls/HOST:PORT, e.g. tls/127.0.0.1:7447"),
+        ("tcp/127.0.0.1:0", "'tcp/127.0.0.1:0': '0' is not a port (1-65535)"),
+    ],
+)
+def test_an_endpoint_that_can_never_work_is_one_line_before_anything_starts(endpoint, said, capsys):
+    """Zenoh took them and retried forever: a service "waiting for the router", a tool
+    "cannot reach the Zenoh router ... start one", a robot's router cut off from the unit
+    (router.connect), each in a program that looked healthy (an outside tester's)."""
+    assert main(["nodes", "-e", endpoint]) == 2
+    assert capsys.readouterr().err.strip() == f"odos nodes: error: zenoh.connect (-e): {said}"
+    with pytest.raises(SystemExit) as stop:
+        main(["router", "-l", "tcp/127.0.0.1:7447", "--router.connect", endpoint])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip() == f"odos router: error: router.connect: {said}"
+    assert main(["up", "-p", f"router.connect={endpoint}", "--log-dir", "/nonexistent/x"]) == 2
+    assert capsys.readouterr().err.strip() == f"odos up: error: router.connect: {said}"
+
+
+def test_a_router_listening_on_port_0_is_a_free_port_but_never_joins_itself(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["router", "-l", "tcp/127.0.0.1:0", "--router.connect", "tcp/127.0.0.1:0"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip() == (
+        "odos router: error: router.connect: 'tcp/127.0.0.1:0': '0' is not a port (1-65535)"
+    )
+    port = free_port()
+    with pytest.raises(SystemExit) as stop:
+        main(["router", "-l", f"tcp/127.0.0.1:{port}", "-e", f"tcp/127.0.0.1:{port}"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip() == (
+        f"odos router: error: router.connect: 'tcp/127.0.0.1:{port}' is this router's own "
+        f"listen endpoint; it joins other routers (the unit's: tcp/ecu.local:7447)"
+    )
+
+
+def test_a_port_in_use_is_one_line_without_zenohs_source_paths(capsys):
+    import socket
+
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        with pytest.raises(SystemExit) as stop:
+            main(["router", "-l", f"tcp/127.0.0.1:{port}"])
+    assert stop.value.code == 1
+    assert capsys.readouterr().err.strip() == (
+        f"odos router: error: cannot listen on tcp/127.0.0.1:{port}: the port is in use "
+        f"(another router?); choose another with -l"
+    )
