@@ -17,6 +17,7 @@ from ..config import LoadedConfig, OdosError, add_config_arguments, config_from_
 from ..ros2 import qos_of_topic
 from ..runtime import open_session as _open
 from ..runtime import zenoh_reason
+from ..runtime.processes import tls_refusal_hint
 
 
 class CliError(OdosError):
@@ -91,8 +92,11 @@ def client_session(loaded: LoadedConfig) -> zenoh.Session:
     except OdosError:
         raise
     except Exception as exc:
+        where = ",".join(loaded.settings.zenoh.connect)
+        if hint := tls_refusal_hint(loaded.settings.zenoh.connect):
+            raise CliError(f"cannot join the Zenoh router at {where}: {hint}") from None
         raise CliError(
-            f"cannot reach the Zenoh router at {','.join(loaded.settings.zenoh.connect)}"
+            f"cannot reach the Zenoh router at {where}"
             f" ({zenoh_reason(exc)}); start one with `odos router` or pass -e "
             f"ENDPOINT"
         ) from None

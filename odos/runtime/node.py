@@ -299,7 +299,7 @@ class Node:
             "serves": {},
         }
         self.session = session or open_session(
-            settings.zenoh, timestamping=settings.ros2.format != "off"
+            settings.zenoh, timestamping=settings.ros2.format != "off", ns=settings.ns
         )
         #: this instance's identity: its Zenoh session id, unique across restarts and hosts
         #: (a pid is not: every container is pid 1); the last chunk of its liveliness and info

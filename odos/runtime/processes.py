@@ -129,6 +129,19 @@ def port_in_use(endpoint: str) -> bool:
         return False
 
 
+def tls_refusal_hint(endpoints: Iterable[str]) -> str:
+    """Why a session could not open, when a TLS endpoint accepts connections but Zenoh said
+    "Unable to connect": the TLS handshake failed; else ''. (A monitor.json5 of another
+    `odos certs` folder was told to start a router that was running.)"""
+    for endpoint in endpoints:
+        if endpoint.startswith("tls/") and port_in_use(endpoint):
+            return (
+                f"a router listens at {endpoint} but the TLS handshake failed: its certificate "
+                f"and this identity's are not of one CA (another `odos certs` folder?)"
+            )
+    return ""
+
+
 #: Where this process's odos, services and schemas come from (a checkout, or site-packages).
 CODE_ROOT = str(Path(__file__).resolve().parents[2])
 

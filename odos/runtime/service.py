@@ -16,6 +16,7 @@ from ..config import (
     config_from_args,
 )
 from .node import Node, served_namespaces
+from .processes import tls_refusal_hint
 from .session import zenoh_reason
 from .signals import stop_on_signals
 
@@ -92,7 +93,8 @@ def service_main(
                 where = ", ".join(z.connect) or f"the endpoints of {z.config}"
                 print(
                     f"{parser.prog}: waiting for the router at {where} "
-                    f"({reason}); trying again every {ROUTER_RETRY_S:g} s",
+                    f"({tls_refusal_hint(z.connect) or reason}); trying again every "
+                    f"{ROUTER_RETRY_S:g} s",
                     file=sys.stderr,
                     flush=True,
                 )

@@ -31,16 +31,18 @@ def zenoh_config(
     listen: list[str] | None = None,
     connect: list[str] | None = None,
     timestamping: bool = False,
+    ns: str | None = None,
 ) -> zenoh.Config:
     """A zenoh.Config from the parameters; ``mode``, ``listen``, ``connect`` override them.
     ``timestamping`` stamps every sample this session publishes (a Zenoh publication cache
-    without miss detection needs it, and a subscriber then knows the sender's time)."""
+    without miss detection needs it, and a subscriber then knows the sender's time). ``ns``:
+    the robot the session acts for (a robot's TLS identity must be that robot's)."""
     try:
         conf = zenoh.Config.from_file(p.config) if p.config else zenoh.Config()
     except Exception as exc:  # zenoh raises ZError with the parser's text
         raise ConfigError(f"zenoh.config: cannot load {p.config!r}: {exc}") from None
     if p.config:
-        _resolve_tls_files(conf, p.config)
+        _resolve_tls_files(conf, p.config, ns)
     mode = mode or p.mode
     listen = p.listen if listen is None else listen
     connect = p.connect if connect is None else connect
@@ -76,7 +78,7 @@ TLS_FILES = (
 )
 
 
-def _resolve_tls_files(conf: zenoh.Config, config: str) -> None:
+def _resolve_tls_files(conf: zenoh.Config, config: str, ns: str | None = None) -> None:
     """Relative TLS file names in a config file are taken relative to that file's folder (as
     `odos certs` writes them), so a certs folder works wherever it is mounted or copied; then
     the files are checked (odos.security.check_tls_files: a missing file, an expired or
@@ -95,7 +97,7 @@ def _resolve_tls_files(conf: zenoh.Config, config: str) -> None:
         from ..security import CertError, check_tls_files
 
         try:
-            warnings = check_tls_files(files, config)
+            warnings = check_tls_files(files, config, ns=ns)
         except CertError as exc:
             raise ConfigError(f"zenoh.config: {exc}") from None
         for warning in warnings:
@@ -204,11 +206,15 @@ def open_session(
     listen: list[str] | None = None,
     connect: list[str] | None = None,
     timestamping: bool = False,
+    ns: str | None = None,
 ) -> zenoh.Session:
-    """Open a session; the caller closes it (a Node does so on shutdown)."""
+    """Open a session; the caller closes it (a Node does so on shutdown). ``ns``: see
+    zenoh_config."""
     # read by Zenoh when it starts its runtimes, at the process's first session
     check_zenoh_runtime(os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME))
-    config = zenoh_config(p, mode=mode, listen=listen, connect=connect, timestamping=timestamping)
+    config = zenoh_config(
+        p, mode=mode, listen=listen, connect=connect, timestamping=timestamping, ns=ns
+    )
     try:
         return zenoh.open(config)
     except BaseException as exc:  # a Rust panic (pyo3's PanicException) is not an Exception:

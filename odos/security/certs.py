@@ -253,15 +253,24 @@ CERTIFICATE_FILES = ("connect_certificate", "listen_certificate")
 KEY_FILES = ("connect_private_key", "listen_private_key")
 
 
+#: Each certificate key of a Zenoh config, with the private key it must match.
+KEY_OF = {"connect_certificate": "connect_private_key", "listen_certificate": "listen_private_key"}
+
+
 def check_tls_files(
-    files: dict[str, str], config: str, now: datetime.datetime | None = None
+    files: dict[str, str],
+    config: str,
+    now: datetime.datetime | None = None,
+    ns: str | None = None,
 ) -> list[str]:
     """Checks, before Zenoh reads them, the TLS files a Zenoh ``config`` names (``files``:
     its transport/link/tls key -> the file): each exists; the certificate is valid now (not
-    expired, not yet valid: a clock that is off) and, for an identity ``odos certs`` made
-    (``<identity>.json5``), is that identity's. Raises CertError in one line naming the file
-    (Zenoh said "Unable to connect" for all of them, and a service retried forever). Returns
-    warnings: a private key that others can read."""
+    expired, not yet valid: a clock that is off), matches its private key and, for an identity
+    ``odos certs`` made (``<identity>.json5``), is that identity's, of robot ``ns`` when it is
+    a robot's (``--robots``), and signed by the config's CA. Raises CertError in one line
+    naming the file (Zenoh said "Unable to connect" for all of them, and a service retried
+    forever; another robot's identity connected, and the ACL hid everything from it).
+    Returns warnings: a private key that others can read."""
     for key, path in files.items():
         if not os.path.isfile(path):
             raise CertError(f"{config}: transport/link/tls/{key}: no file {path}")
@@ -271,7 +280,8 @@ def check_tls_files(
         for key, mode in modes.items()
         if mode & 0o077
     ]
-    cert = next((files[k] for k in CERTIFICATE_FILES if k in files), None)
+    cert_key = next((k for k in CERTIFICATE_FILES if k in files), None)
+    cert = files[cert_key] if cert_key else None
     try:
         from cryptography import x509
         from cryptography.x509.oid import NameOID
@@ -295,8 +305,53 @@ def check_tls_files(
             f"UTC, and this computer's clock says {now:%Y-%m-%d %H:%M} UTC: is the clock right?"
         )
     identity = Path(config).stem
-    names = parsed.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
-    holder = str(names[0].value) if names else ""
-    if identity in (*IDENTITIES, "router") and holder.rsplit("/", 1)[-1] != identity:
-        raise CertError(f"{cert} is the certificate of {holder or 'nobody'}, not of {identity}")
+    ours = identity in (*IDENTITIES, "router")  # else another's config: the rest is Zenoh's
+    if ours:
+        names = parsed.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+        holder = str(names[0].value) if names else ""
+        robot, _, holder_identity = holder.rpartition("/")
+        if holder_identity != identity:
+            raise CertError(f"{cert} is the certificate of {holder or 'nobody'}, not of {identity}")
+        if robot and ns is not None and robot != ns:
+            raise CertError(
+                f"{cert} is the certificate of {holder}, not of {ns}/{identity} (ns {ns}): "
+                f"another robot's identity, which the router's ACL lets see nothing of {ns}"
+            )
+    if (key_file := files.get(KEY_OF[cert_key])) is not None:
+        _check_key_pair(parsed, cert, key_file)
+    if ours and (ca_file := files.get("root_ca_certificate")) is not None:
+        _check_issued_by(parsed, cert, ca_file)
     return warnings
+
+
+def _check_key_pair(cert, cert_file: str, key_file: str) -> None:
+    """The certificate's public key is the private key's (a certificate copied beside another
+    identity's key failed every TLS handshake: "Unable to connect", retried forever)."""
+    from cryptography.hazmat.primitives import serialization
+
+    try:
+        key = serialization.load_pem_private_key(Path(key_file).read_bytes(), password=None)
+    except (ValueError, TypeError):
+        raise CertError(f"{key_file}: not an unencrypted PEM private key") from None
+    spki = serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo
+    if key.public_key().public_bytes(*spki) != cert.public_key().public_bytes(*spki):
+        raise CertError(f"{cert_file} does not match its private key {key_file}")
+
+
+def _check_issued_by(cert, cert_file: str, ca_file: str) -> None:
+    """odos's certificates are signed by the folder's CA directly: one of another `odos certs`
+    folder is refused by every peer (retried forever)."""
+    from cryptography import x509
+    from cryptography.exceptions import InvalidSignature
+
+    try:
+        ca = x509.load_pem_x509_certificate(Path(ca_file).read_bytes())
+    except ValueError:
+        raise CertError(f"{ca_file}: not a PEM certificate") from None
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature):
+        raise CertError(
+            f"{cert_file} is not signed by the CA {ca_file}: an identity of another "
+            f"`odos certs` folder?"
+        ) from None

@@ -54,7 +54,9 @@ def main(argv=None) -> int:
     loaded = load_or_exit(parser, argv)
     settings = loaded.settings
     try:
-        session = open_session(settings.zenoh, timestamping=settings.ros2.format != "off")
+        session = open_session(
+            settings.zenoh, timestamping=settings.ros2.format != "off", ns=settings.ns
+        )
     except Exception as exc:
         print(
             f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",

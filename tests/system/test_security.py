@@ -231,6 +231,25 @@ def test_strangers_are_refused(secured, tmp_path, how):
         session_as(other, "monitor", endpoint, root_ca_certificate=str(certs / "ca.pem"))
 
 
+def test_another_folders_identity_is_told_the_handshake_failed_not_to_start_a_router(
+    secured, tmp_path
+):
+    """A monitor.json5 of another `odos certs` folder (consistent in itself: no file check can
+    see it) said "cannot reach the Zenoh router ... start one with `odos router`" while the
+    router ran (an outside tester's): it now says that the router answered and the TLS
+    handshake failed."""
+    _, endpoint, _, _ = secured
+    other = tmp_path / "other"
+    make_certs(other)
+    nodes = odos_cli("nodes", "--secure", str(other), "-e", endpoint)
+    assert nodes.returncode == 2, nodes.stderr
+    assert nodes.stderr.strip() == (
+        f"odos nodes: error: cannot join the Zenoh router at {endpoint}: a router listens at "
+        f"{endpoint} but the TLS handshake failed: its certificate and this identity's are not "
+        f"of one CA (another `odos certs` folder?)"
+    )
+
+
 def test_odos_up_secure_runs_everything_over_tls(tmp_path):
     certs = tmp_path / "certs"
     made = odos_cli("certs", str(certs))

@@ -341,3 +341,59 @@ def test_the_robots_note_names_the_bridge_outputs_they_share_too():
     assert {"/odom", "/tf", "/tf_static", "/joint_states", "/VelocityEncR", "/cmd_vel"} <= set(
         shared
     )
+
+
+def test_another_robots_identity_a_certificate_beside_another_key_or_another_ca_is_one_line(
+    tmp_path,
+):
+    """An outside tester's: robot2's folder given to robot1's localisation connected and saw
+    nothing (the ACL hid robot1 from it; no odom, no error, and the one-instance check never
+    fired); a certificate copied beside another identity's key, or signed by another
+    folder's CA, was "waiting for the router" for good. Each is now one line naming the
+    files, before any session opens."""
+    from odos.security import CertError, check_tls_files
+
+    certs, other = tmp_path / "certs", tmp_path / "other"
+    make_certs(certs, robots=["robot1", "robot2"])
+    make_certs(other, robots=["robot1"])
+
+    def files(folder, robot, identity, cert=None):
+        return {
+            "root_ca_certificate": str(folder / "ca.pem"),
+            "connect_certificate": str(cert or folder / robot / f"{identity}.pem"),
+            "connect_private_key": str(folder / robot / f"{identity}.key"),
+        }
+
+    config = str(certs / "robot2" / "localisation.json5")
+    assert check_tls_files(files(certs, "robot2", "localisation"), config, ns="robot2") == []
+    with pytest.raises(CertError) as exc:
+        check_tls_files(files(certs, "robot2", "localisation"), config, ns="robot1")
+    assert str(exc.value) == (
+        f"{certs}/robot2/localisation.pem is the certificate of robot2/localisation, not of "
+        f"robot1/localisation (ns robot1): another robot's identity, which the router's ACL "
+        f"lets see nothing of robot1"
+    )
+    mixed = files(certs, "robot1", "localisation", cert=certs / "robot2" / "localisation.pem")
+    config = str(certs / "robot1" / "localisation.json5")
+    with pytest.raises(CertError) as exc:
+        check_tls_files(mixed, config)
+    assert str(exc.value) == (
+        f"{certs}/robot2/localisation.pem does not match its private key "
+        f"{certs}/robot1/localisation.key"
+    )
+    stranger = files(other, "robot1", "localisation")
+    stranger["root_ca_certificate"] = str(certs / "ca.pem")
+    with pytest.raises(CertError) as exc:
+        check_tls_files(stranger, config, ns="robot1")
+    assert str(exc.value) == (
+        f"{other}/robot1/localisation.pem is not signed by the CA {certs}/ca.pem: an "
+        f"identity of another `odos certs` folder?"
+    )
+    # through a service, before it opens a session: one line, exit 2
+    service = subprocess.run(
+        [sys.executable, "-m", "services.localisation", "--secure", str(certs / "robot2"),
+         "--ns", "robot1", "-e", "tls/127.0.0.1:9"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert service.returncode == 2, service.stderr
+    assert service.stderr.strip().endswith("lets see nothing of robot1"), service.stderr
