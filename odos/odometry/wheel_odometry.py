@@ -430,6 +430,14 @@ class WheelOdometry:
         too_fast = self._too_fast(speed_right, speed_left)
         if too_fast:
             return self._reject(too_fast)
+        if self._positions_run(t, source):
+            return self._reject(
+                "speeds alone in a stream of positions (ticks or angles): one reading a stream, "
+                "its reference's (localisation.input auto)"
+            )
+        # a stream that went on in speeds: a position reading after them starts afresh (from
+        # the old reference it would count the speeds' interval twice)
+        self._ref_ticks = self._ref_angles = None
         now = (float(speed_right), float(speed_left))
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {"_pending_speeds": now})
@@ -487,6 +495,17 @@ class WheelOdometry:
         return reason
 
     # --- internals --------------------------------------------------------------------------
+
+    def _positions_run(self, t: float, source) -> bool:
+        """Whether the stream runs on positions (ticks or angles) at ``t``: a reference of them
+        within max_gap, of this sample's instance (another's is the instance rule's). Speeds
+        mixed into it counted their interval twice: integrated, then again by the next
+        position reading from the old reference (+0.1 m in 5 s: an outside tester's)."""
+        if (self._ref_ticks is None and self._ref_angles is None) or self.stamp is None:
+            return False
+        if source is not UNTRACKED and source is not None and source != self.source:
+            return False
+        return abs(t - self.stamp) <= self.cfg.max_gap
 
     def _check(self, t, a, b) -> Update | None:
         for name, value in (("stamp", t), ("right", a), ("left", b)):

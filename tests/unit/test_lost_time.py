@@ -152,3 +152,30 @@ def test_a_clock_step_during_an_outage_keeps_the_motion_its_instance_counted():
     # samples that name no instance are not known to have counted on: the rule stays theirs
     odo, truth = stepped_outage(-1.5, source=None)
     assert truth - odo.x > 0.15
+
+
+def test_speeds_mixed_into_a_stream_of_ticks_are_refused_never_counted_twice():
+    """Speed-only samples (true ones, naming no instance) between the ticks of one instance:
+    each was integrated, then its interval again by the next tick sample from the old
+    reference (+0.1 m in 5 s, an outside tester's). A stream has one reading, its
+    reference's; one that goes on in speeds alone is taken once the ticks are gone."""
+    cfg = LocalisationParameters()
+    odo = WheelOdometry(cfg, KIN)
+    per_m = KIN.ticks_per_revolution / (2 * math.pi * KIN.wheel_radius)
+    speed = 0.2  # m/s: 4 rad/s on each wheel
+    wheel_rate = speed / KIN.wheel_radius
+    for k in range(250):  # 5 s of 50 Hz ticks, a speed sample between every fifth pair
+        t = 100.0 + 0.02 * k
+        ticks = round(speed * 0.02 * k * per_m)
+        odo.update_ticks(t, ticks, ticks, received=t, source="bridge-a")
+        if k % 5 == 2:
+            u = odo.update_speeds(t + 0.01, wheel_rate, wheel_rate, received=t + 0.01, source=None)
+            assert u.status is Status.REJECTED and "speeds alone" in u.reason, u
+    truth = speed * 0.02 * 249
+    assert abs(odo.x - truth) < 2 / per_m, (odo.x, truth)
+    assert odo.counters["rejected"] == 50
+    # the ticks stop; speeds alone go on: taken once the ticks are past max_gap
+    t0 = 100.0 + 0.02 * 249 + cfg.max_gap + 0.05
+    for k in range(50):
+        odo.update_speeds(t0 + 0.02 * k, wheel_rate, wheel_rate, received=t0 + 0.02 * k)
+    assert odo.x > truth + 0.9 * speed * 0.02 * 49
