@@ -110,7 +110,8 @@ def reason_kind(reason: str) -> str:
 
 
 _HEX = re.compile(
-    r"(?<![A-Za-z_\d])(?=[0-9a-fA-F]*\d)(?=[0-9a-fA-F]*[a-fA-F])[0-9a-fA-F]{4,}(?![\w])"
+    # never inside a number: '1.184e+05' was 'NX+N' (a counter named by nothing a user wrote)
+    r"(?<![A-Za-z_\d.])(?=[0-9a-fA-F]*\d)(?=[0-9a-fA-F]*[a-fA-F])[0-9a-fA-F]{4,}(?![\w.+-])"
 )
 _NUMBER = re.compile(r"(?<![A-Za-z_\d])[-+]?\d[\d.e+]*(?![\d-])")
 

@@ -339,3 +339,17 @@ def test_the_first_sample_after_lost_ones_whose_predecessor_came_late_is_taken(r
         u = o.update_ticks(t, 10 * k, 10 * k, received=t + 0.005 + (late_s if k == 50 else 0))
         refused += u.status is Status.REJECTED
     assert refused == 0 and o.counters["resynchronised"] == 0
+
+
+def test_a_refusal_kind_has_no_values_and_never_a_piece_of_a_number_as_bytes():
+    """Counters group refusals by kind; '1.184e+05' became 'NX+N' (its '184e' read as hex
+    bytes: an outside tester's)."""
+    from odos.runtime.node import reason_kind
+
+    assert reason_kind("implausible right wheel speed 1.184e+05 rad/s (max 30)") == (
+        "implausible right wheel speed N rad/s (max N)"
+    )
+    assert reason_kind("CDR header 517c5d90 is not little-endian") == (
+        "CDR header X is not little-endian"
+    )
+    assert reason_kind("gap of 0.7 s") == "gap of N s"
