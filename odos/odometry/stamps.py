@@ -163,12 +163,19 @@ class StreamClock:
                 f"{self.name} {t:.3f} s: a sample already taken, sent again", "re-sent"
             )
         offset = None if received is None else t - received
+        delayed = False
         if offset is not None:
             if self.offset is None:
                 self.offset = offset
             else:
                 deviation = offset - self.offset
-                if abs(deviation) > self.tolerance:
+                if deviation < -self.tolerance and self._in_sequence(t):
+                    # late, but the next of the stream's own samples: delayed on the way (a
+                    # stalled process or link delivering its queue), not another clock. Its
+                    # lateness teaches neither the offset nor the interval (a burst would).
+                    self.counters["delayed"] += 1
+                    delayed = True
+                elif abs(deviation) > self.tolerance:
                     return self.candidate(
                         t,
                         received,
@@ -177,7 +184,7 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                ahead = self._ahead(t, received, deviation)
+                ahead = 0.0 if delayed else self._ahead(t, received, deviation)
                 if ahead > 0.0:
                     return self.candidate(
                         t,
@@ -187,7 +194,8 @@ class StreamClock:
                         payload,
                         OFF_CLOCK,
                     )
-                self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # follow slow drift
+                if not delayed:
+                    self.offset += OFFSET_DRIFT_GAIN * (offset - self.offset)  # slow drift
         if ordered and self.last is not None:
             dt = t - self.last
             kind, reason = step_rule(dt, self.jump)
@@ -207,13 +215,24 @@ class StreamClock:
                     "jump ahead",
                 )
         if received is not None:  # a genuine sample: the stream's own intervals
-            self._observed(t, received)
+            if not delayed:
+                self._observed(t, received)
             self._taken[t] = payload
             order = self._taken_order
             order.append(t)
             if len(order) > TAKEN_SAMPLES:
                 self._taken.pop(order.popleft(), None)  # the oldest
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
+
+    def _in_sequence(self, t: float) -> bool:
+        """Whether ``t`` is the stream's next sample after its last (within three of its learnt
+        stamp steps, and max_gap): what a queue delivers after a stall."""
+        step = self.stamp_step
+        return (
+            self.last is not None
+            and step > 0.0
+            and 0.0 < t - self.last <= min(3.0 * step, self.max_gap)
+        )
 
     def _margin(self) -> float:
         return min(AHEAD_MARGIN_S, self.tolerance)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from odos.odometry import (
     DiffDriveKinematics,
@@ -179,3 +180,32 @@ def test_speeds_mixed_into_a_stream_of_ticks_are_refused_never_counted_twice():
     for k in range(50):
         odo.update_speeds(t0 + 0.02 * k, wheel_rate, wheel_rate, received=t0 + 0.02 * k)
     assert odo.x > truth + 0.9 * speed * 0.02 * 49
+
+
+def test_a_stalled_localisation_takes_its_queue_sample_by_sample():
+    """SIGSTOP of localisation for 3 s: its queue then delivers the samples it held, in order,
+    3 s late. They were refused as off the stream's clock (101 of them, an outside tester's)
+    and the stall bridged as one arc (0.006 -> 0.034 m at a corner); they are the stream's next
+    samples, delayed: each is integrated, so a turn keeps its shape."""
+    cfg = LocalisationParameters()
+    kin = DiffDriveKinematics(KIN)
+    rad_per_tick = 2 * math.pi / KIN.ticks_per_revolution
+
+    def run(stall: bool):
+        odo = WheelOdometry(cfg, KIN)
+        right = left = 0.0
+        for k in range(500):  # 10 s at 50 Hz: straight, then a quarter turn in the stall
+            t = 100.0 + 0.02 * k
+            w = 1.0 if 200 <= k < 350 else 0.0
+            dr, dl = kin.wheel_increment(0.2 * 0.02, w * 0.02)
+            right, left = right + dr / rad_per_tick, left + dl / rad_per_tick
+            received = t
+            if stall and 200 <= k < 350:  # held, then delivered at 7.0 s, 0.2 ms apart
+                received = 107.0 + (k - 200) * 0.0002
+            odo.update_ticks(t, round(right), round(left), received=received, source="a")
+        return odo
+
+    held, control = run(True), run(False)
+    assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
+    assert held.clock.counters["delayed"] >= 100
+    assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
