@@ -93,6 +93,10 @@ def classify_interval(dt: float, cfg: LocalisationParameters) -> tuple[str, str]
 STATUS_CODE = {Status.REFERENCE: 0, Status.INTEGRATED: 1, Status.GAP_SKIPPED: 2}
 
 
+#: A reading of 0 (a counter that restarted), per reference kind.
+_ZERO = {"_ref_ticks": (0, 0), "_ref_angles": (0.0, 0.0)}
+
+
 class WheelOdometry:
     """Pose (x, y, yaw) of base_frame in odom, its 3x3 covariance and the body twist."""
 
@@ -435,9 +439,6 @@ class WheelOdometry:
                 "speeds alone in a stream of positions (ticks or angles): one reading a stream, "
                 "its reference's (localisation.input auto)"
             )
-        # a stream that went on in speeds: a position reading after them starts afresh (from
-        # the old reference it would count the speeds' interval twice)
-        self._ref_ticks = self._ref_angles = None
         now = (float(speed_right), float(speed_left))
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {"_pending_speeds": now})
@@ -452,6 +453,7 @@ class WheelOdometry:
             return self._reject(reason)
         applied = now if self.cfg.speed_applies_to == "previous_interval" else self._pending_speeds
         self._pending_speeds = now
+        self._ref_ticks = self._ref_angles = None  # see _reference
         if kind == "gap":  # no guess across a gap: restart the integration at t
             self.counters["gaps"] += 1
             self.clock.accept(t)
@@ -624,6 +626,10 @@ class WheelOdometry:
             if (
                 counted_for is not None
                 and counted_for > 0
+                and not (ref_name == "_ref_angles" and self.cfg.wheel_angle_wrap)
+                # a counter that restarted with its clock (a device rebooted behind the same
+                # bridge) reads nearer 0 than the old reference: never motion
+                and size(increments(_ZERO[ref_name])) >= size(whole)
                 and not self._too_fast(whole[0] / counted_for, whole[1] / counted_for)
             ):
                 return t - counted_for, old
@@ -644,6 +650,11 @@ class WheelOdometry:
         """Take this sample as the reference: its stamp, and its reading (one of _ref_ticks,
         _ref_angles, _pending_speeds)."""
         self.clock.accept(t)
+        if "_pending_speeds" in reading:
+            # the stream goes on in speeds: a position reading after them starts afresh (from
+            # the old reference it would count the speeds' interval twice). Only a sample taken
+            # does this: a refused one (another instance's, a stray stamp) leaves them alone.
+            self._ref_ticks = self._ref_angles = None
         for name, value in reading.items():
             setattr(self, name, value)
         return Update(Status.REFERENCE, reason, reset=reset)

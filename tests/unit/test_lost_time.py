@@ -209,3 +209,35 @@ def test_a_stalled_localisation_takes_its_queue_sample_by_sample():
     assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
     assert held.clock.counters["delayed"] >= 100
     assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
+
+
+def test_refused_speeds_never_touch_the_tick_reference_and_a_rebooted_counter_is_no_motion():
+    """A reviewer's, against the two rules above: speeds of another instance (all refused by
+    the instance rule) or stamped off the clock froze the odom of the genuine tick stream
+    (x 0.0 after 1 m driven: each wiped its tick reference); and a device rebooted behind the
+    same bridge (its counter and its clock restarted from 0 after a 5 s drop) was counted as
+    0.48 m driven backwards."""
+    cfg = LocalisationParameters()
+    per_m = KIN.ticks_per_revolution / (2 * math.pi * KIN.wheel_radius)
+    rate = 0.2 / KIN.wheel_radius
+    for every, stamp_of in ((1, lambda t: t + 0.01), (10, lambda t: t - 104.87)):
+        odo = WheelOdometry(cfg, KIN)
+        for k in range(250):
+            t = 100.0 + 0.02 * k
+            ticks = round(0.2 * 0.02 * k * per_m)
+            odo.update_ticks(t, ticks, ticks, received=t, source="a")
+            if k % every == 0:
+                other = "b" if every == 1 else "a"
+                odo.update_speeds(stamp_of(t), rate, rate, received=t + 0.01, source=other)
+        assert abs(odo.x - 0.2 * 0.02 * 249) < 2 / per_m, (every, odo.x)
+    odo = WheelOdometry(cfg, KIN)
+    for k in range(150):  # 3 s: 0.6 m
+        t = 100.0 + 0.02 * k
+        ticks = round(0.2 * 0.02 * k * per_m)
+        odo.update_ticks(t, ticks, ticks, received=t, source="a")
+    before = odo.x
+    for k in range(100):  # after a 5 s drop: the counter and its clock from 0 again
+        t = 0.02 * k
+        ticks = round(0.2 * t * per_m)
+        odo.update_ticks(t, ticks, ticks, received=108.0 + t, source="a")
+    assert before <= odo.x <= before + 0.2 * 0.02 * 99 + 2 / per_m, (before, odo.x)
