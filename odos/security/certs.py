@@ -339,19 +339,27 @@ def _check_key_pair(cert, cert_file: str, key_file: str) -> None:
 
 
 def _check_issued_by(cert, cert_file: str, ca_file: str) -> None:
-    """odos's certificates are signed by the folder's CA directly: one of another `odos certs`
-    folder is refused by every peer (retried forever)."""
+    """The certificate is signed by one of the CAs of ``ca_file`` (a bundle, while a CA is
+    rotated) or by an intermediate its own file carries after it (a user's PKI: Zenoh checks
+    that chain); one of another `odos certs` folder is refused by every peer (retried
+    forever)."""
     from cryptography import x509
     from cryptography.exceptions import InvalidSignature
 
     try:
-        ca = x509.load_pem_x509_certificate(Path(ca_file).read_bytes())
+        cas = x509.load_pem_x509_certificates(Path(ca_file).read_bytes())
+        chain = x509.load_pem_x509_certificates(Path(cert_file).read_bytes())[1:]
     except ValueError:
         raise CertError(f"{ca_file}: not a PEM certificate") from None
-    try:
-        cert.verify_directly_issued_by(ca)
-    except (ValueError, TypeError, InvalidSignature):
-        raise CertError(
-            f"{cert_file} is not signed by the CA {ca_file}: an identity of another "
-            f"`odos certs` folder?"
-        ) from None
+    if any(c.subject == cert.issuer for c in chain):
+        return  # issued by an intermediate of the chain: Zenoh's to verify
+    for ca in cas:
+        try:
+            cert.verify_directly_issued_by(ca)
+            return
+        except (ValueError, TypeError, InvalidSignature):
+            continue
+    raise CertError(
+        f"{cert_file} is not signed by the CA {ca_file}: an identity of another "
+        f"`odos certs` folder?"
+    )

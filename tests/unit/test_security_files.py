@@ -397,3 +397,45 @@ def test_another_robots_identity_a_certificate_beside_another_key_or_another_ca_
     )  # fmt: skip
     assert service.returncode == 2, service.stderr
     assert service.stderr.strip().endswith("lets see nothing of robot1"), service.stderr
+
+
+def test_a_ca_bundle_and_a_users_intermediate_chain_pass_the_ca_check(tmp_path):
+    """A reviewer's: the CA check read only the first certificate of root_ca_certificate (a
+    bundle of the old and the new CA while one is rotated was refused) and refused a leaf of a
+    user's intermediate CA carried in the certificate file (Zenoh accepts both)."""
+    from cryptography.hazmat.primitives import serialization
+
+    from odos.security import CertError, check_tls_files
+    from odos.security.certs import _sign
+
+    old, new = tmp_path / "old", tmp_path / "new"
+    make_certs(old)
+    make_certs(new)
+    bundle = tmp_path / "bundle.pem"
+    bundle.write_bytes((old / "ca.pem").read_bytes() + (new / "ca.pem").read_bytes())
+    for folder in (old, new):
+        files = {
+            "root_ca_certificate": str(bundle),
+            "connect_certificate": str(folder / "monitor.pem"),
+            "connect_private_key": str(folder / "monitor.key"),
+        }
+        assert check_tls_files(files, str(folder / "monitor.json5")) == []
+    pem = serialization.Encoding.PEM
+    root, root_key = _sign("root", None, None, ca=True)
+    middle, middle_key = _sign("intermediate", root, root_key, ca=True)
+    leaf, leaf_key = _sign("localisation", middle, middle_key)
+    (tmp_path / "root.pem").write_bytes(root.public_bytes(pem))
+    (tmp_path / "chain.pem").write_bytes(leaf.public_bytes(pem) + middle.public_bytes(pem))
+    (tmp_path / "leaf.key").write_bytes(
+        leaf_key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+    (tmp_path / "leaf.key").chmod(0o600)
+    files = {
+        "root_ca_certificate": str(tmp_path / "root.pem"),
+        "connect_certificate": str(tmp_path / "chain.pem"),
+        "connect_private_key": str(tmp_path / "leaf.key"),
+    }
+    assert check_tls_files(files, str(tmp_path / "localisation.json5")) == []
+    (tmp_path / "chain.pem").write_bytes(leaf.public_bytes(pem))  # without its intermediate
+    with pytest.raises(CertError, match="is not signed by the CA"):
+        check_tls_files(files, str(tmp_path / "localisation.json5"))
