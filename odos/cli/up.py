@@ -169,9 +169,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-    for key, endpoints, listening in (  # every child would refuse them: refused before any starts
-        ("zenoh.listen (-l)", s.zenoh.listen, True),
-        ("router.listen", s.router.listen, True),
+    # every child would refuse them: refused before any starts. The router's port is the one
+    # its children connect to: never 0 (any free port) here
+    for key, endpoints, listening in (
+        ("zenoh.listen (-l)", s.zenoh.listen, False),
+        ("router.listen", s.router.listen, False),
         ("zenoh.connect (-e)", s.zenoh.connect, False),
         ("router.connect", s.router.connect, False),
     ):

@@ -16,7 +16,7 @@ from ..config import ConfigError
 from .node import Node
 from .processes import exposure_warning, standby_until_told
 from .service import load_or_exit, service_parser
-from .session import check_endpoints, open_session, zenoh_config, zenoh_reason
+from .session import check_endpoints, open_session, same_endpoint, zenoh_config, zenoh_reason
 
 
 def _config_listen(s) -> list[str]:
@@ -61,7 +61,7 @@ def main(argv=None, prog: str = "") -> int:
         check_endpoints(
             "zenoh.listen (-l)" if s.zenoh.listen else "router.listen", listen, listening=True
         )
-        if itself := [e for e in s.router.connect if e in listen]:
+        if itself := [e for e in s.router.connect if any(same_endpoint(e, x) for x in listen)]:
             raise ConfigError(
                 f"router.connect: {itself[0]!r} is this router's own listen endpoint; it joins "
                 f"other routers (the unit's: tcp/ecu.local:7447)"

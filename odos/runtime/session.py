@@ -189,7 +189,19 @@ def check_endpoints(key: str, endpoints: list[str] | None, listening: bool = Fal
         if protocol not in _HOST_PORT:
             continue
         address = re.split(r"[?#]", address, maxsplit=1)[0]
+        if "," in address:
+            raise ConfigError(
+                f"{key}: {endpoint!r} is several endpoints in one; give each on its own "
+                f"(-e A -e B, or a list)"
+            )
         host, colon, port = address.rpartition(":")
+        if ":" in host and not (host.startswith("[") and host.endswith("]")):
+            raise ConfigError(
+                f"{key}: {endpoint!r}: a host has one port"
+                if "." in host
+                else f"{key}: {endpoint!r}: an IPv6 address goes in brackets "
+                f"({protocol}/[{host}]:{port})"
+            )
         if not colon or not host or host == "[]":
             raise ConfigError(
                 f"{key}: {endpoint!r} has no {'host' if colon else 'port'}; write "
@@ -221,6 +233,22 @@ def open_session(
         if type(exc).__name__ != "PanicException":  # made one, the callers' one line says it
             raise
         raise RuntimeError(f"Zenoh failed: {zenoh_reason(exc)[:300]}") from None
+
+
+#: Host names of this machine's own loopback and wildcard addresses: a router listening on one
+#: of them and joining the same port on another joins itself.
+_LOCAL_HOSTS = {"localhost", "127.0.0.1", "[::1]", "0.0.0.0", "[::]"}
+
+
+def same_endpoint(a: str, b: str) -> bool:
+    """Whether two endpoints reach the same listener of this machine: equal, or one port on
+    two of its loopback or wildcard names (tcp/localhost:7447 and tcp/127.0.0.1:7447)."""
+    if a == b:
+        return True
+    (pa, _, ra), (pb, _, rb) = a.partition("/"), b.partition("/")
+    ha, _, porta = re.split(r"[?#]", ra, maxsplit=1)[0].rpartition(":")
+    hb, _, portb = re.split(r"[?#]", rb, maxsplit=1)[0].rpartition(":")
+    return pa == pb and porta == portb and {ha, hb} <= _LOCAL_HOSTS
 
 
 def zenoh_reason(exc: Exception) -> str:

@@ -448,6 +448,14 @@ def test_an_empty_ns_is_refused_not_the_default(capsys):
         ("tcp/localhost:18447x", "'tcp/localhost:18447x': '18447x' is not a port (1-65535)"),
         ("tls/:7447", "'tls/:7447' has no host; write tls/HOST:PORT, e.g. tls/127.0.0.1:7447"),
         ("tcp/127.0.0.1:0", "'tcp/127.0.0.1:0': '0' is not a port (1-65535)"),
+        # a reviewer's: still taken after the first fix
+        (
+            "tcp/127.0.0.1:7447,tcp/127.0.0.1:7448",
+            "'tcp/127.0.0.1:7447,tcp/127.0.0.1:7448' is several endpoints in one; give each "
+            "on its own (-e A -e B, or a list)",
+        ),
+        ("tcp/::1:7447", "'tcp/::1:7447': an IPv6 address goes in brackets (tcp/[::1]:7447)"),
+        ("tcp/127.0.0.1:7447:7447", "'tcp/127.0.0.1:7447:7447': a host has one port"),
     ],
 )
 def test_an_endpoint_that_can_never_work_is_one_line_before_anything_starts(endpoint, said, capsys):
@@ -456,6 +464,8 @@ def test_an_endpoint_that_can_never_work_is_one_line_before_anything_starts(endp
     (router.connect), each in a program that looked healthy (an outside tester's)."""
     assert main(["nodes", "-e", endpoint]) == 2
     assert capsys.readouterr().err.strip() == f"odos nodes: error: zenoh.connect (-e): {said}"
+    if "," in endpoint:
+        return  # a --router.connect or -p value is a comma-separated list: two good endpoints
     with pytest.raises(SystemExit) as stop:
         main(["router", "-l", "tcp/127.0.0.1:7447", "--router.connect", endpoint])
     assert stop.value.code == 2
@@ -472,12 +482,17 @@ def test_a_router_listening_on_port_0_is_a_free_port_but_never_joins_itself(caps
         "odos router: error: router.connect: 'tcp/127.0.0.1:0': '0' is not a port (1-65535)"
     )
     port = free_port()
-    with pytest.raises(SystemExit) as stop:
-        main(["router", "-l", f"tcp/127.0.0.1:{port}", "-e", f"tcp/127.0.0.1:{port}"])
-    assert stop.value.code == 2
+    for own in (f"tcp/127.0.0.1:{port}", f"tcp/localhost:{port}"):  # one listener, two names
+        with pytest.raises(SystemExit) as stop:
+            main(["router", "-l", f"tcp/127.0.0.1:{port}", "-e", own])
+        assert stop.value.code == 2
+        assert capsys.readouterr().err.strip() == (
+            f"odos router: error: router.connect: '{own}' is this router's own "
+            f"listen endpoint; it joins other routers (the unit's: tcp/ecu.local:7447)"
+        )
+    assert main(["up", "-l", "tcp/127.0.0.1:0", "--log-dir", "/nonexistent/x"]) == 2
     assert capsys.readouterr().err.strip() == (
-        f"odos router: error: router.connect: 'tcp/127.0.0.1:{port}' is this router's own "
-        f"listen endpoint; it joins other routers (the unit's: tcp/ecu.local:7447)"
+        "odos up: error: zenoh.listen (-l): 'tcp/127.0.0.1:0': '0' is not a port (1-65535)"
     )
 
 
