@@ -276,6 +276,11 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             ),
             keep_trying=("router",),  # every service needs it: as long as it can be started
+            on_spare_renewed=lambda name: print(
+                f"odos up: the {name}'s warm spare ended; a new one waits",
+                file=sys.stderr,
+                flush=True,
+            ),
         )
         waiting = ros2_waiting_text(s) if s.encoder_source == "ros2" else ""
         code = _show_pose(session, Keys(s.ns), respawner, stop, args.duration, waiting)

@@ -286,6 +286,22 @@ class ServiceGroup:
             self.spares[proc.pid] = spare
         return spare
 
+    def renew_spares(self) -> list[str]:
+        """Start a new warm spare for each one that died waiting (killed from outside, the OOM
+        killer): without it the next death of its process was a cold start. Returns the names
+        of the processes whose spare was renewed."""
+        renewed = []
+        for pid, spare in list(self.spares.items()):
+            if spare.poll() is None:
+                continue
+            proc = next((p for _, p in self.procs if p.pid == pid), None)
+            if proc is None or proc.poll() is not None:
+                continue  # its process died too: respawn promotes nothing and starts a spare
+            terminate([spare])
+            self.keep_spare(proc)
+            renewed.append(self._specs[pid][0])
+        return renewed
+
     def child(self, proc: subprocess.Popen) -> str:
         """Which child ``proc`` is (the same for every respawn of it): its own health file and
         its own death count in Respawner."""
@@ -438,8 +454,10 @@ class Respawner:
         on_hung=None,
         keep_trying: Iterable[str] = (),
         keep_trying_delay_s: float = 0.5,
+        on_spare_renewed=None,
     ):
         self.group = group
+        self.on_spare_renewed = on_spare_renewed
         self.max_restarts, self.window_s, self.max_delay_s = max_restarts, window_s, max_delay_s
         self.deaths: dict[str, list[float]] = {}
         self.due: dict[int, float] = {}  # pid of a dead process -> when to start it again
@@ -459,6 +477,9 @@ class Respawner:
 
     def check(self) -> None:
         now = time.monotonic()
+        for name in self.group.renew_spares():
+            if self.on_spare_renewed is not None:
+                self.on_spare_renewed(name)
         for name, proc in list(self.group.procs):
             code = proc.poll()
             born = self._born.setdefault(proc.pid, now)

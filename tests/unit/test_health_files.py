@@ -125,6 +125,26 @@ def test_a_warm_spare_takes_over_and_a_new_spare_waits_beside_it(tmp_path):
     assert waiting.poll() is not None  # the group's stop ends the spare too
 
 
+def test_a_killed_warm_spare_is_replaced_before_its_process_needs_it(tmp_path):
+    """A spare killed while it waited (kill -9, the OOM killer) was never replaced, so the
+    router's next death was a cold start (an outside tester's): each check now starts a new
+    spare for one that died, and says so."""
+    renewed = []
+    with ServiceGroup(tmp_path, cwd=ROOT) as group:
+        first = group.start("router", ["-c", "import time; time.sleep(600)"])
+        spare = group.keep_spare(first)
+        respawner = Respawner(group, on_spare_renewed=renewed.append)
+        respawner.check()
+        assert group.spares[first.pid] is spare and not renewed
+        spare.kill()
+        spare.wait(10)
+        respawner.check()
+        assert renewed == ["router"]
+        new_spare = group.spares[first.pid]
+        assert new_spare is not spare and new_spare.poll() is None
+        assert first.poll() is None  # the process itself untouched
+
+
 @pytest.mark.parametrize("stop", ["kill", "terminate"])
 def test_stops_from_outside_never_count_towards_giving_up(tmp_path, stop):
     """Seven stops of one service within a minute from outside (SIGKILL: an operator, the OOM
