@@ -132,6 +132,8 @@ class StreamClock:
         #: (stamp, receipt time) of the last live sample the clock judged on time (its caller
         #: may still refuse it for its own reasons: min_dt, a plausible speed)
         self._last_observed: tuple[float, float] | None = None
+        #: receipt time of the last live sample the clock judged on time or delayed
+        self._last_received: float | None = None
         #: the last TAKEN_SAMPLES live samples the clock judged on time, stamp -> payload
         self._taken: dict[float, Any] = {}
         self._taken_order: deque[float] = deque()
@@ -169,10 +171,10 @@ class StreamClock:
                 self.offset = offset
             else:
                 deviation = offset - self.offset
-                if deviation < -self.tolerance and self._in_sequence(t):
-                    # late, but the next of the stream's own samples: delayed on the way (a
-                    # stalled process or link delivering its queue), not another clock. Its
-                    # lateness teaches neither the offset nor the interval (a burst would).
+                if deviation < -self.tolerance and self._queued(t, received, -deviation):
+                    # late, but the next of the stream's own samples, out of a queue: delayed
+                    # on the way (a stalled process or link delivering it), not another clock.
+                    # Its lateness teaches neither the offset nor the interval (a burst would).
                     self.counters["delayed"] += 1
                     delayed = True
                 elif abs(deviation) > self.tolerance:
@@ -215,6 +217,7 @@ class StreamClock:
                     "jump ahead",
                 )
         if received is not None:  # a genuine sample: the stream's own intervals
+            self._last_received = received
             if not delayed:
                 self._observed(t, received)
             self._taken[t] = payload
@@ -224,15 +227,21 @@ class StreamClock:
                 self._taken.pop(order.popleft(), None)  # the oldest
         return _OK  # the usual sample: no Verdict built (a frozen one costs ~3 us)
 
-    def _in_sequence(self, t: float) -> bool:
-        """Whether ``t`` is the stream's next sample after its last (within three of its learnt
-        stamp steps, and max_gap): what a queue delivers after a stall."""
-        step = self.stamp_step
-        return (
-            self.last is not None
-            and step > 0.0
-            and 0.0 < t - self.last <= min(3.0 * step, self.max_gap)
-        )
+    def _queued(self, t: float, received: float, lateness: float) -> bool:
+        """Whether a sample ``lateness`` s late is the stream's next one (within three of its
+        learnt stamp steps of the last, and max_gap) out of a queue: the first after a pause
+        of the receipt clock that covers its lateness (the stall), or one of a burst (it came
+        within half a step of the one before). A stream late at its own rate (a host clock
+        stepped, a link that stays slow) is none: its run of samples resynchronises the clock,
+        as before; treated as delayed for good, its offset froze, and the first loss after
+        it was a resync that dropped the loss's motion (a reviewer's)."""
+        step, last, before = self.stamp_step, self.last, self._last_received
+        if last is None or before is None or step <= 0.0:
+            return False
+        if not 0.0 < t - last <= min(3.0 * step, self.max_gap):
+            return False
+        pause = received - before
+        return pause >= lateness - self.tolerance or pause < 0.5 * step
 
     def _margin(self) -> float:
         return min(AHEAD_MARGIN_S, self.tolerance)
@@ -314,6 +323,7 @@ class StreamClock:
         if offset is not None:
             self.offset = offset
             self._last_observed = (t, received)
+            self._last_received = received
             if run_step > 0.0:
                 self.stamp_step = run_step
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)

@@ -241,3 +241,34 @@ def test_refused_speeds_never_touch_the_tick_reference_and_a_rebooted_counter_is
         ticks = round(0.2 * t * per_m)
         odo.update_ticks(t, ticks, ticks, received=108.0 + t, source="a")
     assert before <= odo.x <= before + 0.2 * 0.02 * 99 + 2 / per_m, (before, odo.x)
+
+
+def test_a_stream_late_at_its_own_rate_resynchronises_and_a_later_drop_keeps_its_motion():
+    """A reviewer's, against the rule above: a receipt clock stepped 5 s ahead for good (the
+    host's clock stepped, or a link that stays slow) left the stream "delayed" for good, its
+    offset frozen, and the first drop after it was a resync that dropped the drop's motion
+    (0.58 m and 58 degrees after 2 s, the covariance as if nothing was lost). Lateness at the
+    stream's own rate is no queue: the stream resynchronises once, and the drop is a gap."""
+    cfg = LocalisationParameters()
+    kin = DiffDriveKinematics(KIN)
+    rad_per_tick = 2 * math.pi / KIN.ticks_per_revolution
+
+    def run(receipt_step: float):
+        odo = WheelOdometry(cfg, KIN)
+        right = left = 0.0
+        for k in range(4000):  # 40 s at 100 Hz on a circle; a 2 s drop at 130 s
+            t = 100.0 + 0.01 * k
+            dr, dl = kin.wheel_increment(0.3 * 0.01, 0.5 * 0.01)
+            right, left = right + dr / rad_per_tick, left + dl / rad_per_tick
+            if 130.0 <= t < 132.0:
+                continue
+            received = t + 0.002 + (receipt_step if t >= 110.0 else 0.0)
+            odo.update_ticks(t, round(right), round(left), received=received)
+        return odo
+
+    late, control = run(5.0), run(0.0)
+    assert late.counters["resynchronised"] == 1 and late.counters["gaps"] == 1
+    assert (late.x, late.y, late.theta) == pytest.approx(
+        (control.x, control.y, control.theta), abs=1e-4
+    )
+    assert late.cov[0, 0] == pytest.approx(control.cov[0, 0], rel=0.05)
