@@ -182,27 +182,37 @@ def test_speeds_mixed_into_a_stream_of_ticks_are_refused_never_counted_twice():
     assert odo.x > truth + 0.9 * speed * 0.02 * 49
 
 
+def ticks_along(n: int, period: float, v, w):
+    """(k, stamp, ticks right, ticks left) of n samples from 100 s, every ``period`` s, driving
+    v(k) m/s and w(k) rad/s."""
+    kin = DiffDriveKinematics(KIN)
+    rad_per_tick = 2 * math.pi / KIN.ticks_per_revolution
+    right = left = 0.0
+    for k in range(n):
+        dr, dl = kin.wheel_increment(v(k) * period, w(k) * period)
+        right, left = right + dr / rad_per_tick, left + dl / rad_per_tick
+        yield k, 100.0 + period * k, round(right), round(left)
+
+
+def turn_in_stall(k: int) -> float:
+    return 1.0 if 200 <= k < 350 else 0.0
+
+
 def test_a_stalled_localisation_takes_its_queue_sample_by_sample():
     """SIGSTOP of localisation for 3 s: its queue then delivers the samples it held, in order,
     3 s late. They were refused as off the stream's clock (101 of them, an outside tester's)
     and the stall bridged as one arc (0.006 -> 0.034 m at a corner); they are the stream's next
     samples, delayed: each is integrated, so a turn keeps its shape."""
     cfg = LocalisationParameters()
-    kin = DiffDriveKinematics(KIN)
-    rad_per_tick = 2 * math.pi / KIN.ticks_per_revolution
 
     def run(stall: bool):
         odo = WheelOdometry(cfg, KIN)
-        right = left = 0.0
-        for k in range(500):  # 10 s at 50 Hz: straight, then a quarter turn in the stall
-            t = 100.0 + 0.02 * k
-            w = 1.0 if 200 <= k < 350 else 0.0
-            dr, dl = kin.wheel_increment(0.2 * 0.02, w * 0.02)
-            right, left = right + dr / rad_per_tick, left + dl / rad_per_tick
+        # 10 s at 50 Hz: straight, then a quarter turn in the stall
+        for k, t, right, left in ticks_along(500, 0.02, lambda k: 0.2, turn_in_stall):
             received = t
             if stall and 200 <= k < 350:  # held, then delivered at 7.0 s, 0.2 ms apart
                 received = 107.0 + (k - 200) * 0.0002
-            odo.update_ticks(t, round(right), round(left), received=received, source="a")
+            odo.update_ticks(t, right, left, received=received, source="a")
         return odo
 
     held, control = run(True), run(False)
@@ -250,20 +260,15 @@ def test_a_stream_late_at_its_own_rate_resynchronises_and_a_later_drop_keeps_its
     (0.58 m and 58 degrees after 2 s, the covariance as if nothing was lost). Lateness at the
     stream's own rate is no queue: the stream resynchronises once, and the drop is a gap."""
     cfg = LocalisationParameters()
-    kin = DiffDriveKinematics(KIN)
-    rad_per_tick = 2 * math.pi / KIN.ticks_per_revolution
 
     def run(receipt_step: float):
         odo = WheelOdometry(cfg, KIN)
-        right = left = 0.0
-        for k in range(4000):  # 40 s at 100 Hz on a circle; a 2 s drop at 130 s
-            t = 100.0 + 0.01 * k
-            dr, dl = kin.wheel_increment(0.3 * 0.01, 0.5 * 0.01)
-            right, left = right + dr / rad_per_tick, left + dl / rad_per_tick
+        # 40 s at 100 Hz on a circle; a 2 s drop at 130 s
+        for _, t, right, left in ticks_along(4000, 0.01, lambda k: 0.3, lambda k: 0.5):
             if 130.0 <= t < 132.0:
                 continue
             received = t + 0.002 + (receipt_step if t >= 110.0 else 0.0)
-            odo.update_ticks(t, round(right), round(left), received=received)
+            odo.update_ticks(t, right, left, received=received)
         return odo
 
     late, control = run(5.0), run(0.0)
