@@ -151,6 +151,39 @@ def test_a_stopped_process_is_noticed_killed_restarted_and_the_pose_stays_true(t
         up.stop()
 
 
+def test_a_short_stop_of_localisation_is_worked_off_sample_by_sample(tmp_path):
+    """SIGSTOP for 2 s (under the watchdog's 4 s), then SIGCONT: the samples queued meanwhile
+    arrive late and together. They were refused as off the stream's clock and the stall
+    bridged as one arc (an outside tester's: 101 refused); each is now integrated, so the
+    odom of the stall's stamps is published, and stays on the truth."""
+    up = Up(tmp_path / "logs")
+    try:
+        with client(up.endpoint) as session:
+            rec = Recorder(session, "puzzlebot/**")
+            more(rec, "puzzlebot/ground_truth", 100)
+            stopped = up.child("localisation")
+            stopped.send_signal(signal.SIGSTOP)
+            t0 = seconds(rec.get("puzzlebot/wheels")[-1])
+            wait_for(
+                lambda: seconds(rec.get("puzzlebot/wheels")[-1]) > t0 + 2.0,
+                what="2 s of wheel samples",
+            )
+            stopped.send_signal(signal.SIGCONT)
+            t1 = seconds(rec.get("puzzlebot/wheels")[-1])
+            more(rec, "puzzlebot/odom", 100)
+            more(rec, "puzzlebot/ground_truth", 50)
+            held = [w for w in rec.get("puzzlebot/wheels") if t0 + 0.2 < seconds(w) < t1]
+            odom = {stamp(o) for o in rec.get("puzzlebot/odom")}
+            published = [w for w in held if stamp(w) in odom]
+            assert len(published) >= 0.8 * len(held), (len(published), len(held))
+            assert error_to_truth(rec, n=400) < 0.05, error_to_truth(rec, n=400)
+            assert stopped.is_running()  # never restarted: it answered again in time
+            rec.close()
+        assert not any("stopped answering" in e for e in up.errors), up.errors
+    finally:
+        up.stop()
+
+
 @pytest.mark.long  # seven kills one after another: make bench
 def test_the_router_killed_again_and_again_is_started_again_every_time(tmp_path):
     up = Up(tmp_path / "logs")
