@@ -306,3 +306,45 @@ def test_a_looped_replay_of_a_16_bit_counter_wraps_as_the_counter_would(tmp_path
     expected = [100 * (49 * (k // 50) + k % 50) * M_PER_TICK for k in range(len(x))]
     assert x == pytest.approx(expected, abs=1e-9), counters
     assert not [k for k in counters if k.startswith("rejected")], counters
+
+
+def test_a_clock_stepped_during_a_drop_keeps_the_drops_motion_over_zenoh(router, processes):
+    """A robot's bridge (one instance, its id in every sample) drives 0.2 m/s at 50 Hz, stamped
+    on its clock as it sends; nothing arrives for 1 s (a Wi-Fi drop), after which NTP has
+    stepped that clock 1.5 s back. The ticks are the distance: the final odom is the truth
+    (before: the 0.2 m driven in the drop was lost, an outside tester's)."""
+    processes.start_service("localisation", "-e", router)
+    with client(router) as session:
+        wait_alive(processes, session, "puzzlebot", ["localisation"])
+        pub = session.declare_publisher("puzzlebot/wheels")
+        rec = Recorder(session, "puzzlebot/odom")
+        codec, instance = Codec(WheelEncoders), b"5a" * 16
+        per_tick = 2 * math.pi / 1632
+        speed = 0.2 / 0.05  # rad/s of each wheel at 0.2 m/s
+        start = time.time()
+        sent = 0
+        for k in range(300):  # 6 s at 50 Hz: the drop from 3 to 4 s, stepped -1.5 s after it
+            elapsed = 0.02 * k
+            while time.time() < start + elapsed:
+                time.sleep(0.002)  # paced as a robot sends
+            if 3.0 <= elapsed < 4.0:
+                continue
+            stamp = start + elapsed - (1.5 if elapsed >= 4.0 else 0.0)
+            ticks = round(speed * elapsed / per_tick)
+            msg = WheelEncoders(
+                header=Header(stamp=Time.from_sec(stamp)), right_ticks=ticks, left_ticks=ticks
+            )
+            pub.put(codec.encode(msg), attachment=instance)
+            sent += 1
+        truth = ticks * per_tick * 0.05
+        wait_for(
+            lambda: (
+                rec.get("puzzlebot/odom")
+                and rec.get("puzzlebot/odom")[-1][1]["header"]["stamp"]
+                == msgspec.to_builtins(msg.header.stamp)
+            ),
+            what="the odom of the last sample",
+        )
+        x = rec.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["position"]["x"]
+        assert x == pytest.approx(truth, abs=0.01), (x, truth)
+        rec.close()
