@@ -399,10 +399,11 @@ class WheelOdometry:
         if self._foreign_source(source):
             return self._other_instance(t, source, received, {ref_name: reading}, increments)
         has_reference = getattr(self, ref_name) is not None
-        counted_for = self._counted_for(source, received)  # before the clock may resync
+        offset = self.clock.offset  # the reference's, before the clock may resync
         # one stamp never resets: a run of them that agrees is a restarted source
         verdict = self.clock.observe(t, received, {ref_name: reading}, ordered=has_reference)
         if verdict.kind != OK:
+            counted_for = self._counted_for(source, received, offset)
             return self._clock_verdict(t, verdict, {ref_name: reading}, increments, counted_for)
         if not has_reference:
             return self._reference(t, **{ref_name: reading})
@@ -413,6 +414,7 @@ class WheelOdometry:
         too_fast = self._too_fast(dr / (t - self.stamp), dl / (t - self.stamp))
         if too_fast:  # a counter reset, a glitch: never motion; a run of them is a new stream
             verdict = self.clock.candidate(t, received, too_fast, {ref_name: reading})
+            counted_for = self._counted_for(source, received, offset)
             return self._clock_verdict(t, verdict, {ref_name: reading}, increments, counted_for)
         setattr(self, ref_name, reading)
         return self._integrate(t, dr, dl, kind, reason)
@@ -525,21 +527,21 @@ class WheelOdometry:
                 )
         return ""
 
-    def _counted_for(self, source, received: float | None) -> float | None:
+    def _counted_for(self, source, received: float | None, offset: float | None) -> float | None:
         """s: how long the reference's own encoder instance has been counting since its
         reference sample, by the receipt clock (a sample of that instance, live, with a
-        reference whose receipt time the stream's clock offset gives); else None. A stepped
-        clock does not restart a counter: a new instance id does."""
+        reference whose receipt time the stream's clock ``offset`` from before this sample
+        gives); else None. A stepped clock does not restart a counter: a new instance id does."""
         if (
             received is None
             or source is UNTRACKED
             or source is None
             or source != self.source
             or self.stamp is None
-            or self.clock.offset is None
+            or offset is None
         ):
             return None
-        return received - (self.stamp - self.clock.offset)
+        return received - (self.stamp - offset)
 
     def _clock_verdict(
         self, t: float, verdict: Verdict, reading: dict, increments=None, counted_for=None
