@@ -9,7 +9,9 @@ samples have to beat, so no single stamp moves a stream's clock far:
   drift), and not ahead of the stream by more than AHEAD_MARGIN_S both ways at once: moved
   from the stream's last sample further than the receipt time did plus one of the stream's
   steps, and an offset ahead of the learnt one. A stamp off by more (0, -2^31, a day ahead, a
-  stale sample replayed, one line 0.9 s ahead) is refused.
+  stale sample replayed, one line 0.9 s ahead) is refused. A late stamp that is the stream's
+  next one out of a queue (the first after a pause of the receipt clock that covers its
+  lateness, or one of a burst) is delayed, not off the clock: taken, teaching nothing.
 - **Small step back** (a duplicate, a sample out of order, less than ``jump`` behind the last):
   refused and counted. Live, a sample the stream already took, sent again (same stamp, same
   reading: a backlog re-sent after a drop), is refused whatever its clock, never part of a run;
