@@ -168,6 +168,10 @@ def state_path(settings) -> str:
     return f"{path}.{settings.ns.replace('/', '_')}"
 
 
+#: s: a state file written further ahead of this computer's clock says that a clock is off
+STATE_AHEAD_S = 60.0
+
+
 class StateKeeper:
     """Wires the library's state file (odos.odometry.state) to one robot: restored at start
     (checked whole first: a bad file is one line and the configured initial pose), offered
@@ -199,6 +203,15 @@ class StateKeeper:
             return
         o = self.loc.odometry
         self.node.counters["state restored"] += 1
+        ahead = saved.written - time.time()
+        if ahead > STATE_AHEAD_S:  # the pose holds; one of the two clocks does not
+            self.node.counters["state written in the future"] += 1
+            self.node.log.warning(
+                "%s was written %.0f s in the future of this computer's clock: the clock is "
+                "behind, or the one that wrote it was ahead (check NTP)",
+                self.path,
+                ahead,
+            )
         self.node.log.info(
             "continuing from %s (written %.1f s ago; encoder reference of instance %s): "
             "x=%.3f y=%.3f yaw=%.3f",

@@ -348,3 +348,30 @@ def test_a_clock_stepped_during_a_drop_keeps_the_drops_motion_over_zenoh(router,
         x = rec.get("puzzlebot/odom")[-1][1]["pose"]["pose"]["position"]["x"]
         assert x == pytest.approx(truth, abs=0.01), (x, truth)
         rec.close()
+
+
+def test_a_state_file_written_in_the_future_is_restored_with_a_warning(router, processes, tmp_path):
+    """A state file written a year ahead of this computer's clock (one of the two clocks is
+    off) was restored with "written -31535977.1 s ago" at INFO only (an outside tester's): it
+    is restored, counted and said as a warning naming the clock."""
+    from odos.odometry import KinematicsParameters, LocalisationParameters, WheelOdometry
+    from odos.odometry.state import encode_state
+
+    odo = WheelOdometry(LocalisationParameters(), KinematicsParameters())
+    odo.set_pose(1.5, -0.5, 0.25)
+    state = tmp_path / "ahead.state"
+    state.write_bytes(
+        encode_state(odo.snapshot(), written=time.time() + 365 * 86400, ns="puzzlebot")
+    )
+    proc = processes.start_service(
+        "localisation", "-e", router, "-p", f"localisation.state_file={state}"
+    )
+    with client(router) as session:
+        wait_alive(processes, session, "puzzlebot", ["localisation"])
+        counters = node_info(session, "puzzlebot", "localisation")["counters"]
+    assert counters.get("state restored") == 1, counters
+    assert counters.get("state written in the future") == 1, counters
+    line = wait_for(lambda: [x for x in processes.log(proc).splitlines() if "in the future" in x])[
+        0
+    ]
+    assert "WARNING" in line and f"{state} was written 3153" in line, line
