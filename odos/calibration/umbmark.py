@@ -38,7 +38,23 @@ class UmbmarkResult:
 def umbmark(
     runs: list[UmbmarkRun], side_m: float, wheel_separation_m: float, scale: float = 1.0
 ) -> UmbmarkResult:
-    """E_d, E_b and the multipliers from the runs (several per direction are averaged)."""
+    """E_d, E_b and the multipliers from the runs (several per direction are averaged). Every
+    input is checked first (a side of 0 was a ZeroDivisionError, a NaN end error a file of
+    NaN multipliers), and a result beyond what a wheel or a separation can be off by (a
+    factor outside 0.5-2: centimetres given as metres) is refused, never written."""
+    if not (math.isfinite(side_m) and side_m > 0.0):
+        raise CalibrationError(f"--side {side_m!r}: the square's side is a length > 0, m")
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise CalibrationError(f"--straight: the scale {scale!r} is not a ratio > 0")
+    for r in runs:
+        for name in ("x", "y", "theta"):
+            value = getattr(r, name)
+            if value is not None and not math.isfinite(value):
+                raise CalibrationError(f"--{r.direction}: its {name} {value!r} is not a number")
+    if len({r.theta is None for r in runs}) > 1:
+        raise CalibrationError(
+            "give the end heading (X,Y,DEGREES) of every run or of none: some have one"
+        )
     by = {d: [r for r in runs if r.direction == d] for d in ("cw", "ccw")}
     if not by["cw"] or not by["ccw"]:
         raise CalibrationError("UMBmark needs runs in both directions (cw and ccw)")
@@ -59,7 +75,13 @@ def umbmark(
         x_ccw, y_ccw = mean("ccw", "x"), mean("ccw", "y")
         alpha = 0.5 * ((x_cw + x_ccw) / (-4 * L) + (y_cw - y_ccw) / (-4 * L))
         beta = 0.5 * ((x_cw - x_ccw) / (-4 * L) + (y_cw + y_ccw) / (-4 * L))
-    e_b = (math.pi / 2) / (math.pi / 2 - alpha)
+    e_b = (math.pi / 2) / (math.pi / 2 - alpha) if alpha < math.pi / 2 else math.inf
     k = beta * e_b * wheel_separation_m / (2 * L)
-    e_d = (1 + k) / (1 - k)
+    e_d = (1 + k) / (1 - k) if k < 1 else math.inf
+    for name, factor in (("E_d", e_d), ("E_b", e_b), ("the scale", scale)):
+        if not 0.5 < factor < 2.0:
+            raise CalibrationError(
+                f"the runs give {name} {factor:.4g}: beyond what a wheel or the separation is "
+                f"off by (0.5-2); are the end errors in m, and the side --side {L:g} m?"
+            )
     return UmbmarkResult(e_d, e_b, scale * 2 / (1 / e_d + 1), scale * 2 / (e_d + 1), e_b * scale)

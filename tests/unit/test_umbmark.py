@@ -114,3 +114,27 @@ def test_the_simulators_umbmark_path_drives_both_squares_back_to_the_start_by_od
             exact = square("ccw", KinematicsParameters(), side=side)
             assert math.hypot(ends[0][0] - exact.x, ends[0][1] - exact.y) < 0.015
             assert math.hypot(*ends[0]) > 0.1  # and the systematic errors do show
+
+
+@pytest.mark.parametrize(
+    "side,cw,ccw,said",
+    [
+        (0.0, (0.03, -0.01, None), (-0.02, 0.01, None), "--side 0.0: the square's side"),
+        (1e-300, (0.03, -0.01, None), (-0.02, 0.01, None), "beyond what a wheel"),
+        (-2.0, (0.03, -0.01, None), (-0.02, 0.01, None), "--side -2.0: the square's side"),
+        (2.0, (math.nan, 0.05, None), (-0.08, 0.06, None), "--cw: its x nan is not a number"),
+        (2.0, (0.1, 0.05, 1e9), (-0.08, 0.06, 1e9), "the runs give E_d"),
+        (2.0, (0.1, 0.05, 0.05), (-0.08, 0.06, None), "give the end heading"),
+        (2.0, (0.1, 0.05, math.inf), (-0.08, 0.06, 0.0), "--cw: its theta inf"),
+    ],
+)
+def test_impossible_umbmark_inputs_are_one_line_never_a_file(side, cw, ccw, said):
+    """An outside tester's: --side 0 was a ZeroDivisionError traceback, a NaN end error wrote
+    NaN multipliers (which replay then refused), a heading of 1e9 deg a multiplier of 207,258,
+    and a heading on one run only was silently dropped."""
+    from odos.calibration import CalibrationError
+
+    runs = [UmbmarkRun("cw", *cw), UmbmarkRun("ccw", *ccw)]
+    with pytest.raises(CalibrationError) as exc:
+        umbmark(runs, side, 0.19)
+    assert said in str(exc.value)
