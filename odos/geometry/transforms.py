@@ -40,11 +40,14 @@ def quaternion_from_yaw(yaw: float) -> np.ndarray:
 
 def yaw_from_quaternion(x, y, z, w):
     """Rotation about z (rad, in [-pi, pi]) of a quaternion; scalars or numpy arrays alike.
-    Exact for any unit quaternion, not only planar ones (the z-y-x Euler yaw)."""
+    Exact for any unit quaternion, not only planar ones (the z-y-x Euler yaw), and the same
+    for any length of it, as tf2's getYaw: w^2 + x^2 - y^2 - z^2 is 1 - 2 (y^2 + z^2) times
+    the squared length (with the latter, a quaternion 0.4 % long, which readers accept as
+    unit, read 0.25 degrees off)."""
     if isinstance(w, (float, int)):
-        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return math.atan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
     x, y, z, w = (np.asarray(v, dtype=float) for v in (x, y, z, w))
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.arctan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
 
 
 _TWO_PI_BELOW = math.nextafter(2.0 * math.pi, 0.0)
@@ -81,8 +84,9 @@ def quaternion_from_axis_angle(axis, angle: float) -> np.ndarray:
 
 def rpy_from_quaternion(q) -> tuple[float, float, float]:
     x, y, z, w = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    n2 = x * x + y * y + z * z + w * w  # of any length, as yaw_from_quaternion
+    roll = math.atan2(2 * (w * x + y * z), w * w - x * x - y * y + z * z)
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x) / n2)))
     return roll, pitch, yaw_from_quaternion(x, y, z, w)
 
 

@@ -203,3 +203,31 @@ def test_a_chain_through_a_wheel_joint_matches_hand_computed_values():
     assert tf.apply([0, 0, 0]) == pytest.approx([1.0 - cy, 2.0 + cx, cz], abs=1e-12)
     # rotation about +y by +90 deg maps +x to -z
     assert tf.apply([0.05, 0, 0]) == pytest.approx([1.0 - cy, 2.0 + cx, cz - 0.05], abs=1e-12)
+
+
+@given(
+    yaw=st.floats(-3.1, 3.1),
+    roll=st.floats(-0.3, 0.3),
+    scale=st.floats(0.5, 2.0),
+)
+def test_yaw_of_a_quaternion_does_not_depend_on_its_length(yaw, roll, scale):
+    """As tf2's getYaw: a TUM pose whose quaternion is 0.4 % long (within what readers accept
+    as unit) read 0.25 degrees off, so odos eval of a file against itself scaled by 1.004 gave
+    a heading error (an outside tester's)."""
+    from odos.geometry.transforms import (
+        quaternion_from_axis_angle,
+        quaternion_multiply,
+        rpy_from_quaternion,
+        yaw_from_quaternion,
+    )
+
+    q = quaternion_multiply(
+        quaternion_from_axis_angle((0, 0, 1), yaw), quaternion_from_axis_angle((1, 0, 0), roll)
+    )
+    x, y, z, w = (scale * v for v in q)
+    assert yaw_from_quaternion(float(x), float(y), float(z), float(w)) == pytest.approx(
+        yaw, abs=1e-9
+    )
+    got = yaw_from_quaternion(np.array([x]), np.array([y]), np.array([z]), np.array([w]))
+    assert got[0] == pytest.approx(yaw, abs=1e-9)
+    assert rpy_from_quaternion((x, y, z, w))[:2] == pytest.approx((roll, 0.0), abs=1e-9)
