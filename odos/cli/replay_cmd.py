@@ -114,12 +114,14 @@ def run(args: argparse.Namespace) -> int:
         imu=imu,
     )
     elapsed = time.perf_counter() - t0
+    traj, left_out = traj.in_time_order()
     WRITERS[out.suffix](out, traj)
     c = traj.counters
     print(
         f"{args.input}: {len(log.t)} samples ({log.kind}, {engine} engine) -> {len(traj)} "
         f"poses in {out}; "
-        f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets;"
+        f"{c.get('rejected', 0)} rejected, {c.get('gaps', 0)} gaps, {c.get('resets', 0)} resets, "
+        f"{c.get('resynchronised', 0)} resyncs;"
         + (
             f" gyro over {c.get('gyro fused', 0) + c.get('gyro slip rejected', 0)} intervals "
             f"({c.get('gyro slip rejected', 0)} with a wheel slipping: gated), wheels alone over "
@@ -131,6 +133,11 @@ def run(args: argparse.Namespace) -> int:
     )
     for note in traj.notes:
         print(f"{args.input}: {note}")
+    if left_out:
+        print(
+            f"{args.input}: {left_out} poses left out of {out}: stamped before poses already "
+            f"in it (a run of samples on an earlier clock, taken as a restarted source)"
+        )
     if gyro and not c.get("gyro fused", 0) + c.get("gyro slip rejected", 0):
         imu_t = (imu or log.imu).t
         print(

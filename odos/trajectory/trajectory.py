@@ -43,6 +43,18 @@ class Trajectory:
         }
         return replace(self, **columns)
 
+    def in_time_order(self) -> tuple[Trajectory, int]:
+        """The rows stamped after every row before them, and how many were left out: a pose
+        log is in time order (its readers refuse one that is not). A run of samples on an
+        earlier clock that a replay took as a restarted source has poses stamped before those
+        already integrated; in a file they read as the robot going back in time."""
+        if len(self.t) < 2:
+            return self, 0
+        before = np.maximum.accumulate(self.t)[:-1]
+        keep = np.concatenate(([True], self.t[1:] > before))
+        left_out = int(len(keep) - np.count_nonzero(keep))
+        return (self.select(keep) if left_out else self), left_out
+
     @staticmethod
     def concatenate(parts: list[Trajectory], counters: Counter | None = None) -> Trajectory:
         """Rows of every part in order (parts must carry the same columns)."""

@@ -263,3 +263,24 @@ def test_mrclam_bad_stamps_are_rejected_not_integrated():
         bad = int(np.count_nonzero(np.diff(log.t) <= 0))
         assert traj.counters["rejected"] >= bad
         assert np.all(np.diff(traj.t) > 0)
+
+
+def test_a_replay_output_is_in_time_order_after_a_run_on_an_earlier_clock(tmp_path, capsys):
+    """Six samples stamped 3 s behind (a run of resync_samples that agree: a restarted source
+    to the time policy) put their poses after 4.9 s with stamps of 2.4 s, and odos eval then
+    refused the file (an outside tester's): the output keeps time order, says what it left
+    out, and counts the resync."""
+    from odos.cli.main import main
+    from odos.trajectory import read_pose_log
+
+    log = tmp_path / "glitch.csv"
+    rows = [f"{k * 0.1 - (3.0 if 50 <= k < 56 else 0.0):.2f},{k * 10},{k * 10}" for k in range(100)]
+    log.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n")
+    for engine in ("batch", "per-sample"):
+        out = tmp_path / f"{engine}.tum"
+        assert main(["replay", str(log), "--out", str(out), "--engine", engine]) == 0
+        said = capsys.readouterr().out
+        assert "1 resyncs" in said and "poses left out of" in said, said
+        poses = read_pose_log(out)  # refused a pose log out of time order before
+        assert np.all(np.diff(poses.t) > 0)
+        assert poses.t[-1] == pytest.approx(9.9)
