@@ -392,11 +392,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name:<31} {e.value:.6f}  +- {e.std:.6f}")
     for name, e in [*twist.items(), *gyro.items()]:
         print(f"{name:<31} {e.value:+.6f}  +- {e.std:.6f}")
-    # a zero estimate means noise below what the reference resolves: the configured value stays
-    # (a zero covariance would claim certainty no robot has)
+    # an estimate not above its own uncertainty (a noise-free log gave 4e-32) means noise below
+    # what the reference resolves: the configured value stays (a covariance of nothing would
+    # claim certainty no robot has)
     noise_rows = list(noise.items()) if noise else []
     for name, e in noise_rows:
-        if e.value > 0:
+        if resolved(e):
             print(f"{name:<31} {e.value:.3e}  +- {e.std:.1e} rad^2/rad (wheel noise)")
         else:
             print(f"{name:<31} below what the reference resolves: {getattr(local, name):g} kept")
@@ -449,6 +450,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: rad^2/rad: a wheel noise below this is none any encoder or reference resolves
+NOISE_FLOOR = 1e-12
+
+
+def resolved(e) -> bool:
+    """Whether a wheel-noise estimate says more than "below what the reference resolves": above
+    its own uncertainty and the floor."""
+    return e.value > max(e.std, NOISE_FLOOR)
+
+
 def write_toml(args, runs, offset, mode, mult, twist, gyro, noise_rows, skipped, judged) -> None:
     fitted = [r.name for r in runs if not r.held_out]
     held = [r.name for r in runs if r.held_out]
@@ -478,7 +489,7 @@ def write_toml(args, runs, offset, mode, mult, twist, gyro, noise_rows, skipped,
     lines += [
         f"{name} = {float(e.value)!r}  # +- {float(e.std):.2g}, rad^2/rad"
         for name, e in noise_rows
-        if e.value > 0
+        if resolved(e)
     ]
     if mult:
         lines += ["", "[kinematics]"]

@@ -296,3 +296,39 @@ def test_a_calibration_worse_than_nominal_on_the_judged_parts_is_said():
     assert _made_worse([row(0.0500, 0.0540)]) == ""  # within the evaluation's noise
     assert _made_worse([row(0.01, 0.02), row(0.03, 0.01)]) == ""  # over every judged part
     assert _made_worse([]) == ""  # nothing judged (fitted on all of it): nothing to say
+
+
+def test_a_noise_free_log_keeps_the_configured_wheel_noise(tmp_path, capsys):
+    """A perfect reference of noise-free wheels wrote kr = 4.3e-32 (an outside tester's): the
+    README says such a log keeps the configured value. An estimate not above its own
+    uncertainty is "below what the reference resolves", never written."""
+    from odos.cli.main import main
+    from odos.config import load_config
+    from odos.trajectory import write_tum
+
+    t = np.arange(0.0, 60.0, 0.01)
+    wr = np.full_like(t, 4.0)  # rad/s: a straight, exactly integrated below
+    wl = np.full_like(t, 4.0)
+    kin = KinematicsParameters()
+    v, w = kin.wheel_radius * (wr + wl) / 2, kin.wheel_radius * (wr - wl) / kin.wheel_separation
+    theta = np.concatenate([[0.0], np.cumsum(w[1:] * 0.01)])
+    dth = np.diff(theta)
+    ds = v[1:] * 0.01
+    half = np.where(np.abs(dth) > 1e-12, np.sinc(dth / 2 / np.pi), 1.0)  # exact arcs
+    x = np.concatenate([[0.0], np.cumsum(ds * half * np.cos(theta[:-1] + dth / 2))])
+    y = np.concatenate([[0.0], np.cumsum(ds * half * np.sin(theta[:-1] + dth / 2))])
+    np.savetxt(
+        tmp_path / "w.csv", np.column_stack([t, wr, wl]), fmt="%.9f", delimiter=",",
+        header="t,wr,wl", comments="",
+    )  # fmt: skip
+    write_tum(tmp_path / "gt.tum", Trajectory(t, x, y, theta))
+    out = tmp_path / "calib.toml"
+    code = main(
+        ["calibrate", str(tmp_path / "w.csv"), str(tmp_path / "gt.tum"), "--fit-until", "100%",
+         "--out", str(out)]
+    )  # fmt: skip
+    said = capsys.readouterr().out
+    assert code == 0, said
+    assert re.search(r"^kr +below what the reference resolves: 0\.001 kept$", said, re.M), said
+    local = load_config(str(out), env={}).settings.localisation
+    assert local.kr == 1e-3 and local.kl == 1e-3  # the defaults, not ~0
