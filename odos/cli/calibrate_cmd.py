@@ -419,6 +419,14 @@ def run(args: argparse.Namespace) -> int:
             f"{before.ape_rmse_m:>12.4f} -> {after.ape_rmse_m:<12.4f}  "
             f"{before.final_error_m:>13.4f} -> {after.final_error_m:<13.4f}"
         )
+    fit_worse = _made_worse([row for row in rows if row[1] == "fitted"])
+    if fit_worse:  # a failed fit, not a fit the judged part disagrees with: never written
+        raise CliError(
+            f"the calibrated kinematics are worse than the nominal ones on the very part they "
+            f"were fitted to ({fit_worse}): this motion does not tell the time offset from the "
+            f"wheel radii; fit more of the log (--fit-until) or drive straights and turns both "
+            f"ways; {args.out} not written"
+        )
     judged = [row for row in rows if row[1] != "fitted"]
     if single and judged:
         _, _, part, before, after, _, _ = judged[0]

@@ -332,3 +332,34 @@ def test_a_noise_free_log_keeps_the_configured_wheel_noise(tmp_path, capsys):
     assert re.search(r"^kr +below what the reference resolves: 0\.001 kept$", said, re.M), said
     local = load_config(str(out), env={}).settings.localisation
     assert local.kr == 1e-3 and local.kl == 1e-3  # the defaults, not ~0
+
+
+def test_a_fit_worse_than_nominal_on_its_own_part_is_refused_never_written(tmp_path, capsys):
+    """Noise-free wheels turning smoothly both ways (4 +- 2 sin(0.5 t) rad/s) and their exact
+    reference: the fit took a time offset of -0.22 s, made its own fitted part worse (APE 0 ->
+    0.12 m) and the judged part too (0 -> 0.85 m), and wrote that file with exit 0 (an
+    outside tester's). A fit worse than nominal on the part it fitted is a failed fit: one
+    line, no file."""
+    from odos.cli.main import main
+    from odos.trajectory import write_tum
+
+    t = np.arange(0.0, 60.0, 0.01)
+    wr, wl = 4.0 + 2.0 * np.sin(0.5 * t), 4.0 - 2.0 * np.sin(0.5 * t)
+    kin = KinematicsParameters()
+    v, w = kin.wheel_radius * (wr + wl) / 2, kin.wheel_radius * (wr - wl) / kin.wheel_separation
+    theta = np.concatenate([[0.0], np.cumsum(w[1:] * 0.01)])
+    dth, ds = np.diff(theta), v[1:] * 0.01
+    chord = ds * np.sinc(dth / 2 / np.pi)  # exact arcs (speeds apply to the interval before)
+    x = np.concatenate([[0.0], np.cumsum(chord * np.cos(theta[:-1] + dth / 2))])
+    y = np.concatenate([[0.0], np.cumsum(chord * np.sin(theta[:-1] + dth / 2))])
+    np.savetxt(
+        tmp_path / "w.csv", np.column_stack([t, wr, wl]), fmt="%.9f", delimiter=",",
+        header="t,wr,wl", comments="",
+    )  # fmt: skip
+    write_tum(tmp_path / "gt.tum", Trajectory(t, x, y, theta))
+    out = tmp_path / "calib.toml"
+    code = main(["calibrate", str(tmp_path / "w.csv"), str(tmp_path / "gt.tum"), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code in (1, 2) and not out.exists(), err
+    assert err.startswith("odos calibrate: error: the calibrated kinematics are worse"), err
+    assert err.endswith(f"{out} not written") and len(err.splitlines()) == 1
