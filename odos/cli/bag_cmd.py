@@ -270,6 +270,15 @@ def play(args: argparse.Namespace) -> int:
             + (f" after {args.start_offset} s" if args.start_offset else "")
             + f" (it lasts {duration:.1f} s; odos bag info lists its topics)"
         )
+    unplayable = sorted({(t, k) for k, t, _, _ in messages if t not in MESSAGE_TYPES})
+    if unplayable:  # said, never skipped without a word
+        listed = ", ".join(f"{k} ({t})" for t, k in unplayable[:5])
+        if len(unplayable) == len({(t, k) for k, t, _, _ in messages}):
+            raise CliError(
+                f"{args.bag}: no topic of a type odos plays: {listed}; it plays "
+                f"{', '.join(sorted(MESSAGE_TYPES))}"
+            )
+        print(f"{args.bag}: not played, of a type odos does not play: {listed}")
     messages = [(remap(k, rules), t, ns, d) for k, t, ns, d in messages]
     session = client_session(load(args))
     stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock

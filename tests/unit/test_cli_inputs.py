@@ -510,3 +510,21 @@ def test_a_port_in_use_is_one_line_without_zenohs_source_paths(capsys):
         f"odos router: error: cannot listen on tcp/127.0.0.1:{port}: the port is in use "
         f"(another router?); choose another with -l"
     )
+
+
+def test_playing_a_bag_of_no_type_odos_plays_says_so(tmp_path, capsys):
+    """A bag of std_msgs/String only "played 0 messages", exit 0 (an outside tester's): it is
+    one line naming the topic and its type, before any session opens."""
+    from odos.bag import BagWriter
+
+    chatter = tmp_path / "chatter"
+    bag = BagWriter(chatter)
+    bag.write("chatter", "std_msgs/msg/String", 1, {"data": "hello"})
+    bag.close()
+    assert main(["play", str(chatter), "-e", "tcp/127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(
+        f"odos play: error: {chatter}: no topic of a type odos plays: chatter "
+        f"(std_msgs/msg/String); it plays "
+    ), err
+    assert len(err.splitlines()) == 1
