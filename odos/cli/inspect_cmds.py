@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -160,6 +161,9 @@ def add_parsers(sub) -> None:
 
 
 def set_pose(args: argparse.Namespace) -> int:
+    for name in ("x", "y", "yaw"):  # said here in its words (the reply named a float's range)
+        if not math.isfinite(getattr(args, name)):
+            raise CliError(f"{name} {getattr(args, name)!r}: not a number a pose can hold")
     loaded = load(args)
     key = Keys(loaded.settings.ns).set_pose
     with client_session(loaded) as session:

@@ -528,3 +528,13 @@ def test_playing_a_bag_of_no_type_odos_plays_says_so(tmp_path, capsys):
         f"(std_msgs/msg/String); it plays "
     ), err
     assert len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "pose,said", [(("nan", "0", "0"), "x nan"), (("0", "0", "inf"), "yaw inf")]
+)
+def test_set_pose_of_no_number_says_so_in_its_words(pose, said, capsys):
+    """`set-pose nan 0 0` answered "Expected `float` >= -1.79e308" (an outside tester's)."""
+    assert main(["set-pose", *pose, "-e", "tcp/127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"odos set-pose: error: {said}: not a number a pose can hold", err
