@@ -167,15 +167,30 @@ class TypedPublisher(Generic[M]):
         self._pub = session.declare_publisher(
             key, encoding=zenoh.Encoding(self.codec.encoding), **options
         )
-        self._matching = SubscriberMatch(self._pub)
+        #: a latched output's last payload, put again whenever a subscriber comes to match (a
+        #: transient-local publisher's late joiners): tf_tree's statics, put once at its start
+        #: before its session knew of any subscriber, were never sent, and a listener started
+        #: before tf_tree never had a map frame
+        self._is_latched, self._latched = latched, None
+        self._matching = SubscriberMatch(self._pub, self._put_latched if latched else None)
 
     def put(self, msg: M) -> None:
         if self.bus is not None:
             self.bus.deliver(self.key, msg, self.source)
         for mirror in self.mirrors:  # with ros2.format on, the ROS topic is what users read
             mirror.put(msg)
-        if self._matching:
+        if self._is_latched:
+            self._latched = payload = self.codec.encode(msg)
+            if self._matching:
+                self._pub.put(payload, attachment=self._attachment)
+        elif self._matching:
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
+
+    def _put_latched(self) -> None:
+        payload = self._latched
+        if payload is not None:
+            with contextlib.suppress(Exception):  # undeclared while stopping
+                self._pub.put(payload, attachment=self._attachment)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""

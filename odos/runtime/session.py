@@ -12,6 +12,7 @@ import json
 import os
 import re
 import sys
+from collections.abc import Callable
 
 import zenoh
 
@@ -145,8 +146,11 @@ class SubscriberMatch:
     since the listener's callback runs on another thread and can lag a subscriber that just
     appeared. False once the publisher is undeclared (a service stopping)."""
 
-    def __init__(self, publisher):
+    def __init__(self, publisher, on_match: Callable[[], None] | None = None):
+        """``on_match``: called (on Zenoh's thread: it must be short) each time a subscriber
+        comes to match after none did."""
         self._publisher = publisher
+        self._on_match = on_match
         self._flag = self._status()
         self._listener = publisher.declare_matching_listener(self._on_matching)
         self._flag = self._status()  # a change before the listener existed
@@ -159,7 +163,9 @@ class SubscriberMatch:
         return bool(getattr(status, "matching", status))
 
     def _on_matching(self, status) -> None:
-        self._flag = bool(status.matching)
+        was, self._flag = self._flag, bool(status.matching)
+        if self._flag and not was and self._on_match is not None:
+            self._on_match()
 
     def __bool__(self) -> bool:
         return self._flag or self._status()

@@ -184,3 +184,24 @@ def test_nodes_shows_the_uptime_of_a_service_whose_wall_clock_is_years_off(tmp_p
     (row,) = [line for line in lines if " localisation " in line]
     uptime = row[header.index("VERSION") : header.index("COUNTERS")].split()[1]
     assert uptime.endswith("s") and 0 <= float(uptime[:-1]) < 60, row
+
+
+@pytest.mark.timeout(60)
+def test_a_listener_started_before_tf_tree_gets_its_statics(router, tmp_path):
+    """tf_tree puts its statics once at its start, and a publisher puts nothing while its
+    session knows no subscriber: a listener already running (RViz through the bridge, `odos tf
+    echo`) when tf_tree started or restarted never had a map frame ("map" passed to
+    lookupTransform does not exist, for 30 s, in CI). A latched output is put again whenever a
+    subscriber comes to match, as a transient-local publisher serves late joiners."""
+    from conftest import Recorder, client, service_group, wait_alive
+
+    with client(router) as session:
+        seen = Recorder(session, "puzzlebot/tf_static")  # subscribes only: no query
+        for start in range(2):  # started, then restarted
+            with service_group(tmp_path / str(start)) as group:  # stopped at the block's end
+                group.start_service("tf_tree", "-e", router)
+                wait_alive(group, session, "puzzlebot", ["tf_tree"])
+                got = seen.wait("puzzlebot/tf_static", start + 1)
+            frames = {t["header"]["frame_id"] for t in got[-1][1]["transforms"]}
+            assert "map" in frames, frames
+        seen.close()
