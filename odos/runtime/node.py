@@ -187,10 +187,17 @@ class TypedPublisher(Generic[M]):
             self._pub.put(self.codec.encode(msg), attachment=self._attachment)
 
     def _put_latched(self) -> None:
+        """On Zenoh's thread (the matching listener): a latched put may BLOCK on a full link,
+        so it is handed to a thread of its own (a rare event: a subscriber that appears)."""
         payload = self._latched
         if payload is not None:
-            with contextlib.suppress(Exception):  # undeclared while stopping
-                self._pub.put(payload, attachment=self._attachment)
+            threading.Thread(
+                target=self._put_quietly, args=(payload,), name="latched put", daemon=True
+            ).start()
+
+    def _put_quietly(self, payload: bytes) -> None:
+        with contextlib.suppress(Exception):  # undeclared while stopping
+            self._pub.put(payload, attachment=self._attachment)
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key (Zenoh's matching status)."""
