@@ -114,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
         imu=imu,
     )
     elapsed = time.perf_counter() - t0
-    traj, left_out = traj.in_time_order()
     WRITERS[out.suffix](out, traj)
     c = traj.counters
     print(
@@ -133,10 +132,12 @@ def run(args: argparse.Namespace) -> int:
     )
     for note in traj.notes:
         print(f"{args.input}: {note}")
-    if left_out:
+    if (back := traj.first_step_back()) is not None:
+        # every pose kept (a restarted source's run is the rest of the log), and said
         print(
-            f"{args.input}: {left_out} poses left out of {out}: stamped before poses already "
-            f"in it (a run of samples on an earlier clock, taken as a restarted source)"
+            f"{out}: not in time order from pose {back + 1} (t = {traj.t[back]:.3f} s after "
+            f"{traj.t[:back].max():.3f} s): the log changes clock there (a restarted source); "
+            f"odos eval and TUM tools read one clock: split the log there"
         )
     if gyro and not c.get("gyro fused", 0) + c.get("gyro slip rejected", 0):
         imu_t = (imu or log.imu).t

@@ -84,7 +84,7 @@ def quaternion_from_axis_angle(axis, angle: float) -> np.ndarray:
 
 def rpy_from_quaternion(q) -> tuple[float, float, float]:
     x, y, z, w = q
-    n2 = x * x + y * y + z * z + w * w  # of any length, as yaw_from_quaternion
+    n2 = x * x + y * y + z * z + w * w or 1.0  # of any length, as yaw_from_quaternion
     roll = math.atan2(2 * (w * x + y * z), w * w - x * x - y * y + z * z)
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x) / n2)))
     return roll, pitch, yaw_from_quaternion(x, y, z, w)

@@ -43,17 +43,13 @@ class Trajectory:
         }
         return replace(self, **columns)
 
-    def in_time_order(self) -> tuple[Trajectory, int]:
-        """The rows stamped after every row before them, and how many were left out: a pose
-        log is in time order (its readers refuse one that is not). A run of samples on an
-        earlier clock that a replay took as a restarted source has poses stamped before those
-        already integrated; in a file they read as the robot going back in time."""
+    def first_step_back(self) -> int | None:
+        """The index of the first pose stamped before one already in the trajectory, or None
+        when it is in time order (a pose log's readers read only that)."""
         if len(self.t) < 2:
-            return self, 0
-        before = np.maximum.accumulate(self.t)[:-1]
-        keep = np.concatenate(([True], self.t[1:] > before))
-        left_out = int(len(keep) - np.count_nonzero(keep))
-        return (self.select(keep) if left_out else self), left_out
+            return None
+        back = np.flatnonzero(self.t[1:] < np.maximum.accumulate(self.t)[:-1])
+        return int(back[0]) + 1 if len(back) else None
 
     @staticmethod
     def concatenate(parts: list[Trajectory], counters: Counter | None = None) -> Trajectory:

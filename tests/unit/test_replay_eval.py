@@ -265,22 +265,30 @@ def test_mrclam_bad_stamps_are_rejected_not_integrated():
         assert np.all(np.diff(traj.t) > 0)
 
 
-def test_a_replay_output_is_in_time_order_after_a_run_on_an_earlier_clock(tmp_path, capsys):
+def test_a_replay_whose_log_changes_clock_keeps_every_pose_and_says_where(tmp_path, capsys):
     """Six samples stamped 3 s behind (a run of resync_samples that agree: a restarted source
-    to the time policy) put their poses after 4.9 s with stamps of 2.4 s, and odos eval then
-    refused the file (an outside tester's): the output keeps time order, says what it left
-    out, and counts the resync."""
+    to the time policy) put poses stamped 2.4 s after 4.9 s, and the summary said "0 resets"
+    with exit 0 (an outside tester's). Dropping them (a first fix) dropped a real restart's
+    whole run (a reviewer's: 196 of 200 poses). Every pose is kept; the summary counts the
+    resync and one line says where the output leaves time order, and why."""
     from odos.cli.main import main
-    from odos.trajectory import read_pose_log
 
-    log = tmp_path / "glitch.csv"
-    rows = [f"{k * 0.1 - (3.0 if 50 <= k < 56 else 0.0):.2f},{k * 10},{k * 10}" for k in range(100)]
-    log.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n")
-    for engine in ("batch", "per-sample"):
-        out = tmp_path / f"{engine}.tum"
-        assert main(["replay", str(log), "--out", str(out), "--engine", engine]) == 0
-        said = capsys.readouterr().out
-        assert "1 resyncs" in said and "poses left out of" in said, said
-        poses = read_pose_log(out)  # refused a pose log out of time order before
-        assert np.all(np.diff(poses.t) > 0)
-        assert poses.t[-1] == pytest.approx(9.9)
+    def row(t, k):
+        return f"{t:.2f},{k * 10},{k * 10}"
+
+    cases = {
+        "glitch": [row(k * 0.1 - (3.0 if 50 <= k < 56 else 0.0), k) for k in range(100)],
+        "restart": [row(100 + k * 0.1, k) for k in range(100)]
+        + [row(k * 0.1, k) for k in range(200)],
+    }
+    for name, rows in cases.items():
+        log = tmp_path / f"{name}.csv"
+        log.write_text("t,ticks_r,ticks_l\n" + "\n".join(rows) + "\n")
+        for engine in ("batch", "per-sample"):
+            out = tmp_path / f"{name}-{engine}.tum"
+            assert main(["replay", str(log), "--out", str(out), "--engine", engine]) == 0
+            said = capsys.readouterr().out
+            assert "1 resyncs" in said and "not in time order from pose" in said, said
+            assert "split the log there" in said
+            poses = np.loadtxt(out)
+            assert len(poses) == (96 if name == "glitch" else 296), (name, len(poses))

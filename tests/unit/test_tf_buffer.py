@@ -231,3 +231,11 @@ def test_yaw_of_a_quaternion_does_not_depend_on_its_length(yaw, roll, scale):
     got = yaw_from_quaternion(np.array([x]), np.array([y]), np.array([z]), np.array([w]))
     assert got[0] == pytest.approx(yaw, abs=1e-9)
     assert rpy_from_quaternion((x, y, z, w))[:2] == pytest.approx((roll, 0.0), abs=1e-9)
+
+
+def test_the_angles_of_a_zero_quaternion_are_zero_not_a_division_by_zero():
+    """A reviewer's: the length-free pitch divided by the squared length."""
+    from odos.geometry.transforms import rpy_from_quaternion, yaw_from_quaternion
+
+    assert rpy_from_quaternion((0.0, 0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)
+    assert yaw_from_quaternion(0.0, 0.0, 0.0, 0.0) == 0.0
