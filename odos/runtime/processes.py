@@ -27,6 +27,7 @@ import zenoh
 from schemas import liveliness_key, parse_instance_key
 
 from ..config import OdosError
+from .session import endpoint_parts
 
 
 class ProcessGroupError(OdosError):
@@ -78,10 +79,9 @@ def alive(
 
 def endpoint_address(endpoint: str) -> tuple[str, int] | None:
     """(host, port) of a tcp/ or tls/ endpoint, None for other protocols."""
-    proto, _, rest = endpoint.partition("/")
+    proto, host, port = endpoint_parts(endpoint)
     if proto not in ("tcp", "tls"):
         return None
-    host, _, port = rest.split("#")[0].rpartition(":")
     return host.strip("[]"), int(port)
 
 

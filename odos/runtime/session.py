@@ -179,6 +179,14 @@ class SubscriberMatch:
 _HOST_PORT = ("tcp", "udp", "tls", "quic", "ws")
 
 
+def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
+    """(protocol, host, port) of ``<protocol>/<host>:<port>[?<metadata>][#<config>]``, as text;
+    host or port '' where there is none (the one reading of an endpoint's address)."""
+    protocol, _, address = endpoint.partition("/")
+    host, colon, port = re.split(r"[?#]", address, maxsplit=1)[0].rpartition(":")
+    return (protocol, host, port) if colon else (protocol, port, "")
+
+
 def check_endpoints(key: str, endpoints: list[str] | None, listening: bool = False) -> None:
     """Raises ConfigError naming ``key`` (the parameter the endpoints came from) and the first
     endpoint that can never work: not ``<protocol>/<address>``, or a tcp/udp/tls/quic/ws one
@@ -191,16 +199,14 @@ def check_endpoints(key: str, endpoints: list[str] | None, listening: bool = Fal
                 f"{key}: {endpoint!r} is not a Zenoh endpoint; write <protocol>/<address>, "
                 f"e.g. tcp/{endpoint.split('/')[-1] or '127.0.0.1:7447'}"
             )
-        protocol, _, address = endpoint.partition("/")
+        protocol, host, port = endpoint_parts(endpoint)
         if protocol not in _HOST_PORT:
             continue
-        address = re.split(r"[?#]", address, maxsplit=1)[0]
-        if "," in address:
+        if "," in host or "," in port:
             raise ConfigError(
                 f"{key}: {endpoint!r} is several endpoints in one; give each on its own "
                 f"(-e A -e B, or a list)"
             )
-        host, colon, port = address.rpartition(":")
         if ":" in host and not (host.startswith("[") and host.endswith("]")):
             raise ConfigError(
                 f"{key}: {endpoint!r}: a host has one port"
@@ -208,9 +214,9 @@ def check_endpoints(key: str, endpoints: list[str] | None, listening: bool = Fal
                 else f"{key}: {endpoint!r}: an IPv6 address goes in brackets "
                 f"({protocol}/[{host}]:{port})"
             )
-        if not colon or not host or host == "[]":
+        if not port or not host or host == "[]":
             raise ConfigError(
-                f"{key}: {endpoint!r} has no {'host' if colon else 'port'}; write "
+                f"{key}: {endpoint!r} has no {'port' if not port else 'host'}; write "
                 f"{protocol}/HOST:PORT, e.g. {protocol}/127.0.0.1:7447"
             )
         lowest = 0 if listening else 1
@@ -251,9 +257,7 @@ def same_endpoint(a: str, b: str) -> bool:
     two of its loopback or wildcard names (tcp/localhost:7447 and tcp/127.0.0.1:7447)."""
     if a == b:
         return True
-    (pa, _, ra), (pb, _, rb) = a.partition("/"), b.partition("/")
-    ha, _, porta = re.split(r"[?#]", ra, maxsplit=1)[0].rpartition(":")
-    hb, _, portb = re.split(r"[?#]", rb, maxsplit=1)[0].rpartition(":")
+    (pa, ha, porta), (pb, hb, portb) = endpoint_parts(a), endpoint_parts(b)
     return pa == pb and porta == portb and {ha, hb} <= _LOCAL_HOSTS
 
 

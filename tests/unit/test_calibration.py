@@ -298,30 +298,35 @@ def test_a_calibration_worse_than_nominal_on_the_judged_parts_is_said():
     assert _made_worse([]) == ""  # nothing judged (fitted on all of it): nothing to say
 
 
+def exact_speed_log(folder, t, wr, wl) -> None:
+    """``folder``/w.csv (t, wr, wl: wheel speeds, rad/s, each over the interval before it) and
+    ``folder``/gt.tum, its exact path: arcs integrated here, not by odos."""
+    from odos.trajectory import write_tum
+
+    kin = KinematicsParameters()
+    v, w = kin.wheel_radius * (wr + wl) / 2, kin.wheel_radius * (wr - wl) / kin.wheel_separation
+    dt = np.diff(t)
+    theta = np.concatenate([[0.0], np.cumsum(w[1:] * dt)])
+    dth = np.diff(theta)
+    chord = v[1:] * dt * np.sinc(dth / 2 / np.pi)  # an arc's chord (sinc(0) = 1: a straight)
+    x = np.concatenate([[0.0], np.cumsum(chord * np.cos(theta[:-1] + dth / 2))])
+    y = np.concatenate([[0.0], np.cumsum(chord * np.sin(theta[:-1] + dth / 2))])
+    np.savetxt(
+        folder / "w.csv", np.column_stack([t, wr, wl]), fmt="%.9f", delimiter=",",
+        header="t,wr,wl", comments="",
+    )  # fmt: skip
+    write_tum(folder / "gt.tum", Trajectory(t, x, y, theta))
+
+
 def test_a_noise_free_log_keeps_the_configured_wheel_noise(tmp_path, capsys):
     """A perfect reference of noise-free wheels wrote kr = 4.3e-32 (an outside tester's): the
     README says such a log keeps the configured value. An estimate not above its own
     uncertainty is "below what the reference resolves", never written."""
     from odos.cli.main import main
     from odos.config import load_config
-    from odos.trajectory import write_tum
 
     t = np.arange(0.0, 60.0, 0.01)
-    wr = np.full_like(t, 4.0)  # rad/s: a straight, exactly integrated below
-    wl = np.full_like(t, 4.0)
-    kin = KinematicsParameters()
-    v, w = kin.wheel_radius * (wr + wl) / 2, kin.wheel_radius * (wr - wl) / kin.wheel_separation
-    theta = np.concatenate([[0.0], np.cumsum(w[1:] * 0.01)])
-    dth = np.diff(theta)
-    ds = v[1:] * 0.01
-    half = np.where(np.abs(dth) > 1e-12, np.sinc(dth / 2 / np.pi), 1.0)  # exact arcs
-    x = np.concatenate([[0.0], np.cumsum(ds * half * np.cos(theta[:-1] + dth / 2))])
-    y = np.concatenate([[0.0], np.cumsum(ds * half * np.sin(theta[:-1] + dth / 2))])
-    np.savetxt(
-        tmp_path / "w.csv", np.column_stack([t, wr, wl]), fmt="%.9f", delimiter=",",
-        header="t,wr,wl", comments="",
-    )  # fmt: skip
-    write_tum(tmp_path / "gt.tum", Trajectory(t, x, y, theta))
+    exact_speed_log(tmp_path, t, np.full_like(t, 4.0), np.full_like(t, 4.0))  # a straight
     out = tmp_path / "calib.toml"
     code = main(
         ["calibrate", str(tmp_path / "w.csv"), str(tmp_path / "gt.tum"), "--fit-until", "100%",
@@ -341,22 +346,9 @@ def test_a_fit_worse_than_nominal_on_its_own_part_is_refused_never_written(tmp_p
     outside tester's). A fit worse than nominal on the part it fitted is a failed fit: one
     line, no file."""
     from odos.cli.main import main
-    from odos.trajectory import write_tum
 
     t = np.arange(0.0, 60.0, 0.01)
-    wr, wl = 4.0 + 2.0 * np.sin(0.5 * t), 4.0 - 2.0 * np.sin(0.5 * t)
-    kin = KinematicsParameters()
-    v, w = kin.wheel_radius * (wr + wl) / 2, kin.wheel_radius * (wr - wl) / kin.wheel_separation
-    theta = np.concatenate([[0.0], np.cumsum(w[1:] * 0.01)])
-    dth, ds = np.diff(theta), v[1:] * 0.01
-    chord = ds * np.sinc(dth / 2 / np.pi)  # exact arcs (speeds apply to the interval before)
-    x = np.concatenate([[0.0], np.cumsum(chord * np.cos(theta[:-1] + dth / 2))])
-    y = np.concatenate([[0.0], np.cumsum(chord * np.sin(theta[:-1] + dth / 2))])
-    np.savetxt(
-        tmp_path / "w.csv", np.column_stack([t, wr, wl]), fmt="%.9f", delimiter=",",
-        header="t,wr,wl", comments="",
-    )  # fmt: skip
-    write_tum(tmp_path / "gt.tum", Trajectory(t, x, y, theta))
+    exact_speed_log(tmp_path, t, 4.0 + 2.0 * np.sin(0.5 * t), 4.0 - 2.0 * np.sin(0.5 * t))
     out = tmp_path / "calib.toml"
     code = main(["calibrate", str(tmp_path / "w.csv"), str(tmp_path / "gt.tum"), "--out", str(out)])
     err = capsys.readouterr().err.strip()
