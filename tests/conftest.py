@@ -7,9 +7,12 @@ tests/unit/ needs no Zenoh; tests/system/ starts a router and processes."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import importlib
 import json
 import os
+import pkgutil
 import socket
 import subprocess
 import sys
@@ -25,7 +28,7 @@ from hypothesis import settings
 
 from bench.common import up_child  # noqa: F401 (the tests' one lookup of odos up's children)
 from odos.config import ZenohParameters
-from odos.runtime import ServiceGroup, open_session
+from odos.runtime import ForkedProcess, ForkServer, ServiceGroup, open_session
 from schemas import SERVICE_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,6 +77,24 @@ def pytest_configure(config):
             popen_init(self, *args, **kwargs)
 
         subprocess.Popen.__init__ = counted
+        fork_start = ForkServer.start
+
+        def forked(self, *args, **kwargs):
+            _started[0] += 1
+            return fork_start(self, *args, **kwargs)
+
+        ForkServer.start = forked
+
+
+def _fork_server_cpu() -> float:
+    """CPU seconds of the fork server and the children it reaped (the processes it forked are
+    its children, not this process's)."""
+    import psutil
+
+    if not _fork_server:
+        return 0.0
+    t = psutil.Process(_fork_server[0].pid).cpu_times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -87,13 +108,13 @@ def pytest_runtest_protocol(item, nextitem):
     module = _module_of(item)
     if module not in _cpu_start:
         t = os.times()
-        cpu = t.user + t.system + t.children_user + t.children_system
+        cpu = t.user + t.system + t.children_user + t.children_system + _fork_server_cpu()
         _cpu_start[module] = (cpu, t.elapsed, _started[0])
     yield
     if nextitem is None or _module_of(nextitem) != module:
         t = os.times()
         cpu0, wall0, started0 = _cpu_start[module]
-        cpu = t.user + t.system + t.children_user + t.children_system - cpu0
+        cpu = t.user + t.system + t.children_user + t.children_system + _fork_server_cpu() - cpu0
         line = {
             "module": module,
             "cpu_s": round(cpu, 2),
@@ -170,10 +191,44 @@ SIM_ENV = {
 }
 
 
-def service_group(tmp: Path) -> ServiceGroup:
+def _preloaded_modules() -> list[str]:
+    """What the tests' fork server imports once: the heavy dependencies and every module of
+    odos, schemas and the services (but the ``__main__`` ones, which are what a start runs)."""
+    names = ["numpy", "msgspec", "zenoh", "cryptography.x509"]
+    for package in ("schemas", "odos", "services"):
+        root = importlib.import_module(package)
+        names += [
+            info.name
+            for info in pkgutil.walk_packages(root.__path__, f"{package}.")
+            if not info.name.endswith("__main__")
+        ]
+    return names
+
+
+_fork_server: list[ForkServer] = []
+_fork_server_lock = threading.Lock()
+
+
+def fork_server() -> ForkServer:
+    """This pytest process's one fork server (odos.runtime.forkserver), started on first use:
+    every service and CLI call of the tests is a process of its own, forked from an interpreter
+    that imported odos once, instead of a Python start each (~570 starts, 0.2-0.5 CPU-s each
+    on this machine: most of `make test`'s CPU). ``odos up``'s own children start cold, as a
+    user's do. Its environment is the tests' with no ODOS_* variable."""
+    with _fork_server_lock:
+        if not _fork_server:
+            env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+            _fork_server.append(ForkServer(_preloaded_modules(), env=env, cwd=ROOT))
+            atexit.register(_fork_server[0].close)
+        return _fork_server[0]
+
+
+def service_group(tmp: Path, cold: bool = False) -> ServiceGroup:
     """A group whose processes run from the checkout with no ODOS_* variable of the caller's
-    (but the tests' simulator rates, :data:`SIM_ENV`)."""
-    return ServiceGroup(tmp, cwd=ROOT, clean_env=True, env=SIM_ENV)
+    (but the tests' simulator rates, :data:`SIM_ENV`), forked from :func:`fork_server`;
+    ``cold``: each a Python start of its own (a test of what a start does: a sitecustomize)."""
+    forks = None if cold else fork_server()
+    return ServiceGroup(tmp, cwd=ROOT, clean_env=True, env=SIM_ENV, fork_server=forks)
 
 
 @pytest.fixture
@@ -236,25 +291,52 @@ def odos_cli(
     env: dict | None = None,
     unset: tuple[str, ...] = (),
     cwd: Path | None = None,
+    cold: bool = False,
 ) -> subprocess.CompletedProcess:
     """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured); in
-    ``cwd``, as the installed ``odos`` command runs there (nothing in that folder imported)."""
-    return subprocess.run(
-        [sys.executable, *(["-P"] if cwd else []), "-m", "odos.cli", *args],
-        cwd=cwd or ROOT,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        input=input,
+    ``cwd``, as the installed ``odos`` command runs there (nothing in that folder imported).
+    Forked from :func:`fork_server`; ``cold``: a Python start of its own."""
+    if cold or not fork_server().fits(cli_env(env, unset, args)):
+        return subprocess.run(
+            [sys.executable, *(["-P"] if cwd else []), "-m", "odos.cli", *args],
+            cwd=cwd or ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            input=input,
+            env=cli_env(env, unset, args),
+        )
+    proc = fork_server().start(
+        "odos.cli",
+        args,
         env=cli_env(env, unset, args),
+        cwd=cwd or ROOT,
+        module_path=None if cwd else str(ROOT),
+        stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
+    try:
+        out, err = proc.communicate(input, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise
+    return subprocess.CompletedProcess(["odos", *args], proc.returncode, out, err)
 
 
-def odos_popen(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
+def odos_popen(*args: str, env: dict | None = None, **kwargs) -> ForkedProcess | subprocess.Popen:
     """``odos ARGS`` in the background (a long-running command: up, view, topic hz), with the
-    same clean environment as :func:`odos_cli`; ``kwargs`` go to Popen (pipes, text)."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=cli_env(env, args=args), **kwargs
+    same clean environment as :func:`odos_cli`, forked as it is; ``kwargs`` as Popen's (pipes,
+    text)."""
+    full = cli_env(env, args=args)
+    if not fork_server().fits(full):
+        return subprocess.Popen(
+            [sys.executable, "-m", "odos.cli", *args], cwd=ROOT, env=full, **kwargs
+        )
+    return fork_server().start(
+        "odos.cli", args, env=full, cwd=ROOT, module_path=str(ROOT), **kwargs
     )
 
 

@@ -48,3 +48,7 @@ encode_data
 # argcomplete reads an argparse action's .completer; selenium reads Options.binary_location.
 _.completer
 _.binary_location
+
+# odos.runtime.ForkedProcess.communicate: subprocess.Popen's, for a caller that captures a
+# child's output (the tests' CLI runner); odos's own code reads logs from files.
+_.communicate

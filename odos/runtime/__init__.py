@@ -1,11 +1,13 @@
 """The only place in the library that imports zenoh: the session helper, Node (typed pub/sub,
-liveliness, counters, signals, clean shutdown), service_main, ServiceGroup and the router."""
+liveliness, counters, signals, clean shutdown), service_main, ServiceGroup (and its fork server)
+and the router."""
 
 from typing import TYPE_CHECKING
 
 from .._lazy import lazy_exports
 
 if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first use
+    from .forkserver import ForkedProcess, ForkServer, ForkServerError
     from .node import (
         LATCHED_PUBLISHER_OPTIONS,
         PUBLISHER_OPTIONS,
@@ -41,6 +43,9 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
 __getattr__ = lazy_exports(
     __name__,
     {
+        "ForkedProcess": "forkserver",
+        "ForkServer": "forkserver",
+        "ForkServerError": "forkserver",
         "LATCHED_PUBLISHER_OPTIONS": "node",
         "PUBLISHER_OPTIONS": "node",
         "LocalBus": "node",
@@ -76,6 +81,9 @@ __getattr__ = lazy_exports(
 )
 
 __all__ = [
+    "ForkedProcess",
+    "ForkServer",
+    "ForkServerError",
     "LATCHED_PUBLISHER_OPTIONS",
     "PUBLISHER_OPTIONS",
     "answering",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import itertools
 import json
 import logging
@@ -89,11 +90,17 @@ class CallbackProfile:
             stats.dump_stats(self.path)
 
 
-PROFILE = CallbackProfile(os.environ["ODOS_PROFILE"]) if os.environ.get("ODOS_PROFILE") else None
+@functools.cache
+def callback_profile() -> CallbackProfile | None:
+    """The process's profile under ODOS_PROFILE, read on first use, not at import (a process
+    forked from a fork server that imported this module has its own environment)."""
+    path = os.environ.get("ODOS_PROFILE")
+    return CallbackProfile(path) if path else None
 
 
 def profiled_callback(callback: Callable) -> Callable:
-    return PROFILE.wrap(callback) if PROFILE is not None else callback
+    profile = callback_profile()
+    return profile.wrap(callback) if profile is not None else callback
 
 
 #: A repeated warning (same reason) is logged at most once per this many seconds.
@@ -909,8 +916,8 @@ def run_nodes(
             node.close()
     for node in nodes:
         node.log.info("%s stopped: %s", node.service, dict(node.counters))
-    if PROFILE is not None:
-        PROFILE.dump()
+    if callback_profile() is not None:
+        callback_profile().dump()
     return 0
 
 

@@ -27,6 +27,7 @@ import zenoh
 from schemas import liveliness_key, parse_instance_key
 
 from ..config import OdosError
+from .forkserver import ForkServer
 from .session import endpoint_parts
 
 
@@ -203,10 +204,13 @@ class ServiceGroup:
         env: Mapping[str, str] | None = None,
         cwd: str | Path | None = None,
         clean_env: bool = False,
+        fork_server: ForkServer | None = None,
     ):
         """``env`` is added to the environment; ``clean_env`` first drops the ODOS_* variables
         of this process but the log level (tests, benchmarks and ``odos up``'s children take
-        their settings from what they are given, never from a stray variable)."""
+        their settings from what they are given, never from a stray variable). With a
+        ``fork_server``, a ``-m MODULE`` child is forked from it (a start of a few ms instead of
+        a Python start: see odos.runtime.forkserver); any other command starts cold."""
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         base = {
@@ -220,6 +224,7 @@ class ServiceGroup:
                 p for p in (CODE_ROOT, self.env.get("PYTHONPATH", "")) if p
             )
         self.cwd = cwd
+        self.fork_server = fork_server
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.forced: list[subprocess.Popen] = []  # stop(): the children it had to SIGKILL
         self.logs: dict[int, Path] = {}
@@ -261,14 +266,35 @@ class ServiceGroup:
         # process runs first on the path; a given cwd (a tree, the tests' root) is imported
         # from, as before
         safe = ["-P"] if self.cwd is None else []
+        full_env = {**self.env, **(env or {}), **extra}
+        forks = self.fork_server
+        if forks is not None and not (
+            args[:1] == ["-m"] and len(args) > 1 and forks.fits(full_env)
+        ):
+            forks = None  # a script, or what a Python start reads (PYTHONPATH): a cold start
+        full_env[PARENT_ENV] = str(forks.pid if forks is not None else os.getpid())
         with open(log, "wb") as fh:
+            if forks is not None:
+                proc = forks.start(
+                    args[1],
+                    args[2:],
+                    env=full_env,
+                    cwd=self.cwd,
+                    stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
+                    stdout=fh,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                    module_path=None if self.cwd is None else str(Path(self.cwd).resolve()),
+                )
+                self.logs[proc.pid] = log
+                return proc
             proc = subprocess.Popen(
                 [sys.executable, *safe, *args],
                 stdout=fh,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
                 cwd=self.cwd,
-                env={**self.env, **(env or {}), **extra, PARENT_ENV: str(os.getpid())},
+                env=full_env,
                 # its own session (a Ctrl-C to the terminal reaches odos up alone, which
                 # stops the children in order); no preexec_fn: see die_with_parent
                 start_new_session=True,

@@ -88,14 +88,18 @@ def drive(endpoint: str, unit: str, robot: int, ks: range, delivered: Callable[[
         return delivered()
 
 
-def drive_until(endpoint: str, robot: int, k0: int, arrived: Callable[[], bool]) -> None:
+def drive_until(
+    endpoint: str, robot: int, k0: int, arrived: Callable[[], bool], after: float = 0.0
+) -> None:
     """Publish robot's samples ``k0``, ``k0 + 1``, ... at 100 Hz, each stamped by the clock when
     it is sent, from a client of ``endpoint`` until ``arrived()``, as a robot whose router came
     back goes on publishing: what it sent while the routes between the routers healed is lost in
     the network (seen: 10 samples sent once right after the restart, none arrived, at load 5).
     Stamped when sent, not 10 ms apart from the first: under load a loop's 10 ms are more, and
     stamps counted from the first fell a second behind the clock over a long heal (refused as
-    off the stream's clock: a failure seen once at the end of a full run)."""
+    off the stream's clock: a failure seen once at the end of a full run). Never stamped before
+    ``after`` (s since the epoch: the robot's last stamp; a burst's stamps run ahead of the
+    clock, and a router back within them made the next ones out of order)."""
     key = f"{ROBOTS[robot]}/wheels"
     with client(endpoint) as s:
         pub = routed_publisher(s, key)
@@ -103,7 +107,8 @@ def drive_until(endpoint: str, robot: int, k0: int, arrived: Callable[[], bool])
         k = k0
         while not arrived():
             assert time.monotonic() < deadline, f"{key}: no odom of its samples within 30 s"
-            pub.put(wheels(k, robot, time.time() - 0.01 * k))  # sample k stamped now
+            after = max(time.time(), after + 0.01)  # stamped now, after the last one
+            pub.put(wheels(k, robot, after - 0.01 * k))
             k += 1
             time.sleep(0.01)  # the robot's 100 Hz
 
@@ -173,7 +178,9 @@ def test_three_routers_give_the_odom_of_one_and_a_dead_robot_router_heals(tmp_pa
             dead.wait(10)
             robot_router(group, unit, port=int(robots[0].rsplit(":", 1)[1]))
             # the robot's clock went on meanwhile: a gap, then samples on the same clock
-            drive_until(robots[0], 0, n, lambda: len(rec.get("robot1/odom")) >= n + 10)
+            stamp = rec.get("robot1/odom")[-1][1]["header"]["stamp"]
+            last = stamp["sec"] + stamp["nanosec"] * 1e-9
+            drive_until(robots[0], 0, n, lambda: len(rec.get("robot1/odom")) >= n + 10, after=last)
 
             counters: dict = {}
 

@@ -30,7 +30,7 @@ from conftest import (
 )
 
 from odos.config import Settings, ZenohParameters
-from odos.runtime import Node, Respawner, open_session
+from odos.runtime import Node, Respawner, ServiceGroup, open_session
 from schemas import Codec, Header, Keys, Odometry, TFMessage, Time, TransformStamped, WheelEncoders
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(180)]
@@ -203,7 +203,8 @@ def test_children_start_without_preexec_fn_and_still_die_with_their_parent(tmp_p
         return real(*args, **kwargs)
 
     monkeypatch.setattr(processes.subprocess, "Popen", spy)
-    with service_group(tmp_path / "group") as group:
+    # a group's cold start (the tests' service_group forks from a fork server instead)
+    with ServiceGroup(tmp_path / "group", clean_env=True) as group:
         group.start_router(f"tcp/127.0.0.1:{free_port()}", timeout=120)
     assert seen and all(k.get("preexec_fn") is None for k in seen)
     assert all(k.get("start_new_session") or k.get("process_group") == 0 for k in seen)
@@ -599,7 +600,8 @@ def test_a_process_ends_with_its_own_code_while_another_of_its_threads_is_inside
                 if name == "router"
                 else ["-e", router]
             )
-            with service_group(tmp_path / name) as group:  # one that ends is no failure
+            # cold starts: a sitecustomize runs at a Python start, not in a fork of one
+            with service_group(tmp_path / name, cold=True) as group:  # one that ends is no failure
                 proc = group.start_service(name, "--ns", ns, *args, env=env)
                 group.wait_alive(session, ns, [name])
                 started = len(received)
@@ -608,7 +610,7 @@ def test_a_process_ends_with_its_own_code_while_another_of_its_threads_is_inside
                 assert proc.wait(30) == 0, group.tail(proc)
                 assert "FATAL" not in group.log(proc)
         started = len(received)
-        nodes = odos_cli("nodes", "-e", router, env=env)
+        nodes = odos_cli("nodes", "-e", router, env=env, cold=True)
         assert nodes.returncode == 0, nodes.stderr
         assert "FATAL" not in nodes.stderr
         assert len(received) > started  # its busy thread ran while the command did

@@ -7,6 +7,7 @@ import math
 import struct
 
 import pytest
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -87,7 +88,7 @@ joint_states = st.integers(0, 4).flatmap(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(msg=st.one_of(odometries, tf_messages, joint_states))
 def test_fixed_layout_bytes_are_rosbags_bytes_and_read_back(msg):
     fast = cdr.encode(msg)

@@ -139,16 +139,18 @@ def test_the_heading_variance_is_true_its_nees_averages_one_over_many_runs():
     """Consistency: each run draws its gyro bias from the filter's own prior (a fixed bias
     would test one draw, not the filter); no slip events (those are gated, not Gaussian). The
     normalised error squared of the final heading, 1 DOF, summed over N runs is chi-square with
-    N degrees of freedom: its mean lies in the two-sided 95 % interval (N = 100 under
-    --hypothesis-profile=full, 30 in `make test`: a variance off by 2x is outside both)."""
+    N degrees of freedom: its mean lies in the two-sided 95 % interval (N = 100 runs of 30 s
+    under --hypothesis-profile=full, 30 of 15 s in `make test`: a variance off by 2x is outside
+    both; the consistency of a heading's variance holds at any length)."""
     from scipy.stats import chi2
 
     runs = max(30, examples(100))
+    seconds = 30.0 if runs == 100 else 15.0
     rng = np.random.default_rng(0)
     values = []
     for run in range(runs):
         bias = rng.normal(0.0, FUSED.gyro_bias_initial_std)
-        log, imu, truth, _ = simulate(30.0, seed=100 + run, gyro_bias=bias)
+        log, imu, truth, _ = simulate(seconds, seed=100 + run, gyro_bias=bias)
         est = replay(log, FUSED, imu=imu)
         err = math.remainder(est.theta[-1] - truth.theta[-1], 2 * math.pi)
         values.append(err * err / est.cov[-1, 2, 2])
@@ -306,7 +308,7 @@ _steps = st.lists(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(_steps)
 # standing still twice, no wheel noise: the heading's variance came out -5.2e-23 (roundoff)
 @example([(0.00942543693155328, 0.0, 0.0, 0.0, False), (0.03125, 0.0, 0.0, 0.0, False)])
@@ -325,7 +327,7 @@ def test_property_the_covariance_stays_symmetric_and_positive_semidefinite(steps
         assert f.heading_variance >= 0.0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(st.lists(st.tuples(st.floats(0.002, 0.05), st.floats(-3.0, 3.0)), min_size=1, max_size=60))
 def test_property_a_gyro_that_agrees_with_the_wheels_changes_nothing(steps):
     """A bias-free, scale-true gyro that says exactly what the wheels say: every fused heading
@@ -342,7 +344,7 @@ def test_property_a_gyro_that_agrees_with_the_wheels_changes_nothing(steps):
     assert abs(f.b) < 1e-9 and abs(f.s) < 1e-9
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(st.lists(st.tuples(st.booleans(), st.floats(0.001, 0.03)), min_size=1, max_size=80))
 def test_property_the_pairing_keeps_stamp_order_and_never_waits_past_max_delay(events):
     """Wheel samples come out in their stamp order, each either covered by a gyro sample at

@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -84,7 +85,9 @@ def refused_at(exc: LogFormatError, path, line: int, column: int | None = None) 
 
 @pytest.mark.parametrize("fmt", sorted(FORMATS))
 @settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(25),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(data=st.data())
 def test_clean_files_read_back_exactly(tmp_path, fmt, data):
@@ -98,7 +101,9 @@ def test_clean_files_read_back_exactly(tmp_path, fmt, data):
 
 @pytest.mark.parametrize("fmt", sorted(FORMATS))
 @settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(40),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(data=st.data())
 def test_one_bad_row_is_refused_at_its_line_and_column(tmp_path, fmt, data):
@@ -137,7 +142,9 @@ def test_a_fraction_of_a_tick_is_refused(tmp_path, fmt):
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(30),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(
     fmt=st.sampled_from(sorted(FORMATS)),

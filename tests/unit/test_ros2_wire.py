@@ -7,6 +7,7 @@ import struct
 
 import msgspec
 import pytest
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
@@ -185,7 +186,7 @@ def test_pairing_counts_a_partner_that_never_comes_and_refuses_bad_samples():
     assert p.counters["non-finite speed"] == 1 and p.counters["stamp not after the last pair"] == 1
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(
     jitter=st.lists(st.integers(-2_000_000, 2_000_000), min_size=2, max_size=40), order=st.randoms()
 )

@@ -11,6 +11,7 @@ import threading
 
 import msgspec
 import pytest
+from conftest import examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -229,7 +230,7 @@ json_values = st.recursive(
 )
 
 
-@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@settings(max_examples=examples(200), suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(
     field=st.sampled_from(list(valid_state()["odometry"]) + ["version", "written", "odometry"]),
     value=json_values,

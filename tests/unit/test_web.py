@@ -14,6 +14,7 @@ import urllib.request
 import msgspec
 import numpy as np
 import pytest
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -127,7 +128,7 @@ def test_incremental_unwrap_is_numpys(steps):
 # --- decimation and buffers -----------------------------------------------------------------------
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(200))
 @given(
     st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=3000),
     st.integers(1, 300),

@@ -1,0 +1,406 @@
+"""Start Python programs by forking one interpreter that imported the heavy modules once.
+
+A cold ``python -m services.X`` spends 0.2-0.4 CPU-s here before it does anything (numpy 0.11,
+site 0.04, msgspec, zenoh and urdfdom-py 0.03 each, odos itself). A process that starts many
+short programs (a test suite: ~570 of them; a supervisor that respawns) pays that each time. The
+fork server pays it once: a process that imports the ``preload`` modules, then forks a child per
+request. The child is its own OS process, with its own session if asked, its own stdin, stdout
+and stderr, environment, working directory and arguments, and runs the module as ``python -m``
+does (``runpy``, as ``__main__``); its parent is the server, which reaps it and reports its exit
+code to the starter.
+
+Fork is safe here because the server never has a second thread: it is one ``select`` loop, and
+importing numpy (OPENBLAS_NUM_THREADS=1, odos/__init__), msgspec or zenoh starts none (zenoh's
+runtime starts with the first session, which a server never opens; checked at start).
+
+Identity is never a pid: each child comes with a pidfd (signals go through it, so a reused pid
+is never signalled) and a status pipe that the server writes the exit code to.
+
+What a child does not get from its request: the interpreter's own options and ``PYTHON*``
+variables (the server's, read at its start), and modules imported fresh (the preloaded ones are
+already in ``sys.modules``, as the server imported them)."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+_STATUS = struct.Struct("i")
+_MAX_REQUEST = 1 << 20  # bytes: an environment and arguments, with room to spare
+_PR_SET_PDEATHSIG = 1
+
+
+class ForkServerError(RuntimeError):
+    """The fork server could not start, or could not start a child."""
+
+
+class ForkedProcess:
+    """A child of the fork server, with the part of ``subprocess.Popen``'s interface that odos
+    uses: pid, args, returncode, stdin/stdout/stderr, poll, wait, communicate, send_signal,
+    terminate, kill."""
+
+    def __init__(self, args: list[str], pid: int, pidfd: int, status_fd: int, pipes: dict):
+        self.args = args
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdin: IO | None = pipes.get("stdin")
+        self.stdout: IO | None = pipes.get("stdout")
+        self.stderr: IO | None = pipes.get("stderr")
+        self._pidfd = pidfd
+        self._status_fd = status_fd
+        self._lock = threading.Lock()
+
+    def __repr__(self) -> str:
+        return f"<ForkedProcess pid={self.pid} returncode={self.returncode} args={self.args!r}>"
+
+    def _reap(self, timeout: float | None) -> int | None:
+        """The exit code, waiting up to ``timeout`` (None: for ever) for it."""
+        with self._lock:
+            if self.returncode is not None:
+                return self.returncode
+            ready, _, _ = select.select([self._status_fd], [], [], timeout)
+            if not ready:
+                return None
+            data = os.read(self._status_fd, _STATUS.size)
+            if len(data) == _STATUS.size:
+                self.returncode = _STATUS.unpack(data)[0]
+            else:
+                # the server died before it could say: its children get SIGTERM (their parent
+                # death signal); wait for this one to be gone through its pidfd
+                select.select([self._pidfd], [], [], timeout)
+                if not select.select([self._pidfd], [], [], 0)[0]:
+                    return None
+                self.returncode = -signal.SIGTERM
+            self._close_fds()
+            return self.returncode
+
+    def _close_fds(self) -> None:
+        for fd in (self._status_fd, self._pidfd):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._status_fd = self._pidfd = -1
+
+    def poll(self) -> int | None:
+        return self._reap(0)
+
+    def wait(self, timeout: float | None = None) -> int:
+        code = self._reap(timeout)
+        if code is None:
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return code
+
+    def communicate(self, input: bytes | str | None = None, timeout: float | None = None):
+        """Write ``input``, read stdout and stderr to their ends, wait: (stdout, stderr)."""
+        out: dict[str, Any] = {}
+
+        def drain(name: str, stream: IO) -> None:
+            out[name] = stream.read()
+            stream.close()
+
+        readers = [
+            threading.Thread(target=drain, args=(name, stream), daemon=True)
+            for name, stream in (("stdout", self.stdout), ("stderr", self.stderr))
+            if stream is not None
+        ]
+        for reader in readers:
+            reader.start()
+        if self.stdin is not None:
+            with contextlib.suppress(BrokenPipeError):
+                if input:
+                    self.stdin.write(input)
+                self.stdin.close()
+        self.wait(timeout)
+        for reader in readers:
+            reader.join(timeout)
+        return out.get("stdout"), out.get("stderr")
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError, OSError):
+            signal.pidfd_send_signal(self._pidfd, sig)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def __del__(self) -> None:
+        self._close_fds()
+
+
+class ForkServer:
+    """One fork server process (see the module's docstring); ``start`` forks a child of it.
+
+    ``env`` and ``cwd`` are the server's own (what its imports see); ``preload`` the modules it
+    imports before it forks anything. Thread-safe. ``close`` (or the end of the process that
+    started it: its end of the socket closes) stops the server, whose children then get SIGTERM
+    (a parent death signal, as ServiceGroup's children have)."""
+
+    def __init__(
+        self,
+        preload: Iterable[str] = (),
+        env: Mapping[str, str] | None = None,
+        cwd: str | Path | None = None,
+        timeout: float = 60.0,
+    ):
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = dict(os.environ if env is None else env)
+        self._interpreter_env = _interpreter_env(env)
+        with theirs:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-P", "-m", __name__, str(theirs.fileno()), *preload],
+                pass_fds=[theirs.fileno()],
+                env=env,
+                cwd=cwd,
+                stdin=subprocess.DEVNULL,
+            )
+        self._sock = ours
+        self._lock = threading.Lock()
+        self.pid = self._proc.pid
+        ours.settimeout(timeout)
+        try:
+            ready = json.loads(ours.recv(_MAX_REQUEST) or b'{"error": "it exited"}')
+        except (TimeoutError, OSError, ValueError) as exc:
+            self.close()
+            raise ForkServerError(f"the fork server did not start: {exc}") from None
+        if "error" in ready:
+            self.close()
+            raise ForkServerError(f"the fork server did not start: {ready['error']}")
+        ours.settimeout(None)
+
+    def fits(self, env: Mapping[str, str]) -> bool:
+        """Whether a child with ``env`` would run as a Python start with it runs: the same
+        PYTHON* variables as the server's (PYTHONPATH, a sitecustomize on it, PYTHONHASHSEED:
+        read once, at the server's start). A caller starts cold what does not fit."""
+        return _interpreter_env(env) == self._interpreter_env
+
+    def start(
+        self,
+        module: str,
+        args: Iterable[str] = (),
+        env: Mapping[str, str] | None = None,
+        cwd: str | Path | None = None,
+        stdin: Any = subprocess.DEVNULL,
+        stdout: Any = None,
+        stderr: Any = None,
+        text: bool = False,
+        start_new_session: bool = False,
+        module_path: str | None = None,
+    ) -> ForkedProcess:
+        """``python -m MODULE ARGS`` in a child of the server. ``stdin``/``stdout``/``stderr``
+        as Popen's: None (this process's own), PIPE, DEVNULL, STDOUT (stderr), a file or a
+        descriptor. ``module_path`` goes first on the child's sys.path, as ``-m`` puts the
+        working directory there (None: nothing, as ``-P``)."""
+        args = list(args)
+        opened: list[int] = []  # descriptors this call made, closed when it returns
+        pipes: dict[str, IO] = {}
+
+        def descriptor(name: str, spec: Any, default: int) -> int:
+            if spec is None:
+                return default
+            if spec == subprocess.DEVNULL:
+                fd = os.open(os.devnull, os.O_RDWR)
+                opened.append(fd)
+                return fd
+            if spec == subprocess.PIPE:
+                r, w = os.pipe()
+                mine, theirs = (w, r) if name == "stdin" else (r, w)
+                opened.append(theirs)
+                mode = ("w" if name == "stdin" else "r") + ("" if text else "b")
+                buffering = 1 if text and name == "stdin" else -1
+                pipes[name] = open(mine, mode, buffering=buffering)  # noqa: SIM115 - the caller's
+                return theirs
+            return spec if isinstance(spec, int) else spec.fileno()
+
+        status_r, status_w = os.pipe()
+        try:
+            fds = [descriptor("stdin", stdin, 0), descriptor("stdout", stdout, 1)]
+            fds.append(fds[1] if stderr == subprocess.STDOUT else descriptor("stderr", stderr, 2))
+            fds.append(status_w)
+            request = {
+                "module": module,
+                "args": args,
+                "env": dict(os.environ if env is None else env),
+                "cwd": str(cwd) if cwd is not None else os.getcwd(),
+                "module_path": module_path,
+                "new_session": start_new_session,
+            }
+            with self._lock:
+                socket.send_fds(self._sock, [json.dumps(request).encode()], fds)
+                reply, got, _, _ = socket.recv_fds(self._sock, _MAX_REQUEST, 1)
+        except OSError as exc:
+            for stream in pipes.values():
+                stream.close()
+            os.close(status_r)
+            raise ForkServerError(f"the fork server is gone: {exc}") from None
+        finally:
+            os.close(status_w)
+            for fd in opened:
+                os.close(fd)
+        answer = json.loads(reply or b'{"error": "the fork server is gone"}')
+        if "error" in answer:
+            for fd in got:
+                os.close(fd)
+            os.close(status_r)
+            for stream in pipes.values():
+                stream.close()
+            raise ForkServerError(f"could not start {module}: {answer['error']}")
+        return ForkedProcess(["-m", module, *args], answer["pid"], got[0], status_r, pipes)
+
+    def close(self) -> None:
+        """Stop the server (its running children get SIGTERM) and wait for it."""
+        with contextlib.suppress(OSError):
+            self._sock.close()
+        try:
+            self._proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+    def __enter__(self) -> ForkServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _interpreter_env(env: Mapping[str, str]) -> dict[str, str]:
+    return {k: v for k, v in env.items() if k.startswith("PYTHON")}
+
+
+# --- the server process ------------------------------------------------------------------------
+
+
+def _serve(sock: socket.socket) -> None:
+    """Fork a child per request until the starter's end of ``sock`` closes."""
+    children: dict[int, tuple[int, int]] = {}  # pidfd -> (pid, status pipe's write end)
+    while True:
+        ready, _, _ = select.select([sock, *children], [], [])
+        for fd in ready:
+            if fd is sock:
+                try:
+                    data, fds, _, _ = socket.recv_fds(sock, _MAX_REQUEST, 4)
+                except OSError:
+                    return
+                if not data:
+                    return
+                _fork(sock, json.loads(data), fds, children)
+            else:
+                pid, status_w = children.pop(fd)
+                _, status = os.waitpid(pid, 0)
+                with contextlib.suppress(OSError):  # the starter closed its end: no one asks
+                    os.write(status_w, _STATUS.pack(os.waitstatus_to_exitcode(status)))
+                os.close(status_w)
+                os.close(fd)
+
+
+def _fork(sock: socket.socket, request: dict, fds: list[int], children: dict) -> None:
+    if len(fds) != 4:
+        for fd in fds:
+            os.close(fd)
+        sock.send(json.dumps({"error": f"{len(fds)} descriptors, not 4"}).encode())
+        return
+    try:
+        pid = os.fork()
+    except OSError as exc:
+        for fd in fds:
+            os.close(fd)
+        sock.send(json.dumps({"error": f"fork: {exc}"}).encode())
+        return
+    if pid == 0:
+        _child(request, fds)  # never returns
+    for fd in fds[:3]:
+        os.close(fd)
+    pidfd = os.pidfd_open(pid)  # not reaped before this: only this loop reaps
+    children[pidfd] = (pid, fds[3])
+    socket.send_fds(sock, [json.dumps({"pid": pid}).encode()], [pidfd])
+
+
+def _child(request: dict, fds: list[int]) -> None:
+    """In the forked child: become the requested program, then end with its exit code."""
+    code = 1
+    try:
+        parent = os.getppid()
+        for target, fd in enumerate(fds[:3]):
+            os.dup2(fd, target)
+        os.closerange(3, 1 << 16)  # the server's socket, other children's pipes and pidfds
+        if request["new_session"]:
+            os.setsid()
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # the server died between fork and prctl
+            os._exit(1)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.chdir(request["cwd"])
+        os.environ.clear()
+        os.environ.update(request["env"])
+        if request["module_path"] is not None:
+            sys.path.insert(0, request["module_path"])
+        sys.argv = ["-m", *request["args"]]
+        code = _run_module(request["module"])
+    except BaseException:  # noqa: BLE001 - a child must end here, never go back to the loop
+        with contextlib.suppress(Exception):
+            import traceback
+
+            traceback.print_exc()
+    finally:
+        os._exit(code)
+
+
+def _run_module(module: str) -> int:
+    """``python -m module``, and the exit code the interpreter would give. odos's own programs
+    end inside (run_process); this is for any other."""
+    import runpy
+
+    from .exiting import end_process
+
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+        code: object = 0
+    except SystemExit as stop:
+        code = stop.code
+    except KeyboardInterrupt:
+        code = 130
+    except BaseException:  # noqa: BLE001 - as the interpreter: the traceback and 1
+        sys.excepthook(*sys.exc_info())
+        code = 1
+    end_process(code)
+    return 1  # not reached: end_process leaves with os._exit
+
+
+def _main(argv: list[str]) -> int:
+    sock = socket.socket(fileno=int(argv[0]))
+    try:
+        import importlib
+
+        for name in argv[1:]:
+            importlib.import_module(name)
+        threads = len(os.listdir("/proc/self/task"))
+        if threads != 1:
+            raise ForkServerError(f"{threads} threads after the imports: forking is unsafe")
+    except BaseException as exc:  # noqa: BLE001 - said to the starter, which raises it
+        sock.send(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode())
+        return 1
+    sock.send(json.dumps({"ready": os.getpid()}).encode())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is for the starter, which closes us
+    _serve(sock)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
