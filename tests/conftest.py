@@ -192,16 +192,20 @@ SIM_ENV = {
 
 
 def _preloaded_modules() -> list[str]:
-    """What the tests' fork server imports once: the heavy dependencies and every module of
-    odos, schemas and the services (but the ``__main__`` ones, which are what a start runs)."""
-    names = ["numpy", "msgspec", "zenoh", "cryptography.x509"]
+    """What the tests' fork server imports once: odos first (its OPENBLAS_NUM_THREADS=1 before
+    numpy), the heavy dependencies and every module of odos, schemas and the services that
+    imports here (but the ``__main__`` ones, which are what a start runs)."""
+    names = ["odos", "numpy", "msgspec", "zenoh"]
     for package in ("schemas", "odos", "services"):
         root = importlib.import_module(package)
-        names += [
-            info.name
-            for info in pkgutil.walk_packages(root.__path__, f"{package}.")
-            if not info.name.endswith("__main__")
-        ]
+        for info in pkgutil.walk_packages(root.__path__, f"{package}."):
+            if info.name.endswith("__main__"):
+                continue
+            try:  # an optional extra missing (cryptography without [secure]): not preloaded
+                importlib.import_module(info.name)
+            except ImportError:
+                continue
+            names.append(info.name)
     return names
 
 
@@ -210,17 +214,31 @@ _fork_server_lock = threading.Lock()
 
 
 def fork_server() -> ForkServer:
-    """This pytest process's one fork server (odos.runtime.forkserver), started on first use:
-    every service and CLI call of the tests is a process of its own, forked from an interpreter
-    that imported odos once, instead of a Python start each (~570 starts, 0.2-0.5 CPU-s each
-    on this machine: most of `make test`'s CPU). ``odos up``'s own children start cold, as a
-    user's do. Its environment is the tests' with no ODOS_* variable."""
+    """This pytest process's fork server (odos.runtime.forkserver), started on first use and
+    again if it died: every service and CLI call of the tests is a process of its own, forked
+    from an interpreter that imported this checkout's odos once, instead of a Python start each
+    (~600 starts, 0.2-0.5 CPU-s each on this machine). ``odos up``'s own children start cold,
+    as a user's do, and so does a call whose environment a start would read otherwise
+    (ForkServer.fits). Its environment is the tests' with no ODOS_* variable."""
     with _fork_server_lock:
-        if not _fork_server:
-            env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-            _fork_server.append(ForkServer(_preloaded_modules(), env=env, cwd=ROOT))
-            atexit.register(_fork_server[0].close)
-        return _fork_server[0]
+        if _fork_server and _fork_server[0].alive():
+            return _fork_server[0]
+        if _fork_server:
+            _fork_server.pop().close()
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+        forks = ForkServer(_preloaded_modules(), env=env, module_path=ROOT)
+        elsewhere = [
+            file
+            for name, file in forks.modules.items()
+            if name.split(".")[0] in ("odos", "schemas", "services")
+            and not file.startswith(str(ROOT))
+        ]
+        if elsewhere:  # another checkout on the path: its code would be what the tests run
+            forks.close()
+            raise RuntimeError(f"the fork server imported odos from elsewhere: {elsewhere[:3]}")
+        _fork_server.append(forks)
+        atexit.register(forks.close)
+        return forks
 
 
 def service_group(tmp: Path, cold: bool = False) -> ServiceGroup:
@@ -296,7 +314,8 @@ def odos_cli(
     """The one CLI runner of the tests: ``odos ARGS`` as a user runs it (text, captured); in
     ``cwd``, as the installed ``odos`` command runs there (nothing in that folder imported).
     Forked from :func:`fork_server`; ``cold``: a Python start of its own."""
-    if cold or not fork_server().fits(cli_env(env, unset, args)):
+    forks = fork_server()
+    if cold or not forks.fits(cli_env(env, unset, args)):
         return subprocess.run(
             [sys.executable, *(["-P"] if cwd else []), "-m", "odos.cli", *args],
             cwd=cwd or ROOT,
@@ -306,7 +325,7 @@ def odos_cli(
             input=input,
             env=cli_env(env, unset, args),
         )
-    proc = fork_server().start(
+    proc = forks.start(
         "odos.cli",
         args,
         env=cli_env(env, unset, args),

@@ -16,9 +16,13 @@ runtime starts with the first session, which a server never opens; checked at st
 Identity is never a pid: each child comes with a pidfd (signals go through it, so a reused pid
 is never signalled) and a status pipe that the server writes the exit code to.
 
-What a child does not get from its request: the interpreter's own options and ``PYTHON*``
-variables (the server's, read at its start), and modules imported fresh (the preloaded ones are
-already in ``sys.modules``, as the server imported them)."""
+What a child does not get from its request: the interpreter's own options and what a start
+reads (the ``PYTHON*``, BLAS thread and locale variables: :meth:`ForkServer.fits` says when a
+request's differ, and the caller starts that one cold), its own hash seed (every child of a
+server shares the server's), and modules imported fresh (the preloaded ones are already in
+``sys.modules``: an entry point that forgets an import can pass forked, so the tests start each
+entry point cold once). Its stdin, stdout and stderr are made again from its descriptors, as
+at a start (line-buffered on a terminal, PYTHONUNBUFFERED honoured), and TZ is read again."""
 
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -61,13 +66,23 @@ class ForkedProcess:
         self._pidfd = pidfd
         self._status_fd = status_fd
         self._lock = threading.Lock()
+        self._io: list[threading.Thread] | None = None  # communicate's threads
+        self._output: dict[str, Any] = {}
 
     def __repr__(self) -> str:
         return f"<ForkedProcess pid={self.pid} returncode={self.returncode} args={self.args!r}>"
 
     def _reap(self, timeout: float | None) -> int | None:
-        """The exit code, waiting up to ``timeout`` (None: for ever) for it."""
-        with self._lock:
+        """The exit code, waiting up to ``timeout`` (None: for ever) for it. A poll while
+        another thread waits returns at once, as Popen's does (a watcher thread polls while
+        a stop waits)."""
+        if timeout == 0:
+            got = self._lock.acquire(blocking=False)
+        else:
+            got = self._lock.acquire(timeout=-1 if timeout is None else timeout)
+        if not got:
+            return self.returncode
+        try:
             if self.returncode is not None:
                 return self.returncode
             ready, _, _ = select.select([self._status_fd], [], [], timeout)
@@ -83,14 +98,24 @@ class ForkedProcess:
                 if not select.select([self._pidfd], [], [], 0)[0]:
                     return None
                 self.returncode = -signal.SIGTERM
-            self._close_fds()
-            return self.returncode
-
-    def _close_fds(self) -> None:
-        for fd in (self._status_fd, self._pidfd):
+            # the status pipe is done; the pidfd stays open until close() or the end of this
+            # object: a send_signal racing this wait must never find its number reused
             with contextlib.suppress(OSError):
-                os.close(fd)
-        self._status_fd = self._pidfd = -1
+                os.close(self._status_fd)
+            self._status_fd = -1
+            return self.returncode
+        finally:
+            self._lock.release()
+
+    def close(self) -> None:
+        """Let go of the process's descriptors (once it has ended: else it can no longer be
+        waited for or signalled through this object)."""
+        with self._lock:
+            for fd in (self._status_fd, self._pidfd):
+                if fd >= 0:
+                    with contextlib.suppress(OSError):
+                        os.close(fd)
+            self._status_fd = self._pidfd = -1
 
     def poll(self) -> int | None:
         return self._reap(0)
@@ -102,29 +127,42 @@ class ForkedProcess:
         return code
 
     def communicate(self, input: bytes | str | None = None, timeout: float | None = None):
-        """Write ``input``, read stdout and stderr to their ends, wait: (stdout, stderr)."""
-        out: dict[str, Any] = {}
+        """Write ``input``, read stdout and stderr to their ends, wait: (stdout, stderr), as
+        Popen's; TimeoutExpired when the child, or a stream's end (a grandchild holding it),
+        is not reached within ``timeout`` (the streams stay open: call again, or kill)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        if self._io is None:
+            self._io = self._start_io(input)
+        for worker in self._io:
+            worker.join(None if deadline is None else max(0.0, deadline - time.monotonic()))
+            if worker.is_alive():
+                raise subprocess.TimeoutExpired(self.args, timeout)
+        self.wait(None if deadline is None else max(0.0, deadline - time.monotonic()))
+        return self._output.get("stdout"), self._output.get("stderr")
+
+    def _start_io(self, input: bytes | str | None) -> list[threading.Thread]:
+        """Threads that write ``input`` and read stdout and stderr to their ends."""
 
         def drain(name: str, stream: IO) -> None:
-            out[name] = stream.read()
+            self._output[name] = stream.read()
             stream.close()
 
-        readers = [
+        def feed(stream: IO) -> None:
+            with contextlib.suppress(BrokenPipeError, ValueError):
+                if input:
+                    stream.write(input)
+                stream.close()
+
+        workers = [
             threading.Thread(target=drain, args=(name, stream), daemon=True)
             for name, stream in (("stdout", self.stdout), ("stderr", self.stderr))
             if stream is not None
         ]
-        for reader in readers:
-            reader.start()
         if self.stdin is not None:
-            with contextlib.suppress(BrokenPipeError):
-                if input:
-                    self.stdin.write(input)
-                self.stdin.close()
-        self.wait(timeout)
-        for reader in readers:
-            reader.join(timeout)
-        return out.get("stdout"), out.get("stderr")
+            workers.append(threading.Thread(target=feed, args=(self.stdin,), daemon=True))
+        for worker in workers:
+            worker.start()
+        return workers
 
     def send_signal(self, sig: int) -> None:
         if self.poll() is not None:
@@ -139,7 +177,8 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
     def __del__(self) -> None:
-        self._close_fds()
+        with contextlib.suppress(Exception):
+            self.close()
 
 
 class ForkServer:
@@ -156,16 +195,21 @@ class ForkServer:
         env: Mapping[str, str] | None = None,
         cwd: str | Path | None = None,
         timeout: float = 60.0,
+        module_path: str | Path | None = None,
     ):
+        """``module_path``: first on the server's sys.path (as ``-m`` puts the working
+        directory there), so that its imports, and so every child's, are that checkout's and
+        not another one an installed package points to; None: nothing (``-P``)."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = dict(os.environ if env is None else env)
         self._interpreter_env = _interpreter_env(env)
+        safe = ["-P"] if module_path is None else []
         with theirs:
             self._proc = subprocess.Popen(
-                [sys.executable, "-P", "-m", __name__, str(theirs.fileno()), *preload],
+                [sys.executable, *safe, "-m", __name__, str(theirs.fileno()), *preload],
                 pass_fds=[theirs.fileno()],
                 env=env,
-                cwd=cwd,
+                cwd=module_path if module_path is not None else cwd,
                 stdin=subprocess.DEVNULL,
             )
         self._sock = ours
@@ -181,12 +225,17 @@ class ForkServer:
             self.close()
             raise ForkServerError(f"the fork server did not start: {ready['error']}")
         ours.settimeout(None)
+        #: where the server imported each preloaded module from (module name -> file)
+        self.modules: dict[str, str] = ready["modules"]
+
+    def alive(self) -> bool:
+        return self._proc.poll() is None
 
     def fits(self, env: Mapping[str, str]) -> bool:
         """Whether a child with ``env`` would run as a Python start with it runs: the same
         PYTHON* variables as the server's (PYTHONPATH, a sitecustomize on it, PYTHONHASHSEED:
         read once, at the server's start). A caller starts cold what does not fit."""
-        return _interpreter_env(env) == self._interpreter_env
+        return self.alive() and _interpreter_env(env) == self._interpreter_env
 
     def start(
         self,
@@ -278,8 +327,12 @@ class ForkServer:
         self.close()
 
 
+#: what a Python start (or numpy's import) reads once: a child that differs starts cold
+_READ_AT_START = ("PYTHON", "OPENBLAS_", "OMP_", "MKL_", "LANG", "LC_")
+
+
 def _interpreter_env(env: Mapping[str, str]) -> dict[str, str]:
-    return {k: v for k, v in env.items() if k.startswith("PYTHON")}
+    return {k: v for k, v in env.items() if k.startswith(_READ_AT_START)}
 
 
 # --- the server process ------------------------------------------------------------------------
@@ -349,6 +402,8 @@ def _child(request: dict, fds: list[int]) -> None:
         os.chdir(request["cwd"])
         os.environ.clear()
         os.environ.update(request["env"])
+        time.tzset()
+        _reopen_stdio(bool(request["env"].get("PYTHONUNBUFFERED")))
         if request["module_path"] is not None:
             sys.path.insert(0, request["module_path"])
         sys.argv = ["-m", *request["args"]]
@@ -360,6 +415,30 @@ def _child(request: dict, fds: list[int]) -> None:
             traceback.print_exc()
     finally:
         os._exit(code)
+
+
+def _reopen_stdio(unbuffered: bool) -> None:
+    """sys.stdin, stdout and stderr made from descriptors 0-2 as a Python start makes them
+    (the server's were made for its own: /dev/null, a terminal)."""
+    import io
+
+    def text(fd: int, mode: str, like: IO, line_buffering: bool) -> io.TextIOWrapper:
+        raw = io.FileIO(fd, mode, closefd=False)
+        if mode == "r":
+            buffered = io.BufferedReader(raw)
+        else:  # unbuffered: the raw file itself, as a start makes it
+            buffered = raw if unbuffered else io.BufferedWriter(raw)
+        return io.TextIOWrapper(
+            buffered,
+            encoding=like.encoding,
+            errors=like.errors,
+            line_buffering=line_buffering,
+            write_through=unbuffered and mode == "w",
+        )
+
+    sys.stdin = sys.__stdin__ = text(0, "r", sys.__stdin__, False)
+    sys.stdout = sys.__stdout__ = text(1, "w", sys.__stdout__, os.isatty(1))
+    sys.stderr = sys.__stderr__ = text(2, "w", sys.__stderr__, True)  # always, since 3.9
 
 
 def _run_module(module: str) -> int:
@@ -374,7 +453,7 @@ def _run_module(module: str) -> int:
         code: object = 0
     except SystemExit as stop:
         code = stop.code
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # 130, as odos's own programs and a shell say it
         code = 130
     except BaseException:  # noqa: BLE001 - as the interpreter: the traceback and 1
         sys.excepthook(*sys.exc_info())
@@ -396,7 +475,8 @@ def _main(argv: list[str]) -> int:
     except BaseException as exc:  # noqa: BLE001 - said to the starter, which raises it
         sock.send(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode())
         return 1
-    sock.send(json.dumps({"ready": os.getpid()}).encode())
+    modules = {name: getattr(sys.modules[name], "__file__", None) or "" for name in argv[1:]}
+    sock.send(json.dumps({"ready": os.getpid(), "modules": modules}).encode())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is for the starter, which closes us
     _serve(sock)
     return 0

@@ -27,7 +27,7 @@ import zenoh
 from schemas import liveliness_key, parse_instance_key
 
 from ..config import OdosError
-from .forkserver import ForkServer
+from .forkserver import ForkServer, ForkServerError
 from .session import endpoint_parts
 
 
@@ -272,13 +272,14 @@ class ServiceGroup:
             args[:1] == ["-m"] and len(args) > 1 and forks.fits(full_env)
         ):
             forks = None  # a script, or what a Python start reads (PYTHONPATH): a cold start
-        full_env[PARENT_ENV] = str(forks.pid if forks is not None else os.getpid())
         with open(log, "wb") as fh:
-            if forks is not None:
+            with contextlib.suppress(ForkServerError):  # a server gone: a cold start instead
+                if forks is None:
+                    raise ForkServerError("no fork server for this one")
                 proc = forks.start(
                     args[1],
                     args[2:],
-                    env=full_env,
+                    env={**full_env, PARENT_ENV: str(forks.pid)},  # the server is its parent
                     cwd=self.cwd,
                     stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
                     stdout=fh,
@@ -294,7 +295,7 @@ class ServiceGroup:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
                 cwd=self.cwd,
-                env=full_env,
+                env={**full_env, PARENT_ENV: str(os.getpid())},
                 # its own session (a Ctrl-C to the terminal reaches odos up alone, which
                 # stops the children in order); no preexec_fn: see die_with_parent
                 start_new_session=True,

@@ -4,16 +4,19 @@ it, in a process of its own, and ends as one (exit codes, signals, output, envir
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 
 import psutil
 import pytest
 from conftest import ROOT, wait_for
 
 from odos.runtime import ForkServer, ForkServerError
+from schemas import SERVICE_NAMES
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -34,6 +37,9 @@ PROGRAM = textwrap.dedent(
         print(sys.stdin.read().upper(), end="")
     elif what == "sleep":
         print("ready", flush=True)
+        time.sleep(60)
+    elif what == "sleep_quiet":
+        print("ready")  # no flush: seen at once only when unbuffered
         time.sleep(60)
     """
 )
@@ -132,18 +138,71 @@ def test_the_children_of_a_server_that_dies_get_sigterm(tmp_path):
     proc.stdout.close()
 
 
-def test_a_forked_service_answers_help_as_a_cold_one_does(server):
+@pytest.mark.parametrize("module", [f"services.{name}" for name in SERVICE_NAMES] + ["odos.cli"])
+def test_every_entry_point_answers_help_cold_as_forked(server, module):
+    """A forked child finds every odos module imported already: an entry point that forgot an
+    import would pass forked and fail for a user. Each is started cold once here."""
     forks, env = server
     cold = subprocess.run(
-        [sys.executable, "-m", "services.tf_tree", "--help"],
+        [sys.executable, "-m", module, "--help"],
         capture_output=True,
         text=True,
         cwd=ROOT,
         env=env,
         timeout=60,
     )
+    assert cold.returncode == 0, cold.stderr
     proc = forks.start(
-        "services.tf_tree", ["--help"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        module, ["--help"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     out, err = proc.communicate(timeout=30)
-    assert (proc.returncode, out.decode(), err.decode()) == (0, cold.stdout, cold.stderr)
+    assert (proc.returncode, out, err) == (0, cold.stdout, cold.stderr)
+
+
+def test_communicate_times_out_on_a_child_that_never_reads_and_a_wait_on_a_busy_one(server):
+    proc = start(server, "sleep", stdin=subprocess.PIPE)
+    assert proc.stdout.readline() == "ready\n"
+    with pytest.raises(subprocess.TimeoutExpired):
+        proc.communicate("x" * (1 << 20), timeout=0.5)  # more than a pipe holds
+    waiter = threading.Thread(target=proc.wait)
+    waiter.start()
+    with pytest.raises(subprocess.TimeoutExpired):
+        proc.wait(0.2)  # while another thread waits, as Popen's
+    proc.kill()
+    waiter.join(30)
+    assert proc.wait(30) == -signal.SIGKILL
+    proc.kill()  # its pidfd is still its own: nothing else is hit
+    proc.close()
+
+
+def test_a_child_writes_through_with_pythonunbuffered_and_is_block_buffered_without(server):
+    forks, env = server
+    for unbuffered, seen in (("1", "ready\n"), ("", None)):
+        child_env = {**env, "PYTHONUNBUFFERED": unbuffered}
+        if not unbuffered:
+            child_env.pop("PYTHONUNBUFFERED")
+        if not forks.fits(child_env):
+            continue  # the server's own setting differs: that one starts cold
+        proc = start(server, "sleep_quiet", env=child_env)
+        ready, _, _ = select.select([proc.stdout], [], [], 1.0 if seen is None else 30)
+        assert (proc.stdout.readline() if ready else None) == seen
+        proc.kill()
+        proc.wait(30)
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_a_group_forks_from_a_live_server_and_starts_cold_when_it_died(tmp_path):
+    from odos.runtime import ForkedProcess, ServiceGroup
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+    forks = ForkServer(["odos"], env=env, module_path=ROOT)
+    group = ServiceGroup(tmp_path, cwd=ROOT, clean_env=True, fork_server=forks)
+    forked = group.start_service("tf_tree", "--help")
+    assert isinstance(forked, ForkedProcess) and forked.wait(30) == 0
+    os.kill(forks.pid, signal.SIGKILL)
+    wait_for(lambda: not forks.alive(), 30, "the server's death")
+    cold = group.start_service("tf_tree", "--help")
+    assert isinstance(cold, subprocess.Popen) and cold.wait(60) == 0
+    assert group.log(forked) == group.log(cold) and "usage:" in group.log(cold)
+    forks.close()
