@@ -8,6 +8,7 @@ from .rosbag import (
     from_ros,
     read_bag,
     read_imu_bag,
+    reindex_bag,
     to_ros,
     typestore,
 )
@@ -20,6 +21,7 @@ __all__ = [
     "from_ros",
     "read_bag",
     "read_imu_bag",
+    "reindex_bag",
     "to_ros",
     "typestore",
 ]

@@ -7,6 +7,9 @@ in the bag, absent readings written as NaN (and has_ticks false).
 
 from __future__ import annotations
 
+import contextlib
+import shutil
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -119,6 +122,93 @@ def bag_info(path: str | Path) -> dict:
         return _bag_info(Reader, path)
     except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
         raise _unreadable(path, exc) from None
+
+
+def reindex_bag(path: str | Path) -> dict:
+    """What ``ros2 bag reindex`` is for: a bag whose recorder was killed (kill -9, the power
+    cut, the OOM killer) has no metadata.yaml, and its .mcap no summary and no end; rosbags
+    reads neither. Every message of the chunks that reached the disk is written into the bag
+    again (its topics, types and offered QoS as recorded), with a metadata.yaml; the damaged
+    file is kept beside it as ``<name>.mcap.damaged``. Returns {path, messages, topics (name ->
+    count), skipped (topics of a type with no definition here), truncated (the file ended
+    inside a record: what the recorder had not written)}."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.metadata import parse_qos
+
+    path = Path(path)
+    if path.suffix == ".mcap" and path.is_file():
+        path = path.parent
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    if not files:
+        raise BagError(f"{path}: no .mcap file to reindex (a bag folder odos record wrote)")
+    if (path / "metadata.yaml").exists():
+        try:
+            bag_info(path)
+        except BagError:
+            pass  # a metadata.yaml, but the bag does not read: reindexed as one without
+        else:
+            raise BagError(f"{path}: readable already (odos bag info {path}): nothing to reindex")
+    store = typestore()
+    tmp = path / ".reindex"
+    shutil.rmtree(tmp, ignore_errors=True)
+    writer = Writer(tmp / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
+    tmp.mkdir()
+    writer.open()
+    schemas: dict[int, Schema] = {}
+    connections: dict[int, object] = {}
+    counts: dict[str, int] = {}
+    skipped: set[str] = set()
+    truncated = False
+    try:
+        for file in files:
+            with open(file, "rb") as stream:
+                try:
+                    for record in StreamReader(stream).records:
+                        if isinstance(record, Schema):
+                            schemas[record.id] = record
+                        elif isinstance(record, Channel):
+                            schema = schemas.get(record.schema_id)
+                            if schema is None or schema.name not in store.types:
+                                skipped.add(record.topic)
+                                continue
+                            qos = parse_qos(record.metadata.get("offered_qos_profiles", ""))
+                            connections[record.id] = writer.add_connection(
+                                record.topic,
+                                schema.name,
+                                typestore=store,
+                                serialization_format=record.message_encoding,
+                                offered_qos_profiles=qos,
+                            )
+                        elif isinstance(record, Message) and record.channel_id in connections:
+                            conn = connections[record.channel_id]
+                            writer.write(conn, record.log_time, record.data)
+                            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+                except (McapError, EOFError, ValueError, struct.error):
+                    truncated = True  # the tail the recorder never finished: the rest is kept
+        writer.close()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            writer.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if not counts:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise BagError(f"{path}: no complete message in {', '.join(f.name for f in files)}")
+    for file in files:
+        file.rename(file.with_name(file.name + ".damaged"))
+    for part in (tmp / path.name).iterdir():
+        part.rename(path / part.name)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return {
+        "path": str(path),
+        "messages": sum(counts.values()),
+        "topics": counts,
+        "skipped": sorted(skipped),
+        "truncated": truncated,
+    }
 
 
 def _unreadable(path: Path, exc: Exception) -> BagError:

@@ -11,7 +11,7 @@ import msgspec
 
 from schemas import MESSAGE_TYPES, Codec, Keys, type_from_encoding
 
-from ..bag import BagError, BagWriter, bag_info, read_bag
+from ..bag import BagError, BagWriter, bag_info, read_bag, reindex_bag
 from ..ros2 import qos_of_topic
 from ..ros2.graph import parse_rmw_key, ros_name
 from ..runtime.signals import stop_on_signals
@@ -29,7 +29,9 @@ from .topics import Graph, OneFormatPerName, ros_domain, subscription_keys, user
 
 def add_parsers(sub) -> None:
     b = sub.add_parser(
-        "bag", help="bag tools: info (like ros2 bag info)", epilog="example: odos bag info run1"
+        "bag",
+        help="bag tools: info and reindex (like ros2 bag info and reindex)",
+        epilog="example: odos bag info run1",
     )
     bsub = b.add_subparsers(dest="bag_command", required=True)
     bi = bsub.add_parser(
@@ -39,6 +41,13 @@ def add_parsers(sub) -> None:
     )
     bi.add_argument("bag", help="bag folder (or its .mcap file)")
     bi.set_defaults(func=info)
+    br = bsub.add_parser(
+        "reindex",
+        help="make a bag whose recorder was killed readable again, like ros2 bag reindex",
+        epilog="example: odos bag reindex run1   (the damaged file is kept as run1.mcap.damaged)",
+    )
+    br.add_argument("bag", help="bag folder (or its .mcap file)")
+    br.set_defaults(func=reindex)
 
     r = sub.add_parser(
         "record",
@@ -92,6 +101,20 @@ def add_parsers(sub) -> None:
     )
     add_zenoh(p)
     p.set_defaults(func=play)
+
+
+def reindex(args: argparse.Namespace) -> int:
+    done = reindex_bag(args.bag)
+    print(
+        f"reindexed {done['path']}: {done['messages']} messages"
+        + (" (the file ended inside a record: what the recorder had not written is lost)"
+           if done["truncated"] else "")
+    )  # fmt: skip
+    for topic, n in sorted(done["topics"].items()):
+        print(f"  {topic}: {n}")
+    for topic in done["skipped"]:
+        print(f"  {topic}: skipped (its type has no ROS 2 definition here)")
+    return 0
 
 
 def info(args: argparse.Namespace) -> int:

@@ -375,3 +375,54 @@ def test_topic_pub_drives_the_simulator_and_checks_its_input(pipeline):
     assert bad.returncode == 2 and "linear.x" in bad.stderr
     unknown = odos(endpoint, "topic", "pub", "k", "std_msgs/msg/Nope", "{}", "--once")
     assert unknown.returncode == 2 and "is not an odos message" in unknown.stderr
+
+
+def test_a_recording_killed_outright_is_reindexed_to_every_message_on_disk(pipeline, tmp_path):
+    """`odos record` killed -9 (the power cut, the OOM killer after hours) left an .mcap with
+    no end and no metadata.yaml: `odos bag info` and every reader refused the whole run. `odos
+    bag reindex` (as ros2 bag reindex) writes every message of the chunks that reached the disk
+    into a readable bag again; they are the first ones sent, in order, unchanged."""
+    from odos.bag import read_bag
+    from schemas import Codec, Header, Time, WheelEncoders
+
+    endpoint, session, _ = pipeline
+    key = "test/killed/wheels"
+    out = tmp_path / "run"
+    codec = Codec(WheelEncoders)
+    pub = session.declare_publisher(key, encoding=codec.encoding)
+    proc = odos_popen("record", str(out), key, "-e", endpoint, stdout=subprocess.DEVNULL)
+    try:
+        wait_routed(endpoint, key)
+        mcap = out / "run.mcap"
+        sent = 0
+
+        def on_disk():  # a few of rosbags' 1 MiB chunks written, while the recorder runs
+            nonlocal sent
+            for _ in range(500):
+                stamp = Time.from_sec(1_700_000_000 + sent * 0.01)
+                pub.put(
+                    codec.encode(
+                        WheelEncoders(Header(stamp=stamp), right_ticks=sent, left_ticks=sent)
+                    )
+                )
+                sent += 1
+            return mcap.exists() and mcap.stat().st_size > 3 * 2**20
+
+        wait_for(on_disk, 60, "three chunks of the recording on disk")
+        proc.kill()
+        assert proc.wait(30) == -9
+    finally:
+        pub.undeclare()
+    info = odos_cli("bag", "info", str(out))
+    assert info.returncode == 2 and "no metadata.yaml" in info.stderr  # what a user met
+    done = odos_cli("bag", "reindex", str(out))
+    assert done.returncode == 0, done.stderr
+    got = [data["right_ticks"] for _, _, _, data in read_bag(out)]
+    assert len(got) > 3 * 2**20 // 200  # at least what three chunks hold at ~100 B a message
+    assert got == list(range(got[0], got[0] + len(got)))  # every one, in order, none made up
+    assert got[0] < 500  # from the start of the recording, not a late part of it
+    assert f"{len(got)} messages" in done.stdout
+    assert (out / "run.mcap.damaged").stat().st_size > 3 * 2**20  # the original is kept
+    again = odos_cli("bag", "reindex", str(out))
+    assert again.returncode == 2 and "nothing to reindex" in again.stderr
+    assert odos_cli("bag", "info", str(out)).returncode == 0
