@@ -136,6 +136,8 @@ class StreamClock:
         self._last_observed: tuple[float, float] | None = None
         #: receipt time of the last live sample the clock judged on time or delayed
         self._last_received: float | None = None
+        #: the last live sample was delayed: a queue is being worked off (see _queued)
+        self._draining = False
         #: the last TAKEN_SAMPLES live samples the clock judged on time, stamp -> payload
         self._taken: dict[float, Any] = {}
         self._taken_order: deque[float] = deque()
@@ -220,6 +222,7 @@ class StreamClock:
                 )
         if received is not None:  # a genuine sample: the stream's own intervals
             self._last_received = received
+            self._draining = delayed
             if not delayed:
                 self._observed(t, received)
             self._taken[t] = payload
@@ -236,14 +239,20 @@ class StreamClock:
         within half a step of the one before). A stream late at its own rate (a host clock
         stepped, a link that stays slow) is none: its run of samples resynchronises the clock,
         as before; treated as delayed for good, its offset froze, and the first loss after
-        it was a resync that dropped the loss's motion (a reviewer's)."""
+        it was a resync that dropped the loss's motion (a reviewer's). Within a queue being
+        worked off (the sample before was delayed), a sample that came a quarter step sooner
+        than its stamp's step is one of it too: a process starved of CPU works its queue off
+        at less than twice the stream's rate (0.6 of a step apart at load: 34 of 90 refused,
+        a run of -n 6), catching up all the same; a stream late at its own rate does not."""
         step, last, before = self.stamp_step, self.last, self._last_received
         if last is None or before is None or step <= 0.0:
             return False
-        if not 0.0 < t - last <= min(3.0 * step, self.max_gap):
+        dt = t - last
+        if not 0.0 < dt <= min(3.0 * step, self.max_gap):
             return False
         pause = received - before
-        return pause >= lateness - self.tolerance or pause < 0.5 * step
+        catching_up = self._draining and pause < dt - 0.25 * step
+        return pause >= lateness - self.tolerance or pause < 0.5 * step or catching_up
 
     def _margin(self) -> float:
         return min(AHEAD_MARGIN_S, self.tolerance)
@@ -326,6 +335,7 @@ class StreamClock:
             self.offset = offset
             self._last_observed = (t, received)
             self._last_received = received
+            self._draining = False
             if run_step > 0.0:
                 self.stamp_step = run_step
         return Verdict(RESYNC, f"resynchronised to a new stream ({reason})", first, cause)

@@ -221,6 +221,30 @@ def test_a_stalled_localisation_takes_its_queue_sample_by_sample():
     assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
 
 
+@pytest.mark.parametrize("spacing", [0.0002, 0.012, 0.014])
+def test_a_starved_localisation_works_off_its_queue_slower_than_twice_the_rate(spacing):
+    """The stall above, under CPU load (a run of the suite on six workers: 34 of 90 of a 2 s
+    stall's samples refused): the process works its queue off at less than twice the stream's
+    rate, ``spacing`` s apart at 50 Hz (up to three quarters of a step), until it has caught
+    up. Each is still the stream's next sample, delayed; a turn in the stall keeps its shape."""
+    cfg = LocalisationParameters()
+
+    def run(stall: bool):
+        odo = WheelOdometry(cfg, KIN)
+        # 20 s at 50 Hz; stopped from 103 s to 106 s, then the queue at ``spacing`` apart
+        for k, t, right, left in ticks_along(1000, 0.02, lambda k: 0.2, turn_in_stall):
+            received = t + 0.002
+            if stall and k >= 150:
+                received = max(received, 106.0 + (k - 150) * spacing)
+            odo.update_ticks(t, right, left, received=received, source="a")
+        return odo
+
+    held, control = run(True), run(False)
+    assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
+    assert held.clock.counters["delayed"] >= 100
+    assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
+
+
 def test_refused_speeds_never_touch_the_tick_reference_and_a_rebooted_counter_is_no_motion():
     """A reviewer's, against the two rules above: speeds of another instance (all refused by
     the instance rule) or stamped off the clock froze the odom of the genuine tick stream
