@@ -240,8 +240,8 @@ class StreamClock:
         stepped, a link that stays slow) is none: its run of samples resynchronises the clock,
         as before; treated as delayed for good, its offset froze, and the first loss after
         it was a resync that dropped the loss's motion (a reviewer's). Within a queue being
-        worked off (the sample before was delayed), a sample that came a quarter step sooner
-        than its stamp's step is one of it too: a process starved of CPU works its queue off
+        worked off (the sample before was delayed), a sample that came in under three quarters
+        of its stamp's step is one of it too: a process starved of CPU works its queue off
         at less than twice the stream's rate (0.6 of a step apart at load: 34 of 90 refused,
         a run of -n 6), catching up all the same; a stream late at its own rate does not."""
         step, last, before = self.stamp_step, self.last, self._last_received
@@ -251,7 +251,9 @@ class StreamClock:
         if not 0.0 < dt <= min(3.0 * step, self.max_gap):
             return False
         pause = received - before
-        catching_up = self._draining and pause < dt - 0.25 * step
+        # proportional: dt - step / 4 let a queue 0.8 of a step apart alternate refused and
+        # taken (never resynchronised) and took a 5 ms wobble at dt = 2-3 steps (a reviewer's)
+        catching_up = self._draining and pause < 0.75 * dt
         return pause >= lateness - self.tolerance or pause < 0.5 * step or catching_up
 
     def _margin(self) -> float:

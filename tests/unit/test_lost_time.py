@@ -245,6 +245,19 @@ def test_a_starved_localisation_works_off_its_queue_slower_than_twice_the_rate(s
     assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
 
 
+def test_a_queue_worked_off_near_the_streams_rate_resynchronises_once_not_every_other_sample():
+    """A reviewer's, against the rule above as first written (a quarter step sooner than the
+    stamp's step): a queue 0.8 of a step apart had every other sample refused and the next
+    taken, for 8 s, never resynchronised (248 refused). The margin is in proportion to the
+    stamp's step now: such a queue resynchronises once, as before the rule."""
+    cfg = LocalisationParameters()
+    odo = WheelOdometry(cfg, KIN)
+    for k, t, right, left in ticks_along(1000, 0.02, lambda k: 0.2, turn_in_stall):
+        received = max(t + 0.002, 106.0 + (k - 150) * 0.016) if k >= 150 else t + 0.002
+        odo.update_ticks(t, right, left, received=received, source="a")
+    assert odo.counters["rejected"] <= 10 and odo.counters["resynchronised"] == 1, odo.counters
+
+
 def test_refused_speeds_never_touch_the_tick_reference_and_a_rebooted_counter_is_no_motion():
     """A reviewer's, against the two rules above: speeds of another instance (all refused by
     the instance rule) or stamped off the clock froze the odom of the genuine tick stream
