@@ -127,18 +127,21 @@ def bag_info(path: str | Path) -> dict:
 def reindex_bag(path: str | Path) -> dict:
     """What ``ros2 bag reindex`` is for: a bag whose recorder was killed (kill -9, the power
     cut, the OOM killer) has no metadata.yaml, and its .mcap no summary and no end; rosbags
-    reads neither. Every message of the chunks that reached the disk is written into the bag
-    again (its topics, types and offered QoS as recorded), with a metadata.yaml; the damaged
-    file is kept beside it as ``<name>.mcap.damaged``. Returns {path, messages, topics (name ->
-    count), skipped (topics of a type with no definition here), truncated (the file ended
-    inside a record: what the recorder had not written)}."""
+    reads neither; a bag whose metadata.yaml was lost is the same. Every message of the chunks
+    that reached the disk is written into the bag again, with its topic, type (its recorded
+    definition) and offered QoS, and a metadata.yaml; the damaged file is kept beside it as
+    ``<name>.mcap.damaged`` (numbered if one is there). Returns {path, messages, topics (name
+    -> count), skipped (topic -> why), cut (the file ended inside a record), complete (it had
+    its end: only the metadata.yaml was lost)}."""
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
+    from mcap.records import Channel, DataEnd, Footer, Message, Schema
     from mcap.stream_reader import StreamReader
     from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.errors import WriterError
     from rosbags.rosbag2.metadata import parse_qos
+    from rosbags.typesys import get_types_from_msg
 
-    path = Path(path)
+    path = Path(path).absolute()
     if path.suffix == ".mcap" and path.is_file():
         path = path.parent
     files = sorted(path.glob("*.mcap")) if path.is_dir() else []
@@ -152,53 +155,89 @@ def reindex_bag(path: str | Path) -> dict:
         else:
             raise BagError(f"{path}: readable already (odos bag info {path}): nothing to reindex")
     store = typestore()
-    tmp = path / ".reindex"
+    tmp = path / ".odos-reindex"  # this command's own: a stale one is a killed reindex's
     shutil.rmtree(tmp, ignore_errors=True)
-    writer = Writer(tmp / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
     tmp.mkdir()
+    writer = Writer(tmp / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
-    schemas: dict[int, Schema] = {}
-    connections: dict[int, object] = {}
+    connections: dict[tuple[str, str], object] = {}  # (topic, type) -> the new bag's
     counts: dict[str, int] = {}
-    skipped: set[str] = set()
-    truncated = False
+    skipped: dict[str, str] = {}
+    cut = complete = False
+
+    def connection(channel: Channel, schema: Schema | None):
+        """The new bag's connection of a recorded channel, or None (said in ``skipped``)."""
+        if schema is None or channel.message_encoding != "cdr":
+            skipped[channel.topic] = f"{channel.message_encoding or 'no'} encoding, not CDR"
+            return None
+        key = (channel.topic, schema.name)
+        if key in connections:
+            return connections[key]
+        text = schema.data.decode(errors="replace")
+        if schema.name not in store.types:
+            if schema.encoding != "ros2msg":
+                skipped[channel.topic] = f"{schema.name}: a {schema.encoding} definition"
+                return None
+            try:
+                store.register(get_types_from_msg(text, schema.name))
+            except Exception as exc:  # rosbags raises its own types for a bad definition
+                skipped[channel.topic] = f"{schema.name}: its definition does not parse ({exc})"
+                return None
+        qos = parse_qos(channel.metadata.get("offered_qos_profiles", ""))
+        connections[key] = writer.add_connection(
+            channel.topic,
+            schema.name,
+            msgdef=text if schema.encoding == "ros2msg" else None,
+            rihs01=store.hash_rihs01(schema.name),
+            typestore=store,
+            serialization_format="cdr",
+            offered_qos_profiles=qos,
+        )
+        return connections[key]
+
     try:
         for file in files:
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, object] = {}  # this file's channel id -> connection or None
             with open(file, "rb") as stream:
-                try:
-                    for record in StreamReader(stream).records:
-                        if isinstance(record, Schema):
-                            schemas[record.id] = record
-                        elif isinstance(record, Channel):
-                            schema = schemas.get(record.schema_id)
-                            if schema is None or schema.name not in store.types:
-                                skipped.add(record.topic)
-                                continue
-                            qos = parse_qos(record.metadata.get("offered_qos_profiles", ""))
-                            connections[record.id] = writer.add_connection(
-                                record.topic,
-                                schema.name,
-                                typestore=store,
-                                serialization_format=record.message_encoding,
-                                offered_qos_profiles=qos,
-                            )
-                        elif isinstance(record, Message) and record.channel_id in connections:
-                            conn = connections[record.channel_id]
-                            writer.write(conn, record.log_time, record.data)
-                            counts[conn.topic] = counts.get(conn.topic, 0) + 1
-                except (McapError, EOFError, ValueError, struct.error):
-                    truncated = True  # the tail the recorder never finished: the rest is kept
+                records = StreamReader(stream).records
+                while True:
+                    before = stream.tell()
+                    try:
+                        record = next(records)
+                    except StopIteration:
+                        break
+                    except (McapError, EOFError, ValueError, struct.error):
+                        stream.seek(0, 2)
+                        cut = cut or stream.tell() > before  # a record begun, not ended
+                        break
+                    if isinstance(record, (DataEnd, Footer)):
+                        complete = True  # the summary repeats the schemas and channels
+                        break
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel) and record.id not in channels:
+                        channels[record.id] = connection(record, schemas.get(record.schema_id))
+                    elif isinstance(record, Message) and channels.get(record.channel_id):
+                        conn = channels[record.channel_id]
+                        writer.write(conn, record.log_time, record.data)
+                        counts[conn.topic] = counts.get(conn.topic, 0) + 1
         writer.close()
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(Exception):
             writer.close()
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, WriterError):
+            raise BagError(f"{path}: cannot reindex ({exc})") from None
         raise
     if not counts:
         shutil.rmtree(tmp, ignore_errors=True)
         raise BagError(f"{path}: no complete message in {', '.join(f.name for f in files)}")
-    for file in files:
-        file.rename(file.with_name(file.name + ".damaged"))
+    for file in files:  # kept, never overwritten: a second damaged copy is numbered
+        kept, n = file.with_name(file.name + ".damaged"), 1
+        while kept.exists():
+            kept, n = file.with_name(f"{file.name}.damaged.{n}"), n + 1
+        file.rename(kept)
     for part in (tmp / path.name).iterdir():
         part.rename(path / part.name)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -206,8 +245,9 @@ def reindex_bag(path: str | Path) -> dict:
         "path": str(path),
         "messages": sum(counts.values()),
         "topics": counts,
-        "skipped": sorted(skipped),
-        "truncated": truncated,
+        "skipped": skipped,
+        "cut": cut,
+        "complete": complete,
     }
 
 

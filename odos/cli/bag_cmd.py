@@ -105,15 +105,16 @@ def add_parsers(sub) -> None:
 
 def reindex(args: argparse.Namespace) -> int:
     done = reindex_bag(args.bag)
-    print(
-        f"reindexed {done['path']}: {done['messages']} messages"
-        + (" (the file ended inside a record: what the recorder had not written is lost)"
-           if done["truncated"] else "")
-    )  # fmt: skip
+    if done["complete"]:
+        how = "the file was complete: only its metadata.yaml was lost"
+    else:
+        how = "the file ends inside a record" if done["cut"] else "the file ends between records"
+        how += "; what the recorder still held in memory, its last chunk, was never written"
+    print(f"reindexed {done['path']}: {done['messages']} messages ({how})")
     for topic, n in sorted(done["topics"].items()):
         print(f"  {topic}: {n}")
-    for topic in done["skipped"]:
-        print(f"  {topic}: skipped (its type has no ROS 2 definition here)")
+    for topic, why in sorted(done["skipped"].items()):
+        print(f"  {topic}: skipped ({why})")
     return 0
 
 
