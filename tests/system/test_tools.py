@@ -1,6 +1,7 @@
 """The tools a ROS user expects (issue 6): topic, record/play, plot, view, --help."""
 
 import asyncio
+import contextlib
 import json
 import struct
 import subprocess
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import msgspec
 import pytest
+import zenoh
 from conftest import (
     SIM_RATE_HZ,
     Recorder,
@@ -389,7 +391,9 @@ def test_a_recording_killed_outright_is_reindexed_to_every_message_on_disk(pipel
     key = "test/killed/wheels"
     out = tmp_path / "run"
     codec = Codec(WheelEncoders)
-    pub = session.declare_publisher(key, encoding=codec.encoding)
+    pub = session.declare_publisher(
+        key, encoding=codec.encoding, congestion_control=zenoh.CongestionControl.BLOCK
+    )
     proc = odos_popen("record", str(out), key, "-e", endpoint, stdout=subprocess.DEVNULL)
     try:
         wait_routed(endpoint, key)
@@ -419,8 +423,23 @@ def test_a_recording_killed_outright_is_reindexed_to_every_message_on_disk(pipel
     assert done.returncode == 0, done.stderr
     got = [data["right_ticks"] for _, _, _, data in read_bag(out)]
     assert len(got) > 3 * 2**20 // 200  # at least what three chunks hold at ~100 B a message
-    assert got == list(range(got[0], got[0] + len(got)))  # every one, in order, none made up
+    assert got == sorted(set(got)) and got[-1] < sent  # in order, none twice, none made up
     assert got[0] < 500  # from the start of the recording, not a late part of it
+    # the very messages of the damaged file's complete chunks, read by another reader (mcap's
+    # own record reader there, rosbags' here), byte for byte
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    from rosbags.highlevel import AnyReader
+
+    recorded = []
+    # its end is cut inside a chunk: the reader stops there
+    with open(out / "run.mcap.damaged", "rb") as damaged, contextlib.suppress(Exception):
+        for record in StreamReader(damaged).records:
+            if isinstance(record, Message):
+                recorded.append((record.log_time, bytes(record.data)))
+    with AnyReader([out]) as reader:
+        again = [(t, bytes(raw)) for _, t, raw in reader.messages()]
+    assert again == recorded
     assert f"{len(got)} messages" in done.stdout
     assert (out / "run.mcap.damaged").stat().st_size > 3 * 2**20  # the original is kept
     again = odos_cli("bag", "reindex", str(out))
