@@ -8,8 +8,10 @@ in the bag, absent readings written as NaN (and has_ticks false).
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 import struct
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -48,6 +50,10 @@ class BagError(OdosError, ValueError):
     """A bag that cannot be read or written; the message names the file."""
 
 
+#: s of a recording at most in memory (BagWriter.flush): one chunk a second costs nothing here
+FLUSH_PERIOD_S = 1.0
+
+
 class BagWriter:
     """Write messages (plain dicts) into a new rosbag2 MCAP bag folder."""
 
@@ -64,6 +70,9 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot create the bag ({exc})") from None
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
+        #: s between chunks pushed to the disk (see flush)
+        self.flush_period = FLUSH_PERIOD_S
+        self._flushed = time.monotonic()
 
     def write(self, key: str, typename: str, stamp_ns: int, data: dict) -> None:
         """A plain dict of a native key (topic ``/key``, the QoS odos offers it with)."""
@@ -91,6 +100,27 @@ class BagWriter:
         self._writer.write(conn, stamp_ns, payload)
         key = topic.lstrip("/")
         self.counts[key] = self.counts.get(key, 0) + 1
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """flush, once flush_period has passed since the last (a recorder calls this while
+        nothing arrives, too)."""
+        if self._writer is not None and time.monotonic() - self._flushed >= self.flush_period:
+            self.flush()
+
+    def flush(self) -> None:
+        """End the chunk being written and push it to the disk: what a kill -9 or a power
+        cut then loses is what came after (``odos bag reindex`` gets the rest back). rosbags
+        itself ends a chunk at 1 MiB only, and keeps the file's buffer: a recording of odom
+        and tf at 50 Hz had 20 s in memory, a short one all of it (a 0-byte file)."""
+        self._flushed = time.monotonic()
+        storage = getattr(self._writer, "storage", None)
+        chunk = getattr(storage, "chunk", None)
+        if chunk is None or not chunk.msgs:  # another storage, or nothing since the last
+            return
+        storage.close_chunk()
+        storage.bio.flush()
+        os.fsync(storage.bio.fileno())
 
     def close(self) -> None:
         if self._writer is not None:

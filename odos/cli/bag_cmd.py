@@ -200,6 +200,7 @@ def _record_loop(writer, samples, graph, stop, duration, subs, session):
             try:
                 t_ns, sample = samples.get(timeout=0.1)
             except queue.Empty:
+                writer.flush_if_due()  # a quiet spell: what came before it goes to the disk
                 continue
             skipped += not _write(writer, t_ns, sample, graph, one_format)
             bar.update(1)

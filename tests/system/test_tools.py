@@ -445,3 +445,32 @@ def test_a_recording_killed_outright_is_reindexed_to_every_message_on_disk(pipel
     again = odos_cli("bag", "reindex", str(out))
     assert again.returncode == 2 and "nothing to reindex" in again.stderr
     assert odos_cli("bag", "info", str(out)).returncode == 0
+
+
+def test_a_short_recording_killed_outright_keeps_all_but_its_last_second(pipeline, tmp_path):
+    """rosbags ends a chunk at 1 MiB only and keeps the file's buffer: a recording killed
+    before its first MiB was a 0-byte file, nothing to reindex (odom and tf at 50 Hz: 20 s in
+    memory). odos record pushes a chunk to the disk every second: a kill loses the last one."""
+    from odos.bag import read_bag
+
+    endpoint, session, _ = pipeline
+    out = tmp_path / "short"
+    rec = Recorder(session, "puzzlebot/odom")  # first: every odom the recorder gets, it has
+    proc = odos_popen(
+        "record", str(out), "puzzlebot/odom", "-e", endpoint, stdout=subprocess.DEVNULL
+    )
+    try:
+        mcap = out / "short.mcap"
+        # within 10 s: 350 kB of odom at 50 Hz, a third of the chunk rosbags alone would end
+        wait_for(lambda: mcap.exists() and mcap.stat().st_size > 10_000, 10, "a chunk on disk")
+        wait_for(lambda: len(rec.get("puzzlebot/odom")) >= 2 * SIM_RATE_HZ, 30, "2 s of odom")
+    finally:
+        proc.kill()
+        proc.wait(30)
+        rec.close()
+    done = odos_cli("bag", "reindex", str(out))
+    assert done.returncode == 0, done.stderr
+    got = [data["header"]["stamp"] for _, _, _, data in read_bag(out)]
+    seen = [d["header"]["stamp"] for _, d, _ in rec.get("puzzlebot/odom")]
+    assert len(got) >= SIM_RATE_HZ // 2  # most of what came before the last second
+    assert got == seen[seen.index(got[0]) : seen.index(got[0]) + len(got)]  # the odom sent
