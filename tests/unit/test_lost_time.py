@@ -198,27 +198,35 @@ def turn_in_stall(k: int) -> float:
     return 1.0 if 200 <= k < 350 else 0.0
 
 
+def worked_off(n: int, received_of) -> tuple[WheelOdometry, WheelOdometry]:
+    """(held, control): n samples at 50 Hz driving straight, a quarter turn among them, each
+    received at ``received_of(k, t)`` (None: on time), and the same all on time."""
+
+    def run(received_of):
+        odo = WheelOdometry(LocalisationParameters(), KIN)
+        for k, t, right, left in ticks_along(n, 0.02, lambda k: 0.2, turn_in_stall):
+            late = received_of(k, t)
+            odo.update_ticks(t, right, left, received=t if late is None else late, source="a")
+        return odo
+
+    return run(received_of), run(lambda k, t: None)
+
+
+def assert_taken_delayed_and_true(held: WheelOdometry, control: WheelOdometry) -> None:
+    assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
+    assert held.clock.counters["delayed"] >= 100
+    assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
+
+
 def test_a_stalled_localisation_takes_its_queue_sample_by_sample():
     """SIGSTOP of localisation for 3 s: its queue then delivers the samples it held, in order,
     3 s late. They were refused as off the stream's clock (101 of them, an outside tester's)
     and the stall bridged as one arc (0.006 -> 0.034 m at a corner); they are the stream's next
     samples, delayed: each is integrated, so a turn keeps its shape."""
-    cfg = LocalisationParameters()
-
-    def run(stall: bool):
-        odo = WheelOdometry(cfg, KIN)
-        # 10 s at 50 Hz: straight, then a quarter turn in the stall
-        for k, t, right, left in ticks_along(500, 0.02, lambda k: 0.2, turn_in_stall):
-            received = t
-            if stall and 200 <= k < 350:  # held, then delivered at 7.0 s, 0.2 ms apart
-                received = 107.0 + (k - 200) * 0.0002
-            odo.update_ticks(t, right, left, received=received, source="a")
-        return odo
-
-    held, control = run(True), run(False)
-    assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
-    assert held.clock.counters["delayed"] >= 100
-    assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
+    # 10 s: the turn's samples held, then delivered at 7.0 s, 0.2 ms apart
+    assert_taken_delayed_and_true(
+        *worked_off(500, lambda k, t: 107.0 + (k - 200) * 0.0002 if 200 <= k < 350 else None)
+    )
 
 
 @pytest.mark.parametrize("spacing", [0.0002, 0.012, 0.014])
@@ -227,22 +235,12 @@ def test_a_starved_localisation_works_off_its_queue_slower_than_twice_the_rate(s
     stall's samples refused): the process works its queue off at less than twice the stream's
     rate, ``spacing`` s apart at 50 Hz (up to three quarters of a step), until it has caught
     up. Each is still the stream's next sample, delayed; a turn in the stall keeps its shape."""
-    cfg = LocalisationParameters()
-
-    def run(stall: bool):
-        odo = WheelOdometry(cfg, KIN)
-        # 20 s at 50 Hz; stopped from 103 s to 106 s, then the queue at ``spacing`` apart
-        for k, t, right, left in ticks_along(1000, 0.02, lambda k: 0.2, turn_in_stall):
-            received = t + 0.002
-            if stall and k >= 150:
-                received = max(received, 106.0 + (k - 150) * spacing)
-            odo.update_ticks(t, right, left, received=received, source="a")
-        return odo
-
-    held, control = run(True), run(False)
-    assert held.counters["rejected"] == 0 and held.counters["resynchronised"] == 0
-    assert held.clock.counters["delayed"] >= 100
-    assert (held.x, held.y, held.theta) == pytest.approx((control.x, control.y, control.theta))
+    # 20 s; stopped from 103 s to 106 s, then the queue at ``spacing`` apart until caught up
+    assert_taken_delayed_and_true(
+        *worked_off(
+            1000, lambda k, t: max(t + 0.002, 106.0 + (k - 150) * spacing) if k >= 150 else None
+        )
+    )
 
 
 def test_a_queue_worked_off_near_the_streams_rate_resynchronises_once_not_every_other_sample():
