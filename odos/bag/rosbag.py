@@ -147,7 +147,7 @@ def bag_info(path: str | Path) -> dict:
     if path.suffix == ".mcap" and path.is_file():
         path = path.parent
     if not (path / "metadata.yaml").exists():
-        raise BagError(f"{path}: not a rosbag2 bag folder (no metadata.yaml)")
+        raise BagError(f"{path}: not a rosbag2 bag folder (no metadata.yaml){_reindex_hint(path)}")
     try:
         return _bag_info(Reader, path)
     except Exception as exc:  # rosbags raises its own types (and struct/KeyErrors) for bad bags
@@ -284,7 +284,16 @@ def reindex_bag(path: str | Path) -> dict:
 def _unreadable(path: Path, exc: Exception) -> BagError:
     """A bag rosbags cannot read, in one line (its message may run over several)."""
     reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-    return BagError(f"{path}: cannot read the bag ({reason})")
+    return BagError(f"{path}: cannot read the bag ({reason}){_reindex_hint(path)}")
+
+
+def _reindex_hint(path: Path) -> str:
+    """What to do with a bag folder that holds an .mcap but does not read: most often a
+    recording that was killed (see reindex_bag)."""
+    folder = path.parent if path.suffix == ".mcap" else path
+    if folder.is_dir() and any(folder.glob("*.mcap")):
+        return f"; a recording that was killed? `odos bag reindex {folder}` gets it back"
+    return ""
 
 
 def _bag_info(Reader, path: Path) -> dict:  # noqa: N803 (rosbags' class, imported lazily)

@@ -419,6 +419,7 @@ def test_a_recording_killed_outright_is_reindexed_to_every_message_on_disk(pipel
         pub.undeclare()
     info = odos_cli("bag", "info", str(out))
     assert info.returncode == 2 and "no metadata.yaml" in info.stderr  # what a user met
+    assert f"`odos bag reindex {out}` gets it back" in info.stderr  # and what to do
     done = odos_cli("bag", "reindex", str(out))
     assert done.returncode == 0, done.stderr
     got = [data["right_ticks"] for _, _, _, data in read_bag(out)]
