@@ -34,20 +34,18 @@ def add_parsers(sub) -> None:
         epilog="example: odos bag info run1",
     )
     bsub = b.add_subparsers(dest="bag_command", required=True)
-    bi = bsub.add_parser(
-        "info",
-        help="duration, topics, counts, types and QoS of a bag",
-        epilog="example: odos bag info run1",
-    )
-    bi.add_argument("bag", help="bag folder (or its .mcap file)")
-    bi.set_defaults(func=info)
-    br = bsub.add_parser(
-        "reindex",
-        help="make a bag whose recorder was killed readable again, like ros2 bag reindex",
-        epilog="example: odos bag reindex run1   (the damaged file is kept as run1.mcap.damaged)",
-    )
-    br.add_argument("bag", help="bag folder (or its .mcap file)")
-    br.set_defaults(func=reindex)
+    for name, func, help_text, example in (
+        ("info", info, "duration, topics, counts, types and QoS of a bag", "odos bag info run1"),
+        (
+            "reindex",
+            reindex,
+            "make a bag whose recorder was killed readable again, like ros2 bag reindex",
+            "odos bag reindex run1   (the damaged file is kept as run1.mcap.damaged)",
+        ),
+    ):
+        tool = bsub.add_parser(name, help=help_text, epilog=f"example: {example}")
+        tool.add_argument("bag", help="bag folder (or its .mcap file)")
+        tool.set_defaults(func=func)
 
     r = sub.add_parser(
         "record",

@@ -94,8 +94,7 @@ class ForkedProcess:
             else:
                 # the server died before it could say: its children get SIGTERM (their parent
                 # death signal); wait for this one to be gone through its pidfd
-                select.select([self._pidfd], [], [], timeout)
-                if not select.select([self._pidfd], [], [], 0)[0]:
+                if not select.select([self._pidfd], [], [], timeout)[0]:
                     return None
                 self.returncode = -signal.SIGTERM
             # the status pipe is done; the pidfd stays open until close() or the end of this

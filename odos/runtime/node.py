@@ -916,8 +916,8 @@ def run_nodes(
             node.close()
     for node in nodes:
         node.log.info("%s stopped: %s", node.service, dict(node.counters))
-    if callback_profile() is not None:
-        callback_profile().dump()
+    if (profile := callback_profile()) is not None:
+        profile.dump()
     return 0
 
 

@@ -27,7 +27,7 @@ import zenoh
 from schemas import liveliness_key, parse_instance_key
 
 from ..config import OdosError
-from .forkserver import ForkServer, ForkServerError
+from .forkserver import ForkedProcess, ForkServer, ForkServerError
 from .session import endpoint_parts
 
 
@@ -267,41 +267,45 @@ class ServiceGroup:
         # from, as before
         safe = ["-P"] if self.cwd is None else []
         full_env = {**self.env, **(env or {}), **extra}
-        forks = self.fork_server
-        if forks is not None and not (
-            args[:1] == ["-m"] and len(args) > 1 and forks.fits(full_env)
-        ):
-            forks = None  # a script, or what a Python start reads (PYTHONPATH): a cold start
+        stdin = subprocess.PIPE if standby else subprocess.DEVNULL
         with open(log, "wb") as fh:
-            with contextlib.suppress(ForkServerError):  # a server gone: a cold start instead
-                if forks is None:
-                    raise ForkServerError("no fork server for this one")
-                proc = forks.start(
-                    args[1],
-                    args[2:],
-                    env={**full_env, PARENT_ENV: str(forks.pid)},  # the server is its parent
-                    cwd=self.cwd,
-                    stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
+            proc = self._forked(args, full_env, stdin, fh)
+            if proc is None:
+                proc = subprocess.Popen(
+                    [sys.executable, *safe, *args],
                     stdout=fh,
                     stderr=subprocess.STDOUT,
+                    stdin=stdin,
+                    cwd=self.cwd,
+                    env={**full_env, PARENT_ENV: str(os.getpid())},
+                    # its own session (a Ctrl-C to the terminal reaches odos up alone, which
+                    # stops the children in order); no preexec_fn: see die_with_parent
                     start_new_session=True,
-                    module_path=None if self.cwd is None else str(Path(self.cwd).resolve()),
                 )
-                self.logs[proc.pid] = log
-                return proc
-            proc = subprocess.Popen(
-                [sys.executable, *safe, *args],
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
-                cwd=self.cwd,
-                env={**full_env, PARENT_ENV: str(os.getpid())},
-                # its own session (a Ctrl-C to the terminal reaches odos up alone, which
-                # stops the children in order); no preexec_fn: see die_with_parent
-                start_new_session=True,
-            )
         self.logs[proc.pid] = log
         return proc
+
+    def _forked(self, args: list[str], env: dict, stdin, log) -> ForkedProcess | None:
+        """``python -m MODULE ...`` forked from the group's fork server; None for a cold start:
+        no server, a script, what a Python start reads differently (PYTHONPATH), or a server
+        gone."""
+        forks = self.fork_server
+        if forks is None or args[:1] != ["-m"] or len(args) < 2 or not forks.fits(env):
+            return None
+        try:
+            return forks.start(
+                args[1],
+                args[2:],
+                env={**env, PARENT_ENV: str(forks.pid)},  # the server is its parent
+                cwd=self.cwd,
+                stdin=stdin,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                module_path=None if self.cwd is None else str(Path(self.cwd).resolve()),
+            )
+        except ForkServerError:
+            return None
 
     def keep_spare(self, proc: subprocess.Popen) -> subprocess.Popen:
         """Start a warm spare of ``proc`` (same command and environment, waiting: see
