@@ -140,6 +140,43 @@ PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.DROP}
 LATCHED_PUBLISHER_OPTIONS = {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 
+class HeldPuts(threading.local):
+    """The outputs a batch thread's round produces, put together after the round's samples
+    are handled (Node._work_off): the Python of many samples, then the Rust of their puts,
+    each warm. Per thread: only the batch thread's own puts wait; every other thread (a
+    query's reply, a latched output) puts at once. An output waits at most for MAX samples'
+    handling (a backlog's round of thousands would otherwise hold its first for all of
+    them): with 25-100 robots a round is 5-20 samples, a few hundred us."""
+
+    #: outputs held at most; the next put sends them
+    MAX = 32
+
+    held: list[tuple[str, zenoh.Publisher, bytes, bytes | None]] | None = None
+
+    def begin(self) -> list:
+        self.held = []
+        return self.held
+
+    def end(self) -> None:
+        self.held = None
+
+    @staticmethod
+    def send(held: list) -> str | None:
+        """Put every held output, in order, and empty the list; the key of the first put
+        that failed (the rest are still put), or None."""
+        failed = None
+        for key, pub, payload, attachment in held:
+            try:
+                pub.put(payload, attachment=attachment)
+            except Exception:
+                failed = failed or key
+        held.clear()
+        return failed
+
+
+HELD_PUTS = HeldPuts()
+
+
 class TypedPublisher(Generic[M]):
     """A Struct publisher on a native key; ``mirrors`` get the same Struct (the ROS 2 topic of
     the same data, when ros2.format is on), so a service publishes once.
@@ -191,7 +228,15 @@ class TypedPublisher(Generic[M]):
             if self._matching:
                 self._pub.put(payload, attachment=self._attachment)
         elif self._matching:
-            self._pub.put(self.codec.encode(msg), attachment=self._attachment)
+            held = HELD_PUTS.held
+            if held is None:
+                self._pub.put(self.codec.encode(msg), attachment=self._attachment)
+            else:  # a batch round's output: put after the round's handling (Node._work_off)
+                held.append((self.key, self._pub, self.codec.encode(msg), self._attachment))
+                if len(held) >= HeldPuts.MAX:
+                    failed = HeldPuts.send(held)
+                    if failed is not None:
+                        raise RuntimeError(f"{failed}: the put failed")
 
     def _put_latched(self) -> None:
         """On Zenoh's thread (the matching listener): a latched put may BLOCK on a full link,
@@ -501,19 +546,57 @@ class Node:
             else:  # behind (a burst, a stolen core): on at once, and no catching up later
                 time.sleep(self.MIN_BATCH_REST_S)
                 due = time.monotonic()
+            # A round in three phases, each of them warm in the caches: every key's queued
+            # samples taken (Zenoh's Rust), then handled (the odometry's Python), then their
+            # outputs put (Rust again). Interleaved, each phase found the caches full of the
+            # other's code: 183-188 us of a fleet process's CPU per sample against 136-145
+            # with the phases (50 robots in 2 processes, bench.scale; see HeldPuts).
+            taken: list[tuple[str, Callable, zenoh.Sample]] = []
             for key, try_recv, on_sample, capacity in list(self._batch):
                 try:
                     for _ in range(capacity):  # a key refilled as fast as it drains waits
                         # a stop ends the round: nothing queued is handled after close()
                         if self.stop_event.is_set() or (sample := try_recv()) is None:
                             break
-                        on_sample(sample)
+                        taken.append((key, on_sample, sample))
                 except Exception:  # a closed subscriber while stopping; never a dead thread
                     if self.stop_event.is_set():
                         return
-                    with self.lock:
-                        self.counters["handler errors"] += 1
-                    self.log.exception("batched samples of %s", key)
+                    self._batch_error(key)
+            if not self._work_off(taken):
+                return
+
+    def _work_off(self, taken: list[tuple[str, Callable, zenoh.Sample]]) -> bool:
+        """Handle a round's samples with their outputs held (HeldPuts), then put them; False
+        once the node stops (nothing more is handled after close())."""
+        held = HELD_PUTS.begin()
+        try:
+            for key, on_sample, sample in taken:
+                if self.stop_event.is_set():
+                    return False
+                try:
+                    on_sample(sample)
+                except Exception:  # outside the handler's own guard (Node._call)
+                    if self.stop_event.is_set():
+                        return False
+                    self._batch_error(key)
+        finally:
+            HELD_PUTS.end()
+            sent = HeldPuts.send(held)
+        if sent is not None:  # a publisher that could not put: undeclared while stopping
+            if self.stop_event.is_set():
+                return False
+            self._batch_error(sent, "a held output could not be put")
+        return True
+
+    def _batch_error(self, key: str, reason: str = "") -> None:
+        """Counted; with ``reason`` one line, else (an exception being handled) its trace."""
+        with self.lock:
+            self.counters["handler errors"] += 1
+        if reason:
+            self.log.error("batched samples of %s: %s", key, reason)
+        else:
+            self.log.exception("batched samples of %s", key)
 
     @staticmethod
     def sample_decoder(msg_type: type[M]) -> Callable[[zenoh.Sample, Node], M | None]:

@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+import msgspec
 import psutil
 import pytest
 import zenoh
@@ -31,6 +32,7 @@ from conftest import (
 
 from odos.config import Settings, ZenohParameters
 from odos.runtime import Node, Respawner, ServiceGroup, open_session
+from odos.runtime.node import HELD_PUTS, HeldPuts
 from schemas import Codec, Header, Keys, Odometry, TFMessage, Time, TransformStamped, WheelEncoders
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(180)]
@@ -364,6 +366,91 @@ def test_batched_subscriptions_deliver_every_sample_of_each_key_in_order():
     finally:
         sender.close()
         node.close()
+
+
+def test_a_batched_rounds_outputs_are_all_put_in_order_held_at_most_a_few():
+    """A fleet process puts a round's outputs after handling the round (HeldPuts): 1,000
+    samples on two keys in bursts give 1,000 odoms on each robot's key, in order, none lost
+    and none left held when the round ends; while the batch thread handles a round it holds at
+    most HeldPuts.MAX outputs; a put from another thread is never held."""
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    node = Node("batched", Settings(zenoh=ZenohParameters(listen=[listen], mode="peer")))
+    node.batch_period = 0.002
+    codec = Codec(WheelEncoders)
+    most_held = [0]
+    outs = {name: node.publisher(f"test/{name}/odom", Odometry) for name in ("a", "b")}
+
+    def handler(name):
+        def on(msg) -> None:
+            held = HELD_PUTS.held
+            most_held[0] = max(most_held[0], -1 if held is None else len(held))
+            stamp = Time(sec=msg.right_ticks, nanosec=0)
+            outs[name].put(Odometry(header=Header(stamp=stamp)))
+
+        return on
+
+    sender = open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+    seen = Recorder(sender, "test/*/odom")
+    try:
+        for name in outs:
+            node.subscribe(f"test/{name}/wheels", WheelEncoders, handler(name))
+        wait_for(lambda: all(out.has_subscribers() for out in outs.values()), what="matching")
+        pubs = {
+            name: sender.declare_publisher(
+                f"test/{name}/wheels", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for name in outs
+        }
+        # bursts of 20 a key: a round of up to 40 outputs, more than MAX, so some are sent
+        # while the round goes on; each burst's outputs are waited for (they are DROP
+        # outputs: a burst of 2,000 into a receiver slowed by the machine's load lost 30)
+        n, burst = 1000, 20
+        for first in range(0, n, burst):
+            for k in range(first, first + burst):
+                for pub in pubs.values():
+                    pub.put(codec.encode(WheelEncoders(right_ticks=k)))
+            seen.wait_all(2 * (first + burst), timeout=60)
+        for name in outs:
+            stamps = [
+                data["header"]["stamp"]["sec"] for _, data, _ in seen.get(f"test/{name}/odom")
+            ]
+            assert stamps == list(range(n))
+        assert 0 <= most_held[0] < HeldPuts.MAX  # held by the batch thread, at most MAX - 1
+        # a put from a thread that is not the batch thread goes at once
+        assert HELD_PUTS.held is None
+        outs["a"].put(Odometry(header=Header(stamp=Time(sec=n, nanosec=0))))
+        seen.wait_all(2 * n + 1)
+        assert node.counters["handler errors"] == 0
+    finally:
+        seen.sub.undeclare()
+        sender.close()
+        node.close()
+
+
+def test_held_puts_are_sent_in_order_and_a_failed_one_is_named_not_raised():
+    """HeldPuts.send: every held output is put in order, a publisher that cannot put (one
+    undeclared) is reported by its key and the ones after it are still put."""
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    session = open_session(ZenohParameters(listen=[listen]), mode="peer", connect=[])
+    receiver = open_session(ZenohParameters(connect=[listen]), mode="client", listen=[])
+    seen = Recorder(receiver, "test/held/*")
+    try:
+        good = session.declare_publisher("test/held/good")
+        gone = session.declare_publisher("test/held/gone")
+        wait_for(lambda: good.matching_status.matching, what="the receiver")
+        gone.undeclare()
+        held = [
+            ("test/held/good", good, msgspec.msgpack.encode(1), None),
+            ("test/held/gone", gone, msgspec.msgpack.encode(2), None),
+            ("test/held/good", good, msgspec.msgpack.encode(3), b"x"),
+        ]
+        assert HeldPuts.send(held) == "test/held/gone"
+        assert held == []
+        assert seen.wait_all(2) == [1, 3]
+    finally:
+        seen.sub.undeclare()
+        receiver.close()
+        session.close()
 
 
 #: A peer that subscribes to the robot's outputs and to a bulk key, then is stopped (SIGSTOP):
