@@ -22,7 +22,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import msgspec
 import zenoh
@@ -69,14 +69,14 @@ class CallbackProfile:
     def wrap(self, callback: Callable) -> Callable:
         import cProfile
 
-        def profiled(arg) -> None:
+        def profiled(arg):
             prof = getattr(self._local, "prof", None)
             if prof is None:
                 prof = self._local.prof = cProfile.Profile()
                 self.profiles.append(prof)
             prof.enable()
             try:
-                callback(arg)
+                return callback(arg)
             finally:
                 prof.disable()
 
@@ -306,16 +306,24 @@ class LocalBus:
         decode = node.sample_decoder(msg_type)
         subscribers = self.handlers[key]
 
-        def on_sample(sample: zenoh.Sample) -> None:
+        def decoded(sample: zenoh.Sample) -> tuple | None:
             msg = decode(sample, subscribers[0][0])
-            if msg is not None:
-                self.deliver(key, msg, source_of(sample))
+            return None if msg is None else (msg, source_of(sample))
+
+        def on_decoded(pair: tuple) -> None:
+            self.deliver(key, *pair)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            pair = decoded(sample)
+            if pair is not None:
+                on_decoded(pair)
 
         if node.batch_period > 0:  # a fleet's localisation: its thread drains the key
             node.batched_subscriber(
                 key,
-                profiled_callback(on_sample),
+                profiled_callback(on_decoded),
                 node.batch_period,
+                prepare=profiled_callback(decoded),
                 allowed_origin=zenoh.Locality.REMOTE,
             )
             return
@@ -476,14 +484,28 @@ class Node:
         received = f"received {key}"
         call = self._call
 
-        def on_sample(sample: zenoh.Sample) -> None:
+        def decoded(sample: zenoh.Sample):
+            """The handler's argument, or None once the sample is refused."""
             msg = decode(sample, self)
-            if msg is not None:
-                arg = (msg, source_of(sample)) if with_source else msg
-                call(handler, arg, key, count=received)
+            if msg is None or not with_source:
+                return msg
+            return msg, source_of(sample)
+
+        def on_decoded(arg) -> None:
+            call(handler, arg, key, count=received)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            arg = decoded(sample)
+            if arg is not None:
+                on_decoded(arg)
 
         if self.batch_period > 0:
-            self.batched_subscriber(key, profiled_callback(on_sample), self.batch_period)
+            self.batched_subscriber(
+                key,
+                profiled_callback(on_decoded),
+                self.batch_period,
+                prepare=profiled_callback(decoded),
+            )
             return
         self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
 
@@ -511,7 +533,13 @@ class Node:
     MIN_BATCH_REST_S = 0.0005
 
     def batched_subscriber(
-        self, key: str, on_sample: Callable, period: float, capacity: int = BATCH_QUEUE, **options
+        self,
+        key: str,
+        on_sample: Callable,
+        period: float,
+        capacity: int = BATCH_QUEUE,
+        prepare: Callable | None = None,
+        **options,
     ) -> None:
         """Zenoh queues ``key``'s samples (a FIFO channel, no Python per sample on its receive
         task); one thread of this node takes up to ``capacity`` queued samples of each batched
@@ -519,7 +547,10 @@ class Node:
         samples then runs warm instead of one cold wake-up per sample (bench.scale
         --compare-batching: less CPU per sample), for at most ``period`` more latency; a copy
         off the critical path (encoder_bridge's of the robot's wheel pairs) runs at other
-        moments than the odometry. Samples of one key keep their order. One period per node."""
+        moments than the odometry. Samples of one key keep their order. One period per node.
+        ``prepare(sample)``, when given, runs as the round takes the sample (its decode: more
+        of Zenoh's calls together, see _drain_batches); ``on_sample`` then gets what it
+        returned, and nothing for a None (a refused sample)."""
         if self._batch and period != self._batch_period:
             raise ValueError(
                 f"{key}: batched every {period:g} s, but this node drains every "
@@ -533,7 +564,7 @@ class Node:
                 target=self._drain_batches, name="batches", daemon=True
             )
             self._batch_thread.start()
-        self._batch.append((key, sub.try_recv, on_sample, capacity))
+        self._batch.append((key, sub.try_recv, on_sample, capacity, prepare))
 
     def _drain_batches(self) -> None:
         period = self._batch_period
@@ -551,14 +582,17 @@ class Node:
             # outputs put (Rust again). Interleaved, each phase found the caches full of the
             # other's code: 183-188 us of a fleet process's CPU per sample against 136-145
             # with the phases (50 robots in 2 processes, bench.scale; see HeldPuts).
-            taken: list[tuple[str, Callable, zenoh.Sample]] = []
-            for key, try_recv, on_sample, capacity in list(self._batch):
+            taken: list[tuple[str, Callable, Any]] = []
+            for key, try_recv, on_sample, capacity, prepare in list(self._batch):
                 try:
                     for _ in range(capacity):  # a key refilled as fast as it drains waits
                         # a stop ends the round: nothing queued is handled after close()
                         if self.stop_event.is_set() or (sample := try_recv()) is None:
                             break
-                        taken.append((key, on_sample, sample))
+                        if prepare is None:
+                            taken.append((key, on_sample, sample))
+                        elif (arg := prepare(sample)) is not None:
+                            taken.append((key, on_sample, arg))
                 except Exception:  # a closed subscriber while stopping; never a dead thread
                     if self.stop_event.is_set():
                         return
@@ -566,16 +600,16 @@ class Node:
             if not self._work_off(taken):
                 return
 
-    def _work_off(self, taken: list[tuple[str, Callable, zenoh.Sample]]) -> bool:
+    def _work_off(self, taken: list[tuple[str, Callable, Any]]) -> bool:
         """Handle a round's samples with their outputs held (HeldPuts), then put them; False
         once the node stops (nothing more is handled after close())."""
         held = HELD_PUTS.begin()
         try:
-            for key, on_sample, sample in taken:
+            for key, on_sample, arg in taken:
                 if self.stop_event.is_set():
                     return False
                 try:
-                    on_sample(sample)
+                    on_sample(arg)
                 except Exception:  # outside the handler's own guard (Node._call)
                     if self.stop_event.is_set():
                         return False
