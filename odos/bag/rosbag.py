@@ -8,6 +8,7 @@ in the bag, absent readings written as NaN (and has_ticks false).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import struct
@@ -16,6 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import OdosError
+from ..files import replacing
 from ..ros2 import QosProfile, qos_of_topic
 from ..ros2.cdr import from_ros, to_ros, typestore
 
@@ -174,6 +176,9 @@ def reindex_bag(path: str | Path) -> dict:
     path = Path(path).absolute()
     if path.suffix == ".mcap" and path.is_file():
         path = path.parent
+    tmp = path / ".odos-reindex"  # this command's own: a stale one is a killed reindex's
+    if (tmp / REINDEXED).is_file():  # killed while it put its finished bag in place
+        return _put_in_place(path, tmp, json.loads((tmp / REINDEXED).read_text()))
     files = sorted(path.glob("*.mcap")) if path.is_dir() else []
     if not files:
         raise BagError(f"{path}: no .mcap file to reindex (a bag folder odos record wrote)")
@@ -185,7 +190,6 @@ def reindex_bag(path: str | Path) -> dict:
         else:
             raise BagError(f"{path}: readable already (odos bag info {path}): nothing to reindex")
     store = typestore()
-    tmp = path / ".odos-reindex"  # this command's own: a stale one is a killed reindex's
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     writer = Writer(tmp / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -263,22 +267,46 @@ def reindex_bag(path: str | Path) -> dict:
     if not counts:
         shutil.rmtree(tmp, ignore_errors=True)
         raise BagError(f"{path}: no complete message in {', '.join(f.name for f in files)}")
-    for file in files:  # kept, never overwritten: a second damaged copy is numbered
-        kept, n = file.with_name(file.name + ".damaged"), 1
-        while kept.exists():
-            kept, n = file.with_name(f"{file.name}.damaged.{n}"), n + 1
-        file.rename(kept)
-    for part in (tmp / path.name).iterdir():
-        part.rename(path / part.name)
-    shutil.rmtree(tmp, ignore_errors=True)
-    return {
+    result = {
         "path": str(path),
         "messages": sum(counts.values()),
         "topics": counts,
         "skipped": skipped,
         "cut": cut,
         "complete": complete,
+        "originals": [file.name for file in files],
+        "parts": sorted(part.name for part in (tmp / path.name).iterdir()),
     }
+    with replacing(tmp / REINDEXED) as out:  # from here on a killed run is finished, not lost
+        out.write(json.dumps(result).encode())
+    return _put_in_place(path, tmp, result)
+
+
+#: written in .odos-reindex once the new bag there is complete: what a killed reindex left
+#: to do is then only putting it in place (a kill between the two renames left the folder
+#: with the damaged copy, the new bag hidden in .odos-reindex, and no .mcap to reindex)
+REINDEXED = "reindexed.json"
+
+
+def _put_in_place(path: Path, tmp: Path, result: dict) -> dict:
+    """The damaged originals renamed aside, then the new bag's parts moved in (its .mcap
+    before its metadata.yaml: the bag reads only once all of it is there). Each step is a
+    rename, so it can be done again after a kill: an original still under its name is one
+    whose new part has not moved yet (or of another name)."""
+    new = tmp / path.name
+    for name in result["originals"]:
+        file = path / name
+        if not file.exists() or (name in result["parts"] and not (new / name).exists()):
+            continue  # renamed already, or the new part that took its place
+        kept, n = file.with_name(file.name + ".damaged"), 1  # never overwritten: numbered
+        while kept.exists():
+            kept, n = file.with_name(f"{file.name}.damaged.{n}"), n + 1
+        file.rename(kept)
+    for name in sorted(result["parts"], key=lambda name: name == "metadata.yaml"):
+        if (new / name).exists():
+            (new / name).rename(path / name)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return {k: v for k, v in result.items() if k not in ("originals", "parts")}
 
 
 def _unreadable(path: Path, exc: Exception) -> BagError:

@@ -9,7 +9,7 @@ import struct
 
 from conftest import odos_cli
 
-from odos.bag import BagWriter, bag_info, read_bag
+from odos.bag import BagWriter, bag_info, read_bag, reindex_bag
 
 
 def odom_bag(path, n=200):
@@ -71,3 +71,33 @@ def test_a_foreign_mcap_keeps_its_cdr_topics_of_any_type_and_names_what_it_skips
     assert got == [("foo", "my_pkg/msg/Foo", {"a": i, "b": i / 2}) for i in range(5)]
     damaged = (tmp_path / "fo" / "fo.mcap.damaged").read_bytes()
     assert damaged == (tmp_path / "original.mcap").read_bytes()  # the original, untouched
+
+
+def test_a_reindex_stopped_while_it_put_its_bag_in_place_is_finished_by_the_next(tmp_path):
+    """The last steps of a reindex are renames: the damaged file aside, the new bag in. One
+    stopped between them (here the metadata.yaml's move fails: a folder of that name is in
+    the way) left the new .mcap in place, the damaged copy aside and the metadata.yaml in
+    .odos-reindex; the next reindex took the new .mcap for a damaged one (a second damaged
+    copy). Now it finishes what the first began: one damaged copy, the whole bag."""
+    odom_bag(tmp_path / "run")
+    (tmp_path / "run" / "metadata.yaml").unlink()
+    (tmp_path / "run" / "metadata.yaml").mkdir()  # in the way of the last rename
+    (tmp_path / "run" / "metadata.yaml" / "x").write_text("")
+    try:
+        reindex_bag(tmp_path / "run")
+    except OSError:
+        pass
+    else:
+        raise AssertionError("the move onto a folder succeeded")
+    assert (tmp_path / "run" / ".odos-reindex").is_dir()
+    shutil.rmtree(tmp_path / "run" / "metadata.yaml")
+    done = odos_cli("bag", "reindex", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr
+    assert "200 messages" in done.stdout
+    assert bag_info(tmp_path / "run")["messages"] == 200
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
+        "metadata.yaml",
+        "run.mcap",
+        "run.mcap.damaged",
+    ]
+    assert [m[0] for m in read_bag(tmp_path / "run")] == ["puzzlebot/odom"] * 200
