@@ -30,7 +30,7 @@ from ..calibration import (
 from ..config import add_config_arguments, flags_from_args
 from ..odometry import format_defaults, replay, without_stray_stamps
 from ..trajectory import WheelLog, evaluate, read_pose_log, read_wheel_log
-from .common import CliError, check_outputs, load, load_imu
+from .common import CliError, check_fitted_kinematics, check_outputs, load, load_imu
 
 #: Ground-truth file names in a folder of runs: NAME<suffix>.<ext> pairs with NAME<log suffix>.*
 GT_SUFFIXES = ("_groundtruth", "_gt", ".gt", "-gt")
@@ -441,6 +441,7 @@ def run(args: argparse.Namespace) -> int:
             f"the ground truth's stamps against the log's and --fit-until before using "
             f"{args.out}"
         )
+    check_fitted_kinematics({name: float(e.value) for name, e in mult}, args.out)
     write_toml(args, runs, shared, mode, mult, twist, gyro, noise_rows, skipped, judged)
     if args.plot:
         from ..plotting import plot_calibration

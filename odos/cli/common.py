@@ -64,6 +64,26 @@ def check_outputs(outputs: Mapping[str, str | None], inputs: Iterable[str | None
         seen[resolved] = flag
 
 
+def check_fitted_kinematics(values: Mapping[str, float], out: str) -> None:
+    """A fit's kinematics (the multipliers odos calibrate and umbmark write), checked against
+    the ranges the services hold them to before anything is written: a failed fit written
+    would stop every service that reads the file."""
+    import msgspec
+
+    from ..odometry.parameters import KinematicsParameters, checked
+
+    try:
+        checked(KinematicsParameters, **values)
+    except msgspec.ValidationError as exc:
+        key = str(exc).rpartition("$.")[2].strip("`")
+        value = values.get(key)
+        raise CliError(
+            f"the fit gives kinematics.{key} = {value!r}, outside what a calibration "
+            f"corrects ({exc}): the runs do not fit this robot's nominal kinematics (a square "
+            f"or a log of another robot, a --side that is not the square's); {out} not written"
+        ) from None
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return os.path.samefile(a, b)  # a link or another spelling of the same file

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..calibration import UmbmarkRun, umbmark
 from ..config import add_config_arguments
-from .common import CliError, load
+from .common import CliError, check_fitted_kinematics, load
 
 
 def add_parsers(sub) -> None:
@@ -91,6 +91,14 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"right_wheel_radius_multiplier {right:.6f}\nleft_wheel_radius_multiplier  {left:.6f}"
         f"\nwheel_separation_multiplier   {sep:.6f}"
+    )
+    check_fitted_kinematics(
+        {
+            "right_wheel_radius_multiplier": right,
+            "left_wheel_radius_multiplier": left,
+            "wheel_separation_multiplier": sep,
+        },
+        args.out,
     )
     Path(args.out).write_text(
         f"# odos calibrate umbmark --side {args.side:g} ({len(runs)} runs)\n\n[kinematics]\n"

@@ -73,16 +73,43 @@ def checked(cls: type[S], **values) -> S:
     return msgspec.convert(values, cls, strict=False)
 
 
+#: m; no differential-drive robot odos is for has wheels or a track this large: a value above is
+#: a unit error (a Puzzlebot's 50.5 mm radius given as 50.5), refused before anything starts
+MAX_WHEEL_RADIUS_M = 5.0
+MAX_WHEEL_SEPARATION_M = 20.0
+#: a calibration factor corrects a few per cent (tyre wear, a load, the contact points); one
+#: outside [MIN, MAX] is a failed fit or another robot's file, never a correction
+MIN_MULTIPLIER, MAX_MULTIPLIER = 0.5, 2.0
+_MULTIPLIER = described(
+    f"calibration factor, {MIN_MULTIPLIER:g} to {MAX_MULTIPLIER:g}",
+    ge=MIN_MULTIPLIER,
+    le=MAX_MULTIPLIER,
+)
+
+
 class KinematicsParameters(Section):
     """The differential-drive model, shared by localisation, joint_states and the simulator."""
 
-    wheel_radius: Annotated[float, described("nominal wheel radius, m", gt=0.0)] = 0.05
+    wheel_radius: Annotated[
+        float,
+        described(
+            "nominal wheel radius, m (at most 5: a larger one is millimetres given for metres)",
+            gt=0.0,
+            le=MAX_WHEEL_RADIUS_M,
+        ),
+    ] = 0.05
     wheel_separation: Annotated[
-        float, described("distance between the wheel contact points, m", gt=0.0)
+        float,
+        described(
+            "distance between the wheel contact points, m (at most 20: a larger one is a unit "
+            "error)",
+            gt=0.0,
+            le=MAX_WHEEL_SEPARATION_M,
+        ),
     ] = 0.19
-    left_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
-    right_wheel_radius_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
-    wheel_separation_multiplier: Annotated[float, described("calibration factor", gt=0.0)] = 1.0
+    left_wheel_radius_multiplier: Annotated[float, _MULTIPLIER] = 1.0
+    right_wheel_radius_multiplier: Annotated[float, _MULTIPLIER] = 1.0
+    wheel_separation_multiplier: Annotated[float, _MULTIPLIER] = 1.0
     ticks_per_revolution: Annotated[
         float,
         described(

@@ -259,6 +259,15 @@ def test_an_infinite_or_nan_parameter_stops_the_command_naming_key_value_and_ori
         assert main(["replay", str(wheels), "--out", out, *extra]) == 2, extra
         err = capsys.readouterr().err.strip()
         assert f"{key}: must be a finite number, got {value}" in err and origin in err, err
+    # a value no robot has: millimetres for metres, a multiplier no calibration makes
+    for extra, key, value in (
+        (["-p", "kinematics.wheel_radius=50.5"], "kinematics.wheel_radius", "50.5"),
+        (["--wheel-separation=190"], "kinematics.wheel_separation", "190"),
+        (["-p", "kinematics.left_wheel_radius_multiplier=3"], "left_wheel_radius_multiplier", "3"),
+    ):
+        assert main(["replay", str(wheels), "--out", out, *extra]) == 2, extra
+        err = capsys.readouterr().err.strip()
+        assert key in err and f"got '{value}'" in err and len(err.splitlines()) == 1, err
     monkeypatch.setenv("ODOS_LOCALISATION_INITIAL_X", "nan")
     assert main(["replay", str(wheels), "--out", out]) == 2
     err = capsys.readouterr().err

@@ -138,3 +138,36 @@ def test_impossible_umbmark_inputs_are_one_line_never_a_file(side, cw, ccw, said
     with pytest.raises(CalibrationError) as exc:
         umbmark(runs, side, 0.19)
     assert said in str(exc.value)
+
+
+def test_a_fit_outside_what_a_calibration_corrects_is_refused_and_nothing_written(tmp_path):
+    """The squares' factors are compounded with the ones they were driven with: squares driven
+    with a right multiplier of 1.9 that give a scale of 1.5 (each within what umbmark allows)
+    wrote 2.85, and the file then stopped every service that read it. The services hold a
+    multiplier to [0.5, 2]; umbmark now refuses such a fit in one line naming the key and its
+    value, and writes nothing."""
+    from conftest import odos_cli
+
+    kin = KinematicsParameters()
+    cw, ccw = square("cw", kin), square("ccw", kin)
+    out = tmp_path / "umb.toml"
+    proc = odos_cli(
+        "calibrate",
+        "umbmark",
+        "--side",
+        "2",
+        f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
+        f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
+        "--straight=1.5,1",
+        "-p",
+        "kinematics.right_wheel_radius_multiplier=1.9",
+        "--out",
+        str(out),
+        timeout=60,
+    )
+    assert proc.returncode != 0
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert "kinematics.right_wheel_radius_multiplier = 2.8" in err, err
+    assert f"{out} not written" in err
+    assert not out.exists()
