@@ -11,6 +11,9 @@ from conftest import odos_cli
 
 from odos.bag import BagWriter, bag_info, read_bag, reindex_bag
 
+#: the folder of a bag reindexed once: the new bag and the damaged file kept
+REINDEXED_ONCE = ["metadata.yaml", "run.mcap", "run.mcap.damaged"]
+
 
 def odom_bag(path, n=200):
     writer = BagWriter(path)
@@ -31,11 +34,7 @@ def test_a_bag_that_lost_its_metadata_is_reindexed_here_and_as_dot(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "200 messages (the file was complete" in done.stdout
     assert bag_info(tmp_path / "run")["messages"] == 200
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
-        "metadata.yaml",
-        "run.mcap",
-        "run.mcap.damaged",
-    ]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == REINDEXED_ONCE
     # lost again: the first damaged copy is kept, the second numbered
     (tmp_path / "run" / "metadata.yaml").unlink()
     assert odos_cli("bag", "reindex", str(tmp_path / "run")).returncode == 0
@@ -95,9 +94,5 @@ def test_a_reindex_stopped_while_it_put_its_bag_in_place_is_finished_by_the_next
     assert done.returncode == 0, done.stderr
     assert "200 messages" in done.stdout
     assert bag_info(tmp_path / "run")["messages"] == 200
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
-        "metadata.yaml",
-        "run.mcap",
-        "run.mcap.damaged",
-    ]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == REINDEXED_ONCE
     assert [m[0] for m in read_bag(tmp_path / "run")] == ["puzzlebot/odom"] * 200

@@ -63,26 +63,31 @@ def test_runs_in_one_direction_only_are_refused():
         umbmark([UmbmarkRun("cw", 0.1, 0.0)], 2.0, 0.19)
 
 
-def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_path):
-
+def umbmark_cli(out, *extra: str):
+    """odos calibrate umbmark on the exact squares of E_D and E_B (side 2 m), writing ``out``."""
     from conftest import odos_cli
-
-    from odos.config import load_config
 
     kin = KinematicsParameters()
     cw, ccw = square("cw", kin), square("ccw", kin)
-    out = tmp_path / "umb.toml"
-    proc = odos_cli(
+    return odos_cli(
         "calibrate",
         "umbmark",
         "--side",
         "2",
         f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
         f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
+        *extra,
         "--out",
         str(out),
         timeout=60,
     )
+
+
+def test_the_command_takes_tape_measure_readings_and_writes_a_params_file(tmp_path):
+    from odos.config import load_config
+
+    out = tmp_path / "umb.toml"
+    proc = umbmark_cli(out)
     assert proc.returncode == 0, proc.stderr
     assert "E_d 1.0100" in proc.stdout and "E_b 1.0300" in proc.stdout
     k = load_config(str(out), env={}).settings.kinematics
@@ -146,24 +151,9 @@ def test_a_fit_outside_what_a_calibration_corrects_is_refused_and_nothing_writte
     wrote 2.85, and the file then stopped every service that read it. The services hold a
     multiplier to [0.5, 2]; umbmark now refuses such a fit in one line naming the key and its
     value, and writes nothing."""
-    from conftest import odos_cli
-
-    kin = KinematicsParameters()
-    cw, ccw = square("cw", kin), square("ccw", kin)
     out = tmp_path / "umb.toml"
-    proc = odos_cli(
-        "calibrate",
-        "umbmark",
-        "--side",
-        "2",
-        f"--cw={cw.x},{cw.y},{math.degrees(cw.theta)}",
-        f"--ccw={ccw.x},{ccw.y},{math.degrees(ccw.theta)}",
-        "--straight=1.5,1",
-        "-p",
-        "kinematics.right_wheel_radius_multiplier=1.9",
-        "--out",
-        str(out),
-        timeout=60,
+    proc = umbmark_cli(
+        out, "--straight=1.5,1", "-p", "kinematics.right_wheel_radius_multiplier=1.9"
     )
     assert proc.returncode != 0
     err = proc.stderr.strip()
