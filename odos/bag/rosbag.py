@@ -176,9 +176,9 @@ def reindex_bag(path: str | Path) -> dict:
     path = Path(path).absolute()
     if path.suffix == ".mcap" and path.is_file():
         path = path.parent
-    tmp = path / ".odos-reindex"  # this command's own: a stale one is a killed reindex's
+    tmp = path / REINDEX_DIR  # this command's own: a stale one is a killed reindex's
     if (tmp / REINDEXED).is_file():  # killed while it put its finished bag in place
-        return _put_in_place(path, tmp, json.loads((tmp / REINDEXED).read_text()))
+        return _put_in_place(path, tmp, _read_marker(path, tmp))
     files = sorted(path.glob("*.mcap")) if path.is_dir() else []
     if not files:
         raise BagError(f"{path}: no .mcap file to reindex (a bag folder odos record wrote)")
@@ -188,6 +188,7 @@ def reindex_bag(path: str | Path) -> dict:
         except BagError:
             pass  # a metadata.yaml, but the bag does not read: reindexed as one without
         else:
+            shutil.rmtree(tmp, ignore_errors=True)  # a reindex killed in its last cleanup
             raise BagError(f"{path}: readable already (odos bag info {path}): nothing to reindex")
     store = typestore()
     shutil.rmtree(tmp, ignore_errors=True)
@@ -197,7 +198,8 @@ def reindex_bag(path: str | Path) -> dict:
     connections: dict[tuple[str, str], object] = {}  # (topic, type) -> the new bag's
     counts: dict[str, int] = {}
     skipped: dict[str, str] = {}
-    cut = complete = False
+    cut = False
+    ended = 0  # files that had their end (a summary, a footer)
 
     def connection(channel: Channel, schema: Schema | None):
         """The new bag's connection of a recorded channel, or None (said in ``skipped``)."""
@@ -246,7 +248,7 @@ def reindex_bag(path: str | Path) -> dict:
                         cut = cut or stream.tell() > before  # a record begun, not ended
                         break
                     if isinstance(record, (DataEnd, Footer)):
-                        complete = True  # the summary repeats the schemas and channels
+                        ended += 1  # the summary repeats the schemas and channels
                         break
                     if isinstance(record, Schema):
                         schemas[record.id] = record
@@ -273,8 +275,9 @@ def reindex_bag(path: str | Path) -> dict:
         "topics": counts,
         "skipped": skipped,
         "cut": cut,
-        "complete": complete,
+        "complete": ended == len(files),  # every file: only the metadata.yaml was lost
         "originals": [file.name for file in files],
+        "bag_dir": path.name,  # the folder may be renamed before a resumed run
         "parts": sorted(part.name for part in (tmp / path.name).iterdir()),
     }
     with replacing(tmp / REINDEXED) as out:  # from here on a killed run is finished, not lost
@@ -282,31 +285,65 @@ def reindex_bag(path: str | Path) -> dict:
     return _put_in_place(path, tmp, result)
 
 
-#: written in .odos-reindex once the new bag there is complete: what a killed reindex left
-#: to do is then only putting it in place (a kill between the two renames left the folder
-#: with the damaged copy, the new bag hidden in .odos-reindex, and no .mcap to reindex)
+#: the folder in a bag where reindex writes the new bag before it puts it in place
+REINDEX_DIR = ".odos-reindex"
+#: written in REINDEX_DIR once the new bag there is complete: what a killed reindex left to do
+#: is then only putting it in place (a kill between the two renames left the folder with the
+#: damaged copy, the new bag hidden in .odos-reindex, and no .mcap to reindex)
 REINDEXED = "reindexed.json"
+#: written in REINDEX_DIR once every damaged original is renamed aside: from then on a file
+#: under a new part's name is that part, moved in already
+ORIGINALS_ASIDE = "originals-aside"
+
+
+def _read_marker(path: Path, tmp: Path) -> dict:
+    try:
+        result = json.loads((tmp / REINDEXED).read_text())
+        names = [result["bag_dir"], *result["originals"], *result["parts"]]
+        if not all(isinstance(name, str) and "/" not in name for name in names):
+            raise TypeError("not file names")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise BagError(
+            f"{path}: {tmp / REINDEXED} of a stopped reindex does not read ({exc}); "
+            f"remove {tmp} and run odos bag reindex again"
+        ) from None
+    return result
 
 
 def _put_in_place(path: Path, tmp: Path, result: dict) -> dict:
     """The damaged originals renamed aside, then the new bag's parts moved in (its .mcap
     before its metadata.yaml: the bag reads only once all of it is there). Each step is a
-    rename, so it can be done again after a kill: an original still under its name is one
-    whose new part has not moved yet (or of another name)."""
-    new = tmp / path.name
-    for name in result["originals"]:
-        file = path / name
-        if not file.exists() or (name in result["parts"] and not (new / name).exists()):
-            continue  # renamed already, or the new part that took its place
-        kept, n = file.with_name(file.name + ".damaged"), 1  # never overwritten: numbered
-        while kept.exists():
-            kept, n = file.with_name(f"{file.name}.damaged.{n}"), n + 1
-        file.rename(kept)
-    for name in sorted(result["parts"], key=lambda name: name == "metadata.yaml"):
+    rename and the two phases are marked, so it can be done again after a kill. Nothing is
+    renamed unless the new bag is all there."""
+    new = tmp / result["bag_dir"]
+    parts, aside = result["parts"], (tmp / ORIGINALS_ASIDE).exists()
+    missing = [
+        name
+        for name in parts
+        if not (new / name).is_file() and not (aside and (path / name).is_file())
+    ]
+    if missing:
+        raise BagError(
+            f"{path}: the new bag of a stopped reindex lacks {', '.join(missing)} in {new}: "
+            + ("the damaged files are kept as *.damaged; " if aside else "nothing changed; ")
+            + f"remove {tmp} and run odos bag reindex again"
+        )
+    if not aside:
+        for name in result["originals"]:
+            file = path / name
+            if not file.exists():
+                continue  # renamed aside before the kill
+            kept, n = file.with_name(file.name + ".damaged"), 1  # never overwritten: numbered
+            while kept.exists():
+                kept, n = file.with_name(f"{file.name}.damaged.{n}"), n + 1
+            file.rename(kept)
+        (tmp / ORIGINALS_ASIDE).touch()
+    for name in sorted(parts, key=lambda name: name == "metadata.yaml"):
         if (new / name).exists():
             (new / name).rename(path / name)
     shutil.rmtree(tmp, ignore_errors=True)
-    return {k: v for k, v in result.items() if k not in ("originals", "parts")}
+    result = {k: v for k, v in result.items() if k not in ("originals", "parts", "bag_dir")}
+    return {**result, "path": str(path)}  # where the bag is now
 
 
 def _unreadable(path: Path, exc: Exception) -> BagError:
@@ -319,6 +356,8 @@ def _reindex_hint(path: Path) -> str:
     """What to do with a bag folder that holds an .mcap but does not read: most often a
     recording that was killed (see reindex_bag)."""
     folder = path.parent if path.suffix == ".mcap" else path
+    if (folder / REINDEX_DIR / REINDEXED).is_file():
+        return f"; a reindex of it was stopped: `odos bag reindex {folder}` finishes it"
     if folder.is_dir() and any(folder.glob("*.mcap")):
         return f"; a recording that was killed? `odos bag reindex {folder}` gets it back"
     return ""

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..odometry.parameters import MAX_MULTIPLIER, MIN_MULTIPLIER
 from .wheels import CalibrationError
 
 
@@ -79,9 +80,10 @@ def umbmark(
     k = beta * e_b * wheel_separation_m / (2 * L)
     e_d = (1 + k) / (1 - k) if k < 1 else math.inf
     for name, factor in (("E_d", e_d), ("E_b", e_b), ("the scale", scale)):
-        if not 0.5 < factor < 2.0:
+        if not MIN_MULTIPLIER <= factor <= MAX_MULTIPLIER:  # the range the services hold
             raise CalibrationError(
                 f"the runs give {name} {factor:.4g}: beyond what a wheel or the separation is "
-                f"off by (0.5-2); are the end errors in m, and the side --side {L:g} m?"
+                f"off by ({MIN_MULTIPLIER:g}-{MAX_MULTIPLIER:g}); are the end errors in m, and "
+                f"the side --side {L:g} m?"
             )
     return UmbmarkResult(e_d, e_b, scale * 2 / (1 / e_d + 1), scale * 2 / (e_d + 1), e_b * scale)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import re
 import tomllib
@@ -256,7 +257,16 @@ def _explain(text: str, merged: dict, sources: dict[str, str]) -> str:
     for part in key.split("."):
         value = value.get(part) if isinstance(value, dict) else None
     origin = sources.get(key, "default")
+    if _non_finite(value):  # what a range says of an infinity ("<= 5.0") is not the reason
+        return f"{key}: must be a finite number, got {value} ({origin})"
     return f"{key}: {reason[:1].lower() + reason[1:]}, got {value!r} ({origin})"
+
+
+def _non_finite(value: Any) -> bool:
+    try:
+        return isinstance(value, (str, float)) and not math.isfinite(float(value))
+    except ValueError:
+        return False
 
 
 def _choices(key: str) -> tuple:

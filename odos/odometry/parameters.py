@@ -73,10 +73,11 @@ def checked(cls: type[S], **values) -> S:
     return msgspec.convert(values, cls, strict=False)
 
 
-#: m; no differential-drive robot odos is for has wheels or a track this large: a value above is
-#: a unit error (a Puzzlebot's 50.5 mm radius given as 50.5), refused before anything starts
-MAX_WHEEL_RADIUS_M = 5.0
-MAX_WHEEL_SEPARATION_M = 20.0
+#: m; no differential-drive robot odos is for has wheels or a track this large or small: a
+#: value beyond is a unit error (a Puzzlebot's 50.5 mm radius given as 50.5), refused before
+#: anything starts
+MIN_WHEEL_RADIUS_M, MAX_WHEEL_RADIUS_M = 0.001, 5.0
+MIN_WHEEL_SEPARATION_M, MAX_WHEEL_SEPARATION_M = 0.01, 20.0
 #: a calibration factor corrects a few per cent (tyre wear, a load, the contact points); one
 #: outside [MIN, MAX] is a failed fit or another robot's file, never a correction
 MIN_MULTIPLIER, MAX_MULTIPLIER = 0.5, 2.0
@@ -93,17 +94,16 @@ class KinematicsParameters(Section):
     wheel_radius: Annotated[
         float,
         described(
-            "nominal wheel radius, m (at most 5: a larger one is millimetres given for metres)",
-            gt=0.0,
+            "nominal wheel radius, m (1 mm to 5 m: a larger one is millimetres given for metres)",
+            ge=MIN_WHEEL_RADIUS_M,
             le=MAX_WHEEL_RADIUS_M,
         ),
     ] = 0.05
     wheel_separation: Annotated[
         float,
         described(
-            "distance between the wheel contact points, m (at most 20: a larger one is a unit "
-            "error)",
-            gt=0.0,
+            "distance between the wheel contact points, m (1 cm to 20 m: beyond is a unit error)",
+            ge=MIN_WHEEL_SEPARATION_M,
             le=MAX_WHEEL_SEPARATION_M,
         ),
     ] = 0.19

@@ -20,10 +20,13 @@ class SimulationParameters(Section):
         ),
     ] = "square"
     square_side: Annotated[float, described("side of the square path, m", gt=0.0)] = 1.0
-    linear_speed: Annotated[float, described("speed on the built-in path, m/s", gt=0.0)] = 0.2
-    angular_speed: Annotated[float, described("turn rate on the built-in path, rad/s", gt=0.0)] = (
-        0.5
-    )
+    # bounded: at 1e9 m/s the square's sides last a nanosecond and the robot only turns
+    linear_speed: Annotated[
+        float, described("speed on the built-in path, m/s (at most 10)", gt=0.0, le=10.0)
+    ] = 0.2
+    angular_speed: Annotated[
+        float, described("turn rate on the built-in path, rad/s (at most 20)", gt=0.0, le=20.0)
+    ] = 0.5
     noise_kr: Annotated[float, described("simulated right wheel noise, rad^2/rad", ge=0.0)] = 1e-4
     noise_kl: Annotated[float, described("simulated left wheel noise, rad^2/rad", ge=0.0)] = 1e-4
     seed: Annotated[int, described("random seed of the simulated noise")] = 1

@@ -201,7 +201,7 @@ def test_invalid_configuration_stops_before_anything_starts(tmp_path):
         timeout=30,
     )
     assert proc.returncode == 2
-    assert "kinematics.wheel_radius: expected `float` > 0.0, got -0.05" in proc.stderr
+    assert "kinematics.wheel_radius: expected `float` >= 0.001, got -0.05" in proc.stderr
 
 
 def test_up_with_ros2_says_what_it_waits_for_until_the_first_wheel_pair(tmp_path):

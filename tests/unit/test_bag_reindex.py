@@ -72,27 +72,85 @@ def test_a_foreign_mcap_keeps_its_cdr_topics_of_any_type_and_names_what_it_skips
     assert damaged == (tmp_path / "original.mcap").read_bytes()  # the original, untouched
 
 
+def stopped_reindex(bag):
+    """A bag (200 odom) whose reindex stopped while it put the new bag in place: the new
+    .mcap moved in, the damaged copy aside, the metadata.yaml still in .odos-reindex (its
+    move failed: a folder of that name was in the way, removed afterwards)."""
+    odom_bag(bag)
+    (bag / "metadata.yaml").unlink()
+    (bag / "metadata.yaml").mkdir()  # in the way of the last rename
+    (bag / "metadata.yaml" / "x").write_text("")
+    try:
+        reindex_bag(bag)
+    except OSError:
+        pass
+    else:
+        raise AssertionError("the move onto a folder succeeded")
+    assert (bag / ".odos-reindex").is_dir()
+    shutil.rmtree(bag / "metadata.yaml")
+
+
 def test_a_reindex_stopped_while_it_put_its_bag_in_place_is_finished_by_the_next(tmp_path):
     """The last steps of a reindex are renames: the damaged file aside, the new bag in. One
     stopped between them (here the metadata.yaml's move fails: a folder of that name is in
     the way) left the new .mcap in place, the damaged copy aside and the metadata.yaml in
     .odos-reindex; the next reindex took the new .mcap for a damaged one (a second damaged
     copy). Now it finishes what the first began: one damaged copy, the whole bag."""
-    odom_bag(tmp_path / "run")
-    (tmp_path / "run" / "metadata.yaml").unlink()
-    (tmp_path / "run" / "metadata.yaml").mkdir()  # in the way of the last rename
-    (tmp_path / "run" / "metadata.yaml" / "x").write_text("")
-    try:
-        reindex_bag(tmp_path / "run")
-    except OSError:
-        pass
-    else:
-        raise AssertionError("the move onto a folder succeeded")
-    assert (tmp_path / "run" / ".odos-reindex").is_dir()
-    shutil.rmtree(tmp_path / "run" / "metadata.yaml")
+    stopped_reindex(tmp_path / "run")
     done = odos_cli("bag", "reindex", str(tmp_path / "run"))
     assert done.returncode == 0, done.stderr
     assert "200 messages" in done.stdout
     assert bag_info(tmp_path / "run")["messages"] == 200
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == REINDEXED_ONCE
     assert [m[0] for m in read_bag(tmp_path / "run")] == ["puzzlebot/odom"] * 200
+
+
+def test_a_stopped_reindex_is_finished_in_a_renamed_folder_and_never_trusted_blindly(tmp_path):
+    """An outside tester's: the bag folder renamed after a stopped reindex was reported
+    reindexed while its new bag was deleted with .odos-reindex (only the damaged copy left);
+    a marker whose new bag had lost a part did the same; a marker that does not read was a
+    traceback; `odos bag info` did not say what to do."""
+    stopped_reindex(tmp_path / "run")
+    info = odos_cli("bag", "info", str(tmp_path / "run"))
+    assert info.returncode != 0 and "a reindex of it was stopped" in info.stderr, info.stderr
+    (tmp_path / "run").rename(tmp_path / "moved")
+    done = odos_cli("bag", "reindex", str(tmp_path / "moved"))
+    assert done.returncode == 0, done.stderr
+    assert f"reindexed {tmp_path / 'moved'}: 200 messages" in done.stdout
+    assert bag_info(tmp_path / "moved")["messages"] == 200
+    assert sorted(p.name for p in (tmp_path / "moved").iterdir()) == REINDEXED_ONCE
+
+    stopped_reindex(tmp_path / "lost")  # the new bag's metadata.yaml lost from .odos-reindex
+    (tmp_path / "lost" / ".odos-reindex" / "lost" / "metadata.yaml").unlink()
+    before = sorted(p.name for p in (tmp_path / "lost").iterdir())
+    done = odos_cli("bag", "reindex", str(tmp_path / "lost"))
+    assert done.returncode != 0 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "lacks metadata.yaml" in done.stderr and "kept as *.damaged" in done.stderr
+    assert sorted(p.name for p in (tmp_path / "lost").iterdir()) == before  # nothing moved
+
+    stopped_reindex(tmp_path / "bad")
+    (tmp_path / "bad" / ".odos-reindex" / "reindexed.json").write_text("{bad")
+    done = odos_cli("bag", "reindex", str(tmp_path / "bad"))
+    assert done.returncode != 0 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "does not read" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_bag_of_several_files_is_complete_only_if_every_file_is(tmp_path):
+    """An outside tester's: three files, the last cut, was reported "the file was complete:
+    only its metadata.yaml was lost" (any file's end made the whole bag complete)."""
+    for name in ("a", "b", "c"):
+        odom_bag(tmp_path / name, n=50)
+    (tmp_path / "mc").mkdir()
+    for i, name in enumerate("abc"):
+        (tmp_path / name / f"{name}.mcap").rename(tmp_path / "mc" / f"mc_{i}.mcap")
+    last = tmp_path / "mc" / "mc_2.mcap"
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])
+    done = odos_cli("bag", "reindex", str(tmp_path / "mc"))
+    assert done.returncode == 0, done.stderr
+    assert "was complete" not in done.stdout and "ends" in done.stdout, done.stdout
+    assert 100 <= bag_info(tmp_path / "mc")["messages"] < 150
+    # a reindex that stopped in its very last cleanup left an empty .odos-reindex: removed
+    (tmp_path / "mc" / ".odos-reindex").mkdir()
+    again = odos_cli("bag", "reindex", str(tmp_path / "mc"))
+    assert again.returncode != 0 and "readable already" in again.stderr
+    assert not (tmp_path / "mc" / ".odos-reindex").exists()

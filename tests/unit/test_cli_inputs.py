@@ -271,7 +271,7 @@ def test_an_infinite_or_nan_parameter_stops_the_command_naming_key_value_and_ori
     monkeypatch.setenv("ODOS_LOCALISATION_INITIAL_X", "nan")
     assert main(["replay", str(wheels), "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "localisation.initial_x: expected `float` >= -10000000.0, got 'nan'" in err
+    assert "localisation.initial_x: must be a finite number, got nan" in err
     assert "ODOS_LOCALISATION_INITIAL_X" in err and not os.path.exists(out)
 
 

@@ -38,7 +38,7 @@ def test_layers_flags_beat_environment_beat_file(tmp_path):
             {"ODOS_KINEMATICS_WHEEL_RADIUS": "-1"},
             {},
             "",
-            "kinematics.wheel_radius: expected `float` > 0",
+            "kinematics.wheel_radius: expected `float` >= 0.001",
         ),
         ({"ODOS_WHEEL_RADIUS": "1"}, {}, "", "ODOS_WHEEL_RADIUS: unknown environment variable"),
         ({}, {"localisation.integration_method": "rk4"}, "", "localisation.integration_method"),

@@ -161,3 +161,30 @@ def test_a_fit_outside_what_a_calibration_corrects_is_refused_and_nothing_writte
     assert "kinematics.right_wheel_radius_multiplier = 2.8" in err, err
     assert f"{out} not written" in err
     assert not out.exists()
+
+
+def test_a_scale_of_exactly_two_or_one_half_is_written_as_the_services_accept_it(tmp_path):
+    """An outside tester's: umbmark refused a scale of exactly 2 or 0.5 ("beyond 0.5-2")
+    while the services accept a multiplier of 2.0 and 0.5: one range, inclusive, for both."""
+    from conftest import odos_cli
+
+    from odos.config import load_config
+
+    for straight, factor in (("2,1", 2.0), ("1,2", 0.5)):
+        out = tmp_path / f"umb-{factor:g}.toml"
+        proc = odos_cli(
+            "calibrate",
+            "umbmark",
+            "--side",
+            "2",
+            "--cw=0,0",  # squares that closed: the scale alone
+            "--ccw=0,0",
+            f"--straight={straight}",
+            "--out",
+            str(out),
+            timeout=60,
+        )
+        assert proc.returncode == 0, proc.stderr
+        k = load_config(str(out), env={}).settings.kinematics
+        assert k.right_wheel_radius_multiplier == pytest.approx(factor, rel=1e-9)
+        assert k.wheel_separation_multiplier == pytest.approx(factor, rel=1e-9)
