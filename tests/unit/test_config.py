@@ -41,6 +41,8 @@ def test_layers_flags_beat_environment_beat_file(tmp_path):
             "kinematics.wheel_radius: expected `float` >= 0.001",
         ),
         ({"ODOS_WHEEL_RADIUS": "1"}, {}, "", "ODOS_WHEEL_RADIUS: unknown environment variable"),
+        # the square's sides a nanosecond long: the simulated robot only turned (a tester's)
+        ({}, {"encoder_bridge.linear_speed": "1e9"}, "", "encoder_bridge.linear_speed: expected"),
         ({}, {"localisation.integration_method": "rk4"}, "", "localisation.integration_method"),
         ({}, {"kinematics.wheel_radiu": "1"}, "", "kinematics.wheel_radiu: unknown key"),
         ({}, {"encoder_bridge.source": "replay"}, "", "encoder_bridge.replay_file: required"),
