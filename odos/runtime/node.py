@@ -144,21 +144,29 @@ class HeldPuts(threading.local):
     """The outputs a batch thread's round produces, put together after the round's samples
     are handled (Node._work_off): the Python of many samples, then the Rust of their puts,
     each warm. Per thread: only the batch thread's own puts wait; every other thread (a
-    query's reply, a latched output) puts at once. An output waits at most for MAX samples'
-    handling (a backlog's round of thousands would otherwise hold its first for all of
-    them): with 25-100 robots a round is 5-20 samples, a few hundred us."""
+    query's reply, a latched output) puts at once. The round holds its node's lock from its
+    first sample to its last put, so no other thread's handler (set_pose, a wheel topic's
+    callback) runs between an output and its put: a set_pose reply was followed by odoms of
+    the old pose, and a robot fed by a callback and by the round got its odoms out of order
+    (an outside reviewer's). Only a node's own publishers are held: a component's (in a
+    container, another node's lock) puts at once. An output waits at most for MAX samples'
+    handling: with 25-100 robots a round is 5-20 samples, a few hundred us."""
 
     #: outputs held at most; the next put sends them
     MAX = 32
 
     held: list[tuple[str, zenoh.Publisher, bytes, bytes | None]] | None = None
+    #: the key of the first held put that failed in this round (sent at MAX), or None
+    failed: str | None = None
 
     def begin(self) -> list:
-        self.held = []
+        self.held, self.failed = [], None
         return self.held
 
-    def end(self) -> None:
+    def end(self) -> str | None:
+        """No more holding; the first failed key of the round, if any."""
         self.held = None
+        return self.failed
 
     @staticmethod
     def send(held: list) -> str | None:
@@ -228,15 +236,13 @@ class TypedPublisher(Generic[M]):
             if self._matching:
                 self._pub.put(payload, attachment=self._attachment)
         elif self._matching:
-            held = HELD_PUTS.held
+            held = HELD_PUTS.held if self.bus is None else None
             if held is None:
                 self._pub.put(self.codec.encode(msg), attachment=self._attachment)
             else:  # a batch round's output: put after the round's handling (Node._work_off)
                 held.append((self.key, self._pub, self.codec.encode(msg), self._attachment))
-                if len(held) >= HeldPuts.MAX:
-                    failed = HeldPuts.send(held)
-                    if failed is not None:
-                        raise RuntimeError(f"{failed}: the put failed")
+                if len(held) >= HeldPuts.MAX:  # a failure is the round's, said at its end
+                    HELD_PUTS.failed = HELD_PUTS.failed or HeldPuts.send(held)
 
     def _put_latched(self) -> None:
         """On Zenoh's thread (the matching listener): a latched put may BLOCK on a full link,
@@ -603,20 +609,28 @@ class Node:
     def _work_off(self, taken: list[tuple[str, Callable, Any]]) -> bool:
         """Handle a round's samples with their outputs held (HeldPuts), then put them; False
         once the node stops (nothing more is handled after close())."""
-        held = HELD_PUTS.begin()
-        try:
-            for key, on_sample, arg in taken:
-                if self.stop_event.is_set():
-                    return False
-                try:
-                    on_sample(arg)
-                except Exception:  # outside the handler's own guard (Node._call)
+        if not taken:
+            return True
+        # no other handler between an output and its put (see HeldPuts); a container's
+        # components hold nothing (their publishers have a bus) and take their own locks,
+        # one at a time as before: one lock held across them could deadlock against a
+        # component's callback that delivers to this one
+        round_lock = self.lock if self.bus is None else contextlib.nullcontext()
+        with round_lock:
+            held = HELD_PUTS.begin()
+            try:
+                for key, on_sample, arg in taken:
                     if self.stop_event.is_set():
                         return False
-                    self._batch_error(key)
-        finally:
-            HELD_PUTS.end()
-            sent = HeldPuts.send(held)
+                    try:
+                        on_sample(arg)
+                    except Exception:  # outside the handler's own guard (Node._call)
+                        if self.stop_event.is_set():
+                            return False
+                        self._batch_error(key)
+            finally:
+                failed = HELD_PUTS.end()
+                sent = HeldPuts.send(held) or failed
         if sent is not None:  # a publisher that could not put: undeclared while stopping
             if self.stop_event.is_set():
                 return False

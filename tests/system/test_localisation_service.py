@@ -1,10 +1,12 @@
 """The localisation service over Zenoh, fed by the test: exact values, set_pose, bad stamps."""
 
 import math
+import threading
 import time
 
 import msgspec
 import pytest
+import zenoh
 from conftest import (
     Recorder,
     client,
@@ -15,6 +17,7 @@ from conftest import (
     wait_alive,
     wait_counters,
     wait_for,
+    wait_routed,
 )
 
 from odos.odometry.state import read_state_file
@@ -375,3 +378,67 @@ def test_a_state_file_written_in_the_future_is_restored_with_a_warning(router, p
         0
     ]
     assert "WARNING" in line and f"{state} was written 3153" in line, line
+
+
+def test_after_a_fleets_set_pose_reply_no_odom_of_the_old_pose_arrives(router, processes):
+    """An outside reviewer's: a fleet process puts a round's odoms after handling the round;
+    a set_pose (a query, another thread) ran between two samples of a round and replied while
+    odoms of the old pose were still held: 15-17 of 60 replies were followed by up to 10 of
+    them. The round now holds the node's lock until its last put. The odoms and the reply are
+    read in the order this session received them (a FIFO channel drained when the reply
+    comes; a callback thread of its own lags behind the reply by a burst)."""
+    robots = 8
+    processes.start_service(
+        "localisation", "-e", router, "-p", f"localisation.namespaces=robot{{0..{robots - 1}}}"
+    )
+    session = client(router)
+    running = threading.Event()
+    try:
+        wait_alive(processes, session, f"robot{robots - 1}", ["localisation"])
+        codec = Codec(WheelEncoders)
+        pubs = [session.declare_publisher(f"robot{i}/wheels") for i in range(robots)]
+        sub = session.declare_subscriber("robot0/odom", zenoh.handlers.FifoChannel(100_000))
+        wait_routed(router, "robot0/odom")
+        xs: list[float] = []  # robot0's odom x, in the order received
+
+        def pull() -> int:
+            while (sample := sub.try_recv()) is not None:
+                odom = msgspec.msgpack.decode(sample.payload.to_bytes())
+                xs.append(odom["pose"]["pose"]["position"]["x"])
+            return len(xs)
+
+        def drive() -> None:  # bursts of 10 a robot: rounds of up to 80 samples
+            k = 0
+            while not running.is_set():
+                now = time.time()
+                for j in range(10):
+                    k += 1
+                    stamp = Time.from_sec(now - 0.01 + j * 0.001)
+                    msg = codec.encode(
+                        WheelEncoders(header=Header(stamp=stamp), right_ticks=k, left_ticks=k)
+                    )
+                    for pub in pubs:
+                        pub.put(msg)
+                running.wait(0.01)
+
+        driver = threading.Thread(target=drive, daemon=True)
+        driver.start()
+        wait_for(lambda: pull() >= 50, what="robot0's odom")
+        stale = []
+        for i in range(40):
+            x = 1000.0 * (i + 1)
+            replies = session.get(
+                "robot0/localisation/set_pose",
+                payload=Codec(SetPose).encode(SetPose(x=x, y=0.0, yaw=0.0)),
+                timeout=5,
+            )
+            reply = replies.recv()  # the reply itself, not the end of the query
+            mark = pull()  # what came before the reply
+            assert reply.ok is not None
+            wait_for(lambda x=x, mark=mark: pull() and max(xs[mark:], default=0) >= x - 1)
+            # odoms of the old pose that came after the reply
+            stale.append(next(n for n, got in enumerate(xs[mark:]) if got >= x - 1))
+        assert stale == [0] * 40
+    finally:
+        running.set()
+        session.close()
