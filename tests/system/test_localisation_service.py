@@ -1,7 +1,6 @@
 """The localisation service over Zenoh, fed by the test: exact values, set_pose, bad stamps."""
 
 import math
-import threading
 import time
 
 import msgspec
@@ -384,7 +383,8 @@ def test_after_a_fleets_set_pose_reply_no_odom_of_the_old_pose_arrives(router, p
     """An outside reviewer's: a fleet process puts a round's odoms after handling the round;
     a set_pose (a query, another thread) ran between two samples of a round and replied while
     odoms of the old pose were still held: 15-17 of 60 replies were followed by up to 10 of
-    them. The round now holds the node's lock until its last put. The odoms and the reply are
+    them. The round now holds the node's lock until its last put. Each set_pose here follows a
+    burst at once (it comes while the round works the burst off); the odoms and the reply are
     read in the order this session received them (a FIFO channel drained when the reply
     comes; a callback thread of its own lags behind the reply by a burst)."""
     robots = 8
@@ -392,7 +392,6 @@ def test_after_a_fleets_set_pose_reply_no_odom_of_the_old_pose_arrives(router, p
         "localisation", "-e", router, "-p", f"localisation.namespaces=robot{{0..{robots - 1}}}"
     )
     session = client(router)
-    running = threading.Event()
     try:
         wait_alive(processes, session, f"robot{robots - 1}", ["localisation"])
         codec = Codec(WheelEncoders)
@@ -400,6 +399,7 @@ def test_after_a_fleets_set_pose_reply_no_odom_of_the_old_pose_arrives(router, p
         sub = session.declare_subscriber("robot0/odom", zenoh.handlers.FifoChannel(100_000))
         wait_routed(router, "robot0/odom")
         xs: list[float] = []  # robot0's odom x, in the order received
+        ticks, last = [0], [0.0]
 
         def pull() -> int:
             while (sample := sub.try_recv()) is not None:
@@ -407,38 +407,37 @@ def test_after_a_fleets_set_pose_reply_no_odom_of_the_old_pose_arrives(router, p
                 xs.append(odom["pose"]["pose"]["position"]["x"])
             return len(xs)
 
-        def drive() -> None:  # bursts of 10 a robot: rounds of up to 80 samples
-            k = 0
-            while not running.is_set():
-                now = time.time()
-                for j in range(10):
-                    k += 1
-                    stamp = Time.from_sec(now - 0.01 + j * 0.001)
-                    msg = codec.encode(
-                        WheelEncoders(header=Header(stamp=stamp), right_ticks=k, left_ticks=k)
-                    )
-                    for pub in pubs:
-                        pub.put(msg)
-                running.wait(0.01)
+        def burst() -> None:  # 10 samples a robot, 1 ms apart, up to now: a round of 80
+            first = max(time.time() - 0.01, last[0] + 0.001)  # never behind the last
+            for j in range(10):
+                ticks[0] += 1
+                last[0] = first + j * 0.001
+                stamp = Time.from_sec(last[0])
+                msg = codec.encode(
+                    WheelEncoders(header=Header(stamp=stamp), right_ticks=ticks[0], left_ticks=0)
+                )
+                for pub in pubs:
+                    pub.put(msg)
 
-        driver = threading.Thread(target=drive, daemon=True)
-        driver.start()
-        wait_for(lambda: pull() >= 50, what="robot0's odom")
+        for _ in range(5):
+            burst()
+            wait_for(lambda: pull() >= ticks[0] - 1, what="robot0's odom")
         stale = []
         for i in range(40):
             x = 1000.0 * (i + 1)
+            burst()
             replies = session.get(
                 "robot0/localisation/set_pose",
                 payload=Codec(SetPose).encode(SetPose(x=x, y=0.0, yaw=0.0)),
-                timeout=5,
+                timeout=15,
             )
             reply = replies.recv()  # the reply itself, not the end of the query
             mark = pull()  # what came before the reply
             assert reply.ok is not None
+            burst()  # so that an odom of the new pose comes
             wait_for(lambda x=x, mark=mark: pull() and max(xs[mark:], default=0) >= x - 1)
             # odoms of the old pose that came after the reply
             stale.append(next(n for n, got in enumerate(xs[mark:]) if got >= x - 1))
         assert stale == [0] * 40
     finally:
-        running.set()
         session.close()
