@@ -859,7 +859,8 @@ class Node:
         fleet's localisation answers on each robot's key with that robot's ns: a reader
         (`odos nodes`, the uniqueness check) takes an answer only for the key it came from. Its
         parameters say that ns, and its counters leave out those of the process's other robots
-        (``received r3/wheels`` is not r5's); the process-wide ones (``rejected``) stay."""
+        (``received r3/wheels`` is not r5's), and its ``rejected`` is the sum of the refusal
+        kinds it shows; the other process-wide ones (``gaps``) stay."""
         busy = self._busy_since
         with self.lock:
             counters = dict(self.counters)
@@ -869,6 +870,12 @@ class Node:
         if ns is not None and len(self.namespaces) > 1:
             others = self._served - {ns}
             counters = {k: v for k, v in counters.items() if _counter_ns(k) not in others}
+            if "rejected" in counters:  # the sum of the kinds this robot's row shows: the
+                # process's total on every row read as each robot's (a tester's: robot1 showed
+                # robot2's 3,989)
+                counters["rejected"] = sum(
+                    v for k, v in counters.items() if k.startswith("rejected ")
+                )
         return NodeInfo(
             instance=self.instance,
             service=self.service,

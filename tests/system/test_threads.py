@@ -575,6 +575,12 @@ def test_each_robot_of_a_fleet_process_keeps_its_refusal_kinds():
         assert node.counters["rejected m0/wheels: other reasons"] == 5
         node.reject("m39/wheels", "kind new: a value")
         assert node.counters["rejected m39/wheels: kind new"] == 1
+        # each robot's row says its own refusals, not the process's (a tester's: robot1
+        # showed robot2's 3,989 in odos nodes)
+        assert node.counters["rejected"] == 40 * 9 + extra + 1
+        assert node.info("m0").counters["rejected"] == 9 + extra
+        assert node.info("m39").counters["rejected"] == 10
+        assert node.info("m7").counters["rejected"] == 9
     finally:
         node.close()
 
