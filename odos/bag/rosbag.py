@@ -165,13 +165,8 @@ def reindex_bag(path: str | Path) -> dict:
     ``<name>.mcap.damaged`` (numbered if one is there). Returns {path, messages, topics (name
     -> count), skipped (topic -> why), cut (the file ended inside a record), complete (it had
     its end: only the metadata.yaml was lost)}."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, DataEnd, Footer, Message, Schema
-    from mcap.stream_reader import StreamReader
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.errors import WriterError
-    from rosbags.rosbag2.metadata import parse_qos
-    from rosbags.typesys import get_types_from_msg
 
     path = Path(path).absolute()
     if path.suffix == ".mcap" and path.is_file():
@@ -190,11 +185,50 @@ def reindex_bag(path: str | Path) -> dict:
         else:
             shutil.rmtree(tmp, ignore_errors=True)  # a reindex killed in its last cleanup
             raise BagError(f"{path}: readable already (odos bag info {path}): nothing to reindex")
-    store = typestore()
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     writer = Writer(tmp / path.name, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
+    try:
+        counts, skipped, cut, ended = _copy_messages(files, writer)
+        writer.close()
+    except BaseException as exc:
+        with contextlib.suppress(Exception):
+            writer.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, WriterError):
+            raise BagError(f"{path}: cannot reindex ({exc})") from None
+        raise
+    if not counts:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise BagError(f"{path}: no complete message in {', '.join(f.name for f in files)}")
+    result = {
+        "path": str(path),
+        "messages": sum(counts.values()),
+        "topics": counts,
+        "skipped": skipped,
+        "cut": cut,
+        "complete": ended == len(files),  # every file: only the metadata.yaml was lost
+        "originals": [file.name for file in files],
+        "bag_dir": path.name,  # the folder may be renamed before a resumed run
+        "parts": sorted(part.name for part in (tmp / path.name).iterdir()),
+    }
+    with replacing(tmp / REINDEXED) as out:  # from here on a killed run is finished, not lost
+        out.write(json.dumps(result).encode())
+    return _put_in_place(path, tmp, result)
+
+
+def _copy_messages(files: list[Path], writer) -> tuple[dict[str, int], dict[str, str], bool, int]:
+    """Every message of ``files`` that can be read written through ``writer`` (rosbags'),
+    record by record up to where each file ends: (messages per topic, skipped topics and
+    why, whether a file ended inside a record, how many files had their end)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, DataEnd, Footer, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2.metadata import parse_qos
+    from rosbags.typesys import get_types_from_msg
+
+    store = typestore()
     connections: dict[tuple[str, str], object] = {}  # (topic, type) -> the new bag's
     counts: dict[str, int] = {}
     skipped: dict[str, str] = {}
@@ -231,58 +265,33 @@ def reindex_bag(path: str | Path) -> dict:
         )
         return connections[key]
 
-    try:
-        for file in files:
-            schemas: dict[int, Schema] = {}
-            channels: dict[int, object] = {}  # this file's channel id -> connection or None
-            with open(file, "rb") as stream:
-                records = StreamReader(stream).records
-                while True:
-                    before = stream.tell()
-                    try:
-                        record = next(records)
-                    except StopIteration:
-                        break
-                    except (McapError, EOFError, ValueError, struct.error):
-                        stream.seek(0, 2)
-                        cut = cut or stream.tell() > before  # a record begun, not ended
-                        break
-                    if isinstance(record, (DataEnd, Footer)):
-                        ended += 1  # the summary repeats the schemas and channels
-                        break
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel) and record.id not in channels:
-                        channels[record.id] = connection(record, schemas.get(record.schema_id))
-                    elif isinstance(record, Message) and channels.get(record.channel_id):
-                        conn = channels[record.channel_id]
-                        writer.write(conn, record.log_time, record.data)
-                        counts[conn.topic] = counts.get(conn.topic, 0) + 1
-        writer.close()
-    except BaseException as exc:
-        with contextlib.suppress(Exception):
-            writer.close()
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(exc, WriterError):
-            raise BagError(f"{path}: cannot reindex ({exc})") from None
-        raise
-    if not counts:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise BagError(f"{path}: no complete message in {', '.join(f.name for f in files)}")
-    result = {
-        "path": str(path),
-        "messages": sum(counts.values()),
-        "topics": counts,
-        "skipped": skipped,
-        "cut": cut,
-        "complete": ended == len(files),  # every file: only the metadata.yaml was lost
-        "originals": [file.name for file in files],
-        "bag_dir": path.name,  # the folder may be renamed before a resumed run
-        "parts": sorted(part.name for part in (tmp / path.name).iterdir()),
-    }
-    with replacing(tmp / REINDEXED) as out:  # from here on a killed run is finished, not lost
-        out.write(json.dumps(result).encode())
-    return _put_in_place(path, tmp, result)
+    for file in files:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, object] = {}  # this file's channel id -> connection or None
+        with open(file, "rb") as stream:
+            records = StreamReader(stream).records
+            while True:
+                before = stream.tell()
+                try:
+                    record = next(records)
+                except StopIteration:
+                    break
+                except (McapError, EOFError, ValueError, struct.error):
+                    stream.seek(0, 2)
+                    cut = cut or stream.tell() > before  # a record begun, not ended
+                    break
+                if isinstance(record, (DataEnd, Footer)):
+                    ended += 1  # the summary repeats the schemas and channels
+                    break
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel) and record.id not in channels:
+                    channels[record.id] = connection(record, schemas.get(record.schema_id))
+                elif isinstance(record, Message) and channels.get(record.channel_id):
+                    conn = channels[record.channel_id]
+                    writer.write(conn, record.log_time, record.data)
+                    counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return counts, skipped, cut, ended
 
 
 #: the folder in a bag where reindex writes the new bag before it puts it in place

@@ -72,16 +72,16 @@ def check_fitted_kinematics(values: Mapping[str, float], out: str) -> None:
 
     from ..odometry.parameters import KinematicsParameters, checked
 
-    try:
-        checked(KinematicsParameters, **values)
-    except msgspec.ValidationError as exc:
-        key = str(exc).rpartition("$.")[2].strip("`")
-        value = values.get(key)
-        raise CliError(
-            f"the fit gives kinematics.{key} = {value!r}, outside what a calibration "
-            f"corrects ({exc}): the runs do not fit this robot's nominal kinematics (a square "
-            f"or a log of another robot, a --side that is not the square's); {out} not written"
-        ) from None
+    for key, value in values.items():  # one at a time: the refusal names its key
+        try:
+            checked(KinematicsParameters, **{key: value})
+        except msgspec.ValidationError as exc:
+            raise CliError(
+                f"the fit gives kinematics.{key} = {value!r}, outside what a calibration "
+                f"corrects ({exc}): the runs do not fit this robot's nominal kinematics (a "
+                f"square or a log of another robot, a --side that is not the square's); {out} "
+                f"not written"
+            ) from None
 
 
 def _same_file(a: Path, b: Path) -> bool:

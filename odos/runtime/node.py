@@ -319,25 +319,9 @@ class LocalBus:
         def on_decoded(pair: tuple) -> None:
             self.deliver(key, *pair)
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            pair = decoded(sample)
-            if pair is not None:
-                on_decoded(pair)
-
-        if node.batch_period > 0:  # a fleet's localisation: its thread drains the key
-            node.batched_subscriber(
-                key,
-                profiled_callback(on_decoded),
-                node.batch_period,
-                prepare=profiled_callback(decoded),
-                allowed_origin=zenoh.Locality.REMOTE,
-            )
-            return
-        self.entities.append(
-            self.session.declare_subscriber(
-                key, profiled_callback(on_sample), allowed_origin=zenoh.Locality.REMOTE
-            )
-        )
+        sub = node.subscribe_decoded(key, decoded, on_decoded, allowed_origin=zenoh.Locality.REMOTE)
+        if sub is not None:
+            self.entities.append(sub)
 
     def close(self) -> None:
         for entity in reversed(self.entities):
@@ -500,20 +484,34 @@ class Node:
         def on_decoded(arg) -> None:
             call(handler, arg, key, count=received)
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            arg = decoded(sample)
-            if arg is not None:
-                on_decoded(arg)
+        sub = self.subscribe_decoded(key, decoded, on_decoded)
+        if sub is not None:
+            self._entities.append(sub)
 
+    def subscribe_decoded(
+        self, key: str, decoded: Callable, on_decoded: Callable, **options
+    ) -> zenoh.Subscriber | None:
+        """The one shape of a subscription: ``decoded(sample)`` gives the handler's argument
+        (None: refused), ``on_decoded(arg)`` handles it. In a fleet process (batch_period) the
+        node's batch thread takes the key, decoding as it takes each sample (see
+        _drain_batches), and None is returned (the node keeps the subscriber); else a Zenoh
+        callback per sample, the subscriber returned for its owner to keep."""
         if self.batch_period > 0:
             self.batched_subscriber(
                 key,
                 profiled_callback(on_decoded),
                 self.batch_period,
                 prepare=profiled_callback(decoded),
+                **options,
             )
-            return
-        self._entities.append(self.session.declare_subscriber(key, profiled_callback(on_sample)))
+            return None
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            arg = decoded(sample)
+            if arg is not None:
+                on_decoded(arg)
+
+        return self.session.declare_subscriber(key, profiled_callback(on_sample), **options)
 
     #: Samples a batched subscription holds (0.32 s of a 100 Hz robot) before Zenoh's receive
     #: task waits for room (what a slow callback does too: the transport's backpressure, then
@@ -629,12 +627,13 @@ class Node:
                             return False
                         self._batch_error(key)
             finally:
-                failed = HELD_PUTS.end()
-                sent = HeldPuts.send(held) or failed
-        if sent is not None:  # a publisher that could not put: undeclared while stopping
+                failed_at_max = HELD_PUTS.end()  # one sent while the round went on: earlier
+                failed = HeldPuts.send(held)
+                failed = failed_at_max or failed
+        if failed is not None:  # a publisher that could not put: undeclared while stopping
             if self.stop_event.is_set():
                 return False
-            self._batch_error(sent, "a held output could not be put")
+            self._batch_error(failed, "a held output could not be put")
         return True
 
     def _batch_error(self, key: str, reason: str = "") -> None:
