@@ -42,7 +42,7 @@ class _Run:
     """`odos up` on a free port with a subscriber that keeps odom, ground truth and the killed
     service's output arrival times."""
 
-    def __init__(self, service: str):
+    def __init__(self, service: str, up_args: tuple[str, ...] = ()):
         import msgspec
 
         self.service = service
@@ -63,6 +63,7 @@ class _Run:
                 str(self.log_dir),
                 "--startup-timeout",
                 "120",
+                *up_args,
             ],
             cwd=ROOT,
             stdout=subprocess.PIPE,
@@ -157,8 +158,8 @@ def _running(proc: psutil.Process) -> bool:
         return False
 
 
-def kill_and_time(service: str, kind: str = "kill") -> dict:
-    run = _Run(service)
+def kill_and_time(service: str, kind: str = "kill", up_args: tuple[str, ...] = ()) -> dict:
+    run = _Run(service, up_args)
     try:
         time.sleep(3.0)
         return run.fault(kind)

@@ -217,9 +217,9 @@ def fork_server() -> ForkServer:
     """This pytest process's fork server (odos.runtime.forkserver), started on first use and
     again if it died: every service and CLI call of the tests is a process of its own, forked
     from an interpreter that imported this checkout's odos once, instead of a Python start each
-    (~600 starts, 0.2-0.5 CPU-s each on this machine). ``odos up``'s own children start cold,
-    as a user's do, and so does a call whose environment a start would read otherwise
-    (ForkServer.fits). Its environment is the tests' with no ODOS_* variable."""
+    (~600 starts, 0.2-0.5 CPU-s each on this machine). ``odos up``'s own children come from
+    its own fork server, as a user's do; a call whose environment a start would read otherwise
+    (ForkServer.fits) starts cold. Its environment is the tests' with no ODOS_* variable."""
     with _fork_server_lock:
         if _fork_server and _fork_server[0].alive():
             return _fork_server[0]

@@ -89,6 +89,13 @@ def add_parser(sub) -> None:
         "default: a process per service, so one crash or hang takes down one service",
     )
     p.add_argument(
+        "--cold-starts",
+        action="store_true",
+        help="start each service as a Python start of its own; default: forked from one "
+        "interpreter that imported odos once (0.3-0.45 CPU-s less a start or restart here, "
+        "and the stack's memory shared: 0.78x its PSS)",
+    )
+    p.add_argument(
         "--ros2",
         choices=["off", "rmw_zenoh", "bridge"],
         dest="param:ros2.format",
@@ -209,7 +216,13 @@ def run(args: argparse.Namespace) -> int:
             title=f"effective configuration of `odos up` (ns {s.ns})",
         )
     )
-    group = ServiceGroup(log_dir, env={"ODOS_PARAMS_FILE": str(params)}, clean_env=True)
+    # each child forked from one interpreter that imported odos once (a few ms of CPU each,
+    # where a Python start costs 0.3-0.45 CPU-s here, and a robot's respawn no less)
+    forked = not args.cold_starts
+    env = {"ODOS_PARAMS_FILE": str(params)}
+    group = ServiceGroup(log_dir, env=env, clean_env=True, fork_services=forked)
+    if group.fork_note:
+        print(f"odos up: each service starts on its own ({group.fork_note})", file=sys.stderr)
     stop = stop_on_signals()  # SIGTERM, SIGINT; the handler itself takes no lock
     code = 0
     session = None

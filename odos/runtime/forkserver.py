@@ -2,7 +2,8 @@
 
 A cold ``python -m services.X`` spends 0.2-0.4 CPU-s here before it does anything (numpy 0.11,
 site 0.04, msgspec, zenoh and urdfdom-py 0.03 each, odos itself). A process that starts many
-short programs (a test suite: ~570 of them; a supervisor that respawns) pays that each time. The
+short programs (a test suite: ~570 of them; ``odos up``, which starts and respawns a stack: see
+ServiceGroup's ``fork_services``) pays that each time. The
 fork server pays it once: a process that imports the ``preload`` modules, then forks a child per
 request. The child is its own OS process, with its own session if asked, its own stdin, stdout
 and stderr, environment, working directory and arguments, and runs the module as ``python -m``
@@ -43,6 +44,7 @@ from pathlib import Path
 from typing import IO, Any
 
 _STATUS = struct.Struct("i")
+_ROOM = 1024  # bytes of command line a child can show (ps), kept blank on the server's
 _MAX_REQUEST = 1 << 20  # bytes: an environment and arguments, with room to spare
 _PR_SET_PDEATHSIG = 1
 
@@ -205,12 +207,16 @@ class ForkServer:
         safe = ["-P"] if module_path is None else []
         with theirs:
             self._proc = subprocess.Popen(
-                [sys.executable, *safe, "-m", __name__, str(theirs.fileno()), *preload],
+                # the modules go over the socket, not on the command line: `pgrep -f
+                # services.localisation` (or a pkill) finds the service, never the server; the
+                # blank argument is the room each child's own command line is written into
+                [sys.executable, *safe, "-m", __name__, str(theirs.fileno()), " " * _ROOM],
                 pass_fds=[theirs.fileno()],
                 env=env,
                 cwd=module_path if module_path is not None else cwd,
                 stdin=subprocess.DEVNULL,
             )
+        ours.send(json.dumps({"preload": list(preload)}).encode())
         self._sock = ours
         self._lock = threading.Lock()
         self.pid = self._proc.pid
@@ -406,6 +412,7 @@ def _child(request: dict, fds: list[int]) -> None:
         if request["module_path"] is not None:
             sys.path.insert(0, request["module_path"])
         sys.argv = ["-m", *request["args"]]
+        _show_command_line([sys.executable, "-m", request["module"], *request["args"]])
         code = _run_module(request["module"])
     except BaseException:  # noqa: BLE001 - a child must end here, never go back to the loop
         with contextlib.suppress(Exception):
@@ -414,6 +421,27 @@ def _child(request: dict, fds: list[int]) -> None:
             traceback.print_exc()
     finally:
         os._exit(code)
+
+
+def _show_command_line(argv: list[str]) -> None:
+    """The child's own command line where ps, top and psutil read it (/proc/self/cmdline: the
+        server's argv area, which a fork copies), as a Python start would show it; cut to the
+        server's (its list of modules leaves a few hundred bytes), the last argument padded with
+    spaces. Best effort: a kernel without
+        the area's bounds in /proc/self/stat leaves the server's."""
+    try:
+        with open("/proc/self/stat", "rb") as fh:
+            fields = fh.read().rsplit(b")", 1)[1].split()
+        start, end = int(fields[45]), int(fields[46])  # arg_start, arg_end (stat fields 48, 49)
+    except (OSError, IndexError, ValueError):
+        return
+    room = end - start
+    if room <= 1:
+        return
+    # one NUL at the very end and none after the last argument: the rest of the area is
+    # spaces (NULs there read as empty arguments)
+    text = b"\0".join(a.encode(errors="replace") for a in argv)[: room - 1]
+    ctypes.memmove(start, text.ljust(room - 1, b" ") + b"\0", room)
 
 
 def _reopen_stdio(unbuffered: bool) -> None:
@@ -466,7 +494,8 @@ def _main(argv: list[str]) -> int:
     try:
         import importlib
 
-        for name in argv[1:]:
+        preload = json.loads(sock.recv(_MAX_REQUEST) or b"{}").get("preload", [])
+        for name in preload:
             importlib.import_module(name)
         threads = len(os.listdir("/proc/self/task"))
         if threads != 1:
@@ -474,7 +503,7 @@ def _main(argv: list[str]) -> int:
     except BaseException as exc:  # noqa: BLE001 - said to the starter, which raises it
         sock.send(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode())
         return 1
-    modules = {name: getattr(sys.modules[name], "__file__", None) or "" for name in argv[1:]}
+    modules = {name: getattr(sys.modules[name], "__file__", None) or "" for name in preload}
     sock.send(json.dumps({"ready": os.getpid(), "modules": modules}).encode())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is for the starter, which closes us
     _serve(sock)

@@ -355,6 +355,8 @@ class Node:
         self.log = logging.getLogger(f"odos.{service}")
         #: written only under ``lock`` (Zenoh calls back on several threads)
         self.counters: Counter[str] = Counter()
+        #: a fleet's events counted per robot too (count_robot): each robot's info row shows its own
+        self.robot_counters: dict[str, Counter[str]] = {}
         #: one message at a time reaches the core, and every counter and warning is taken under
         #: it; reentrant, since a handler holding it rejects and counts too
         self.lock = threading.RLock()
@@ -853,16 +855,29 @@ class Node:
             # forget the quiet ones only, so a reason still flooding keeps its limit
             self._warned = {r: v for r, v in self._warned.items() if now - v[0] < LOG_INTERVAL_S}
 
+    def count_robot(self, ns: str, name: str, n: int = 1) -> None:
+        """An event of robot ``ns`` (a gap, a reset, its state restored), from any thread: in
+        the process's counters and in the robot's own, which its row of a fleet shows
+        (``info``)."""
+        with self.lock:
+            self.counters[name] += n
+            robot = self.robot_counters.get(ns)
+            if robot is None:
+                robot = self.robot_counters[ns] = Counter()
+            robot[name] += n
+
     def info(self, ns: str | None = None) -> NodeInfo:
         """What this node says of itself on ``ns``'s info key (default: its own namespace). A
         fleet's localisation answers on each robot's key with that robot's ns: a reader
         (`odos nodes`, the uniqueness check) takes an answer only for the key it came from. Its
         parameters say that ns, and its counters leave out those of the process's other robots
         (``received r3/wheels`` is not r5's), and its ``rejected`` is the sum of the refusal
-        kinds it shows; the other process-wide ones (``gaps``) stay."""
+        kinds it shows; the events counted per robot (``count_robot``: gaps, resets) are its own."""
         busy = self._busy_since
         with self.lock:
             counters = dict(self.counters)
+            robot = dict(self.robot_counters.get(ns, ()))
+            per_robot = set().union(*self.robot_counters.values())
         settings = self.settings
         if ns is not None and ns != settings.ns:
             settings = msgspec.structs.replace(settings, ns=ns)
@@ -875,6 +890,11 @@ class Node:
                 counters["rejected"] = sum(
                     v for k, v in counters.items() if k.startswith("rejected ")
                 )
+            for name in per_robot:  # its own gaps, resets, ...: never another robot's
+                if robot.get(name):
+                    counters[name] = robot[name]
+                else:
+                    counters.pop(name, None)
         return NodeInfo(
             instance=self.instance,
             service=self.service,

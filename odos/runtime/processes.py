@@ -24,7 +24,7 @@ from pathlib import Path
 
 import zenoh
 
-from schemas import liveliness_key, parse_instance_key
+from schemas import CONTAINER, ROUTER, SERVICES, liveliness_key, parse_instance_key
 
 from ..config import OdosError
 from .forkserver import ForkedProcess, ForkServer, ForkServerError
@@ -195,6 +195,17 @@ def _promote(spare: subprocess.Popen) -> bool:
     return True
 
 
+#: What a service's start imports: odos, its heavy dependencies and each service's module. A
+#: group's fork server imports them once (a cold start costs 0.3-0.45 CPU-s each here).
+SERVICE_MODULES = (
+    "odos",
+    "numpy",
+    "msgspec",
+    "zenoh",
+    *(f"services.{s.name}.service" for s in (ROUTER, *SERVICES, CONTAINER)),
+)
+
+
 class ServiceGroup:
     """Processes started together and stopped together (a context manager)."""
 
@@ -205,12 +216,17 @@ class ServiceGroup:
         cwd: str | Path | None = None,
         clean_env: bool = False,
         fork_server: ForkServer | None = None,
+        fork_services: bool = False,
     ):
         """``env`` is added to the environment; ``clean_env`` first drops the ODOS_* variables
         of this process but the log level (tests, benchmarks and ``odos up``'s children take
         their settings from what they are given, never from a stray variable). With a
         ``fork_server``, a ``-m MODULE`` child is forked from it (a start of a few ms instead of
-        a Python start: see odos.runtime.forkserver); any other command starts cold."""
+        a Python start: see odos.runtime.forkserver); any other command starts cold.
+        ``fork_services``: the group starts a fork server of its own (SERVICE_MODULES, the
+        group's environment), closed by ``stop`` after the processes; where it cannot start,
+        ``fork_note`` says why and every process starts cold. Its children die with it (a
+        parent death signal): killed, they are restarted as any killed process, cold."""
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         base = {
@@ -225,6 +241,14 @@ class ServiceGroup:
             )
         self.cwd = cwd
         self.fork_server = fork_server
+        self._own_fork_server = False
+        self.fork_note = ""
+        if fork_services and fork_server is None:
+            try:
+                self.fork_server = ForkServer(SERVICE_MODULES, env=self.env, cwd=cwd)
+                self._own_fork_server = True
+            except ForkServerError as exc:
+                self.fork_note = str(exc)
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self.forced: list[subprocess.Popen] = []  # stop(): the children it had to SIGKILL
         self.logs: dict[int, Path] = {}
@@ -443,6 +467,8 @@ class ServiceGroup:
         forced = terminate([p for (n, p) in reversed(self.procs) if n != "router"], timeout)
         forced += terminate([p for (n, p) in reversed(self.procs) if n == "router"], timeout)
         self.forced = forced
+        if self._own_fork_server:
+            self.fork_server.close()
 
 
 #: exit codes of a process killed from outside (Popen: minus the signal)

@@ -59,27 +59,27 @@ def serve_robot(node: Node, settings) -> None:
             node.reject(key, str(exc))
             return
         if update.source_changed:
-            node.counters["source restarts"] += 1
+            node.count_robot(settings.ns, "source restarts")
             node.warn_limited(f"{key} source", f"{settings.ns}: {update.reason}")
         if update.reset or update.resync:
-            node.counters["resets" if update.reset else "resynchronised"] += 1
+            node.count_robot(settings.ns, "resets" if update.reset else "resynchronised")
             node.warn_limited(f"{key} reset", f"{key}: {update.reason}")
         if update.status is Status.REJECTED:
             node.reject(key, update.reason)
             return
         if update.slip:
-            node.counters["slip rejected"] += 1
+            node.count_robot(settings.ns, "slip rejected")
         if update.gap:
-            node.counters["gaps"] += 1
+            node.count_robot(settings.ns, "gaps")
             node.warn_limited(f"{key} gap", f"{key}: {update.reason}")
         odom.put(loc.message(loc.stamp_of(msg)))
         state.offer()
         gyro = loc.odometry.gyro
         if update.gyro_event == "fusing":  # say when the gyro comes and goes (hysteresis: once)
-            node.counters["gyro fusion began"] += 1
+            node.count_robot(settings.ns, "gyro fusion began")
             node.log.info("%s: gyro fused (%s)", settings.ns, keys.imu)
         elif update.gyro_event == "lost":
-            node.counters["gyro lost: wheels alone"] += 1
+            node.count_robot(settings.ns, "gyro lost: wheels alone")
             node.log.warning(
                 "%s: no gyro sample on %s covers the wheels' stamp %.3f: wheels alone. The gyro "
                 "is %s",
@@ -89,7 +89,7 @@ def serve_robot(node: Node, settings) -> None:
                 gyro.diagnosis(loc.odometry.stamp),
             )
         elif update.gyro_event == "bias jump":
-            node.counters["gyro bias re-learnt"] += 1
+            node.count_robot(settings.ns, "gyro bias re-learnt")
             node.warn_limited(
                 f"{keys.imu} bias",
                 f"{settings.ns}: the gyro on {keys.imu} disagreed with the wheels for "
@@ -196,16 +196,16 @@ class StateKeeper:
                 )
             self.loc.odometry.restore(saved.odometry)
         except StateFileError as exc:
-            self.node.counters["state file refused"] += 1
+            self.node.count_robot(self.ns, "state file refused")
             self.node.log.warning(
                 "localisation.state_file not used, starting from the initial pose: %s", exc
             )
             return
         o = self.loc.odometry
-        self.node.counters["state restored"] += 1
+        self.node.count_robot(self.ns, "state restored")
         ahead = saved.written - time.time()
         if ahead > STATE_AHEAD_S:  # the pose holds; one of the two clocks does not
-            self.node.counters["state written in the future"] += 1
+            self.node.count_robot(self.ns, "state written in the future")
             self.node.log.warning(
                 "%s was written %.0f s in the future of this computer's clock: the clock is "
                 "behind, or the one that wrote it was ahead (check NTP)",

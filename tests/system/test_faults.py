@@ -13,6 +13,8 @@ import psutil
 import pytest
 from conftest import Recorder, client, free_port, odos_popen, up_child
 
+from schemas import SERVICE_NAMES
+
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(150)]
 
 
@@ -157,5 +159,35 @@ def test_a_killed_router_is_restarted_and_odom_flows_again(up):
         router.wait(5)
         first_after(rec, "puzzlebot/odom", t_kill + 0.05, timeout=20)
         assert child(log_dir, "router").pid != router.pid
+        rec.close()
+    assert proc.poll() is None
+
+
+def test_a_killed_fork_server_takes_its_services_down_and_up_starts_each_again(up):
+    """odos up forks its services from one interpreter that imported odos once
+    (odos.runtime.forkserver); ps shows each with its own command line. Killed, the server's
+    children get SIGTERM (they save their state and leave) and odos up starts each again, as
+    any process killed from outside: odom flows again, from new processes, without a jump."""
+    proc, endpoint, log_dir = up
+    services = {name: child(log_dir, name) for name in ("router", *SERVICE_NAMES)}
+    parents = {p.ppid() for p in services.values()}
+    assert len(parents) == 1 and proc.pid not in parents, parents  # forked, by one server
+    server = psutil.Process(parents.pop())
+    assert server.ppid() == proc.pid
+    assert "odos.runtime.forkserver" in " ".join(server.cmdline())
+    with client(endpoint) as session:
+        rec = Recorder(session, "puzzlebot/odom")
+        rec.wait("puzzlebot/odom", 50)
+        t_kill = time.monotonic()
+        server.kill()
+        server.wait(5)
+        for p in services.values():
+            p.wait(15)  # each went with its parent
+        last = rec.get("puzzlebot/odom")[-1]
+        back = first_after(rec, "puzzlebot/odom", t_kill + 0.3, timeout=40)
+        for name, old in services.items():
+            assert child(log_dir, name).pid != old.pid, name
+        (x0, y0, _), (x1, y1, _) = pose(last), pose(back)
+        assert math.hypot(x1 - x0, y1 - y0) < 0.05  # a restarted bridge is no motion
         rec.close()
     assert proc.poll() is None

@@ -159,6 +159,20 @@ def test_one_process_localises_several_robots_separately(router, processes):
             )
         a = rec.wait("robotA/odom", 11)[-1][1]
         b = rec.wait("robotB/odom", 11)[-1][1]
+        # robotA's wheels stop for 0.8 s (a gap, bridged as one arc; the silence is real, as a
+        # stamp that far ahead of the stream's clock is refused): its row says 1 gap and
+        # robotB's none (the process's counters were on every row: robotB showed robotA's)
+        time.sleep(0.8)
+        pubs["robotA"].put(
+            codec.encode(
+                WheelEncoders(
+                    header=Header(stamp=Time.from_sec(50.9)), right_ticks=110, left_ticks=110
+                )
+            )
+        )
+        rec.wait("robotA/odom", 12)
+        assert node_info(session, "robotA", "localisation")["counters"]["gaps"] == 1
+        assert "gaps" not in node_info(session, "robotB", "localisation")["counters"]
         rec.close()
         # each robot's info key answers for that robot: `odos nodes` lists it on both, and a
         # second process for robotB (and robotC) is refused. Before, the answer named the

@@ -93,16 +93,18 @@ def test_up_shows_the_live_pose_and_stops_cleanly(tmp_path):
     assert odos_children(log_dir) == []
 
 
-def test_up_beside_a_checkout_named_odos_runs_its_own_code(tmp_path):
+@pytest.mark.parametrize("start", ["forked", "--cold-starts"])
+def test_up_beside_a_checkout_named_odos_runs_its_own_code(tmp_path, start):
     """`odos up` in the folder that holds the clone (a folder named odos, as `git clone` makes
     it): its children imported that folder as the odos package and the router died with an
-    ImportError traceback (the soak's finding). Now they import the code odos up runs."""
+    ImportError traceback (the soak's finding). Now they import the code odos up runs, forked
+    from its fork server (what it imported) or each a Python start of its own."""
     (tmp_path / "odos").mkdir()
     (tmp_path / "services").mkdir()
     port = free_port()
     log_dir = tmp_path / "logs"
     args = ("up", "-l", f"tcp/127.0.0.1:{port}", "--log-dir", str(log_dir), "--duration", "3")
-    proc = odos_cli(*args, cwd=tmp_path, timeout=60)
+    proc = odos_cli(*args, *([start] if start != "forked" else []), cwd=tmp_path, timeout=60)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
     assert [line for line in proc.stdout.splitlines() if line.startswith("x ")], proc.stdout
@@ -122,12 +124,17 @@ def test_up_exits_non_zero_when_a_service_dies(tmp_path):
 def test_up_stops_on_sigint_and_leaves_nothing_behind(tmp_path):
     proc, _, log_dir = start_up(tmp_path)
     try:
-        assert len(odos_children(log_dir)) == 6  # four services, the router and its spare
+        children = odos_children(log_dir)
+        assert len(children) == 6  # four services, the router and its spare
+        servers = {p.ppid() for p in children}  # all forked from up's one fork server
+        assert len(servers) == 1 and proc.pid not in servers
+        server = psutil.Process(servers.pop())
     finally:
         out, err = stop_up(proc)
     assert proc.returncode == 0, err
     assert "stopped (clean)" in out
     assert odos_children(log_dir) == []
+    assert not server.is_running()  # the fork server too
 
 
 def test_every_child_gets_the_urdf_frame_prefix_and_zenoh_config_given_to_up(tmp_path):

@@ -193,10 +193,11 @@ def frames_on_page(driver) -> dict:
 
 
 def process_of(up_proc: subprocess.Popen, module: str) -> psutil.Process:
-    """The child of our own `odos up` that runs ``python -m <module>``."""
+    """The child of our own `odos up` that runs ``python -m <module>`` (an argument of its
+    own: odos up's fork server names ``<module>.service`` among the modules it imported)."""
     for child in psutil.Process(up_proc.pid).children(recursive=True):
         try:
-            if module in " ".join(child.cmdline()):
+            if module in child.cmdline():
                 return child
         except psutil.NoSuchProcess:
             continue

@@ -206,3 +206,28 @@ def test_a_group_forks_from_a_live_server_and_starts_cold_when_it_died(tmp_path)
     assert isinstance(cold, subprocess.Popen) and cold.wait(60) == 0
     assert group.log(forked) == group.log(cold) and "usage:" in group.log(cold)
     forks.close()
+
+
+def test_ps_shows_a_child_with_its_own_command_line_cut_to_the_servers(server):
+    """ps, top and psutil read a child's command line where the fork left the server's: each
+    shows its own, as a Python start would (the last argument padded with spaces), and one too
+    long for the server's is cut, never written past it. The server's names none of the
+    modules it imported (a `pkill -f services.localisation` found the server too)."""
+    proc = start(server, "sleep", "a b", "c")
+    long = start(server, "sleep", "x" * 5000)
+    try:
+        for child in (proc, long):
+            assert child.stdout.readline() == "ready\n"
+        shown = psutil.Process(proc.pid).cmdline()
+        assert shown[:-1] == [sys.executable, "-m", "forked_program", "sleep", "a b"]
+        assert shown[-1].rstrip(" ") == "c"
+        server_line = psutil.Process(server[0].pid).cmdline()
+        assert "numpy" not in " ".join(server_line)  # its modules: never what pgrep -f finds
+        room = len("\0".join(server_line)) + 1
+        cut = psutil.Process(long.pid).cmdline()
+        assert cut[:4] == [sys.executable, "-m", "forked_program", "sleep"]
+        assert set(cut[4]) == {"x"} and len("\0".join(cut)) + 1 == room
+    finally:
+        for child in (proc, long):
+            child.kill()
+            child.wait(10)
