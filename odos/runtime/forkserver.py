@@ -44,6 +44,12 @@ from pathlib import Path
 from typing import IO, Any
 
 _STATUS = struct.Struct("i")
+#: s a child's end may go unsaid by its server (stopped, hung) before its status is read from
+#: the zombie itself (a supervisor never learnt that a child had died)
+UNSAID_S = 1.0
+#: s the server has to answer a start (a fork takes ms, tens on a loaded machine); then it counts
+#: as hung, is killed, and every start is cold
+REPLY_TIMEOUT_S = 5.0
 _ROOM = 1024  # bytes of command line a child can show (ps), kept blank on the server's
 _MAX_REQUEST = 1 << 20  # bytes: an environment and arguments, with room to spare
 _PR_SET_PDEATHSIG = 1
@@ -70,6 +76,7 @@ class ForkedProcess:
         self._lock = threading.Lock()
         self._io: list[threading.Thread] | None = None  # communicate's threads
         self._output: dict[str, Any] = {}
+        self._ended_at: float | None = None  # when its pidfd said it ended (monotonic s)
 
     def __repr__(self) -> str:
         return f"<ForkedProcess pid={self.pid} returncode={self.returncode} args={self.args!r}>"
@@ -87,18 +94,14 @@ class ForkedProcess:
         try:
             if self.returncode is not None:
                 return self.returncode
-            ready, _, _ = select.select([self._status_fd], [], [], timeout)
-            if not ready:
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while True:
+                code = self._status(deadline)
+                if code is not None or (deadline is not None and time.monotonic() >= deadline):
+                    break
+            if code is None:
                 return None
-            data = os.read(self._status_fd, _STATUS.size)
-            if len(data) == _STATUS.size:
-                self.returncode = _STATUS.unpack(data)[0]
-            else:
-                # the server died before it could say: its children get SIGTERM (their parent
-                # death signal); wait for this one to be gone through its pidfd
-                if not select.select([self._pidfd], [], [], timeout)[0]:
-                    return None
-                self.returncode = -signal.SIGTERM
+            self.returncode = code
             # the status pipe is done; the pidfd stays open until close() or the end of this
             # object: a send_signal racing this wait must never find its number reused
             with contextlib.suppress(OSError):
@@ -107,6 +110,35 @@ class ForkedProcess:
             return self.returncode
         finally:
             self._lock.release()
+
+    def _status(self, deadline: float | None) -> int | None:
+        """One wait (until ``deadline``) for the server's word, or for the child's end when the
+        server cannot give it (a stopped or hung server reaps nothing and writes nothing: the
+        child's own exit status is read from its zombie after UNSAID_S)."""
+        now = time.monotonic()
+        left = None if deadline is None else max(0.0, deadline - now)
+        if self._ended_at is None:
+            fds = [self._status_fd, self._pidfd]
+        else:  # it ended: the server has until UNSAID_S after that to say how
+            fds = [self._status_fd]
+            grace = max(0.0, self._ended_at + UNSAID_S - now)
+            left = grace if left is None else min(left, grace)
+        ready, _, _ = select.select(fds, [], [], left)
+        if self._status_fd in ready:
+            data = os.read(self._status_fd, _STATUS.size)
+            if len(data) == _STATUS.size:
+                return _STATUS.unpack(data)[0]
+            # the server died before it could say: its children get SIGTERM (their parent
+            # death signal); wait for this one to be gone through its pidfd
+            if not select.select([self._pidfd], [], [], left)[0]:
+                return None
+            return -signal.SIGTERM
+        if self._pidfd in ready:
+            self._ended_at = time.monotonic()
+            return None
+        if self._ended_at is not None and time.monotonic() >= self._ended_at + UNSAID_S:
+            return _zombie_exit_code(self.pid)
+        return None
 
     def close(self) -> None:
         """Let go of the process's descriptors (once it has ended: else it can no longer be
@@ -197,10 +229,15 @@ class ForkServer:
         cwd: str | Path | None = None,
         timeout: float = 60.0,
         module_path: str | Path | None = None,
+        reply_timeout: float = REPLY_TIMEOUT_S,
     ):
         """``module_path``: first on the server's sys.path (as ``-m`` puts the working
         directory there), so that its imports, and so every child's, are that checkout's and
-        not another one an installed package points to; None: nothing (``-P``)."""
+        not another one an installed package points to; None: nothing (``-P``).
+        ``reply_timeout``: s a start waits for the server's answer; a server that leaves one
+        unanswered (stopped, hung) is killed (``alive`` is False: starts are cold)."""
+        self.reply_timeout = reply_timeout  # s a start may wait for the server's answer
+        self._hung = False
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = dict(os.environ if env is None else env)
         self._interpreter_env = _interpreter_env(env)
@@ -234,7 +271,8 @@ class ForkServer:
         self.modules: dict[str, str] = ready["modules"]
 
     def alive(self) -> bool:
-        return self._proc.poll() is None
+        """Running and answering (a server that left a start unanswered is never asked again)."""
+        return self._proc.poll() is None and not self._hung
 
     def fits(self, env: Mapping[str, str]) -> bool:
         """Whether a child with ``env`` would run as a Python start with it runs: the same
@@ -294,12 +332,27 @@ class ForkServer:
                 "new_session": start_new_session,
             }
             with self._lock:
-                socket.send_fds(self._sock, [json.dumps(request).encode()], fds)
-                reply, got, _, _ = socket.recv_fds(self._sock, _MAX_REQUEST, 1)
+                if self._hung:
+                    raise TimeoutError(f"it did not answer a start in {self.reply_timeout:g} s")
+                self._sock.settimeout(self.reply_timeout)
+                try:
+                    socket.send_fds(self._sock, [json.dumps(request).encode()], fds)
+                    reply, got, _, _ = socket.recv_fds(self._sock, _MAX_REQUEST, 1)
+                except TimeoutError:
+                    # stopped or hung: killed, so that it can never fork this start late
+                    # (a second instance beside the cold one) nor answer the next start with
+                    # this one's reply; its children get SIGTERM and are started again, cold
+                    self._hung = True
+                    self._proc.kill()
+                    raise
         except OSError as exc:
             for stream in pipes.values():
                 stream.close()
             os.close(status_r)
+            if self._hung:
+                raise ForkServerError(
+                    f"the fork server did not answer a start in {self.reply_timeout:g} s"
+                ) from None
             raise ForkServerError(f"the fork server is gone: {exc}") from None
         finally:
             os.close(status_w)
@@ -334,6 +387,18 @@ class ForkServer:
 
 #: what a Python start (or numpy's import) reads once: a child that differs starts cold
 _READ_AT_START = ("PYTHON", "OPENBLAS_", "OMP_", "MKL_", "LANG", "LC_")
+
+
+def _zombie_exit_code(pid: int) -> int:
+    """The exit code of an ended child its parent (the server) has not reaped: the wait status
+    the kernel keeps in /proc/PID/stat (field 52, since Linux 3.5; the pid stays the child's
+    until it is reaped). -SIGTERM, a death from outside, where it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            status = int(fh.read().rsplit(b")", 1)[1].split()[49])
+        return os.waitstatus_to_exitcode(status)
+    except (OSError, IndexError, ValueError):
+        return -signal.SIGTERM
 
 
 def _interpreter_env(env: Mapping[str, str]) -> dict[str, str]:

@@ -4,6 +4,7 @@ its state; a restarted encoder_bridge is a new source, never motion)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import subprocess
@@ -190,4 +191,31 @@ def test_a_killed_fork_server_takes_its_services_down_and_up_starts_each_again(u
         (x0, y0, _), (x1, y1, _) = pose(last), pose(back)
         assert math.hypot(x1 - x0, y1 - y0) < 0.05  # a restarted bridge is no motion
         rec.close()
+    assert proc.poll() is None
+
+
+def test_a_stopped_fork_server_neither_hides_a_dead_service_nor_holds_up_its_restart(up):
+    """A stopped (hung) fork server reaps nothing and answers nothing: odos up still sees a
+    killed service end (its exit status read from its zombie), its restart gives up on the
+    server after a few seconds (killed: its children get SIGTERM) and every service starts
+    again cold: odom flows again. Before, the dead service was never noticed."""
+    proc, endpoint, log_dir = up
+    victim = child(log_dir, "localisation")
+    server = psutil.Process(victim.ppid())
+    assert server.ppid() == proc.pid
+    try:
+        with client(endpoint) as session:
+            rec = Recorder(session, "puzzlebot/odom")
+            rec.wait("puzzlebot/odom", 50)
+            server.suspend()
+            t_kill = time.monotonic()
+            victim.send_signal(signal.SIGKILL)
+            back = first_after(rec, "puzzlebot/odom", t_kill + 0.3, timeout=60)
+            assert back is not None
+            assert child(log_dir, "localisation").pid != victim.pid
+            server.wait(15)  # killed by odos up, which starts cold from then on
+            rec.close()
+    finally:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            server.resume()
     assert proc.poll() is None

@@ -3,6 +3,7 @@ it, in a process of its own, and ends as one (exit codes, signals, output, envir
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import signal
@@ -231,3 +232,47 @@ def test_ps_shows_a_child_with_its_own_command_line_cut_to_the_servers(server):
         for child in (proc, long):
             child.kill()
             child.wait(10)
+
+
+def test_a_stopped_server_neither_hides_a_childs_end_nor_hangs_a_start(tmp_path):
+    """A stopped (hung) server reaps nothing and answers nothing. A child's end is still
+    seen, with its own exit code (read from its zombie: a supervisor never learnt that a
+    service had died, so never started it again); a start gives up after reply_timeout
+    instead of holding its caller for ever, and kills the server, whose other children get
+    SIGTERM (the caller starts them again, cold)."""
+    (tmp_path / "forked_program.py").write_text(PROGRAM)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    forks = ForkServer([], env=env, cwd=ROOT, reply_timeout=1.0)
+    children = []
+    try:
+
+        def start_child(*args, **kwargs):
+            child = forks.start("forked_program", args, env=env, text=True, **kwargs)
+            children.append(child)
+            return child
+
+        killed = start_child("sleep", stdout=subprocess.PIPE)
+        ends = start_child("stdin", stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+        stays = start_child("sleep", stdout=subprocess.PIPE)
+        for child in (killed, stays):
+            assert child.stdout.readline() == "ready\n"
+        os.kill(forks.pid, signal.SIGSTOP)
+        wait_for(lambda: psutil.Process(forks.pid).status() == psutil.STATUS_STOPPED, 10)
+        killed.kill()
+        assert killed.wait(10) == -signal.SIGKILL
+        ends.stdin.write("bye\n")
+        ends.stdin.close()
+        assert ends.wait(10) == 0  # its own code, not a guess
+        assert stays.poll() is None
+        with pytest.raises(ForkServerError, match="did not answer a start in 1 s"):
+            start_child("sleep")
+        assert not forks.alive()
+        assert stays.wait(10) == -signal.SIGTERM  # its parent killed: it went with it
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(forks.pid, signal.SIGCONT)
+        for child in children:
+            with contextlib.suppress(OSError):
+                child.kill()
+        forks.close()
