@@ -36,7 +36,7 @@ if TYPE_CHECKING:  # the names a type checker and a reader see; loaded on first 
         terminate,
     )
     from .ros2 import subscribe_wheel_speeds
-    from .service import load_or_exit, service_main, service_parser
+    from .service import load_or_exit, open_waiting_for_router, service_main, service_parser
     from .session import open_session, zenoh_config, zenoh_reason
     from .signals import stop_on_signals
 
@@ -71,6 +71,7 @@ __getattr__ = lazy_exports(
         "terminate": "processes",
         "subscribe_wheel_speeds": "ros2",
         "load_or_exit": "service",
+        "open_waiting_for_router": "service",
         "service_main": "service",
         "service_parser": "service",
         "open_session": "session",
@@ -109,6 +110,7 @@ __all__ = [
     "terminate",
     "subscribe_wheel_speeds",
     "load_or_exit",
+    "open_waiting_for_router",
     "service_main",
     "service_parser",
     "open_session",

@@ -372,8 +372,8 @@ class ForkServer:
         """Stop the server (its running children get SIGTERM) and wait for it."""
         with contextlib.suppress(OSError):
             self._sock.close()
-        try:
-            self._proc.wait(10)
+        try:  # a live server leaves at once; one that does not is stopped or hung
+            self._proc.wait(2)
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
@@ -490,10 +490,12 @@ def _child(request: dict, fds: list[int]) -> None:
 
 def _show_command_line(argv: list[str]) -> None:
     """The child's own command line where ps, top and psutil read it (/proc/self/cmdline: the
-        server's argv area, which a fork copies), as a Python start would show it; cut to the
-        server's (its list of modules leaves a few hundred bytes), the last argument padded with
-    spaces. Best effort: a kernel without
-        the area's bounds in /proc/self/stat leaves the server's."""
+    server's argv area, which a fork copies), as a Python start would show it; cut to the
+    server's (a blank argument of _ROOM bytes). Written as setproctitle(3) writes it: the
+    arguments joined by spaces and ended by a NUL, and the area's last byte not a NUL, so the
+    kernel shows the text up to that NUL (NUL-separated, the rest of the area read as empty
+    arguments or padding). Best effort: without the area's bounds in /proc/self/stat the
+    server's stays."""
     try:
         with open("/proc/self/stat", "rb") as fh:
             fields = fh.read().rsplit(b")", 1)[1].split()
@@ -501,12 +503,10 @@ def _show_command_line(argv: list[str]) -> None:
     except (OSError, IndexError, ValueError):
         return
     room = end - start
-    if room <= 1:
+    if room <= 2:
         return
-    # one NUL at the very end and none after the last argument: the rest of the area is
-    # spaces (NULs there read as empty arguments)
-    text = b"\0".join(a.encode(errors="replace") for a in argv)[: room - 1]
-    ctypes.memmove(start, text.ljust(room - 1, b" ") + b"\0", room)
+    text = " ".join(argv).encode(errors="replace").replace(b"\0", b" ")[: room - 2]
+    ctypes.memmove(start, (text + b"\0").ljust(room, b" "), room)
 
 
 def _reopen_stdio(unbuffered: bool) -> None:
@@ -556,6 +556,14 @@ def _run_module(module: str) -> int:
 
 def _main(argv: list[str]) -> int:
     sock = socket.socket(fileno=int(argv[0]))
+    starter = os.getppid()
+    # SIGKILL when the starter dies, even stopped (a stopped server never sees its socket
+    # close: its children, whose parent death signal is the server's, outlived a killed
+    # odos up, the router holding its port)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != starter:  # the starter died before the prctl
+        return 1
     try:
         import importlib
 
@@ -569,6 +577,7 @@ def _main(argv: list[str]) -> int:
         sock.send(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode())
         return 1
     modules = {name: getattr(sys.modules[name], "__file__", None) or "" for name in preload}
+    _show_command_line(sys.orig_argv[:-1])  # ps shows its command, not the blank room
     sock.send(json.dumps({"ready": os.getpid(), "modules": modules}).encode())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is for the starter, which closes us
     _serve(sock)

@@ -6,6 +6,7 @@ import argparse
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 from ..config import (
     ConfigError,
@@ -19,6 +20,8 @@ from .node import Node, served_namespaces
 from .processes import tls_refusal_hint
 from .session import zenoh_reason
 from .signals import stop_on_signals
+
+Opened = TypeVar("Opened")
 
 #: What a service declares on its node; it may return a loop to run in the main thread.
 Setup = Callable[[Node], Callable[[threading.Event], None] | None]
@@ -52,6 +55,46 @@ def load_or_exit(parser: argparse.ArgumentParser, argv: Sequence[str] | None) ->
 ROUTER_RETRY_S = 1.0
 
 
+def open_waiting_for_router(
+    prog: str, settings: Settings, opener: Callable[[], Opened]
+) -> tuple[Opened | None, int | None]:
+    """``opener()`` (a Node, a session), again every ROUTER_RETRY_S while a client's router is
+    not up (yet, or again: a Wi-Fi drop, a router restarting), as a ROS 2 node waits for its
+    rmw_zenoh router: exiting made a supervisor count deaths until it gave the stack up. The
+    wait is said in one line and ends on SIGTERM or SIGINT. Returns (what opened, None), or
+    an exit code: (None, 1) when the session cannot open for another reason (said in one
+    line), (None, 0) when stopped while waiting, (what opened, 0) when the stop came during
+    the attempt that opened it (the caller closes it). A ConfigError is the caller's."""
+    waiting = None
+    while True:
+        try:
+            opened = opener()
+        except ConfigError:
+            raise
+        except Exception as exc:  # the session could not open: say so in one line
+            reason = zenoh_reason(exc)
+            z = settings.zenoh
+            if z.mode != "client" or "Unable to connect" not in reason:
+                print(f"{prog}: error: cannot open the Zenoh session: {reason}", file=sys.stderr)
+                return None, 1
+            if waiting is None:
+                waiting = stop_on_signals()
+                where = ", ".join(z.connect) or f"the endpoints of {z.config}"
+                print(
+                    f"{prog}: waiting for the router at {where} "
+                    f"({tls_refusal_hint(z.connect) or reason}); trying again every "
+                    f"{ROUTER_RETRY_S:g} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            if waiting.wait(ROUTER_RETRY_S):
+                return None, 0  # stopped (SIGTERM, SIGINT) while waiting
+            continue
+        if waiting is not None and waiting.is_set():
+            return opened, 0
+        return opened, None
+
+
 def service_main(
     name: str,
     sections: Sequence[str],
@@ -70,39 +113,18 @@ def service_main(
             check(loaded.settings)
         except ValueError as exc:
             parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    node, waiting = None, None
-    while node is None:
-        try:
-            node = Node(name, loaded.settings, sections=sections)
-        except ConfigError as exc:
-            parser.exit(2, f"{parser.prog}: error: {exc}\n")
-        except Exception as exc:  # the session could not open: say so in one line
-            reason = zenoh_reason(exc)
-            z = loaded.settings.zenoh
-            if z.mode != "client" or "Unable to connect" not in reason:
-                print(
-                    f"{parser.prog}: error: cannot open the Zenoh session: {reason}",
-                    file=sys.stderr,
-                )
-                return 1
-            # a client whose router is not up (yet, or again: a Wi-Fi drop, a router
-            # restarting) waits for it, as a ROS 2 node waits for its rmw_zenoh router;
-            # exiting made a supervisor count deaths until it gave the whole stack up
-            if waiting is None:
-                waiting = stop_on_signals()
-                where = ", ".join(z.connect) or f"the endpoints of {z.config}"
-                print(
-                    f"{parser.prog}: waiting for the router at {where} "
-                    f"({tls_refusal_hint(z.connect) or reason}); trying again every "
-                    f"{ROUTER_RETRY_S:g} s",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            if waiting.wait(ROUTER_RETRY_S):
-                return 0  # stopped (SIGTERM, SIGINT) while waiting
-    if waiting is not None and waiting.is_set():  # the stop came during the last attempt
-        node.close()
-        return 0
+    try:
+        node, code = open_waiting_for_router(
+            parser.prog,
+            loaded.settings,
+            lambda: Node(name, loaded.settings, sections=sections),
+        )
+    except ConfigError as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    if code is not None:  # it did not open, or the stop came while it waited
+        if node is not None:
+            node.close()
+        return code
     # the robots it will serve (a fleet's localisation.namespaces, not --ns), before it
     # subscribes to or publishes anything
     if not node.unique(served_namespaces(loaded.settings, name)):

@@ -22,8 +22,15 @@ import sys
 import msgspec
 
 from odos.config import ConfigError
-from odos.runtime import LocalBus, Node, load_or_exit, open_session, run_nodes, service_parser
-from odos.runtime.session import zenoh_reason
+from odos.runtime import (
+    LocalBus,
+    Node,
+    load_or_exit,
+    open_session,
+    open_waiting_for_router,
+    run_nodes,
+    service_parser,
+)
 
 COMPONENTS = ("localisation", "tf_tree", "joint_states")
 #: the components that serve every robot of localisation.namespaces in one node themselves
@@ -53,16 +60,19 @@ def main(argv=None) -> int:
         )
     loaded = load_or_exit(parser, argv)
     settings = loaded.settings
-    try:
-        session = open_session(
+    # a client whose router is not up waits for it, as every service does (it exited 1: a
+    # router restarting under odos up --compose counted as the container's crash)
+    session, code = open_waiting_for_router(
+        parser.prog,
+        settings,
+        lambda: open_session(
             settings.zenoh, timestamping=settings.ros2.format != "off", ns=settings.ns
-        )
-    except Exception as exc:
-        print(
-            f"{parser.prog}: error: cannot open the Zenoh session: {zenoh_reason(exc)}",
-            file=sys.stderr,
-        )
-        return 1
+        ),
+    )
+    if code is not None:
+        if session is not None:
+            session.close()
+        return code
     bus = LocalBus(session)
     nodes: list[Node] = []
     robots = settings.localisation.robots or [settings.ns]

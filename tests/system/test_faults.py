@@ -219,3 +219,30 @@ def test_a_stopped_fork_server_neither_hides_a_dead_service_nor_holds_up_its_res
         with contextlib.suppress(psutil.NoSuchProcess):
             server.resume()
     assert proc.poll() is None
+
+
+def test_odos_up_killed_beside_a_stopped_fork_server_leaves_nothing_behind(up):
+    """A stopped fork server never sees odos up's socket close, and its children's parent death
+    signal is the server's: a kill -9 of odos up left the server, the router (holding its
+    port) and every service running. The server's own parent death signal is SIGKILL now."""
+    proc, endpoint, log_dir = up
+    services = [child(log_dir, name) for name in ("router", *SERVICE_NAMES)]
+    server = psutil.Process(services[0].ppid())
+    server.suspend()
+    proc.kill()
+    proc.wait(10)
+
+    def gone(p: psutil.Process) -> bool:
+        try:
+            return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return True
+
+    deadline = time.monotonic() + 20
+    while not all(gone(p) for p in (server, *services)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [p.pid for p in (server, *services) if not gone(p)]
+    for p in (server, *services):
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p.kill()  # never leave them to the next test
+    assert left == []

@@ -264,22 +264,24 @@ def test_killed_together_and_up_again_on_the_same_log_dir_the_pose_does_not_jump
 
 @pytest.mark.zenoh
 @pytest.mark.timeout(60)
-def test_a_service_started_before_its_router_waits_for_it_and_stops_on_sigterm(tmp_path):
+@pytest.mark.parametrize("first", ["localisation", "container"])
+def test_a_service_started_before_its_router_waits_for_it_and_stops_on_sigterm(tmp_path, first):
     """A client service whose router is not up (yet, or again: a Wi-Fi drop, a router
     restarting under odos up --no-router) exited 1 at once ("Unable to connect"), so a
     supervisor counted deaths until it gave the stack up (an outside tester's). It waits, says
-    so in one line, comes up when the router does, and stops on SIGTERM while it waits."""
+    so in one line, comes up when the router does, and stops on SIGTERM while it waits. The
+    container (odos up --compose) too: it exited 1 after a router restart (another tester's)."""
     from conftest import service_group, wait_alive
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with service_group(tmp_path) as group:
-        loc = group.start_service("localisation", "-e", endpoint)
+        loc = group.start_service(first, "-e", endpoint)
         wait_for(lambda: "waiting for the router" in group.log(loc), what="the waiting line")
         assert loc.poll() is None
         group.start_router(endpoint)
         with client(endpoint) as session:
             wait_alive(group, session, "puzzlebot", ["localisation"])
-        waiting = group.start_service("tf_tree", "-e", f"tcp/127.0.0.1:{free_port()}")
+        waiting = group.start_service(first, "-e", f"tcp/127.0.0.1:{free_port()}")
         wait_for(lambda: "waiting for the router" in group.log(waiting), what="the waiting line")
         waiting.send_signal(signal.SIGTERM)
         assert waiting.wait(10) == 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -210,24 +211,39 @@ def test_a_group_forks_from_a_live_server_and_starts_cold_when_it_died(tmp_path)
 
 
 def test_ps_shows_a_child_with_its_own_command_line_cut_to_the_servers(server):
-    """ps, top and psutil read a child's command line where the fork left the server's: each
-    shows its own, as a Python start would (the last argument padded with spaces), and one too
-    long for the server's is cut, never written past it. The server's names none of the
-    modules it imported (a `pkill -f services.localisation` found the server too)."""
-    proc = start(server, "sleep", "a b", "c")
+    """ps, top, pgrep and psutil read a child's command line where the fork left the
+    server's: each shows its own, exactly as a Python start would (as setproctitle(3) shows
+    one: arguments joined by spaces; padding after it read as empty arguments and defeated
+    `pgrep -f 'odos.toml$'`), and one too long for the room is cut, never written past it.
+    The server's names none of the modules it imported (a `pkill -f services.localisation`
+    found the server too) and shows no padding."""
+    proc = start(server, "sleep", "--params-file", "/tmp/x/odos.toml")
     long = start(server, "sleep", "x" * 5000)
     try:
         for child in (proc, long):
             assert child.stdout.readline() == "ready\n"
         shown = psutil.Process(proc.pid).cmdline()
-        assert shown[:-1] == [sys.executable, "-m", "forked_program", "sleep", "a b"]
-        assert shown[-1].rstrip(" ") == "c"
+        assert shown == [
+            sys.executable,
+            "-m",
+            "forked_program",
+            "sleep",
+            "--params-file",
+            "/tmp/x/odos.toml",
+        ]
+        if shutil.which("pgrep"):  # procps: an end-anchored pattern finds the child alone
+            ends = subprocess.run(
+                ["pgrep", "-f", "forked_program sleep --params-file /tmp/x/odos.toml$"],
+                capture_output=True,
+                text=True,
+            )
+            assert ends.stdout.split() == [str(proc.pid)]
         server_line = psutil.Process(server[0].pid).cmdline()
-        assert "numpy" not in " ".join(server_line)  # its modules: never what pgrep -f finds
-        room = len("\0".join(server_line)) + 1
-        cut = psutil.Process(long.pid).cmdline()
-        assert cut[:4] == [sys.executable, "-m", "forked_program", "sleep"]
-        assert set(cut[4]) == {"x"} and len("\0".join(cut)) + 1 == room
+        assert server_line[-3:] == ["-m", "odos.runtime.forkserver", server_line[-1]]
+        assert server_line[-1].isdigit()  # its socket: no module, no padding
+        cut = " ".join(psutil.Process(long.pid).cmdline())
+        assert cut.startswith(f"{sys.executable} -m forked_program sleep xxx")
+        assert set(cut.rsplit(" ", 1)[1]) == {"x"} and 1000 < len(cut) < 5000
     finally:
         for child in (proc, long):
             child.kill()
@@ -276,3 +292,46 @@ def test_a_stopped_server_neither_hides_a_childs_end_nor_hangs_a_start(tmp_path)
             with contextlib.suppress(OSError):
                 child.kill()
         forks.close()
+
+
+def test_a_stopped_server_goes_with_its_starter_and_takes_its_children(tmp_path):
+    """A stopped server never sees its starter's socket close: its children (whose parent
+    death signal is the server's) outlived a killed odos up, the router holding its port. The
+    server now has its own parent death signal, SIGKILL, which a stopped process gets too."""
+    (tmp_path / "forked_program.py").write_text(PROGRAM)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    starter_code = textwrap.dedent(
+        """
+        import os, subprocess, sys, time
+        from odos.runtime import ForkServer
+        forks = ForkServer([], env=dict(os.environ))
+        child = forks.start("forked_program", ["sleep"], env=dict(os.environ),
+                            stdout=subprocess.PIPE, text=True)
+        assert child.stdout.readline() == "ready\\n"
+        print(forks.pid, child.pid, flush=True)
+        time.sleep(60)
+        """
+    )
+    starter = subprocess.Popen(
+        [sys.executable, "-c", starter_code], env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
+    server_pid, child_pid = (int(p) for p in starter.stdout.readline().split())
+    server, child = psutil.Process(server_pid), psutil.Process(child_pid)
+    try:
+        server.suspend()
+        wait_for(lambda: server.status() == psutil.STATUS_STOPPED, 10)
+        starter.kill()
+        starter.wait(10)
+
+        def gone(p: psutil.Process) -> bool:
+            try:
+                return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                return True
+
+        wait_for(lambda: gone(server) and gone(child), 15)
+    finally:
+        for p in (child, server):
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.kill()
