@@ -359,6 +359,16 @@ def odos_popen(*args: str, env: dict | None = None, **kwargs) -> ForkedProcess |
     )
 
 
+def process_gone(proc) -> bool:
+    """Whether a psutil.Process has ended (gone, or a zombie its parent has not reaped)."""
+    import psutil
+
+    try:
+        return not proc.is_running() or proc.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
 def wait_for(condition, timeout: float = 15.0, what: str = "the condition", every: float = 0.02):
     """Poll ``condition()`` until it returns something true, and return that: the one way the
     tests wait for a fact (a counter, a message count, a file), never for a fixed time. On

@@ -12,7 +12,7 @@ import time
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen, up_child
+from conftest import Recorder, client, free_port, odos_popen, process_gone, up_child
 
 from schemas import SERVICE_NAMES
 
@@ -232,16 +232,10 @@ def test_odos_up_killed_beside_a_stopped_fork_server_leaves_nothing_behind(up):
     proc.kill()
     proc.wait(10)
 
-    def gone(p: psutil.Process) -> bool:
-        try:
-            return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
-        except psutil.NoSuchProcess:
-            return True
-
     deadline = time.monotonic() + 20
-    while not all(gone(p) for p in (server, *services)) and time.monotonic() < deadline:
+    while not all(process_gone(p) for p in (server, *services)) and time.monotonic() < deadline:
         time.sleep(0.05)
-    left = [p.pid for p in (server, *services) if not gone(p)]
+    left = [p.pid for p in (server, *services) if not process_gone(p)]
     for p in (server, *services):
         with contextlib.suppress(psutil.NoSuchProcess):
             p.kill()  # never leave them to the next test

@@ -15,7 +15,7 @@ import threading
 
 import psutil
 import pytest
-from conftest import ROOT, wait_for
+from conftest import ROOT, process_gone, wait_for
 
 from odos.runtime import ForkServer, ForkServerError
 from schemas import SERVICE_NAMES
@@ -324,13 +324,7 @@ def test_a_stopped_server_goes_with_its_starter_and_takes_its_children(tmp_path)
         starter.kill()
         starter.wait(10)
 
-        def gone(p: psutil.Process) -> bool:
-            try:
-                return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
-            except psutil.NoSuchProcess:
-                return True
-
-        wait_for(lambda: gone(server) and gone(child), 15)
+        wait_for(lambda: process_gone(server) and process_gone(child), 15)
     finally:
         for p in (child, server):
             with contextlib.suppress(psutil.NoSuchProcess):
