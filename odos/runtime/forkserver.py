@@ -230,13 +230,16 @@ class ForkServer:
         timeout: float = 60.0,
         module_path: str | Path | None = None,
         reply_timeout: float = REPLY_TIMEOUT_S,
+        resume_stopped: bool = True,
     ):
         """``module_path``: first on the server's sys.path (as ``-m`` puts the working
         directory there), so that its imports, and so every child's, are that checkout's and
         not another one an installed package points to; None: nothing (``-P``).
         ``reply_timeout``: s a start waits for the server's answer; a server that leaves one
-        unanswered (stopped, hung) is killed (``alive`` is False: starts are cold)."""
+        unanswered (hung) is killed (``alive`` is False: starts are cold). ``resume_stopped``:
+        a server found stopped at a start is resumed first (False: left stopped, so hung)."""
         self.reply_timeout = reply_timeout  # s a start may wait for the server's answer
+        self.resume_stopped = resume_stopped
         self._hung = False
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = dict(os.environ if env is None else env)
@@ -334,6 +337,11 @@ class ForkServer:
             with self._lock:
                 if self._hung:
                     raise TimeoutError(f"it did not answer a start in {self.reply_timeout:g} s")
+                if self.resume_stopped and _stopped(self.pid):
+                    # stopped (SIGSTOP, a job control stop): resumed, not taken for hung and
+                    # killed (its healthy children with it: every service started again)
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(self.pid, signal.SIGCONT)
                 self._sock.settimeout(self.reply_timeout)
                 try:
                     socket.send_fds(self._sock, [json.dumps(request).encode()], fds)
@@ -387,6 +395,15 @@ class ForkServer:
 
 #: what a Python start (or numpy's import) reads once: a child that differs starts cold
 _READ_AT_START = ("PYTHON", "OPENBLAS_", "OMP_", "MKL_", "LANG", "LC_")
+
+
+def _stopped(pid: int) -> bool:
+    """Whether a process is stopped (its state T or t in /proc/PID/stat)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] in (b"T", b"t")
+    except (OSError, IndexError):
+        return False
 
 
 def _zombie_exit_code(pid: int) -> int:

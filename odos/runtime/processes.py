@@ -42,16 +42,21 @@ def terminate(procs: Iterable[subprocess.Popen], timeout: float = 5.0) -> list[s
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
+    # every one looked at in each round, not waited for one after the other: the end of a
+    # child whose fork server cannot say it (stopped) is read after a grace of its own
+    # (forkserver.UNSAID_S), and one after the other those added up past the timeout
     deadline = time.monotonic() + timeout
-    forced = []
-    for p in procs:
-        try:
-            p.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-            forced.append(p)
-    return forced
+    left = procs
+    while True:
+        left = [p for p in left if p.poll() is None]
+        if not left or time.monotonic() >= deadline:
+            break
+        time.sleep(0.01)
+    for p in left:
+        p.kill()
+    while [p for p in left if p.poll() is None]:
+        time.sleep(0.01)
+    return left
 
 
 def alive(

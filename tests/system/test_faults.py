@@ -12,7 +12,7 @@ import time
 
 import psutil
 import pytest
-from conftest import Recorder, client, free_port, odos_popen, process_gone, up_child
+from conftest import Recorder, client, free_port, odos_popen, process_gone, up_child, wait_for
 
 from schemas import SERVICE_NAMES
 
@@ -177,30 +177,45 @@ def test_a_killed_fork_server_takes_its_services_down_and_up_starts_each_again(u
     assert server.ppid() == proc.pid
     assert "odos.runtime.forkserver" in " ".join(server.cmdline())
     with client(endpoint) as session:
-        rec = Recorder(session, "puzzlebot/odom")
+        rec = Recorder(session, "puzzlebot/**")
         rec.wait("puzzlebot/odom", 50)
         t_kill = time.monotonic()
         server.kill()
         server.wait(5)
         for p in services.values():
             p.wait(15)  # each went with its parent
-        last = rec.get("puzzlebot/odom")[-1]
+        # the last odom before the kill (a restarted localisation may have published already)
+        last = [s for s in rec.get("puzzlebot/odom") if s[0] <= t_kill][-1]
         back = first_after(rec, "puzzlebot/odom", t_kill + 0.3, timeout=40)
         for name, old in services.items():
             assert child(log_dir, name).pid != old.pid, name
-        (x0, y0, _), (x1, y1, _) = pose(last), pose(back)
-        assert math.hypot(x1 - x0, y1 - y0) < 0.05  # a restarted bridge is no motion
+        # the pose kept: the new localisation continues from the old one's last, and adds
+        # only what the new simulator drove from its own origin (its truth restarts there;
+        # the first odom this client sees comes after its router is back: 0.5 s driven)
+        stamp = back[1]["header"]["stamp"]
+
+        def truth_at_stamp():
+            same = [
+                s for s in rec.get("puzzlebot/ground_truth") if s[1]["header"]["stamp"] == stamp
+            ]
+            return same[0] if same else None
+
+        truth = wait_for(truth_at_stamp, 10, "the ground truth at the odom's stamp")
+        (x0, y0, _), (x1, y1, _), (gx, gy, _) = pose(last), pose(back), pose(truth)
+        assert math.hypot(x1 - x0 - gx, y1 - y0 - gy) < 0.05
         rec.close()
     assert proc.poll() is None
 
 
-def test_a_stopped_fork_server_neither_hides_a_dead_service_nor_holds_up_its_restart(up):
-    """A stopped (hung) fork server reaps nothing and answers nothing: odos up still sees a
-    killed service end (its exit status read from its zombie), its restart gives up on the
-    server after a few seconds (killed: its children get SIGTERM) and every service starts
-    again cold: odom flows again. Before, the dead service was never noticed."""
+def test_a_stopped_fork_server_neither_hides_a_dead_service_nor_restarts_the_others(up):
+    """A stopped fork server reaps nothing and answers nothing: odos up never learnt that a
+    killed service had died (odom stopped for good); then, told, it took the server for hung,
+    killed it and restarted every service with it (an outside tester's: 8.7 s without odom, the
+    router and the bridge new). Now the dead one's end is read from its zombie and the restart
+    resumes the server: localisation comes back forked, every other service is the same."""
     proc, endpoint, log_dir = up
-    victim = child(log_dir, "localisation")
+    others = {name: child(log_dir, name) for name in ("router", *SERVICE_NAMES)}
+    victim = others.pop("localisation")
     server = psutil.Process(victim.ppid())
     assert server.ppid() == proc.pid
     try:
@@ -210,10 +225,13 @@ def test_a_stopped_fork_server_neither_hides_a_dead_service_nor_holds_up_its_res
             server.suspend()
             t_kill = time.monotonic()
             victim.send_signal(signal.SIGKILL)
-            back = first_after(rec, "puzzlebot/odom", t_kill + 0.3, timeout=60)
-            assert back is not None
-            assert child(log_dir, "localisation").pid != victim.pid
-            server.wait(15)  # killed by odos up, which starts cold from then on
+            first_after(rec, "puzzlebot/odom", t_kill + 0.3, timeout=60)
+            again = child(log_dir, "localisation")
+            assert again.pid != victim.pid and again.ppid() == server.pid  # forked
+            assert {n: child(log_dir, n).pid for n in others} == {
+                n: p.pid for n, p in others.items()
+            }
+            assert server.status() != psutil.STATUS_STOPPED
             rec.close()
     finally:
         with contextlib.suppress(psutil.NoSuchProcess):

@@ -17,7 +17,7 @@ import psutil
 import pytest
 from conftest import ROOT, process_gone, wait_for
 
-from odos.runtime import ForkServer, ForkServerError
+from odos.runtime import ForkServer, ForkServerError, terminate
 from schemas import SERVICE_NAMES
 
 pytestmark = pytest.mark.timeout(60)
@@ -250,16 +250,16 @@ def test_ps_shows_a_child_with_its_own_command_line_cut_to_the_servers(server):
             child.wait(10)
 
 
-def test_a_stopped_server_neither_hides_a_childs_end_nor_hangs_a_start(tmp_path):
-    """A stopped (hung) server reaps nothing and answers nothing. A child's end is still
-    seen, with its own exit code (read from its zombie: a supervisor never learnt that a
-    service had died, so never started it again); a start gives up after reply_timeout
-    instead of holding its caller for ever, and kills the server, whose other children get
-    SIGTERM (the caller starts them again, cold)."""
+def test_a_hung_server_neither_hides_a_childs_end_nor_hangs_a_start(tmp_path):
+    """A hung server (here stopped, and not resumed: resume_stopped=False) reaps nothing and
+    answers nothing. A child's end is still seen, with its own exit code (read from its
+    zombie: a supervisor never learnt that a service had died, so never started it again); a
+    start gives up after reply_timeout instead of holding its caller for ever, and kills the
+    server, whose other children get SIGTERM (the caller starts them again, cold)."""
     (tmp_path / "forked_program.py").write_text(PROGRAM)
     env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
     env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
-    forks = ForkServer([], env=env, cwd=ROOT, reply_timeout=1.0)
+    forks = ForkServer([], env=env, cwd=ROOT, reply_timeout=1.0, resume_stopped=False)
     children = []
     try:
 
@@ -329,3 +329,58 @@ def test_a_stopped_server_goes_with_its_starter_and_takes_its_children(tmp_path)
         for p in (child, server):
             with contextlib.suppress(psutil.NoSuchProcess):
                 p.kill()
+
+
+def stopped_server_with_children(tmp_path, n: int):
+    (tmp_path / "forked_program.py").write_text(PROGRAM)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    forks = ForkServer([], env=env, cwd=ROOT)
+    children = [
+        forks.start("forked_program", ["sleep"], env=env, stdout=subprocess.PIPE, text=True)
+        for _ in range(n)
+    ]
+    for child in children:
+        assert child.stdout.readline() == "ready\n"
+    os.kill(forks.pid, signal.SIGSTOP)
+    wait_for(lambda: psutil.Process(forks.pid).status() == psutil.STATUS_STOPPED, 10)
+    return forks, env, children
+
+
+def test_a_stopped_server_is_resumed_at_a_start_and_its_other_children_go_on(tmp_path):
+    """Stopped (SIGSTOP, a job control stop), the server was taken for hung at the next start
+    and killed, and every healthy service with it (an outside tester's: one crash beside a
+    stopped server restarted the whole stack, router included, 8.7 s without odom). A start
+    resumes it: the child starts, forked, and the others never stopped."""
+    forks, env, (crashed, healthy) = stopped_server_with_children(tmp_path, 2)
+    try:
+        crashed.kill()
+        assert crashed.wait(10) == -signal.SIGKILL  # seen ended, its own code
+        again = forks.start("forked_program", ["sleep"], env=env, stdout=subprocess.PIPE, text=True)
+        assert again.stdout.readline() == "ready\n"
+        assert forks.alive() and healthy.poll() is None
+        assert psutil.Process(again.pid).ppid() == forks.pid
+        again.kill()
+        assert again.wait(10) == -signal.SIGKILL
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(forks.pid, signal.SIGCONT)
+        healthy.kill()
+        forks.close()
+
+
+def test_children_of_a_stopped_server_stop_together_within_the_timeout(tmp_path):
+    """terminate() waited for one child after the other, and each one's end, unsaid by a
+    stopped server, came after a grace of its own: with 8 of them the graces passed the
+    timeout and the rest, ended already, were SIGKILLed as if they had not stopped (an
+    outside tester's: a fleet's Ctrl-C took 19 s). Looked at together, all are seen ended by
+    their SIGTERM."""
+    forks, _, children = stopped_server_with_children(tmp_path, 8)
+    try:
+        forced = terminate(children, timeout=3.0)
+        assert forced == []
+        assert [c.returncode for c in children] == [-signal.SIGTERM] * 8
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(forks.pid, signal.SIGCONT)
+        forks.close()
