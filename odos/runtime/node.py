@@ -890,6 +890,8 @@ class Node:
                 counters["rejected"] = sum(
                     v for k, v in counters.items() if k.startswith("rejected ")
                 )
+                if not counters["rejected"]:  # as a process that refused nothing: no counter
+                    del counters["rejected"]  # (a row of 0 beside rows of none)
             for name in per_robot:  # its own gaps, resets, ...: never another robot's
                 if robot.get(name):
                     counters[name] = robot[name]

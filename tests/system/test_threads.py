@@ -581,6 +581,8 @@ def test_each_robot_of_a_fleet_process_keeps_its_refusal_kinds():
         assert node.info("m0").counters["rejected"] == 9 + extra
         assert node.info("m39").counters["rejected"] == 10
         assert node.info("m7").counters["rejected"] == 9
+        node.namespaces = [*node.namespaces, "m40"]  # refused nothing: no rejected, as a
+        assert "rejected" not in node.info("m40").counters  # process that refused nothing
     finally:
         node.close()
 
