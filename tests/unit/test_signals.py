@@ -47,6 +47,16 @@ def test_a_signal_stops_a_process_waiting_on_its_event(sig):
                 child.wait()
 
 
+#: the program exec'd with SIGINT at its default, as a terminal starts it: a test run in the
+#: background of a shell without job control inherits SIGINT ignored (POSIX), and a Python
+#: started so ignores Ctrl-C until a handler of its own (the clean clone's CI run did: its
+#: service waited for the router for good, its `odos nodes` said the router was not there)
+AS_FROM_A_TERMINAL = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])"
+)
+
+
 def _loading(pid: int, library: str) -> bool:
     """Whether process ``pid`` has mapped ``library`` (its imports are under way), or ended."""
     try:
@@ -72,7 +82,10 @@ def test_ctrl_c_while_a_program_loads_is_a_quiet_130(argv, library):
     once a library its imports load is mapped (numpy's, msgspec's) ends it with 130, or 0 if
     it was already stopping as a service does, and no traceback."""
     proc = subprocess.Popen(
-        [sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+        [sys.executable, "-c", AS_FROM_A_TERMINAL, *argv],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
     )
     try:
         deadline = time.monotonic() + 60
