@@ -397,11 +397,17 @@ class ForkServer:
 _READ_AT_START = ("PYTHON", "OPENBLAS_", "OMP_", "MKL_", "LANG", "LC_")
 
 
+def _stat(pid: int | str) -> list[bytes]:
+    """The fields of /proc/PID/stat after the command name (which may hold spaces and
+    parentheses): [0] is field 3, the state. OSError if it cannot be read."""
+    with open(f"/proc/{pid}/stat", "rb") as fh:
+        return fh.read().rsplit(b")", 1)[1].split()
+
+
 def _stopped(pid: int) -> bool:
     """Whether a process is stopped (its state T or t in /proc/PID/stat)."""
     try:
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            return fh.read().rsplit(b")", 1)[1].split()[0] in (b"T", b"t")
+        return _stat(pid)[0] in (b"T", b"t")
     except (OSError, IndexError):
         return False
 
@@ -411,9 +417,7 @@ def _zombie_exit_code(pid: int) -> int:
     the kernel keeps in /proc/PID/stat (field 52, since Linux 3.5; the pid stays the child's
     until it is reaped). -SIGTERM, a death from outside, where it cannot be read."""
     try:
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            status = int(fh.read().rsplit(b")", 1)[1].split()[49])
-        return os.waitstatus_to_exitcode(status)
+        return os.waitstatus_to_exitcode(int(_stat(pid)[49]))
     except (OSError, IndexError, ValueError):
         return -signal.SIGTERM
 
@@ -514,8 +518,7 @@ def _show_command_line(argv: list[str]) -> None:
     arguments or padding). Best effort: without the area's bounds in /proc/self/stat the
     server's stays."""
     try:
-        with open("/proc/self/stat", "rb") as fh:
-            fields = fh.read().rsplit(b")", 1)[1].split()
+        fields = _stat("self")
         start, end = int(fields[45]), int(fields[46])  # arg_start, arg_end (stat fields 48, 49)
     except (OSError, IndexError, ValueError):
         return

@@ -861,10 +861,7 @@ class Node:
         (``info``)."""
         with self.lock:
             self.counters[name] += n
-            robot = self.robot_counters.get(ns)
-            if robot is None:
-                robot = self.robot_counters[ns] = Counter()
-            robot[name] += n
+            self.robot_counters.setdefault(ns, Counter())[name] += n
 
     def info(self, ns: str | None = None) -> NodeInfo:
         """What this node says of itself on ``ns``'s info key (default: its own namespace). A

@@ -47,12 +47,19 @@ PROGRAM = textwrap.dedent(
 )
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("program")
+def program_env(folder) -> dict:
+    """forked_program.py written in ``folder``; the tests' environment (no ODOS_*) with it and
+    this checkout on PYTHONPATH."""
     (folder / "forked_program.py").write_text(PROGRAM)
     env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
     env["PYTHONPATH"] = os.pathsep.join([str(folder), str(ROOT)])
+    return env
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("program")
+    env = program_env(folder)
     with ForkServer(["numpy"], env=env, cwd=ROOT) as forks:
         yield forks, env
 
@@ -126,9 +133,7 @@ def test_what_a_python_start_reads_does_not_fit_and_a_missing_module_is_an_error
 
 
 def test_the_children_of_a_server_that_dies_get_sigterm(tmp_path):
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    (tmp_path / "forked_program.py").write_text(PROGRAM)
-    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    env = program_env(tmp_path)
     forks = ForkServer([], env=env)
     proc = forks.start("forked_program", ["sleep"], env=env, stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "ready\n"
@@ -256,9 +261,7 @@ def test_a_hung_server_neither_hides_a_childs_end_nor_hangs_a_start(tmp_path):
     zombie: a supervisor never learnt that a service had died, so never started it again); a
     start gives up after reply_timeout instead of holding its caller for ever, and kills the
     server, whose other children get SIGTERM (the caller starts them again, cold)."""
-    (tmp_path / "forked_program.py").write_text(PROGRAM)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    env = program_env(tmp_path)
     forks = ForkServer([], env=env, cwd=ROOT, reply_timeout=1.0, resume_stopped=False)
     children = []
     try:
@@ -298,9 +301,7 @@ def test_a_stopped_server_goes_with_its_starter_and_takes_its_children(tmp_path)
     """A stopped server never sees its starter's socket close: its children (whose parent
     death signal is the server's) outlived a killed odos up, the router holding its port. The
     server now has its own parent death signal, SIGKILL, which a stopped process gets too."""
-    (tmp_path / "forked_program.py").write_text(PROGRAM)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    env = program_env(tmp_path)
     starter_code = textwrap.dedent(
         """
         import os, subprocess, sys, time
@@ -332,9 +333,7 @@ def test_a_stopped_server_goes_with_its_starter_and_takes_its_children(tmp_path)
 
 
 def stopped_server_with_children(tmp_path, n: int):
-    (tmp_path / "forked_program.py").write_text(PROGRAM)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ODOS_")}
-    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    env = program_env(tmp_path)
     forks = ForkServer([], env=env, cwd=ROOT)
     children = [
         forks.start("forked_program", ["sleep"], env=env, stdout=subprocess.PIPE, text=True)
